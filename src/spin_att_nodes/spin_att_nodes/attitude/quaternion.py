@@ -1,0 +1,115 @@
+"""Quaternion conventions of the whole project, stated once.
+
+* Component order is ROS's and the paper's: ``q = [x, y, z, w]``, scalar last.
+* ``q`` (called ``q_body_eci`` where ambiguity matters) is the orientation of frame ``body`` in
+  frame ``eci``, exactly what ROS puts in ``geometry_msgs/Quaternion``: ``v_eci = R(q) v_body``
+  with ``R`` the usual Hamilton rotation matrix.
+* The paper's attitude matrix is ``A(q) = R(q)^T`` (``dcm_body_eci``): it maps ``eci`` vectors
+  into ``body``, A(q) = (w^2 - |v|^2) I + 2 v v^T - 2 w [v x]  (Shuster's form, same components).
+* Kinematics, Eq. (10): ``q_dot = 1/2 Omega(omega_body) q`` with
+  ``Omega(w) = [[-[w x], w], [-w^T, 0]]``, identical to the Hamilton ``q_dot = 1/2 q (x) [w, 0]``.
+* Attitude errors are body-frame small rotations: ``q_est = q_true (x) exp(dtheta_body / 2)``.
+
+All functions broadcast over leading axes (``(..., 4)`` and ``(..., 3)`` arrays).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def normalize(q: Array) -> Array:
+    """Return unit quaternions with a non-negative scalar part (a canonical sign)."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., 3:4] < 0.0, -q, q)
+
+
+def multiply(p: Array, q: Array) -> Array:
+    """Hamilton product ``p (x) q`` in [x, y, z, w] order (apply q first, then p)."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    pv, pw = p[..., :3], p[..., 3:4]
+    qv, qw = q[..., :3], q[..., 3:4]
+    vec = pw * qv + qw * pv + np.cross(pv, qv)
+    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
+    return np.concatenate([vec, w], axis=-1)
+
+
+def conjugate(q: Array) -> Array:
+    """Quaternion conjugate (the inverse of a unit quaternion)."""
+    q = np.asarray(q, dtype=float)
+    return np.concatenate([-q[..., :3], q[..., 3:4]], axis=-1)
+
+
+def cross_matrix(v: Array) -> Array:
+    """The cross-product matrix ``[v x]`` so that ``[v x] u = v x u``; shape (..., 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack(
+        [np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2
+    )
+
+
+def rotation_matrix(q: Array) -> Array:
+    """``R(q)``: maps body coordinates to eci coordinates, ``v_eci = R v_body``."""
+    return np.swapaxes(dcm_body_eci(q), -1, -2)
+
+
+def dcm_body_eci(q: Array) -> Array:
+    """The paper's attitude matrix ``A(q)``: maps eci coordinates into body (Eq. 9)."""
+    q = np.asarray(q, dtype=float)
+    v, w = q[..., :3], q[..., 3]
+    eye = np.eye(3)
+    return (
+        (w**2 - np.sum(v * v, axis=-1))[..., None, None] * eye
+        + 2.0 * v[..., :, None] * v[..., None, :]
+        - 2.0 * w[..., None, None] * cross_matrix(v)
+    )
+
+
+def rotate_body_to_eci(q: Array, v_body: Array) -> Array:
+    """``v_eci = A(q)^T v_body``."""
+    return np.einsum("...ji,...j->...i", dcm_body_eci(q), v_body)
+
+
+def rotate_eci_to_body(q: Array, v_eci: Array) -> Array:
+    """``v_body = A(q) v_eci``."""
+    return np.einsum("...ij,...j->...i", dcm_body_eci(q), v_eci)
+
+
+def from_rotation_vector(theta: Array) -> Array:
+    """Unit quaternion of a rotation by ``|theta|`` about ``theta/|theta|`` (exponential map)."""
+    theta = np.asarray(theta, dtype=float)
+    angle = np.linalg.norm(theta, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(x/2)/x -> 1/2 as x -> 0
+    scale = np.where(angle > 1e-12, np.sin(half) / np.where(angle > 1e-12, angle, 1.0), 0.5)
+    return np.concatenate([scale * theta, np.cos(half)], axis=-1)
+
+
+def to_rotation_vector(q: Array) -> Array:
+    """Inverse of :func:`from_rotation_vector` (angle in [0, pi])."""
+    q = normalize(q)
+    v, w = q[..., :3], q[..., 3:4]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, w)
+    scale = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return scale * v
+
+
+def attitude_error_body_rad(q_est: Array, q_true: Array) -> Array:
+    """Body-frame rotation vector ``dtheta`` with ``q_est = q_true (x) exp(dtheta/2)``, rad.
+
+    Its z component is the spin-axis (about-z) error; x and y are the transverse error.
+    """
+    return to_rotation_vector(multiply(conjugate(q_true), q_est))
+
+
+def random_uniform(rng: np.random.Generator, n: int | None = None) -> Array:
+    """Quaternions drawn uniformly from SO(3) (normalised 4-D Gaussians)."""
+    shape = (4,) if n is None else (n, 4)
+    return normalize(rng.standard_normal(shape))

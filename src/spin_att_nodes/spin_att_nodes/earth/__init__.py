@@ -1,0 +1,1 @@
+"""earth core package (ROS-free)."""

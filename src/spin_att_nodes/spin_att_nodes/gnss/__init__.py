@@ -1,0 +1,1 @@
+"""gnss core package (ROS-free)."""

@@ -1,0 +1,1 @@
+"""io core package (ROS-free)."""

@@ -1,0 +1,57 @@
+"""The rosbags typestore with ``spin_att_msgs`` registered from the project's own .msg text.
+
+Offline tools (``spin-att process``, ``simulate``, scoring) need neither DDS nor a built
+workspace: the message definitions are read from ``spin_att_nodes/msg/*.msg`` (a link to
+``src/spin_att_msgs/msg``) and registered into a Kilted typestore.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+MSG_DIR = Path(__file__).resolve().parent.parent / "msg"
+PACKAGE = "spin_att_msgs"
+
+
+@lru_cache(maxsize=1)
+def typestore() -> Typestore:
+    """Return the shared typestore (ROS 2 Kilted standard types + spin_att_msgs)."""
+    store = get_typestore(Stores.ROS2_KILTED)
+    types: dict[str, Any] = {}
+    for path in sorted(MSG_DIR.glob("*.msg")):
+        types.update(get_types_from_msg(path.read_text(), f"{PACKAGE}/msg/{path.stem}"))
+    store.register(types)
+    return store
+
+
+def msg_type(typename: str) -> Any:
+    """Return the message class for ``typename`` (e.g. ``spin_att_msgs/msg/SatTrack``)."""
+    return typestore().types[typename]
+
+
+def serialize(msg: Any, typename: str) -> bytes:
+    """Serialize a typestore message to CDR bytes (little endian), as rclpy expects."""
+    return bytes(typestore().serialize_cdr(msg, typename))
+
+
+def deserialize(data: bytes | memoryview, typename: str) -> Any:
+    """Deserialize CDR bytes into a typestore message."""
+    return typestore().deserialize_cdr(data, typename)
+
+
+def header(t_ns: int, frame_id: str) -> Any:
+    """A ``std_msgs/Header`` stamped at GPS time ``t_ns`` (int ns since the GPS epoch)."""
+    time_cls = msg_type("builtin_interfaces/msg/Time")
+    return msg_type("std_msgs/msg/Header")(
+        stamp=time_cls(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000)),
+        frame_id=frame_id,
+    )
+
+
+def stamp_ns(msg: Any) -> int:
+    """GPS time of ``msg.header.stamp`` in int ns."""
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)

@@ -1,0 +1,1 @@
+"""Streaming stages shared by the ROS nodes and `spin-att process`."""

@@ -1,0 +1,1 @@
+"""report core package (ROS-free)."""

@@ -1,0 +1,1 @@
+"""scoring core package (ROS-free)."""

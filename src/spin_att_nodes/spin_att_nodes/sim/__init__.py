@@ -1,0 +1,1 @@
+"""sim core package (ROS-free)."""
