@@ -1,0 +1,78 @@
+"""Stage configuration: frozen dataclasses parsed once at the edge.
+
+The same parameter file feeds the ROS nodes (``--params-file``) and ``spin-att process
+--params``; it uses the ROS layout ``<node_name>: {ros__parameters: {name: value}}``.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+
+C = TypeVar("C")
+
+
+class ConfigError(ValueError):
+    """A parameter value or parameter file is invalid; the message names it."""
+
+
+def load_params_file(path: str | Path | None) -> dict[str, dict[str, Any]]:
+    """Read a ROS-style parameter file into ``{node_name: {param: value}}`` (empty if None)."""
+    if path is None:
+        return {}
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read parameter file: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: parameter file must map node names to ros__parameters")
+    out: dict[str, dict[str, Any]] = {}
+    for node, body in raw.items():
+        params = (body or {}).get("ros__parameters", {}) if isinstance(body, dict) else None
+        if not isinstance(params, dict):
+            raise ConfigError(f"{path}: '{node}' has no ros__parameters mapping")
+        out[str(node).lstrip("/")] = params
+    return out
+
+
+def config_from_mapping(cls: type[C], values: dict[str, Any], where: str = "") -> C:
+    """Build the frozen config dataclass ``cls`` from ``values``; unknown names are an error.
+
+    Values are converted to the field's default type (int -> float, list -> tuple) so that a
+    YAML ``1`` for a float parameter works; the dataclass ``__post_init__`` validates ranges.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(f"{where or cls.__name__}: unknown parameter(s) {', '.join(unknown)}")
+    kwargs: dict[str, Any] = {}
+    for name, value in values.items():
+        default = getattr(cls(), name)  # type: ignore[call-arg]
+        try:
+            if isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise TypeError
+                kwargs[name] = value
+            elif isinstance(default, float):
+                kwargs[name] = float(value)
+            elif isinstance(default, int):
+                if isinstance(value, bool) or int(value) != value:
+                    raise TypeError
+                kwargs[name] = int(value)
+            elif isinstance(default, tuple):
+                kwargs[name] = tuple(value)
+            else:
+                kwargs[name] = type(default)(value)
+        except (TypeError, ValueError):
+            raise ConfigError(
+                f"{where or cls.__name__}: parameter '{name}' must be {type(default).__name__}, got {value!r}"
+            ) from None
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{where or cls.__name__}: {exc}") from None
