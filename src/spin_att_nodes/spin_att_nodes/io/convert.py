@@ -114,3 +114,71 @@ def receiver_state_from_msg(msg: Any) -> ReceiverState:
         position_covariance_m2=np.array(msg.position_covariance_m2, dtype=np.float64).reshape(3, 3),
         velocity_covariance_m2_s2=np.array(msg.velocity_covariance_m2_s2, dtype=np.float64).reshape(3, 3),
     )
+
+
+RF_BURST = "spin_att_msgs/msg/RfBurst"
+ENCODING_REAL = 0
+ENCODING_COMPLEX = 1
+
+
+def rf_burst_to_msg(
+    t_ns: int,
+    burst_index: int,
+    eci_epoch_gps_s: float,
+    sample_rate_hz: float,
+    center_frequency_hz: float,
+    if_frequency_hz: float,
+    bits_per_sample: int,
+    antenna_ids: list[str],
+    antenna_positions_body_m: ArrayLike,
+    samples: ArrayLike,
+) -> Any:
+    """A typestore ``spin_att_msgs/msg/RfBurst`` stamped at its first sample, frame "body".
+
+    ``samples`` is int8, shape (n_antennas, n) for real samples or (n_antennas, n, 2) holding
+    I, Q for complex ones (the encoding follows from the shape). ``antenna_positions_body_m``
+    is (n_antennas, 3).
+
+    Raises:
+        ValueError: shapes disagree with ``antenna_ids`` or the samples are not int8.
+    """
+    arr = np.asarray(samples)
+    n_ant = len(antenna_ids)
+    if arr.dtype != np.int8 or arr.ndim not in (2, 3) or arr.shape[0] != n_ant or (arr.ndim == 3 and arr.shape[2] != 2):
+        raise ValueError(f"samples: expected int8 (n_antennas={n_ant}, n[, 2]), got {arr.dtype} {arr.shape}")
+    positions = _vec(antenna_positions_body_m, 3 * n_ant, "antenna_positions_body_m")
+    return msg_type(RF_BURST)(
+        header=header(int(t_ns), "body"),
+        burst_index=int(burst_index),
+        eci_epoch_gps_s=float(eci_epoch_gps_s),
+        sample_rate_hz=float(sample_rate_hz),
+        center_frequency_hz=float(center_frequency_hz),
+        if_frequency_hz=float(if_frequency_hz),
+        encoding=ENCODING_COMPLEX if arr.ndim == 3 else ENCODING_REAL,
+        bits_per_sample=int(bits_per_sample),
+        antenna_ids=list(antenna_ids),
+        antenna_positions_body_m=positions,
+        samples_per_antenna=int(arr.shape[1]),
+        samples=np.ascontiguousarray(arr).reshape(-1),
+    )
+
+
+def rf_burst_samples(msg: Any) -> NDArray[np.int8]:
+    """The samples of an RfBurst message: (n_antennas, n) real or (n_antennas, n, 2) I, Q int8.
+
+    Raises:
+        ValueError: the sample count does not match ``samples_per_antenna`` and the antenna
+            count, or the encoding is unknown.
+    """
+    n_ant = len(msg.antenna_ids)
+    n = int(msg.samples_per_antenna)
+    if int(msg.encoding) not in (ENCODING_REAL, ENCODING_COMPLEX):
+        raise ValueError(f"encoding: unknown RfBurst encoding {int(msg.encoding)}")
+    per = 2 if int(msg.encoding) == ENCODING_COMPLEX else 1
+    data = np.asarray(msg.samples, dtype=np.int8)
+    if data.size != n_ant * n * per:
+        raise ValueError(
+            f"samples: RfBurst {int(msg.burst_index)} holds {data.size} values, expected "
+            f"{n_ant} antennas x {n} samples x {per}"
+        )
+    return data.reshape((n_ant, n, 2) if per == 2 else (n_ant, n))
