@@ -1,23 +1,77 @@
 # spin_att: `make test` and `make demo` do all set-up on a fresh clone (idempotent).
+#
+#   make setup   venv + pinned requirements + editable spin_att_nodes + colcon build of src/ into ros2_ws/
+#   make test    setup, then the whole test suite (DDS on loopback, workspace environment set)
+#   make demo    setup, then the main job (see DEMO below)
+#   make bench   setup, then the benchmark (spin_att_nodes.bench) when it exists
+#
+# Each set-up step is a stamp file that depends on its inputs, so a second run does nothing.
 SHELL := /bin/bash
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 PYTHON ?= python3
 VENV := .venv
-VPY := $(VENV)/bin/python
-SETUP_STAMP := $(VENV)/.requirements-installed
+VPY := $(CURDIR)/$(VENV)/bin/python
+PIP := $(VPY) -m pip --quiet --disable-pip-version-check
+WS := ros2_ws
+PYTEST_ARGS ?=
+
+REQ_STAMP := $(VENV)/.requirements-installed
+DEV_STAMP := $(VENV)/.editable-installed
+CLI := $(VENV)/bin/spin-att
+BUILD_STAMP := $(WS)/install/.colcon-built
+MSG_FILES := $(wildcard src/spin_att_msgs/msg/*.msg)
+# Python code runs from the editable install (src/), so only what colcon installs besides it counts.
+NODE_SOURCES := $(wildcard src/spin_att_nodes/config/* src/spin_att_nodes/launch/*) \
+	src/spin_att_nodes/setup.py src/spin_att_nodes/setup.cfg src/spin_att_nodes/package.xml
+
+# The workspace environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH) for rclpy processes.
+ROSENV = eval "$$($(VPY) -m spin_att_nodes.rosenv)"
 
 .PHONY: setup test demo bench clean
 
-$(SETUP_STAMP): requirements.txt
+$(VPY):
 	$(PYTHON) -m venv $(VENV)
-	$(VPY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
-	$(VPY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e src/spin_att_nodes
+
+$(REQ_STAMP): requirements.txt | $(VPY)
+	$(PIP) install -r requirements.txt
 	touch $@
 
-setup: $(SETUP_STAMP)
+$(DEV_STAMP): src/spin_att_nodes/setup.py src/spin_att_nodes/setup.cfg $(REQ_STAMP)
+	$(PIP) install --no-deps --no-build-isolation -e src/spin_att_nodes
+	touch $@
+
+# setup.cfg sends console scripts to $base/lib/spin_att_nodes (what ament_python needs); link
+# the CLI into the venv's bin so `.venv/bin/spin-att` works from anywhere.
+$(CLI): $(DEV_STAMP)
+	ln -sfn ../lib/spin_att_nodes/spin-att $@
+	touch -h $@
+
+$(BUILD_STAMP): $(MSG_FILES) src/spin_att_msgs/CMakeLists.txt src/spin_att_msgs/package.xml \
+		$(NODE_SOURCES) $(REQ_STAMP)
+	cd $(WS) && PATH=$(CURDIR)/$(VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
+		CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) $(VPY) -m colcon build --base-paths ../src \
+		--event-handlers console_cohesion- summary- status- \
+		--cmake-args -DPython3_EXECUTABLE=$(VPY) -DBUILD_TESTING=OFF > /dev/null 2>&1 \
+		|| { cat log/latest_build/*/stdout_stderr.log; exit 1; }
+	touch $@
+
+setup: $(REQ_STAMP) $(DEV_STAMP) $(CLI) $(BUILD_STAMP)
 
 test: setup
-	$(VPY) -m pytest -q tests
+	$(ROSENV) && $(VPY) -m pytest -q -p no:cacheprovider --timeout=300 tests $(PYTEST_ARGS)
+
+# ---- DEMO: the main job. Later workstreams replace this recipe (keep it in this one place). ----
+DEMO_BAG ?= bags/mica_small
+DEMO_OUT ?= out/demo
+demo: setup
+	rm -rf $(DEMO_OUT) && mkdir -p $(DEMO_OUT)
+	$(ROSENV) && $(VPY) -m spin_att_nodes.nodes.demo --bag $(DEMO_BAG) --out $(DEMO_OUT)
+# ---- end DEMO ----
+
+bench: setup
+	@if $(VPY) -c "import importlib.util, sys; sys.exit(importlib.util.find_spec('spin_att_nodes.bench') is None)"; \
+	then $(ROSENV) && $(VPY) -m spin_att_nodes.bench; \
+	else echo "make bench: spin_att_nodes.bench does not exist yet"; fi
 
 clean:
-	rm -rf $(VENV) ros2_ws/build ros2_ws/install ros2_ws/log out
+	rm -rf $(VENV) $(WS)/build $(WS)/install $(WS)/log out

@@ -106,18 +106,27 @@ class BagReader:
         assert self._reader is not None
         return int(self._reader.end_time)
 
-    def raw_messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, str, int, bytes]]:
-        """Yield (topic, typename, log_time_ns, cdr_bytes)."""
+    def raw_messages(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[str, str, int, bytes]]:
+        """Yield (topic, typename, log_time_ns, cdr_bytes) in log-time order.
+
+        ``topics``: only these (None = all). ``start_ns`` <= log time < ``stop_ns`` (None = open).
+        """
         assert self._reader is not None
         wanted = None if topics is None else set(topics)
         conns = [c for c in self._reader.connections if wanted is None or c.topic in wanted]
+        if not conns:
+            return
         try:
-            for conn, t_ns, data in self._reader.messages(connections=conns):
+            for conn, t_ns, data in self._reader.messages(connections=conns, start=start_ns, stop=stop_ns):
                 yield conn.topic, conn.msgtype, int(t_ns), bytes(data)
         except Exception as exc:
             raise BagError(f"{self.path}: cannot read bag: {exc}") from None
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, str, int, Any]]:
-        """Yield (topic, typename, log_time_ns, typestore message)."""
-        for topic, typename, t_ns, data in self.raw_messages(topics):
+    def messages(
+        self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
+    ) -> Iterator[tuple[str, str, int, Any]]:
+        """Yield (topic, typename, log_time_ns, typestore message); arguments as :meth:`raw_messages`."""
+        for topic, typename, t_ns, data in self.raw_messages(topics, start_ns, stop_ns):
             yield topic, typename, t_ns, deserialize(data, typename)

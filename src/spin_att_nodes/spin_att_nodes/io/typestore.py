@@ -55,3 +55,25 @@ def header(t_ns: int, frame_id: str) -> Any:
 def stamp_ns(msg: Any) -> int:
     """GPS time of ``msg.header.stamp`` in int ns."""
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+@lru_cache(maxsize=None)
+def has_header(typename: str) -> bool:
+    """True when the first field of ``typename`` is a ``std_msgs/Header``."""
+    fields = typestore().fielddefs[typename][1]
+    return bool(fields) and fields[0][1][1] == "std_msgs/msg/Header"
+
+
+def cdr_stamp_ns(data: bytes | memoryview, typename: str) -> int | None:
+    """``header.stamp`` in int ns read straight from CDR bytes, or None for header-less types.
+
+    The stamp (int32 sec, uint32 nanosec) is the first thing after the 4-byte encapsulation
+    header, so no deserialization is needed (used by ``record`` for every message).
+    """
+    if not has_header(typename):
+        return None
+    view = memoryview(data)
+    order = "little" if view[1] & 1 else "big"
+    sec = int.from_bytes(view[4:8], order, signed=True)
+    nanosec = int.from_bytes(view[8:12], order, signed=False)
+    return sec * 1_000_000_000 + nanosec

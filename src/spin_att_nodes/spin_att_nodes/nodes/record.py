@@ -1,0 +1,179 @@
+"""``record``: topics -> a rosbag2 MCAP bag (metadata.yaml version 9, zstd chunks), byte for byte.
+
+| topic | type | meaning |
+|---|---|---|
+| ``topics`` (or every discovered topic) | any type the typestore knows | written raw, in arrival order |
+| ``/clock`` | rosgraph_msgs/Clock | log time of header-less messages (not recorded unless listed) |
+| ``/<node>/end`` for ``expect_end_from`` | spin_att_msgs/EndOfStream | ends the recording |
+
+Log time of a recorded message = its ``header.stamp`` (read from the CDR bytes), so a replayed bag
+recorded again has the log times it had (the project's bags use log time = header stamp). For a
+header-less type it is the latest ``/clock``, else the node clock.
+
+Parameters (:class:`RecordConfig`): ``output`` (bag directory to create, required), ``topics``
+(empty = every topic that appears, polled every ``discovery_period_s``, except ``/clock``,
+``/rosout``, ``/parameter_events`` and the ``/<node>/end`` markers: end markers are graph control,
+not data, and are not recorded unless listed explicitly), ``expect_end_from`` (node names; when
+every marker arrived and the announced counts were received the bag is finalized and the node
+exits; empty = record until Ctrl-C), ``end_timeout_s``, ``compress``.
+
+The bag is finalized on normal end, on SIGINT and on exceptions. A record killed with SIGKILL
+leaves an MCAP without summary and no metadata.yaml: ``spin-att recover BAG`` rewrites its complete
+chunks into a valid bag.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+
+from spin_att_nodes.io.bag import BagError, BagWriter
+from spin_att_nodes.io.typestore import cdr_stamp_ns, msg_type
+from spin_att_nodes.nodes.base import (
+    TOPIC_TYPES,
+    EndWatch,
+    NodeConfigError,
+    declare_config,
+    is_latched,
+    qos_for,
+    reject_parameter_changes,
+    ros_type,
+    run_node,
+)
+from spin_att_nodes.nodes.replay import CLOCK_TYPE
+
+NEVER_DISCOVERED = frozenset({"/clock", "/rosout", "/parameter_events"})
+"""Topics ``record`` does not pick up by discovery (list them in ``topics`` to record them)."""
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """Parameters of the record node (validated on construction)."""
+
+    output: str = field(default="", metadata={"description": "bag directory to create"})
+    topics: tuple[str, ...] = field(default=(), metadata={"description": "topics to record (empty = discover all)"})
+    expect_end_from: tuple[str, ...] = field(
+        default=(), metadata={"description": "nodes whose /<node>/end markers end the recording"}
+    )
+    end_timeout_s: float = field(
+        default=10.0, metadata={"description": "after all end markers: wait this long (s) for missing messages"}
+    )
+    compress: bool = field(default=True, metadata={"description": "zstd chunk compression"})
+    discovery_period_s: float = field(default=0.2, metadata={"description": "topic discovery period, s"})
+
+    def __post_init__(self) -> None:
+        if not self.output:
+            raise ValueError("parameter 'output' is required (bag directory to create)")
+        if not self.end_timeout_s > 0:
+            raise ValueError(f"parameter 'end_timeout_s' must be > 0, got {self.end_timeout_s}")
+        if not self.discovery_period_s > 0:
+            raise ValueError(f"parameter 'discovery_period_s' must be > 0, got {self.discovery_period_s}")
+
+
+class RecordNode(Node):
+    """Writes subscribed topics to a bag (see the module docstring)."""
+
+    def __init__(self, node_name: str = "record", **node_kwargs: Any) -> None:
+        super().__init__(node_name, **node_kwargs)
+        self.config: RecordConfig = declare_config(self, RecordConfig)
+        reject_parameter_changes(self)
+        self.exit_on_end = bool(self.config.expect_end_from)
+        self.done = threading.Event()
+        """Set once the bag is finalized."""
+        self._lock = threading.Lock()
+        try:
+            self._writer: BagWriter | None = BagWriter(self.config.output, compress=self.config.compress)
+            self._writer.__enter__()
+        except (BagError, OSError) as exc:
+            raise NodeConfigError(f"node {self.get_name()!r}: parameter 'output': {exc}") from None
+        self._subs: dict[str, Any] = {}
+        self._clock_ns: int | None = None
+        self._clock_sub = self.create_subscription(ros_type(CLOCK_TYPE), "/clock", self._on_clock, 10)
+        explicit = self.config.topics or None
+        self._end = EndWatch(self, self.config.expect_end_from, explicit, self.config.end_timeout_s, self.close)
+        for topic in self.config.topics:
+            typename = TOPIC_TYPES.get(topic)
+            if typename is not None:
+                self._subscribe(topic, typename, qos_for(topic))
+        self._discover()
+        self._timer = self.create_timer(self.config.discovery_period_s, self._discover)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic so far."""
+        return dict(self._writer.counts) if self._writer is not None else dict(self._final_counts)
+
+    def all_publishers(self) -> list[Any]:
+        """record publishes nothing."""
+        return []
+
+    def close(self) -> None:
+        """Finalize the bag (idempotent); called on end of stream, SIGINT and exceptions."""
+        with self._lock:
+            if self._writer is None:
+                return
+            self._final_counts = dict(self._writer.counts)
+            self._writer.close()
+            self._writer = None
+        self.get_logger().info(f"bag {self.config.output} finalized: {self._final_counts}")
+        self.done.set()
+
+    def _wanted(self, topic: str) -> bool:
+        if self.config.topics:
+            return topic in self.config.topics
+        return topic not in NEVER_DISCOVERED and not topic.endswith("/end")
+
+    def _discover(self) -> None:
+        for topic, typenames in self.get_topic_names_and_types():
+            if topic in self._subs or not self._wanted(topic) or not typenames:
+                continue
+            self._subscribe(topic, typenames[0], self._matching_qos(topic))
+
+    def _matching_qos(self, topic: str) -> Any:
+        """Transient-local only when every publisher offers it (else the QoS would not match)."""
+        qos = qos_for(topic)
+        infos = self.get_publishers_info_by_topic(topic)
+        if is_latched(topic) and not all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
+            qos.durability = DurabilityPolicy.VOLATILE
+        elif infos and all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos):
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        return qos
+
+    def _subscribe(self, topic: str, typename: str, qos: Any) -> None:
+        try:
+            msg_type(typename)
+            cls = ros_type(typename)
+        except (KeyError, ValueError) as exc:
+            self.get_logger().error(f"{topic}: not recorded, unknown type {typename}: {exc}")
+            self._subs[topic] = None
+            return
+        self._subs[topic] = self.create_subscription(cls, topic, self._callback(topic, typename), qos, raw=True)
+        self.get_logger().info(f"recording {topic} ({typename})")
+
+    def _on_clock(self, msg: Any) -> None:
+        self._clock_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+
+    def _callback(self, topic: str, typename: str) -> Any:
+        def on_raw(data: bytes) -> None:
+            stamp = cdr_stamp_ns(data, typename)
+            if stamp is None:
+                stamp = self._clock_ns if self._clock_ns is not None else self.get_clock().now().nanoseconds
+            with self._lock:
+                if self._writer is None:
+                    return
+                self._writer.write_raw(topic, typename, data, stamp)
+            self._end.count(topic)
+
+        return on_raw
+
+
+def main(args: list[str] | None = None) -> int:
+    """``record`` executable."""
+    return run_node(RecordNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,187 @@
+"""``replay``: a rosbag2 bag -> topics, raw CDR bytes in log-time order, then ``/replay/end``.
+
+| topic | type | meaning |
+|---|---|---|
+| every bag topic (or ``topics``) | as in the bag | the recorded bytes, unchanged; reliable, keep-all; ``/gps/ephemeris`` transient-local |
+| ``/clock`` | rosgraph_msgs/Clock | the log time of the message about to be published (GPS time) |
+| ``/replay/end`` | spin_att_msgs/EndOfStream | transient-local; messages published per topic, after the last one |
+
+Parameters (:class:`ReplayConfig`): ``bag`` (path, required), ``rate`` (0 = as fast as possible,
+else real time x rate), ``start_offset_s`` / ``duration_s`` (window relative to the bag start;
+duration 0 = to the end), ``topics`` (empty = all), ``wait_for_subscribers`` (topics that need
+``min_subscribers`` matched subscriptions each before the first message; ``["*"]`` = every
+replayed topic), ``wait_timeout_s``, ``publish_clock``, ``ack_every`` (as fast as possible: after
+this many messages wait until every subscriber acknowledged them, so keep-all never overflows).
+
+The node exits when done (status 0), or with status 2 when the bag cannot be opened or the
+subscribers do not show up in time. Run it with
+``ros2 run spin_att_nodes replay --ros-args -p bag:=bags/mica_small -p rate:=0.0``.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from rclpy.node import Node
+
+from spin_att_nodes.io.bag import BagError, BagReader
+from spin_att_nodes.io.typestore import msg_type, serialize
+from spin_att_nodes.nodes.base import (
+    END_TYPE,
+    NodeConfigError,
+    declare_config,
+    end_topic,
+    publish_end,
+    qos_for,
+    reject_parameter_changes,
+    ros_type,
+    run_node,
+    wait_all_acked,
+)
+
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """Parameters of the replay node (validated on construction)."""
+
+    bag: str = field(default="", metadata={"description": "path of the rosbag2 bag directory"})
+    rate: float = field(default=0.0, metadata={"description": "0 = as fast as possible, else x real time"})
+    start_offset_s: float = field(default=0.0, metadata={"description": "skip this much of the bag start, s"})
+    duration_s: float = field(default=0.0, metadata={"description": "replay this long, s (0 = to the end)"})
+    topics: tuple[str, ...] = field(default=(), metadata={"description": "topics to replay (empty = all)"})
+    wait_for_subscribers: tuple[str, ...] = field(
+        default=(), metadata={"description": "topics that need subscribers before starting ('*' = all)"}
+    )
+    min_subscribers: int = field(default=1, metadata={"description": "matched subscriptions per waited topic"})
+    wait_timeout_s: float = field(default=30.0, metadata={"description": "give up waiting for subscribers, s"})
+    publish_clock: bool = field(default=True, metadata={"description": "publish /clock from log times"})
+    ack_every: int = field(
+        default=64, metadata={"description": "as fast as possible: wait for acknowledgements every N messages"}
+    )
+
+    def __post_init__(self) -> None:
+        if not self.bag:
+            raise ValueError("parameter 'bag' is required (path of a rosbag2 bag)")
+        for name in ("rate", "start_offset_s", "duration_s", "wait_timeout_s"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"parameter {name!r} must be >= 0, got {getattr(self, name)}")
+        if self.min_subscribers < 1:
+            raise ValueError(f"parameter 'min_subscribers' must be >= 1, got {self.min_subscribers}")
+        if self.ack_every < 1:
+            raise ValueError(f"parameter 'ack_every' must be >= 1, got {self.ack_every}")
+
+
+class ReplayNode(Node):
+    """Publishes a bag's messages (see the module docstring); a worker thread does the replay."""
+
+    def __init__(self, node_name: str = "replay", **node_kwargs: Any) -> None:
+        super().__init__(node_name, **node_kwargs)
+        self.config: ReplayConfig = declare_config(self, ReplayConfig)
+        reject_parameter_changes(self)
+        self.exit_on_end = True
+        self.done = threading.Event()
+        """Set when the replay ended (successfully or not, see ``failed``)."""
+        self.failed = ""
+        self.counts: dict[str, int] = {}
+        try:
+            with BagReader(self.config.bag) as reader:
+                bag_topics = reader.topics
+                self._start_ns = reader.start_ns
+        except BagError as exc:
+            raise NodeConfigError(f"node {self.get_name()!r}: parameter 'bag': {exc}") from None
+        wanted = self.config.topics or tuple(bag_topics)
+        unknown = sorted(set(wanted) - set(bag_topics))
+        if unknown:
+            raise NodeConfigError(f"node {self.get_name()!r}: parameter 'topics': not in the bag: {unknown}")
+        self._pubs = {t: self.create_publisher(ros_type(bag_topics[t][0]), t, qos_for(t)) for t in wanted}
+        self._clock_pub = self.create_publisher(ros_type(CLOCK_TYPE), "/clock", 10)
+        self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
+        waited = self.config.wait_for_subscribers
+        self._waited = list(self._pubs) if "*" in waited else list(waited)
+        missing = sorted(set(self._waited) - set(self._pubs))
+        if missing:
+            raise NodeConfigError(
+                f"node {self.get_name()!r}: parameter 'wait_for_subscribers': not replayed: {missing}"
+            )
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"{node_name}-worker", daemon=True)
+        self._thread.start()
+
+    def all_publishers(self) -> list[Any]:
+        """Every publisher (for :func:`wait_all_acked`)."""
+        return [*self._pubs.values(), self._clock_pub, self._end_pub]
+
+    def close(self) -> None:
+        """Stop the worker thread (Ctrl-C or shutdown before the end)."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=5.0)
+
+    def _wait_for_subscribers(self) -> bool:
+        deadline = time.monotonic() + self.config.wait_timeout_s
+        while not self._stop.is_set():
+            short = [t for t in self._waited if self._pubs[t].get_subscription_count() < self.config.min_subscribers]
+            if not short:
+                return True
+            if time.monotonic() >= deadline:
+                self.failed = f"no subscribers after {self.config.wait_timeout_s} s on {short}"
+                self.get_logger().error(self.failed)
+                return False
+            self._stop.wait(0.02)
+        return False
+
+    def _run(self) -> None:
+        try:
+            if self._wait_for_subscribers():
+                self._replay()
+                if not self._stop.is_set():
+                    publish_end(self, self._end_pub, self.counts, self._last_ns)
+        except Exception as exc:  # reported and ends the node, never a silent thread death
+            self.failed = f"{type(exc).__name__}: {exc}"
+            self.get_logger().error(f"replay failed: {self.failed}")
+        finally:
+            self.done.set()
+
+    def _replay(self) -> None:
+        cfg = self.config
+        start_ns = self._start_ns + round(cfg.start_offset_s * 1e9)
+        stop_ns = start_ns + round(cfg.duration_s * 1e9) if cfg.duration_s > 0 else None
+        clock_cls = msg_type(CLOCK_TYPE)
+        time_cls = msg_type("builtin_interfaces/msg/Time")
+        self.counts = {t: 0 for t in self._pubs}
+        self._last_ns = start_ns
+        wall0 = time.monotonic()
+        last_clock = None
+        since_ack = 0
+        with BagReader(cfg.bag) as reader:
+            for topic, _typename, t_ns, data in reader.raw_messages(list(self._pubs), start_ns, stop_ns):
+                if self._stop.is_set():
+                    return
+                if cfg.rate > 0:
+                    delay = (t_ns - start_ns) * 1e-9 / cfg.rate - (time.monotonic() - wall0)
+                    if delay > 0 and self._stop.wait(delay):
+                        return
+                if cfg.publish_clock and t_ns != last_clock:
+                    clock = clock_cls(clock=time_cls(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
+                    self._clock_pub.publish(serialize(clock, CLOCK_TYPE))
+                    last_clock = t_ns
+                self._pubs[topic].publish(data)
+                self.counts[topic] += 1
+                self._last_ns = t_ns
+                since_ack += 1
+                if cfg.rate == 0 and since_ack >= cfg.ack_every:
+                    wait_all_acked(self, self._pubs.values())
+                    since_ack = 0
+
+
+def main(args: list[str] | None = None) -> int:
+    """``replay`` executable."""
+    return run_node(ReplayNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

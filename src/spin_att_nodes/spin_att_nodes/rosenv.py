@@ -1,0 +1,131 @@
+"""The process environment that runs rclpy with the project's built ``spin_att_msgs`` (ROS-free).
+
+On a normal ROS 2 install ``source ros2_ws/install/setup.bash`` provides this. Here ROS 2 comes
+from wheels inside the venv, and the colcon workspace ``ros2_ws/`` lives next to the sources, so
+the environment is computed from the repository location instead:
+
+* ``AMENT_PREFIX_PATH`` / ``CMAKE_PREFIX_PATH``: the workspace install prefixes, then the venv;
+* ``PYTHONPATH``: ``spin_att_msgs``'s ``lib/python3.X/site-packages`` (the generated message
+  modules); ``spin_att_nodes`` itself comes from the venv's editable install, so edits to ``src/``
+  take effect without a rebuild;
+* ``LD_LIBRARY_PATH``: the workspace's ``lib`` (the typesupport libraries), then the venv's ``lib``;
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE``: ``LOCALHOST`` unless the user already set it (DDS on loopback).
+
+:func:`ros_env` gives the environment for child processes (the Makefile exports it with
+``eval "$(python -m spin_att_nodes.rosenv)"``); :func:`activate` sets it up inside a running
+process (``spin_att_nodes.nodes`` calls it on import), so the node executables, ``spin-att`` and
+pytest work without sourcing anything.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+
+PACKAGES = ("spin_att_msgs", "spin_att_nodes")
+"""The colcon packages of the workspace."""
+
+
+class RosEnvError(RuntimeError):
+    """The built workspace was not found; the message says where it was looked for."""
+
+
+def workspace_install() -> Path:
+    """The colcon install prefix of this checkout.
+
+    ``$SPIN_ATT_WS_INSTALL`` if set; else, walking up from this file, the ``install`` directory
+    this file is installed in (``install/spin_att_nodes/lib/...``) or ``<repo>/ros2_ws/install``
+    (editable install from ``src/``).
+    """
+    override = os.environ.get("SPIN_ATT_WS_INSTALL")
+    if override:
+        return Path(override).resolve()
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if parent.name == "install" and (parent / "spin_att_msgs").is_dir():
+            return parent
+        if (parent / "ros2_ws").is_dir() and (parent / "src" / "spin_att_msgs").is_dir():
+            return parent / "ros2_ws" / "install"
+    return here.parents[3] / "ros2_ws" / "install"
+
+
+def _python_dir() -> str:
+    return f"python{sys.version_info.major}.{sys.version_info.minor}"
+
+
+def _prepend(paths: list[str], current: str | None) -> str:
+    existing = [p for p in (current or "").split(os.pathsep) if p]
+    return os.pathsep.join(list(dict.fromkeys(paths + existing)))
+
+
+def ros_env(base: Mapping[str, str] | None = None, install: Path | None = None) -> dict[str, str]:
+    """Return ``base`` (default ``os.environ``) extended with the workspace environment.
+
+    Raises:
+        RosEnvError: when ``spin_att_msgs`` is not built (run ``make setup``).
+    """
+    env = dict(os.environ if base is None else base)
+    install = install or workspace_install()
+    msgs = install / "spin_att_msgs"
+    if not (msgs / "lib").is_dir():
+        raise RosEnvError(f"{msgs}: spin_att_msgs is not built; run `make setup` first")
+    venv = Path(sys.prefix)
+    prefixes = [str(install / pkg) for pkg in PACKAGES if (install / pkg).is_dir()] + [str(venv)]
+    site = [str(msgs / "lib" / _python_dir() / "site-packages")]
+    libs = [str(msgs / "lib"), str(venv / "lib")]
+    env["AMENT_PREFIX_PATH"] = _prepend(prefixes, env.get("AMENT_PREFIX_PATH"))
+    env["CMAKE_PREFIX_PATH"] = _prepend(prefixes, env.get("CMAKE_PREFIX_PATH"))
+    env["PYTHONPATH"] = _prepend([p for p in site if Path(p).is_dir()], env.get("PYTHONPATH"))
+    env["LD_LIBRARY_PATH"] = _prepend(libs, env.get("LD_LIBRARY_PATH"))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return env
+
+
+_PRELOAD = (
+    "generator_c",
+    "typesupport_c",
+    "typesupport_cpp",
+    "typesupport_introspection_c",
+    "typesupport_introspection_cpp",
+    "typesupport_fastrtps_c",
+    "typesupport_fastrtps_cpp",
+    "generator_py",
+)
+
+
+def activate() -> None:
+    """Make the built ``spin_att_msgs`` importable by rclpy inside this process.
+
+    The loader reads ``LD_LIBRARY_PATH`` only at process start, so this puts the generated
+    Python package on ``sys.path``, extends ``os.environ`` (read at call time by the
+    typesupport lookup and inherited by child processes) and preloads the typesupport libraries
+    by absolute path, so later ``dlopen`` calls by soname find them. Idempotent. Called by
+    ``spin_att_nodes.nodes`` before anything imports the message classes.
+
+    Raises:
+        RosEnvError: when ``spin_att_msgs`` is not built (run ``make setup``).
+    """
+    env = ros_env()
+    for name in ("AMENT_PREFIX_PATH", "LD_LIBRARY_PATH", "PYTHONPATH", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        os.environ[name] = env[name]
+    for entry in reversed(env["PYTHONPATH"].split(os.pathsep)):
+        if entry and entry not in sys.path:
+            sys.path.insert(0, entry)
+    lib = workspace_install() / "spin_att_msgs" / "lib"
+    for part in _PRELOAD:
+        path = lib / f"libspin_att_msgs__rosidl_{part}.so"
+        if path.is_file():
+            ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
+
+
+def shell_exports(env: Mapping[str, str] | None = None) -> str:
+    """``export NAME='value'`` lines for the workspace variables (used by the Makefile)."""
+    full = ros_env(env)
+    names = ("AMENT_PREFIX_PATH", "CMAKE_PREFIX_PATH", "PYTHONPATH", "LD_LIBRARY_PATH")
+    return "\n".join(f"export {n}='{full[n]}'" for n in names)
+
+
+if __name__ == "__main__":
+    print(shell_exports())
