@@ -39,6 +39,9 @@ from spin_att_nodes.gnss.frames import eci_to_ecef
 
 LOG = logging.getLogger(__name__)
 
+SHIPPED_NAV_DIR = Path(__file__).resolve().parent.parent / "data" / "ephemeris"
+"""Directory of the RINEX navigation files shipped with the package (see its README.md)."""
+
 HALF_WEEK_S = SECONDS_PER_WEEK / 2.0
 GPS_EPOCH = datetime(1980, 1, 6)
 DEFAULT_FIT_INTERVAL_H = 4.0
