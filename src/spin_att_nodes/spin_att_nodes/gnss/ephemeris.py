@@ -460,7 +460,8 @@ class LightTime(NamedTuple):
     range_m: NDArray[np.float64]
     """Geometric range |sat_ecef_m - rx_ecef_m|."""
     t_tx_gps_s: NDArray[np.float64]
-    """True GPS transmit time, ``t_rx - range / c``."""
+    """True GPS transmit time, ``t_rx - range / c``; an absolute float, so only good to ~1e-7 s
+    (2^-23 s at 1e9 s): take the signal delay from ``range_m``, not from ``t_rx - t_tx``."""
     sat_clock_s: NDArray[np.float64]
     """SV clock correction at transmit (incl. relativistic term, - TGD)."""
     sat_clock_drift_s_s: NDArray[np.float64]
