@@ -16,7 +16,7 @@ from spin_att_nodes.io.bag import BagWriter
 from spin_att_nodes.io.typestore import header, msg_type, typestore
 
 GPS_T0_NS = 1_400_000_000 * 1_000_000_000
-"""Sample start time (GPS ns, 2024-05-19)."""
+"""Sample start time (GPS ns, 2024-05-17 16:53:20 GPS)."""
 SAMPLE_TOPICS: dict[str, str] = {
     "/rf/bursts": "spin_att_msgs/msg/RfBurst",
     "/gps/ephemeris": "spin_att_msgs/msg/GpsEphemeris",
@@ -75,6 +75,42 @@ def random_message(typename: str, rng: np.random.Generator, seq_len: int = 8) ->
     """A typestore message of ``typename`` with every field random (sequences up to ``seq_len``)."""
     fields = typestore().fielddefs[typename][1]
     return msg_type(typename)(**{name: _value(node, rng, seq_len) for name, node in fields})
+
+
+def _as_array(value: Any) -> np.ndarray:
+    if isinstance(value, (bytes, bytearray)):
+        return np.frombuffer(value, np.uint8)
+    return np.asarray(value)
+
+
+def field_differences(a: Any, b: Any, typename: str, prefix: str = "") -> list[str]:
+    """Paths of the fields where messages ``a`` and ``b`` of ``typename`` differ (empty = equal).
+
+    Works across message classes (a typestore message against an rclpy one): arrays, lists,
+    ``array.array`` and numpy values are compared by value, nested messages field by field.
+    """
+    diffs: list[str] = []
+    for name, node in typestore().fielddefs[typename][1]:
+        path = f"{prefix}{name}"
+        va, vb = getattr(a, name), getattr(b, name)
+        kind, spec = node
+        if kind.name == "NAME":
+            diffs += field_differences(va, vb, spec, f"{path}.")
+        elif kind.name in ("ARRAY", "SEQUENCE") and spec[0][0].name == "NAME":
+            if len(va) != len(vb):
+                diffs.append(path)
+            else:
+                for i, (ea, eb) in enumerate(zip(va, vb)):
+                    diffs += field_differences(ea, eb, spec[0][1], f"{path}[{i}].")
+        elif kind.name in ("ARRAY", "SEQUENCE") and spec[0][1][0] == "string":
+            if list(va) != list(vb):
+                diffs.append(path)
+        elif kind.name in ("ARRAY", "SEQUENCE"):
+            if not np.array_equal(_as_array(va), _as_array(vb)):
+                diffs.append(path)
+        elif va != vb:
+            diffs.append(path)
+    return diffs
 
 
 def sample_messages(n_messages: int, seed: int = 0, seq_len: int = 8) -> list[tuple[str, str, int, Any]]:

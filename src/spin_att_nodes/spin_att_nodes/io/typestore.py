@@ -6,10 +6,12 @@ workspace: the message definitions are read from ``spin_att_nodes/msg/*.msg`` (a
 """
 from __future__ import annotations
 
+import struct
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -39,8 +41,25 @@ def serialize(msg: Any, typename: str) -> bytes:
 
 
 def deserialize(data: bytes | memoryview, typename: str) -> Any:
-    """Deserialize CDR bytes into a typestore message."""
-    return typestore().deserialize_cdr(data, typename)
+    """Deserialize CDR bytes into a typestore message.
+
+    Bytes after the end of the message are ignored. rclpy's ``serialize_message`` (Fast CDR)
+    returns a buffer sized by its estimate, which for empty 8-byte-element sequences runs past
+    the message end with padding, so rosbags' own exact-size check would reject valid data.
+
+    Raises:
+        SerdeError: unknown encapsulation, or bytes that do not decode as ``typename``.
+    """
+    view = memoryview(data)
+    if len(view) < 4 or bytes(view[:2]) not in (b"\x00\x00", b"\x00\x01"):
+        raise SerdeError(f"{typename}: invalid or unsupported CDR encapsulation")
+    store = typestore()
+    msgdef = store.get_msgdef(typename)
+    func = msgdef.deserialize_cdr_le if view[1] else msgdef.deserialize_cdr_be
+    try:
+        return func(view[4:], 0, msgdef.cls, store)[0]
+    except (struct.error, UnicodeDecodeError, ValueError, IndexError) as exc:
+        raise SerdeError(f"{typename}: cannot deserialize: {exc}") from None
 
 
 def header(t_ns: int, frame_id: str) -> Any:

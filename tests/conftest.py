@@ -1,0 +1,50 @@
+"""Shared test fixtures: sample bags and an in-process ROS graph with its own context.
+
+* ``sample_bag``: a 200-message bag over every graph message type (session-wide, read only).
+* ``ros_graph``: an :class:`~spin_att_nodes.nodes.runner.InProcessGraph` (own rclpy Context,
+  unique ROS_DOMAIN_ID, MultiThreadedExecutor); build nodes with ``context=ros_graph.context``,
+  ``ros_graph.add(node)``, then ``ros_graph.spin_until_done(timeout_s)`` (events, no sleeps).
+* ``domain_id``: a ROS_DOMAIN_ID for tests that start their own processes.
+
+rclpy is imported only by the fixtures that need it, so core tests stay ROS-free.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+# Domain ids 1..200, starting at a pid-dependent offset so concurrent test runs rarely collide.
+_DOMAIN_IDS = (1 + (os.getpid() * 37 + i) % 200 for i in itertools.count())
+
+
+@pytest.fixture
+def domain_id() -> int:
+    """A fresh ROS_DOMAIN_ID for this test."""
+    return next(_DOMAIN_IDS)
+
+
+@pytest.fixture(scope="session")
+def sample_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 200-message MCAP bag (10 topics, every graph type), compressed; do not modify."""
+    from spin_att_nodes.io.samplebag import write_sample_bag
+
+    return write_sample_bag(tmp_path_factory.mktemp("sample") / "bag", n_messages=200, seed=1)
+
+
+@pytest.fixture
+def ros_graph(domain_id: int) -> Iterator[Any]:
+    """An in-process graph on its own rclpy context; shut down after the test."""
+    from spin_att_nodes.nodes.runner import InProcessGraph
+
+    graph = InProcessGraph(domain_id=domain_id)
+    try:
+        yield graph
+    finally:
+        graph.shutdown()
