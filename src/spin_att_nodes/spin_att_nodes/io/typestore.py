@@ -58,7 +58,7 @@ def deserialize(data: bytes | memoryview, typename: str) -> Any:
     func = msgdef.deserialize_cdr_le if view[1] else msgdef.deserialize_cdr_be
     try:
         return func(view[4:], 0, msgdef.cls, store)[0]
-    except (struct.error, UnicodeDecodeError, ValueError, IndexError) as exc:
+    except (SerdeError, struct.error, UnicodeDecodeError, ValueError, IndexError) as exc:
         raise SerdeError(f"{typename}: cannot deserialize: {exc}") from None
 
 
