@@ -155,6 +155,16 @@ def test_unreadable_files(tmp_path: Path) -> None:
         read_rinex_nav(obs)
 
 
+def test_week_taken_from_toc_when_the_file_gives_the_transmission_week(tmp_path: Path) -> None:
+    lines = NAV_2022.read_text().splitlines()
+    first = next(i for i, l in enumerate(lines) if "END OF HEADER" in l) + 1
+    assert "0.219000000000D+04" in lines[first + 5]
+    lines[first + 5] = lines[first + 5].replace("0.219000000000D+04", "0.218900000000D+04")
+    path = tmp_path / "week.22n"
+    path.write_text("\n".join(lines) + "\n")
+    assert read_rinex_nav(path)[0].week == read_rinex_nav(NAV_2022)[0].week == 2190
+
+
 def test_field_validation() -> None:
     eph = read_rinex_nav(NAV_2022)[0]
     with pytest.raises(EphemerisError, match="prn"):

@@ -216,7 +216,9 @@ def _parse_record(rec: Sequence[tuple[int, str]], version: float, path: Path) ->
         fit = DEFAULT_FIT_INTERVAL_H
     elif fit == 1.0:
         fit = EXTENDED_FIT_FLAG_H
+    # Some writers give the week of transmission, not of toe: take the week putting toe nearest toc.
     week_i = int(round(week))
+    week_i += int(round((toc_gps_s - (week_i * SECONDS_PER_WEEK + toe)) / SECONDS_PER_WEEK))
     try:
         eph = Ephemeris(
             prn=prn, week=week_i, toe_s=toe, toc_s=toc_gps_s % SECONDS_PER_WEEK,
@@ -481,11 +483,10 @@ def light_time_solution(eph: Ephemeris, rx_ecef_m: ArrayLike, t_rx_gps_s: ArrayL
     rx, _ = np.broadcast_arrays(rx, t_rx[:, None])
     tau = np.full(t_rx.shape, 0.075)
     for _ in range(LIGHT_TIME_ITER):
-        pos, vel, clk, drift = satellite_state(eph, t_rx - tau)
-        pos_rx = eci_to_ecef(pos, tau, 0.0)
-        rng = np.linalg.norm(pos_rx - rx, axis=-1)
+        t_tx = t_rx - tau
+        pos, vel, clk, drift = satellite_state(eph, t_tx)
+        sat_rx = eci_to_ecef(pos, tau, 0.0)
+        rng = np.linalg.norm(sat_rx - rx, axis=-1)
         tau = rng / C_M_S
-    pos, vel, clk, drift = satellite_state(eph, t_rx - tau)
-    pos_rx = eci_to_ecef(pos, tau, 0.0)
-    rng = np.linalg.norm(pos_rx - rx, axis=-1)
-    return LightTime(pos_rx, eci_to_ecef(vel, tau, 0.0), rng, t_rx - tau, clk, drift)
+    # Everything returned belongs to the last t_tx; tau moved by far below 1e-15 s in that pass.
+    return LightTime(sat_rx, eci_to_ecef(vel, t_rx - t_tx, 0.0), rng, t_tx, clk, drift)

@@ -1,23 +1,19 @@
 """Raw IF sample files (no header) <-> int8 sample arrays as carried by ``spin_att_msgs/RfBurst``.
 
-Encodings (``ENCODINGS``; see README.md "Raw IF formats"):
+Encodings (``ENCODINGS``; README.md "Raw IF formats"), with the GNSS-SDR File_Signal_Source
+``item_type`` that reads the same layout:
 
-=====================  ===============  ======  =====  ==========================================
-name                   GNSS-SDR         bytes   write  samples returned
-                       ``item_type``    /samp
-=====================  ===============  ======  =====  ==========================================
-``real-int8``          ``byte``         1       yes    real int8, shape (n,)
-``complex-int8``       ``ibyte``        2       yes    I, Q int8 (I + jQ), shape (n, 2)
-``complex-int8-iq-conj`` (none)         2       no     stored I, Q formed as I - jQ (PocketSDR); Q
-                                                       is negated on read, so arrays are I + jQ
-``complex-float32``    ``gr_complex``   8       no     float32 I, Q quantised to int8, (n, 2)
-=====================  ===============  ======  =====  ==========================================
+* ``real-int8`` (``byte``, read/write): one int8 per real sample; arrays of shape (n,).
+* ``complex-int8`` (``ibyte``, read/write): int8 I, Q per sample, I + jQ; arrays (n, 2).
+* ``complex-int8-iq-conj`` (read only): int8 I, Q forming I - jQ (PocketSDR); Q is negated on
+  read so the arrays are I + jQ.
+* ``complex-float32`` (``gr_complex``, read only): float32 I, Q, quantised to int8; arrays (n, 2).
 
 Arrays always follow the project's convention: complex samples are I + jQ with the signal
 ``a d c exp(+j 2 pi (f_IF t + phi))`` (docs/architecture.md), so a file using I - jQ must be read
-with ``complex-int8-iq-conj`` or every Doppler changes sign. Float files are quantised with
-``scale = FLOAT_TARGET_RMS / rms`` over the whole file (rounded to nearest, clipped to +-127),
-which keeps about 4 sigma of head-room and is deterministic.
+with ``complex-int8-iq-conj`` or every Doppler changes sign. Float samples are quantised per
+read (per burst) with ``scale = FLOAT_TARGET_RMS / rms`` (rounded to nearest, clipped to
++-127), which keeps about 4 sigma of head-room and is deterministic.
 """
 from __future__ import annotations
 
