@@ -20,7 +20,7 @@ from spin_att_nodes.io.rawif import ENCODINGS, RawIfError, write_raw
 from spin_att_nodes.io.typestore import stamp_ns
 
 COMMAND = "export-if"
-HELP = "Write the RF bursts of a bag as one raw IF file per antenna plus a JSON sidecar."
+HELP = "write the RF bursts of a bag as one raw IF file per antenna plus a JSON sidecar"
 SIDECAR_NAME = "rawif.json"
 SIDECAR_FORMAT = "spin_att raw IF sidecar 1"
 BURST_TOPIC = "/rf/bursts"

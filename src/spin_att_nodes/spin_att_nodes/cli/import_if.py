@@ -39,7 +39,7 @@ from spin_att_nodes.io.rawif import ENCODINGS, RawIfError, infer_bits_per_sample
 from spin_att_nodes.io.typestore import stamp_ns
 
 COMMAND = "import-if"
-HELP = "Turn raw IF files (one per antenna) into a bag of RF bursts (+ ephemeris, receiver state)."
+HELP = "turn raw IF files (one per antenna) into a bag of RF bursts, with ephemeris and receiver state"
 NS_PER_S = 1_000_000_000
 GPS_EPOCH_UTC = datetime(1980, 1, 6, tzinfo=timezone.utc)
 LEAP_SECONDS = (  # (UTC date from which GPS - UTC = n seconds), IERS Bulletin C
