@@ -1,0 +1,42 @@
+"""``spin-att simulate``: simulate the MICA-like flight into a rosbag2 MCAP bag."""
+from __future__ import annotations
+
+import argparse
+import time
+
+from spin_att_nodes.cli._progress import progress
+from spin_att_nodes.sim.scenario import DEFAULT_SCENARIO, load_scenario
+from spin_att_nodes.sim.simulate import simulate
+
+COMMAND = "simulate"
+HELP = "simulate the two-antenna RF bursts, sensors and truth of a spinning rocket into a bag"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenario", default=None, help=f"scenario YAML (default: {DEFAULT_SCENARIO.name})")
+    parser.add_argument("--start", type=float, default=None, metavar="S",
+                        help="window start after launch, s (default: the scenario's)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="window duration, s (default: the scenario's)")
+    parser.add_argument("--seed", type=int, default=None, help="random seed (default: the scenario's)")
+    parser.add_argument("--continuous", action="store_true",
+                        help="record continuously (bursts of one period back to back) instead of bursts")
+    parser.add_argument("--out", required=True, metavar="BAG", help="output bag directory (must not exist)")
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = load_scenario(args.scenario)
+    if args.start is not None:
+        sc = sc.replace("window", start_after_launch_s=args.start)
+    if args.duration is not None:
+        sc = sc.replace("window", duration_s=args.duration)
+    if args.seed is not None:
+        sc = sc.replace_seed(args.seed)
+    if args.continuous:
+        sc = sc.replace("bursts", mode="continuous", duration_s=sc.bursts.period_s)
+    t0 = time.perf_counter()
+    counts = simulate(sc, args.out, progress)
+    wall = time.perf_counter() - t0
+    print(f"wrote {args.out}: {counts.get('/rf/bursts', 0)} bursts, {sum(counts.values())} messages, "
+          f"{sc.window.duration_s:g} s of flight in {wall:.1f} s wall")
+    return 0

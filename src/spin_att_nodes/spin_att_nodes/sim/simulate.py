@@ -1,0 +1,209 @@
+"""Run a scenario end to end and write the rosbag2 MCAP bag (``spin-att simulate``).
+
+Topics written (docs/architecture.md; log time = header stamp):
+
+| topic | type | content |
+|---|---|---|
+| /rf/bursts | spin_att_msgs/RfBurst | 2-bit IF samples, antenna-major, eci epoch = window start |
+| /gps/ephemeris | spin_att_msgs/GpsEphemeris | the record per PRN that the simulated orbits use, at the bag start |
+| /nav/receiver_state | spin_att_msgs/ReceiverState | secondary receiver, noisy, honest covariance |
+| /mag/field | sensor_msgs/MagneticField | body frame, tesla, IGRF + bias + noise |
+| /hci/crossings | spin_att_msgs/HorizonCrossing | one per limb crossing, timing noise |
+| /truth/attitude | geometry_msgs/QuaternionStamped | frame eci, q of body in eci |
+| /truth/angular_velocity | geometry_msgs/Vector3Stamped | body, rad/s |
+| /truth/tracks | spin_att_msgs/SatTrack | per burst, antenna, PRN above the Earth limb |
+| /truth/diff_phase | spin_att_msgs/DiffPhase | lambda (phi_A - phi_B) incl. line bias, arc_id = burst_index |
+| /truth/line_bias | std_msgs/Float64 | the line bias, m |
+
+Randomness: independent generators per purpose, each ``default_rng([seed, tag(, burst)])``, so
+the same seed gives identical message bytes.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import zlib
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ
+from spin_att_nodes.gnss.ephemeris import Ephemeris, EphemerisSet, read_rinex_nav
+from spin_att_nodes.gnss.frames import ecef_to_eci, enu_rotation
+from spin_att_nodes.io.bag import BagWriter
+from spin_att_nodes.io.convert import ephemeris_to_msg, gps_s_to_ns, receiver_state_to_msg, rf_burst_to_msg
+from spin_att_nodes.io.typestore import header, msg_type
+from spin_att_nodes.sim.clock import ClockModel
+from spin_att_nodes.sim.geometry import Flight, SignalGeometry
+from spin_att_nodes.sim.ifgen import NavBits, quantize_burst, synthesize
+from spin_att_nodes.sim.rigid_body import RigidBodyTruth, initial_state
+from spin_att_nodes.sim.scenario import Scenario, ScenarioError, load_scenario
+from spin_att_nodes.sim.sensors import hci_crossings, magnetometer, receiver_states, sample_times
+from spin_att_nodes.sim.trajectory import Trajectory
+from spin_att_nodes.sim.truth import attitude_msgs, burst_truth, line_bias_msg
+
+T = TypeVar("T")
+Progress = Callable[[Iterable[Any], int, str], Iterable[Any]]
+DEFAULT_BAG = Path("bags/cache/mica_default_60s")
+MARGIN_S = 1.0
+"""The attitude, clock and orbit models extend this far beyond the window (clock bias, light time)."""
+
+
+def rng_for(seed: int, tag: str, *extra: int) -> np.random.Generator:
+    """An independent, reproducible generator for one purpose."""
+    return np.random.default_rng([seed, zlib.crc32(tag.encode()), *extra])
+
+
+def select_ephemerides(sc: Scenario) -> dict[int, Ephemeris]:
+    """One healthy record per PRN whose fit interval covers the whole window (nearest toe to its middle).
+
+    Raises:
+        ScenarioError: the window lies outside the file's validity, or fewer than 4 PRNs cover it.
+    """
+    eph_set = EphemerisSet(read_rinex_nav(sc.epoch.ephemeris_path))
+    t0 = sc.start_gps_s - MARGIN_S
+    t1 = sc.start_gps_s + sc.window.duration_s + MARGIN_S
+    first, last = eph_set.span_gps_s()
+    name = sc.epoch.ephemeris_path.name
+    if t0 < first or t1 > last:
+        raise ScenarioError(
+            f"epoch.launch_gps_time: window {t0:.0f}..{t1:.0f} GPS s is outside the validity of {name} "
+            f"({first:.0f}..{last:.0f} GPS s)"
+        )
+    out = {}
+    for prn in eph_set.prns():
+        eph = eph_set.select(prn, 0.5 * (t0 + t1))
+        if eph is not None and abs(t0 - eph.toe_gps_s) <= eph.fit_half_s and abs(t1 - eph.toe_gps_s) <= eph.fit_half_s:
+            out[prn] = eph
+    if len(out) < 4:
+        raise ScenarioError(f"epoch.launch_gps_time: only {len(out)} PRNs of {name} are valid over the window")
+    return out
+
+
+def build_flight(sc: Scenario) -> Flight:
+    """Trajectory, attitude (from the scenario's initial state at the window start) and clock."""
+    trajectory = Trajectory(sc.launch)
+    end_after_launch = sc.window.start_after_launch_s + sc.window.duration_s + MARGIN_S
+    if end_after_launch > trajectory.flight_time_s:
+        raise ScenarioError(
+            f"window.duration_s: the window ends {end_after_launch:.1f} s after launch, after impact "
+            f"at {trajectory.flight_time_s:.1f} s"
+        )
+    rb = sc.rigid_body
+    lat, lon = np.radians(sc.launch.latitude_deg), np.radians(sc.launch.longitude_deg)
+    az, el = np.radians(rb.spin_axis_azimuth_deg), np.radians(rb.spin_axis_elevation_deg)
+    h_enu = np.array([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)])
+    h_eci = ecef_to_eci(enu_rotation(lat, lon).T @ h_enu, 0.0, 0.0)  # eci = ecef at the window start
+    q0, omega0 = initial_state(
+        rb.principal_inertia_kg_m2, rb.spin_rate_hz, np.radians(rb.initial_coning_deg), h_eci,
+        np.radians(rb.initial_spin_phase_deg),
+    )
+    # (q0, omega0) hold at the window start; the models extend MARGIN_S before it
+    c = rb.dissipation_coefficient_kg_m2_s if rb.dissipation_enabled else 0.0
+    back = RigidBodyTruth(0.0, -MARGIN_S, q0, omega0, rb.principal_inertia_kg_m2, c)
+    q_m, w_m = back.state(np.array([-MARGIN_S]))
+    body = RigidBodyTruth(-MARGIN_S, sc.window.duration_s + MARGIN_S, q_m[0], w_m[0], rb.principal_inertia_kg_m2, c)
+    clock = ClockModel(sc.receiver_clock, 0.0, sc.window.duration_s, rng_for(sc.seed, "clock"))
+    return Flight(sc, trajectory, body, clock)
+
+
+def _identity(items: Iterable[T], total: int, desc: str) -> Iterable[T]:
+    return items
+
+
+def _sensor_messages(sc: Scenario, flight: Flight, start_ns: int) -> list[tuple[int, str, str, Any]]:
+    """Every non-RF, non-track message of the window as (log_ns, topic, typename, msg)."""
+    def t_ns(t_s: float) -> int:
+        return start_ns + gps_s_to_ns(float(t_s))
+
+    out: list[tuple[int, str, str, Any]] = []
+    rs = receiver_states(flight, sc.secondary_receiver, sc.window.duration_s, rng_for(sc.seed, "receiver"))
+    for i, t in enumerate(rs.t_s):
+        out.append((t_ns(t), "/nav/receiver_state", "spin_att_msgs/msg/ReceiverState", receiver_state_to_msg(
+            t_ns(t), rs.position_ecef_m[i], rs.velocity_ecef_m_s[i], rs.clock_bias_s[i], rs.clock_drift_s_s[i],
+            rs.position_covariance_m2, rs.velocity_covariance_m2_s2)))
+    mag = magnetometer(flight, sc.magnetometer, sc.window.duration_s, sc.start_gps_s, rng_for(sc.seed, "mag"))
+    mag_cls, vec_cls = msg_type("sensor_msgs/msg/MagneticField"), msg_type("geometry_msgs/msg/Vector3")
+    cov = mag.covariance_t2.reshape(-1).astype(float)
+    for t, b in zip(mag.t_s, mag.field_body_t):
+        out.append((t_ns(t), "/mag/field", "sensor_msgs/msg/MagneticField", mag_cls(
+            header=header(t_ns(t), "body"), magnetic_field=vec_cls(x=float(b[0]), y=float(b[1]), z=float(b[2])),
+            magnetic_field_covariance=cov)))
+    hci = hci_crossings(flight, sc.hci, sc.window.duration_s, rng_for(sc.seed, "hci"))
+    hci_cls = msg_type("spin_att_msgs/msg/HorizonCrossing")
+    bore = np.asarray(sc.hci.boresight_body, dtype=float) / np.linalg.norm(sc.hci.boresight_body)
+    for t, falling in zip(hci.t_s, hci.space_to_earth):
+        out.append((t_ns(t), "/hci/crossings", "spin_att_msgs/msg/HorizonCrossing", hci_cls(
+            header=header(t_ns(t), "body"), sensor_id=sc.hci.sensor_id, edge=0 if falling else 1,
+            boresight_body=bore, timing_sigma_s=sc.hci.timing_sigma_s)))
+    t_att = sample_times(sc.window.duration_s, sc.truth.attitude_rate_hz, include_end=True)
+    q, w = flight.attitude(t_att)
+    out.extend(attitude_msgs([t_ns(t) for t in t_att], q, w))
+    out.sort(key=lambda m: m[0])
+    return out
+
+
+def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity) -> dict[str, int]:
+    """Simulate the scenario's window into a new bag at ``out_path``; returns message counts per topic.
+
+    Raises:
+        ScenarioError: the scenario does not fit the ephemeris or the flight.
+        BagError: ``out_path`` already exists.
+    """
+    ephemerides = select_ephemerides(sc)
+    flight = build_flight(sc)
+    start_ns = gps_s_to_ns(sc.start_gps_s)
+    offsets = sc.burst_starts_rel_s
+    geometry = SignalGeometry(flight, ephemerides, start_ns, offsets)
+    nav_bits = NavBits(sc.seed, sc.start_gps_s - 2.0, sc.start_gps_s + sc.window.duration_s + 2.0, sorted(ephemerides))
+    small = _sensor_messages(sc, flight, start_ns)
+    fe = sc.front_end
+    complex_samples = fe.encoding == "complex"
+    multipath = ((sc.multipath.relative_amplitude, sc.multipath.excess_delay_m / C_M_S * CA_CHIP_RATE_HZ)
+                 if sc.multipath.enabled else None)
+    positions = np.asarray(sc.antennas.positions_body_m, dtype=float)
+    next_small = 0
+    with BagWriter(out_path) as bag:
+        for prn in sorted(ephemerides):
+            bag.write("/gps/ephemeris", "spin_att_msgs/msg/GpsEphemeris", ephemeris_to_msg(ephemerides[prn]), start_ns)
+        bag.write("/truth/line_bias", "std_msgs/msg/Float64", line_bias_msg(sc.antennas.line_bias_m), start_ns)
+        for k in progress(range(len(offsets)), len(offsets), "simulate"):
+            burst = geometry.burst(k)
+            while next_small < len(small) and small[next_small][0] <= burst.stamp_ns:
+                t, topic, typename, msg = small[next_small]
+                bag.write(topic, typename, msg, t)
+                next_small += 1
+            raw = synthesize(burst.pieces, len(sc.antennas.ids), burst.n_samples, fe.sample_rate_hz,
+                             fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav_bits, complex_samples,
+                             rng_for(sc.seed, "if", k), multipath)
+            samples = quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
+            bag.write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
+                burst.stamp_ns, k, sc.start_gps_s, fe.sample_rate_hz, fe.center_frequency_hz, fe.if_frequency_hz,
+                fe.bits_per_sample, list(sc.antennas.ids), positions, samples), burst.stamp_ns)
+            tracks, diffs = burst_truth(sc, burst, nav_bits)
+            for msg in tracks:
+                bag.write("/truth/tracks", "spin_att_msgs/msg/SatTrack", msg, burst.stamp_ns)
+            for msg in diffs:
+                bag.write("/truth/diff_phase", "spin_att_msgs/msg/DiffPhase", msg, burst.stamp_ns)
+        for t, topic, typename, msg in small[next_small:]:
+            bag.write(topic, typename, msg, t)
+        return dict(bag.counts)
+
+
+def ensure_default_bag(path: str | Path = DEFAULT_BAG, progress: Progress | None = None) -> Path:
+    """The default 60 s MICA-like bag (default scenario and seed) at ``path``, simulated if missing."""
+    path = Path(path)
+    if (path / "metadata.yaml").is_file():
+        return path
+    if progress is None:
+        from spin_att_nodes.cli._progress import progress as bar
+        progress = bar
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    simulate(load_scenario(), tmp, progress)
+    shutil.rmtree(path, ignore_errors=True)
+    tmp.rename(path)
+    return path

@@ -1,0 +1,147 @@
+"""Truth messages: per-burst SatTrack and DiffPhase from the signal polynomials, attitude, line bias.
+
+The track truth evaluates the very polynomials the IF samples were made from (:mod:`.ifgen`),
+on a grid ``t_rel = 0, step, 2 step, ...`` up to the last sample of the burst:
+
+* ``carrier_phase_cycles`` = ``phi(t)`` (the samples are ``a d c cos(2 pi f_IF t_rel + 2 pi phi)``,
+  receiver clock, wind-up and line bias included), ``doppler_hz`` = ``dphi/dt``,
+  ``doppler_rate_hz_s`` = ``d^2 phi / dt^2``, ``code_phase_chips`` in [0, 1023), ``data_bits``
+  the navigation bit at each time, ``amplitude`` the signal amplitude in units of the thermal
+  noise sigma (before quantisation) and ``cn0_dbhz`` the pre-quantisation C/N0 at mid-burst.
+  Sigma fields are zeros. A PRN above the Earth limb whose line of sight is blocked by the
+  body gets ``STATUS_NOT_DETECTED`` with the reason, amplitude 0, and the same histories.
+* DiffPhase: ``lambda (phi_A - phi_B)`` (line bias included) for every PRN both antennas see,
+  ``arc_id = burst_index`` (every burst is a new arc: the gap breaks phase continuity).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spin_att_nodes.constants import CA_CODE_LENGTH, LAMBDA_L1_M
+from spin_att_nodes.io.typestore import header, msg_type
+from spin_att_nodes.sim.geometry import BurstSignals
+from spin_att_nodes.sim.ifgen import NavBits, SignalPiece, bit_index
+from spin_att_nodes.sim.scenario import Scenario
+
+Array = NDArray[np.float64]
+SAT_TRACK = "spin_att_msgs/msg/SatTrack"
+DIFF_PHASE = "spin_att_msgs/msg/DiffPhase"
+QUATERNION_STAMPED = "geometry_msgs/msg/QuaternionStamped"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+FLOAT64 = "std_msgs/msg/Float64"
+STATUS_TRACKED = 0
+STATUS_NOT_DETECTED = 2
+
+
+def truth_grid(n_samples: int, sample_rate_hz: float, step_s: float) -> Array:
+    """Truth times relative to the burst stamp: 0, step, ... up to the last sample time."""
+    last = (n_samples - 1) / sample_rate_hz
+    return np.arange(int(np.floor(last / step_s + 1e-9)) + 1) * step_s
+
+
+def _piece_values(pieces: list[SignalPiece], t_rel: Array, sample_rate_hz: float) -> dict[str, Array]:
+    """Evaluate one (antenna, PRN)'s pieces on ``t_rel`` (each time from the piece holding it)."""
+    starts = np.array([p.n0 for p in pieces]) / sample_rate_hz
+    which = np.clip(np.searchsorted(starts, t_rel, side="right") - 1, 0, len(pieces) - 1)
+    out = {k: np.empty(len(t_rel)) for k in ("phase_int", "phase_frac", "doppler", "rate", "chips", "amp")}
+    for i, p in enumerate(pieces):
+        m = which == i
+        if not np.any(m):
+            continue
+        t = t_rel[m]
+        out["phase_int"][m] = p.phase_int_cycles
+        out["phase_frac"][m] = p.carrier_phase_cycles(t) - p.phase_int_cycles
+        out["doppler"][m] = p.doppler_hz(t)
+        out["rate"][m] = p.doppler_rate_hz_s(t)
+        out["chips"][m] = p.chips(t)
+        out["amp"][m] = p.amplitude
+    return out
+
+
+def burst_truth(
+    sc: Scenario, burst: BurstSignals, nav_bits: NavBits
+) -> tuple[list[Any], list[Any]]:
+    """``(SatTrack messages, DiffPhase messages)`` of one burst."""
+    fs = sc.front_end.sample_rate_hz
+    t_rel = truth_grid(burst.n_samples, fs, sc.truth.grid_step_s)
+    zeros = np.zeros(len(t_rel))
+    stamp_ms = burst.stamp_ns // 1_000_000
+    by_key: dict[tuple[int, int], list[SignalPiece]] = {}
+    for p in burst.pieces:
+        by_key.setdefault((p.antenna, p.prn), []).append(p)
+    values = {key: _piece_values(pcs, t_rel, fs) for key, pcs in by_key.items()}
+    track_cls = msg_type(SAT_TRACK)
+    tracks = []
+    for (a, prn), info in sorted(burst.info.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+        v = values[(a, prn)]
+        bits = nav_bits.bits(prn, bit_index(stamp_ms, v["chips"])).astype(np.int8)
+        tracks.append(track_cls(
+            header=header(burst.stamp_ns, sc.antennas.ids[a]),
+            burst_index=burst.burst_index,
+            antenna_id=sc.antennas.ids[a],
+            prn=prn,
+            status=STATUS_TRACKED if info.visible else STATUS_NOT_DETECTED,
+            status_reason=info.reason,
+            cn0_dbhz=info.cn0_dbhz if info.visible else 0.0,
+            t_rel_s=t_rel,
+            carrier_phase_cycles=v["phase_int"] + v["phase_frac"],
+            carrier_phase_sigma_cycles=zeros,
+            doppler_hz=v["doppler"],
+            doppler_sigma_hz=zeros,
+            doppler_rate_hz_s=v["rate"],
+            doppler_rate_sigma_hz_s=zeros,
+            code_phase_chips=np.remainder(v["chips"], CA_CODE_LENGTH),
+            code_phase_sigma_chips=zeros,
+            amplitude=v["amp"],
+            amplitude_sigma=zeros,
+            data_bits=bits,
+        ))
+    diffs = []
+    if len(sc.antennas.ids) >= 2:
+        base = np.asarray(sc.antennas.positions_body_m[0]) - np.asarray(sc.antennas.positions_body_m[1])
+        diff_cls = msg_type(DIFF_PHASE)
+        for prn in sorted(burst.los_eci):
+            ia, ib = burst.info.get((0, prn)), burst.info.get((1, prn))
+            if ia is None or ib is None or not (ia.visible and ib.visible):
+                continue
+            va, vb = values[(0, prn)], values[(1, prn)]
+            cycles = (va["phase_int"] - vb["phase_int"]) + (va["phase_frac"] - vb["phase_frac"])
+            diffs.append(diff_cls(
+                header=header(burst.stamp_ns, "eci"),
+                burst_index=burst.burst_index,
+                prn=prn,
+                antenna_a=sc.antennas.ids[0],
+                antenna_b=sc.antennas.ids[1],
+                baseline_body_m=base.astype(float),
+                arc_id=burst.burst_index,
+                eci_epoch_gps_s=sc.start_gps_s,
+                wavelength_m=LAMBDA_L1_M,
+                t_rel_s=t_rel,
+                single_diff_range_m=LAMBDA_L1_M * cycles,
+                sigma_m=zeros,
+                los_eci=burst.los_eci[prn].astype(float),
+                half_cycle_corrected=False,
+                status_reason="",
+            ))
+    return tracks, diffs
+
+
+def attitude_msgs(t_ns: list[int], q: Array, omega_body: Array) -> list[tuple[int, str, str, Any]]:
+    """/truth/attitude and /truth/angular_velocity as ``(log_ns, topic, typename, msg)``."""
+    q_cls, qs_cls = msg_type("geometry_msgs/msg/Quaternion"), msg_type(QUATERNION_STAMPED)
+    v_cls, vs_cls = msg_type("geometry_msgs/msg/Vector3"), msg_type(VECTOR3_STAMPED)
+    out = []
+    for t, qi, wi in zip(t_ns, q, omega_body):
+        out.append((t, "/truth/attitude", QUATERNION_STAMPED, qs_cls(
+            header=header(t, "eci"), quaternion=q_cls(x=float(qi[0]), y=float(qi[1]), z=float(qi[2]), w=float(qi[3])))))
+        out.append((t, "/truth/angular_velocity", VECTOR3_STAMPED, vs_cls(
+            header=header(t, "body"), vector=v_cls(x=float(wi[0]), y=float(wi[1]), z=float(wi[2])))))
+    return out
+
+
+def line_bias_msg(line_bias_m: float) -> Any:
+    """/truth/line_bias: ``lambda (phi_A - phi_B)`` constant part, m."""
+    return msg_type(FLOAT64)(data=float(line_bias_m))
