@@ -1,0 +1,391 @@
+"""The attitude batch estimator of Section IV: LM with multiplicative steps, integers, restarts.
+
+For one batch of single-differenced phases (Eq. 9) it estimates the attitude q0 and body rate
+omega0 at the epoch t0, the common bias delta_rho0 and one integer per arc (relative to a
+reference arc, whose integer delta_rho0 absorbs).
+
+* **Cost** J(q0, omega0): for fixed (q0, omega0) the residual is linear in (delta_rho0, dn),
+  so the bias is eliminated and the integers solved exactly (:func:`.models.fix_arc_integers`,
+  the ILS optimum, identical to LAMBDA's); J is the weighted SSE that remains.
+* **Step** (Eq. 15): Gauss-Newton in the 3-vector multiplicative perturbation of q0 (body
+  frame, ``q0 <- q0 (x) exp(dtheta0/2)``, so ``dq0s = dtheta0/2``) and domega0, with the
+  integers held at the current optimum and delta_rho0 eliminated, plus the soft-constraint
+  rows ``gamma dq0s = 0`` and ``gamma T domega0 = 0`` (T = nominal spin period). A step is kept
+  when the re-solved cost J_new < J; otherwise gamma grows (Levenberg-Marquardt).
+* **Starts**: q0 uniform on SO(3), omega0 the nominal spin. Each round draws
+  ``screen_starts`` of them and orders them by their cost J (cheap: one shared propagation);
+  they enter LM in that order, in chunks whose members iterate in lock-step (one vectorised
+  propagation per iteration). A start whose gamma = 0 step has
+  ``|(dq0s, domega0)| > start_reject_norm`` is dropped at once (the paper's test).
+* **Stopping**: after each chunk, stop when the best minimum is chi-square consistent
+  (J <= chi2 quantile with M - 7 degrees of freedom), or when at least two starts reached
+  the best minimum, every other minimum found costs ``distinct_cost_ratio`` times more and
+  the best cost is within ``repeated_max_cost_ratio`` of the chi-square bound (sigmas
+  somewhat optimistic). Otherwise go on until ``max_restarts`` starts were tried; then the
+  best minimum is reported as not converged.
+* **Quality**: at the solution the float integers come from the QR of Eq. (14) and LAMBDA
+  gives the ratio and the bootstrapped success rate; the 6x6 covariance of
+  (dtheta0_body, domega0_body) is the inverse Gauss-Newton information with the integers
+  fixed and delta_rho0 eliminated.
+
+Every sample passed in must be statistically independent of the others (the caller picks one
+smoothed sample per arc), otherwise the covariance is optimistic.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from spin_att_nodes.attitude import dynamics, lambda_, models
+from spin_att_nodes.attitude import quaternion as quat
+
+Array = NDArray[np.float64]
+
+N_STATE = 6
+N_REAL = N_STATE + 1  # attitude, rate, delta_rho0
+
+
+class BatchError(ValueError):
+    """The batch data or settings are inconsistent."""
+
+
+@dataclass(frozen=True)
+class BatchData:
+    """The measurements of one batch; every sample independent (M rows)."""
+
+    t_rel_s: Array
+    """(M,) sample times relative to the batch epoch t0, s (>= 0)."""
+    z_m: Array
+    """(M,) lambda * (phi_A - phi_B), m."""
+    sigma_m: Array
+    """(M,) 1-sigma of z, m."""
+    los_eci: Array
+    """(M, 3) unit line of sight rocket -> satellite, eci."""
+    baseline_body_m: Array
+    """(M, 3) baseline b_AB, body, m."""
+    arc_index: NDArray[np.int64]
+    """(M,) arc of each sample, 0..P-1 (every arc has its own integer)."""
+    wavelength_m: float
+
+    def __post_init__(self) -> None:
+        m = self.z_m.shape[0]
+        shapes = (self.t_rel_s.shape, self.sigma_m.shape, self.arc_index.shape, self.los_eci.shape, self.baseline_body_m.shape)
+        if shapes != ((m,), (m,), (m,), (m, 3), (m, 3)):
+            raise BatchError(f"batch data: inconsistent shapes {shapes} for {m} samples")
+        if m and (self.arc_index.min() < 0 or np.unique(self.arc_index).size != self.arc_index.max() + 1):
+            raise BatchError("batch data: arc_index must number the arcs 0..P-1 without gaps")
+        if not (np.all(np.isfinite(self.z_m)) and np.all(self.sigma_m > 0.0) and np.all(np.isfinite(self.los_eci))):
+            raise BatchError("batch data: non-finite measurement, line of sight or non-positive sigma")
+        if np.any(self.t_rel_s < 0.0):
+            raise BatchError("batch data: t_rel_s must be >= 0 (relative to the epoch)")
+
+    @property
+    def n_arcs(self) -> int:
+        return int(self.arc_index.max()) + 1 if self.arc_index.size else 0
+
+
+@dataclass(frozen=True)
+class EstimatorSettings:
+    """Known mass properties, nominal spin, and the search/termination tuning."""
+
+    inertia_kg_m2: Array
+    spin_period_s: float
+    spin_axis_body: Array = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
+    screen_starts: int = 2048
+    chunk: int = 8
+    max_restarts: int = 64
+    max_iterations: int = 40
+    start_reject_norm: float = 1.0
+    chi2_probability: float = 0.999
+    same_minimum_rad: float = 1e-3
+    distinct_cost_ratio: float = 4.0
+    repeated_max_cost_ratio: float = 10.0
+    gamma_initial_rel: float = 1e-3
+    gamma_max_rel: float = 1e8
+
+    @property
+    def nominal_omega_rad_s(self) -> Array:
+        axis = np.asarray(self.spin_axis_body, dtype=float)
+        return (2.0 * math.pi / self.spin_period_s) * axis / np.linalg.norm(axis)
+
+
+@dataclass(frozen=True)
+class BatchSolution:
+    """The accepted solution and its quality (mirrors spin_att_msgs/AttitudeBatch)."""
+
+    q0: Array
+    omega0_rad_s: Array
+    covariance: Array
+    """(6, 6) of (dtheta0_body rad, domega0_body rad/s)."""
+    delta_rho0_m: float
+    integers: NDArray[np.int64]
+    """(P,) integers relative to ``reference_arc`` (0 there)."""
+    reference_arc: int
+    cost: float
+    chi2_threshold: float
+    iterations: int
+    restarts: int
+    ratio: float
+    success_rate: float
+    converged: bool
+    status_reason: str
+
+
+@dataclass
+class _Candidates:
+    """Lock-step LM state of K candidates."""
+
+    q0: Array
+    omega0: Array
+    fix: models.ArcIntegerFix
+    h_jac: Array
+    gamma: Array
+    iterations: NDArray[np.int64]
+    active: NDArray[np.bool_]
+
+
+class _Problem:
+    """Pre-processed batch: unique times, weights, reference arc."""
+
+    def __init__(self, data: BatchData, settings: EstimatorSettings) -> None:
+        self.data = data
+        self.settings = settings
+        self.t_unique, self.time_index = np.unique(data.t_rel_s, return_inverse=True)
+        self.weight = 1.0 / data.sigma_m**2
+        self.n_arcs = data.n_arcs
+        arc_w = np.bincount(data.arc_index, weights=self.weight, minlength=self.n_arcs)
+        self.reference_arc = int(np.argmax(arc_w))
+        t = settings.spin_period_s
+        self.damping = np.array([0.25, 0.25, 0.25, t * t, t * t, t * t])
+
+    def propagate(self, omega0: Array) -> dynamics.Propagation:
+        return dynamics.propagate(omega0, self.t_unique, self.settings.inertia_kg_m2, self.settings.max_step_s)
+
+    def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[models.ArcIntegerFix, Array]:
+        d = self.data
+        h, h_jac = models.predict_single_diff(q0, prop, self.time_index, d.los_eci, d.baseline_body_m)
+        fix = models.fix_arc_integers(d.z_m[None] - h, self.weight, d.arc_index, self.n_arcs, self.reference_arc, d.wavelength_m)
+        return fix, h_jac
+
+    def normal_equations(self, h_jac: Array, residual: Array) -> tuple[Array, Array]:
+        """Gauss-Newton information and gradient with delta_rho0 eliminated (integers fixed)."""
+        w = self.weight
+        hw = h_jac * w[None, :, None]
+        n_mat = np.einsum("kmi,kmj->kij", hw, h_jac)
+        s = hw.sum(axis=1)
+        n_mat -= np.einsum("ki,kj->kij", s, s) / w.sum()
+        grad = np.einsum("kmi,km->ki", hw, residual) - s * ((residual @ w) / w.sum())[:, None]
+        return n_mat, grad
+
+    def step(self, cand: _Candidates) -> tuple[Array, Array]:
+        """Eq. (15) step per candidate with its gamma; returns (dx (K, 6), predicted decrease (K,))."""
+        n_mat, grad = self.normal_equations(cand.h_jac, cand.fix.residual_m)
+        damp = cand.gamma[:, None] ** 2 * self.damping[None]
+        dx = np.linalg.solve(n_mat + damp[:, :, None] * np.eye(N_STATE)[None], grad[:, :, None])[:, :, 0]
+        pred = 2.0 * np.einsum("ki,ki->k", grad, dx) - np.einsum("ki,kij,kj->k", dx, n_mat, dx)
+        return dx, pred
+
+    def gamma_scale(self, h_jac: Array) -> Array:
+        """Per-candidate gamma unit: sqrt of the mean information diagonal over the damping."""
+        n_mat, _ = self.normal_equations(h_jac, np.zeros(h_jac.shape[:2]))
+        return np.sqrt(np.einsum("kii->ki", n_mat) / self.damping[None]).mean(axis=1)
+
+
+def _apply(q0: Array, omega0: Array, dx: Array) -> tuple[Array, Array]:
+    return quat.normalize(quat.multiply(q0, quat.from_rotation_vector(dx[:, :3]))), omega0 + dx[:, 3:]
+
+
+def _run_lm(prob: _Problem, q0: Array, omega0: Array) -> tuple[_Candidates, NDArray[np.bool_]]:
+    """Levenberg-Marquardt in lock-step for K starts (Section IV, steps 2-4).
+
+    Starts whose gamma = 0 step has ``|(dq0s, domega0)| > start_reject_norm`` are rejected
+    (returned mask) without iterating.
+    """
+    st = prob.settings
+    fix, h_jac = prob.evaluate(q0, prob.propagate(omega0))
+    k = q0.shape[0]
+    cand = _Candidates(q0, omega0, fix, h_jac, np.zeros(k), np.zeros(k, dtype=np.int64), np.ones(k, dtype=bool))
+    scale = prob.gamma_scale(h_jac)
+    dx0, _ = prob.step(cand)
+    rejected = np.sqrt(np.sum((0.5 * dx0[:, :3]) ** 2, axis=1) + np.sum(dx0[:, 3:] ** 2, axis=1)) > st.start_reject_norm
+    cand.active &= ~rejected
+    for _ in range(st.max_iterations):
+        idx = np.flatnonzero(cand.active)
+        if idx.size == 0:
+            break
+        sub = _Candidates(
+            cand.q0[idx], cand.omega0[idx], _take(cand.fix, idx), cand.h_jac[idx], cand.gamma[idx], cand.iterations[idx], cand.active[idx]
+        )
+        dx, pred = prob.step(sub)
+        cost = sub.fix.cost
+        at_min = pred <= 1e-9 * (1.0 + cost)
+        q_new, w_new = _apply(sub.q0, sub.omega0, dx)
+        fix_new, jac_new = prob.evaluate(q_new, prob.propagate(w_new))
+        better = (fix_new.cost < cost) & ~at_min
+        cand.iterations[idx] += 1
+        take = idx[better]
+        cand.q0[take], cand.omega0[take], cand.h_jac[take] = q_new[better], w_new[better], jac_new[better]
+        cand.fix = _put(cand.fix, take, _take(fix_new, np.flatnonzero(better)))
+        gamma = sub.gamma
+        gamma = np.where(better, gamma / 10.0, np.where(gamma == 0.0, st.gamma_initial_rel * scale[idx], gamma * math.sqrt(10.0)))
+        gamma = np.where(better & (gamma < st.gamma_initial_rel * scale[idx]), 0.0, gamma)
+        cand.gamma[idx] = gamma
+        small = better & (cost - fix_new.cost <= 1e-10 * (1.0 + cost))
+        stuck = ~better & (gamma > st.gamma_max_rel * scale[idx])
+        cand.active[idx[at_min | small | stuck]] = False
+    return cand, rejected
+
+
+def _take(fix: models.ArcIntegerFix, idx: NDArray[np.int64]) -> models.ArcIntegerFix:
+    return models.ArcIntegerFix(fix.delta_rho0_m[idx], fix.integers[idx], fix.residual_m[idx], fix.cost[idx])
+
+
+def _put(fix: models.ArcIntegerFix, idx: NDArray[np.int64], new: models.ArcIntegerFix) -> models.ArcIntegerFix:
+    d, n, r, c = fix.delta_rho0_m.copy(), fix.integers.copy(), fix.residual_m.copy(), fix.cost.copy()
+    d[idx], n[idx], r[idx], c[idx] = new.delta_rho0_m, new.integers, new.residual_m, new.cost
+    return models.ArcIntegerFix(d, n, r, c)
+
+
+def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
+    """Draw ``screen_starts`` uniform q0 at the nominal spin, lowest cost J first.
+
+    All draws share the one propagation of the nominal spin, so only J is computed here
+    (vectorised); the paper's step-norm test is applied when a start enters LM.
+    """
+    st = prob.settings
+    q0 = quat.random_uniform(rng, st.screen_starts)
+    w_nom = st.nominal_omega_rad_s
+    prop = prob.propagate(w_nom[None])
+    d = prob.data
+    b_t0 = quat.rotate_body_to_eci(prop.p[0, prob.time_index], d.baseline_body_m)  # b in body(t0)
+    h = np.einsum("mi,kij,mj->km", d.los_eci, quat.rotation_matrix(q0), b_t0)
+    fix = models.fix_arc_integers(d.z_m[None] - h, prob.weight, d.arc_index, prob.n_arcs, prob.reference_arc, d.wavelength_m)
+    order = np.argsort(fix.cost, kind="stable")
+    return q0[order], np.tile(w_nom, (order.size, 1))
+
+
+def _same(q_a: Array, q_b: Array, tol_rad: float) -> bool:
+    return float(np.linalg.norm(quat.attitude_error_body_rad(q_a, q_b))) < tol_rad
+
+
+def solve_batch(
+    data: BatchData,
+    settings: EstimatorSettings,
+    rng: np.random.Generator,
+    extra_starts: tuple[tuple[Array, Array], ...] = (),
+) -> BatchSolution:
+    """Estimate (q0, omega0, delta_rho0, integers) for one batch (Section IV).
+
+    Args:
+        data: independent samples of the batch (at least 8 arcs).
+        settings: mass properties, nominal spin and search tuning.
+        rng: the source of the random starts (seeded by the caller: deterministic).
+        extra_starts: optional (q0, omega0) starts tried before the random ones (for instance
+            the previous batch propagated to this epoch); random restarts follow as usual.
+
+    Raises:
+        BatchError: fewer samples than 8 real unknowns plus one.
+    """
+    m = data.z_m.size
+    if m < N_REAL + 1:
+        raise BatchError(f"batch data: {m} samples cannot determine {N_REAL} real unknowns")
+    prob = _Problem(data, settings)
+    dof = m - N_REAL
+    threshold = float(chi2.ppf(settings.chi2_probability, dof))
+    minima: list[tuple[float, Array, Array, int]] = []  # cost, q0, omega0, iterations
+    restarts = 0
+    stop_reason = ""
+
+    def run(q0: Array, w0: Array) -> None:
+        nonlocal restarts
+        cand, rejected = _run_lm(prob, q0, w0)
+        restarts += int(np.count_nonzero(~rejected))
+        for i in np.flatnonzero(~rejected):
+            minima.append((float(cand.fix.cost[i]), cand.q0[i], cand.omega0[i], int(cand.iterations[i])))
+        minima.sort(key=lambda x: x[0])
+
+    def done() -> str:
+        if not minima:
+            return ""
+        best = minima[0]
+        if best[0] <= threshold:
+            return "chi2"
+        same = [_same(x[1], best[1], settings.same_minimum_rad) for x in minima[1:]]
+        distinct_ok = all(x[0] >= settings.distinct_cost_ratio * best[0] for x, s in zip(minima[1:], same) if not s)
+        if any(same) and distinct_ok and best[0] <= settings.repeated_max_cost_ratio * threshold:
+            return "repeated"
+        return ""
+
+    if extra_starts:
+        run(np.array([s[0] for s in extra_starts], dtype=float), np.array([s[1] for s in extra_starts], dtype=float))
+        stop_reason = done()
+    tried = 0
+    while not stop_reason and tried < settings.max_restarts:
+        q_s, w_s = _screen(prob, rng)
+        for lo in range(0, q_s.shape[0], settings.chunk):
+            hi = min(lo + settings.chunk, q_s.shape[0], lo + settings.max_restarts - tried)
+            if hi <= lo:
+                break
+            run(q_s[lo:hi], w_s[lo:hi])
+            tried += hi - lo
+            stop_reason = done()
+            if stop_reason:
+                break
+    return _finish(prob, minima, restarts, threshold, stop_reason)
+
+
+def _finish(prob: _Problem, minima: list[tuple[float, Array, Array, int]], restarts: int, threshold: float, stop: str) -> BatchSolution:
+    """Covariance, LAMBDA ratio and success rate at the best minimum."""
+    d = prob.data
+    if not minima:
+        nan6 = np.full((N_STATE, N_STATE), np.nan)
+        return BatchSolution(
+            q0=np.full(4, np.nan), omega0_rad_s=np.full(3, np.nan), covariance=nan6, delta_rho0_m=math.nan,
+            integers=np.zeros(prob.n_arcs, dtype=np.int64), reference_arc=prob.reference_arc, cost=math.nan,
+            chi2_threshold=threshold, iterations=0, restarts=0, ratio=math.nan, success_rate=math.nan,
+            converged=False, status_reason="every start was rejected by the step-norm test",
+        )
+    cost, q0, w0, iters = minima[0]
+    fix, h_jac = prob.evaluate(q0[None], prob.propagate(w0[None]))
+    n_mat, _ = prob.normal_equations(h_jac, fix.residual_m)
+    covariance = np.linalg.inv(n_mat[0])
+    covariance = 0.5 * (covariance + covariance.T)
+    # Eq. (14) float integers given (q0, omega0), then LAMBDA for the validation figures.
+    n_hat, q_n, float_cost = models.float_ambiguities(
+        fix.residual_m[0] + d.wavelength_m * fix.integers[0][d.arc_index] + fix.delta_rho0_m[0],
+        d.sigma_m,
+        d.arc_index,
+        prob.n_arcs,
+        prob.reference_arc,
+        d.wavelength_m,
+    )
+    lam = lambda_.solve(n_hat, q_n)
+    others = np.array([p for p in range(prob.n_arcs) if p != prob.reference_arc], dtype=np.int64)
+    integers = np.zeros(prob.n_arcs, dtype=np.int64)
+    integers[others] = lam.best
+    reasons = {
+        "chi2": "",
+        "repeated": "",
+        "": f"no chi-square consistent or repeated minimum in {restarts} restarts (best cost {cost:.1f} > {threshold:.1f})",
+    }
+    return BatchSolution(
+        q0=quat.normalize(q0),
+        omega0_rad_s=w0,
+        covariance=covariance,
+        delta_rho0_m=float(fix.delta_rho0_m[0]),
+        integers=integers,
+        reference_arc=prob.reference_arc,
+        cost=float(fix.cost[0]),
+        chi2_threshold=threshold,
+        iterations=iters,
+        restarts=restarts,
+        ratio=lam.ratio,
+        success_rate=lam.success_rate,
+        converged=bool(stop),
+        status_reason=reasons[stop],
+    )

@@ -1,0 +1,190 @@
+"""Torque-free rigid-body attitude dynamics with sensitivities (Eqs. 10-12).
+
+* Kinematics, Eq. (10): ``q_dot = 1/2 Omega(omega) q = 1/2 q (x) [omega, 0]`` (body rates).
+* Euler, Eq. (11): ``J omega_dot = -omega x (J omega)``.
+* Eq. (12): ``q(t) = Phi_qq(t, omega0, t0) q0``. The rotation of body(t) relative to body(t0),
+  ``p(t)``, depends on ``omega0`` only, and ``q(t) = q0 (x) p(t)``, so ``Phi_qq`` is the
+  right-multiplication matrix of ``p(t)`` (:func:`phi_qq`), linear in ``q0`` as the paper says.
+
+Sensitivities use the body-frame error of :mod:`.quaternion` (``q = q_ref (x) exp(dtheta/2)``).
+Their variational equations along the reference trajectory are
+
+    dtheta_dot = -[omega x] dtheta + domega
+    domega_dot = F(omega) domega,  F = J^-1 ([(J omega) x] - [omega x] J)
+
+so ``dtheta(t) = Phi_tt(t) dtheta0 + Phi_tw(t) domega0`` with ``Phi_tt = A(p(t))`` exactly
+(``q0`` enters linearly), and ``Phi_tw``, ``Phi_ww`` integrated with the state by classical RK4.
+Every function broadcasts over leading candidate axes of ``omega0`` (``(..., 3)``), so many
+LM candidates propagate in one pass over the time grid.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from spin_att_nodes.attitude import quaternion as quat
+
+Array = NDArray[np.float64]
+
+DEFAULT_MAX_STEP_S = 0.1
+"""RK4 step bound: at |omega| = 2 rad/s the attitude error over 6 s is ~6e-6 rad (3 um of
+single-difference range on a 0.5 m baseline, 0.0003 deg), far below the carrier-phase noise."""
+
+
+class DynamicsError(ValueError):
+    """Bad inertia or time grid."""
+
+
+def validate_inertia(inertia_kg_m2: ArrayLike) -> Array:
+    """Return J as a (3, 3) array; symmetric positive definite or :class:`DynamicsError`."""
+    j = np.asarray(inertia_kg_m2, dtype=float)
+    if j.size == 3:
+        j = np.diag(j.reshape(3))
+    if j.shape != (3, 3) or not np.allclose(j, j.T) or np.any(np.linalg.eigvalsh(j) <= 0.0):
+        raise DynamicsError("inertia_kg_m2: must be 3 principal moments or a symmetric positive-definite 3x3")
+    return j
+
+
+def euler_omega_dot(omega_rad_s: Array, inertia_kg_m2: Array) -> Array:
+    """Eq. (11): ``omega_dot = -J^-1 (omega x J omega)`` for body rates ``(..., 3)``."""
+    h = omega_rad_s @ inertia_kg_m2.T
+    return -np.cross(omega_rad_s, h) @ np.linalg.inv(inertia_kg_m2).T
+
+
+def quaternion_rate(q: Array, omega_rad_s: Array) -> Array:
+    """Eq. (10): ``q_dot = 1/2 q (x) [omega, 0]`` in [x, y, z, w] order."""
+    return 0.5 * quat.multiply(q, np.concatenate([omega_rad_s, np.zeros(omega_rad_s.shape[:-1] + (1,))], -1))
+
+
+@dataclass(frozen=True)
+class Propagation:
+    """Relative attitude, rate and sensitivities on the requested times (leading axes of omega0)."""
+
+    t_s: Array
+    """Times relative to the epoch t0, s, shape (N,)."""
+    p: Array
+    """Rotation of body(t) relative to body(t0), quaternion (..., N, 4); ``q(t) = q0 (x) p``."""
+    omega_rad_s: Array
+    """Body rates (..., N, 3)."""
+    phi_theta_theta: Array
+    """d dtheta(t) / d dtheta0 = A(p(t)), (..., N, 3, 3)."""
+    phi_theta_omega: Array
+    """d dtheta(t) / d omega0, s, (..., N, 3, 3)."""
+    phi_omega_omega: Array
+    """d omega(t) / d omega0, (..., N, 3, 3)."""
+
+
+def _linear_maps(j: Array) -> tuple[Array, Array]:
+    """The packed right-hand side is ``y_dot = (c + (w @ b).reshape(25, 25)) y``: linear in w.
+
+    With ``y = [q (4), w (3), vec([Phi_tw; Phi_ww]) (18)]``: Eq. (10) is ``q_dot = Omega(w) q``,
+    Eq. (11) is ``w_dot = -J^-1 [w x] J w`` and the variational matrix
+    ``[[-[w x], I], [0, F(w)]]``, ``F(w) = J^-1 ([(J w) x] - [w x] J)``, are all linear in w.
+    Returns ``b`` (3, 625) and ``c`` (25, 25).
+    """
+    j_inv = np.linalg.inv(j)
+    b = np.zeros((3, 25, 25))
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = 1.0
+        ex = quat.cross_matrix(e)
+        b[i, :3, :3] = -0.5 * ex
+        b[i, :3, 3] = 0.5 * e
+        b[i, 3, :3] = -0.5 * e
+        b[i, 4:7, 4:7] = -j_inv @ ex @ j
+        a = np.zeros((6, 6))
+        a[:3, :3] = -ex
+        a[3:, 3:] = j_inv @ (quat.cross_matrix(j @ e) - ex @ j)
+        b[i, 7:, 7:] = np.kron(a, np.eye(3))
+    a_const = np.zeros((6, 6))
+    a_const[:3, 3:] = np.eye(3)
+    c = np.zeros((25, 25))
+    c[7:, 7:] = np.kron(a_const, np.eye(3))
+    return b.reshape(3, 625), c
+
+
+def propagate(
+    omega0_rad_s: ArrayLike,
+    t_s: ArrayLike,
+    inertia_kg_m2: ArrayLike,
+    max_step_s: float = DEFAULT_MAX_STEP_S,
+) -> Propagation:
+    """Integrate Eqs. (10)-(11) and the variational equations from t0 = 0 to the times ``t_s``.
+
+    The state of each candidate is packed as ``[p (4), omega (3), [Phi_tw; Phi_ww] (6x3)]`` and
+    advanced by classical RK4 (quaternion renormalised after each step).
+
+    Args:
+        omega0_rad_s: body rates at t0, (..., 3) (leading axes = independent candidates).
+        t_s: non-negative times relative to t0, (N,), any order, repeats allowed.
+        inertia_kg_m2: J, (3, 3) or its 3 principal moments.
+        max_step_s: RK4 step bound; the grid is the union of the uniform steps and ``t_s``.
+
+    Raises:
+        DynamicsError: negative or non-finite times, bad inertia or step.
+    """
+    j = validate_inertia(inertia_kg_m2)
+    lin_b, lin_c = _linear_maps(j)
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(t)) or np.any(t < 0.0):
+        raise DynamicsError("t_s: times must be finite and >= 0 (relative to the epoch t0)")
+    if not max_step_s > 0.0:
+        raise DynamicsError("max_step_s: must be > 0")
+    w0 = np.asarray(omega0_rad_s, dtype=float)
+    lead = w0.shape[:-1]
+    w0 = w0.reshape(-1, 3)
+    k_cand = w0.shape[0]
+    t_end = float(t.max()) if t.size else 0.0
+    n_uniform = int(np.ceil(t_end / max_step_s)) + 1
+    grid, inverse = np.unique(np.concatenate([np.linspace(0.0, t_end, n_uniform), t]), return_inverse=True)
+    idx_of_t = inverse[n_uniform:]
+
+    def rhs(y: Array) -> Array:
+        return np.matmul(lin_c + (y[:, 4:7] @ lin_b).reshape(-1, 25, 25), y[:, :, None])[:, :, 0]
+
+    y = np.zeros((k_cand, 25))
+    y[:, 3] = 1.0
+    y[:, 4:7] = w0
+    y[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
+    out = np.empty((grid.size, k_cand, 25))
+    out[0] = y
+    for k in range(1, grid.size):
+        dt = grid[k] - grid[k - 1]
+        k1 = rhs(y)
+        k2 = rhs(y + (0.5 * dt) * k1)
+        k3 = rhs(y + (0.5 * dt) * k2)
+        k4 = rhs(y + dt * k3)
+        y = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        y[:, :4] /= np.linalg.norm(y[:, :4], axis=1, keepdims=True)
+        out[k] = y
+    sel = np.moveaxis(out[idx_of_t], 0, 1).reshape(lead + (t.size, 25))
+    p_t = sel[..., :4]
+    m = sel[..., 7:].reshape(lead + (t.size, 6, 3))
+    return Propagation(
+        t_s=t,
+        p=p_t,
+        omega_rad_s=sel[..., 4:7],
+        phi_theta_theta=quat.dcm_body_eci(p_t),
+        phi_theta_omega=m[..., :3, :],
+        phi_omega_omega=m[..., 3:, :],
+    )
+
+
+def attitude(q0: ArrayLike, prop: Propagation) -> Array:
+    """``q(t) = q0 (x) p(t)``, Eq. (12); ``q0`` (..., 4) with the leading axes of the propagation."""
+    q0a = np.asarray(q0, dtype=float)
+    return quat.multiply(q0a[..., None, :], prop.p)
+
+
+def phi_qq(prop: Propagation) -> Array:
+    """Eq. (12)'s 4x4 ``Phi_qq(t, omega0, t0)`` with ``q(t) = Phi_qq q0`` (right product by p)."""
+    px, py, pz, pw = (prop.p[..., i] for i in range(4))
+    rows = [
+        [pw, pz, -py, px],
+        [-pz, pw, px, py],
+        [py, -px, pw, pz],
+        [-px, -py, -pz, pw],
+    ]
+    return np.stack([np.stack(r, -1) for r in rows], -2)

@@ -1,0 +1,136 @@
+"""The differential carrier-phase measurement model, Eq. (9), and its ambiguity structure.
+
+    lambda dphi_AB = los_eci^T A^T(q(t)) b_AB + delta_rho0 + lambda dn_p + w
+
+* :func:`predict_single_diff` evaluates the geometric term and its Jacobian with respect to the
+  body-frame attitude error at t0 and the rate error at t0 (``dtheta0``, ``domega0``),
+  through the dynamics sensitivities of :mod:`.dynamics`.
+* For fixed (q0, omega0) the residual is linear in (delta_rho0, dn): one real bias common to
+  every arc and one integer per arc. :func:`fix_arc_integers` solves that integer least-squares
+  problem exactly and vectorised over many candidates: an arc's samples enter only through
+  their weighted mean (the within-arc scatter does not depend on the integers), and with
+  ``x = delta_rho0 / lambda`` every integer is ``round(u_p - x)``, so the cost is a periodic
+  piecewise quadratic in the single real ``x`` whose pieces are enumerated after one sort.
+  It is the same ILS optimum LAMBDA finds (tests compare the two).
+* :func:`float_ambiguities` is the paper's QR step: it eliminates delta_rho0 from
+  ``R_a [A_drho0 A_n]`` (Eq. 14) and returns the float integers relative to the reference arc
+  and their covariance, the input of LAMBDA.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import quaternion as quat
+
+Array = NDArray[np.float64]
+
+
+def predict_single_diff(
+    q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], los_eci: Array, baseline_body_m: Array
+) -> tuple[Array, Array]:
+    """Geometric term of Eq. (9) and its Jacobian for candidates ``q0`` (K, 4).
+
+    Args:
+        q0: attitude at t0 per candidate, (K, 4).
+        prop: propagation with leading axis K on the unique sample times.
+        time_index: (M,) index of each measurement's time in ``prop.t_s``.
+        los_eci: (M, 3) unit lines of sight rocket -> satellite.
+        baseline_body_m: (M, 3) baseline b_AB = r_A - r_B in body.
+
+    Returns:
+        h (K, M) in m and H (K, M, 6) = dh / d(dtheta0, domega0), with
+        ``dh/ddtheta(t) = (b x A(q(t)) los)^T`` chained through ``Phi_tt`` and ``Phi_tw``.
+    """
+    q_t = quat.multiply(q0[:, None, :], prop.p[:, time_index])
+    los_body = quat.rotate_eci_to_body(q_t, los_eci[None])
+    h = np.einsum("kmi,mi->km", los_body, baseline_body_m)
+    g = np.cross(baseline_body_m[None], los_body)
+    h_theta = np.einsum("kmi,kmij->kmj", g, prop.phi_theta_theta[:, time_index])
+    h_omega = np.einsum("kmi,kmij->kmj", g, prop.phi_theta_omega[:, time_index])
+    return h, np.concatenate([h_theta, h_omega], axis=-1)
+
+
+@dataclass(frozen=True)
+class ArcIntegerFix:
+    """ILS solution of ``r = delta_rho0 + lambda n_arc + w`` per candidate (K leading)."""
+
+    delta_rho0_m: Array
+    """(K,) common bias, m, including the reference arc's integer."""
+    integers: NDArray[np.int64]
+    """(K, P) integers relative to the reference arc (its entry is 0)."""
+    residual_m: Array
+    """(K, M) ``r - delta_rho0 - lambda n``."""
+    cost: Array
+    """(K,) weighted sum of squared residuals (chi-square units)."""
+
+
+def fix_arc_integers(
+    residual_m: Array, weight_m2: Array, arc_index: NDArray[np.int64], n_arcs: int, reference_arc: int, wavelength_m: float
+) -> ArcIntegerFix:
+    """Exact ILS of the bias + per-arc integers for each row of ``residual_m`` (K, M).
+
+    ``weight_m2`` (M,) is ``1 / sigma^2``. Minimises ``sum_i w_i (r_i - delta_rho0 - lambda n_arc(i))^2``
+    over the real ``delta_rho0`` and the integers, see the module docstring; the integers are
+    returned relative to ``reference_arc``, whose integer is absorbed into delta_rho0 (Eq. 9).
+    """
+    r = np.atleast_2d(residual_m)
+    k_cand = r.shape[0]
+    w_arc = np.bincount(arc_index, weights=weight_m2, minlength=n_arcs)
+    # Weighted arc means, in cycles, for every candidate.
+    sums = np.zeros((k_cand, n_arcs))
+    np.add.at(sums.T, arc_index, (r * weight_m2).T)
+    u = sums / w_arc / wavelength_m
+    # Breakpoints y_p in [0, 1): the integer of arc p steps where x crosses y_p.
+    y = np.mod(u - 0.5, 1.0)
+    order = np.argsort(y, axis=1)
+    ys = np.take_along_axis(y, order, axis=1)
+    ws = w_arc[order]
+    w_tot = w_arc.sum()
+    s1_base = (w_arc * (y - 0.5)).sum(axis=1)
+    s2_base = (w_arc * (y - 0.5) ** 2).sum(axis=1)
+    zero = np.zeros((k_cand, 1))
+    cum_w = np.concatenate([zero, np.cumsum(ws, axis=1)[:, :-1]], axis=1)
+    cum_wy = np.concatenate([zero, np.cumsum(ws * ys, axis=1)[:, :-1]], axis=1)
+    # Segment j (j points already passed): residuals c_p - x with c_p = y_p + 1/2 (passed) or y_p - 1/2.
+    s1 = s1_base[:, None] + cum_w
+    s2 = s2_base[:, None] + 2.0 * cum_wy
+    lower = np.concatenate([ys[:, -1:] - 1.0, ys[:, :-1]], axis=1)
+    x = np.clip(s1 / w_tot, lower, ys)
+    seg_cost = w_tot * x**2 - 2.0 * x * s1 + s2
+    best = np.argmin(seg_cost, axis=1)
+    x_best = x[np.arange(k_cand), best]
+    n_abs = np.rint(u - x_best[:, None])
+    n_rel = n_abs - n_abs[:, reference_arc : reference_arc + 1]
+    drho0 = (r - wavelength_m * n_rel[:, arc_index]) @ weight_m2 / weight_m2.sum()
+    res = r - drho0[:, None] - wavelength_m * n_rel[:, arc_index]
+    return ArcIntegerFix(drho0, n_rel.astype(np.int64), res, (res**2) @ weight_m2)
+
+
+def float_ambiguities(
+    residual_m: Array, sigma_m: Array, arc_index: NDArray[np.int64], n_arcs: int, reference_arc: int, wavelength_m: float
+) -> tuple[Array, Array, float]:
+    """QR-eliminate delta_rho0 from Eq. (14): float integers of the non-reference arcs.
+
+    Returns:
+        (n_hat (P-1,) cycles, their covariance (P-1, P-1), float residual cost), the arcs in
+        increasing index order with ``reference_arc`` left out.
+    """
+    others = np.array([p for p in range(n_arcs) if p != reference_arc], dtype=np.int64)
+    col = np.full(n_arcs, -1, dtype=np.int64)
+    col[others] = np.arange(others.size)
+    m = residual_m.size
+    a = np.zeros((m, n_arcs + 1))
+    a[:, 0] = 1.0
+    rows = np.flatnonzero(col[arc_index] >= 0)
+    a[rows, 1 + col[arc_index[rows]]] = wavelength_m
+    a[:, -1] = residual_m
+    r_fac = np.linalg.qr(a / sigma_m[:, None], mode="r")
+    r_nn = r_fac[1:n_arcs, 1:n_arcs]
+    zeta_n = r_fac[1:n_arcs, n_arcs]
+    float_cost = float(r_fac[n_arcs, n_arcs] ** 2) if r_fac.shape[0] > n_arcs else 0.0
+    r_inv = np.linalg.inv(r_nn)
+    return r_inv @ zeta_n, r_inv @ r_inv.T, float_cost
