@@ -156,6 +156,7 @@ def test_export_import_round_trip_is_byte_identical(tmp_path: Path, complex_: bo
     side = json.loads((out / "rawif.json").read_text())
     assert side["item_type"] == ("ibyte" if complex_ else "byte")
     assert [b["sample_offset"] for b in side["bursts"]] == [0, 1000, 2000, 3000]
+    assert side["contiguous"] is False  # 1000 samples at 5.714 MHz every 0.5 s
     assert (out / "A.bin").stat().st_size == 4000 * (2 if complex_ else 1)
     back = tmp_path / "back"
     assert main(["import-if", str(out / "A.bin"), str(out / "B.bin"), "--sidecar", str(out / "rawif.json"),
@@ -170,6 +171,21 @@ def test_export_import_round_trip_is_byte_identical(tmp_path: Path, complex_: bo
             "--burst-times", str(out / "rawif.json"), "--out", str(back2)]
     assert main(args) == 0
     assert [d for _, d in _bursts(back2)] == [d for _, d in _bursts(bag)]
+
+
+def test_export_marks_back_to_back_bursts_contiguous(tmp_path: Path) -> None:
+    bag = tmp_path / "cont"
+    with BagWriter(bag) as writer:
+        for k in range(3):  # 1000 samples at 4 kHz = 0.25 s; stamps 1 ns off still count as contiguous
+            t_ns = T0_NS + k * 250_000_000 + (k == 2)
+            msg = rf_burst_to_msg(t_ns, k, 0.0, 4000.0, 1575.42e6, 0.0, 8, ["A"], [[0, 0, 0]],
+                                  np.full((1, 1000), k, np.int8))
+            writer.write("/rf/bursts", RF_BURST, msg, t_ns)
+    assert main(["export-if", str(bag), "--out", str(tmp_path / "raw")]) == 0
+    side = json.loads((tmp_path / "raw" / "rawif.json").read_text())
+    assert side["contiguous"] is True
+    np.testing.assert_array_equal(read_raw(tmp_path / "raw" / "A.bin", "real-int8"), np.repeat([0, 1, 2], 1000))
+    assert main(["export-if", str(bag), "--out", str(tmp_path / "raw")]) == 2  # not empty
 
 
 def test_burst_times_csv(tmp_path: Path) -> None:

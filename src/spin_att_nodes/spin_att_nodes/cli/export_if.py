@@ -81,8 +81,10 @@ def run(args: argparse.Namespace) -> int:
         raise RawIfError(f"{args.bag}: {args.topic} holds no bursts")
     enc_name = "complex-int8" if static["encoding"] == ENCODING_COMPLEX else "real-int8"
     fs = float(static["sample_rate_hz"])
+    half_sample_ns = 0.5e9 / fs
     contiguous = all(
-        b["start_ns"] + round(b["samples"] / fs * 1e9) == nxt["start_ns"] for b, nxt in zip(bursts, bursts[1:])
+        abs(b["start_ns"] + b["samples"] / fs * 1e9 - nxt["start_ns"]) <= half_sample_ns
+        for b, nxt in zip(bursts, bursts[1:])
     )
     sidecar = {
         "format": SIDECAR_FORMAT,
