@@ -13,7 +13,6 @@ import pytest
 from spin_att_nodes.constants import C_M_S, OMEGA_EARTH_RAD_S, SECONDS_PER_WEEK
 from spin_att_nodes.gnss.ephemeris import (
     SHIPPED_NAV_DIR,
-    Ephemeris,
     EphemerisError,
     EphemerisSet,
     light_time_solution,
@@ -204,14 +203,10 @@ def test_clock_week_crossover_and_tgd() -> None:
     eph = dataclasses.replace(base, week=2191, toe_s=0.0, toc_s=604784.0)
     t = 2191 * SECONDS_PER_WEEK
     assert eph.toc_gps_s == t - 16.0
-    _, _, clk, drift = satellite_state(eph, [t])
-    _, _, clk_same, _ = satellite_state(dataclasses.replace(eph, toc_s=0.0), [t + 16.0])
-    # relativistic term is the same function of the orbit; compare polynomial parts via a zero-e copy
-    circ = dataclasses.replace(eph, eccentricity=0.0)
-    _, _, c0, _ = satellite_state(circ, [t])
-    expected = base.af0_s + base.af1_s_s * 16.0 + base.af2_s_s2 * 256.0 - base.tgd_s
-    assert abs(c0[0] - expected) < 1e-18
-    assert abs(clk[0] - clk_same[0]) < 1e-9  # the same clock polynomial evaluated 16 s later vs toc
+    circular = dataclasses.replace(eph, eccentricity=0.0)  # no relativistic term: the polynomial alone
+    _, _, clk, drift = satellite_state(circular, [t])
+    assert abs(clk[0] - (base.af0_s + base.af1_s_s * 16.0 + base.af2_s_s2 * 256.0 - base.tgd_s)) < 1e-18
+    assert abs(drift[0] - (base.af1_s_s + 2 * base.af2_s_s2 * 16.0)) < 1e-20
 
 
 def test_velocity_is_derivative_of_position(sets: dict[str, EphemerisSet]) -> None:

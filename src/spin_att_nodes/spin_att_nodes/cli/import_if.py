@@ -30,7 +30,6 @@ from spin_att_nodes.io.convert import (
     RECEIVER_STATE,
     RF_BURST,
     ephemeris_to_msg,
-    gps_s_to_ns,
     ns_to_gps_s,
     receiver_state_to_msg,
     rf_burst_to_msg,
