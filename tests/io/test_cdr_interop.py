@@ -60,3 +60,14 @@ def test_truncated_cdr_is_a_serde_error() -> None:
         deserialize(data[: len(data) // 2], "spin_att_msgs/msg/DiffPhase")
     with pytest.raises(SerdeError, match="encapsulation"):
         deserialize(b"\x07\x00\x00\x00" + data[4:], "spin_att_msgs/msg/DiffPhase")
+
+
+@pytest.mark.parametrize("typename", TYPES)
+def test_serialized_length_is_padded_like_dds(typename: str) -> None:
+    rng = np.random.default_rng(4)
+    for seq_len in range(4):
+        msg = random_message(typename, rng, seq_len=seq_len)
+        data = serialize(msg, typename)
+        assert len(data) % 4 == 0
+        assert len(data) - len(bytes(typestore().serialize_cdr(msg, typename))) < 4
+        assert field_differences(deserialize(data, typename), msg, typename) == []

@@ -36,8 +36,14 @@ def msg_type(typename: str) -> Any:
 
 
 def serialize(msg: Any, typename: str) -> bytes:
-    """Serialize a typestore message to CDR bytes (little endian), as rclpy expects."""
-    return bytes(typestore().serialize_cdr(msg, typename))
+    """Serialize a typestore message to CDR bytes (little endian), as rclpy expects.
+
+    The result is zero-padded to a multiple of 4 bytes: Fast DDS pads every payload it sends
+    between processes that way, so bytes written to a bag here are exactly the bytes a
+    subscriber receives and ``record`` writes back (byte-for-byte replay -> record).
+    """
+    data = bytes(typestore().serialize_cdr(msg, typename))
+    return data + b"\x00" * (-len(data) % 4)
 
 
 def deserialize(data: bytes | memoryview, typename: str) -> Any:

@@ -101,8 +101,9 @@ class ReplayNode(Node):
         self._clock_pub = self.create_publisher(ros_type(CLOCK_TYPE), "/clock", 10)
         self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
         waited = self.config.wait_for_subscribers
+        self._waitable = {**self._pubs, "/clock": self._clock_pub}
         self._waited = list(self._pubs) if "*" in waited else list(waited)
-        missing = sorted(set(self._waited) - set(self._pubs))
+        missing = sorted(set(self._waited) - set(self._waitable))
         if missing:
             raise NodeConfigError(
                 f"node {self.get_name()!r}: parameter 'wait_for_subscribers': not replayed: {missing}"
@@ -124,7 +125,8 @@ class ReplayNode(Node):
     def _wait_for_subscribers(self) -> bool:
         deadline = time.monotonic() + self.config.wait_timeout_s
         while not self._stop.is_set():
-            short = [t for t in self._waited if self._pubs[t].get_subscription_count() < self.config.min_subscribers]
+            need = self.config.min_subscribers
+            short = [t for t in self._waited if self._waitable[t].get_subscription_count() < need]
             if not short:
                 return True
             if time.monotonic() >= deadline:

@@ -1,0 +1,215 @@
+"""replay -> record: in-process (own context, MultiThreadedExecutor) and as separate OS processes."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from mcap.reader import make_reader
+
+pytest.importorskip("rclpy")
+from rclpy.parameter import Parameter  # noqa: E402
+
+from spin_att_nodes.io.bag import BagError, BagReader, BagWriter, recover_bag  # noqa: E402
+from spin_att_nodes.io.samplebag import random_message  # noqa: E402
+from spin_att_nodes.nodes.base import NodeConfigError, qos_for, ros_type  # noqa: E402
+from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
+from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
+from spin_att_nodes.rosenv import ros_env, workspace_install  # noqa: E402
+
+EXE_DIR = workspace_install() / "spin_att_nodes" / "lib" / "spin_att_nodes"
+
+
+def _params(**values: Any) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def _read(bag: Path) -> list[tuple[str, str, int, bytes]]:
+    with BagReader(bag) as reader:
+        return list(reader.raw_messages())
+
+
+def test_in_process_round_trip_200_messages_byte_for_byte(ros_graph: Any, sample_bag: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    record = ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), expect_end_from=["replay"])))
+    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(sample_bag), wait_for_subscribers=["*"])))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    original, recorded = _read(sample_bag), _read(out)
+    assert len(original) == 200
+    assert recorded == original  # same topics, types, log times, bytes and order
+    assert sum(record.counts.values()) == 200
+    info = yaml.safe_load((out / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert (info["version"], info["storage_identifier"], info["message_count"]) == (9, "mcap", 200)
+    (mcap_file,) = out.glob("*.mcap")
+    with mcap_file.open("rb") as stream:
+        assert sum(1 for _ in make_reader(stream).iter_messages()) == 200
+
+
+def test_replay_window_topics_and_clock(ros_graph: Any, sample_bag: Path, tmp_path: Path) -> None:
+    clock_ns: list[int] = []
+    listener = ros_graph.add(__import__("rclpy").create_node("listener", context=ros_graph.context))
+    listener.create_subscription(ros_type("rosgraph_msgs/msg/Clock"), "/clock",
+                                 lambda m: clock_ns.append(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
+                                 qos_for("/clock"))
+    out = tmp_path / "out"
+    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), topics=["/rf/bursts", "/gps/ephemeris"], expect_end_from=["replay"])))
+    replay = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(sample_bag), topics=["/rf/bursts", "/gps/ephemeris"], start_offset_s=0.050, duration_s=0.1,
+        wait_for_subscribers=["/rf/bursts", "/gps/ephemeris", "/clock"])))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    t0 = _read(sample_bag)[0][2]
+    want = [m for m in _read(sample_bag)
+            if m[0] in ("/rf/bursts", "/gps/ephemeris") and t0 + 50_000_000 <= m[2] < t0 + 150_000_000]
+    assert [m[2] - t0 for m in want] == [t * 1_000_000 for t in (50, 51, 60, 61, 70, 71, 80, 81, 90, 91, 100, 101,
+                                                                 110, 111, 120, 121, 130, 131, 140, 141)]
+    assert _read(out) == want
+    assert replay.counts == {"/rf/bursts": 10, "/gps/ephemeris": 10}
+    assert ros_graph.spin_until(lambda: len(clock_ns) == len(want), timeout_s=10)
+    assert clock_ns == [m[2] for m in want]
+
+
+def test_replay_at_rate_keeps_message_spacing(ros_graph: Any, sample_bag: Path, tmp_path: Path) -> None:
+    arrivals: list[int] = []
+    listener = ros_graph.add(__import__("rclpy").create_node("listener", context=ros_graph.context))
+    listener.create_subscription(ros_type("spin_att_msgs/msg/RfBurst"), "/rf/bursts",
+                                 lambda m: arrivals.append(listener.get_clock().now().nanoseconds),
+                                 qos_for("/rf/bursts"))
+    start_ns = listener.get_clock().now().nanoseconds
+    replay = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(sample_bag), topics=["/rf/bursts"], rate=0.5, wait_for_subscribers=["*"])))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    assert ros_graph.spin_until(lambda: len(arrivals) == 20, timeout_s=10)
+    # bursts are 10 ms apart in the bag (190 ms first to last): at rate 0.5 the last one cannot
+    # arrive before 380 ms (as fast as possible takes a few ms); delivery jitter only adds
+    span_s = (arrivals[-1] - start_ns) * 1e-9
+    assert 0.38 <= span_s < 0.38 + 1.5
+    assert replay.failed == ""
+
+
+def test_bad_parameters_refuse_to_start(ros_graph: Any, tmp_path: Path, sample_bag: Path) -> None:
+    with pytest.raises(NodeConfigError, match=r"'replay'.*parameter 'bag'.*nope"):
+        ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(tmp_path / "nope")))
+    with pytest.raises(NodeConfigError, match=r"parameter 'rate' must be >= 0"):
+        ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(sample_bag), rate=-1.0))
+    with pytest.raises(NodeConfigError, match=r"parameter 'rate': expected a number"):
+        ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(sample_bag), rate="fast"))
+    with pytest.raises(NodeConfigError, match=r"'topics': not in the bag: \['/nope'\]"):
+        ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(sample_bag), topics=["/nope"]))
+    with pytest.raises(NodeConfigError, match=r"'record'.*parameter 'output': .*already exists"):
+        RecordNode(context=ros_graph.context, parameter_overrides=_params(output=str(sample_bag)))
+
+
+# ---- separate OS processes: the executables colcon installed, real DDS between processes ----
+
+
+def _proc_env(domain_id: int) -> dict[str, str]:
+    env = ros_env()
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["CI"] = "true"
+    return env
+
+
+def _start(exe: str, params: dict[str, Any], domain_id: int) -> subprocess.Popen[str]:
+    args = [str(EXE_DIR / exe), "--ros-args"]
+    for name, value in params.items():
+        args += ["-p", f"{name}:={value}"]
+    return subprocess.Popen(args, env=_proc_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+
+
+class _Lines:
+    """Collects a process's output lines; ``wait_for(text)`` blocks (with timeout) on an event."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        self._thread = threading.Thread(target=self._pump, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _pump(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            with self._cond:
+                self.lines.append(line)
+                self._cond.notify_all()
+
+    def wait_for(self, text: str, timeout_s: float) -> bool:
+        with self._cond:
+            return self._cond.wait_for(lambda: any(text in line for line in self.lines), timeout=timeout_s)
+
+    def text(self) -> str:
+        self._thread.join(timeout=5)
+        return "".join(self.lines)
+
+
+def test_processes_round_trip_byte_for_byte(sample_bag: Path, tmp_path: Path, domain_id: int) -> None:
+    out = tmp_path / "out"
+    record = _start("record", {"output": out, "expect_end_from": "[replay]"}, domain_id)
+    record_out = _Lines(record)
+    replay = _start("replay", {"bag": sample_bag, "wait_for_subscribers": "['*']"}, domain_id)
+    replay_out = _Lines(replay)
+    try:
+        assert replay.wait(timeout=60) == 0, replay_out.text()
+        assert record.wait(timeout=60) == 0, record_out.text()
+    finally:
+        for proc in (replay, record):
+            if proc.poll() is None:
+                proc.kill()
+    assert _read(out) == _read(sample_bag)
+    assert "end of stream" in replay_out.text()
+
+
+def _burst_bag(path: Path, n: int) -> None:
+    rng = np.random.default_rng(9)
+    with BagWriter(path) as writer:
+        for i in range(n):
+            msg = random_message("spin_att_msgs/msg/RfBurst", rng, seq_len=2)
+            msg.samples = rng.integers(-3, 4, size=300_000).astype(np.int8)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1_400_000_000 + i, 0
+            writer.write("/rf/bursts", "spin_att_msgs/msg/RfBurst", msg, (1_400_000_000 + i) * 1_000_000_000)
+
+
+def test_killed_record_is_recoverable_and_sigint_finalizes(tmp_path: Path, domain_id: int) -> None:
+    bag = tmp_path / "bursts"
+    _burst_bag(bag, 26)  # ~8 MB of samples: ~1 MiB chunks of 4 bursts, the last 2 in an open chunk
+    killed, interrupted = tmp_path / "killed", tmp_path / "interrupted"
+    # nothing ever sends /never/end: both recorders keep running until signalled
+    recorders = [_start("record", {"output": p, "expect_end_from": "[never]", "topics": "[/rf/bursts]"}, domain_id)
+                 for p in (killed, interrupted)]
+    outputs = [_Lines(p) for p in recorders]
+    try:
+        for lines in outputs:
+            assert lines.wait_for("recording /rf/bursts", timeout_s=30), lines.text()
+        replay = _start("replay", {"bag": bag, "wait_for_subscribers": "['*']", "min_subscribers": 2}, domain_id)
+        assert replay.wait(timeout=60) == 0  # exits once both recorders acknowledged every burst
+        recorders[0].send_signal(signal.SIGKILL)
+        recorders[1].send_signal(signal.SIGINT)
+        assert recorders[0].wait(timeout=30) == -signal.SIGKILL
+        assert recorders[1].wait(timeout=30) == 0, outputs[1].text()
+    finally:
+        for proc in recorders:
+            if proc.poll() is None:
+                proc.kill()
+    original = _read(bag)
+    assert _read(interrupted) == original  # SIGINT: finalized, nothing lost
+
+    with pytest.raises(BagError, match=r"killed: not a finalized bag: metadata.yaml is missing.*spin-att recover"):
+        _read(killed)
+    result = subprocess.run([sys.executable, "-m", "spin_att_nodes.cli", "recover", str(killed)],
+                            capture_output=True, text=True, timeout=60, env={**os.environ, "CI": "true"})
+    assert result.returncode == 0, result.stderr
+    recovered = _read(tmp_path / "killed_recovered")
+    # every complete chunk survives: a prefix of what was recorded, and at least one chunk of it
+    assert 0 < len(recovered) < len(original)
+    assert recovered == original[: len(recovered)]
+    assert f"{len(recovered)} messages recovered" in result.stdout
