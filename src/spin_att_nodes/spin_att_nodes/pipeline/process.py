@@ -2,39 +2,139 @@
 
 Messages stream from the input bag through every stage whose inputs include their topic;
 stage outputs cascade to downstream stages and are written to the output bag as produced.
-Memory does not grow with the bag: only what the stages buffer (a few bursts) is held. The
-output bag is finalized whatever happens (normal end, Ctrl-C, exception).
+Memory does not grow with the bag: only what the stages buffer (a few bursts) is held.
+
+As in the nodes (``nodes/base.py: StageNode``), a message a stage cannot handle costs one
+warning line and is dropped, and a failing ``finish()`` costs one line; so ``process`` and
+``graph`` give the same output on the same bag. Anything else that stops the run (Ctrl-C, a
+bag read error, an exception outside the stages) still leaves a finalized, readable output bag
+holding everything written up to that point, and raises :class:`ProcessAborted` saying so.
+
+Run information (wall time, flight time, realtime factor, completeness, per-topic counts) is
+stored in the output bag's ``metadata.yaml`` as ``custom_data["spin_att.run_info"]`` (a JSON
+string; rosbag2 keeps custom data as string -> string), so ``spin-att report`` can show it;
+``spin-att graph`` writes the same record.
 """
 from __future__ import annotations
 
+import json
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+import yaml
 
 from spin_att_nodes.io.bag import BagReader, BagWriter
 from spin_att_nodes.io.typestore import deserialize
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 RAW_TOPIC = "/rf/bursts"
+RUN_INFO_KEY = "spin_att.run_info"
+"""Key of the run information in the output bag's metadata ``custom_data``."""
 
 
 @dataclass
 class ProcessResult:
-    """What a run wrote: message counts per topic, and whether it ran to the end."""
+    """What a run wrote and how long it took (also the bag's run information)."""
 
+    command: str = "process"
+    input_bag: str = ""
+    stages: list[str] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
     complete: bool = False
+    aborted: str = ""
+    dropped: int = 0
     flight_s: float = 0.0
+    wall_s: float = 0.0
+
+    @property
+    def realtime_factor(self) -> float:
+        """Flight time covered divided by wall time (0 when nothing ran)."""
+        return self.flight_s / self.wall_s if self.wall_s > 0 else 0.0
+
+    def run_info(self) -> dict[str, Any]:
+        """The JSON-able record stored in the output bag."""
+        return {**asdict(self), "realtime_factor": self.realtime_factor}
 
 
-def _cascade(stages: Sequence[Stage], start: int, outputs: list[Output], sink: Callable[[Output], None]) -> None:
-    """Write ``outputs`` and feed them to the stages after index ``start`` that consume them."""
-    for out in outputs:
-        sink(out)
-        for j in range(start + 1, len(stages)):
-            if out.topic in stages[j].input_topics:
-                _cascade(stages, j, stages[j].on_message(out.topic, out.msg, out.log_time_ns), sink)
+class ProcessAborted(RuntimeError):
+    """The run stopped early; the output bag is finalized. ``result`` says what it holds."""
+
+    def __init__(self, out_bag: Path, result: ProcessResult, cause: BaseException) -> None:
+        self.result = result
+        self.cause = cause
+        n = sum(result.counts.values())
+        super().__init__(
+            f"{result.aborted}; {out_bag} is finalized and readable with {n} messages "
+            f"up to {result.flight_s:.1f} s of flight"
+        )
+
+
+def write_run_info(bag: str | Path, info: dict[str, Any]) -> None:
+    """Store ``info`` (JSON) in a finalized bag's metadata ``custom_data`` under :data:`RUN_INFO_KEY`."""
+    path = Path(bag) / "metadata.yaml"
+    meta = yaml.safe_load(path.read_text())
+    body = meta["rosbag2_bagfile_information"]
+    custom = body.get("custom_data") or {}
+    custom[RUN_INFO_KEY] = json.dumps(info, sort_keys=True)
+    body["custom_data"] = custom
+    path.write_text(yaml.safe_dump(meta, sort_keys=False))
+
+
+def read_run_info(bag: str | Path) -> dict[str, Any] | None:
+    """The run information stored by :func:`write_run_info`, or None when the bag has none."""
+    path = Path(bag) / "metadata.yaml"
+    try:
+        body = yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    raw = (body.get("custom_data") or {}).get(RUN_INFO_KEY)
+    return json.loads(raw) if raw else None
+
+
+class _Chain:
+    """The stages in graph order; outputs cascade downstream and into ``sink``."""
+
+    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], warn: Callable[[str], None]):
+        self.stages = list(stages)
+        self.sink = sink
+        self.warn = warn
+        self.dropped = 0
+
+    def feed(self, index: int, topic: str, msg: Any, log_time_ns: int) -> None:
+        """Hand one message to stage ``index`` and cascade what it returns."""
+        stage = self.stages[index]
+        try:
+            outputs = stage.on_message(topic, msg, log_time_ns)
+        except Exception as exc:  # as StageNode: one line, the message is dropped
+            self.dropped += 1
+            self.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
+            return
+        self.cascade(index, outputs)
+
+    def finish(self, index: int) -> None:
+        """End of stream for stage ``index``."""
+        stage = self.stages[index]
+        try:
+            outputs = stage.finish()
+        except Exception as exc:
+            self.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
+            return
+        self.cascade(index, outputs)
+
+    def cascade(self, start: int, outputs: list[Output]) -> None:
+        """Write ``outputs`` and feed them to the stages after ``start`` that consume them."""
+        for out in outputs:
+            self.sink(out)
+            for j in range(start + 1, len(self.stages)):
+                if out.topic in self.stages[j].input_topics:
+                    self.feed(j, out.topic, out.msg, out.log_time_ns)
+
+
+def _ignore(_: str) -> None:
+    return None
 
 
 def run_process(
@@ -42,39 +142,61 @@ def run_process(
     out_bag: str | Path,
     stages: Sequence[Stage],
     drop_raw: bool = False,
-    progress: Callable[[int], Any] | None = None,
+    progress: Callable[[int, int, int], Any] | None = None,
+    warn: Callable[[str], None] = _ignore,
 ) -> ProcessResult:
     """Run ``stages`` (in graph order) over ``in_bag`` and write everything to ``out_bag``.
 
-    ``progress`` is called with the log time (ns) of each input message. Input topics that
-    a stage produces itself (e.g. old estimates in a reprocessed bag) are not copied, so the
-    output holds one version of each.
+    Args:
+        in_bag: the input bag directory.
+        out_bag: the output bag directory (must not exist).
+        stages: the stages, in graph order (``pipeline/registry.py``).
+        drop_raw: leave ``/rf/bursts`` out of the output.
+        progress: called as ``progress(log_time_ns, start_ns, end_ns)`` after each input message.
+        warn: receives one line per dropped message.
+
+    Input topics that a stage produces itself (old estimates in a reprocessed bag) are not
+    copied, so the output holds one version of each.
+
+    Raises:
+        ProcessAborted: the run stopped early (Ctrl-C or an exception, kept as ``cause``);
+            the output bag is finalized and holds everything up to that point.
     """
-    result = ProcessResult()
+    out_bag = Path(out_bag)
+    result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages])
     produced = {topic for stage in stages for topic in stage.output_topics}
+    wall0 = time.perf_counter()
+    failure: BaseException | None = None
     with BagReader(in_bag) as reader, BagWriter(out_bag) as writer:
-        start_ns = reader.start_ns
-
-        def sink(out: Output) -> None:
-            writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
-
+        start_ns, end_ns = reader.start_ns, reader.end_ns
+        chain = _Chain(stages, lambda out: writer.write(out.topic, out.typename, out.msg, out.log_time_ns), warn)
         last_ns = start_ns
-        for topic, typename, t_ns, raw in reader.raw_messages():
-            if topic in produced:
-                continue
-            if not (drop_raw and topic == RAW_TOPIC):
-                writer.write_raw(topic, typename, raw, t_ns)
-            consumers = [i for i, s in enumerate(stages) if topic in s.input_topics]
-            if consumers:
-                msg = deserialize(raw, typename)
-                for i in consumers:
-                    _cascade(stages, i, stages[i].on_message(topic, msg, t_ns), sink)
-            last_ns = t_ns
-            if progress is not None:
-                progress(t_ns)
-        for i, stage in enumerate(stages):
-            _cascade(stages, i, stage.finish(), sink)
-        result.complete = True
+        try:
+            for topic, typename, t_ns, raw in reader.raw_messages():
+                if topic in produced:
+                    continue
+                if not (drop_raw and topic == RAW_TOPIC):
+                    writer.write_raw(topic, typename, raw, t_ns)
+                consumers = [i for i, s in enumerate(stages) if topic in s.input_topics]
+                if consumers:
+                    msg = deserialize(raw, typename)
+                    for i in consumers:
+                        chain.feed(i, topic, msg, t_ns)
+                last_ns = t_ns
+                if progress is not None:
+                    progress(t_ns, start_ns, end_ns)
+            for i in range(len(stages)):
+                chain.finish(i)
+            result.complete = True
+        except (KeyboardInterrupt, Exception) as exc:  # finalize, then report what the bag holds
+            failure = exc
+            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+            result.aborted = reason.splitlines()[0] if reason else type(exc).__name__
         result.flight_s = (last_ns - start_ns) * 1e-9
+        result.dropped = chain.dropped
         result.counts = dict(writer.counts)
+    result.wall_s = time.perf_counter() - wall0
+    write_run_info(out_bag, result.run_info())
+    if failure is not None:
+        raise ProcessAborted(out_bag, result, failure) from failure
     return result

@@ -1,0 +1,101 @@
+"""The node graph in one place: stage name -> (Stage class, config class), in graph order.
+
+``replay -> tracker -> diff_phase -> attitude (-> mag_hci) -> record`` is defined here and only
+here; ``spin-att process``, ``spin-att graph``, ``make bench`` and ``launch/spin_att.launch.py``
+all read it. A stage's name is its ROS node name, its executable name and its section of the
+parameter file. Stage modules are imported lazily (``load``), so listing the graph costs nothing
+and the core stays importable without any single stage. A stage marked ``optional`` is left out
+when its module is not installed (the mag/HCI reference, issue 7); the others are required.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.util
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from spin_att_nodes.pipeline.config import ConfigError, config_from_mapping, load_params_file
+from spin_att_nodes.pipeline.stage import Stage
+
+SOURCE = "replay"
+"""The node that publishes the input bag (``nodes/replay.py``)."""
+SINK = "record"
+"""The node that writes the output bag (``nodes/record.py``)."""
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """One graph node that runs a :class:`Stage`."""
+
+    name: str
+    module: str
+    stage_class: str
+    config_class: str
+    optional: bool = False
+
+    def installed(self) -> bool:
+        """True when the stage's module can be imported."""
+        return importlib.util.find_spec(self.module) is not None
+
+    def load(self) -> tuple[type, type]:
+        """(Stage class, config class), importing the module now."""
+        mod = importlib.import_module(self.module)
+        return getattr(mod, self.stage_class), getattr(mod, self.config_class)
+
+
+GRAPH: tuple[StageSpec, ...] = (
+    StageSpec("tracker", "spin_att_nodes.pipeline.tracker", "TrackerStage", "TrackerConfig"),
+    StageSpec("diff_phase", "spin_att_nodes.pipeline.diff_phase", "DiffPhaseStage", "DiffPhaseConfig"),
+    StageSpec("attitude", "spin_att_nodes.pipeline.attitude", "AttitudeStage", "AttitudeConfig"),
+    StageSpec("mag_hci", "spin_att_nodes.pipeline.mag_hci", "MagHciStage", "MagHciConfig", optional=True),
+)
+"""The stage nodes between replay and record, in graph order (each consumes only earlier outputs)."""
+
+
+def graph_specs(names: Sequence[str] | None = None) -> list[StageSpec]:
+    """The stages to run, in graph order: ``names`` (None = the whole installed graph).
+
+    Raises:
+        ConfigError: an unknown name, or a required stage that is not installed.
+    """
+    known = {s.name: s for s in GRAPH}
+    unknown = sorted(set(names or ()) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown stage(s) {', '.join(unknown)}; the graph has {', '.join(known)}")
+    wanted = [s for s in GRAPH if names is None or s.name in names]
+    missing = [s.name for s in wanted if not s.optional and not s.installed()]
+    if missing:
+        raise ConfigError(f"stage(s) {', '.join(missing)} not installed (module missing)")
+    return [s for s in wanted if s.installed()]
+
+
+def build_stages(
+    params: Mapping[str, Mapping[str, Any]], specs: Sequence[StageSpec], where: str = "parameters"
+) -> list[Stage]:
+    """Construct each stage from its section of ``params`` (``{node: {param: value}}``).
+
+    Raises:
+        ConfigError: a parameter is unknown or invalid; the message names the node and parameter.
+    """
+    stages: list[Stage] = []
+    for spec in specs:
+        stage_cls, config_cls = spec.load()
+        config = config_from_mapping(config_cls, dict(params.get(spec.name, {})), where=f"{where}: {spec.name}")
+        stages.append(stage_cls(config))
+    return stages
+
+
+def default_params_file() -> Path | None:
+    """The shipped ``config/params.yaml`` (source tree or ``share/spin_att_nodes``), None if absent."""
+    here = Path(__file__).resolve()
+    candidates = [here.parents[2] / "config" / "params.yaml"]
+    candidates += [p / "share" / "spin_att_nodes" / "config" / "params.yaml" for p in here.parents]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def stages_from_file(params_file: str | Path | None, names: Sequence[str] | None = None) -> list[Stage]:
+    """The graph's stages configured from a ROS-style parameter file (None = defaults)."""
+    where = str(params_file) if params_file is not None else "defaults"
+    return build_stages(load_params_file(params_file), graph_specs(names), where=where)
