@@ -1,0 +1,133 @@
+"""Coarse FFT acquisition (Section II, step 1): parallel code-phase search, non-coherent over 1 ms.
+
+The baseband burst (:func:`correlators.baseband`) is integrated and dumped onto a grid of
+``2048`` samples per millisecond (2 per chip), the same for every sample rate, so all FFTs are
+2048 long. A Doppler bin that is a whole number of kHz away from a computed one is a circular
+shift of its spectrum (1 ms blocks have 1 kHz FFT bins), so only ``1000 / step`` wipe-offs are
+transformed per burst and shared by every PRN. Per PRN and Doppler bin, the spectra are
+multiplied by the conjugate code spectrum and transformed back; ``|.|^2`` is summed over the
+blocks. Peak code phase and Doppler are refined by parabolic interpolation.
+
+Detection metric: the peak divided by the mean of the search grid (noise floor); its noise-only
+distribution depends only on the block count and grid size, not on the signal level.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CA_CODE_PERIOD_S
+from spin_att_nodes.gnss.codes import ca_code
+
+GRID_PER_MS = 2048
+"""Acquisition grid: samples per millisecond (2 per chip)."""
+
+
+class AcquisitionResult(NamedTuple):
+    """Best cell of one PRN's search."""
+
+    prn: int
+    doppler_hz: float
+    """Carrier Doppler (positive = approaching), Hz."""
+    code_phase_chips: float
+    """Received code phase at the first sample of the burst, chips in [0, 1023)."""
+    metric: float
+    """Peak / mean over the search grid (non-coherent sum over the blocks)."""
+    n_blocks: int
+
+
+def grid_samples(z: NDArray[np.complex64], sample_rate_hz: float, n_ms: int) -> NDArray[np.complex64]:
+    """Integrate-and-dump ``z`` onto 2048 samples per ms: returns (n_ms, 2048)."""
+    n_grid = n_ms * GRID_PER_MS
+    edges = np.ceil(np.arange(n_grid + 1) * (sample_rate_hz / (GRID_PER_MS / CA_CODE_PERIOD_S)) - 1e-9).astype(np.int64)
+    if edges[-1] > z.shape[-1]:
+        raise ValueError(f"samples: acquisition needs {edges[-1]} samples, burst has {z.shape[-1]}")
+    sums = np.add.reduceat(z[: edges[-1]].astype(np.complex128), edges[:-1])
+    return (sums / np.diff(edges)).reshape(n_ms, GRID_PER_MS)
+
+
+@lru_cache(maxsize=64)
+def _code_spectrum_conj(prn: int) -> NDArray[np.complex128]:
+    t_chips = np.arange(GRID_PER_MS) * (CA_CODE_LENGTH / GRID_PER_MS)
+    rep = ca_code(prn)[np.floor(t_chips + 0.5 * CA_CODE_LENGTH / GRID_PER_MS).astype(np.int64) % CA_CODE_LENGTH]
+    spec = np.conj(np.fft.fft(rep.astype(np.float64)))
+    spec.setflags(write=False)
+    return spec
+
+
+def _wiped_spectra(grid: NDArray[np.complex64], sub_khz_hz: NDArray[np.float64]) -> NDArray[np.complex128]:
+    """FFT of each 1 ms block after wiping ``exp(-j 2 pi f t)`` for each sub-kHz offset f: (F, B, 2048)."""
+    n_ms = grid.shape[0]
+    t = np.arange(n_ms * GRID_PER_MS).reshape(n_ms, GRID_PER_MS) * (CA_CODE_PERIOD_S / GRID_PER_MS)
+    rot = np.exp(-2j * np.pi * sub_khz_hz[:, None, None] * t[None])
+    return np.fft.fft(grid[None] * rot, axis=-1)
+
+
+def _parabola(ym: NDArray[np.float64], y0: NDArray[np.float64], yp: NDArray[np.float64]) -> NDArray[np.float64]:
+    den = ym - 2.0 * y0 + yp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.where(den < 0.0, 0.5 * (ym - yp) / den, 0.0)
+    return np.clip(d, -0.5, 0.5)
+
+
+def acquire(
+    z: NDArray[np.complex64],
+    sample_rate_hz: float,
+    prns: list[int],
+    doppler_center_hz: NDArray[np.float64],
+    doppler_halfwidth_hz: NDArray[np.float64],
+    n_ms: int,
+    doppler_step_hz: float = 250.0,
+) -> list[AcquisitionResult]:
+    """FFT acquisition of each PRN over ``center +- halfwidth`` (rounded out to the bin grid).
+
+    ``doppler_step_hz`` must divide 1000. The Doppler bins are the multiples of the step; every
+    PRN shares the wiped spectra. Returns one result per PRN, in order.
+
+    Raises:
+        ValueError: the step does not divide 1 kHz, or the burst is shorter than ``n_ms``.
+    """
+    n_sub = int(round(1000.0 / doppler_step_hz))
+    if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
+        raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
+    grid = grid_samples(z, sample_rate_hz, n_ms)
+    spectra = _wiped_spectra(grid, np.arange(n_sub) * doppler_step_hz)
+    results = []
+    for prn, fc, hw in zip(prns, np.asarray(doppler_center_hz, float), np.asarray(doppler_halfwidth_hz, float)):
+        lo = int(np.floor((fc - hw) / doppler_step_hz))
+        hi = int(np.ceil((fc + hw) / doppler_step_hz))
+        bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
+        sub = bins % n_sub
+        khz = (bins - sub) // n_sub
+        # a Doppler of +khz kHz is a shift of the spectrum by +khz bins: X_f[i] = X_0[i + khz]
+        idx = (np.arange(GRID_PER_MS)[None, :] + khz[:, None]) % GRID_PER_MS
+        spec = spectra[sub[:, None, None], np.arange(n_ms)[None, :, None], idx[:, None, :]]
+        corr = np.fft.ifft(spec * _code_spectrum_conj(prn)[None, None, :], axis=-1)
+        power = np.sum(np.abs(corr) ** 2, axis=1)  # (bins, 2048)
+        inner = power[1:-1]
+        b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)
+        b += 1
+        peak = power[b, c]
+        d_c = float(_parabola(power[b, (c - 1) % GRID_PER_MS], peak, power[b, (c + 1) % GRID_PER_MS]))
+        d_f = float(_parabola(power[b - 1, c], peak, power[b + 1, c]))
+        lag_chips = (c + d_c) * (CA_CODE_LENGTH / GRID_PER_MS)
+        # correlation peak at lag l: the received code at t = 0 is at chip -l (mod 1023)
+        code_phase = float((-lag_chips) % CA_CODE_LENGTH)
+        results.append(
+            AcquisitionResult(
+                prn=int(prn),
+                doppler_hz=float((bins[b] + d_f) * doppler_step_hz),
+                code_phase_chips=code_phase,
+                metric=float(peak / np.mean(inner)),
+                n_blocks=n_ms,
+            )
+        )
+    return results
+
+
+def code_phase_to_epoch_samples(code_phase_chips: float, sample_rate_hz: float) -> float:
+    """Samples from the burst start to the first code epoch, for a code phase at t = 0."""
+    return ((-code_phase_chips) % CA_CODE_LENGTH) / CA_CHIP_RATE_HZ * sample_rate_hz

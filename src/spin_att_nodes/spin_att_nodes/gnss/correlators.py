@@ -1,0 +1,170 @@
+"""Carrier wipe-off and the correlator bank of Section II, step 2 (Chiang & Psiaki 2010, Ref. [2]).
+
+Signal model (docs/architecture.md): real IF samples ``s(t) = a d c(tau(t)) cos(2 pi f_IF t +
+2 pi phi(t)) + n`` (complex zero-IF: ``a d c exp(j (2 pi f_IF t + 2 pi phi))``), ``t`` the sample
+time relative to the burst start. :func:`baseband` removes the nominal IF once per antenna; the
+bank then wipes the carrier of one PRN at its bank centre ``phi_c(t) = f_c t`` and correlates
+against code replicas shifted by a few whole samples around the centre code phase
+``tau_c(t) = tau_0 + (R_C + kappa f_c) t`` (``R_C`` chip rate, ``kappa`` = 1/1540).
+
+Each accumulation interval is split into ``P`` equal sub-blocks. The sub-block sums
+``S[k, p, m]`` are the bank: combined with phase ramps they give the accumulations at any
+Doppler offset, so Doppler offsets cost nothing extra. Everything is normalised so that the
+noise of one whole-interval accumulation has unit variance per real component; the amplitude of
+an interval accumulation is then ``sqrt(2 C/N0 T)``.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+from numpy.lib.stride_tricks import as_strided
+from numpy.typing import NDArray
+
+from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+
+@lru_cache(maxsize=8)
+def _if_rotor(n: int, sample_rate_hz: float, if_frequency_hz: float) -> NDArray[np.complex64]:
+    cycles = np.mod(np.arange(n, dtype=np.float64) * (if_frequency_hz / sample_rate_hz), 1.0)
+    rotor = np.exp(-2j * np.pi * cycles).astype(np.complex64)
+    rotor.setflags(write=False)
+    return rotor
+
+
+def baseband(samples: NDArray[np.generic], sample_rate_hz: float, if_frequency_hz: float) -> NDArray[np.complex64]:
+    """Remove the nominal IF: ``z[n] = s[n] exp(-j 2 pi f_IF n / fs)`` (real or complex ``s``).
+
+    For real input the image at ``-2 f_IF`` remains; it averages out in every accumulation.
+    """
+    s = np.asarray(samples)
+    return (s.astype(np.complex64) if np.iscomplexobj(s) else s.astype(np.float32)) * _if_rotor(
+        s.shape[-1], float(sample_rate_hz), float(if_frequency_hz)
+    )
+
+
+def noise_variance_per_component(z: NDArray[np.complex64]) -> float:
+    """Per-sample noise variance of each real component of ``z`` (signal power is ~1e-3 of it)."""
+    return float(np.mean(np.abs(z.astype(np.complex128)) ** 2) / 2.0)
+
+
+def code_rate_chips_s(doppler_hz: float) -> float:
+    """Received code rate at carrier Doppler ``doppler_hz`` (code Doppler = carrier / 1540), chips/s."""
+    return CA_CHIP_RATE_HZ + CODE_CARRIER_RATIO * float(doppler_hz)
+
+
+def first_code_epoch_sample(code_phase0_chips: float, doppler_hz: float, sample_rate_hz: float) -> int:
+    """Index of the first sample at or after the first C/A epoch (code phase 0 mod 1023)."""
+    chips_to_epoch = (-code_phase0_chips) % CA_CODE_LENGTH
+    return int(np.ceil(chips_to_epoch / code_rate_chips_s(doppler_hz) * sample_rate_hz - 1e-9))
+
+
+def code_replica(
+    code: NDArray[np.int8], code_phase0_chips: float, rate_chips_s: float, sample_rate_hz: float, n_lo: int, n_hi: int
+) -> NDArray[np.float32]:
+    """Samples ``n_lo..n_hi-1`` of ``c(floor(tau_0 + rate n / fs) mod 1023)`` as float32 +-1.
+
+    Built chip by chip (``np.repeat`` over the chip boundaries), ~5x faster than per-sample floors.
+    """
+    step = rate_chips_s / sample_rate_hz
+    c_lo = int(np.floor(code_phase0_chips + step * n_lo))
+    c_hi = int(np.floor(code_phase0_chips + step * (n_hi - 1)))
+    j = np.arange(c_lo + 1, c_hi + 1, dtype=np.float64)
+    bounds = np.ceil((j - code_phase0_chips) / step - 1e-9).astype(np.int64)
+    counts = np.diff(np.concatenate([[n_lo], bounds, [n_hi]]))
+    chips = code[np.arange(c_lo, c_hi + 1, dtype=np.int64) % CA_CODE_LENGTH].astype(np.float32)
+    return np.repeat(chips, counts)
+
+
+def replica_gram(offsets_chips: FloatArray) -> FloatArray:
+    """Noise correlation of replicas at ``offsets_chips``: ``R(d_m - d_m')``, triangle R (Ref. [2])."""
+    d = np.asarray(offsets_chips, dtype=float)
+    return np.clip(1.0 - np.abs(d[:, None] - d[None, :]), 0.0, None)
+
+
+class BankGeometry(NamedTuple):
+    """Where the bank's sums live: every array is per interval ``k`` / sub-block ``p``."""
+
+    t_start_s: FloatArray
+    """(K,) interval start times relative to the burst start, s."""
+    duration_s: float
+    """Interval length actually accumulated, s (P sub-blocks of equal length)."""
+    sub_mid_rel_s: FloatArray
+    """(P,) sub-block mid times minus the interval mid time, s."""
+    sub_duration_s: float
+    """Sub-block length, s."""
+    offsets_chips: FloatArray
+    """(M,) code offsets of the replicas from the bank centre, chips."""
+
+
+def bank_geometry(
+    first_sample: int,
+    n_intervals: int,
+    samples_per_interval: int,
+    subblocks: int,
+    offset_samples: NDArray[np.int64],
+    sample_rate_hz: float,
+    doppler_hz: float,
+) -> BankGeometry:
+    """The times and code offsets of :func:`correlator_bank` (no samples needed)."""
+    lp = samples_per_interval // subblocks
+    used = lp * subblocks
+    t0 = (first_sample + samples_per_interval * np.arange(n_intervals)) / sample_rate_hz
+    sub_mid = ((np.arange(subblocks) + 0.5) * lp - 0.5 * used) / sample_rate_hz
+    offsets = np.asarray(offset_samples, dtype=float) * code_rate_chips_s(doppler_hz) / sample_rate_hz
+    return BankGeometry(t0, used / sample_rate_hz, sub_mid, lp / sample_rate_hz, offsets)
+
+
+def correlator_bank(
+    z: NDArray[np.complex64],
+    noise_var: float,
+    code: NDArray[np.int8],
+    sample_rate_hz: float,
+    doppler_hz: float,
+    code_phase0_chips: float,
+    first_sample: int,
+    n_intervals: int,
+    samples_per_interval: int,
+    subblocks: int,
+    offset_samples: NDArray[np.int64],
+) -> tuple[ComplexArray, BankGeometry]:
+    """Normalised sub-block accumulations ``S[k, p, m]`` of one PRN (Section II, step 2).
+
+    ``S[k, p, m] = sum_{n in (k, p)} z[n] exp(-j 2 pi f_c t_n) c(tau_c(t_n + o_m / fs)) / sqrt(var L)``
+    with ``L`` the accumulated samples per interval and ``o_m = offset_samples[m]``: replica ``m``
+    is the centre replica advanced by ``o_m`` samples, i.e. a code offset of ``+o_m`` samples
+    (positive = replica ahead of the centre). Returns ``S`` (K, P, M) and its geometry.
+
+    Raises:
+        ValueError: the intervals run past the samples.
+    """
+    lp = samples_per_interval // subblocks
+    used = lp * subblocks
+    k_n = int(n_intervals)
+    offs = np.asarray(offset_samples, dtype=np.int64)
+    o_lo, o_hi = int(offs.min()), int(offs.max())
+    last = first_sample + samples_per_interval * (k_n - 1) + used
+    if first_sample < 0 or last > z.shape[-1]:
+        raise ValueError(f"intervals: bank needs samples [{first_sample}, {last}), burst has {z.shape[-1]}")
+    # carrier wipe-off at the bank centre, as an outer product (no per-sample transcendental)
+    starts = first_sample + samples_per_interval * np.arange(k_n)
+    block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0))
+    in_rot = np.exp(-2j * np.pi * doppler_hz * np.arange(used) / sample_rate_hz)
+    z_iv = as_strided(z[first_sample:], shape=(k_n, used), strides=(z.itemsize * samples_per_interval, z.itemsize))
+    x = z_iv * (block_rot[:, None] * in_rot[None, :]).astype(np.complex64)
+    # one code replica over the extended span; each offset is a shifted view of it
+    rep = code_replica(code, code_phase0_chips, code_rate_chips_s(doppler_hz), sample_rate_hz,
+                       first_sample + o_lo, last + o_hi)
+    xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
+    out = np.empty((k_n, subblocks, offs.size), dtype=np.complex128)
+    for m, o in enumerate(offs):
+        sl = as_strided(rep[o - o_lo :], shape=(k_n, subblocks, 1, lp), strides=(4 * samples_per_interval, 4 * lp, 0, 4))
+        acc = np.matmul(sl, xr)[..., 0, :]
+        out[..., m] = acc[..., 0] + 1j * acc[..., 1]
+    out /= np.sqrt(noise_var * used)
+    geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs, sample_rate_hz, doppler_hz)
+    return out, geom

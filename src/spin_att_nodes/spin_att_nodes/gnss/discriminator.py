@@ -1,0 +1,188 @@
+"""Levenberg-Marquardt vector discriminator (Section II, step 3; Chiang & Psiaki 2010, Ref. [2]).
+
+Accumulation model of one interval's bank (:mod:`correlators`), in normalised units::
+
+    S[p, m] = a / P * exp(j 2 pi df tp_p) * sinc(df Tp) * R(dtau - d_m) + noise
+
+with complex amplitude ``a`` (|a| = sqrt(2 C/N0 T), arg a = 2 pi x mid-interval carrier phase
+offset, data bit included), Doppler offset ``df``, code offset ``dtau`` from the bank centre,
+``tp_p`` the sub-block mid time minus the interval mid time, ``Tp`` the sub-block length,
+``d_m`` the replica offsets and ``R`` the C/A triangle. The noise of ``S[p, :]`` has covariance
+``G / P`` per real component with ``G = R(d_m - d_m')`` (:func:`correlators.replica_gram`), and
+is independent between sub-blocks, so the fit is whitened by ``sqrt(P) chol(G)^-1``.
+
+The fit is batched: any number of intervals (of any number of tracks) are solved together with
+a fixed iteration budget. Its outputs are the measurements ``y = (df, dtau, dphi, A)`` of Eq. (3)
+with their covariance from the whitened Jacobian at the solution, ``(J^T J)^-1``, mapped to
+``y`` (unit noise variance: the normalisation of the bank has already used the measured noise).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spin_att_nodes.gnss.correlators import replica_gram
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+
+
+class LmaResult(NamedTuple):
+    """Per-interval discriminator outputs (leading axes as the input bank's)."""
+
+    doppler_offset_hz: FloatArray
+    code_offset_chips: FloatArray
+    phase_cycles: FloatArray
+    """Mid-interval carrier phase offset from the bank centre, cycles in (-0.5, 0.5]."""
+    amplitude: FloatArray
+    """|a|, normalised accumulation amplitude."""
+    amplitude_complex: ComplexArray
+    amplitude_noise_var: FloatArray
+    """Var(Re a) + Var(Im a): the noise part of E|a|^2, for unbiased C/N0 estimates."""
+    covariance: FloatArray
+    """(..., 4, 4) covariance of (doppler_offset_hz, code_offset_chips, phase_cycles, amplitude)."""
+    valid: NDArray[np.bool_]
+    """Converged inside the bank (|dtau| <= max offset, |df| < 1 / (2 Tp))."""
+
+
+def _triangle(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    r = np.clip(1.0 - np.abs(x), 0.0, None)
+    dr = np.where(np.abs(x) < 1.0, -np.sign(x), 0.0)
+    return r, dr
+
+
+def _sinc(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """np.sinc and its derivative d/dx."""
+    s = np.sinc(x)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ds = np.where(np.abs(x) > 1e-8, (np.cos(np.pi * x) - s) / x, 0.0)
+    return s, ds
+
+
+def model(
+    theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray
+) -> tuple[ComplexArray, ComplexArray]:
+    """Model ``S`` (..., P, M) and its Jacobian (..., P, M, 4) w.r.t. (Re a, Im a, df, dtau)."""
+    a = theta[..., 0] + 1j * theta[..., 1]
+    df, dtau = theta[..., 2], theta[..., 3]
+    n_sub = sub_mid_rel_s.size
+    ramp = np.exp(2j * np.pi * df[..., None] * sub_mid_rel_s) / n_sub  # (..., P)
+    s, ds = _sinc(df * sub_duration_s)
+    r, dr = _triangle(dtau[..., None] - offsets_chips)  # (..., M)
+    g = (ramp * s[..., None])[..., :, None] * r[..., None, :]  # (..., P, M)
+    dg_df = (ramp * (2j * np.pi * sub_mid_rel_s * s[..., None] + sub_duration_s * ds[..., None]))[..., :, None] * r[
+        ..., None, :
+    ]
+    dg_dtau = (ramp * s[..., None])[..., :, None] * dr[..., None, :]
+    a_ = a[..., None, None]
+    jac = np.stack([g, 1j * g, a_ * dg_df, a_ * dg_dtau], axis=-1)
+    return a_ * g, jac
+
+
+def _whitener(offsets_chips: FloatArray, n_sub: int) -> FloatArray:
+    """``W`` with ``W (G / P) W^T = I``: whitens one sub-block's replica axis."""
+    return np.sqrt(n_sub) * np.linalg.inv(np.linalg.cholesky(replica_gram(offsets_chips)))
+
+
+def lma_fit(
+    bank: ComplexArray,
+    sub_mid_rel_s: FloatArray,
+    sub_duration_s: float,
+    offsets_chips: FloatArray,
+    doppler_guess_hz: FloatArray | None = None,
+    iterations: int = 8,
+) -> LmaResult:
+    """Fit the accumulation model to each interval's bank ``(..., P, M)`` (LM, batched).
+
+    Start: ``df`` = ``doppler_guess_hz`` (0 by default), ``dtau`` from the peak tap and its
+    neighbours, ``a`` by linear least squares. LM damping is per interval (x10 on a failed
+    step, /10 on a good one).
+    """
+    bank = np.asarray(bank, dtype=np.complex128)
+    lead = bank.shape[:-2]
+    n_sub, n_off = bank.shape[-2:]
+    offs = np.asarray(offsets_chips, dtype=float)
+    wm = _whitener(offs, n_sub)
+    wm_t = wm.T.astype(np.complex128)
+    wm_c = wm.astype(np.complex128)
+
+    def whiten_data(c: ComplexArray) -> FloatArray:
+        w = c @ wm_t
+        return np.concatenate([w.real.reshape(*lead, -1), w.imag.reshape(*lead, -1)], axis=-1)
+
+    def whiten_jac(c: ComplexArray) -> FloatArray:
+        w = wm_c @ c
+        return np.concatenate([w.real.reshape(*lead, -1, 4), w.imag.reshape(*lead, -1, 4)], axis=-2)
+
+    y = whiten_data(bank)
+    # initial code offset: the strongest tap (summed coherently over sub-blocks), parabola refined
+    tap_pow = np.abs(bank.sum(axis=-2)) ** 2
+    best = np.argmax(tap_pow, axis=-1)
+    lo = np.clip(best - 1, 0, n_off - 1)
+    hi = np.clip(best + 1, 0, n_off - 1)
+    pm, p0, pp = (np.take_along_axis(tap_pow, i[..., None], -1)[..., 0] for i in (lo, best, hi))
+    den = pm - 2.0 * p0 + pp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where((den < 0) & (lo != best) & (hi != best), 0.5 * (pm - pp) / den, 0.0)
+    spacing = float(np.median(np.diff(offs))) if n_off > 1 else 1.0
+    theta = np.zeros(lead + (4,))
+    theta[..., 2] = 0.0 if doppler_guess_hz is None else doppler_guess_hz
+    theta[..., 3] = offs[best] + np.clip(frac, -0.5, 0.5) * spacing
+    g, _ = model(np.concatenate([np.ones(lead + (1,)), np.zeros(lead + (1,)), theta[..., 2:]], -1),
+                 sub_mid_rel_s, sub_duration_s, offs)
+    gw = whiten_data(g)
+    gw_c = gw[..., : n_sub * n_off] + 1j * gw[..., n_sub * n_off :]
+    yc = y[..., : n_sub * n_off] + 1j * y[..., n_sub * n_off :]
+    a0 = np.sum(np.conj(gw_c) * yc, -1) / np.maximum(np.sum(np.abs(gw_c) ** 2, -1), 1e-300)
+    theta[..., 0], theta[..., 1] = a0.real, a0.imag
+
+    def cost_of(th: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        m, jac = model(th, sub_mid_rel_s, sub_duration_s, offs)
+        r = y - whiten_data(m)
+        return np.sum(r * r, -1), r, whiten_jac(jac)
+
+    cost, res, jw = cost_of(theta)
+    mu = np.full(lead, 1e-3)
+    eye = np.eye(4)
+    for _ in range(iterations):
+        jwt = np.swapaxes(jw, -1, -2)
+        jtj = jwt @ jw
+        jtr = (jwt @ res[..., None])[..., 0]
+        damp = jtj + mu[..., None, None] * (np.diagonal(jtj, axis1=-2, axis2=-1)[..., None] * eye + 1e-12 * eye)
+        step = np.linalg.solve(damp, jtr[..., None])[..., 0]
+        trial = theta + step
+        c_new, r_new, j_new = cost_of(trial)
+        good = c_new < cost
+        theta = np.where(good[..., None], trial, theta)
+        cost = np.where(good, c_new, cost)
+        res = np.where(good[..., None], r_new, res)
+        jw = np.where(good[..., None, None], j_new, jw)
+        mu = np.where(good, mu * 0.1, mu * 10.0)
+    jtj = np.swapaxes(jw, -1, -2) @ jw
+    cov_theta = np.linalg.inv(jtj + 1e-12 * eye)
+    a = theta[..., 0] + 1j * theta[..., 1]
+    amp = np.abs(a)
+    amp2 = np.maximum(amp**2, 1e-300)
+    # y = (df, dtau, phase, |a|) as functions of theta = (Re a, Im a, df, dtau)
+    jy = np.zeros(lead + (4, 4))
+    jy[..., 0, 2] = 1.0
+    jy[..., 1, 3] = 1.0
+    jy[..., 2, 0] = -theta[..., 1] / (2.0 * np.pi * amp2)
+    jy[..., 2, 1] = theta[..., 0] / (2.0 * np.pi * amp2)
+    jy[..., 3, 0] = theta[..., 0] / np.sqrt(amp2)
+    jy[..., 3, 1] = theta[..., 1] / np.sqrt(amp2)
+    cov_y = jy @ cov_theta @ np.swapaxes(jy, -1, -2)
+    valid = (np.abs(theta[..., 3]) <= np.max(np.abs(offs))) & (np.abs(theta[..., 2]) < 0.5 / sub_duration_s)
+    valid &= np.all(np.isfinite(cov_y), axis=(-1, -2))
+    return LmaResult(
+        doppler_offset_hz=theta[..., 2],
+        code_offset_chips=theta[..., 3],
+        phase_cycles=np.angle(a) / (2.0 * np.pi),
+        amplitude=amp,
+        amplitude_complex=a,
+        amplitude_noise_var=cov_theta[..., 0, 0] + cov_theta[..., 1, 1],
+        covariance=cov_y,
+        valid=valid,
+    )

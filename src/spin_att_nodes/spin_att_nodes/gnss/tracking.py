@@ -1,0 +1,285 @@
+"""Per-burst tracking of many (antenna, PRN) signals at once: bank -> LMA -> SRIF with bit test -> RTS.
+
+Section II of the paper, steps 2-5, for one burst. Every track gets a correlator bank centred on
+its aided/acquired trajectory (one carrier wipe-off per PRN per burst, :mod:`correlators`),
+the LMA discriminator (:mod:`discriminator`) turns each accumulation interval into
+``y = (df, dtau, dphi, A)`` with covariance, and a square-root information filter over the state
+``x = (phi, omega_D, alpha, dt_s, A)`` (cycles, Hz, Hz/s, chips, normalised amplitude; as
+deviations from the bank centre) processes the intervals in order, testing the data-bit
+hypotheses of Eqs. (4)-(5) with the residual test of the paper, then the square-root RTS
+smoother gives the histories and covariances. All tracks of the burst advance in lockstep so
+each filter step is one batched QR.
+
+Dynamics, Eq. (1), continuous time: ``phi' = omega_D + w_phi`` (receiver clock phase noise),
+``omega_D' = alpha + w_f`` (clock frequency random walk), ``alpha' = w_alpha`` (line-of-sight
+jerk), ``dt_s' = kappa omega_D + kappa w_phi + w_tau`` (code follows the carrier, kappa = 1/1540),
+``A' = w_A``; F and Q are its exact discretisation (Van Loan). Measurements, Eqs. (2)-(3), with
+``dt`` the interval length: ``omega_avg = omega_D + alpha dt/2``,
+``dt_s,mid = dt_s + kappa (omega_D dt/2 + alpha dt^2/8)``,
+``phi_avg = phi + omega_D dt/2 + alpha dt^2/6``, ``A_IQ = A``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from spin_att_nodes.constants import CA_CODE_LENGTH, CODE_CARRIER_RATIO, NAV_BIT_PERIOD_S
+from spin_att_nodes.gnss.codes import ca_code_table
+from spin_att_nodes.gnss.correlators import code_rate_chips_s, correlator_bank, first_code_epoch_sample
+from spin_att_nodes.gnss.discriminator import lma_fit
+from spin_att_nodes.gnss.smoother import rts_smooth
+from spin_att_nodes.gnss.srif import process_noise_information, srif_estimate, srif_step
+
+FloatArray = NDArray[np.float64]
+N_STATE = 5
+PHI, FREQ, ALPHA, CODE, AMP = range(N_STATE)
+
+
+@dataclass(frozen=True)
+class TrackingParams:
+    """Numerical settings of the per-burst tracker (the tracker node's parameters feed these)."""
+
+    accumulation_s: float = 1e-3
+    subblocks: int = 4
+    code_offsets: int = 5
+    code_spacing_chips: float = 0.5
+    lma_iterations: int = 6
+    clock_phase_psd_cycles2_s: float = 0.25
+    clock_freq_psd_hz2_s: float = 1.0
+    jerk_psd_hz2_s3: float = 100.0
+    code_psd_chips2_s: float = 1e-6
+    amplitude_psd_1_s: float = 10.0
+    bit_residual_threshold: float = 1.0
+    amplitude_prior_sigma: float = 20.0
+
+
+class TrackRequest(NamedTuple):
+    """What is known about one signal before its burst is tracked (the bank centre and priors)."""
+
+    antenna: int
+    prn: int
+    doppler_hz: float
+    code_phase_chips: float
+    """Received code phase at the burst's first sample."""
+    doppler_sigma_hz: float
+    code_sigma_chips: float
+    doppler_rate_hz_s: float
+    doppler_rate_sigma_hz_s: float
+    sv_time_s: float
+    """Predicted SV transmit time (mod 20 ms suffices) of the signal at the burst start; NaN = unknown."""
+
+
+class TrackResult(NamedTuple):
+    """Smoothed histories of one signal at the interval starts (plus the end of the last)."""
+
+    request: TrackRequest
+    t_rel_s: FloatArray
+    """(K+1,) s from the burst start."""
+    state: FloatArray
+    """(K+1, 5) absolute (phi cycles, Doppler Hz, Doppler rate Hz/s, code phase chips, amplitude)."""
+    sigma: FloatArray
+    """(K+1, 5) smoothed 1-sigma."""
+    data_bits: NDArray[np.int8]
+    """(K+1,) data bit in force after each time, relative to +1 at the first interval."""
+    cn0_dbhz: float
+    valid_fraction: float
+    """Fraction of intervals whose discriminator converged inside the bank."""
+
+
+def dynamics(dt_s: float, params: TrackingParams) -> tuple[FloatArray, FloatArray]:
+    """F and Q of Eq. (1) over ``dt_s`` (exact discretisation by Van Loan's method)."""
+    k = CODE_CARRIER_RATIO
+    a = np.zeros((N_STATE, N_STATE))
+    a[PHI, FREQ] = 1.0
+    a[FREQ, ALPHA] = 1.0
+    a[CODE, FREQ] = k
+    g = np.eye(N_STATE)
+    g[CODE, PHI] = k  # the clock's phase noise moves code and carrier together
+    qc = np.diag(
+        [
+            params.clock_phase_psd_cycles2_s,
+            params.clock_freq_psd_hz2_s,
+            params.jerk_psd_hz2_s3,
+            params.code_psd_chips2_s,
+            params.amplitude_psd_1_s,
+        ]
+    )
+    m = np.zeros((2 * N_STATE, 2 * N_STATE))
+    m[:N_STATE, :N_STATE] = -a
+    m[:N_STATE, N_STATE:] = g @ qc @ g.T
+    m[N_STATE:, N_STATE:] = a.T
+    e = scipy.linalg.expm(m * dt_s)
+    f = e[N_STATE:, N_STATE:].T
+    q = f @ e[:N_STATE, N_STATE:]
+    return f, 0.5 * (q + q.T)
+
+
+def measurement_matrix(dt_s: float) -> FloatArray:
+    """H of Eq. (3) for ``y = (omega_avg, dt_s,mid, phi_avg, A)``, Eq. (2) for the phase row."""
+    k = CODE_CARRIER_RATIO
+    h = np.zeros((4, N_STATE))
+    h[0, [FREQ, ALPHA]] = [1.0, dt_s / 2]
+    h[1, [FREQ, ALPHA, CODE]] = [k * dt_s / 2, k * dt_s**2 / 8, 1.0]
+    h[2, [PHI, FREQ, ALPHA]] = [1.0, dt_s / 2, dt_s**2 / 6]
+    h[3, AMP] = 1.0
+    return h
+
+
+def _wrap(x: FloatArray) -> FloatArray:
+    """Wrap cycles to [-0.5, 0.5), Eq. (5)."""
+    return x - np.round(x)
+
+
+def bit_edge_mask(sv_time_s: float, t_start_s: FloatArray, doppler_hz: float, f_carrier_hz: float) -> NDArray[np.bool_]:
+    """Intervals whose start is a navigation-bit edge (SV time a multiple of 20 ms).
+
+    Intervals start on code epochs, so the SV time there is a whole millisecond; the predicted
+    SV time picks which one (needs < 0.5 ms error). NaN ``sv_time_s``: every interval but the
+    first is a candidate.
+    """
+    if not np.isfinite(sv_time_s):
+        mask = np.ones(t_start_s.shape, dtype=bool)
+    else:
+        sv = sv_time_s + t_start_s * (1.0 + doppler_hz / f_carrier_hz)
+        ms = np.round(sv / 1e-3).astype(np.int64)
+        mask = ms % int(round(NAV_BIT_PERIOD_S / 1e-3)) == 0
+    mask[0] = False
+    return mask
+
+
+def track_burst(
+    basebands: list[NDArray[np.complex64]],
+    noise_vars: list[float],
+    sample_rate_hz: float,
+    f_carrier_hz: float,
+    requests: list[TrackRequest],
+    params: TrackingParams,
+) -> list[TrackResult]:
+    """Track every request over one burst (Section II, steps 2-5). ``basebands[a]`` is antenna a's.
+
+    Raises:
+        ValueError: the burst is shorter than two accumulation intervals.
+    """
+    if not requests:
+        return []
+    n_samp = min(z.shape[-1] for z in basebands)
+    spi = int(round(params.accumulation_s * sample_rate_hz))
+    spacing = max(1, int(round(params.code_spacing_chips * sample_rate_hz / code_rate_chips_s(0.0))))
+    half = params.code_offsets // 2
+    offs = spacing * (np.arange(params.code_offsets) - half)
+    margin = int(offs.max())
+    codes = ca_code_table()
+    banks, geoms, n_ivs = [], [], []
+    for rq in requests:
+        n0 = first_code_epoch_sample(rq.code_phase_chips, rq.doppler_hz, sample_rate_hz)
+        if n0 < -offs.min():
+            n0 += int(round(sample_rate_hz * params.accumulation_s))
+        k_n = (n_samp - margin - n0) // spi
+        if k_n < 2:
+            raise ValueError(f"samples: burst of {n_samp} samples is shorter than two accumulation intervals")
+        bank, geom = correlator_bank(
+            basebands[rq.antenna], noise_vars[rq.antenna], codes[rq.prn], sample_rate_hz, rq.doppler_hz,
+            rq.code_phase_chips, n0, k_n, spi, params.subblocks, offs,
+        )
+        banks.append(bank)
+        geoms.append(geom)
+        n_ivs.append(k_n)
+    n_tr, k_max = len(requests), max(n_ivs)
+    g0 = geoms[0]
+    s_all = np.zeros((n_tr, k_max) + banks[0].shape[1:], dtype=np.complex128)
+    present = np.zeros((n_tr, k_max), dtype=bool)
+    for i, b in enumerate(banks):
+        s_all[i, : b.shape[0]] = b
+        present[i, : b.shape[0]] = True
+    # replica offsets in chips differ between tracks by the code Doppler only (< 1e-5): use one set
+    lma = lma_fit(s_all, g0.sub_mid_rel_s, g0.sub_duration_s, g0.offsets_chips, iterations=params.lma_iterations)
+    valid = lma.valid & present
+    dt = spi / sample_rate_hz
+    f, q = dynamics(dt, params)
+    f_inv = np.linalg.inv(f)
+    r_vv = process_noise_information(q)
+    h = measurement_matrix(g0.duration_s)
+    # measurement vectors and whitening (zero rows where the discriminator did not converge)
+    y = np.stack([lma.doppler_offset_hz, lma.code_offset_chips, lma.phase_cycles, lma.amplitude], axis=-1)
+    cov = np.where(valid[..., None, None], lma.covariance, np.eye(4))
+    w = np.linalg.inv(np.linalg.cholesky(cov)) * valid[..., None, None]
+    # priors at x_0 (deviations from the bank centre)
+    rq_arr = np.array(
+        [[r.doppler_sigma_hz, r.code_sigma_chips, r.doppler_rate_hz_s, r.doppler_rate_sigma_hz_s] for r in requests]
+    )
+    first = np.argmax(valid, axis=1)
+    x0 = np.zeros((n_tr, N_STATE))
+    x0[:, PHI] = lma.phase_cycles[np.arange(n_tr), first]
+    x0[:, ALPHA] = rq_arr[:, 2]
+    x0[:, AMP] = lma.amplitude[np.arange(n_tr), first]
+    sig0 = np.stack(
+        [np.full(n_tr, 0.5), rq_arr[:, 0], rq_arr[:, 3], rq_arr[:, 1], np.full(n_tr, params.amplitude_prior_sigma)],
+        axis=-1,
+    )
+    r_k = np.zeros((n_tr, N_STATE, N_STATE))
+    r_k[:, np.arange(N_STATE), np.arange(N_STATE)] = 1.0 / sig0
+    z_k = x0 / sig0
+    edges = np.stack(
+        [
+            bit_edge_mask(r.sv_time_s, g.t_start_s[0] + np.arange(k_max) * dt, r.doppler_hz, f_carrier_hz)
+            for r, g in zip(requests, geoms)
+        ]
+    )
+    beta = np.zeros(n_tr)  # accumulated bit phase (0 or 0.5 cycles) relative to the first interval
+    bits = np.ones((n_tr, k_max), dtype=np.int8)
+    keep_vv = np.zeros((n_tr, k_max, N_STATE, N_STATE))
+    keep_vx = np.zeros((n_tr, k_max, N_STATE, N_STATE))
+    keep_zv = np.zeros((n_tr, k_max, N_STATE))
+    for k in range(k_max):
+        x_pred = srif_estimate(r_k, z_k)
+        y_pred = x_pred @ h.T
+        nu_same = _wrap(y[:, k, 2] - beta - y_pred[:, 2])
+        nu_flip = _wrap(nu_same + 0.5)
+        y_hyp = np.repeat(y[:, k][None], 2, axis=0)  # (2, T, 4)
+        y_hyp[0, :, 2] = y_pred[:, 2] + nu_same
+        y_hyp[1, :, 2] = y_pred[:, 2] + nu_flip
+        wk = w[:, k]
+        wy = (wk[None] @ y_hyp[..., None])[..., 0]
+        step = srif_step(r_k[None], z_k[None], f_inv, r_vv, (wk @ h)[None], wy)
+        flip = (
+            edges[:, k]
+            & valid[:, k]
+            & (np.abs(nu_flip) < np.abs(nu_same))
+            & (step.residual_sq[0] - step.residual_sq[1] > params.bit_residual_threshold)
+        )
+        sel = flip.astype(np.int64)
+        pick = (sel, np.arange(n_tr))
+        r_k, z_k = step.r_next[pick], step.z_next[pick]
+        keep_vv[:, k], keep_vx[:, k], keep_zv[:, k] = step.rt_vv[pick], step.rt_vx[pick], step.zeta_v[pick]
+        beta = np.mod(beta + 0.5 * flip, 1.0)
+        bits[:, k] = np.where(beta == 0.0, 1, -1)
+    sm = rts_smooth(f, keep_vv, keep_vx, keep_zv, r_k, z_k)
+    sig = np.sqrt(np.maximum(np.diagonal(sm.covariance, axis1=-2, axis2=-1), 0.0))
+    out = []
+    for i, rq in enumerate(requests):
+        k_n = n_ivs[i]
+        geom = geoms[i]
+        t = np.append(geom.t_start_s, geom.t_start_s[-1] + dt)
+        xs = sm.x[i, : k_n + 1].copy()
+        xs[:, PHI] += rq.doppler_hz * t
+        xs[:, FREQ] += rq.doppler_hz
+        xs[:, CODE] = np.mod(xs[:, CODE] + rq.code_phase_chips + code_rate_chips_s(rq.doppler_hz) * t, CA_CODE_LENGTH)
+        v = valid[i, :k_n]
+        a2 = lma.amplitude[i, :k_n][v] ** 2 - lma.amplitude_noise_var[i, :k_n][v]
+        cn0 = float(np.mean(a2)) / (2.0 * dt) if v.any() else 0.0
+        out.append(
+            TrackResult(
+                request=rq,
+                t_rel_s=t,
+                state=xs,
+                sigma=sig[i, : k_n + 1],
+                data_bits=np.append(bits[i, :k_n], bits[i, k_n - 1]).astype(np.int8),
+                cn0_dbhz=float(10.0 * np.log10(cn0)) if cn0 > 0 else -np.inf,
+                valid_fraction=float(v.mean()),
+            )
+        )
+    return out

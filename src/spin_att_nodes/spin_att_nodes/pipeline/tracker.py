@@ -1,0 +1,526 @@
+"""The tracker stage: RF bursts -> per (antenna, PRN) smoothed tracks (issue 4, paper Section II).
+
+| topic | type | direction | meaning |
+|---|---|---|---|
+| ``/rf/bursts`` | spin_att_msgs/RfBurst | in | raw samples of every antenna, one burst |
+| ``/gps/ephemeris`` | spin_att_msgs/GpsEphemeris | in | broadcast ephemerides (aiding) |
+| ``/nav/receiver_state`` | spin_att_msgs/ReceiverState | in | secondary receiver position/velocity (aiding) |
+| ``/gnss/tracks`` | spin_att_msgs/SatTrack | out | one per burst, antenna and PRN considered |
+
+Per burst and antenna: PRNs considered = those with an ephemeris above ``elevation_mask_deg`` at
+the receiver (aided) or all 32 (unaided: no ephemeris, no receiver state, or ``aiding`` off).
+A PRN tracked in the previous burst starts from that burst's smoothed end state, propagated over
+the gap (code phase) and the aided Doppler prediction; other PRNs get an FFT acquisition whose
+Doppler window is the aided prediction +- 3 sigma (unaided: +- ``unaided_doppler_halfwidth_hz``).
+Tracks with estimated C/N0 below ``detection_cn0_dbhz`` are reported ``STATUS_WEAK``; PRNs not
+found ``STATUS_NOT_DETECTED``; unusable bursts/antennas ``STATUS_BAD_INPUT``, each with a reason.
+
+Aiding model: predicted Doppler = ``-range_rate / lambda + f_L1 sv_clock_drift + clock_hz``,
+with ``clock_hz = -f_L1 x (front-end clock drift)`` estimated from the median Doppler residual of
+the tracked signals (both antennas share the clock) and carried across bursts as a random walk
+(``clock_freq_psd_hz2_s``). Bit edges come from the predicted SV transmit time at the burst stamp.
+
+Determinism: a burst is processed once a receiver state at or after its end has arrived (or at
+``finish()``), in burst order, with the ephemerides received so far; so the output depends only on
+per-topic order, not on interleaving.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
+from spin_att_nodes.gnss.acquisition import acquire
+from spin_att_nodes.gnss.correlators import baseband, noise_variance_per_component
+from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, light_time_solution
+from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
+from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, TrackResult, track_burst
+from spin_att_nodes.io.convert import ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg, ReceiverState
+from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
+from spin_att_nodes.pipeline.stage import Output
+
+RF_BURST = "spin_att_msgs/msg/RfBurst"
+GPS_EPHEMERIS = "spin_att_msgs/msg/GpsEphemeris"
+RECEIVER_STATE = "spin_att_msgs/msg/ReceiverState"
+SAT_TRACK = "spin_att_msgs/msg/SatTrack"
+STATUS_TRACKED, STATUS_WEAK, STATUS_NOT_DETECTED, STATUS_BAD_INPUT, STATUS_FAILED = range(5)
+ENCODING_REAL, ENCODING_COMPLEX = 0, 1
+ALL_PRNS = list(range(1, 33))
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Parameters of the ``tracker`` node (SI units in the names)."""
+
+    accumulation_interval_s: float = field(default=1e-3, metadata={"description": "coherent accumulation interval, s (a multiple of 1 ms)"})
+    bank_subblocks: int = field(default=4, metadata={"description": "sub-blocks per interval (Doppler dimension of the bank)"})
+    bank_code_offsets: int = field(default=5, metadata={"description": "code offsets in the correlator bank (odd)"})
+    bank_code_spacing_chips: float = field(default=0.5, metadata={"description": "code offset spacing of the bank, chips"})
+    lma_iterations: int = field(default=6, metadata={"description": "Levenberg-Marquardt iterations per interval"})
+    acquisition_doppler_step_hz: float = field(default=250.0, metadata={"description": "FFT acquisition Doppler bin, Hz (divides 1 kHz)"})
+    acquisition_max_ms: int = field(default=20, metadata={"description": "FFT acquisition: 1 ms blocks summed non-coherently"})
+    acquisition_threshold: float = field(default=2.6, metadata={"description": "FFT acquisition peak / mean grid power to accept"})
+    unaided_doppler_halfwidth_hz: float = field(default=10000.0, metadata={"description": "unaided Doppler search half-width, Hz"})
+    detection_cn0_dbhz: float = field(default=30.0, metadata={"description": "estimated C/N0 below which a track is WEAK, dB-Hz"})
+    min_valid_fraction: float = field(default=0.5, metadata={"description": "intervals whose discriminator converged, below = FAILED"})
+    clock_phase_psd_cycles2_s: float = field(default=0.25, metadata={"description": "clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2)"})
+    clock_freq_psd_hz2_s: float = field(default=1.0, metadata={"description": "clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2)"})
+    jerk_psd_hz2_s3: float = field(default=30.0, metadata={"description": "Doppler-rate random walk (line-of-sight jerk), Hz^2/s^3"})
+    code_psd_chips2_s: float = field(default=1e-6, metadata={"description": "code-minus-carrier random walk, chips^2/s"})
+    amplitude_psd_1_s: float = field(default=10.0, metadata={"description": "amplitude random walk, (normalised amplitude)^2/s"})
+    bit_residual_threshold: float = field(default=1.0, metadata={"description": "data-bit test: residual-norm difference to flip, Eq. (7)"})
+    aiding: bool = field(default=True, metadata={"description": "use ephemeris + receiver state to aid acquisition and bit edges"})
+    elevation_mask_deg: float = field(default=-5.0, metadata={"description": "aided PRN selection: elevation above the local horizon, deg"})
+    clock_drift_sigma_s_s: float = field(default=1e-6, metadata={"description": "a-priori front-end clock drift 1-sigma, s/s"})
+    aided_doppler_sigma_hz: float = field(default=3.0, metadata={"description": "geometric Doppler prediction 1-sigma (antenna motion, velocity error), Hz"})
+    doppler_rate_sigma_hz_s: float = field(default=5.0, metadata={"description": "Doppler-rate prior 1-sigma about the aided prediction, Hz/s"})
+    unaided_doppler_rate_sigma_hz_s: float = field(default=20.0, metadata={"description": "Doppler-rate prior 1-sigma without aiding, Hz/s"})
+    acquisition_doppler_sigma_hz: float = field(default=60.0, metadata={"description": "Doppler prior 1-sigma after FFT acquisition, Hz"})
+    acquisition_code_sigma_chips: float = field(default=0.25, metadata={"description": "code-phase prior 1-sigma after FFT acquisition, chips"})
+    saturation_fraction: float = field(default=0.9, metadata={"description": "an antenna with more samples than this at full scale is BAD_INPUT"})
+
+    def __post_init__(self) -> None:
+        ms = self.accumulation_interval_s / 1e-3
+        checks = [
+            ("accumulation_interval_s", ms >= 1.0 - 1e-9 and abs(ms - round(ms)) < 1e-6, "a positive multiple of 1 ms"),
+            ("bank_subblocks", 1 <= self.bank_subblocks <= 32, "in 1..32"),
+            ("bank_code_offsets", self.bank_code_offsets >= 3 and self.bank_code_offsets % 2 == 1, "odd and >= 3"),
+            ("bank_code_spacing_chips", 0.05 <= self.bank_code_spacing_chips <= 1.0, "in [0.05, 1]"),
+            ("lma_iterations", 1 <= self.lma_iterations <= 50, "in 1..50"),
+            ("acquisition_doppler_step_hz", self.acquisition_doppler_step_hz > 0
+             and abs(1000.0 / self.acquisition_doppler_step_hz - round(1000.0 / self.acquisition_doppler_step_hz)) < 1e-9,
+             "a divisor of 1000 Hz"),
+            ("acquisition_max_ms", 1 <= self.acquisition_max_ms <= 1000, "in 1..1000"),
+            ("acquisition_threshold", self.acquisition_threshold > 1.0, "> 1"),
+            ("unaided_doppler_halfwidth_hz", 0 < self.unaided_doppler_halfwidth_hz <= 50000, "in (0, 50000]"),
+            ("min_valid_fraction", 0.0 <= self.min_valid_fraction <= 1.0, "in [0, 1]"),
+            ("saturation_fraction", 0.0 < self.saturation_fraction <= 1.0, "in (0, 1]"),
+        ]
+        for name in ("clock_phase_psd_cycles2_s", "clock_freq_psd_hz2_s", "jerk_psd_hz2_s3", "code_psd_chips2_s",
+                     "amplitude_psd_1_s", "clock_drift_sigma_s_s", "aided_doppler_sigma_hz", "doppler_rate_sigma_hz_s",
+                     "unaided_doppler_rate_sigma_hz_s", "acquisition_doppler_sigma_hz", "acquisition_code_sigma_chips",
+                     "bit_residual_threshold"):
+            checks.append((name, np.isfinite(getattr(self, name)) and getattr(self, name) > 0, "finite and > 0"))
+        for name, ok, what in checks:
+            if not ok:
+                raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
+
+    def tracking_params(self) -> TrackingParams:
+        """The numerical settings handed to :func:`gnss.tracking.track_burst`."""
+        return TrackingParams(
+            accumulation_s=self.accumulation_interval_s,
+            subblocks=self.bank_subblocks,
+            code_offsets=self.bank_code_offsets,
+            code_spacing_chips=self.bank_code_spacing_chips,
+            lma_iterations=self.lma_iterations,
+            clock_phase_psd_cycles2_s=self.clock_phase_psd_cycles2_s,
+            clock_freq_psd_hz2_s=self.clock_freq_psd_hz2_s,
+            jerk_psd_hz2_s3=self.jerk_psd_hz2_s3,
+            code_psd_chips2_s=self.code_psd_chips2_s,
+            amplitude_psd_1_s=self.amplitude_psd_1_s,
+            bit_residual_threshold=self.bit_residual_threshold,
+        )
+
+
+class BadBurst(ValueError):
+    """A burst or one antenna of it cannot be used; the message is the status reason."""
+
+
+@dataclass
+class _Aid:
+    """Aided prediction of one PRN at one antenna's burst."""
+
+    doppler_hz: float
+    doppler_rate_hz_s: float
+    sv_time_s: float
+    geometric_doppler_hz: float
+
+
+@dataclass
+class _Last:
+    """Smoothed end state of the previous burst's track of one (antenna, PRN)."""
+
+    t_gps_s: float
+    doppler_hz: float
+    doppler_rate_hz_s: float
+    code_phase_chips: float
+
+
+def _decode_samples(msg: Any) -> NDArray[Any]:
+    """(n_antennas, n) real float32 or complex64 samples, with checks (raises BadBurst)."""
+    enc = int(msg.encoding)
+    if enc not in (ENCODING_REAL, ENCODING_COMPLEX):
+        raise BadBurst(f"unknown encoding {enc}")
+    fs = float(msg.sample_rate_hz)
+    if not (np.isfinite(fs) and fs > 0 and np.isfinite(float(msg.if_frequency_hz))):
+        raise BadBurst(f"bad sample rate {fs} or IF {float(msg.if_frequency_hz)}")
+    per = 2 if enc == ENCODING_COMPLEX else 1
+    n_ant = len(msg.antenna_ids)
+    n = int(msg.samples_per_antenna)
+    data = np.asarray(msg.samples, dtype=np.int8)
+    if n_ant == 0 or data.size != n_ant * n * per:
+        raise BadBurst(f"burst holds {data.size} values, declared {n_ant} antennas x {n} samples x {per}")
+    data = data.reshape(n_ant, n, per).astype(np.float32)
+    return data[..., 0] + 1j * data[..., 1] if per == 2 else data[..., 0]
+
+
+def _check_antenna(samples: NDArray[Any], bits: int, saturation_fraction: float) -> None:
+    """Raise BadBurst when one antenna's samples are unusable (saturated, dead, out of range)."""
+    comps = np.stack([samples.real, samples.imag]) if np.iscomplexobj(samples) else samples[None]
+    full = float(2 ** max(int(bits), 1) - 1) if 1 <= int(bits) <= 7 else 127.0
+    mag = np.abs(comps)
+    if np.any(mag > full):
+        raise BadBurst(f"samples exceed the {int(bits)}-bit range (|value| up to {int(mag.max())})")
+    if float(np.mean(mag >= full)) > saturation_fraction and full > 1:
+        raise BadBurst(f"saturated: {100 * float(np.mean(mag >= full)):.0f}% of samples at full scale")
+    if float(np.var(comps)) == 0.0:
+        raise BadBurst("no signal: all samples equal")
+
+
+class TrackerStage:
+    """Stage ``tracker``: see the module docstring."""
+
+    name = "tracker"
+    input_topics = {"/rf/bursts": RF_BURST, "/gps/ephemeris": GPS_EPHEMERIS, "/nav/receiver_state": RECEIVER_STATE}
+    output_topics = {"/gnss/tracks": SAT_TRACK}
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self._params = self.config.tracking_params()
+        self._eph = EphemerisSet()
+        self._states: list[ReceiverState] = []
+        self._pending: list[tuple[Any, int]] = []
+        self._antennas: list[str] = []
+        self._last: dict[tuple[str, int], _Last] = {}
+        self._clock_hz = 0.0
+        self._clock_var_hz2 = (self.config.clock_drift_sigma_s_s * F_L1_HZ) ** 2
+        self._clock_t_gps_s: float | None = None
+
+    # -- stream handling ------------------------------------------------------------------------
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        """Buffer the input; process every burst whose receiver state has arrived."""
+        if topic == "/gps/ephemeris":
+            try:
+                self._eph.add(ephemeris_from_msg(msg))
+            except (EphemerisError, ValueError):
+                return []
+            return []
+        if topic == "/nav/receiver_state":
+            state = receiver_state_from_msg(msg)
+            if all(np.isfinite(state.position_ecef_m)) and all(np.isfinite(state.velocity_ecef_m_s)):
+                self._states.append(state)
+                self._states.sort(key=lambda s: s.t_gps_s)
+            return self._drain(final=False)
+        if topic == "/rf/bursts":
+            self._pending.append((msg, log_time_ns))
+            return self._drain(final=False)
+        return []
+
+    def finish(self) -> list[Output]:
+        """Process the bursts still waiting for a receiver state."""
+        return self._drain(final=True)
+
+    def _drain(self, final: bool) -> list[Output]:
+        out: list[Output] = []
+        while self._pending:
+            msg, t_ns = self._pending[0]
+            if not final and not self._ready(msg):
+                break
+            self._pending.pop(0)
+            out.extend(Output("/gnss/tracks", SAT_TRACK, m, t_ns) for m in self.process_burst(msg))
+        return out
+
+    def _ready(self, msg: Any) -> bool:
+        if not self.config.aiding:
+            return True
+        t0 = ns_to_gps_s(stamp_ns(msg))
+        fs = float(msg.sample_rate_hz)
+        t_end = t0 + (int(msg.samples_per_antenna) / fs if fs > 0 else 0.0)
+        return bool(self._states) and self._states[-1].t_gps_s >= t_end
+
+    # -- one burst ------------------------------------------------------------------------------
+
+    def process_burst(self, msg: Any) -> list[Any]:
+        """All SatTrack messages of one burst (every antenna and PRN considered)."""
+        t0 = ns_to_gps_s(stamp_ns(msg))
+        ids = [str(a) for a in msg.antenna_ids]
+        for a in ids:
+            if a not in self._antennas:
+                self._antennas.append(a)
+        aid = self._aiding(t0, float(msg.sample_rate_hz), int(msg.samples_per_antenna))
+        prns = sorted(aid) if aid is not None else ALL_PRNS
+        try:
+            samples = _decode_samples(msg)
+        except BadBurst as exc:
+            return [self._status_msg(msg, a, p, STATUS_BAD_INPUT, str(exc)) for a in self._antennas for p in prns]
+        out: list[Any] = []
+        good: dict[str, int] = {}
+        for a in self._antennas:
+            if a not in ids:
+                out.extend(self._status_msg(msg, a, p, STATUS_BAD_INPUT, f"antenna {a} missing from burst") for p in prns)
+                continue
+            try:
+                _check_antenna(samples[ids.index(a)], int(msg.bits_per_sample), self.config.saturation_fraction)
+            except BadBurst as exc:
+                out.extend(self._status_msg(msg, a, p, STATUS_BAD_INPUT, str(exc)) for p in prns)
+                continue
+            good[a] = ids.index(a)
+        if good:
+            try:
+                out.extend(self._track(msg, t0, samples, good, prns, aid))
+            except ValueError as exc:  # e.g. a burst too short for two intervals
+                out.extend(self._status_msg(msg, a, p, STATUS_BAD_INPUT, str(exc)) for a in good for p in prns)
+        order = {a: i for i, a in enumerate(self._antennas)}
+        out.sort(key=lambda m: (order[m.antenna_id], int(m.prn)))
+        return out
+
+    def _track(
+        self, msg: Any, t0: float, samples: NDArray[Any], good: dict[str, int], prns: list[int], aid: dict[int, _Aid] | None
+    ) -> list[Any]:
+        cfg = self.config
+        fs = float(msg.sample_rate_hz)
+        n = int(msg.samples_per_antenna)
+        names = list(good)
+        zs = [baseband(samples[good[a]], fs, float(msg.if_frequency_hz)) for a in names]
+        nvar = [noise_variance_per_component(z) for z in zs]
+        dt_burst = n / fs
+        clock_sigma = float(np.sqrt(self._clock_var_at(t0)))
+        geo_sigma = cfg.aided_doppler_sigma_hz
+        predicted: list[TrackRequest] = []
+        to_acquire: list[tuple[int, int]] = []
+        for ai, a in enumerate(names):
+            for p in prns:
+                last = self._last.get((a, p))
+                if last is not None and 0.0 < t0 - last.t_gps_s < 5.0:
+                    predicted.append(self._predict(ai, p, t0, last, aid))
+                else:
+                    to_acquire.append((ai, p))
+        results: dict[tuple[int, int], TrackResult] = {}
+        reasons: dict[tuple[int, int], tuple[int, str]] = {}
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._params):
+            if self._usable(r):
+                results[(r.request.antenna, r.request.prn)] = r
+            else:
+                to_acquire.append((r.request.antenna, r.request.prn))
+        n_ms = int(min(cfg.acquisition_max_ms, np.floor(dt_burst / 1e-3) - 1))
+        acq_requests: list[TrackRequest] = []
+        if to_acquire and n_ms >= 1:
+            for ai in range(len(names)):
+                want = [p for (aj, p) in to_acquire if aj == ai]
+                if not want:
+                    continue
+                if aid is not None:
+                    centers = np.array([aid[p].doppler_hz for p in want])
+                    half = np.full(len(want), 3.0 * np.hypot(clock_sigma, geo_sigma) + cfg.acquisition_doppler_step_hz)
+                else:
+                    centers = np.zeros(len(want))
+                    half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
+                for acq in acquire(zs[ai], fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz):
+                    if acq.metric < cfg.acquisition_threshold:
+                        reasons[(ai, acq.prn)] = (STATUS_NOT_DETECTED, f"acquisition peak {acq.metric:.2f} below threshold")
+                        continue
+                    a_p = aid.get(acq.prn) if aid is not None else None
+                    acq_requests.append(
+                        TrackRequest(
+                            antenna=ai,
+                            prn=acq.prn,
+                            doppler_hz=acq.doppler_hz,
+                            code_phase_chips=acq.code_phase_chips,
+                            doppler_sigma_hz=cfg.acquisition_doppler_sigma_hz,
+                            code_sigma_chips=cfg.acquisition_code_sigma_chips,
+                            doppler_rate_hz_s=a_p.doppler_rate_hz_s if a_p else 0.0,
+                            doppler_rate_sigma_hz_s=cfg.doppler_rate_sigma_hz_s if a_p else cfg.unaided_doppler_rate_sigma_hz_s,
+                            sv_time_s=a_p.sv_time_s if a_p else np.nan,
+                        )
+                    )
+        elif to_acquire:
+            for key in to_acquire:
+                reasons[key] = (STATUS_BAD_INPUT, "burst shorter than 2 ms")
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, acq_requests, self._params):
+            results[(r.request.antenna, r.request.prn)] = r
+        out = []
+        for ai, a in enumerate(names):
+            for p in prns:
+                r = results.get((ai, p))
+                if r is None:
+                    status, reason = reasons.get((ai, p), (STATUS_NOT_DETECTED, "not acquired"))
+                    self._last.pop((a, p), None)
+                    out.append(self._status_msg(msg, a, p, status, reason))
+                    continue
+                status, reason = self._classify(r)
+                if status == STATUS_TRACKED:
+                    self._last[(a, p)] = _Last(
+                        t_gps_s=t0 + float(r.t_rel_s[-1]),
+                        doppler_hz=float(r.state[-1, 1]),
+                        doppler_rate_hz_s=float(r.state[-1, 2]),
+                        code_phase_chips=float(r.state[-1, 3]),
+                    )
+                else:
+                    self._last.pop((a, p), None)
+                out.append(self._track_msg(msg, a, r, status, reason))
+        if aid is not None:
+            self._update_clock(t0, [r for r in results.values() if self._classify(r)[0] == STATUS_TRACKED], aid)
+        return out
+
+    def _usable(self, r: TrackResult) -> bool:
+        return self._classify(r)[0] == STATUS_TRACKED
+
+    def _classify(self, r: TrackResult) -> tuple[int, str]:
+        if r.valid_fraction < self.config.min_valid_fraction:
+            return STATUS_FAILED, f"discriminator converged in {100 * r.valid_fraction:.0f}% of intervals"
+        if not r.cn0_dbhz >= self.config.detection_cn0_dbhz:
+            return STATUS_WEAK, f"estimated C/N0 {r.cn0_dbhz:.1f} dB-Hz below {self.config.detection_cn0_dbhz} dB-Hz"
+        return STATUS_TRACKED, ""
+
+    def _predict(self, ai: int, prn: int, t0: float, last: _Last, aid: dict[int, _Aid] | None) -> TrackRequest:
+        """Bank centre for a PRN tracked in the previous burst: code propagated over the gap."""
+        cfg = self.config
+        gap = t0 - last.t_gps_s
+        a_p = aid.get(prn) if aid is not None else None
+        if a_p is not None:
+            f_c = a_p.doppler_hz
+            sig_f = float(np.hypot(cfg.aided_doppler_sigma_hz, np.sqrt(self._clock_var_at(t0))))
+            rate, rate_sig = a_p.doppler_rate_hz_s, cfg.doppler_rate_sigma_hz_s
+        else:
+            f_c = last.doppler_hz + last.doppler_rate_hz_s * gap
+            sig_f = cfg.unaided_doppler_rate_sigma_hz_s * gap
+            rate, rate_sig = last.doppler_rate_hz_s, cfg.unaided_doppler_rate_sigma_hz_s
+        code = last.code_phase_chips + (CA_CHIP_RATE_HZ + CODE_CARRIER_RATIO * 0.5 * (last.doppler_hz + f_c)) * gap
+        code_sig = CODE_CARRIER_RATIO * sig_f * gap + 0.02
+        return TrackRequest(
+            antenna=ai,
+            prn=prn,
+            doppler_hz=float(f_c),
+            code_phase_chips=float(np.mod(code, CA_CODE_LENGTH)),
+            doppler_sigma_hz=float(max(sig_f, 1.0)),
+            code_sigma_chips=float(code_sig),
+            doppler_rate_hz_s=float(rate),
+            doppler_rate_sigma_hz_s=float(rate_sig),
+            sv_time_s=a_p.sv_time_s if a_p is not None else np.nan,
+        )
+
+    # -- aiding ---------------------------------------------------------------------------------
+
+    def _receiver_at(self, t_gps_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+        """Receiver position, velocity, acceleration at ``t_gps_s`` from the bracketing states."""
+        if not self._states:
+            return None
+        times = np.array([s.t_gps_s for s in self._states])
+        i = int(np.searchsorted(times, t_gps_s))
+        if len(self._states) == 1:
+            s = self._states[0]
+            dt = t_gps_s - s.t_gps_s
+            return s.position_ecef_m + s.velocity_ecef_m_s * dt, s.velocity_ecef_m_s, np.zeros(3)
+        i = min(max(i, 1), len(self._states) - 1)
+        s0, s1 = self._states[i - 1], self._states[i]
+        span = s1.t_gps_s - s0.t_gps_s
+        acc = (s1.velocity_ecef_m_s - s0.velocity_ecef_m_s) / span
+        dt = t_gps_s - s0.t_gps_s
+        pos = s0.position_ecef_m + s0.velocity_ecef_m_s * dt + 0.5 * acc * dt**2
+        return pos, s0.velocity_ecef_m_s + acc * dt, acc
+
+    def _aiding(self, t0: float, fs: float, n: int) -> dict[int, _Aid] | None:
+        """Aided Doppler, Doppler rate and SV time for every visible PRN, or None (unaided)."""
+        if not self.config.aiding or len(self._eph) == 0:
+            return None
+        rx = self._receiver_at(t0)
+        if rx is None:
+            return None
+        pos, vel, acc = rx
+        dur = n / fs if fs > 0 and n > 0 else 0.0228
+        lat, lon, _ = ecef_to_geodetic(pos)
+        up = enu_rotation(lat, lon)[2]
+        times = np.array([t0, t0 + dur])
+        rx_pos = pos[None] + vel[None] * (times - t0)[:, None] + 0.5 * acc[None] * ((times - t0) ** 2)[:, None]
+        rx_vel = vel[None] + acc[None] * (times - t0)[:, None]
+        out: dict[int, _Aid] = {}
+        for prn in self._eph.prns():
+            eph = self._eph.select(prn, t0)
+            if eph is None:
+                continue
+            lt = light_time_solution(eph, rx_pos, times)
+            los = lt.sat_ecef_m - rx_pos
+            u = los / np.linalg.norm(los, axis=-1, keepdims=True)
+            if np.degrees(np.arcsin(float(u[0] @ up))) < self.config.elevation_mask_deg:
+                continue
+            rate_m_s = np.sum((lt.sat_vel_ecef_m_s - rx_vel) * u, axis=-1)
+            f_geo = -rate_m_s / LAMBDA_L1_M + F_L1_HZ * lt.sat_clock_drift_s_s
+            out[prn] = _Aid(
+                doppler_hz=float(f_geo[0] + self._clock_hz),
+                doppler_rate_hz_s=float((f_geo[1] - f_geo[0]) / dur),
+                sv_time_s=float(np.mod(lt.t_tx_gps_s[0] - np.floor(t0) + lt.sat_clock_s[0], 1.0)),
+                geometric_doppler_hz=float(f_geo[0]),
+            )
+        return out or None
+
+    def _clock_var_at(self, t0: float) -> float:
+        if self._clock_t_gps_s is None:
+            return self._clock_var_hz2
+        return self._clock_var_hz2 + self.config.clock_freq_psd_hz2_s * max(t0 - self._clock_t_gps_s, 0.0)
+
+    def _update_clock(self, t0: float, tracked: list[TrackResult], aid: dict[int, _Aid]) -> None:
+        """Common-clock Doppler from the median residual of the tracked signals (scalar Kalman update)."""
+        resid = []
+        for r in tracked:
+            a_p = aid.get(r.request.prn)
+            if a_p is None:
+                continue
+            k = len(r.t_rel_s) // 2
+            resid.append(float(r.state[k, 1]) - a_p.geometric_doppler_hz)
+        prior_var = self._clock_var_at(t0)
+        if len(resid) < 2:
+            return
+        meas = float(np.median(resid))
+        meas_var = (1.2533 * self.config.aided_doppler_sigma_hz) ** 2 / len(resid)
+        if abs(meas - self._clock_hz) > 5.0 * np.sqrt(prior_var + meas_var) and prior_var < 100.0:
+            return
+        gain = prior_var / (prior_var + meas_var)
+        self._clock_hz += gain * (meas - self._clock_hz)
+        self._clock_var_hz2 = (1.0 - gain) * prior_var
+        self._clock_t_gps_s = t0
+
+    # -- messages -------------------------------------------------------------------------------
+
+    def _status_msg(self, burst: Any, antenna: str, prn: int, status: int, reason: str) -> Any:
+        empty = np.zeros(0)
+        return msg_type(SAT_TRACK)(
+            header=header(stamp_ns(burst), antenna),
+            burst_index=int(burst.burst_index),
+            antenna_id=antenna,
+            prn=int(prn),
+            status=int(status),
+            status_reason=reason,
+            cn0_dbhz=float("nan"),
+            t_rel_s=empty, carrier_phase_cycles=empty, carrier_phase_sigma_cycles=empty,
+            doppler_hz=empty, doppler_sigma_hz=empty, doppler_rate_hz_s=empty, doppler_rate_sigma_hz_s=empty,
+            code_phase_chips=empty, code_phase_sigma_chips=empty, amplitude=empty, amplitude_sigma=empty,
+            data_bits=np.zeros(0, dtype=np.int8),
+        )
+
+    def _track_msg(self, burst: Any, antenna: str, r: TrackResult, status: int, reason: str) -> Any:
+        x, s = r.state, r.sigma
+        return msg_type(SAT_TRACK)(
+            header=header(stamp_ns(burst), antenna),
+            burst_index=int(burst.burst_index),
+            antenna_id=antenna,
+            prn=int(r.request.prn),
+            status=int(status),
+            status_reason=reason,
+            cn0_dbhz=float(r.cn0_dbhz) if np.isfinite(r.cn0_dbhz) else float("nan"),
+            t_rel_s=np.ascontiguousarray(r.t_rel_s),
+            carrier_phase_cycles=np.ascontiguousarray(x[:, 0]),
+            carrier_phase_sigma_cycles=np.ascontiguousarray(s[:, 0]),
+            doppler_hz=np.ascontiguousarray(x[:, 1]),
+            doppler_sigma_hz=np.ascontiguousarray(s[:, 1]),
+            doppler_rate_hz_s=np.ascontiguousarray(x[:, 2]),
+            doppler_rate_sigma_hz_s=np.ascontiguousarray(s[:, 2]),
+            code_phase_chips=np.ascontiguousarray(x[:, 3]),
+            code_phase_sigma_chips=np.ascontiguousarray(s[:, 3]),
+            amplitude=np.ascontiguousarray(x[:, 4]),
+            amplitude_sigma=np.ascontiguousarray(s[:, 4]),
+            data_bits=np.ascontiguousarray(r.data_bits, dtype=np.int8),
+        )
