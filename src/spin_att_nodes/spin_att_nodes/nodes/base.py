@@ -387,7 +387,7 @@ class StageNode(Node):
             ).value
         )
         reject_parameter_changes(self)
-        self._publishers: dict[str, Any] = {}
+        self._stage_pubs: dict[str, Any] = {}
         self.published: dict[str, int] = {}
         for topic, typename in self.stage.output_topics.items():
             self._publisher(topic, typename)
@@ -411,10 +411,10 @@ class StageNode(Node):
             raise NodeConfigError(f"node {self.get_name()!r}: {exc}") from None
 
     def _publisher(self, topic: str, typename: str) -> Any:
-        pub = self._publishers.get(topic)
+        pub = self._stage_pubs.get(topic)
         if pub is None:
             pub = self.create_publisher(ros_type(typename), topic, qos_for(topic))
-            self._publishers[topic] = pub
+            self._stage_pubs[topic] = pub
             self.published.setdefault(topic, 0)
         return pub
 
@@ -446,7 +446,7 @@ class StageNode(Node):
 
     def all_publishers(self) -> list[Any]:
         """Every publisher this node owns (for :func:`wait_all_acked`)."""
-        return [*self._publishers.values(), self._end_pub]
+        return [*self._stage_pubs.values(), self._end_pub]
 
 
 def publish_end(node: Node, pub: Any, counts: dict[str, int], stamp_ns: int) -> None:
