@@ -1,0 +1,115 @@
+"""``spin-att score-attitude BAG``: the attitude figures of issue 5 (accuracy, NEES, integers, speed).
+
+Scores ``/attitude/*`` of the bag against ``/truth/*``. With ``--run`` the diff_phase and
+attitude stages run over the bag's ``/gnss/tracks`` in this process first; with
+``--from-truth SIGMA_M`` the attitude stage runs on ``/truth/diff_phase`` plus white noise of
+that sigma and a random integer per arc (the estimator alone, tracker errors excluded). When a
+stage ran, its wall time per batch and against the flight time are printed too.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from spin_att_nodes.cli._progress import progress
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage
+from spin_att_nodes.pipeline.config import config_from_mapping, load_params_file
+from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage
+from spin_att_nodes.pipeline.stage import Output
+from spin_att_nodes.scoring.attitude import ScoringInputs, noisy_diff_phase_from_truth, read_inputs, score
+
+COMMAND = "score-attitude"
+HELP = "score /attitude/* against /truth/* (runs diff_phase + attitude first with --run or --from-truth)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """``BAG``, ``--run``, ``--from-truth SIGMA_M``, ``--params FILE``, ``--seed``, ``--ratio-threshold``, ``--json``."""
+    parser.add_argument("bag", help="rosbag2 bag with /truth/* (and /attitude/* unless a stage runs)")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--run", action="store_true", help="run diff_phase and attitude over /gnss/tracks first")
+    mode.add_argument("--from-truth", type=float, metavar="SIGMA_M", default=None,
+                      help="run attitude on /truth/diff_phase + white noise of SIGMA_M metres")
+    parser.add_argument("--params", default=None, help="ROS parameter file (its diff_phase and attitude sections)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the --from-truth noise (default 1)")
+    parser.add_argument("--ratio-threshold", type=float, default=3.0, help="LAMBDA ratio an arc's batch must pass (default 3)")
+    parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+
+
+def _collect(inp: ScoringInputs, outs: list[Output]) -> None:
+    for o in outs:
+        if o.topic == "/attitude/batch":
+            inp.batches.append(o.msg)
+        elif o.topic == "/attitude/quaternion":
+            inp.quaternions.append(o.msg)
+        elif o.topic == "/gnss/diff_phase":
+            inp.diff_phase.append(o.msg)
+
+
+def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]:
+    """Run the stages the mode asks for; fill the estimates into ``inp``; return the timing."""
+    params = load_params_file(args.params)
+    att = AttitudeStage(config_from_mapping(AttitudeConfig, params.get("attitude", {}), "attitude"))
+    inp.batches.clear()
+    inp.quaternions.clear()
+    busy = 0.0
+    if args.from_truth is not None:
+        inp.diff_phase = noisy_diff_phase_from_truth(inp.truth_diff_phase, args.from_truth, np.random.default_rng(args.seed))
+        feed: list[tuple[str, Any]] = [("/gnss/diff_phase", m) for m in inp.diff_phase]
+        dp_stage = None
+    else:
+        dp_stage = DiffPhaseStage(config_from_mapping(DiffPhaseConfig, params.get("diff_phase", {}), "diff_phase"))
+        inp.diff_phase = []
+        with BagReader(args.bag) as reader:
+            feed = list(reader.messages(list(dp_stage.input_topics)))
+        feed = [(topic, msg) for topic, _, _, msg in feed]  # type: ignore[misc]
+    for topic, msg in progress(feed, len(feed), "attitude", "msg"):
+        start = time.perf_counter()
+        if dp_stage is not None:
+            produced = dp_stage.on_message(topic, msg, 0)
+            _collect(inp, produced)
+            outs = [o2 for o in produced for o2 in att.on_message(o.topic, o.msg, o.log_time_ns)]
+        else:
+            outs = att.on_message(topic, msg, 0)
+        busy += time.perf_counter() - start
+        _collect(inp, outs)
+    start = time.perf_counter()
+    if dp_stage is not None:
+        produced = dp_stage.finish()
+        _collect(inp, produced)
+        for o in produced:
+            _collect(inp, att.on_message(o.topic, o.msg, o.log_time_ns))
+    _collect(inp, att.finish())
+    busy += time.perf_counter() - start
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in inp.diff_phase]
+    flight = (max(stamps) - min(stamps) + 0.5) if stamps else 0.0
+    n = len(inp.batches)
+    return {
+        "stage_wall_s": busy,
+        "flight_s": flight,
+        "speed_x_real_time": flight / busy if busy > 0 else math.inf,
+        "mean_time_per_batch_s": busy / n if n else math.nan,
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Print the figures."""
+    inp = read_inputs(args.bag)
+    figures: dict[str, Any] = {}
+    if args.run or args.from_truth is not None:
+        figures["timing"] = run_stages(args, inp)
+    figures.update(score(inp, ratio_threshold=args.ratio_threshold))
+    if args.json:
+        print(json.dumps(figures, sort_keys=True))
+    else:
+        for group, values in figures.items():
+            if isinstance(values, dict):
+                print(f"{group}: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in values.items()))
+            else:
+                print(f"{group}: {values:.4g}" if isinstance(values, float) else f"{group}: {values}")
+    return 0

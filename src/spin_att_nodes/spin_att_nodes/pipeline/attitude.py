@@ -1,0 +1,303 @@
+"""The attitude stage: single differences -> batch attitude solutions (Section IV).
+
+| topic | type | direction | meaning |
+|---|---|---|---|
+| ``/gnss/diff_phase`` | spin_att_msgs/DiffPhase | in | one arc per burst and PRN, Eq. (9) |
+| ``/attitude/batch`` | spin_att_msgs/AttitudeBatch | out | q0, omega0 at each batch epoch t0, covariance, integers, quality |
+| ``/attitude/quaternion`` | geometry_msgs/QuaternionStamped | out | propagated attitude (eci), ``output_rate_hz`` over each converged batch |
+| ``/attitude/angular_velocity`` | geometry_msgs/Vector3Stamped | out | propagated body rate (body), same times |
+
+Batch epochs are ``t_first + k batch_period_s`` (t_first: the first arc's stamp); a batch holds
+the arcs whose samples all lie in ``[t0, t0 + batch_length_s]``. It is solved once an arc
+stamped at or after its window end arrives, so the output does not depend on interleaving; at
+``finish()`` the open batches whose window ends at most ``end_tolerance_s`` after the last
+sample are solved (a window the stream covers only partly is not). Its random starts come
+from ``numpy.random.default_rng([seed, k])``.
+
+Honest weighting: the smoother's samples inside one burst share almost all of their data, so
+they are not independent. Each arc contributes ``samples_per_arc`` samples nearest the arc's
+middle with the smoother's marginal sigma inflated by ``sqrt(samples_per_arc)``: an arc then
+carries the information of one sample whatever that number (1 by default, the exact case).
+
+Arcs with a ``status_reason``, a non-finite value or a non-positive sigma are dropped. A batch
+with fewer than ``min_satellites`` PRNs or ``min_arcs`` arcs is published not converged with
+the reason, and the stage goes on. Only converged batches produce the 20 Hz histories.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from spin_att_nodes.attitude import dynamics, quaternion as quat
+from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch
+from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
+from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
+from spin_att_nodes.pipeline.stage import Output
+
+DIFF_PHASE = "spin_att_msgs/msg/DiffPhase"
+ATTITUDE_BATCH = "spin_att_msgs/msg/AttitudeBatch"
+QUATERNION_STAMPED = "geometry_msgs/msg/QuaternionStamped"
+VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
+
+
+@dataclass(frozen=True)
+class AttitudeConfig:
+    """Parameters of the ``attitude`` node (SI units in the names). Defaults: mica_default."""
+
+    inertia_kg_m2: tuple[float, ...] = field(
+        default=(5.2, 5.0, 1.1), metadata={"description": "body inertia J: 3 principal moments or 9 row-major values, kg m^2"}
+    )
+    spin_period_s: float = field(default=1.0 / 0.3, metadata={"description": "nominal spin period T, s (Eq. 15, starts)"})
+    spin_axis_body: tuple[float, ...] = field(default=(0.0, 0.0, 1.0), metadata={"description": "nominal spin direction in body (signed)"})
+    batch_length_s: float = field(default=6.0, metadata={"description": "batch window length, s"})
+    batch_period_s: float = field(default=4.0, metadata={"description": "spacing of the batch epochs, s"})
+    samples_per_arc: int = field(default=1, metadata={"description": "samples used per arc (sigma inflated by sqrt of it)"})
+    min_satellites: int = field(default=4, metadata={"description": "fewer PRNs in a batch: not solved"})
+    min_arcs: int = field(default=12, metadata={"description": "fewer arcs in a batch: not solved"})
+    seed: int = field(default=0, metadata={"description": "seed of the random starts (per batch: [seed, batch index])"})
+    screen_starts: int = field(default=2048, metadata={"description": "random starts drawn and ranked per round"})
+    chunk: int = field(default=8, metadata={"description": "starts iterated together in lock-step"})
+    max_restarts: int = field(default=64, metadata={"description": "random starts tried per batch at most"})
+    max_iterations: int = field(default=40, metadata={"description": "LM iterations per start at most"})
+    start_reject_norm: float = field(default=1.0, metadata={"description": "reject a start whose gamma=0 step |(dq0s, domega0)| exceeds this"})
+    chi2_probability: float = field(default=0.999, metadata={"description": "chi-square quantile that accepts a minimum"})
+    seed_from_previous: bool = field(default=False, metadata={"description": "also start from the previous batch propagated"})
+    max_step_s: float = field(default=dynamics.DEFAULT_MAX_STEP_S, metadata={"description": "RK4 step bound, s"})
+    output_rate_hz: float = field(default=20.0, metadata={"description": "rate of the propagated attitude histories, Hz"})
+    end_tolerance_s: float = field(
+        default=0.5, metadata={"description": "at end of stream, solve a batch whose window ends at most this after the last sample, s"}
+    )
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("inertia_kg_m2", len(self.inertia_kg_m2) in (3, 9), "3 or 9 values"),
+            ("spin_period_s", math.isfinite(self.spin_period_s) and self.spin_period_s > 0.0, "finite and > 0"),
+            ("spin_axis_body", len(self.spin_axis_body) == 3 and np.linalg.norm(self.spin_axis_body) > 0.0, "a non-zero 3-vector"),
+            ("batch_length_s", self.batch_length_s > 0.0, "> 0"),
+            ("batch_period_s", 0.0 < self.batch_period_s, "> 0"),
+            ("samples_per_arc", self.samples_per_arc >= 1, ">= 1"),
+            ("min_satellites", self.min_satellites >= 1, ">= 1"),
+            ("min_arcs", self.min_arcs >= 8, ">= 8 (7 real unknowns)"),
+            ("screen_starts", self.screen_starts >= 1, ">= 1"),
+            ("chunk", self.chunk >= 1, ">= 1"),
+            ("max_restarts", self.max_restarts >= 1, ">= 1"),
+            ("max_iterations", self.max_iterations >= 1, ">= 1"),
+            ("start_reject_norm", self.start_reject_norm > 0.0, "> 0"),
+            ("chi2_probability", 0.0 < self.chi2_probability < 1.0, "in (0, 1)"),
+            ("max_step_s", self.max_step_s > 0.0, "> 0"),
+            ("output_rate_hz", self.output_rate_hz > 0.0, "> 0"),
+            ("end_tolerance_s", self.end_tolerance_s >= 0.0, ">= 0"),
+        ]
+        for name, ok, what in checks:
+            if not ok:
+                raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
+        dynamics.validate_inertia(self.inertia_matrix())
+
+    def inertia_matrix(self) -> np.ndarray:
+        j = np.asarray(self.inertia_kg_m2, dtype=float)
+        return np.diag(j) if j.size == 3 else j.reshape(3, 3)
+
+    def settings(self) -> EstimatorSettings:
+        """The estimator settings these parameters describe."""
+        return EstimatorSettings(
+            inertia_kg_m2=self.inertia_matrix(),
+            spin_period_s=self.spin_period_s,
+            spin_axis_body=np.asarray(self.spin_axis_body, dtype=float),
+            max_step_s=self.max_step_s,
+            screen_starts=self.screen_starts,
+            chunk=self.chunk,
+            max_restarts=self.max_restarts,
+            max_iterations=self.max_iterations,
+            start_reject_norm=self.start_reject_norm,
+            chi2_probability=self.chi2_probability,
+        )
+
+
+@dataclass(frozen=True)
+class _Arc:
+    prn: int
+    arc_id: int
+    t_gps_s: np.ndarray
+    z_m: np.ndarray
+    sigma_m: np.ndarray
+    los_eci: np.ndarray
+    baseline_body_m: np.ndarray
+    eci_epoch_gps_s: float
+    wavelength_m: float
+
+
+def _usable(msg: Any) -> bool:
+    z = np.asarray(msg.single_diff_range_m, dtype=float)
+    s = np.asarray(msg.sigma_m, dtype=float)
+    return (
+        not msg.status_reason
+        and z.size > 0
+        and z.size == s.size == len(msg.t_rel_s)
+        and bool(np.all(np.isfinite(z)) and np.all(s > 0.0) and np.all(np.isfinite(s)))
+        and bool(np.all(np.isfinite(msg.los_eci)))
+    )
+
+
+def select_samples(n: int, k: int) -> np.ndarray:
+    """Indices of ``k`` samples of an ``n``-sample arc, centred: the middle one for k = 1."""
+    k = min(k, n)
+    return np.unique(np.rint((np.arange(k) + 0.5) * n / k - 0.5).astype(np.int64))
+
+
+class AttitudeStage:
+    """Stage ``attitude`` (see the module docstring)."""
+
+    name = "attitude"
+    input_topics = {"/gnss/diff_phase": DIFF_PHASE}
+    output_topics = {
+        "/attitude/batch": ATTITUDE_BATCH,
+        "/attitude/quaternion": QUATERNION_STAMPED,
+        "/attitude/angular_velocity": VECTOR3_STAMPED,
+    }
+
+    def __init__(self, config: AttitudeConfig | None = None) -> None:
+        self.config = config or AttitudeConfig()
+        self._settings = self.config.settings()
+        self._arcs: list[_Arc] = []
+        self._dropped: list[float] = []  # stamps of unusable arcs
+        self._t_first: float | None = None
+        self._next_batch = 0
+        self._previous: tuple[float, BatchSolution] | None = None
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        """Buffer one arc; solve every batch whose window has closed."""
+        t_stamp = ns_to_gps_s(stamp_ns(msg))
+        if self._t_first is None:
+            self._t_first = t_stamp
+        if _usable(msg):
+            idx = select_samples(len(msg.t_rel_s), self.config.samples_per_arc)
+            inflate = math.sqrt(idx.size)
+            self._arcs.append(
+                _Arc(
+                    prn=int(msg.prn),
+                    arc_id=int(msg.arc_id),
+                    t_gps_s=t_stamp + np.asarray(msg.t_rel_s, dtype=float)[idx],
+                    z_m=np.asarray(msg.single_diff_range_m, dtype=float)[idx],
+                    sigma_m=np.asarray(msg.sigma_m, dtype=float)[idx] * inflate,
+                    los_eci=np.asarray(msg.los_eci, dtype=float),
+                    baseline_body_m=np.asarray(msg.baseline_body_m, dtype=float),
+                    eci_epoch_gps_s=float(msg.eci_epoch_gps_s),
+                    wavelength_m=float(msg.wavelength_m),
+                )
+            )
+        else:
+            self._dropped.append(t_stamp)
+        out: list[Output] = []
+        while t_stamp >= self._epoch(self._next_batch) + self.config.batch_length_s:
+            out.extend(self._solve(self._next_batch))
+        return out
+
+    def finish(self) -> list[Output]:
+        """Solve the batches still open whose window the stream covered (up to ``end_tolerance_s``)."""
+        out: list[Output] = []
+        last = max([a.t_gps_s[-1] for a in self._arcs] + self._dropped, default=-math.inf)
+        while self._epoch(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
+            out.extend(self._solve(self._next_batch))
+        return out
+
+    def _epoch(self, k: int) -> float:
+        return (self._t_first if self._t_first is not None else math.inf) + k * self.config.batch_period_s
+
+    def _solve(self, k: int) -> list[Output]:
+        cfg = self.config
+        t0 = self._epoch(k)
+        t1 = t0 + cfg.batch_length_s
+        self._next_batch = k + 1
+        arcs = [a for a in self._arcs if a.t_gps_s[0] >= t0 and a.t_gps_s[-1] <= t1]
+        dropped = sum(1 for t in self._dropped if t0 <= t < t1)
+        # Arcs that start before the next epoch are never needed again.
+        self._arcs = [a for a in self._arcs if a.t_gps_s[0] >= self._epoch(k + 1)]
+        self._dropped = [t for t in self._dropped if t >= self._epoch(k + 1)]
+        prns = sorted({a.prn for a in arcs})
+        reason = ""
+        if len(prns) < cfg.min_satellites:
+            reason = f"{len(prns)} satellites (< {cfg.min_satellites})"
+        elif len(arcs) < cfg.min_arcs:
+            reason = f"{len(arcs)} usable arcs (< {cfg.min_arcs})"
+        if reason and dropped:
+            reason += f"; {dropped} unusable arcs dropped"
+        epoch = arcs[0].eci_epoch_gps_s if arcs else math.nan
+        if reason:
+            return [self._batch_msg(t0, epoch, None, arcs, len(prns), reason)]
+        data = BatchData(
+            t_rel_s=np.concatenate([a.t_gps_s - t0 for a in arcs]),
+            z_m=np.concatenate([a.z_m for a in arcs]),
+            sigma_m=np.concatenate([a.sigma_m for a in arcs]),
+            los_eci=np.concatenate([np.tile(a.los_eci, (a.z_m.size, 1)) for a in arcs]),
+            baseline_body_m=np.concatenate([np.tile(a.baseline_body_m, (a.z_m.size, 1)) for a in arcs]),
+            arc_index=np.concatenate([np.full(a.z_m.size, i, dtype=np.int64) for i, a in enumerate(arcs)]),
+            wavelength_m=arcs[0].wavelength_m,
+        )
+        extra = ()
+        if cfg.seed_from_previous and self._previous is not None:
+            t_prev, prev = self._previous
+            prop = dynamics.propagate(prev.omega0_rad_s, [t0 - t_prev], self._settings.inertia_kg_m2, cfg.max_step_s)
+            extra = ((dynamics.attitude(prev.q0, prop)[0], prop.omega_rad_s[0]),)
+        sol = solve_batch(data, self._settings, np.random.default_rng([cfg.seed, k]), extra_starts=extra)
+        self._previous = (t0, sol) if sol.converged else None
+        out = [self._batch_msg(t0, epoch, sol, arcs, len(prns), sol.status_reason)]
+        if sol.converged:
+            out.extend(self._histories(t0, sol))
+        return out
+
+    def _batch_msg(self, t0: float, epoch: float, sol: BatchSolution | None, arcs: list[_Arc], n_sats: int, reason: str) -> Output:
+        t_ns = gps_s_to_ns(t0)
+        if sol is not None:
+            order = [sol.reference_arc] + [i for i in range(len(arcs)) if i != sol.reference_arc]
+            q0, w0, cov = sol.q0, sol.omega0_rad_s, sol.covariance.reshape(-1)
+            ints = sol.integers[order].astype(np.int32)
+            extra = dict(
+                delta_rho0_m=sol.delta_rho0_m, reference_prn=arcs[sol.reference_arc].prn, cost=sol.cost,
+                iterations=sol.iterations, restarts=sol.restarts, ratio=sol.ratio, success_rate=sol.success_rate,
+                converged=sol.converged,
+            )
+        else:
+            order = list(range(len(arcs)))
+            q0, w0, cov = np.full(4, np.nan), np.full(3, np.nan), np.full(36, np.nan)
+            ints = np.zeros(len(arcs), dtype=np.int32)
+            extra = dict(
+                delta_rho0_m=math.nan, reference_prn=0, cost=math.nan, iterations=0, restarts=0, ratio=math.nan,
+                success_rate=math.nan, converged=False,
+            )
+        msg = msg_type(ATTITUDE_BATCH)(
+            header=header(t_ns, "eci"),
+            eci_epoch_gps_s=epoch,
+            window_start_rel_s=0.0,
+            window_end_rel_s=self.config.batch_length_s,
+            q0=msg_type("geometry_msgs/msg/Quaternion")(x=q0[0], y=q0[1], z=q0[2], w=q0[3]),
+            omega0_body_rad_s=msg_type("geometry_msgs/msg/Vector3")(x=w0[0], y=w0[1], z=w0[2]),
+            covariance=np.asarray(cov, dtype=float),
+            arc_prns=np.array([arcs[i].prn for i in order], dtype=np.uint8),
+            arc_ids=np.array([arcs[i].arc_id for i in order], dtype=np.uint32),
+            integer_ambiguities=ints,
+            num_measurements=int(sum(a.z_m.size for a in arcs)),
+            num_satellites=n_sats,
+            status_reason=reason,
+            **extra,
+        )
+        return Output("/attitude/batch", ATTITUDE_BATCH, msg, t_ns)
+
+    def _histories(self, t0: float, sol: BatchSolution) -> list[Output]:
+        cfg = self.config
+        n = int(math.floor(cfg.batch_length_s * cfg.output_rate_hz + 1e-9))
+        t_rel = np.arange(n) / cfg.output_rate_hz
+        prop = dynamics.propagate(sol.omega0_rad_s, t_rel, self._settings.inertia_kg_m2, cfg.max_step_s)
+        q = quat.normalize(dynamics.attitude(sol.q0, prop))
+        out: list[Output] = []
+        q_cls, v_cls = msg_type("geometry_msgs/msg/Quaternion"), msg_type("geometry_msgs/msg/Vector3")
+        for i in range(n):
+            t_ns = gps_s_to_ns(t0) + int(round(t_rel[i] * 1e9))
+            qi, wi = q[i], prop.omega_rad_s[i]
+            out.append(Output("/attitude/quaternion", QUATERNION_STAMPED, msg_type(QUATERNION_STAMPED)(
+                header=header(t_ns, "eci"), quaternion=q_cls(x=qi[0], y=qi[1], z=qi[2], w=qi[3])), t_ns))
+            out.append(Output("/attitude/angular_velocity", VECTOR3_STAMPED, msg_type(VECTOR3_STAMPED)(
+                header=header(t_ns, "body"), vector=v_cls(x=wi[0], y=wi[1], z=wi[2])), t_ns))
+        return out

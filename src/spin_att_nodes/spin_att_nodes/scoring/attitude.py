@@ -1,0 +1,203 @@
+"""Score ``/attitude/*`` against ``/truth/*`` (issue 5's figures). Reads truth: scoring only.
+
+Per batch flagged converged, at its epoch t0 (where its covariance applies):
+
+* attitude error ``dtheta = attitude_error_body_rad(q0, q_true(t0))`` (body frame, z = spin
+  axis): ``rms_total``, ``rms_transverse`` (x, y), ``rms_spin_axis`` (z), ``max_total``, deg;
+* rate error ``omega0 - omega_true(t0)``: RMS of its norm, deg/s;
+* NEES ``e^T P^-1 e / 6`` of e = (dtheta, domega), averaged (1 for an honest covariance).
+
+A batch *converged to the truth* is flagged converged with total error < ``converged_deg``;
+accuracy and NEES are taken over those, the convergence fraction over all batches. The
+20 Hz histories are scored too (``stream_attitude_error_deg``). Integers: in batches flagged
+converged whose ratio passes ``ratio_threshold``, each arc's integer relative to the
+reference arc is checked against the truth one: with meas = truth + lambda k + noise
+(tracker integers k) and truth = los^T A^T(q_true) b + line_bias + lambda N,
+``n_true = (k + N) - (k + N)_ref``.
+
+:func:`noisy_diff_phase_from_truth` turns ``/truth/diff_phase`` into measurements (white noise
+of a given sigma and a random integer per arc), to test the estimator alone.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.io.convert import ns_to_gps_s
+from spin_att_nodes.io.typestore import msg_type, stamp_ns
+
+TOPICS = (
+    "/attitude/batch",
+    "/attitude/quaternion",
+    "/gnss/diff_phase",
+    "/truth/attitude",
+    "/truth/angular_velocity",
+    "/truth/diff_phase",
+    "/truth/line_bias",
+)
+
+
+@dataclass
+class ScoringInputs:
+    """Everything the score needs, as typestore messages."""
+
+    batches: list[Any] = field(default_factory=list)
+    quaternions: list[Any] = field(default_factory=list)
+    diff_phase: list[Any] = field(default_factory=list)
+    truth_attitude: list[Any] = field(default_factory=list)
+    truth_rate: list[Any] = field(default_factory=list)
+    truth_diff_phase: list[Any] = field(default_factory=list)
+    line_bias_m: float = math.nan
+
+
+def read_inputs(bag: str | Path) -> ScoringInputs:
+    """Collect the scoring topics of ``bag``."""
+    inp = ScoringInputs()
+    slots = {
+        "/attitude/batch": inp.batches,
+        "/attitude/quaternion": inp.quaternions,
+        "/gnss/diff_phase": inp.diff_phase,
+        "/truth/attitude": inp.truth_attitude,
+        "/truth/angular_velocity": inp.truth_rate,
+        "/truth/diff_phase": inp.truth_diff_phase,
+    }
+    with BagReader(bag) as reader:
+        for topic, _, _, msg in reader.messages(TOPICS):
+            if topic == "/truth/line_bias":
+                inp.line_bias_m = float(msg.data)
+            else:
+                slots[topic].append(msg)
+    return inp
+
+
+class _TruthAttitude:
+    """Slerp of /truth/attitude and linear interpolation of /truth/angular_velocity."""
+
+    def __init__(self, att: list[Any], rate: list[Any]) -> None:
+        if not att or not rate:
+            raise ValueError("score-attitude: the bag has no /truth/attitude or /truth/angular_velocity")
+        self.t_q = np.array([ns_to_gps_s(stamp_ns(m)) for m in att])
+        q = np.array([[m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w] for m in att])
+        # Make consecutive quaternions share a hemisphere so interpolation takes the short way.
+        sign = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0.0, -1.0, 1.0))
+        q[1:] *= sign[:, None]
+        self.q = q
+        self.t_w = np.array([ns_to_gps_s(stamp_ns(m)) for m in rate])
+        self.w = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in rate])
+
+    def attitude(self, t: np.ndarray) -> np.ndarray:
+        i = np.clip(np.searchsorted(self.t_q, t) - 1, 0, self.t_q.size - 2)
+        f = ((t - self.t_q[i]) / (self.t_q[i + 1] - self.t_q[i]))[:, None]
+        rel = quat.to_rotation_vector(quat.multiply(quat.conjugate(self.q[i]), self.q[i + 1]))
+        return quat.multiply(self.q[i], quat.from_rotation_vector(f * rel))
+
+    def rate(self, t: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(t, self.t_w, self.w[:, k]) for k in range(3)], axis=1)
+
+
+def _q(msg_q: Any) -> np.ndarray:
+    return np.array([msg_q.x, msg_q.y, msg_q.z, msg_q.w], dtype=float)
+
+
+def _error_stats(err_rad: np.ndarray) -> dict[str, float]:
+    e = np.degrees(err_rad.reshape(-1, 3))
+    if e.size == 0:
+        return {"rms_total": math.nan, "rms_transverse": math.nan, "rms_spin_axis": math.nan, "max_total": math.nan}
+    total = np.linalg.norm(e, axis=1)
+    return {
+        "rms_total": float(np.sqrt(np.mean(total**2))),
+        "rms_transverse": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))),
+        "rms_spin_axis": float(np.sqrt(np.mean(e[:, 2] ** 2))),
+        "max_total": float(np.max(total)),
+    }
+
+
+def _true_integers(batch: Any, meas: dict[tuple[int, int], Any], truth: dict[tuple[int, int], Any], ref: _TruthAttitude, line_bias_m: float) -> np.ndarray | None:
+    """Truth integers of a batch's arcs relative to its reference arc (first), or None if unknown."""
+    n = []
+    for prn, arc_id in zip(batch.arc_prns, batch.arc_ids):
+        m, tr = meas.get((int(prn), int(arc_id))), truth.get((int(prn), int(arc_id)))
+        if m is None or tr is None:
+            return None
+        t_m = ns_to_gps_s(stamp_ns(m)) + np.asarray(m.t_rel_s)
+        t_tr = ns_to_gps_s(stamp_ns(tr)) + np.asarray(tr.t_rel_s)
+        tr_at_m = np.interp(t_m, t_tr, np.asarray(tr.single_diff_range_m))
+        k_float = np.mean((np.asarray(m.single_diff_range_m) - tr_at_m) / m.wavelength_m)
+        q_t = ref.attitude(t_m[len(t_m) // 2 : len(t_m) // 2 + 1])[0]
+        geom = float(np.asarray(tr.los_eci) @ quat.rotation_matrix(q_t) @ np.asarray(tr.baseline_body_m))
+        n_float = (tr_at_m[len(t_m) // 2] - line_bias_m - geom) / tr.wavelength_m
+        if abs(k_float - round(k_float)) > 0.25 or abs(n_float - round(n_float)) > 0.25:
+            n.append(math.nan)  # a half-cycle (or worse) error: no valid integer exists
+        else:
+            n.append(round(k_float) + round(n_float))
+    arr = np.array(n, dtype=float)
+    return arr - arr[0]
+
+
+def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float = 1.0) -> dict[str, Any]:
+    """The issue-5 figures as a nested dict (see the module docstring)."""
+    truth = _TruthAttitude(inp.truth_attitude, inp.truth_rate)
+    flagged = [b for b in inp.batches if b.converged]
+    errs, rates, nees, correct = [], [], [], []
+    for b in flagged:
+        t0 = np.array([ns_to_gps_s(stamp_ns(b))])
+        e_att = quat.attitude_error_body_rad(_q(b.q0), truth.attitude(t0)[0])
+        e_w = np.array([b.omega0_body_rad_s.x, b.omega0_body_rad_s.y, b.omega0_body_rad_s.z]) - truth.rate(t0)[0]
+        ok = bool(np.degrees(np.linalg.norm(e_att)) < converged_deg)
+        correct.append(ok)
+        if ok:
+            e = np.concatenate([e_att, e_w])
+            cov = np.asarray(b.covariance, dtype=float).reshape(6, 6)
+            errs.append(e_att)
+            rates.append(e_w)
+            nees.append(float(e @ np.linalg.solve(cov, e)) / 6.0)
+    stream_err = []
+    if inp.quaternions:
+        t = np.array([ns_to_gps_s(stamp_ns(m)) for m in inp.quaternions])
+        q = np.array([_q(m.quaternion) for m in inp.quaternions])
+        stream_err = quat.attitude_error_body_rad(q, truth.attitude(t))
+    meas = {(int(m.prn), int(m.arc_id)): m for m in inp.diff_phase}
+    tru = {(int(m.prn), int(m.arc_id)): m for m in inp.truth_diff_phase}
+    checked = good = passing = 0
+    for b in flagged:
+        if not b.ratio >= ratio_threshold:
+            continue
+        passing += 1
+        n_true = _true_integers(b, meas, tru, truth, inp.line_bias_m)
+        if n_true is None:
+            continue
+        checked += n_true.size - 1
+        good += int(np.sum(n_true[1:] == np.asarray(b.integer_ambiguities)[1:]))
+    n_total = len(inp.batches)
+    return {
+        "attitude_error_deg": _error_stats(np.array(errs)),
+        "rate_error_deg_s": {"rms": float(np.degrees(np.sqrt(np.mean(np.sum(np.array(rates) ** 2, axis=1))))) if rates else math.nan},
+        "stream_attitude_error_deg": _error_stats(np.asarray(stream_err)),
+        "batches": {"total": n_total, "converged": int(sum(correct)), "flagged_converged": len(flagged)},
+        "convergence_fraction": (sum(correct) / n_total) if n_total else math.nan,
+        "nees": {"mean": float(np.mean(nees)) if nees else math.nan, "batches": len(nees)},
+        "ambiguity": {"success_rate": good / checked if checked else math.nan, "arcs_checked": checked, "batches_passing_ratio": passing},
+        "restarts": {"mean": float(np.mean([b.restarts for b in flagged])) if flagged else math.nan},
+        "iterations": {"mean": float(np.mean([b.iterations for b in flagged])) if flagged else math.nan},
+    }
+
+
+def noisy_diff_phase_from_truth(truth_msgs: Iterable[Any], sigma_m: float, rng: np.random.Generator) -> list[Any]:
+    """``/truth/diff_phase`` -> DiffPhase measurements: white noise ``sigma_m`` and a random integer per arc."""
+    cls = msg_type("spin_att_msgs/msg/DiffPhase")
+    out = []
+    for m in truth_msgs:
+        z = np.asarray(m.single_diff_range_m, dtype=float)
+        k = int(rng.integers(-50, 51))
+        noisy = z + m.wavelength_m * k + sigma_m * rng.standard_normal(z.size)
+        fields = {name: getattr(m, name) for name in m.__dataclass_fields__ if name != "__msgtype__"}
+        fields.update(single_diff_range_m=noisy, sigma_m=np.full(z.size, sigma_m))
+        out.append(cls(**fields))
+    return out
