@@ -19,7 +19,8 @@ Array = NDArray[np.float64]
 def geocentric_radius_m(r_m: ArrayLike) -> Array:
     """WGS-84 ellipsoid radius below position ``r`` (ECEF or ECI, z = polar axis), m."""
     r = np.asarray(r_m, dtype=float)
-    sin2 = (r[..., 2] / np.linalg.norm(r, axis=-1)) ** 2
+    norm = np.linalg.norm(r, axis=-1)
+    sin2 = (r[..., 2] / np.where(norm > 0.0, norm, 1.0)) ** 2  # the centre itself: equatorial radius
     # r_ell = a b / sqrt(b^2 cos^2 + a^2 sin^2) at geocentric latitude
     return WGS84_A_M * WGS84_B_M / np.sqrt(WGS84_B_M**2 * (1.0 - sin2) + WGS84_A_M**2 * sin2)
 
