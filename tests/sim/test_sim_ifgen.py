@@ -114,3 +114,18 @@ def test_pieces_cover_a_long_burst_and_polynomials_reproduce_the_delay() -> None
     np.testing.assert_allclose(piece.carrier_phase_cycles(t), -F_L1_HZ * _tau(t) + 0.3, atol=1e-7)
     np.testing.assert_allclose(piece.doppler_hz(t), DOPPLER_HZ + RATE_HZ_S * t, atol=1e-6)
     np.testing.assert_allclose(piece.doppler_rate_hz_s(t), RATE_HZ_S, atol=5e-3)
+
+
+def test_multipath_adds_one_delayed_weaker_ray() -> None:
+    nav = NavBits(3, STAMP_MS * 1e-3 - 1.0, STAMP_MS * 1e-3 + 1.0, [PRN])
+    piece = _piece(45.0, False)
+    direct = synthesize([piece], 1, N, FS, F_IF, STAMP_MS, nav, False, np.random.default_rng(9))
+    with_mp = synthesize([piece], 1, N, FS, F_IF, STAMP_MS, nav, False, np.random.default_rng(9), (0.5, 0.3))
+    ray = with_mp[0] - direct[0]  # same noise draws: only the reflection is left
+    t = np.arange(N) / FS
+    tau = _tau(t) + 0.3 / CA_CHIP_RATE_HZ
+    chips = CA_CHIP_RATE_HZ * (t - _tau(t)) - 0.3
+    code = ca_code(PRN)[np.floor(np.remainder(chips, 1023.0)).astype(int)]
+    bits = nav.bits(PRN, np.floor((STAMP_MS * 1e-3 + t - tau) / 0.020).astype(np.int64))
+    corr = np.mean(ray * code * bits * np.exp(-2j * np.pi * (F_IF * t - F_L1_HZ * _tau(t))))
+    assert abs(abs(corr) - 0.5 * piece.amplitude / 2.0) < 0.01 * piece.amplitude

@@ -15,6 +15,16 @@ Topics written (docs/architecture.md; log time = header stamp):
 | /truth/diff_phase | spin_att_msgs/DiffPhase | lambda (phi_A - phi_B) incl. line bias, arc_id = burst_index |
 | /truth/line_bias | std_msgs/Float64 | the line bias, m |
 
+Modelled: light-time and Sagnac-corrected ranges to each antenna (lever arm rotated by the
+true attitude), satellite clock (af0..af2, relativistic term, TGD) of the broadcast record,
+receiver clock with oscillator noise common to both antennas, RHCP wind-up, antenna gain and
+body blockage, line bias, 50 bit/s data, thermal noise, AGC and 2-bit quantisation, optional
+multipath. Not modelled: ionosphere and troposphere (common to both antennas, so absent from
+the single difference), broadcast-orbit errors (the broadcast record *is* the true orbit),
+satellite-dependent transmit power (C/N0 depends only on the off-boresight angle), signal
+bandwidth limits. Burst stamps and sample times are receiver time (GPS time + the front-end
+clock bias, about 1.2 us); sensor and truth stamps are GPS time.
+
 Randomness: independent generators per purpose, each ``default_rng([seed, tag(, burst)])``, so
 the same seed gives identical message bytes.
 """

@@ -6,7 +6,8 @@ on a grid ``t_rel = 0, step, 2 step, ...`` up to the last sample of the burst:
 * ``carrier_phase_cycles`` = ``phi(t)`` (the samples are ``a d c cos(2 pi f_IF t_rel + 2 pi phi)``,
   receiver clock, wind-up and line bias included), ``doppler_hz`` = ``dphi/dt``,
   ``doppler_rate_hz_s`` = ``d^2 phi / dt^2``, ``code_phase_chips`` in [0, 1023), ``data_bits``
-  the navigation bit at each time, ``amplitude`` the signal amplitude in units of the thermal
+  the navigation bit at each time (bit edges fall on code epochs, where ``code_phase_chips``
+  wraps, so a grid point gives the bit of its whole code period), ``amplitude`` the signal amplitude in units of the thermal
   noise sigma (before quantisation) and ``cn0_dbhz`` the pre-quantisation C/N0 at mid-burst.
   Sigma fields are zeros. A PRN above the Earth limb whose line of sight is blocked by the
   body gets ``STATUS_NOT_DETECTED`` with the reason, amplitude 0, and the same histories.
