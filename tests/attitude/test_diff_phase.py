@@ -1,0 +1,99 @@
+"""Single differences, sigma, half-cycle repair, and the stage against the simulator's truth."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from spin_att_nodes.attitude import diff_phase as dp
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage, rocket_position_ecef_m
+from spin_att_nodes.io.convert import ReceiverState
+
+LAM = 0.19
+SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
+
+
+def test_single_difference_and_sigma_on_common_samples() -> None:
+    t_a = np.arange(5) * 1e-3
+    t_b = np.arange(1, 7) * 1e-3  # B starts one sample later and ends later
+    phase_a = 100.0 + 3.0 * t_a
+    phase_b = 80.25 + 2.0 * t_b
+    sd = dp.single_difference(t_a, phase_a, np.full(5, 0.03), [], t_b, phase_b, np.full(6, 0.04), [], LAM)
+    np.testing.assert_allclose(sd.t_rel_s, t_a[1:])
+    np.testing.assert_allclose(sd.single_diff_range_m, LAM * (19.75 + 1.0 * t_a[1:]))
+    np.testing.assert_allclose(sd.sigma_m, LAM * 0.05)
+    assert not sd.half_cycle_corrected
+
+
+def test_half_cycle_whole_arc() -> None:
+    t = np.arange(6) * 1e-3
+    d = 0.1 + 0.2 * t
+    out, fixed = dp.repair_half_cycles(t, d, [1] * 6, [-1] * 6)
+    assert fixed
+    np.testing.assert_allclose(np.mod(out - d, 1.0), 0.5)
+
+
+@pytest.mark.parametrize("offset", [0.5, -0.5])
+def test_half_cycle_partial_arc_joins_the_agreeing_samples(offset: float) -> None:
+    t = np.arange(10) * 1e-3
+    true = 0.43 + 5.0 * t
+    bits_a = np.ones(10, dtype=int)
+    bits_b = bits_a.copy()
+    bits_b[4:7] = -1  # B's decision differs on three samples: they carry half a cycle
+    measured = true.copy()
+    measured[4:7] += offset
+    out, fixed = dp.repair_half_cycles(t, measured, bits_a, bits_b)
+    assert fixed
+    np.testing.assert_allclose(out, true, atol=1e-12)
+    same, moved = dp.repair_half_cycles(t, true, bits_a, bits_a)
+    assert not moved and np.array_equal(same, true)
+
+
+def test_single_difference_flags_the_repair() -> None:
+    t = np.arange(4) * 1e-3
+    sd = dp.single_difference(t, np.full(4, 0.3), np.full(4, 0.01), [1, 1, 1, 1], t, np.zeros(4), np.full(4, 0.01), [-1, -1, -1, -1], LAM)
+    assert sd.half_cycle_corrected
+    np.testing.assert_allclose(np.mod(sd.single_diff_range_m / LAM, 1.0), 0.8)
+
+
+def test_rocket_position_interpolates_and_extrapolates() -> None:
+    def state(t: float, x: float, v: float) -> ReceiverState:
+        return ReceiverState(t, np.array([x, 0.0, 0.0]), np.array([v, 0.0, 0.0]), 0.0, 0.0, np.eye(3), np.eye(3))
+
+    states = [state(10.0, 100.0, 5.0), state(11.0, 106.0, 7.0)]
+    assert rocket_position_ecef_m(states, 10.25)[0] == pytest.approx(101.5)
+    assert rocket_position_ecef_m(states, 9.0)[0] == pytest.approx(95.0)
+    assert rocket_position_ecef_m(states, 12.0)[0] == pytest.approx(113.0)
+
+
+def test_config_errors() -> None:
+    with pytest.raises(ValueError, match="antenna_b"):
+        DiffPhaseConfig(antenna_a="A", antenna_b="A")
+    with pytest.raises(ValueError, match="baseline_body_m"):
+        DiffPhaseConfig(baseline_body_m=(0.0, 0.0))
+
+
+def test_stage_on_true_tracks_reproduces_the_simulator_truth() -> None:
+    """The simulator's own single differences and lines of sight are an independent reference."""
+    stage = DiffPhaseStage()
+    outs, truth = [], {}
+    with BagReader(SMALL_BAG) as reader:
+        for topic, _, t_ns, msg in reader.messages(["/truth/tracks", "/gps/ephemeris", "/nav/receiver_state", "/truth/diff_phase"]):
+            if topic == "/truth/diff_phase":
+                truth[(msg.burst_index, msg.prn)] = msg
+            else:
+                outs += stage.on_message("/gnss/tracks" if topic == "/truth/tracks" else topic, msg, t_ns)
+    outs += stage.finish()
+    assert len(outs) == len(truth) > 100
+    bursts = [o.msg.burst_index for o in outs]
+    assert bursts == sorted(bursts)
+    for o in outs:
+        m = o.msg
+        ref = truth[(m.burst_index, m.prn)]
+        assert m.status_reason == "" and m.arc_id == m.burst_index and o.log_time_ns == o.msg.header.stamp.sec * 10**9 + o.msg.header.stamp.nanosec
+        assert m.eci_epoch_gps_s == pytest.approx(ref.eci_epoch_gps_s)
+        np.testing.assert_allclose(m.single_diff_range_m, ref.single_diff_range_m, atol=1e-9)
+        assert np.degrees(np.arccos(min(1.0, float(np.dot(m.los_eci, ref.los_eci))))) < 1e-3
+        np.testing.assert_allclose(m.baseline_body_m, ref.baseline_body_m)
