@@ -10,8 +10,9 @@ Parameters (:class:`ReplayConfig`): ``bag`` (path, required), ``rate`` (0 = as f
 else real time x rate), ``start_offset_s`` / ``duration_s`` (window relative to the bag start;
 duration 0 = to the end), ``topics`` (empty = all), ``wait_for_subscribers`` (topics that need
 ``min_subscribers`` matched subscriptions each before the first message; ``["*"]`` = every
-replayed topic), ``wait_timeout_s``, ``publish_clock``, ``ack_every`` (as fast as possible: after
-this many messages wait until every subscriber acknowledged them, so keep-all never overflows).
+replayed topic), ``wait_timeout_s``, ``publish_clock``, ``ack_every_mb`` (as fast as possible:
+after this many MB wait until every subscriber acknowledged them, which bounds the memory that
+reliable keep-all queues hold; an acknowledgement round can take a DDS heartbeat period).
 
 The node exits when done (status 0), or with status 2 when the bag cannot be opened or the
 subscribers do not show up in time. Run it with
@@ -59,8 +60,9 @@ class ReplayConfig:
     min_subscribers: int = field(default=1, metadata={"description": "matched subscriptions per waited topic"})
     wait_timeout_s: float = field(default=30.0, metadata={"description": "give up waiting for subscribers, s"})
     publish_clock: bool = field(default=True, metadata={"description": "publish /clock from log times"})
-    ack_every: int = field(
-        default=64, metadata={"description": "as fast as possible: wait for acknowledgements every N messages"}
+    ack_every_mb: float = field(
+        default=64.0,
+        metadata={"description": "as fast as possible: wait for acknowledgements after every N MB sent"},
     )
 
     def __post_init__(self) -> None:
@@ -71,8 +73,8 @@ class ReplayConfig:
                 raise ValueError(f"parameter {name!r} must be >= 0, got {getattr(self, name)}")
         if self.min_subscribers < 1:
             raise ValueError(f"parameter 'min_subscribers' must be >= 1, got {self.min_subscribers}")
-        if self.ack_every < 1:
-            raise ValueError(f"parameter 'ack_every' must be >= 1, got {self.ack_every}")
+        if not self.ack_every_mb > 0:
+            raise ValueError(f"parameter 'ack_every_mb' must be > 0, got {self.ack_every_mb}")
 
 
 class ReplayNode(Node):
@@ -158,7 +160,8 @@ class ReplayNode(Node):
         self._last_ns = start_ns
         wall0 = time.monotonic()
         last_clock = None
-        since_ack = 0
+        unacked_bytes = 0
+        ack_bytes = cfg.ack_every_mb * 1e6
         with BagReader(cfg.bag) as reader:
             for topic, _typename, t_ns, data in reader.raw_messages(list(self._pubs), start_ns, stop_ns):
                 if self._stop.is_set():
@@ -174,10 +177,10 @@ class ReplayNode(Node):
                 self._pubs[topic].publish(data)
                 self.counts[topic] += 1
                 self._last_ns = t_ns
-                since_ack += 1
-                if cfg.rate == 0 and since_ack >= cfg.ack_every:
+                unacked_bytes += len(data)
+                if cfg.rate == 0 and unacked_bytes >= ack_bytes:
                     wait_all_acked(self, self._pubs.values())
-                    since_ack = 0
+                    unacked_bytes = 0
 
 
 def main(args: list[str] | None = None) -> int:
