@@ -97,3 +97,16 @@ def test_stage_on_true_tracks_reproduces_the_simulator_truth() -> None:
         np.testing.assert_allclose(m.single_diff_range_m, ref.single_diff_range_m, atol=1e-9)
         assert np.degrees(np.arccos(min(1.0, float(np.dot(m.los_eci, ref.los_eci))))) < 1e-3
         np.testing.assert_allclose(m.baseline_body_m, ref.baseline_body_m)
+
+
+def test_b_is_moved_to_a_sample_times_with_its_doppler() -> None:
+    t_a = 5.8e-4 + np.arange(6) * 1e-3
+    t_b = t_a - 1.7e-7  # each tracker times its samples on its own code epochs
+    f_b = 4000.0
+    phase_b = 10.0 + f_b * t_b
+    phase_a = 10.3 + f_b * t_a
+    sd = dp.single_difference(t_a, phase_a, np.full(6, 0.01), [], t_b, phase_b, np.full(6, 0.01), [], LAM, np.full(6, f_b))
+    np.testing.assert_allclose(sd.t_rel_s, t_a)
+    np.testing.assert_allclose(sd.single_diff_range_m, LAM * 0.3, atol=1e-9)
+    far = dp.single_difference(t_a, phase_a, np.full(6, 0.01), [], t_a + 5e-4, phase_b, np.full(6, 0.01), [], LAM)
+    assert far.t_rel_s.size == 0

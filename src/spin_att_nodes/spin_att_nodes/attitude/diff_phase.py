@@ -1,8 +1,10 @@
 """Single-differenced carrier phase between antennas A and B, the observable of Eq. (9).
 
-* :func:`single_difference`: ``lambda (phi_A - phi_B)`` sample by sample on the common sample
-  times of the two smoothed tracks, with ``sigma = lambda sqrt(sigma_A^2 + sigma_B^2)`` (the
-  antennas' thermal noise is independent; the shared clock cancels).
+* :func:`single_difference`: ``lambda (phi_A - phi_B)`` sample by sample at A's sample times,
+  with ``sigma = lambda sqrt(sigma_A^2 + sigma_B^2)`` (the antennas' thermal noise is
+  independent; the shared clock cancels). Each tracker times its samples on its own code
+  epochs, so B's nearest sample (within :data:`TIME_MATCH_S`) is moved to A's time with B's
+  Doppler, ``phi_B(t_A) = phi_B(t_B) + f_B (t_A - t_B)``.
 * Half cycles: each tracker fixes the phase only up to the sign of its data-bit decision, so
   where A's and B's decisions differ the difference is off by half a cycle (A was right and B
   wrong or vice versa: only a disagreement matters, a common error cancels). Those samples are
@@ -25,8 +27,8 @@ from spin_att_nodes.gnss.frames import ecef_to_eci
 
 Array = NDArray[np.float64]
 
-TIME_MATCH_NS = 1_000
-"""Samples of A and B within 1 us are the same sample time."""
+TIME_MATCH_S = 1e-4
+"""A's and B's samples closer than this (a tenth of the 1 ms spacing) are the same sample."""
 
 
 @dataclass(frozen=True)
@@ -76,18 +78,26 @@ def single_difference(
     sigma_b_cycles: ArrayLike,
     bits_b: ArrayLike,
     wavelength_m: float,
+    doppler_b_hz: ArrayLike = (),
 ) -> SingleDifference:
-    """``lambda (phi_A - phi_B)`` on the sample times common to both tracks (same header stamp).
+    """``lambda (phi_A - phi_B)`` at A's sample times that B also has (same header stamp).
 
-    Data-bit arrays may be empty (no decisions: no half-cycle check).
+    Data-bit arrays may be empty (no decisions: no half-cycle check); without B's Doppler
+    (empty), B's phase is used at its own time.
     """
     ta = np.asarray(t_rel_a_s, dtype=float)
     tb = np.asarray(t_rel_b_s, dtype=float)
-    ka = np.rint(ta * 1e9 / TIME_MATCH_NS).astype(np.int64)
-    kb = np.rint(tb * 1e9 / TIME_MATCH_NS).astype(np.int64)
-    _, ia, ib = np.intersect1d(ka, kb, return_indices=True)
+    ia = np.arange(ta.size)
+    ib = np.clip(np.searchsorted(tb, ta), 1, max(tb.size - 1, 1)) - 1 if tb.size else np.zeros(0, dtype=np.int64)
+    if tb.size > 1:
+        ib = np.where(np.abs(tb[np.minimum(ib + 1, tb.size - 1)] - ta) < np.abs(tb[ib] - ta), ib + 1, ib)
+    keep = np.abs(tb[ib] - ta) < TIME_MATCH_S if tb.size else np.zeros(ta.size, dtype=bool)
+    ia, ib = ia[keep], ib[keep]
     pa = np.asarray(phase_a_cycles, dtype=float)[ia]
     pb = np.asarray(phase_b_cycles, dtype=float)[ib]
+    fb = np.asarray(doppler_b_hz, dtype=float)
+    if fb.size == tb.size and tb.size:
+        pb = pb + fb[ib] * (ta[ia] - tb[ib])
     bits_a_arr = np.asarray(bits_a)
     bits_b_arr = np.asarray(bits_b)
     ba = bits_a_arr[ia] if bits_a_arr.size == ta.size else np.zeros(0)

@@ -139,7 +139,7 @@ class DiffPhaseStage:
         sd = single_difference(
             ta.t_rel_s, ta.carrier_phase_cycles, ta.carrier_phase_sigma_cycles, ta.data_bits,
             tb.t_rel_s, tb.carrier_phase_cycles, tb.carrier_phase_sigma_cycles, tb.data_bits,
-            LAMBDA_L1_M,
+            LAMBDA_L1_M, tb.doppler_hz,
         )
         t_ns = stamp_ns(ta)
         reason = ""
@@ -148,7 +148,7 @@ class DiffPhaseStage:
         if stamp_ns(tb) != t_ns:
             reason = "tracks of A and B have different stamps"
         elif sd.t_rel_s.size == 0:
-            reason = "no common sample times"
+            reason = "no sample times common to A and B"
         elif not self._states:
             reason = "no receiver state"
         else:
