@@ -1,0 +1,145 @@
+"""StageNode: parameters from a frozen config, raw CDR in/out, bad messages, end of stream."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+from rclpy.parameter import Parameter  # noqa: E402
+
+from spin_att_nodes.io.bag import BagReader  # noqa: E402
+from spin_att_nodes.io.typestore import header, msg_type  # noqa: E402
+from spin_att_nodes.nodes.base import NodeConfigError, StageNode  # noqa: E402
+from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
+from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
+from spin_att_nodes.pipeline.stage import Output  # noqa: E402
+
+SCALED = "/test/scaled"
+SUMMARY = "/test/summary"
+VEC = "geometry_msgs/msg/Vector3Stamped"
+
+
+@dataclass(frozen=True)
+class ScaleConfig:
+    gain: float = field(default=2.0, metadata={"description": "output = gain * magnetic field"})
+    reject_above_t: float | None = None
+    frame_ids: tuple[str, ...] = ("body",)
+    verbose: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.gain > 0:
+            raise ValueError(f"gain must be > 0, got {self.gain}")
+
+
+class ScaleStage:
+    """Scales /mag/field; raises on fields above ``reject_above_t``; finish() sends the count."""
+
+    name = "scale"
+    input_topics = {"/mag/field": "sensor_msgs/msg/MagneticField"}
+    output_topics = {SCALED: VEC, SUMMARY: VEC}
+
+    def __init__(self, config: ScaleConfig) -> None:
+        self.config = config
+        self.seen = 0
+        self.last_ns = 0
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        f = msg.magnetic_field
+        if self.config.reject_above_t is not None and f.x > self.config.reject_above_t:
+            raise ValueError("field too large")
+        self.seen += 1
+        self.last_ns = log_time_ns
+        v = msg_type("geometry_msgs/msg/Vector3")(x=self.config.gain * f.x, y=self.config.gain * f.y,
+                                                  z=self.config.gain * f.z)
+        return [Output(SCALED, VEC, msg_type(VEC)(header=msg.header, vector=v), log_time_ns)]
+
+    def finish(self) -> list[Output]:
+        v = msg_type("geometry_msgs/msg/Vector3")(x=float(self.seen), y=0.0, z=0.0)
+        return [Output(SUMMARY, VEC, msg_type(VEC)(header=header(self.last_ns, "body"), vector=v), self.last_ns)]
+
+
+def _params(**values: Any) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def _run_graph(ros_graph: Any, sample_bag: Path, out: Path, **stage_params: Any) -> StageNode:
+    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), topics=[SCALED, SUMMARY], expect_end_from=["scale"])))
+    node = ros_graph.add(StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context,
+                                   parameter_overrides=_params(**stage_params)))
+    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(sample_bag), topics=["/mag/field"], wait_for_subscribers=["*"])))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    return node
+
+
+def _fields(bag: Path, topic: str) -> list[tuple[int, float, float, float]]:
+    with BagReader(bag) as reader:
+        out = []
+        for _, _, t_ns, msg in reader.messages([topic]):
+            f = getattr(msg, "magnetic_field", None) or msg.vector
+            out.append((t_ns, f.x, f.y, f.z))
+        return out
+
+
+def test_stage_node_scales_and_finishes(ros_graph: Any, sample_bag: Path, tmp_path: Path) -> None:
+    node = _run_graph(ros_graph, sample_bag, tmp_path / "out", gain=3)  # an integer for a float field
+    assert node.config == ScaleConfig(gain=3.0)
+    assert node.get_parameter("upstream").value == ["replay"]  # derived from /mag/field
+    inputs = _fields(sample_bag, "/mag/field")
+    assert len(inputs) == 20
+    got = _fields(tmp_path / "out", SCALED)
+    assert got == [(t, 3.0 * x, 3.0 * y, 3.0 * z) for t, x, y, z in inputs]
+    (summary,) = _fields(tmp_path / "out", SUMMARY)
+    assert summary == (inputs[-1][0], 20.0, 0.0, 0.0)
+    assert node.published == {SCALED: 20, SUMMARY: 1}
+
+
+def test_bad_message_costs_one_log_line(
+    ros_graph: Any, sample_bag: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    inputs = _fields(sample_bag, "/mag/field")
+    threshold = float(np.median([x for _, x, _, _ in inputs]))
+    node = _run_graph(ros_graph, sample_bag, tmp_path / "out", reject_above_t=threshold)
+    kept = [(t, 2.0 * x, 2.0 * y, 2.0 * z) for t, x, y, z in inputs if x <= threshold]
+    assert 0 < len(kept) < 20
+    assert _fields(tmp_path / "out", SCALED) == kept
+    assert _fields(tmp_path / "out", SUMMARY)[0][1] == float(len(kept))  # finished after the errors
+    assert node.done.is_set()
+    dropped = [line for line in capfd.readouterr().err.splitlines() if "message dropped" in line]
+    assert len(dropped) == 20 - len(kept)
+    assert all("/mag/field: message dropped: ValueError: field too large" in line for line in dropped)
+
+
+def test_parameters_declared_with_descriptions(ros_graph: Any) -> None:
+    node = StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context,
+                     parameter_overrides=_params(frame_ids=["a", "b"], verbose=True, upstream=["x", "y"]))
+    try:
+        assert node.config == ScaleConfig(frame_ids=("a", "b"), verbose=True)
+        assert node.describe_parameter("gain").description == "output = gain * magnetic field"
+        assert node.get_parameter("reject_above_t").value is None
+        assert node.get_parameter("upstream").value == ["x", "y"]
+        assert node.get_parameter("exit_on_end").value is True
+        result = node.set_parameters([Parameter("gain", value=5.0)])[0]
+        assert not result.successful and "start-up" in result.reason
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "pattern"),
+    [
+        ({"gain": -1.0}, r"node 'scale': gain must be > 0, got -1.0"),
+        ({"gain": "big"}, r"node 'scale': parameter 'gain': expected a number, got 'big'"),
+        ({"verbose": 1}, r"node 'scale': parameter 'verbose': expected true/false"),
+        ({"frame_ids": "body"}, r"node 'scale': parameter 'frame_ids': expected a list"),
+    ],
+)
+def test_bad_config_refuses_to_start(ros_graph: Any, overrides: dict[str, Any], pattern: str) -> None:
+    with pytest.raises(NodeConfigError, match=pattern):
+        StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context, parameter_overrides=_params(**overrides))
+
