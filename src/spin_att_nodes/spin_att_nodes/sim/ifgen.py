@@ -143,6 +143,10 @@ class NavBits:
             rng = np.random.default_rng([seed, 0x4E415642, prn])  # "NAVB"
             self._bits[prn] = (1 - 2 * rng.integers(0, 2, n)).astype(np.int8)
 
+    def bits_of(self, prn: int) -> NDArray[np.int8]:
+        """All bits of ``prn``; element ``i`` is bit number ``first_bit + i``."""
+        return self._bits[prn]
+
     def bits(self, prn: int, bit_index: NDArray[np.int64]) -> NDArray[np.int8]:
         """Data bits of ``prn`` for absolute bit numbers ``bit_index``."""
         return self._bits[prn][np.asarray(bit_index) - self.first_bit]
@@ -152,6 +156,26 @@ def bit_index(stamp_ms: int, chips: Array) -> NDArray[np.int64]:
     """Absolute data-bit numbers for unwrapped chips ``f_chip (t_rel - tau)`` after a ms stamp."""
     ms = np.floor_divide(np.floor(chips).astype(np.int64), CA_CODE_LENGTH)
     return np.floor_divide(stamp_ms + ms, MS_PER_BIT)
+
+
+def _code_times_bits(
+    code: NDArray[np.int8], bits: NDArray[np.int8], first_bit: int, chips: Array, stamp_ms: int
+) -> NDArray[np.int8]:
+    """``c(t) d(t)`` for unwrapped chips (increasing in time); same result as indexing the code
+    with ``floor(chips) mod 1023`` and the bits with :func:`bit_index`, in float arithmetic
+    (exact for integer-valued floats below 2^53) and with the few bit edges found by search."""
+    k = np.floor(chips)
+    ms = np.floor(k / CA_CODE_LENGTH)
+    out = code[(k - CA_CODE_LENGTH * ms).astype(np.intp)]
+    # data bit number changes where stamp_ms + ms crosses a multiple of 20 ms
+    bit_lo = (stamp_ms + int(ms[0])) // MS_PER_BIT
+    bit_hi = (stamp_ms + int(ms[-1])) // MS_PER_BIT
+    edges_ms = np.arange(bit_lo + 1, bit_hi + 1) * MS_PER_BIT - stamp_ms
+    starts = np.concatenate([[0], np.searchsorted(ms, edges_ms, side="left"), [len(ms)]])
+    for j, bit in enumerate(range(bit_lo, bit_hi + 1)):
+        if bits[bit - first_bit] < 0:
+            out[starts[j] : starts[j + 1]] *= -1
+    return out
 
 
 def quantize(x: Array, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:
@@ -203,9 +227,8 @@ def synthesize(
         chips0 = np.polyval(p.chip_coef, x)
         total = np.polyval(coef, x)
         for amp, delay_chips, phase0 in rays:
-            chips = chips0 - delay_chips
-            k = np.floor(chips).astype(np.int64)
-            sign = code_table[p.prn][np.remainder(k, 1023)] * nav_bits.bits(p.prn, bit_index(stamp_ms, chips))
+            sign = _code_times_bits(code_table[p.prn], nav_bits.bits_of(p.prn), nav_bits.first_bit,
+                                    chips0 - delay_chips, stamp_ms)
             frac = total + phase0
             frac -= np.floor(frac)
             arg = (2.0 * np.pi * frac).astype(np.float32)
