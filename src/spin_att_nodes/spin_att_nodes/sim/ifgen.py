@@ -158,6 +158,15 @@ def bit_index(stamp_ms: int, chips: Array) -> NDArray[np.int64]:
     return np.floor_divide(stamp_ms + ms, MS_PER_BIT)
 
 
+def _horner(coef: Array, x: Array) -> Array:
+    """``numpy.polyval(coef, x)`` (same operations, same result) without temporaries."""
+    y = np.full(x.shape, coef[0])
+    for c in coef[1:]:
+        y *= x
+        y += c
+    return y
+
+
 def _code_times_bits(
     code: NDArray[np.int8], bits: NDArray[np.int8], first_bit: int, chips: Array, stamp_ms: int
 ) -> NDArray[np.int8]:
@@ -224,8 +233,8 @@ def synthesize(
         rays = [(p.amplitude, 0.0, 0.0)]
         if multipath is not None and multipath[0] > 0.0:
             rays.append((p.amplitude * multipath[0], multipath[1], mp_phase[p.antenna, p.prn]))
-        chips0 = np.polyval(p.chip_coef, x)
-        total = np.polyval(coef, x)
+        chips0 = _horner(p.chip_coef, x)
+        total = _horner(coef, x)
         for amp, delay_chips, phase0 in rays:
             sign = _code_times_bits(code_table[p.prn], nav_bits.bits_of(p.prn), nav_bits.first_bit,
                                     chips0 - delay_chips, stamp_ms)
