@@ -1,0 +1,65 @@
+"""The diff_phase node in an in-process graph (replay -> diff_phase -> record) equals the stage offline."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+from rclpy.parameter import Parameter  # noqa: E402
+
+from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
+from spin_att_nodes.io.typestore import serialize  # noqa: E402
+from spin_att_nodes.nodes.base import StageNode  # noqa: E402
+from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
+from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
+from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage  # noqa: E402
+
+SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
+INPUTS = ("/gnss/tracks", "/gps/ephemeris", "/nav/receiver_state")
+
+
+def _params(**values: Any) -> list[Parameter]:
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def _input_bag(path: Path) -> list[tuple[str, str, int, Any]]:
+    """Six bursts of the fixture's true tracks with noise, sigmas and an integer per track."""
+    rng = np.random.default_rng(8)
+    msgs = []
+    with BagReader(SMALL_BAG) as reader:
+        for topic, typename, t_ns, msg in reader.messages(["/truth/tracks", "/gps/ephemeris", "/nav/receiver_state"]):
+            if topic == "/truth/tracks":
+                if msg.burst_index >= 6:
+                    continue
+                n = len(msg.t_rel_s)
+                msg.carrier_phase_cycles = msg.carrier_phase_cycles + rng.integers(-9, 9) + 0.01 * rng.standard_normal(n)
+                msg.carrier_phase_sigma_cycles = np.full(n, 0.01)
+                topic, typename = "/gnss/tracks", "spin_att_msgs/msg/SatTrack"
+            msgs.append((topic, typename, t_ns, msg))
+    with BagWriter(path) as writer:
+        for topic, typename, t_ns, msg in msgs:
+            writer.write(topic, typename, msg, t_ns)
+    return msgs
+
+
+def test_node_matches_the_offline_stage(ros_graph: Any, tmp_path: Path) -> None:
+    msgs = _input_bag(tmp_path / "in")
+    stage = DiffPhaseStage(DiffPhaseConfig())
+    offline = [o for topic, _, t_ns, msg in msgs for o in stage.on_message(topic, msg, t_ns)] + stage.finish()
+    assert len(offline) == 66
+
+    out = tmp_path / "out"
+    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), topics=["/gnss/diff_phase"], expect_end_from=["diff_phase"])))
+    node = ros_graph.add(StageNode(DiffPhaseStage, DiffPhaseConfig, "diff_phase", context=ros_graph.context,
+                                   parameter_overrides=_params(upstream=["replay"])))
+    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(tmp_path / "in"), topics=list(INPUTS), wait_for_subscribers=["*"])))
+    assert ros_graph.spin_until_done(timeout_s=120)
+    assert node.done.is_set()
+    with BagReader(out) as reader:
+        recorded = [(t_ns, bytes(raw)) for topic, _, t_ns, raw in reader.raw_messages(["/gnss/diff_phase"])]
+    assert recorded == [(o.log_time_ns, serialize(o.msg, o.typename)) for o in offline]
