@@ -15,7 +15,7 @@ from spin_att_nodes.gnss.codes import ca_code
 from spin_att_nodes.sim.ifgen import (
     NavBits,
     amplitude_for_cn0,
-    chebyshev_nodes,
+    lobatto_nodes,
     fit_piece,
     piece_bounds,
     quantize,
@@ -37,7 +37,7 @@ def _tau(t: np.ndarray) -> np.ndarray:
 
 
 def _piece(cn0_dbhz: float, complex_samples: bool):  # type: ignore[no-untyped-def]
-    x = chebyshev_nodes()
+    x = lobatto_nodes()
     half = 0.5 * (N - 1) / FS
     t_nodes = half + half * x
     tau = _tau(t_nodes)

@@ -203,3 +203,30 @@ def test_same_seed_same_bytes_other_seed_other_samples(tmp_path: Path) -> None:
     a, b, c = raw(tmp_path / "a"), raw(tmp_path / "b"), raw(tmp_path / "c")
     assert a == b
     assert a["/rf/bursts"] != c["/rf/bursts"]
+
+
+def test_continuous_signal_has_no_jumps_between_pieces_and_bursts() -> None:
+    from spin_att_nodes.io.convert import gps_s_to_ns
+    from spin_att_nodes.sim.geometry import SignalGeometry
+    from spin_att_nodes.sim.simulate import build_flight, select_ephemerides
+
+    sc = load_scenario().replace("bursts", mode="continuous", period_s=0.05, duration_s=0.05)
+    sc = sc.replace("window", duration_s=0.1)
+    geometry = SignalGeometry(build_flight(sc), select_ephemerides(sc), gps_s_to_ns(sc.start_gps_s),
+                              sc.burst_starts_rel_s)
+    fs = sc.front_end.sample_rate_hz
+    pieces: dict[tuple[int, int], list[tuple[float, Any]]] = {}
+    for k in range(len(sc.burst_starts_rel_s)):
+        burst = geometry.burst(k)
+        for p in burst.pieces:
+            pieces.setdefault((p.antenna, p.prn), []).append((burst.offset_s, p))
+    joins = 0
+    for seq in pieces.values():
+        for (off_a, a), (off_b, b) in zip(seq[:-1], seq[1:]):
+            t_next = off_b + b.n0 / fs  # the first sample after piece a, window time
+            # piece a extrapolated by one sample vs piece b at its first sample
+            phase_a = a.carrier_phase_cycles(t_next - off_a)
+            assert abs(phase_a - b.carrier_phase_cycles(t_next - off_b)) < 1e-5
+            assert abs(a.chips(t_next - off_a) - (b.chips(t_next - off_b) + CA_CHIP_RATE_HZ * (off_b - off_a))) < 1e-6
+            joins += 1
+    assert joins >= 3 * len(pieces)  # 2 bursts x 2 pieces each

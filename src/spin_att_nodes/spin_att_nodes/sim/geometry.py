@@ -25,7 +25,7 @@ from spin_att_nodes.gnss.ephemeris import Ephemeris, light_time_solution
 from spin_att_nodes.gnss.frames import ecef_to_eci, eci_to_ecef
 from spin_att_nodes.sim import antennas as ant
 from spin_att_nodes.sim.clock import ClockModel
-from spin_att_nodes.sim.ifgen import SignalPiece, amplitude_for_cn0, chebyshev_nodes, fit_piece, piece_bounds
+from spin_att_nodes.sim.ifgen import SignalPiece, amplitude_for_cn0, lobatto_nodes, fit_piece, piece_bounds
 from spin_att_nodes.sim.rigid_body import RigidBodyTruth
 from spin_att_nodes.sim.scenario import Scenario
 from spin_att_nodes.sim.trajectory import Trajectory
@@ -121,7 +121,7 @@ class SignalGeometry:
         fs = sc.front_end.sample_rate_hz
         self.n_samples = sc.samples_per_burst
         self.bounds = piece_bounds(self.n_samples, fs)
-        self.node_x = chebyshev_nodes()
+        self.node_x = lobatto_nodes()
         n_nodes = len(self.node_x)
         t_piece = np.concatenate([
             0.5 * (n0 + n1 - 1) / fs + 0.5 * (n1 - 1 - n0) / fs * self.node_x for n0, n1 in self.bounds
@@ -166,7 +166,7 @@ class SignalGeometry:
         """Signal polynomials and visibility of one burst."""
         sc = self.scenario
         fs = sc.front_end.sample_rate_hz
-        mid_node = len(self.node_x) // 2  # the Chebyshev set is symmetric: its middle node is the centre
+        mid_node = len(self.node_x) // 2  # the node set is symmetric and odd: its middle node is the centre
         mid_piece = len(self.bounds) // 2
         cutoff_deg = sc.antennas.blockage_cutoff_deg
         complex_samples = sc.front_end.encoding == "complex"

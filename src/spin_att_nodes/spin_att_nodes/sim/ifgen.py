@@ -15,8 +15,10 @@ Signal model (docs/architecture.md), per antenna and satellite, at receiver samp
   number of kHz (the default 1.405 MHz) ``f_IF t_rel`` and ``f_IF t_abs`` differ by an integer
   number of cycles and both readings of "receiver sample time" give the same samples.
 
-``tau`` and ``phi`` are computed from the physics at a few Chebyshev nodes per piece of at most
-25 ms and fitted by a degree-4 polynomial in the normalised time ``x`` of the piece (error
+``tau`` and ``phi`` are computed from the physics at the 5 Chebyshev-Lobatto nodes of each piece
+of at most 25 ms (its first and last samples among them) and interpolated by a degree-4
+polynomial in the normalised time ``x`` of the piece, so consecutive pieces (and, in
+continuous mode, consecutive bursts) join without a jump (interpolation error
 below 1e-6 m for the rocket's dynamics). The samples and the truth (:mod:`.truth`) evaluate the
 same polynomials, so the truth is exactly what the samples contain.
 Noise: white Gaussian, standard deviation 1 per real component, so the amplitude for a given
@@ -36,14 +38,15 @@ from spin_att_nodes.gnss.codes import ca_code_table
 
 Array = NDArray[np.float64]
 POLY_DEGREE = 4
-NODES_PER_PIECE = 7
+NODES_PER_PIECE = POLY_DEGREE + 1
 MAX_PIECE_S = 0.025
 MS_PER_BIT = int(round(NAV_BIT_PERIOD_S * 1000))
 
 
-def chebyshev_nodes(n: int = NODES_PER_PIECE) -> Array:
-    """Chebyshev points of the first kind on [-1, 1], ascending."""
-    return np.cos(np.pi * (2.0 * np.arange(n, 0, -1) - 1.0) / (2.0 * n))
+def lobatto_nodes(n: int = NODES_PER_PIECE) -> Array:
+    """Chebyshev-Lobatto points ``cos(pi k / (n - 1))`` on [-1, 1], ascending (both ends included;
+    for odd ``n`` the middle one is 0)."""
+    return np.cos(np.pi * np.arange(n - 1, -1, -1) / (n - 1))
 
 
 def piece_bounds(n_samples: int, sample_rate_hz: float) -> list[tuple[int, int]]:
@@ -119,7 +122,7 @@ def fit_piece(
     phi_cycles: Array,
     amplitude: float,
 ) -> SignalPiece:
-    """Fit the polynomials of one piece from ``tau`` and ``phi`` at the Chebyshev nodes ``node_x``."""
+    """The polynomials of one piece through ``tau`` and ``phi`` at the nodes ``node_x``."""
     t_first, t_last = n0 / sample_rate_hz, (n1 - 1) / sample_rate_hz
     t_mid, half = 0.5 * (t_first + t_last), max(0.5 * (t_last - t_first), 0.5 / sample_rate_hz)
     t_nodes = t_mid + half * node_x
