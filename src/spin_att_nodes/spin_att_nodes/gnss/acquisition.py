@@ -9,7 +9,8 @@ multiplied by the conjugate code spectrum and transformed back; ``|.|^2`` is sum
 blocks. Peak code phase and Doppler are refined by parabolic interpolation.
 
 Detection metric: the peak divided by the mean of the search grid (noise floor); its noise-only
-distribution depends only on the block count and grid size, not on the signal level.
+distribution depends only on the block count and grid size, not on the noise level, so
+:func:`detection_threshold` sets it from a false-alarm probability.
 """
 from __future__ import annotations
 
@@ -17,9 +18,10 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
+import scipy.stats
 from numpy.typing import NDArray
 
-from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CA_CODE_PERIOD_S
+from spin_att_nodes.constants import CA_CODE_LENGTH, CA_CODE_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code
 
 GRID_PER_MS = 2048
@@ -37,6 +39,8 @@ class AcquisitionResult(NamedTuple):
     metric: float
     """Peak / mean over the search grid (non-coherent sum over the blocks)."""
     n_blocks: int
+    n_cells: int
+    """Cells searched (Doppler bins x code phases), for :func:`detection_threshold`."""
 
 
 def grid_samples(z: NDArray[np.complex64], sample_rate_hz: float, n_ms: int) -> NDArray[np.complex64]:
@@ -123,11 +127,17 @@ def acquire(
                 code_phase_chips=code_phase,
                 metric=float(peak / np.mean(inner)),
                 n_blocks=n_ms,
+                n_cells=int(inner.size),
             )
         )
     return results
 
 
-def code_phase_to_epoch_samples(code_phase_chips: float, sample_rate_hz: float) -> float:
-    """Samples from the burst start to the first code epoch, for a code phase at t = 0."""
-    return ((-code_phase_chips) % CA_CODE_LENGTH) / CA_CHIP_RATE_HZ * sample_rate_hz
+def detection_threshold(false_alarm_probability: float, n_blocks: int, n_cells: int) -> float:
+    """Metric threshold for a search of ``n_cells`` cells summed over ``n_blocks`` blocks.
+
+    Noise only, each cell's normalised power is Gamma(n_blocks, 1) / n_blocks (the mean over
+    the grid normalises it to 1); the threshold makes the probability that any cell exceeds it
+    ``false_alarm_probability`` (union bound).
+    """
+    return float(scipy.stats.gamma.isf(false_alarm_probability / n_cells, n_blocks) / n_blocks)

@@ -39,8 +39,11 @@ class LmaResult(NamedTuple):
     amplitude: FloatArray
     """|a|, normalised accumulation amplitude."""
     amplitude_complex: ComplexArray
-    amplitude_noise_var: FloatArray
-    """Var(Re a) + Var(Im a): the noise part of E|a|^2, for unbiased C/N0 estimates."""
+    start_amplitude: ComplexArray
+    """``a`` by linear least squares at the start point: for a start that does not depend on
+    the interval's own data, ``E|a|^2 = |A|^2 + start_noise_var`` (an unbiased C/N0 estimate)."""
+    start_noise_var: FloatArray
+    """Var(Re a) + Var(Im a) of ``start_amplitude``."""
     covariance: FloatArray
     """(..., 4, 4) covariance of (doppler_offset_hz, code_offset_chips, phase_cycles, amplitude)."""
     valid: NDArray[np.bool_]
@@ -91,14 +94,20 @@ def lma_fit(
     sub_mid_rel_s: FloatArray,
     sub_duration_s: float,
     offsets_chips: FloatArray,
-    doppler_guess_hz: FloatArray | None = None,
-    iterations: int = 8,
+    doppler0_hz: FloatArray,
+    code0_chips: FloatArray,
+    iterations: int = 1,
 ) -> LmaResult:
-    """Fit the accumulation model to each interval's bank ``(..., P, M)`` (LM, batched).
+    """Fit the accumulation model to each interval's bank ``(..., P, M)``, batched.
 
-    Start: ``df`` = ``doppler_guess_hz`` (0 by default), ``dtau`` from the peak tap and its
-    neighbours, ``a`` by linear least squares. LM damping is per interval (x10 on a failed
-    step, /10 on a good one).
+    Start at ``(df, dtau) = (doppler0_hz, code0_chips)`` (the filter's prediction: the paper's
+    feedback of the a-posteriori state into the next bank) with ``a`` by linear least squares.
+    The first iteration is an undamped Gauss-Newton step, always taken: from a start that does
+    not depend on the bank's noise it is a linear function of the data, so its output is
+    unbiased with exactly the Jacobian covariance inside the triangle's linear region. Further
+    iterations are Levenberg-Marquardt steps (accepted only if the cost drops; damping x10 on a
+    failed step, /10 on a good one), which converge to the ML point but, at low C/N0, towards
+    noise peaks.
     """
     bank = np.asarray(bank, dtype=np.complex128)
     lead = bank.shape[:-2]
@@ -117,25 +126,17 @@ def lma_fit(
         return np.concatenate([w.real.reshape(*lead, -1, 4), w.imag.reshape(*lead, -1, 4)], axis=-2)
 
     y = whiten_data(bank)
-    # initial code offset: the strongest tap (summed coherently over sub-blocks), parabola refined
-    tap_pow = np.abs(bank.sum(axis=-2)) ** 2
-    best = np.argmax(tap_pow, axis=-1)
-    lo = np.clip(best - 1, 0, n_off - 1)
-    hi = np.clip(best + 1, 0, n_off - 1)
-    pm, p0, pp = (np.take_along_axis(tap_pow, i[..., None], -1)[..., 0] for i in (lo, best, hi))
-    den = pm - 2.0 * p0 + pp
-    with np.errstate(invalid="ignore", divide="ignore"):
-        frac = np.where((den < 0) & (lo != best) & (hi != best), 0.5 * (pm - pp) / den, 0.0)
-    spacing = float(np.median(np.diff(offs))) if n_off > 1 else 1.0
     theta = np.zeros(lead + (4,))
-    theta[..., 2] = 0.0 if doppler_guess_hz is None else doppler_guess_hz
-    theta[..., 3] = offs[best] + np.clip(frac, -0.5, 0.5) * spacing
-    g, _ = model(np.concatenate([np.ones(lead + (1,)), np.zeros(lead + (1,)), theta[..., 2:]], -1),
-                 sub_mid_rel_s, sub_duration_s, offs)
-    gw = whiten_data(g)
-    gw_c = gw[..., : n_sub * n_off] + 1j * gw[..., n_sub * n_off :]
-    yc = y[..., : n_sub * n_off] + 1j * y[..., n_sub * n_off :]
-    a0 = np.sum(np.conj(gw_c) * yc, -1) / np.maximum(np.sum(np.abs(gw_c) ** 2, -1), 1e-300)
+    theta[..., 2] = doppler0_hz
+    theta[..., 3] = code0_chips
+    unit = theta.copy()
+    unit[..., 0] = 1.0
+    gw = whiten_data(model(unit, sub_mid_rel_s, sub_duration_s, offs)[0])
+    half = n_sub * n_off
+    gw_c = gw[..., :half] + 1j * gw[..., half:]
+    yc = y[..., :half] + 1j * y[..., half:]
+    g_norm = np.maximum(np.sum(np.abs(gw_c) ** 2, -1), 1e-300)
+    a0 = np.sum(np.conj(gw_c) * yc, -1) / g_norm
     theta[..., 0], theta[..., 1] = a0.real, a0.imag
 
     def cost_of(th: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -144,24 +145,27 @@ def lma_fit(
         return np.sum(r * r, -1), r, whiten_jac(jac)
 
     cost, res, jw = cost_of(theta)
-    mu = np.full(lead, 1e-3)
     eye = np.eye(4)
-    for _ in range(iterations):
+    jw_start = jw
+    mu = np.zeros(lead)
+    for it in range(iterations):
         jwt = np.swapaxes(jw, -1, -2)
         jtj = jwt @ jw
         jtr = (jwt @ res[..., None])[..., 0]
-        damp = jtj + mu[..., None, None] * (np.diagonal(jtj, axis1=-2, axis2=-1)[..., None] * eye + 1e-12 * eye)
+        damp = jtj + mu[..., None, None] * (np.diagonal(jtj, axis1=-2, axis2=-1)[..., None] * eye) + 1e-9 * eye
         step = np.linalg.solve(damp, jtr[..., None])[..., 0]
         trial = theta + step
         c_new, r_new, j_new = cost_of(trial)
-        good = c_new < cost
+        good = np.ones(lead, dtype=bool) if it == 0 else c_new < cost
         theta = np.where(good[..., None], trial, theta)
         cost = np.where(good, c_new, cost)
         res = np.where(good[..., None], r_new, res)
         jw = np.where(good[..., None, None], j_new, jw)
-        mu = np.where(good, mu * 0.1, mu * 10.0)
+        mu = np.where(good, np.maximum(mu * 0.1, 1e-4), np.maximum(mu * 10.0, 1e-3))
+    # covariance from the Jacobian at the start point for the single-step estimator, else at the end
+    jw = jw_start if iterations == 1 else jw
     jtj = np.swapaxes(jw, -1, -2) @ jw
-    cov_theta = np.linalg.inv(jtj + 1e-12 * eye)
+    cov_theta = np.linalg.inv(jtj + 1e-9 * eye)
     a = theta[..., 0] + 1j * theta[..., 1]
     amp = np.abs(a)
     amp2 = np.maximum(amp**2, 1e-300)
@@ -182,7 +186,8 @@ def lma_fit(
         phase_cycles=np.angle(a) / (2.0 * np.pi),
         amplitude=amp,
         amplitude_complex=a,
-        amplitude_noise_var=cov_theta[..., 0, 0] + cov_theta[..., 1, 1],
+        start_amplitude=a0,
+        start_noise_var=2.0 / g_norm,
         covariance=cov_y,
         valid=valid,
     )

@@ -30,8 +30,8 @@ from numpy.typing import NDArray
 from spin_att_nodes.constants import CA_CODE_LENGTH, CODE_CARRIER_RATIO, NAV_BIT_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code_table
 from spin_att_nodes.gnss.correlators import code_rate_chips_s, correlator_bank, first_code_epoch_sample
-from spin_att_nodes.gnss.discriminator import lma_fit
-from spin_att_nodes.gnss.smoother import rts_smooth
+from spin_att_nodes.gnss.discriminator import LmaResult, lma_fit
+from spin_att_nodes.gnss.smoother import Smoothed, rts_smooth
 from spin_att_nodes.gnss.srif import process_noise_information, srif_estimate, srif_step
 
 FloatArray = NDArray[np.float64]
@@ -47,7 +47,8 @@ class TrackingParams:
     subblocks: int = 4
     code_offsets: int = 5
     code_spacing_chips: float = 0.5
-    lma_iterations: int = 6
+    lma_iterations: int = 1
+    passes: int = 3
     clock_phase_psd_cycles2_s: float = 0.25
     clock_freq_psd_hz2_s: float = 1.0
     jerk_psd_hz2_s3: float = 100.0
@@ -151,6 +152,68 @@ def bit_edge_mask(sv_time_s: float, t_start_s: FloatArray, doppler_hz: float, f_
     return mask
 
 
+class _Model(NamedTuple):
+    dt_s: float
+    f: FloatArray
+    f_inv: FloatArray
+    r_vv: FloatArray
+    h: FloatArray
+    params: TrackingParams
+
+
+def _filter_smooth(
+    lma: LmaResult,
+    valid: NDArray[np.bool_],
+    edges: NDArray[np.bool_],
+    x0: FloatArray,
+    sig0: FloatArray,
+    model: _Model,
+) -> tuple[Smoothed, NDArray[np.int8]]:
+    """Forward SRIF with the data-bit test (Eqs. 4-7) over all tracks in lockstep, then RTS."""
+    n_tr, k_max = valid.shape
+    h = model.h
+    y = np.stack([lma.doppler_offset_hz, lma.code_offset_chips, lma.phase_cycles, lma.amplitude], axis=-1)
+    cov = np.where(valid[..., None, None], lma.covariance, np.eye(4))
+    w = np.linalg.inv(np.linalg.cholesky(cov)) * valid[..., None, None]  # zero rows: no measurement
+    r_k = np.zeros((n_tr, N_STATE, N_STATE))
+    r_k[:, np.arange(N_STATE), np.arange(N_STATE)] = 1.0 / sig0
+    z_k = x0 / sig0
+    beta = np.zeros(n_tr)  # accumulated bit phase (0 or 0.5 cycles) relative to the first interval
+    bits = np.ones((n_tr, k_max), dtype=np.int8)
+    keep_vv = np.zeros((n_tr, k_max, N_STATE, N_STATE))
+    keep_vx = np.zeros((n_tr, k_max, N_STATE, N_STATE))
+    keep_zv = np.zeros((n_tr, k_max, N_STATE))
+    rows = np.arange(n_tr)
+    edges = edges.copy()
+    period = max(1, int(round(NAV_BIT_PERIOD_S / model.dt_s)))
+    for k in range(k_max):
+        y_pred = srif_estimate(r_k, z_k) @ h.T
+        # Eqs. (4)-(5): the bit stays (A) or flips (B); each innovation wrapped to half a cycle
+        nu_same = _wrap(y[:, k, 2] - beta - y_pred[:, 2])
+        nu_flip = _wrap(nu_same + 0.5)
+        y_hyp = np.repeat(y[:, k][None], 2, axis=0)  # (2, T, 4)
+        y_hyp[0, :, 2] = y_pred[:, 2] + nu_same
+        y_hyp[1, :, 2] = y_pred[:, 2] + nu_flip
+        wk = w[:, k]
+        step = srif_step(r_k[None], z_k[None], model.f_inv, model.r_vv, (wk @ h)[None], (wk[None] @ y_hyp[..., None])[..., 0])
+        flip = (
+            edges[:, k]
+            & valid[:, k]
+            & (np.abs(nu_flip) < np.abs(nu_same))
+            & (step.residual_sq[0] - step.residual_sq[1] > model.params.bit_residual_threshold)
+        )
+        pick = (flip.astype(np.int64), rows)
+        r_k, z_k = step.r_next[pick], step.z_next[pick]
+        keep_vv[:, k], keep_vx[:, k], keep_zv[:, k] = step.rt_vv[pick], step.rt_vx[pick], step.zeta_v[pick]
+        beta = np.mod(beta + 0.5 * flip, 1.0)
+        bits[:, k] = np.where(beta == 0.0, 1, -1)
+        # after a flip the bit edges are known: every 20 ms from it (bit synchronisation)
+        if flip.any():
+            later = np.arange(k + 1, k_max)
+            edges[np.ix_(flip, later)] = ((later - k) % period == 0)[None, :]
+    return rts_smooth(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k), bits
+
+
 def track_burst(
     basebands: list[NDArray[np.complex64]],
     noise_vars: list[float],
@@ -195,69 +258,40 @@ def track_burst(
     for i, b in enumerate(banks):
         s_all[i, : b.shape[0]] = b
         present[i, : b.shape[0]] = True
-    # replica offsets in chips differ between tracks by the code Doppler only (< 1e-5): use one set
-    lma = lma_fit(s_all, g0.sub_mid_rel_s, g0.sub_duration_s, g0.offsets_chips, iterations=params.lma_iterations)
-    valid = lma.valid & present
     dt = spi / sample_rate_hz
     f, q = dynamics(dt, params)
-    f_inv = np.linalg.inv(f)
-    r_vv = process_noise_information(q)
-    h = measurement_matrix(g0.duration_s)
-    # measurement vectors and whitening (zero rows where the discriminator did not converge)
-    y = np.stack([lma.doppler_offset_hz, lma.code_offset_chips, lma.phase_cycles, lma.amplitude], axis=-1)
-    cov = np.where(valid[..., None, None], lma.covariance, np.eye(4))
-    w = np.linalg.inv(np.linalg.cholesky(cov)) * valid[..., None, None]
-    # priors at x_0 (deviations from the bank centre)
+    model = _Model(dt, f, np.linalg.inv(f), process_noise_information(q), measurement_matrix(g0.duration_s), params)
     rq_arr = np.array(
         [[r.doppler_sigma_hz, r.code_sigma_chips, r.doppler_rate_hz_s, r.doppler_rate_sigma_hz_s] for r in requests]
     )
-    first = np.argmax(valid, axis=1)
-    x0 = np.zeros((n_tr, N_STATE))
-    x0[:, PHI] = lma.phase_cycles[np.arange(n_tr), first]
-    x0[:, ALPHA] = rq_arr[:, 2]
-    x0[:, AMP] = lma.amplitude[np.arange(n_tr), first]
     sig0 = np.stack(
         [np.full(n_tr, 0.5), rq_arr[:, 0], rq_arr[:, 3], rq_arr[:, 1], np.full(n_tr, params.amplitude_prior_sigma)],
         axis=-1,
     )
-    r_k = np.zeros((n_tr, N_STATE, N_STATE))
-    r_k[:, np.arange(N_STATE), np.arange(N_STATE)] = 1.0 / sig0
-    z_k = x0 / sig0
     edges = np.stack(
         [
             bit_edge_mask(r.sv_time_s, g.t_start_s[0] + np.arange(k_max) * dt, r.doppler_hz, f_carrier_hz)
             for r, g in zip(requests, geoms)
         ]
     )
-    beta = np.zeros(n_tr)  # accumulated bit phase (0 or 0.5 cycles) relative to the first interval
-    bits = np.ones((n_tr, k_max), dtype=np.int8)
-    keep_vv = np.zeros((n_tr, k_max, N_STATE, N_STATE))
-    keep_vx = np.zeros((n_tr, k_max, N_STATE, N_STATE))
-    keep_zv = np.zeros((n_tr, k_max, N_STATE))
-    for k in range(k_max):
-        x_pred = srif_estimate(r_k, z_k)
-        y_pred = x_pred @ h.T
-        nu_same = _wrap(y[:, k, 2] - beta - y_pred[:, 2])
-        nu_flip = _wrap(nu_same + 0.5)
-        y_hyp = np.repeat(y[:, k][None], 2, axis=0)  # (2, T, 4)
-        y_hyp[0, :, 2] = y_pred[:, 2] + nu_same
-        y_hyp[1, :, 2] = y_pred[:, 2] + nu_flip
-        wk = w[:, k]
-        wy = (wk[None] @ y_hyp[..., None])[..., 0]
-        step = srif_step(r_k[None], z_k[None], f_inv, r_vv, (wk @ h)[None], wy)
-        flip = (
-            edges[:, k]
-            & valid[:, k]
-            & (np.abs(nu_flip) < np.abs(nu_same))
-            & (step.residual_sq[0] - step.residual_sq[1] > params.bit_residual_threshold)
-        )
-        sel = flip.astype(np.int64)
-        pick = (sel, np.arange(n_tr))
-        r_k, z_k = step.r_next[pick], step.z_next[pick]
-        keep_vv[:, k], keep_vx[:, k], keep_zv[:, k] = step.rt_vv[pick], step.rt_vx[pick], step.zeta_v[pick]
-        beta = np.mod(beta + 0.5 * flip, 1.0)
-        bits[:, k] = np.where(beta == 0.0, 1, -1)
-    sm = rts_smooth(f, keep_vv, keep_vx, keep_zv, r_k, z_k)
+    # pass 1 linearises the discriminator at the bank centre, later passes at the smoothed states
+    lin = np.zeros((n_tr, k_max, N_STATE))
+    lin[:, :, ALPHA] = rq_arr[:, 2:3]
+    for _ in range(params.passes):
+        lin_y = lin @ model.h.T
+        # replica offsets in chips differ between tracks by the code Doppler only (< 1e-5): use one set
+        lma = lma_fit(s_all, g0.sub_mid_rel_s, g0.sub_duration_s, g0.offsets_chips, lin_y[..., 0], lin_y[..., 1],
+                      iterations=params.lma_iterations)
+        valid = lma.valid & present
+        x0 = lin[:, 0].copy()
+        first = np.argmax(valid, axis=1)
+        x0[:, PHI] = lma.phase_cycles[np.arange(n_tr), first]
+        x0[:, AMP] = lma.amplitude[np.arange(n_tr), first]
+        x0[:, FREQ] = 0.0
+        x0[:, CODE] = 0.0
+        x0[:, ALPHA] = rq_arr[:, 2]
+        sm, bits = _filter_smooth(lma, valid, edges, x0, sig0, model)
+        lin = sm.x[:, :k_max]
     sig = np.sqrt(np.maximum(np.diagonal(sm.covariance, axis1=-2, axis2=-1), 0.0))
     out = []
     for i, rq in enumerate(requests):
@@ -269,8 +303,11 @@ def track_burst(
         xs[:, FREQ] += rq.doppler_hz
         xs[:, CODE] = np.mod(xs[:, CODE] + rq.code_phase_chips + code_rate_chips_s(rq.doppler_hz) * t, CA_CODE_LENGTH)
         v = valid[i, :k_n]
-        a2 = lma.amplitude[i, :k_n][v] ** 2 - lma.amplitude_noise_var[i, :k_n][v]
-        cn0 = float(np.mean(a2)) / (2.0 * dt) if v.any() else 0.0
+        # non-coherent, at the smoothed trajectory (few degrees of freedom, so nearly independent
+        # of each interval's noise): E|a|^2 = |A|^2 + noise variance
+        a_k = lma.start_amplitude[i, :k_n]
+        power = float(np.mean(np.abs(a_k) ** 2 - lma.start_noise_var[i, :k_n]))
+        cn0 = float(10.0 * np.log10(power / (2.0 * dt))) if power > 0 else -np.inf
         out.append(
             TrackResult(
                 request=rq,
@@ -278,7 +315,7 @@ def track_burst(
                 state=xs,
                 sigma=sig[i, : k_n + 1],
                 data_bits=np.append(bits[i, :k_n], bits[i, k_n - 1]).astype(np.int8),
-                cn0_dbhz=float(10.0 * np.log10(cn0)) if cn0 > 0 else -np.inf,
+                cn0_dbhz=cn0,
                 valid_fraction=float(v.mean()),
             )
         )

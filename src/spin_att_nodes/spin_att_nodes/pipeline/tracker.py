@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
-from spin_att_nodes.gnss.acquisition import acquire
+from spin_att_nodes.gnss.acquisition import acquire, detection_threshold
 from spin_att_nodes.gnss.correlators import baseband, noise_variance_per_component
 from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, light_time_solution
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
@@ -59,10 +59,11 @@ class TrackerConfig:
     bank_subblocks: int = field(default=4, metadata={"description": "sub-blocks per interval (Doppler dimension of the bank)"})
     bank_code_offsets: int = field(default=5, metadata={"description": "code offsets in the correlator bank (odd)"})
     bank_code_spacing_chips: float = field(default=0.5, metadata={"description": "code offset spacing of the bank, chips"})
-    lma_iterations: int = field(default=6, metadata={"description": "Levenberg-Marquardt iterations per interval"})
+    lma_iterations: int = field(default=1, metadata={"description": "discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)"})
+    tracking_passes: int = field(default=3, metadata={"description": "filter/smoother passes, each re-linearising the discriminator at the smoothed states"})
     acquisition_doppler_step_hz: float = field(default=250.0, metadata={"description": "FFT acquisition Doppler bin, Hz (divides 1 kHz)"})
     acquisition_max_ms: int = field(default=20, metadata={"description": "FFT acquisition: 1 ms blocks summed non-coherently"})
-    acquisition_threshold: float = field(default=2.6, metadata={"description": "FFT acquisition peak / mean grid power to accept"})
+    acquisition_false_alarm_probability: float = field(default=1e-3, metadata={"description": "FFT acquisition: probability that noise alone passes, per PRN search"})
     unaided_doppler_halfwidth_hz: float = field(default=10000.0, metadata={"description": "unaided Doppler search half-width, Hz"})
     detection_cn0_dbhz: float = field(default=30.0, metadata={"description": "estimated C/N0 below which a track is WEAK, dB-Hz"})
     min_valid_fraction: float = field(default=0.5, metadata={"description": "intervals whose discriminator converged, below = FAILED"})
@@ -90,11 +91,12 @@ class TrackerConfig:
             ("bank_code_offsets", self.bank_code_offsets >= 3 and self.bank_code_offsets % 2 == 1, "odd and >= 3"),
             ("bank_code_spacing_chips", 0.05 <= self.bank_code_spacing_chips <= 1.0, "in [0.05, 1]"),
             ("lma_iterations", 1 <= self.lma_iterations <= 50, "in 1..50"),
+            ("tracking_passes", 1 <= self.tracking_passes <= 10, "in 1..10"),
             ("acquisition_doppler_step_hz", self.acquisition_doppler_step_hz > 0
              and abs(1000.0 / self.acquisition_doppler_step_hz - round(1000.0 / self.acquisition_doppler_step_hz)) < 1e-9,
              "a divisor of 1000 Hz"),
             ("acquisition_max_ms", 1 <= self.acquisition_max_ms <= 1000, "in 1..1000"),
-            ("acquisition_threshold", self.acquisition_threshold > 1.0, "> 1"),
+            ("acquisition_false_alarm_probability", 0.0 < self.acquisition_false_alarm_probability < 0.5, "in (0, 0.5)"),
             ("unaided_doppler_halfwidth_hz", 0 < self.unaided_doppler_halfwidth_hz <= 50000, "in (0, 50000]"),
             ("min_valid_fraction", 0.0 <= self.min_valid_fraction <= 1.0, "in [0, 1]"),
             ("saturation_fraction", 0.0 < self.saturation_fraction <= 1.0, "in (0, 1]"),
@@ -116,6 +118,7 @@ class TrackerConfig:
             code_offsets=self.bank_code_offsets,
             code_spacing_chips=self.bank_code_spacing_chips,
             lma_iterations=self.lma_iterations,
+            passes=self.tracking_passes,
             clock_phase_psd_cycles2_s=self.clock_phase_psd_cycles2_s,
             clock_freq_psd_hz2_s=self.clock_freq_psd_hz2_s,
             jerk_psd_hz2_s3=self.jerk_psd_hz2_s3,
@@ -143,10 +146,14 @@ class _Aid:
 class _Last:
     """Smoothed end state of the previous burst's track of one (antenna, PRN)."""
 
-    t_gps_s: float
+    stamp_ns: int
+    """Header stamp of that burst (int ns: float GPS seconds cannot hold code-phase precision)."""
+    t_rel_s: float
+    """Time of the end state after that stamp, s."""
     doppler_hz: float
     doppler_rate_hz_s: float
     code_phase_chips: float
+    code_sigma_chips: float
 
 
 def _decode_samples(msg: Any) -> NDArray[Any]:
@@ -295,8 +302,8 @@ class TrackerStage:
         for ai, a in enumerate(names):
             for p in prns:
                 last = self._last.get((a, p))
-                if last is not None and 0.0 < t0 - last.t_gps_s < 5.0:
-                    predicted.append(self._predict(ai, p, t0, last, aid))
+                if last is not None and 0.0 < self._gap_s(msg, last) < 5.0:
+                    predicted.append(self._predict(ai, p, self._gap_s(msg, last), t0, last, aid))
                 else:
                     to_acquire.append((ai, p))
         results: dict[tuple[int, int], TrackResult] = {}
@@ -320,8 +327,11 @@ class TrackerStage:
                     centers = np.zeros(len(want))
                     half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
                 for acq in acquire(zs[ai], fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz):
-                    if acq.metric < cfg.acquisition_threshold:
-                        reasons[(ai, acq.prn)] = (STATUS_NOT_DETECTED, f"acquisition peak {acq.metric:.2f} below threshold")
+                    threshold = detection_threshold(cfg.acquisition_false_alarm_probability, acq.n_blocks, acq.n_cells)
+                    if acq.metric < threshold:
+                        reasons[(ai, acq.prn)] = (
+                            STATUS_NOT_DETECTED, f"acquisition peak {acq.metric:.2f} below threshold {threshold:.2f}"
+                        )
                         continue
                     a_p = aid.get(acq.prn) if aid is not None else None
                     acq_requests.append(
@@ -354,10 +364,12 @@ class TrackerStage:
                 status, reason = self._classify(r)
                 if status == STATUS_TRACKED:
                     self._last[(a, p)] = _Last(
-                        t_gps_s=t0 + float(r.t_rel_s[-1]),
+                        stamp_ns=stamp_ns(msg),
+                        t_rel_s=float(r.t_rel_s[-1]),
                         doppler_hz=float(r.state[-1, 1]),
                         doppler_rate_hz_s=float(r.state[-1, 2]),
                         code_phase_chips=float(r.state[-1, 3]),
+                        code_sigma_chips=float(r.sigma[-1, 3]),
                     )
                 else:
                     self._last.pop((a, p), None)
@@ -376,10 +388,16 @@ class TrackerStage:
             return STATUS_WEAK, f"estimated C/N0 {r.cn0_dbhz:.1f} dB-Hz below {self.config.detection_cn0_dbhz} dB-Hz"
         return STATUS_TRACKED, ""
 
-    def _predict(self, ai: int, prn: int, t0: float, last: _Last, aid: dict[int, _Aid] | None) -> TrackRequest:
+    @staticmethod
+    def _gap_s(msg: Any, last: _Last) -> float:
+        """Time from the previous track's end state to this burst's first sample, s."""
+        return (stamp_ns(msg) - last.stamp_ns) * 1e-9 - last.t_rel_s
+
+    def _predict(
+        self, ai: int, prn: int, gap: float, t0: float, last: _Last, aid: dict[int, _Aid] | None
+    ) -> TrackRequest:
         """Bank centre for a PRN tracked in the previous burst: code propagated over the gap."""
         cfg = self.config
-        gap = t0 - last.t_gps_s
         a_p = aid.get(prn) if aid is not None else None
         if a_p is not None:
             f_c = a_p.doppler_hz
@@ -390,7 +408,8 @@ class TrackerStage:
             sig_f = cfg.unaided_doppler_rate_sigma_hz_s * gap
             rate, rate_sig = last.doppler_rate_hz_s, cfg.unaided_doppler_rate_sigma_hz_s
         code = last.code_phase_chips + (CA_CHIP_RATE_HZ + CODE_CARRIER_RATIO * 0.5 * (last.doppler_hz + f_c)) * gap
-        code_sig = CODE_CARRIER_RATIO * sig_f * gap + 0.02
+        # the previous posterior, plus a trapezoid-rule Doppler error of sig_f over the gap
+        code_sig = float(np.hypot(last.code_sigma_chips, CODE_CARRIER_RATIO * sig_f * gap))
         return TrackRequest(
             antenna=ai,
             prn=prn,
