@@ -1,0 +1,314 @@
+"""The whole node graph ``replay -> tracker -> diff_phase -> attitude (-> mag_hci) -> record``
+over one bag, as separate OS processes or in one process (behind ``spin-att graph``).
+
+The graph (which stages, in which order) comes from ``pipeline/registry.py``. Every node reads
+the user's parameter file (``--params-file``) plus a generated one that sets what a run needs:
+
+* ``replay``: ``bag``, the ``topics`` record or a stage takes, ``wait_for_subscribers: ["*"]``;
+* ``record``: ``output``, the ``topics`` to record (input topics, less ``/rf/bursts`` with
+  ``drop_raw`` and less what the stages produce, plus every stage output) and
+  ``expect_end_from`` (replay and every stage): the bag is finalized once every
+  ``/<node>/end`` marker arrived with all the messages it announced.
+
+Start-up order: record and the stage nodes first; a monitor node waits until the ROS graph
+shows every topic's subscribers (the stages consuming it, plus record); then replay starts.
+The run ends by itself when record has finalized the bag; every node exits. The monitor also
+follows ``/clock`` for the progress bar.
+
+Each process run gets a private ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE``
+(``LOCALHOST`` unless set) from :func:`spin_att_nodes.rosenv.ros_env`.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import rclpy
+import yaml
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.nodes.base import END_TYPE, TOPIC_TYPES, StageNode, end_topic, qos_for, ros_type
+from spin_att_nodes.nodes.record import RecordNode
+from spin_att_nodes.nodes.replay import CLOCK_TYPE, ReplayNode
+from spin_att_nodes.nodes.runner import InProcessGraph
+from spin_att_nodes.pipeline.process import RAW_TOPIC
+from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
+from spin_att_nodes.pipeline.stage import Stage
+from spin_att_nodes.rosenv import ros_env, workspace_install
+
+STARTUP_TIMEOUT_S = 60.0
+"""How long the nodes may take to start and subscribe before the run is abandoned."""
+STOP_TIMEOUT_S = 30.0
+"""After Ctrl-C or a failure: how long a node may take to exit on SIGINT before it is killed."""
+
+
+class GraphError(RuntimeError):
+    """The graph could not run to the end; the message says which node and why."""
+
+
+@dataclass
+class GraphPlan:
+    """Everything a run needs: nodes, their generated parameters, the expected subscribers."""
+
+    in_bag: Path
+    out_bag: Path
+    params_file: Path | None
+    specs: list[StageSpec]
+    stages: list[Stage]
+    drop_raw: bool = False
+    bag_topics: dict[str, str] = field(default_factory=dict)
+    start_ns: int = 0
+    end_ns: int = 0
+
+    @classmethod
+    def make(
+        cls, in_bag: str | Path, out_bag: str | Path, params_file: str | Path | None,
+        specs: Sequence[StageSpec], stages: Sequence[Stage], drop_raw: bool = False,
+    ) -> "GraphPlan":
+        """Plan a run; reads the input bag's topics and time span."""
+        plan = cls(Path(in_bag), Path(out_bag), Path(params_file) if params_file else None,
+                   list(specs), list(stages), drop_raw)
+        with BagReader(plan.in_bag) as reader:
+            plan.bag_topics = {t: typename for t, (typename, _) in reader.topics.items()}
+            plan.start_ns, plan.end_ns = reader.start_ns, reader.end_ns
+        if plan.out_bag.exists():
+            raise GraphError(f"{plan.out_bag}: output bag already exists")
+        return plan
+
+    @property
+    def node_names(self) -> list[str]:
+        """The stage nodes, in graph order."""
+        return [s.name for s in self.specs]
+
+    def recorded_topics(self) -> list[str]:
+        """What record writes: the input topics (as ``process`` copies them) and every stage output."""
+        produced = {t for s in self.stages for t in s.output_topics}
+        inputs = [t for t in self.bag_topics if t not in produced and not (self.drop_raw and t == RAW_TOPIC)]
+        return sorted(set(inputs) | produced)
+
+    def replayed_topics(self) -> list[str]:
+        """What replay publishes: the input topics that record or a stage takes (not old estimates)."""
+        produced = {t for s in self.stages for t in s.output_topics}
+        wanted = set(self.recorded_topics()) | {t for s in self.stages for t in s.input_topics}
+        return sorted(t for t in self.bag_topics if t in wanted and t not in produced)
+
+    def expected_subscribers(self) -> dict[str, int]:
+        """topic -> subscriptions the graph must show before replay starts (stages + record).
+
+        record subscribes up front to the contract topics and the stage outputs; it finds any
+        other input topic by discovery once replay offers it (replay waits for that itself).
+        """
+        produced = {t for s in self.stages for t in s.output_topics}
+        recorded = {t for t in self.recorded_topics() if t in TOPIC_TYPES or t in produced}
+        topics = recorded | {t for s in self.stages for t in s.input_topics}
+        return {t: sum(t in s.input_topics for s in self.stages) + (t in recorded) for t in sorted(topics)}
+
+    def generated_params(self) -> dict[str, Any]:
+        """The per-run parameter file (replay and record), loaded after the user's file."""
+        return {
+            SOURCE: {"ros__parameters": {
+                "bag": str(self.in_bag), "topics": self.replayed_topics(), "wait_for_subscribers": ["*"],
+            }},
+            SINK: {"ros__parameters": {
+                "output": str(self.out_bag), "topics": self.recorded_topics(),
+                "expect_end_from": [SOURCE, *self.node_names],
+            }},
+        }
+
+    def ros_args(self, generated_file: Path) -> list[str]:
+        """``--ros-args --params-file ...`` for every node of the run."""
+        args = ["--ros-args"]
+        if self.params_file is not None:
+            args += ["--params-file", str(self.params_file)]
+        return args + ["--params-file", str(generated_file)]
+
+
+def private_domain_id() -> int:
+    """A ROS_DOMAIN_ID for this run (``$SPIN_ATT_DOMAIN_ID`` if set, else derived from the pid)."""
+    override = os.environ.get("SPIN_ATT_DOMAIN_ID")
+    if override:
+        return int(override)
+    return 1 + (os.getpid() * 7919) % 200
+
+
+class _Monitor:
+    """A node that counts subscriptions in the graph and follows ``/clock`` and the end markers."""
+
+    def __init__(self, node: Node, plan: GraphPlan, progress: Callable[[int, int, int], Any] | None) -> None:
+        self.node = node
+        self.plan = plan
+        self.ended: set[str] = set()
+        self._progress = progress
+        node.create_subscription(ros_type(CLOCK_TYPE), "/clock", self._on_clock, 10)
+        for name in [SOURCE, *plan.node_names]:
+            node.create_subscription(ros_type(END_TYPE), end_topic(name), lambda m: self.ended.add(str(m.node)),
+                                     qos_for(end_topic(name)))
+
+    def _on_clock(self, msg: Any) -> None:
+        if self._progress is not None:
+            t_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+            self._progress(t_ns, self.plan.start_ns, self.plan.end_ns)
+
+    def short(self) -> dict[str, str]:
+        """topic -> 'seen/expected' for topics whose subscribers are not all in the graph yet."""
+        out = {}
+        for topic, need in self.plan.expected_subscribers().items():
+            have = self.node.count_subscribers(topic)
+            if have < need:
+                out[topic] = f"{have}/{need}"
+        return out
+
+
+def _write_generated(plan: GraphPlan, directory: Path) -> Path:
+    path = directory / "graph_params.yaml"
+    path.write_text(yaml.safe_dump(plan.generated_params(), sort_keys=False))
+    return path
+
+
+# ---------------------------------------------------------------------------------------------
+# in one process
+
+
+def run_in_process(
+    plan: GraphPlan, domain_id: int, progress: Callable[[int, int, int], Any] | None = None
+) -> dict[str, int]:
+    """Run the graph in this process on one MultiThreadedExecutor; returns record's counts.
+
+    Raises:
+        GraphError: a node failed to start or the subscribers did not show up in time.
+    """
+    with tempfile.TemporaryDirectory(prefix="spin_att_graph_") as tmp:
+        generated = _write_generated(plan, Path(tmp))
+        with InProcessGraph(domain_id=domain_id, args=plan.ros_args(generated)) as graph:
+            ctx = graph.context
+            record = graph.add(RecordNode(context=ctx))
+            for spec in plan.specs:
+                stage_cls, config_cls = spec.load()
+                graph.add(StageNode(stage_cls, config_cls, spec.name, context=ctx))
+            monitor = _Monitor(graph.add(rclpy.create_node("graph_monitor", context=ctx)), plan, progress)
+            if not graph.spin_until(lambda: not monitor.short(), STARTUP_TIMEOUT_S):
+                raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
+            replay = graph.add(ReplayNode(context=ctx))
+            graph.spin_until(record.done.is_set, float("inf"))
+            if replay.failed:
+                raise GraphError(f"replay: {replay.failed}")
+            return record.counts
+
+
+# ---------------------------------------------------------------------------------------------
+# one OS process per node
+
+
+def executable(name: str) -> Path:
+    """The installed executable of node ``name`` (``ros2_ws/install/spin_att_nodes/lib/spin_att_nodes``)."""
+    path = workspace_install() / "spin_att_nodes" / "lib" / "spin_att_nodes" / name
+    if not path.is_file():
+        raise GraphError(f"{path}: node executable not installed; run `make setup`")
+    return path
+
+
+class _Processes:
+    """The node processes of a run, with their logs."""
+
+    def __init__(self, log_dir: Path, env: dict[str, str]) -> None:
+        self.log_dir = log_dir
+        self.env = env
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, args: list[str]) -> None:
+        log = (self.log_dir / f"{name}.log").open("wb")
+        self.procs[name] = subprocess.Popen([str(executable(name)), *args], env=self.env, stdout=log,
+                                            stderr=subprocess.STDOUT, start_new_session=True)
+        log.close()
+
+    def failed(self) -> dict[str, int]:
+        """Nodes that exited with a non-zero status."""
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() not in (None, 0)}
+
+    def running(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def log_tail(self, name: str, lines: int = 8) -> str:
+        text = (self.log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
+        return "\n".join(f"  [{name}] {line}" for line in text[-lines:])
+
+    def stop(self) -> None:
+        """SIGINT every running node (record finalizes its bag), then kill what does not exit."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_TIMEOUT_S
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def run_processes(
+    plan: GraphPlan, domain_id: int, log_dir: Path, progress: Callable[[int, int, int], Any] | None = None
+) -> None:
+    """Run every node as its own OS process (the installed executables) until record exits.
+
+    Node logs go to ``log_dir/<node>.log``. On Ctrl-C or a failing node the others get SIGINT
+    (record finalizes the bag) and the exception propagates.
+
+    Raises:
+        GraphError: a node exited with an error (its log tail is in the message) or the
+            subscribers did not show up in time.
+    """
+    env = ros_env()
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("CI", "true")  # the nodes' own output stays plain lines in the logs
+    log_dir.mkdir(parents=True, exist_ok=True)
+    generated = _write_generated(plan, log_dir)
+    args = plan.ros_args(generated)
+    procs = _Processes(log_dir, env)
+    ctx = Context()
+    rclpy.init(args=[], context=ctx, domain_id=domain_id)
+    node = rclpy.create_node("graph_monitor", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    monitor = _Monitor(node, plan, progress)
+
+    def spin_until(predicate: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            bad = procs.failed()
+            if bad:
+                name = next(iter(bad))
+                raise GraphError(f"node {name} exited with status {bad[name]}:\n{procs.log_tail(name)}")
+            if time.monotonic() > deadline:
+                return False
+            executor.spin_once(timeout_sec=0.05)
+        return True
+
+    try:
+        procs.start(SINK, args)
+        for name in plan.node_names:
+            procs.start(name, args)
+        if not spin_until(lambda: not monitor.short(), STARTUP_TIMEOUT_S):
+            raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
+        procs.start(SOURCE, args)
+        spin_until(lambda: procs.procs[SINK].poll() is not None, float("inf"))
+        if procs.procs[SINK].returncode != 0:
+            raise GraphError(f"record exited with status {procs.procs[SINK].returncode}:\n{procs.log_tail(SINK)}")
+        spin_until(lambda: not procs.running(), STOP_TIMEOUT_S)
+    finally:
+        procs.stop()
+        executor.remove_node(node)
+        node.destroy_node()
+        executor.shutdown()
+        rclpy.shutdown(context=ctx)
+
