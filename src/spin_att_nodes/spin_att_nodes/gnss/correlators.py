@@ -80,10 +80,57 @@ def code_replica(
     return np.repeat(chips, counts)
 
 
-def replica_gram(offsets_chips: FloatArray) -> FloatArray:
-    """Noise correlation of replicas at ``offsets_chips``: ``R(d_m - d_m')``, triangle R (Ref. [2])."""
+AUTOCORR_LAGS = 3
+"""Integer lags kept on each side by :func:`code_autocorrelation`."""
+
+
+@lru_cache(maxsize=64)
+def _autocorr(prn: int) -> FloatArray:
+    from spin_att_nodes.gnss.codes import ca_code
+
+    c = ca_code(prn).astype(np.float64)
+    lags = np.arange(-AUTOCORR_LAGS, AUTOCORR_LAGS + 1)
+    rho = np.array([np.mean(c * np.roll(c, -int(j))) for j in lags])
+    rho.setflags(write=False)
+    return rho
+
+
+def code_autocorrelation(prn: int) -> FloatArray:
+    """Periodic autocorrelation of PRN's C/A code at integer lags -3..3 (1 at lag 0).
+
+    The code autocorrelation at a fractional offset is the linear interpolation of these
+    (a +-1 chip waveform); at lag +-1 C/A codes have -1/1023, -65/1023 or +63/1023, so the
+    peak is not the ideal triangle ``1 - |x|`` (its slopes differ by up to 6%).
+    """
+    return _autocorr(int(prn))
+
+
+def interp_autocorrelation(rho: FloatArray, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``R(x)`` and ``dR/dx`` (..., M) from integer-lag values ``rho`` (..., 2L+1).
+
+    The leading axes of ``rho`` and ``x`` broadcast; the last axis of ``rho`` is the lag.
+    Outside +-L the values at +-L are held (they are ~1/1023 anyway) with zero slope.
+    """
+    n_lag = (rho.shape[-1] - 1) // 2
+    lead = np.broadcast_shapes(rho.shape[:-1], x.shape[:-1])
+    rho_b = np.broadcast_to(rho, lead + rho.shape[-1:])
+    x_b = np.broadcast_to(x, lead + x.shape[-1:])
+    xc = np.clip(x_b, -n_lag, n_lag - 1e-12)
+    lo = np.floor(xc)
+    idx = (lo + n_lag).astype(np.int64)
+    r0 = np.take_along_axis(rho_b, idx, axis=-1)
+    r1 = np.take_along_axis(rho_b, idx + 1, axis=-1)
+    return r0 + (xc - lo) * (r1 - r0), np.where(np.abs(x_b) < n_lag, r1 - r0, 0.0)
+
+
+def replica_gram(offsets_chips: FloatArray, rho: FloatArray) -> FloatArray:
+    """Noise correlation of replicas at ``offsets_chips``: ``R(d_m - d_m')`` (..., M, M), Ref. [2]."""
     d = np.asarray(offsets_chips, dtype=float)
-    return np.clip(1.0 - np.abs(d[:, None] - d[None, :]), 0.0, None)
+    diff = d[:, None] - d[None, :]
+    rho = np.asarray(rho, dtype=float)
+    lead = rho.shape[:-1]
+    x = np.broadcast_to(diff, lead + diff.shape).reshape(lead + (-1,))
+    return interp_autocorrelation(rho, x)[0].reshape(lead + diff.shape)
 
 
 class BankGeometry(NamedTuple):

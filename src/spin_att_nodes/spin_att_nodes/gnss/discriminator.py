@@ -7,14 +7,15 @@ Accumulation model of one interval's bank (:mod:`correlators`), in normalised un
 with complex amplitude ``a`` (|a| = sqrt(2 C/N0 T), arg a = 2 pi x mid-interval carrier phase
 offset, data bit included), Doppler offset ``df``, code offset ``dtau`` from the bank centre,
 ``tp_p`` the sub-block mid time minus the interval mid time, ``Tp`` the sub-block length,
-``d_m`` the replica offsets and ``R`` the C/A triangle. The noise of ``S[p, :]`` has covariance
+``d_m`` the replica offsets and ``R`` the PRN's code autocorrelation (the triangle with the
+code's own lag-1 values, :func:`correlators.code_autocorrelation`). The noise of ``S[p, :]`` has covariance
 ``G / P`` per real component with ``G = R(d_m - d_m')`` (:func:`correlators.replica_gram`), and
 is independent between sub-blocks, so the fit is whitened by ``sqrt(P) chol(G)^-1``.
 
 The fit is batched: any number of intervals (of any number of tracks) are solved together with
 a fixed iteration budget. Its outputs are the measurements ``y = (df, dtau, dphi, A)`` of Eq. (3)
-with their covariance from the whitened Jacobian at the solution, ``(J^T J)^-1``, mapped to
-``y`` (unit noise variance: the normalisation of the bank has already used the measured noise).
+with their covariance from the whitened Jacobian, ``(J^T J)^-1``, mapped to ``y`` (unit noise
+variance: the normalisation of the bank has already used the measured noise).
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.gnss.correlators import replica_gram
+from spin_att_nodes.gnss.correlators import interp_autocorrelation, replica_gram
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -50,12 +51,6 @@ class LmaResult(NamedTuple):
     """Converged inside the bank (|dtau| <= max offset, |df| < 1 / (2 Tp))."""
 
 
-def _triangle(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-    r = np.clip(1.0 - np.abs(x), 0.0, None)
-    dr = np.where(np.abs(x) < 1.0, -np.sign(x), 0.0)
-    return r, dr
-
-
 def _sinc(x: FloatArray) -> tuple[FloatArray, FloatArray]:
     """np.sinc and its derivative d/dx."""
     s = np.sinc(x)
@@ -65,7 +60,7 @@ def _sinc(x: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 def model(
-    theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray
+    theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray, rho: FloatArray
 ) -> tuple[ComplexArray, ComplexArray]:
     """Model ``S`` (..., P, M) and its Jacobian (..., P, M, 4) w.r.t. (Re a, Im a, df, dtau)."""
     a = theta[..., 0] + 1j * theta[..., 1]
@@ -73,7 +68,7 @@ def model(
     n_sub = sub_mid_rel_s.size
     ramp = np.exp(2j * np.pi * df[..., None] * sub_mid_rel_s) / n_sub  # (..., P)
     s, ds = _sinc(df * sub_duration_s)
-    r, dr = _triangle(dtau[..., None] - offsets_chips)  # (..., M)
+    r, dr = interp_autocorrelation(rho, dtau[..., None] - offsets_chips)  # (..., M)
     g = (ramp * s[..., None])[..., :, None] * r[..., None, :]  # (..., P, M)
     dg_df = (ramp * (2j * np.pi * sub_mid_rel_s * s[..., None] + sub_duration_s * ds[..., None]))[..., :, None] * r[
         ..., None, :
@@ -84,9 +79,9 @@ def model(
     return a_ * g, jac
 
 
-def _whitener(offsets_chips: FloatArray, n_sub: int) -> FloatArray:
-    """``W`` with ``W (G / P) W^T = I``: whitens one sub-block's replica axis."""
-    return np.sqrt(n_sub) * np.linalg.inv(np.linalg.cholesky(replica_gram(offsets_chips)))
+def _whitener(offsets_chips: FloatArray, rho: FloatArray, n_sub: int) -> FloatArray:
+    """``W`` (..., M, M) with ``W (G / P) W^T = I``: whitens one sub-block's replica axis."""
+    return np.sqrt(n_sub) * np.linalg.inv(np.linalg.cholesky(replica_gram(offsets_chips, rho)))
 
 
 def lma_fit(
@@ -94,6 +89,7 @@ def lma_fit(
     sub_mid_rel_s: FloatArray,
     sub_duration_s: float,
     offsets_chips: FloatArray,
+    autocorrelation: FloatArray,
     doppler0_hz: FloatArray,
     code0_chips: FloatArray,
     iterations: int = 1,
@@ -113,8 +109,9 @@ def lma_fit(
     lead = bank.shape[:-2]
     n_sub, n_off = bank.shape[-2:]
     offs = np.asarray(offsets_chips, dtype=float)
-    wm = _whitener(offs, n_sub)
-    wm_t = wm.T.astype(np.complex128)
+    rho = np.asarray(autocorrelation, dtype=float)[..., None, :]  # broadcast over the interval axis
+    wm = _whitener(offs, rho[..., None, :], n_sub)  # (..., 1, 1, M, M)
+    wm_t = np.swapaxes(wm, -1, -2)[..., 0, :, :].astype(np.complex128)  # (..., 1, M, M)
     wm_c = wm.astype(np.complex128)
 
     def whiten_data(c: ComplexArray) -> FloatArray:
@@ -131,7 +128,7 @@ def lma_fit(
     theta[..., 3] = code0_chips
     unit = theta.copy()
     unit[..., 0] = 1.0
-    gw = whiten_data(model(unit, sub_mid_rel_s, sub_duration_s, offs)[0])
+    gw = whiten_data(model(unit, sub_mid_rel_s, sub_duration_s, offs, rho)[0])
     half = n_sub * n_off
     gw_c = gw[..., :half] + 1j * gw[..., half:]
     yc = y[..., :half] + 1j * y[..., half:]
@@ -140,7 +137,7 @@ def lma_fit(
     theta[..., 0], theta[..., 1] = a0.real, a0.imag
 
     def cost_of(th: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        m, jac = model(th, sub_mid_rel_s, sub_duration_s, offs)
+        m, jac = model(th, sub_mid_rel_s, sub_duration_s, offs, rho)
         r = y - whiten_data(m)
         return np.sum(r * r, -1), r, whiten_jac(jac)
 

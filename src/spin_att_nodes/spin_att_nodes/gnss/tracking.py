@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CODE_LENGTH, CODE_CARRIER_RATIO, NAV_BIT_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code_table
-from spin_att_nodes.gnss.correlators import code_rate_chips_s, correlator_bank, first_code_epoch_sample
+from spin_att_nodes.gnss.correlators import code_autocorrelation, code_rate_chips_s, correlator_bank, first_code_epoch_sample
 from spin_att_nodes.gnss.discriminator import LmaResult, lma_fit
 from spin_att_nodes.gnss.smoother import Smoothed, rts_smooth
 from spin_att_nodes.gnss.srif import process_noise_information, srif_estimate, srif_step
@@ -274,14 +274,15 @@ def track_burst(
             for r, g in zip(requests, geoms)
         ]
     )
+    rho = np.stack([code_autocorrelation(r.prn) for r in requests])
     # pass 1 linearises the discriminator at the bank centre, later passes at the smoothed states
     lin = np.zeros((n_tr, k_max, N_STATE))
     lin[:, :, ALPHA] = rq_arr[:, 2:3]
     for _ in range(params.passes):
         lin_y = lin @ model.h.T
         # replica offsets in chips differ between tracks by the code Doppler only (< 1e-5): use one set
-        lma = lma_fit(s_all, g0.sub_mid_rel_s, g0.sub_duration_s, g0.offsets_chips, lin_y[..., 0], lin_y[..., 1],
-                      iterations=params.lma_iterations)
+        lma = lma_fit(s_all, g0.sub_mid_rel_s, g0.sub_duration_s, g0.offsets_chips, rho, lin_y[..., 0],
+                      lin_y[..., 1], iterations=params.lma_iterations)
         valid = lma.valid & present
         x0 = lin[:, 0].copy()
         first = np.argmax(valid, axis=1)
