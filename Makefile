@@ -61,11 +61,20 @@ test: setup
 	$(ROSENV) && $(VPY) -m pytest -q -p no:cacheprovider --timeout=300 tests $(PYTEST_ARGS)
 
 # ---- DEMO: the main job. Later workstreams replace this recipe (keep it in this one place). ----
+# For now: replay the fixture bag through DDS into a record node (two OS processes, the colcon-
+# installed executables) and show the recorded bag; a generated sample bag if the fixture is absent.
 DEMO_BAG ?= bags/mica_small
 DEMO_OUT ?= out/demo
+EXE := $(WS)/install/spin_att_nodes/lib/spin_att_nodes
 demo: setup
 	rm -rf $(DEMO_OUT) && mkdir -p $(DEMO_OUT)
-	$(ROSENV) && $(VPY) -m spin_att_nodes.nodes.demo --bag $(DEMO_BAG) --out $(DEMO_OUT)
+	@bag=$(DEMO_BAG); if [ ! -f "$$bag/metadata.yaml" ]; then bag=$(DEMO_OUT)/sample; \
+		echo "demo: $(DEMO_BAG) not found, replaying a generated sample bag"; \
+		$(VPY) -m spin_att_nodes.io.samplebag $$bag; fi; \
+	$(ROSENV) && $(EXE)/record --ros-args -p output:=$(DEMO_OUT)/recorded -p "expect_end_from:=[replay]" & \
+	rec=$$!; $(ROSENV) && $(EXE)/replay --ros-args -p bag:=$$bag -p "wait_for_subscribers:=['*']" \
+		|| { kill -INT $$rec; wait $$rec; exit 1; }; \
+	wait $$rec && $(CLI) info $(DEMO_OUT)/recorded
 # ---- end DEMO ----
 
 bench: setup

@@ -18,7 +18,8 @@ pytest.importorskip("rclpy")
 from rclpy.parameter import Parameter  # noqa: E402
 
 from spin_att_nodes.io.bag import BagError, BagReader, BagWriter, recover_bag  # noqa: E402
-from spin_att_nodes.io.samplebag import random_message  # noqa: E402
+from spin_att_nodes.io.samplebag import GPS_T0_NS, random_message, sample_messages  # noqa: E402
+from spin_att_nodes.io.typestore import msg_type  # noqa: E402
 from spin_att_nodes.nodes.base import NodeConfigError, qos_for, ros_type  # noqa: E402
 from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
 from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
@@ -52,6 +53,28 @@ def test_in_process_round_trip_200_messages_byte_for_byte(ros_graph: Any, sample
     (mcap_file,) = out.glob("*.mcap")
     with mcap_file.open("rb") as stream:
         assert sum(1 for _ in make_reader(stream).iter_messages()) == 200
+
+
+def test_log_times_that_are_not_header_stamps_survive(ros_graph: Any, tmp_path: Path) -> None:
+    # like the simulator's bags: ephemerides logged before the data (their stamp is toe, hours
+    # away), and a header-less std_msgs/Float64
+    bag, out = tmp_path / "bag", tmp_path / "out"
+    with BagWriter(bag) as writer:
+        for i, (topic, typename, t_ns, msg) in enumerate(sample_messages(60, seed=4)):
+            if topic == "/gps/ephemeris":
+                msg.header.stamp.sec += 7200
+                t_ns -= 1_000_000_000 + i  # before everything else, distinct times
+            writer.write(topic, typename, msg, t_ns)
+        float64 = msg_type("std_msgs/msg/Float64")(data=0.25)
+        writer.write("/truth/line_bias", "std_msgs/msg/Float64", float64, GPS_T0_NS + 5_500_000)
+    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), expect_end_from=["replay"])))
+    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(bag), wait_for_subscribers=["*"])))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    original = _read(bag)
+    assert original[0][0] == "/gps/ephemeris" and len(original) == 61
+    assert _read(out) == original
 
 
 def test_replay_window_topics_and_clock(ros_graph: Any, sample_bag: Path, tmp_path: Path) -> None:

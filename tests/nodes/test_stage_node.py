@@ -11,7 +11,8 @@ import pytest
 pytest.importorskip("rclpy")
 from rclpy.parameter import Parameter  # noqa: E402
 
-from spin_att_nodes.io.bag import BagReader  # noqa: E402
+from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
+from spin_att_nodes.io.samplebag import sample_messages  # noqa: E402
 from spin_att_nodes.io.typestore import header, msg_type  # noqa: E402
 from spin_att_nodes.nodes.base import NodeConfigError, StageNode  # noqa: E402
 from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
@@ -46,6 +47,7 @@ class ScaleStage:
         self.config = config
         self.seen = 0
         self.last_ns = 0
+        self.log_times: list[int] = []
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         f = msg.magnetic_field
@@ -53,6 +55,7 @@ class ScaleStage:
             raise ValueError("field too large")
         self.seen += 1
         self.last_ns = log_time_ns
+        self.log_times.append(log_time_ns)
         v = msg_type("geometry_msgs/msg/Vector3")(x=self.config.gain * f.x, y=self.config.gain * f.y,
                                                   z=self.config.gain * f.z)
         return [Output(SCALED, VEC, msg_type(VEC)(header=msg.header, vector=v), log_time_ns)]
@@ -97,6 +100,20 @@ def test_stage_node_scales_and_finishes(ros_graph: Any, sample_bag: Path, tmp_pa
     (summary,) = _fields(tmp_path / "out", SUMMARY)
     assert summary == (inputs[-1][0], 20.0, 0.0, 0.0)
     assert node.published == {SCALED: 20, SUMMARY: 1}
+
+
+def test_stage_gets_the_bag_log_times(ros_graph: Any, tmp_path: Path) -> None:
+    bag = tmp_path / "bag"
+    with BagWriter(bag) as writer:
+        for topic, typename, t_ns, msg in sample_messages(100, seed=8):
+            if topic == "/mag/field":
+                msg.header.stamp.sec -= 3600  # stamps an hour before the log times
+            writer.write(topic, typename, msg, t_ns)
+    node = _run_graph(ros_graph, bag, tmp_path / "out")
+    with BagReader(bag) as reader:
+        want = [t_ns for _, _, t_ns, _ in reader.raw_messages(["/mag/field"])]
+    assert len(want) == 10
+    assert node.stage.log_times == want  # as `spin-att process` would pass them
 
 
 def test_bad_message_costs_one_log_line(

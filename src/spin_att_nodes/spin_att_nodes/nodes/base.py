@@ -37,8 +37,10 @@ published per output topic.
 End of stream: once every upstream marker arrived and as many messages arrived on each input
 topic as the markers announce, the node calls ``stage.finish()``, publishes what it returns, then
 its own end marker. A message the stage cannot handle (any exception) costs one error log line.
-The ``log_time_ns`` handed to the stage is the message's ``header.stamp`` (the project's bag
-convention: log time = header stamp, GPS ns), or the latest one seen for header-less types.
+The ``log_time_ns`` handed to the stage is the message's bag log time as ``spin-att process``
+sees it: for topics from ``replay`` (when it is upstream) the time replay announces on
+``/replay/log_times`` (:class:`LogTimeMatcher`), otherwise the message's ``header.stamp`` (the
+latest one seen for header-less types).
 """
 from __future__ import annotations
 
@@ -48,6 +50,7 @@ import sys
 import threading
 import types
 import typing
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -110,9 +113,28 @@ def end_topic(node_name: str) -> str:
     return f"/{node_name}/end"
 
 
+def log_times_topic(node_name: str) -> str:
+    """Where a source node (replay) announces the bag log time of every message it publishes."""
+    return f"/{node_name}/log_times"
+
+
+def topics_topic(node_name: str) -> str:
+    """Where a source node (replay) announces, once, the topics it publishes with log times."""
+    return f"/{node_name}/topics"
+
+
+CONTROL_SUFFIXES = ("/end", "/log_times", "/topics")
+"""Suffixes of graph-control topics (end markers, log-time announcements): transient-local."""
+
+
+def is_control(topic: str) -> bool:
+    """True for graph-control topics (``/<node>/end``, ``/<node>/log_times``, ``/<node>/topics``)."""
+    return topic.endswith(CONTROL_SUFFIXES)
+
+
 def is_latched(topic: str) -> bool:
-    """True for transient-local topics: ``/gps/ephemeris`` and every ``/<node>/end``."""
-    return topic in LATCHED_TOPICS or topic.endswith("/end")
+    """True for transient-local topics: ``/gps/ephemeris`` and the control topics."""
+    return topic in LATCHED_TOPICS or is_control(topic)
 
 
 def qos_for(topic: str) -> QoSProfile:
@@ -353,6 +375,94 @@ class EndWatch:
         self._on_complete()
 
 
+class LogTimeMatcher:
+    """Pairs messages from a source node with the bag log times it announces (ROS-free logic).
+
+    DDS keeps the order within one topic, not across topics. replay therefore announces, before
+    any data, the topics it publishes (``/<node>/topics``) and, before each message, the message's
+    log time on ``/<node>/log_times`` (``std_msgs/Header``: frame_id = topic, stamp = log time).
+    The k-th message on a topic gets that topic's k-th announced log time. Messages on other
+    topics get ``None`` (the caller uses the header stamp). Until the topic list arrived every
+    message is held, since it cannot be told yet which kind it is.
+
+    Every method returns the items now ready, as ``(topic, item, log_time_ns | None)`` in order.
+    """
+
+    def __init__(self) -> None:
+        self.announced: set[str] | None = None
+        self._held: list[tuple[str, Any]] = []
+        self._data: dict[str, deque[Any]] = {}
+        self._times: dict[str, deque[int]] = {}
+
+    def topics(self, names: Iterable[str]) -> list[tuple[str, Any, int | None]]:
+        """The source's topic list arrived."""
+        if self.announced is not None:
+            return []
+        self.announced = set(names)
+        held, self._held = self._held, []
+        return [r for topic, item in held for r in self.data(topic, item)]
+
+    def data(self, topic: str, item: Any) -> list[tuple[str, Any, int | None]]:
+        """A message arrived on ``topic``."""
+        if self.announced is None:
+            self._held.append((topic, item))
+            return []
+        if topic not in self.announced:
+            return [(topic, item, None)]
+        self._data.setdefault(topic, deque()).append(item)
+        return self._flush(topic)
+
+    def log_time(self, topic: str, t_ns: int) -> list[tuple[str, Any, int | None]]:
+        """The source announced the log time of its next message on ``topic``."""
+        self._times.setdefault(topic, deque()).append(int(t_ns))
+        return self._flush(topic) if self.announced is not None else []
+
+    def drain(self) -> list[tuple[str, Any, int | None]]:
+        """End: everything still waiting, without log time."""
+        out = [(topic, item, None) for topic, item in self._held]
+        self._held = []
+        for topic, items in self._data.items():
+            out += [(topic, item, None) for item in items]
+            items.clear()
+        return out
+
+    def _flush(self, topic: str) -> list[tuple[str, Any, int | None]]:
+        items, times = self._data.get(topic), self._times.get(topic)
+        out = []
+        while items and times:
+            out.append((topic, items.popleft(), times.popleft()))
+        return out
+
+
+class LogTimeSource:
+    """Subscribes ``node`` to a source's ``/<source>/topics`` and ``/<source>/log_times`` and feeds
+    a :class:`LogTimeMatcher`; ``deliver(ready)`` gets every batch of paired messages."""
+
+    def __init__(self, node: Node, source: str, deliver: Callable[[list[tuple[str, Any, int | None]]], None]):
+        self.matcher = LogTimeMatcher()
+        self._deliver = deliver
+        names = (topics_topic(source), log_times_topic(source))
+        self._subs = [
+            node.create_subscription(ros_type("std_msgs/msg/String"), names[0], self._on_topics, qos_for(names[0])),
+            node.create_subscription(ros_type("std_msgs/msg/Header"), names[1], self._on_time, qos_for(names[1])),
+        ]
+
+    def data(self, topic: str, item: Any) -> None:
+        """A data message arrived on ``topic``."""
+        self._deliver(self.matcher.data(topic, item))
+
+    def drain(self) -> list[tuple[str, Any, int | None]]:
+        """Everything still waiting (delivered without log time by the caller)."""
+        return self.matcher.drain()
+
+    def _on_topics(self, msg: Any) -> None:
+        self._deliver(self.matcher.topics(t for t in str(msg.data).split("\n") if t))
+
+    def _on_time(self, msg: Any) -> None:
+        t_ns = int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec)
+        self._deliver(self.matcher.log_time(str(msg.frame_id), t_ns))
+
+
 # ---------------------------------------------------------------------------------------------
 # StageNode
 
@@ -394,6 +504,7 @@ class StageNode(Node):
         self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
         self._last_stamp_ns = 0
         self._end = EndWatch(self, upstream, self.stage.input_topics, end_timeout_s, self._finish)
+        self._log_times = LogTimeSource(self, "replay", self._handle) if "replay" in upstream else None
         self._subs = [
             self.create_subscription(
                 ros_type(typename), topic, self._callback(topic, typename), qos_for(topic), raw=True
@@ -420,15 +531,23 @@ class StageNode(Node):
 
     def _callback(self, topic: str, typename: str) -> Callable[[bytes], None]:
         def on_raw(data: bytes) -> None:
+            if self._log_times is not None:
+                self._log_times.data(topic, (typename, data))
+            else:
+                self._handle([(topic, (typename, data), None)])
+
+        return on_raw
+
+    def _handle(self, ready: list[tuple[str, tuple[str, bytes], int | None]]) -> None:
+        for topic, (typename, data), log_time_ns in ready:
             try:
                 msg = deserialize(data, typename)
                 self._last_stamp_ns = stamp_or(msg, self._last_stamp_ns)
-                self.publish(self.stage.on_message(topic, msg, self._last_stamp_ns))
+                t_ns = self._last_stamp_ns if log_time_ns is None else log_time_ns
+                self.publish(self.stage.on_message(topic, msg, t_ns))
             except Exception as exc:  # a bad message costs one log line, not the node
                 self.get_logger().error(f"{topic}: message dropped: {type(exc).__name__}: {exc}")
             self._end.count(topic)
-
-        return on_raw
 
     def publish(self, outputs: Iterable[Output]) -> None:
         """Serialize and publish stage outputs (raw CDR)."""
@@ -437,6 +556,8 @@ class StageNode(Node):
             self.published[out.topic] += 1
 
     def _finish(self) -> None:
+        if self._log_times is not None:
+            self._handle(self._log_times.drain())
         try:
             self.publish(self.stage.finish())
         except Exception as exc:

@@ -5,17 +5,21 @@
 | ``topics`` (or every discovered topic) | any type the typestore knows | written raw, in arrival order |
 | ``/clock`` | rosgraph_msgs/Clock | log time of header-less messages (not recorded unless listed) |
 | ``/<node>/end`` for ``expect_end_from`` | spin_att_msgs/EndOfStream | ends the recording |
+| ``/<log_times_from>/topics``, ``/<log_times_from>/log_times`` | std_msgs/String, std_msgs/Header | the source's topics and per-message log times |
 
-Log time of a recorded message = its ``header.stamp`` (read from the CDR bytes), so a replayed bag
-recorded again has the log times it had (the project's bags use log time = header stamp). For a
-header-less type it is the latest ``/clock``, else the node clock.
+Log time of a recorded message: for the topics of the ``log_times_from`` node (replay) the bag log
+time that node announces for it on ``/<node>/log_times`` (exact, so replay -> record reproduces the
+bag: same bytes, log times and order); for any other topic its ``header.stamp`` (read from the CDR
+bytes; the stage outputs), or the latest ``/clock`` (else the node clock) for a header-less type.
 
 Parameters (:class:`RecordConfig`): ``output`` (bag directory to create, required), ``topics``
 (empty = every topic that appears, polled every ``discovery_period_s``, except ``/clock``,
-``/rosout``, ``/parameter_events`` and the ``/<node>/end`` markers: end markers are graph control,
-not data, and are not recorded unless listed explicitly), ``expect_end_from`` (node names; when
-every marker arrived and the announced counts were received the bag is finalized and the node
-exits; empty = record until Ctrl-C), ``end_timeout_s``, ``compress``.
+``/rosout``, ``/parameter_events`` and the graph-control topics ``/<node>/end``, ``/<node>/topics``,
+``/<node>/log_times``: they are not data and are not recorded unless listed explicitly),
+``expect_end_from`` (node names; when every marker arrived and the announced counts were received
+the bag is finalized and the node exits; empty = record until Ctrl-C), ``log_times_from``
+(``auto`` = ``replay`` when ``expect_end_from`` lists it, else none; ``""`` = header stamps only),
+``end_timeout_s``, ``compress``.
 
 The bag is finalized on normal end, on SIGINT and on exceptions. A record killed with SIGKILL
 leaves an MCAP without summary and no metadata.yaml: ``spin-att recover BAG`` rewrites its complete
@@ -35,8 +39,10 @@ from spin_att_nodes.io.typestore import cdr_stamp_ns, msg_type
 from spin_att_nodes.nodes.base import (
     TOPIC_TYPES,
     EndWatch,
+    LogTimeSource,
     NodeConfigError,
     declare_config,
+    is_control,
     is_latched,
     qos_for,
     reject_parameter_changes,
@@ -60,6 +66,9 @@ class RecordConfig:
     )
     end_timeout_s: float = field(
         default=10.0, metadata={"description": "after all end markers: wait this long (s) for missing messages"}
+    )
+    log_times_from: str = field(
+        default="auto", metadata={"description": "node announcing log times ('auto': replay if expected, '': none)"}
     )
     compress: bool = field(default=True, metadata={"description": "zstd chunk compression"})
     discovery_period_s: float = field(default=0.2, metadata={"description": "topic discovery period, s"})
@@ -94,6 +103,10 @@ class RecordNode(Node):
         self._clock_sub = self.create_subscription(ros_type(CLOCK_TYPE), "/clock", self._on_clock, 10)
         explicit = self.config.topics or None
         self._end = EndWatch(self, self.config.expect_end_from, explicit, self.config.end_timeout_s, self.close)
+        source = self.config.log_times_from
+        if source == "auto":
+            source = "replay" if "replay" in self.config.expect_end_from else ""
+        self._log_times = LogTimeSource(self, source, self._write) if source else None
         for topic in self.config.topics:
             typename = TOPIC_TYPES.get(topic)
             if typename is not None:
@@ -112,6 +125,11 @@ class RecordNode(Node):
 
     def close(self) -> None:
         """Finalize the bag (idempotent); called on end of stream, SIGINT and exceptions."""
+        if self._log_times is not None and self._writer is not None:
+            left = self._log_times.drain()
+            if left:
+                self.get_logger().warning(f"{len(left)} messages written without their announced log time")
+            self._write(left)
         with self._lock:
             if self._writer is None:
                 return
@@ -124,7 +142,7 @@ class RecordNode(Node):
     def _wanted(self, topic: str) -> bool:
         if self.config.topics:
             return topic in self.config.topics
-        return topic not in NEVER_DISCOVERED and not topic.endswith("/end")
+        return topic not in NEVER_DISCOVERED and not is_control(topic)
 
     def _discover(self) -> None:
         for topic, typenames in self.get_topic_names_and_types():
@@ -156,16 +174,24 @@ class RecordNode(Node):
     def _on_clock(self, msg: Any) -> None:
         self._clock_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
 
-    def _callback(self, topic: str, typename: str) -> Any:
-        def on_raw(data: bytes) -> None:
-            stamp = cdr_stamp_ns(data, typename)
-            if stamp is None:
-                stamp = self._clock_ns if self._clock_ns is not None else self.get_clock().now().nanoseconds
+    def _write(self, ready: list[tuple[str, tuple[str, bytes], int | None]]) -> None:
+        for topic, (typename, data), log_time_ns in ready:
+            if log_time_ns is None:
+                log_time_ns = cdr_stamp_ns(data, typename)
+            if log_time_ns is None:
+                log_time_ns = self._clock_ns if self._clock_ns is not None else self.get_clock().now().nanoseconds
             with self._lock:
                 if self._writer is None:
                     return
-                self._writer.write_raw(topic, typename, data, stamp)
+                self._writer.write_raw(topic, typename, data, log_time_ns)
             self._end.count(topic)
+
+    def _callback(self, topic: str, typename: str) -> Any:
+        def on_raw(data: bytes) -> None:
+            if self._log_times is not None:
+                self._log_times.data(topic, (typename, data))
+            else:
+                self._write([(topic, (typename, data), None)])
 
         return on_raw
 

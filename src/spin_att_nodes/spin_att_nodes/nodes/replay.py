@@ -4,7 +4,13 @@
 |---|---|---|
 | every bag topic (or ``topics``) | as in the bag | the recorded bytes, unchanged; reliable, keep-all; ``/gps/ephemeris`` transient-local |
 | ``/clock`` | rosgraph_msgs/Clock | the log time of the message about to be published (GPS time) |
+| ``/replay/topics`` | std_msgs/String | transient-local; once, before any data: the replayed topics, one per line |
+| ``/replay/log_times`` | std_msgs/Header | transient-local, keep-all; before each message: frame_id = its topic, stamp = its bag log time |
 | ``/replay/end`` | spin_att_msgs/EndOfStream | transient-local; messages published per topic, after the last one |
+
+``/replay/topics`` and ``/replay/log_times`` let ``record`` write every message at its original log
+time (:class:`spin_att_nodes.nodes.base.LogTimeMatcher`), which the header stamp is not always
+(ephemerides are logged before the first burst, their stamp is toe; header-less types).
 
 Parameters (:class:`ReplayConfig`): ``bag`` (path, required), ``rate`` (0 = as fast as possible,
 else real time x rate), ``start_offset_s`` / ``duration_s`` (window relative to the bag start;
@@ -28,21 +34,25 @@ from typing import Any
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagError, BagReader
-from spin_att_nodes.io.typestore import msg_type, serialize
+from spin_att_nodes.io.typestore import header, msg_type, serialize
 from spin_att_nodes.nodes.base import (
     END_TYPE,
     NodeConfigError,
     declare_config,
     end_topic,
+    log_times_topic,
     publish_end,
     qos_for,
     reject_parameter_changes,
     ros_type,
     run_node,
+    topics_topic,
     wait_all_acked,
 )
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+HEADER_TYPE = "std_msgs/msg/Header"
+STRING_TYPE = "std_msgs/msg/String"
 
 
 @dataclass(frozen=True)
@@ -102,6 +112,9 @@ class ReplayNode(Node):
         self._pubs = {t: self.create_publisher(ros_type(bag_topics[t][0]), t, qos_for(t)) for t in wanted}
         self._clock_pub = self.create_publisher(ros_type(CLOCK_TYPE), "/clock", 10)
         self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
+        names = (topics_topic(node_name), log_times_topic(node_name))
+        self._topics_pub = self.create_publisher(ros_type(STRING_TYPE), names[0], qos_for(names[0]))
+        self._times_pub = self.create_publisher(ros_type(HEADER_TYPE), names[1], qos_for(names[1]))
         waited = self.config.wait_for_subscribers
         self._waitable = {**self._pubs, "/clock": self._clock_pub}
         self._waited = list(self._pubs) if "*" in waited else list(waited)
@@ -116,7 +129,7 @@ class ReplayNode(Node):
 
     def all_publishers(self) -> list[Any]:
         """Every publisher (for :func:`wait_all_acked`)."""
-        return [*self._pubs.values(), self._clock_pub, self._end_pub]
+        return [*self._pubs.values(), self._clock_pub, self._topics_pub, self._times_pub, self._end_pub]
 
     def close(self) -> None:
         """Stop the worker thread (Ctrl-C or shutdown before the end)."""
@@ -156,6 +169,8 @@ class ReplayNode(Node):
         stop_ns = start_ns + round(cfg.duration_s * 1e9) if cfg.duration_s > 0 else None
         clock_cls = msg_type(CLOCK_TYPE)
         time_cls = msg_type("builtin_interfaces/msg/Time")
+        topic_list = msg_type(STRING_TYPE)(data="\n".join(self._pubs))
+        self._topics_pub.publish(serialize(topic_list, STRING_TYPE))
         self.counts = {t: 0 for t in self._pubs}
         self._last_ns = start_ns
         wall0 = time.monotonic()
@@ -174,12 +189,13 @@ class ReplayNode(Node):
                     clock = clock_cls(clock=time_cls(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
                     self._clock_pub.publish(serialize(clock, CLOCK_TYPE))
                     last_clock = t_ns
+                self._times_pub.publish(serialize(header(t_ns, topic), HEADER_TYPE))
                 self._pubs[topic].publish(data)
                 self.counts[topic] += 1
                 self._last_ns = t_ns
                 unacked_bytes += len(data)
                 if cfg.rate == 0 and unacked_bytes >= ack_bytes:
-                    wait_all_acked(self, self._pubs.values())
+                    wait_all_acked(self, [*self._pubs.values(), self._times_pub])
                     unacked_bytes = 0
 
 
