@@ -1,6 +1,36 @@
 # Parameters of the spin_att graph (ROS format; the same file feeds --params-file and
 # `spin-att process --params`). Each node has its own section; values in SI units.
 
+tracker:
+  ros__parameters:
+    accumulation_interval_s: 0.001              # coherent accumulation interval, s (a multiple of 1 ms)
+    bank_subblocks: 4                           # sub-blocks per interval (Doppler dimension of the bank)
+    bank_code_offsets: 5                        # code offsets in the correlator bank (odd)
+    bank_code_spacing_chips: 0.5                # code offset spacing of the bank, chips
+    lma_iterations: 1                           # discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)
+    tracking_passes: 3                          # filter/smoother passes, each re-linearising the discriminator at the smoothed states
+    acquisition_doppler_step_hz: 250.0          # FFT acquisition Doppler bin, Hz (divides 1 kHz)
+    acquisition_max_ms: 20                      # FFT acquisition: 1 ms blocks summed non-coherently
+    acquisition_false_alarm_probability: 0.001  # FFT acquisition: probability that noise alone passes, per PRN search
+    unaided_doppler_halfwidth_hz: 10000.0       # unaided Doppler search half-width, Hz
+    detection_cn0_dbhz: 30.0                    # estimated C/N0 below which a track is WEAK, dB-Hz
+    min_valid_fraction: 0.5                     # intervals whose discriminator converged, below = FAILED
+    clock_phase_psd_cycles2_s: 0.25             # clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2)
+    clock_freq_psd_hz2_s: 1.0                   # clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2)
+    jerk_psd_hz2_s3: 30.0                       # Doppler-rate random walk (line-of-sight jerk), Hz^2/s^3
+    code_psd_chips2_s: 1e-06                    # code-minus-carrier random walk, chips^2/s
+    amplitude_psd_1_s: 10.0                     # amplitude random walk, (normalised amplitude)^2/s
+    bit_residual_threshold: 1.0                 # data-bit test: residual-norm difference to flip, Eq. (7)
+    aiding: true                                # use ephemeris + receiver state to aid acquisition and bit edges
+    elevation_mask_deg: -5.0                    # aided PRN selection: elevation above the local horizon, deg
+    clock_drift_sigma_s_s: 1e-06                # a-priori front-end clock drift 1-sigma, s/s
+    aided_doppler_sigma_hz: 3.0                 # geometric Doppler prediction 1-sigma (antenna motion, velocity error), Hz
+    doppler_rate_sigma_hz_s: 5.0                # Doppler-rate prior 1-sigma about the aided prediction, Hz/s
+    unaided_doppler_rate_sigma_hz_s: 20.0       # Doppler-rate prior 1-sigma without aiding, Hz/s
+    acquisition_doppler_sigma_hz: 60.0          # Doppler prior 1-sigma after FFT acquisition, Hz
+    acquisition_code_sigma_chips: 0.25          # code-phase prior 1-sigma after FFT acquisition, chips
+    saturation_fraction: 0.9                    # an antenna with more samples than this at full scale is BAD_INPUT
+
 diff_phase:
   ros__parameters:
     antenna_a: A
@@ -15,7 +45,7 @@ attitude:
     spin_axis_body: [0.0, 0.0, 1.0]
     batch_length_s: 6.0
     batch_period_s: 4.0
-    samples_per_arc: 1                   # smoothed samples in a burst are not independent
+    sample_correlation_time_s: 0.004     # smoothed samples in a burst are correlated (calibrated)
     min_satellites: 4
     min_arcs: 12
     seed: 0
@@ -29,3 +59,46 @@ attitude:
     max_step_s: 0.1
     output_rate_hz: 20.0
     end_tolerance_s: 0.5
+
+mag_hci:
+  ros__parameters:
+    inertia_kg_m2: [5.2, 5.0, 1.1]
+    spin_period_s: 3.3333333333333335
+    spin_axis_body: [0.0, 0.0, 1.0]
+    batch_length_s: 6.0                  # same windows as the GPS batch; epoch = window middle
+    batch_period_s: 4.0
+    seed: 0
+    screen_starts: 512
+    lm_starts: 3
+    field_rotation_starts: 36
+    max_iterations: 40
+    chi2_probability: 0.999
+    max_step_s: 0.1
+    output_rate_hz: 20.0
+    mag_noise_sigma_t: 5.0e-8            # the default scenario's magnetometer white noise
+    mag_bias_sigma_t: 2.0e-7             # its constant bias (estimated per batch with this prior)
+    mag_model_sigma_t: 5.0e-8            # per 0.1 s bin: unmodelled boom dissipation over a batch
+    mag_bin_s: 0.1
+    min_mag_bins: 10
+    hci_horizon_altitude_m: 40000.0
+    hci_min_rate_rad_s: 0.05
+    min_crossings: 2
+    outlier_sigma: 5.0
+    position_fit_degree: 3
+    position_margin_s: 2.0
+    eci_epoch_gps_s: -1.0                # < 0: the first receiver state (the bag start)
+
+attitude_joint:                          # the joint GPS + magnetometer + HCI batch (issue 7)
+  ros__parameters:                       # GPS batch parameters: the attitude node's defaults unless set here
+    mag_noise_sigma_t: 5.0e-8            # the magnetometer / HCI models, as for mag_hci
+    mag_bias_sigma_t: 2.0e-7
+    mag_model_sigma_t: 5.0e-8
+    mag_bin_s: 0.1
+    min_mag_bins: 10
+    hci_horizon_altitude_m: 40000.0
+    hci_min_rate_rad_s: 0.05
+    min_crossings: 2
+    outlier_sigma: 5.0
+    position_fit_degree: 3
+    position_margin_s: 2.0
+    eci_epoch_gps_s: -1.0                # < 0: the phases' eci epoch
