@@ -1,0 +1,531 @@
+"""Attitude from the magnetometer and the horizon crossing indicator (HCI): models and batch.
+
+The paper checks its GPS attitude against an independent magnetometer + HCI solution; this
+module is that solution, built on the same torque-free dynamics (Eqs. 10-12,
+:mod:`.dynamics`) and the same state (q0, omega0 at the batch epoch t0).
+
+**Measurement models** are pluggable: a model holds its measurement times ``t_rel_s`` and
+returns, for candidates ``q0`` (K, 4) and a propagation on a time grid, its *whitened*
+residual ``r`` (K, R) and the whitened Jacobian of its prediction ``J`` (K, R, 6) with respect
+to the body-frame errors ``(dtheta0, domega0)`` (``q0 <- q0 (x) exp(dtheta0/2)``), with any
+nuisance parameter already eliminated. So ``r(x + dx) ~ r - J dx``, the Gauss-Newton
+information is ``J^T J`` and the cost ``r^T r``; a batch is a sum of models. The same models
+feed the GPS batch as extra rows (:func:`spin_att_nodes.attitude.batch.solve_batch`,
+``models=``), which is the joint GPS + magnetometer + HCI solution.
+
+* :class:`MagModel`: ``b_body = A(q(t)) B_eci(r, t) + bias + w`` (white ``w`` of
+  ``noise_sigma_t[i]`` per axis). The body-frame bias is constant and linear, so it is
+  eliminated in closed form with its prior ``N(0, bias_sigma_t^2 I)`` (variable projection):
+  with ``w_i = 1/s_i^2`` the bias estimate is ``sum_i w_i (z_i - h_i) / (sum_i w_i + 1/s_b^2)``,
+  and the rows are ``(z_i - h_i - bias) / s_i`` plus the prior rows ``-bias / s_b``.
+  ``dh/ddtheta(t) = [b_body x]`` (a body-frame rotation ``dtheta`` turns ``b`` into
+  ``b + b x dtheta``), chained through ``Phi_tt`` and ``Phi_tw``.
+* :class:`HciModel`: at each measured crossing time the boresight's nadir angle equals the
+  Earth's angular radius (:mod:`spin_att_nodes.earth.horizon`): ``g(t_k) = alpha - rho = 0``.
+  The residual is expressed in time, ``-g / |g_dot|`` over the timing sigma, with
+  ``d alpha / d dtheta = (n_body x u_body)^T / sin(alpha)`` and ``g_dot = (d alpha / d dtheta)
+  . omega`` (the spin moves the boresight; the nadir direction and rho change ~1e4 times
+  slower). ``|g_dot|`` is floored at ``min_rate_rad_s`` (grazing crossings carry little).
+
+**Estimator** (:func:`solve_mag_hci`): random q0 uniform on SO(3) at the nominal spin are
+screened by cost (one shared propagation) and the best ``lm_starts`` enter a lock-step
+Levenberg-Marquardt (Marquardt's diagonal scaling). The magnetometer fixes every direction but
+the rotation about the field line, where the few HCI rows leave several local minima, so the
+best of them is turned about the mean field direction to ``field_rotation_starts`` evenly
+spaced angles at the nominal spin, ranked by cost (one shared propagation), and the cheapest
+turn in each of ``lm_starts`` equal sectors of angle is iterated again (a start with a wrong
+rate favours turns near itself, so the sectors keep the search spread); the lowest minimum
+wins. Crossings whose time
+residual exceeds ``outlier_sigma`` or whose predicted edge direction (space -> Earth means
+``g_dot < 0``) disagrees with the measured one are dropped one at a time, worst first, and the
+batch re-solved (spurious pulses), never below ``min_crossings``. The 6x6 covariance is the
+inverse information with the bias marginalised. Converged = chi-square consistent cost
+(``chi2_probability``) and at least ``min_crossings`` crossings (without them the rotation
+about the field line is unobservable from the magnetometer).
+
+The epoch may lie inside the batch (:func:`propagate_two_sided`): with unmodelled torques the
+torque-free fit is best in the middle of the window, which is where the mag/HCI stage puts it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.earth.horizon import earth_angular_radius_rad
+from spin_att_nodes.earth.magfield import field_eci_t
+from spin_att_nodes.gnss.frames import ecef_to_eci
+
+Array = NDArray[np.float64]
+N_STATE = 6
+
+
+class MagHciError(ValueError):
+    """Inconsistent magnetometer / HCI data or settings."""
+
+
+class MeasurementModel(Protocol):
+    """A pluggable batch measurement model (see the module docstring)."""
+
+    t_rel_s: Array
+    """(N,) times (relative to the batch epoch) at which the model needs the state."""
+
+    @property
+    def n_rows(self) -> int:
+        """Whitened rows contributed (for the degrees of freedom), after nuisance elimination."""
+        ...
+
+    @property
+    def n_nuisance(self) -> int:
+        """Nuisance parameters eliminated inside the model (for the degrees of freedom)."""
+        ...
+
+    def whitened(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array]:
+        """Whitened residual (K, R) and prediction Jacobian (K, R, 6) for candidates q0 (K, 4).
+
+        ``prop`` has leading axis K (or 1, shared by all candidates); ``time_index`` maps the
+        model's ``t_rel_s`` into ``prop.t_s``.
+        """
+        ...
+
+
+def _attitude_at(q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
+    """``q(t) = q0 (x) p(t)`` (Eq. 12) at the model's times, (K, N, 4)."""
+    return quat.multiply(q0[:, None, :], prop.p[:, time_index])
+
+
+def _chain(dh_dtheta: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
+    """(K, N, R, 3) Jacobians w.r.t. dtheta(t) -> (K, N, R, 6) w.r.t. (dtheta0, domega0)."""
+    h_theta = dh_dtheta @ prop.phi_theta_theta[:, time_index]
+    h_omega = dh_dtheta @ prop.phi_theta_omega[:, time_index]
+    return np.concatenate([h_theta, h_omega], axis=-1)
+
+
+@dataclass(frozen=True)
+class MagModel:
+    """Magnetometer rows: ``b_body = A(q) B_eci + bias + w`` with the bias eliminated."""
+
+    t_rel_s: Array
+    """(M,) sample times relative to the epoch, s."""
+    field_body_t: Array
+    """(M, 3) measured field, body, tesla."""
+    field_eci_t: Array
+    """(M, 3) reference (IGRF) field at the rocket, eci, tesla."""
+    noise_sigma_t: Array
+    """(M,) white-noise 1-sigma per axis of each sample, tesla."""
+    bias_sigma_t: float
+    """Prior 1-sigma of the constant body-frame bias per axis, tesla (0: no bias)."""
+
+    def __post_init__(self) -> None:
+        m = self.t_rel_s.shape[0]
+        shapes = (self.t_rel_s.shape, self.field_body_t.shape, self.field_eci_t.shape, self.noise_sigma_t.shape)
+        if shapes != ((m,), (m, 3), (m, 3), (m,)):
+            raise MagHciError(f"magnetometer data: inconsistent shapes for {m} samples")
+        if not (np.all(np.isfinite(self.field_body_t)) and np.all(np.isfinite(self.field_eci_t))):
+            raise MagHciError("magnetometer data: non-finite field")
+        if not (np.all(self.noise_sigma_t > 0.0) and self.bias_sigma_t >= 0.0):
+            raise MagHciError("magnetometer data: noise_sigma_t must be > 0 and bias_sigma_t >= 0")
+
+    @property
+    def n_rows(self) -> int:
+        return 3 * self.t_rel_s.size + (3 if self.bias_sigma_t > 0.0 else 0)
+
+    @property
+    def n_nuisance(self) -> int:
+        return 3 if self.bias_sigma_t > 0.0 else 0
+
+    def predict_body_t(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
+        """``A(q(t)) B_eci(t)`` without the bias, (K, M, 3)."""
+        return quat.rotate_eci_to_body(_attitude_at(q0, prop, time_index), self.field_eci_t)
+
+    def bias_body_t(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
+        """The eliminated bias estimate per candidate, (K, 3), tesla."""
+        return np.einsum("m,kmi->ki", self._bias_gain(), self.field_body_t - self.predict_body_t(q0, prop, time_index))
+
+    def _bias_gain(self) -> Array:
+        """``c_i = w_i / (sum_j w_j + w_b)`` with ``w = 1/sigma^2``: bias = sum_i c_i (z_i - h_i)."""
+        if self.bias_sigma_t == 0.0:
+            return np.zeros(self.t_rel_s.size)
+        w_n = self.noise_sigma_t**-2
+        return w_n / (w_n.sum() + self.bias_sigma_t**-2)
+
+    def whitened(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array]:
+        b = self.predict_body_t(q0, prop, time_index)
+        jac = _chain(quat.cross_matrix(b), prop, time_index)  # (K, M, 3, 6)
+        resid = self.field_body_t - b
+        k = resid.shape[0]
+        s_r = self.noise_sigma_t[None, :, None]
+        if self.bias_sigma_t == 0.0:
+            return (resid / s_r).reshape(k, -1), (jac / s_r[..., None]).reshape(k, -1, N_STATE)
+        c = self._bias_gain()
+        bias = np.einsum("m,kmi->ki", c, resid)
+        jac_bias = np.einsum("m,kmij->kij", c, jac)  # d bias / dx = -jac_bias
+        r_rows = np.concatenate([((resid - bias[:, None]) / s_r).reshape(k, -1), -bias / self.bias_sigma_t], 1)
+        j_rows = np.concatenate(
+            [((jac - jac_bias[:, None]) / s_r[..., None]).reshape(k, -1, N_STATE), -jac_bias / self.bias_sigma_t], 1
+        )
+        return r_rows, j_rows
+
+
+EDGE_SPACE_TO_EARTH = 0
+EDGE_EARTH_TO_SPACE = 1
+
+
+@dataclass(frozen=True)
+class HciModel:
+    """HCI rows: the boresight's nadir angle equals the Earth's angular radius at each crossing."""
+
+    t_rel_s: Array
+    """(H,) measured crossing times relative to the epoch, s."""
+    boresight_body: Array
+    """(H, 3) unit boresight of the sensor of each crossing, body."""
+    position_eci_m: Array
+    """(H, 3) rocket position at each crossing, eci, m."""
+    edge: NDArray[np.int64]
+    """(H,) EDGE_SPACE_TO_EARTH or EDGE_EARTH_TO_SPACE."""
+    timing_sigma_s: Array
+    """(H,) 1-sigma of each crossing time, s."""
+    horizon_altitude_m: float
+    """Height of the sensed horizon above the ellipsoid, m."""
+    min_rate_rad_s: float = 0.05
+    """Floor of |d(nadir angle)/dt| in the time conversion, rad/s."""
+
+    def __post_init__(self) -> None:
+        h = self.t_rel_s.shape[0]
+        shapes = (self.t_rel_s.shape, self.boresight_body.shape, self.position_eci_m.shape, self.edge.shape, self.timing_sigma_s.shape)
+        if shapes != ((h,), (h, 3), (h, 3), (h,), (h,)):
+            raise MagHciError(f"HCI data: inconsistent shapes {shapes} for {h} crossings")
+        if not (np.all(np.isfinite(self.position_eci_m)) and np.all(self.timing_sigma_s > 0.0)):
+            raise MagHciError("HCI data: non-finite position or non-positive timing sigma")
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.t_rel_s.size)
+
+    @property
+    def n_nuisance(self) -> int:
+        return 0
+
+    def subset(self, keep: NDArray[np.bool_]) -> HciModel:
+        """The model with only the crossings where ``keep`` is true."""
+        return replace(
+            self, t_rel_s=self.t_rel_s[keep], boresight_body=self.boresight_body[keep],
+            position_eci_m=self.position_eci_m[keep], edge=self.edge[keep], timing_sigma_s=self.timing_sigma_s[keep],
+        )
+
+    def limb(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array, Array]:
+        """``g = alpha - rho`` (K, H) rad, ``dg/ddtheta(t)`` (K, H, 3) and ``g_dot`` (K, H) rad/s."""
+        q_t = _attitude_at(q0, prop, time_index)
+        r = self.position_eci_m
+        nadir_body = quat.rotate_eci_to_body(q_t, -r / np.linalg.norm(r, axis=-1, keepdims=True))
+        u = self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True)
+        cos_a = np.clip(np.sum(nadir_body * u, axis=-1), -1.0, 1.0)
+        sin_a = np.maximum(np.sqrt(1.0 - cos_a**2), 1e-9)
+        g = np.arccos(cos_a) - earth_angular_radius_rad(r, self.horizon_altitude_m)
+        dg = np.cross(nadir_body, u) / sin_a[..., None]
+        omega_t = np.broadcast_to(prop.omega_rad_s[:, time_index], dg.shape)
+        return g, dg, np.sum(dg * omega_t, axis=-1)
+
+    def whitened(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array]:
+        g, dg, g_dot = self.limb(q0, prop, time_index)
+        scale = 1.0 / (self.timing_sigma_s * np.maximum(np.abs(g_dot), self.min_rate_rad_s))
+        jac = _chain(dg[..., None, :], prop, time_index)[..., 0, :]
+        return -g * scale, jac * scale[..., None]
+
+    def edge_consistent(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(K, H) true where the predicted crossing direction matches the measured edge."""
+        _, _, g_dot = self.limb(q0, prop, time_index)
+        return np.where(self.edge == EDGE_SPACE_TO_EARTH, g_dot < 0.0, g_dot > 0.0)
+
+
+@dataclass(frozen=True)
+class MagHciSettings:
+    """Mass properties, nominal spin and the search / acceptance tuning."""
+
+    inertia_kg_m2: Array
+    spin_period_s: float
+    spin_axis_body: Array = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
+    screen_starts: int = 512
+    lm_starts: int = 3
+    field_rotation_starts: int = 36
+    max_iterations: int = 40
+    chi2_probability: float = 0.999
+    outlier_sigma: float = 5.0
+    min_crossings: int = 2
+
+    @property
+    def nominal_omega_rad_s(self) -> Array:
+        axis = np.asarray(self.spin_axis_body, dtype=float)
+        return (2.0 * math.pi / self.spin_period_s) * axis / np.linalg.norm(axis)
+
+
+@dataclass(frozen=True)
+class MagHciSolution:
+    """The accepted state at the epoch and its quality."""
+
+    q0: Array
+    omega0_rad_s: Array
+    covariance: Array
+    """(6, 6) of (dtheta0_body rad, domega0_body rad/s), bias marginalised."""
+    mag_bias_body_t: Array
+    """(3,) estimated magnetometer bias, body, tesla (zeros without a magnetometer model)."""
+    cost: float
+    chi2_threshold: float
+    iterations: int
+    restarts: int
+    num_measurements: int
+    crossings_used: int
+    crossings_rejected: int
+    converged: bool
+    status_reason: str
+
+
+@dataclass(frozen=True)
+class PositionFit:
+    """Least-squares polynomial of the rocket's ECEF position over one batch (smooths the
+    secondary receiver's white position noise)."""
+
+    t_ref_gps_s: float
+    coefficients: Array
+    """(degree + 1, 3), highest power first, in (t - t_ref) seconds."""
+
+    def ecef_m(self, t_rel_s: Array) -> Array:
+        """ECEF positions at ``t_ref + t_rel_s``, (N, 3) m."""
+        t = np.asarray(t_rel_s, dtype=float)
+        return np.stack([np.polyval(self.coefficients[:, i], t) for i in range(3)], axis=-1)
+
+
+def fit_positions(t_rel_s: Array, position_ecef_m: Array, t_ref_gps_s: float, degree: int) -> PositionFit:
+    """Fit the receiver positions (times relative to ``t_ref_gps_s``) with a polynomial of at
+    most ``degree`` (fewer states: lower degree).
+
+    Raises:
+        MagHciError: no receiver state.
+    """
+    if t_rel_s.size == 0:
+        raise MagHciError("no /nav/receiver_state near the batch: the rocket position is unknown")
+    deg = min(degree, t_rel_s.size - 1)
+    coeffs = np.polyfit(t_rel_s, position_ecef_m, deg) if deg > 0 else position_ecef_m.mean(axis=0, keepdims=True)
+    return PositionFit(t_ref_gps_s, np.asarray(coeffs).reshape(deg + 1, 3))
+
+
+def build_mag_model(
+    t_rel_s: Array, field_body_t: Array, positions: PositionFit, eci_epoch_gps_s: float,
+    noise_sigma_t: float, bias_sigma_t: float, bin_s: float, model_sigma_t: float,
+) -> MagModel:
+    """Magnetometer rows of one batch: samples averaged in ``bin_s`` bins, IGRF at the rocket.
+
+    Averaging ``n`` samples divides the white noise by ``sqrt(n)``; ``model_sigma_t`` is added in
+    quadrature to every bin: the error of the model itself per bin (unmodelled torques such as
+    boom dissipation over the batch, IGRF versus the real field, sensor scale and misalignment),
+    which averaging does not reduce. At the nominal 0.3 Hz spin a 0.1 s bin shrinks the spinning
+    transverse field by ``1 - (omega bin)^2 / 24 ~ 0.15 %`` and shifts nothing (the bin time is the
+    mean sample time), far below the averaged noise.
+    """
+    ok = np.all(np.isfinite(field_body_t), axis=1)
+    t_rel_s, field_body_t = t_rel_s[ok], field_body_t[ok]
+    bins, inverse, counts = np.unique(np.floor(t_rel_s / bin_s), return_inverse=True, return_counts=True)
+    t_bin = np.bincount(inverse, weights=t_rel_s, minlength=bins.size) / counts
+    b_bin = np.stack([np.bincount(inverse, weights=field_body_t[:, i], minlength=bins.size) for i in range(3)], -1)
+    b_bin /= counts[:, None]
+    b_eci = (
+        field_eci_t(positions.ecef_m(t_bin), positions.t_ref_gps_s + t_bin, eci_epoch_gps_s)
+        if t_bin.size else np.zeros((0, 3))
+    )
+    return MagModel(t_bin, b_bin, b_eci, np.sqrt(noise_sigma_t**2 / counts + model_sigma_t**2), bias_sigma_t)
+
+
+def build_hci_model(
+    t_rel_s: Array, boresight_body: Array, edge: NDArray[np.int64], timing_sigma_s: Array,
+    positions: PositionFit, eci_epoch_gps_s: float, horizon_altitude_m: float, min_rate_rad_s: float,
+) -> HciModel:
+    """HCI rows of one batch: the rocket's eci position at each crossing from the fit."""
+    r_eci = ecef_to_eci(positions.ecef_m(t_rel_s), positions.t_ref_gps_s + t_rel_s, eci_epoch_gps_s)
+    return HciModel(t_rel_s, boresight_body, r_eci.reshape(-1, 3), edge, timing_sigma_s, horizon_altitude_m, min_rate_rad_s)
+
+
+def propagate_two_sided(
+    omega0_rad_s: Array, t_s: Array, inertia_kg_m2: Array, max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
+) -> dynamics.Propagation:
+    """:func:`.dynamics.propagate` for times on both sides of the epoch (t < 0 allowed).
+
+    Euler's equation is quadratic in omega, so the motion backward from t0 is the forward motion
+    from ``-omega0``: with ``p'``, ``omega'`` propagated from ``-omega0`` over ``s = -t``,
+    ``p(t) = p'(s)``, ``omega(t) = -omega'(s)``, ``Phi_tw(t) = -Phi'_tw(s)``,
+    ``Phi_ww(t) = Phi'_ww(s)`` (and ``Phi_tt = A(p)`` as always).
+    """
+    t = np.asarray(t_s, dtype=float)
+    neg = t < 0.0
+    fwd = dynamics.propagate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s)
+    if not neg.any():
+        return fwd
+    bwd = dynamics.propagate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s)
+    sel = neg[:, None]
+    p = np.where(sel, bwd.p, fwd.p)
+    return dynamics.Propagation(
+        t_s=t,
+        p=p,
+        omega_rad_s=np.where(sel, -bwd.omega_rad_s, fwd.omega_rad_s),
+        phi_theta_theta=quat.dcm_body_eci(p),
+        phi_theta_omega=np.where(sel[..., None], -bwd.phi_theta_omega, fwd.phi_theta_omega),
+        phi_omega_omega=np.where(sel[..., None], bwd.phi_omega_omega, fwd.phi_omega_omega),
+    )
+
+
+class _Stack:
+    """The models of one batch on a shared time grid."""
+
+    def __init__(self, models: list[MeasurementModel], settings: MagHciSettings) -> None:
+        self.models = models
+        self.settings = settings
+        times = [np.asarray(m.t_rel_s, dtype=float) for m in models]
+        self.t_unique, inverse = np.unique(np.concatenate(times), return_inverse=True)
+        bounds = np.cumsum([0] + [t.size for t in times])
+        self.index = [inverse[bounds[i] : bounds[i + 1]] for i in range(len(models))]
+
+    def propagate(self, omega0: Array) -> dynamics.Propagation:
+        return propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, self.settings.max_step_s)
+
+    def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[Array, Array]:
+        """Stacked whitened residual (K, R) and Jacobian (K, R, 6)."""
+        parts = [m.whitened(q0, prop, idx) for m, idx in zip(self.models, self.index)]
+        k = q0.shape[0]
+        r = np.concatenate([np.broadcast_to(p[0], (k,) + p[0].shape[1:]) for p in parts], axis=1)
+        j = np.concatenate([np.broadcast_to(p[1], (k,) + p[1].shape[1:]) for p in parts], axis=1)
+        return r, j
+
+    @property
+    def dof(self) -> int:
+        return sum(m.n_rows - m.n_nuisance for m in self.models) - N_STATE
+
+
+def _lm(stack: _Stack, q0: Array, omega0: Array, max_iterations: int) -> tuple[Array, Array, Array, NDArray[np.int64]]:
+    """Lock-step Levenberg-Marquardt for K starts; returns (q0, omega0, cost, iterations)."""
+    r, j = stack.evaluate(q0, stack.propagate(omega0))
+    cost = np.einsum("kr,kr->k", r, r)
+    k = q0.shape[0]
+    lam = np.full(k, 1e-3)
+    iters = np.zeros(k, dtype=np.int64)
+    active = np.ones(k, dtype=bool)
+    for _ in range(max_iterations):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        n_mat = np.einsum("kri,krj->kij", j[idx], j[idx])
+        grad = np.einsum("kri,kr->ki", j[idx], r[idx])
+        diag = np.einsum("kii->ki", n_mat)
+        damped = n_mat + (lam[idx, None] * diag)[:, :, None] * np.eye(N_STATE)
+        dx = np.linalg.solve(damped, grad[:, :, None])[:, :, 0]
+        q_new = quat.normalize(quat.multiply(q0[idx], quat.from_rotation_vector(dx[:, :3])))
+        w_new = omega0[idx] + dx[:, 3:]
+        r_new, j_new = stack.evaluate(q_new, stack.propagate(w_new))
+        c_new = np.einsum("kr,kr->k", r_new, r_new)
+        better = c_new < cost[idx]
+        iters[idx] += 1
+        take = idx[better]
+        q0[take], omega0[take], r[take], j[take] = q_new[better], w_new[better], r_new[better], j_new[better]
+        small = better & (cost[idx] - c_new <= 1e-9 * (1.0 + c_new))
+        cost[take] = c_new[better]
+        lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
+        active[idx[small | (lam[idx] > 1e10)]] = False
+    return q0, omega0, cost, iters
+
+
+def solve_mag_hci(
+    mag: MagModel | None, hci: HciModel | None, settings: MagHciSettings, rng: np.random.Generator
+) -> MagHciSolution:
+    """Estimate (q0, omega0) of one batch from magnetometer and HCI rows (module docstring).
+
+    Raises:
+        MagHciError: neither model has data.
+    """
+    mag = mag if mag is not None and mag.t_rel_s.size else None
+    hci = hci if hci is not None and hci.t_rel_s.size else None
+    if mag is None and hci is None:
+        raise MagHciError("mag/HCI batch: no magnetometer samples and no HCI crossings")
+    models: list[MeasurementModel] = [m for m in (mag, hci) if m is not None]
+    stack = _Stack(models, settings)
+    if stack.dof < 1:
+        raise MagHciError(f"mag/HCI batch: {stack.dof + N_STATE} rows cannot determine {N_STATE} unknowns")
+    # Screening: uniform q0 at the nominal spin share one propagation.
+    w_nom = settings.nominal_omega_rad_s
+    q_s = quat.random_uniform(rng, settings.screen_starts)
+    r_s, _ = stack.evaluate(q_s, stack.propagate(w_nom[None]))
+    order = np.argsort(np.einsum("kr,kr->k", r_s, r_s), kind="stable")[: settings.lm_starts]
+    q0, w0, cost, iters = _lm(stack, q_s[order].copy(), np.tile(w_nom, (order.size, 1)), settings.max_iterations)
+    best = int(np.argmin(cost))
+    restarts = int(order.size)
+    if mag is not None and hci is not None:
+        # The magnetometer fixes all but the rotation about the field line: scan it.
+        axis = mag.field_eci_t.mean(axis=0)
+        angles = 2.0 * math.pi * np.arange(settings.field_rotation_starts) / settings.field_rotation_starts
+        turns = quat.from_rotation_vector(angles[:, None] * (axis / np.linalg.norm(axis))[None])
+        q_r = quat.normalize(quat.multiply(turns, q0[best][None]))
+        r_r, _ = stack.evaluate(q_r, stack.propagate(w_nom[None]))
+        # the cheapest turn of each of lm_starts equal sectors (a wrong rate can favour one side)
+        sectors = np.array_split(np.arange(angles.size), min(settings.lm_starts, angles.size))
+        c_r = np.einsum("kr,kr->k", r_r, r_r)
+        pick = np.array([sec[np.argmin(c_r[sec])] for sec in sectors])
+        q0, w0, cost, iters = _lm(stack, q_r[pick], np.tile(w_nom, (pick.size, 1)), settings.max_iterations)
+        best = int(np.argmin(cost))
+        restarts += int(pick.size)
+    q_b, w_b, it_b = q0[best : best + 1].copy(), w0[best : best + 1].copy(), int(iters[best])
+    rejected = 0
+    while hci is not None and hci.t_rel_s.size > settings.min_crossings:
+        prop = stack.propagate(w_b)
+        r_h, _ = hci.whitened(q_b, prop, stack.index[-1])
+        score = np.where(hci.edge_consistent(q_b, prop, stack.index[-1])[0], np.abs(r_h[0]), np.inf)
+        worst = int(np.argmax(score))
+        if score[worst] <= settings.outlier_sigma:
+            break
+        hci = hci.subset(np.arange(hci.t_rel_s.size) != worst)
+        rejected += 1
+        stack = _Stack([m for m in (mag, hci) if m is not None], settings)
+        q_b, w_b, _, i_b = _lm(stack, q_b, w_b, settings.max_iterations)
+        it_b += int(i_b[0])
+    return _finish(stack, mag, hci, q_b, w_b, it_b, restarts, rejected)
+
+
+def _finish(
+    stack: _Stack, mag: MagModel | None, hci: HciModel | None, q_b: Array, w_b: Array, iters: int, restarts: int, rejected: int
+) -> MagHciSolution:
+    settings = stack.settings
+    prop = stack.propagate(w_b)
+    r, j = stack.evaluate(q_b, prop)
+    cost = float(r[0] @ r[0])
+    threshold = float(chi2.ppf(settings.chi2_probability, stack.dof))
+    n_mat = j[0].T @ j[0]
+    n_cross = 0 if hci is None else int(hci.t_rel_s.size)
+    bias = np.zeros(3) if mag is None else mag.bias_body_t(q_b, prop, stack.index[0])[0]
+    reason = ""
+    if n_cross < settings.min_crossings:
+        reason = f"{n_cross} HCI crossing(s) (< {settings.min_crossings}): the rotation about the field line is unobservable"
+    elif mag is None:
+        reason = "no magnetometer samples in the window"
+    elif np.linalg.cond(n_mat) > 1e14:
+        reason = "mag/HCI information matrix is singular"
+    covariance = np.full((N_STATE, N_STATE), np.nan) if reason else np.linalg.inv(n_mat)
+    if not reason and cost > threshold:
+        reason = f"cost {cost:.1f} above the chi-square bound {threshold:.1f}"
+    return MagHciSolution(
+        q0=quat.normalize(q_b[0]),
+        omega0_rad_s=w_b[0].copy(),
+        covariance=0.5 * (covariance + covariance.T),
+        mag_bias_body_t=bias,
+        cost=cost,
+        chi2_threshold=threshold,
+        iterations=iters,
+        restarts=restarts,
+        num_measurements=sum(m.n_rows for m in stack.models),
+        crossings_used=n_cross,
+        crossings_rejected=rejected,
+        converged=not reason,
+        status_reason=reason,
+    )
