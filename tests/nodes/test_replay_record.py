@@ -142,8 +142,8 @@ def _proc_env(domain_id: int) -> dict[str, str]:
     return env
 
 
-def _start(exe: str, params: dict[str, Any], domain_id: int) -> subprocess.Popen[str]:
-    args = [str(EXE_DIR / exe), "--ros-args"]
+def _start(exe: str, params: dict[str, Any], domain_id: int, extra: tuple[str, ...] = ()) -> subprocess.Popen[str]:
+    args = [str(EXE_DIR / exe), "--ros-args", *extra]
     for name, value in params.items():
         args += ["-p", f"{name}:={value}"]
     return subprocess.Popen(args, env=_proc_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -177,7 +177,10 @@ class _Lines:
 
 def test_processes_round_trip_byte_for_byte(sample_bag: Path, tmp_path: Path, domain_id: int) -> None:
     out = tmp_path / "out"
-    record = _start("record", {"output": out, "expect_end_from": "[replay]"}, domain_id)
+    params = tmp_path / "record.yaml"  # --params-file, as a ROS user passes parameters
+    params.write_text(yaml.safe_dump({"record": {"ros__parameters": {
+        "output": str(out), "expect_end_from": ["replay"]}}}))
+    record = _start("record", {}, domain_id, ("--params-file", str(params)))
     record_out = _Lines(record)
     replay = _start("replay", {"bag": sample_bag, "wait_for_subscribers": "['*']"}, domain_id)
     replay_out = _Lines(replay)
