@@ -32,6 +32,7 @@ setup(
             "diff_phase = spin_att_nodes.nodes.diff_phase:main",
             "attitude = spin_att_nodes.nodes.attitude:main",
             "mag_hci = spin_att_nodes.nodes.mag_hci:main",
+            "attitude_joint = spin_att_nodes.nodes.attitude_joint:main",
         ],
     },
 )

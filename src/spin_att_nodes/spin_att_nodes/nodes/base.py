@@ -80,6 +80,11 @@ PRODUCERS: dict[str, str] = {
     "/attitude/batch": "attitude",
     "/attitude/quaternion": "attitude",
     "/attitude/angular_velocity": "attitude",
+    "/attitude/mag_hci/batch": "mag_hci",
+    "/attitude/mag_hci/quaternion": "mag_hci",
+    "/attitude/joint/batch": "attitude_joint",
+    "/attitude/joint/quaternion": "attitude_joint",
+    "/attitude/joint/angular_velocity": "attitude_joint",
 }
 """Default producer node of each graph topic (the default ``upstream`` of a StageNode)."""
 TOPIC_TYPES: dict[str, str] = {
@@ -98,6 +103,11 @@ TOPIC_TYPES: dict[str, str] = {
     "/attitude/batch": "spin_att_msgs/msg/AttitudeBatch",
     "/attitude/quaternion": "geometry_msgs/msg/QuaternionStamped",
     "/attitude/angular_velocity": "geometry_msgs/msg/Vector3Stamped",
+    "/attitude/mag_hci/batch": "spin_att_msgs/msg/AttitudeBatch",
+    "/attitude/mag_hci/quaternion": "geometry_msgs/msg/QuaternionStamped",
+    "/attitude/joint/batch": "spin_att_msgs/msg/AttitudeBatch",
+    "/attitude/joint/quaternion": "geometry_msgs/msg/QuaternionStamped",
+    "/attitude/joint/angular_velocity": "geometry_msgs/msg/Vector3Stamped",
 }
 """Types of the contract topics (docs/architecture.md), e.g. for ``record`` to subscribe before discovery."""
 ACK_TIMEOUT_S = 30.0
