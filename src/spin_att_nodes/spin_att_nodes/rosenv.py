@@ -19,6 +19,7 @@ pytest work without sourcing anything.
 from __future__ import annotations
 
 import ctypes
+import importlib.util
 import os
 import sys
 from collections.abc import Mapping
@@ -60,21 +61,22 @@ def _prepend(paths: list[str], current: str | None) -> str:
     return os.pathsep.join(list(dict.fromkeys(paths + existing)))
 
 
-def ros_env(base: Mapping[str, str] | None = None, install: Path | None = None) -> dict[str, str]:
+def ros_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Return ``base`` (default ``os.environ``) extended with the workspace environment.
 
     Raises:
         RosEnvError: when ``spin_att_msgs`` is not built (run ``make setup``).
     """
     env = dict(os.environ if base is None else base)
-    install = install or workspace_install()
+    install = workspace_install()
     msgs = install / "spin_att_msgs"
     if not (msgs / "lib").is_dir():
         raise RosEnvError(f"{msgs}: spin_att_msgs is not built; run `make setup` first")
-    venv = Path(sys.prefix)
-    prefixes = [str(install / pkg) for pkg in PACKAGES if (install / pkg).is_dir()] + [str(venv)]
+    # the ROS 2 wheels live in the venv; on a ROS installation (no venv) it adds nothing
+    venv = [Path(sys.prefix)] if sys.prefix != sys.base_prefix else []
+    prefixes = [str(install / pkg) for pkg in PACKAGES if (install / pkg).is_dir()] + [str(v) for v in venv]
     site = [str(msgs / "lib" / _python_dir() / "site-packages")]
-    libs = [str(msgs / "lib"), str(venv / "lib")]
+    libs = [str(msgs / "lib")] + [str(v / "lib") for v in venv]
     env["AMENT_PREFIX_PATH"] = _prepend(prefixes, env.get("AMENT_PREFIX_PATH"))
     env["CMAKE_PREFIX_PATH"] = _prepend(prefixes, env.get("CMAKE_PREFIX_PATH"))
     env["PYTHONPATH"] = _prepend([p for p in site if Path(p).is_dir()], env.get("PYTHONPATH"))
@@ -105,9 +107,15 @@ def activate() -> None:
     ``spin_att_nodes.nodes`` before anything imports the message classes.
 
     Raises:
-        RosEnvError: when ``spin_att_msgs`` is not built (run ``make setup``).
+        RosEnvError: when ``spin_att_msgs`` is neither built here (run ``make setup``) nor
+            importable from a sourced ROS environment.
     """
-    env = ros_env()
+    try:
+        env = ros_env()
+    except RosEnvError:
+        if importlib.util.find_spec("spin_att_msgs") is not None:  # e.g. a sourced merged install
+            return
+        raise
     for name in ("AMENT_PREFIX_PATH", "LD_LIBRARY_PATH", "PYTHONPATH", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
         os.environ[name] = env[name]
     for entry in reversed(env["PYTHONPATH"].split(os.pathsep)):
