@@ -50,6 +50,8 @@ GRAPH: tuple[StageSpec, ...] = (
     StageSpec("diff_phase", "spin_att_nodes.pipeline.diff_phase", "DiffPhaseStage", "DiffPhaseConfig"),
     StageSpec("attitude", "spin_att_nodes.pipeline.attitude", "AttitudeStage", "AttitudeConfig"),
     StageSpec("mag_hci", "spin_att_nodes.pipeline.mag_hci", "MagHciStage", "MagHciConfig", optional=True),
+    StageSpec("attitude_joint", "spin_att_nodes.pipeline.mag_hci", "JointAttitudeStage", "JointAttitudeConfig",
+              optional=True),
 )
 """The stage nodes between replay and record, in graph order (each consumes only earlier outputs)."""
 
