@@ -3,7 +3,7 @@
 #   make setup   venv + pinned requirements + editable spin_att_nodes + colcon build of src/ into ros2_ws/
 #   make test    setup, then the whole test suite (DDS on loopback, workspace environment set)
 #   make demo    setup, then the main job (see DEMO below)
-#   make bench   setup, then the benchmark (spin_att_nodes.bench) when it exists
+#   make bench   setup, then the benchmark (spin_att_nodes.bench): realtime factors, bench/results.json
 #
 # Each set-up step is a stamp file that depends on its inputs, so a second run does nothing.
 SHELL := /bin/bash
@@ -60,27 +60,22 @@ setup: $(REQ_STAMP) $(DEV_STAMP) $(CLI) $(BUILD_STAMP)
 test: setup
 	$(ROSENV) && $(VPY) -m pytest -q -p no:cacheprovider --timeout=300 tests $(PYTEST_ARGS)
 
-# ---- DEMO: the main job. Later workstreams replace this recipe (keep it in this one place). ----
-# For now: replay the fixture bag through DDS into a record node (two OS processes, the colcon-
-# installed executables) and show the recorded bag; a generated sample bag if the fixture is absent.
-DEMO_BAG ?= bags/mica_small
+# ---- DEMO: the main job (workstream F): simulate the default flight (cached), run the node graph
+# on it (one OS process per node), write the flight report, print the summary. ----
+DEMO_BAG ?= bags/cache/mica_default_60s
 DEMO_OUT ?= out/demo
-EXE := $(WS)/install/spin_att_nodes/lib/spin_att_nodes
 demo: setup
+	$(VPY) -c "from spin_att_nodes.sim.simulate import ensure_default_bag; ensure_default_bag('$(DEMO_BAG)')"
 	rm -rf $(DEMO_OUT) && mkdir -p $(DEMO_OUT)
-	@bag=$(DEMO_BAG); if [ ! -f "$$bag/metadata.yaml" ]; then bag=$(DEMO_OUT)/sample; \
-		echo "demo: $(DEMO_BAG) not found, replaying a generated sample bag"; \
-		$(VPY) -m spin_att_nodes.io.samplebag $$bag; fi; \
-	$(ROSENV) && $(EXE)/record --ros-args -p output:=$(DEMO_OUT)/recorded -p "expect_end_from:=[replay]" & \
-	rec=$$!; $(ROSENV) && $(EXE)/replay --ros-args -p bag:=$$bag -p "wait_for_subscribers:=['*']" \
-		|| { kill -INT $$rec; wait $$rec; exit 1; }; \
-	wait $$rec && $(CLI) info $(DEMO_OUT)/recorded
+	$(ROSENV) && $(CLI) graph $(DEMO_BAG) $(DEMO_OUT)/bag --drop-raw
+	$(CLI) report $(DEMO_OUT)/bag --out $(DEMO_OUT)
+	@echo "make demo: figures and summary.json in $(DEMO_OUT)/, processed bag in $(DEMO_OUT)/bag"
 # ---- end DEMO ----
 
+# ---- BENCH (workstream F): the one place speed is measured; writes bench/results.json ----
 bench: setup
-	@if $(VPY) -c "import importlib.util, sys; sys.exit(importlib.util.find_spec('spin_att_nodes.bench') is None)"; \
-	then $(ROSENV) && $(VPY) -m spin_att_nodes.bench; \
-	else echo "make bench: spin_att_nodes.bench does not exist yet"; fi
+	$(ROSENV) && $(VPY) -m spin_att_nodes.bench
+# ---- end BENCH ----
 
 clean:
 	rm -rf $(VENV) $(WS)/build $(WS)/install $(WS)/log out

@@ -6,6 +6,8 @@ all read it. A stage's name is its ROS node name, its executable name and its se
 parameter file. Stage modules are imported lazily (``load``), so listing the graph costs nothing
 and the core stays importable without any single stage. A stage marked ``optional`` is left out
 when its module is not installed (the mag/HCI reference, issue 7); the others are required.
+A stage with ``default=False`` (the joint GPS + mag/HCI batch, a second full attitude solve)
+runs only when named (``--stages``).
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ class StageSpec:
     stage_class: str
     config_class: str
     optional: bool = False
+    default: bool = True
 
     def installed(self) -> bool:
         """True when the stage's module can be imported."""
@@ -51,23 +54,23 @@ GRAPH: tuple[StageSpec, ...] = (
     StageSpec("attitude", "spin_att_nodes.pipeline.attitude", "AttitudeStage", "AttitudeConfig"),
     StageSpec("mag_hci", "spin_att_nodes.pipeline.mag_hci", "MagHciStage", "MagHciConfig", optional=True),
     StageSpec("attitude_joint", "spin_att_nodes.pipeline.mag_hci", "JointAttitudeStage", "JointAttitudeConfig",
-              optional=True),
+              optional=True, default=False),
 )
 """The stage nodes between replay and record, in graph order (each consumes only earlier outputs)."""
 
 
 def graph_specs(names: Sequence[str] | None = None) -> list[StageSpec]:
-    """The stages to run, in graph order: ``names`` (None = the whole installed graph).
+    """The stages to run, in graph order: ``names`` (None = the installed default graph).
 
     Raises:
-        ConfigError: an unknown name, or a required stage that is not installed.
+        ConfigError: an unknown name, or a required or named stage that is not installed.
     """
     known = {s.name: s for s in GRAPH}
     unknown = sorted(set(names or ()) - set(known))
     if unknown:
         raise ConfigError(f"unknown stage(s) {', '.join(unknown)}; the graph has {', '.join(known)}")
-    wanted = [s for s in GRAPH if names is None or s.name in names]
-    missing = [s.name for s in wanted if not s.optional and not s.installed()]
+    wanted = [s for s in GRAPH if (s.default if names is None else s.name in names)]
+    missing = [s.name for s in wanted if (names is not None or not s.optional) and not s.installed()]
     if missing:
         raise ConfigError(f"stage(s) {', '.join(missing)} not installed (module missing)")
     return [s for s in wanted if s.installed()]

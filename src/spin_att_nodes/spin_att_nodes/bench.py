@@ -1,0 +1,140 @@
+"""``make bench``: the one place speed is measured (no timed assertions in the tests).
+
+Times, on the default 60 s MICA-like bag (``bags/cache/mica_default_60s``, simulated when missing):
+
+* ``simulate``: the simulator writing the default flight (into a scratch bag when the cached
+  one already exists, so the figure is always measured);
+* ``track``, ``diff_phase``, ``attitude`` (and ``mag_hci`` when installed): each stage's own
+  time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls);
+* ``process``: the whole ``spin-att process`` run (bag reading and writing included).
+
+Prints each one's realtime factor (flight time / wall time) and writes ``bench/results.json``;
+for the attitude stage also the mean time per batch and the mean number of restarts.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from spin_att_nodes.cli._flight_progress import FlightProgress
+from spin_att_nodes.pipeline.process import run_process
+from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
+from spin_att_nodes.pipeline.stage import Output, Stage
+from spin_att_nodes.sim.scenario import load_scenario
+from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate
+
+LABELS = {"tracker": "track"}
+"""Benchmark names of the stages whose name differs (issue 6 says 'track')."""
+
+
+class TimedStage:
+    """Wraps a stage; accumulates the wall time of its calls and keeps its batch outputs."""
+
+    def __init__(self, stage: Stage) -> None:
+        self.stage = stage
+        self.name = stage.name
+        self.input_topics = stage.input_topics
+        self.output_topics = stage.output_topics
+        self.wall_s = 0.0
+        self.batches: list[Any] = []
+
+    def _timed(self, call: Any, *args: Any) -> list[Output]:
+        t0 = time.perf_counter()
+        outputs = call(*args)
+        self.wall_s += time.perf_counter() - t0
+        self.batches += [o.msg for o in outputs if o.topic.endswith("/batch")]
+        return outputs
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        """Timed :meth:`Stage.on_message`."""
+        return self._timed(self.stage.on_message, topic, msg, log_time_ns)
+
+    def finish(self) -> list[Output]:
+        """Timed :meth:`Stage.finish`."""
+        return self._timed(self.stage.finish)
+
+
+def _entry(flight_s: float, wall_s: float, **extra: Any) -> dict[str, Any]:
+    return {"flight_s": flight_s, "wall_s": wall_s, "realtime_factor": flight_s / wall_s if wall_s > 0 else None,
+            **extra}
+
+
+def time_simulate(bag: Path, scratch: Path) -> tuple[Path, dict[str, Any]]:
+    """Simulate the default flight (into ``bag`` if missing, else into ``scratch``) and time it."""
+    from spin_att_nodes.cli._progress import progress
+
+    scenario = load_scenario()
+    target = scratch / "simulated" if (bag / "metadata.yaml").is_file() else bag
+    tmp = target.with_name(f".{target.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    simulate(scenario, tmp, progress)
+    wall_s = time.perf_counter() - t0
+    tmp.rename(target)
+    return bag, _entry(scenario.window.duration_s, wall_s)
+
+
+def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool) -> dict[str, Any]:
+    """Run the benchmark; returns (and writes) the results."""
+    results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
+                               "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                                           "platform": platform.platform()}}
+    with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
+        scratch = Path(tmp)
+        if not skip_simulate or not (bag / "metadata.yaml").is_file():
+            bag, results["simulate"] = time_simulate(bag, scratch)
+        stages = [TimedStage(s) for s in stages_from_file(params)]
+        with FlightProgress("bench: process") as bar:
+            result = run_process(bag, scratch / "processed", stages, progress=bar.update)
+    for st in stages:
+        extra: dict[str, Any] = {}
+        if st.batches:
+            extra = {"batches": len(st.batches), "mean_s_per_batch": st.wall_s / len(st.batches),
+                     "mean_restarts": sum(int(b.restarts) for b in st.batches) / len(st.batches),
+                     "converged": sum(bool(b.converged) for b in st.batches)}
+        results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, **extra)
+    results["process"] = _entry(result.flight_s, result.wall_s, stages=result.stages)
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    out_json.write_text(json.dumps(results, indent=2) + "\n")
+    return results
+
+
+def format_results(results: dict[str, Any]) -> str:
+    """The table printed by ``make bench``."""
+    lines = [f"{'step':<12} {'flight s':>9} {'wall s':>9} {'realtime x':>11}  notes"]
+    for name, r in results.items():
+        if not isinstance(r, dict) or "realtime_factor" not in r:
+            continue
+        note = ""
+        if "mean_s_per_batch" in r:
+            note = (f"{r['batches']} batches, {r['mean_s_per_batch']:.2f} s/batch, "
+                    f"{r['mean_restarts']:.1f} restarts/batch, {r['converged']} converged")
+        lines.append(f"{name:<12} {r['flight_s']:>9.1f} {r['wall_s']:>9.2f} {r['realtime_factor']:>11.2f}  {note}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m spin_att_nodes.bench`` (``make bench``)."""
+    parser = argparse.ArgumentParser(prog="spin_att_nodes.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--bag", type=Path, default=DEFAULT_BAG, help="input bag (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("bench/results.json"), help="results file")
+    parser.add_argument("--params", type=Path, default=None, help="parameter file (default: config/params.yaml)")
+    parser.add_argument("--skip-simulate", action="store_true", help="do not time the simulator (bag cached)")
+    args = parser.parse_args(argv)
+    results = run_bench(args.bag, args.out, args.params or default_params_file(), args.skip_simulate)
+    print(format_results(results))
+    print(f"machine: {results['machine']['cpus']} CPUs; results: {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
