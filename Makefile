@@ -48,7 +48,7 @@ $(CLI): $(DEV_STAMP)
 
 $(BUILD_STAMP): $(MSG_FILES) src/spin_att_msgs/CMakeLists.txt src/spin_att_msgs/package.xml \
 		$(NODE_SOURCES) $(REQ_STAMP)
-	cd $(WS) && PATH=$(CURDIR)/$(VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
+	mkdir -p $(WS) && cd $(WS) && PATH=$(CURDIR)/$(VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
 		CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) $(VPY) -m colcon build --base-paths ../src \
 		--event-handlers console_cohesion- summary- status- \
 		--cmake-args -DPython3_EXECUTABLE=$(VPY) -DBUILD_TESTING=OFF > /dev/null 2>&1 \

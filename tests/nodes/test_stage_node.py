@@ -70,10 +70,12 @@ def _params(**values: Any) -> list[Parameter]:
 
 
 def _run_graph(ros_graph: Any, sample_bag: Path, out: Path, **stage_params: Any) -> StageNode:
-    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+    record = ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
         output=str(out), topics=[SCALED, SUMMARY], expect_end_from=["scale"])))
     node = ros_graph.add(StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context,
                                    parameter_overrides=_params(**stage_params)))
+    # the test topics are not in the contract: record finds them by discovery; start replay after
+    assert ros_graph.spin_until(lambda: record.subscribed == [SCALED, SUMMARY], timeout_s=30)
     ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
         bag=str(sample_bag), topics=["/mag/field"], wait_for_subscribers=["*"])))
     assert ros_graph.spin_until_done(timeout_s=60)

@@ -473,6 +473,24 @@ class LogTimeSource:
         self._deliver(self.matcher.log_time(str(msg.frame_id), t_ns))
 
 
+Ready = list[tuple[str, tuple[str, bytes], int | None]]
+"""Batches of (topic, (typename, cdr_bytes), log_time_ns or None) ready to handle."""
+
+
+def raw_callback(
+    topic: str, typename: str, log_times: LogTimeSource | None, deliver: Callable[[Ready], None]
+) -> Callable[[bytes], None]:
+    """A raw-CDR subscription callback: through ``log_times`` when given, else straight on."""
+
+    def on_raw(data: bytes) -> None:
+        if log_times is not None:
+            log_times.data(topic, (typename, data))
+        else:
+            deliver([(topic, (typename, data), None)])
+
+    return on_raw
+
+
 # ---------------------------------------------------------------------------------------------
 # StageNode
 
@@ -517,7 +535,8 @@ class StageNode(Node):
         self._log_times = LogTimeSource(self, "replay", self._handle) if "replay" in upstream else None
         self._subs = [
             self.create_subscription(
-                ros_type(typename), topic, self._callback(topic, typename), qos_for(topic), raw=True
+                ros_type(typename), topic, raw_callback(topic, typename, self._log_times, self._handle),
+                qos_for(topic), raw=True,
             )
             for topic, typename in self.stage.input_topics.items()
         ]
@@ -539,16 +558,7 @@ class StageNode(Node):
             self.published.setdefault(topic, 0)
         return pub
 
-    def _callback(self, topic: str, typename: str) -> Callable[[bytes], None]:
-        def on_raw(data: bytes) -> None:
-            if self._log_times is not None:
-                self._log_times.data(topic, (typename, data))
-            else:
-                self._handle([(topic, (typename, data), None)])
-
-        return on_raw
-
-    def _handle(self, ready: list[tuple[str, tuple[str, bytes], int | None]]) -> None:
+    def _handle(self, ready: Ready) -> None:
         for topic, (typename, data), log_time_ns in ready:
             try:
                 msg = deserialize(data, typename)

@@ -40,11 +40,13 @@ from spin_att_nodes.nodes.base import (
     TOPIC_TYPES,
     EndWatch,
     LogTimeSource,
+    Ready,
     NodeConfigError,
     declare_config,
     is_control,
     is_latched,
     qos_for,
+    raw_callback,
     reject_parameter_changes,
     ros_type,
     run_node,
@@ -119,6 +121,11 @@ class RecordNode(Node):
         """Messages written per topic so far."""
         return dict(self._writer.counts) if self._writer is not None else dict(self._final_counts)
 
+    @property
+    def subscribed(self) -> list[str]:
+        """Topics being recorded (known now; discovery adds more)."""
+        return sorted(t for t, sub in self._subs.items() if sub is not None)
+
     def all_publishers(self) -> list[Any]:
         """record publishes nothing."""
         return []
@@ -168,13 +175,14 @@ class RecordNode(Node):
             self.get_logger().error(f"{topic}: not recorded, unknown type {typename}: {exc}")
             self._subs[topic] = None
             return
-        self._subs[topic] = self.create_subscription(cls, topic, self._callback(topic, typename), qos, raw=True)
+        callback = raw_callback(topic, typename, self._log_times, self._write)
+        self._subs[topic] = self.create_subscription(cls, topic, callback, qos, raw=True)
         self.get_logger().info(f"recording {topic} ({typename})")
 
     def _on_clock(self, msg: Any) -> None:
         self._clock_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
 
-    def _write(self, ready: list[tuple[str, tuple[str, bytes], int | None]]) -> None:
+    def _write(self, ready: Ready) -> None:
         for topic, (typename, data), log_time_ns in ready:
             if log_time_ns is None:
                 log_time_ns = cdr_stamp_ns(data, typename)
@@ -185,15 +193,6 @@ class RecordNode(Node):
                     return
                 self._writer.write_raw(topic, typename, data, log_time_ns)
             self._end.count(topic)
-
-    def _callback(self, topic: str, typename: str) -> Any:
-        def on_raw(data: bytes) -> None:
-            if self._log_times is not None:
-                self._log_times.data(topic, (typename, data))
-            else:
-                self._write([(topic, (typename, data), None)])
-
-        return on_raw
 
 
 def main(args: list[str] | None = None) -> int:
