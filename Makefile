@@ -41,10 +41,10 @@ $(DEV_STAMP): src/spin_att_nodes/setup.py src/spin_att_nodes/setup.cfg $(REQ_STA
 	touch $@
 
 # setup.cfg sends console scripts to $base/lib/spin_att_nodes (what ament_python needs); link
-# the CLI into the venv's bin so `.venv/bin/spin-att` works from anywhere.
-$(CLI): $(DEV_STAMP)
+# the CLI into the venv's bin so `.venv/bin/spin-att` works from anywhere (the link follows
+# reinstalls, so it is made once: order-only prerequisite).
+$(CLI): | $(DEV_STAMP)
 	ln -sfn ../lib/spin_att_nodes/spin-att $@
-	touch -h $@
 
 $(BUILD_STAMP): $(MSG_FILES) src/spin_att_msgs/CMakeLists.txt src/spin_att_msgs/package.xml \
 		$(NODE_SOURCES) $(REQ_STAMP)
