@@ -38,7 +38,9 @@ rate favours turns near itself, so the sectors keep the search spread); the lowe
 wins. Crossings whose time
 residual exceeds ``outlier_sigma`` or whose predicted edge direction (space -> Earth means
 ``g_dot < 0``) disagrees with the measured one are dropped one at a time, worst first, and the
-batch re-solved (spurious pulses), never below ``min_crossings``. The 6x6 covariance is the
+batch re-solved (spurious pulses), never below ``min_crossings``; at the end every dropped
+crossing consistent with the final solution is taken back (one dropped while an outlier
+still pulled the solution). The 6x6 covariance is the
 inverse information with the bias marginalised. Converged = chi-square consistent cost
 (``chi2_probability``) and at least ``min_crossings`` crossings (without them the rotation
 about the field line is unobservable from the magnetometer).
@@ -477,11 +479,10 @@ def solve_mag_hci(
         best = int(np.argmin(cost))
         restarts += int(pick.size)
     q_b, w_b, it_b = q0[best : best + 1].copy(), w0[best : best + 1].copy(), int(iters[best])
+    all_hci = hci
     rejected = 0
     while hci is not None and hci.t_rel_s.size > settings.min_crossings:
-        prop = stack.propagate(w_b)
-        r_h, _ = hci.whitened(q_b, prop, stack.index[-1])
-        score = np.where(hci.edge_consistent(q_b, prop, stack.index[-1])[0], np.abs(r_h[0]), np.inf)
+        score = _hci_scores(stack, hci, q_b, w_b)
         worst = int(np.argmax(score))
         if score[worst] <= settings.outlier_sigma:
             break
@@ -490,7 +491,24 @@ def solve_mag_hci(
         stack = _Stack([m for m in (mag, hci) if m is not None], settings)
         q_b, w_b, _, i_b = _lm(stack, q_b, w_b, settings.max_iterations)
         it_b += int(i_b[0])
+    if rejected and all_hci is not None:
+        # a good crossing dropped while an outlier still pulled the solution comes back
+        full = _Stack([m for m in (mag, all_hci) if m is not None], settings)
+        keep = _hci_scores(full, all_hci, q_b, w_b) <= settings.outlier_sigma
+        if keep.sum() > hci.t_rel_s.size:
+            hci = all_hci.subset(keep)
+            rejected = int((~keep).sum())
+            stack = _Stack([m for m in (mag, hci) if m is not None], settings)
+            q_b, w_b, _, i_b = _lm(stack, q_b, w_b, settings.max_iterations)
+            it_b += int(i_b[0])
     return _finish(stack, mag, hci, q_b, w_b, it_b, restarts, rejected)
+
+
+def _hci_scores(stack: _Stack, hci: HciModel, q_b: Array, w_b: Array) -> Array:
+    """|time residual| in sigmas per crossing; infinite where the predicted edge is wrong."""
+    prop = stack.propagate(w_b)
+    r_h, _ = hci.whitened(q_b, prop, stack.index[-1])
+    return np.where(hci.edge_consistent(q_b, prop, stack.index[-1])[0], np.abs(r_h[0]), np.inf)
 
 
 def _finish(
