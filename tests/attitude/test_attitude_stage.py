@@ -9,7 +9,7 @@ import pytest
 
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.typestore import serialize
-from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage, select_samples
+from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage
 from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth, read_inputs, score
 
 SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
@@ -78,10 +78,9 @@ def test_unusable_arcs_are_dropped(small_inputs: Any) -> None:
     assert not batches[0].converged and "usable arcs" in batches[0].status_reason and "125 unusable" in batches[0].status_reason
 
 
-def test_sample_selection_and_config_errors() -> None:
-    assert select_samples(23, 1).tolist() == [11]
-    assert select_samples(23, 3).tolist() == [3, 11, 19]
-    assert select_samples(2, 5).tolist() == [0, 1]
+def test_config_errors() -> None:
+    with pytest.raises(ValueError, match="sample_correlation_time_s"):
+        AttitudeConfig(sample_correlation_time_s=-1.0)
     with pytest.raises(ValueError, match="min_arcs"):
         AttitudeConfig(min_arcs=3)
     with pytest.raises(ValueError, match="inertia_kg_m2"):

@@ -18,25 +18,28 @@ def test_prediction_and_jacobian() -> None:
     w0 = np.array([[0.05, 0.02, 1.9], [-0.1, 0.0, 2.0]])
     t = np.array([0.0, 1.3, 4.4])
     idx = np.array([0, 1, 1, 2])
+    shift = np.array([0.0, 4e-4, -6e-4, 1e-3])  # measurement times a little off their nodes
     los = rng.standard_normal((4, 3))
     los /= np.linalg.norm(los, axis=1, keepdims=True)
     b = np.array([[0.3, 0.05, 0.0]] * 4)
     prop = dynamics.propagate(w0, t, J, 0.005)
-    h, jac = models.predict_single_diff(q0, prop, idx, los, b)
-    # Direct evaluation of los^T A^T(q) b.
-    q_t = dynamics.attitude(q0, prop)[:, idx]
-    np.testing.assert_allclose(h, np.einsum("mi,kmij,mj->km", los, quat.rotation_matrix(q_t), b), atol=1e-14)
+    h, jac = models.predict_single_diff(q0, prop, idx, shift, los, b)
+    # Direct evaluation of los^T A^T(q) b at the exact measurement times.
+    exact = dynamics.propagate(w0, t[idx] + shift, J, 0.005)
+    q_t = dynamics.attitude(q0, exact)
+    np.testing.assert_allclose(h, np.einsum("mi,kmij,mj->km", los, quat.rotation_matrix(q_t), b), atol=5e-8)
     eps = 1e-6
     for i in range(6):
         dx = np.zeros(6)
         dx[i] = eps
         hp, hm = [
             models.predict_single_diff(
-                quat.multiply(q0, quat.from_rotation_vector(s * dx[:3])), dynamics.propagate(w0 + s * dx[3:], t, J, 0.005), idx, los, b
+                quat.multiply(q0, quat.from_rotation_vector(s * dx[:3])), dynamics.propagate(w0 + s * dx[3:], t, J, 0.005),
+                idx, shift, los, b,
             )[0]
             for s in (1.0, -1.0)
         ]
-        np.testing.assert_allclose((hp - hm) / (2 * eps), jac[:, :, i], atol=1e-7)
+        np.testing.assert_allclose((hp - hm) / (2 * eps), jac[:, :, i], rtol=1e-5, atol=1e-7)
 
 
 def _problem(rng: np.random.Generator, n_arcs: int, spread_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -103,3 +106,28 @@ def test_float_ambiguities_match_least_squares() -> None:
     assert float_cost == pytest.approx(float(res[0]) if res.size else 0.0, rel=1e-8, abs=1e-10)
     cov = np.linalg.inv((a / sigma[:, None]).T @ (a / sigma[:, None]))
     np.testing.assert_allclose(q_n, cov[1:, 1:], rtol=1e-8)
+
+
+def test_reduce_arc_independent_samples_is_the_weighted_mean() -> None:
+    t = np.arange(5) * 1e-3
+    z = np.array([1.0, 2.0, 3.0, 2.0, 1.0])
+    s = np.array([1.0, 2.0, 1.0, 2.0, 1.0])
+    t_w, z_w, s_w = models.reduce_arc(t, z, s, 0.0)
+    w = 1.0 / s**2
+    assert z_w == pytest.approx((w @ z) / w.sum())
+    assert t_w == pytest.approx((w @ t) / w.sum())
+    assert s_w == pytest.approx(1.0 / np.sqrt(w.sum()))
+
+
+def test_reduce_arc_is_exact_for_a_linear_signal_and_its_sigma_matches_monte_carlo() -> None:
+    rng = np.random.default_rng(21)
+    t = 5.8e-4 + np.arange(23) * 1e-3
+    s = 0.004 * (1.0 + 0.5 * np.abs(t - t.mean()) / np.ptp(t))
+    tau = 0.004
+    t_w, z_w, s_w = models.reduce_arc(t, 0.3 + 0.57 * t, s, tau)
+    assert z_w == pytest.approx(0.3 + 0.57 * t_w, abs=1e-14)
+    rho = np.exp(-np.abs(t[:, None] - t[None, :]) / tau)
+    chol = np.linalg.cholesky(s[:, None] * s[None, :] * rho)
+    est = [models.reduce_arc(t, chol @ rng.standard_normal(23), s, tau)[1] for _ in range(4000)]
+    assert np.std(est) == pytest.approx(s_w, rel=0.05)
+    assert s_w < s.min()  # the arc holds more information than one sample

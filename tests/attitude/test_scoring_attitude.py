@@ -61,6 +61,8 @@ def test_known_errors() -> None:
     assert att["rms_spin_axis"] == pytest.approx(math.sqrt(0.2**2 / 2), rel=1e-6)
     assert att["max_total"] == pytest.approx(0.2, rel=1e-6)
     assert fig["rate_error_deg_s"]["rms"] == pytest.approx(math.degrees(math.sqrt((1e-6 + 4e-6) / 2)), rel=1e-6)
+    assert fig["rate_error_deg_s"]["rms_spin_axis"] == pytest.approx(math.degrees(math.sqrt(1e-6 / 2)), rel=1e-6)
+    assert fig["rate_error_deg_s"]["rms_transverse"] == pytest.approx(math.degrees(math.sqrt(4e-6 / 2)), rel=1e-6)
     # NEES/6 per batch: (1 + (1e-3 / (d/10))^2)/6 and (4 + (2e-3 / (d/10))^2)/6.
     s_w = d / 10
     expected = ((1 + (1e-3 / s_w) ** 2) / 6 + (4 + (2e-3 / s_w) ** 2) / 6) / 2

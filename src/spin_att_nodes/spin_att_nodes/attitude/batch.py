@@ -28,13 +28,20 @@ reference arc, whose integer delta_rho0 absorbs).
   (dtheta0_body, domega0_body) is the inverse Gauss-Newton information with the integers
   fixed and delta_rho0 eliminated.
 
+* **Extra models** (the joint solution, issue 7): further pluggable measurement models (e.g.
+  magnetometer and HCI, :mod:`.mag_hci`) append their whitened rows to the residual and the
+  Jacobian; they enter the cost, the steps, the chi-square degrees of freedom and the
+  covariance, but not the delta_rho0 elimination or the integers.
+
 Every sample passed in must be statistically independent of the others (the caller picks one
 smoothed sample per arc), otherwise the covariance is optimistic.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +49,9 @@ from scipy.stats import chi2
 
 from spin_att_nodes.attitude import dynamics, lambda_, models
 from spin_att_nodes.attitude import quaternion as quat
+
+if TYPE_CHECKING:
+    from spin_att_nodes.attitude.mag_hci import MeasurementModel
 
 Array = NDArray[np.float64]
 
@@ -149,14 +159,40 @@ class _Candidates:
     active: NDArray[np.bool_]
 
 
+NODE_GAP_S = 0.01
+"""Phase samples closer than this in time (one burst) share a propagation node."""
+
+
+def _burst_nodes(t_s: Array) -> tuple[Array, NDArray[np.int64], Array]:
+    """Group sorted-or-not times into bursts: (node times, node of each time, offset from it)."""
+    order = np.argsort(t_s, kind="stable")
+    ts = t_s[order]
+    group_sorted = np.concatenate([[0], np.cumsum(np.diff(ts) > NODE_GAP_S)]) if ts.size else np.zeros(0, dtype=np.int64)
+    group = np.empty_like(group_sorted)
+    group[order] = group_sorted
+    n_groups = int(group.max()) + 1 if group.size else 0
+    node_t = np.bincount(group, weights=t_s, minlength=n_groups) / np.maximum(np.bincount(group, minlength=n_groups), 1)
+    return node_t, group.astype(np.int64), t_s - node_t[group]
+
+
 class _Problem:
     """Pre-processed batch: unique times, weights, reference arc."""
 
-    def __init__(self, data: BatchData, settings: EstimatorSettings) -> None:
+    def __init__(self, data: BatchData, settings: EstimatorSettings, extra: Sequence[MeasurementModel] = ()) -> None:
         self.data = data
         self.settings = settings
-        self.t_unique, self.time_index = np.unique(data.t_rel_s, return_inverse=True)
+        self.extra = tuple(extra)
+        # The phase samples propagate to one node per burst and are advanced from it by their
+        # small offset (dynamics.advance): one RK4 grid point per burst instead of per arc.
+        node_t, node_of, self.time_shift_s = _burst_nodes(data.t_rel_s)
+        times = [node_t] + [np.asarray(x.t_rel_s, dtype=float) for x in self.extra]
+        self.t_unique, inverse = np.unique(np.concatenate(times), return_inverse=True)
+        bounds = np.cumsum([0] + [t.size for t in times])
+        self.time_index = inverse[: bounds[1]][node_of]
+        self.extra_index = [inverse[bounds[i] : bounds[i + 1]] for i in range(1, len(times))]
         self.weight = 1.0 / data.sigma_m**2
+        # Rows after the M phase rows are the extra models' whitened rows: unit weight, no delta_rho0.
+        self.row_weight = np.concatenate([self.weight, np.ones(sum(x.n_rows for x in self.extra))])
         self.n_arcs = data.n_arcs
         arc_w = np.bincount(data.arc_index, weights=self.weight, minlength=self.n_arcs)
         self.reference_arc = int(np.argmax(arc_w))
@@ -168,18 +204,27 @@ class _Problem:
 
     def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[models.ArcIntegerFix, Array]:
         d = self.data
-        h, h_jac = models.predict_single_diff(q0, prop, self.time_index, d.los_eci, d.baseline_body_m)
+        h, h_jac = models.predict_single_diff(q0, prop, self.time_index, self.time_shift_s, d.los_eci, d.baseline_body_m)
         fix = models.fix_arc_integers(d.z_m[None] - h, self.weight, d.arc_index, self.n_arcs, self.reference_arc, d.wavelength_m)
-        return fix, h_jac
+        if not self.extra:
+            return fix, h_jac
+        # Extra models: their whitened rows are appended to the residual and the Jacobian.
+        rows = [x.whitened(q0, prop, idx) for x, idx in zip(self.extra, self.extra_index)]
+        r_x = np.concatenate([np.broadcast_to(r, (q0.shape[0],) + r.shape[1:]) for r, _ in rows], axis=1)
+        j_x = np.concatenate([np.broadcast_to(j, (q0.shape[0],) + j.shape[1:]) for _, j in rows], axis=1)
+        fix = models.ArcIntegerFix(
+            fix.delta_rho0_m, fix.integers, np.concatenate([fix.residual_m, r_x], 1), fix.cost + np.einsum("kr,kr->k", r_x, r_x)
+        )
+        return fix, np.concatenate([h_jac, j_x], axis=1)
 
     def normal_equations(self, h_jac: Array, residual: Array) -> tuple[Array, Array]:
         """Gauss-Newton information and gradient with delta_rho0 eliminated (integers fixed)."""
-        w = self.weight
-        hw = h_jac * w[None, :, None]
+        w, m = self.weight, self.weight.size
+        hw = h_jac * self.row_weight[None, :, None]
         n_mat = np.einsum("kmi,kmj->kij", hw, h_jac)
-        s = hw.sum(axis=1)
+        s = hw[:, :m].sum(axis=1)
         n_mat -= np.einsum("ki,kj->kij", s, s) / w.sum()
-        grad = np.einsum("kmi,km->ki", hw, residual) - s * ((residual @ w) / w.sum())[:, None]
+        grad = np.einsum("kmi,km->ki", hw, residual) - s * ((residual[:, :m] @ w) / w.sum())[:, None]
         return n_mat, grad
 
     def step(self, cand: _Candidates) -> tuple[Array, Array]:
@@ -262,7 +307,8 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     w_nom = st.nominal_omega_rad_s
     prop = prob.propagate(w_nom[None])
     d = prob.data
-    b_t0 = quat.rotate_body_to_eci(prop.p[0, prob.time_index], d.baseline_body_m)  # b in body(t0)
+    p_m = dynamics.advance(prop, prob.time_index, prob.time_shift_s)[0][0]
+    b_t0 = quat.rotate_body_to_eci(p_m, d.baseline_body_m)  # b in body(t0)
     h = np.einsum("mi,kij,mj->km", d.los_eci, quat.rotation_matrix(q0), b_t0)
     fix = models.fix_arc_integers(d.z_m[None] - h, prob.weight, d.arc_index, prob.n_arcs, prob.reference_arc, d.wavelength_m)
     order = np.argsort(fix.cost, kind="stable")
@@ -278,6 +324,7 @@ def solve_batch(
     settings: EstimatorSettings,
     rng: np.random.Generator,
     extra_starts: tuple[tuple[Array, Array], ...] = (),
+    extra_models: Sequence[MeasurementModel] = (),
 ) -> BatchSolution:
     """Estimate (q0, omega0, delta_rho0, integers) for one batch (Section IV).
 
@@ -287,6 +334,9 @@ def solve_batch(
         rng: the source of the random starts (seeded by the caller: deterministic).
         extra_starts: optional (q0, omega0) starts tried before the random ones (for instance
             the previous batch propagated to this epoch); random restarts follow as usual.
+        extra_models: further measurement models (:class:`.mag_hci.MeasurementModel`, e.g. the
+            magnetometer and HCI rows) whose whitened rows join the cost, the LM steps and the
+            covariance (the joint solution); the random starts are still ranked by the phases.
 
     Raises:
         BatchError: fewer samples than 8 real unknowns plus one.
@@ -294,8 +344,8 @@ def solve_batch(
     m = data.z_m.size
     if m < N_REAL + 1:
         raise BatchError(f"batch data: {m} samples cannot determine {N_REAL} real unknowns")
-    prob = _Problem(data, settings)
-    dof = m - N_REAL
+    prob = _Problem(data, settings, extra_models)
+    dof = m - N_REAL + sum(x.n_rows - x.n_nuisance for x in prob.extra)
     threshold = float(chi2.ppf(settings.chi2_probability, dof))
     minima: list[tuple[float, Array, Array, int]] = []  # cost, q0, omega0, iterations
     restarts = 0
@@ -357,7 +407,7 @@ def _finish(prob: _Problem, minima: list[tuple[float, Array, Array, int]], resta
     covariance = 0.5 * (covariance + covariance.T)
     # Eq. (14) float integers given (q0, omega0), then LAMBDA for the validation figures.
     n_hat, q_n, float_cost = models.float_ambiguities(
-        fix.residual_m[0] + d.wavelength_m * fix.integers[0][d.arc_index] + fix.delta_rho0_m[0],
+        fix.residual_m[0, : d.z_m.size] + d.wavelength_m * fix.integers[0][d.arc_index] + fix.delta_rho0_m[0],
         d.sigma_m,
         d.arc_index,
         prob.n_arcs,

@@ -20,6 +20,7 @@ LM candidates propagate in one pass over the time grid.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -76,6 +77,11 @@ class Propagation:
     """d omega(t) / d omega0, (..., N, 3, 3)."""
 
 
+@lru_cache(maxsize=8)
+def _linear_maps_cached(j_flat: tuple[float, ...]) -> tuple[Array, Array]:
+    return _linear_maps(validate_inertia(np.array(j_flat).reshape(3, 3)))
+
+
 def _linear_maps(j: Array) -> tuple[Array, Array]:
     """The packed right-hand side is ``y_dot = (c + (w @ b).reshape(25, 25)) y``: linear in w.
 
@@ -125,8 +131,8 @@ def propagate(
     Raises:
         DynamicsError: negative or non-finite times, bad inertia or step.
     """
-    j = validate_inertia(inertia_kg_m2)
-    lin_b, lin_c = _linear_maps(j)
+    j = np.asarray(inertia_kg_m2, dtype=float)
+    lin_b, lin_c = _linear_maps_cached(tuple((np.diag(j.reshape(3)) if j.size == 3 else j).ravel()))
     t = np.asarray(t_s, dtype=float).reshape(-1)
     if not np.all(np.isfinite(t)) or np.any(t < 0.0):
         raise DynamicsError("t_s: times must be finite and >= 0 (relative to the epoch t0)")
@@ -170,6 +176,21 @@ def propagate(
         phi_theta_omega=m[..., :3, :],
         phi_omega_omega=m[..., 3:, :],
     )
+
+
+def advance(prop: Propagation, index: NDArray[np.int64], dt_s: Array) -> tuple[Array, Array, Array]:
+    """``p``, ``Phi_tt``, ``Phi_tw`` at ``prop.t_s[index] + dt_s`` for small ``dt_s`` (~1 ms).
+
+    The rotation over ``dt`` uses the rate at the node, ``p (x) exp(omega dt / 2)`` (error
+    ~ |omega_dot| dt^2 / 2, 5e-8 rad for 1 ms at 0.1 rad/s^2); ``Phi_tt = A(p)`` stays exact and
+    ``Phi_tw`` takes one Euler step of its variational equation (it only steers the steps).
+    Leading candidate axes of ``prop`` are kept: results are (..., M, 4) and (..., M, 3, 3).
+    """
+    w = prop.omega_rad_s[..., index, :]
+    p = quat.multiply(prop.p[..., index, :], quat.from_rotation_vector(w * dt_s[:, None]))
+    ptw = prop.phi_theta_omega[..., index, :, :]
+    ptw = ptw + dt_s[:, None, None] * (prop.phi_omega_omega[..., index, :, :] - quat.cross_matrix(w) @ ptw)
+    return p, quat.dcm_body_eci(p), ptw
 
 
 def attitude(q0: ArrayLike, prop: Propagation) -> Array:

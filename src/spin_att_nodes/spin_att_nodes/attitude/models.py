@@ -12,12 +12,16 @@
   ``x = delta_rho0 / lambda`` every integer is ``round(u_p - x)``, so the cost is a periodic
   piecewise quadratic in the single real ``x`` whose pieces are enumerated after one sort.
   It is the same ILS optimum LAMBDA finds (tests compare the two).
+* :func:`reduce_arc`: the smoother's samples inside one burst share most of their data, so
+  their errors are correlated; an arc is reduced to the generalised-least-squares estimate of
+  its value, at the weighted mean time, under an exponential correlation model.
 * :func:`float_ambiguities` is the paper's QR step: it eliminates delta_rho0 from
   ``R_a [A_drho0 A_n]`` (Eq. 14) and returns the float integers relative to the reference arc
   and their covariance, the input of LAMBDA.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,15 +33,42 @@ from spin_att_nodes.attitude import quaternion as quat
 Array = NDArray[np.float64]
 
 
+def reduce_arc(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: float) -> tuple[float, float, float]:
+    """One measurement for one arc: ``(t_w, z_w, sigma_w)``.
+
+    The errors of the samples are modelled as ``cov_ij = sigma_i sigma_j exp(-|t_i - t_j| / tau)``
+    (independent for tau = 0). With ``w = C^-1 1 / (1^T C^-1 1)``: ``z_w = w^T z`` estimates
+    the arc's value at ``t_w = w^T t`` (exactly for a signal linear over the arc; Eq. 9's
+    curvature over a 23 ms burst is ~1e-4 of the noise) and ``sigma_w^2 = 1 / (1^T C^-1 1)``.
+    """
+    t = np.asarray(t_s, dtype=float)
+    if correlation_time_s > 0.0:
+        corr = np.exp(-np.abs(t[:, None] - t[None, :]) / correlation_time_s)
+    else:
+        corr = np.eye(t.size)
+    cov = sigma_m[:, None] * sigma_m[None, :] * corr
+    c_inv_1 = np.linalg.solve(cov, np.ones(t.size))
+    var = 1.0 / c_inv_1.sum()
+    w = c_inv_1 * var
+    return float(w @ t), float(w @ z_m), math.sqrt(var)
+
+
 def predict_single_diff(
-    q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], los_eci: Array, baseline_body_m: Array
+    q0: Array,
+    prop: dynamics.Propagation,
+    time_index: NDArray[np.int64],
+    time_shift_s: Array,
+    los_eci: Array,
+    baseline_body_m: Array,
 ) -> tuple[Array, Array]:
     """Geometric term of Eq. (9) and its Jacobian for candidates ``q0`` (K, 4).
 
     Args:
         q0: attitude at t0 per candidate, (K, 4).
-        prop: propagation with leading axis K on the unique sample times.
-        time_index: (M,) index of each measurement's time in ``prop.t_s``.
+        prop: propagation with leading axis K on the node times.
+        time_index: (M,) the node of each measurement in ``prop.t_s``.
+        time_shift_s: (M,) measurement time minus its node time (small, see
+            :func:`.dynamics.advance`).
         los_eci: (M, 3) unit lines of sight rocket -> satellite.
         baseline_body_m: (M, 3) baseline b_AB = r_A - r_B in body.
 
@@ -45,12 +76,13 @@ def predict_single_diff(
         h (K, M) in m and H (K, M, 6) = dh / d(dtheta0, domega0), with
         ``dh/ddtheta(t) = (b x A(q(t)) los)^T`` chained through ``Phi_tt`` and ``Phi_tw``.
     """
-    q_t = quat.multiply(q0[:, None, :], prop.p[:, time_index])
+    p, phi_tt, phi_tw = dynamics.advance(prop, time_index, time_shift_s)
+    q_t = quat.multiply(q0[:, None, :], p)
     los_body = quat.rotate_eci_to_body(q_t, los_eci[None])
     h = np.einsum("kmi,mi->km", los_body, baseline_body_m)
     g = np.cross(baseline_body_m[None], los_body)
-    h_theta = np.einsum("kmi,kmij->kmj", g, prop.phi_theta_theta[:, time_index])
-    h_omega = np.einsum("kmi,kmij->kmj", g, prop.phi_theta_omega[:, time_index])
+    h_theta = np.einsum("kmi,kmij->kmj", g, phi_tt)
+    h_omega = np.einsum("kmi,kmij->kmj", g, phi_tw)
     return h, np.concatenate([h_theta, h_omega], axis=-1)
 
 

@@ -3,8 +3,9 @@
 Scores ``/attitude/*`` of the bag against ``/truth/*``. With ``--run`` the diff_phase and
 attitude stages run over the bag's ``/gnss/tracks`` in this process first; with
 ``--from-truth SIGMA_M`` the attitude stage runs on ``/truth/diff_phase`` plus white noise of
-that sigma and a random integer per arc (the estimator alone, tracker errors excluded). When a
-stage ran, its wall time per batch and against the flight time are printed too.
+that sigma (correlated as the stage assumes) and a random integer per arc: the estimator
+alone, tracker errors excluded. When the stages ran, their wall times (attitude: per batch
+and against the flight time the arcs cover) are printed too.
 """
 from __future__ import annotations
 
@@ -47,8 +48,6 @@ def _collect(inp: ScoringInputs, outs: list[Output]) -> None:
             inp.batches.append(o.msg)
         elif o.topic == "/attitude/quaternion":
             inp.quaternions.append(o.msg)
-        elif o.topic == "/gnss/diff_phase":
-            inp.diff_phase.append(o.msg)
 
 
 def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]:
@@ -57,44 +56,42 @@ def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]
     att = AttitudeStage(config_from_mapping(AttitudeConfig, params.get("attitude", {}), "attitude"))
     inp.batches.clear()
     inp.quaternions.clear()
-    busy = 0.0
+    busy = {"diff_phase": 0.0, "attitude": 0.0}
+
+    def timed(name: str, call: Any) -> list[Output]:
+        start = time.perf_counter()
+        outs = call()
+        busy[name] += time.perf_counter() - start
+        return outs
+
     if args.from_truth is not None:
         inp.diff_phase = noisy_diff_phase_from_truth(inp.truth_diff_phase, args.from_truth, np.random.default_rng(args.seed))
-        feed: list[tuple[str, Any]] = [("/gnss/diff_phase", m) for m in inp.diff_phase]
-        dp_stage = None
+        produced: list[Output] = [Output("/gnss/diff_phase", "spin_att_msgs/msg/DiffPhase", m, 0) for m in inp.diff_phase]
     else:
         dp_stage = DiffPhaseStage(config_from_mapping(DiffPhaseConfig, params.get("diff_phase", {}), "diff_phase"))
-        inp.diff_phase = []
+        produced = []
         with BagReader(args.bag) as reader:
-            feed = list(reader.messages(list(dp_stage.input_topics)))
-        feed = [(topic, msg) for topic, _, _, msg in feed]  # type: ignore[misc]
-    for topic, msg in progress(feed, len(feed), "attitude", "msg"):
-        start = time.perf_counter()
-        if dp_stage is not None:
-            produced = dp_stage.on_message(topic, msg, 0)
-            _collect(inp, produced)
-            outs = [o2 for o in produced for o2 in att.on_message(o.topic, o.msg, o.log_time_ns)]
-        else:
-            outs = att.on_message(topic, msg, 0)
-        busy += time.perf_counter() - start
-        _collect(inp, outs)
-    start = time.perf_counter()
-    if dp_stage is not None:
-        produced = dp_stage.finish()
-        _collect(inp, produced)
-        for o in produced:
-            _collect(inp, att.on_message(o.topic, o.msg, o.log_time_ns))
-    _collect(inp, att.finish())
-    busy += time.perf_counter() - start
+            topics = list(dp_stage.input_topics)
+            total = sum(reader.topics.get(t, ("", 0))[1] for t in topics)
+            for topic, _, t_ns, msg in progress(reader.messages(topics), total, "diff_phase", "msg"):
+                produced += timed("diff_phase", lambda: dp_stage.on_message(topic, msg, t_ns))
+        produced += timed("diff_phase", dp_stage.finish)
+        inp.diff_phase = [o.msg for o in produced]
+    for o in progress(produced, len(produced), "attitude", "arc"):
+        _collect(inp, timed("attitude", lambda: att.on_message(o.topic, o.msg, o.log_time_ns)))
+    _collect(inp, timed("attitude", att.finish))
     stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in inp.diff_phase]
     flight = (max(stamps) - min(stamps) + 0.5) if stamps else 0.0
     n = len(inp.batches)
-    return {
-        "stage_wall_s": busy,
-        "flight_s": flight,
-        "speed_x_real_time": flight / busy if busy > 0 else math.inf,
-        "mean_time_per_batch_s": busy / n if n else math.nan,
-    }
+    out = {"flight_s": flight}
+    if args.from_truth is None:
+        out["diff_phase_wall_s"] = busy["diff_phase"]
+    out.update(
+        attitude_wall_s=busy["attitude"],
+        attitude_speed_x_real_time=flight / busy["attitude"] if busy["attitude"] > 0 else math.inf,
+        mean_time_per_batch_s=busy["attitude"] / n if n else math.nan,
+    )
+    return out
 
 
 def run(args: argparse.Namespace) -> int:

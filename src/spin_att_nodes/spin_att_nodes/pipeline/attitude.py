@@ -14,10 +14,13 @@ stamped at or after its window end arrives, so the output does not depend on int
 sample are solved (a window the stream covers only partly is not). Its random starts come
 from ``numpy.random.default_rng([seed, k])``.
 
-Honest weighting: the smoother's samples inside one burst share almost all of their data, so
-they are not independent. Each arc contributes ``samples_per_arc`` samples nearest the arc's
-middle with the smoother's marginal sigma inflated by ``sqrt(samples_per_arc)``: an arc then
-carries the information of one sample whatever that number (1 by default, the exact case).
+Honest weighting: the smoother's samples inside one burst share most of their data, so they
+are not independent. Each arc is reduced to one measurement (:func:`.models.reduce_arc`):
+the GLS estimate of its value under an exponential correlation of the sample errors with
+correlation time ``sample_correlation_time_s``. The default, 4 ms, was calibrated against the
+simulator's truth for the project's tracker (the normalised error covariance of the smoothed
+single differences of the default bag; the reduced measurement's error is then within ~5 %
+of its sigma); a larger value is more conservative.
 
 Arcs with a ``status_reason``, a non-finite value or a non-positive sigma are dropped. A batch
 with fewer than ``min_satellites`` PRNs or ``min_arcs`` arcs is published not converged with
@@ -31,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from spin_att_nodes.attitude import dynamics, quaternion as quat
+from spin_att_nodes.attitude import dynamics, models, quaternion as quat
 from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
@@ -54,7 +57,9 @@ class AttitudeConfig:
     spin_axis_body: tuple[float, ...] = field(default=(0.0, 0.0, 1.0), metadata={"description": "nominal spin direction in body (signed)"})
     batch_length_s: float = field(default=6.0, metadata={"description": "batch window length, s"})
     batch_period_s: float = field(default=4.0, metadata={"description": "spacing of the batch epochs, s"})
-    samples_per_arc: int = field(default=1, metadata={"description": "samples used per arc (sigma inflated by sqrt of it)"})
+    sample_correlation_time_s: float = field(
+        default=0.004, metadata={"description": "correlation time of the smoothed phase errors within a burst, s"}
+    )
     min_satellites: int = field(default=4, metadata={"description": "fewer PRNs in a batch: not solved"})
     min_arcs: int = field(default=12, metadata={"description": "fewer arcs in a batch: not solved"})
     seed: int = field(default=0, metadata={"description": "seed of the random starts (per batch: [seed, batch index])"})
@@ -78,7 +83,7 @@ class AttitudeConfig:
             ("spin_axis_body", len(self.spin_axis_body) == 3 and np.linalg.norm(self.spin_axis_body) > 0.0, "a non-zero 3-vector"),
             ("batch_length_s", self.batch_length_s > 0.0, "> 0"),
             ("batch_period_s", 0.0 < self.batch_period_s, "> 0"),
-            ("samples_per_arc", self.samples_per_arc >= 1, ">= 1"),
+            ("sample_correlation_time_s", 0.0 <= self.sample_correlation_time_s <= 1.0, "in [0, 1]"),
             ("min_satellites", self.min_satellites >= 1, ">= 1"),
             ("min_arcs", self.min_arcs >= 8, ">= 8 (7 real unknowns)"),
             ("screen_starts", self.screen_starts >= 1, ">= 1"),
@@ -121,6 +126,7 @@ class _Arc:
     prn: int
     arc_id: int
     t_gps_s: np.ndarray
+    t_span_gps_s: tuple[float, float]
     z_m: np.ndarray
     sigma_m: np.ndarray
     los_eci: np.ndarray
@@ -139,12 +145,6 @@ def _usable(msg: Any) -> bool:
         and bool(np.all(np.isfinite(z)) and np.all(s > 0.0) and np.all(np.isfinite(s)))
         and bool(np.all(np.isfinite(msg.los_eci)))
     )
-
-
-def select_samples(n: int, k: int) -> np.ndarray:
-    """Indices of ``k`` samples of an ``n``-sample arc, centred: the middle one for k = 1."""
-    k = min(k, n)
-    return np.unique(np.rint((np.arange(k) + 0.5) * n / k - 0.5).astype(np.int64))
 
 
 class AttitudeStage:
@@ -173,15 +173,19 @@ class AttitudeStage:
         if self._t_first is None:
             self._t_first = t_stamp
         if _usable(msg):
-            idx = select_samples(len(msg.t_rel_s), self.config.samples_per_arc)
-            inflate = math.sqrt(idx.size)
+            t_rel = np.asarray(msg.t_rel_s, dtype=float)
+            t_w, z_w, sigma_w = models.reduce_arc(
+                t_rel, np.asarray(msg.single_diff_range_m, dtype=float), np.asarray(msg.sigma_m, dtype=float),
+                self.config.sample_correlation_time_s,
+            )
             self._arcs.append(
                 _Arc(
                     prn=int(msg.prn),
                     arc_id=int(msg.arc_id),
-                    t_gps_s=t_stamp + np.asarray(msg.t_rel_s, dtype=float)[idx],
-                    z_m=np.asarray(msg.single_diff_range_m, dtype=float)[idx],
-                    sigma_m=np.asarray(msg.sigma_m, dtype=float)[idx] * inflate,
+                    t_gps_s=t_stamp + np.array([t_w]),
+                    t_span_gps_s=(t_stamp + float(t_rel.min()), t_stamp + float(t_rel.max())),
+                    z_m=np.array([z_w]),
+                    sigma_m=np.array([sigma_w]),
                     los_eci=np.asarray(msg.los_eci, dtype=float),
                     baseline_body_m=np.asarray(msg.baseline_body_m, dtype=float),
                     eci_epoch_gps_s=float(msg.eci_epoch_gps_s),
@@ -198,7 +202,7 @@ class AttitudeStage:
     def finish(self) -> list[Output]:
         """Solve the batches still open whose window the stream covered (up to ``end_tolerance_s``)."""
         out: list[Output] = []
-        last = max([a.t_gps_s[-1] for a in self._arcs] + self._dropped, default=-math.inf)
+        last = max([a.t_span_gps_s[1] for a in self._arcs] + self._dropped, default=-math.inf)
         while self._epoch(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
             out.extend(self._solve(self._next_batch))
         return out
@@ -211,10 +215,10 @@ class AttitudeStage:
         t0 = self._epoch(k)
         t1 = t0 + cfg.batch_length_s
         self._next_batch = k + 1
-        arcs = [a for a in self._arcs if a.t_gps_s[0] >= t0 and a.t_gps_s[-1] <= t1]
+        arcs = [a for a in self._arcs if a.t_span_gps_s[0] >= t0 and a.t_span_gps_s[1] <= t1]
         dropped = sum(1 for t in self._dropped if t0 <= t < t1)
         # Arcs that start before the next epoch are never needed again.
-        self._arcs = [a for a in self._arcs if a.t_gps_s[0] >= self._epoch(k + 1)]
+        self._arcs = [a for a in self._arcs if a.t_span_gps_s[0] >= self._epoch(k + 1)]
         self._dropped = [t for t in self._dropped if t >= self._epoch(k + 1)]
         prns = sorted({a.prn for a in arcs})
         reason = ""
@@ -241,12 +245,21 @@ class AttitudeStage:
             t_prev, prev = self._previous
             prop = dynamics.propagate(prev.omega0_rad_s, [t0 - t_prev], self._settings.inertia_kg_m2, cfg.max_step_s)
             extra = ((dynamics.attitude(prev.q0, prop)[0], prop.omega_rad_s[0]),)
-        sol = solve_batch(data, self._settings, np.random.default_rng([cfg.seed, k]), extra_starts=extra)
+        sol = solve_batch(
+            data, self._settings, np.random.default_rng([cfg.seed, k]), extra_starts=extra,
+            extra_models=self.extra_models(t0, t1, epoch),
+        )
         self._previous = (t0, sol) if sol.converged else None
         out = [self._batch_msg(t0, epoch, sol, arcs, len(prns), sol.status_reason)]
         if sol.converged:
             out.extend(self._histories(t0, sol))
         return out
+
+    def extra_models(self, t0: float, t1: float, eci_epoch_gps_s: float) -> tuple[Any, ...]:
+        """Further measurement models of the window ``[t0, t1]`` for the batch (none here; the
+        joint stage, :class:`spin_att_nodes.pipeline.mag_hci.JointAttitudeStage`, adds the
+        magnetometer and HCI rows)."""
+        return ()
 
     def _batch_msg(self, t0: float, epoch: float, sol: BatchSolution | None, arcs: list[_Arc], n_sats: int, reason: str) -> Output:
         t_ns = gps_s_to_ns(t0)

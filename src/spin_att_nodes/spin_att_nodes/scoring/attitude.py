@@ -4,7 +4,8 @@ Per batch flagged converged, at its epoch t0 (where its covariance applies):
 
 * attitude error ``dtheta = attitude_error_body_rad(q0, q_true(t0))`` (body frame, z = spin
   axis): ``rms_total``, ``rms_transverse`` (x, y), ``rms_spin_axis`` (z), ``max_total``, deg;
-* rate error ``omega0 - omega_true(t0)``: RMS of its norm, deg/s;
+* rate error ``omega0 - omega_true(t0)``: RMS of its norm, of its transverse (x, y) and
+  spin-axis (z) parts, deg/s;
 * NEES ``e^T P^-1 e / 6`` of e = (dtheta, domega), averaged (1 for an honest covariance).
 
 A batch *converged to the truth* is flagged converged with total error < ``converged_deg``;
@@ -15,8 +16,8 @@ reference arc is checked against the truth one: with meas = truth + lambda k + n
 (tracker integers k) and truth = los^T A^T(q_true) b + line_bias + lambda N,
 ``n_true = (k + N) - (k + N)_ref``.
 
-:func:`noisy_diff_phase_from_truth` turns ``/truth/diff_phase`` into measurements (white noise
-of a given sigma and a random integer per arc), to test the estimator alone.
+:func:`noisy_diff_phase_from_truth` turns ``/truth/diff_phase`` into measurements (correlated
+noise of a given sigma and a random integer per arc), to test the estimator alone.
 """
 from __future__ import annotations
 
@@ -119,6 +120,17 @@ def _error_stats(err_rad: np.ndarray) -> dict[str, float]:
     }
 
 
+def _rate_stats(err_rad_s: np.ndarray) -> dict[str, float]:
+    e = np.degrees(err_rad_s.reshape(-1, 3))
+    if e.size == 0:
+        return {"rms": math.nan, "rms_transverse": math.nan, "rms_spin_axis": math.nan}
+    return {
+        "rms": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
+        "rms_transverse": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))),
+        "rms_spin_axis": float(np.sqrt(np.mean(e[:, 2] ** 2))),
+    }
+
+
 def _true_integers(batch: Any, meas: dict[tuple[int, int], Any], truth: dict[tuple[int, int], Any], ref: _TruthAttitude, line_bias_m: float) -> np.ndarray | None:
     """Truth integers of a batch's arcs relative to its reference arc (first), or None if unknown."""
     n = []
@@ -178,7 +190,7 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
     n_total = len(inp.batches)
     return {
         "attitude_error_deg": _error_stats(np.array(errs)),
-        "rate_error_deg_s": {"rms": float(np.degrees(np.sqrt(np.mean(np.sum(np.array(rates) ** 2, axis=1))))) if rates else math.nan},
+        "rate_error_deg_s": _rate_stats(np.array(rates)),
         "stream_attitude_error_deg": _error_stats(np.asarray(stream_err)),
         "batches": {"total": n_total, "converged": int(sum(correct)), "flagged_converged": len(flagged)},
         "convergence_fraction": (sum(correct) / n_total) if n_total else math.nan,
@@ -189,14 +201,24 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
     }
 
 
-def noisy_diff_phase_from_truth(truth_msgs: Iterable[Any], sigma_m: float, rng: np.random.Generator) -> list[Any]:
-    """``/truth/diff_phase`` -> DiffPhase measurements: white noise ``sigma_m`` and a random integer per arc."""
+def noisy_diff_phase_from_truth(
+    truth_msgs: Iterable[Any], sigma_m: float, rng: np.random.Generator, correlation_time_s: float = 0.004
+) -> list[Any]:
+    """``/truth/diff_phase`` -> DiffPhase measurements: a random integer per arc plus Gauss-Markov
+    noise of marginal sigma ``sigma_m`` and correlation ``exp(-|dt| / correlation_time_s)``
+    (white for 0), the error model the attitude stage assumes."""
     cls = msg_type("spin_att_msgs/msg/DiffPhase")
     out = []
     for m in truth_msgs:
         z = np.asarray(m.single_diff_range_m, dtype=float)
+        t = np.asarray(m.t_rel_s, dtype=float)
         k = int(rng.integers(-50, 51))
-        noisy = z + m.wavelength_m * k + sigma_m * rng.standard_normal(z.size)
+        white = rng.standard_normal(z.size)
+        noise = np.empty(z.size)
+        for i in range(z.size):
+            rho = math.exp(-(t[i] - t[i - 1]) / correlation_time_s) if i and correlation_time_s > 0.0 else 0.0
+            noise[i] = rho * noise[i - 1] + math.sqrt(1.0 - rho * rho) * white[i] if i else white[i]
+        noisy = z + m.wavelength_m * k + sigma_m * noise
         fields = {name: getattr(m, name) for name in m.__dataclass_fields__ if name != "__msgtype__"}
         fields.update(single_diff_range_m=noisy, sigma_m=np.full(z.size, sigma_m))
         out.append(cls(**fields))
