@@ -1,0 +1,110 @@
+"""The mag_hci node in an in-process graph (replay -> mag_hci -> record) agrees with the offline
+stage, is accurate against the simulator's truth; a bag without the sensors degrades with reasons."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.convert import gps_s_to_ns
+from spin_att_nodes.pipeline.mag_hci import MagHciStage
+from spin_att_nodes.sim.scenario import load_scenario
+from spin_att_nodes.sim.simulate import _sensor_messages, build_flight
+
+BATCH = "/attitude/mag_hci/batch"
+QUAT = "/attitude/mag_hci/quaternion"
+
+
+@pytest.fixture(scope="module")
+def sensor_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any, int]:
+    """The default scenario's magnetometer, HCI, receiver and truth messages over 14 s (3 batches)."""
+    sc = load_scenario()
+    sc = dataclasses.replace(sc, window=dataclasses.replace(sc.window, duration_s=14.0))
+    flight = build_flight(sc)
+    start_ns = gps_s_to_ns(sc.start_gps_s)
+    path = tmp_path_factory.mktemp("mag_hci") / "bag"
+    with BagWriter(path) as writer:
+        for t_ns, topic, typename, msg in _sensor_messages(sc, flight, start_ns):
+            writer.write(topic, typename, msg, t_ns)
+    return path, flight, start_ns
+
+
+def _offline(bag: Path, topics: set[str]) -> list[Any]:
+    stage = MagHciStage()
+    out = []
+    with BagReader(bag) as reader:
+        for topic, _, t_ns, msg in reader.messages(sorted(topics)):
+            out.extend(stage.on_message(topic, msg, t_ns))
+    return out + stage.finish()
+
+
+def _batches(outputs: list[Any]) -> list[Any]:
+    return [o.msg for o in outputs if o.topic == BATCH]
+
+
+def test_offline_stage_is_accurate_and_honest(sensor_bag: tuple[Path, Any, int]) -> None:
+    bag, flight, start_ns = sensor_bag
+    out = _offline(bag, set(MagHciStage.input_topics))
+    batches = _batches(out)
+    assert len(batches) == 3
+    for b in batches:
+        assert b.converged, b.status_reason
+        t_rel = (b.header.stamp.sec * 1_000_000_000 + b.header.stamp.nanosec - start_ns) * 1e-9
+        q_true, w_true = flight.attitude(np.array([t_rel]))
+        q0 = np.array([b.q0.x, b.q0.y, b.q0.z, b.q0.w])
+        w0 = np.array([b.omega0_body_rad_s.x, b.omega0_body_rad_s.y, b.omega0_body_rad_s.z])
+        err = np.concatenate([quat.attitude_error_body_rad(q0, q_true[0]), w0 - w_true[0]])
+        assert np.degrees(np.linalg.norm(err[:3])) < 0.5
+        nees = err @ np.linalg.solve(np.asarray(b.covariance).reshape(6, 6), err)
+        assert nees < 22.5  # chi-square 6 dof, 99.9 %
+        assert b.window_start_rel_s == -3.0 and b.window_end_rel_s == 3.0
+    assert sum(o.topic == QUAT for o in out) == 3 * 121
+
+
+def test_without_magnetometer_and_hci_every_batch_says_why(sensor_bag: tuple[Path, Any, int]) -> None:
+    bag, _, _ = sensor_bag
+    batches = _batches(_offline(bag, {"/nav/receiver_state"}))
+    assert len(batches) == 3
+    for b in batches:
+        assert not b.converged
+        assert b.status_reason == "0 magnetometer bins (< 10): magnetometer dropout; 0 HCI crossing(s) (< 2)"
+        assert np.isnan(b.q0.w)
+    assert _batches(_offline(bag, set())) == []
+
+
+def test_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, sensor_bag: tuple[Path, Any, int], tmp_path: Path) -> None:
+    pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+
+    from spin_att_nodes.nodes.base import StageNode
+    from spin_att_nodes.nodes.record import RecordNode
+    from spin_att_nodes.nodes.replay import ReplayNode
+    from spin_att_nodes.pipeline.mag_hci import MagHciConfig
+
+    bag, _, _ = sensor_bag
+    out = tmp_path / "out"
+    ctx = ros_graph.context
+    ros_graph.add(RecordNode(context=ctx, parameter_overrides=[
+        Parameter("output", value=str(out)), Parameter("topics", value=[BATCH, QUAT]),
+        Parameter("expect_end_from", value=["mag_hci"])]))
+    node = ros_graph.add(StageNode(MagHciStage, MagHciConfig, "mag_hci", context=ctx))
+    ros_graph.add(ReplayNode(context=ctx, parameter_overrides=[
+        Parameter("bag", value=str(bag)), Parameter("topics", value=sorted(MagHciStage.input_topics)),
+        Parameter("wait_for_subscribers", value=["*"])]))
+    assert ros_graph.spin_until_done(timeout_s=120)
+    want = _batches(_offline(bag, set(MagHciStage.input_topics)))
+    with BagReader(out) as reader:
+        got = [msg for _, _, _, msg in reader.messages([BATCH])]
+        n_quat = sum(1 for _ in reader.messages([QUAT]))
+    assert node.published == {BATCH: 3, QUAT: 3 * 121}
+    assert n_quat == 3 * 121
+    assert len(got) == len(want) == 3
+    for g, w in zip(got, want):
+        np.testing.assert_allclose([g.q0.x, g.q0.y, g.q0.z, g.q0.w], [w.q0.x, w.q0.y, w.q0.z, w.q0.w], atol=1e-12)
+        np.testing.assert_allclose(g.covariance, w.covariance, rtol=1e-9)
+        assert g.converged == w.converged
