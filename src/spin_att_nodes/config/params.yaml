@@ -5,18 +5,19 @@ tracker:
   ros__parameters:
     accumulation_interval_s: 0.001              # coherent accumulation interval, s (a multiple of 1 ms)
     bank_subblocks: 4                           # sub-blocks per interval (Doppler dimension of the bank)
-    bank_code_offsets: 5                        # code offsets in the correlator bank (odd)
-    bank_code_spacing_chips: 0.5                # code offset spacing of the bank, chips
+    bank_code_offsets: 4                        # code offsets in the correlator bank (even: none at the predicted peak)
+    bank_code_spacing_chips: 0.36               # code offset spacing of the bank, chips
     lma_iterations: 1                           # discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)
-    tracking_passes: 3                          # filter/smoother passes, each re-linearising the discriminator at the smoothed states
+    tracking_passes: 2                          # filter/smoother passes, each re-linearising the discriminator at the smoothed states
     acquisition_doppler_step_hz: 250.0          # FFT acquisition Doppler bin, Hz (divides 1 kHz)
     acquisition_max_ms: 20                      # FFT acquisition: 1 ms blocks summed non-coherently
     acquisition_false_alarm_probability: 0.001  # FFT acquisition: probability that noise alone passes, per PRN search
+    reacquisition_interval_s: 2.0              # a PRN not tracked is searched again after this long, s (0 = every burst)
     unaided_doppler_halfwidth_hz: 10000.0       # unaided Doppler search half-width, Hz
     detection_cn0_dbhz: 30.0                    # estimated C/N0 below which a track is WEAK, dB-Hz
     min_valid_fraction: 0.5                     # intervals whose discriminator converged, below = FAILED
-    clock_phase_psd_cycles2_s: 0.25             # clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2)
-    clock_freq_psd_hz2_s: 1.0                   # clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2)
+    clock_phase_psd_cycles2_s: 0.00025         # clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2; default: the scenario's OCXO, h0 = 2e-22)
+    clock_freq_psd_hz2_s: 0.001                 # clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2; default: h-2 = 2e-23)
     jerk_psd_hz2_s3: 30.0                       # Doppler-rate random walk (line-of-sight jerk), Hz^2/s^3
     code_psd_chips2_s: 1e-06                    # code-minus-carrier random walk, chips^2/s
     amplitude_psd_1_s: 10.0                     # amplitude random walk, (normalised amplitude)^2/s

@@ -153,7 +153,7 @@ def bank_geometry(
     n_intervals: int,
     samples_per_interval: int,
     subblocks: int,
-    offset_samples: NDArray[np.int64],
+    offset_samples: FloatArray,
     sample_rate_hz: float,
     doppler_hz: float,
 ) -> BankGeometry:
@@ -177,14 +177,16 @@ def correlator_bank(
     n_intervals: int,
     samples_per_interval: int,
     subblocks: int,
-    offset_samples: NDArray[np.int64],
+    offset_samples: FloatArray,
 ) -> tuple[ComplexArray, BankGeometry]:
     """Normalised sub-block accumulations ``S[k, p, m]`` of one PRN (Section II, step 2).
 
     ``S[k, p, m] = sum_{n in (k, p)} z[n] exp(-j 2 pi f_c t_n) c(tau_c(t_n + o_m / fs)) / sqrt(var L)``
     with ``L`` the accumulated samples per interval and ``o_m = offset_samples[m]``: replica ``m``
     is the centre replica advanced by ``o_m`` samples, i.e. a code offset of ``+o_m`` samples
-    (positive = replica ahead of the centre). Returns ``S`` (K, P, M) and its geometry.
+    (positive = replica ahead of the centre). The offsets may share a fractional part (e.g.
+    half a sample for an even number of taps); their differences must be whole samples, so one
+    replica serves every tap. Returns ``S`` (K, P, M) and its geometry.
 
     Raises:
         ValueError: the intervals run past the samples.
@@ -192,19 +194,25 @@ def correlator_bank(
     lp = samples_per_interval // subblocks
     used = lp * subblocks
     k_n = int(n_intervals)
-    offs = np.asarray(offset_samples, dtype=np.int64)
+    offs_f = np.asarray(offset_samples, dtype=float)
+    frac = float(offs_f.min() - np.floor(offs_f.min()))
+    offs = np.round(offs_f - frac).astype(np.int64)
+    if np.max(np.abs(offs + frac - offs_f)) > 1e-9:
+        raise ValueError("offset_samples: the offsets must differ by whole samples")
     o_lo, o_hi = int(offs.min()), int(offs.max())
     last = first_sample + samples_per_interval * (k_n - 1) + used
     if first_sample < 0 or last > z.shape[-1]:
         raise ValueError(f"intervals: bank needs samples [{first_sample}, {last}), burst has {z.shape[-1]}")
     # carrier wipe-off at the bank centre, as an outer product (no per-sample transcendental)
     starts = first_sample + samples_per_interval * np.arange(k_n)
-    block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0))
-    in_rot = np.exp(-2j * np.pi * doppler_hz * np.arange(used) / sample_rate_hz)
+    block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
+    in_rot = np.exp(-2j * np.pi * doppler_hz * np.arange(used) / sample_rate_hz).astype(np.complex64)
     z_iv = as_strided(z[first_sample:], shape=(k_n, used), strides=(z.itemsize * samples_per_interval, z.itemsize))
-    x = z_iv * (block_rot[:, None] * in_rot[None, :]).astype(np.complex64)
+    x = z_iv * in_rot[None, :]
+    x *= block_rot[:, None]
     # one code replica over the extended span; each offset is a shifted view of it
-    rep = code_replica(code, code_phase0_chips, code_rate_chips_s(doppler_hz), sample_rate_hz,
+    rate = code_rate_chips_s(doppler_hz)
+    rep = code_replica(code, code_phase0_chips + frac * rate / sample_rate_hz, rate, sample_rate_hz,
                        first_sample + o_lo, last + o_hi)
     xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
     out = np.empty((k_n, subblocks, offs.size), dtype=np.complex128)
@@ -213,5 +221,5 @@ def correlator_bank(
         acc = np.matmul(sl, xr)[..., 0, :]
         out[..., m] = acc[..., 0] + 1j * acc[..., 1]
     out /= np.sqrt(noise_var * used)
-    geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs, sample_rate_hz, doppler_hz)
+    geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs_f, sample_rate_hz, doppler_hz)
     return out, geom

@@ -39,11 +39,13 @@ def rts_smooth(
     zeta_v: FloatArray,
     r_last: FloatArray,
     z_last: FloatArray,
+    covariance: bool = True,
 ) -> Smoothed:
     """Backward pass over K kept rows. ``rt_vv``, ``rt_vx`` (..., K, n, n), ``zeta_v`` (..., K, n).
 
     ``r_last``, ``z_last`` are the filter's information of ``x_K`` (after the last step).
-    ``f`` (n, n) is the transition matrix, the same for every interval.
+    ``f`` (n, n) is the transition matrix, the same for every interval. With ``covariance``
+    False only the means are computed (no QR) and the covariances are NaN.
     """
     n_k = rt_vv.shape[-3]
     n = f.shape[-1]
@@ -54,12 +56,16 @@ def rts_smooth(
     r_s, z_s = r_last, z_last
     x_s = srif_estimate(r_s, z_s)
     xs[..., n_k, :] = x_s
-    covs[..., n_k, :, :] = srif_covariance(r_s)
+    covs[..., n_k, :, :] = srif_covariance(r_s) if covariance else np.nan
     a = np.zeros(lead + (2 * n, 2 * n + 1))
     for k in range(n_k - 1, -1, -1):
         rvv, rvx, zv = rt_vv[..., k, :, :], rt_vx[..., k, :, :], zeta_v[..., k, :]
         v_s = srif_estimate(rvv, zv - (rvx @ x_s[..., None])[..., 0])
         x_s = (f_inv @ (x_s - v_s)[..., None])[..., 0]
+        xs[..., k, :] = x_s
+        if not covariance:
+            covs[..., k, :, :] = np.nan
+            continue
         a[..., :n, :n] = rvv + rvx
         a[..., :n, n : 2 * n] = rvx @ f
         a[..., :n, 2 * n] = zv
@@ -68,6 +74,5 @@ def rts_smooth(
         a[..., n:, 2 * n] = z_s
         r = np.linalg.qr(a, mode="r")
         r_s, z_s = r[..., n : 2 * n, n : 2 * n], r[..., n : 2 * n, 2 * n]
-        xs[..., k, :] = x_s
         covs[..., k, :, :] = srif_covariance(r_s)
     return Smoothed(xs, covs)

@@ -21,6 +21,7 @@ jerk), ``dt_s' = kappa omega_D + kappa w_phi + w_tau`` (code follows the carrier
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -45,13 +46,13 @@ class TrackingParams:
 
     accumulation_s: float = 1e-3
     subblocks: int = 4
-    code_offsets: int = 5
-    code_spacing_chips: float = 0.5
+    code_offsets: int = 4
+    code_spacing_chips: float = 0.36
     lma_iterations: int = 1
-    passes: int = 3
-    clock_phase_psd_cycles2_s: float = 0.25
-    clock_freq_psd_hz2_s: float = 1.0
-    jerk_psd_hz2_s3: float = 100.0
+    passes: int = 2
+    clock_phase_psd_cycles2_s: float = 2.5e-4
+    clock_freq_psd_hz2_s: float = 1.0e-3
+    jerk_psd_hz2_s3: float = 30.0
     code_psd_chips2_s: float = 1e-6
     amplitude_psd_1_s: float = 10.0
     bit_residual_threshold: float = 1.0
@@ -91,6 +92,7 @@ class TrackResult(NamedTuple):
     """Fraction of intervals whose discriminator converged inside the bank."""
 
 
+@lru_cache(maxsize=16)
 def dynamics(dt_s: float, params: TrackingParams) -> tuple[FloatArray, FloatArray]:
     """F and Q of Eq. (1) over ``dt_s`` (exact discretisation by Van Loan's method)."""
     k = CODE_CARRIER_RATIO
@@ -168,6 +170,7 @@ def _filter_smooth(
     x0: FloatArray,
     sig0: FloatArray,
     model: _Model,
+    covariance: bool,
 ) -> tuple[Smoothed, NDArray[np.int8]]:
     """Forward SRIF with the data-bit test (Eqs. 4-7) over all tracks in lockstep, then RTS."""
     n_tr, k_max = valid.shape
@@ -211,7 +214,7 @@ def _filter_smooth(
         if flip.any():
             later = np.arange(k + 1, k_max)
             edges[np.ix_(flip, later)] = ((later - k) % period == 0)[None, :]
-    return rts_smooth(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k), bits
+    return rts_smooth(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits
 
 
 def track_burst(
@@ -232,9 +235,10 @@ def track_burst(
     n_samp = min(z.shape[-1] for z in basebands)
     spi = int(round(params.accumulation_s * sample_rate_hz))
     spacing = max(1, int(round(params.code_spacing_chips * sample_rate_hz / code_rate_chips_s(0.0))))
-    half = params.code_offsets // 2
-    offs = spacing * (np.arange(params.code_offsets) - half)
-    margin = int(offs.max())
+    # taps symmetric about the prediction; an even count keeps the prediction off the kinks of
+    # the autocorrelation peak (a one-step discriminator linearised across a kink is biased)
+    offs = spacing * (np.arange(params.code_offsets) - 0.5 * (params.code_offsets - 1))
+    margin = int(np.ceil(offs.max()))
     codes = ca_code_table()
     banks, geoms, n_ivs = [], [], []
     for rq in requests:
@@ -278,7 +282,7 @@ def track_burst(
     # pass 1 linearises the discriminator at the bank centre, later passes at the smoothed states
     lin = np.zeros((n_tr, k_max, N_STATE))
     lin[:, :, ALPHA] = rq_arr[:, 2:3]
-    for _ in range(params.passes):
+    for i_pass in range(params.passes):
         lin_y = lin @ model.h.T
         # replica offsets in chips differ between tracks by the code Doppler only (< 1e-5): use one set
         lma = lma_fit(s_all, g0.sub_mid_rel_s, g0.sub_duration_s, g0.offsets_chips, rho, lin_y[..., 0],
@@ -291,7 +295,7 @@ def track_burst(
         x0[:, FREQ] = 0.0
         x0[:, CODE] = 0.0
         x0[:, ALPHA] = rq_arr[:, 2]
-        sm, bits = _filter_smooth(lma, valid, edges, x0, sig0, model)
+        sm, bits = _filter_smooth(lma, valid, edges, x0, sig0, model, covariance=i_pass == params.passes - 1)
         lin = sm.x[:, :k_max]
     sig = np.sqrt(np.maximum(np.diagonal(sm.covariance, axis1=-2, axis2=-1), 0.0))
     out = []

@@ -32,11 +32,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
+from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
 from spin_att_nodes.gnss.acquisition import acquire, detection_threshold
 from spin_att_nodes.gnss.correlators import baseband, noise_variance_per_component
-from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, light_time_solution
-from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
+from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTime, light_time_solution, satellite_state
+from spin_att_nodes.gnss.frames import ecef_to_geodetic, eci_to_ecef, enu_rotation
 from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, TrackResult, track_burst
 from spin_att_nodes.io.convert import ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg, ReceiverState
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
@@ -57,18 +57,19 @@ class TrackerConfig:
 
     accumulation_interval_s: float = field(default=1e-3, metadata={"description": "coherent accumulation interval, s (a multiple of 1 ms)"})
     bank_subblocks: int = field(default=4, metadata={"description": "sub-blocks per interval (Doppler dimension of the bank)"})
-    bank_code_offsets: int = field(default=5, metadata={"description": "code offsets in the correlator bank (odd)"})
-    bank_code_spacing_chips: float = field(default=0.5, metadata={"description": "code offset spacing of the bank, chips"})
+    bank_code_offsets: int = field(default=4, metadata={"description": "code offsets in the correlator bank (even: none at the predicted peak)"})
+    bank_code_spacing_chips: float = field(default=0.36, metadata={"description": "code offset spacing of the bank, chips"})
     lma_iterations: int = field(default=1, metadata={"description": "discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)"})
-    tracking_passes: int = field(default=3, metadata={"description": "filter/smoother passes, each re-linearising the discriminator at the smoothed states"})
+    tracking_passes: int = field(default=2, metadata={"description": "filter/smoother passes, each re-linearising the discriminator at the smoothed states"})
     acquisition_doppler_step_hz: float = field(default=250.0, metadata={"description": "FFT acquisition Doppler bin, Hz (divides 1 kHz)"})
     acquisition_max_ms: int = field(default=20, metadata={"description": "FFT acquisition: 1 ms blocks summed non-coherently"})
     acquisition_false_alarm_probability: float = field(default=1e-3, metadata={"description": "FFT acquisition: probability that noise alone passes, per PRN search"})
+    reacquisition_interval_s: float = field(default=2.0, metadata={"description": "a PRN not tracked is searched again after this long, s (0 = every burst)"})
     unaided_doppler_halfwidth_hz: float = field(default=10000.0, metadata={"description": "unaided Doppler search half-width, Hz"})
     detection_cn0_dbhz: float = field(default=30.0, metadata={"description": "estimated C/N0 below which a track is WEAK, dB-Hz"})
     min_valid_fraction: float = field(default=0.5, metadata={"description": "intervals whose discriminator converged, below = FAILED"})
-    clock_phase_psd_cycles2_s: float = field(default=0.25, metadata={"description": "clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2)"})
-    clock_freq_psd_hz2_s: float = field(default=1.0, metadata={"description": "clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2)"})
+    clock_phase_psd_cycles2_s: float = field(default=2.5e-4, metadata={"description": "clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2; default: the scenario's OCXO, h0 = 2e-22)"})
+    clock_freq_psd_hz2_s: float = field(default=1.0e-3, metadata={"description": "clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2; default: h-2 = 2e-23)"})
     jerk_psd_hz2_s3: float = field(default=30.0, metadata={"description": "Doppler-rate random walk (line-of-sight jerk), Hz^2/s^3"})
     code_psd_chips2_s: float = field(default=1e-6, metadata={"description": "code-minus-carrier random walk, chips^2/s"})
     amplitude_psd_1_s: float = field(default=10.0, metadata={"description": "amplitude random walk, (normalised amplitude)^2/s"})
@@ -88,7 +89,7 @@ class TrackerConfig:
         checks = [
             ("accumulation_interval_s", ms >= 1.0 - 1e-9 and abs(ms - round(ms)) < 1e-6, "a positive multiple of 1 ms"),
             ("bank_subblocks", 1 <= self.bank_subblocks <= 32, "in 1..32"),
-            ("bank_code_offsets", self.bank_code_offsets >= 3 and self.bank_code_offsets % 2 == 1, "odd and >= 3"),
+            ("bank_code_offsets", 3 <= self.bank_code_offsets <= 15, "in 3..15"),
             ("bank_code_spacing_chips", 0.05 <= self.bank_code_spacing_chips <= 1.0, "in [0.05, 1]"),
             ("lma_iterations", 1 <= self.lma_iterations <= 50, "in 1..50"),
             ("tracking_passes", 1 <= self.tracking_passes <= 10, "in 1..10"),
@@ -98,6 +99,7 @@ class TrackerConfig:
             ("acquisition_max_ms", 1 <= self.acquisition_max_ms <= 1000, "in 1..1000"),
             ("acquisition_false_alarm_probability", 0.0 < self.acquisition_false_alarm_probability < 0.5, "in (0, 0.5)"),
             ("unaided_doppler_halfwidth_hz", 0 < self.unaided_doppler_halfwidth_hz <= 50000, "in (0, 50000]"),
+            ("reacquisition_interval_s", 0.0 <= self.reacquisition_interval_s <= 3600.0, "in [0, 3600]"),
             ("min_valid_fraction", 0.0 <= self.min_valid_fraction <= 1.0, "in [0, 1]"),
             ("saturation_fraction", 0.0 < self.saturation_fraction <= 1.0, "in (0, 1]"),
         ]
@@ -205,6 +207,8 @@ class TrackerStage:
         self._clock_hz = 0.0
         self._clock_var_hz2 = (self.config.clock_drift_sigma_s_s * F_L1_HZ) ** 2
         self._clock_t_gps_s: float | None = None
+        self._tau: dict[int, tuple[Any, NDArray[np.float64]]] = {}
+        self._searched_ns: dict[tuple[str, int], int] = {}
 
     # -- stream handling ------------------------------------------------------------------------
 
@@ -299,15 +303,24 @@ class TrackerStage:
         geo_sigma = cfg.aided_doppler_sigma_hz
         predicted: list[TrackRequest] = []
         to_acquire: list[tuple[int, int]] = []
+        reasons: dict[tuple[int, int], tuple[int, str]] = {}
+        now_ns = stamp_ns(msg)
         for ai, a in enumerate(names):
             for p in prns:
                 last = self._last.get((a, p))
+                searched = self._searched_ns.get((a, p))
                 if last is not None and 0.0 < self._gap_s(msg, last) < 5.0:
                     predicted.append(self._predict(ai, p, self._gap_s(msg, last), t0, last, aid))
-                else:
+                elif searched is None or not 0 <= (now_ns - searched) * 1e-9 < cfg.reacquisition_interval_s:
                     to_acquire.append((ai, p))
+                    self._searched_ns[(a, p)] = now_ns
+                else:
+                    reasons[(ai, p)] = (
+                        STATUS_NOT_DETECTED,
+                        f"not found {(now_ns - searched) * 1e-9:.1f} s ago; searched again every "
+                        f"{cfg.reacquisition_interval_s} s",
+                    )
         results: dict[tuple[int, int], TrackResult] = {}
-        reasons: dict[tuple[int, int], tuple[int, str]] = {}
         for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._params):
             if self._usable(r):
                 results[(r.request.antenna, r.request.prn)] = r
@@ -461,7 +474,7 @@ class TrackerStage:
             eph = self._eph.select(prn, t0)
             if eph is None:
                 continue
-            lt = light_time_solution(eph, rx_pos, times)
+            lt = self._light_time(prn, eph, rx_pos, times)
             los = lt.sat_ecef_m - rx_pos
             u = los / np.linalg.norm(los, axis=-1, keepdims=True)
             if np.degrees(np.arcsin(float(u[0] @ up))) < self.config.elevation_mask_deg:
@@ -475,6 +488,23 @@ class TrackerStage:
                 geometric_doppler_hz=float(f_geo[0]),
             )
         return out or None
+
+    def _light_time(self, prn: int, eph: Any, rx_pos: NDArray[np.float64], times: NDArray[np.float64]) -> LightTime:
+        """:func:`light_time_solution`, warm-started from the previous burst's light time.
+
+        The light time changes by < 2 us between bursts, which moves the satellite by < 1 cm, so
+        one evaluation at the previous light time is as good as the full iteration.
+        """
+        tau = self._tau.get(prn)
+        if tau is None or tau[0] is not eph:
+            lt = light_time_solution(eph, rx_pos, times)
+        else:
+            pos, vel, clk, drift = satellite_state(eph, times - tau[1])
+            sat = eci_to_ecef(pos, tau[1], 0.0)
+            rng = np.linalg.norm(sat - rx_pos, axis=-1)
+            lt = LightTime(sat, eci_to_ecef(vel, tau[1], 0.0), rng, times - tau[1], clk, drift)
+        self._tau[prn] = (eph, lt.range_m / C_M_S)
+        return lt
 
     def _clock_var_at(self, t0: float) -> float:
         if self._clock_t_gps_s is None:

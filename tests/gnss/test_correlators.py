@@ -1,0 +1,83 @@
+"""Correlator bank against a direct per-sample sum; code replica and autocorrelation."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from spin_att_nodes.gnss.codes import ca_code
+from spin_att_nodes.gnss.correlators import (
+    baseband,
+    code_autocorrelation,
+    code_rate_chips_s,
+    code_replica,
+    correlator_bank,
+    first_code_epoch_sample,
+    interp_autocorrelation,
+    noise_variance_per_component,
+    replica_gram,
+)
+
+FS = 5.714e6
+
+
+def test_bank_equals_direct_sum() -> None:
+    rng = np.random.default_rng(1)
+    n = 20000
+    z = (rng.standard_normal(n) + 1j * rng.standard_normal(n)).astype(np.complex64)
+    code = ca_code(5)
+    f_c, tau0, n0, spi, sub = 1234.5, 17.3, 40, 5714, 4
+    offs = np.array([-4.5, -1.5, 1.5, 4.5])
+    bank, geom = correlator_bank(z, 2.0, code, FS, f_c, tau0, n0, 3, spi, sub, offs)
+    lp = spi // sub
+    rate = code_rate_chips_s(f_c)
+    for k in range(3):
+        for p in range(sub):
+            idx = n0 + k * spi + p * lp + np.arange(lp)
+            t = idx / FS
+            for m, o in enumerate(offs):
+                rep = code[np.floor(tau0 + rate * (idx + o) / FS).astype(int) % 1023]
+                direct = np.sum(z[idx].astype(np.complex128) * np.exp(-2j * np.pi * f_c * t) * rep)
+                np.testing.assert_allclose(bank[k, p, m], direct / np.sqrt(2.0 * sub * lp), rtol=2e-4, atol=2e-4)
+    np.testing.assert_allclose(geom.offsets_chips, offs * rate / FS)
+    np.testing.assert_allclose(geom.t_start_s, (n0 + spi * np.arange(3)) / FS)
+
+
+def test_code_replica_matches_floor_formula() -> None:
+    code = ca_code(9)
+    rep = code_replica(code, 1022.7, 1.023e6 + 2.0, FS, -3, 6000)
+    n = np.arange(-3, 6000)
+    expect = code[np.floor(1022.7 + (1.023e6 + 2.0) * n / FS).astype(int) % 1023]
+    np.testing.assert_array_equal(rep, expect.astype(np.float32))
+
+
+def test_first_code_epoch() -> None:
+    n0 = first_code_epoch_sample(1000.0, 0.0, FS)
+    # 23 chips to the epoch at 1.023 Mchip/s
+    assert n0 == int(np.ceil(23 / 1.023e6 * FS))
+
+
+def test_autocorrelation_of_ca_codes() -> None:
+    for prn in (1, 7, 19, 32):
+        rho = code_autocorrelation(prn)
+        assert rho[3] == 1.0
+        assert {round(v * 1023) for v in rho[[2, 4]]} <= {-1, -65, 63}
+    rho = code_autocorrelation(7)
+    # the fractional-offset correlation of the finely sampled code is the interpolation
+    fine = 64
+    c = np.repeat(ca_code(7).astype(float), fine)
+    for d in (0.25, -0.6, 1.3):
+        shift = int(round(d * fine))
+        direct = np.mean(c * np.roll(c, -shift))
+        r, _ = interp_autocorrelation(rho, np.array([shift / fine]))
+        assert r[0] == pytest.approx(direct, abs=1e-9)
+    gram = replica_gram(np.array([-0.5, 0.0, 0.5]), rho)
+    assert gram.shape == (3, 3) and np.allclose(gram, gram.T) and np.allclose(np.diag(gram), 1.0)
+
+
+def test_baseband_removes_the_if() -> None:
+    n = 1000
+    t = np.arange(n) / FS
+    z = baseband(np.cos(2 * np.pi * (1.405e6 * t + 0.2)), FS, 1.405e6)
+    # the tone at the IF becomes 0.5 exp(j 2 pi 0.2) plus an image that averages out
+    assert np.mean(z) == pytest.approx(0.5 * np.exp(2j * np.pi * 0.2), abs=2e-3)
+    assert noise_variance_per_component(z) == pytest.approx(0.25, abs=1e-2)
