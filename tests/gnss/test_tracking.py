@@ -1,0 +1,98 @@
+"""Per-burst tracking: dynamics discretisation, bit edges, the data-bit test and a synthetic burst."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from spin_att_nodes.constants import F_L1_HZ
+from spin_att_nodes.gnss.codes import ca_code
+from spin_att_nodes.gnss.correlators import baseband, noise_variance_per_component
+from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, bit_edge_mask, dynamics, track_burst
+
+FS = 5.714e6
+F_IF = 1.405e6
+N = int(0.0228 * FS)
+
+
+def test_dynamics_matches_closed_form() -> None:
+    p = TrackingParams(clock_phase_psd_cycles2_s=0.3, clock_freq_psd_hz2_s=2.0, jerk_psd_hz2_s3=50.0,
+                       code_psd_chips2_s=1e-4, amplitude_psd_1_s=7.0)
+    dt = 1e-3
+    f, q = dynamics(dt, p)
+    k = 1.0 / 1540.0
+    np.testing.assert_allclose(f[0], [1, dt, dt**2 / 2, 0, 0], atol=1e-15)
+    np.testing.assert_allclose(f[3], [0, k * dt, k * dt**2 / 2, 1, 0], atol=1e-15)
+    qa, qf, qp = 50.0, 2.0, 0.3
+    # triple integrator driven by jerk, frequency and phase noise (filterpy-style closed forms)
+    assert q[0, 0] == pytest.approx(qp * dt + qf * dt**3 / 3 + qa * dt**5 / 20, rel=1e-9)
+    assert q[0, 1] == pytest.approx(qf * dt**2 / 2 + qa * dt**4 / 8, rel=1e-9)
+    assert q[1, 1] == pytest.approx(qf * dt + qa * dt**3 / 3, rel=1e-9)
+    assert q[2, 2] == pytest.approx(qa * dt, rel=1e-9)
+    assert q[4, 4] == pytest.approx(7.0 * dt, rel=1e-9)
+    # code follows the carrier: its noise is kappa times the phase noise plus its own
+    assert q[0, 3] == pytest.approx(k * q[0, 0], rel=1e-6)
+    assert q[3, 3] == pytest.approx(k**2 * q[0, 0] + 1e-4 * dt, rel=1e-6)
+
+
+def test_bit_edge_mask_from_sv_time() -> None:
+    t = np.arange(22) * 1e-3
+    # SV time 7 ms past a bit edge at the first interval: the next edge is 13 intervals later
+    mask = bit_edge_mask(12.007, t, 0.0, F_L1_HZ)
+    assert list(np.flatnonzero(mask)) == [13]
+    # unknown SV time: every interval but the first is a candidate
+    assert bit_edge_mask(np.nan, t, 0.0, F_L1_HZ).sum() == 21
+
+
+def _burst(rng: np.random.Generator, specs: list[tuple[int, float, float, float, float, float | None]]):
+    """Real IF burst: specs of (prn, Doppler Hz, code phase at t=0, phase cycles, C/N0, bit flip time)."""
+    t = np.arange(N) / FS
+    s = rng.standard_normal(N)
+    truth = []
+    for prn, f_d, tau0, phi0, cn0, flip_t in specs:
+        amp = np.sqrt(4.0 * 10 ** (cn0 / 10) / FS)
+        phase = phi0 + f_d * t
+        chips = tau0 + 1.023e6 * t + f_d * t / 1540.0
+        bits = np.ones(N) if flip_t is None else np.where(t < flip_t, 1.0, -1.0)
+        s += amp * bits * ca_code(prn)[np.floor(chips).astype(int) % 1023] * np.cos(2 * np.pi * (F_IF * t + phase))
+        truth.append((phase, chips))
+    q = np.sign(s) * np.where(np.abs(s) > 1.0, 3, 1)  # 2-bit quantiser
+    return baseband(q, FS, F_IF), t, truth
+
+
+def test_synthetic_burst_with_a_bit_flip() -> None:
+    rng = np.random.default_rng(5)
+    first_epoch = (1023 - 100.3) / 1.023e6  # code epoch times are where the bits may flip
+    flip_t = first_epoch + 9e-3
+    specs = [(3, 1500.0, 100.3, 0.1, 45.0, flip_t), (9, -2200.0, 800.7, 0.7, 42.0, None)]
+    z, t, truth = _burst(rng, specs)
+    reqs = [
+        # PRN 3: SV time known (bit edge at the 10th code epoch); PRN 9: unknown (every epoch a candidate)
+        TrackRequest(0, 3, 1510.0, 100.35, 20.0, 0.2, 0.0, 10.0, 0.011 - first_epoch),
+        TrackRequest(0, 9, -2190.0, 800.6, 20.0, 0.2, 0.0, 10.0, np.nan),
+    ]
+    out = track_burst([z], [noise_variance_per_component(z)], FS, F_L1_HZ, reqs, TrackingParams())
+    for r, (phase, chips), spec in zip(out, truth, specs):
+        inside = r.t_rel_s <= t[-1]
+        err = r.state[inside, 0] - np.interp(r.t_rel_s[inside], t, phase)
+        err -= 0.5 * np.round(2 * np.median(err))
+        assert np.all(np.abs(err) < 5 * r.sigma[inside, 0] + 1e-3)  # no half-cycle slip
+        assert np.all(np.abs(r.state[:, 1] - spec[1]) < 5 * r.sigma[:, 1])
+        code_err = (r.state[inside, 3] - np.interp(r.t_rel_s[inside], t, chips) + 511.5) % 1023 - 511.5
+        assert np.all(np.abs(code_err) < 5 * r.sigma[inside, 3] + 1e-3)
+        assert r.cn0_dbhz == pytest.approx(spec[4], abs=2.0)  # 2-bit loss is ~0.6 dB
+    bits3, bits9 = out[0].data_bits, out[1].data_bits
+    assert np.all(bits9 == 1)
+    flips = np.flatnonzero(np.diff(bits3.astype(int)))
+    assert list(flips) == [8]  # the bit of interval 9 (starting at the 10th epoch) is the first -1
+    # the phase history stays continuous across the flip: it advances at the Doppler
+    slope = np.diff(out[0].state[:, 0]) / np.diff(out[0].t_rel_s)
+    assert np.all(np.abs(slope - 1500.0) < 30.0)
+
+
+def test_deterministic() -> None:
+    z, _, _ = _burst(np.random.default_rng(9), [(4, 700.0, 10.0, 0.0, 40.0, None)])
+    req = [TrackRequest(0, 4, 690.0, 10.1, 30.0, 0.3, 0.0, 10.0, np.nan)]
+    a = track_burst([z], [noise_variance_per_component(z)], FS, F_L1_HZ, req, TrackingParams())[0]
+    b = track_burst([z], [noise_variance_per_component(z)], FS, F_L1_HZ, req, TrackingParams())[0]
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.sigma, b.sigma)

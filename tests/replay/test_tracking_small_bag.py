@@ -1,0 +1,120 @@
+"""The tracker stage over bags/mica_small: figures against the simulator's truth, bad input."""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.tracker import (
+    STATUS_BAD_INPUT,
+    STATUS_TRACKED,
+    TrackerConfig,
+    TrackerStage,
+)
+from spin_att_nodes.scoring.tracks import read_tracks, score_tracks
+
+SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
+INPUTS = ("/rf/bursts", "/gps/ephemeris", "/nav/receiver_state")
+
+
+@pytest.fixture(scope="module")
+def inputs() -> list[tuple[str, Any, int]]:
+    with BagReader(SMALL_BAG) as reader:
+        return [(topic, msg, t_ns) for topic, _, t_ns, msg in reader.messages(list(INPUTS))]
+
+
+def _run(stage: TrackerStage, msgs: list[tuple[str, Any, int]]) -> list[Any]:
+    out = [o for topic, msg, t in msgs for o in stage.on_message(topic, msg, t)] + stage.finish()
+    return [o.msg for o in out]
+
+
+def test_figures_on_the_small_bag(inputs: list) -> None:
+    tracks = {(int(m.burst_index), str(m.antenna_id), int(m.prn)): m for m in _run(TrackerStage(), inputs)}
+    f = score_tracks(tracks, read_tracks(SMALL_BAG, "/truth/tracks"))
+    # issue 4's figures, with tolerances widened for 20 bursts instead of 120
+    assert f["n_truth_strong"] > 300
+    assert f["detection_rate"] >= 0.97
+    assert f["false_track_fraction"] <= 0.01
+    assert 0.5 <= f["phase_nees_mean"] <= 2.0
+    assert f["phase_mean_error_ratio_rms"] <= 1.7
+    assert f["slip_fraction"] <= 0.02
+    assert 0.4 <= f["doppler_nees_mean"] <= 2.5
+    assert 0.4 <= f["code_nees_mean"] <= 2.5
+
+
+def test_interleaving_does_not_change_the_output(inputs: list) -> None:
+    first = [m for m in inputs if m[0] != "/rf/bursts" or m[1].burst_index < 3]
+    # all bursts first, then the receiver states: same tracks as in log-time order
+    bursts_first = sorted(first, key=lambda m: (m[0] != "/gps/ephemeris", m[0] != "/rf/bursts", m[2]))
+    a = _run(TrackerStage(), first)
+    b = _run(TrackerStage(), bursts_first)
+    assert len(a) == len(b) > 0
+    for x, y in zip(sorted(a, key=lambda m: (m.burst_index, m.antenna_id, m.prn)),
+                    sorted(b, key=lambda m: (m.burst_index, m.antenna_id, m.prn))):
+        assert (x.burst_index, x.antenna_id, x.prn, x.status) == (y.burst_index, y.antenna_id, y.prn, y.status)
+        np.testing.assert_array_equal(x.carrier_phase_cycles, y.carrier_phase_cycles)
+
+
+def _with_burst(inputs: list, change: Any) -> list:
+    """The first two bursts (and everything else up to them), the second one modified by ``change``."""
+    out = []
+    for topic, msg, t in inputs:
+        if topic == "/rf/bursts":
+            if msg.burst_index > 1:
+                continue
+            if msg.burst_index == 1:
+                msg = copy.deepcopy(msg)
+                change(msg)
+        out.append((topic, msg, t))
+    return out
+
+
+def _short(msg: Any) -> None:
+    msg.samples = msg.samples[: len(msg.samples) // 2]
+
+
+def _saturated(msg: Any) -> None:
+    msg.samples = np.full_like(msg.samples, 3)
+
+
+def _unknown_encoding(msg: Any) -> None:
+    msg.encoding = 7
+
+
+def _one_antenna(msg: Any) -> None:
+    n = int(msg.samples_per_antenna)
+    msg.samples = msg.samples[:n]
+    msg.antenna_ids = ["A"]
+    msg.antenna_positions_body_m = msg.antenna_positions_body_m[:3]
+
+
+def _out_of_range(msg: Any) -> None:
+    msg.samples = msg.samples.copy()
+    msg.samples[: int(msg.samples_per_antenna)] = -128  # antenna A: not a 2-bit value (e.g. a NaN marker)
+
+
+@pytest.mark.parametrize(
+    "change, antennas, reason",
+    [
+        (_short, {"A", "B"}, "declared"),
+        (_saturated, {"A", "B"}, "saturated"),
+        (_unknown_encoding, {"A", "B"}, "unknown encoding"),
+        (_one_antenna, {"B"}, "antenna B missing"),
+        (_out_of_range, {"A"}, "exceed the 2-bit range"),
+    ],
+    ids=["short", "saturated", "encoding", "antenna-missing", "out-of-range"],
+)
+def test_bad_input_gives_a_status_and_the_stage_keeps_running(inputs: list, change: Any, antennas: set,
+                                                              reason: str) -> None:
+    msgs = _run(TrackerStage(TrackerConfig()), _with_burst(inputs, change))
+    bad = [m for m in msgs if m.burst_index == 1 and m.status == STATUS_BAD_INPUT]
+    assert {m.antenna_id for m in bad} == antennas
+    assert all(reason in m.status_reason for m in bad)
+    # the first burst is tracked normally, and on the second every good antenna still is
+    assert sum(m.status == STATUS_TRACKED for m in msgs if m.burst_index == 0) >= 16
+    good = {"A", "B"} - antennas
+    assert {m.antenna_id for m in msgs if m.burst_index == 1 and m.status == STATUS_TRACKED} == good
