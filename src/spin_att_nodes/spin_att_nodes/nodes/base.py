@@ -444,12 +444,68 @@ class LogTimeMatcher:
         return out
 
 
+class OrderedLogTimeMatcher(LogTimeMatcher):
+    """A :class:`LogTimeMatcher` that also keeps the source's order *across* topics.
+
+    ``/<source>/log_times`` is one topic, so its order is the bag's order. Messages of the
+    ``wanted`` topics are released in that order: a message waits until every message announced
+    before it (on the wanted topics) has been released. A stage fed by replay thus sees its
+    inputs interleaved exactly as ``spin-att process`` feeds them, whatever DDS does across
+    topics (e.g. a late ephemeris). Announcements of other topics are ignored.
+    """
+
+    def __init__(self, wanted: Iterable[str]) -> None:
+        super().__init__()
+        self.wanted = set(wanted)
+        self._order: deque[tuple[str, int]] = deque()
+
+    def data(self, topic: str, item: Any) -> list[tuple[str, Any, int | None]]:
+        """A message arrived on ``topic``."""
+        if self.announced is None:
+            self._held.append((topic, item))
+            return []
+        if topic not in self.announced:
+            return [(topic, item, None)]
+        self._data.setdefault(topic, deque()).append(item)
+        return self._release()
+
+    def log_time(self, topic: str, t_ns: int) -> list[tuple[str, Any, int | None]]:
+        """The source announced its next message on ``topic`` (ignored unless wanted)."""
+        if topic not in self.wanted:
+            return []
+        self._order.append((topic, int(t_ns)))
+        return self._release() if self.announced is not None else []
+
+    def drain(self) -> list[tuple[str, Any, int | None]]:
+        """End: what can still be released in order, then everything else without log time."""
+        out = self._release()
+        self._order.clear()
+        return out + super().drain()
+
+    def _release(self) -> list[tuple[str, Any, int | None]]:
+        out = []
+        while self._order:
+            topic, t_ns = self._order[0]
+            items = self._data.get(topic)
+            if not items:
+                break
+            self._order.popleft()
+            out.append((topic, items.popleft(), t_ns))
+        return out
+
+
 class LogTimeSource:
     """Subscribes ``node`` to a source's ``/<source>/topics`` and ``/<source>/log_times`` and feeds
     a :class:`LogTimeMatcher`; ``deliver(ready)`` gets every batch of paired messages."""
 
-    def __init__(self, node: Node, source: str, deliver: Callable[[list[tuple[str, Any, int | None]]], None]):
-        self.matcher = LogTimeMatcher()
+    def __init__(
+        self,
+        node: Node,
+        source: str,
+        deliver: Callable[[list[tuple[str, Any, int | None]]], None],
+        matcher: LogTimeMatcher | None = None,
+    ):
+        self.matcher = matcher if matcher is not None else LogTimeMatcher()
         self._deliver = deliver
         names = (topics_topic(source), log_times_topic(source))
         self._subs = [
@@ -532,7 +588,11 @@ class StageNode(Node):
         self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
         self._last_stamp_ns = 0
         self._end = EndWatch(self, upstream, self.stage.input_topics, end_timeout_s, self._finish)
-        self._log_times = LogTimeSource(self, "replay", self._handle) if "replay" in upstream else None
+        self._log_times = (
+            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics))
+            if "replay" in upstream
+            else None
+        )
         self._subs = [
             self.create_subscription(
                 ros_type(typename), topic, raw_callback(topic, typename, self._log_times, self._handle),
