@@ -388,12 +388,20 @@ class _Stack:
         self.models = models
         self.settings = settings
         times = [np.asarray(m.t_rel_s, dtype=float) for m in models]
-        self.t_unique, inverse = np.unique(np.concatenate(times), return_inverse=True)
+        t_all = np.concatenate(times)
+        # RK4 nodes: the measurement times themselves (0.1 s apart for the magnetometer bins)
+        # plus fillers wherever a gap exceeds max_step_s, instead of a uniform grid on top.
+        nodes = np.unique(np.append(t_all, 0.0))
+        fill = [np.linspace(a, b, int(np.ceil((b - a) / settings.max_step_s)) + 1)[1:-1]
+                for a, b in zip(nodes[:-1], nodes[1:]) if b - a > settings.max_step_s]
+        self.t_unique = np.unique(np.concatenate([nodes, *fill]))
+        inverse = np.searchsorted(self.t_unique, t_all)
         bounds = np.cumsum([0] + [t.size for t in times])
         self.index = [inverse[bounds[i] : bounds[i + 1]] for i in range(len(models))]
 
     def propagate(self, omega0: Array) -> dynamics.Propagation:
-        return propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, self.settings.max_step_s)
+        # the node grid already bounds every step by max_step_s
+        return propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, math.inf)
 
     def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[Array, Array]:
         """Stacked whitened residual (K, R) and Jacobian (K, R, 6)."""
@@ -433,7 +441,7 @@ def _lm(stack: _Stack, q0: Array, omega0: Array, max_iterations: int) -> tuple[A
         iters[idx] += 1
         take = idx[better]
         q0[take], omega0[take], r[take], j[take] = q_new[better], w_new[better], r_new[better], j_new[better]
-        small = better & (cost[idx] - c_new <= 1e-9 * (1.0 + c_new))
+        small = better & (cost[idx] - c_new <= 1e-6 * (1.0 + c_new))  # 1e-6 of chi-square: converged
         cost[take] = c_new[better]
         lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
         active[idx[small | (lam[idx] > 1e10)]] = False
