@@ -129,5 +129,6 @@ def terminal_summary(summary: dict[str, Any]) -> str:
         f"timing: {_fmt(tim['flight_s'], '.1f')} s of flight in {_fmt(tim['wall_s'], '.1f')} s wall "
         f"({_fmt(tim['realtime_factor'], '.2f')}x realtime)",
     ]
+    lines += summary.get("solutions_table", [])  # issue 7: GPS, mag/HCI and joint vs truth (report/mag_hci.py)
     lines += [f"note: {n}" for n in summary.get("notes", [])]
     return "\n".join(lines)
