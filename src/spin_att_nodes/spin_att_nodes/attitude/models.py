@@ -15,9 +15,9 @@
 * :func:`reduce_arc`: the smoother's samples inside one burst share most of their data, so
   their errors are correlated; an arc is reduced to the generalised-least-squares estimate of
   its value, at the weighted mean time, under an exponential correlation model.
-* :func:`float_ambiguities` is the paper's QR step: it eliminates delta_rho0 from
-  ``R_a [A_drho0 A_n]`` (Eq. 14) and returns the float integers relative to the reference arc
-  and their covariance, the input of LAMBDA.
+* :func:`float_ambiguities` is the paper's QR step, eliminating delta_rho0 from
+  ``R_a [A_drho0 A_n]`` (Eq. 14), done in closed form for this design: the float integers
+  relative to the reference arc and their covariance, the input of LAMBDA.
 """
 from __future__ import annotations
 
@@ -36,18 +36,24 @@ Array = NDArray[np.float64]
 def reduce_arc(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: float) -> tuple[float, float, float]:
     """One measurement for one arc: ``(t_w, z_w, sigma_w)``.
 
-    The errors of the samples are modelled as ``cov_ij = sigma_i sigma_j exp(-|t_i - t_j| / tau)``
-    (independent for tau = 0). With ``w = C^-1 1 / (1^T C^-1 1)``: ``z_w = w^T z`` estimates
-    the arc's value at ``t_w = w^T t`` (exactly for a signal linear over the arc; Eq. 9's
-    curvature over a 23 ms burst is ~1e-4 of the noise) and ``sigma_w^2 = 1 / (1^T C^-1 1)``.
+    The errors of the samples (times increasing) are modelled as
+    ``cov_ij = sigma_i sigma_j exp(-|t_i - t_j| / tau)`` (independent for tau = 0). With
+    ``w = C^-1 1 / (1^T C^-1 1)``: ``z_w = w^T z`` estimates the arc's value at ``t_w = w^T t``
+    (exactly for a signal linear over the arc; Eq. 9's curvature over a 23 ms burst is ~1e-4
+    of the noise) and ``sigma_w^2 = 1 / (1^T C^-1 1)``.
+
+    The correlation is Markov (``rho_i = exp(-(t_{i+1} - t_i) / tau)`` links neighbours), so
+    ``C^-1 = D^-1 A^T A D^-1`` with the innovation rows ``A``: ``(A x)_0 = x_0``,
+    ``(A x)_i = (x_i - rho_{i-1} x_{i-1}) / sqrt(1 - rho_{i-1}^2)``; no matrix is factored.
     """
     t = np.asarray(t_s, dtype=float)
-    if correlation_time_s > 0.0:
-        corr = np.exp(-np.abs(t[:, None] - t[None, :]) / correlation_time_s)
-    else:
-        corr = np.eye(t.size)
-    cov = sigma_m[:, None] * sigma_m[None, :] * corr
-    c_inv_1 = np.linalg.solve(cov, np.ones(t.size))
+    rho = np.exp(-np.diff(t) / correlation_time_s) if correlation_time_s > 0.0 else np.zeros(t.size - 1)
+    s = np.sqrt(1.0 - rho**2)
+    u = 1.0 / sigma_m  # D^-1 1
+    g = np.concatenate([u[:1], (u[1:] - rho * u[:-1]) / s])  # A D^-1 1
+    lam_u = g / np.concatenate([[1.0], s])  # A^T g, diagonal part
+    lam_u[:-1] -= rho / s * g[1:]  # A^T g, sub-diagonal part
+    c_inv_1 = lam_u * u
     var = 1.0 / c_inv_1.sum()
     w = c_inv_1 * var
     return float(w @ t), float(w @ z_m), math.sqrt(var)
@@ -145,24 +151,20 @@ def fix_arc_integers(
 def float_ambiguities(
     residual_m: Array, sigma_m: Array, arc_index: NDArray[np.int64], n_arcs: int, reference_arc: int, wavelength_m: float
 ) -> tuple[Array, Array, float]:
-    """QR-eliminate delta_rho0 from Eq. (14): float integers of the non-reference arcs.
+    """The QR elimination of delta_rho0 from Eq. (14), in closed form: float integers of the
+    non-reference arcs relative to the reference arc, their covariance, the float cost.
 
-    Returns:
-        (n_hat (P-1,) cycles, their covariance (P-1, P-1), float residual cost), the arcs in
-        increasing index order with ``reference_arc`` left out.
+    The design ``[1, lambda e_p]`` (a bias column and one indicator column per non-reference
+    arc) makes the arcs' weighted means ``rbar_p`` (weights ``W_p = sum 1/sigma^2``) sufficient:
+    ``n_hat_p = (rbar_p - rbar_ref) / lambda`` and, after eliminating the bias (Sherman-Morrison
+    on the diagonal-plus-rank-one information), ``Q = (diag(1 / W_p) + 1 / W_ref) / lambda^2``;
+    the float cost is the within-arc scatter. Arcs in increasing index order, reference left out.
     """
+    w = 1.0 / sigma_m**2
+    w_arc = np.bincount(arc_index, weights=w, minlength=n_arcs)
+    r_bar = np.bincount(arc_index, weights=w * residual_m, minlength=n_arcs) / w_arc
+    float_cost = float(np.sum(w * (residual_m - r_bar[arc_index]) ** 2))
     others = np.array([p for p in range(n_arcs) if p != reference_arc], dtype=np.int64)
-    col = np.full(n_arcs, -1, dtype=np.int64)
-    col[others] = np.arange(others.size)
-    m = residual_m.size
-    a = np.zeros((m, n_arcs + 1))
-    a[:, 0] = 1.0
-    rows = np.flatnonzero(col[arc_index] >= 0)
-    a[rows, 1 + col[arc_index[rows]]] = wavelength_m
-    a[:, -1] = residual_m
-    r_fac = np.linalg.qr(a / sigma_m[:, None], mode="r")
-    r_nn = r_fac[1:n_arcs, 1:n_arcs]
-    zeta_n = r_fac[1:n_arcs, n_arcs]
-    float_cost = float(r_fac[n_arcs, n_arcs] ** 2) if r_fac.shape[0] > n_arcs else 0.0
-    r_inv = np.linalg.inv(r_nn)
-    return r_inv @ zeta_n, r_inv @ r_inv.T, float_cost
+    n_hat = (r_bar[others] - r_bar[reference_arc]) / wavelength_m
+    q_n = (np.diag(1.0 / w_arc[others]) + 1.0 / w_arc[reference_arc]) / wavelength_m**2
+    return n_hat, q_n, float_cost
