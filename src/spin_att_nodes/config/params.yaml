@@ -8,7 +8,8 @@ tracker:
     bank_code_offsets: 4                        # code offsets in the correlator bank (even: none at the predicted peak)
     bank_code_spacing_chips: 0.36               # code offset spacing of the bank, chips
     lma_iterations: 1                           # discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)
-    tracking_passes: 2                          # filter/smoother passes, each re-linearising the discriminator at the smoothed states
+    tracking_passes: 2                          # filter/smoother passes for a newly acquired signal, each re-linearising the discriminator at the smoothed states
+    predicted_tracking_passes: 1                # the same for a signal predicted from the previous burst (its bank centre is already close)
     acquisition_doppler_step_hz: 250.0          # FFT acquisition Doppler bin, Hz (divides 1 kHz)
     acquisition_max_ms: 20                      # FFT acquisition: 1 ms blocks summed non-coherently
     acquisition_false_alarm_probability: 0.001  # FFT acquisition: probability that noise alone passes, per PRN search

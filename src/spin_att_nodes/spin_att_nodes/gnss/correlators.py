@@ -63,6 +63,14 @@ def first_code_epoch_sample(code_phase0_chips: float, doppler_hz: float, sample_
     return int(np.ceil(chips_to_epoch / code_rate_chips_s(doppler_hz) * sample_rate_hz - 1e-9))
 
 
+def _ramp(cycles_per_sample: float, n: int) -> NDArray[np.complex64]:
+    """``exp(-j 2 pi c l)`` for l = 0..n-1, as an outer product of two short ramps (l = 64 i + j)."""
+    n_hi = -(-n // 64)
+    hi = np.exp(-2j * np.pi * cycles_per_sample * 64 * np.arange(n_hi))
+    lo = np.exp(-2j * np.pi * cycles_per_sample * np.arange(64))
+    return (hi[:, None] * lo[None, :]).astype(np.complex64).reshape(-1)[:n]
+
+
 def code_replica(
     code: NDArray[np.int8], code_phase0_chips: float, rate_chips_s: float, sample_rate_hz: float, n_lo: int, n_hi: int
 ) -> NDArray[np.float32]:
@@ -206,7 +214,7 @@ def correlator_bank(
     # carrier wipe-off at the bank centre, as an outer product (no per-sample transcendental)
     starts = first_sample + samples_per_interval * np.arange(k_n)
     block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
-    in_rot = np.exp(-2j * np.pi * doppler_hz * np.arange(used) / sample_rate_hz).astype(np.complex64)
+    in_rot = _ramp(doppler_hz / sample_rate_hz, used)
     z_iv = as_strided(z[first_sample:], shape=(k_n, used), strides=(z.itemsize * samples_per_interval, z.itemsize))
     x = z_iv * in_rot[None, :]
     x *= block_rot[:, None]

@@ -74,11 +74,13 @@ def srif_step(
     a[..., 2 * n :, :n] = -hf
     a[..., 2 * n :, n : 2 * n] = hf
     a[..., 2 * n :, 2 * n] = wy
-    r = np.linalg.qr(a, mode="r")
+    # LAPACK's raw output holds R in its upper triangle (transposed); only the two diagonal
+    # blocks need their Householder vectors masked off
+    r = np.swapaxes(np.linalg.qr(a, mode="raw")[0], -1, -2)
     return SrifStep(
-        r_next=r[..., n : 2 * n, n : 2 * n],
+        r_next=np.triu(r[..., n : 2 * n, n : 2 * n]),
         z_next=r[..., n : 2 * n, 2 * n],
-        rt_vv=r[..., :n, :n],
+        rt_vv=np.triu(r[..., :n, :n]),
         rt_vx=r[..., :n, n : 2 * n],
         zeta_v=r[..., :n, 2 * n],
         residual_sq=r[..., 2 * n, 2 * n] ** 2,

@@ -194,17 +194,21 @@ def _filter_smooth(
         # Eqs. (4)-(5): the bit stays (A) or flips (B); each innovation wrapped to half a cycle
         nu_same = _wrap(y[:, k, 2] - beta - y_pred[:, 2])
         nu_flip = _wrap(nu_same + 0.5)
-        y_hyp = np.repeat(y[:, k][None], 2, axis=0)  # (2, T, 4)
+        test = bool(np.any(edges[:, k] & valid[:, k]))  # no candidate edge: one hypothesis only
+        y_hyp = np.repeat(y[:, k][None], 2 if test else 1, axis=0)  # (hypotheses, T, 4)
         y_hyp[0, :, 2] = y_pred[:, 2] + nu_same
-        y_hyp[1, :, 2] = y_pred[:, 2] + nu_flip
+        if test:
+            y_hyp[1, :, 2] = y_pred[:, 2] + nu_flip
         wk = w[:, k]
         step = srif_step(r_k[None], z_k[None], model.f_inv, model.r_vv, (wk @ h)[None], (wk[None] @ y_hyp[..., None])[..., 0])
-        flip = (
-            edges[:, k]
-            & valid[:, k]
-            & (np.abs(nu_flip) < np.abs(nu_same))
-            & (step.residual_sq[0] - step.residual_sq[1] > model.params.bit_residual_threshold)
-        )
+        flip = np.zeros(n_tr, dtype=bool)
+        if test:
+            flip = (
+                edges[:, k]
+                & valid[:, k]
+                & (np.abs(nu_flip) < np.abs(nu_same))
+                & (step.residual_sq[0] - step.residual_sq[1] > model.params.bit_residual_threshold)
+            )
         pick = (flip.astype(np.int64), rows)
         r_k, z_k = step.r_next[pick], step.z_next[pick]
         keep_vv[:, k], keep_vx[:, k], keep_zv[:, k] = step.rt_vv[pick], step.rt_vx[pick], step.zeta_v[pick]

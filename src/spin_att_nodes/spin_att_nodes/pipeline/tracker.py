@@ -26,6 +26,7 @@ per-topic order, not on interleaving.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -49,6 +50,10 @@ SAT_TRACK = "spin_att_msgs/msg/SatTrack"
 STATUS_TRACKED, STATUS_WEAK, STATUS_NOT_DETECTED, STATUS_BAD_INPUT, STATUS_FAILED = range(5)
 ENCODING_REAL, ENCODING_COMPLEX = 0, 1
 ALL_PRNS = list(range(1, 33))
+LOW_MARGIN_DEG = 5.0
+LOW_RECHECK_S = 20.0
+"""A PRN more than LOW_MARGIN_DEG below the elevation mask is not predicted for LOW_RECHECK_S
+(a line of sight turns by < 3 deg in 20 s even from a rocket), which saves most light-time work."""
 
 
 @dataclass(frozen=True)
@@ -60,7 +65,8 @@ class TrackerConfig:
     bank_code_offsets: int = field(default=4, metadata={"description": "code offsets in the correlator bank (even: none at the predicted peak)"})
     bank_code_spacing_chips: float = field(default=0.36, metadata={"description": "code offset spacing of the bank, chips"})
     lma_iterations: int = field(default=1, metadata={"description": "discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)"})
-    tracking_passes: int = field(default=2, metadata={"description": "filter/smoother passes, each re-linearising the discriminator at the smoothed states"})
+    tracking_passes: int = field(default=2, metadata={"description": "filter/smoother passes for a newly acquired signal, each re-linearising the discriminator at the smoothed states"})
+    predicted_tracking_passes: int = field(default=1, metadata={"description": "the same for a signal predicted from the previous burst (its bank centre is already close)"})
     acquisition_doppler_step_hz: float = field(default=250.0, metadata={"description": "FFT acquisition Doppler bin, Hz (divides 1 kHz)"})
     acquisition_max_ms: int = field(default=20, metadata={"description": "FFT acquisition: 1 ms blocks summed non-coherently"})
     acquisition_false_alarm_probability: float = field(default=1e-3, metadata={"description": "FFT acquisition: probability that noise alone passes, per PRN search"})
@@ -93,6 +99,7 @@ class TrackerConfig:
             ("bank_code_spacing_chips", 0.05 <= self.bank_code_spacing_chips <= 1.0, "in [0.05, 1]"),
             ("lma_iterations", 1 <= self.lma_iterations <= 50, "in 1..50"),
             ("tracking_passes", 1 <= self.tracking_passes <= 10, "in 1..10"),
+            ("predicted_tracking_passes", 1 <= self.predicted_tracking_passes <= 10, "in 1..10"),
             ("acquisition_doppler_step_hz", self.acquisition_doppler_step_hz > 0
              and abs(1000.0 / self.acquisition_doppler_step_hz - round(1000.0 / self.acquisition_doppler_step_hz)) < 1e-9,
              "a divisor of 1000 Hz"),
@@ -199,6 +206,7 @@ class TrackerStage:
     def __init__(self, config: TrackerConfig | None = None) -> None:
         self.config = config or TrackerConfig()
         self._params = self.config.tracking_params()
+        self._predicted_params = dataclasses.replace(self._params, passes=self.config.predicted_tracking_passes)
         self._eph = EphemerisSet()
         self._states: list[ReceiverState] = []
         self._pending: list[tuple[Any, int]] = []
@@ -209,6 +217,7 @@ class TrackerStage:
         self._clock_t_gps_s: float | None = None
         self._tau: dict[int, tuple[Any, NDArray[np.float64]]] = {}
         self._searched_ns: dict[tuple[str, int], int] = {}
+        self._low: dict[int, float] = {}
 
     # -- stream handling ------------------------------------------------------------------------
 
@@ -321,7 +330,7 @@ class TrackerStage:
                         f"{cfg.reacquisition_interval_s} s",
                     )
         results: dict[tuple[int, int], TrackResult] = {}
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._params):
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params):
             if self._usable(r):
                 results[(r.request.antenna, r.request.prn)] = r
             else:
@@ -472,12 +481,16 @@ class TrackerStage:
         out: dict[int, _Aid] = {}
         for prn in self._eph.prns():
             eph = self._eph.select(prn, t0)
-            if eph is None:
+            low = self._low.get(prn)
+            if eph is None or (low is not None and 0.0 <= t0 - low < LOW_RECHECK_S):
                 continue
             lt = self._light_time(prn, eph, rx_pos, times)
             los = lt.sat_ecef_m - rx_pos
             u = los / np.linalg.norm(los, axis=-1, keepdims=True)
-            if np.degrees(np.arcsin(float(u[0] @ up))) < self.config.elevation_mask_deg:
+            elevation_deg = np.degrees(np.arcsin(float(u[0] @ up)))
+            if elevation_deg < self.config.elevation_mask_deg - LOW_MARGIN_DEG:
+                self._low[prn] = t0  # far below: skip it for a while
+            if elevation_deg < self.config.elevation_mask_deg:
                 continue
             rate_m_s = np.sum((lt.sat_vel_ecef_m_s - rx_vel) * u, axis=-1)
             f_geo = -rate_m_s / LAMBDA_L1_M + F_L1_HZ * lt.sat_clock_drift_s_s
