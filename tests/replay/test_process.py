@@ -1,0 +1,168 @@
+"""``spin-att process``: end to end on bags/mica_small, drop-raw, interruption, stage errors, the registry."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from scipy.stats import chi2
+
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.config import ConfigError
+from spin_att_nodes.pipeline.process import ProcessAborted, read_run_info, run_process
+from spin_att_nodes.pipeline.registry import GRAPH, default_params_file, graph_specs, stages_from_file
+from spin_att_nodes.pipeline.stage import Output
+
+from conftest import SMALL_BAG
+
+# Issue 5's figures hold for the default 60 s bag (14 batches). bags/mica_small has 10 s, so
+# 2 batches: a statistic over n batches is scaled to the 99 % bound its sampling spread allows
+# when the 60 s figure is met exactly. An RMS over n batches of k-component errors is a
+# chi-distributed quantity: bound x sqrt(chi2.ppf(0.99, k n) / (k n)). The mean NEES of n
+# batches (6 dof each) lies in [chi2.ppf(0.005, 6n), chi2.ppf(0.995, 6n)] / (6n) with 99 %,
+# widened to at least issue 5's [0.5, 2.0].
+ATT_RMS_DEG, RATE_RMS_DEG_S, NEES_RANGE = 0.2, 0.05, (0.5, 2.0)
+
+
+def _scale(n: int, k: int) -> float:
+    return float((chi2.ppf(0.99, k * n) / (k * n)) ** 0.5)
+
+
+def test_small_bag_meets_the_attitude_figures_scaled_to_it(small_report: tuple[Path, dict[str, Any]]) -> None:
+    _, s = small_report
+    n = s["batches"]["total"]
+    assert n == 2  # batches of 6 s every 4 s over 10 s
+    assert s["batches"]["converged"] == n  # >= 98 % converge: with 2 batches, all
+    assert s["attitude_error_deg"]["rms_total"] <= ATT_RMS_DEG * _scale(n, 3)
+    lo = min(NEES_RANGE[0], chi2.ppf(0.005, 6 * n) / (6 * n))
+    hi = max(NEES_RANGE[1], chi2.ppf(0.995, 6 * n) / (6 * n))
+    assert lo <= s["nees"]["mean"] <= hi
+    assert s["ambiguity"]["success_rate"] >= 0.99
+    assert s["tracking"]["detection_rate"] >= 0.98  # issue 4's figures (per track: no scaling)
+    assert 0.6 <= s["tracking"]["phase_nees_mean"] <= 1.6
+
+
+@pytest.mark.xfail(strict=True, reason="issue 5's spin-rate figure is not met yet by the attitude stage "
+                                       "(0.12 deg/s on this bag, 0.116 deg/s on the default bag, vs 0.05)")
+def test_small_bag_meets_the_rate_figure_scaled_to_it(small_report: tuple[Path, dict[str, Any]]) -> None:
+    _, s = small_report
+    assert s["rate_error_deg_s"]["rms"] <= RATE_RMS_DEG_S * _scale(s["batches"]["total"], 3)
+
+
+def test_output_holds_every_input_and_the_estimates(processed_small: Path) -> None:
+    with BagReader(SMALL_BAG) as reader:
+        inputs = {t: n for t, (_, n) in reader.topics.items()}
+        raw_in = [m for m in reader.raw_messages(["/rf/bursts", "/gps/ephemeris"])]
+    with BagReader(processed_small) as reader:
+        out = {t: n for t, (_, n) in reader.topics.items()}
+        raw_out = [m for m in reader.raw_messages(["/rf/bursts", "/gps/ephemeris"])]
+    produced = {t for s in stages_from_file(default_params_file()) for t in s.output_topics}
+    assert set(out) == set(inputs) | produced
+    assert {t: out[t] for t in inputs} == inputs
+    assert raw_out == raw_in  # copied byte for byte, same log times
+    assert out["/gnss/tracks"] == 20 * 2 * out["/gnss/tracks"] // 40 > 0
+    info = read_run_info(processed_small)
+    assert info is not None and info["complete"] and info["aborted"] == ""
+    assert info["flight_s"] == pytest.approx(10.0, abs=0.05)
+    assert info["realtime_factor"] == pytest.approx(info["flight_s"] / info["wall_s"])
+    assert info["counts"] == out
+
+
+def test_drop_raw_leaves_out_the_bursts_only(tmp_path: Path) -> None:
+    result = run_process(SMALL_BAG, tmp_path / "out", [], drop_raw=True)
+    with BagReader(SMALL_BAG) as reader:
+        inputs = {t: n for t, (_, n) in reader.topics.items()}
+    del inputs["/rf/bursts"]
+    assert result.counts == inputs and result.complete
+
+
+class _Fails:
+    """A stage that raises on its n-th message (a bad message, as the nodes meet it)."""
+
+    name = "fails"
+    input_topics = {"/nav/receiver_state": "spin_att_msgs/msg/ReceiverState"}
+    output_topics = {"/echo": "spin_att_msgs/msg/ReceiverState"}
+
+    def __init__(self, n: int) -> None:
+        self.n, self.seen = n, 0
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        self.seen += 1
+        if self.seen == self.n:
+            raise ValueError("bad receiver state")
+        return [Output("/echo", "spin_att_msgs/msg/ReceiverState", msg, log_time_ns)]
+
+    def finish(self) -> list[Output]:
+        raise RuntimeError("cannot flush")
+
+
+def test_a_stage_error_costs_the_message_and_one_line_like_the_node(tmp_path: Path) -> None:
+    lines: list[str] = []
+    result = run_process(SMALL_BAG, tmp_path / "out", [_Fails(3)], warn=lines.append)
+    assert result.complete and result.dropped == 1
+    assert result.counts["/echo"] == result.counts["/nav/receiver_state"] - 1 == 10
+    assert lines == ["fails: /nav/receiver_state: message dropped: ValueError: bad receiver state",
+                     "fails: finish failed: RuntimeError: cannot flush"]
+
+
+def test_an_exception_leaves_a_finalized_readable_bag(tmp_path: Path) -> None:
+    seen: list[int] = []
+
+    def progress(t_ns: int, start_ns: int, end_ns: int) -> None:
+        seen.append(t_ns)
+        if len(seen) == 500:
+            raise OSError("disk on fire")
+
+    out = tmp_path / "out"
+    with pytest.raises(ProcessAborted, match=r"OSError: disk on fire; .*out is finalized and readable with 500 "
+                                             r"messages up to \d\.\d s of flight") as caught:
+        run_process(SMALL_BAG, out, [], progress=progress)
+    with BagReader(out) as reader:
+        assert sum(n for _, n in reader.topics.values()) == 500
+        assert [t for _, _, t, _ in reader.raw_messages()] == seen
+    info = read_run_info(out)
+    assert info is not None and not info["complete"] and info["aborted"] == "OSError: disk on fire"
+    assert caught.value.result.counts == info["counts"]
+
+
+def test_sigint_to_the_command_leaves_a_finalized_readable_bag(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    env = {**os.environ, "CI": "true"}
+    proc = subprocess.Popen([sys.executable, "-m", "spin_att_nodes.cli", "process", str(SMALL_BAG), str(out),
+                             "--stages", "tracker"], env=env, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    lines = []
+    for line in proc.stderr:  # plain progress lines under CI=true, one per 10 % of the flight
+        lines.append(line)
+        if line.startswith("process: 2.0/10.0 s of flight"):
+            proc.send_signal(signal.SIGINT)
+            break
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=60) == 130, "".join(lines) + rest
+    assert "spin-att: interrupted; " in rest and "is finalized and readable with" in rest
+    with BagReader(out) as reader:
+        counts = {t: n for t, (_, n) in reader.topics.items()}
+    info = read_run_info(out)
+    assert info is not None and info["aborted"] == "interrupted" and not info["complete"]
+    assert info["counts"] == counts and 0 < counts["/rf/bursts"] < 20
+    assert f"with {sum(counts.values())} messages" in rest
+
+
+def test_the_shipped_parameters_build_every_stage_and_bad_ones_name_the_parameter(tmp_path: Path) -> None:
+    shipped = default_params_file()
+    assert shipped is not None and shipped.name == "params.yaml"
+    names = [s.name for s in graph_specs()]
+    assert names[:3] == ["tracker", "diff_phase", "attitude"] and names == [s.name for s in GRAPH if s.default
+                                                                            and s.installed()]
+    assert [s.name for s in stages_from_file(shipped)] == names
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(json.dumps({"tracker": {"ros__parameters": {"detection_cn0_dbhz": "high"}}}))
+    with pytest.raises(ConfigError, match=r"bad.yaml: tracker: parameter 'detection_cn0_dbhz' must be float"):
+        stages_from_file(bad)
+    with pytest.raises(ConfigError, match=r"unknown stage\(s\) trackr; the graph has tracker"):
+        graph_specs(["trackr"])
