@@ -94,7 +94,7 @@ attitude_joint:                          # the joint GPS + magnetometer + HCI ba
   ros__parameters:                       # GPS batch parameters: the attitude node's defaults unless set here
     mag_noise_sigma_t: 5.0e-8            # the magnetometer / HCI models, as for mag_hci
     mag_bias_sigma_t: 2.0e-7
-    mag_model_sigma_t: 5.0e-8
+    mag_model_sigma_t: 1.0e-7            # window-start epoch: the torque-free fit is bent most there
     mag_bin_s: 0.1
     min_mag_bins: 10
     hci_horizon_altitude_m: 40000.0

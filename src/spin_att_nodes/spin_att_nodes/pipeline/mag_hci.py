@@ -358,7 +358,15 @@ class MagHciStage:
 
 @dataclass(frozen=True)
 class JointAttitudeConfig(AttitudeConfig, SensorParams):
-    """Parameters of the ``attitude_joint`` node: the attitude node's plus the sensor models'."""
+    """Parameters of the ``attitude_joint`` node: the attitude node's plus the sensor models'.
+
+    The model error per magnetometer bin defaults to twice the ``mag_hci`` one: the GPS batch's
+    epoch is the window start, where unmodelled torques bend the torque-free fit most.
+    """
+
+    mag_model_sigma_t: float = field(
+        default=1e-7, metadata={"description": "model error per bin, T (unmodelled torques, IGRF vs real field, scale)"}
+    )
 
     def __post_init__(self) -> None:
         AttitudeConfig.__post_init__(self)
