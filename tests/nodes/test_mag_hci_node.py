@@ -108,3 +108,34 @@ def test_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, sensor_bag:
         np.testing.assert_allclose([g.q0.x, g.q0.y, g.q0.z, g.q0.w], [w.q0.x, w.q0.y, w.q0.z, w.q0.w], atol=1e-12)
         np.testing.assert_allclose(g.covariance, w.covariance, rtol=1e-9)
         assert g.converged == w.converged
+
+
+def test_dropouts_and_bad_pulses_degrade_with_reasons(sensor_bag: tuple[Path, Any, int]) -> None:
+    """Batch windows (bag time) [0, 6], [4, 10], [8, 14]: a spurious pulse at 1.5 s, the
+    magnetometer silent from 4 to 8.5 s, and every HCI pulse after 8 s removed."""
+    bag, flight, start_ns = sensor_bag
+    stage = MagHciStage()
+    out = []
+    spurious_ns = start_ns + 1_500_000_000
+    with BagReader(bag) as reader:
+        for topic, _, t_ns, msg in reader.messages(sorted(MagHciStage.input_topics)):
+            rel = (t_ns - start_ns) * 1e-9
+            if (topic == "/mag/field" and 4.0 <= rel <= 8.5) or (topic == "/hci/crossings" and rel > 8.0):
+                continue
+            if topic == "/hci/crossings" and spurious_ns is not None and t_ns > spurious_ns:
+                fake = type(msg)(header=type(msg.header)(stamp=type(msg.header.stamp)(
+                    sec=spurious_ns // 1_000_000_000, nanosec=spurious_ns % 1_000_000_000), frame_id="body"),
+                    sensor_id=msg.sensor_id, edge=msg.edge, boresight_body=msg.boresight_body,
+                    timing_sigma_s=msg.timing_sigma_s)
+                out.extend(stage.on_message(topic, fake, spurious_ns))
+                spurious_ns = None
+            out.extend(stage.on_message(topic, msg, t_ns))
+    out.extend(stage.finish())
+    b0, b1, b2 = _batches(out)
+    assert b0.converged, b0.status_reason  # the spurious pulse was rejected
+    q_true, _ = flight.attitude(np.array([3.0]))
+    assert np.degrees(np.linalg.norm(quat.attitude_error_body_rad(
+        np.array([b0.q0.x, b0.q0.y, b0.q0.z, b0.q0.w]), q_true[0]))) < 0.5
+    assert b1.converged, b1.status_reason  # 1.5 s of magnetometer data is enough with the HCI
+    assert not b2.converged
+    assert b2.status_reason.startswith("0 HCI crossing(s) (< 2)")
