@@ -29,15 +29,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
 
 
-def run_tracker(bag: str, config: TrackerConfig) -> tuple[dict[tuple[int, str, int], Any], float, float]:
-    """Run :class:`TrackerStage` over ``bag``: (tracks by key, tracking wall time s, flight time s).
+def run_tracker(bag: str, config: TrackerConfig) -> tuple[dict[tuple[int, str, int], Any], float, float, float]:
+    """Run :class:`TrackerStage` over ``bag``: (tracks by key, wall s, CPU s, flight time s).
 
-    The wall time counts the stage's work only (decoding the bag is excluded).
+    The times count the stage's work only (decoding the bag is excluded); CPU is this process's
+    (all threads), which is what a machine shared with other jobs still measures fairly.
     """
     stage = TrackerStage(config)
     topics = list(stage.input_topics)
     tracks: dict[tuple[int, str, int], Any] = {}
-    busy = 0.0
+    busy = cpu = 0.0
     t_first = t_last = None
     with BagReader(bag) as reader:
         total = sum(reader.topics.get(t, ("", 0))[1] for t in topics)
@@ -45,16 +46,18 @@ def run_tracker(bag: str, config: TrackerConfig) -> tuple[dict[tuple[int, str, i
             if topic == "/rf/bursts":
                 t_first = t_ns if t_first is None else t_first
                 t_last = t_ns + int(1e9 * int(msg.samples_per_antenna) / float(msg.sample_rate_hz))
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             outs = stage.on_message(topic, msg, t_ns)
             busy += time.perf_counter() - start
+            cpu += time.process_time() - start_cpu
             tracks.update(((int(o.msg.burst_index), str(o.msg.antenna_id), int(o.msg.prn)), o.msg) for o in outs)
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     outs = stage.finish()
     busy += time.perf_counter() - start
+    cpu += time.process_time() - start_cpu
     tracks.update(((int(o.msg.burst_index), str(o.msg.antenna_id), int(o.msg.prn)), o.msg) for o in outs)
     flight = (t_last - t_first) * 1e-9 if t_first is not None and t_last is not None else 0.0
-    return tracks, busy, flight
+    return tracks, busy, cpu, flight
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,10 +68,14 @@ def run(args: argparse.Namespace) -> int:
     if args.run or not has_tracks:
         params = load_params_file(args.params).get("tracker", {})
         config = config_from_mapping(TrackerConfig, params, "tracker")
-        estimates, busy, flight = run_tracker(args.bag, config)
-        figures.update(
-            {"tracking_wall_s": busy, "flight_s": flight, "speed_x_real_time": flight / busy if busy > 0 else float("inf")}
-        )
+        estimates, busy, cpu, flight = run_tracker(args.bag, config)
+        figures.update({
+            "tracking_wall_s": busy,
+            "tracking_cpu_s": cpu,
+            "flight_s": flight,
+            "speed_x_real_time": flight / busy if busy > 0 else float("inf"),
+            "speed_x_real_time_cpu": flight / cpu if cpu > 0 else float("inf"),
+        })
     else:
         estimates = read_tracks(args.bag, "/gnss/tracks")
     figures.update(score_tracks(estimates, read_tracks(args.bag, "/truth/tracks")))

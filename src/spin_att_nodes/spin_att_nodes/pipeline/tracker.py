@@ -50,6 +50,8 @@ SAT_TRACK = "spin_att_msgs/msg/SatTrack"
 STATUS_TRACKED, STATUS_WEAK, STATUS_NOT_DETECTED, STATUS_BAD_INPUT, STATUS_FAILED = range(5)
 ENCODING_REAL, ENCODING_COMPLEX = 0, 1
 ALL_PRNS = list(range(1, 33))
+COARSE_CLOCK_PRNS = 4
+"""PRNs (highest first) searched over the whole clock uncertainty before the others."""
 LOW_MARGIN_DEG = 5.0
 LOW_RECHECK_S = 20.0
 """A PRN more than LOW_MARGIN_DEG below the elevation mask is not predicted for LOW_RECHECK_S
@@ -149,6 +151,7 @@ class _Aid:
     doppler_rate_hz_s: float
     sv_time_s: float
     geometric_doppler_hz: float
+    elevation_deg: float
 
 
 @dataclass
@@ -301,15 +304,38 @@ class TrackerStage:
     def _track(
         self, msg: Any, t0: float, samples: NDArray[Any], good: dict[str, int], prns: list[int], aid: dict[int, _Aid] | None
     ) -> list[Any]:
-        cfg = self.config
+        """Track every considered PRN on the usable antennas: predicted ones first, then acquisition."""
         fs = float(msg.sample_rate_hz)
-        n = int(msg.samples_per_antenna)
         names = list(good)
         zs = [baseband(samples[good[a]], fs, float(msg.if_frequency_hz)) for a in names]
         nvar = [noise_variance_per_component(z) for z in zs]
-        dt_burst = n / fs
-        clock_sigma = float(np.sqrt(self._clock_var_at(t0)))
-        geo_sigma = cfg.aided_doppler_sigma_hz
+        predicted, to_acquire, reasons = self._plan(msg, t0, names, prns, aid)
+        results: dict[tuple[int, int], TrackResult] = {}
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params):
+            if self._classify(r)[0] == STATUS_TRACKED:
+                results[(r.request.antenna, r.request.prn)] = r
+            else:
+                to_acquire.append((r.request.antenna, r.request.prn))
+        n_ms = int(min(self.config.acquisition_max_ms, np.floor(int(msg.samples_per_antenna) / fs / 1e-3) - 1))
+        if n_ms < 1:
+            reasons.update({key: (STATUS_BAD_INPUT, "burst shorter than 2 ms") for key in to_acquire})
+            to_acquire = []
+        requests = self._acquisition_requests(zs, fs, n_ms, t0, to_acquire, aid, reasons)
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params):
+            results[(r.request.antenna, r.request.prn)] = r
+        out = []
+        for ai, a in enumerate(names):
+            for p in prns:
+                out.append(self._result_msg(msg, a, p, results.get((ai, p)), reasons.get((ai, p))))
+        if aid is not None:
+            self._update_clock(t0, [r for r in results.values() if self._classify(r)[0] == STATUS_TRACKED], aid)
+        return out
+
+    def _plan(
+        self, msg: Any, t0: float, names: list[str], prns: list[int], aid: dict[int, _Aid] | None
+    ) -> tuple[list[TrackRequest], list[tuple[int, int]], dict[tuple[int, int], tuple[int, str]]]:
+        """Split the (antenna, PRN) pairs: predicted from the last burst, to acquire, or not searched now."""
+        cfg = self.config
         predicted: list[TrackRequest] = []
         to_acquire: list[tuple[int, int]] = []
         reasons: dict[tuple[int, int], tuple[int, str]] = {}
@@ -329,79 +355,74 @@ class TrackerStage:
                         f"not found {(now_ns - searched) * 1e-9:.1f} s ago; searched again every "
                         f"{cfg.reacquisition_interval_s} s",
                     )
-        results: dict[tuple[int, int], TrackResult] = {}
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params):
-            if self._usable(r):
-                results[(r.request.antenna, r.request.prn)] = r
-            else:
-                to_acquire.append((r.request.antenna, r.request.prn))
-        n_ms = int(min(cfg.acquisition_max_ms, np.floor(dt_burst / 1e-3) - 1))
-        acq_requests: list[TrackRequest] = []
-        if to_acquire and n_ms >= 1:
-            for ai in range(len(names)):
-                want = [p for (aj, p) in to_acquire if aj == ai]
-                if not want:
-                    continue
-                if aid is not None:
-                    centers = np.array([aid[p].doppler_hz for p in want])
-                    half = np.full(len(want), 3.0 * np.hypot(clock_sigma, geo_sigma) + cfg.acquisition_doppler_step_hz)
-                else:
-                    centers = np.zeros(len(want))
-                    half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
-                for acq in acquire(zs[ai], fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz):
-                    threshold = detection_threshold(cfg.acquisition_false_alarm_probability, acq.n_blocks, acq.n_cells)
-                    if acq.metric < threshold:
-                        reasons[(ai, acq.prn)] = (
-                            STATUS_NOT_DETECTED, f"acquisition peak {acq.metric:.2f} below threshold {threshold:.2f}"
-                        )
-                        continue
-                    a_p = aid.get(acq.prn) if aid is not None else None
-                    acq_requests.append(
-                        TrackRequest(
-                            antenna=ai,
-                            prn=acq.prn,
-                            doppler_hz=acq.doppler_hz,
-                            code_phase_chips=acq.code_phase_chips,
-                            doppler_sigma_hz=cfg.acquisition_doppler_sigma_hz,
-                            code_sigma_chips=cfg.acquisition_code_sigma_chips,
-                            doppler_rate_hz_s=a_p.doppler_rate_hz_s if a_p else 0.0,
-                            doppler_rate_sigma_hz_s=cfg.doppler_rate_sigma_hz_s if a_p else cfg.unaided_doppler_rate_sigma_hz_s,
-                            sv_time_s=a_p.sv_time_s if a_p else np.nan,
-                        )
-                    )
-        elif to_acquire:
-            for key in to_acquire:
-                reasons[key] = (STATUS_BAD_INPUT, "burst shorter than 2 ms")
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, acq_requests, self._params):
-            results[(r.request.antenna, r.request.prn)] = r
-        out = []
-        for ai, a in enumerate(names):
-            for p in prns:
-                r = results.get((ai, p))
-                if r is None:
-                    status, reason = reasons.get((ai, p), (STATUS_NOT_DETECTED, "not acquired"))
-                    self._last.pop((a, p), None)
-                    out.append(self._status_msg(msg, a, p, status, reason))
-                    continue
-                status, reason = self._classify(r)
-                if status == STATUS_TRACKED:
-                    self._last[(a, p)] = _Last(
-                        stamp_ns=stamp_ns(msg),
-                        t_rel_s=float(r.t_rel_s[-1]),
-                        doppler_hz=float(r.state[-1, 1]),
-                        doppler_rate_hz_s=float(r.state[-1, 2]),
-                        code_phase_chips=float(r.state[-1, 3]),
-                        code_sigma_chips=float(r.sigma[-1, 3]),
-                    )
-                else:
-                    self._last.pop((a, p), None)
-                out.append(self._track_msg(msg, a, r, status, reason))
-        if aid is not None:
-            self._update_clock(t0, [r for r in results.values() if self._classify(r)[0] == STATUS_TRACKED], aid)
-        return out
+        return predicted, to_acquire, reasons
 
-    def _usable(self, r: TrackResult) -> bool:
-        return self._classify(r)[0] == STATUS_TRACKED
+    def _acquisition_requests(
+        self, zs: list[NDArray[np.complex64]], fs: float, n_ms: int, t0: float, to_acquire: list[tuple[int, int]],
+        aid: dict[int, _Aid] | None, reasons: dict[tuple[int, int], tuple[int, str]],
+    ) -> list[TrackRequest]:
+        """FFT acquisition of ``to_acquire``; the detections as track requests, the rest in ``reasons``."""
+        cfg = self.config
+        if not to_acquire:
+            return []
+        if aid is not None and np.sqrt(self._clock_var_at(t0)) > cfg.acquisition_doppler_sigma_hz:
+            self._coarse_clock(zs[0], fs, n_ms, t0, aid, [p for (aj, p) in to_acquire if aj == 0])
+        half_aided = 3.0 * np.hypot(np.sqrt(self._clock_var_at(t0)), cfg.aided_doppler_sigma_hz)
+        requests = []
+        for ai, z in enumerate(zs):
+            want = [p for (aj, p) in to_acquire if aj == ai]
+            if not want:
+                continue
+            if aid is not None:
+                centers = np.array([aid[p].doppler_hz for p in want])
+                half = np.full(len(want), half_aided + cfg.acquisition_doppler_step_hz)
+            else:
+                centers = np.zeros(len(want))
+                half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
+            for acq in acquire(z, fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz):
+                threshold = detection_threshold(cfg.acquisition_false_alarm_probability, acq.n_blocks, acq.n_cells)
+                if acq.metric < threshold:
+                    reasons[(ai, acq.prn)] = (
+                        STATUS_NOT_DETECTED, f"acquisition peak {acq.metric:.2f} below threshold {threshold:.2f}"
+                    )
+                    continue
+                a_p = aid.get(acq.prn) if aid is not None else None
+                requests.append(
+                    TrackRequest(
+                        antenna=ai,
+                        prn=acq.prn,
+                        doppler_hz=acq.doppler_hz,
+                        code_phase_chips=acq.code_phase_chips,
+                        doppler_sigma_hz=cfg.acquisition_doppler_sigma_hz,
+                        code_sigma_chips=cfg.acquisition_code_sigma_chips,
+                        doppler_rate_hz_s=a_p.doppler_rate_hz_s if a_p else 0.0,
+                        doppler_rate_sigma_hz_s=cfg.doppler_rate_sigma_hz_s if a_p else cfg.unaided_doppler_rate_sigma_hz_s,
+                        sv_time_s=a_p.sv_time_s if a_p else np.nan,
+                    )
+                )
+        return requests
+
+    def _result_msg(
+        self, msg: Any, antenna: str, prn: int, r: TrackResult | None, reason: tuple[int, str] | None
+    ) -> Any:
+        """The SatTrack of one (antenna, PRN); remembers a tracked end state for the next burst."""
+        if r is None:
+            self._last.pop((antenna, prn), None)
+            status, text = reason or (STATUS_NOT_DETECTED, "not acquired")
+            return self._status_msg(msg, antenna, prn, status, text)
+        status, text = self._classify(r)
+        if status == STATUS_TRACKED:
+            self._last[(antenna, prn)] = _Last(
+                stamp_ns=stamp_ns(msg),
+                t_rel_s=float(r.t_rel_s[-1]),
+                doppler_hz=float(r.state[-1, 1]),
+                doppler_rate_hz_s=float(r.state[-1, 2]),
+                code_phase_chips=float(r.state[-1, 3]),
+                code_sigma_chips=float(r.sigma[-1, 3]),
+            )
+        else:
+            self._last.pop((antenna, prn), None)
+        return self._track_msg(msg, antenna, r, status, text)
 
     def _classify(self, r: TrackResult) -> tuple[int, str]:
         if r.valid_fraction < self.config.min_valid_fraction:
@@ -499,6 +520,7 @@ class TrackerStage:
                 doppler_rate_hz_s=float((f_geo[1] - f_geo[0]) / dur),
                 sv_time_s=float(np.mod(lt.t_tx_gps_s[0] - np.floor(t0) + lt.sat_clock_s[0], 1.0)),
                 geometric_doppler_hz=float(f_geo[0]),
+                elevation_deg=float(elevation_deg),
             )
         return out or None
 
@@ -518,6 +540,30 @@ class TrackerStage:
             lt = LightTime(sat, eci_to_ecef(vel, tau[1], 0.0), rng, times - tau[1], clk, drift)
         self._tau[prn] = (eph, lt.range_m / C_M_S)
         return lt
+
+    def _coarse_clock(self, z: NDArray[np.complex64], fs: float, n_ms: int, t0: float, aid: dict[int, _Aid],
+                      prns: list[int]) -> None:
+        """Unknown clock drift: wide search of the highest PRNs only, then narrow searches for all.
+
+        The median of (acquired - geometric) Doppler over the detections gives the clock Doppler to
+        about the acquisition accuracy; every aided prediction is moved by it.
+        """
+        cfg = self.config
+        top = sorted(prns, key=lambda p: -aid[p].elevation_deg)[:COARSE_CLOCK_PRNS]
+        half = 3.0 * float(np.sqrt(self._clock_var_at(t0))) + cfg.acquisition_doppler_step_hz
+        found = [
+            r.doppler_hz - aid[r.prn].geometric_doppler_hz
+            for r in acquire(z, fs, top, np.array([aid[p].doppler_hz for p in top]), np.full(len(top), half), n_ms,
+                             cfg.acquisition_doppler_step_hz)
+            if r.metric >= detection_threshold(cfg.acquisition_false_alarm_probability, r.n_blocks, r.n_cells)
+        ]
+        if len(found) < 2:
+            return
+        self._clock_hz = float(np.median(found))
+        self._clock_var_hz2 = cfg.acquisition_doppler_sigma_hz**2
+        self._clock_t_gps_s = t0
+        for a_p in aid.values():
+            a_p.doppler_hz = a_p.geometric_doppler_hz + self._clock_hz
 
     def _clock_var_at(self, t0: float) -> float:
         if self._clock_t_gps_s is None:
