@@ -96,16 +96,3 @@ def srif_covariance(r: FloatArray) -> FloatArray:
     """``P = R^-1 R^-T`` (batched)."""
     r_inv = np.linalg.inv(r)
     return r_inv @ np.swapaxes(r_inv, -1, -2)
-
-
-def srif_update(r: FloatArray, z: FloatArray, wh: FloatArray, wy: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Measurement-only update of ``(R, z)`` with whitened rows ``(W H, W y)`` (no propagation)."""
-    n = r.shape[-1]
-    lead = np.broadcast_shapes(r.shape[:-2], wh.shape[:-2])
-    a = np.zeros(lead + (n + wh.shape[-2], n + 1))
-    a[..., :n, :n] = r
-    a[..., :n, n] = z
-    a[..., n:, :n] = wh
-    a[..., n:, n] = wy
-    out = np.linalg.qr(a, mode="r")
-    return out[..., :n, :n], out[..., :n, n]

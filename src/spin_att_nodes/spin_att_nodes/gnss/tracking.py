@@ -17,6 +17,20 @@ jerk), ``dt_s' = kappa omega_D + kappa w_phi + w_tau`` (code follows the carrier
 ``dt`` the interval length: ``omega_avg = omega_D + alpha dt/2``,
 ``dt_s,mid = dt_s + kappa (omega_D dt/2 + alpha dt^2/8)``,
 ``phi_avg = phi + omega_D dt/2 + alpha dt^2/6``, ``A_IQ = A``.
+
+Feedback (the paper centres each bank on the a-posteriori state): the bank is computed once per
+burst at the prior trajectory, and the discriminator of every interval is one Gauss-Newton step
+of the LMA started at the filter's state there: in pass 1 the prior, in later passes
+(``TrackingParams.passes``) the smoothed states of the previous pass. A fully iterated LMA per
+interval converges onto noise peaks below ~40 dB-Hz (its scatter is then 1.5-4x its Jacobian
+sigma); one step from a point that does not depend on the interval's own noise is a linear,
+unbiased measurement with exactly that sigma. The code taps sit half a tap spacing either side
+of the prediction (even count), so that the step is not linearised across the autocorrelation's
+peak kink.
+
+Accumulation intervals start on C/A code epochs, so a data-bit edge falls on an interval start;
+with a predicted SV time only the predicted edges are tested, otherwise every epoch is until a
+flip is found, after which the edges follow every 20 ms.
 """
 from __future__ import annotations
 
