@@ -143,8 +143,14 @@ def is_control(topic: str) -> bool:
 
 
 def is_latched(topic: str) -> bool:
-    """True for transient-local topics: ``/gps/ephemeris`` and the control topics."""
-    return topic in LATCHED_TOPICS or is_control(topic)
+    """True for transient-local topics: ``/gps/ephemeris`` and the control topics but ``/<node>/log_times``.
+
+    ``/<node>/log_times`` carries one message per replayed message: a transient-local keep-all
+    writer keeps every sample, and Fast DDS refuses to publish past its resource limit (5000
+    samples), so it is volatile; its subscribers exist before replay starts (they subscribe with
+    the data topics that replay waits for).
+    """
+    return topic in LATCHED_TOPICS or (is_control(topic) and not topic.endswith("/log_times"))
 
 
 def qos_for(topic: str) -> QoSProfile:

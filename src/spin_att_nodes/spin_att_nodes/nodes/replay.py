@@ -31,6 +31,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from rclpy._rclpy_pybind11 import RCLError
+from rclpy.duration import Duration
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagError, BagReader
@@ -163,6 +165,20 @@ class ReplayNode(Node):
         finally:
             self.done.set()
 
+    def _publish(self, pub: Any, data: bytes) -> bool:
+        """Publish; while the writer's history is full (a subscriber is behind), wait and retry.
+
+        Backpressure for as fast as possible: a reliable keep-all writer refuses samples beyond
+        its resource limit until the slowest subscriber acknowledged some. False once stopped.
+        """
+        while not self._stop.is_set():
+            try:
+                pub.publish(data)
+                return True
+            except RCLError:
+                pub.wait_for_all_acked(Duration(seconds=0.5))
+        return False
+
     def _replay(self) -> None:
         cfg = self.config
         start_ns = self._start_ns + round(cfg.start_offset_s * 1e9)
@@ -189,8 +205,10 @@ class ReplayNode(Node):
                     clock = clock_cls(clock=time_cls(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
                     self._clock_pub.publish(serialize(clock, CLOCK_TYPE))
                     last_clock = t_ns
-                self._times_pub.publish(serialize(header(t_ns, topic), HEADER_TYPE))
-                self._pubs[topic].publish(data)
+                if not self._publish(self._times_pub, serialize(header(t_ns, topic), HEADER_TYPE)):
+                    return
+                if not self._publish(self._pubs[topic], data):
+                    return
                 self.counts[topic] += 1
                 self._last_ns = t_ns
                 unacked_bytes += len(data)
