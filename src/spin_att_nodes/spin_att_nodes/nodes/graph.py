@@ -13,7 +13,7 @@ the user's parameter file (``--params-file``) plus a generated one that sets wha
 Start-up order: record and the stage nodes first; a monitor node waits until the ROS graph
 shows every topic's subscribers (the stages consuming it, plus record); then replay starts.
 The run ends by itself when record has finalized the bag; every node exits. The monitor also
-follows ``/clock`` for the progress bar.
+follows the stages' outputs and end markers for the progress bar.
 
 Each process run gets a private ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE``
 (``LOCALHOST`` unless set) from :func:`spin_att_nodes.rosenv.ros_env`.
@@ -39,7 +39,7 @@ from rclpy.node import Node
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.nodes.base import END_TYPE, TOPIC_TYPES, StageNode, end_topic, qos_for, ros_type
 from spin_att_nodes.nodes.record import RecordNode
-from spin_att_nodes.nodes.replay import CLOCK_TYPE, ReplayNode
+from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
 from spin_att_nodes.pipeline.process import RAW_TOPIC
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
@@ -142,22 +142,45 @@ def private_domain_id() -> int:
 
 
 class _Monitor:
-    """A node that counts subscriptions in the graph and follows ``/clock`` and the end markers."""
+    """A node that counts subscriptions in the graph and follows the run for the progress bar.
+
+    Progress = the least flight time reached by any stage: the latest stamp on each stage's
+    main output (its ``*/batch`` topic if it has one), the bag end once its end marker is out.
+    """
 
     def __init__(self, node: Node, plan: GraphPlan, progress: Callable[[int, int, int], Any] | None) -> None:
         self.node = node
         self.plan = plan
         self.ended: set[str] = set()
         self._progress = progress
-        node.create_subscription(ros_type(CLOCK_TYPE), "/clock", self._on_clock, 10)
+        self._reached = {name: plan.start_ns for name in plan.node_names}
         for name in [SOURCE, *plan.node_names]:
-            node.create_subscription(ros_type(END_TYPE), end_topic(name), lambda m: self.ended.add(str(m.node)),
-                                     qos_for(end_topic(name)))
+            node.create_subscription(ros_type(END_TYPE), end_topic(name), self._on_end, qos_for(end_topic(name)))
+        for name, stage in zip(plan.node_names, plan.stages):
+            outputs = sorted(stage.output_topics, key=lambda t: (not t.endswith("/batch"), t))
+            if outputs:
+                topic = outputs[0]
+                node.create_subscription(ros_type(stage.output_topics[topic]), topic, self._on_output(name),
+                                         qos_for(topic))
 
-    def _on_clock(self, msg: Any) -> None:
+    def _on_output(self, name: str) -> Callable[[Any], None]:
+        def on_msg(msg: Any) -> None:
+            stamp = msg.header.stamp
+            self._reached[name] = max(self._reached[name], int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
+            self._report()
+
+        return on_msg
+
+    def _on_end(self, msg: Any) -> None:
+        self.ended.add(str(msg.node))
+        if str(msg.node) in self._reached:
+            self._reached[str(msg.node)] = self.plan.end_ns
+        self._report()
+
+    def _report(self) -> None:
         if self._progress is not None:
-            t_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
-            self._progress(t_ns, self.plan.start_ns, self.plan.end_ns)
+            reached = min(self._reached.values(), default=self.plan.end_ns)
+            self._progress(reached, self.plan.start_ns, self.plan.end_ns)
 
     def short(self) -> dict[str, str]:
         """topic -> 'seen/expected' for topics whose subscribers are not all in the graph yet."""
