@@ -15,6 +15,16 @@ Doppler window is the aided prediction +- 3 sigma (unaided: +- ``unaided_doppler
 Tracks with estimated C/N0 below ``detection_cn0_dbhz`` are reported ``STATUS_WEAK``; PRNs not
 found ``STATUS_NOT_DETECTED``; unusable bursts/antennas ``STATUS_BAD_INPUT``, each with a reason.
 
+A PRN not tracked is searched again every ``reacquisition_interval_s``. While the front-end
+clock drift is unknown (first burst), the highest PRNs are searched over its whole a-priori range
+first and the median Doppler residual narrows every other search.
+
+Output (SatTrack, per the .msg): ``t_rel_s`` = the accumulation interval starts (C/A code epochs)
+plus the end of the last interval; carrier phase continuous within the burst (data bits in
+``data_bits``, relative to +1 in the first interval, so the phase is defined up to a multiple of
+half a cycle); ``amplitude`` in units where the noise of a 1 ms accumulation has unit variance per
+component (``amplitude^2 / (2 T) = C/N0``); ``cn0_dbhz`` estimated (after quantisation loss).
+
 Aiding model: predicted Doppler = ``-range_rate / lambda + f_L1 sv_clock_drift + clock_hz``,
 with ``clock_hz = -f_L1 x (front-end clock drift)`` estimated from the median Doppler residual of
 the tracked signals (both antennas share the clock) and carried across bursts as a random walk
