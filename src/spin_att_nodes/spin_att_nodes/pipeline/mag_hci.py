@@ -276,12 +276,15 @@ class MagHciStage:
         return out
 
     def _start_ns(self) -> int | None:
+        """Batch alignment: the first receiver state (the only one on_message can see, since a
+        batch waits for every stream); at finish() without any, the first magnetometer sample."""
         b = self._buf
         return b.first_state_ns if b.first_state_ns is not None else b.first_mag_ns
 
     def _window(self, k: int) -> tuple[int, int]:
         start = self._start_ns()
-        assert start is not None
+        if start is None:  # callers check _start_ns() first
+            raise RuntimeError("mag_hci: no receiver state or magnetometer sample to align the batches to yet")
         t0 = start + int(round(k * self.config.batch_period_s * 1e9))
         return t0, t0 + int(round(self.config.batch_length_s * 1e9))
 
