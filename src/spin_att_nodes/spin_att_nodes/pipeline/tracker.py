@@ -175,6 +175,8 @@ class _Last:
     doppler_hz: float
     doppler_rate_hz_s: float
     code_phase_chips: float
+    doppler_sigma_hz: float
+    doppler_rate_sigma_hz_s: float
     code_sigma_chips: float
 
 
@@ -428,6 +430,8 @@ class TrackerStage:
                 doppler_hz=float(r.state[-1, 1]),
                 doppler_rate_hz_s=float(r.state[-1, 2]),
                 code_phase_chips=float(r.state[-1, 3]),
+                doppler_sigma_hz=float(r.sigma[-1, 1]),
+                doppler_rate_sigma_hz_s=float(r.sigma[-1, 2]),
                 code_sigma_chips=float(r.sigma[-1, 3]),
             )
         else:
@@ -457,9 +461,11 @@ class TrackerStage:
             sig_f = float(np.hypot(cfg.aided_doppler_sigma_hz, np.sqrt(self._clock_var_at(t0))))
             rate, rate_sig = a_p.doppler_rate_hz_s, cfg.doppler_rate_sigma_hz_s
         else:
+            # extrapolated with the smoothed end state; its uncertainty plus a Doppler-rate walk
             f_c = last.doppler_hz + last.doppler_rate_hz_s * gap
-            sig_f = cfg.unaided_doppler_rate_sigma_hz_s * gap
-            rate, rate_sig = last.doppler_rate_hz_s, cfg.unaided_doppler_rate_sigma_hz_s
+            rate_sig = float(np.hypot(last.doppler_rate_sigma_hz_s, cfg.unaided_doppler_rate_sigma_hz_s))
+            sig_f = float(np.hypot(last.doppler_sigma_hz, rate_sig * gap))
+            rate = last.doppler_rate_hz_s
         code = last.code_phase_chips + (CA_CHIP_RATE_HZ + CODE_CARRIER_RATIO * 0.5 * (last.doppler_hz + f_c)) * gap
         # the previous posterior, plus a trapezoid-rule Doppler error of sig_f over the gap
         code_sig = float(np.hypot(last.code_sigma_chips, CODE_CARRIER_RATIO * sig_f * gap))
