@@ -49,7 +49,8 @@ def baseband(samples: NDArray[np.generic], sample_rate_hz: float, if_frequency_h
 
 def noise_variance_per_component(z: NDArray[np.complex64]) -> float:
     """Per-sample noise variance of each real component of ``z`` (signal power is ~1e-3 of it)."""
-    return float(np.mean(np.abs(z.astype(np.complex128)) ** 2) / 2.0)
+    comps = z.view(np.float32) if z.dtype == np.complex64 else np.asarray(z).view(np.float64)
+    return float(np.dot(comps, comps) / comps.size)
 
 
 def code_rate_chips_s(doppler_hz: float) -> float:
