@@ -81,6 +81,8 @@ def test_unusable_arcs_are_dropped(small_inputs: Any) -> None:
 def test_config_errors() -> None:
     with pytest.raises(ValueError, match="sample_correlation_time_s"):
         AttitudeConfig(sample_correlation_time_s=-1.0)
+    with pytest.raises(ValueError, match="arc_reduction: must be one of best_sample, gls"):
+        AttitudeConfig(arc_reduction="mean")
     with pytest.raises(ValueError, match="min_arcs"):
         AttitudeConfig(min_arcs=3)
     with pytest.raises(ValueError, match="inertia_kg_m2"):

@@ -108,6 +108,11 @@ def test_float_ambiguities_match_least_squares() -> None:
     np.testing.assert_allclose(q_n, cov[1:, 1:], rtol=1e-8)
 
 
+def test_best_sample_takes_the_smallest_sigma() -> None:
+    t = np.arange(4) * 1e-3
+    assert models.best_sample(t, np.array([1.0, 2.0, 3.0, 4.0]), np.array([0.3, 0.2, 0.1, 0.2])) == (0.002, 3.0, 0.1)
+
+
 def test_reduce_arc_independent_samples_is_the_weighted_mean() -> None:
     t = np.arange(5) * 1e-3
     z = np.array([1.0, 2.0, 3.0, 2.0, 1.0])

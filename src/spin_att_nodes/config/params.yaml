@@ -47,11 +47,13 @@ attitude:
     spin_axis_body: [0.0, 0.0, 1.0]
     batch_length_s: 6.0
     batch_period_s: 4.0
-    sample_correlation_time_s: 0.004     # smoothed samples in a burst are correlated (calibrated)
+    arc_reduction: best_sample           # smoothed samples in a burst are ~fully correlated: one per arc
+    sample_correlation_time_s: 0.004     # arc_reduction gls only
     min_satellites: 4
     min_arcs: 12
     seed: 0
     screen_starts: 2048
+    screen_refine_steps: 3
     chunk: 8
     max_restarts: 64
     max_iterations: 40

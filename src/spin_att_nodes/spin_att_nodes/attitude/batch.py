@@ -107,6 +107,7 @@ class EstimatorSettings:
     spin_axis_body: Array = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
     screen_starts: int = 2048
+    screen_refine_steps: int = 3
     chunk: int = 8
     max_restarts: int = 64
     max_iterations: int = 40
@@ -158,6 +159,10 @@ class _Candidates:
     iterations: NDArray[np.int64]
     active: NDArray[np.bool_]
 
+
+SCREEN_REFINE_FRACTION = 0.25
+"""Share of a round's draws, lowest J first, refined and ranked (the truth's basin ranked
+within the best quarter on every default-bag batch even where its raw rank was poor)."""
 
 NODE_GAP_S = 0.01
 """Phase samples closer than this in time (one burst) share a propagation node."""
@@ -299,8 +304,13 @@ def _put(fix: models.ArcIntegerFix, idx: NDArray[np.int64], new: models.ArcInteg
 def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     """Draw ``screen_starts`` uniform q0 at the nominal spin, lowest cost J first.
 
-    All draws share the one propagation of the nominal spin, so only J is computed here
-    (vectorised); the paper's step-norm test is applied when a start enters LM.
+    All draws share the one propagation of the nominal spin: ``h = los^T R(q0) b_t0`` with the
+    baseline in body(t0) coordinates, ``dh/ddtheta0 = (b_t0 x A(q0) los)^T``. Before ranking,
+    the best :data:`SCREEN_REFINE_FRACTION` of the draws by J (the others are dropped) take
+    ``screen_refine_steps`` cheap Gauss-Newton steps in q0 alone (omega0 held at
+    the nominal spin, integers re-solved, a step kept only if J drops, |step| <= 0.3 rad), so a
+    draw in the basin of the truth ranks by its basin rather than by its first guess. The
+    paper's step-norm test is applied when a start enters LM.
     """
     st = prob.settings
     q0 = quat.random_uniform(rng, st.screen_starts)
@@ -309,8 +319,34 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     d = prob.data
     p_m = dynamics.advance(prop, prob.time_index, prob.time_shift_s)[0][0]
     b_t0 = quat.rotate_body_to_eci(p_m, d.baseline_body_m)  # b in body(t0)
-    h = np.einsum("mi,kij,mj->km", d.los_eci, quat.rotation_matrix(q0), b_t0)
-    fix = models.fix_arc_integers(d.z_m[None] - h, prob.weight, d.arc_index, prob.n_arcs, prob.reference_arc, d.wavelength_m)
+    w = prob.weight
+
+    def cost_and_jacobian(q: Array) -> tuple[models.ArcIntegerFix, Array]:
+        los_b0 = np.matmul(d.los_eci[None], quat.rotation_matrix(q))  # A(q0) los, (K, M, 3)
+        h = np.sum(los_b0 * b_t0[None], axis=2)
+        fix = models.fix_arc_integers(d.z_m[None] - h, w, d.arc_index, prob.n_arcs, prob.reference_arc, d.wavelength_m)
+        bx, by, bz = b_t0[None, :, 0], b_t0[None, :, 1], b_t0[None, :, 2]
+        lx, ly, lz = los_b0[..., 0], los_b0[..., 1], los_b0[..., 2]
+        return fix, np.stack([by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx], axis=2)  # b_t0 x los_b0
+
+    fix, jac = cost_and_jacobian(q0)
+    keep = np.argsort(fix.cost, kind="stable")[: max(1, int(SCREEN_REFINE_FRACTION * q0.shape[0]))]
+    q0, jac, fix = q0[keep], jac[keep], _take(fix, keep)
+    for _ in range(st.screen_refine_steps):
+        jw_t = np.swapaxes(jac * w[None, :, None], 1, 2)
+        s = jw_t.sum(axis=2)
+        n_mat = np.matmul(jw_t, jac) - s[:, :, None] * s[:, None, :] / w.sum()
+        grad = np.matmul(jw_t, fix.residual_m[:, :, None])[:, :, 0]
+        n_mat += 1e-9 * np.einsum("kii->k", n_mat)[:, None, None] * np.eye(3)
+        step = np.linalg.solve(n_mat, grad[:, :, None])[:, :, 0]
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        step *= np.minimum(1.0, 0.3 / np.maximum(norm, 1e-300))
+        q_new = quat.multiply(q0, quat.from_rotation_vector(step))
+        fix_new, jac_new = cost_and_jacobian(q_new)
+        better = fix_new.cost < fix.cost
+        q0 = np.where(better[:, None], q_new, q0)
+        jac = np.where(better[:, None, None], jac_new, jac)
+        fix = _put(fix, np.flatnonzero(better), _take(fix_new, np.flatnonzero(better)))
     order = np.argsort(fix.cost, kind="stable")
     return q0[order], np.tile(w_nom, (order.size, 1))
 
@@ -406,7 +442,7 @@ def _finish(prob: _Problem, minima: list[tuple[float, Array, Array, int]], resta
     covariance = np.linalg.inv(n_mat[0])
     covariance = 0.5 * (covariance + covariance.T)
     # Eq. (14) float integers given (q0, omega0), then LAMBDA for the validation figures.
-    n_hat, q_n, float_cost = models.float_ambiguities(
+    n_hat, q_n, _ = models.float_ambiguities(
         fix.residual_m[0, : d.z_m.size] + d.wavelength_m * fix.integers[0][d.arc_index] + fix.delta_rho0_m[0],
         d.sigma_m,
         d.arc_index,
@@ -414,10 +450,15 @@ def _finish(prob: _Problem, minima: list[tuple[float, Array, Array, int]], resta
         prob.reference_arc,
         d.wavelength_m,
     )
-    lam = lambda_.solve(n_hat, q_n)
     others = np.array([p for p in range(prob.n_arcs) if p != prob.reference_arc], dtype=np.int64)
-    integers = np.zeros(prob.n_arcs, dtype=np.int64)
-    integers[others] = lam.best
+    integers = fix.integers[0].copy()
+    try:
+        lam = lambda_.solve(n_hat, q_n)
+    except lambda_.LambdaError as exc:  # far from any integer vector: a poor fit, no validation
+        ratio, success_rate, lambda_note = math.nan, math.nan, f"; {exc}"
+    else:
+        integers[others] = lam.best
+        ratio, success_rate, lambda_note = lam.ratio, lam.success_rate, ""
     reasons = {
         "chi2": "",
         "repeated": "",
@@ -434,8 +475,8 @@ def _finish(prob: _Problem, minima: list[tuple[float, Array, Array, int]], resta
         chi2_threshold=threshold,
         iterations=iters,
         restarts=restarts,
-        ratio=lam.ratio,
-        success_rate=lam.success_rate,
-        converged=bool(stop),
-        status_reason=reasons[stop],
+        ratio=ratio,
+        success_rate=success_rate,
+        converged=bool(stop) and not lambda_note,
+        status_reason=(reasons[stop] + lambda_note).lstrip("; "),
     )

@@ -12,9 +12,10 @@
   ``x = delta_rho0 / lambda`` every integer is ``round(u_p - x)``, so the cost is a periodic
   piecewise quadratic in the single real ``x`` whose pieces are enumerated after one sort.
   It is the same ILS optimum LAMBDA finds (tests compare the two).
-* :func:`reduce_arc`: the smoother's samples inside one burst share most of their data, so
-  their errors are correlated; an arc is reduced to the generalised-least-squares estimate of
-  its value, at the weighted mean time, under an exponential correlation model.
+* :func:`best_sample`, :func:`reduce_arc`: the smoother's samples inside one burst share most
+  of their data, so their errors are correlated; an arc is reduced to one measurement, its
+  best sample (errors fully correlated) or the generalised-least-squares estimate of its value
+  at the weighted mean time under an exponential correlation model.
 * :func:`float_ambiguities` is the paper's QR step, eliminating delta_rho0 from
   ``R_a [A_drho0 A_n]`` (Eq. 14), done in closed form for this design: the float integers
   relative to the reference arc and their covariance, the input of LAMBDA.
@@ -31,6 +32,17 @@ from spin_att_nodes.attitude import dynamics
 from spin_att_nodes.attitude import quaternion as quat
 
 Array = NDArray[np.float64]
+
+
+def best_sample(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: float = math.inf) -> tuple[float, float, float]:
+    """One measurement for one arc whose sample errors are (nearly) fully correlated: the sample
+    with the smallest sigma, ``(t_i, z_i, sigma_i)`` (``correlation_time_s`` is not used).
+
+    A smoother's errors within a short burst are close to a low-order polynomial of time, so
+    the other samples add almost nothing to the arc's value; one sample is the honest choice.
+    """
+    i = int(np.argmin(sigma_m))
+    return float(t_s[i]), float(z_m[i]), float(sigma_m[i])
 
 
 def reduce_arc(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: float) -> tuple[float, float, float]:
@@ -118,10 +130,10 @@ def fix_arc_integers(
     r = np.atleast_2d(residual_m)
     k_cand = r.shape[0]
     w_arc = np.bincount(arc_index, weights=weight_m2, minlength=n_arcs)
-    # Weighted arc means, in cycles, for every candidate.
-    sums = np.zeros((k_cand, n_arcs))
-    np.add.at(sums.T, arc_index, (r * weight_m2).T)
-    u = sums / w_arc / wavelength_m
+    # Weighted arc means, in cycles, for every candidate (one matrix product with the indicator).
+    indicator = np.zeros((arc_index.size, n_arcs))
+    indicator[np.arange(arc_index.size), arc_index] = weight_m2
+    u = (r @ indicator) / w_arc / wavelength_m
     # Breakpoints y_p in [0, 1): the integer of arc p steps where x crosses y_p.
     y = np.mod(u - 0.5, 1.0)
     order = np.argsort(y, axis=1)

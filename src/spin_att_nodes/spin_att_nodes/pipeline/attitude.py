@@ -15,12 +15,12 @@ sample are solved (a window the stream covers only partly is not). Its random st
 from ``numpy.random.default_rng([seed, k])``.
 
 Honest weighting: the smoother's samples inside one burst share most of their data, so they
-are not independent. Each arc is reduced to one measurement (:func:`.models.reduce_arc`):
-the GLS estimate of its value under an exponential correlation of the sample errors with
-correlation time ``sample_correlation_time_s``. The default, 4 ms, was calibrated against the
-simulator's truth for the project's tracker (the normalised error covariance of the smoothed
-single differences of the default bag; the reduced measurement's error is then within ~5 %
-of its sigma); a larger value is more conservative.
+are not independent. Each arc is reduced to one measurement, by ``arc_reduction``
+(:data:`ARC_REDUCTIONS`): ``best_sample`` (default) takes its smallest-sigma sample, right when
+the errors are (nearly) fully correlated, as the project's tracker produces them (lag-1
+correlation 0.9999); ``gls`` takes the GLS estimate of its value under an exponential
+correlation with correlation time ``sample_correlation_time_s`` (:func:`.models.reduce_arc`),
+for trackers whose errors decorrelate within a burst (an earlier tracker version: 4 ms).
 
 Arcs with a ``status_reason``, a non-finite value or a non-positive sigma are dropped. A batch
 with fewer than ``min_satellites`` PRNs or ``min_arcs`` arcs is published not converged with
@@ -45,6 +45,9 @@ ATTITUDE_BATCH = "spin_att_msgs/msg/AttitudeBatch"
 QUATERNION_STAMPED = "geometry_msgs/msg/QuaternionStamped"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 
+ARC_REDUCTIONS = {"best_sample": models.best_sample, "gls": models.reduce_arc}
+"""How an arc's samples become its one measurement (``arc_reduction``)."""
+
 
 @dataclass(frozen=True)
 class AttitudeConfig:
@@ -57,13 +60,15 @@ class AttitudeConfig:
     spin_axis_body: tuple[float, ...] = field(default=(0.0, 0.0, 1.0), metadata={"description": "nominal spin direction in body (signed)"})
     batch_length_s: float = field(default=6.0, metadata={"description": "batch window length, s"})
     batch_period_s: float = field(default=4.0, metadata={"description": "spacing of the batch epochs, s"})
+    arc_reduction: str = field(default="best_sample", metadata={"description": "one measurement per arc: best_sample | gls"})
     sample_correlation_time_s: float = field(
-        default=0.004, metadata={"description": "correlation time of the smoothed phase errors within a burst, s"}
+        default=0.004, metadata={"description": "gls: correlation time of the smoothed phase errors within a burst, s"}
     )
     min_satellites: int = field(default=4, metadata={"description": "fewer PRNs in a batch: not solved"})
     min_arcs: int = field(default=12, metadata={"description": "fewer arcs in a batch: not solved"})
     seed: int = field(default=0, metadata={"description": "seed of the random starts (per batch: [seed, batch index])"})
     screen_starts: int = field(default=2048, metadata={"description": "random starts drawn and ranked per round"})
+    screen_refine_steps: int = field(default=3, metadata={"description": "Gauss-Newton steps in q0 of every draw before ranking"})
     chunk: int = field(default=8, metadata={"description": "starts iterated together in lock-step"})
     max_restarts: int = field(default=64, metadata={"description": "random starts tried per batch at most"})
     max_iterations: int = field(default=40, metadata={"description": "LM iterations per start at most"})
@@ -83,10 +88,12 @@ class AttitudeConfig:
             ("spin_axis_body", len(self.spin_axis_body) == 3 and np.linalg.norm(self.spin_axis_body) > 0.0, "a non-zero 3-vector"),
             ("batch_length_s", self.batch_length_s > 0.0, "> 0"),
             ("batch_period_s", 0.0 < self.batch_period_s, "> 0"),
+            ("arc_reduction", self.arc_reduction in ARC_REDUCTIONS, f"one of {', '.join(ARC_REDUCTIONS)}"),
             ("sample_correlation_time_s", 0.0 <= self.sample_correlation_time_s <= 1.0, "in [0, 1]"),
             ("min_satellites", self.min_satellites >= 1, ">= 1"),
             ("min_arcs", self.min_arcs >= 8, ">= 8 (7 real unknowns)"),
             ("screen_starts", self.screen_starts >= 1, ">= 1"),
+            ("screen_refine_steps", self.screen_refine_steps >= 0, ">= 0"),
             ("chunk", self.chunk >= 1, ">= 1"),
             ("max_restarts", self.max_restarts >= 1, ">= 1"),
             ("max_iterations", self.max_iterations >= 1, ">= 1"),
@@ -113,6 +120,7 @@ class AttitudeConfig:
             spin_axis_body=np.asarray(self.spin_axis_body, dtype=float),
             max_step_s=self.max_step_s,
             screen_starts=self.screen_starts,
+            screen_refine_steps=self.screen_refine_steps,
             chunk=self.chunk,
             max_restarts=self.max_restarts,
             max_iterations=self.max_iterations,
@@ -174,7 +182,7 @@ class AttitudeStage:
             self._t_first = t_stamp
         if _usable(msg):
             t_rel = np.asarray(msg.t_rel_s, dtype=float)
-            t_w, z_w, sigma_w = models.reduce_arc(
+            t_w, z_w, sigma_w = ARC_REDUCTIONS[self.config.arc_reduction](
                 t_rel, np.asarray(msg.single_diff_range_m, dtype=float), np.asarray(msg.sigma_m, dtype=float),
                 self.config.sample_correlation_time_s,
             )
