@@ -13,7 +13,8 @@ reference arc, whose integer delta_rho0 absorbs).
   rows ``gamma dq0s = 0`` and ``gamma T domega0 = 0`` (T = nominal spin period). A step is kept
   when the re-solved cost J_new < J; otherwise gamma grows (Levenberg-Marquardt).
 * **Starts**: q0 uniform on SO(3), omega0 the nominal spin. Each round draws
-  ``screen_starts`` of them and orders them by their cost J (cheap: one shared propagation);
+  ``screen_starts`` of them; the best quarter by cost J take a few Gauss-Newton steps in q0
+  alone and are ordered by the refined J (cheap: one shared propagation, :func:`_screen`);
   they enter LM in that order, in chunks whose members iterate in lock-step (one vectorised
   propagation per iteration). A start whose gamma = 0 step has
   ``|(dq0s, domega0)| > start_reject_norm`` is dropped at once (the paper's test).
