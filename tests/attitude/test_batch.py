@@ -78,3 +78,16 @@ def test_bad_batch_data() -> None:
     tiny = batch.BatchData(np.zeros(4), np.zeros(4), np.ones(4), np.ones((4, 3)), np.zeros((4, 3)), np.arange(4), 0.19)
     with pytest.raises(batch.BatchError, match="cannot determine"):
         batch.solve_batch(tiny, SETTINGS, np.random.default_rng(0))
+
+
+def test_repeated_minimum_accepts_moderately_optimistic_sigmas() -> None:
+    rng = np.random.default_rng(8)
+    q0, w0 = syn.true_state(rng)
+    data, ints = syn.make_batch(rng, q0, w0, n_sats=8, n_bursts=12)
+    # Sigmas 2x optimistic: the cost is ~4x its chi-square bound, so only the repeated-minimum rule can stop.
+    opt = batch.BatchData(data.t_rel_s, data.z_m, data.sigma_m / 2.0, data.los_eci, data.baseline_body_m, data.arc_index, data.wavelength_m)
+    sol = batch.solve_batch(opt, SETTINGS, np.random.default_rng(2))
+    assert sol.cost > sol.chi2_threshold
+    assert sol.converged and sol.status_reason == ""
+    assert sol.integers.tolist() == (ints - ints[sol.reference_arc]).tolist()
+    assert np.linalg.norm(quat.attitude_error_body_rad(sol.q0, q0)) < np.radians(1.0)
