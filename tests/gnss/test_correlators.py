@@ -8,12 +8,12 @@ from spin_att_nodes.gnss.codes import ca_code
 from spin_att_nodes.gnss.correlators import (
     baseband,
     code_autocorrelation,
+    code_noise_variance,
     code_rate_chips_s,
     code_replica,
     correlator_bank,
     first_code_epoch_sample,
     interp_autocorrelation,
-    noise_variance_per_component,
     replica_gram,
 )
 
@@ -80,4 +80,17 @@ def test_baseband_removes_the_if() -> None:
     z = baseband(np.cos(2 * np.pi * (1.405e6 * t + 0.2)), FS, 1.405e6)
     # the tone at the IF becomes 0.5 exp(j 2 pi 0.2) plus an image that averages out
     assert np.mean(z) == pytest.approx(0.5 * np.exp(2j * np.pi * 0.2), abs=2e-3)
-    assert noise_variance_per_component(z) == pytest.approx(0.25, abs=1e-2)
+
+
+
+def test_code_noise_variance_white_and_coloured() -> None:
+    rng = np.random.default_rng(4)
+    n = int(0.0228 * FS)
+    white = (2.0 * (rng.standard_normal(n) + 1j * rng.standard_normal(n))).astype(np.complex64)
+    assert code_noise_variance(white, FS) == pytest.approx(4.0, rel=0.06)
+    # two-tap low-pass noise: per component rho(0) = 2, rho(+-1) = 1; a chip-rate correlator sees
+    # sum_k rho(k) R_code(k) = 2 + 2 * 1 * R_code(1 sample) per sample, not rho(0)
+    x = rng.standard_normal(n + 1) + 1j * rng.standard_normal(n + 1)
+    coloured = (x[1:] + x[:-1]).astype(np.complex64)
+    r1 = 1.0 - 1.023e6 / FS  # code autocorrelation one sample apart
+    assert code_noise_variance(coloured, FS) == pytest.approx(2.0 + 2 * 1.0 * r1, rel=0.06)

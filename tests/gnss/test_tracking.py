@@ -6,7 +6,7 @@ import pytest
 
 from spin_att_nodes.constants import F_L1_HZ
 from spin_att_nodes.gnss.codes import ca_code
-from spin_att_nodes.gnss.correlators import baseband, noise_variance_per_component
+from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
 from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, bit_edge_mask, dynamics, track_burst
 
 FS = 5.714e6
@@ -70,7 +70,7 @@ def test_synthetic_burst_with_a_bit_flip() -> None:
         TrackRequest(0, 3, 1510.0, 100.35, 20.0, 0.2, 0.0, 10.0, 0.011 - first_epoch),
         TrackRequest(0, 9, -2190.0, 800.6, 20.0, 0.2, 0.0, 10.0, np.nan),
     ]
-    out = track_burst([z], [noise_variance_per_component(z)], FS, F_L1_HZ, reqs, TrackingParams())
+    out = track_burst([z], [code_noise_variance(z, FS)], FS, F_L1_HZ, reqs, TrackingParams())
     for r, (phase, chips), spec in zip(out, truth, specs):
         inside = r.t_rel_s <= t[-1]
         err = r.state[inside, 0] - np.interp(r.t_rel_s[inside], t, phase)
@@ -92,7 +92,7 @@ def test_synthetic_burst_with_a_bit_flip() -> None:
 def test_deterministic() -> None:
     z, _, _ = _burst(np.random.default_rng(9), [(4, 700.0, 10.0, 0.0, 40.0, None)])
     req = [TrackRequest(0, 4, 690.0, 10.1, 30.0, 0.3, 0.0, 10.0, np.nan)]
-    a = track_burst([z], [noise_variance_per_component(z)], FS, F_L1_HZ, req, TrackingParams())[0]
-    b = track_burst([z], [noise_variance_per_component(z)], FS, F_L1_HZ, req, TrackingParams())[0]
+    a = track_burst([z], [code_noise_variance(z, FS)], FS, F_L1_HZ, req, TrackingParams())[0]
+    b = track_burst([z], [code_noise_variance(z, FS)], FS, F_L1_HZ, req, TrackingParams())[0]
     np.testing.assert_array_equal(a.state, b.state)
     np.testing.assert_array_equal(a.sigma, b.sigma)

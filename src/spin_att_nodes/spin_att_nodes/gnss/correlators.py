@@ -47,10 +47,38 @@ def baseband(samples: NDArray[np.generic], sample_rate_hz: float, if_frequency_h
     )
 
 
-def noise_variance_per_component(z: NDArray[np.complex64]) -> float:
-    """Per-sample noise variance of each real component of ``z`` (signal power is ~1e-3 of it)."""
-    comps = z.view(np.float32) if z.dtype == np.complex64 else np.asarray(z).view(np.float64)
-    return float(np.dot(comps, comps) / comps.size)
+NOISE_CODES = 16
+"""Random chip sequences correlated by :func:`code_noise_variance`."""
+NOISE_BLOCK_S = 1e-4
+"""Length of the accumulations whose scatter gives the noise variance, s."""
+
+
+@lru_cache(maxsize=4)
+def _noise_replicas(n: int, sample_rate_hz: float) -> NDArray[np.float32]:
+    rng = np.random.default_rng(20120219)  # fixed: the estimate is a deterministic function of z
+    n_chips = int(np.ceil(n / sample_rate_hz * CA_CHIP_RATE_HZ)) + 1
+    chips = rng.choice(np.array([-1.0, 1.0], dtype=np.float32), size=(NOISE_CODES, n_chips))
+    reps = chips[:, np.floor(np.arange(n) * (CA_CHIP_RATE_HZ / sample_rate_hz)).astype(np.int64)]
+    reps.setflags(write=False)
+    return reps
+
+
+def code_noise_variance(z: NDArray[np.complex64], sample_rate_hz: float) -> float:
+    """Per-component noise variance per sample as a C/A correlator sees it (for the normalisation).
+
+    ``z`` is correlated with random +-1 sequences at the chip rate over 0.1 ms blocks:
+    ``Var = mean |sum z c|^2 / (2 L)``. Unlike ``mean |z|^2 / 2`` this is right for coloured noise
+    (a front-end filter narrower than the sample rate: the PocketSDR 4 MHz capture reads 1.5x
+    higher) and leaves out the GPS signals' own power, which a correlator of another code does
+    not see. 16 codes of a 22.8 ms burst give it to about 2 %.
+    """
+    n = z.shape[-1]
+    lp = max(1, int(round(NOISE_BLOCK_S * sample_rate_hz)))
+    n_blk = n // lp
+    reps = _noise_replicas(n, float(sample_rate_hz))[:, : n_blk * lp].reshape(NOISE_CODES, n_blk, lp)
+    zr = np.ascontiguousarray(z[: n_blk * lp]).astype(np.complex64).view(np.float32).reshape(n_blk, lp, 2)
+    acc = np.matmul(np.swapaxes(reps, 0, 1), zr)  # (blocks, codes, 2)
+    return float(np.mean(acc.astype(np.float64) ** 2) / lp)
 
 
 def code_rate_chips_s(doppler_hz: float) -> float:

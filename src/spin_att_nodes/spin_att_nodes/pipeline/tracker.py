@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
 from spin_att_nodes.gnss.acquisition import acquire, detection_threshold
-from spin_att_nodes.gnss.correlators import baseband, noise_variance_per_component
+from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
 from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTime, light_time_solution, satellite_state
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, eci_to_ecef, enu_rotation
 from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, TrackResult, track_burst
@@ -320,7 +320,7 @@ class TrackerStage:
         fs = float(msg.sample_rate_hz)
         names = list(good)
         zs = [baseband(samples[good[a]], fs, float(msg.if_frequency_hz)) for a in names]
-        nvar = [noise_variance_per_component(z) for z in zs]
+        nvar = [code_noise_variance(z, fs) for z in zs]
         predicted, to_acquire, reasons = self._plan(msg, t0, names, prns, aid)
         results: dict[tuple[int, int], TrackResult] = {}
         for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params):
