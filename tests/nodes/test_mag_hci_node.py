@@ -139,3 +139,48 @@ def test_dropouts_and_bad_pulses_degrade_with_reasons(sensor_bag: tuple[Path, An
     assert b1.converged, b1.status_reason  # 1.5 s of magnetometer data is enough with the HCI
     assert not b2.converged
     assert b2.status_reason.startswith("0 HCI crossing(s) (< 2)")
+
+
+def test_joint_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, tmp_path: Path) -> None:
+    """attitude_joint on the fixture bag's sensors and noisy true single differences (one batch)."""
+    pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+
+    from spin_att_nodes.io.typestore import stamp_ns
+    from spin_att_nodes.nodes.base import StageNode
+    from spin_att_nodes.nodes.record import RecordNode
+    from spin_att_nodes.nodes.replay import ReplayNode
+    from spin_att_nodes.pipeline.mag_hci import SENSOR_TOPICS, JointAttitudeConfig, JointAttitudeStage
+    from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth
+
+    small = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
+    msgs, truth = [], []
+    with BagReader(small) as reader:
+        for topic, typename, t_ns, msg in reader.messages([*SENSOR_TOPICS, "/truth/diff_phase"]):
+            (truth if topic == "/truth/diff_phase" else msgs).append((topic, typename, t_ns, msg))
+    phases = noisy_diff_phase_from_truth([m for *_, m in truth], 0.002, np.random.default_rng(7))
+    t_end = stamp_ns(phases[0]) + 6_500_000_000
+    msgs += [("/gnss/diff_phase", "spin_att_msgs/msg/DiffPhase", stamp_ns(m), m) for m in phases if stamp_ns(m) < t_end]
+    msgs.sort(key=lambda m: m[2])
+    bag = tmp_path / "in"
+    with BagWriter(bag) as writer:
+        for topic, typename, t_ns, msg in msgs:
+            writer.write(topic, typename, msg, t_ns)
+    stage = JointAttitudeStage()
+    want = [o.msg for topic, _, t_ns, msg in msgs for o in stage.on_message(topic, msg, t_ns)]
+    want = [m for m in want + [o.msg for o in stage.finish()] if hasattr(m, "integer_ambiguities")]
+    ctx, out = ros_graph.context, tmp_path / "out"
+    ros_graph.add(RecordNode(context=ctx, parameter_overrides=[
+        Parameter("output", value=str(out)), Parameter("topics", value=["/attitude/joint/batch"]),
+        Parameter("expect_end_from", value=["attitude_joint"])]))
+    ros_graph.add(StageNode(JointAttitudeStage, JointAttitudeConfig, "attitude_joint", context=ctx,
+                            parameter_overrides=[Parameter("upstream", value=["replay"])]))
+    ros_graph.add(ReplayNode(context=ctx, parameter_overrides=[
+        Parameter("bag", value=str(bag)), Parameter("topics", value=sorted(JointAttitudeStage.input_topics)),
+        Parameter("wait_for_subscribers", value=["*"])]))
+    assert ros_graph.spin_until_done(timeout_s=120)
+    with BagReader(out) as reader:
+        got = [msg for _, _, _, msg in reader.messages(["/attitude/joint/batch"])]
+    assert len(got) == len(want) == 1 and got[0].converged
+    np.testing.assert_allclose(np.asarray(got[0].covariance), np.asarray(want[0].covariance), rtol=1e-9)
+    assert (got[0].q0.x, got[0].q0.y, got[0].q0.z, got[0].q0.w) == (want[0].q0.x, want[0].q0.y, want[0].q0.z, want[0].q0.w)
