@@ -27,7 +27,8 @@ reference arc, whose integer delta_rho0 absorbs).
 * **Quality**: at the solution the float integers come from the QR of Eq. (14) and LAMBDA
   gives the ratio and the bootstrapped success rate; the 6x6 covariance of
   (dtheta0_body, domega0_body) is the inverse Gauss-Newton information with the integers
-  fixed and delta_rho0 eliminated.
+  fixed and delta_rho0 eliminated, times the a-posteriori variance factor ``J / dof`` when
+  that exceeds 1 (sigmas that the residuals show to be optimistic).
 
 * **Extra models** (the joint solution, issue 7): further pluggable measurement models (e.g.
   magnetometer and HCI, :mod:`.mag_hci`) append their whitened rows to the residual and the
@@ -423,10 +424,12 @@ def solve_batch(
             stop_reason = done()
             if stop_reason:
                 break
-    return _finish(prob, minima, restarts, threshold, stop_reason)
+    return _finish(prob, minima, restarts, threshold, dof, stop_reason)
 
 
-def _finish(prob: _Problem, minima: list[tuple[float, Array, Array, int]], restarts: int, threshold: float, stop: str) -> BatchSolution:
+def _finish(
+    prob: _Problem, minima: list[tuple[float, Array, Array, int]], restarts: int, threshold: float, dof: int, stop: str
+) -> BatchSolution:
     """Covariance, LAMBDA ratio and success rate at the best minimum."""
     d = prob.data
     if not minima:
@@ -440,7 +443,9 @@ def _finish(prob: _Problem, minima: list[tuple[float, Array, Array, int]], resta
     cost, q0, w0, iters = minima[0]
     fix, h_jac = prob.evaluate(q0[None], prob.propagate(w0[None]))
     n_mat, _ = prob.normal_equations(h_jac, fix.residual_m)
-    covariance = np.linalg.inv(n_mat[0])
+    # A-posteriori variance factor: when the fit says the sigmas were optimistic (J / dof > 1),
+    # the covariance grows by that factor; it never shrinks below the sigmas' own.
+    covariance = np.linalg.inv(n_mat[0]) * max(1.0, float(fix.cost[0]) / dof)
     covariance = 0.5 * (covariance + covariance.T)
     # Eq. (14) float integers given (q0, omega0), then LAMBDA for the validation figures.
     n_hat, q_n, _ = models.float_ambiguities(
