@@ -7,7 +7,14 @@ import pytest
 from spin_att_nodes.constants import F_L1_HZ
 from spin_att_nodes.gnss.codes import ca_code
 from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
-from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, bit_edge_mask, dynamics, track_burst
+from spin_att_nodes.gnss.tracking import (
+    TrackingParams,
+    TrackRequest,
+    bit_edge_mask,
+    coherent_cn0_dbhz,
+    dynamics,
+    track_burst,
+)
 
 FS = 5.714e6
 F_IF = 1.405e6
@@ -96,3 +103,19 @@ def test_deterministic() -> None:
     b = track_burst([z], [code_noise_variance(z, FS)], FS, F_L1_HZ, req, TrackingParams())[0]
     np.testing.assert_array_equal(a.state, b.state)
     np.testing.assert_array_equal(a.sigma, b.sigma)
+
+
+def test_coherent_cn0_signal_and_noise() -> None:
+    rng = np.random.default_rng(12)
+    k = 22
+    phase = 0.3 + 0.01 * np.arange(k)
+    bits = np.where(np.arange(k) < 9, 1, -1).astype(np.int8)
+    amp = np.sqrt(2 * 10 ** 3.8 * 1e-3)  # 38 dB-Hz in 1 ms
+    estimates, noise_only = [], []
+    for _ in range(400):
+        noise = (rng.standard_normal(k) + 1j * rng.standard_normal(k)) / np.sqrt(2)
+        a = amp * bits * np.exp(2j * np.pi * phase) + noise
+        estimates.append(10 ** (coherent_cn0_dbhz(a, phase, bits, np.ones(k), 1e-3) / 10))
+        noise_only.append(coherent_cn0_dbhz(noise, phase, bits, np.ones(k), 1e-3))
+    assert 10 * np.log10(np.mean(estimates)) == pytest.approx(38.0, abs=0.3)  # unbiased in power
+    assert np.max(noise_only) < 30.0

@@ -168,6 +168,26 @@ def bit_edge_mask(sv_time_s: float, t_start_s: FloatArray, doppler_hz: float, f_
     return mask
 
 
+def coherent_cn0_dbhz(
+    amplitude: NDArray[np.complex128], phase_avg_cycles: FloatArray, bits: NDArray[np.int8], noise_var: FloatArray,
+    dt_s: float,
+) -> float:
+    """C/N0 from the interval amplitudes projected on the smoothed carrier phase and data bits.
+
+    ``c_k = Re(a_k exp(-j 2 pi (phi_k + b_k)))`` (``b_k`` = 0.5 for a -1 bit) averages to the
+    amplitude for a signal and to ~0 for noise, which the smoothed phase (a few degrees of
+    freedom, the bits constrained to 20 ms edges) cannot follow; unlike ``mean |a|^2`` this stays
+    unbiased when the acquisition picked the code and Doppler from the same noise.
+    ``C/N0 = (mean(c)^2 - Var(c) / K) / (2 T)`` with ``Var(c)`` half the noise variance of ``a``.
+    Returns dB-Hz (-inf when not positive).
+    """
+    if amplitude.size == 0:
+        return -np.inf
+    c = np.real(amplitude * np.exp(-2j * np.pi * (phase_avg_cycles + 0.5 * (bits < 0))))
+    power = float(np.mean(c)) ** 2 - 0.5 * float(np.mean(noise_var)) / c.size
+    return float(10.0 * np.log10(power / (2.0 * dt_s))) if power > 0 else -np.inf
+
+
 class _Model(NamedTuple):
     dt_s: float
     f: FloatArray
@@ -316,6 +336,7 @@ def track_burst(
         sm, bits = _filter_smooth(lma, valid, edges, x0, sig0, model, covariance=i_pass == params.passes - 1)
         lin = sm.x[:, :k_max]
     sig = np.sqrt(np.maximum(np.diagonal(sm.covariance, axis1=-2, axis2=-1), 0.0))
+    phase_avg = (sm.x[:, :k_max] @ model.h.T)[..., 2]
     out = []
     for i, rq in enumerate(requests):
         k_n = n_ivs[i]
@@ -326,11 +347,8 @@ def track_burst(
         xs[:, FREQ] += rq.doppler_hz
         xs[:, CODE] = np.mod(xs[:, CODE] + rq.code_phase_chips + code_rate_chips_s(rq.doppler_hz) * t, CA_CODE_LENGTH)
         v = valid[i, :k_n]
-        # non-coherent, at the smoothed trajectory (few degrees of freedom, so nearly independent
-        # of each interval's noise): E|a|^2 = |A|^2 + noise variance
-        a_k = lma.start_amplitude[i, :k_n]
-        power = float(np.mean(np.abs(a_k) ** 2 - lma.start_noise_var[i, :k_n]))
-        cn0 = float(10.0 * np.log10(power / (2.0 * dt))) if power > 0 else -np.inf
+        cn0 = coherent_cn0_dbhz(lma.start_amplitude[i, :k_n], phase_avg[i, :k_n], bits[i, :k_n],
+                                lma.start_noise_var[i, :k_n], dt)
         out.append(
             TrackResult(
                 request=rq,
