@@ -4,7 +4,9 @@ over one bag, as separate OS processes or in one process (behind ``spin-att grap
 The graph (which stages, in which order) comes from ``pipeline/registry.py``. Every node reads
 the user's parameter file (``--params-file``) plus a generated one that sets what a run needs:
 
-* ``replay``: ``bag``, the ``topics`` record or a stage takes, ``wait_for_subscribers: ["*"]``;
+* ``replay``: ``bag``, the ``topics`` record or a stage takes, and ``wait_for_subscribers`` with
+  every topic's number of subscribers (``topic=N``: the stages taking it, plus record), so no
+  node misses the first messages;
 * ``record``: ``output``, the ``topics`` to record (input topics, less ``/rf/bursts`` with
   ``drop_raw`` and less what the stages produce, plus every stage output) and
   ``expect_end_from`` (replay and every stage): the bag is finalized once every
@@ -37,7 +39,15 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.nodes.base import END_TYPE, TOPIC_TYPES, StageNode, end_topic, qos_for, ros_type
+from spin_att_nodes.nodes.base import (
+    END_TYPE,
+    TOPIC_TYPES,
+    StageNode,
+    end_topic,
+    log_times_topic,
+    qos_for,
+    ros_type,
+)
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
@@ -113,11 +123,23 @@ class GraphPlan:
         topics = recorded | {t for s in self.stages for t in s.input_topics}
         return {t: sum(t in s.input_topics for s in self.stages) + (t in recorded) for t in sorted(topics)}
 
+    def replay_waits_for(self) -> list[str]:
+        """replay's ``wait_for_subscribers``: ``topic=N`` with N = the stages taking it (+ record).
+
+        Also ``/replay/log_times``, which every stage fed by replay and record subscribe to.
+        """
+        recorded = set(self.recorded_topics())
+        replayed = self.replayed_topics()
+        waits = [f"{t}={sum(t in s.input_topics for s in self.stages) + (t in recorded)}" for t in replayed]
+        fed = sum(any(t in s.input_topics for t in replayed) for s in self.stages)
+        return [*waits, f"{log_times_topic(SOURCE)}={fed + 1}"]
+
     def generated_params(self) -> dict[str, Any]:
         """The per-run parameter file (replay and record), loaded after the user's file."""
         return {
             SOURCE: {"ros__parameters": {
-                "bag": str(self.in_bag), "topics": self.replayed_topics(), "wait_for_subscribers": ["*"],
+                "bag": str(self.in_bag), "topics": self.replayed_topics(),
+                "wait_for_subscribers": self.replay_waits_for(),
             }},
             SINK: {"ros__parameters": {
                 "output": str(self.out_bag), "topics": self.recorded_topics(),

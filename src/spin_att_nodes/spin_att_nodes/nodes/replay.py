@@ -16,7 +16,8 @@ Parameters (:class:`ReplayConfig`): ``bag`` (path, required), ``rate`` (0 = as f
 else real time x rate), ``start_offset_s`` / ``duration_s`` (window relative to the bag start;
 duration 0 = to the end), ``topics`` (empty = all), ``wait_for_subscribers`` (topics that need
 ``min_subscribers`` matched subscriptions each before the first message; ``["*"]`` = every
-replayed topic), ``wait_timeout_s``, ``publish_clock``, ``ack_every_mb`` (as fast as possible:
+replayed topic; an entry ``topic=N`` asks N for that topic, e.g. ``/rf/bursts=2``),
+``wait_timeout_s``, ``publish_clock``, ``ack_every_mb`` (as fast as possible:
 after this many MB wait until every subscriber acknowledged them, which bounds the memory that
 reliable keep-all queues hold; an acknowledgement round can take a DDS heartbeat period).
 
@@ -118,8 +119,12 @@ class ReplayNode(Node):
         self._topics_pub = self.create_publisher(ros_type(STRING_TYPE), names[0], qos_for(names[0]))
         self._times_pub = self.create_publisher(ros_type(HEADER_TYPE), names[1], qos_for(names[1]))
         waited = self.config.wait_for_subscribers
-        self._waitable = {**self._pubs, "/clock": self._clock_pub}
-        self._waited = list(self._pubs) if "*" in waited else list(waited)
+        self._waitable = {**self._pubs, "/clock": self._clock_pub, names[1]: self._times_pub}
+        # an entry "topic=N" asks N subscriptions for that topic (else min_subscribers)
+        self._need = {t: int(n) for t, _, n in (w.partition("=") for w in waited) if n}
+        plain = [w.partition("=")[0] for w in waited]
+        self._waited = list(dict.fromkeys([*self._pubs, *plain] if "*" in plain else plain))
+        self._waited = [t for t in self._waited if t != "*"]
         missing = sorted(set(self._waited) - set(self._waitable))
         if missing:
             raise NodeConfigError(
@@ -143,7 +148,7 @@ class ReplayNode(Node):
         deadline = time.monotonic() + self.config.wait_timeout_s
         while not self._stop.is_set():
             need = self.config.min_subscribers
-            short = [t for t in self._waited if self._waitable[t].get_subscription_count() < need]
+            short = [t for t in self._waited if self._waitable[t].get_subscription_count() < self._need.get(t, need)]
             if not short:
                 return True
             if time.monotonic() >= deadline:
