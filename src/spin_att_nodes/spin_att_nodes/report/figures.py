@@ -200,7 +200,10 @@ def _discrepancy_fig(
             ax.plot(t - data.start_s, of_err(err), ".", ms=2.0, label=f"GPS - {r.label}", **style)
             t_b, e_b, s_b = _epoch_discrepancy(data, r)
             ax.plot(t_b - data.start_s, of_err(e_b), "x", ms=8, mew=1.5, label=f"batch epoch vs {r.label}", **style)
-            if r is refs[0]:
+            if r is refs[0] and ylabel.startswith("total"):
+                ax.plot(t_b - data.start_s, of_sig(s_b), "o", mfc="none", color="tab:red", ms=6,
+                        label=r"$1\sigma$ total, $\sqrt{\mathrm{tr}\,P_\theta}$")
+            elif r is refs[0]:
                 for s in (-1, 1):
                     ax.plot(t_b - data.start_s, of_err(e_b) + s * of_sig(s_b), "o", mfc="none", color="tab:red",
                             ms=6, label=r"$\pm 1\sigma$ at batch epoch" if s == 1 else None)
@@ -226,7 +229,7 @@ def fig_discrepancy(data: FlightData, refs: list[Reference], out: Path) -> list[
         _discrepancy_fig(data, refs, out / "fig09_total_discrepancy.png",
                          "Fig. 9: total angle discrepancy", [
                              ("total angle, deg", lambda e: np.linalg.norm(e, axis=1),
-                              lambda s: np.zeros(len(s)))]),
+                              lambda s: np.linalg.norm(s, axis=1))]),
     ]
 
 
