@@ -208,7 +208,8 @@ class ReplayNode(Node):
                         return
                 if cfg.publish_clock and t_ns != last_clock:
                     clock = clock_cls(clock=time_cls(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
-                    self._clock_pub.publish(serialize(clock, CLOCK_TYPE))
+                    if not self._publish(self._clock_pub, serialize(clock, CLOCK_TYPE)):
+                        return
                     last_clock = t_ns
                 if not self._publish(self._times_pub, serialize(header(t_ns, topic), HEADER_TYPE)):
                     return
