@@ -93,7 +93,6 @@ def lma_fit(
     doppler0_hz: FloatArray,
     code0_chips: FloatArray,
     iterations: int = 1,
-    pooled_amplitude: bool = False,
 ) -> LmaResult:
     """Fit the accumulation model to each interval's bank ``(..., P, M)``, batched.
 
@@ -105,11 +104,6 @@ def lma_fit(
     iterations are Levenberg-Marquardt steps (accepted only if the cost drops; damping x10 on a
     failed step, /10 on a good one), which converge to the ML point but, at low C/N0, towards
     noise peaks.
-
-    With ``pooled_amplitude`` the last leading axis holds the intervals of one signal, and the
-    covariance is evaluated at the amplitude pooled over them (``sqrt(mean |a|^2 - noise)``)
-    instead of each interval's own ``|a|``: that one is biased up by the noise (by ~30 % in power
-    at 35 dB-Hz), which would make the phase, code and Doppler sigmas optimistic.
     """
     bank = np.asarray(bank, dtype=np.complex128)
     lead = bank.shape[:-2]
@@ -149,7 +143,7 @@ def lma_fit(
 
     cost, res, jw = cost_of(theta)
     eye = np.eye(4)
-    theta_start = theta.copy()
+    jw_start = jw
     mu = np.zeros(lead)
     for it in range(iterations):
         jwt = np.swapaxes(jw, -1, -2)
@@ -166,26 +160,20 @@ def lma_fit(
         jw = np.where(good[..., None, None], j_new, jw)
         mu = np.where(good, np.maximum(mu * 0.1, 1e-4), np.maximum(mu * 10.0, 1e-3))
     # covariance from the Jacobian at the start point for the single-step estimator, else at the end
-    a = theta[..., 0] + 1j * theta[..., 1]
-    amp = np.abs(a)
-    lin = (theta_start if iterations == 1 else theta).copy()
-    if pooled_amplitude:
-        power = np.mean(np.abs(a0) ** 2 - 2.0 / g_norm, axis=-1, keepdims=True)
-        pooled = np.sqrt(np.maximum(power, np.mean(2.0 / g_norm, axis=-1, keepdims=True)))
-        unit = np.exp(1j * np.angle(a))
-        lin[..., 0], lin[..., 1] = (pooled * unit).real, (pooled * unit).imag
-    jw = whiten_jac(model(lin, sub_mid_rel_s, sub_duration_s, offs, rho)[1])
+    jw = jw_start if iterations == 1 else jw
     jtj = np.swapaxes(jw, -1, -2) @ jw
     cov_theta = np.linalg.inv(jtj + 1e-9 * eye)
-    amp_lin2 = np.maximum(lin[..., 0] ** 2 + lin[..., 1] ** 2, 1e-300)
-    # y = (df, dtau, phase, |a|) as functions of theta = (Re a, Im a, df, dtau), at the same point
+    a = theta[..., 0] + 1j * theta[..., 1]
+    amp = np.abs(a)
+    amp2 = np.maximum(amp**2, 1e-300)
+    # y = (df, dtau, phase, |a|) as functions of theta = (Re a, Im a, df, dtau)
     jy = np.zeros(lead + (4, 4))
     jy[..., 0, 2] = 1.0
     jy[..., 1, 3] = 1.0
-    jy[..., 2, 0] = -lin[..., 1] / (2.0 * np.pi * amp_lin2)
-    jy[..., 2, 1] = lin[..., 0] / (2.0 * np.pi * amp_lin2)
-    jy[..., 3, 0] = lin[..., 0] / np.sqrt(amp_lin2)
-    jy[..., 3, 1] = lin[..., 1] / np.sqrt(amp_lin2)
+    jy[..., 2, 0] = -theta[..., 1] / (2.0 * np.pi * amp2)
+    jy[..., 2, 1] = theta[..., 0] / (2.0 * np.pi * amp2)
+    jy[..., 3, 0] = theta[..., 0] / np.sqrt(amp2)
+    jy[..., 3, 1] = theta[..., 1] / np.sqrt(amp2)
     cov_y = jy @ cov_theta @ np.swapaxes(jy, -1, -2)
     valid = (np.abs(theta[..., 3]) <= np.max(np.abs(offs))) & (np.abs(theta[..., 2]) < 0.5 / sub_duration_s)
     valid &= np.all(np.isfinite(cov_y), axis=(-1, -2))

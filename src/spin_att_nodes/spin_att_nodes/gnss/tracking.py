@@ -324,7 +324,7 @@ def track_burst(
         lin_y = lin @ model.h.T
         # replica offsets in chips differ between tracks by the code Doppler only (< 1e-5): use one set
         lma = lma_fit(s_all, g0.sub_mid_rel_s, g0.sub_duration_s, g0.offsets_chips, rho, lin_y[..., 0],
-                      lin_y[..., 1], iterations=params.lma_iterations, pooled_amplitude=True)
+                      lin_y[..., 1], iterations=params.lma_iterations)
         valid = lma.valid & present
         x0 = lin[:, 0].copy()
         first = np.argmax(valid, axis=1)
