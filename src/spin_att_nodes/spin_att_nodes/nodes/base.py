@@ -465,16 +465,6 @@ class OrderedLogTimeMatcher(LogTimeMatcher):
         self.wanted = set(wanted)
         self._order: deque[tuple[str, int]] = deque()
 
-    def data(self, topic: str, item: Any) -> list[tuple[str, Any, int | None]]:
-        """A message arrived on ``topic``."""
-        if self.announced is None:
-            self._held.append((topic, item))
-            return []
-        if topic not in self.announced:
-            return [(topic, item, None)]
-        self._data.setdefault(topic, deque()).append(item)
-        return self._release()
-
     def log_time(self, topic: str, t_ns: int) -> list[tuple[str, Any, int | None]]:
         """The source announced its next message on ``topic`` (ignored unless wanted)."""
         if topic not in self.wanted:
@@ -487,6 +477,9 @@ class OrderedLogTimeMatcher(LogTimeMatcher):
         out = self._release()
         self._order.clear()
         return out + super().drain()
+
+    def _flush(self, topic: str) -> list[tuple[str, Any, int | None]]:
+        return self._release()
 
     def _release(self) -> list[tuple[str, Any, int | None]]:
         out = []

@@ -133,6 +133,15 @@ def fig_diff_phase(data: FlightData, out: Path) -> list[Path]:
     return paths
 
 
+def _estimate_with_epochs(ax: Any, t: Array, y: Array, t_b: Array, y_b: Array, sig_b: Array, name: str) -> None:
+    """The paper's style: the propagated estimate, the batch epoch values (x), +-1 sigma (red o)."""
+    ax.plot(t, y, label="GPS estimate (propagated)", **EST_STYLE)
+    ax.plot(t_b, y_b, "x", color="tab:blue", ms=8, mew=1.5, label=f"batch ${name}$")
+    for s in (-1, 1):
+        ax.plot(t_b, y_b + s * sig_b, "o", mfc="none", color="tab:red", ms=6,
+                label=rf"${name} \pm 1\sigma$" if s == 1 else None)
+
+
 def fig_quaternion(data: FlightData, refs: list[Reference], out: Path) -> Path:
     """Fig. 6: quaternion time histories with +-1 sigma at the batch epochs."""
     path = out / "fig06_quaternion.png"
@@ -155,11 +164,7 @@ def fig_quaternion(data: FlightData, refs: list[Reference], out: Path) -> Path:
     for k, ax in enumerate(axes):
         for r, t_r, q_r in curves:
             ax.plot(t_r - data.start_s, q_r[:, k], lw=1.0, label=r.label, **REF_STYLES.get(r.label, {}))
-        ax.plot(t - data.start_s, q[:, k], label="GPS estimate (propagated)", **EST_STYLE)
-        ax.plot(t_b - data.start_s, q_b[:, k], "x", color="tab:blue", ms=8, mew=1.5, label="batch $q_0$")
-        for s in (-1, 1):
-            ax.plot(t_b - data.start_s, q_b[:, k] + s * sig[:, k], "o", mfc="none", color="tab:red", ms=6,
-                    label=r"$q_0 \pm 1\sigma$" if s == 1 else None)
+        _estimate_with_epochs(ax, t - data.start_s, q[:, k], t_b - data.start_s, q_b[:, k], sig[:, k], "q_0")
         ax.set_ylabel(f"$q_{k + 1}$ ({'xyzw'[k]})")
         ax.grid(True, alpha=0.3)
     axes[0].set_title("Fig. 6: quaternion time histories (body in eci)")
@@ -252,12 +257,8 @@ def fig_angular_velocity(data: FlightData, refs: list[Reference], out: Path) -> 
             if rate is not None:
                 ax.plot(t_r - data.start_s, np.degrees(rate[:, k]), lw=1.0, label=r.label,
                         **REF_STYLES.get(r.label, {}))
-        ax.plot(t - data.start_s, np.degrees(w[:, k]), label="GPS estimate (propagated)", **EST_STYLE)
-        ax.plot(t_b - data.start_s, np.degrees(w_b[:, k]), "x", color="tab:blue", ms=8, mew=1.5,
-                label=r"batch $\omega_0$")
-        for s in (-1, 1):
-            ax.plot(t_b - data.start_s, np.degrees(w_b[:, k] + s * sig[:, k]), "o", mfc="none", color="tab:red",
-                    ms=6, label=r"$\omega_0 \pm 1\sigma$" if s == 1 else None)
+        _estimate_with_epochs(ax, t - data.start_s, np.degrees(w[:, k]), t_b - data.start_s, np.degrees(w_b[:, k]),
+                              np.degrees(sig[:, k]), r"\omega_0")
         ax.set_ylabel(rf"$\omega_{'xyz'[k]}$, deg/s")
         ax.grid(True, alpha=0.3)
     axes[0].set_title("Fig. 10: angular velocity of body w.r.t. eci, body components")
