@@ -58,8 +58,8 @@ from spin_att_nodes.rosenv import ros_env, workspace_install
 
 STARTUP_TIMEOUT_S = 60.0
 """How long the nodes may take to start and subscribe before the run is abandoned."""
-STOP_TIMEOUT_S = 30.0
-"""After Ctrl-C or a failure: how long a node may take to exit on SIGINT before it is killed."""
+STOP_TIMEOUT_S = 15.0
+"""After Ctrl-C or a failure: how long a node may take to exit on SIGINT (then SIGTERM, SIGKILL)."""
 
 
 class GraphError(RuntimeError):
@@ -288,17 +288,17 @@ class _Processes:
         return "\n".join(f"  [{name}] {line}" for line in text[-lines:])
 
     def stop(self) -> None:
-        """SIGINT every running node (record finalizes its bag), then kill what does not exit."""
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_TIMEOUT_S
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        """SIGINT every running node (record finalizes its bag), then SIGTERM, then SIGKILL what is left."""
+        for sig, grace_s in ((signal.SIGINT, STOP_TIMEOUT_S), (signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+            running = [p for p in self.procs.values() if p.poll() is None]
+            for proc in running:
+                proc.send_signal(sig)
+            deadline = time.monotonic() + grace_s
+            for proc in running:
+                try:
+                    proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+                except subprocess.TimeoutExpired:
+                    pass
 
 
 def run_processes(
