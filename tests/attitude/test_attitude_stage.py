@@ -7,8 +7,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.io.typestore import serialize
+from spin_att_nodes.io.typestore import serialize, stamp_ns
 from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage
 from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth, read_inputs, score
 
@@ -40,6 +41,10 @@ def test_batches_converge_to_the_truth(small_inputs: Any) -> None:
     quats = [o for o in outs if o.topic == "/attitude/quaternion"]
     rates = [o for o in outs if o.topic == "/attitude/angular_velocity"]
     assert len(quats) == len(rates) == 2 * 120
+    # The epoch is the window middle: the 20 Hz history covers [t0 - 3 s, t0 + 3 s) around it.
+    assert all((b.window_start_rel_s, b.window_end_rel_s) == (-3.0, 3.0) for b in batches)
+    t_q = np.array([stamp_ns(o.msg) for o in quats[:120]])
+    assert (t_q[0], t_q[-1] + 50_000_000) == (stamp_ns(batches[0]) - 3 * 10**9, stamp_ns(batches[0]) + 3 * 10**9)
     assert all(o.log_time_ns == o.msg.header.stamp.sec * 10**9 + o.msg.header.stamp.nanosec for o in outs)
     small_inputs.batches = batches
     small_inputs.quaternions = [o.msg for o in quats]
@@ -49,6 +54,25 @@ def test_batches_converge_to_the_truth(small_inputs: Any) -> None:
     # Errors consistent with the reported covariance: each batch's NEES (chi2(6)/6) below 99.99 %.
     assert fig["nees"]["mean"] < 27.9 / 6
     assert fig["attitude_error_deg"]["max_total"] < 1.0
+
+
+def test_epoch_offset_moves_the_epoch_not_the_solution(small_inputs: Any) -> None:
+    dp = noisy_diff_phase_from_truth(small_inputs.truth_diff_phase[:132], SIGMA_M, np.random.default_rng(8))
+    mid, start = _run(dp), _run(dp, AttitudeConfig(epoch_offset_s=0.0))
+    (b_mid,), (b_start,) = ([o.msg for o in outs if o.topic == "/attitude/batch"] for outs in (mid, start))
+    assert b_mid.converged and b_start.converged
+    assert stamp_ns(b_mid) - stamp_ns(b_start) == 3 * 10**9
+    assert (b_start.window_start_rel_s, b_start.window_end_rel_s) == (0.0, 6.0)
+    # One minimum, two parametrisations: the 20 Hz histories agree (same stamps; the attitude to
+    # the RK4 error of 0.1 s steps, dynamics.DEFAULT_MAX_STEP_S, and the LM stopping tolerance).
+    q_mid, q_start = ([o.msg for o in outs if o.topic == "/attitude/quaternion"] for outs in (mid, start))
+    assert [stamp_ns(m) for m in q_mid] == [stamp_ns(m) for m in q_start]
+    qa = np.array([[m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w] for m in q_mid])
+    qb = np.array([[m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w] for m in q_start])
+    assert np.max(np.linalg.norm(quat.attitude_error_body_rad(qa, qb), axis=1)) < 2e-5
+    # Mid-window, the attitude sigma is smaller: the rate error no longer grows it over 3 s.
+    p_mid, p_start = (np.asarray(b.covariance).reshape(6, 6) for b in (b_mid, b_start))
+    assert np.trace(p_mid[:3, :3]) < 0.6 * np.trace(p_start[:3, :3])
 
 
 def test_seeded_stage_is_deterministic(small_inputs: Any) -> None:
@@ -81,8 +105,10 @@ def test_unusable_arcs_are_dropped(small_inputs: Any) -> None:
 def test_config_errors() -> None:
     with pytest.raises(ValueError, match="sample_correlation_time_s"):
         AttitudeConfig(sample_correlation_time_s=-1.0)
-    with pytest.raises(ValueError, match="arc_reduction: must be one of best_sample, gls"):
-        AttitudeConfig(arc_reduction="mean")
+    with pytest.raises(ValueError, match="arc_reduction: must be one of mean, best_sample, gls"):
+        AttitudeConfig(arc_reduction="median")
+    with pytest.raises(ValueError, match="epoch_offset_s: must be <= batch_length_s"):
+        AttitudeConfig(epoch_offset_s=6.5)
     with pytest.raises(ValueError, match="min_arcs"):
         AttitudeConfig(min_arcs=3)
     with pytest.raises(ValueError, match="inertia_kg_m2"):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spin_att_nodes.attitude import batch, quaternion as quat
+from spin_att_nodes.attitude import batch, dynamics, quaternion as quat
 from . import synthetic as syn
 
 SETTINGS = batch.EstimatorSettings(inertia_kg_m2=syn.INERTIA, spin_period_s=syn.SPIN_PERIOD_S, max_step_s=0.02)
@@ -27,6 +27,22 @@ def test_noise_free_batch_recovers_the_exact_state(seed: int) -> None:
     assert sol.integers.tolist() == (ints - ints[sol.reference_arc]).tolist()
     assert sol.delta_rho0_m == pytest.approx(0.037 + syn.LAMBDA_L1_M * ints[sol.reference_arc], abs=1e-8)
     assert 1 <= sol.restarts <= SETTINGS.max_restarts and sol.iterations >= 1
+
+
+def test_noise_free_batch_with_the_epoch_mid_window_recovers_the_state_there() -> None:
+    rng = np.random.default_rng(3)
+    q_start, w_start = syn.true_state(rng)
+    data, _ = syn.make_batch(rng, q_start, w_start, n_sats=6, n_bursts=8, noise=False)
+    # The truth at the window middle, from the same forward propagation that made the phases.
+    t_mid = 0.5 * (data.t_rel_s.min() + data.t_rel_s.max())
+    prop = dynamics.propagate(w_start, [t_mid], syn.INERTIA, max_step_s=0.01)
+    q_mid, w_mid = dynamics.attitude(q_start, prop)[0], prop.omega_rad_s[0]
+    mid = batch.BatchData(data.t_rel_s - t_mid, data.z_m, data.sigma_m, data.los_eci, data.baseline_body_m,
+                          data.arc_index, data.wavelength_m)
+    assert mid.t_rel_s.min() < 0.0 < mid.t_rel_s.max()
+    sol = batch.solve_batch(mid, SETTINGS, np.random.default_rng(7))
+    assert sol.converged and sol.cost < 1e-9
+    assert np.max(np.abs(_errors(sol, q_mid, w_mid))) < 1e-7
 
 
 def test_noisy_batch_error_is_consistent_with_its_covariance() -> None:

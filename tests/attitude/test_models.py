@@ -113,6 +113,17 @@ def test_best_sample_takes_the_smallest_sigma() -> None:
     assert models.best_sample(t, np.array([1.0, 2.0, 3.0, 4.0]), np.array([0.3, 0.2, 0.1, 0.2])) == (0.002, 3.0, 0.1)
 
 
+def test_correlated_mean_gives_fully_correlated_errors_their_own_sigma() -> None:
+    t = np.array([0.0, 0.001, 0.002, 0.003])
+    s = np.array([0.2, 0.1, 0.1, 0.2])  # weights 1/s^2 = 25, 100, 100, 25: w = 0.1, 0.4, 0.4, 0.1
+    t_w, z_w, s_w = models.correlated_mean(t, np.array([1.0, 2.0, 3.0, 5.0]), s)
+    assert (t_w, z_w, s_w) == pytest.approx((0.0015, 2.6, 0.12))
+    # errors e_i = s_i u (fully correlated): the mean's error is s_w u for every u
+    u = np.array([-1.3, 0.4, 2.0])
+    errors = [models.correlated_mean(t, 7.0 + s * ui, s)[1] - 7.0 for ui in u]
+    np.testing.assert_allclose(errors, 0.12 * u, rtol=1e-12)
+
+
 def test_reduce_arc_independent_samples_is_the_weighted_mean() -> None:
     t = np.arange(5) * 1e-3
     z = np.array([1.0, 2.0, 3.0, 2.0, 1.0])

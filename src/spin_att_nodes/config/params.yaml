@@ -47,7 +47,8 @@ attitude:
     spin_axis_body: [0.0, 0.0, 1.0]
     batch_length_s: 6.0
     batch_period_s: 4.0
-    arc_reduction: best_sample           # smoothed samples in a burst are ~fully correlated: one per arc
+    epoch_offset_s: -1.0                 # batch epoch t0 after the window start; < 0: the window middle
+    arc_reduction: mean                  # smoothed samples in a burst are ~fully correlated: one per arc, their mean
     sample_correlation_time_s: 0.004     # arc_reduction gls only
     min_satellites: 4
     min_arcs: 12
@@ -96,7 +97,7 @@ attitude_joint:                          # the joint GPS + magnetometer + HCI ba
   ros__parameters:                       # GPS batch parameters: the attitude node's defaults unless set here
     mag_noise_sigma_t: 5.0e-8            # the magnetometer / HCI models, as for mag_hci
     mag_bias_sigma_t: 2.0e-7
-    mag_model_sigma_t: 1.0e-7            # window-start epoch: the torque-free fit is bent most there
+    mag_model_sigma_t: 5.0e-8            # as for mag_hci: both batch epochs are the window middle
     mag_bin_s: 0.1
     min_mag_bins: 10
     hci_horizon_altitude_m: 40000.0

@@ -70,7 +70,7 @@ class BatchData:
     """The measurements of one batch; every sample independent (M rows)."""
 
     t_rel_s: Array
-    """(M,) sample times relative to the batch epoch t0, s (>= 0)."""
+    """(M,) sample times relative to the batch epoch t0, s (either side: t0 may lie inside the window)."""
     z_m: Array
     """(M,) lambda * (phi_A - phi_B), m."""
     sigma_m: Array
@@ -92,8 +92,8 @@ class BatchData:
             raise BatchError("batch data: arc_index must number the arcs 0..P-1 without gaps")
         if not (np.all(np.isfinite(self.z_m)) and np.all(self.sigma_m > 0.0) and np.all(np.isfinite(self.los_eci))):
             raise BatchError("batch data: non-finite measurement, line of sight or non-positive sigma")
-        if np.any(self.t_rel_s < 0.0):
-            raise BatchError("batch data: t_rel_s must be >= 0 (relative to the epoch)")
+        if not np.all(np.isfinite(self.t_rel_s)):
+            raise BatchError("batch data: non-finite t_rel_s")
 
     @property
     def n_arcs(self) -> int:
@@ -207,7 +207,7 @@ class _Problem:
         self.damping = np.array([0.25, 0.25, 0.25, t * t, t * t, t * t])
 
     def propagate(self, omega0: Array) -> dynamics.Propagation:
-        return dynamics.propagate(omega0, self.t_unique, self.settings.inertia_kg_m2, self.settings.max_step_s)
+        return dynamics.propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, self.settings.max_step_s)
 
     def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[models.ArcIntegerFix, Array]:
         d = self.data

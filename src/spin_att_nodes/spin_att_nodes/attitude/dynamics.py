@@ -178,6 +178,34 @@ def propagate(
     )
 
 
+def propagate_two_sided(
+    omega0_rad_s: Array, t_s: Array, inertia_kg_m2: Array, max_step_s: float = DEFAULT_MAX_STEP_S
+) -> Propagation:
+    """:func:`propagate` for times on both sides of the epoch (t < 0 allowed).
+
+    Euler's equation is quadratic in omega, so the motion backward from t0 is the forward motion
+    from ``-omega0``: with ``p'``, ``omega'`` propagated from ``-omega0`` over ``s = -t``,
+    ``p(t) = p'(s)``, ``omega(t) = -omega'(s)``, ``Phi_tw(t) = -Phi'_tw(s)``,
+    ``Phi_ww(t) = Phi'_ww(s)`` (and ``Phi_tt = A(p)`` as always).
+    """
+    t = np.asarray(t_s, dtype=float)
+    neg = t < 0.0
+    fwd = propagate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s)
+    if not neg.any():
+        return fwd
+    bwd = propagate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s)
+    sel = neg[:, None]
+    p = np.where(sel, bwd.p, fwd.p)
+    return Propagation(
+        t_s=t,
+        p=p,
+        omega_rad_s=np.where(sel, -bwd.omega_rad_s, fwd.omega_rad_s),
+        phi_theta_theta=quat.dcm_body_eci(p),
+        phi_theta_omega=np.where(sel[..., None], -bwd.phi_theta_omega, fwd.phi_theta_omega),
+        phi_omega_omega=np.where(sel[..., None], bwd.phi_omega_omega, fwd.phi_omega_omega),
+    )
+
+
 def advance(prop: Propagation, index: NDArray[np.int64], dt_s: Array) -> tuple[Array, Array, Array]:
     """``p``, ``Phi_tt``, ``Phi_tw`` at ``prop.t_s[index] + dt_s`` for small ``dt_s`` (~1 ms).
 

@@ -45,7 +45,7 @@ inverse information with the bias marginalised. Converged = chi-square consisten
 (``chi2_probability``) and at least ``min_crossings`` crossings (without them the rotation
 about the field line is unobservable from the magnetometer).
 
-The epoch may lie inside the batch (:func:`propagate_two_sided`): with unmodelled torques the
+The epoch may lie inside the batch (:func:`.dynamics.propagate_two_sided`): with unmodelled torques the
 torque-free fit is best in the middle of the window, which is where the mag/HCI stage puts it.
 """
 from __future__ import annotations
@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.earth.horizon import earth_angular_radius_rad
 from spin_att_nodes.earth.magfield import field_eci_t
@@ -351,34 +352,6 @@ def build_hci_model(
     """HCI rows of one batch: the rocket's eci position at each crossing from the fit."""
     r_eci = ecef_to_eci(positions.ecef_m(t_rel_s), positions.t_ref_gps_s + t_rel_s, eci_epoch_gps_s)
     return HciModel(t_rel_s, boresight_body, r_eci.reshape(-1, 3), edge, timing_sigma_s, horizon_altitude_m, min_rate_rad_s)
-
-
-def propagate_two_sided(
-    omega0_rad_s: Array, t_s: Array, inertia_kg_m2: Array, max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
-) -> dynamics.Propagation:
-    """:func:`.dynamics.propagate` for times on both sides of the epoch (t < 0 allowed).
-
-    Euler's equation is quadratic in omega, so the motion backward from t0 is the forward motion
-    from ``-omega0``: with ``p'``, ``omega'`` propagated from ``-omega0`` over ``s = -t``,
-    ``p(t) = p'(s)``, ``omega(t) = -omega'(s)``, ``Phi_tw(t) = -Phi'_tw(s)``,
-    ``Phi_ww(t) = Phi'_ww(s)`` (and ``Phi_tt = A(p)`` as always).
-    """
-    t = np.asarray(t_s, dtype=float)
-    neg = t < 0.0
-    fwd = dynamics.propagate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s)
-    if not neg.any():
-        return fwd
-    bwd = dynamics.propagate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s)
-    sel = neg[:, None]
-    p = np.where(sel, bwd.p, fwd.p)
-    return dynamics.Propagation(
-        t_s=t,
-        p=p,
-        omega_rad_s=np.where(sel, -bwd.omega_rad_s, fwd.omega_rad_s),
-        phi_theta_theta=quat.dcm_body_eci(p),
-        phi_theta_omega=np.where(sel[..., None], -bwd.phi_theta_omega, fwd.phi_theta_omega),
-        phi_omega_omega=np.where(sel[..., None], bwd.phi_omega_omega, fwd.phi_omega_omega),
-    )
 
 
 class _Stack:

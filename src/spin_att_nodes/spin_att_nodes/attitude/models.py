@@ -45,6 +45,22 @@ def best_sample(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: floa
     return float(t_s[i]), float(z_m[i]), float(sigma_m[i])
 
 
+def correlated_mean(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: float = math.inf) -> tuple[float, float, float]:
+    """One measurement for one arc whose sample errors are fully correlated (``e_i = sigma_i u``):
+    the ``1/sigma^2``-weighted mean ``(t_w, z_w, sigma_w)`` (``correlation_time_s`` is not used).
+
+    With weights ``w_i`` summing to 1 the mean's error is ``sum_i w_i sigma_i u``, so its honest
+    sigma is ``sigma_w = sum_i w_i sigma_i`` (>= the smallest sigma: averaging fully correlated
+    errors gains nothing on paper); where the errors are not quite fully correlated (a random
+    slope across the burst, say) the mean still averages part of them out, and the sigma stays
+    conservative. ``z_w`` estimates the arc's value at ``t_w`` exactly for a signal linear over
+    the arc.
+    """
+    w = 1.0 / sigma_m**2
+    w = w / w.sum()
+    return float(w @ t_s), float(w @ z_m), float(w @ sigma_m)
+
+
 def reduce_arc(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: float) -> tuple[float, float, float]:
     """One measurement for one arc: ``(t_w, z_w, sigma_w)``.
 

@@ -3,12 +3,18 @@
 | topic | type | direction | meaning |
 |---|---|---|---|
 | ``/gnss/diff_phase`` | spin_att_msgs/DiffPhase | in | one arc per burst and PRN, Eq. (9) |
-| ``/attitude/batch`` | spin_att_msgs/AttitudeBatch | out | q0, omega0 at each batch epoch t0, covariance, integers, quality |
+| ``/attitude/batch`` | spin_att_msgs/AttitudeBatch | out | q0, omega0 at each batch epoch t0 (``header.stamp``), covariance, integers, quality |
 | ``/attitude/quaternion`` | geometry_msgs/QuaternionStamped | out | propagated attitude (eci), ``output_rate_hz`` over each converged batch |
 | ``/attitude/angular_velocity`` | geometry_msgs/Vector3Stamped | out | propagated body rate (body), same times |
 
-Batch epochs are ``t_first + k batch_period_s`` (t_first: the first arc's stamp); a batch holds
-the arcs whose samples all lie in ``[t0, t0 + batch_length_s]``. It is solved once an arc
+Batch windows start at ``t_first + k batch_period_s`` (t_first: the first arc's stamp); a batch
+holds the arcs whose samples all lie in its window ``[start, start + batch_length_s]``. Its
+epoch t0, where q0, omega0 and the covariance apply, is ``start + epoch_offset_s``, by default
+the window middle: there the attitude error is not inflated by the rate error times the
+window length, and an unmodelled torque (the boom dissipation of the default scenario) bends
+the torque-free fit least. ``header.stamp`` = t0, ``window_start_rel_s = -epoch_offset_s``,
+``window_end_rel_s = batch_length_s - epoch_offset_s``; the dynamics propagate both ways from
+t0 (:func:`.dynamics.propagate_two_sided`). A batch is solved once an arc
 stamped at or after its window end arrives, so the output does not depend on interleaving; at
 ``finish()`` the open batches whose window ends at most ``end_tolerance_s`` after the last
 sample are solved (a window the stream covers only partly is not). Its random starts come
@@ -16,9 +22,12 @@ from ``numpy.random.default_rng([seed, k])``.
 
 Honest weighting: the smoother's samples inside one burst share most of their data, so they
 are not independent. Each arc is reduced to one measurement, by ``arc_reduction``
-(:data:`ARC_REDUCTIONS`): ``best_sample`` (default) takes its smallest-sigma sample, right when
-the errors are (nearly) fully correlated, as the project's tracker produces them (lag-1
-correlation 0.9999); ``gls`` takes the GLS estimate of its value under an exponential
+(:data:`ARC_REDUCTIONS`): ``mean`` (default) takes the weighted mean of its samples with the
+sigma that fully correlated errors give it (:func:`.models.correlated_mean`), the errors being
+nearly so with the project's tracker (lag-1 correlation 0.99995) but not quite (a random slope
+across the burst, which the mean partly averages out: on the default bag the per-arc error is
+2.66 mm against 2.83 mm for the best sample); ``best_sample`` takes its smallest-sigma sample;
+``gls`` takes the GLS estimate of its value under an exponential
 correlation with correlation time ``sample_correlation_time_s`` (:func:`.models.reduce_arc`),
 for trackers whose errors decorrelate within a burst (an earlier tracker version: 4 ms).
 
@@ -45,7 +54,7 @@ ATTITUDE_BATCH = "spin_att_msgs/msg/AttitudeBatch"
 QUATERNION_STAMPED = "geometry_msgs/msg/QuaternionStamped"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 
-ARC_REDUCTIONS = {"best_sample": models.best_sample, "gls": models.reduce_arc}
+ARC_REDUCTIONS = {"mean": models.correlated_mean, "best_sample": models.best_sample, "gls": models.reduce_arc}
 """How an arc's samples become its one measurement (``arc_reduction``)."""
 
 
@@ -60,7 +69,10 @@ class AttitudeConfig:
     spin_axis_body: tuple[float, ...] = field(default=(0.0, 0.0, 1.0), metadata={"description": "nominal spin direction in body (signed)"})
     batch_length_s: float = field(default=6.0, metadata={"description": "batch window length, s"})
     batch_period_s: float = field(default=4.0, metadata={"description": "spacing of the batch epochs, s"})
-    arc_reduction: str = field(default="best_sample", metadata={"description": "one measurement per arc: best_sample | gls"})
+    epoch_offset_s: float = field(
+        default=-1.0, metadata={"description": "batch epoch t0 after the window start, s (< 0: the middle, batch_length_s / 2)"}
+    )
+    arc_reduction: str = field(default="mean", metadata={"description": "one measurement per arc: mean | best_sample | gls"})
     sample_correlation_time_s: float = field(
         default=0.004, metadata={"description": "gls: correlation time of the smoothed phase errors within a burst, s"}
     )
@@ -88,6 +100,7 @@ class AttitudeConfig:
             ("spin_axis_body", len(self.spin_axis_body) == 3 and np.linalg.norm(self.spin_axis_body) > 0.0, "a non-zero 3-vector"),
             ("batch_length_s", self.batch_length_s > 0.0, "> 0"),
             ("batch_period_s", 0.0 < self.batch_period_s, "> 0"),
+            ("epoch_offset_s", self.epoch_offset_s <= self.batch_length_s, "<= batch_length_s (< 0: the window middle)"),
             ("arc_reduction", self.arc_reduction in ARC_REDUCTIONS, f"one of {', '.join(ARC_REDUCTIONS)}"),
             ("sample_correlation_time_s", 0.0 <= self.sample_correlation_time_s <= 1.0, "in [0, 1]"),
             ("min_satellites", self.min_satellites >= 1, ">= 1"),
@@ -107,6 +120,11 @@ class AttitudeConfig:
             if not ok:
                 raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
         dynamics.validate_inertia(self.inertia_matrix())
+
+    @property
+    def epoch_offset(self) -> float:
+        """The batch epoch after the window start, s (``epoch_offset_s``, or the middle)."""
+        return 0.5 * self.batch_length_s if self.epoch_offset_s < 0.0 else self.epoch_offset_s
 
     def inertia_matrix(self) -> np.ndarray:
         j = np.asarray(self.inertia_kg_m2, dtype=float)
@@ -203,7 +221,7 @@ class AttitudeStage:
         else:
             self._dropped.append(t_stamp)
         out: list[Output] = []
-        while t_stamp >= self._epoch(self._next_batch) + self.config.batch_length_s:
+        while t_stamp >= self._window_start(self._next_batch) + self.config.batch_length_s:
             out.extend(self._solve(self._next_batch))
         return out
 
@@ -211,23 +229,24 @@ class AttitudeStage:
         """Solve the batches still open whose window the stream covered (up to ``end_tolerance_s``)."""
         out: list[Output] = []
         last = max([a.t_span_gps_s[1] for a in self._arcs] + self._dropped, default=-math.inf)
-        while self._epoch(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
+        while self._window_start(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
             out.extend(self._solve(self._next_batch))
         return out
 
-    def _epoch(self, k: int) -> float:
+    def _window_start(self, k: int) -> float:
         return (self._t_first if self._t_first is not None else math.inf) + k * self.config.batch_period_s
 
     def _solve(self, k: int) -> list[Output]:
         cfg = self.config
-        t0 = self._epoch(k)
-        t1 = t0 + cfg.batch_length_s
+        start = self._window_start(k)
+        end = start + cfg.batch_length_s
+        t0 = start + cfg.epoch_offset
         self._next_batch = k + 1
-        arcs = [a for a in self._arcs if a.t_span_gps_s[0] >= t0 and a.t_span_gps_s[1] <= t1]
-        dropped = sum(1 for t in self._dropped if t0 <= t < t1)
-        # Arcs that start before the next epoch are never needed again.
-        self._arcs = [a for a in self._arcs if a.t_span_gps_s[0] >= self._epoch(k + 1)]
-        self._dropped = [t for t in self._dropped if t >= self._epoch(k + 1)]
+        arcs = [a for a in self._arcs if a.t_span_gps_s[0] >= start and a.t_span_gps_s[1] <= end]
+        dropped = sum(1 for t in self._dropped if start <= t < end)
+        # Arcs that start before the next window are never needed again.
+        self._arcs = [a for a in self._arcs if a.t_span_gps_s[0] >= self._window_start(k + 1)]
+        self._dropped = [t for t in self._dropped if t >= self._window_start(k + 1)]
         prns = sorted({a.prn for a in arcs})
         reason = ""
         if len(prns) < cfg.min_satellites:
@@ -255,16 +274,17 @@ class AttitudeStage:
             extra = ((dynamics.attitude(prev.q0, prop)[0], prop.omega_rad_s[0]),)
         sol = solve_batch(
             data, self._settings, np.random.default_rng([cfg.seed, k]), extra_starts=extra,
-            extra_models=self.extra_models(t0, t1, epoch),
+            extra_models=self.extra_models(start, end, t0, epoch),
         )
         self._previous = (t0, sol) if sol.converged else None
         out = [self._batch_msg(t0, epoch, sol, arcs, len(prns), sol.status_reason)]
         if sol.converged:
-            out.extend(self._histories(t0, sol))
+            out.extend(self._histories(start, t0, sol))
         return out
 
-    def extra_models(self, t0: float, t1: float, eci_epoch_gps_s: float) -> tuple[Any, ...]:
-        """Further measurement models of the window ``[t0, t1]`` for the batch (none here; the
+    def extra_models(self, start: float, end: float, t0: float, eci_epoch_gps_s: float) -> tuple[Any, ...]:
+        """Further measurement models of the window ``[start, end]``, with times relative to the
+        epoch ``t0`` (GPS s), for the batch (none here; the
         joint stage, :class:`spin_att_nodes.pipeline.mag_hci.JointAttitudeStage`, adds the
         magnetometer and HCI rows)."""
         return ()
@@ -291,8 +311,8 @@ class AttitudeStage:
         msg = msg_type(ATTITUDE_BATCH)(
             header=header(t_ns, "eci"),
             eci_epoch_gps_s=epoch,
-            window_start_rel_s=0.0,
-            window_end_rel_s=self.config.batch_length_s,
+            window_start_rel_s=-self.config.epoch_offset,
+            window_end_rel_s=self.config.batch_length_s - self.config.epoch_offset,
             q0=msg_type("geometry_msgs/msg/Quaternion")(x=q0[0], y=q0[1], z=q0[2], w=q0[3]),
             omega0_body_rad_s=msg_type("geometry_msgs/msg/Vector3")(x=w0[0], y=w0[1], z=w0[2]),
             covariance=np.asarray(cov, dtype=float),
@@ -306,16 +326,18 @@ class AttitudeStage:
         )
         return Output("/attitude/batch", ATTITUDE_BATCH, msg, t_ns)
 
-    def _histories(self, t0: float, sol: BatchSolution) -> list[Output]:
+    def _histories(self, start: float, t0: float, sol: BatchSolution) -> list[Output]:
+        """The solution propagated both ways from t0 over the window, ``output_rate_hz`` from its start."""
         cfg = self.config
         n = int(math.floor(cfg.batch_length_s * cfg.output_rate_hz + 1e-9))
-        t_rel = np.arange(n) / cfg.output_rate_hz
-        prop = dynamics.propagate(sol.omega0_rad_s, t_rel, self._settings.inertia_kg_m2, cfg.max_step_s)
+        t_ns_all = gps_s_to_ns(start) + np.round(np.arange(n) / cfg.output_rate_hz * 1e9).astype(np.int64)
+        t_rel = (t_ns_all - gps_s_to_ns(t0)) * 1e-9
+        prop = dynamics.propagate_two_sided(sol.omega0_rad_s, t_rel, self._settings.inertia_kg_m2, cfg.max_step_s)
         q = quat.normalize(dynamics.attitude(sol.q0, prop))
         out: list[Output] = []
         q_cls, v_cls = msg_type("geometry_msgs/msg/Quaternion"), msg_type("geometry_msgs/msg/Vector3")
         for i in range(n):
-            t_ns = gps_s_to_ns(t0) + int(round(t_rel[i] * 1e9))
+            t_ns = int(t_ns_all[i])
             qi, wi = q[i], prop.omega_rad_s[i]
             out.append(Output("/attitude/quaternion", QUATERNION_STAMPED, msg_type(QUATERNION_STAMPED)(
                 header=header(t_ns, "eci"), quaternion=q_cls(x=qi[0], y=qi[1], z=qi[2], w=qi[3])), t_ns))

@@ -350,7 +350,7 @@ class MagHciStage:
         step_ns = int(round(1e9 / cfg.output_rate_hz))
         first = -((epoch_ns - t0) // step_ns)
         t_ns = epoch_ns + step_ns * np.arange(first, (t1 - epoch_ns) // step_ns + 1)
-        prop = mag_hci.propagate_two_sided(sol.omega0_rad_s, (t_ns - epoch_ns) * 1e-9, self._settings.inertia_kg_m2, cfg.max_step_s)
+        prop = dynamics.propagate_two_sided(sol.omega0_rad_s, (t_ns - epoch_ns) * 1e-9, self._settings.inertia_kg_m2, cfg.max_step_s)
         q = quat.normalize(dynamics.attitude(sol.q0, prop))
         cls = msg_type(QUATERNION_STAMPED)
         return [
@@ -363,13 +363,10 @@ class MagHciStage:
 class JointAttitudeConfig(AttitudeConfig, SensorParams):
     """Parameters of the ``attitude_joint`` node: the attitude node's plus the sensor models'.
 
-    The model error per magnetometer bin defaults to twice the ``mag_hci`` one: the GPS batch's
-    epoch is the window start, where unmodelled torques bend the torque-free fit most.
+    The batch epoch is the window middle, as for ``mag_hci``, so the magnetometer model error
+    per bin is ``mag_hci``'s too (on the default bag: joint mean NEES 1.24; it was 9.5 with the
+    window-start epoch, where unmodelled torques bend the torque-free fit most).
     """
-
-    mag_model_sigma_t: float = field(
-        default=1e-7, metadata={"description": "model error per bin, T (unmodelled torques, IGRF vs real field, scale)"}
-    )
 
     def __post_init__(self) -> None:
         AttitudeConfig.__post_init__(self)
@@ -425,10 +422,9 @@ class JointAttitudeStage(AttitudeStage):
     def _rename(outputs: list[Output]) -> list[Output]:
         return [Output(JOINT_TOPICS[o.topic], o.typename, o.msg, o.log_time_ns) for o in outputs]
 
-    def extra_models(self, t0: float, t1: float, eci_epoch_gps_s: float) -> tuple[mag_hci.MeasurementModel, ...]:
-        """The magnetometer and HCI rows of the window ``[t0, t1]`` (GPS s), relative to t0."""
-        t0_ns, t1_ns = gps_s_to_ns(t0), gps_s_to_ns(t1)
+    def extra_models(self, start: float, end: float, t0: float, eci_epoch_gps_s: float) -> tuple[mag_hci.MeasurementModel, ...]:
+        """The magnetometer and HCI rows of the window ``[start, end]`` (GPS s), relative to the epoch t0."""
         eci_epoch = self.joint_config.eci_epoch_gps_s if self.joint_config.eci_epoch_gps_s >= 0.0 else eci_epoch_gps_s
-        mag, hci, _ = self._buf.models(t0_ns, t1_ns, t0_ns, eci_epoch)
-        self._buf.prune(gps_s_to_ns(t0 + self.config.batch_period_s))
+        mag, hci, _ = self._buf.models(gps_s_to_ns(start), gps_s_to_ns(end), gps_s_to_ns(t0), eci_epoch)
+        self._buf.prune(gps_s_to_ns(start + self.config.batch_period_s))
         return tuple(m for m in (mag, hci) if m is not None and m.t_rel_s.size)
