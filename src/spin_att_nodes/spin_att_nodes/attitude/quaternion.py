@@ -113,3 +113,20 @@ def random_uniform(rng: np.random.Generator, n: int | None = None) -> Array:
     """Quaternions drawn uniformly from SO(3) (normalised 4-D Gaussians)."""
     shape = (4,) if n is None else (n, 4)
     return normalize(rng.standard_normal(shape))
+
+
+def same_hemisphere(q: Array) -> Array:
+    """Flip signs along a history ``(N, 4)`` so consecutive quaternions have q_i . q_{i+1} >= 0."""
+    q = np.array(q, dtype=float)
+    flips = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0.0, -1.0, 1.0))
+    q[1:] *= flips[:, None]
+    return q
+
+
+def slerp_history(t_hist_s: Array, q_hist: Array, t_s: Array) -> Array:
+    """Slerp of a hemisphere-continuous history ``q_hist`` (N, 4) at times ``t_s`` (clamped to its span)."""
+    t_s = np.asarray(t_s, dtype=float)
+    i = np.clip(np.searchsorted(t_hist_s, t_s) - 1, 0, t_hist_s.size - 2)
+    f = np.clip((t_s - t_hist_s[i]) / (t_hist_s[i + 1] - t_hist_s[i]), 0.0, 1.0)[:, None]
+    rel = to_rotation_vector(multiply(conjugate(q_hist[i]), q_hist[i + 1]))
+    return multiply(q_hist[i], from_rotation_vector(f * rel))

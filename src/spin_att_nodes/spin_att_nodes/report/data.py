@@ -58,9 +58,7 @@ class Reference:
     @classmethod
     def from_msgs(cls, label: str, att: list[Any], rates: list[Any] | None = None) -> "Reference":
         """From QuaternionStamped (and Vector3Stamped) messages."""
-        q = np.array([_q(m.quaternion) for m in att])
-        flips = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0.0, -1.0, 1.0))
-        q[1:] *= flips[:, None]
+        q = quat.same_hemisphere(np.array([_q(m.quaternion) for m in att]))
         if rates:
             return cls(label, _times(att), q, _times(rates), np.array([_v(m.vector) for m in rates]))
         return cls(label, _times(att), q)
@@ -71,10 +69,7 @@ class Reference:
 
     def attitude(self, t_s: Array) -> Array:
         """Slerp of the reference quaternions at ``t_s`` (clamped to its span)."""
-        i = np.clip(np.searchsorted(self.t_s, t_s) - 1, 0, self.t_s.size - 2)
-        f = np.clip((t_s - self.t_s[i]) / (self.t_s[i + 1] - self.t_s[i]), 0.0, 1.0)[:, None]
-        rel = quat.to_rotation_vector(quat.multiply(quat.conjugate(self.q[i]), self.q[i + 1]))
-        return quat.multiply(self.q[i], quat.from_rotation_vector(f * rel))
+        return quat.slerp_history(self.t_s, self.q, t_s)
 
     def rate(self, t_s: Array) -> Array | None:
         """Linear interpolation of the body rate at ``t_s`` (None without a rate history)."""
