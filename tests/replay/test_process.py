@@ -46,12 +46,18 @@ def test_small_bag_meets_the_attitude_figures_scaled_to_it(small_report: tuple[P
     assert 0.6 <= s["tracking"]["phase_nees_mean"] <= 1.6
 
 
-@pytest.mark.xfail(strict=True, reason="issue 5's accuracy figures are not met yet by the pipeline: on the "
-                                       "default bag 0.30 deg attitude RMS (<= 0.2) and 0.12 deg/s rate RMS (<= 0.05)")
-def test_small_bag_meets_the_accuracy_figures_scaled_to_it(small_report: tuple[Path, dict[str, Any]]) -> None:
+def test_small_bag_meets_the_attitude_accuracy_figure_scaled_to_it(small_report: tuple[Path, dict[str, Any]]) -> None:
     _, s = small_report
     n = s["batches"]["total"]
     assert s["attitude_error_deg"]["rms_total"] <= ATT_RMS_DEG * _scale(n, 3)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 5's rate figure is not met by the pipeline: on the default bag 0.107 "
+                                       "deg/s rate RMS (<= 0.05); the batch's own Cramer-Rao bound at the true state "
+                                       "with the tracker's sigmas is 0.088 deg/s")
+def test_small_bag_meets_the_rate_accuracy_figure_scaled_to_it(small_report: tuple[Path, dict[str, Any]]) -> None:
+    _, s = small_report
+    n = s["batches"]["total"]
     assert s["rate_error_deg_s"]["rms"] <= RATE_RMS_DEG_S * _scale(n, 3)
 
 
