@@ -8,6 +8,9 @@
 # Each set-up step is a stamp file that depends on its inputs, so a second run does nothing.
 SHELL := /bin/bash
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+# One BLAS thread: the attitude batch's many small solves gain nothing from threads, and on a
+# 2-core box OpenBLAS threads double its CPU time (60 s bag: 10.4 s -> 5.9 s user, same wall).
+test demo bench: export OPENBLAS_NUM_THREADS ?= 1
 PYTHON ?= python3
 VENV := .venv
 VPY := $(CURDIR)/$(VENV)/bin/python
