@@ -35,8 +35,10 @@ reference arc, whose integer delta_rho0 absorbs).
   Jacobian; they enter the cost, the steps, the chi-square degrees of freedom and the
   covariance, but not the delta_rho0 elimination or the integers.
 
-Every sample passed in must be statistically independent of the others (the caller picks one
-smoothed sample per arc), otherwise the covariance is optimistic.
+Every sample passed in must be statistically independent of the others (the caller reduces
+each arc to one measurement, :data:`spin_att_nodes.pipeline.attitude.ARC_REDUCTIONS`),
+otherwise the covariance is optimistic. The epoch t0 may lie anywhere in the window (sample
+times of either sign; the dynamics propagate both ways, :func:`.dynamics.propagate_two_sided`).
 """
 from __future__ import annotations
 
