@@ -85,19 +85,13 @@ class _TruthAttitude:
         if not att or not rate:
             raise ValueError("score-attitude: the bag has no /truth/attitude or /truth/angular_velocity")
         self.t_q = np.array([ns_to_gps_s(stamp_ns(m)) for m in att])
-        q = np.array([[m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w] for m in att])
-        # Make consecutive quaternions share a hemisphere so interpolation takes the short way.
-        sign = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0.0, -1.0, 1.0))
-        q[1:] *= sign[:, None]
-        self.q = q
+        # Consecutive quaternions share a hemisphere so interpolation takes the short way.
+        self.q = quat.same_hemisphere(np.array([_q(m.quaternion) for m in att]))
         self.t_w = np.array([ns_to_gps_s(stamp_ns(m)) for m in rate])
         self.w = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in rate])
 
     def attitude(self, t: np.ndarray) -> np.ndarray:
-        i = np.clip(np.searchsorted(self.t_q, t) - 1, 0, self.t_q.size - 2)
-        f = ((t - self.t_q[i]) / (self.t_q[i + 1] - self.t_q[i]))[:, None]
-        rel = quat.to_rotation_vector(quat.multiply(quat.conjugate(self.q[i]), self.q[i + 1]))
-        return quat.multiply(self.q[i], quat.from_rotation_vector(f * rel))
+        return quat.slerp_history(self.t_q, self.q, t)
 
     def rate(self, t: np.ndarray) -> np.ndarray:
         return np.stack([np.interp(t, self.t_w, self.w[:, k]) for k in range(3)], axis=1)
