@@ -143,3 +143,12 @@ def test_missing_metadata_one_line_error(tmp_path: Path, sample_bag: Path) -> No
 def test_missing_bag_one_line_error(tmp_path: Path) -> None:
     with pytest.raises(BagError, match=r"nope: cannot open bag: .*missing"):
         BagReader(tmp_path / "nope").__enter__()
+
+
+def test_a_rosbag2_directory_named_dot_bag_reads(tmp_path: Path, sample_bag: Path) -> None:
+    """rosbags' AnyReader takes any '*.bag' path for ROS 1; our reader must not."""
+    named = tmp_path / "flight.bag"
+    shutil.copytree(sample_bag, named)
+    with BagReader(sample_bag) as ref, BagReader(named) as reader:
+        assert reader.topics == ref.topics
+        assert list(reader.raw_messages()) == list(ref.raw_messages())

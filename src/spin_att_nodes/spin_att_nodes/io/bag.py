@@ -12,6 +12,7 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from rosbags.highlevel import AnyReader
+from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
@@ -80,6 +81,9 @@ class BagReader:
             raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{_recover_hint(self.path)}")
         try:
             self._reader = AnyReader([self.path], default_typestore=typestore())
+            if self.path.is_dir() and not self._reader.is2:
+                # AnyReader takes any path ending in ".bag" for a ROS 1 bag; a rosbag2 bag is a directory.
+                self._reader.is2, self._reader.readers = True, [Rosbag2Reader(self.path)]
             self._reader.open()
         except Exception as exc:  # rosbags raises several unrelated types
             raise BagError(f"{self.path}: cannot open bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
