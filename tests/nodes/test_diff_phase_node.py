@@ -8,21 +8,13 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
-from rclpy.parameter import Parameter  # noqa: E402
+from stage_graph import SMALL_BAG, run_stage_graph  # noqa: E402
 
 from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
 from spin_att_nodes.io.typestore import serialize  # noqa: E402
-from spin_att_nodes.nodes.base import StageNode  # noqa: E402
-from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
-from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
 from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage  # noqa: E402
 
-SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 INPUTS = ("/gnss/tracks", "/gps/ephemeris", "/nav/receiver_state")
-
-
-def _params(**values: Any) -> list[Parameter]:
-    return [Parameter(k, value=v) for k, v in values.items()]
 
 
 def _input_bag(path: Path) -> list[tuple[str, str, int, Any]]:
@@ -51,15 +43,7 @@ def test_node_matches_the_offline_stage(ros_graph: Any, tmp_path: Path) -> None:
     offline = [o for topic, _, t_ns, msg in msgs for o in stage.on_message(topic, msg, t_ns)] + stage.finish()
     assert len(offline) == 66
 
-    out = tmp_path / "out"
-    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
-        output=str(out), topics=["/gnss/diff_phase"], expect_end_from=["diff_phase"])))
-    node = ros_graph.add(StageNode(DiffPhaseStage, DiffPhaseConfig, "diff_phase", context=ros_graph.context,
-                                   parameter_overrides=_params(upstream=["replay"])))
-    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
-        bag=str(tmp_path / "in"), topics=list(INPUTS), wait_for_subscribers=["*"])))
-    assert ros_graph.spin_until_done(timeout_s=120)
+    node, recorded = run_stage_graph(ros_graph, DiffPhaseStage, DiffPhaseConfig, "diff_phase", tmp_path / "in",
+                                     tmp_path / "out", ["/gnss/diff_phase"], replay_topics=list(INPUTS))
     assert node.done.is_set()
-    with BagReader(out) as reader:
-        recorded = [(t_ns, bytes(raw)) for topic, _, t_ns, raw in reader.raw_messages(["/gnss/diff_phase"])]
-    assert recorded == [(o.log_time_ns, serialize(o.msg, o.typename)) for o in offline]
+    assert recorded == [(o.topic, o.log_time_ns, serialize(o.msg, o.typename)) for o in offline]

@@ -7,21 +7,13 @@ from typing import Any
 import pytest
 
 pytest.importorskip("rclpy")
-from rclpy.parameter import Parameter  # noqa: E402
+from stage_graph import SMALL_BAG, run_stage_graph  # noqa: E402
 
 from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
 from spin_att_nodes.io.typestore import serialize  # noqa: E402
-from spin_att_nodes.nodes.base import StageNode  # noqa: E402
-from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
-from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
 from spin_att_nodes.pipeline.tracker import STATUS_TRACKED, TrackerConfig, TrackerStage  # noqa: E402
 
-SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 INPUTS = ("/rf/bursts", "/gps/ephemeris", "/nav/receiver_state")
-
-
-def _params(**values: Any) -> list[Parameter]:
-    return [Parameter(k, value=v) for k, v in values.items()]
 
 
 def _input_bag(path: Path, n_bursts: int) -> list[tuple[str, str, int, Any]]:
@@ -51,15 +43,7 @@ def test_node_matches_the_offline_stage(ros_graph: Any, tmp_path: Path) -> None:
     assert {o.msg.burst_index for o in offline} == {0, 1, 2}
     assert sum(o.msg.status == STATUS_TRACKED for o in offline) >= 3 * 2 * 8
 
-    out = tmp_path / "out"
-    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
-        output=str(out), topics=["/gnss/tracks"], expect_end_from=["tracker"])))
-    node = ros_graph.add(StageNode(TrackerStage, TrackerConfig, "tracker", context=ros_graph.context,
-                                   parameter_overrides=_params(upstream=["replay"])))
-    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
-        bag=str(tmp_path / "in"), topics=list(INPUTS), wait_for_subscribers=["*"])))
-    assert ros_graph.spin_until_done(timeout_s=120)
+    node, recorded = run_stage_graph(ros_graph, TrackerStage, TrackerConfig, "tracker", tmp_path / "in",
+                                     tmp_path / "out", ["/gnss/tracks"], replay_topics=list(INPUTS))
     assert node.done.is_set()
-    with BagReader(out) as reader:
-        recorded = [(t_ns, bytes(raw)) for topic, _, t_ns, raw in reader.raw_messages(["/gnss/tracks"])]
-    assert recorded == [(o.log_time_ns, serialize(o.msg, o.typename)) for o in offline]
+    assert recorded == [(o.topic, o.log_time_ns, serialize(o.msg, o.typename)) for o in offline]
