@@ -10,7 +10,6 @@ rclpy is imported only by the fixtures that need it, so core tests stay ROS-free
 """
 from __future__ import annotations
 
-import itertools
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,14 +19,17 @@ import pytest
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-# Domain ids 1..200, starting at a pid-dependent offset so concurrent test runs rarely collide.
-_DOMAIN_IDS = (1 + (os.getpid() * 37 + i) % 200 for i in itertools.count())
-
 
 @pytest.fixture
-def domain_id() -> int:
-    """A fresh ROS_DOMAIN_ID for this test."""
-    return next(_DOMAIN_IDS)
+def domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID that no other spin_att run or test on this machine holds meanwhile."""
+    from spin_att_nodes.rosenv import reserve_domain_id
+
+    domain, lock = reserve_domain_id()
+    try:
+        yield domain
+    finally:
+        lock.close()
 
 
 @pytest.fixture(scope="session")

@@ -48,3 +48,21 @@ def test_fresh_process_without_environment_uses_the_messages() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=env)
     assert result.returncode == 0, result.stderr
     assert int(result.stdout) > 0
+
+
+def test_reserved_domain_ids_are_private_until_released(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from spin_att_nodes import rosenv
+
+    monkeypatch.setattr(rosenv.tempfile, "gettempdir", lambda: str(tmp_path))  # no other run's locks
+    monkeypatch.setattr(rosenv, "MAX_DOMAIN_ID", 3)
+    held = [rosenv.reserve_domain_id(start=2) for _ in range(3)]
+    assert [d for d, _ in held] == [2, 3, 1]  # upwards from start, wrapping within 1..MAX
+    with pytest.raises(RosEnvError, match=r"all of 1\.\.3 are held"):
+        rosenv.reserve_domain_id(start=2)
+    # another process sees the same locks
+    probe = "import fcntl,sys; f=open(sys.argv[1],'ab'); fcntl.flock(f, fcntl.LOCK_EX|fcntl.LOCK_NB)"
+    lock3 = str(tmp_path / "spin_att_ros_domain_3.lock")
+    assert subprocess.run([sys.executable, "-c", probe, lock3], capture_output=True).returncode != 0
+    held[1][1].close()
+    assert subprocess.run([sys.executable, "-c", probe, lock3], capture_output=True).returncode == 0
+    assert rosenv.reserve_domain_id(start=1)[0] == 3

@@ -15,18 +15,28 @@ the environment is computed from the repository location instead:
 ``eval "$(python -m spin_att_nodes.rosenv)"``); :func:`activate` sets it up inside a running
 process (``spin_att_nodes.nodes`` calls it on import), so the node executables, ``spin-att`` and
 pytest work without sourcing anything.
+
+:func:`reserve_domain_id` gives a run (``spin-att graph``, one test) a ``ROS_DOMAIN_ID`` that no
+other spin_att run on this machine holds, so concurrent runs never see each other's topics.
 """
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import importlib.util
 import os
 import sys
+import tempfile
+from typing import IO
 from collections.abc import Mapping
 from pathlib import Path
 
 PACKAGES = ("spin_att_msgs", "spin_att_nodes")
 """The colcon packages of the workspace."""
+
+
+MAX_DOMAIN_ID = 101
+"""Largest ROS_DOMAIN_ID used: above 101 the DDS ports reach Linux's ephemeral port range."""
 
 
 class RosEnvError(RuntimeError):
@@ -137,3 +147,26 @@ def shell_exports(env: Mapping[str, str] | None = None) -> str:
 
 if __name__ == "__main__":
     print(shell_exports())
+
+
+def reserve_domain_id(start: int | None = None) -> tuple[int, IO[bytes]]:
+    """A ROS_DOMAIN_ID in 1..:data:`MAX_DOMAIN_ID` held by no other spin_att run on this machine.
+
+    Tries the ids from ``start`` (default: derived from the pid) upwards and takes the first whose
+    lock file (``<tmp>/spin_att_ros_domain_<id>.lock``) it can lock exclusively. The lock lasts as
+    long as the returned file stays open (or the process lives): close it when the run is over.
+
+    Raises:
+        RosEnvError: every id is held.
+    """
+    first = (os.getpid() * 7919 if start is None else start - 1) % MAX_DOMAIN_ID
+    for k in range(MAX_DOMAIN_ID):
+        domain_id = 1 + (first + k) % MAX_DOMAIN_ID
+        handle = open(Path(tempfile.gettempdir()) / f"spin_att_ros_domain_{domain_id}.lock", "ab")  # noqa: SIM115
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.close()
+            continue
+        return domain_id, handle
+    raise RosEnvError(f"ROS_DOMAIN_ID: all of 1..{MAX_DOMAIN_ID} are held by other spin_att runs on this machine")

@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     names = args.stages.split(",") if args.stages else None
     specs = graph_specs(names)
     plan = GraphPlan.make(args.in_bag, args.out_bag, params, specs, stages_from_file(params, names), args.drop_raw)
-    domain_id = args.domain_id if args.domain_id is not None else private_domain_id()
+    domain_id, domain_lock = (args.domain_id, None) if args.domain_id is not None else private_domain_id()
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="spin_att_graph_logs_"))
     mode = "in-process" if args.in_process else "processes"
     result = ProcessResult(command=f"graph ({mode})", input_bag=str(args.in_bag), stages=plan.node_names)
@@ -66,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
         result.aborted = str(exc)
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if domain_lock is not None:
+            domain_lock.close()
     result.wall_s = time.perf_counter() - wall0
     finalized = (Path(args.out_bag) / "metadata.yaml").is_file()
     if finalized:

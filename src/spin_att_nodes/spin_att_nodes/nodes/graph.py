@@ -30,7 +30,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import rclpy
 import yaml
@@ -54,7 +54,7 @@ from spin_att_nodes.nodes.runner import InProcessGraph
 from spin_att_nodes.pipeline.process import RAW_TOPIC
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
 from spin_att_nodes.pipeline.stage import Stage
-from spin_att_nodes.rosenv import ros_env, workspace_install
+from spin_att_nodes.rosenv import reserve_domain_id, ros_env, workspace_install
 
 STARTUP_TIMEOUT_S = 60.0
 """How long the nodes may take to start and subscribe before the run is abandoned."""
@@ -155,12 +155,15 @@ class GraphPlan:
         return args + ["--params-file", str(generated_file)]
 
 
-def private_domain_id() -> int:
-    """A ROS_DOMAIN_ID for this run (``$SPIN_ATT_DOMAIN_ID`` if set, else derived from the pid)."""
+def private_domain_id() -> tuple[int, IO[bytes] | None]:
+    """A ROS_DOMAIN_ID for this run and the lock that keeps it private (close it after the run).
+
+    ``$SPIN_ATT_DOMAIN_ID`` if set (no lock), else :func:`spin_att_nodes.rosenv.reserve_domain_id`.
+    """
     override = os.environ.get("SPIN_ATT_DOMAIN_ID")
     if override:
-        return int(override)
-    return 1 + (os.getpid() * 7919) % 200
+        return int(override), None
+    return reserve_domain_id()
 
 
 class _Monitor:
