@@ -8,7 +8,7 @@ import pytest
 
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.io.typestore import header, msg_type
-from spin_att_nodes.scoring.attitude import ScoringInputs, score
+from spin_att_nodes.scoring.attitude import ScoringInputs, crb_sigma_m, noisy_diff_phase_from_truth, score
 
 T0_NS = 1_325_034_000 * 10**9
 W_TRUE = np.array([0.0, 0.0, 2.0])
@@ -63,8 +63,74 @@ def test_known_errors() -> None:
     assert fig["rate_error_deg_s"]["rms"] == pytest.approx(math.degrees(math.sqrt((1e-6 + 4e-6) / 2)), rel=1e-6)
     assert fig["rate_error_deg_s"]["rms_spin_axis"] == pytest.approx(math.degrees(math.sqrt(1e-6 / 2)), rel=1e-6)
     assert fig["rate_error_deg_s"]["rms_transverse"] == pytest.approx(math.degrees(math.sqrt(4e-6 / 2)), rel=1e-6)
+    # the covariances' prediction: 3 rate sigmas of d / 10 in each converged batch
+    assert fig["rate_error_deg_s"]["predicted_rms"] == pytest.approx(math.degrees(math.sqrt(3) * d / 10), rel=1e-6)
     # NEES/6 per batch: (1 + (1e-3 / (d/10))^2)/6 and (4 + (2e-3 / (d/10))^2)/6.
     s_w = d / 10
     expected = ((1 + (1e-3 / s_w) ** 2) / 6 + (4 + (2e-3 / s_w) ** 2) / 6) / 2
     assert fig["nees"]["mean"] == pytest.approx(expected, rel=1e-6)
     assert fig["restarts"]["mean"] == 8.0
+
+
+def _truth_arc(burst: int, prn: int) -> object:
+    t = np.arange(23) * 1e-3
+    return msg_type("spin_att_msgs/msg/DiffPhase")(
+        header=header(T0_NS + burst * 500_000_000, "eci"), burst_index=burst, prn=prn, antenna_a="A", antenna_b="B",
+        baseline_body_m=np.array([0.3, 0.0, 0.0]), arc_id=burst, eci_epoch_gps_s=0.0, wavelength_m=0.19, t_rel_s=t,
+        single_diff_range_m=0.1 + 0.5 * t, sigma_m=np.zeros(t.size), los_eci=np.array([0.0, 0.0, 1.0]),
+        half_cycle_corrected=False, status_reason="",
+    )
+
+
+def _truth_track(burst: int, antenna: str, prn: int, cn0_dbhz: float, status: int = 0) -> object:
+    z = np.zeros(23)
+    return msg_type("spin_att_msgs/msg/SatTrack")(
+        header=header(T0_NS, antenna), burst_index=burst, antenna_id=antenna, prn=prn, status=status, status_reason="",
+        cn0_dbhz=cn0_dbhz, t_rel_s=np.arange(23) * 1e-3, carrier_phase_cycles=z, carrier_phase_sigma_cycles=z,
+        doppler_hz=z, doppler_sigma_hz=z, doppler_rate_hz_s=z, doppler_rate_sigma_hz_s=z, code_phase_chips=z,
+        code_phase_sigma_chips=z, amplitude=z, amplitude_sigma=z, data_bits=np.zeros(23, np.int8),
+    )
+
+
+def test_crb_sigma_of_a_single_difference() -> None:
+    arcs = [_truth_arc(0, 5), _truth_arc(1, 5)]
+    tracks = {(0, "A", 5): _truth_track(0, "A", 5, 40.0), (0, "B", 5): _truth_track(0, "B", 5, 43.0),
+              (1, "A", 5): _truth_track(1, "A", 5, 40.0), (1, "B", 5): _truth_track(1, "B", 5, 0.0, status=2)}
+    sigma = crb_sigma_m(arcs, tracks, loss_db=0.0)
+    # 22 ms bursts: var = 1 / (2 C/N0 T) rad^2 per antenna, 1e4 and 10^4.3 Hz
+    var = 1 / (2 * 1e4 * 0.022) + 1 / (2 * 10**4.3 * 0.022)
+    assert sigma[0] == pytest.approx(0.19 / (2 * math.pi) * math.sqrt(var), rel=1e-9)
+    assert math.isnan(sigma[1])  # antenna B does not see the satellite
+    assert crb_sigma_m(arcs[:1], tracks, loss_db=3.0)[0] == pytest.approx(sigma[0] * 10 ** (3.0 / 20), rel=1e-9)
+
+
+def test_noise_fully_correlated_within_an_arc_is_one_draw_per_arc() -> None:
+    arcs = [_truth_arc(b, 7) for b in range(400)]
+    sigmas = np.where(np.arange(400) % 2 == 0, 0.001, 0.004)
+    out = noisy_diff_phase_from_truth(arcs, sigmas, np.random.default_rng(0), correlation_time_s=math.inf)
+    err = np.array([np.asarray(o.single_diff_range_m) - np.asarray(a.single_diff_range_m) for o, a in zip(out, arcs)])
+    err -= 0.19 * np.round(err[:, :1] / 0.19)  # the random integer per arc
+    assert np.ptp(err, axis=1).max() < 1e-12  # constant over each arc
+    assert [float(o.sigma_m[0]) for o in out[:2]] == [0.001, 0.004]
+    assert np.std(err[::2, 0]) == pytest.approx(0.001, rel=0.15)
+    assert np.std(err[1::2, 0]) == pytest.approx(0.004, rel=0.15)
+
+
+def test_score_attitude_cli_from_truth_at_the_crb(capsys: pytest.CaptureFixture[str]) -> None:
+    """The perfect-tracker floor on the fixture bag: every batch converges, the covariances
+    predict a rate error of the size seen, and the floor is below what the noisier tracker gives."""
+    import json
+    from pathlib import Path
+
+    from spin_att_nodes.cli import main
+
+    small = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
+    assert main(["score-attitude", str(small), "--from-truth-crb", "--json"]) == 0
+    fig = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert fig["batches"]["total"] == fig["batches"]["converged"] >= 1
+    rate = fig["rate_error_deg_s"]
+    assert 0.0 < rate["predicted_rms"] < 0.2
+    assert 0.0 < rate["rms"] < 3.0 * rate["predicted_rms"]
+    assert main(["score-attitude", str(small), "--from-truth", "0.003", "--json"]) == 0
+    noisier = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rate_error_deg_s"]["predicted_rms"]
+    assert noisier > rate["predicted_rms"]  # 3 mm per sample is worse than the CRB of 35-45 dB-Hz

@@ -4,7 +4,9 @@ Scores ``/attitude/*`` of the bag against ``/truth/*``. With ``--run`` the diff_
 attitude stages run over the bag's ``/gnss/tracks`` in this process first; with
 ``--from-truth SIGMA_M`` the attitude stage runs on ``/truth/diff_phase`` plus white noise of
 that sigma (correlated as the stage assumes) and a random integer per arc: the estimator
-alone, tracker errors excluded. When the stages ran, their wall times (attitude: per batch
+alone, tracker errors excluded. ``--from-truth-crb`` does the same with each arc's noise at the
+per-burst Cramér-Rao bound of its true C/N0 (:func:`..scoring.attitude.crb_sigma_m`), one draw
+per arc: the accuracy floor of the batch behind a perfect tracker. When the stages ran, their wall times (attitude: per batch
 and against the flight time the arcs cover) are printed too.
 """
 from __future__ import annotations
@@ -19,25 +21,26 @@ import numpy as np
 
 from spin_att_nodes.cli._progress import progress
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage
 from spin_att_nodes.pipeline.config import config_from_mapping, load_params_file
-from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage
 from spin_att_nodes.pipeline.stage import Output
-from spin_att_nodes.scoring.attitude import ScoringInputs, noisy_diff_phase_from_truth, read_inputs, score
+from spin_att_nodes.scoring.attitude import ScoringInputs, crb_sigma_m, noisy_diff_phase_from_truth, read_inputs, score
+from spin_att_nodes.scoring.tracks import read_tracks
 
 COMMAND = "score-attitude"
 HELP = "score /attitude/* against /truth/* (runs diff_phase + attitude first with --run or --from-truth)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """``BAG``, ``--run``, ``--from-truth SIGMA_M``, ``--params FILE``, ``--seed``, ``--ratio-threshold``, ``--json``."""
+    """``BAG``, ``--run``, ``--from-truth SIGMA_M``, ``--from-truth-crb``, ``--params FILE``, ``--seed``, ``--ratio-threshold``, ``--json``."""
     parser.add_argument("bag", help="rosbag2 bag with /truth/* (and /attitude/* unless a stage runs)")
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--run", action="store_true", help="run diff_phase and attitude over /gnss/tracks first")
     mode.add_argument("--from-truth", type=float, metavar="SIGMA_M", default=None,
                       help="run attitude on /truth/diff_phase + white noise of SIGMA_M metres")
+    mode.add_argument("--from-truth-crb", action="store_true",
+                      help="run attitude on /truth/diff_phase + per-arc noise at the Cramer-Rao bound of the true C/N0")
     parser.add_argument("--params", default=None, help="ROS parameter file (its diff_phase and attitude sections)")
-    parser.add_argument("--seed", type=int, default=1, help="seed of the --from-truth noise (default 1)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the --from-truth(-crb) noise (default 1)")
     parser.add_argument("--ratio-threshold", type=float, default=3.0, help="LAMBDA ratio an arc's batch must pass (default 3)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
 
@@ -52,6 +55,9 @@ def _collect(inp: ScoringInputs, outs: list[Output]) -> None:
 
 def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]:
     """Run the stages the mode asks for; fill the estimates into ``inp``; return the timing."""
+    from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage
+    from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage
+
     params = load_params_file(args.params)
     att = AttitudeStage(config_from_mapping(AttitudeConfig, params.get("attitude", {}), "attitude"))
     inp.batches.clear()
@@ -64,8 +70,15 @@ def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]
         busy[name] += time.perf_counter() - start
         return outs
 
-    if args.from_truth is not None:
-        inp.diff_phase = noisy_diff_phase_from_truth(inp.truth_diff_phase, args.from_truth, np.random.default_rng(args.seed))
+    if args.from_truth is not None or args.from_truth_crb:
+        rng = np.random.default_rng(args.seed)
+        if args.from_truth_crb:
+            sigma = crb_sigma_m(inp.truth_diff_phase, read_tracks(args.bag, "/truth/tracks"))
+            seen = np.isfinite(sigma)
+            truth = [m for m, ok in zip(inp.truth_diff_phase, seen) if ok]
+            inp.diff_phase = noisy_diff_phase_from_truth(truth, sigma[seen], rng, correlation_time_s=math.inf)
+        else:
+            inp.diff_phase = noisy_diff_phase_from_truth(inp.truth_diff_phase, args.from_truth, rng)
         produced: list[Output] = [Output("/gnss/diff_phase", "spin_att_msgs/msg/DiffPhase", m, 0) for m in inp.diff_phase]
     else:
         dp_stage = DiffPhaseStage(config_from_mapping(DiffPhaseConfig, params.get("diff_phase", {}), "diff_phase"))
@@ -84,7 +97,7 @@ def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]
     flight = (max(stamps) - min(stamps) + 0.5) if stamps else 0.0
     n = len(inp.batches)
     out = {"flight_s": flight}
-    if args.from_truth is None:
+    if args.run:
         out["diff_phase_wall_s"] = busy["diff_phase"]
     out.update(
         attitude_wall_s=busy["attitude"],
@@ -98,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     """Print the figures."""
     inp = read_inputs(args.bag)
     figures: dict[str, Any] = {}
-    if args.run or args.from_truth is not None:
+    if args.run or args.from_truth is not None or args.from_truth_crb:
         figures["timing"] = run_stages(args, inp)
     figures.update(score(inp, ratio_threshold=args.ratio_threshold))
     if args.json:

@@ -120,7 +120,8 @@ def terminal_summary(summary: dict[str, Any]) -> str:
         f"attitude error (converged batches, vs truth): RMS total {_fmt(att['rms_total'], '.3f')} deg "
         f"(transverse {_fmt(att['rms_transverse'], '.3f')}, spin axis {_fmt(att['rms_spin_axis'], '.3f')}), "
         f"max {_fmt(att['max_total'], '.3f')} deg",
-        f"spin-rate error RMS: {_fmt(rate['rms'], '.4f')} deg/s",
+        f"spin-rate error RMS: {_fmt(rate['rms'], '.4f')} deg/s "
+        f"(the batches' covariances predict {_fmt(rate.get('predicted_rms'), '.4f')})",
         f"batches: {b['total']} total, {_fmt(b['converged'], 'd')} converged to the truth; "
         f"NEES mean {_fmt(summary['nees']['mean'], '.2f')}; "
         f"integer success {_fmt(summary['ambiguity']['success_rate'], '.3f')}",

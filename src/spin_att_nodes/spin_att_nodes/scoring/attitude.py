@@ -18,11 +18,13 @@ reference arc is checked against the truth one: with meas = truth + lambda k + n
 
 :func:`noisy_diff_phase_from_truth` turns ``/truth/diff_phase`` into measurements (correlated
 noise of a given sigma and a random integer per arc), to test the estimator alone.
+:func:`crb_sigma_m` gives each arc the sigma of a receiver at the per-burst Cramér-Rao bound,
+for the accuracy floor of the batch with a perfect tracker (``score-attitude --from-truth-crb``).
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +45,11 @@ TOPICS = (
     "/truth/diff_phase",
     "/truth/line_bias",
 )
+
+
+TWO_BIT_LOSS_DB = 0.549
+"""Correlation SNR loss of a {-3,-1,1,3} quantiser at a 1-sigma threshold, the default front end
+(Van Vleck; Kaplan & Hegarty 5.4; tests/sim/test_sim_ifgen.py computes it)."""
 
 
 @dataclass
@@ -114,14 +121,16 @@ def _error_stats(err_rad: np.ndarray) -> dict[str, float]:
     }
 
 
-def _rate_stats(err_rad_s: np.ndarray) -> dict[str, float]:
+def _rate_stats(err_rad_s: np.ndarray, cov_rad2_s2: np.ndarray) -> dict[str, float]:
+    """RMS rate errors, and ``predicted_rms``: what the batches' own covariances (..., 3, 3) predict."""
     e = np.degrees(err_rad_s.reshape(-1, 3))
     if e.size == 0:
-        return {"rms": math.nan, "rms_transverse": math.nan, "rms_spin_axis": math.nan}
+        return {"rms": math.nan, "rms_transverse": math.nan, "rms_spin_axis": math.nan, "predicted_rms": math.nan}
     return {
         "rms": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
         "rms_transverse": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))),
         "rms_spin_axis": float(np.sqrt(np.mean(e[:, 2] ** 2))),
+        "predicted_rms": float(np.degrees(np.sqrt(np.mean(np.trace(cov_rad2_s2, axis1=-2, axis2=-1))))),
     }
 
 
@@ -151,7 +160,7 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
     """The issue-5 figures as a nested dict (see the module docstring)."""
     truth = _TruthAttitude(inp.truth_attitude, inp.truth_rate)
     flagged = [b for b in inp.batches if b.converged]
-    errs, rates, nees, correct = [], [], [], []
+    errs, rates, rate_covs, nees, correct = [], [], [], [], []
     for b in flagged:
         t0 = np.array([ns_to_gps_s(stamp_ns(b))])
         e_att = quat.attitude_error_body_rad(_q(b.q0), truth.attitude(t0)[0])
@@ -163,6 +172,7 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
             cov = np.asarray(b.covariance, dtype=float).reshape(6, 6)
             errs.append(e_att)
             rates.append(e_w)
+            rate_covs.append(cov[3:, 3:])
             nees.append(float(e @ np.linalg.solve(cov, e)) / 6.0)
     stream_err = []
     if inp.quaternions:
@@ -184,7 +194,7 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
     n_total = len(inp.batches)
     return {
         "attitude_error_deg": _error_stats(np.array(errs)),
-        "rate_error_deg_s": _rate_stats(np.array(rates)),
+        "rate_error_deg_s": _rate_stats(np.array(rates), np.array(rate_covs).reshape(-1, 3, 3)),
         "stream_attitude_error_deg": _error_stats(np.asarray(stream_err)),
         "batches": {"total": n_total, "converged": int(sum(correct)), "flagged_converged": len(flagged)},
         "convergence_fraction": (sum(correct) / n_total) if n_total else math.nan,
@@ -196,14 +206,17 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
 
 
 def noisy_diff_phase_from_truth(
-    truth_msgs: Iterable[Any], sigma_m: float, rng: np.random.Generator, correlation_time_s: float = 0.004
+    truth_msgs: Iterable[Any], sigma_m: float | Sequence[float], rng: np.random.Generator, correlation_time_s: float = 0.004
 ) -> list[Any]:
     """``/truth/diff_phase`` -> DiffPhase measurements: a random integer per arc plus Gauss-Markov
-    noise of marginal sigma ``sigma_m`` and correlation ``exp(-|dt| / correlation_time_s)``
-    (white for 0), the error model the attitude stage assumes."""
+    noise of marginal sigma ``sigma_m`` (one value, or one per message) and correlation
+    ``exp(-|dt| / correlation_time_s)`` (white for 0, one value per arc for ``math.inf``), the
+    error model the attitude stage assumes."""
     cls = msg_type("spin_att_msgs/msg/DiffPhase")
+    msgs = list(truth_msgs)
+    sigmas = np.broadcast_to(np.asarray(sigma_m, dtype=float), (len(msgs),))
     out = []
-    for m in truth_msgs:
+    for m, sigma in zip(msgs, sigmas):
         z = np.asarray(m.single_diff_range_m, dtype=float)
         t = np.asarray(m.t_rel_s, dtype=float)
         k = int(rng.integers(-50, 51))
@@ -212,8 +225,35 @@ def noisy_diff_phase_from_truth(
         for i in range(z.size):
             rho = math.exp(-(t[i] - t[i - 1]) / correlation_time_s) if i and correlation_time_s > 0.0 else 0.0
             noise[i] = rho * noise[i - 1] + math.sqrt(1.0 - rho * rho) * white[i] if i else white[i]
-        noisy = z + m.wavelength_m * k + sigma_m * noise
+        noisy = z + m.wavelength_m * k + sigma * noise
         fields = {name: getattr(m, name) for name in m.__dataclass_fields__ if name != "__msgtype__"}
-        fields.update(single_diff_range_m=noisy, sigma_m=np.full(z.size, sigma_m))
+        fields.update(single_diff_range_m=noisy, sigma_m=np.full(z.size, sigma))
         out.append(cls(**fields))
     return out
+
+
+def crb_sigma_m(
+    truth_diff: Iterable[Any], truth_tracks: Mapping[tuple[int, str, int], Any], loss_db: float = TWO_BIT_LOSS_DB
+) -> np.ndarray:
+    """Per ``/truth/diff_phase`` arc: the sigma of its burst-mean single difference at the
+    Cramér-Rao bound, from both antennas' true C/N0 (``/truth/tracks``, keyed by
+    (burst_index, antenna_id, prn)), m; NaN where an antenna does not see the satellite.
+
+    Each antenna's mid-burst phase (frequency unknown or not) is bounded by
+    ``var = 1 / (2 L C/N0 T)`` rad^2 (``L`` the quantiser loss, ``T`` the burst length, the truth
+    track's span), and the antennas' thermal noise is independent:
+    ``sigma = lambda / (2 pi) sqrt(var_A + var_B)``.
+    """
+    loss = 10.0 ** (-loss_db / 10.0)
+    out = []
+    for m in truth_diff:
+        var = 0.0
+        for antenna in (m.antenna_a, m.antenna_b):
+            tr = truth_tracks.get((int(m.burst_index), str(antenna), int(m.prn)))
+            if tr is None or int(tr.status) != 0 or not tr.cn0_dbhz > 0.0 or len(tr.t_rel_s) < 2:
+                var = math.nan
+                break
+            t_burst_s = float(tr.t_rel_s[-1] - tr.t_rel_s[0])
+            var += 1.0 / (2.0 * loss * 10.0 ** (float(tr.cn0_dbhz) / 10.0) * t_burst_s)
+        out.append(float(m.wavelength_m) / (2.0 * math.pi) * math.sqrt(var))
+    return np.array(out)
