@@ -9,13 +9,15 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from spin_att_nodes.cli._progress import progress
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.config import config_from_mapping, load_params_file
-from spin_att_nodes.pipeline.tracker import TrackerConfig, TrackerStage
 from spin_att_nodes.scoring.tracks import read_tracks, score_tracks
+
+if TYPE_CHECKING:
+    from spin_att_nodes.pipeline.tracker import TrackerConfig
 
 COMMAND = "score-tracks"
 HELP = "score /gnss/tracks against /truth/tracks (runs the tracker first with --run)"
@@ -35,6 +37,8 @@ def run_tracker(bag: str, config: TrackerConfig) -> tuple[dict[tuple[int, str, i
     The times count the stage's work only (decoding the bag is excluded); CPU is this process's
     (all threads), which is what a machine shared with other jobs still measures fairly.
     """
+    from spin_att_nodes.pipeline.tracker import TrackerStage
+
     stage = TrackerStage(config)
     topics = list(stage.input_topics)
     tracks: dict[tuple[int, str, int], Any] = {}
@@ -67,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         has_tracks = "/gnss/tracks" in reader.topics
     if args.run or not has_tracks:
         params = load_params_file(args.params).get("tracker", {})
+        from spin_att_nodes.pipeline.tracker import TrackerConfig
+
         config = config_from_mapping(TrackerConfig, params, "tracker")
         estimates, busy, cpu, flight = run_tracker(args.bag, config)
         figures.update({

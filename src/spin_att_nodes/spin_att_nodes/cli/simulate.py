@@ -6,7 +6,6 @@ import time
 
 from spin_att_nodes.cli._progress import progress
 from spin_att_nodes.sim.scenario import DEFAULT_SCENARIO, load_scenario
-from spin_att_nodes.sim.simulate import simulate
 
 COMMAND = "simulate"
 HELP = "simulate the two-antenna RF bursts, sensors and truth of a spinning rocket into a bag"
@@ -25,6 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from spin_att_nodes.sim.simulate import simulate
+
     sc = load_scenario(args.scenario)
     if args.start is not None:
         sc = sc.replace("window", start_after_launch_s=args.start)
