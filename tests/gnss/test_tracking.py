@@ -119,3 +119,43 @@ def test_coherent_cn0_signal_and_noise() -> None:
         noise_only.append(coherent_cn0_dbhz(noise, phase, bits, np.ones(k), 1e-3))
     assert 10 * np.log10(np.mean(estimates)) == pytest.approx(38.0, abs=0.3)  # unbiased in power
     assert np.max(noise_only) < 30.0
+
+
+TWO_BIT_LOSS = 10 ** (-0.549 / 10)  # {-3,-1,1,3} at 1 sigma, test_sim_ifgen.two_bit_loss_db
+
+
+def _burst_mean_phase_error_over_crb(others: int, n_bursts: int, cn0: float = 42.0) -> float:
+    """RMS over bursts of the burst-mean smoothed phase error of PRN 4, divided by the Cramér-Rao
+    bound ``1 / (2 pi sqrt(2 L C/N0 T))`` cycles (T: the intervals tracked), with ``others``
+    more satellites (38-46 dB-Hz, random Doppler and code phase) in the same samples."""
+    rng = np.random.default_rng(11)
+    ratios = []
+    for _ in range(n_bursts):
+        f, tau0 = rng.uniform(-3000, 3000), rng.uniform(0, 1023)
+        specs = [(4, f, tau0, rng.uniform(), cn0, None)]
+        specs += [(prn, rng.uniform(-3000, 3000), rng.uniform(0, 1023), rng.uniform(), rng.uniform(38, 46), None)
+                  for prn in (7, 9, 12, 17, 21, 28, 30)[:others]]
+        z, t, truth = _burst(rng, specs)
+        # aided: SV time known, so one candidate bit edge (19.5 ms in; the bit does not flip)
+        req = TrackRequest(0, 4, f + rng.normal(0, 3), tau0 + rng.normal(0, 0.05), 5.0, 0.1, 0.0, 5.0, 0.0005)
+        r = track_burst([z], [code_noise_variance(z, FS)], FS, F_L1_HZ, [req], TrackingParams())[0]
+        inside = r.t_rel_s <= t[-1]
+        err = r.state[inside, 0] - np.interp(r.t_rel_s[inside], t, truth[0][0])
+        err -= 0.5 * np.round(2 * np.median(err))
+        crb = 1 / (2 * np.pi * np.sqrt(2 * TWO_BIT_LOSS * 10 ** (cn0 / 10) * (r.t_rel_s[-1] - r.t_rel_s[0])))
+        ratios.append(np.mean(err) / crb)
+    return float(np.sqrt(np.mean(np.square(ratios))))
+
+
+def test_burst_mean_phase_reaches_the_cramer_rao_bound_on_one_satellite() -> None:
+    """The per-burst tracker is close to efficient: 1.10x the bound over 400 bursts at 42 dB-Hz
+    (1.18x on these 120; their RMS scatters by ~7%). The default bank's taps at +-0.18 and
+    +-0.54 chip straddle the peak and see 0.82 of the information a tap on it would:
+    1 / sqrt(0.82) = 1.10."""
+    assert 0.9 < _burst_mean_phase_error_over_crb(0, 120) < 1.3
+
+
+def test_cross_correlation_of_other_satellites_adds_to_the_error() -> None:
+    """With 7 more satellites in the samples, C/A cross-correlation (not cancelled) raises the
+    error to 1.21x the thermal bound, as on the default flight (1.24x with 11 satellites)."""
+    assert 1.1 < _burst_mean_phase_error_over_crb(7, 80) < 1.45
