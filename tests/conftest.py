@@ -2,7 +2,7 @@
 
 * ``sample_bag``: a 200-message bag over every graph message type (session-wide, read only).
 * ``ros_graph``: an :class:`~spin_att_nodes.nodes.runner.InProcessGraph` (own rclpy Context,
-  unique ROS_DOMAIN_ID, MultiThreadedExecutor); build nodes with ``context=ros_graph.context``,
+  unique ROS_DOMAIN_ID, one EventsExecutor); build nodes with ``context=ros_graph.context``,
   ``ros_graph.add(node)``, then ``ros_graph.spin_until_done(timeout_s)`` (events, no sleeps).
 * ``domain_id``: a ROS_DOMAIN_ID for tests that start their own processes.
 

@@ -1,4 +1,4 @@
-"""replay -> record: in-process (own context, MultiThreadedExecutor) and as separate OS processes."""
+"""replay -> record: in-process (own context and executor) and as separate OS processes."""
 from __future__ import annotations
 
 import os

@@ -6,7 +6,9 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_default_60s``, simul
   one already exists, so the figure is always measured);
 * ``track``, ``diff_phase``, ``attitude`` (and ``mag_hci`` when installed): each stage's own
   time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls);
-* ``process``: the whole ``spin-att process`` run (bag reading and writing included).
+* ``process``: the whole ``spin-att process`` run (bag reading and writing included);
+* ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
+  loopback), start-up included, as ``make demo`` runs it.
 
 Prints each one's realtime factor (flight time / wall time) and writes ``bench/results.json``;
 for the attitude stage also the mean time per batch and the mean number of restarts.
@@ -18,6 +20,7 @@ import json
 import os
 import platform
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -83,6 +86,18 @@ def time_simulate(bag: Path, scratch: Path) -> tuple[Path, dict[str, Any]]:
     return bag, _entry(scenario.window.duration_s, wall_s)
 
 
+def time_graph(bag: Path, out: Path, params: Path | None, flight_s: float) -> dict[str, Any]:
+    """Run ``spin-att graph`` (separate processes) over ``bag`` into ``out`` and time it."""
+    cmd = [sys.executable, "-m", "spin_att_nodes.cli", "graph", str(bag), str(out), "--drop-raw"]
+    cmd += ["--params", str(params)] if params else []
+    t0 = time.perf_counter()
+    run = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "CI": "true"})
+    wall_s = time.perf_counter() - t0
+    if run.returncode != 0:
+        raise RuntimeError(f"bench: spin-att graph failed (status {run.returncode}): {run.stderr.strip()[-500:]}")
+    return _entry(flight_s, wall_s)
+
+
 def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool) -> dict[str, Any]:
     """Run the benchmark; returns (and writes) the results."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
@@ -95,6 +110,8 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
         stages = [TimedStage(s) for s in stages_from_file(params)]
         with FlightProgress("bench: process") as bar:
             result = run_process(bag, scratch / "processed", stages, progress=bar.update)
+        print("bench: graph (one process per node) ...", flush=True)
+        results["graph"] = time_graph(bag, scratch / "graph", params, result.flight_s)
     for st in stages:
         extra: dict[str, Any] = {}
         if st.batches:
@@ -103,6 +120,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
                      "converged": sum(bool(b.converged) for b in st.batches)}
         results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, **extra)
     results["process"] = _entry(result.flight_s, result.wall_s, stages=result.stages)
+    results["graph"] = results.pop("graph")  # after process in the table
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
     return results

@@ -25,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--params", metavar="FILE", default=None,
                         help="ROS parameter file for every node (default: the shipped config/params.yaml)")
     parser.add_argument("--in-process", action="store_true",
-                        help="all nodes in this process on one MultiThreadedExecutor (default: one process per node)")
+                        help="all nodes in this process on one executor (default: one process per node)")
     parser.add_argument("--stages", metavar="NAMES", default=None,
                         help="comma-separated subset of the graph to run, e.g. 'tracker' (default: all)")
     parser.add_argument("--drop-raw", action="store_true", help="do not record /rf/bursts")

@@ -35,7 +35,6 @@ from typing import IO, Any
 import rclpy
 import yaml
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
@@ -45,6 +44,7 @@ from spin_att_nodes.nodes.base import (
     StageNode,
     end_topic,
     log_times_topic,
+    new_executor,
     qos_for,
     ros_type,
 )
@@ -230,7 +230,7 @@ def _write_generated(plan: GraphPlan, directory: Path) -> Path:
 def run_in_process(
     plan: GraphPlan, domain_id: int, progress: Callable[[int, int, int], Any] | None = None
 ) -> dict[str, int]:
-    """Run the graph in this process on one MultiThreadedExecutor; returns record's counts.
+    """Run the graph in this process on one executor; returns record's counts.
 
     Raises:
         GraphError: a node failed to start or the subscribers did not show up in time.
@@ -326,7 +326,7 @@ def run_processes(
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain_id)
     node = rclpy.create_node("graph_monitor", context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
+    executor = new_executor(ctx)
     executor.add_node(node)
     monitor = _Monitor(node, plan, progress)
 

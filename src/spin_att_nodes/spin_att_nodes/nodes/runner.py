@@ -1,4 +1,4 @@
-"""Run several nodes in ONE process on one ``MultiThreadedExecutor`` (own rclpy context).
+"""Run several nodes in ONE process on one executor (:func:`.base.new_executor`, own rclpy context).
 
 Used by ``spin-att graph --in-process`` and by the tests (``tests/conftest.py``)::
 
@@ -19,19 +19,20 @@ from typing import Any, TypeVar
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+
+from spin_att_nodes.nodes.base import new_executor
 
 N = TypeVar("N", bound=Node)
 
 
 class InProcessGraph:
-    """An rclpy context + MultiThreadedExecutor holding the nodes of one graph."""
+    """An rclpy context + one executor holding the nodes of one graph."""
 
-    def __init__(self, domain_id: int | None = None, num_threads: int | None = None, args: list[str] | None = None):
+    def __init__(self, domain_id: int | None = None, args: list[str] | None = None):
         self.context = Context()
         rclpy.init(args=args, context=self.context, domain_id=domain_id)
-        self.executor = MultiThreadedExecutor(num_threads=num_threads, context=self.context)
+        self.executor = new_executor(self.context)
         self.nodes: list[Node] = []
 
     def __enter__(self) -> "InProcessGraph":
