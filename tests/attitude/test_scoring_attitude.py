@@ -134,3 +134,23 @@ def test_score_attitude_cli_from_truth_at_the_crb(capsys: pytest.CaptureFixture[
     assert main(["score-attitude", str(small), "--from-truth", "0.003", "--json"]) == 0
     noisier = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["rate_error_deg_s"]["predicted_rms"]
     assert noisier > rate["predicted_rms"]  # 3 mm per sample is worse than the CRB of 35-45 dB-Hz
+
+
+def test_truth_is_compared_in_the_solutions_eci_frame() -> None:
+    """A batch in eci of epoch 0 against truth in eci of epoch 600 s: rotated, no error; with the
+    truth's epoch unknown the frames would differ by OMEGA_E * 600 s = 2.5 deg about the Earth's axis."""
+    import dataclasses
+
+    from spin_att_nodes.constants import OMEGA_EARTH_RAD_S
+    from spin_att_nodes.gnss.frames import eci_epoch_change_quaternion
+
+    inp = _truth()  # its quaternions are taken to be in eci(600 s)
+    t0 = 3.0
+    q_true_e0 = quat.multiply(eci_epoch_change_quaternion(600.0, 0.0), _q_true(np.array([t0]))[0])
+    b = _batch(t0, np.zeros(3), np.zeros(3), sigma=math.radians(0.1))  # eci_epoch_gps_s = 0
+    b.q0 = msg_type("geometry_msgs/msg/Quaternion")(*q_true_e0)
+    inp.batches = [b]
+    unknown = score(inp, converged_deg=5.0)["attitude_error_deg"]["rms_total"]
+    assert unknown == pytest.approx(math.degrees(OMEGA_EARTH_RAD_S * 600.0), rel=1e-3)
+    inp.truth_diff_phase = [dataclasses.replace(_truth_arc(0, 5), eci_epoch_gps_s=600.0)]
+    assert score(inp)["attitude_error_deg"]["rms_total"] < 1e-6

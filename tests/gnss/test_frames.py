@@ -5,6 +5,7 @@ import numpy as np
 
 from spin_att_nodes.constants import OMEGA_EARTH_RAD_S, WGS84_A_M, WGS84_F
 from spin_att_nodes.gnss.frames import (
+    eci_epoch_change_quaternion,
     ecef_to_eci,
     ecef_to_eci_velocity,
     ecef_to_geodetic,
@@ -86,3 +87,21 @@ def test_enu_rotation() -> None:
     for row, d in zip(rot, (east, north, up)):
         np.testing.assert_allclose(row, d / np.linalg.norm(d), atol=1e-6)
     assert enu_rotation(np.zeros(4), np.zeros(4)).shape == (4, 3, 3)
+
+
+def test_eci_epoch_change_maps_one_epochs_eci_onto_anothers() -> None:
+    from spin_att_nodes.attitude import quaternion as quat
+
+    rng = np.random.default_rng(3)
+    v_ecef = rng.standard_normal((5, 3))
+    t_s, e1, e2 = 1000.0, 400.0, 1300.0
+    q = eci_epoch_change_quaternion(e1, e2)
+    r1, r2 = ecef_to_eci(v_ecef, t_s, e1), ecef_to_eci(v_ecef, t_s, e2)
+    np.testing.assert_allclose(r1 @ quat.rotation_matrix(q).T, r2, atol=1e-12)
+    # a body orientation: the same body vector lands on the same inertial direction
+    q_body_e1 = quat.random_uniform(rng)
+    b = np.array([0.3, -0.2, 0.9])
+    in_e1 = quat.rotate_body_to_eci(q_body_e1, b)
+    in_e2 = quat.rotate_body_to_eci(quat.multiply(q, q_body_e1), b)
+    np.testing.assert_allclose(in_e2, ecef_to_eci(eci_to_ecef(in_e1, t_s, e1), t_s, e2), atol=1e-12)
+    np.testing.assert_allclose(np.degrees(2 * np.arcsin(abs(q[2]))), np.degrees(OMEGA_EARTH_RAD_S * 900.0), rtol=1e-12)

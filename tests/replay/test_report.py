@@ -79,3 +79,23 @@ def test_quaternion_sigma_is_half_the_angle_sigma_at_identity_and_rotates_with_q
     c = np.sqrt(0.5)
     expected = 0.5 * np.sqrt([c**2 * (1e-4 + 4e-4), c**2 * (1e-4 + 4e-4), c**2 * 9e-4, c**2 * 9e-4])
     np.testing.assert_allclose(quaternion_sigma(q, cov), expected, atol=1e-15)
+
+
+def test_references_are_expressed_in_the_estimates_eci_frame(processed_small: Path) -> None:
+    """A mag/HCI solution whose eci epoch is 600 s before the GPS one's is rotated into the GPS
+    frame: the reference equals the message quaternions turned by OMEGA_E * 600 s about z."""
+    import dataclasses
+
+    from spin_att_nodes.gnss.frames import eci_epoch_change_quaternion
+    from spin_att_nodes.report.data import FlightData
+
+    data = FlightData.read(processed_small)
+    gps_epoch = float(data.batches[0].eci_epoch_gps_s)
+    assert data.mag_hci_batches and data.truth_diff_phase  # the fixture runs mag_hci; truth from simulate
+    same = {r.label: r for r in data.references()}
+    data.mag_hci_batches = [dataclasses.replace(b, eci_epoch_gps_s=gps_epoch - 600.0) for b in data.mag_hci_batches]
+    moved = {r.label: r for r in data.references()}
+    change = eci_epoch_change_quaternion(gps_epoch - 600.0, gps_epoch)
+    np.testing.assert_allclose(quat.same_hemisphere(quat.multiply(change, same["mag/HCI"].q)),
+                               quat.same_hemisphere(moved["mag/HCI"].q), atol=1e-12)
+    np.testing.assert_array_equal(same["truth"].q, moved["truth"].q)  # truth and GPS share the epoch here

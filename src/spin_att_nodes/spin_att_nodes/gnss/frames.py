@@ -79,6 +79,17 @@ def eci_to_ecef(r_eci_m: ArrayLike, t_gps_s: ArrayLike, eci_epoch_gps_s: float) 
     return _rotate_z(np.asarray(r_eci_m, dtype=float), -_earth_angle_rad(t_gps_s, eci_epoch_gps_s))
 
 
+def eci_epoch_change_quaternion(from_epoch_gps_s: float, to_epoch_gps_s: float) -> NDArray[np.float64]:
+    """[x, y, z, w] of the rotation from eci of one epoch to eci of another.
+
+    Both frames coincide with ECEF at their own epoch, so ``r_to = Rz(OMEGA_E (from - to)) r_from``
+    for any vector. A body orientation ``q`` in eci(from) is
+    ``quaternion.multiply(result, q)`` in eci(to).
+    """
+    half = 0.5 * OMEGA_EARTH_RAD_S * (float(from_epoch_gps_s) - float(to_epoch_gps_s))
+    return np.array([0.0, 0.0, np.sin(half), np.cos(half)])
+
+
 def ecef_to_eci_velocity(
     r_ecef_m: ArrayLike, v_ecef_m_s: ArrayLike, t_gps_s: ArrayLike, eci_epoch_gps_s: float
 ) -> NDArray[np.float64]:

@@ -17,7 +17,9 @@ of a slowly changing motion is best. A batch is solved once every input stream h
 stamped after its window end plus ``position_margin_s`` (or at ``finish()``), so the output does
 not depend on how the topics interleave. The random starts of batch k come from
 ``numpy.random.default_rng([seed, k])``. ``eci`` is the frame of ``eci_epoch_gps_s`` (< 0: the
-first receiver state's stamp, which is the bag start for simulated and imported bags).
+first receiver state's stamp; the GPS chain takes the first burst's, the same instant on
+simulated bags). Every batch carries its epoch, and the report and the scoring tools compare
+solutions of different epochs in one frame (:func:`..gnss.frames.eci_epoch_change_quaternion`).
 
 Bad input degrades the batch with a stated ``status_reason`` and never stops the stage: no
 receiver state near the window, fewer than ``min_mag_bins`` magnetometer bins (dropouts), fewer

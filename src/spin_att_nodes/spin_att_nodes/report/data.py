@@ -4,7 +4,9 @@ the references ``/truth/*`` and ``/attitude/mag_hci/*`` when present).
 A *reference* is an attitude history the GPS solution is compared with: the simulator's truth
 when the bag has it, and the magnetometer/HCI solution (issue 7) when the bag has it. Both are
 interpolated to the estimate's times the way ``scoring/attitude.py`` interpolates truth
-(slerp between samples made to share a hemisphere).
+(slerp between samples made to share a hemisphere), and expressed in the estimate's eci frame
+(its batches' ``eci_epoch_gps_s``): a reference of another epoch is rotated about the Earth's
+axis by ``OMEGA_E`` times the difference, never compared across frames.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.gnss.frames import eci_epoch_change_quaternion
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.convert import ns_to_gps_s
 from spin_att_nodes.io.typestore import stamp_ns
@@ -30,6 +33,8 @@ TOPICS = {
     "/truth/attitude": "truth_attitude",
     "/truth/angular_velocity": "truth_rates",
     "/attitude/mag_hci/quaternion": "mag_hci_quaternions",
+    "/attitude/mag_hci/batch": "mag_hci_batches",
+    "/truth/diff_phase": "truth_diff_phase",
 }
 
 
@@ -56,9 +61,13 @@ class Reference:
     rate_rad_s: Array | None = None
 
     @classmethod
-    def from_msgs(cls, label: str, att: list[Any], rates: list[Any] | None = None) -> "Reference":
-        """From QuaternionStamped (and Vector3Stamped) messages."""
-        q = quat.same_hemisphere(np.array([_q(m.quaternion) for m in att]))
+    def from_msgs(
+        cls, label: str, att: list[Any], rates: list[Any] | None = None, eci_change: Array | None = None
+    ) -> "Reference":
+        """From QuaternionStamped (and Vector3Stamped) messages; ``eci_change``: the quaternion
+        taking their eci frame to the estimate's (:func:`..gnss.frames.eci_epoch_change_quaternion`)."""
+        q = np.array([_q(m.quaternion) for m in att])
+        q = quat.same_hemisphere(quat.multiply(eci_change, q) if eci_change is not None else q)
         if rates:
             return cls(label, _times(att), q, _times(rates), np.array([_v(m.vector) for m in rates]))
         return cls(label, _times(att), q)
@@ -89,6 +98,8 @@ class FlightData:
     truth_attitude: list[Any] = field(default_factory=list)
     truth_rates: list[Any] = field(default_factory=list)
     mag_hci_quaternions: list[Any] = field(default_factory=list)
+    mag_hci_batches: list[Any] = field(default_factory=list)
+    truth_diff_phase: list[Any] = field(default_factory=list)
     start_s: float = 0.0
 
     @classmethod
@@ -102,13 +113,21 @@ class FlightData:
         return data
 
     def references(self) -> list[Reference]:
-        """Truth first (when present), then the mag/HCI solution (when present)."""
+        """Truth first (when present), then the mag/HCI solution (when present), in the estimate's eci."""
         refs = []
         if len(self.truth_attitude) >= 2:
-            refs.append(Reference.from_msgs("truth", self.truth_attitude, self.truth_rates))
+            change = self._eci_change(self.truth_diff_phase)
+            refs.append(Reference.from_msgs("truth", self.truth_attitude, self.truth_rates, change))
         if len(self.mag_hci_quaternions) >= 2:
-            refs.append(Reference.from_msgs("mag/HCI", self.mag_hci_quaternions))
+            refs.append(Reference.from_msgs("mag/HCI", self.mag_hci_quaternions, None, self._eci_change(self.mag_hci_batches)))
         return refs
+
+    def _eci_change(self, carriers: list[Any]) -> Array | None:
+        """From the eci of ``carriers`` (messages with ``eci_epoch_gps_s``) to the estimate's;
+        None when either is unknown."""
+        if not carriers or not self.batches:
+            return None
+        return eci_epoch_change_quaternion(float(carriers[0].eci_epoch_gps_s), float(self.batches[0].eci_epoch_gps_s))
 
     def stream(self) -> tuple[Array, Array]:
         """The 20 Hz attitude estimate: times, quaternions [x, y, z, w]."""

@@ -39,10 +39,10 @@ def _figure(inputs: dict[str, score_attitude.ScoringInputs], start_s: float, pat
     for name, inp in inputs.items():
         if not inp.quaternions:
             continue
-        truth = score_attitude._TruthAttitude(inp.truth_attitude, inp.truth_rate)
+        truth = score_attitude._TruthAttitude(inp.truth_attitude, inp.truth_rate, inp.truth_eci_epoch_gps_s)
         t = np.array([ns_to_gps_s(stamp_ns(m)) for m in inp.quaternions])
         q = np.array([[m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w] for m in inp.quaternions])
-        err = np.degrees(quat.attitude_error_body_rad(q, truth.attitude(t)))
+        err = np.degrees(quat.attitude_error_body_rad(q, truth.attitude(t, score_attitude.solution_eci_epoch(inp.batches))))
         rms = np.sqrt(np.mean(err**2, axis=0))
         for k, ax in enumerate(axes):
             ax.plot(t - start_s, err[:, k], ".", ms=1.5, color=STYLES[name], label=f"{LABELS[name]} (RMS {rms[k]:.3f} deg)")

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.gnss.frames import eci_epoch_change_quaternion
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.convert import ns_to_gps_s
 from spin_att_nodes.io.typestore import msg_type, stamp_ns
@@ -64,6 +65,11 @@ class ScoringInputs:
     truth_diff_phase: list[Any] = field(default_factory=list)
     line_bias_m: float = math.nan
 
+    @property
+    def truth_eci_epoch_gps_s(self) -> float | None:
+        """The eci epoch of ``/truth/*`` (carried by ``/truth/diff_phase``), None if unknown."""
+        return float(self.truth_diff_phase[0].eci_epoch_gps_s) if self.truth_diff_phase else None
+
 
 def read_inputs(bag: str | Path) -> ScoringInputs:
     """Collect the scoring topics of ``bag``."""
@@ -86,9 +92,13 @@ def read_inputs(bag: str | Path) -> ScoringInputs:
 
 
 class _TruthAttitude:
-    """Slerp of /truth/attitude and linear interpolation of /truth/angular_velocity."""
+    """Slerp of /truth/attitude and linear interpolation of /truth/angular_velocity.
 
-    def __init__(self, att: list[Any], rate: list[Any]) -> None:
+    The truth attitude is in eci of ``eci_epoch_gps_s``; :meth:`attitude` gives it in eci of any
+    other epoch (a solution's ``eci_epoch_gps_s``), so frames of different epochs are never mixed.
+    """
+
+    def __init__(self, att: list[Any], rate: list[Any], eci_epoch_gps_s: float | None = None) -> None:
         if not att or not rate:
             raise ValueError("score-attitude: the bag has no /truth/attitude or /truth/angular_velocity")
         self.t_q = np.array([ns_to_gps_s(stamp_ns(m)) for m in att])
@@ -96,12 +106,22 @@ class _TruthAttitude:
         self.q = quat.same_hemisphere(np.array([_q(m.quaternion) for m in att]))
         self.t_w = np.array([ns_to_gps_s(stamp_ns(m)) for m in rate])
         self.w = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in rate])
+        self.eci_epoch_gps_s = eci_epoch_gps_s
 
-    def attitude(self, t: np.ndarray) -> np.ndarray:
-        return quat.slerp_history(self.t_q, self.q, t)
+    def attitude(self, t: np.ndarray, eci_epoch_gps_s: float | None = None) -> np.ndarray:
+        """Truth quaternions at ``t``, in eci of ``eci_epoch_gps_s`` (None: the truth's own)."""
+        q = quat.slerp_history(self.t_q, self.q, t)
+        if eci_epoch_gps_s is None or self.eci_epoch_gps_s is None or eci_epoch_gps_s == self.eci_epoch_gps_s:
+            return q
+        return quat.multiply(eci_epoch_change_quaternion(self.eci_epoch_gps_s, eci_epoch_gps_s), q)
 
     def rate(self, t: np.ndarray) -> np.ndarray:
         return np.stack([np.interp(t, self.t_w, self.w[:, k]) for k in range(3)], axis=1)
+
+
+def solution_eci_epoch(batches: list[Any]) -> float | None:
+    """The eci epoch of a solution's quaternions (its batches'), None without batches."""
+    return float(batches[0].eci_epoch_gps_s) if batches else None
 
 
 def _q(msg_q: Any) -> np.ndarray:
@@ -158,12 +178,12 @@ def _true_integers(batch: Any, meas: dict[tuple[int, int], Any], truth: dict[tup
 
 def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float = 1.0) -> dict[str, Any]:
     """The issue-5 figures as a nested dict (see the module docstring)."""
-    truth = _TruthAttitude(inp.truth_attitude, inp.truth_rate)
+    truth = _TruthAttitude(inp.truth_attitude, inp.truth_rate, inp.truth_eci_epoch_gps_s)
     flagged = [b for b in inp.batches if b.converged]
     errs, rates, rate_covs, nees, correct = [], [], [], [], []
     for b in flagged:
         t0 = np.array([ns_to_gps_s(stamp_ns(b))])
-        e_att = quat.attitude_error_body_rad(_q(b.q0), truth.attitude(t0)[0])
+        e_att = quat.attitude_error_body_rad(_q(b.q0), truth.attitude(t0, float(b.eci_epoch_gps_s))[0])
         e_w = np.array([b.omega0_body_rad_s.x, b.omega0_body_rad_s.y, b.omega0_body_rad_s.z]) - truth.rate(t0)[0]
         ok = bool(np.degrees(np.linalg.norm(e_att)) < converged_deg)
         correct.append(ok)
@@ -178,7 +198,7 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
     if inp.quaternions:
         t = np.array([ns_to_gps_s(stamp_ns(m)) for m in inp.quaternions])
         q = np.array([_q(m.quaternion) for m in inp.quaternions])
-        stream_err = quat.attitude_error_body_rad(q, truth.attitude(t))
+        stream_err = quat.attitude_error_body_rad(q, truth.attitude(t, solution_eci_epoch(inp.batches)))
     meas = {(int(m.prn), int(m.arc_id)): m for m in inp.diff_phase}
     tru = {(int(m.prn), int(m.arc_id)): m for m in inp.truth_diff_phase}
     checked = good = passing = 0

@@ -28,11 +28,13 @@ SOLUTIONS = {
     "joint": ("/attitude/joint/batch", "/attitude/joint/quaternion"),
 }
 TRUTH = ("/truth/attitude", "/truth/angular_velocity")
+TRUTH_EPOCH = "/truth/diff_phase"
+"""Read for its ``eci_epoch_gps_s``: the eci frame of ``/truth/attitude``."""
 
 
 def read_solutions(bag: str | Path) -> dict[str, score_attitude.ScoringInputs]:
     """The scoring inputs of every solution present in ``bag`` (truth shared)."""
-    topics = [t for pair in SOLUTIONS.values() for t in pair] + list(TRUTH)
+    topics = [t for pair in SOLUTIONS.values() for t in pair] + list(TRUTH) + [TRUTH_EPOCH]
     msgs: dict[str, list[Any]] = {t: [] for t in topics}
     with BagReader(bag) as reader:
         for topic, _, _, msg in reader.messages(topics):
@@ -42,7 +44,7 @@ def read_solutions(bag: str | Path) -> dict[str, score_attitude.ScoringInputs]:
         if msgs[batch]:
             out[name] = score_attitude.ScoringInputs(
                 batches=msgs[batch], quaternions=msgs[stream],
-                truth_attitude=msgs[TRUTH[0]], truth_rate=msgs[TRUTH[1]],
+                truth_attitude=msgs[TRUTH[0]], truth_rate=msgs[TRUTH[1]], truth_diff_phase=msgs[TRUTH_EPOCH],
             )
     return out
 
@@ -55,20 +57,20 @@ def _axis_rms_deg(err_rad: np.ndarray) -> list[float]:
 def axis_errors(inp: score_attitude.ScoringInputs, converged_deg: float = 1.0) -> dict[str, list[float]]:
     """RMS error about body x, y, z (deg) at the epochs of batches converged to the truth, and
     over the 20 Hz stream."""
-    truth = score_attitude._TruthAttitude(inp.truth_attitude, inp.truth_rate)
+    truth = score_attitude._TruthAttitude(inp.truth_attitude, inp.truth_rate, inp.truth_eci_epoch_gps_s)
     epoch_err = []
     for b in inp.batches:
         if not b.converged:
             continue
         q0 = np.array([b.q0.x, b.q0.y, b.q0.z, b.q0.w])
-        e = quat.attitude_error_body_rad(q0, truth.attitude(np.array([ns_to_gps_s(stamp_ns(b))]))[0])
+        e = quat.attitude_error_body_rad(q0, truth.attitude(np.array([ns_to_gps_s(stamp_ns(b))]), float(b.eci_epoch_gps_s))[0])
         if np.degrees(np.linalg.norm(e)) < converged_deg:
             epoch_err.append(e)
     stream_err = np.zeros((0, 3))
     if inp.quaternions:
         t = np.array([ns_to_gps_s(stamp_ns(m)) for m in inp.quaternions])
         q = np.array([[m.quaternion.x, m.quaternion.y, m.quaternion.z, m.quaternion.w] for m in inp.quaternions])
-        stream_err = quat.attitude_error_body_rad(q, truth.attitude(t))
+        stream_err = quat.attitude_error_body_rad(q, truth.attitude(t, score_attitude.solution_eci_epoch(inp.batches)))
     return {"epoch": _axis_rms_deg(np.array(epoch_err)), "stream": _axis_rms_deg(stream_err)}
 
 
