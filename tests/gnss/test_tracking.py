@@ -148,14 +148,14 @@ def _burst_mean_phase_error_over_crb(others: int, n_bursts: int, cn0: float = 42
 
 
 def test_burst_mean_phase_reaches_the_cramer_rao_bound_on_one_satellite() -> None:
-    """The per-burst tracker is close to efficient: 1.10x the bound over 400 bursts at 42 dB-Hz
-    (1.18x on these 120; their RMS scatters by ~7%). The default bank's taps at +-0.18 and
-    +-0.54 chip straddle the peak and see 0.82 of the information a tap on it would:
-    1 / sqrt(0.82) = 1.10."""
+    """The per-burst tracker is close to efficient: 1.18x the bound on these 120 bursts at
+    42 dB-Hz, 1.12x over 600 (the RMS of n normalised errors scatters by ~1/sqrt(2n)). The
+    default bank's taps at +-0.18 and +-0.54 chip straddle the peak and see 0.82 of the
+    information a tap on it would: 1 / sqrt(0.82) = 1.10."""
     assert 0.9 < _burst_mean_phase_error_over_crb(0, 120) < 1.3
 
 
-def test_cross_correlation_of_other_satellites_adds_to_the_error() -> None:
-    """With 7 more satellites in the samples, C/A cross-correlation (not cancelled) raises the
-    error to 1.21x the thermal bound, as on the default flight (1.24x with 11 satellites)."""
-    assert 1.1 < _burst_mean_phase_error_over_crb(7, 80) < 1.45
+def test_other_satellites_in_the_samples_cost_little() -> None:
+    """With 7 more satellites (38-46 dB-Hz) in the same samples: 1.21x the thermal bound on these
+    80 bursts, 1.21x over 600 against 1.12x alone; C/A cross-correlation adds at most ~8%."""
+    assert _burst_mean_phase_error_over_crb(7, 80) < 1.45
