@@ -8,7 +8,7 @@ import pytest
 
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.io.typestore import header, msg_type
-from spin_att_nodes.scoring.attitude import ScoringInputs, crb_sigma_m, noisy_diff_phase_from_truth, score
+from spin_att_nodes.scoring.attitude import ScoringInputs, crb_sigma_m, noisy_diff_phase_from_truth, predicted_accuracy, score
 
 T0_NS = 1_325_034_000 * 10**9
 W_TRUE = np.array([0.0, 0.0, 2.0])
@@ -65,6 +65,11 @@ def test_known_errors() -> None:
     assert fig["rate_error_deg_s"]["rms_transverse"] == pytest.approx(math.degrees(math.sqrt(4e-6 / 2)), rel=1e-6)
     # the covariances' prediction: 3 rate sigmas of d / 10 in each converged batch
     assert fig["rate_error_deg_s"]["predicted_rms"] == pytest.approx(math.degrees(math.sqrt(3) * d / 10), rel=1e-6)
+    # truth-free: the 3 batches flagged converged, each sqrt(trace P) = sqrt(3) sigma
+    pred = predicted_accuracy(inp.batches)
+    assert pred["batches"] == 3
+    assert pred["attitude_rms_deg"] == pytest.approx(math.degrees(math.sqrt(3) * d), rel=1e-6)
+    assert pred["rate_rms_deg_s"] == pytest.approx(math.degrees(math.sqrt(3) * d / 10), rel=1e-6)
     # NEES/6 per batch: (1 + (1e-3 / (d/10))^2)/6 and (4 + (2e-3 / (d/10))^2)/6.
     s_w = d / 10
     expected = ((1 + (1e-3 / s_w) ** 2) / 6 + (4 + (2e-3 / s_w) ** 2) / 6) / 2

@@ -66,6 +66,12 @@ def test_a_bag_without_truth_or_run_info_still_reports(processed_small: Path, tm
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert s["attitude_error_deg"]["rms_total"] is None and s["timing"]["realtime_factor"] is None
     assert s["batches"]["total"] == 2 and s["reference"] == ["mag/HCI"]
+    # without truth, the batches' own covariances still say how good the solution claims to be
+    with BagReader(bag) as reader:
+        batches = [m for _, _, _, m in reader.messages(["/attitude/batch"])]
+    assert s["predicted"] == score_attitude.predicted_accuracy(batches)
+    assert 0.0 < s["predicted"]["attitude_rms_deg"] < 1.0 and 0.0 < s["predicted"]["rate_rms_deg_s"] < 1.0
+    assert "covariances predict (no truth needed): attitude RMS" in text
     for name in FIGURES:
         _png_size(tmp_path / "r" / name)
 

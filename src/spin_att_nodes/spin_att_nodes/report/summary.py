@@ -9,7 +9,10 @@ bag cannot give (no truth, no run information) is ``null``, with the reason unde
 Keys (at least): ``attitude_error_deg`` {rms_total, rms_transverse, rms_spin_axis, max_total},
 ``rate_error_deg_s`` {rms}, ``batches`` {total, converged}, ``ambiguity`` {success_rate},
 ``nees`` {mean}, ``tracking`` {detection_rate, phase_nees_mean}, ``timing`` {flight_s, wall_s,
-realtime_factor}; plus the rest of both scorers' output, ``reference``, ``figures``, ``notes``.
+realtime_factor}; ``predicted`` {attitude_rms_deg, rate_rms_deg_s, batches}: what the batches'
+covariances claim, the one accuracy figure a real flight (no truth) has
+(``scoring/attitude.py: predicted_accuracy``); plus the rest of both scorers' output,
+``reference``, ``figures``, ``notes``.
 
 An extension module ``spin_att_nodes.report.mag_hci`` (issue 7), when installed, is called as
 ``extend(bag, out_dir, summary) -> list[Path]``: it adds its keys (e.g. ``solutions``) to
@@ -85,6 +88,7 @@ def build_summary(bag: str | Path, data: FlightData) -> dict[str, Any]:
     else:
         summary["timing"] = {"flight_s": None, "wall_s": None, "realtime_factor": None}
         notes.append("no run information in the bag (not written by spin-att process/graph)")
+    summary["predicted"] = score_attitude.predicted_accuracy(data.batches)
     summary["reference"] = [r.label for r in data.references()]
     batches = sorted(data.batches, key=stamp_ns)
     summary["not_converged_reasons"] = sorted({str(b.status_reason) for b in batches if not b.converged})
@@ -115,13 +119,15 @@ def _fmt(value: Any, spec: str) -> str:
 def terminal_summary(summary: dict[str, Any]) -> str:
     """A few lines for the terminal."""
     att, rate, b = summary["attitude_error_deg"], summary["rate_error_deg_s"], summary["batches"]
-    trk, tim = summary["tracking"], summary["timing"]
+    trk, tim, pred = summary["tracking"], summary["timing"], summary.get("predicted", {})
     lines = [
         f"attitude error (converged batches, vs truth): RMS total {_fmt(att['rms_total'], '.3f')} deg "
         f"(transverse {_fmt(att['rms_transverse'], '.3f')}, spin axis {_fmt(att['rms_spin_axis'], '.3f')}), "
         f"max {_fmt(att['max_total'], '.3f')} deg",
-        f"spin-rate error RMS: {_fmt(rate['rms'], '.4f')} deg/s "
-        f"(the batches' covariances predict {_fmt(rate.get('predicted_rms'), '.4f')})",
+        f"spin-rate error RMS: {_fmt(rate['rms'], '.4f')} deg/s",
+        f"the batches' covariances predict (no truth needed): attitude RMS "
+        f"{_fmt(pred.get('attitude_rms_deg'), '.3f')} deg, spin-rate RMS "
+        f"{_fmt(pred.get('rate_rms_deg_s'), '.4f')} deg/s",
         f"batches: {b['total']} total, {_fmt(b['converged'], 'd')} converged to the truth; "
         f"NEES mean {_fmt(summary['nees']['mean'], '.2f')}; "
         f"integer success {_fmt(summary['ambiguity']['success_rate'], '.3f')}",

@@ -225,6 +225,18 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
     }
 
 
+def predicted_accuracy(batches: Iterable[Any]) -> dict[str, float | int]:
+    """What the batches flagged converged claim, from their covariances alone (no truth needed):
+    RMS over batches of ``sqrt(trace P)`` of the attitude (deg) and of the rate (deg/s)."""
+    covs = np.array([np.asarray(b.covariance, dtype=float).reshape(6, 6) for b in batches if b.converged]).reshape(-1, 6, 6)
+    if covs.shape[0] == 0:
+        return {"attitude_rms_deg": math.nan, "rate_rms_deg_s": math.nan, "batches": 0}
+    tr_att = np.trace(covs[:, :3, :3], axis1=-2, axis2=-1)
+    tr_rate = np.trace(covs[:, 3:, 3:], axis1=-2, axis2=-1)
+    return {"attitude_rms_deg": float(np.degrees(np.sqrt(np.mean(tr_att)))),
+            "rate_rms_deg_s": float(np.degrees(np.sqrt(np.mean(tr_rate)))), "batches": int(covs.shape[0])}
+
+
 def noisy_diff_phase_from_truth(
     truth_msgs: Iterable[Any], sigma_m: float | Sequence[float], rng: np.random.Generator, correlation_time_s: float = 0.004
 ) -> list[Any]:
