@@ -15,6 +15,7 @@ from spin_att_nodes.gnss.tracking import (
     dynamics,
     track_burst,
 )
+from spin_att_nodes.scoring.attitude import TWO_BIT_LOSS_DB
 
 FS = 5.714e6
 F_IF = 1.405e6
@@ -121,7 +122,7 @@ def test_coherent_cn0_signal_and_noise() -> None:
     assert np.max(noise_only) < 30.0
 
 
-TWO_BIT_LOSS = 10 ** (-0.549 / 10)  # {-3,-1,1,3} at 1 sigma, test_sim_ifgen.two_bit_loss_db
+TWO_BIT_LOSS = 10 ** (-TWO_BIT_LOSS_DB / 10)  # {-3,-1,1,3} at 1 sigma, test_sim_ifgen.two_bit_loss_db
 
 
 def _burst_mean_phase_error_over_crb(others: int, n_bursts: int, cn0: float = 42.0) -> float:
