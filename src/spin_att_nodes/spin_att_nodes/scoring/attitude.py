@@ -141,6 +141,11 @@ def _error_stats(err_rad: np.ndarray) -> dict[str, float]:
     }
 
 
+def _rms_sigma_deg(cov: np.ndarray) -> float:
+    """RMS over covariances (..., 3, 3) of ``sqrt(trace P)``, rad -> deg."""
+    return float(np.degrees(np.sqrt(np.mean(np.trace(cov, axis1=-2, axis2=-1)))))
+
+
 def _rate_stats(err_rad_s: np.ndarray, cov_rad2_s2: np.ndarray) -> dict[str, float]:
     """RMS rate errors, and ``predicted_rms``: what the batches' own covariances (..., 3, 3) predict."""
     e = np.degrees(err_rad_s.reshape(-1, 3))
@@ -150,7 +155,7 @@ def _rate_stats(err_rad_s: np.ndarray, cov_rad2_s2: np.ndarray) -> dict[str, flo
         "rms": float(np.sqrt(np.mean(np.sum(e**2, axis=1)))),
         "rms_transverse": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))),
         "rms_spin_axis": float(np.sqrt(np.mean(e[:, 2] ** 2))),
-        "predicted_rms": float(np.degrees(np.sqrt(np.mean(np.trace(cov_rad2_s2, axis1=-2, axis2=-1))))),
+        "predicted_rms": _rms_sigma_deg(cov_rad2_s2),
     }
 
 
@@ -231,10 +236,8 @@ def predicted_accuracy(batches: Iterable[Any]) -> dict[str, float | int]:
     covs = np.array([np.asarray(b.covariance, dtype=float).reshape(6, 6) for b in batches if b.converged]).reshape(-1, 6, 6)
     if covs.shape[0] == 0:
         return {"attitude_rms_deg": math.nan, "rate_rms_deg_s": math.nan, "batches": 0}
-    tr_att = np.trace(covs[:, :3, :3], axis1=-2, axis2=-1)
-    tr_rate = np.trace(covs[:, 3:, 3:], axis1=-2, axis2=-1)
-    return {"attitude_rms_deg": float(np.degrees(np.sqrt(np.mean(tr_att)))),
-            "rate_rms_deg_s": float(np.degrees(np.sqrt(np.mean(tr_rate)))), "batches": int(covs.shape[0])}
+    return {"attitude_rms_deg": _rms_sigma_deg(covs[:, :3, :3]), "rate_rms_deg_s": _rms_sigma_deg(covs[:, 3:, 3:]),
+            "batches": int(covs.shape[0])}
 
 
 def noisy_diff_phase_from_truth(
