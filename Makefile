@@ -65,7 +65,7 @@ test: setup
 
 # ---- DEMO: the main job (workstream F): simulate the default flight (cached), run the node graph
 # on it (one OS process per node), write the flight report, print the summary. ----
-DEMO_BAG ?= bags/cache/mica_default_60s
+DEMO_BAG ?= bags/cache/mica_realistic_60s
 DEMO_OUT ?= out/demo
 demo: setup
 	$(VPY) -c "from spin_att_nodes.sim.simulate import ensure_default_bag; ensure_default_bag('$(DEMO_BAG)')"

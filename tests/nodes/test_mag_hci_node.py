@@ -23,7 +23,7 @@ QUAT = "/attitude/mag_hci/quaternion"
 @pytest.fixture(scope="module")
 def sensor_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any, int]:
     """The default scenario's magnetometer, HCI, receiver and truth messages over 14 s (3 batches)."""
-    sc = load_scenario()
+    sc = load_scenario("mica_ideal")
     sc = dataclasses.replace(sc, window=dataclasses.replace(sc.window, duration_s=14.0))
     flight = build_flight(sc)
     start_ns = gps_s_to_ns(sc.start_gps_s)

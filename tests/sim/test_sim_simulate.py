@@ -28,7 +28,7 @@ QUANT_LOSS_DB = 0.549  # {-3,-1,1,3} at T = 1 sigma, see test_sim_ifgen.two_bit_
 
 @pytest.fixture(scope="module")
 def sim_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, dict[str, list[Any]]]:
-    sc = load_scenario().replace("window", duration_s=DURATION_S)
+    sc = load_scenario("mica_ideal").replace("window", duration_s=DURATION_S)
     path = tmp_path_factory.mktemp("sim") / "bag"
     counts = simulate(sc, path)
     msgs: dict[str, list[Any]] = {}
@@ -188,7 +188,7 @@ def test_sensors_against_independent_models(sim_bag: tuple[Any, dict[str, list[A
 
 
 def test_same_seed_same_bytes_other_seed_other_samples(tmp_path: Path) -> None:
-    sc = load_scenario().replace("window", duration_s=0.5)
+    sc = load_scenario("mica_ideal").replace("window", duration_s=0.5)
 
     def raw(path: Path) -> dict[str, list[bytes]]:
         out: dict[str, list[bytes]] = {}
@@ -210,7 +210,7 @@ def test_continuous_signal_has_no_jumps_between_pieces_and_bursts() -> None:
     from spin_att_nodes.sim.geometry import SignalGeometry
     from spin_att_nodes.sim.simulate import build_flight, select_ephemerides
 
-    sc = load_scenario().replace("bursts", mode="continuous", period_s=0.05, duration_s=0.05)
+    sc = load_scenario("mica_ideal").replace("bursts", mode="continuous", period_s=0.05, duration_s=0.05)
     sc = sc.replace("window", duration_s=0.1)
     geometry = SignalGeometry(build_flight(sc), select_ephemerides(sc), gps_s_to_ns(sc.start_gps_s),
                               sc.burst_starts_rel_s)

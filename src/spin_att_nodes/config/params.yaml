@@ -37,12 +37,12 @@ diff_phase:
   ros__parameters:
     antenna_a: A
     antenna_b: B
-    baseline_body_m: [0.3, 0.0, 0.0]     # r_A - r_B of the default scenario (mica_default.yaml)
+    baseline_body_m: [0.3, 0.0, 0.0]     # nominal (surveyed) r_A - r_B of the default scenario (mica_realistic.yaml); the true one differs by ~1 mm
     eci_epoch_gps_s: -1.0                # < 0: the first burst's stamp (the bag start)
 
 attitude:
   ros__parameters:
-    inertia_kg_m2: [5.2, 5.0, 1.1]       # known mass properties of the default scenario
+    inertia_kg_m2: [5.2, 5.0, 1.1]       # nominal mass properties of mica_realistic (the true ones differ: knowledge 3 %, axes 0.3 deg)
     spin_period_s: 3.3333333333333335    # nominal spin 0.3 Hz
     spin_axis_body: [0.0, 0.0, 1.0]
     batch_length_s: 6.0

@@ -1,6 +1,6 @@
 """``make bench``: the one place speed is measured (no timed assertions in the tests).
 
-Times, on the default 60 s MICA-like bag (``bags/cache/mica_default_60s``, simulated when missing):
+Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, simulated when missing):
 
 * ``simulate``: the simulator writing the default flight (into a scratch bag when the cached
   one already exists, so the figure is always measured);

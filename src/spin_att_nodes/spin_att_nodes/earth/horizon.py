@@ -25,10 +25,10 @@ def geocentric_radius_m(r_m: ArrayLike) -> Array:
     return WGS84_A_M * WGS84_B_M / np.sqrt(WGS84_B_M**2 * (1.0 - sin2) + WGS84_A_M**2 * sin2)
 
 
-def earth_angular_radius_rad(r_m: ArrayLike, horizon_altitude_m: float = 0.0) -> Array:
-    """Angular radius of the Earth disc (plus ``horizon_altitude_m``) seen from ``r``, rad."""
+def earth_angular_radius_rad(r_m: ArrayLike, horizon_altitude_m: ArrayLike = 0.0) -> Array:
+    """Angular radius of the Earth disc (plus ``horizon_altitude_m``, one or one per position) seen from ``r``, rad."""
     r = np.asarray(r_m, dtype=float)
-    radius = geocentric_radius_m(r) + horizon_altitude_m
+    radius = geocentric_radius_m(r) + np.asarray(horizon_altitude_m, dtype=float)
     return np.arcsin(np.clip(radius / np.linalg.norm(r, axis=-1), -1.0, 1.0))
 
 
@@ -40,7 +40,7 @@ def nadir_angle_rad(boresight: ArrayLike, r_m: ArrayLike) -> Array:
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-def limb_function_rad(boresight: ArrayLike, r_m: ArrayLike, horizon_altitude_m: float = 0.0) -> Array:
+def limb_function_rad(boresight: ArrayLike, r_m: ArrayLike, horizon_altitude_m: ArrayLike = 0.0) -> Array:
     """``nadir angle - Earth angular radius``: negative while the boresight sees the Earth, rad."""
     return nadir_angle_rad(boresight, r_m) - earth_angular_radius_rad(r_m, horizon_altitude_m)
 

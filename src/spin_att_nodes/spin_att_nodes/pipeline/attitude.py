@@ -60,7 +60,7 @@ ARC_REDUCTIONS = {"mean": models.correlated_mean, "best_sample": models.best_sam
 
 @dataclass(frozen=True)
 class AttitudeConfig:
-    """Parameters of the ``attitude`` node (SI units in the names). Defaults: mica_default."""
+    """Parameters of the ``attitude`` node (SI units in the names). Defaults: the nominal values of mica_realistic (never its drawn truth)."""
 
     inertia_kg_m2: tuple[float, ...] = field(
         default=(5.2, 5.0, 1.1), metadata={"description": "body inertia J: 3 principal moments or 9 row-major values, kg m^2"}

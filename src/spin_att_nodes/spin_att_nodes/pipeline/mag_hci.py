@@ -99,7 +99,7 @@ class SensorParams:
 
 @dataclass(frozen=True)
 class MagHciConfig(SensorParams):
-    """Parameters of the ``mag_hci`` node (SI units in the names). Defaults: mica_default."""
+    """Parameters of the ``mag_hci`` node (SI units in the names). Defaults: the nominal values of mica_realistic (never its drawn truth)."""
 
     inertia_kg_m2: tuple[float, ...] = field(
         default=(5.2, 5.0, 1.1), metadata={"description": "body inertia J: 3 principal moments or 9 row-major values, kg m^2"}

@@ -23,12 +23,15 @@ from spin_att_nodes.constants import C_M_S, F_L1_HZ, LAMBDA_L1_M, SECONDS_PER_WE
 from spin_att_nodes.earth.horizon import ray_min_altitude_m
 from spin_att_nodes.gnss.ephemeris import Ephemeris, light_time_solution
 from spin_att_nodes.gnss.frames import ecef_to_eci, eci_to_ecef
+from spin_att_nodes.gnss.antex import PhaseCentreModel, range_error_m
 from spin_att_nodes.sim import antennas as ant
 from spin_att_nodes.sim.clock import ClockModel
-from spin_att_nodes.sim.ifgen import SignalPiece, amplitude_for_cn0, lobatto_nodes, fit_piece, piece_bounds
-from spin_att_nodes.sim.rigid_body import RigidBodyTruth
+from spin_att_nodes.sim.ifgen import Ray, SignalPiece, amplitude_for_cn0, lobatto_nodes, fit_piece, piece_bounds
+from spin_att_nodes.sim.reflections import reflect
+from spin_att_nodes.sim.rigid_body import MisalignedBody
 from spin_att_nodes.sim.scenario import Scenario
 from spin_att_nodes.sim.trajectory import Trajectory
+from spin_att_nodes.sim.world import World
 
 Array = NDArray[np.float64]
 NS_PER_S = 1_000_000_000
@@ -39,9 +42,18 @@ class Flight:
     """The true motion: centre of mass, attitude and receiver clock, on window time ``t_s``."""
 
     scenario: Scenario
+    world: World
     trajectory: Trajectory
-    body: RigidBodyTruth
+    body: MisalignedBody
     clock: ClockModel
+    patterns: tuple[PhaseCentreModel, ...] | None
+    """Each antenna's phase-centre model (None: ideal phase centres at the antenna positions)."""
+
+    def line_bias_m(self, t_s: Array) -> Array:
+        """Antenna 0's chain phase offset relative to antenna 1 (drifting with temperature), m."""
+        rf = self.scenario.errors.rf_chains
+        drift = rf.line_bias_drift_m_s if rf.enabled else 0.0
+        return self.scenario.antennas.line_bias_m + drift * np.asarray(t_s, dtype=float)
 
     def com_ecef(self, t_s: Array) -> tuple[Array, Array]:
         """Centre-of-mass ECEF position (m) and velocity (m/s)."""
@@ -60,8 +72,8 @@ class Flight:
         """Antenna positions in ECEF, shape (n_antennas, N, 3), m."""
         r_cm = self.com_ecef(t_s)[0]
         out = []
-        for r_b in self.scenario.antennas.positions_body_m:
-            arm_eci = quat.rotate_body_to_eci(q, np.asarray(r_b, dtype=float))
+        for r_b in self.world.antenna_positions_body_m:
+            arm_eci = quat.rotate_body_to_eci(q, r_b)
             out.append(r_cm + eci_to_ecef(arm_eci, t_s, 0.0))
         return np.stack(out)
 
@@ -116,8 +128,8 @@ class SignalGeometry:
         }
         an = sc.antennas
         boresight = np.asarray(an.boresight_body, dtype=float) / np.linalg.norm(an.boresight_body)
-        line_bias_cycles = np.zeros(len(an.ids))
-        line_bias_cycles[0] = an.line_bias_m / LAMBDA_L1_M
+        mp = sc.errors.vehicle_multipath
+        reflectors = mp.reflectors if mp.enabled else ()
         fs = sc.front_end.sample_rate_hz
         self.n_samples = sc.samples_per_burst
         self.bounds = piece_bounds(self.n_samples, fs)
@@ -130,6 +142,7 @@ class SignalGeometry:
         t_rcv = (offsets[:, None] + t_piece[None, :]).reshape(-1)  # (bursts * pieces * nodes,)
         bias = flight.clock.bias_s(t_rcv)
         t_true = t_rcv - bias
+        line_bias_cycles = flight.line_bias_m(t_true) / LAMBDA_L1_M
         q, _ = flight.attitude(t_true)
         rx = flight.antennas_ecef(t_true, q)
         rx_x = eci_to_ecef(quat.rotate_body_to_eci(q, np.array([1.0, 0.0, 0.0])), t_true, 0.0)
@@ -143,6 +156,8 @@ class SignalGeometry:
         self.tau_s: dict[tuple[int, int], Array] = {}
         self.phi_cycles: dict[tuple[int, int], Array] = {}
         self.off_rad: dict[tuple[int, int], Array] = {}
+        self.rays: dict[tuple[int, int], list[tuple[Array, Array]]] = {}
+        """(antenna, prn) -> per reflector (relative amplitude, excess path m), each of ``shape``."""
         self.above_limb: dict[int, NDArray[np.bool_]] = {}
         self.los_eci: dict[int, Array] = {}
         for prn in sorted(eph):
@@ -157,7 +172,14 @@ class SignalGeometry:
                 los_ecef = _unit(lt.sat_ecef_m - rx[a])
                 los_body = quat.rotate_eci_to_body(q, ecef_to_eci(los_ecef, t_true, 0.0))
                 wu = np.unwrap(ant.windup_rad(-los_ecef, rx_x, rx_y, lt.sat_ecef_m, lt.sat_vel_ecef_m_s))
-                phi = -F_L1_HZ * tau - wu / (2.0 * np.pi) + line_bias_cycles[a]
+                phi = -F_L1_HZ * tau - wu / (2.0 * np.pi) + (line_bias_cycles if a == 0 else 0.0)
+                if flight.patterns is not None:
+                    phi -= range_error_m(flight.patterns[a], los_body, boresight) / LAMBDA_L1_M
+                self.rays[(a, prn)] = []
+                for refl in reflectors:
+                    ray = reflect(flight.world.antenna_positions_body_m[a], los_body, refl, mp.reflection_coefficient,
+                                  boresight, an.gain_rolloff_db_at_90_deg)
+                    self.rays[(a, prn)].append((ray.relative_amplitude.reshape(shape), ray.excess_path_m.reshape(shape)))
                 self.tau_s[(a, prn)] = tau.reshape(shape)
                 self.phi_cycles[(a, prn)] = phi.reshape(shape)
                 self.off_rad[(a, prn)] = ant.off_boresight_rad(los_body, boresight).reshape(shape)
@@ -182,7 +204,9 @@ class SignalGeometry:
             amp = np.where(off_deg > cutoff_deg, 0.0, amplitude_for_cn0(cn0, fs, complex_samples))
             phi = self.phi_cycles[(a, prn)][burst_index]
             for i, (n0, n1) in enumerate(self.bounds):
-                pieces.append(fit_piece(prn, a, n0, n1, fs, self.node_x, tau[burst_index, i], phi[i], float(amp[i])))
+                rays = [Ray(float(rel[burst_index, i, mid_node]), path[burst_index, i] / C_M_S)
+                        for rel, path in self.rays[(a, prn)] if rel[burst_index, i, mid_node] > 0.0]
+                pieces.append(fit_piece(prn, a, n0, n1, fs, self.node_x, tau[burst_index, i], phi[i], float(amp[i]), rays))
             blocked = bool(off_deg[mid_piece] > cutoff_deg)
             reason = (f"blocked by the body: {off_deg[mid_piece]:.1f} deg off boresight > cutoff "
                       f"{cutoff_deg:g} deg") if blocked else ""

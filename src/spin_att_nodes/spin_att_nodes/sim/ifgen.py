@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, NAV_BIT_PERIOD_S
+from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, F_L1_HZ, NAV_BIT_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code_table
 
 Array = NDArray[np.float64]
@@ -71,6 +71,15 @@ def cn0_for_amplitude(amplitude: Array | float, sample_rate_hz: float, complex_s
 
 
 @dataclass(frozen=True)
+class Ray:
+    """A reflected copy of a piece's signal (:mod:`.reflections`): its amplitude relative to the
+    direct one (at mid piece) and its excess delay at the piece's nodes, s."""
+
+    relative_amplitude: float
+    excess_delay_s: Array
+
+
+@dataclass(frozen=True)
 class SignalPiece:
     """One satellite at one antenna over samples ``[n0, n1)`` of a burst.
 
@@ -90,6 +99,8 @@ class SignalPiece:
     chip_coef: Array
     amplitude: float
     """Signal amplitude in units of the thermal-noise sigma (0 when blocked)."""
+    reflections: tuple[tuple[float, float, Array], ...] = ()
+    """Reflected rays: (relative amplitude, code delay in chips, carrier offset polynomial in x, cycles)."""
 
     def x(self, t_rel_s: Array) -> Array:
         return (np.asarray(t_rel_s, dtype=float) - self.t_mid_s) / self.half_s
@@ -121,15 +132,23 @@ def fit_piece(
     tau_s: Array,
     phi_cycles: Array,
     amplitude: float,
+    rays: list[Ray] | None = None,
 ) -> SignalPiece:
-    """The polynomials of one piece through ``tau`` and ``phi`` at the nodes ``node_x``."""
+    """The polynomials of one piece through ``tau`` and ``phi`` at the nodes ``node_x``; each
+    reflected ray lags by its excess delay: code ``f_chip delay`` chips (at mid piece), carrier
+    ``f_L1 delay`` cycles plus the half cycle of the reflection (:mod:`.reflections`)."""
     t_first, t_last = n0 / sample_rate_hz, (n1 - 1) / sample_rate_hz
     t_mid, half = 0.5 * (t_first + t_last), max(0.5 * (t_last - t_first), 0.5 / sample_rate_hz)
     t_nodes = t_mid + half * node_x
     phase_int = float(np.round(phi_cycles[len(phi_cycles) // 2]))
     phase_coef = np.polyfit(node_x, phi_cycles - phase_int, POLY_DEGREE)
     chip_coef = np.polyfit(node_x, CA_CHIP_RATE_HZ * (t_nodes - tau_s), POLY_DEGREE)
-    return SignalPiece(prn, antenna, n0, n1, t_mid, half, phase_int, phase_coef, chip_coef, float(amplitude))
+    reflections = tuple(
+        (r.relative_amplitude, CA_CHIP_RATE_HZ * float(r.excess_delay_s[len(node_x) // 2]),
+         np.polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(r.excess_delay_s), POLY_DEGREE))
+        for r in (rays or [])
+    )
+    return SignalPiece(prn, antenna, n0, n1, t_mid, half, phase_int, phase_coef, chip_coef, float(amplitude), reflections)
 
 
 class NavBits:
@@ -214,7 +233,8 @@ def synthesize(
     """Noisy (unquantised) samples, shape (n_antennas, n_samples) real or complex.
 
     ``multipath`` = (relative amplitude, excess delay in chips) adds one delayed ray per
-    satellite with a random carrier phase (not part of the truth).
+    satellite with a random carrier phase (not part of the truth); the pieces' own reflected
+    rays (vehicle multipath) are added too.
     """
     code_table = ca_code_table()
     dtype = np.complex128 if complex_samples else np.float64
@@ -233,15 +253,16 @@ def synthesize(
         coef[-1] += if_frequency_hz * p.t_mid_s + p.phase_int_cycles
         coef[-2] += if_frequency_hz * p.half_s
         coef[-1] -= np.floor(coef[-1])
-        rays = [(p.amplitude, 0.0, 0.0)]
+        rays: list[tuple[float, float, Array]] = [(p.amplitude, 0.0, np.zeros(1))]
         if multipath is not None and multipath[0] > 0.0:
-            rays.append((p.amplitude * multipath[0], multipath[1], mp_phase[p.antenna, p.prn]))
+            rays.append((p.amplitude * multipath[0], multipath[1], np.array([mp_phase[p.antenna, p.prn]])))
+        rays += [(p.amplitude * rel, delay, coef) for rel, delay, coef in p.reflections]
         chips0 = _horner(p.chip_coef, x)
         total = _horner(coef, x)
         for amp, delay_chips, phase0 in rays:
             sign = _code_times_bits(code_table[p.prn], nav_bits.bits_of(p.prn), nav_bits.first_bit,
                                     chips0 - delay_chips, stamp_ms)
-            frac = total + phase0
+            frac = total + _horner(phase0, x) if len(phase0) > 1 else total + phase0[0]
             frac -= np.floor(frac)
             arg = (2.0 * np.pi * frac).astype(np.float32)
             if complex_samples:
@@ -254,6 +275,30 @@ def synthesize(
     else:
         out += noise
     return out
+
+
+def band_limit(samples: Array, sample_rate_hz: float, if_frequency_hz: float, bandwidth_hz: float, order: int,
+               delays_s: Array) -> Array:
+    """Each antenna chain's band-pass filter and group delay, applied to its (unquantised) samples.
+
+    Zero-phase Butterworth magnitude ``|H(f)| = 1 / sqrt(1 + ((|f| - f_IF) / (B / 2))^(2 order))``
+    about the IF (``f`` from the burst's FFT; for complex samples ``f - f_IF`` signed), times the
+    chain's delay ``exp(-j 2 pi f delay)``. The filter's common group delay would act as a
+    receiver clock bias on every signal alike, so only the differential delay is modelled; the
+    filter is applied circularly over the burst (its impulse response, ~1 us, is far shorter).
+    """
+    n = samples.shape[-1]
+    if np.iscomplexobj(samples):
+        f = np.fft.fftfreq(n, 1.0 / sample_rate_hz)
+        offset = f - if_frequency_hz
+        spectrum = np.fft.fft(samples, axis=-1)
+    else:
+        f = np.fft.rfftfreq(n, 1.0 / sample_rate_hz)
+        offset = np.abs(f) - if_frequency_hz
+        spectrum = np.fft.rfft(samples, axis=-1)
+    gain = 1.0 / np.sqrt(1.0 + (offset / (0.5 * bandwidth_hz)) ** (2 * order))
+    shaped = spectrum * gain * np.exp(-2j * np.pi * f * np.asarray(delays_s, dtype=float)[:, None])
+    return np.fft.ifft(shaped, axis=-1) if np.iscomplexobj(samples) else np.fft.irfft(shaped, n, axis=-1)
 
 
 def quantize_burst(samples: Array, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:

@@ -113,3 +113,22 @@ class RigidBodyTruth:
     def momentum_eci(self, q: Array, omega_body: Array) -> Array:
         """Angular momentum ``R(q) J omega`` in eci, kg m^2/s."""
         return quat.rotate_body_to_eci(q, self.inertia_kg_m2 * omega_body)
+
+
+class MisalignedBody:
+    """The body frame of a rigid body whose principal axes are not the body axes.
+
+    ``q_body_eci = q_principal_eci (x) q_m`` and ``omega_body = R(q_m)^T omega_principal`` for
+    ``v_principal = R(q_m) v_body``: the true inertia tensor in body then has products of
+    inertia (:meth:`spin_att_nodes.sim.world.World.inertia_body_kg_m2`).
+    """
+
+    def __init__(self, principal: RigidBodyTruth, body_from_principal: ArrayLike) -> None:
+        self.principal = principal
+        self.q_m = quat.normalize(np.asarray(body_from_principal, dtype=float))
+        self._r = quat.rotation_matrix(self.q_m)
+
+    def state(self, t_s: ArrayLike) -> tuple[Array, Array]:
+        """``(q_body_eci (N, 4), omega_body (N, 3))``."""
+        q, w = self.principal.state(t_s)
+        return quat.normalize(quat.multiply(q, self.q_m)), w @ self._r

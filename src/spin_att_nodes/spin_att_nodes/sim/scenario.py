@@ -3,7 +3,15 @@
 Every physical parameter carries its unit in its name. Unknown keys, missing keys, wrong types
 and out-of-range values raise :class:`ScenarioError` with a one-line message naming the dotted
 field, e.g. ``window.duration_s: must be > 0, got -1.0``. The shipped default is
-``spin_att_nodes/data/scenarios/mica_default.yaml``.
+``spin_att_nodes/data/scenarios/mica_realistic.yaml``; ``mica_ideal.yaml`` is the world the
+estimators assume (for verification against the Cramér-Rao bound).
+
+What the flight team knows is kept apart from the truth: the physical sections (``rigid_body``,
+``antennas``, ``magnetometer``, ``hci``, ``receiver_clock``) hold the team's *nominal* values,
+``knowledge`` their 1-sigma uncertainties, and the truth of a run is drawn from both with the
+run's seed (:mod:`spin_att_nodes.sim.world`); ``knowledge.fixed`` fixes any drawn value.
+``errors`` holds the error sources a real flight has, each a block with its magnitude, its
+``source`` (where the magnitude comes from) and ``enabled``.
 """
 from __future__ import annotations
 
@@ -18,7 +26,9 @@ from typing import Any
 import yaml
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
-DEFAULT_SCENARIO = DATA_DIR / "scenarios" / "mica_default.yaml"
+SCENARIO_DIR = DATA_DIR / "scenarios"
+DEFAULT_SCENARIO = SCENARIO_DIR / "mica_realistic.yaml"
+IDEAL_SCENARIO = SCENARIO_DIR / "mica_ideal.yaml"
 EPHEMERIS_DIR = DATA_DIR / "ephemeris"
 GPS_EPOCH = dt.datetime(1980, 1, 6)
 ENCODINGS = {"real": 0, "complex": 1}
@@ -159,6 +169,148 @@ class Multipath:
 
 
 @dataclasses.dataclass(frozen=True)
+class Knowledge:
+    """1-sigma of the team's pre-flight knowledge of the nominal values in the physical sections.
+
+    The truth is drawn from these (:func:`spin_att_nodes.sim.world.draw_world`); 0 makes the truth
+    the nominal value. ``fixed`` maps a drawn value's name (``world.DRAWN``) to a fixed truth.
+    """
+
+    inertia_sigma_fraction: float
+    """Each principal moment, relative (a pre-flight mass-properties measurement)."""
+    principal_axis_misalignment_sigma_deg: float
+    """Per axis: principal axes against the body (products of inertia unknown)."""
+    spin_rate_sigma_hz: float
+    antenna_position_sigma_m: float
+    """Per axis, surveyed antenna reference points."""
+    noise_level_sigma_log: float
+    """1-sigma of ln(true / specified) of every noise level (oscillator, magnetometer, HCI)."""
+    mag_scale_sigma: float
+    mag_nonorthogonality_sigma_deg: float
+    mag_misalignment_sigma_deg: float
+    mag_soft_iron_sigma: float
+    """Per element of the symmetric soft-iron matrix (relative); the hard iron is magnetometer.bias_sigma_t."""
+    mag_time_tag_sigma_s: float
+    hci_boresight_sigma_deg: float
+    hci_horizon_altitude_sigma_m: float
+    """Mean horizon altitude of the flight against hci.horizon_altitude_m."""
+    hci_timing_bias_sigma_s: float
+    field_model_sigma_t: float
+    """Field beyond IGRF (external + crustal), 1 sigma per axis: what the estimators are told."""
+    phase_pattern_sigma_m: float
+    """Single-differenced phase error of the antenna patterns and the vehicle multipath (budget)."""
+    fixed: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class PhaseCentre:
+    """Antenna phase-centre offset (PCO) and variation (PCV), per antenna (:mod:`.pattern`)."""
+
+    enabled: bool
+    source: str
+    antex_file: str
+    """ANTEX 1.4 file (one entry per antenna type below); empty: the parametric patch model."""
+    antenna_types: tuple[str, ...]
+    pco_up_m: float
+    pco_horizontal_sigma_m: float
+    pcv_low_elevation_m: float
+    """Mean PCV at 90 deg off boresight (the pattern is 0 at boresight)."""
+    unit_to_unit_sigma_m: float
+    """1-sigma of each antenna's own pattern terms (azimuth-dependent), at 90 deg off boresight."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Reflector:
+    point_body_m: tuple[float, ...]
+    normal_body: tuple[float, ...]
+    """Unit normal toward the antennas' side."""
+    radius_m: float
+    """The flat surface is the disc of this radius about ``point_body_m``."""
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleMultipath:
+    """Specular reflections from body-fixed flat surfaces (:mod:`.reflections`)."""
+
+    enabled: bool
+    source: str
+    reflection_coefficient: float
+    """Amplitude ratio of the reflected to the incident co-polar (RHCP) wave at the surface."""
+    reflectors: tuple[Reflector, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class RfChains:
+    """Per antenna chain: band-pass filter, differential group delay and drifting line bias."""
+
+    enabled: bool
+    source: str
+    bandwidth_hz: float
+    """Two-sided -3 dB bandwidth of the band-pass filter about the IF."""
+    filter_order: int
+    """Butterworth order of the magnitude response."""
+    differential_group_delay_s: float
+    """Antenna 1's chain delays its signal this much more than antenna 0's."""
+    line_bias_drift_m_s: float
+    """Rate of the differential line bias (temperature), m/s."""
+
+
+@dataclasses.dataclass(frozen=True)
+class MagnetometerErrors:
+    """Scale, non-orthogonality, misalignment, soft iron and time tag drawn from ``knowledge``."""
+
+    enabled: bool
+    source: str
+
+
+@dataclasses.dataclass(frozen=True)
+class ExternalField:
+    """Field beyond IGRF: a constant external part plus a crustal part smooth along the path."""
+
+    enabled: bool
+    source: str
+    external_sigma_t: float
+    crustal_sigma_t: float
+    correlation_length_m: float
+
+
+@dataclasses.dataclass(frozen=True)
+class HciErrors:
+    """Horizon altitude varying with the tangent point; boresight and timing bias from ``knowledge``."""
+
+    enabled: bool
+    source: str
+    horizon_variation_m: float
+    """Amplitude of the horizon altitude's variation with the tangent point's azimuth."""
+
+
+@dataclasses.dataclass(frozen=True)
+class OscillatorFlicker:
+    enabled: bool
+    source: str
+    h_minus1: float
+    """Flicker frequency noise: S_y(f) = h_-1 / f (Allan deviation sqrt(2 ln 2 h_-1))."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Errors:
+    phase_centre: PhaseCentre
+    vehicle_multipath: VehicleMultipath
+    rf_chains: RfChains
+    magnetometer: MagnetometerErrors
+    external_field: ExternalField
+    hci: HciErrors
+    oscillator_flicker: OscillatorFlicker
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(self))
+
+    def without(self, *names: str) -> "Errors":
+        """A copy with the named error sources switched off."""
+        return dataclasses.replace(self, **{n: dataclasses.replace(getattr(self, n), enabled=False) for n in names})
+
+
+@dataclasses.dataclass(frozen=True)
 class Scenario:
     name: str
     seed: int
@@ -175,6 +327,8 @@ class Scenario:
     magnetometer: Magnetometer
     hci: Hci
     multipath: Multipath
+    knowledge: Knowledge
+    errors: Errors
 
     @property
     def start_gps_s(self) -> float:
@@ -234,6 +388,10 @@ def _convert(value: Any, hint: Any, where: str) -> Any:
         if not isinstance(value, str):
             raise ScenarioError(f"{where}: expected a string, got {value!r}")
         return value
+    if origin is dict:
+        if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+            raise ScenarioError(f"{where}: expected a mapping of names, got {value!r}")
+        return dict(value)
     if dataclasses.is_dataclass(hint):
         return _build(hint, value, where)
     raise TypeError(f"{where}: unsupported field type {hint!r}")
@@ -243,7 +401,9 @@ def _build(cls: Any, data: Any, where: str) -> Any:
     if not isinstance(data, Mapping):
         raise ScenarioError(f"{where or 'scenario'}: expected a mapping, got {data!r}")
     hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
+    fields = dataclasses.fields(cls)
+    names = [f.name for f in fields]
+    optional = {f.name for f in fields if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING}
     prefix = f"{where}." if where else ""
     for key in data:
         if key not in names:
@@ -251,6 +411,8 @@ def _build(cls: Any, data: Any, where: str) -> Any:
     kwargs = {}
     for name in names:
         if name not in data:
+            if name in optional:
+                continue
             raise ScenarioError(f"{prefix}{name}: missing")
         kwargs[name] = _convert(data[name], hints[name], f"{prefix}{name}")
     return cls(**kwargs)
@@ -368,6 +530,35 @@ def validate(s: Scenario) -> None:
              mp.relative_amplitude)
     _non_negative("multipath.excess_delay_m", mp.excess_delay_m)
     _require(s.seed >= 0, "seed", "must be >= 0", s.seed)
+    for f in dataclasses.fields(s.knowledge):
+        if f.name != "fixed":
+            _non_negative(f"knowledge.{f.name}", getattr(s.knowledge, f.name))
+    er = s.errors
+    pc = er.phase_centre
+    _require(not pc.antex_file or len(pc.antenna_types) == len(an.ids), "errors.phase_centre.antenna_types",
+             "must name one ANTEX antenna type per antenna", pc.antenna_types)
+    for name in ("pco_horizontal_sigma_m", "unit_to_unit_sigma_m"):
+        _non_negative(f"errors.phase_centre.{name}", getattr(pc, name))
+    mp2 = er.vehicle_multipath
+    _require(0.0 <= mp2.reflection_coefficient < 1.0, "errors.vehicle_multipath.reflection_coefficient",
+             "must be in [0, 1)", mp2.reflection_coefficient)
+    for i, r in enumerate(mp2.reflectors):
+        _require(len(r.point_body_m) == 3, f"errors.vehicle_multipath.reflectors[{i}].point_body_m", "must be a 3-vector",
+                 r.point_body_m)
+        _unit_vector(f"errors.vehicle_multipath.reflectors[{i}].normal_body", r.normal_body)
+        _positive(f"errors.vehicle_multipath.reflectors[{i}].radius_m", r.radius_m)
+    rf = er.rf_chains
+    _require(0.0 < rf.bandwidth_hz <= fe.sample_rate_hz / 2.0, "errors.rf_chains.bandwidth_hz",
+             "must be in (0, sample_rate_hz / 2]", rf.bandwidth_hz)
+    _require(1 <= rf.filter_order <= 12, "errors.rf_chains.filter_order", "must be in 1..12", rf.filter_order)
+    _require(abs(rf.differential_group_delay_s) < 1e-6, "errors.rf_chains.differential_group_delay_s",
+             "must be below 1 us in magnitude", rf.differential_group_delay_s)
+    ef = er.external_field
+    _non_negative("errors.external_field.external_sigma_t", ef.external_sigma_t)
+    _non_negative("errors.external_field.crustal_sigma_t", ef.crustal_sigma_t)
+    _positive("errors.external_field.correlation_length_m", ef.correlation_length_m)
+    _non_negative("errors.hci.horizon_variation_m", er.hci.horizon_variation_m)
+    _non_negative("errors.oscillator_flicker.h_minus1", er.oscillator_flicker.h_minus1)
 
 
 def scenario_from_dict(data: Any) -> Scenario:
@@ -378,12 +569,15 @@ def scenario_from_dict(data: Any) -> Scenario:
 
 
 def load_scenario(path: str | Path | None = None) -> Scenario:
-    """Read a scenario YAML (default: the shipped MICA-like scenario) and validate it.
+    """Read a scenario YAML (default: ``mica_realistic``; a bare shipped name such as
+    ``mica_ideal`` is looked up in ``data/scenarios``) and validate it.
 
     Raises:
         ScenarioError: unreadable file, bad YAML, unknown/missing key or bad value.
     """
     path = Path(path) if path is not None else DEFAULT_SCENARIO
+    if path.suffix == "" and path.parent == Path(".") and (SCENARIO_DIR / f"{path}.yaml").is_file():
+        path = SCENARIO_DIR / f"{path}.yaml"  # a shipped scenario by name: mica_realistic, mica_ideal
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:

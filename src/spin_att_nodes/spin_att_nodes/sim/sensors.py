@@ -5,13 +5,17 @@ All return numpy arrays on window time ``t_s`` (seconds since the window start, 
 * Secondary receiver: the true centre-of-mass ECEF state plus white Gaussian noise of the
   configured sigmas; its covariance is exactly that noise (diagonal). Its clock is its own
   (``secondary_receiver.clock_*``, linear), not the RF front-end clock.
-* Magnetometer: IGRF (:mod:`spin_att_nodes.earth.magfield`) at the centre of mass, rotated into
-  body with the true attitude, plus a constant body-frame bias drawn once from
-  ``N(0, bias_sigma^2)`` and white noise ``N(0, noise_sigma^2)``. Covariance reported per axis:
+* Magnetometer: IGRF (:mod:`spin_att_nodes.earth.magfield`) plus, with ``errors.external_field``,
+  the field beyond IGRF (:func:`spin_att_nodes.sim.world.extra_field_ecef_t`), at the centre of
+  mass, rotated into body with the true attitude at the stamp minus the time-tag offset, through
+  the sensor's calibration (:func:`spin_att_nodes.sim.world.apply_mag_calibration`: scale,
+  non-orthogonality, misalignment, soft and hard iron, all of the drawn world), plus white noise
+  of the world's ``mag_noise_sigma_t``. Covariance reported per axis: the nominal
   ``noise_sigma^2 + bias_sigma^2`` (the user does not know the bias).
 * HCI: one event per crossing of the Earth limb (:mod:`spin_att_nodes.earth.horizon`, with the
-  configured horizon altitude) by the body-fixed boresight; located on a 1 ms grid and refined
-  by bisection to 1e-9 s, then perturbed by ``N(0, timing_sigma^2)``.
+  world's horizon altitude, varying with the tangent point under ``errors.hci``) by the world's
+  (misaligned) boresight; located on a 1 ms grid and refined by bisection to 1e-9 s, then
+  shifted by the world's timing bias and perturbed by ``N(0, timing_sigma^2)``.
 """
 from __future__ import annotations
 
@@ -24,8 +28,10 @@ from scipy.interpolate import CubicSpline
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.earth.horizon import limb_function_rad, sign_changes
 from spin_att_nodes.earth.magfield import field_eci_t
+from spin_att_nodes.gnss.frames import ecef_to_eci
 from spin_att_nodes.sim.geometry import Flight
-from spin_att_nodes.sim.scenario import Hci, Magnetometer, SecondaryReceiver
+from spin_att_nodes.sim.scenario import Magnetometer, SecondaryReceiver
+from spin_att_nodes.sim.world import apply_mag_calibration, extra_field_ecef_t, horizon_altitude_m
 
 Array = NDArray[np.float64]
 HCI_GRID_S = 1e-3
@@ -71,25 +77,29 @@ class MagSamples:
 
 
 def true_field_eci_t(flight: Flight, t_s: Array, start_gps_s: float) -> Array:
-    """IGRF at the centre of mass in eci, tesla, spline-interpolated from 1 s nodes."""
+    """The true field at the centre of mass in eci (IGRF, plus the field beyond it when
+    ``errors.external_field`` is on), tesla, spline-interpolated from 1 s nodes."""
     t_end = float(np.max(t_s)) if len(t_s) else 0.0
     nodes = np.arange(-1.0, t_end + 2.0, MAG_NODE_STEP_S)
     r_ecef = flight.com_ecef(nodes)[0]
     # absolute GPS times for the IGRF date; their float rounding (< 1e-6 s) is irrelevant here
     b_eci = field_eci_t(r_ecef, start_gps_s + nodes, start_gps_s)
+    if flight.scenario.errors.external_field.enabled:
+        b_eci = b_eci + ecef_to_eci(extra_field_ecef_t(r_ecef, flight.world), start_gps_s + nodes, start_gps_s)
     return CubicSpline(nodes, b_eci)(t_s)
 
 
 def magnetometer(flight: Flight, cfg: Magnetometer, duration_s: float, start_gps_s: float,
                  rng: np.random.Generator) -> MagSamples:
     """Body-frame magnetometer samples at ``cfg.rate_hz``."""
+    world = flight.world
     t = sample_times(duration_s, cfg.rate_hz)
-    q, _ = flight.attitude(t)
-    b_true = quat.rotate_eci_to_body(q, true_field_eci_t(flight, t, start_gps_s))
-    bias = cfg.bias_sigma_t * rng.standard_normal(3)
-    noisy = b_true + bias + cfg.noise_sigma_t * rng.standard_normal(b_true.shape)
+    t_field = t - world.mag_time_tag_s
+    q, _ = flight.attitude(t_field)
+    b_true = quat.rotate_eci_to_body(q, true_field_eci_t(flight, t_field, start_gps_s))
+    noisy = apply_mag_calibration(b_true, world) + world.mag_noise_sigma_t * rng.standard_normal(b_true.shape)
     cov = (cfg.noise_sigma_t**2 + cfg.bias_sigma_t**2) * np.eye(3)
-    return MagSamples(t, noisy, b_true, bias, cov)
+    return MagSamples(t, noisy, b_true, world.mag_hard_iron_t, cov)
 
 
 @dataclass(frozen=True)
@@ -100,14 +110,16 @@ class HciCrossings:
     space_to_earth: NDArray[np.bool_]
 
 
-def hci_crossings(flight: Flight, cfg: Hci, duration_s: float, rng: np.random.Generator) -> HciCrossings:
+def hci_crossings(flight: Flight, duration_s: float, rng: np.random.Generator) -> HciCrossings:
     """Earth-limb crossings of the HCI boresight inside the window."""
-    boresight = np.asarray(cfg.boresight_body, dtype=float)
-    boresight = boresight / np.linalg.norm(boresight)
+    world, errors = flight.world, flight.scenario.errors.hci
+    boresight = world.hci_boresight_body / np.linalg.norm(world.hci_boresight_body)
+    variation_m = errors.horizon_variation_m if errors.enabled else 0.0
 
     def g(t: Array) -> Array:
         q, _ = flight.attitude(t)
-        return limb_function_rad(quat.rotate_body_to_eci(q, boresight), flight.com_eci(t)[0], cfg.horizon_altitude_m)
+        bore_eci, r_eci = quat.rotate_body_to_eci(q, boresight), flight.com_eci(t)[0]
+        return limb_function_rad(bore_eci, r_eci, horizon_altitude_m(bore_eci, r_eci, world, variation_m))
 
     t_grid = sample_times(duration_s, 1.0 / HCI_GRID_S)
     g_grid = g(t_grid)
@@ -121,5 +133,5 @@ def hci_crossings(flight: Flight, cfg: Hci, duration_s: float, rng: np.random.Ge
         lo, g_lo = np.where(same, mid, lo), np.where(same, g_mid, g_lo)
         hi = np.where(same, hi, mid)
     true_t = 0.5 * (lo + hi)
-    measured = true_t + cfg.timing_sigma_s * rng.standard_normal(true_t.shape)
+    measured = true_t + world.hci_timing_bias_s + world.hci_timing_sigma_s * rng.standard_normal(true_t.shape)
     return HciCrossings(measured, true_t, falling)

@@ -19,10 +19,18 @@ Modelled: light-time and Sagnac-corrected ranges to each antenna (lever arm rota
 true attitude), satellite clock (af0..af2, relativistic term, TGD) of the broadcast record,
 receiver clock with oscillator noise common to both antennas, RHCP wind-up, antenna gain and
 body blockage, line bias, 50 bit/s data, thermal noise, AGC and 2-bit quantisation, optional
-multipath. Not modelled: ionosphere and troposphere (common to both antennas, so absent from
-the single difference), broadcast-orbit errors (the broadcast record *is* the true orbit),
-satellite-dependent transmit power (C/N0 depends only on the off-boresight angle), signal
-bandwidth limits. Burst stamps and sample times are receiver time (GPS time + the front-end
+random-phase multipath; and the error sources of the scenario's ``errors`` blocks: antenna
+phase-centre offsets and variations (:mod:`.pattern`, or an ANTEX file), vehicle multipath
+(:mod:`.reflections`), each RF chain's band-pass filter and differential group delay
+(:func:`.ifgen.band_limit`) and drifting line bias, magnetometer calibration errors, the field
+beyond IGRF, horizon variability, HCI misalignment and timing bias, flicker frequency noise
+(:mod:`.world`, :mod:`.sensors`, :mod:`.clock`). The truth of the run (inertia, principal-axis
+misalignment, spin rate, antenna positions, calibrations ...) is drawn from the scenario's
+knowledge (:func:`.world.draw_world`); the bag's metadata (RfBurst antenna positions) carries the
+nominal values the team knows. Not modelled: ionosphere and troposphere (common to both
+antennas, so absent from the single difference), broadcast-orbit errors (the broadcast record
+*is* the true orbit), satellite-dependent transmit power (C/N0 depends only on the
+off-boresight angle). Burst stamps and sample times are receiver time (GPS time + the front-end
 clock bias, about 1.2 us); sensor and truth stamps are GPS time.
 
 Randomness: independent generators per purpose, each ``default_rng([seed, tag(, burst)])``, so
@@ -30,6 +38,7 @@ the same seed gives identical message bytes.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import shutil
 import zlib
@@ -47,16 +56,19 @@ from spin_att_nodes.io.convert import ephemeris_to_msg, gps_s_to_ns, receiver_st
 from spin_att_nodes.io.typestore import header, msg_type
 from spin_att_nodes.sim.clock import ClockModel
 from spin_att_nodes.sim.geometry import Flight, SignalGeometry
-from spin_att_nodes.sim.ifgen import NavBits, quantize_burst, synthesize
-from spin_att_nodes.sim.rigid_body import RigidBodyTruth, initial_state
+from spin_att_nodes.gnss.antex import PhaseCentreModel, read_antex
+from spin_att_nodes.sim.ifgen import NavBits, band_limit, quantize_burst, synthesize
+from spin_att_nodes.sim.pattern import PatchPattern
+from spin_att_nodes.sim.rigid_body import MisalignedBody, RigidBodyTruth, initial_state
 from spin_att_nodes.sim.scenario import Scenario, ScenarioError, load_scenario
+from spin_att_nodes.sim.world import World, draw_world
 from spin_att_nodes.sim.sensors import hci_crossings, magnetometer, receiver_states, sample_times
 from spin_att_nodes.sim.trajectory import Trajectory
 from spin_att_nodes.sim.truth import attitude_msgs, burst_truth, line_bias_msg
 
 T = TypeVar("T")
 Progress = Callable[[Iterable[Any], int, str], Iterable[Any]]
-DEFAULT_BAG = Path("bags/cache/mica_default_60s")
+DEFAULT_BAG = Path("bags/cache/mica_realistic_60s")
 MARGIN_S = 1.0
 """The attitude, clock and orbit models extend this far beyond the window (clock bias, light time)."""
 
@@ -92,8 +104,33 @@ def select_ephemerides(sc: Scenario) -> dict[int, Ephemeris]:
     return out
 
 
+def phase_patterns(sc: Scenario, world: World) -> tuple[PhaseCentreModel, ...] | None:
+    """Each antenna's true phase-centre model: the ANTEX file's entries, or the parametric patch
+    model with the world's unit-to-unit terms; None when ``errors.phase_centre`` is off.
+
+    Raises:
+        ScenarioError: the ANTEX file is unreadable or lacks a named antenna type.
+    """
+    pc = sc.errors.phase_centre
+    if not pc.enabled:
+        return None
+    if not pc.antex_file:
+        return tuple(PatchPattern(world.pco_neu_m[a], pc.pcv_low_elevation_m, world.pcv_terms_m[a])
+                     for a in range(len(sc.antennas.ids)))
+    try:
+        entries = read_antex(pc.antex_file)
+    except ValueError as exc:
+        raise ScenarioError(f"errors.phase_centre.antex_file: {exc}") from None
+    missing = [t for t in pc.antenna_types if t not in entries]
+    if missing:
+        raise ScenarioError(f"errors.phase_centre.antenna_types: {', '.join(missing)} not in {pc.antex_file}")
+    return tuple(entries[t] for t in pc.antenna_types)
+
+
 def build_flight(sc: Scenario) -> Flight:
-    """Trajectory, attitude (from the scenario's initial state at the window start) and clock."""
+    """The drawn world, trajectory, attitude (from the scenario's initial state at the window
+    start, about the true principal axes) and clock."""
+    world = draw_world(sc)
     trajectory = Trajectory(sc.launch)
     end_after_launch = sc.window.start_after_launch_s + sc.window.duration_s + MARGIN_S
     if end_after_launch > trajectory.flight_time_s:
@@ -107,16 +144,19 @@ def build_flight(sc: Scenario) -> Flight:
     h_enu = np.array([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)])
     h_eci = ecef_to_eci(enu_rotation(lat, lon).T @ h_enu, 0.0, 0.0)  # eci = ecef at the window start
     q0, omega0 = initial_state(
-        rb.principal_inertia_kg_m2, rb.spin_rate_hz, np.radians(rb.initial_coning_deg), h_eci,
+        world.inertia_kg_m2, world.spin_rate_hz, np.radians(rb.initial_coning_deg), h_eci,
         np.radians(rb.initial_spin_phase_deg),
     )
     # (q0, omega0) hold at the window start; the models extend MARGIN_S before it
     c = rb.dissipation_coefficient_kg_m2_s if rb.dissipation_enabled else 0.0
-    back = RigidBodyTruth(0.0, -MARGIN_S, q0, omega0, rb.principal_inertia_kg_m2, c)
+    back = RigidBodyTruth(0.0, -MARGIN_S, q0, omega0, world.inertia_kg_m2, c)
     q_m, w_m = back.state(np.array([-MARGIN_S]))
-    body = RigidBodyTruth(-MARGIN_S, sc.window.duration_s + MARGIN_S, q_m[0], w_m[0], rb.principal_inertia_kg_m2, c)
-    clock = ClockModel(sc.receiver_clock, 0.0, sc.window.duration_s, rng_for(sc.seed, "clock"))
-    return Flight(sc, trajectory, body, clock)
+    principal = RigidBodyTruth(-MARGIN_S, sc.window.duration_s + MARGIN_S, q_m[0], w_m[0], world.inertia_kg_m2, c)
+    clock_cfg = dataclasses.replace(sc.receiver_clock, bias_noise_psd_s2_s=world.bias_noise_psd_s2_s,
+                                    drift_noise_psd_s2_s3=world.drift_noise_psd_s2_s3)
+    clock = ClockModel(clock_cfg, 0.0, sc.window.duration_s, rng_for(sc.seed, "clock"), world.h_minus1)
+    return Flight(sc, world, trajectory, MisalignedBody(principal, world.body_from_principal), clock,
+                  phase_patterns(sc, world))
 
 
 def _identity(items: Iterable[T], total: int, desc: str) -> Iterable[T]:
@@ -141,7 +181,7 @@ def _sensor_messages(sc: Scenario, flight: Flight, start_ns: int) -> list[tuple[
         out.append((t_ns(t), "/mag/field", "sensor_msgs/msg/MagneticField", mag_cls(
             header=header(t_ns(t), "body"), magnetic_field=vec_cls(x=float(b[0]), y=float(b[1]), z=float(b[2])),
             magnetic_field_covariance=cov)))
-    hci = hci_crossings(flight, sc.hci, sc.window.duration_s, rng_for(sc.seed, "hci"))
+    hci = hci_crossings(flight, sc.window.duration_s, rng_for(sc.seed, "hci"))
     hci_cls = msg_type("spin_att_msgs/msg/HorizonCrossing")
     bore = np.asarray(sc.hci.boresight_body, dtype=float) / np.linalg.norm(sc.hci.boresight_body)
     for t, falling in zip(hci.t_s, hci.space_to_earth):
@@ -173,7 +213,10 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
     complex_samples = fe.encoding == "complex"
     multipath = ((sc.multipath.relative_amplitude, sc.multipath.excess_delay_m / C_M_S * CA_CHIP_RATE_HZ)
                  if sc.multipath.enabled else None)
-    positions = np.asarray(sc.antennas.positions_body_m, dtype=float)
+    positions = np.asarray(sc.antennas.positions_body_m, dtype=float)  # nominal: what the team surveyed
+    baseline_true = flight.world.antenna_positions_body_m[0] - flight.world.antenna_positions_body_m[1]
+    rf = sc.errors.rf_chains
+    chain_delays_s = np.arange(len(sc.antennas.ids)) * rf.differential_group_delay_s
     next_small = 0
     with BagWriter(out_path) as bag:
         for prn in sorted(ephemerides):
@@ -188,11 +231,14 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
             raw = synthesize(burst.pieces, len(sc.antennas.ids), burst.n_samples, fe.sample_rate_hz,
                              fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav_bits, complex_samples,
                              rng_for(sc.seed, "if", k), multipath)
+            if rf.enabled:
+                raw = band_limit(raw, fe.sample_rate_hz, fe.if_frequency_hz, rf.bandwidth_hz, rf.filter_order,
+                                 chain_delays_s)
             samples = quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
             bag.write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
                 burst.stamp_ns, k, sc.start_gps_s, fe.sample_rate_hz, fe.center_frequency_hz, fe.if_frequency_hz,
                 fe.bits_per_sample, list(sc.antennas.ids), positions, samples), burst.stamp_ns)
-            tracks, diffs = burst_truth(sc, burst, nav_bits)
+            tracks, diffs = burst_truth(sc, burst, nav_bits, baseline_true)
             for msg in tracks:
                 bag.write("/truth/tracks", "spin_att_msgs/msg/SatTrack", msg, burst.stamp_ns)
             for msg in diffs:
@@ -203,7 +249,7 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
 
 
 def ensure_default_bag(path: str | Path = DEFAULT_BAG, progress: Progress | None = None) -> Path:
-    """The default 60 s MICA-like bag (default scenario and seed) at ``path``, simulated if missing."""
+    """The default 60 s MICA-like bag (``mica_realistic``, its seed) at ``path``, simulated if missing."""
     path = Path(path)
     if (path / "metadata.yaml").is_file():
         return path

@@ -63,9 +63,10 @@ def _piece_values(pieces: list[SignalPiece], t_rel: Array, sample_rate_hz: float
 
 
 def burst_truth(
-    sc: Scenario, burst: BurstSignals, nav_bits: NavBits
+    sc: Scenario, burst: BurstSignals, nav_bits: NavBits, baseline_body_m: Array
 ) -> tuple[list[Any], list[Any]]:
-    """``(SatTrack messages, DiffPhase messages)`` of one burst."""
+    """``(SatTrack messages, DiffPhase messages)`` of one burst; ``baseline_body_m`` is the true
+    ``r_A - r_B`` (the drawn antenna positions, not the nominal ones)."""
     fs = sc.front_end.sample_rate_hz
     t_rel = truth_grid(burst.n_samples, fs, sc.truth.grid_step_s)
     zeros = np.zeros(len(t_rel))
@@ -102,7 +103,7 @@ def burst_truth(
         ))
     diffs = []
     if len(sc.antennas.ids) >= 2:
-        base = np.asarray(sc.antennas.positions_body_m[0]) - np.asarray(sc.antennas.positions_body_m[1])
+        base = np.asarray(baseline_body_m, dtype=float)
         diff_cls = msg_type(DIFF_PHASE)
         for prn in sorted(burst.los_eci):
             ia, ib = burst.info.get((0, prn)), burst.info.get((1, prn))

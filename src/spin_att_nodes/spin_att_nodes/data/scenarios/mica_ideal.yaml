@@ -1,4 +1,6 @@
-# MICA-like default scenario for `spin-att simulate` (spin_att_nodes.sim.scenario).
+# MICA-like IDEAL scenario (spin_att_nodes.sim.scenario): the world the estimators assume. The
+# truth equals the nominal values (every knowledge sigma 0) and no error source is on: for
+# verifying the algorithms against the Cramér-Rao bound. The default world is mica_realistic.yaml.
 #
 # MICA (Magnetosphere-Ionosphere Coupling in the Alfven Resonator) flew from Poker Flat
 # Research Range, Alaska, in February 2012. No GPS broadcast navigation file of that day is
@@ -6,8 +8,8 @@
 # (brdc0010.22n, see ../ephemeris/README.md), at a time of day when 11 GPS satellites are
 # more than 15 deg above the Poker Flat horizon. The trajectory, spin and sensors are modelled
 # on the paper's description of the MICA sub-payload (Chiang & Psiaki, ION GNSS 2012).
-# Every value carries its unit in its name; all keys are required, unknown keys are errors.
-name: mica_default
+# The physical sections hold the flight team's nominal values. Every value carries its unit in its name; all keys are required, unknown keys are errors.
+name: mica_ideal
 seed: 20120219
 epoch:
   launch_gps_time: "2022-01-01T00:56:40"   # GPS time scale (no leap seconds)
@@ -80,3 +82,58 @@ multipath:
   enabled: false
   relative_amplitude: 0.2
   excess_delay_m: 10.0
+knowledge:                                 # 1-sigma of the team's knowledge: all 0, the truth is the nominal world
+  inertia_sigma_fraction: 0.0
+  principal_axis_misalignment_sigma_deg: 0.0
+  spin_rate_sigma_hz: 0.0
+  antenna_position_sigma_m: 0.0
+  noise_level_sigma_log: 0.0
+  mag_scale_sigma: 0.0
+  mag_nonorthogonality_sigma_deg: 0.0
+  mag_misalignment_sigma_deg: 0.0
+  mag_soft_iron_sigma: 0.0
+  mag_time_tag_sigma_s: 0.0
+  hci_boresight_sigma_deg: 0.0
+  hci_horizon_altitude_sigma_m: 0.0
+  hci_timing_bias_sigma_s: 0.0
+  field_model_sigma_t: 0.0
+  phase_pattern_sigma_m: 0.0
+errors:                                    # every error source off (see mica_realistic.yaml for their values)
+  phase_centre:
+    enabled: false
+    source: "off"
+    antex_file: ""
+    antenna_types: []
+    pco_up_m: 0.0
+    pco_horizontal_sigma_m: 0.0
+    pcv_low_elevation_m: 0.0
+    unit_to_unit_sigma_m: 0.0
+  vehicle_multipath:
+    enabled: false
+    source: "off"
+    reflection_coefficient: 0.0
+    reflectors: []
+  rf_chains:
+    enabled: false
+    source: "off"
+    bandwidth_hz: 2.5e6
+    filter_order: 4
+    differential_group_delay_s: 0.0
+    line_bias_drift_m_s: 0.0
+  magnetometer:
+    enabled: false
+    source: "off"
+  external_field:
+    enabled: false
+    source: "off"
+    external_sigma_t: 0.0
+    crustal_sigma_t: 0.0
+    correlation_length_m: 1.0e5
+  hci:
+    enabled: false
+    source: "off"
+    horizon_variation_m: 0.0
+  oscillator_flicker:
+    enabled: false
+    source: "off"
+    h_minus1: 0.0
