@@ -125,6 +125,8 @@ def read_antex(path: str | Path) -> dict[str, AntennaPattern]:
                 elif label == "START OF FREQUENCY" and line[3:6].strip() == FREQUENCY_L1:
                     i, freq = _read_frequency(lines, i + 1, entry, path)
                     entry["L1"] = freq
+            except AntexError:
+                raise
             except ValueError:
                 raise AntexError(f"{path}:{i + 1}: malformed '{label}' line: {line.rstrip()!r}") from None
             i += 1

@@ -9,8 +9,8 @@ spline, so the bias is a smooth function of receiver time whose derivative is th
 
 Flicker frequency noise (``S_y(f) = h_-1 / f``, Allan deviation ``sqrt(2 ln 2 h_-1)``) is added
 to the drift as a sum of first-order Gauss-Markov processes, one per decade of time constant
-from 10 ms to 1000 s, each of variance ``2 ln(10) h_-1``: the sum of
-``2 sigma^2 tau / (1 + (2 pi f tau)^2)`` over one process per decade approximates ``h_-1 / f``
+from 10 ms to 1000 s, each of variance ``ln(10) h_-1``: the sum of their one-sided spectra
+``4 sigma^2 tau / (1 + (2 pi f tau)^2)``, one process per decade, approximates ``h_-1 / f``
 between the extreme corner frequencies (e.g. Kasdin 1995, Proc. IEEE 83(5), Sec. V).
 """
 from __future__ import annotations
@@ -32,7 +32,7 @@ def flicker_frequency(h_minus1: float, n: int, dt_s: float, rng: np.random.Gener
     y = np.zeros(n)
     if h_minus1 <= 0.0:
         return y
-    sigma = np.sqrt(2.0 * np.log(10.0) * h_minus1)
+    sigma = np.sqrt(np.log(10.0) * h_minus1)
     for tau in FLICKER_TAUS_S:
         a = np.exp(-dt_s / tau)
         w = rng.standard_normal(n)

@@ -548,8 +548,10 @@ def validate(s: Scenario) -> None:
         _unit_vector(f"errors.vehicle_multipath.reflectors[{i}].normal_body", r.normal_body)
         _positive(f"errors.vehicle_multipath.reflectors[{i}].radius_m", r.radius_m)
     rf = er.rf_chains
-    _require(0.0 < rf.bandwidth_hz <= fe.sample_rate_hz / 2.0, "errors.rf_chains.bandwidth_hz",
-             "must be in (0, sample_rate_hz / 2]", rf.bandwidth_hz)
+    band_room_hz = min(abs(fe.if_frequency_hz), fe.sample_rate_hz / 2.0 - abs(fe.if_frequency_hz))
+    _require(0.0 < rf.bandwidth_hz <= 2.0 * band_room_hz or fe.encoding == "complex", "errors.rf_chains.bandwidth_hz",
+             f"must be in (0, {2.0 * band_room_hz:g}] (the band about the IF inside 0..sample_rate_hz / 2)",
+             rf.bandwidth_hz)
     _require(1 <= rf.filter_order <= 12, "errors.rf_chains.filter_order", "must be in 1..12", rf.filter_order)
     _require(abs(rf.differential_group_delay_s) < 1e-6, "errors.rf_chains.differential_group_delay_s",
              "must be below 1 us in magnitude", rf.differential_group_delay_s)
