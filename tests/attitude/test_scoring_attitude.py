@@ -46,23 +46,25 @@ def _batch(t_s: float, err_rad: np.ndarray, err_w: np.ndarray, sigma: float, con
 def test_known_errors() -> None:
     inp = _truth()
     d = math.radians(0.1)
+    big = 0.1  # rad, 5.7 deg: flagged converged, far from the truth and 57 sigma off: it counts, and is confidently wrong
     inp.batches = [
         _batch(0.013, np.array([d, 0.0, 0.0]), np.array([0.0, 0.0, 1e-3]), sigma=d),
         _batch(4.0, np.array([0.0, 0.0, 2 * d]), np.array([0.0, 2e-3, 0.0]), sigma=d),
-        _batch(8.0, np.array([0.1, 0.0, 0.0]), np.zeros(3), sigma=d),  # 5.7 deg: flagged, not converged to truth
+        _batch(8.0, np.array([big, 0.0, 0.0]), np.zeros(3), sigma=d),
         _batch(9.0, np.zeros(3), np.zeros(3), sigma=d, converged=False),
     ]
     fig = score(inp)
-    assert fig["batches"] == {"total": 4, "converged": 2, "flagged_converged": 3}
-    assert fig["convergence_fraction"] == 0.5
+    assert fig["batches"] == {"total": 4, "converged": 3, "flagged_converged": 3, "confidently_wrong": 1}
+    assert fig["convergence_fraction"] == 0.75
     att = fig["attitude_error_deg"]
-    assert att["rms_total"] == pytest.approx(math.sqrt((0.1**2 + 0.2**2) / 2), rel=1e-6)
-    assert att["rms_transverse"] == pytest.approx(math.sqrt(0.1**2 / 2), rel=1e-6)
-    assert att["rms_spin_axis"] == pytest.approx(math.sqrt(0.2**2 / 2), rel=1e-6)
-    assert att["max_total"] == pytest.approx(0.2, rel=1e-6)
-    assert fig["rate_error_deg_s"]["rms"] == pytest.approx(math.degrees(math.sqrt((1e-6 + 4e-6) / 2)), rel=1e-6)
-    assert fig["rate_error_deg_s"]["rms_spin_axis"] == pytest.approx(math.degrees(math.sqrt(1e-6 / 2)), rel=1e-6)
-    assert fig["rate_error_deg_s"]["rms_transverse"] == pytest.approx(math.degrees(math.sqrt(4e-6 / 2)), rel=1e-6)
+    big_deg = math.degrees(big)
+    assert att["rms_total"] == pytest.approx(math.sqrt((0.1**2 + 0.2**2 + big_deg**2) / 3), rel=1e-6)
+    assert att["rms_transverse"] == pytest.approx(math.sqrt((0.1**2 + big_deg**2) / 3), rel=1e-6)
+    assert att["rms_spin_axis"] == pytest.approx(math.sqrt(0.2**2 / 3), rel=1e-6)
+    assert att["max_total"] == pytest.approx(big_deg, rel=1e-6)
+    assert fig["rate_error_deg_s"]["rms"] == pytest.approx(math.degrees(math.sqrt((1e-6 + 4e-6) / 3)), rel=1e-6)
+    assert fig["rate_error_deg_s"]["rms_spin_axis"] == pytest.approx(math.degrees(math.sqrt(1e-6 / 3)), rel=1e-6)
+    assert fig["rate_error_deg_s"]["rms_transverse"] == pytest.approx(math.degrees(math.sqrt(4e-6 / 3)), rel=1e-6)
     # the covariances' prediction: 3 rate sigmas of d / 10 in each converged batch
     assert fig["rate_error_deg_s"]["predicted_rms"] == pytest.approx(math.degrees(math.sqrt(3) * d / 10), rel=1e-6)
     # truth-free: the 3 batches flagged converged, each sqrt(trace P) = sqrt(3) sigma
@@ -70,9 +72,9 @@ def test_known_errors() -> None:
     assert pred["batches"] == 3
     assert pred["attitude_rms_deg"] == pytest.approx(math.degrees(math.sqrt(3) * d), rel=1e-6)
     assert pred["rate_rms_deg_s"] == pytest.approx(math.degrees(math.sqrt(3) * d / 10), rel=1e-6)
-    # NEES/6 per batch: (1 + (1e-3 / (d/10))^2)/6 and (4 + (2e-3 / (d/10))^2)/6.
+    # NEES/6 per batch: (1 + (1e-3 / (d/10))^2)/6, (4 + (2e-3 / (d/10))^2)/6 and (big / d)^2 / 6.
     s_w = d / 10
-    expected = ((1 + (1e-3 / s_w) ** 2) / 6 + (4 + (2e-3 / s_w) ** 2) / 6) / 2
+    expected = ((1 + (1e-3 / s_w) ** 2) / 6 + (4 + (2e-3 / s_w) ** 2) / 6 + (big / d) ** 2 / 6) / 3
     assert fig["nees"]["mean"] == pytest.approx(expected, rel=1e-6)
     assert fig["restarts"]["mean"] == 8.0
 
@@ -155,7 +157,7 @@ def test_truth_is_compared_in_the_solutions_eci_frame() -> None:
     b = _batch(t0, np.zeros(3), np.zeros(3), sigma=math.radians(0.1))  # eci_epoch_gps_s = 0
     b.q0 = msg_type("geometry_msgs/msg/Quaternion")(*q_true_e0)
     inp.batches = [b]
-    unknown = score(inp, converged_deg=5.0)["attitude_error_deg"]["rms_total"]
+    unknown = score(inp)["attitude_error_deg"]["rms_total"]
     assert unknown == pytest.approx(math.degrees(OMEGA_EARTH_RAD_S * 600.0), rel=1e-3)
     inp.truth_diff_phase = [dataclasses.replace(_truth_arc(0, 5), eci_epoch_gps_s=600.0)]
     assert score(inp)["attitude_error_deg"]["rms_total"] < 1e-6

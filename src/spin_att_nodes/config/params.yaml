@@ -64,6 +64,11 @@ attitude:
     max_step_s: 0.1
     output_rate_hz: 20.0
     end_tolerance_s: 0.5
+    # model-error terms from the default scenario's knowledge section (mica_realistic.yaml), not tuned against truth:
+    phase_model_sigma_m: 0.004           # knowledge.phase_pattern_sigma_m: antenna patterns + vehicle multipath
+    inertia_sigma_fraction: 0.03         # knowledge.inertia_sigma_fraction
+    principal_axis_sigma_deg: 0.3        # knowledge.principal_axis_misalignment_sigma_deg
+    baseline_sigma_m: 0.002              # sqrt(2 (antenna_position_sigma_m^2 + errors.phase_centre.pco_horizontal_sigma_m^2)): both antennas
 
 mag_hci:
   ros__parameters:
@@ -92,6 +97,18 @@ mag_hci:
     position_fit_degree: 3
     position_margin_s: 2.0
     eci_epoch_gps_s: -1.0                # < 0: the first receiver state (the bag start)
+    # consider terms from the default scenario's knowledge section (mica_realistic.yaml), not tuned against truth:
+    inertia_sigma_fraction: 0.03         # knowledge.inertia_sigma_fraction
+    principal_axis_sigma_deg: 0.3        # knowledge.principal_axis_misalignment_sigma_deg
+    field_model_sigma_t: 3.5e-7          # knowledge.field_model_sigma_t
+    mag_scale_sigma: 0.005               # knowledge.mag_scale_sigma
+    mag_nonorthogonality_sigma_deg: 0.1  # knowledge.mag_nonorthogonality_sigma_deg
+    mag_misalignment_sigma_deg: 0.3      # knowledge.mag_misalignment_sigma_deg
+    mag_soft_iron_sigma: 0.005           # knowledge.mag_soft_iron_sigma
+    mag_time_tag_sigma_s: 0.003          # knowledge.mag_time_tag_sigma_s
+    hci_boresight_sigma_deg: 0.3         # knowledge.hci_boresight_sigma_deg
+    hci_horizon_sigma_m: 4637.0          # sqrt(knowledge.hci_horizon_altitude_sigma_m^2 + errors.hci.horizon_variation_m^2 / 2)
+    hci_timing_bias_sigma_s: 0.002       # knowledge.hci_timing_bias_sigma_s
 
 attitude_joint:                          # the joint GPS + magnetometer + HCI batch (issue 7)
   ros__parameters:                       # GPS batch parameters: the attitude node's defaults unless set here

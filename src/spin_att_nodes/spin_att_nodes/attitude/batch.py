@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from spin_att_nodes.attitude import dynamics, lambda_, models
+from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.attitude import quaternion as quat
 
 if TYPE_CHECKING:
@@ -84,6 +85,8 @@ class BatchData:
     arc_index: NDArray[np.int64]
     """(M,) arc of each sample, 0..P-1 (every arc has its own integer)."""
     wavelength_m: float
+    prn: NDArray[np.int64] | None = None
+    """(M,) satellite of each sample (for the phase-pattern consider terms); None: unknown."""
 
     def __post_init__(self) -> None:
         m = self.z_m.shape[0]
@@ -122,6 +125,17 @@ class EstimatorSettings:
     repeated_max_cost_ratio: float = 10.0
     gamma_initial_rel: float = 1e-3
     gamma_max_rel: float = 1e8
+    phase_bias_sigma_m: float = 0.0
+    """Consider term: each satellite's single differences off by a constant of this 1-sigma over
+    the batch (the part of the antenna-pattern / vehicle-multipath error that the spin does not
+    average out), m."""
+    inertia_sigma_fraction: float = 0.0
+    """Consider term: each principal moment known to this fraction (:mod:`.consider`)."""
+    principal_axis_sigma_rad: float = 0.0
+    """Consider term: the principal axes known to this angle per axis (:mod:`.consider`), rad."""
+    baseline_sigma_m: float = 0.0
+    """Consider term: each body component of the baseline known to this 1-sigma (antenna survey and
+    horizontal phase-centre offsets), m."""
 
     @property
     def nominal_omega_rad_s(self) -> Array:
@@ -429,6 +443,39 @@ def solve_batch(
     return _finish(prob, minima, restarts, threshold, dof, stop_reason)
 
 
+def _consider_shifts(prob: _Problem, q0: Array, w0: Array, fix: models.ArcIntegerFix, h_jac: Array,
+                     n_mat: Array) -> list[Array]:
+    """Estimate shifts ``dx_p`` of the consider terms (:mod:`.consider`): the inertia tensor's
+    elements, the baseline's components and a constant phase error per satellite."""
+    d, st = prob.data, prob.settings
+    m = d.z_m.size
+
+    def raw(f: models.ArcIntegerFix) -> Array:  # z - h on the phase rows, the extra models' rows after them
+        r = f.residual_m[0].copy()
+        r[:m] += f.delta_rho0_m[0] + d.wavelength_m * f.integers[0][d.arc_index]
+        return r
+
+    base = raw(fix)
+    shifts: list[Array] = []
+    for j_k in inertia_perturbations(st.inertia_kg_m2, st.inertia_sigma_fraction, st.principal_axis_sigma_rad):
+        prob_k = _Problem(d, replace(st, inertia_kg_m2=j_k), prob.extra)
+        fix_k, _ = prob_k.evaluate(q0[None], prob_k.propagate(w0[None]))
+        shifts.append(raw(fix_k) - base)
+    for k in range(3) if st.baseline_sigma_m > 0.0 else ():
+        prob_k = _Problem(replace(d, baseline_body_m=d.baseline_body_m + st.baseline_sigma_m * np.eye(3)[k]), st, prob.extra)
+        fix_k, _ = prob_k.evaluate(q0[None], prob_k.propagate(w0[None]))
+        shifts.append(raw(fix_k) - base)
+    if st.phase_bias_sigma_m > 0.0 and d.prn is not None:
+        for prn in np.unique(d.prn):
+            dr = np.zeros(base.size)
+            dr[:m][d.prn == prn] = st.phase_bias_sigma_m
+            shifts.append(dr)
+    if not shifts:
+        return []
+    _, grads = prob.normal_equations(np.broadcast_to(h_jac, (len(shifts),) + h_jac.shape[1:]), np.array(shifts))
+    return list(np.linalg.solve(n_mat, grads.T).T)
+
+
 def _finish(
     prob: _Problem, minima: list[tuple[float, Array, Array, int]], restarts: int, threshold: float, dof: int, stop: str
 ) -> BatchSolution:
@@ -448,7 +495,7 @@ def _finish(
     # A-posteriori variance factor: when the fit says the sigmas were optimistic (J / dof > 1),
     # the covariance grows by that factor; it never shrinks below the sigmas' own.
     covariance = np.linalg.inv(n_mat[0]) * max(1.0, float(fix.cost[0]) / dof)
-    covariance = 0.5 * (covariance + covariance.T)
+    covariance = consider_covariance(covariance, _consider_shifts(prob, q0, w0, fix, h_jac, n_mat[0]))
     # Eq. (14) float integers given (q0, omega0), then LAMBDA for the validation figures.
     n_hat, q_n, _ = models.float_ambiguities(
         fix.residual_m[0, : d.z_m.size] + d.wavelength_m * fix.integers[0][d.arc_index] + fix.delta_rho0_m[0],

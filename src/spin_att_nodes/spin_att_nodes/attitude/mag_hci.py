@@ -45,6 +45,14 @@ inverse information with the bias marginalised. Converged = chi-square consisten
 (``chi2_probability``) and at least ``min_crossings`` crossings (without them the rotation
 about the field line is unobservable from the magnetometer).
 
+**Consider covariance** (:mod:`.consider`): what the batch takes as known but the flight team
+knows only to a 1-sigma (:class:`ConsiderSigmas`, from the scenario's knowledge section) is added
+to the covariance as ``sum_p dx_p dx_p^T``: the inertia tensor's elements, a constant field error
+beyond IGRF per eci axis, the magnetometer's scale factors, non-orthogonality, misalignment and
+soft iron (each term of ``C - I``, acting on the predicted body field), its time tag, the HCI
+boresight (two tilts), the horizon altitude and the HCI timing bias. Each ``dx_p`` comes from the
+residual change of the perturbed model at the solution.
+
 The epoch may lie inside the batch (:func:`.dynamics.propagate_two_sided`): with unmodelled torques the
 torque-free fit is best in the middle of the window, which is where the mag/HCI stage puts it.
 """
@@ -61,6 +69,7 @@ from scipy.stats import chi2
 from spin_att_nodes.attitude import dynamics
 from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.earth.horizon import earth_angular_radius_rad
 from spin_att_nodes.earth.magfield import field_eci_t
 from spin_att_nodes.gnss.frames import ecef_to_eci
@@ -248,6 +257,23 @@ class HciModel:
 
 
 @dataclass(frozen=True)
+class ConsiderSigmas:
+    """1-sigma of what the mag/HCI batch takes as known (module docstring); 0 leaves a term out."""
+
+    inertia_fraction: float = 0.0
+    principal_axis_rad: float = 0.0
+    field_model_t: float = 0.0
+    mag_scale: float = 0.0
+    mag_nonorthogonality_rad: float = 0.0
+    mag_misalignment_rad: float = 0.0
+    mag_soft_iron: float = 0.0
+    mag_time_tag_s: float = 0.0
+    hci_boresight_rad: float = 0.0
+    hci_horizon_altitude_m: float = 0.0
+    hci_timing_bias_s: float = 0.0
+
+
+@dataclass(frozen=True)
 class MagHciSettings:
     """Mass properties, nominal spin and the search / acceptance tuning."""
 
@@ -262,6 +288,7 @@ class MagHciSettings:
     chi2_probability: float = 0.999
     outlier_sigma: float = 5.0
     min_crossings: int = 2
+    consider: ConsiderSigmas = field(default_factory=ConsiderSigmas)
 
     @property
     def nominal_omega_rad_s(self) -> Array:
@@ -492,6 +519,59 @@ def _hci_scores(stack: _Stack, hci: HciModel, q_b: Array, w_b: Array) -> Array:
     return np.where(hci.edge_consistent(q_b, prop, stack.index[-1])[0], np.abs(r_h[0]), np.inf)
 
 
+def _calibration_terms(c: ConsiderSigmas) -> list[Array]:
+    """Each term of the magnetometer's ``C - I`` at its 1-sigma: scale, non-orthogonality,
+    misalignment (skew) and soft iron (symmetric)."""
+    unit = np.eye(3)
+    terms = [c.mag_scale * np.outer(unit[k], unit[k]) for k in range(3)]
+    terms += [c.mag_nonorthogonality_rad * np.outer(unit[a], unit[b]) for a, b in ((1, 0), (2, 0), (2, 1))]
+    terms += [c.mag_misalignment_rad * np.cross(np.eye(3), unit[k]) for k in range(3)]
+    terms += [c.mag_soft_iron * (np.outer(unit[a], unit[b]) + np.outer(unit[b], unit[a])) / (1 + (a == b))
+              for a in range(3) for b in range(a, 3)]
+    return [t for t in terms if np.any(t)]
+
+
+def _consider_shifts(stack: _Stack, mag: MagModel | None, hci: HciModel | None, q_b: Array, w_b: Array,
+                     r0: Array, j0: Array, n_mat: Array) -> list[Array]:
+    """Estimate shifts ``dx_p`` of the consider terms (module docstring)."""
+    st = stack.settings
+    c = st.consider
+    variants: list[tuple[list[MeasurementModel], MagHciSettings]] = [
+        (stack.models, replace(st, inertia_kg_m2=j_k))
+        for j_k in inertia_perturbations(st.inertia_kg_m2, c.inertia_fraction, c.principal_axis_rad)
+    ]
+
+    def swap(old: MeasurementModel, new: MeasurementModel) -> None:
+        variants.append(([new if m is old else m for m in stack.models], st))
+
+    if mag is not None:
+        i_mag = next(i for i, m in enumerate(stack.models) if m is mag)
+        b_pred = mag.predict_body_t(q_b, stack.propagate(w_b), stack.index[i_mag])[0]
+        for k in range(3) if c.field_model_t > 0.0 else ():
+            swap(mag, replace(mag, field_eci_t=mag.field_eci_t + c.field_model_t * np.eye(3)[k]))
+        for term in _calibration_terms(c):
+            swap(mag, replace(mag, field_body_t=mag.field_body_t + b_pred @ term.T))
+        if c.mag_time_tag_s > 0.0:
+            swap(mag, replace(mag, t_rel_s=mag.t_rel_s + c.mag_time_tag_s))
+    if hci is not None:
+        bore = hci.boresight_body
+        mean = bore.mean(axis=0) / np.linalg.norm(bore.mean(axis=0))
+        tilt = np.cross(mean, [1.0, 0.0, 0.0] if abs(mean[0]) < 0.9 else [0.0, 1.0, 0.0])
+        for axis in (tilt / np.linalg.norm(tilt), np.cross(mean, tilt / np.linalg.norm(tilt))) if c.hci_boresight_rad > 0.0 else ():
+            turned = bore * math.cos(c.hci_boresight_rad) + np.cross(axis, bore) * math.sin(c.hci_boresight_rad)
+            swap(hci, replace(hci, boresight_body=turned))
+        if c.hci_horizon_altitude_m > 0.0:
+            swap(hci, replace(hci, horizon_altitude_m=hci.horizon_altitude_m + c.hci_horizon_altitude_m))
+        if c.hci_timing_bias_s > 0.0:
+            swap(hci, replace(hci, t_rel_s=hci.t_rel_s + c.hci_timing_bias_s))
+    shifts = []
+    for models, settings in variants:
+        s_k = _Stack(models, settings)
+        r_k, _ = s_k.evaluate(q_b, s_k.propagate(w_b))
+        shifts.append(np.linalg.solve(n_mat, j0.T @ (r_k[0] - r0)))
+    return shifts
+
+
 def _finish(
     stack: _Stack, mag: MagModel | None, hci: HciModel | None, q_b: Array, w_b: Array, iters: int, restarts: int, rejected: int
 ) -> MagHciSolution:
@@ -510,7 +590,8 @@ def _finish(
         reason = "no magnetometer samples in the window"
     elif np.linalg.cond(n_mat) > 1e14:
         reason = "mag/HCI information matrix is singular"
-    covariance = np.full((N_STATE, N_STATE), np.nan) if reason else np.linalg.inv(n_mat)
+    covariance = np.full((N_STATE, N_STATE), np.nan) if reason else consider_covariance(
+        np.linalg.inv(n_mat), _consider_shifts(stack, mag, hci, q_b, w_b, r[0], j[0], n_mat))
     if not reason and cost > threshold:
         reason = f"cost {cost:.1f} above the chi-square bound {threshold:.1f}"
     return MagHciSolution(

@@ -92,6 +92,20 @@ class AttitudeConfig:
     end_tolerance_s: float = field(
         default=0.5, metadata={"description": "at end of stream, solve a batch whose window ends at most this after the last sample, s"}
     )
+    phase_model_sigma_m: float = field(
+        default=0.0, metadata={"description": "model error of a single difference (antenna patterns, vehicle multipath), "
+                               "white per arc and, as a consider term, constant per satellite over a batch, m (knowledge)"}
+    )
+    inertia_sigma_fraction: float = field(
+        default=0.0, metadata={"description": "consider term: 1-sigma of each principal moment, relative (knowledge)"}
+    )
+    principal_axis_sigma_deg: float = field(
+        default=0.0, metadata={"description": "consider term: 1-sigma of the principal axes per axis, deg (knowledge)"}
+    )
+    baseline_sigma_m: float = field(
+        default=0.0, metadata={"description": "consider term: 1-sigma of each baseline component, m (knowledge: antenna survey "
+                               "and horizontal phase-centre offsets of both antennas)"}
+    )
 
     def __post_init__(self) -> None:
         checks = [
@@ -115,6 +129,10 @@ class AttitudeConfig:
             ("max_step_s", self.max_step_s > 0.0, "> 0"),
             ("output_rate_hz", self.output_rate_hz > 0.0, "> 0"),
             ("end_tolerance_s", self.end_tolerance_s >= 0.0, ">= 0"),
+            ("phase_model_sigma_m", self.phase_model_sigma_m >= 0.0, ">= 0"),
+            ("inertia_sigma_fraction", 0.0 <= self.inertia_sigma_fraction < 0.5, "in [0, 0.5)"),
+            ("principal_axis_sigma_deg", 0.0 <= self.principal_axis_sigma_deg < 10.0, "in [0, 10)"),
+            ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
         ]
         for name, ok, what in checks:
             if not ok:
@@ -144,6 +162,10 @@ class AttitudeConfig:
             max_iterations=self.max_iterations,
             start_reject_norm=self.start_reject_norm,
             chi2_probability=self.chi2_probability,
+            phase_bias_sigma_m=self.phase_model_sigma_m,
+            inertia_sigma_fraction=self.inertia_sigma_fraction,
+            principal_axis_sigma_rad=math.radians(self.principal_axis_sigma_deg),
+            baseline_sigma_m=self.baseline_sigma_m,
         )
 
 
@@ -261,11 +283,12 @@ class AttitudeStage:
         data = BatchData(
             t_rel_s=np.concatenate([a.t_gps_s - t0 for a in arcs]),
             z_m=np.concatenate([a.z_m for a in arcs]),
-            sigma_m=np.concatenate([a.sigma_m for a in arcs]),
+            sigma_m=np.hypot(np.concatenate([a.sigma_m for a in arcs]), cfg.phase_model_sigma_m),
             los_eci=np.concatenate([np.tile(a.los_eci, (a.z_m.size, 1)) for a in arcs]),
             baseline_body_m=np.concatenate([np.tile(a.baseline_body_m, (a.z_m.size, 1)) for a in arcs]),
             arc_index=np.concatenate([np.full(a.z_m.size, i, dtype=np.int64) for i, a in enumerate(arcs)]),
             wavelength_m=arcs[0].wavelength_m,
+            prn=np.concatenate([np.full(a.z_m.size, a.prn, dtype=np.int64) for a in arcs]),
         )
         extra = ()
         if cfg.seed_from_previous and self._previous is not None:

@@ -97,6 +97,14 @@ class SensorParams:
                 raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
 
 
+CONSIDER_PARAMS = (
+    "inertia_sigma_fraction", "principal_axis_sigma_deg", "field_model_sigma_t", "mag_scale_sigma",
+    "mag_nonorthogonality_sigma_deg", "mag_misalignment_sigma_deg", "mag_soft_iron_sigma", "mag_time_tag_sigma_s",
+    "hci_boresight_sigma_deg", "hci_horizon_sigma_m", "hci_timing_bias_sigma_s",
+)
+"""MagHciConfig's consider terms (the knowledge section's 1-sigmas)."""
+
+
 @dataclass(frozen=True)
 class MagHciConfig(SensorParams):
     """Parameters of the ``mag_hci`` node (SI units in the names). Defaults: the nominal values of mica_realistic (never its drawn truth)."""
@@ -116,6 +124,18 @@ class MagHciConfig(SensorParams):
     chi2_probability: float = field(default=0.999, metadata={"description": "chi-square quantile that accepts a minimum"})
     max_step_s: float = field(default=dynamics.DEFAULT_MAX_STEP_S, metadata={"description": "RK4 step bound, s"})
     output_rate_hz: float = field(default=20.0, metadata={"description": "rate of the propagated attitude history, Hz"})
+    # consider terms (attitude/consider.py): the knowledge section's 1-sigmas, 0 leaves a term out
+    inertia_sigma_fraction: float = field(default=0.0, metadata={"description": "1-sigma of each principal moment, relative"})
+    principal_axis_sigma_deg: float = field(default=0.0, metadata={"description": "1-sigma of the principal axes per axis, deg"})
+    field_model_sigma_t: float = field(default=0.0, metadata={"description": "field beyond IGRF, 1-sigma per eci axis over a batch, T"})
+    mag_scale_sigma: float = field(default=0.0, metadata={"description": "magnetometer scale factors, 1-sigma, relative"})
+    mag_nonorthogonality_sigma_deg: float = field(default=0.0, metadata={"description": "magnetometer non-orthogonality, 1-sigma, deg"})
+    mag_misalignment_sigma_deg: float = field(default=0.0, metadata={"description": "magnetometer to body misalignment per axis, 1-sigma, deg"})
+    mag_soft_iron_sigma: float = field(default=0.0, metadata={"description": "soft iron per matrix element, 1-sigma, relative"})
+    mag_time_tag_sigma_s: float = field(default=0.0, metadata={"description": "magnetometer time tag against GPS time, 1-sigma, s"})
+    hci_boresight_sigma_deg: float = field(default=0.0, metadata={"description": "HCI boresight per tilt axis, 1-sigma, deg"})
+    hci_horizon_sigma_m: float = field(default=0.0, metadata={"description": "horizon altitude over a batch, 1-sigma, m"})
+    hci_timing_bias_sigma_s: float = field(default=0.0, metadata={"description": "HCI timing bias, 1-sigma, s"})
 
     def __post_init__(self) -> None:
         self.check_sensor_params()
@@ -132,11 +152,23 @@ class MagHciConfig(SensorParams):
             ("chi2_probability", 0.0 < self.chi2_probability < 1.0, "in (0, 1)"),
             ("max_step_s", self.max_step_s > 0.0, "> 0"),
             ("output_rate_hz", self.output_rate_hz > 0.0, "> 0"),
-        ]
+        ] + [(name, getattr(self, name) >= 0.0, ">= 0") for name in CONSIDER_PARAMS]
         for name, ok, what in checks:
             if not ok:
                 raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
         dynamics.validate_inertia(self.inertia_matrix())
+
+    def consider_sigmas(self) -> mag_hci.ConsiderSigmas:
+        """The consider terms in the estimator's units (rad)."""
+        rad = math.radians
+        return mag_hci.ConsiderSigmas(
+            inertia_fraction=self.inertia_sigma_fraction, principal_axis_rad=rad(self.principal_axis_sigma_deg),
+            field_model_t=self.field_model_sigma_t, mag_scale=self.mag_scale_sigma,
+            mag_nonorthogonality_rad=rad(self.mag_nonorthogonality_sigma_deg),
+            mag_misalignment_rad=rad(self.mag_misalignment_sigma_deg), mag_soft_iron=self.mag_soft_iron_sigma,
+            mag_time_tag_s=self.mag_time_tag_sigma_s, hci_boresight_rad=rad(self.hci_boresight_sigma_deg),
+            hci_horizon_altitude_m=self.hci_horizon_sigma_m, hci_timing_bias_s=self.hci_timing_bias_sigma_s,
+        )
 
     def inertia_matrix(self) -> NDArray[np.float64]:
         j = np.asarray(self.inertia_kg_m2, dtype=float)
@@ -149,7 +181,7 @@ class MagHciConfig(SensorParams):
             spin_axis_body=np.asarray(self.spin_axis_body, dtype=float), max_step_s=self.max_step_s,
             screen_starts=self.screen_starts, lm_starts=self.lm_starts, field_rotation_starts=self.field_rotation_starts,
             max_iterations=self.max_iterations, chi2_probability=self.chi2_probability,
-            outlier_sigma=self.outlier_sigma, min_crossings=self.min_crossings,
+            outlier_sigma=self.outlier_sigma, min_crossings=self.min_crossings, consider=self.consider_sigmas(),
         )
 
 

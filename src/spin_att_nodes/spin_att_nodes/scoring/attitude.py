@@ -8,8 +8,11 @@ Per batch flagged converged, at its epoch t0 (where its covariance applies):
   spin-axis (z) parts, deg/s;
 * NEES ``e^T P^-1 e / 6`` of e = (dtheta, domega), averaged (1 for an honest covariance).
 
-A batch *converged to the truth* is flagged converged with total error < ``converged_deg``;
-accuracy and NEES are taken over those, the convergence fraction over all batches. The
+Every batch the estimator flags converged counts in the accuracy figures and the NEES (none is
+left out for being far from the truth); the convergence fraction is over all batches. A batch
+whose attitude error exceeds 3 sigma of its own covariance (Mahalanobis distance
+``sqrt(dtheta^T P_att^-1 dtheta) > 3``) is *confidently wrong*: counted in
+``batches.confidently_wrong``. The
 20 Hz histories are scored too (``stream_attitude_error_deg``). Integers: in batches flagged
 converged whose ratio passes ``ratio_threshold``, each arc's integer relative to the
 reference arc is checked against the truth one: with meas = truth + lambda k + noise
@@ -181,24 +184,26 @@ def _true_integers(batch: Any, meas: dict[tuple[int, int], Any], truth: dict[tup
     return arr - arr[0]
 
 
-def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float = 1.0) -> dict[str, Any]:
+CONFIDENTLY_WRONG_SIGMA = 3.0
+
+
+def score(inp: ScoringInputs, ratio_threshold: float = 3.0) -> dict[str, Any]:
     """The issue-5 figures as a nested dict (see the module docstring)."""
     truth = _TruthAttitude(inp.truth_attitude, inp.truth_rate, inp.truth_eci_epoch_gps_s)
     flagged = [b for b in inp.batches if b.converged]
-    errs, rates, rate_covs, nees, correct = [], [], [], [], []
+    errs, rates, rate_covs, nees = [], [], [], []
+    wrong = 0
     for b in flagged:
         t0 = np.array([ns_to_gps_s(stamp_ns(b))])
         e_att = quat.attitude_error_body_rad(_q(b.q0), truth.attitude(t0, float(b.eci_epoch_gps_s))[0])
         e_w = np.array([b.omega0_body_rad_s.x, b.omega0_body_rad_s.y, b.omega0_body_rad_s.z]) - truth.rate(t0)[0]
-        ok = bool(np.degrees(np.linalg.norm(e_att)) < converged_deg)
-        correct.append(ok)
-        if ok:
-            e = np.concatenate([e_att, e_w])
-            cov = np.asarray(b.covariance, dtype=float).reshape(6, 6)
-            errs.append(e_att)
-            rates.append(e_w)
-            rate_covs.append(cov[3:, 3:])
-            nees.append(float(e @ np.linalg.solve(cov, e)) / 6.0)
+        e = np.concatenate([e_att, e_w])
+        cov = np.asarray(b.covariance, dtype=float).reshape(6, 6)
+        errs.append(e_att)
+        rates.append(e_w)
+        rate_covs.append(cov[3:, 3:])
+        nees.append(float(e @ np.linalg.solve(cov, e)) / 6.0)
+        wrong += int(float(e_att @ np.linalg.solve(cov[:3, :3], e_att)) > CONFIDENTLY_WRONG_SIGMA**2)
     stream_err = []
     if inp.quaternions:
         t = np.array([ns_to_gps_s(stamp_ns(m)) for m in inp.quaternions])
@@ -221,8 +226,9 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
         "attitude_error_deg": _error_stats(np.array(errs)),
         "rate_error_deg_s": _rate_stats(np.array(rates), np.array(rate_covs).reshape(-1, 3, 3)),
         "stream_attitude_error_deg": _error_stats(np.asarray(stream_err)),
-        "batches": {"total": n_total, "converged": int(sum(correct)), "flagged_converged": len(flagged)},
-        "convergence_fraction": (sum(correct) / n_total) if n_total else math.nan,
+        "batches": {"total": n_total, "converged": len(flagged), "flagged_converged": len(flagged),
+                    "confidently_wrong": wrong},
+        "convergence_fraction": (len(flagged) / n_total) if n_total else math.nan,
         "nees": {"mean": float(np.mean(nees)) if nees else math.nan, "batches": len(nees)},
         "ambiguity": {"success_rate": good / checked if checked else math.nan, "arcs_checked": checked, "batches_passing_ratio": passing},
         "restarts": {"mean": float(np.mean([b.restarts for b in flagged])) if flagged else math.nan},

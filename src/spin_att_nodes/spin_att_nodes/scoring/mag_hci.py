@@ -3,7 +3,8 @@
 Solutions: ``gps`` (``/attitude/batch``, ``/attitude/quaternion``), ``mag_hci``
 (``/attitude/mag_hci/*``, batch epochs at the window middle) and ``joint``
 (``/attitude/joint/*``). Each is scored by :func:`spin_att_nodes.scoring.attitude.score` (errors
-at the batch epochs of converged batches, NEES, convergence, 20 Hz stream errors), plus the RMS
+at the batch epochs of every batch flagged converged, NEES, convergence, confidently wrong
+batches, 20 Hz stream errors), plus the RMS
 error about each body axis separately (``rms_axis_deg`` [x, y, z], at the batch epochs and over
 the stream), which is what "the joint solution is no worse than GPS on every axis" compares.
 A solution absent from the bag is left out. Reads truth: scoring only.
@@ -54,8 +55,8 @@ def _axis_rms_deg(err_rad: np.ndarray) -> list[float]:
     return [float(np.sqrt(np.mean(e[:, i] ** 2))) if e.size else math.nan for i in range(3)]
 
 
-def axis_errors(inp: score_attitude.ScoringInputs, converged_deg: float = 1.0) -> dict[str, list[float]]:
-    """RMS error about body x, y, z (deg) at the epochs of batches converged to the truth, and
+def axis_errors(inp: score_attitude.ScoringInputs) -> dict[str, list[float]]:
+    """RMS error about body x, y, z (deg) at the epochs of every batch flagged converged, and
     over the 20 Hz stream."""
     truth = score_attitude._TruthAttitude(inp.truth_attitude, inp.truth_rate, inp.truth_eci_epoch_gps_s)
     epoch_err = []
@@ -63,9 +64,8 @@ def axis_errors(inp: score_attitude.ScoringInputs, converged_deg: float = 1.0) -
         if not b.converged:
             continue
         q0 = np.array([b.q0.x, b.q0.y, b.q0.z, b.q0.w])
-        e = quat.attitude_error_body_rad(q0, truth.attitude(np.array([ns_to_gps_s(stamp_ns(b))]), float(b.eci_epoch_gps_s))[0])
-        if np.degrees(np.linalg.norm(e)) < converged_deg:
-            epoch_err.append(e)
+        epoch_err.append(
+            quat.attitude_error_body_rad(q0, truth.attitude(np.array([ns_to_gps_s(stamp_ns(b))]), float(b.eci_epoch_gps_s))[0]))
     stream_err = np.zeros((0, 3))
     if inp.quaternions:
         t = np.array([ns_to_gps_s(stamp_ns(m)) for m in inp.quaternions])
@@ -103,13 +103,13 @@ def table(solutions: dict[str, dict[str, Any]]) -> str:
     def f(v: Any, spec: str = ".3f") -> str:
         return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
-    lines = [f"{'solution':<9} {'3-axis':>7} {'x':>7} {'y':>7} {'z(spin)':>7} {'stream':>7} {'NEES':>6} {'conv':>7}"]
+    lines = [f"{'solution':<9} {'3-axis':>7} {'x':>7} {'y':>7} {'z(spin)':>7} {'stream':>7} {'NEES':>6} {'conv':>7} {'>3sig':>5}"]
     for name, s in solutions.items():
         ax = s["rms_axis_deg"]["epoch"]
         b = s["batches"]
         lines.append(
             f"{name:<9} {f(s['attitude_error_deg']['rms_total']):>7} {f(ax[0]):>7} {f(ax[1]):>7} {f(ax[2]):>7} "
             f"{f(s['stream_attitude_error_deg']['rms_total']):>7} {f(s['nees']['mean'], '.2f'):>6} "
-            f"{b['converged']:>3}/{b['total']:<3}"
+            f"{b['converged']:>3}/{b['total']:<3} {b.get('confidently_wrong', 0):>5}"
         )
     return "\n".join(lines)
