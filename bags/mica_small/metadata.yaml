@@ -8,12 +8,12 @@ rosbag2_bagfile_information:
   - duration:
       nanoseconds: 10000000000
     message_count: 2929
-    path: mica_small.mcap
+    path: small.mcap
     starting_time:
       nanoseconds_since_epoch: 1325034000000000000
   message_count: 2929
   relative_file_paths:
-  - mica_small.mcap
+  - small.mcap
   ros_distro: rosbags
   starting_time:
     nanoseconds_since_epoch: 1325034000000000000

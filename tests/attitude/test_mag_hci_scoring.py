@@ -13,7 +13,7 @@ from spin_att_nodes.report.mag_hci import extend
 from spin_att_nodes.scoring.mag_hci import score_solutions, table
 
 T0_NS = 1_325_000_000 * 1_000_000_000
-ERRORS_DEG = {"gps": (0.1, 0.0, 0.0), "mag_hci": (0.0, 0.0, 0.3), "joint": (0.0, 0.05, 0.0)}
+ERRORS_DEG = {"gps": (0.1, 0.0, 0.0), "mag_hci": (0.0, 0.0, 0.35), "joint": (0.0, 0.05, 0.0)}
 TOPICS = {"gps": "/attitude", "mag_hci": "/attitude/mag_hci", "joint": "/attitude/joint"}
 
 
@@ -59,11 +59,12 @@ def test_injected_errors_per_solution_and_axis(tmp_path: Path) -> None:
     for name, err in ERRORS_DEG.items():
         np.testing.assert_allclose(sol[name]["rms_axis_deg"]["epoch"], err, atol=1e-6)
         np.testing.assert_allclose(sol[name]["rms_axis_deg"]["stream"], err, atol=1e-6)
-        assert sol[name]["batches"] == {"total": 5, "converged": 5, "flagged_converged": 5}
+        wrong = 5 if name == "mag_hci" else 0  # 3.5 sigma off: every batch confidently wrong, and still counted
+        assert sol[name]["batches"] == {"total": 5, "converged": 5, "flagged_converged": 5, "confidently_wrong": wrong}
         np.testing.assert_allclose(sol[name]["nees"]["mean"], (np.linalg.norm(err) / 0.1) ** 2 / 6, rtol=1e-6)
     lines = table(sol).splitlines()
     assert lines[1].split()[:5] == ["gps", "0.100", "0.100", "0.000", "0.000"]
-    assert lines[2].split()[4] == "0.300"
+    assert lines[2].split()[4] == "0.350"
 
 
 def test_report_extension(tmp_path: Path) -> None:

@@ -57,9 +57,10 @@ def _run_graph(out: Path, domain_id: int, *extra: str) -> subprocess.CompletedPr
                           env=env, capture_output=True, text=True, timeout=280)
 
 
-def test_in_process_graph_agrees_with_process(processed_small: Path, tmp_path: Path, domain_id: int) -> None:
+def test_in_process_graph_agrees_with_process(processed_small: Path, ideal_params: Path, tmp_path: Path,
+                                             domain_id: int) -> None:
     out = tmp_path / "graph"
-    run = _run_graph(out, domain_id, "--in-process")
+    run = _run_graph(out, domain_id, "--in-process", "--params", str(ideal_params))
     assert run.returncode == 0, run.stderr[-3000:]
     assert _counts(out) == _counts(processed_small)  # every topic, nothing lost
     offline, graph = _by_topic(processed_small), _by_topic(out)

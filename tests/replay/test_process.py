@@ -72,7 +72,18 @@ def test_output_holds_every_input_and_the_estimates(processed_small: Path) -> No
     assert set(out) == set(inputs) | produced
     assert {t: out[t] for t in inputs} == inputs
     assert raw_out == raw_in  # copied byte for byte, same log times
-    assert out["/gnss/tracks"] == 20 * 2 * out["/gnss/tracks"] // 40 > 0
+    # one track list per burst and antenna, and every strong true signal among them
+    tracked: dict[tuple[int, str], set[int]] = {}
+    strong: dict[tuple[int, str], set[int]] = {}
+    with BagReader(processed_small) as reader:
+        for topic, _, _, m in reader.messages(["/gnss/tracks", "/truth/tracks"]):
+            key = (int(m.burst_index), str(m.antenna_id))
+            if topic == "/gnss/tracks":
+                tracked.setdefault(key, set()).add(int(m.prn))
+            elif int(m.status) == 0 and m.cn0_dbhz >= 35.0:
+                strong.setdefault(key, set()).add(int(m.prn))
+    assert set(tracked) == {(k, a) for k in range(20) for a in ("A", "B")}
+    assert all(prns <= tracked[key] for key, prns in strong.items()) and len(strong) == 40
     info = read_run_info(processed_small)
     assert info is not None and info["complete"] and info["aborted"] == ""
     assert info["flight_s"] == pytest.approx(10.0, abs=0.05)

@@ -126,3 +126,18 @@ def test_every_error_source_of_the_realistic_scenario_is_on_and_states_its_sourc
         block = getattr(errors, f.name)
         assert block.enabled and len(block.source) > 20, f.name
     assert not any(getattr(load_scenario("mica_ideal").errors, f.name).enabled for f in dataclasses.fields(errors))
+
+
+def test_shipped_params_are_the_realistic_scenarios_knowledge_and_simulate_writes_any_scenarios(tmp_path: Path) -> None:
+    from spin_att_nodes.sim.params import estimator_params, write_params_file
+
+    shipped = _params()
+    for node, values in estimator_params(load_scenario()).items():
+        for key, value in values.items():
+            np.testing.assert_allclose(shipped[node][key], value, rtol=0.01, err_msg=f"{node}.{key}")  # rounded in the file
+    ideal = write_params_file(load_scenario("mica_ideal"), tmp_path / "ideal.yaml")
+    p = {n: b["ros__parameters"] for n, b in yaml.safe_load(ideal.read_text()).items()}
+    assert p["attitude"]["phase_model_sigma_m"] == 0.0 and p["mag_hci"]["field_model_sigma_t"] == 0.0
+    assert p["attitude"]["min_arcs"] == shipped["attitude"]["min_arcs"]  # everything else as shipped
+    from spin_att_nodes.pipeline.registry import stages_from_file
+    assert [s.name for s in stages_from_file(ideal)] == [s.name for s in stages_from_file(PARAMS)]

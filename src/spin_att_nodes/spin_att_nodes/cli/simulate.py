@@ -21,6 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--continuous", action="store_true",
                         help="record continuously (bursts of one period back to back) instead of bursts")
     parser.add_argument("--out", required=True, metavar="BAG", help="output bag directory (must not exist)")
+    parser.add_argument("--params-out", default=None, metavar="FILE",
+                        help="also write the estimators' parameter file from the scenario's knowledge (nominal values "
+                             "and 1-sigmas, never its truth), for `spin-att process --params`")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,6 +40,10 @@ def run(args: argparse.Namespace) -> int:
         sc = sc.replace("bursts", mode="continuous", duration_s=sc.bursts.period_s)
     t0 = time.perf_counter()
     counts = simulate(sc, args.out, progress)
+    if args.params_out:
+        from spin_att_nodes.sim.params import write_params_file
+
+        print(f"wrote {write_params_file(sc, args.params_out)}: the estimators' parameters of {sc.name}'s knowledge")
     wall = time.perf_counter() - t0
     print(f"wrote {args.out}: {counts.get('/rf/bursts', 0)} bursts, {sum(counts.values())} messages, "
           f"{sc.window.duration_s:g} s of flight in {wall:.1f} s wall")
