@@ -41,6 +41,7 @@ POLY_DEGREE = 4
 NODES_PER_PIECE = POLY_DEGREE + 1
 MAX_PIECE_S = 0.025
 MS_PER_BIT = int(round(NAV_BIT_PERIOD_S * 1000))
+REFLECTION_GRID = 65
 
 
 def lobatto_nodes(n: int = NODES_PER_PIECE) -> Array:
@@ -99,8 +100,17 @@ class SignalPiece:
     chip_coef: Array
     amplitude: float
     """Signal amplitude in units of the thermal-noise sigma (0 when blocked)."""
-    reflections: tuple[tuple[float, float, Array], ...] = ()
-    """Reflected rays: (relative amplitude, code delay in chips, carrier offset polynomial in x, cycles)."""
+    reflections: tuple[tuple[float, Array], ...] = ()
+    """Reflected rays: (relative amplitude, carrier offset polynomial in x, cycles)."""
+
+    def reflection_gain(self, x: Array) -> Array:
+        """The rays' complex gain on the direct signal, ``1 + sum_k a_k exp(j 2 pi c_k(x))``, at ``x``:
+        their excess paths (< 1 m, under 0.004 chip) leave the code as it is, so the reflections
+        are a slowly varying amplitude and carrier-phase modulation. Evaluated on 65 points of
+        the piece and interpolated linearly (the offsets change by hundredths of a cycle per piece)."""
+        x_c = np.linspace(-1.0, 1.0, REFLECTION_GRID)
+        g_c = 1.0 + sum(a * np.exp(2j * np.pi * np.polyval(c, x_c)) for a, c in self.reflections)
+        return np.interp(x, x_c, np.abs(g_c)) * np.exp(1j * np.interp(x, x_c, np.unwrap(np.angle(g_c))))
 
     def x(self, t_rel_s: Array) -> Array:
         return (np.asarray(t_rel_s, dtype=float) - self.t_mid_s) / self.half_s
@@ -135,8 +145,8 @@ def fit_piece(
     rays: list[Ray] | None = None,
 ) -> SignalPiece:
     """The polynomials of one piece through ``tau`` and ``phi`` at the nodes ``node_x``; each
-    reflected ray lags by its excess delay: code ``f_chip delay`` chips (at mid piece), carrier
-    ``f_L1 delay`` cycles plus the half cycle of the reflection (:mod:`.reflections`)."""
+    reflected ray's carrier lags by ``f_L1 delay`` cycles plus the half cycle of the reflection
+    (:mod:`.reflections`)."""
     t_first, t_last = n0 / sample_rate_hz, (n1 - 1) / sample_rate_hz
     t_mid, half = 0.5 * (t_first + t_last), max(0.5 * (t_last - t_first), 0.5 / sample_rate_hz)
     t_nodes = t_mid + half * node_x
@@ -144,8 +154,7 @@ def fit_piece(
     phase_coef = np.polyfit(node_x, phi_cycles - phase_int, POLY_DEGREE)
     chip_coef = np.polyfit(node_x, CA_CHIP_RATE_HZ * (t_nodes - tau_s), POLY_DEGREE)
     reflections = tuple(
-        (r.relative_amplitude, CA_CHIP_RATE_HZ * float(r.excess_delay_s[len(node_x) // 2]),
-         np.polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(r.excess_delay_s), POLY_DEGREE))
+        (r.relative_amplitude, np.polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(r.excess_delay_s), POLY_DEGREE))
         for r in (rays or [])
     )
     return SignalPiece(prn, antenna, n0, n1, t_mid, half, phase_int, phase_coef, chip_coef, float(amplitude), reflections)
@@ -253,22 +262,25 @@ def synthesize(
         coef[-1] += if_frequency_hz * p.t_mid_s + p.phase_int_cycles
         coef[-2] += if_frequency_hz * p.half_s
         coef[-1] -= np.floor(coef[-1])
-        rays: list[tuple[float, float, Array]] = [(p.amplitude, 0.0, np.zeros(1))]
+        rays = [(p.amplitude, 0.0, 0.0)]
         if multipath is not None and multipath[0] > 0.0:
-            rays.append((p.amplitude * multipath[0], multipath[1], np.array([mp_phase[p.antenna, p.prn]])))
-        rays += [(p.amplitude * rel, delay, coef) for rel, delay, coef in p.reflections]
+            rays.append((p.amplitude * multipath[0], multipath[1], mp_phase[p.antenna, p.prn]))
         chips0 = _horner(p.chip_coef, x)
         total = _horner(coef, x)
+        gain: Array | float = 1.0
+        if p.reflections:
+            g = p.reflection_gain(x)
+            gain, total = np.abs(g), total + np.angle(g) / (2.0 * np.pi)
         for amp, delay_chips, phase0 in rays:
             sign = _code_times_bits(code_table[p.prn], nav_bits.bits_of(p.prn), nav_bits.first_bit,
                                     chips0 - delay_chips, stamp_ms)
-            frac = total + _horner(phase0, x) if len(phase0) > 1 else total + phase0[0]
+            frac = total + phase0
             frac -= np.floor(frac)
             arg = (2.0 * np.pi * frac).astype(np.float32)
             if complex_samples:
-                out[p.antenna, p.n0 : p.n1] += amp * sign * np.exp(1j * arg)
+                out[p.antenna, p.n0 : p.n1] += amp * gain * sign * np.exp(1j * arg)
             else:
-                out[p.antenna, p.n0 : p.n1] += (amp * sign) * np.cos(arg)
+                out[p.antenna, p.n0 : p.n1] += (amp * gain * sign) * np.cos(arg)
     noise = rng.standard_normal((n_antennas, n_samples))
     if complex_samples:
         out += noise + 1j * rng.standard_normal((n_antennas, n_samples))
