@@ -124,3 +124,19 @@ attitude_joint:                          # the joint GPS + magnetometer + HCI ba
     position_fit_degree: 3
     position_margin_s: 2.0
     eci_epoch_gps_s: -1.0                # < 0: the phases' eci epoch
+    inertia_kg_m2: [5.2, 5.0, 1.1]       # nominal, as for attitude
+    spin_period_s: 3.3333333333333335
+    # consider terms, as for attitude and mag_hci (the knowledge section of mica_realistic.yaml):
+    phase_model_sigma_m: 0.004
+    baseline_sigma_m: 0.002
+    inertia_sigma_fraction: 0.03
+    principal_axis_sigma_deg: 0.3
+    field_model_sigma_t: 3.5e-7
+    mag_scale_sigma: 0.005
+    mag_nonorthogonality_sigma_deg: 0.1
+    mag_misalignment_sigma_deg: 0.3
+    mag_soft_iron_sigma: 0.005
+    mag_time_tag_sigma_s: 0.003
+    hci_boresight_sigma_deg: 0.3
+    hci_horizon_sigma_m: 4637.0
+    hci_timing_bias_sigma_s: 0.002

@@ -45,8 +45,6 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
@@ -55,8 +53,7 @@ from spin_att_nodes.attitude import dynamics, lambda_, models
 from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.attitude import quaternion as quat
 
-if TYPE_CHECKING:
-    from spin_att_nodes.attitude.mag_hci import MeasurementModel
+from spin_att_nodes.attitude.mag_hci import ConsiderSigmas, MeasurementModel, model_variants
 
 Array = NDArray[np.float64]
 
@@ -136,6 +133,8 @@ class EstimatorSettings:
     baseline_sigma_m: float = 0.0
     """Consider term: each body component of the baseline known to this 1-sigma (antenna survey and
     horizontal phase-centre offsets), m."""
+    extra_consider: ConsiderSigmas | None = None
+    """Consider terms of the extra (magnetometer / HCI) models (:func:`.mag_hci.model_variants`)."""
 
     @property
     def nominal_omega_rad_s(self) -> Array:
@@ -465,6 +464,12 @@ def _consider_shifts(prob: _Problem, q0: Array, w0: Array, fix: models.ArcIntege
         prob_k = _Problem(replace(d, baseline_body_m=d.baseline_body_m + st.baseline_sigma_m * np.eye(3)[k]), st, prob.extra)
         fix_k, _ = prob_k.evaluate(q0[None], prob_k.propagate(w0[None]))
         shifts.append(raw(fix_k) - base)
+    if st.extra_consider is not None and prob.extra:
+        prop = prob.propagate(w0[None])
+        for models_k in model_variants(list(prob.extra), st.extra_consider, q0[None], prop, prob.extra_index):
+            prob_k = _Problem(d, st, models_k)
+            fix_k, _ = prob_k.evaluate(q0[None], prob_k.propagate(w0[None]))
+            shifts.append(raw(fix_k) - base)
     if st.phase_bias_sigma_m > 0.0 and d.prn is not None:
         for prn in np.unique(d.prn):
             dr = np.zeros(base.size)

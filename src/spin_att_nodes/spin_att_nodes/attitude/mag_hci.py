@@ -531,8 +531,40 @@ def _calibration_terms(c: ConsiderSigmas) -> list[Array]:
     return [t for t in terms if np.any(t)]
 
 
-def _consider_shifts(stack: _Stack, mag: MagModel | None, hci: HciModel | None, q_b: Array, w_b: Array,
-                     r0: Array, j0: Array, n_mat: Array) -> list[Array]:
+def model_variants(models: list[MeasurementModel], c: ConsiderSigmas, q_b: Array, prop: dynamics.Propagation,
+                   index: list[NDArray[np.int64]]) -> list[list[MeasurementModel]]:
+    """``models`` with one magnetometer or HCI consider term (module docstring) applied at a time,
+    at the solution ``q_b`` (1, 4) propagated as ``prop`` (``index``: each model's time indices)."""
+    variants: list[list[MeasurementModel]] = []
+
+    def swap(old: MeasurementModel, new: MeasurementModel) -> None:
+        variants.append([new if m is old else m for m in models])
+
+    for model, idx in zip(models, index):
+        if isinstance(model, MagModel):
+            b_pred = model.predict_body_t(q_b, prop, idx)[0]
+            for k in range(3) if c.field_model_t > 0.0 else ():
+                swap(model, replace(model, field_eci_t=model.field_eci_t + c.field_model_t * np.eye(3)[k]))
+            for term in _calibration_terms(c):
+                swap(model, replace(model, field_body_t=model.field_body_t + b_pred @ term.T))
+            if c.mag_time_tag_s > 0.0:
+                swap(model, replace(model, t_rel_s=model.t_rel_s + c.mag_time_tag_s))
+        elif isinstance(model, HciModel):
+            bore = model.boresight_body
+            mean = bore.mean(axis=0) / np.linalg.norm(bore.mean(axis=0))
+            tilt = np.cross(mean, [1.0, 0.0, 0.0] if abs(mean[0]) < 0.9 else [0.0, 1.0, 0.0])
+            tilt /= np.linalg.norm(tilt)
+            for axis in (tilt, np.cross(mean, tilt)) if c.hci_boresight_rad > 0.0 else ():
+                turned = bore * math.cos(c.hci_boresight_rad) + np.cross(axis, bore) * math.sin(c.hci_boresight_rad)
+                swap(model, replace(model, boresight_body=turned))
+            if c.hci_horizon_altitude_m > 0.0:
+                swap(model, replace(model, horizon_altitude_m=model.horizon_altitude_m + c.hci_horizon_altitude_m))
+            if c.hci_timing_bias_s > 0.0:
+                swap(model, replace(model, t_rel_s=model.t_rel_s + c.hci_timing_bias_s))
+    return variants
+
+
+def _consider_shifts(stack: _Stack, q_b: Array, w_b: Array, r0: Array, j0: Array, n_mat: Array) -> list[Array]:
     """Estimate shifts ``dx_p`` of the consider terms (module docstring)."""
     st = stack.settings
     c = st.consider
@@ -540,30 +572,7 @@ def _consider_shifts(stack: _Stack, mag: MagModel | None, hci: HciModel | None, 
         (stack.models, replace(st, inertia_kg_m2=j_k))
         for j_k in inertia_perturbations(st.inertia_kg_m2, c.inertia_fraction, c.principal_axis_rad)
     ]
-
-    def swap(old: MeasurementModel, new: MeasurementModel) -> None:
-        variants.append(([new if m is old else m for m in stack.models], st))
-
-    if mag is not None:
-        i_mag = next(i for i, m in enumerate(stack.models) if m is mag)
-        b_pred = mag.predict_body_t(q_b, stack.propagate(w_b), stack.index[i_mag])[0]
-        for k in range(3) if c.field_model_t > 0.0 else ():
-            swap(mag, replace(mag, field_eci_t=mag.field_eci_t + c.field_model_t * np.eye(3)[k]))
-        for term in _calibration_terms(c):
-            swap(mag, replace(mag, field_body_t=mag.field_body_t + b_pred @ term.T))
-        if c.mag_time_tag_s > 0.0:
-            swap(mag, replace(mag, t_rel_s=mag.t_rel_s + c.mag_time_tag_s))
-    if hci is not None:
-        bore = hci.boresight_body
-        mean = bore.mean(axis=0) / np.linalg.norm(bore.mean(axis=0))
-        tilt = np.cross(mean, [1.0, 0.0, 0.0] if abs(mean[0]) < 0.9 else [0.0, 1.0, 0.0])
-        for axis in (tilt / np.linalg.norm(tilt), np.cross(mean, tilt / np.linalg.norm(tilt))) if c.hci_boresight_rad > 0.0 else ():
-            turned = bore * math.cos(c.hci_boresight_rad) + np.cross(axis, bore) * math.sin(c.hci_boresight_rad)
-            swap(hci, replace(hci, boresight_body=turned))
-        if c.hci_horizon_altitude_m > 0.0:
-            swap(hci, replace(hci, horizon_altitude_m=hci.horizon_altitude_m + c.hci_horizon_altitude_m))
-        if c.hci_timing_bias_s > 0.0:
-            swap(hci, replace(hci, t_rel_s=hci.t_rel_s + c.hci_timing_bias_s))
+    variants += [(m, st) for m in model_variants(stack.models, c, q_b, stack.propagate(w_b), stack.index)]
     shifts = []
     for models, settings in variants:
         s_k = _Stack(models, settings)
@@ -591,7 +600,7 @@ def _finish(
     elif np.linalg.cond(n_mat) > 1e14:
         reason = "mag/HCI information matrix is singular"
     covariance = np.full((N_STATE, N_STATE), np.nan) if reason else consider_covariance(
-        np.linalg.inv(n_mat), _consider_shifts(stack, mag, hci, q_b, w_b, r[0], j[0], n_mat))
+        np.linalg.inv(n_mat), _consider_shifts(stack, q_b, w_b, r[0], j[0], n_mat))
     if not reason and cost > threshold:
         reason = f"cost {cost:.1f} above the chi-square bound {threshold:.1f}"
     return MagHciSolution(

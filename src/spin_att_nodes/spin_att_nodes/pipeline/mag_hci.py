@@ -38,7 +38,7 @@ the joint batch is the GPS batch.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.attitude import dynamics, mag_hci
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.attitude.batch import EstimatorSettings
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.attitude import (
@@ -77,6 +78,16 @@ class SensorParams:
     position_fit_degree: int = field(default=3, metadata={"description": "polynomial degree of the receiver-position fit per batch"})
     position_margin_s: float = field(default=2.0, metadata={"description": "receiver states this far outside the window join the fit, s"})
     eci_epoch_gps_s: float = field(default=-1.0, metadata={"description": "eci epoch, GPS s (< 0: first receiver state; joint: the phases' epoch)"})
+    # consider terms of the sensor models (attitude/mag_hci.py): the knowledge section's 1-sigmas, 0 leaves a term out
+    field_model_sigma_t: float = field(default=0.0, metadata={"description": "field beyond IGRF, 1-sigma per eci axis over a batch, T"})
+    mag_scale_sigma: float = field(default=0.0, metadata={"description": "magnetometer scale factors, 1-sigma, relative"})
+    mag_nonorthogonality_sigma_deg: float = field(default=0.0, metadata={"description": "magnetometer non-orthogonality, 1-sigma, deg"})
+    mag_misalignment_sigma_deg: float = field(default=0.0, metadata={"description": "magnetometer to body misalignment per axis, 1-sigma, deg"})
+    mag_soft_iron_sigma: float = field(default=0.0, metadata={"description": "soft iron per matrix element, 1-sigma, relative"})
+    mag_time_tag_sigma_s: float = field(default=0.0, metadata={"description": "magnetometer time tag against GPS time, 1-sigma, s"})
+    hci_boresight_sigma_deg: float = field(default=0.0, metadata={"description": "HCI boresight per tilt axis, 1-sigma, deg"})
+    hci_horizon_sigma_m: float = field(default=0.0, metadata={"description": "horizon altitude over a batch, 1-sigma, m"})
+    hci_timing_bias_sigma_s: float = field(default=0.0, metadata={"description": "HCI timing bias, 1-sigma, s"})
 
     def check_sensor_params(self) -> None:
         """Raise a one-line ValueError naming the first bad field."""
@@ -91,18 +102,29 @@ class SensorParams:
             ("outlier_sigma", self.outlier_sigma > 0.0, "> 0"),
             ("position_fit_degree", 0 <= self.position_fit_degree <= 5, "in 0..5"),
             ("position_margin_s", self.position_margin_s >= 0.0, ">= 0"),
-        ]
+        ] + [(name, getattr(self, name) >= 0.0, ">= 0") for name in SENSOR_CONSIDER_PARAMS]
         for name, ok, what in checks:
             if not (ok and math.isfinite(float(getattr(self, name)))):
                 raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
 
+    def sensor_consider(self) -> mag_hci.ConsiderSigmas:
+        """The sensor models' consider terms in the estimator's units (rad)."""
+        rad = math.radians
+        return mag_hci.ConsiderSigmas(
+            field_model_t=self.field_model_sigma_t, mag_scale=self.mag_scale_sigma,
+            mag_nonorthogonality_rad=rad(self.mag_nonorthogonality_sigma_deg),
+            mag_misalignment_rad=rad(self.mag_misalignment_sigma_deg), mag_soft_iron=self.mag_soft_iron_sigma,
+            mag_time_tag_s=self.mag_time_tag_sigma_s, hci_boresight_rad=rad(self.hci_boresight_sigma_deg),
+            hci_horizon_altitude_m=self.hci_horizon_sigma_m, hci_timing_bias_s=self.hci_timing_bias_sigma_s,
+        )
 
-CONSIDER_PARAMS = (
-    "inertia_sigma_fraction", "principal_axis_sigma_deg", "field_model_sigma_t", "mag_scale_sigma",
-    "mag_nonorthogonality_sigma_deg", "mag_misalignment_sigma_deg", "mag_soft_iron_sigma", "mag_time_tag_sigma_s",
-    "hci_boresight_sigma_deg", "hci_horizon_sigma_m", "hci_timing_bias_sigma_s",
+
+SENSOR_CONSIDER_PARAMS = (
+    "field_model_sigma_t", "mag_scale_sigma", "mag_nonorthogonality_sigma_deg", "mag_misalignment_sigma_deg",
+    "mag_soft_iron_sigma", "mag_time_tag_sigma_s", "hci_boresight_sigma_deg", "hci_horizon_sigma_m",
+    "hci_timing_bias_sigma_s",
 )
-"""MagHciConfig's consider terms (the knowledge section's 1-sigmas)."""
+"""The sensor models' consider terms (the knowledge section's 1-sigmas)."""
 
 
 @dataclass(frozen=True)
@@ -127,15 +149,6 @@ class MagHciConfig(SensorParams):
     # consider terms (attitude/consider.py): the knowledge section's 1-sigmas, 0 leaves a term out
     inertia_sigma_fraction: float = field(default=0.0, metadata={"description": "1-sigma of each principal moment, relative"})
     principal_axis_sigma_deg: float = field(default=0.0, metadata={"description": "1-sigma of the principal axes per axis, deg"})
-    field_model_sigma_t: float = field(default=0.0, metadata={"description": "field beyond IGRF, 1-sigma per eci axis over a batch, T"})
-    mag_scale_sigma: float = field(default=0.0, metadata={"description": "magnetometer scale factors, 1-sigma, relative"})
-    mag_nonorthogonality_sigma_deg: float = field(default=0.0, metadata={"description": "magnetometer non-orthogonality, 1-sigma, deg"})
-    mag_misalignment_sigma_deg: float = field(default=0.0, metadata={"description": "magnetometer to body misalignment per axis, 1-sigma, deg"})
-    mag_soft_iron_sigma: float = field(default=0.0, metadata={"description": "soft iron per matrix element, 1-sigma, relative"})
-    mag_time_tag_sigma_s: float = field(default=0.0, metadata={"description": "magnetometer time tag against GPS time, 1-sigma, s"})
-    hci_boresight_sigma_deg: float = field(default=0.0, metadata={"description": "HCI boresight per tilt axis, 1-sigma, deg"})
-    hci_horizon_sigma_m: float = field(default=0.0, metadata={"description": "horizon altitude over a batch, 1-sigma, m"})
-    hci_timing_bias_sigma_s: float = field(default=0.0, metadata={"description": "HCI timing bias, 1-sigma, s"})
 
     def __post_init__(self) -> None:
         self.check_sensor_params()
@@ -152,7 +165,9 @@ class MagHciConfig(SensorParams):
             ("chi2_probability", 0.0 < self.chi2_probability < 1.0, "in (0, 1)"),
             ("max_step_s", self.max_step_s > 0.0, "> 0"),
             ("output_rate_hz", self.output_rate_hz > 0.0, "> 0"),
-        ] + [(name, getattr(self, name) >= 0.0, ">= 0") for name in CONSIDER_PARAMS]
+            ("inertia_sigma_fraction", 0.0 <= self.inertia_sigma_fraction < 0.5, "in [0, 0.5)"),
+            ("principal_axis_sigma_deg", 0.0 <= self.principal_axis_sigma_deg < 10.0, "in [0, 10)"),
+        ]
         for name, ok, what in checks:
             if not ok:
                 raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
@@ -160,15 +175,8 @@ class MagHciConfig(SensorParams):
 
     def consider_sigmas(self) -> mag_hci.ConsiderSigmas:
         """The consider terms in the estimator's units (rad)."""
-        rad = math.radians
-        return mag_hci.ConsiderSigmas(
-            inertia_fraction=self.inertia_sigma_fraction, principal_axis_rad=rad(self.principal_axis_sigma_deg),
-            field_model_t=self.field_model_sigma_t, mag_scale=self.mag_scale_sigma,
-            mag_nonorthogonality_rad=rad(self.mag_nonorthogonality_sigma_deg),
-            mag_misalignment_rad=rad(self.mag_misalignment_sigma_deg), mag_soft_iron=self.mag_soft_iron_sigma,
-            mag_time_tag_s=self.mag_time_tag_sigma_s, hci_boresight_rad=rad(self.hci_boresight_sigma_deg),
-            hci_horizon_altitude_m=self.hci_horizon_sigma_m, hci_timing_bias_s=self.hci_timing_bias_sigma_s,
-        )
+        return replace(self.sensor_consider(), inertia_fraction=self.inertia_sigma_fraction,
+                       principal_axis_rad=math.radians(self.principal_axis_sigma_deg))
 
     def inertia_matrix(self) -> NDArray[np.float64]:
         j = np.asarray(self.inertia_kg_m2, dtype=float)
@@ -405,6 +413,10 @@ class JointAttitudeConfig(AttitudeConfig, SensorParams):
     def __post_init__(self) -> None:
         AttitudeConfig.__post_init__(self)
         self.check_sensor_params()
+
+    def settings(self) -> EstimatorSettings:
+        """The GPS batch's settings plus the sensor models' consider terms."""
+        return replace(AttitudeConfig.settings(self), extra_consider=self.sensor_consider())
 
 
 JOINT_TOPICS = {

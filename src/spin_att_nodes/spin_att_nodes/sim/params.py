@@ -38,6 +38,15 @@ def estimator_params(sc: Scenario) -> dict[str, dict[str, Any]]:
         "mag_noise_sigma_t": sc.magnetometer.noise_sigma_t,
         "mag_bias_sigma_t": sc.magnetometer.bias_sigma_t,
         "hci_horizon_altitude_m": sc.hci.horizon_altitude_m,
+        "field_model_sigma_t": kn.field_model_sigma_t,
+        "mag_scale_sigma": kn.mag_scale_sigma,
+        "mag_nonorthogonality_sigma_deg": kn.mag_nonorthogonality_sigma_deg,
+        "mag_misalignment_sigma_deg": kn.mag_misalignment_sigma_deg,
+        "mag_soft_iron_sigma": kn.mag_soft_iron_sigma,
+        "mag_time_tag_sigma_s": kn.mag_time_tag_sigma_s,
+        "hci_boresight_sigma_deg": kn.hci_boresight_sigma_deg,
+        "hci_horizon_sigma_m": math.sqrt(kn.hci_horizon_altitude_sigma_m**2 + 0.5 * variation**2),
+        "hci_timing_bias_sigma_s": kn.hci_timing_bias_sigma_s,
     }
     dynamics = {
         "inertia_kg_m2": inertia,
@@ -45,31 +54,19 @@ def estimator_params(sc: Scenario) -> dict[str, dict[str, Any]]:
         "inertia_sigma_fraction": kn.inertia_sigma_fraction,
         "principal_axis_sigma_deg": kn.principal_axis_misalignment_sigma_deg,
     }
+    phases = {
+        "phase_model_sigma_m": kn.phase_pattern_sigma_m,
+        "baseline_sigma_m": math.sqrt(2.0 * (kn.antenna_position_sigma_m**2 + pco_h**2)),
+    }
     return {
         "tracker": {
             "clock_phase_psd_cycles2_s": sc.receiver_clock.bias_noise_psd_s2_s * F_L1_HZ**2,
             "clock_freq_psd_hz2_s": sc.receiver_clock.drift_noise_psd_s2_s3 * F_L1_HZ**2,
         },
         "diff_phase": {"baseline_body_m": [float(x) for x in pos[0] - pos[1]]},
-        "attitude": {
-            **dynamics,
-            "phase_model_sigma_m": kn.phase_pattern_sigma_m,
-            "baseline_sigma_m": math.sqrt(2.0 * (kn.antenna_position_sigma_m**2 + pco_h**2)),
-        },
-        "mag_hci": {
-            **dynamics,
-            **sensors,
-            "field_model_sigma_t": kn.field_model_sigma_t,
-            "mag_scale_sigma": kn.mag_scale_sigma,
-            "mag_nonorthogonality_sigma_deg": kn.mag_nonorthogonality_sigma_deg,
-            "mag_misalignment_sigma_deg": kn.mag_misalignment_sigma_deg,
-            "mag_soft_iron_sigma": kn.mag_soft_iron_sigma,
-            "mag_time_tag_sigma_s": kn.mag_time_tag_sigma_s,
-            "hci_boresight_sigma_deg": kn.hci_boresight_sigma_deg,
-            "hci_horizon_sigma_m": math.sqrt(kn.hci_horizon_altitude_sigma_m**2 + 0.5 * variation**2),
-            "hci_timing_bias_sigma_s": kn.hci_timing_bias_sigma_s,
-        },
-        "attitude_joint": dict(sensors),
+        "attitude": {**dynamics, **phases},
+        "mag_hci": {**dynamics, **sensors},
+        "attitude_joint": {**dynamics, **phases, **sensors},
     }
 
 
