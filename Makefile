@@ -1,7 +1,8 @@
 # spin_att: `make test` and `make demo` do all set-up on a fresh clone (idempotent).
 #
 #   make setup   venv + pinned requirements + editable spin_att_nodes + colcon build of src/ into ros2_ws/
-#   make test    setup, then the whole test suite (DDS on loopback, workspace environment set)
+#   make lint    setup, then ruff (lint) and mypy (types) with the settings in pyproject.toml
+#   make test    setup, lint, then the whole test suite (DDS on loopback, workspace environment set)
 #   make demo    setup, then the main job (see DEMO below)
 #   make bench   setup, then the benchmark (spin_att_nodes.bench): realtime factors, bench/results.json
 #
@@ -30,7 +31,7 @@ NODE_SOURCES := $(wildcard src/spin_att_nodes/config/* src/spin_att_nodes/launch
 # The workspace environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH) for rclpy processes.
 ROSENV = eval "$$($(VPY) -m spin_att_nodes.rosenv)"
 
-.PHONY: setup test demo bench clean
+.PHONY: setup lint test demo bench clean
 
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
@@ -60,7 +61,12 @@ $(BUILD_STAMP): $(MSG_FILES) src/spin_att_msgs/CMakeLists.txt src/spin_att_msgs/
 
 setup: $(REQ_STAMP) $(DEV_STAMP) $(CLI) $(BUILD_STAMP)
 
-test: setup
+# mypy runs with the venv's python, so rclpy, numpy and the stubs in requirements.txt resolve.
+lint: setup
+	$(VPY) -m ruff check --no-cache .
+	$(VPY) -m mypy
+
+test: setup lint
 	$(ROSENV) && $(VPY) -m pytest -q -p no:cacheprovider --timeout=300 tests $(PYTEST_ARGS)
 
 # ---- DEMO: the main job (workstream F): simulate the default flight (cached), run the node graph

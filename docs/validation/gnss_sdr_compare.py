@@ -73,7 +73,7 @@ def read_truth(bag: Path, antenna: str) -> dict[int, Truth]:
             visible[msg.prn] = visible.get(msg.prn, False) or msg.status == 0
     out = {}
     for prn, chunks in parts.items():
-        t, d, c, n = (np.concatenate(x) for x in zip(*chunks))
+        t, d, c, n = (np.concatenate(x) for x in zip(*chunks, strict=True))
         order = np.argsort(t)
         out[prn] = Truth(t[order], d[order], c[order], n[order], visible[prn])
     return out

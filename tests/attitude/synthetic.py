@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from spin_att_nodes.attitude import dynamics, quaternion as quat
+from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import BatchData
 from spin_att_nodes.constants import LAMBDA_L1_M
 

@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spin_att_nodes.attitude import batch, dynamics, quaternion as quat
+from spin_att_nodes.attitude import batch, dynamics
+from spin_att_nodes.attitude import quaternion as quat
+
 from . import synthetic as syn
 
 SETTINGS = batch.EstimatorSettings(inertia_kg_m2=syn.INERTIA, spin_period_s=syn.SPIN_PERIOD_S, max_step_s=0.02)

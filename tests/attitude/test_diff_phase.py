@@ -8,8 +8,8 @@ import pytest
 
 from spin_att_nodes.attitude import diff_phase as dp
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage, rocket_position_ecef_m
 from spin_att_nodes.io.convert import ReceiverState
+from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage, rocket_position_ecef_m
 
 LAM = 0.19
 SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"

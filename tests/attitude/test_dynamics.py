@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spin_att_nodes.attitude import dynamics, quaternion as quat
+from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import quaternion as quat
 
 J_AXI = np.diag([6.0, 6.0, 0.9])
 J_TRI = np.array([[6.0, 0.1, 0.0], [0.1, 6.4, -0.05], [0.0, -0.05, 0.9]])

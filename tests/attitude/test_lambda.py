@@ -56,7 +56,7 @@ def test_matches_brute_force(cond: float) -> None:
         n = int(rng.integers(2, 5 if cond < 1e4 else 4))
         q = _random_cov(rng, n, cond)
         a = rng.uniform(-50.0, 50.0, n)
-        best, second, s1, s2 = _brute_force(a, q)
+        best, _second, s1, s2 = _brute_force(a, q)
         res = lambda_.solve(a, q)
         assert res.squared_norm_best == pytest.approx(s1, rel=1e-9, abs=1e-9)
         assert res.squared_norm_second == pytest.approx(s2, rel=1e-9, abs=1e-9)

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from spin_att_nodes.attitude import dynamics, mag_hci as mh, quaternion as quat
+from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import mag_hci as mh
+from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import EstimatorSettings, solve_batch
 from spin_att_nodes.earth.horizon import limb_function_rad
 from spin_att_nodes.sim.rigid_body import RigidBodyTruth
@@ -102,11 +104,11 @@ def test_whitened_jacobians_match_finite_differences() -> None:
 
         def res(dx: np.ndarray) -> np.ndarray:
             q = quat.multiply(x_q, quat.from_rotation_vector(dx[:3][None]))
-            prop = mh.propagate_two_sided(x_w + dx[3:], t_u, INERTIA, 0.02)
-            return model.whitened(q, prop, idx)[0][0]
+            prop = mh.propagate_two_sided(x_w + dx[3:], t_u, INERTIA, 0.02)  # noqa: B023 (called in this iteration)
+            return model.whitened(q, prop, idx)[0][0]  # noqa: B023 (called in this iteration)
 
         prop0 = mh.propagate_two_sided(x_w, t_u, INERTIA, 0.02)
-        r0, j = model.whitened(x_q, prop0, idx)
+        _, j = model.whitened(x_q, prop0, idx)
         num = np.stack([-(res(e * 1e-7) - res(-e * 1e-7)) / 2e-7 for e in np.eye(6)], axis=-1)
         if model is hci:
             # Gauss-Newton: the time conversion 1/|g_dot| is held at the linearisation point
@@ -132,14 +134,14 @@ def test_two_sided_propagation_matches_the_truth_on_both_sides() -> None:
     np.testing.assert_allclose(prop.omega_rad_s[0], w_true, atol=1e-7)
     # sensitivity to omega0 on the backward side, by central differences
     dw = 1e-6
-    p_hi = mh.propagate_two_sided((w0 + [0, 0, dw])[None], t, INERTIA, 0.01)
-    p_lo = mh.propagate_two_sided((w0 - [0, 0, dw])[None], t, INERTIA, 0.01)
+    p_hi = mh.propagate_two_sided((w0 + np.array([0.0, 0.0, dw]))[None], t, INERTIA, 0.01)
+    p_lo = mh.propagate_two_sided((w0 - np.array([0.0, 0.0, dw]))[None], t, INERTIA, 0.01)
     dtheta = quat.attitude_error_body_rad(dynamics.attitude(q0[None], p_hi)[0], dynamics.attitude(q0[None], p_lo)[0]) / (2 * dw)
     np.testing.assert_allclose(prop.phi_theta_omega[0, :, :, 2], dtheta, atol=1e-5)
 
 
 def test_spurious_pulse_is_rejected() -> None:
-    body, q0, w0 = _truth(1)
+    body, q0, _ = _truth(1)
     mag, hci = _models(body, np.zeros(3))
     t_bad = 0.5 * (hci.t_rel_s[0] + hci.t_rel_s[1])  # a pulse half-way between two true crossings
     order = np.argsort(np.append(hci.t_rel_s, t_bad))
@@ -189,10 +191,10 @@ def test_bad_model_data_is_a_one_line_error() -> None:
 def test_joint_gps_batch_recovers_the_exact_state_and_tightens_the_covariance() -> None:
     """The GPS batch with the magnetometer + HCI rows as extra models (epoch at the window start)."""
     rng = np.random.default_rng(11)
-    body, q_mid, w_mid = _truth(5)
+    body, _, _ = _truth(5)
     q_start, w_start = body.state(np.array([-HALF_S]))
     mag, hci = _models(body, np.array([5e-8, 2e-8, -1e-7]), noise_t=2e-8)
-    shift = lambda m, **kw: type(m)(**{**m.__dict__, "t_rel_s": m.t_rel_s + HALF_S, **kw})  # noqa: E731
+    shift = lambda m, **kw: type(m)(**{**m.__dict__, "t_rel_s": m.t_rel_s + HALF_S, **kw})
     mag0, hci0 = shift(mag), shift(hci)
     settings = EstimatorSettings(INERTIA, SPIN_PERIOD_S, max_step_s=0.02)
     data, _ = _phases(rng, q_start[0], w_start[0])

@@ -50,7 +50,7 @@ def test_joint_batches_are_tighter_and_order_independent(streams: Any) -> None:
     joint = _batches(_run(JointAttitudeStage(), merged), "/attitude/joint/batch")
     sensors_first = _batches(_run(JointAttitudeStage(), sensors + phases), "/attitude/joint/batch")
     assert len(joint) == len(gps) == 1
-    for j, g, s in zip(joint, gps, sensors_first):
+    for j, g, s in zip(joint, gps, sensors_first, strict=True):
         assert j.converged and g.converged, (j.status_reason, g.status_reason)
         assert stamp_ns(j) == stamp_ns(g)
         cj, cg = np.asarray(j.covariance).reshape(6, 6), np.asarray(g.covariance).reshape(6, 6)
@@ -65,5 +65,5 @@ def test_without_sensors_the_joint_batch_is_the_gps_batch(streams: Any) -> None:
     gps = _run(AttitudeStage(), phases)
     joint = _run(JointAttitudeStage(), phases)
     assert [o.topic for o in joint] == [o.topic.replace("/attitude/", "/attitude/joint/") for o in gps]
-    for j, g in zip(_batches(joint, "/attitude/joint/batch"), _batches(gps, "/attitude/batch")):
+    for j, g in zip(_batches(joint, "/attitude/joint/batch"), _batches(gps, "/attitude/batch"), strict=True):
         assert (j.q0.x, j.q0.y, j.q0.z, j.q0.w, j.cost) == (g.q0.x, g.q0.y, g.q0.z, g.q0.w, g.cost)

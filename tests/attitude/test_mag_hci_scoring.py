@@ -30,7 +30,7 @@ def _write(bag: Path, with_truth: bool) -> None:
     v3 = msg_type("geometry_msgs/msg/Vector3")
     with BagWriter(bag) as writer:
         for i, ti in enumerate(t):
-            t_ns = T0_NS + int(round(ti * 1e9))
+            t_ns = T0_NS + round(ti * 1e9)
             if with_truth:
                 writer.write("/truth/attitude", "geometry_msgs/msg/QuaternionStamped",
                              qs(header=header(t_ns, "eci"), quaternion=_q_msg(q_true[i])), t_ns)

@@ -6,7 +6,8 @@ import itertools
 import numpy as np
 import pytest
 
-from spin_att_nodes.attitude import dynamics, lambda_, models, quaternion as quat
+from spin_att_nodes.attitude import dynamics, lambda_, models
+from spin_att_nodes.attitude import quaternion as quat
 
 J = np.diag([6.0, 6.3, 0.9])
 LAM = 0.1903

@@ -8,7 +8,13 @@ import pytest
 
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.io.typestore import header, msg_type
-from spin_att_nodes.scoring.attitude import ScoringInputs, crb_sigma_m, noisy_diff_phase_from_truth, predicted_accuracy, score
+from spin_att_nodes.scoring.attitude import (
+    ScoringInputs,
+    crb_sigma_m,
+    noisy_diff_phase_from_truth,
+    predicted_accuracy,
+    score,
+)
 
 T0_NS = 1_325_034_000 * 10**9
 W_TRUE = np.array([0.0, 0.0, 2.0])
@@ -22,9 +28,10 @@ def _truth() -> ScoringInputs:
     t = np.arange(0, 201) * 0.05
     q = _q_true(t)
     qs, ws = [], []
-    for ti, qi in zip(t, q):
-        h = header(T0_NS + int(round(ti * 1e9)), "eci")
-        qs.append(msg_type("geometry_msgs/msg/QuaternionStamped")(header=h, quaternion=msg_type("geometry_msgs/msg/Quaternion")(x=qi[0], y=qi[1], z=qi[2], w=qi[3])))
+    for ti, qi in zip(t, q, strict=True):
+        h = header(T0_NS + round(ti * 1e9), "eci")
+        quaternion = msg_type("geometry_msgs/msg/Quaternion")(x=qi[0], y=qi[1], z=qi[2], w=qi[3])
+        qs.append(msg_type("geometry_msgs/msg/QuaternionStamped")(header=h, quaternion=quaternion))
         ws.append(msg_type("geometry_msgs/msg/Vector3Stamped")(header=h, vector=msg_type("geometry_msgs/msg/Vector3")(x=0.0, y=0.0, z=2.0)))
     return ScoringInputs(truth_attitude=qs, truth_rate=ws, line_bias_m=0.0)
 
@@ -34,7 +41,7 @@ def _batch(t_s: float, err_rad: np.ndarray, err_w: np.ndarray, sigma: float, con
     w = W_TRUE + err_w
     cov = np.diag([sigma**2] * 3 + [(sigma / 10) ** 2] * 3).reshape(-1)
     return msg_type("spin_att_msgs/msg/AttitudeBatch")(
-        header=header(T0_NS + int(round(t_s * 1e9)), "eci"), eci_epoch_gps_s=0.0, window_start_rel_s=0.0, window_end_rel_s=6.0,
+        header=header(T0_NS + round(t_s * 1e9), "eci"), eci_epoch_gps_s=0.0, window_start_rel_s=0.0, window_end_rel_s=6.0,
         q0=msg_type("geometry_msgs/msg/Quaternion")(x=q[0], y=q[1], z=q[2], w=q[3]),
         omega0_body_rad_s=msg_type("geometry_msgs/msg/Vector3")(x=w[0], y=w[1], z=w[2]),
         covariance=cov, delta_rho0_m=0.0, arc_prns=np.zeros(0, np.uint8), arc_ids=np.zeros(0, np.uint32),
@@ -113,7 +120,7 @@ def test_noise_fully_correlated_within_an_arc_is_one_draw_per_arc() -> None:
     arcs = [_truth_arc(b, 7) for b in range(400)]
     sigmas = np.where(np.arange(400) % 2 == 0, 0.001, 0.004)
     out = noisy_diff_phase_from_truth(arcs, sigmas, np.random.default_rng(0), correlation_time_s=math.inf)
-    err = np.array([np.asarray(o.single_diff_range_m) - np.asarray(a.single_diff_range_m) for o, a in zip(out, arcs)])
+    err = np.array([np.asarray(o.single_diff_range_m) - np.asarray(a.single_diff_range_m) for o, a in zip(out, arcs, strict=True)])
     err -= 0.19 * np.round(err[:, :1] / 0.19)  # the random integer per arc
     assert np.ptp(err, axis=1).max() < 1e-12  # constant over each arc
     assert [float(o.sigma_m[0]) for o in out[:2]] == [0.001, 0.004]

@@ -31,7 +31,7 @@ def _lfsr(taps: tuple[int, ...]) -> np.ndarray:
         fb = 0
         for t in taps:
             fb ^= reg[t - 1]
-        reg = [fb] + reg[:9]
+        reg = [fb, *reg[:9]]
     return np.array(out)
 
 

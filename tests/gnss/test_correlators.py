@@ -66,7 +66,7 @@ def test_autocorrelation_of_ca_codes() -> None:
     fine = 64
     c = np.repeat(ca_code(7).astype(float), fine)
     for d in (0.25, -0.6, 1.3):
-        shift = int(round(d * fine))
+        shift = round(d * fine)
         direct = np.mean(c * np.roll(c, -shift))
         r, _ = interp_autocorrelation(rho, np.array([shift / fine]))
         assert r[0] == pytest.approx(direct, abs=1e-9)

@@ -109,7 +109,7 @@ def test_unhealthy_and_bogus_records_rejected(caplog: pytest.LogCaptureFixture) 
 def _to_rinex3(rinex2: str, with_glonass: bool) -> str:
     """Rewrite a RINEX 2 GPS nav file as RINEX 3.04 (4-digit years, 'Gnn', 4X continuation)."""
     lines = rinex2.splitlines()
-    end = next(i for i, l in enumerate(lines) if "END OF HEADER" in l)
+    end = next(i for i, line in enumerate(lines) if "END OF HEADER" in line)
     out = [f"{'3.04':>9}{'':11}{'N: GNSS NAV DATA':20}{'M: MIXED' if with_glonass else 'G: GPS':20}RINEX VERSION / TYPE",
            f"{'':60}END OF HEADER"]
     for line in lines[end + 1:]:
@@ -132,31 +132,31 @@ def test_rinex3_gives_the_same_records(tmp_path: Path, with_glonass: bool) -> No
 
 
 def test_unreadable_files(tmp_path: Path) -> None:
-    with pytest.raises(EphemerisError, match="missing.n: cannot read"):
+    with pytest.raises(EphemerisError, match=r"missing\.n: cannot read"):
         read_rinex_nav(tmp_path / "missing.n")
     bad = tmp_path / "bad.n"
     lines = NAV_2010.read_text().splitlines()
     lines[12] = lines[12][:22] + "0.4XXX0000000D+05" + lines[12][39:]
     bad.write_text("\n".join(lines) + "\n")
-    with pytest.raises(EphemerisError, match=r"bad.n:13: cannot parse number"):
+    with pytest.raises(EphemerisError, match=r"bad\.n:13: cannot parse number"):
         read_rinex_nav(bad)
     short = tmp_path / "short.n"
     short.write_text("\n".join(NAV_2010.read_text().splitlines()[:13]) + "\n")
-    with pytest.raises(EphemerisError, match=r"short.n:9: navigation record has 5 lines"):
+    with pytest.raises(EphemerisError, match=r"short\.n:9: navigation record has 5 lines"):
         read_rinex_nav(short)
     nohdr = tmp_path / "nohdr.n"
     nohdr.write_text("garbage\n")
-    with pytest.raises(EphemerisError, match="nohdr.n:1: no END OF HEADER"):
+    with pytest.raises(EphemerisError, match=r"nohdr\.n:1: no END OF HEADER"):
         read_rinex_nav(nohdr)
     obs = tmp_path / "obs.o"
     obs.write_text(f"{'2.11':>9}{'':11}{'OBSERVATION DATA':20}{'G':20}RINEX VERSION / TYPE\n")
-    with pytest.raises(EphemerisError, match="obs.o:1: not a GPS navigation file"):
+    with pytest.raises(EphemerisError, match=r"obs\.o:1: not a GPS navigation file"):
         read_rinex_nav(obs)
 
 
 def test_week_taken_from_toc_when_the_file_gives_the_transmission_week(tmp_path: Path) -> None:
     lines = NAV_2022.read_text().splitlines()
-    first = next(i for i, l in enumerate(lines) if "END OF HEADER" in l) + 1
+    first = next(i for i, line in enumerate(lines) if "END OF HEADER" in line) + 1
     assert "0.219000000000D+04" in lines[first + 5]
     lines[first + 5] = lines[first + 5].replace("0.219000000000D+04", "0.218900000000D+04")
     path = tmp_path / "week.22n"

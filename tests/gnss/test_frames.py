@@ -5,10 +5,10 @@ import numpy as np
 
 from spin_att_nodes.constants import OMEGA_EARTH_RAD_S, WGS84_A_M, WGS84_F
 from spin_att_nodes.gnss.frames import (
-    eci_epoch_change_quaternion,
     ecef_to_eci,
     ecef_to_eci_velocity,
     ecef_to_geodetic,
+    eci_epoch_change_quaternion,
     eci_to_ecef,
     enu_rotation,
     geodetic_to_ecef,
@@ -71,7 +71,7 @@ def test_inertial_velocity_of_a_ground_point() -> None:
     # And it equals the time derivative of ecef_to_eci by central difference.
     r0, v0 = np.array([4e6, -3e6, 4e6]), np.array([100.0, 2000.0, -50.0])
     dt = 1e-3
-    pos = lambda t: ecef_to_eci(r0 + v0 * t, 30.0 + t, 0.0)  # noqa: E731
+    pos = lambda t: ecef_to_eci(r0 + v0 * t, 30.0 + t, 0.0)
     np.testing.assert_allclose(ecef_to_eci_velocity(r0, v0, 30.0, 0.0), (pos(dt) - pos(-dt)) / (2 * dt), atol=1e-5)
 
 
@@ -84,7 +84,7 @@ def test_enu_rotation() -> None:
     up = geodetic_to_ecef(lat, lon, 1.0) - base
     north = geodetic_to_ecef(lat + 1e-7, lon, 0.0) - base
     east = geodetic_to_ecef(lat, lon + 1e-7, 0.0) - base
-    for row, d in zip(rot, (east, north, up)):
+    for row, d in zip(rot, (east, north, up), strict=True):
         np.testing.assert_allclose(row, d / np.linalg.norm(d), atol=1e-6)
     assert enu_rotation(np.zeros(4), np.zeros(4)).shape == (4, 3, 3)
 

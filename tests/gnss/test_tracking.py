@@ -79,7 +79,7 @@ def test_synthetic_burst_with_a_bit_flip() -> None:
         TrackRequest(0, 9, -2190.0, 800.6, 20.0, 0.2, 0.0, 10.0, np.nan),
     ]
     out = track_burst([z], [code_noise_variance(z, FS)], FS, F_L1_HZ, reqs, TrackingParams())
-    for r, (phase, chips), spec in zip(out, truth, specs):
+    for r, (phase, chips), spec in zip(out, truth, specs, strict=True):
         inside = r.t_rel_s <= t[-1]
         err = r.state[inside, 0] - np.interp(r.t_rel_s[inside], t, phase)
         err -= 0.5 * np.round(2 * np.median(err))

@@ -47,7 +47,7 @@ def test_round_trip_every_type(tmp_path: Path, compress: bool) -> None:
         assert reader.end_ns == 1_000 + 10 * (len(SPIN_ATT_TYPES + STANDARD_TYPES) - 1) + 2
         assert {t: c for t, (_, c) in reader.topics.items()} == {w[0]: 3 for w in written}
     assert [(t, n, ts) for t, n, ts, _ in read] == [(t, n, ts) for t, n, ts, _ in written]
-    for (_, typename, _, got), (_, _, _, want) in zip(read, written):
+    for (_, typename, _, got), (_, _, _, want) in zip(read, written, strict=True):
         assert field_differences(got, want, typename) == [], typename
 
 
@@ -112,9 +112,8 @@ def test_truncated_mcap_one_line_error_and_recover(tmp_path: Path) -> None:
     size = mcap_file.stat().st_size
     with mcap_file.open("r+b") as f:
         f.truncate(size * 2 // 3)
-    with pytest.raises(BagError) as err:
-        with BagReader(bag):
-            pass
+    with pytest.raises(BagError) as err, BagReader(bag):
+        pass
     message = str(err.value)
     assert "\n" not in message and str(bag) in message and "spin-att recover" in message
 

@@ -8,10 +8,12 @@ from spin_att_nodes.io.samplebag import field_differences, random_message
 from spin_att_nodes.io.typestore import deserialize, serialize, typestore
 
 pytest.importorskip("rclpy")
-from spin_att_nodes.nodes.base import ros_type  # noqa: E402  (activates the built workspace)
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message
 
-TYPES = sorted(t for t in typestore().types if t.startswith("spin_att_msgs/")) + [
+from spin_att_nodes.nodes.base import ros_type
+
+TYPES = [
+    *sorted(t for t in typestore().types if t.startswith("spin_att_msgs/")),
     "sensor_msgs/msg/MagneticField",
     "geometry_msgs/msg/QuaternionStamped",
     "geometry_msgs/msg/Vector3Stamped",

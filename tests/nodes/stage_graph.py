@@ -39,7 +39,7 @@ def run_stage_graph(
         output=str(out_bag), topics=outputs, expect_end_from=[name])))
     node = ros_graph.add(StageNode(stage_cls, config_cls, name, context=ctx,
                                    parameter_overrides=params(upstream=["replay"], **node_params)))
-    replay = dict(bag=str(in_bag), wait_for_subscribers=["*"])
+    replay = {"bag": str(in_bag), "wait_for_subscribers": ["*"]}
     if replay_topics is not None:
         replay["topics"] = replay_topics
     ros_graph.add(ReplayNode(context=ctx, parameter_overrides=params(**replay)))

@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
-from stage_graph import SMALL_BAG, run_stage_graph  # noqa: E402
-
-from spin_att_nodes.io.bag import BagWriter  # noqa: E402
-from spin_att_nodes.io.typestore import serialize, stamp_ns  # noqa: E402
-from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage  # noqa: E402
-from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth, read_inputs  # noqa: E402
+from spin_att_nodes.io.bag import BagWriter
+from spin_att_nodes.io.typestore import serialize, stamp_ns
+from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage
+from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth, read_inputs
+from stage_graph import SMALL_BAG, run_stage_graph
 
 OUTPUTS = ["/attitude/batch", "/attitude/quaternion", "/attitude/angular_velocity"]
 

@@ -8,11 +8,10 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
-from stage_graph import SMALL_BAG, run_stage_graph  # noqa: E402
-
-from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
-from spin_att_nodes.io.typestore import serialize  # noqa: E402
-from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage  # noqa: E402
+from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.typestore import serialize
+from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage
+from stage_graph import SMALL_BAG, run_stage_graph
 
 INPUTS = ("/gnss/tracks", "/gps/ephemeris", "/nav/receiver_state")
 

@@ -104,7 +104,7 @@ def test_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, sensor_bag:
     assert node.published == {BATCH: 3, QUAT: 3 * 121}
     assert n_quat == 3 * 121
     assert len(got) == len(want) == 3
-    for g, w in zip(got, want):
+    for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose([g.q0.x, g.q0.y, g.q0.z, g.q0.w], [w.q0.x, w.q0.y, w.q0.z, w.q0.w], atol=1e-12)
         np.testing.assert_allclose(g.covariance, w.covariance, rtol=1e-9)
         assert g.converged == w.converged

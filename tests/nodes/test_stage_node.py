@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
-from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.parameter import Parameter
 
-from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
-from spin_att_nodes.io.samplebag import sample_messages  # noqa: E402
-from spin_att_nodes.io.typestore import header, msg_type  # noqa: E402
-from spin_att_nodes.nodes.base import NodeConfigError, StageNode  # noqa: E402
-from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
-from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
-from spin_att_nodes.pipeline.stage import Output  # noqa: E402
+from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.samplebag import sample_messages
+from spin_att_nodes.io.typestore import header, msg_type
+from spin_att_nodes.nodes.base import NodeConfigError, StageNode
+from spin_att_nodes.nodes.record import RecordNode
+from spin_att_nodes.nodes.replay import ReplayNode
+from spin_att_nodes.pipeline.stage import Output
 
 SCALED = "/test/scaled"
 SUMMARY = "/test/summary"

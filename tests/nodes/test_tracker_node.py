@@ -7,11 +7,10 @@ from typing import Any
 import pytest
 
 pytest.importorskip("rclpy")
-from stage_graph import SMALL_BAG, run_stage_graph  # noqa: E402
-
-from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
-from spin_att_nodes.io.typestore import serialize  # noqa: E402
-from spin_att_nodes.pipeline.tracker import STATUS_TRACKED, TrackerConfig, TrackerStage  # noqa: E402
+from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.typestore import serialize
+from spin_att_nodes.pipeline.tracker import STATUS_TRACKED, TrackerConfig, TrackerStage
+from stage_graph import SMALL_BAG, run_stage_graph
 
 INPUTS = ("/rf/bursts", "/gps/ephemeris", "/nav/receiver_state")
 

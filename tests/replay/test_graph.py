@@ -14,11 +14,10 @@ from typing import Any
 import numpy as np
 import pytest
 
+from conftest import SMALL_BAG
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.typestore import stamp_ns
 from spin_att_nodes.pipeline.process import read_run_info
-
-from conftest import SMALL_BAG
 
 pytest.importorskip("rclpy")
 
@@ -63,14 +62,14 @@ def test_in_process_graph_agrees_with_process(processed_small: Path, tmp_path: P
     assert run.returncode == 0, run.stderr[-3000:]
     assert _counts(out) == _counts(processed_small)  # every topic, nothing lost
     offline, graph = _by_topic(processed_small), _by_topic(out)
-    for (tg, g), (tp, p) in zip(graph["/gnss/tracks"], offline["/gnss/tracks"]):
+    for (tg, g), (tp, p) in zip(graph["/gnss/tracks"], offline["/gnss/tracks"], strict=True):
         assert (tg, g.burst_index, g.antenna_id, g.prn, g.status) == (tp, p.burst_index, p.antenna_id, p.prn,
                                                                        p.status)
         np.testing.assert_allclose(g.carrier_phase_cycles, p.carrier_phase_cycles, rtol=0, atol=1e-9)
     for topic in ESTIMATES:
         assert len(graph[topic]) > 0
         assert [t for t, _ in graph[topic]] == [t for t, _ in offline[topic]]
-        for (_, g), (_, p) in zip(graph[topic], offline[topic]):
+        for (_, g), (_, p) in zip(graph[topic], offline[topic], strict=True):
             np.testing.assert_allclose(_numbers(g), _numbers(p), rtol=0, atol=1e-9)
     info = read_run_info(out)
     assert info is not None and info["command"] == "graph (in-process)" and info["complete"]

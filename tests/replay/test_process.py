@@ -12,13 +12,12 @@ from typing import Any
 import pytest
 from scipy.stats import chi2
 
+from conftest import SMALL_BAG
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.config import ConfigError
 from spin_att_nodes.pipeline.process import ProcessAborted, read_run_info, run_process
 from spin_att_nodes.pipeline.registry import GRAPH, default_params_file, graph_specs, stages_from_file
 from spin_att_nodes.pipeline.stage import Output
-
-from conftest import SMALL_BAG
 
 # Issue 5's figures hold for the default 60 s bag (14 batches). bags/mica_small has 10 s, so
 # 2 batches: a statistic over n batches is scaled to the 99 % bound its sampling spread allows
@@ -64,10 +63,10 @@ def test_small_bag_meets_the_rate_accuracy_figure_scaled_to_it(small_report: tup
 def test_output_holds_every_input_and_the_estimates(processed_small: Path) -> None:
     with BagReader(SMALL_BAG) as reader:
         inputs = {t: n for t, (_, n) in reader.topics.items()}
-        raw_in = [m for m in reader.raw_messages(["/rf/bursts", "/gps/ephemeris"])]
+        raw_in = list(reader.raw_messages(["/rf/bursts", "/gps/ephemeris"]))
     with BagReader(processed_small) as reader:
         out = {t: n for t, (_, n) in reader.topics.items()}
-        raw_out = [m for m in reader.raw_messages(["/rf/bursts", "/gps/ephemeris"])]
+        raw_out = list(reader.raw_messages(["/rf/bursts", "/gps/ephemeris"]))
     produced = {t for s in stages_from_file(default_params_file()) for t in s.output_topics}
     assert set(out) == set(inputs) | produced
     assert {t: out[t] for t in inputs} == inputs

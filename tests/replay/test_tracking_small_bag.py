@@ -54,7 +54,7 @@ def test_interleaving_does_not_change_the_output(inputs: list) -> None:
     b = _run(TrackerStage(), bursts_first)
     assert len(a) == len(b) > 0
     for x, y in zip(sorted(a, key=lambda m: (m.burst_index, m.antenna_id, m.prn)),
-                    sorted(b, key=lambda m: (m.burst_index, m.antenna_id, m.prn))):
+                    sorted(b, key=lambda m: (m.burst_index, m.antenna_id, m.prn)), strict=True):
         assert (x.burst_index, x.antenna_id, x.prn, x.status) == (y.burst_index, y.antenna_id, y.prn, y.status)
         np.testing.assert_array_equal(x.carrier_phase_cycles, y.carrier_phase_cycles)
 

@@ -6,6 +6,8 @@ correlation with the unit replica is ``a / 2`` and ``C/N0 = a^2 f_s / (4 sigma^2
 """
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from scipy.stats import norm
@@ -15,8 +17,8 @@ from spin_att_nodes.gnss.codes import ca_code
 from spin_att_nodes.sim.ifgen import (
     NavBits,
     amplitude_for_cn0,
-    lobatto_nodes,
     fit_piece,
+    lobatto_nodes,
     piece_bounds,
     quantize,
     quantize_burst,
@@ -106,7 +108,7 @@ def test_quantiser_levels_and_agc_threshold() -> None:
 def test_pieces_cover_a_long_burst_and_polynomials_reproduce_the_delay() -> None:
     bounds = piece_bounds(2_857_000, FS)
     assert bounds[0][0] == 0 and bounds[-1][1] == 2_857_000
-    assert all(b[1] == a[0] for b, a in zip(bounds[:-1], bounds[1:]))
+    assert all(b[1] == a[0] for b, a in itertools.pairwise(bounds))
     assert max(b - a for a, b in bounds) <= 0.025 * FS + 1
     piece = _piece(45.0, False)
     t = np.linspace(0.0, (N - 1) / FS, 50)

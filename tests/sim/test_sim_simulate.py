@@ -1,6 +1,7 @@
 """End to end: a short simulated bag, checked against geometry computed here independently."""
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -222,7 +223,7 @@ def test_continuous_signal_has_no_jumps_between_pieces_and_bursts() -> None:
             pieces.setdefault((p.antenna, p.prn), []).append((burst.offset_s, p))
     joins = 0
     for seq in pieces.values():
-        for (off_a, a), (off_b, b) in zip(seq[:-1], seq[1:]):
+        for (off_a, a), (off_b, b) in itertools.pairwise(seq):
             t_next = off_b + b.n0 / fs  # the first sample after piece a, window time
             # piece a extrapolated by one sample vs piece b at its first sample
             phase_a = a.carrier_phase_cycles(t_next - off_a)

@@ -16,18 +16,18 @@ import tempfile
 from pathlib import Path
 
 import yaml
-from launch import LaunchContext, LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
+from launch import LaunchContext, LaunchDescription
 from spin_att_nodes.nodes.graph import GraphPlan
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, default_params_file, graph_specs, stages_from_file
 
 
-def _nodes(context: LaunchContext) -> list:
+def _nodes(context: LaunchContext) -> list[Node]:
     bag = LaunchConfiguration("bag").perform(context)
     output = LaunchConfiguration("output").perform(context)
     params = LaunchConfiguration("params_file").perform(context) or str(default_params_file() or "")

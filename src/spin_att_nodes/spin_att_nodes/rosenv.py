@@ -27,9 +27,9 @@ import importlib.util
 import os
 import sys
 import tempfile
-from typing import IO
 from collections.abc import Mapping
 from pathlib import Path
+from typing import IO
 
 PACKAGES = ("spin_att_msgs", "spin_att_nodes")
 """The colcon packages of the workspace."""
@@ -162,7 +162,7 @@ def reserve_domain_id(start: int | None = None) -> tuple[int, IO[bytes]]:
     first = (os.getpid() * 7919 if start is None else start - 1) % MAX_DOMAIN_ID
     for k in range(MAX_DOMAIN_ID):
         domain_id = 1 + (first + k) % MAX_DOMAIN_ID
-        handle = open(Path(tempfile.gettempdir()) / f"spin_att_ros_domain_{domain_id}.lock", "ab")  # noqa: SIM115
+        handle = open(Path(tempfile.gettempdir()) / f"spin_att_ros_domain_{domain_id}.lock", "ab")  # noqa: SIM115 (kept open: the lock lives as long as the handle)
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

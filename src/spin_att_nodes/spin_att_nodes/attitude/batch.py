@@ -218,9 +218,9 @@ class _Problem:
         if not self.extra:
             return fix, h_jac
         # Extra models: their whitened rows are appended to the residual and the Jacobian.
-        rows = [x.whitened(q0, prop, idx) for x, idx in zip(self.extra, self.extra_index)]
-        r_x = np.concatenate([np.broadcast_to(r, (q0.shape[0],) + r.shape[1:]) for r, _ in rows], axis=1)
-        j_x = np.concatenate([np.broadcast_to(j, (q0.shape[0],) + j.shape[1:]) for _, j in rows], axis=1)
+        rows = [x.whitened(q0, prop, idx) for x, idx in zip(self.extra, self.extra_index, strict=True)]
+        r_x = np.concatenate([np.broadcast_to(r, (q0.shape[0], *r.shape[1:])) for r, _ in rows], axis=1)
+        j_x = np.concatenate([np.broadcast_to(j, (q0.shape[0], *j.shape[1:])) for _, j in rows], axis=1)
         fix = models.ArcIntegerFix(
             fix.delta_rho0_m, fix.integers, np.concatenate([fix.residual_m, r_x], 1), fix.cost + np.einsum("kr,kr->k", r_x, r_x)
         )
@@ -406,7 +406,7 @@ def solve_batch(
         if best[0] <= threshold:
             return "chi2"
         same = [_same(x[1], best[1], settings.same_minimum_rad) for x in minima[1:]]
-        distinct_ok = all(x[0] >= settings.distinct_cost_ratio * best[0] for x, s in zip(minima[1:], same) if not s)
+        distinct_ok = all(x[0] >= settings.distinct_cost_ratio * best[0] for x, s in zip(minima[1:], same, strict=True) if not s)
         if any(same) and distinct_ok and best[0] <= settings.repeated_max_cost_ratio * threshold:
             return "repeated"
         return ""

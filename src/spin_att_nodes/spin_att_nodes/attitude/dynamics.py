@@ -56,7 +56,7 @@ def euler_omega_dot(omega_rad_s: Array, inertia_kg_m2: Array) -> Array:
 
 def quaternion_rate(q: Array, omega_rad_s: Array) -> Array:
     """Eq. (10): ``q_dot = 1/2 q (x) [omega, 0]`` in [x, y, z, w] order."""
-    return 0.5 * quat.multiply(q, np.concatenate([omega_rad_s, np.zeros(omega_rad_s.shape[:-1] + (1,))], -1))
+    return 0.5 * quat.multiply(q, np.concatenate([omega_rad_s, np.zeros((*omega_rad_s.shape[:-1], 1))], -1))
 
 
 @dataclass(frozen=True)
@@ -165,9 +165,9 @@ def propagate(
         y = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
         y[:, :4] /= np.linalg.norm(y[:, :4], axis=1, keepdims=True)
         out[k] = y
-    sel = np.moveaxis(out[idx_of_t], 0, 1).reshape(lead + (t.size, 25))
+    sel = np.moveaxis(out[idx_of_t], 0, 1).reshape((*lead, t.size, 25))
     p_t = sel[..., :4]
-    m = sel[..., 7:].reshape(lead + (t.size, 6, 3))
+    m = sel[..., 7:].reshape((*lead, t.size, 6, 3))
     return Propagation(
         t_s=t,
         p=p_t,

@@ -50,17 +50,18 @@ torque-free fit is best in the middle of the window, which is where the mag/HCI 
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field, replace
-from typing import Protocol
+from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from spin_att_nodes.attitude import dynamics
-from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.earth.horizon import earth_angular_radius_rad
 from spin_att_nodes.earth.magfield import field_eci_t
 from spin_att_nodes.gnss.frames import ecef_to_eci
@@ -76,8 +77,10 @@ class MagHciError(ValueError):
 class MeasurementModel(Protocol):
     """A pluggable batch measurement model (see the module docstring)."""
 
-    t_rel_s: Array
-    """(N,) times (relative to the batch epoch) at which the model needs the state."""
+    @property
+    def t_rel_s(self) -> Array:
+        """(N,) times (relative to the batch epoch) at which the model needs the state."""
+        ...
 
     @property
     def n_rows(self) -> int:
@@ -335,8 +338,9 @@ def build_mag_model(
     ok = np.all(np.isfinite(field_body_t), axis=1)
     t_rel_s, field_body_t = t_rel_s[ok], field_body_t[ok]
     bins, inverse, counts = np.unique(np.floor(t_rel_s / bin_s), return_inverse=True, return_counts=True)
+    # (bincount with weights is float64; numpy's stubs type it as integer counts)
     t_bin = np.bincount(inverse, weights=t_rel_s, minlength=bins.size) / counts
-    b_bin = np.stack([np.bincount(inverse, weights=field_body_t[:, i], minlength=bins.size) for i in range(3)], -1)
+    b_bin = cast(Array, np.stack([np.bincount(inverse, weights=field_body_t[:, i], minlength=bins.size) for i in range(3)], -1))
     b_bin /= counts[:, None]
     b_eci = (
         field_eci_t(positions.ecef_m(t_bin), positions.t_ref_gps_s + t_bin, eci_epoch_gps_s)
@@ -366,7 +370,7 @@ class _Stack:
         # plus fillers wherever a gap exceeds max_step_s, instead of a uniform grid on top.
         nodes = np.unique(np.append(t_all, 0.0))
         fill = [np.linspace(a, b, int(np.ceil((b - a) / settings.max_step_s)) + 1)[1:-1]
-                for a, b in zip(nodes[:-1], nodes[1:]) if b - a > settings.max_step_s]
+                for a, b in itertools.pairwise(nodes) if b - a > settings.max_step_s]
         self.t_unique = np.unique(np.concatenate([nodes, *fill]))
         inverse = np.searchsorted(self.t_unique, t_all)
         bounds = np.cumsum([0] + [t.size for t in times])
@@ -378,10 +382,10 @@ class _Stack:
 
     def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[Array, Array]:
         """Stacked whitened residual (K, R) and Jacobian (K, R, 6)."""
-        parts = [m.whitened(q0, prop, idx) for m, idx in zip(self.models, self.index)]
+        parts = [m.whitened(q0, prop, idx) for m, idx in zip(self.models, self.index, strict=True)]
         k = q0.shape[0]
-        r = np.concatenate([np.broadcast_to(p[0], (k,) + p[0].shape[1:]) for p in parts], axis=1)
-        j = np.concatenate([np.broadcast_to(p[1], (k,) + p[1].shape[1:]) for p in parts], axis=1)
+        r = np.concatenate([np.broadcast_to(p[0], (k, *p[0].shape[1:])) for p in parts], axis=1)
+        j = np.concatenate([np.broadcast_to(p[1], (k, *p[1].shape[1:])) for p in parts], axis=1)
         return r, j
 
     @property
@@ -472,7 +476,7 @@ def solve_mag_hci(
         stack = _Stack([m for m in (mag, hci) if m is not None], settings)
         q_b, w_b, _, i_b = _lm(stack, q_b, w_b, settings.max_iterations)
         it_b += int(i_b[0])
-    if rejected and all_hci is not None:
+    if rejected and all_hci is not None and hci is not None:
         # a good crossing dropped while an outlier still pulled the solution comes back
         full = _Stack([m for m in (mag, all_hci) if m is not None], settings)
         keep = _hci_scores(full, all_hci, q_b, w_b) <= settings.outlier_sigma

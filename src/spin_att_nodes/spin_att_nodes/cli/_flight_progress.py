@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import sys
 from types import TracebackType
+from typing import Any
 
 from tqdm import tqdm
 
@@ -17,11 +18,11 @@ class FlightProgress:
     def __init__(self, desc: str) -> None:
         self.desc = desc
         self.plain = os.environ.get("CI", "").lower() == "true"
-        self._bar: tqdm | None = None
+        self._bar: tqdm[Any] | None = None
         self._next_tenth = 1
         self._total_s = 0.0
 
-    def __enter__(self) -> "FlightProgress":
+    def __enter__(self) -> FlightProgress:
         return self
 
     def __exit__(

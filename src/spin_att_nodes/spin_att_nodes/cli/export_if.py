@@ -8,6 +8,7 @@ byte for byte.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import re
 from pathlib import Path
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     half_sample_ns = 0.5e9 / fs
     contiguous = all(
         abs(b["start_ns"] + b["samples"] / fs * 1e9 - nxt["start_ns"]) <= half_sample_ns
-        for b, nxt in zip(bursts, bursts[1:])
+        for b, nxt in itertools.pairwise(bursts)
     )
     sidecar = {
         "format": SIDECAR_FORMAT,

@@ -13,7 +13,7 @@ import argparse
 import csv
 import json
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
@@ -40,7 +40,7 @@ from spin_att_nodes.io.typestore import stamp_ns
 COMMAND = "import-if"
 HELP = "turn raw IF files (one per antenna) into a bag of RF bursts, with ephemeris and receiver state"
 NS_PER_S = 1_000_000_000
-GPS_EPOCH_UTC = datetime(1980, 1, 6, tzinfo=timezone.utc)
+GPS_EPOCH_UTC = datetime(1980, 1, 6, tzinfo=UTC)
 LEAP_SECONDS = (  # (UTC date from which GPS - UTC = n seconds), IERS Bulletin C
     ((1981, 7, 1), 1), ((1982, 7, 1), 2), ((1983, 7, 1), 3), ((1985, 7, 1), 4), ((1988, 1, 1), 5),
     ((1990, 1, 1), 6), ((1991, 1, 1), 7), ((1992, 7, 1), 8), ((1993, 7, 1), 9), ((1994, 7, 1), 10),
@@ -111,12 +111,12 @@ def utc_to_gps_ns(text: str) -> int:
         utc = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
     except ValueError:
         raise ValueError(f"--start-utc: not an ISO 8601 time: {text!r}") from None
-    utc = utc.replace(tzinfo=timezone.utc) if utc.tzinfo is None else utc.astimezone(timezone.utc)
+    utc = utc.replace(tzinfo=UTC) if utc.tzinfo is None else utc.astimezone(UTC)
     if utc < GPS_EPOCH_UTC:
         raise ValueError(f"--start-utc: {text!r} is before the GPS epoch 1980-01-06")
     leap = 0
     for (y, m, d), n in LEAP_SECONDS:
-        if utc >= datetime(y, m, d, tzinfo=timezone.utc):
+        if utc >= datetime(y, m, d, tzinfo=UTC):
             leap = n
     delta = utc - GPS_EPOCH_UTC
     return (delta.days * 86400 + delta.seconds + leap) * NS_PER_S + delta.microseconds * 1000

@@ -12,6 +12,7 @@ and against the flight time the arcs cover) are printed too.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import time
@@ -75,7 +76,7 @@ def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]
         if args.from_truth_crb:
             sigma = crb_sigma_m(inp.truth_diff_phase, read_tracks(args.bag, "/truth/tracks"))
             seen = np.isfinite(sigma)
-            truth = [m for m, ok in zip(inp.truth_diff_phase, seen) if ok]
+            truth = [m for m, ok in zip(inp.truth_diff_phase, seen, strict=True) if ok]
             inp.diff_phase = noisy_diff_phase_from_truth(truth, sigma[seen], rng, correlation_time_s=math.inf)
         else:
             inp.diff_phase = noisy_diff_phase_from_truth(inp.truth_diff_phase, args.from_truth, rng)
@@ -87,11 +88,11 @@ def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]
             topics = list(dp_stage.input_topics)
             total = sum(reader.topics.get(t, ("", 0))[1] for t in topics)
             for topic, _, t_ns, msg in progress(reader.messages(topics), total, "diff_phase", "msg"):
-                produced += timed("diff_phase", lambda: dp_stage.on_message(topic, msg, t_ns))
+                produced += timed("diff_phase", functools.partial(dp_stage.on_message, topic, msg, t_ns))
         produced += timed("diff_phase", dp_stage.finish)
         inp.diff_phase = [o.msg for o in produced]
     for o in progress(produced, len(produced), "attitude", "arc"):
-        _collect(inp, timed("attitude", lambda: att.on_message(o.topic, o.msg, o.log_time_ns)))
+        _collect(inp, timed("attitude", functools.partial(att.on_message, o.topic, o.msg, o.log_time_ns)))
     _collect(inp, timed("attitude", att.finish))
     stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in inp.diff_phase]
     flight = (max(stamps) - min(stamps) + 0.5) if stamps else 0.0

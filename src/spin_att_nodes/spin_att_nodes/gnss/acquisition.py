@@ -94,13 +94,13 @@ def acquire(
     Raises:
         ValueError: the step does not divide 1 kHz, or the burst is shorter than ``n_ms``.
     """
-    n_sub = int(round(1000.0 / doppler_step_hz))
+    n_sub = round(1000.0 / doppler_step_hz)
     if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
     grid = grid_samples(z, sample_rate_hz, n_ms)
-    spectra = _wiped_spectra(grid, np.arange(n_sub) * doppler_step_hz)
+    spectra = _wiped_spectra(grid, np.arange(n_sub, dtype=np.float64) * doppler_step_hz)
     results = []
-    for prn, fc, hw in zip(prns, np.asarray(doppler_center_hz, float), np.asarray(doppler_halfwidth_hz, float)):
+    for prn, fc, hw in zip(prns, np.asarray(doppler_center_hz, float), np.asarray(doppler_halfwidth_hz, float), strict=True):
         lo = int(np.floor((fc - hw) / doppler_step_hz))
         hi = int(np.ceil((fc + hw) / doppler_step_hz))
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation

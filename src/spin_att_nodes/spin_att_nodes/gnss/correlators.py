@@ -73,7 +73,7 @@ def code_noise_variance(z: NDArray[np.complex64], sample_rate_hz: float) -> floa
     not see. 16 codes of a 22.8 ms burst give it to about 2 %.
     """
     n = z.shape[-1]
-    lp = max(1, int(round(NOISE_BLOCK_S * sample_rate_hz)))
+    lp = max(1, round(NOISE_BLOCK_S * sample_rate_hz))
     n_blk = n // lp
     reps = _noise_replicas(n, float(sample_rate_hz))[:, : n_blk * lp].reshape(NOISE_CODES, n_blk, lp)
     zr = np.ascontiguousarray(z[: n_blk * lp]).astype(np.complex64).view(np.float32).reshape(n_blk, lp, 2)
@@ -166,7 +166,7 @@ def replica_gram(offsets_chips: FloatArray, rho: FloatArray) -> FloatArray:
     diff = d[:, None] - d[None, :]
     rho = np.asarray(rho, dtype=float)
     lead = rho.shape[:-1]
-    x = np.broadcast_to(diff, lead + diff.shape).reshape(lead + (-1,))
+    x = np.broadcast_to(diff, lead + diff.shape).reshape((*lead, -1))
     return interp_autocorrelation(rho, x)[0].reshape(lead + diff.shape)
 
 
@@ -198,7 +198,7 @@ def bank_geometry(
     lp = samples_per_interval // subblocks
     used = lp * subblocks
     t0 = (first_sample + samples_per_interval * np.arange(n_intervals)) / sample_rate_hz
-    sub_mid = ((np.arange(subblocks) + 0.5) * lp - 0.5 * used) / sample_rate_hz
+    sub_mid = ((np.arange(subblocks, dtype=np.float64) + 0.5) * lp - 0.5 * used) / sample_rate_hz
     offsets = np.asarray(offset_samples, dtype=float) * code_rate_chips_s(doppler_hz) / sample_rate_hz
     return BankGeometry(t0, used / sample_rate_hz, sub_mid, lp / sample_rate_hz, offsets)
 

@@ -123,7 +123,7 @@ def lma_fit(
         return np.concatenate([w.real.reshape(*lead, -1, 4), w.imag.reshape(*lead, -1, 4)], axis=-2)
 
     y = whiten_data(bank)
-    theta = np.zeros(lead + (4,))
+    theta = np.zeros((*lead, 4))
     theta[..., 2] = doppler0_hz
     theta[..., 3] = code0_chips
     unit = theta.copy()
@@ -167,7 +167,7 @@ def lma_fit(
     amp = np.abs(a)
     amp2 = np.maximum(amp**2, 1e-300)
     # y = (df, dtau, phase, |a|) as functions of theta = (Re a, Im a, df, dtau)
-    jy = np.zeros(lead + (4, 4))
+    jy = np.zeros((*lead, 4, 4))
     jy[..., 0, 2] = 1.0
     jy[..., 1, 3] = 1.0
     jy[..., 2, 0] = -theta[..., 1] / (2.0 * np.pi * amp2)

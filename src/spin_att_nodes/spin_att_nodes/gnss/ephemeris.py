@@ -123,7 +123,7 @@ class Ephemeris:
     @property
     def toc_gps_s(self) -> float:
         """Absolute GPS time of clock, s; toc is taken in the week that puts it nearest toe."""
-        return self.toe_gps_s + _wrap_half_week(self.toc_s - self.toe_s)
+        return self.toe_gps_s + float(_wrap_half_week(self.toc_s - self.toe_s))
 
     @property
     def fit_half_s(self) -> float:
@@ -217,13 +217,13 @@ def _parse_record(rec: Sequence[tuple[int, str]], version: float, path: Path) ->
     elif fit == 1.0:
         fit = EXTENDED_FIT_FLAG_H
     # Some writers give the week of transmission, not of toe: take the week putting toe nearest toc.
-    week_i = int(round(week))
-    week_i += int(round((toc_gps_s - (week_i * SECONDS_PER_WEEK + toe)) / SECONDS_PER_WEEK))
+    week_i = round(week)
+    week_i += round((toc_gps_s - (week_i * SECONDS_PER_WEEK + toe)) / SECONDS_PER_WEEK)
     try:
         eph = Ephemeris(
             prn=prn, week=week_i, toe_s=toe, toc_s=toc_gps_s % SECONDS_PER_WEEK,
-            af0_s=af0, af1_s_s=af1, af2_s_s2=af2, tgd_s=tgd, iode=int(round(iode)), iodc=int(round(iodc)),
-            health=int(round(health)), ura_m=ura, fit_interval_h=fit, sqrt_a_sqrt_m=sqrt_a, eccentricity=e,
+            af0_s=af0, af1_s_s=af1, af2_s_s2=af2, tgd_s=tgd, iode=round(iode), iodc=round(iodc),
+            health=round(health), ura_m=ura, fit_interval_h=fit, sqrt_a_sqrt_m=sqrt_a, eccentricity=e,
             i0_rad=i0, omega0_rad=om0, omega_rad=om, m0_rad=m0, delta_n_rad_s=dn, idot_rad_s=idot,
             omega_dot_rad_s=omdot, cuc_rad=cuc, cus_rad=cus, crc_m=crc, crs_m=crs, cic_rad=cic, cis_rad=cis,
         )
@@ -317,7 +317,7 @@ def read_rinex_nav(path: str | Path) -> list[Ephemeris]:
     for prn in sorted(by_prn):
         records = sorted(by_prn[prn], key=lambda e: (e.toe_gps_s, e.iode))
         unhealthy: list[Ephemeris] = []
-        for eph, bogus in zip(records, _bogus(records)):
+        for eph, bogus in zip(records, _bogus(records), strict=True):
             if bogus:
                 LOG.warning("%s: rejected bogus ephemeris PRN %d toe %s (IODE %d, health %d): inconsistent "
                             "with neighbouring records", path.name, prn, _time_label(eph.toe_gps_s), eph.iode,

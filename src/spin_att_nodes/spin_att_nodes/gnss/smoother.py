@@ -51,13 +51,13 @@ def rts_smooth(
     n = f.shape[-1]
     lead = rt_vv.shape[:-3]
     f_inv = np.linalg.inv(f)
-    xs = np.empty(lead + (n_k + 1, n))
-    covs = np.empty(lead + (n_k + 1, n, n))
+    xs = np.empty((*lead, n_k + 1, n))
+    covs = np.empty((*lead, n_k + 1, n, n))
     r_s, z_s = r_last, z_last
     x_s = srif_estimate(r_s, z_s)
     xs[..., n_k, :] = x_s
     covs[..., n_k, :, :] = srif_covariance(r_s) if covariance else np.nan
-    a = np.zeros(lead + (2 * n, 2 * n + 1))
+    a = np.zeros((*lead, 2 * n, 2 * n + 1))
     for k in range(n_k - 1, -1, -1):
         rvv, rvx, zv = rt_vv[..., k, :, :], rt_vx[..., k, :, :], zeta_v[..., k, :]
         v_s = srif_estimate(rvv, zv - (rvx @ x_s[..., None])[..., 0])
@@ -72,7 +72,8 @@ def rts_smooth(
         a[..., n:, :n] = r_s
         a[..., n:, n : 2 * n] = r_s @ f
         a[..., n:, 2 * n] = z_s
-        r = np.linalg.qr(a, mode="r")
+        # numpy 2.4's stubs type every mode as QRResult; mode="r" returns R alone
+        r: FloatArray = np.linalg.qr(a, mode="r")  # type: ignore[assignment]
         r_s, z_s = r[..., n : 2 * n, n : 2 * n], r[..., n : 2 * n, 2 * n]
         covs[..., k, :, :] = srif_covariance(r_s)
     return Smoothed(xs, covs)

@@ -17,7 +17,7 @@ smoother (:mod:`smoother`). Every array may carry leading batch axes.
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -64,7 +64,7 @@ def srif_step(
     lead = np.broadcast_shapes(r_k.shape[:-2], np.shape(z_k)[:-1], wh.shape[:-2], np.shape(wy)[:-1])
     n = r_k.shape[-1]
     m = wh.shape[-2]
-    a = np.zeros(lead + (2 * n + m, 2 * n + 1))
+    a = np.zeros((*lead, 2 * n + m, 2 * n + 1))
     a[..., :n, :n] = r_vv
     rf = r_k @ f_inv
     a[..., n : 2 * n, :n] = -rf
@@ -89,10 +89,10 @@ def srif_step(
 
 def srif_estimate(r: FloatArray, z: FloatArray) -> FloatArray:
     """``x = R^-1 z`` (batched)."""
-    return np.linalg.solve(r, z[..., None])[..., 0]
+    return cast(FloatArray, np.linalg.solve(r, z[..., None])[..., 0])
 
 
 def srif_covariance(r: FloatArray) -> FloatArray:
     """``P = R^-1 R^-T`` (batched)."""
     r_inv = np.linalg.inv(r)
-    return r_inv @ np.swapaxes(r_inv, -1, -2)
+    return cast(FloatArray, r_inv @ np.swapaxes(r_inv, -1, -2))

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from typing import NamedTuple, cast
 
 import numpy as np
 import scipy.linalg
@@ -44,7 +44,12 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CODE_LENGTH, CODE_CARRIER_RATIO, NAV_BIT_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code_table
-from spin_att_nodes.gnss.correlators import code_autocorrelation, code_rate_chips_s, correlator_bank, first_code_epoch_sample
+from spin_att_nodes.gnss.correlators import (
+    code_autocorrelation,
+    code_rate_chips_s,
+    correlator_bank,
+    first_code_epoch_sample,
+)
 from spin_att_nodes.gnss.discriminator import LmaResult, lma_fit
 from spin_att_nodes.gnss.smoother import Smoothed, rts_smooth
 from spin_att_nodes.gnss.srif import process_noise_information, srif_estimate, srif_step
@@ -163,7 +168,7 @@ def bit_edge_mask(sv_time_s: float, t_start_s: FloatArray, doppler_hz: float, f_
     else:
         sv = sv_time_s + t_start_s * (1.0 + doppler_hz / f_carrier_hz)
         ms = np.round(sv / 1e-3).astype(np.int64)
-        mask = ms % int(round(NAV_BIT_PERIOD_S / 1e-3)) == 0
+        mask = ms % round(NAV_BIT_PERIOD_S / 1e-3) == 0
     mask[0] = False
     return mask
 
@@ -222,7 +227,7 @@ def _filter_smooth(
     keep_zv = np.zeros((n_tr, k_max, N_STATE))
     rows = np.arange(n_tr)
     edges = edges.copy()
-    period = max(1, int(round(NAV_BIT_PERIOD_S / model.dt_s)))
+    period = max(1, round(NAV_BIT_PERIOD_S / model.dt_s))
     for k in range(k_max):
         y_pred = srif_estimate(r_k, z_k) @ h.T
         # Eqs. (4)-(5): the bit stays (A) or flips (B); each innovation wrapped to half a cycle
@@ -271,18 +276,18 @@ def track_burst(
     if not requests:
         return []
     n_samp = min(z.shape[-1] for z in basebands)
-    spi = int(round(params.accumulation_s * sample_rate_hz))
-    spacing = max(1, int(round(params.code_spacing_chips * sample_rate_hz / code_rate_chips_s(0.0))))
+    spi = round(params.accumulation_s * sample_rate_hz)
+    spacing = max(1, round(params.code_spacing_chips * sample_rate_hz / code_rate_chips_s(0.0)))
     # taps symmetric about the prediction; an even count keeps the prediction off the kinks of
     # the autocorrelation peak (a one-step discriminator linearised across a kink is biased)
-    offs = spacing * (np.arange(params.code_offsets) - 0.5 * (params.code_offsets - 1))
+    offs = spacing * (np.arange(params.code_offsets, dtype=np.float64) - 0.5 * (params.code_offsets - 1))
     margin = int(np.ceil(offs.max()))
     codes = ca_code_table()
     banks, geoms, n_ivs = [], [], []
     for rq in requests:
         n0 = first_code_epoch_sample(rq.code_phase_chips, rq.doppler_hz, sample_rate_hz)
         if n0 < -offs.min():
-            n0 += int(round(sample_rate_hz * params.accumulation_s))
+            n0 += round(sample_rate_hz * params.accumulation_s)
         k_n = (n_samp - margin - n0) // spi
         if k_n < 2:
             raise ValueError(f"samples: burst of {n_samp} samples is shorter than two accumulation intervals")
@@ -295,14 +300,14 @@ def track_burst(
         n_ivs.append(k_n)
     n_tr, k_max = len(requests), max(n_ivs)
     g0 = geoms[0]
-    s_all = np.zeros((n_tr, k_max) + banks[0].shape[1:], dtype=np.complex128)
+    s_all = np.zeros((n_tr, k_max, *banks[0].shape[1:]), dtype=np.complex128)
     present = np.zeros((n_tr, k_max), dtype=bool)
     for i, b in enumerate(banks):
         s_all[i, : b.shape[0]] = b
         present[i, : b.shape[0]] = True
     dt = spi / sample_rate_hz
     f, q = dynamics(dt, params)
-    model = _Model(dt, f, np.linalg.inv(f), process_noise_information(q), measurement_matrix(g0.duration_s), params)
+    model = _Model(dt, f, cast(FloatArray, np.linalg.inv(f)), process_noise_information(q), measurement_matrix(g0.duration_s), params)
     rq_arr = np.array(
         [[r.doppler_sigma_hz, r.code_sigma_chips, r.doppler_rate_hz_s, r.doppler_rate_sigma_hz_s] for r in requests]
     )
@@ -313,7 +318,7 @@ def track_burst(
     edges = np.stack(
         [
             bit_edge_mask(r.sv_time_s, g.t_start_s[0] + np.arange(k_max) * dt, r.doppler_hz, f_carrier_hz)
-            for r, g in zip(requests, geoms)
+            for r, g in zip(requests, geoms, strict=True)
         ]
     )
     rho = np.stack([code_autocorrelation(r.prn) for r in requests])

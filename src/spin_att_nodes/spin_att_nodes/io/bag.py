@@ -36,7 +36,7 @@ class BagWriter:
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         self._writer.open()
         return self
 
@@ -76,7 +76,7 @@ class BagReader:
         self.path = Path(path)
         self._reader: AnyReader | None = None
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
             raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{_recover_hint(self.path)}")
         try:

@@ -24,7 +24,7 @@ _INT_FIELDS = {"prn", "week", "iode", "iodc", "health"}
 def gps_s_to_ns(t_gps_s: float) -> int:
     """Float GPS seconds to int ns, exact for the float given (seconds and fraction split first)."""
     whole = float(np.floor(t_gps_s))
-    return int(whole) * NS_PER_S + int(round((t_gps_s - whole) * NS_PER_S))
+    return int(whole) * NS_PER_S + round((t_gps_s - whole) * NS_PER_S)
 
 
 def ns_to_gps_s(t_ns: int) -> float:
@@ -45,7 +45,7 @@ def ephemeris_from_msg(msg: Any) -> Ephemeris:
     Raises:
         EphemerisError: a field is out of range (e.g. PRN 0).
     """
-    values = {
+    values: dict[str, Any] = {
         f.name: (int(getattr(msg, f.name)) if f.name in _INT_FIELDS else float(getattr(msg, f.name)))
         for f in dataclasses.fields(Ephemeris)
     }

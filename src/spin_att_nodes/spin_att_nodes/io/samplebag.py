@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -93,14 +93,14 @@ def field_differences(a: Any, b: Any, typename: str, prefix: str = "") -> list[s
     for name, node in typestore().fielddefs[typename][1]:
         path = f"{prefix}{name}"
         va, vb = getattr(a, name), getattr(b, name)
-        kind, spec = node
+        kind, spec = cast(tuple[Any, Any], node)  # rosbags' field tuple: (Nodetype, type spec)
         if kind.name == "NAME":
             diffs += field_differences(va, vb, spec, f"{path}.")
         elif kind.name in ("ARRAY", "SEQUENCE") and spec[0][0].name == "NAME":
             if len(va) != len(vb):
                 diffs.append(path)
             else:
-                for i, (ea, eb) in enumerate(zip(va, vb)):
+                for i, (ea, eb) in enumerate(zip(va, vb, strict=True)):
                     diffs += field_differences(ea, eb, spec[0][1], f"{path}[{i}].")
         elif kind.name in ("ARRAY", "SEQUENCE") and spec[0][1][0] == "string":
             if list(va) != list(vb):

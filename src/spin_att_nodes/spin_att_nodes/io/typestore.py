@@ -7,9 +7,9 @@ workspace: the message definitions are read from ``spin_att_nodes/msg/*.msg`` (a
 from __future__ import annotations
 
 import struct
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -82,7 +82,7 @@ def stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
-@lru_cache(maxsize=None)
+@cache
 def has_header(typename: str) -> bool:
     """True when the first field of ``typename`` is a ``std_msgs/Header``."""
     fields = typestore().fielddefs[typename][1]
@@ -98,7 +98,7 @@ def cdr_stamp_ns(data: bytes | memoryview, typename: str) -> int | None:
     if not has_header(typename):
         return None
     view = memoryview(data)
-    order = "little" if view[1] & 1 else "big"
+    order: Literal["little", "big"] = "little" if view[1] & 1 else "big"
     sec = int.from_bytes(view[4:8], order, signed=True)
     nanosec = int.from_bytes(view[8:12], order, signed=False)
     return sec * 1_000_000_000 + nanosec

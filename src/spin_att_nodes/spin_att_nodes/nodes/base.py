@@ -44,6 +44,7 @@ latest one seen for header-less types).
 """
 from __future__ import annotations
 
+import abc
 import dataclasses
 import importlib
 import sys
@@ -59,7 +60,7 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.duration import Duration
 from rclpy.executors import Executor, ExternalShutdownException
-from rclpy.experimental import EventsExecutor
+from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -162,7 +163,7 @@ def qos_for(topic: str) -> QoSProfile:
     )
 
 
-def ros_type(typename: str) -> type:
+def ros_type(typename: str) -> type[Any]:
     """The rclpy message class of ``typename`` (``pkg/msg/Name``; ``pkg/Name`` also accepted)."""
     parts = typename.split("/")
     if len(parts) == 2:
@@ -309,7 +310,7 @@ class EndTracker:
 
     def marker(self, msg: Any) -> None:
         """An EndOfStream marker (typestore or rclpy message) arrived."""
-        self.announced[str(msg.node)] = {str(t): int(c) for t, c in zip(msg.topics, msg.counts)}
+        self.announced[str(msg.node)] = {str(t): int(c) for t, c in zip(msg.topics, msg.counts, strict=False)}
 
     def expected(self) -> dict[str, int]:
         """topic -> messages announced by the markers so far (summed over producers)."""
@@ -436,7 +437,7 @@ class LogTimeMatcher:
 
     def drain(self) -> list[tuple[str, Any, int | None]]:
         """End: everything still waiting, without log time."""
-        out = [(topic, item, None) for topic, item in self._held]
+        out: list[tuple[str, Any, int | None]] = [(topic, item, None) for topic, item in self._held]
         self._held = []
         for topic, items in self._data.items():
             out += [(topic, item, None) for item in items]
@@ -445,7 +446,7 @@ class LogTimeMatcher:
 
     def _flush(self, topic: str) -> list[tuple[str, Any, int | None]]:
         items, times = self._data.get(topic), self._times.get(topic)
-        out = []
+        out: list[tuple[str, Any, int | None]] = []
         while items and times:
             out.append((topic, items.popleft(), times.popleft()))
         return out
@@ -483,7 +484,7 @@ class OrderedLogTimeMatcher(LogTimeMatcher):
         return self._release()
 
     def _release(self) -> list[tuple[str, Any, int | None]]:
-        out = []
+        out: list[tuple[str, Any, int | None]] = []
         while self._order:
             topic, t_ns = self._order[0]
             items = self._data.get(topic)
@@ -551,7 +552,20 @@ def raw_callback(
 # StageNode
 
 
-class StageNode(Node):
+class GraphNode(Node, abc.ABC):
+    """An rclpy node of the spin_att graph, as :func:`run_node` runs it."""
+
+    done: threading.Event
+    """Set once the node's work is over (its own end marker is out)."""
+    exit_on_end: bool
+    """Stop spinning once ``done`` is set (else spin until Ctrl-C)."""
+
+    @abc.abstractmethod
+    def all_publishers(self) -> list[Any]:
+        """Every publisher this node owns (for :func:`wait_all_acked`)."""
+
+
+class StageNode(GraphNode):
     """An rclpy node running one :class:`Stage` on raw CDR messages (see the module docstring)."""
 
     def __init__(
@@ -602,7 +616,7 @@ class StageNode(Node):
         ]
 
     def _string_list(self, name: str, default: Sequence[str], description: str) -> list[str]:
-        value = self.declare_parameter(
+        value: Any = self.declare_parameter(
             name, list(default), ParameterDescriptor(description=description, dynamic_typing=True)
         ).value
         try:
@@ -661,7 +675,7 @@ def publish_end(node: Node, pub: Any, counts: dict[str, int], stamp_ns: int) -> 
         counts=np.array([counts[t] for t in topics], dtype=np.uint64),
     )
     pub.publish(serialize(marker, END_TYPE))
-    node.get_logger().info(f"end of stream: {dict(zip(topics, (counts[t] for t in topics)))}")
+    node.get_logger().info(f"end of stream: {dict(zip(topics, (counts[t] for t in topics), strict=True))}")
 
 
 def new_executor(context: Any) -> Executor:
@@ -684,11 +698,10 @@ def spin_until_done(node: Node, done: threading.Event) -> None:
         executor.remove_node(node)
 
 
-def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(make_node: Callable[[], GraphNode], args: list[str] | None = None) -> int:
     """Entry-point helper: init rclpy with ``args``, build, spin, shut down; returns the status.
 
-    The node must expose ``done`` (threading.Event), ``exit_on_end`` and ``all_publishers()``,
-    and may expose ``close()`` (always called, also on Ctrl-C and exceptions). Exit status: 0 done
+    The node may expose ``close()`` (always called, also on Ctrl-C and exceptions). Exit status: 0 done
     or interrupted, 1 when the node reports ``failed`` (a non-empty reason), 2 bad parameters (one
     log line); other exceptions propagate.
     """

@@ -22,6 +22,7 @@ Each process run gets a private ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -84,7 +85,7 @@ class GraphPlan:
     def make(
         cls, in_bag: str | Path, out_bag: str | Path, params_file: str | Path | None,
         specs: Sequence[StageSpec], stages: Sequence[Stage], drop_raw: bool = False,
-    ) -> "GraphPlan":
+    ) -> GraphPlan:
         """Plan a run; reads the input bag's topics and time span."""
         plan = cls(Path(in_bag), Path(out_bag), Path(params_file) if params_file else None,
                    list(specs), list(stages), drop_raw)
@@ -152,7 +153,7 @@ class GraphPlan:
         args = ["--ros-args"]
         if self.params_file is not None:
             args += ["--params-file", str(self.params_file)]
-        return args + ["--params-file", str(generated_file)]
+        return [*args, "--params-file", str(generated_file)]
 
 
 def private_domain_id() -> tuple[int, IO[bytes] | None]:
@@ -178,10 +179,10 @@ class _Monitor:
         self.plan = plan
         self.ended: set[str] = set()
         self._progress = progress
-        self._reached = {name: plan.start_ns for name in plan.node_names}
+        self._reached = dict.fromkeys(plan.node_names, plan.start_ns)
         for name in [SOURCE, *plan.node_names]:
             node.create_subscription(ros_type(END_TYPE), end_topic(name), self._on_end, qos_for(end_topic(name)))
-        for name, stage in zip(plan.node_names, plan.stages):
+        for name, stage in zip(plan.node_names, plan.stages, strict=True):
             outputs = sorted(stage.output_topics, key=lambda t: (not t.endswith("/batch"), t))
             if outputs:
                 topic = outputs[0]
@@ -298,10 +299,8 @@ class _Processes:
                 proc.send_signal(sig)
             deadline = time.monotonic() + grace_s
             for proc in running:
-                try:
+                with contextlib.suppress(subprocess.TimeoutExpired):
                     proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-                except subprocess.TimeoutExpired:
-                    pass
 
 
 def run_processes(

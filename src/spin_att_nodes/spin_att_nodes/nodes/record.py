@@ -31,7 +31,6 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any
 
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 
 from spin_att_nodes.io.bag import BagError, BagWriter
@@ -39,9 +38,10 @@ from spin_att_nodes.io.typestore import cdr_stamp_ns, msg_type
 from spin_att_nodes.nodes.base import (
     TOPIC_TYPES,
     EndWatch,
+    GraphNode,
     LogTimeSource,
-    Ready,
     NodeConfigError,
+    Ready,
     declare_config,
     is_control,
     is_latched,
@@ -84,7 +84,7 @@ class RecordConfig:
             raise ValueError(f"parameter 'discovery_period_s' must be > 0, got {self.discovery_period_s}")
 
 
-class RecordNode(Node):
+class RecordNode(GraphNode):
     """Writes subscribed topics to a bag (see the module docstring)."""
 
     def __init__(self, node_name: str = "record", **node_kwargs: Any) -> None:

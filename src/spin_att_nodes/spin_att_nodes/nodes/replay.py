@@ -32,14 +32,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from spin_att_nodes.io.bag import BagError, BagReader
 from spin_att_nodes.io.typestore import header, msg_type, serialize
 from spin_att_nodes.nodes.base import (
     END_TYPE,
+    GraphNode,
     NodeConfigError,
     declare_config,
     end_topic,
@@ -90,7 +90,7 @@ class ReplayConfig:
             raise ValueError(f"parameter 'ack_every_mb' must be > 0, got {self.ack_every_mb}")
 
 
-class ReplayNode(Node):
+class ReplayNode(GraphNode):
     """Publishes a bag's messages (see the module docstring); a worker thread does the replay."""
 
     def __init__(self, node_name: str = "replay", **node_kwargs: Any) -> None:
@@ -180,7 +180,7 @@ class ReplayNode(Node):
             try:
                 pub.publish(data)
                 return True
-            except RCLError:
+            except _rclpy.RCLError:
                 pub.wait_for_all_acked(Duration(seconds=0.5))
         return False
 
@@ -192,7 +192,7 @@ class ReplayNode(Node):
         time_cls = msg_type("builtin_interfaces/msg/Time")
         topic_list = msg_type(STRING_TYPE)(data="\n".join(self._pubs))
         self._topics_pub.publish(serialize(topic_list, STRING_TYPE))
-        self.counts = {t: 0 for t in self._pubs}
+        self.counts = dict.fromkeys(self._pubs, 0)
         self._last_ns = start_ns
         wall0 = time.monotonic()
         last_clock = None

@@ -35,7 +35,7 @@ class InProcessGraph:
         self.executor = new_executor(self.context)
         self.nodes: list[Node] = []
 
-    def __enter__(self) -> "InProcessGraph":
+    def __enter__(self) -> InProcessGraph:
         return self
 
     def __exit__(

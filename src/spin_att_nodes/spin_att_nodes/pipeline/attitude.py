@@ -43,7 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from spin_att_nodes.attitude import dynamics, models, quaternion as quat
+from spin_att_nodes.attitude import dynamics, models
+from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
@@ -99,7 +100,7 @@ class AttitudeConfig:
             ("spin_period_s", math.isfinite(self.spin_period_s) and self.spin_period_s > 0.0, "finite and > 0"),
             ("spin_axis_body", len(self.spin_axis_body) == 3 and np.linalg.norm(self.spin_axis_body) > 0.0, "a non-zero 3-vector"),
             ("batch_length_s", self.batch_length_s > 0.0, "> 0"),
-            ("batch_period_s", 0.0 < self.batch_period_s, "> 0"),
+            ("batch_period_s", self.batch_period_s > 0.0, "> 0"),
             ("epoch_offset_s", self.epoch_offset_s <= self.batch_length_s, "<= batch_length_s (< 0: the window middle)"),
             ("arc_reduction", self.arc_reduction in ARC_REDUCTIONS, f"one of {', '.join(ARC_REDUCTIONS)}"),
             ("sample_correlation_time_s", 0.0 <= self.sample_correlation_time_s <= 1.0, "in [0, 1]"),
@@ -267,7 +268,7 @@ class AttitudeStage:
             arc_index=np.concatenate([np.full(a.z_m.size, i, dtype=np.int64) for i, a in enumerate(arcs)]),
             wavelength_m=arcs[0].wavelength_m,
         )
-        extra = ()
+        extra: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
         if cfg.seed_from_previous and self._previous is not None:
             t_prev, prev = self._previous
             prop = dynamics.propagate(prev.omega0_rad_s, [t0 - t_prev], self._settings.inertia_kg_m2, cfg.max_step_s)
@@ -295,19 +296,19 @@ class AttitudeStage:
             order = [sol.reference_arc] + [i for i in range(len(arcs)) if i != sol.reference_arc]
             q0, w0, cov = sol.q0, sol.omega0_rad_s, sol.covariance.reshape(-1)
             ints = sol.integers[order].astype(np.int32)
-            extra = dict(
-                delta_rho0_m=sol.delta_rho0_m, reference_prn=arcs[sol.reference_arc].prn, cost=sol.cost,
-                iterations=sol.iterations, restarts=sol.restarts, ratio=sol.ratio, success_rate=sol.success_rate,
-                converged=sol.converged,
-            )
+            extra = {
+                "delta_rho0_m": sol.delta_rho0_m, "reference_prn": arcs[sol.reference_arc].prn, "cost": sol.cost,
+                "iterations": sol.iterations, "restarts": sol.restarts, "ratio": sol.ratio, "success_rate": sol.success_rate,
+                "converged": sol.converged,
+            }
         else:
             order = list(range(len(arcs)))
             q0, w0, cov = np.full(4, np.nan), np.full(3, np.nan), np.full(36, np.nan)
             ints = np.zeros(len(arcs), dtype=np.int32)
-            extra = dict(
-                delta_rho0_m=math.nan, reference_prn=0, cost=math.nan, iterations=0, restarts=0, ratio=math.nan,
-                success_rate=math.nan, converged=False,
-            )
+            extra = {
+                "delta_rho0_m": math.nan, "reference_prn": 0, "cost": math.nan, "iterations": 0, "restarts": 0, "ratio": math.nan,
+                "success_rate": math.nan, "converged": False,
+            }
         msg = msg_type(ATTITUDE_BATCH)(
             header=header(t_ns, "eci"),
             eci_epoch_gps_s=epoch,
@@ -329,9 +330,9 @@ class AttitudeStage:
     def _histories(self, start: float, t0: float, sol: BatchSolution) -> list[Output]:
         """The solution propagated both ways from t0 over the window, ``output_rate_hz`` from its start."""
         cfg = self.config
-        n = int(math.floor(cfg.batch_length_s * cfg.output_rate_hz + 1e-9))
+        n = math.floor(cfg.batch_length_s * cfg.output_rate_hz + 1e-9)
         t_ns_all = gps_s_to_ns(start) + np.round(np.arange(n) / cfg.output_rate_hz * 1e9).astype(np.int64)
-        t_rel = (t_ns_all - gps_s_to_ns(t0)) * 1e-9
+        t_rel = np.asarray((t_ns_all - gps_s_to_ns(t0)) * 1e-9, dtype=np.float64)
         prop = dynamics.propagate_two_sided(sol.omega0_rad_s, t_rel, self._settings.inertia_kg_m2, cfg.max_step_s)
         q = quat.normalize(dynamics.attitude(sol.q0, prop))
         out: list[Output] = []

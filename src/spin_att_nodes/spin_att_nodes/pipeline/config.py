@@ -50,7 +50,7 @@ def config_from_mapping(cls: type[C], values: dict[str, Any], where: str = "") -
         raise ConfigError(f"{where or cls.__name__}: unknown parameter(s) {', '.join(unknown)}")
     kwargs: dict[str, Any] = {}
     for name, value in values.items():
-        default = getattr(cls(), name)  # type: ignore[call-arg]
+        default = getattr(cls(), name)
         try:
             if isinstance(default, bool):
                 if not isinstance(value, bool):

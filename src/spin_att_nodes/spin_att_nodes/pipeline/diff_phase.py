@@ -33,7 +33,7 @@ import numpy as np
 from spin_att_nodes.attitude.diff_phase import line_of_sight_eci, single_difference
 from spin_att_nodes.constants import LAMBDA_L1_M
 from spin_att_nodes.gnss.ephemeris import EphemerisSet
-from spin_att_nodes.io.convert import ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg, ReceiverState
+from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
 

@@ -49,7 +49,12 @@ from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.attitude import (
-    ATTITUDE_BATCH, DIFF_PHASE, QUATERNION_STAMPED, VECTOR3_STAMPED, AttitudeConfig, AttitudeStage,
+    ATTITUDE_BATCH,
+    DIFF_PHASE,
+    QUATERNION_STAMPED,
+    VECTOR3_STAMPED,
+    AttitudeConfig,
+    AttitudeStage,
 )
 from spin_att_nodes.pipeline.stage import Output
 
@@ -162,7 +167,7 @@ class SensorBuffer:
         self.mag_t: list[NDArray[np.float64]] = []
         self.hci: list[tuple[int, NDArray[np.float64], int, float]] = []  # t_ns, boresight, edge, sigma
         self.states: list[tuple[int, NDArray[np.float64]]] = []  # t_ns, ecef position
-        self.last_ns = {topic: -1 for topic in SENSOR_TOPICS}
+        self.last_ns = dict.fromkeys(SENSOR_TOPICS, -1)
         self.first_state_ns: int | None = None
         self.first_mag_ns: int | None = None
 
@@ -287,8 +292,8 @@ class MagHciStage:
         start = self._start_ns()
         if start is None:  # callers check _start_ns() first
             raise RuntimeError("mag_hci: no receiver state or magnetometer sample to align the batches to yet")
-        t0 = start + int(round(k * self.config.batch_period_s * 1e9))
-        return t0, t0 + int(round(self.config.batch_length_s * 1e9))
+        t0 = start + round(k * self.config.batch_period_s * 1e9)
+        return t0, t0 + round(self.config.batch_length_s * 1e9)
 
     def _solve(self, k: int) -> list[Output]:
         cfg = self.config
@@ -349,15 +354,16 @@ class MagHciStage:
 
     def _history(self, t0: int, t1: int, epoch_ns: int, sol: mag_hci.MagHciSolution) -> list[Output]:
         cfg = self.config
-        step_ns = int(round(1e9 / cfg.output_rate_hz))
+        step_ns = round(1e9 / cfg.output_rate_hz)
         first = -((epoch_ns - t0) // step_ns)
         t_ns = epoch_ns + step_ns * np.arange(first, (t1 - epoch_ns) // step_ns + 1)
-        prop = dynamics.propagate_two_sided(sol.omega0_rad_s, (t_ns - epoch_ns) * 1e-9, self._settings.inertia_kg_m2, cfg.max_step_s)
+        t_rel = np.asarray((t_ns - epoch_ns) * 1e-9, dtype=np.float64)
+        prop = dynamics.propagate_two_sided(sol.omega0_rad_s, t_rel, self._settings.inertia_kg_m2, cfg.max_step_s)
         q = quat.normalize(dynamics.attitude(sol.q0, prop))
         cls = msg_type(QUATERNION_STAMPED)
         return [
             Output("/attitude/mag_hci/quaternion", QUATERNION_STAMPED, cls(header=header(int(t), "eci"), quaternion=_quat(qi)), int(t))
-            for t, qi in zip(t_ns, q)
+            for t, qi in zip(t_ns, q, strict=True)
         ]
 
 

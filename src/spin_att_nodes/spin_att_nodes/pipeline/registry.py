@@ -87,7 +87,7 @@ def build_stages(
     stages: list[Stage] = []
     for spec in specs:
         stage_cls, config_cls = spec.load()
-        config = config_from_mapping(config_cls, dict(params.get(spec.name, {})), where=f"{where}: {spec.name}")
+        config: Any = config_from_mapping(config_cls, dict(params.get(spec.name, {})), where=f"{where}: {spec.name}")
         stages.append(stage_cls(config))
     return stages
 

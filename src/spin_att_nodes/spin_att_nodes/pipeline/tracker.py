@@ -49,7 +49,7 @@ from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
 from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTime, light_time_solution, satellite_state
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, eci_to_ecef, enu_rotation
 from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, TrackResult, track_burst
-from spin_att_nodes.io.convert import ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg, ReceiverState
+from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
 
@@ -76,18 +76,56 @@ class TrackerConfig:
     bank_subblocks: int = field(default=4, metadata={"description": "sub-blocks per interval (Doppler dimension of the bank)"})
     bank_code_offsets: int = field(default=4, metadata={"description": "code offsets in the correlator bank (even: none at the predicted peak)"})
     bank_code_spacing_chips: float = field(default=0.36, metadata={"description": "code offset spacing of the bank, chips"})
-    lma_iterations: int = field(default=1, metadata={"description": "discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)"})
-    tracking_passes: int = field(default=2, metadata={"description": "filter/smoother passes for a newly acquired signal, each re-linearising the discriminator at the smoothed states"})
-    predicted_tracking_passes: int = field(default=1, metadata={"description": "the same for a signal predicted from the previous burst (its bank centre is already close)"})
+    lma_iterations: int = field(
+        default=1,
+        metadata={
+            "description": (
+                "discriminator iterations per interval (1 = one Gauss-Newton step from the prediction)"
+            )
+        },
+    )
+    tracking_passes: int = field(
+        default=2,
+        metadata={
+            "description": (
+                "filter/smoother passes for a newly acquired signal, each re-linearising the discriminator at the "
+                "smoothed states"
+            )
+        },
+    )
+    predicted_tracking_passes: int = field(
+        default=1,
+        metadata={
+            "description": (
+                "the same for a signal predicted from the previous burst (its bank centre is already close)"
+            )
+        },
+    )
     acquisition_doppler_step_hz: float = field(default=250.0, metadata={"description": "FFT acquisition Doppler bin, Hz (divides 1 kHz)"})
     acquisition_max_ms: int = field(default=20, metadata={"description": "FFT acquisition: 1 ms blocks summed non-coherently"})
-    acquisition_false_alarm_probability: float = field(default=1e-3, metadata={"description": "FFT acquisition: probability that noise alone passes, per PRN search"})
-    reacquisition_interval_s: float = field(default=2.0, metadata={"description": "a PRN not tracked is searched again after this long, s (0 = every burst)"})
+    acquisition_false_alarm_probability: float = field(
+        default=1e-3,
+        metadata={"description": "FFT acquisition: probability that noise alone passes, per PRN search"},
+    )
+    reacquisition_interval_s: float = field(
+        default=2.0,
+        metadata={"description": "a PRN not tracked is searched again after this long, s (0 = every burst)"},
+    )
     unaided_doppler_halfwidth_hz: float = field(default=10000.0, metadata={"description": "unaided Doppler search half-width, Hz"})
     detection_cn0_dbhz: float = field(default=30.0, metadata={"description": "estimated C/N0 below which a track is WEAK, dB-Hz"})
     min_valid_fraction: float = field(default=0.5, metadata={"description": "intervals whose discriminator converged, below = FAILED"})
-    clock_phase_psd_cycles2_s: float = field(default=2.5e-4, metadata={"description": "clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2; default: the scenario's OCXO, h0 = 2e-22)"})
-    clock_freq_psd_hz2_s: float = field(default=1.0e-3, metadata={"description": "clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2; default: h-2 = 2e-23)"})
+    clock_phase_psd_cycles2_s: float = field(
+        default=2.5e-4,
+        metadata={
+            "description": (
+                "clock white-frequency noise, carrier cycles^2/s (h0/2 f_L1^2; default: the scenario's OCXO, h0 = 2e-22)"
+            )
+        },
+    )
+    clock_freq_psd_hz2_s: float = field(
+        default=1.0e-3,
+        metadata={"description": "clock random-walk frequency noise, Hz^2/s (2 pi^2 h-2 f_L1^2; default: h-2 = 2e-23)"},
+    )
     jerk_psd_hz2_s3: float = field(default=30.0, metadata={"description": "Doppler-rate random walk (line-of-sight jerk), Hz^2/s^3"})
     code_psd_chips2_s: float = field(default=1e-6, metadata={"description": "code-minus-carrier random walk, chips^2/s"})
     amplitude_psd_1_s: float = field(default=10.0, metadata={"description": "amplitude random walk, (normalised amplitude)^2/s"})
@@ -95,7 +133,10 @@ class TrackerConfig:
     aiding: bool = field(default=True, metadata={"description": "use ephemeris + receiver state to aid acquisition and bit edges"})
     elevation_mask_deg: float = field(default=-5.0, metadata={"description": "aided PRN selection: elevation above the local horizon, deg"})
     clock_drift_sigma_s_s: float = field(default=1e-6, metadata={"description": "a-priori front-end clock drift 1-sigma, s/s"})
-    aided_doppler_sigma_hz: float = field(default=3.0, metadata={"description": "geometric Doppler prediction 1-sigma (antenna motion, velocity error), Hz"})
+    aided_doppler_sigma_hz: float = field(
+        default=3.0,
+        metadata={"description": "geometric Doppler prediction 1-sigma (antenna motion, velocity error), Hz"},
+    )
     doppler_rate_sigma_hz_s: float = field(default=5.0, metadata={"description": "Doppler-rate prior 1-sigma about the aided prediction, Hz/s"})
     unaided_doppler_rate_sigma_hz_s: float = field(default=20.0, metadata={"description": "Doppler-rate prior 1-sigma without aiding, Hz/s"})
     acquisition_doppler_sigma_hz: float = field(default=60.0, metadata={"description": "Doppler prior 1-sigma after FFT acquisition, Hz"})
@@ -330,7 +371,7 @@ class TrackerStage:
                 to_acquire.append((r.request.antenna, r.request.prn))
         n_ms = int(min(self.config.acquisition_max_ms, np.floor(int(msg.samples_per_antenna) / fs / 1e-3) - 1))
         if n_ms < 1:
-            reasons.update({key: (STATUS_BAD_INPUT, "burst shorter than 2 ms") for key in to_acquire})
+            reasons.update(dict.fromkeys(to_acquire, (STATUS_BAD_INPUT, "burst shorter than 2 ms")))
             to_acquire = []
         requests = self._acquisition_requests(zs, fs, n_ms, t0, to_acquire, aid, reasons)
         for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params):

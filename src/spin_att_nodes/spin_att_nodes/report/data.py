@@ -63,7 +63,7 @@ class Reference:
     @classmethod
     def from_msgs(
         cls, label: str, att: list[Any], rates: list[Any] | None = None, eci_change: Array | None = None
-    ) -> "Reference":
+    ) -> Reference:
         """From QuaternionStamped (and Vector3Stamped) messages; ``eci_change``: the quaternion
         taking their eci frame to the estimate's (:func:`..gnss.frames.eci_epoch_change_quaternion`)."""
         q = np.array([_q(m.quaternion) for m in att])
@@ -103,7 +103,7 @@ class FlightData:
     start_s: float = 0.0
 
     @classmethod
-    def read(cls, bag: str | Path) -> "FlightData":
+    def read(cls, bag: str | Path) -> FlightData:
         """Read the plotted topics of ``bag``."""
         data = cls()
         with BagReader(bag) as reader:

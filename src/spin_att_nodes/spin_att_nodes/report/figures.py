@@ -24,14 +24,14 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from numpy.typing import NDArray  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from numpy.typing import NDArray
 
-from spin_att_nodes.attitude import quaternion as quat  # noqa: E402
-from spin_att_nodes.io.convert import ns_to_gps_s  # noqa: E402
-from spin_att_nodes.io.typestore import stamp_ns  # noqa: E402
-from spin_att_nodes.report.data import FlightData, Reference  # noqa: E402
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.io.convert import ns_to_gps_s
+from spin_att_nodes.io.typestore import stamp_ns
+from spin_att_nodes.report.data import FlightData, Reference
 
 Array = NDArray[np.float64]
 REF_STYLES = {"truth": {"color": "k", "ls": "--"}, "mag/HCI": {"color": "tab:green", "ls": "-."}}
@@ -199,7 +199,7 @@ def _discrepancy_fig(
         why = "no reference (truth or mag/HCI) in the bag" if not refs else "no /attitude/quaternion"
         return _no_data(path, title, why)
     fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.8 * len(rows) + 0.6), sharex=True, squeeze=False)
-    for (ylabel, of_err, of_sig), ax in zip(rows, axes[:, 0]):
+    for (ylabel, of_err, of_sig), ax in zip(rows, axes[:, 0], strict=True):
         for r, t, err in _discrepancies(data, refs):
             style = {"color": REF_STYLES.get(r.label, {}).get("color", "tab:blue")}
             ax.plot(t - data.start_s, of_err(err), ".", ms=2.0, label=f"GPS - {r.label}", **style)

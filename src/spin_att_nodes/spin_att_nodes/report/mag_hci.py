@@ -20,15 +20,15 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from spin_att_nodes.attitude import quaternion as quat  # noqa: E402
-from spin_att_nodes.io.bag import BagReader  # noqa: E402
-from spin_att_nodes.io.convert import ns_to_gps_s  # noqa: E402
-from spin_att_nodes.io.typestore import stamp_ns  # noqa: E402
-from spin_att_nodes.scoring import attitude as score_attitude  # noqa: E402
-from spin_att_nodes.scoring import mag_hci as score_mag_hci  # noqa: E402
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.io.convert import ns_to_gps_s
+from spin_att_nodes.io.typestore import stamp_ns
+from spin_att_nodes.scoring import attitude as score_attitude
+from spin_att_nodes.scoring import mag_hci as score_mag_hci
 
 STYLES = {"gps": "tab:blue", "mag_hci": "tab:green", "joint": "tab:red"}
 LABELS = {"gps": "GPS", "mag_hci": "mag/HCI", "joint": "joint GPS+mag+HCI"}

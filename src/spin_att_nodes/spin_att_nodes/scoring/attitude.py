@@ -159,10 +159,13 @@ def _rate_stats(err_rad_s: np.ndarray, cov_rad2_s2: np.ndarray) -> dict[str, flo
     }
 
 
-def _true_integers(batch: Any, meas: dict[tuple[int, int], Any], truth: dict[tuple[int, int], Any], ref: _TruthAttitude, line_bias_m: float) -> np.ndarray | None:
+def _true_integers(
+    batch: Any, meas: dict[tuple[int, int], Any], truth: dict[tuple[int, int], Any], ref: _TruthAttitude,
+    line_bias_m: float,
+) -> np.ndarray | None:
     """Truth integers of a batch's arcs relative to its reference arc (first), or None if unknown."""
     n = []
-    for prn, arc_id in zip(batch.arc_prns, batch.arc_ids):
+    for prn, arc_id in zip(batch.arc_prns, batch.arc_ids, strict=True):
         m, tr = meas.get((int(prn), int(arc_id))), truth.get((int(prn), int(arc_id)))
         if m is None or tr is None:
             return None
@@ -199,7 +202,7 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
             rates.append(e_w)
             rate_covs.append(cov[3:, 3:])
             nees.append(float(e @ np.linalg.solve(cov, e)) / 6.0)
-    stream_err = []
+    stream_err: np.ndarray | list[float] = []
     if inp.quaternions:
         t = np.array([ns_to_gps_s(stamp_ns(m)) for m in inp.quaternions])
         q = np.array([_q(m.quaternion) for m in inp.quaternions])
@@ -251,7 +254,7 @@ def noisy_diff_phase_from_truth(
     msgs = list(truth_msgs)
     sigmas = np.broadcast_to(np.asarray(sigma_m, dtype=float), (len(msgs),))
     out = []
-    for m, sigma in zip(msgs, sigmas):
+    for m, sigma in zip(msgs, sigmas, strict=True):
         z = np.asarray(m.single_diff_range_m, dtype=float)
         t = np.asarray(m.t_rel_s, dtype=float)
         k = int(rng.integers(-50, 51))

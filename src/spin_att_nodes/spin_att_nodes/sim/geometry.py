@@ -25,7 +25,7 @@ from spin_att_nodes.gnss.ephemeris import Ephemeris, light_time_solution
 from spin_att_nodes.gnss.frames import ecef_to_eci, eci_to_ecef
 from spin_att_nodes.sim import antennas as ant
 from spin_att_nodes.sim.clock import ClockModel
-from spin_att_nodes.sim.ifgen import SignalPiece, amplitude_for_cn0, lobatto_nodes, fit_piece, piece_bounds
+from spin_att_nodes.sim.ifgen import SignalPiece, amplitude_for_cn0, fit_piece, lobatto_nodes, piece_bounds
 from spin_att_nodes.sim.rigid_body import RigidBodyTruth
 from spin_att_nodes.sim.scenario import Scenario
 from spin_att_nodes.sim.trajectory import Trajectory
@@ -188,7 +188,7 @@ class SignalGeometry:
                       f"{cutoff_deg:g} deg") if blocked else ""
             info[(a, prn)] = TrackInfo(not blocked, reason, float(off_deg[mid_piece]), float(cn0[mid_piece]))
         offset_s = self.offsets_s[burst_index]
-        stamp_ns = self.start_ns + int(round(offset_s * 1000.0)) * 1_000_000
+        stamp_ns = self.start_ns + round(offset_s * 1000.0) * 1_000_000
         return BurstSignals(burst_index, stamp_ns, offset_s, self.n_samples, pieces, info, los)
 
 

@@ -28,7 +28,9 @@ deviation), 2-bit sign-magnitude ``{-3, -1, 1, 3}`` or 1-bit ``{-1, 1}``.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,10 +39,12 @@ from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, NAV_BIT_PE
 from spin_att_nodes.gnss.codes import ca_code_table
 
 Array = NDArray[np.float64]
+Samples = NDArray[np.float64 | np.complex128]
+"""Real (float64) or complex (complex128) IF samples."""
 POLY_DEGREE = 4
 NODES_PER_PIECE = POLY_DEGREE + 1
 MAX_PIECE_S = 0.025
-MS_PER_BIT = int(round(NAV_BIT_PERIOD_S * 1000))
+MS_PER_BIT = round(NAV_BIT_PERIOD_S * 1000)
 
 
 def lobatto_nodes(n: int = NODES_PER_PIECE) -> Array:
@@ -53,7 +57,7 @@ def piece_bounds(n_samples: int, sample_rate_hz: float) -> list[tuple[int, int]]
     """Split a burst of ``n_samples`` into equal pieces of at most :data:`MAX_PIECE_S`."""
     n_pieces = int(np.ceil(n_samples / (MAX_PIECE_S * sample_rate_hz)))
     edges = np.linspace(0, n_samples, n_pieces + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
 
 
 def amplitude_for_cn0(cn0_dbhz: Array | float, sample_rate_hz: float, complex_samples: bool) -> Array:
@@ -96,7 +100,7 @@ class SignalPiece:
 
     def carrier_phase_cycles(self, t_rel_s: Array) -> Array:
         """``phi(t)``, cycles (excluding the IF term)."""
-        return self.phase_int_cycles + np.polyval(self.phase_coef, self.x(t_rel_s))
+        return cast(Array, self.phase_int_cycles + np.polyval(self.phase_coef, self.x(t_rel_s)))
 
     def doppler_hz(self, t_rel_s: Array) -> Array:
         """``d phi / dt``, Hz."""
@@ -108,7 +112,7 @@ class SignalPiece:
 
     def chips(self, t_rel_s: Array) -> Array:
         """Unwrapped code chips ``f_chip (t_rel - tau)`` (negative: about -7e4 at a 20000 km range)."""
-        return np.polyval(self.chip_coef, self.x(t_rel_s))
+        return cast(Array, np.polyval(self.chip_coef, self.x(t_rel_s)))
 
 
 def fit_piece(
@@ -210,7 +214,7 @@ def synthesize(
     complex_samples: bool,
     rng: np.random.Generator,
     multipath: tuple[float, float] | None = None,
-) -> Array:
+) -> Samples:
     """Noisy (unquantised) samples, shape (n_antennas, n_samples) real or complex.
 
     ``multipath`` = (relative amplitude, excess delay in chips) adds one delayed ray per
@@ -218,7 +222,7 @@ def synthesize(
     """
     code_table = ca_code_table()
     dtype = np.complex128 if complex_samples else np.float64
-    out = np.zeros((n_antennas, n_samples), dtype=dtype)
+    out: Samples = np.zeros((n_antennas, n_samples), dtype=dtype)
     x_cache: dict[tuple[int, int], Array] = {}
     mp_phase = rng.uniform(0.0, 1.0, size=(n_antennas, 33))
     for p in pieces:
@@ -256,7 +260,7 @@ def synthesize(
     return out
 
 
-def quantize_burst(samples: Array, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:
+def quantize_burst(samples: Samples, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:
     """Quantise per antenna (and per I/Q rail): (n_antennas, n) real -> int8, complex -> (.., n, 2)."""
     if np.iscomplexobj(samples):
         rails = [samples.real, samples.imag]

@@ -38,14 +38,14 @@ def derivative(y: Array, inertia_kg_m2: Array, dissipation_kg_m2_s: float) -> Ar
 
 def align_quaternion(u: ArrayLike, w: ArrayLike) -> Array:
     """The smallest rotation ``q`` with ``R(q) u_hat = w_hat``."""
-    u = np.asarray(u, dtype=float) / np.linalg.norm(u)
-    w = np.asarray(w, dtype=float) / np.linalg.norm(w)
-    axis = np.cross(u, w)
-    s, c = np.linalg.norm(axis), float(u @ w)
+    u_hat = np.asarray(u, dtype=float) / np.linalg.norm(u)
+    w_hat = np.asarray(w, dtype=float) / np.linalg.norm(w)
+    axis = np.cross(u_hat, w_hat)
+    s, c = np.linalg.norm(axis), float(u_hat @ w_hat)
     if s < 1e-12:
         if c > 0.0:
             return np.array([0.0, 0.0, 0.0, 1.0])
-        perp = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        perp = np.cross(u_hat, [1.0, 0.0, 0.0] if abs(u_hat[0]) < 0.9 else [0.0, 1.0, 0.0])
         return quat.from_rotation_vector(np.pi * perp / np.linalg.norm(perp))
     return quat.from_rotation_vector(axis / s * np.arctan2(s, c))
 
@@ -83,7 +83,7 @@ class RigidBodyTruth:
         self.t0_s, self.t1_s = float(t0_s), float(t1_s)
         self.inertia_kg_m2 = np.asarray(inertia_kg_m2, dtype=float)
         self.dissipation_kg_m2_s = float(dissipation_kg_m2_s)
-        y0 = np.concatenate([quat.normalize(q0), np.asarray(omega0_body_rad_s, dtype=float)])
+        y0 = np.concatenate([quat.normalize(np.asarray(q0, dtype=float)), np.asarray(omega0_body_rad_s, dtype=float)])
         sol = solve_ivp(
             lambda _t, y: derivative(y, self.inertia_kg_m2, self.dissipation_kg_m2_s),
             (self.t0_s, self.t1_s),
@@ -93,7 +93,7 @@ class RigidBodyTruth:
             atol=1e-13,
             dense_output=True,
         )
-        if not sol.success:
+        if not sol.success or sol.sol is None:
             raise RuntimeError(f"rigid body integration failed: {sol.message}")
         self._sol = sol.sol
 

@@ -183,21 +183,21 @@ class Scenario:
 
     @property
     def samples_per_burst(self) -> int:
-        return int(round(self.bursts.duration_s * self.front_end.sample_rate_hz))
+        return round(self.bursts.duration_s * self.front_end.sample_rate_hz)
 
     @property
     def burst_starts_rel_s(self) -> list[float]:
         """Burst start times relative to the window start (whole milliseconds), s."""
-        n = int(math.floor(self.window.duration_s / self.bursts.period_s + 1e-9))
+        n = math.floor(self.window.duration_s / self.bursts.period_s + 1e-9)
         return [k * self.bursts.period_s for k in range(n)]
 
-    def replace_seed(self, seed: int) -> "Scenario":
+    def replace_seed(self, seed: int) -> Scenario:
         """A copy with another seed, validated again."""
         new = dataclasses.replace(self, seed=seed)
         validate(new)
         return new
 
-    def replace(self, section: str, **changes: Any) -> "Scenario":
+    def replace(self, section: str, **changes: Any) -> Scenario:
         """A copy with fields of one section changed, validated again."""
         new = dataclasses.replace(self, **{section: dataclasses.replace(getattr(self, section), **changes)})
         validate(new)

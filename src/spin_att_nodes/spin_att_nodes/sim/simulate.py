@@ -137,14 +137,14 @@ def _sensor_messages(sc: Scenario, flight: Flight, start_ns: int) -> list[tuple[
     mag = magnetometer(flight, sc.magnetometer, sc.window.duration_s, sc.start_gps_s, rng_for(sc.seed, "mag"))
     mag_cls, vec_cls = msg_type("sensor_msgs/msg/MagneticField"), msg_type("geometry_msgs/msg/Vector3")
     cov = mag.covariance_t2.reshape(-1).astype(float)
-    for t, b in zip(mag.t_s, mag.field_body_t):
+    for t, b in zip(mag.t_s, mag.field_body_t, strict=True):
         out.append((t_ns(t), "/mag/field", "sensor_msgs/msg/MagneticField", mag_cls(
             header=header(t_ns(t), "body"), magnetic_field=vec_cls(x=float(b[0]), y=float(b[1]), z=float(b[2])),
             magnetic_field_covariance=cov)))
     hci = hci_crossings(flight, sc.hci, sc.window.duration_s, rng_for(sc.seed, "hci"))
     hci_cls = msg_type("spin_att_msgs/msg/HorizonCrossing")
     bore = np.asarray(sc.hci.boresight_body, dtype=float) / np.linalg.norm(sc.hci.boresight_body)
-    for t, falling in zip(hci.t_s, hci.space_to_earth):
+    for t, falling in zip(hci.t_s, hci.space_to_earth, strict=True):
         out.append((t_ns(t), "/hci/crossings", "spin_att_msgs/msg/HorizonCrossing", hci_cls(
             header=header(t_ns(t), "body"), sensor_id=sc.hci.sensor_id, edge=0 if falling else 1,
             boresight_body=bore, timing_sigma_s=sc.hci.timing_sigma_s)))

@@ -53,9 +53,15 @@ class Trajectory:
 
         impact.terminal = True  # type: ignore[attr-defined]
         impact.direction = -1  # type: ignore[attr-defined]
-        tol = dict(method="DOP853", rtol=1e-12, atol=1e-7, dense_output=True)
-        first = solve_ivp(boost, (0.0, self.burn_time_s), y0, **tol)
-        second = solve_ivp(coast, (self.burn_time_s, max_time_s), first.y[:, -1], events=impact, **tol)
+        first = solve_ivp(
+            boost, (0.0, self.burn_time_s), y0, method="DOP853", rtol=1e-12, atol=1e-7, dense_output=True
+        )
+        second = solve_ivp(
+            coast, (self.burn_time_s, max_time_s), first.y[:, -1], method="DOP853", rtol=1e-12, atol=1e-7,
+            dense_output=True, events=impact,
+        )
+        if not (first.success and second.success) or first.sol is None or second.sol is None:
+            raise RuntimeError(f"trajectory integration failed: {first.message}; {second.message}")
         self._segments = [first.sol, second.sol]
         self.flight_time_s = float(second.t[-1])
         ts = np.linspace(self.burn_time_s, self.flight_time_s, 4001)

@@ -40,7 +40,7 @@ STATUS_NOT_DETECTED = 2
 def truth_grid(n_samples: int, sample_rate_hz: float, step_s: float) -> Array:
     """Truth times relative to the burst stamp: 0, step, ... up to the last sample time."""
     last = (n_samples - 1) / sample_rate_hz
-    return np.arange(int(np.floor(last / step_s + 1e-9)) + 1) * step_s
+    return np.arange(int(np.floor(last / step_s + 1e-9)) + 1, dtype=np.float64) * step_s
 
 
 def _piece_values(pieces: list[SignalPiece], t_rel: Array, sample_rate_hz: float) -> dict[str, Array]:
@@ -135,7 +135,7 @@ def attitude_msgs(t_ns: list[int], q: Array, omega_body: Array) -> list[tuple[in
     q_cls, qs_cls = msg_type("geometry_msgs/msg/Quaternion"), msg_type(QUATERNION_STAMPED)
     v_cls, vs_cls = msg_type("geometry_msgs/msg/Vector3"), msg_type(VECTOR3_STAMPED)
     out = []
-    for t, qi, wi in zip(t_ns, q, omega_body):
+    for t, qi, wi in zip(t_ns, q, omega_body, strict=True):
         out.append((t, "/truth/attitude", QUATERNION_STAMPED, qs_cls(
             header=header(t, "eci"), quaternion=q_cls(x=float(qi[0]), y=float(qi[1]), z=float(qi[2]), w=float(qi[3])))))
         out.append((t, "/truth/angular_velocity", VECTOR3_STAMPED, vs_cls(
