@@ -10,7 +10,7 @@ from spin_att_nodes.io.typestore import deserialize, serialize, typestore
 pytest.importorskip("rclpy")
 from rclpy.serialization import deserialize_message, serialize_message
 
-from spin_att_nodes.nodes.base import ros_type
+from spin_att_nodes.nodes.topics import ros_type
 
 TYPES = [
     *sorted(t for t in typestore().types if t.startswith("spin_att_msgs/")),

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 pytest.importorskip("rclpy")
-from spin_att_nodes.nodes.base import LogTimeMatcher
+from spin_att_nodes.nodes.log_time_matching import LogTimeMatcher
 
 
 def test_data_before_topic_list_is_held_then_paired_in_order() -> None:

@@ -20,9 +20,11 @@ from rclpy.parameter import Parameter
 from spin_att_nodes.io.bag import BagError, BagReader, BagWriter
 from spin_att_nodes.io.samplebag import GPS_T0_NS, random_message, sample_messages
 from spin_att_nodes.io.typestore import msg_type
-from spin_att_nodes.nodes.base import NodeConfigError, qos_for, ros_type
+from spin_att_nodes.nodes.params import NodeConfigError
+from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
+from spin_att_nodes.nodes.topics import ros_type
 from spin_att_nodes.rosenv import ros_env, workspace_install
 
 EXE_DIR = workspace_install() / "spin_att_nodes" / "lib" / "spin_att_nodes"

@@ -14,7 +14,8 @@ from rclpy.parameter import Parameter
 from spin_att_nodes.io.bag import BagReader, BagWriter
 from spin_att_nodes.io.samplebag import sample_messages
 from spin_att_nodes.io.typestore import header, msg_type
-from spin_att_nodes.nodes.base import NodeConfigError, StageNode
+from spin_att_nodes.nodes.base import StageNode
+from spin_att_nodes.nodes.params import NodeConfigError
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.pipeline.stage import Output

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 pytest.importorskip("rclpy")
-from spin_att_nodes.nodes.base import OrderedLogTimeMatcher
+from spin_att_nodes.nodes.log_time_matching import OrderedLogTimeMatcher
 
 
 def test_messages_leave_in_the_announced_order_whatever_order_they_arrive_in() -> None:

@@ -39,19 +39,12 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.nodes.base import (
-    END_TYPE,
-    TOPIC_TYPES,
-    StageNode,
-    end_topic,
-    log_times_topic,
-    new_executor,
-    qos_for,
-    ros_type,
-)
+from spin_att_nodes.nodes.base import StageNode, new_executor
+from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
+from spin_att_nodes.nodes.topics import END_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
 from spin_att_nodes.pipeline.process import RAW_TOPIC
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
 from spin_att_nodes.pipeline.stage import Stage

@@ -35,23 +35,13 @@ from rclpy.qos import DurabilityPolicy
 
 from spin_att_nodes.io.bag import BagError, BagWriter
 from spin_att_nodes.io.typestore import cdr_stamp_ns, msg_type
-from spin_att_nodes.nodes.base import (
-    TOPIC_TYPES,
-    EndWatch,
-    GraphNode,
-    LogTimeSource,
-    NodeConfigError,
-    Ready,
-    declare_config,
-    is_control,
-    is_latched,
-    qos_for,
-    raw_callback,
-    reject_parameter_changes,
-    ros_type,
-    run_node,
-)
+from spin_att_nodes.nodes.base import GraphNode, run_node
+from spin_att_nodes.nodes.end_of_stream import EndWatch
+from spin_att_nodes.nodes.log_time_matching import LogTimeSource, Ready, raw_callback
+from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes
+from spin_att_nodes.nodes.qos import is_latched, qos_for
 from spin_att_nodes.nodes.replay import CLOCK_TYPE
+from spin_att_nodes.nodes.topics import TOPIC_TYPES, is_control, ros_type
 
 NEVER_DISCOVERED = frozenset({"/clock", "/rosout", "/parameter_events"})
 """Topics ``record`` does not pick up by discovery (list them in ``topics`` to record them)."""

@@ -9,7 +9,7 @@
 | ``/replay/end`` | spin_att_msgs/EndOfStream | transient-local; messages published per topic, after the last one |
 
 ``/replay/topics`` and ``/replay/log_times`` let ``record`` write every message at its original log
-time (:class:`spin_att_nodes.nodes.base.LogTimeMatcher`), which the header stamp is not always
+time (:class:`spin_att_nodes.nodes.log_time_matching.LogTimeMatcher`), which the header stamp is not always
 (ephemerides are logged before the first burst, their stamp is toe; header-less types).
 
 Parameters (:class:`ReplayConfig`): ``bag`` (path, required), ``rate`` (0 = as fast as possible,
@@ -37,21 +37,11 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from spin_att_nodes.io.bag import BagError, BagReader
 from spin_att_nodes.io.typestore import header, msg_type, serialize
-from spin_att_nodes.nodes.base import (
-    END_TYPE,
-    GraphNode,
-    NodeConfigError,
-    declare_config,
-    end_topic,
-    log_times_topic,
-    publish_end,
-    qos_for,
-    reject_parameter_changes,
-    ros_type,
-    run_node,
-    topics_topic,
-    wait_all_acked,
-)
+from spin_att_nodes.nodes.base import GraphNode, run_node
+from spin_att_nodes.nodes.end_of_stream import publish_end
+from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes
+from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
+from spin_att_nodes.nodes.topics import END_TYPE, end_topic, log_times_topic, ros_type, topics_topic
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 HEADER_TYPE = "std_msgs/msg/Header"
