@@ -22,6 +22,7 @@ Each process run gets a private ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -38,19 +39,12 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.nodes.base import (
-    END_TYPE,
-    TOPIC_TYPES,
-    StageNode,
-    end_topic,
-    log_times_topic,
-    new_executor,
-    qos_for,
-    ros_type,
-)
+from spin_att_nodes.nodes.base import StageNode, new_executor
+from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
+from spin_att_nodes.nodes.topics import END_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
 from spin_att_nodes.pipeline.process import RAW_TOPIC
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
 from spin_att_nodes.pipeline.stage import Stage
@@ -84,7 +78,7 @@ class GraphPlan:
     def make(
         cls, in_bag: str | Path, out_bag: str | Path, params_file: str | Path | None,
         specs: Sequence[StageSpec], stages: Sequence[Stage], drop_raw: bool = False,
-    ) -> "GraphPlan":
+    ) -> GraphPlan:
         """Plan a run; reads the input bag's topics and time span."""
         plan = cls(Path(in_bag), Path(out_bag), Path(params_file) if params_file else None,
                    list(specs), list(stages), drop_raw)
@@ -152,7 +146,7 @@ class GraphPlan:
         args = ["--ros-args"]
         if self.params_file is not None:
             args += ["--params-file", str(self.params_file)]
-        return args + ["--params-file", str(generated_file)]
+        return [*args, "--params-file", str(generated_file)]
 
 
 def private_domain_id() -> tuple[int, IO[bytes] | None]:
@@ -178,10 +172,10 @@ class _Monitor:
         self.plan = plan
         self.ended: set[str] = set()
         self._progress = progress
-        self._reached = {name: plan.start_ns for name in plan.node_names}
+        self._reached = dict.fromkeys(plan.node_names, plan.start_ns)
         for name in [SOURCE, *plan.node_names]:
             node.create_subscription(ros_type(END_TYPE), end_topic(name), self._on_end, qos_for(end_topic(name)))
-        for name, stage in zip(plan.node_names, plan.stages):
+        for name, stage in zip(plan.node_names, plan.stages, strict=True):
             outputs = sorted(stage.output_topics, key=lambda t: (not t.endswith("/batch"), t))
             if outputs:
                 topic = outputs[0]
@@ -298,10 +292,8 @@ class _Processes:
                 proc.send_signal(sig)
             deadline = time.monotonic() + grace_s
             for proc in running:
-                try:
+                with contextlib.suppress(subprocess.TimeoutExpired):
                     proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
-                except subprocess.TimeoutExpired:
-                    pass
 
 
 def run_processes(

@@ -9,7 +9,7 @@
 | ``/replay/end`` | spin_att_msgs/EndOfStream | transient-local; messages published per topic, after the last one |
 
 ``/replay/topics`` and ``/replay/log_times`` let ``record`` write every message at its original log
-time (:class:`spin_att_nodes.nodes.base.LogTimeMatcher`), which the header stamp is not always
+time (:class:`spin_att_nodes.nodes.log_time_matching.LogTimeMatcher`), which the header stamp is not always
 (ephemerides are logged before the first burst, their stamp is toe; header-less types).
 
 Parameters (:class:`ReplayConfig`): ``bag`` (path, required), ``rate`` (0 = as fast as possible,
@@ -32,26 +32,16 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
-from rclpy.node import Node
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from spin_att_nodes.io.bag import BagError, BagReader
 from spin_att_nodes.io.typestore import header, msg_type, serialize
-from spin_att_nodes.nodes.base import (
-    END_TYPE,
-    NodeConfigError,
-    declare_config,
-    end_topic,
-    log_times_topic,
-    publish_end,
-    qos_for,
-    reject_parameter_changes,
-    ros_type,
-    run_node,
-    topics_topic,
-    wait_all_acked,
-)
+from spin_att_nodes.nodes.base import GraphNode, run_node
+from spin_att_nodes.nodes.end_of_stream import publish_end
+from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes
+from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
+from spin_att_nodes.nodes.topics import END_TYPE, end_topic, log_times_topic, ros_type, topics_topic
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 HEADER_TYPE = "std_msgs/msg/Header"
@@ -90,7 +80,7 @@ class ReplayConfig:
             raise ValueError(f"parameter 'ack_every_mb' must be > 0, got {self.ack_every_mb}")
 
 
-class ReplayNode(Node):
+class ReplayNode(GraphNode):
     """Publishes a bag's messages (see the module docstring); a worker thread does the replay."""
 
     def __init__(self, node_name: str = "replay", **node_kwargs: Any) -> None:
@@ -180,7 +170,7 @@ class ReplayNode(Node):
             try:
                 pub.publish(data)
                 return True
-            except RCLError:
+            except _rclpy.RCLError:
                 pub.wait_for_all_acked(Duration(seconds=0.5))
         return False
 
@@ -192,7 +182,7 @@ class ReplayNode(Node):
         time_cls = msg_type("builtin_interfaces/msg/Time")
         topic_list = msg_type(STRING_TYPE)(data="\n".join(self._pubs))
         self._topics_pub.publish(serialize(topic_list, STRING_TYPE))
-        self.counts = {t: 0 for t in self._pubs}
+        self.counts = dict.fromkeys(self._pubs, 0)
         self._last_ns = start_ns
         wall0 = time.monotonic()
         last_clock = None
