@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.signal import welch
 
-from spin_att_nodes.constants import CA_CHIP_RATE_HZ, F_L1_HZ, LAMBDA_L1_M
-from spin_att_nodes.gnss.antex import AntennaPattern, AntexError, range_error_m, read_antex, write_antex
+from spin_att_nodes.constants import CA_CHIP_RATE_HZ, LAMBDA_L1_M
+from spin_att_nodes.gnss.antex import AntexError, range_error_m, read_antex, write_antex
 from spin_att_nodes.gnss.codes import ca_code
 from spin_att_nodes.io.convert import gps_s_to_ns
 from spin_att_nodes.sim.clock import ClockModel
@@ -71,7 +71,7 @@ def test_antex_noazi_entry_typed_by_hand(tmp_path: Path) -> None:
     # boresight: -PCO_up; 90 deg off toward north: -PCO_north + PCV(90)
     np.testing.assert_allclose(range_error_m(entry, np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]), BORESIGHT),
                                [-0.060, -0.001 - 0.009], atol=1e-12)
-    path.write_text("\n".join(lines[:9] + ["   NOAZI    0.00   -1.50"] + lines[10:]) + "\n")
+    path.write_text("\n".join([*lines[:9], "   NOAZI    0.00   -1.50", *lines[10:]]) + "\n")
     with pytest.raises(AntexError, match="expected 4 PCV values"):
         read_antex(path)
 
@@ -153,8 +153,8 @@ def test_magnetometer_calibration_round_trips_and_each_term_does_what_it_says() 
     c = world.mag_calibration_matrix()
     assert 1e-4 < np.max(np.abs(c - np.eye(3))) < 0.05  # a few tenths of a percent / degree
     import dataclasses
-    zero = dict(mag_scale=np.zeros(3), mag_nonorthogonality_rad=np.zeros(3), mag_misalignment_rad=np.zeros(3),
-                mag_soft_iron=np.zeros((3, 3)), mag_hard_iron_t=np.zeros(3))
+    zero = {"mag_scale": np.zeros(3), "mag_nonorthogonality_rad": np.zeros(3), "mag_misalignment_rad": np.zeros(3),
+            "mag_soft_iron": np.zeros((3, 3)), "mag_hard_iron_t": np.zeros(3)}
     scale = dataclasses.replace(world, **{**zero, "mag_scale": np.array([0.01, -0.02, 0.005])})
     np.testing.assert_allclose(apply_mag_calibration(b, scale), b * [1.01, 0.98, 1.005], rtol=1e-12)
     angle = np.array([0.0, 0.0, math.radians(0.5)])
@@ -196,7 +196,7 @@ def test_flicker_frequency_noise_has_the_flat_allan_deviation_of_its_h_minus1() 
         t = np.arange(0.0, 400.0, 0.1)
         bias = clock.bias_s(t)
         for tau in adev:
-            m = int(round(tau / 0.1))
+            m = round(tau / 0.1)
             y = (bias[m::m] - bias[:-m:m]) / tau  # mean frequency over consecutive tau intervals
             adev[tau].append(np.sqrt(0.5 * np.mean(np.diff(y) ** 2)))
     expected = math.sqrt(2.0 * math.log(2.0) * h)

@@ -21,7 +21,7 @@ def _params() -> dict[str, dict]:
 
 
 def _numbers(value: object) -> list[float]:
-    if isinstance(value, bool) or isinstance(value, str):
+    if isinstance(value, (bool, str)):
         return []
     if isinstance(value, (int, float)):
         return [float(value)]
@@ -114,9 +114,9 @@ def test_a_scenario_fixes_drawn_values_and_unknown_names_are_errors() -> None:
     w = draw_world(fixed)
     assert w.spin_rate_hz == 0.31
     np.testing.assert_array_equal(w.inertia_kg_m2, [5.0, 5.1, 1.0])
-    with pytest.raises(ScenarioError, match="knowledge.fixed.spin_rate: unknown drawn value"):
+    with pytest.raises(ScenarioError, match=r"knowledge\.fixed\.spin_rate: unknown drawn value"):
         draw_world(sc.replace("knowledge", fixed={"spin_rate": 0.31}))
-    with pytest.raises(ScenarioError, match="knowledge.fixed.inertia_kg_m2: expected shape"):
+    with pytest.raises(ScenarioError, match=r"knowledge\.fixed\.inertia_kg_m2: expected shape"):
         draw_world(sc.replace("knowledge", fixed={"inertia_kg_m2": [5.0]}))
 
 

@@ -45,14 +45,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
 from spin_att_nodes.attitude import dynamics, lambda_, models
-from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.attitude import quaternion as quat
-
+from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.attitude.mag_hci import ConsiderSigmas, MeasurementModel, model_variants
 
 Array = NDArray[np.float64]
@@ -477,7 +477,7 @@ def _consider_shifts(prob: _Problem, q0: Array, w0: Array, fix: models.ArcIntege
             shifts.append(dr)
     if not shifts:
         return []
-    _, grads = prob.normal_equations(np.broadcast_to(h_jac, (len(shifts),) + h_jac.shape[1:]), np.array(shifts))
+    _, grads = prob.normal_equations(np.broadcast_to(h_jac, (len(shifts), *h_jac.shape[1:])), np.array(shifts))
     return list(np.linalg.solve(n_mat, grads.T).T)
 
 

@@ -544,7 +544,7 @@ def model_variants(models: list[MeasurementModel], c: ConsiderSigmas, q_b: Array
     def swap(old: MeasurementModel, new: MeasurementModel) -> None:
         variants.append([new if m is old else m for m in models])
 
-    for model, idx in zip(models, index):
+    for model, idx in zip(models, index, strict=True):
         if isinstance(model, MagModel):
             b_pred = model.predict_body_t(q_b, prop, idx)[0]
             for k in range(3) if c.field_model_t > 0.0 else ():

@@ -62,7 +62,8 @@ class AntennaPattern:
 class PhaseCentreModel(Protocol):
     """Anything with a PCO (N, E, U, m) and a PCV function of (zenith, azimuth) in degrees (m)."""
 
-    pco_neu_m: Array
+    @property
+    def pco_neu_m(self) -> Array: ...
 
     def pcv_at_m(self, zenith_deg: ArrayLike, azimuth_deg: ArrayLike) -> Array: ...
 
@@ -111,37 +112,44 @@ def read_antex(path: str | Path) -> dict[str, AntennaPattern]:
         if _label(lines[i]) != "START OF ANTENNA":
             i += 1
             continue
-        entry: dict[str, object] = {}
+        head = _EntryHead()
         i += 1
         while i < len(lines) and _label(lines[i]) != "END OF ANTENNA":
             line, label = lines[i], _label(lines[i])
             try:
                 if label == "TYPE / SERIAL NO":
-                    entry["type"] = line[0:20].strip()
+                    head.antenna_type = line[0:20].strip()
                 elif label == "DAZI":
-                    entry["dazi"] = float(line[2:8])
+                    head.dazi_deg = float(line[2:8])
                 elif label == "ZEN1 / ZEN2 / DZEN":
-                    entry["zen"] = (float(line[2:8]), float(line[8:14]), float(line[14:20]))
+                    head.zen_deg = (float(line[2:8]), float(line[8:14]), float(line[14:20]))
                 elif label == "START OF FREQUENCY" and line[3:6].strip() == FREQUENCY_L1:
-                    i, freq = _read_frequency(lines, i + 1, entry, path)
-                    entry["L1"] = freq
+                    i, freq = _read_frequency(lines, i + 1, head, path)
+                    out[freq.antenna_type] = freq
             except AntexError:
                 raise
             except ValueError:
                 raise AntexError(f"{path}:{i + 1}: malformed '{label}' line: {line.rstrip()!r}") from None
             i += 1
-        if "L1" in entry and "type" in entry:
-            out[str(entry["type"])] = entry["L1"]  # type: ignore[assignment]
         i += 1
     return out
 
 
-def _read_frequency(lines: list[str], i: int, entry: dict[str, object], path: Path) -> tuple[int, AntennaPattern]:
-    if "zen" not in entry or "dazi" not in entry or "type" not in entry:
+@dataclass
+class _EntryHead:
+    """The lines of an entry before its frequency blocks."""
+
+    antenna_type: str | None = None
+    dazi_deg: float | None = None
+    zen_deg: tuple[float, float, float] | None = None
+
+
+def _read_frequency(lines: list[str], i: int, head: _EntryHead, path: Path) -> tuple[int, AntennaPattern]:
+    if head.antenna_type is None or head.dazi_deg is None or head.zen_deg is None:
         raise AntexError(f"{path}:{i}: frequency block before TYPE / SERIAL NO, DAZI and ZEN1 / ZEN2 / DZEN")
-    z1, z2, dz = entry["zen"]  # type: ignore[misc]
-    zen = np.arange(z1, z2 + 0.5 * dz, dz)
-    dazi = float(entry["dazi"])  # type: ignore[arg-type]
+    z1, z2, dz = head.zen_deg
+    zen = np.arange(z1, z2 + 0.5 * dz, dz, dtype=float)
+    dazi, name = head.dazi_deg, head.antenna_type
     pco = np.zeros(3)
     noazi: Array | None = None
     rows: list[Array] = []
@@ -155,13 +163,13 @@ def _read_frequency(lines: list[str], i: int, entry: dict[str, object], path: Pa
             rows.append(_values(line[8:], len(zen), path, i))
         i += 1
     if noazi is None:
-        raise AntexError(f"{path}:{i}: L1 block of {entry['type']} has no NOAZI row")
+        raise AntexError(f"{path}:{i}: L1 block of {name} has no NOAZI row")
     if dazi > 0.0:
-        az = np.arange(0.0, 360.0 + 0.5 * dazi, dazi)
+        az = np.arange(0.0, 360.0 + 0.5 * dazi, dazi, dtype=float)
         if len(rows) != len(az):
-            raise AntexError(f"{path}:{i}: {entry['type']}: {len(rows)} azimuth rows, expected {len(az)} (DAZI {dazi:g})")
-        return i, AntennaPattern(str(entry["type"]), pco, zen, az, np.array(rows))
-    return i, AntennaPattern(str(entry["type"]), pco, zen, None, noazi)
+            raise AntexError(f"{path}:{i}: {name}: {len(rows)} azimuth rows, expected {len(az)} (DAZI {dazi:g})")
+        return i, AntennaPattern(name, pco, zen, az, np.array(rows))
+    return i, AntennaPattern(name, pco, zen, None, noazi)
 
 
 def _values(text: str, n: int, path: Path, i: int) -> Array:
@@ -192,6 +200,6 @@ def write_antex(path: str | Path, patterns: list[AntennaPattern], agency: str = 
             "   NOAZI" + "".join(f"{1e3 * v:8.2f}" for v in noazi),
         ]
         if p.azimuth_deg is not None:
-            out += [f"{a:8.1f}" + "".join(f"{1e3 * v:8.2f}" for v in row) for a, row in zip(p.azimuth_deg, p.pcv_m)]
+            out += [f"{a:8.1f}" + "".join(f"{1e3 * v:8.2f}" for v in row) for a, row in zip(p.azimuth_deg, p.pcv_m, strict=True)]
         out += [rec(f"   {FREQUENCY_L1}", "END OF FREQUENCY"), rec("", "END OF ANTENNA")]
     Path(path).write_text("\n".join(out) + "\n")

@@ -21,9 +21,9 @@ from numpy.typing import NDArray
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.constants import C_M_S, F_L1_HZ, LAMBDA_L1_M, SECONDS_PER_WEEK
 from spin_att_nodes.earth.horizon import ray_min_altitude_m
+from spin_att_nodes.gnss.antex import PhaseCentreModel, range_error_m
 from spin_att_nodes.gnss.ephemeris import Ephemeris, light_time_solution
 from spin_att_nodes.gnss.frames import ecef_to_eci, eci_to_ecef
-from spin_att_nodes.gnss.antex import PhaseCentreModel, range_error_m
 from spin_att_nodes.sim import antennas as ant
 from spin_att_nodes.sim.clock import ClockModel
 from spin_att_nodes.sim.ifgen import Ray, SignalPiece, amplitude_for_cn0, fit_piece, lobatto_nodes, piece_bounds

@@ -305,7 +305,7 @@ class Errors:
     def names(self) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(self))
 
-    def without(self, *names: str) -> "Errors":
+    def without(self, *names: str) -> Errors:
         """A copy with the named error sources switched off."""
         return dataclasses.replace(self, **{n: dataclasses.replace(getattr(self, n), enabled=False) for n in names})
 

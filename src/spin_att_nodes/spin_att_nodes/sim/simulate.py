@@ -49,6 +49,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ
+from spin_att_nodes.gnss.antex import PhaseCentreModel, read_antex
 from spin_att_nodes.gnss.ephemeris import Ephemeris, EphemerisSet, read_rinex_nav
 from spin_att_nodes.gnss.frames import ecef_to_eci, enu_rotation
 from spin_att_nodes.io.bag import BagWriter
@@ -56,15 +57,14 @@ from spin_att_nodes.io.convert import ephemeris_to_msg, gps_s_to_ns, receiver_st
 from spin_att_nodes.io.typestore import header, msg_type
 from spin_att_nodes.sim.clock import ClockModel
 from spin_att_nodes.sim.geometry import Flight, SignalGeometry
-from spin_att_nodes.gnss.antex import PhaseCentreModel, read_antex
 from spin_att_nodes.sim.ifgen import NavBits, band_limit, quantize_burst, synthesize
 from spin_att_nodes.sim.pattern import PatchPattern
 from spin_att_nodes.sim.rigid_body import MisalignedBody, RigidBodyTruth, initial_state
 from spin_att_nodes.sim.scenario import Scenario, ScenarioError, load_scenario
-from spin_att_nodes.sim.world import World, draw_world
 from spin_att_nodes.sim.sensors import hci_crossings, magnetometer, receiver_states, sample_times
 from spin_att_nodes.sim.trajectory import Trajectory
 from spin_att_nodes.sim.truth import attitude_msgs, burst_truth, line_bias_msg
+from spin_att_nodes.sim.world import World, draw_world
 
 T = TypeVar("T")
 Progress = Callable[[Iterable[Any], int, str], Iterable[Any]]
@@ -216,7 +216,7 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
     positions = np.asarray(sc.antennas.positions_body_m, dtype=float)  # nominal: what the team surveyed
     baseline_true = flight.world.antenna_positions_body_m[0] - flight.world.antenna_positions_body_m[1]
     rf = sc.errors.rf_chains
-    chain_delays_s = np.arange(len(sc.antennas.ids)) * rf.differential_group_delay_s
+    chain_delays_s = np.arange(len(sc.antennas.ids), dtype=float) * rf.differential_group_delay_s
     next_small = 0
     with BagWriter(out_path) as bag:
         for prn in sorted(ephemerides):
