@@ -24,7 +24,7 @@ tracker:
     amplitude_psd_1_s: 10.0                     # amplitude random walk, (normalised amplitude)^2/s
     bit_residual_threshold: 1.0                 # data-bit test: residual-norm difference to flip, Eq. (7)
     aiding: true                                # use ephemeris + receiver state to aid acquisition and bit edges
-    elevation_mask_deg: -5.0                    # aided PRN selection: elevation above the local horizon, deg
+    elevation_mask_deg: 0.0                     # aided PRN selection: elevation above the Earth's limb seen from the receiver, deg
     clock_drift_sigma_s_s: 1e-06                # a-priori front-end clock drift 1-sigma, s/s
     aided_doppler_sigma_hz: 3.0                 # geometric Doppler prediction 1-sigma (antenna motion, velocity error), Hz
     doppler_rate_sigma_hz_s: 5.0                # Doppler-rate prior 1-sigma about the aided prediction, Hz/s

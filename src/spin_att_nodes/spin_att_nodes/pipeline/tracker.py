@@ -7,8 +7,10 @@
 | ``/nav/receiver_state`` | spin_att_msgs/ReceiverState | in | secondary receiver position/velocity (aiding) |
 | ``/gnss/tracks`` | spin_att_msgs/SatTrack | out | one per burst, antenna and PRN considered |
 
-Per burst and antenna: PRNs considered = those with an ephemeris above ``elevation_mask_deg`` at
-the receiver (aided) or all 32 (unaided: no ephemeris, no receiver state, or ``aiding`` off).
+Per burst and antenna: PRNs considered = those with an ephemeris more than ``elevation_mask_deg``
+above the Earth's limb seen from the receiver (aided: from a rocket at altitude ``h`` the limb lies
+``acos(R / (R + h))`` below the local horizon, 17 deg at 300 km, and the antennas see satellites
+down to it) or all 32 (unaided: no ephemeris, no receiver state, or ``aiding`` off).
 A PRN tracked in the previous burst starts from that burst's smoothed end state, propagated over
 the gap (code phase) and the aided Doppler prediction; other PRNs get an FFT acquisition whose
 Doppler window is the aided prediction +- 3 sigma (unaided: +- ``unaided_doppler_halfwidth_hz``).
@@ -44,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
+from spin_att_nodes.earth.horizon import geocentric_radius_m
 from spin_att_nodes.gnss.acquisition import acquire, detection_threshold
 from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
 from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTime, light_time_solution, satellite_state
@@ -131,7 +134,9 @@ class TrackerConfig:
     amplitude_psd_1_s: float = field(default=10.0, metadata={"description": "amplitude random walk, (normalised amplitude)^2/s"})
     bit_residual_threshold: float = field(default=1.0, metadata={"description": "data-bit test: residual-norm difference to flip, Eq. (7)"})
     aiding: bool = field(default=True, metadata={"description": "use ephemeris + receiver state to aid acquisition and bit edges"})
-    elevation_mask_deg: float = field(default=-5.0, metadata={"description": "aided PRN selection: elevation above the local horizon, deg"})
+    elevation_mask_deg: float = field(
+        default=0.0, metadata={"description": "aided PRN selection: elevation above the Earth's limb seen from the receiver, deg"}
+    )
     clock_drift_sigma_s_s: float = field(default=1e-6, metadata={"description": "a-priori front-end clock drift 1-sigma, s/s"})
     aided_doppler_sigma_hz: float = field(
         default=3.0,
@@ -553,6 +558,7 @@ class TrackerStage:
         dur = n / fs if fs > 0 and n > 0 else 0.0228
         lat, lon, _ = ecef_to_geodetic(pos)
         up = enu_rotation(lat, lon)[2]
+        limb_depression_deg = float(np.degrees(np.arccos(min(1.0, float(geocentric_radius_m(pos)) / float(np.linalg.norm(pos))))))
         times = np.array([t0, t0 + dur])
         rx_pos = pos[None] + vel[None] * (times - t0)[:, None] + 0.5 * acc[None] * ((times - t0) ** 2)[:, None]
         rx_vel = vel[None] + acc[None] * (times - t0)[:, None]
@@ -566,9 +572,10 @@ class TrackerStage:
             los = lt.sat_ecef_m - rx_pos
             u = los / np.linalg.norm(los, axis=-1, keepdims=True)
             elevation_deg = np.degrees(np.arcsin(float(u[0] @ up)))
-            if elevation_deg < self.config.elevation_mask_deg - LOW_MARGIN_DEG:
+            above_limb_deg = elevation_deg + limb_depression_deg
+            if above_limb_deg < self.config.elevation_mask_deg - LOW_MARGIN_DEG:
                 self._low[prn] = t0  # far below: skip it for a while
-            if elevation_deg < self.config.elevation_mask_deg:
+            if above_limb_deg < self.config.elevation_mask_deg:
                 continue
             rate_m_s = np.sum((lt.sat_vel_ecef_m_s - rx_vel) * u, axis=-1)
             f_geo = -rate_m_s / LAMBDA_L1_M + F_L1_HZ * lt.sat_clock_drift_s_s
