@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from conftest import SMALL_BAG
 from spin_att_nodes.earth.horizon import ray_min_altitude_m
 from spin_att_nodes.gnss.ephemeris import EphemerisSet, satellite_state
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
@@ -15,8 +16,6 @@ from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.convert import ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import stamp_ns
 from spin_att_nodes.pipeline.tracker import TrackerConfig, TrackerStage
-
-from conftest import SMALL_BAG
 
 
 def test_aided_selection_is_every_satellite_above_the_earths_limb() -> None:
