@@ -1,6 +1,6 @@
 # spin_att: `make test` and `make demo` do all set-up on a fresh clone (idempotent).
 #
-#   make setup   venv + pinned requirements + editable spin_att_nodes + colcon build of src/ into ros2_ws/
+#   make setup   venv + pinned requirements + editable spin_att_nodes + colcon build of src/ and vendor/ into ros2_ws/
 #   make test    setup, then the whole test suite (DDS on loopback, workspace environment set)
 #   make demo    setup, then the main job (see DEMO below)
 #   make bench   setup, then the benchmark (spin_att_nodes.bench): realtime factors, bench/results.json
@@ -23,6 +23,9 @@ DEV_STAMP := $(VENV)/.editable-installed
 CLI := $(VENV)/bin/spin-att
 BUILD_STAMP := $(WS)/install/.colcon-built
 MSG_FILES := $(wildcard src/spin_att_msgs/msg/*.msg)
+# tf2_msgs is not among the ROS wheels on the package index: built from vendor/ (upstream's files).
+VENDOR_FILES := $(wildcard vendor/tf2_msgs/*/*.msg vendor/tf2_msgs/*/*.srv vendor/tf2_msgs/*/*.action) \
+	vendor/tf2_msgs/CMakeLists.txt vendor/tf2_msgs/package.xml
 # Python code runs from the editable install (src/), so only what colcon installs besides it counts.
 NODE_SOURCES := $(wildcard src/spin_att_nodes/config/* src/spin_att_nodes/launch/*) \
 	src/spin_att_nodes/setup.py src/spin_att_nodes/setup.cfg src/spin_att_nodes/package.xml
@@ -50,9 +53,9 @@ $(CLI): | $(DEV_STAMP)
 	ln -sfn ../lib/spin_att_nodes/spin-att $@
 
 $(BUILD_STAMP): $(MSG_FILES) src/spin_att_msgs/CMakeLists.txt src/spin_att_msgs/package.xml \
-		$(NODE_SOURCES) $(REQ_STAMP)
+		$(VENDOR_FILES) $(NODE_SOURCES) $(REQ_STAMP)
 	mkdir -p $(WS) && cd $(WS) && PATH=$(CURDIR)/$(VENV)/bin:$$PATH AMENT_PREFIX_PATH=$(CURDIR)/$(VENV) \
-		CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) $(VPY) -m colcon build --base-paths ../src \
+		CMAKE_PREFIX_PATH=$(CURDIR)/$(VENV) $(VPY) -m colcon build --base-paths ../src ../vendor \
 		--event-handlers console_cohesion- summary- status- \
 		--cmake-args -DPython3_EXECUTABLE=$(VPY) -DBUILD_TESTING=OFF > /dev/null 2>&1 \
 		|| { cat log/latest_build/*/stdout_stderr.log; exit 1; }

@@ -11,6 +11,7 @@ from spin_att_nodes.io.bag import BagWriter
 from spin_att_nodes.io.typestore import header, msg_type
 from spin_att_nodes.report.mag_hci import extend
 from spin_att_nodes.scoring.mag_hci import score_solutions, table
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
 
 T0_NS = 1_325_000_000 * 1_000_000_000
 ERRORS_DEG = {"gps": (0.1, 0.0, 0.0), "mag_hci": (0.0, 0.0, 0.3), "joint": (0.0, 0.05, 0.0)}
@@ -33,13 +34,13 @@ def _write(bag: Path, with_truth: bool) -> None:
             t_ns = T0_NS + int(round(ti * 1e9))
             if with_truth:
                 writer.write("/truth/attitude", "geometry_msgs/msg/QuaternionStamped",
-                             qs(header=header(t_ns, "eci"), quaternion=_q_msg(q_true[i])), t_ns)
+                             qs(header=header(t_ns, "eci"), quaternion=_q_msg(q_true[i])), gps_to_ros_ns(t_ns))
                 writer.write("/truth/angular_velocity", "geometry_msgs/msg/Vector3Stamped",
-                             vs(header=header(t_ns, "body"), vector=v3(x=w[0], y=w[1], z=w[2])), t_ns)
+                             vs(header=header(t_ns, "body"), vector=v3(x=w[0], y=w[1], z=w[2])), gps_to_ros_ns(t_ns))
             for name, err in ERRORS_DEG.items():
                 q = quat.multiply(q_true[i], quat.from_rotation_vector(np.radians(np.array(err))))
                 writer.write(f"{TOPICS[name]}/quaternion", "geometry_msgs/msg/QuaternionStamped",
-                             qs(header=header(t_ns, "eci"), quaternion=_q_msg(q)), t_ns)
+                             qs(header=header(t_ns, "eci"), quaternion=_q_msg(q)), gps_to_ros_ns(t_ns))
                 if i % 40 == 20:  # a batch epoch every 2 s, covariance (0.1 deg, 0.01 rad/s)^2
                     batch = msg_type("spin_att_msgs/msg/AttitudeBatch")(
                         header=header(t_ns, "eci"), q0=_q_msg(q), omega0_body_rad_s=v3(x=w[0], y=w[1], z=w[2]),
@@ -49,7 +50,7 @@ def _write(bag: Path, with_truth: bool) -> None:
                         integer_ambiguities=np.zeros(0, np.int32), reference_prn=0, cost=0.0, iterations=1,
                         restarts=1, ratio=np.nan, success_rate=np.nan, num_measurements=10, num_satellites=0,
                         status_reason="")
-                    writer.write(f"{TOPICS[name]}/batch", "spin_att_msgs/msg/AttitudeBatch", batch, t_ns)
+                    writer.write(f"{TOPICS[name]}/batch", "spin_att_msgs/msg/AttitudeBatch", batch, gps_to_ros_ns(t_ns))
 
 
 def test_injected_errors_per_solution_and_axis(tmp_path: Path) -> None:

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from spin_att_nodes.cli import main
-from spin_att_nodes.cli.info import format_gps
+from spin_att_nodes.cli.info import format_time
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
 
 SPIN_ATT = Path(sys.executable).parent / "spin-att"
 
@@ -31,9 +32,10 @@ def test_info_prints_topics_types_counts_and_span(sample_bag: Path, capsys: pyte
     assert main(["info", str(sample_bag)]) == 0
     out = capsys.readouterr().out
     assert "messages:  200" in out
-    # sample bag: starts at GPS 1.4e9 s = 2024-05-17 16:53:20 GPS, 199 messages 1 ms apart
-    assert "start:     2024-05-17 16:53:20.000000000 GPS (week 2314, 492800.000000000 s)" in out
-    assert "end:       2024-05-17 16:53:20.199000000 GPS" in out
+    # sample bag: starts at GPS 1.4e9 s = 2024-05-17 16:53:20 GPS = 16:53:02 UTC, 199 messages 1 ms apart
+    assert "time base: ROS time, UTC on the Unix epoch (GPS - UTC = 18 s, from IERS leap-seconds.list" in out
+    assert "start:     2024-05-17 16:53:02.000000000 UTC = GPS week 2314, 492800.000000000 s" in out
+    assert "end:       2024-05-17 16:53:02.199000000 UTC" in out
     assert "duration:  0.199000000 s" in out
     rows = {line.split()[0]: line.split()[1:] for line in out.splitlines() if line.startswith("/")}
     assert len(rows) == 10
@@ -55,8 +57,8 @@ def test_recover_without_mcap_is_one_line(tmp_path: Path, capsys: pytest.Capture
     assert capsys.readouterr().err == f"spin-att: error: {tmp_path}: no .mcap file to recover\n"
 
 
-def test_format_gps_week_rollover() -> None:
-    # GPS week 2048 started 2019-04-07 00:00:00 GPS: 2048 * 604800 s after the epoch
-    assert format_gps(2048 * 604_800 * 1_000_000_000 + 5) == (
-        "2019-04-07 00:00:00.000000005 GPS (week 2048, 0.000000005 s)"
+def test_format_time_week_rollover() -> None:
+    # GPS week 2048 started 2019-04-07 00:00:00 GPS = 2019-04-06 23:59:42 UTC (GPS - UTC = 18 s)
+    assert format_time(gps_to_ros_ns(2048 * 604_800 * 1_000_000_000 + 5)) == (
+        "2019-04-06 23:59:42.000000005 UTC = GPS week 2048, 0.000000005 s"
     )

@@ -28,6 +28,8 @@ from spin_att_nodes.io.rawif import (
     samples_in_file,
     write_raw,
 )
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
+from spin_att_nodes.io.typestore import stamp_ns
 
 IF_DATA = Path(__file__).resolve().parents[1] / "data" / "if"
 PEREGRINE = IF_DATA / "peregrine" / "test_samples.dat"
@@ -144,7 +146,7 @@ def _write_burst_bag(path: Path, complex_: bool) -> None:
             samples = rng.choice(np.array([-3, -1, 1, 3], np.int8), size=shape)
             msg = rf_burst_to_msg(t_ns, k, 1.325e9, 5.714e6, 1575.42e6, 1.405e6, 2, ["A", "B"],
                                   [[0.15, 0, 0.5], [-0.15, 0, 0.5]], samples)
-            writer.write("/rf/bursts", RF_BURST, msg, t_ns)
+            writer.write("/rf/bursts", RF_BURST, msg, gps_to_ros_ns(t_ns))
 
 
 @pytest.mark.parametrize("complex_", [False, True], ids=["real", "complex"])
@@ -180,7 +182,7 @@ def test_export_marks_back_to_back_bursts_contiguous(tmp_path: Path) -> None:
             t_ns = T0_NS + k * 250_000_000 + (k == 2)
             msg = rf_burst_to_msg(t_ns, k, 0.0, 4000.0, 1575.42e6, 0.0, 8, ["A"], [[0, 0, 0]],
                                   np.full((1, 1000), k, np.int8))
-            writer.write("/rf/bursts", RF_BURST, msg, t_ns)
+            writer.write("/rf/bursts", RF_BURST, msg, gps_to_ros_ns(t_ns))
     assert main(["export-if", str(bag), "--out", str(tmp_path / "raw")]) == 0
     side = json.loads((tmp_path / "raw" / "rawif.json").read_text())
     assert side["contiguous"] is True
@@ -258,7 +260,7 @@ def test_import_pocketsdr(tmp_path: Path, path: Path, fs: float, if_hz: float, e
     assert len(msgs) == bursts and {m.samples_per_antenna for m in msgs} == {per_burst}
     assert {m.bits_per_sample for m in msgs} == {2}
     start = utc_to_gps_ns(utc)
-    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - start for m in msgs] == \
+    assert [stamp_ns(m) - start for m in msgs] == \
         [k * 50_000_000 for k in range(bursts)]
     assert msgs[0].eci_epoch_gps_s == start / 1e9
     raw = np.fromfile(path, dtype=np.int8)

@@ -14,6 +14,7 @@ from spin_att_nodes.io.bag import BagWriter  # noqa: E402
 from spin_att_nodes.io.typestore import serialize, stamp_ns  # noqa: E402
 from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage  # noqa: E402
 from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth, read_inputs  # noqa: E402
+from spin_att_nodes.io.typestore import ros_stamp_ns
 
 OUTPUTS = ["/attitude/batch", "/attitude/quaternion", "/attitude/angular_velocity"]
 
@@ -23,7 +24,7 @@ def test_node_matches_the_offline_stage(ros_graph: Any, tmp_path: Path) -> None:
     diff_phase = noisy_diff_phase_from_truth(truth, 0.002, np.random.default_rng(2))
     with BagWriter(tmp_path / "in") as writer:
         for m in diff_phase:
-            writer.write("/gnss/diff_phase", "spin_att_msgs/msg/DiffPhase", m, stamp_ns(m))
+            writer.write("/gnss/diff_phase", "spin_att_msgs/msg/DiffPhase", m, ros_stamp_ns(m))
     stage = AttitudeStage(AttitudeConfig(seed=5))
     offline = [o for m in diff_phase for o in stage.on_message("/gnss/diff_phase", m, stamp_ns(m))] + stage.finish()
     assert sum(o.topic == "/attitude/batch" and o.msg.converged for o in offline) == 2

@@ -15,6 +15,8 @@ from spin_att_nodes.io.convert import gps_s_to_ns
 from spin_att_nodes.pipeline.mag_hci import MagHciStage
 from spin_att_nodes.sim.scenario import load_scenario
 from spin_att_nodes.sim.simulate import _sensor_messages, build_flight
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
+from spin_att_nodes.io.typestore import ros_stamp_ns
 
 BATCH = "/attitude/mag_hci/batch"
 QUAT = "/attitude/mag_hci/quaternion"
@@ -30,7 +32,7 @@ def sensor_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any, int
     path = tmp_path_factory.mktemp("mag_hci") / "bag"
     with BagWriter(path) as writer:
         for t_ns, topic, typename, msg in _sensor_messages(sc, flight, start_ns):
-            writer.write(topic, typename, msg, t_ns)
+            writer.write(topic, typename, msg, gps_to_ros_ns(t_ns))
     return path, flight, start_ns
 
 
@@ -160,7 +162,7 @@ def test_joint_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, tmp_p
             (truth if topic == "/truth/diff_phase" else msgs).append((topic, typename, t_ns, msg))
     phases = noisy_diff_phase_from_truth([m for *_, m in truth], 0.002, np.random.default_rng(7))
     t_end = stamp_ns(phases[0]) + 6_500_000_000
-    msgs += [("/gnss/diff_phase", "spin_att_msgs/msg/DiffPhase", stamp_ns(m), m) for m in phases if stamp_ns(m) < t_end]
+    msgs += [("/gnss/diff_phase", "spin_att_msgs/msg/DiffPhase", ros_stamp_ns(m), m) for m in phases if stamp_ns(m) < t_end]
     msgs.sort(key=lambda m: m[2])
     bag = tmp_path / "in"
     with BagWriter(bag) as writer:

@@ -24,6 +24,7 @@ from spin_att_nodes.nodes.base import NodeConfigError, qos_for, ros_type  # noqa
 from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
 from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
 from spin_att_nodes.rosenv import ros_env, workspace_install  # noqa: E402
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
 
 EXE_DIR = workspace_install() / "spin_att_nodes" / "lib" / "spin_att_nodes"
 
@@ -66,7 +67,7 @@ def test_log_times_that_are_not_header_stamps_survive(ros_graph: Any, tmp_path: 
                 t_ns -= 1_000_000_000 + i  # before everything else, distinct times
             writer.write(topic, typename, msg, t_ns)
         float64 = msg_type("std_msgs/msg/Float64")(data=0.25)
-        writer.write("/truth/line_bias", "std_msgs/msg/Float64", float64, GPS_T0_NS + 5_500_000)
+        writer.write("/truth/line_bias", "std_msgs/msg/Float64", float64, gps_to_ros_ns(GPS_T0_NS + 5_500_000))
     ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
         output=str(out), expect_end_from=["replay"])))
     ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(

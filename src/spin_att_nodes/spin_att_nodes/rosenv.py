@@ -31,8 +31,11 @@ from typing import IO
 from collections.abc import Mapping
 from pathlib import Path
 
-PACKAGES = ("spin_att_msgs", "spin_att_nodes")
-"""The colcon packages of the workspace."""
+PACKAGES = ("spin_att_msgs", "tf2_msgs", "spin_att_nodes")
+"""The colcon packages of the workspace (``tf2_msgs`` is built from ``vendor/`` where no ROS
+distribution provides it, as here: it is not among the ROS wheels on the package index)."""
+INTERFACE_PACKAGES = ("spin_att_msgs", "tf2_msgs")
+"""Those with generated message modules and typesupport libraries."""
 
 
 MAX_DOMAIN_ID = 101
@@ -85,8 +88,9 @@ def ros_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
     # the ROS 2 wheels live in the venv; on a ROS installation (no venv) it adds nothing
     venv = [Path(sys.prefix)] if sys.prefix != sys.base_prefix else []
     prefixes = [str(install / pkg) for pkg in PACKAGES if (install / pkg).is_dir()] + [str(v) for v in venv]
-    site = [str(msgs / "lib" / _python_dir() / "site-packages")]
-    libs = [str(msgs / "lib")] + [str(v / "lib") for v in venv]
+    built = [install / pkg for pkg in INTERFACE_PACKAGES if (install / pkg / "lib").is_dir()]
+    site = [str(pkg / "lib" / _python_dir() / "site-packages") for pkg in built]
+    libs = [str(pkg / "lib") for pkg in built] + [str(v / "lib") for v in venv]
     env["AMENT_PREFIX_PATH"] = _prepend(prefixes, env.get("AMENT_PREFIX_PATH"))
     env["CMAKE_PREFIX_PATH"] = _prepend(prefixes, env.get("CMAKE_PREFIX_PATH"))
     env["PYTHONPATH"] = _prepend([p for p in site if Path(p).is_dir()], env.get("PYTHONPATH"))
@@ -131,11 +135,12 @@ def activate() -> None:
     for entry in reversed(env["PYTHONPATH"].split(os.pathsep)):
         if entry and entry not in sys.path:
             sys.path.insert(0, entry)
-    lib = workspace_install() / "spin_att_msgs" / "lib"
-    for part in _PRELOAD:
-        path = lib / f"libspin_att_msgs__rosidl_{part}.so"
-        if path.is_file():
-            ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
+    for pkg in INTERFACE_PACKAGES:
+        lib = workspace_install() / pkg / "lib"
+        for part in _PRELOAD:
+            path = lib / f"lib{pkg}__rosidl_{part}.so"
+            if path.is_file():
+                ctypes.CDLL(str(path), mode=ctypes.RTLD_GLOBAL)
 
 
 def shell_exports(env: Mapping[str, str] | None = None) -> str:

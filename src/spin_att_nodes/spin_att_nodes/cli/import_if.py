@@ -23,7 +23,8 @@ import numpy as np
 from spin_att_nodes.cli._progress import progress
 from spin_att_nodes.cli.export_if import SIDECAR_FORMAT
 from spin_att_nodes.constants import F_L1_HZ
-from spin_att_nodes.gnss.ephemeris import EphemerisError, read_rinex_nav
+from spin_att_nodes.gnss.ephemeris import EphemerisError, read_rinex_nav, rinex_leap_seconds
+from spin_att_nodes.io import gpstime
 from spin_att_nodes.io.bag import BagWriter
 from spin_att_nodes.io.convert import (
     GPS_EPHEMERIS,
@@ -35,18 +36,12 @@ from spin_att_nodes.io.convert import (
     rf_burst_to_msg,
 )
 from spin_att_nodes.io.rawif import ENCODINGS, RawIfError, infer_bits_per_sample, read_raw, samples_in_file
-from spin_att_nodes.io.typestore import stamp_ns
+from spin_att_nodes.io.typestore import ros_stamp_ns, stamp_ns
 
 COMMAND = "import-if"
 HELP = "turn raw IF files (one per antenna) into a bag of RF bursts, with ephemeris and receiver state"
 NS_PER_S = 1_000_000_000
 GPS_EPOCH_UTC = datetime(1980, 1, 6, tzinfo=timezone.utc)
-LEAP_SECONDS = (  # (UTC date from which GPS - UTC = n seconds), IERS Bulletin C
-    ((1981, 7, 1), 1), ((1982, 7, 1), 2), ((1983, 7, 1), 3), ((1985, 7, 1), 4), ((1988, 1, 1), 5),
-    ((1990, 1, 1), 6), ((1991, 1, 1), 7), ((1992, 7, 1), 8), ((1993, 7, 1), 9), ((1994, 7, 1), 10),
-    ((1996, 1, 1), 11), ((1997, 7, 1), 12), ((1999, 1, 1), 13), ((2006, 1, 1), 14), ((2009, 1, 1), 15),
-    ((2012, 7, 1), 16), ((2015, 7, 1), 17), ((2017, 1, 1), 18),
-)
 RECEIVER_COLUMNS = ("t_gps_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")
 RECEIVER_OPTIONAL = {"sigma_pos_m": 10.0, "sigma_vel_m_s": 0.1, "clock_bias_s": 0.0, "clock_drift_s_s": 0.0}
 """Optional receiver-state CSV columns and the value used when a column is absent."""
@@ -102,7 +97,7 @@ def parse_time_ns(text: str, name: str) -> int:
 
 
 def utc_to_gps_ns(text: str) -> int:
-    """ISO 8601 UTC (naive = UTC) to GPS int ns, with the leap seconds of ``LEAP_SECONDS``.
+    """ISO 8601 UTC (naive = UTC) to GPS int ns, with the leap-second table of :mod:`.io.gpstime`.
 
     Raises:
         ValueError: unparsable, or before the GPS epoch.
@@ -114,12 +109,7 @@ def utc_to_gps_ns(text: str) -> int:
     utc = utc.replace(tzinfo=timezone.utc) if utc.tzinfo is None else utc.astimezone(timezone.utc)
     if utc < GPS_EPOCH_UTC:
         raise ValueError(f"--start-utc: {text!r} is before the GPS epoch 1980-01-06")
-    leap = 0
-    for (y, m, d), n in LEAP_SECONDS:
-        if utc >= datetime(y, m, d, tzinfo=timezone.utc):
-            leap = n
-    delta = utc - GPS_EPOCH_UTC
-    return (delta.days * 86400 + delta.seconds + leap) * NS_PER_S + delta.microseconds * 1000
+    return gpstime.utc_to_gps_ns(utc)
 
 
 def _load_sidecar(path: Path) -> dict[str, Any]:
@@ -290,18 +280,22 @@ def run(args: argparse.Namespace) -> int:
     states = read_receiver_states(args.receiver_state) if args.receiver_state is not None else []
     first_ns = min([plans[0].start_ns] + [stamp_ns(s) for s in states])
 
+    leap_source = None
+    if args.nav is not None:
+        _, leap_source = gpstime.leap_seconds_for(plans[0].start_ns, rinex_leap_seconds(args.nav), str(args.nav))
     with BagWriter(args.out) as writer:
+        writer.leap_seconds_source = leap_source or writer.leap_seconds_source
         for eph in ephemerides:
-            writer.write("/gps/ephemeris", GPS_EPHEMERIS, ephemeris_to_msg(eph), first_ns)
+            writer.write("/gps/ephemeris", GPS_EPHEMERIS, ephemeris_to_msg(eph), gpstime.gps_to_ros_ns(first_ns))
         for state in states:
-            writer.write("/nav/receiver_state", RECEIVER_STATE, state, stamp_ns(state))
+            writer.write("/nav/receiver_state", RECEIVER_STATE, state, ros_stamp_ns(state))
         for plan in progress(plans, len(plans), "import-if", "burst"):
             samples = np.stack([read_raw(f, enc, plan.sample_offset, plan.samples) for f in args.files])
             if bits is None:
                 bits = 8 if ENCODINGS[enc].dtype != "i1" else infer_bits_per_sample(samples)
             msg = rf_burst_to_msg(plan.start_ns, plan.burst_index, eci_epoch, fs, center_hz, if_hz, bits,
                                   antenna_ids, positions, samples)
-            writer.write("/rf/bursts", RF_BURST, msg, plan.start_ns)
+            writer.write("/rf/bursts", RF_BURST, msg, ros_stamp_ns(msg))
     print(f"import-if: {len(plans)} bursts of {plans[0].samples} samples x {n_files} antennas, "
           f"{len(ephemerides)} ephemerides, {len(states)} receiver states -> {args.out}")
     return 0

@@ -1,17 +1,15 @@
-"""``spin-att info BAG``: topics, types, message counts and time span (GPS time) of a bag."""
+"""``spin-att info BAG``: topics, types, message counts and time span (UTC and GPS time) of a bag."""
 from __future__ import annotations
 
 import argparse
-from datetime import datetime, timedelta
+import json
 
 from spin_att_nodes.constants import SECONDS_PER_WEEK
 from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.io.gpstime import TIME_BASE_KEY, gps_minus_utc_s, ros_to_gps_ns, utc_datetime
 
 COMMAND = "info"
-HELP = "show the topics, types, message counts and GPS time span of a rosbag2 bag"
-
-GPS_EPOCH = datetime(1980, 1, 6)
-"""GPS time zero (no leap seconds are applied: the calendar shown is GPS time, not UTC)."""
+HELP = "show the topics, types, message counts and time span (UTC and GPS) of a rosbag2 bag"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,12 +17,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", help="rosbag2 bag directory (or .mcap file)")
 
 
-def format_gps(t_ns: int) -> str:
-    """``2024-05-17 16:53:20.000000000 GPS (week 2314, 492800.000000000 s)`` for GPS time ``t_ns``."""
-    sec, nsec = divmod(int(t_ns), 1_000_000_000)
-    calendar = GPS_EPOCH + timedelta(seconds=sec)
-    week, sow = divmod(sec, int(SECONDS_PER_WEEK))
-    return f"{calendar:%Y-%m-%d %H:%M:%S}.{nsec:09d} GPS (week {week}, {sow}.{nsec:09d} s)"
+def format_time(t_ros_ns: int) -> str:
+    """``2022-01-01 00:59:42.000000000 UTC = GPS week 2190, 518418.000000000 s`` for ROS time ``t_ros_ns``."""
+    nsec = int(t_ros_ns) % 1_000_000_000
+    sec_gps = ros_to_gps_ns(t_ros_ns) // 1_000_000_000
+    week, sow = divmod(sec_gps, int(SECONDS_PER_WEEK))
+    return f"{utc_datetime(t_ros_ns):%Y-%m-%d %H:%M:%S}.{nsec:09d} UTC = GPS week {week}, {sow}.{nsec:09d} s"
+
+
+def time_base_note(reader: BagReader) -> str:
+    """One line on the bag's time base (the record, or the note that the stamps were GPS time)."""
+    if reader.legacy_gps_stamps:
+        return ("GPS-time stamps (written before the time base record; converted to ROS time UTC as read: "
+                f"GPS - UTC = {gps_minus_utc_s(ros_to_gps_ns(reader.start_ns))} s)")
+    base = json.loads(reader.custom_data[TIME_BASE_KEY])
+    return f"ROS time, UTC on the Unix epoch (GPS - UTC = {base['gps_minus_utc_s']} s, from {base['leap_seconds_source']})"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,12 +39,14 @@ def run(args: argparse.Namespace) -> int:
     with BagReader(args.bag) as reader:
         topics = reader.topics
         start_ns, end_ns = reader.start_ns, reader.end_ns
+        note = time_base_note(reader)
     total = sum(count for _, count in topics.values())
     print(f"bag:       {args.bag}")
+    print(f"time base: {note}")
     print(f"messages:  {total}")
     if total:
-        print(f"start:     {format_gps(start_ns)}")
-        print(f"end:       {format_gps(end_ns)}")
+        print(f"start:     {format_time(start_ns)}")
+        print(f"end:       {format_time(end_ns)}")
         print(f"duration:  {(end_ns - start_ns) * 1e-9:.9f} s")
     width = max((len(t) for t in topics), default=5)
     print(f"{'topic':<{width}}  {'count':>8}  type")

@@ -179,6 +179,29 @@ def _header(lines: Sequence[str], path: Path) -> tuple[float, int]:
     raise EphemerisError(f"{path}:{len(lines)}: no END OF HEADER line")
 
 
+def rinex_leap_seconds(path: str | Path) -> int | None:
+    """GPS - UTC from a RINEX navigation header's ``LEAP SECONDS`` line (its first field), None without one.
+
+    Raises:
+        EphemerisError: the file cannot be read or the value is not an integer.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="ascii", errors="replace").splitlines()
+    except OSError as exc:
+        raise EphemerisError(f"{path}: cannot read navigation file: {exc.strerror}") from None
+    for i, line in enumerate(lines):
+        label = line[60:].strip()
+        if label == "END OF HEADER":
+            break
+        if label == "LEAP SECONDS":
+            try:
+                return int(line[:6])
+            except ValueError:
+                raise EphemerisError(f"{path}:{i + 1}: cannot parse LEAP SECONDS {line[:6]!r}") from None
+    return None
+
+
 def _calendar_to_gps_s(year: int, month: int, day: int, hour: int, minute: int, second: float) -> float:
     return (datetime(year, month, day, hour, minute) - GPS_EPOCH).total_seconds() + second
 

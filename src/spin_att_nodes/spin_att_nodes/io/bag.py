@@ -1,40 +1,88 @@
 """Streaming rosbag2 MCAP bag I/O (metadata.yaml version 9, zstd chunk compression) with rosbags.
 
-Messages are typestore instances (:mod:`spin_att_nodes.io.typestore`); times are int ns.
+Messages are typestore instances (:mod:`spin_att_nodes.io.typestore`); times are int ns of ROS
+time (UTC since 1970-01-01, :mod:`spin_att_nodes.io.gpstime`), header stamps and log times alike.
+
+What rosbag2's own MCAP plugin (``rosbag2_storage_mcap``) writes and these bags have too: the
+``ros2`` profile, one schema per type (``ros2msg`` text), channels with the
+``offered_qos_profiles`` and ``topic_type_hash`` (RIHS01) metadata entries, the ``rosbag2``
+metadata record (``serialized_metadata``: the bag's metadata, ``custom_data`` included), chunk
+indexes and statistics, and ``metadata.yaml``. Every bag written here records its time base in
+``custom_data`` (:data:`~spin_att_nodes.io.gpstime.TIME_BASE_KEY`). A bag without that record
+was written before the stamps became ROS time (GPS time on the 1980 epoch): :class:`BagReader`
+converts its header stamps and log times to ROS time as it reads (``legacy_gps_stamps``).
 """
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable, Iterator
+from io import BytesIO
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import yaml
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 
-from spin_att_nodes.io.typestore import deserialize, serialize, typestore
+from spin_att_nodes.io.gpstime import (
+    ROS_TIME_BASE,
+    TIME_BASE_KEY,
+    gps_minus_utc_s,
+    gps_to_ros_ns,
+    leap_second_table,
+    ros_to_gps_ns,
+)
+from spin_att_nodes.io.typestore import cdr_restamp, cdr_stamp_ns, deserialize, has_header, serialize, typestore
 
 
 class BagError(RuntimeError):
     """A bag could not be read or written; the message names the path and the problem."""
 
 
+class _Rosbag2McapWriter(McapWriter):
+    """rosbags' MCAP storage, with each channel's ``topic_type_hash`` as rosbag2's plugin writes it."""
+
+    def add_connection(self, connection: Any, offered_qos_profiles: str) -> None:
+        metadata = BytesIO()
+        write_string(metadata, "offered_qos_profiles")
+        write_string(metadata, offered_qos_profiles)
+        write_string(metadata, "topic_type_hash")
+        write_string(metadata, connection.digest)
+        ext = connection.ext
+        self.channels.append(Channel(connection.id, connection.msgtype, connection.topic, ext.serialization_format,
+                                     metadata.getvalue()))
+        self.channel_stats[connection.id] = 0
+        write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+
+class _Writer(Writer):
+    STORAGE_PLUGINS = {StoragePlugin.MCAP: _Rosbag2McapWriter}
+
+
 class BagWriter:
-    """Write a rosbag2 MCAP bag. Use as a context manager so it is always finalized."""
+    """Write a rosbag2 MCAP bag. Use as a context manager so it is always finalized.
+
+    Log times are ROS time. On close the time base record (:data:`TIME_BASE_KEY`) goes into
+    ``custom_data``, with GPS - UTC at the bag start and its source (``leap_seconds_source``,
+    default the shipped table; simulate and import-if give the RINEX header's when it has one).
+    """
 
     def __init__(self, path: str | Path, compress: bool = True) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path}: output bag already exists")
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer = _Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         if compress:
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
+        self.leap_seconds_source = leap_second_table().source
 
     def __enter__(self) -> "BagWriter":
         self._writer.open()
@@ -45,9 +93,19 @@ class BagWriter:
     ) -> None:
         self.close()
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """Store ``key: value`` in the bag's ``custom_data`` (metadata.yaml and the MCAP ``rosbag2`` record)."""
+        self._writer.set_custom_data(key, value)
+
     def close(self) -> None:
         """Finalize the bag (writes the MCAP summary and metadata.yaml). Idempotent."""
         if self._writer is not None:
+            start_gps_ns = ros_to_gps_ns(self._writer.min_timestamp) if any(self.counts.values()) else None
+            self._writer.set_custom_data(TIME_BASE_KEY, json.dumps({
+                "stamps": ROS_TIME_BASE,
+                "gps_minus_utc_s": gps_minus_utc_s(start_gps_ns) if start_gps_ns is not None else None,
+                "leap_seconds_source": self.leap_seconds_source,
+            }, sort_keys=True))
             self._writer.close()
             self._writer = None  # type: ignore[assignment]
 
@@ -75,6 +133,8 @@ class BagReader:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._reader: AnyReader | None = None
+        self.custom_data: dict[str, str] = {}
+        """The bag's metadata ``custom_data`` (string -> string)."""
 
     def __enter__(self) -> "BagReader":
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
@@ -85,9 +145,22 @@ class BagReader:
                 # AnyReader takes any path ending in ".bag" for a ROS 1 bag; a rosbag2 bag is a directory.
                 self._reader.is2, self._reader.readers = True, [Rosbag2Reader(self.path)]
             self._reader.open()
+            self.custom_data = read_custom_data(self.path)
         except Exception as exc:  # rosbags raises several unrelated types
             raise BagError(f"{self.path}: cannot open bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
         return self
+
+    @property
+    def legacy_gps_stamps(self) -> bool:
+        """True for a bag without the time base record: stamps and log times in it are GPS time
+        (the 1980 epoch), as spin_att wrote them before; they are converted to ROS time on reading."""
+        return TIME_BASE_KEY not in self.custom_data
+
+    def _to_ros(self, t_ns: int) -> int:
+        return gps_to_ros_ns(t_ns) if self.legacy_gps_stamps else t_ns
+
+    def _from_ros(self, t_ns: int | None) -> int | None:
+        return ros_to_gps_ns(t_ns) if self.legacy_gps_stamps and t_ns is not None else t_ns
 
     def __exit__(self, *exc: object) -> None:
         if self._reader is not None:
@@ -110,29 +183,38 @@ class BagReader:
 
     @property
     def start_ns(self) -> int:
-        """Log time of the first message, int ns."""
-        return int(self._open().start_time)
+        """Log time of the first message, int ns of ROS time."""
+        return self._to_ros(int(self._open().start_time))
 
     @property
     def end_ns(self) -> int:
-        """Log time of the last message, int ns (rosbags' ``end_time`` is one past it)."""
-        return int(self._open().end_time) - 1
+        """Log time of the last message, int ns of ROS time (rosbags' ``end_time`` is one past it)."""
+        return self._to_ros(int(self._open().end_time) - 1)
 
     def raw_messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
     ) -> Iterator[tuple[str, str, int, bytes]]:
-        """Yield (topic, typename, log_time_ns, cdr_bytes) in log-time order.
+        """Yield (topic, typename, log_time_ns, cdr_bytes) in log-time order, times in ROS time.
 
         ``topics``: only these (None = all). ``start_ns`` <= log time < ``stop_ns`` (None = open).
+        A legacy bag's header stamps and log times are converted from GPS time to ROS time here.
         """
         reader = self._open()
         wanted = None if topics is None else set(topics)
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         if not conns:
             return
+        legacy = self.legacy_gps_stamps
         try:
-            for conn, t_ns, data in reader.messages(connections=conns, start=start_ns, stop=stop_ns):
-                yield conn.topic, conn.msgtype, int(t_ns), bytes(data)
+            for conn, t_ns, data in reader.messages(connections=conns, start=self._from_ros(start_ns),
+                                                    stop=self._from_ros(stop_ns)):
+                if not legacy:
+                    yield conn.topic, conn.msgtype, int(t_ns), bytes(data)
+                    continue
+                raw = bytes(data)
+                if has_header(conn.msgtype):
+                    raw = cdr_restamp(raw, conn.msgtype, gps_to_ros_ns(cdr_stamp_ns(raw, conn.msgtype) or 0))
+                yield conn.topic, conn.msgtype, gps_to_ros_ns(int(t_ns)), raw
         except Exception as exc:
             raise BagError(f"{self.path}: cannot read bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
 
@@ -142,6 +224,42 @@ class BagReader:
         """Yield (topic, typename, log_time_ns, typestore message); arguments as :meth:`raw_messages`."""
         for topic, typename, t_ns, data in self.raw_messages(topics, start_ns, stop_ns):
             yield topic, typename, t_ns, deserialize(data, typename)
+
+
+def read_custom_data(bag: str | Path) -> dict[str, str]:
+    """``custom_data`` of a bag's metadata.yaml ({} when it has none or no metadata.yaml)."""
+    path = Path(bag) / "metadata.yaml"
+    if not path.is_file():
+        return {}
+    body = yaml.safe_load(path.read_text()).get("rosbag2_bagfile_information", {})
+    return dict(body.get("custom_data") or {})
+
+
+def rewrite_with_custom_data(bag: str | Path, items: dict[str, str]) -> None:
+    """Set ``items`` in a finalized bag's ``custom_data``, in metadata.yaml and in the MCAP ``rosbag2``
+    record alike: the bag is copied (same topics, types, bytes and log times) and replaced.
+
+    For data known only after the writer closed (``spin-att graph``'s run information, written
+    once ``record`` exited); a writer that knows it before closing uses :meth:`BagWriter.set_custom_data`.
+    """
+    bag = Path(bag)
+    tmp = bag.with_name(f".{bag.name}.rewrite")
+    if tmp.exists():
+        raise BagError(f"{tmp}: exists (a previous rewrite was interrupted); remove it")
+    with BagReader(bag) as reader, BagWriter(tmp) as writer:
+        if reader.legacy_gps_stamps:
+            raise BagError(f"{bag}: a bag with GPS-time stamps is not rewritten; reprocess it instead")
+        for key, value in {**reader.custom_data, **items}.items():
+            writer.set_custom_data(key, value)
+        writer.leap_seconds_source = json.loads(reader.custom_data[TIME_BASE_KEY])["leap_seconds_source"]
+        for topic, typename, t_ns, data in reader.raw_messages():
+            writer.write_raw(topic, typename, data, t_ns)
+    old = bag.with_name(f".{bag.name}.old")
+    bag.rename(old)
+    tmp.rename(bag)
+    for file in old.iterdir():
+        file.unlink()
+    old.rmdir()
 
 
 def _one_line(exc: BaseException) -> str:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from spin_att_nodes.io.bag import BagWriter
-from spin_att_nodes.io.typestore import header, msg_type, typestore
+from spin_att_nodes.io.typestore import header, msg_type, ros_stamp_ns, typestore
 
 GPS_T0_NS = 1_400_000_000 * 1_000_000_000
 """Sample start time (GPS ns, 2024-05-17 16:53:20 GPS)."""
@@ -116,7 +116,7 @@ def field_differences(a: Any, b: Any, typename: str, prefix: str = "") -> list[s
 def sample_messages(n_messages: int, seed: int = 0, seq_len: int = 8) -> list[tuple[str, str, int, Any]]:
     """``n_messages`` (topic, typename, log_time_ns, msg), cycling over :data:`SAMPLE_TOPICS`.
 
-    Log times are distinct and increasing (1 ms apart); every header stamp equals its log time.
+    Log times are distinct and increasing (1 ms apart, ROS time); every header stamp equals its log time.
     """
     rng = np.random.default_rng(seed)
     topics = list(SAMPLE_TOPICS.items())
@@ -126,7 +126,7 @@ def sample_messages(n_messages: int, seed: int = 0, seq_len: int = 8) -> list[tu
         t_ns = GPS_T0_NS + i * 1_000_000
         msg = random_message(typename, rng, seq_len)
         msg.header = header(t_ns, msg.header.frame_id)
-        out.append((topic, typename, t_ns, msg))
+        out.append((topic, typename, ros_stamp_ns(msg), msg))
     return out
 
 

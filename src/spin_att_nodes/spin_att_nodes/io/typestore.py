@@ -15,8 +15,11 @@ from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from spin_att_nodes.io.gpstime import gps_to_ros_ns, ros_to_gps_ns
+
 MSG_DIR = Path(__file__).resolve().parent.parent / "msg"
 PACKAGE = "spin_att_msgs"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 
 
 @lru_cache(maxsize=1)
@@ -68,18 +71,30 @@ def deserialize(data: bytes | memoryview, typename: str) -> Any:
         raise SerdeError(f"{typename}: cannot deserialize: {exc}") from None
 
 
-def header(t_ns: int, frame_id: str) -> Any:
-    """A ``std_msgs/Header`` stamped at GPS time ``t_ns`` (int ns since the GPS epoch)."""
-    time_cls = msg_type("builtin_interfaces/msg/Time")
-    return msg_type("std_msgs/msg/Header")(
-        stamp=time_cls(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000)),
-        frame_id=frame_id,
-    )
+def ros_time(t_ros_ns: int) -> Any:
+    """A ``builtin_interfaces/Time`` at ROS time ``t_ros_ns`` (int ns since 1970-01-01 UTC)."""
+    sec, nanosec = divmod(int(t_ros_ns), 1_000_000_000)
+    return msg_type("builtin_interfaces/msg/Time")(sec=sec, nanosec=nanosec)
+
+
+def ros_header(t_ros_ns: int, frame_id: str) -> Any:
+    """A ``std_msgs/Header`` stamped at ROS time ``t_ros_ns`` (int ns since 1970-01-01 UTC)."""
+    return msg_type("std_msgs/msg/Header")(stamp=ros_time(t_ros_ns), frame_id=frame_id)
+
+
+def header(t_gps_ns: int, frame_id: str) -> Any:
+    """A ``std_msgs/Header`` for GPS time ``t_gps_ns``: the stamp is its ROS time (UTC, Unix epoch)."""
+    return ros_header(gps_to_ros_ns(t_gps_ns), frame_id)
+
+
+def ros_stamp_ns(msg: Any) -> int:
+    """``msg.header.stamp`` as it is: ROS time, int ns since 1970-01-01 UTC."""
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 def stamp_ns(msg: Any) -> int:
-    """GPS time of ``msg.header.stamp`` in int ns."""
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    """GPS time of ``msg.header.stamp`` (a ROS time) in int ns since the GPS epoch."""
+    return ros_to_gps_ns(ros_stamp_ns(msg))
 
 
 @lru_cache(maxsize=None)
@@ -90,15 +105,39 @@ def has_header(typename: str) -> bool:
 
 
 def cdr_stamp_ns(data: bytes | memoryview, typename: str) -> int | None:
-    """``header.stamp`` in int ns read straight from CDR bytes, or None for header-less types.
+    """``header.stamp`` (ROS time) in int ns read straight from CDR bytes, or None for header-less types.
+
+    A ``tf2_msgs/TFMessage`` gives its first transform's stamp (None when it has none).
 
     The stamp (int32 sec, uint32 nanosec) is the first thing after the 4-byte encapsulation
     header, so no deserialization is needed (used by ``record`` for every message).
     """
-    if not has_header(typename):
-        return None
     view = memoryview(data)
     order = "little" if view[1] & 1 else "big"
-    sec = int.from_bytes(view[4:8], order, signed=True)
-    nanosec = int.from_bytes(view[8:12], order, signed=False)
+    if typename == TF_MESSAGE:  # uint32 length, then the first TransformStamped's header
+        if len(view) < 16 or int.from_bytes(view[4:8], order) == 0:
+            return None
+        offset = 8
+    elif has_header(typename):
+        offset = 4
+    else:
+        return None
+    sec = int.from_bytes(view[offset:offset + 4], order, signed=True)
+    nanosec = int.from_bytes(view[offset + 4:offset + 8], order, signed=False)
     return sec * 1_000_000_000 + nanosec
+
+
+def cdr_restamp(data: bytes | memoryview, typename: str, t_ros_ns: int) -> bytes:
+    """The CDR bytes of a header-first message with ``header.stamp`` set to ``t_ros_ns`` (nothing else changes).
+
+    Raises:
+        ValueError: ``typename`` has no header.
+    """
+    if not has_header(typename):
+        raise ValueError(f"{typename}: no header to restamp")
+    out = bytearray(data)
+    order = "little" if out[1] & 1 else "big"
+    sec, nanosec = divmod(int(t_ros_ns), 1_000_000_000)
+    out[4:8] = sec.to_bytes(4, order, signed=True)
+    out[8:12] = nanosec.to_bytes(4, order, signed=False)
+    return bytes(out)

@@ -63,12 +63,12 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from spin_att_nodes.io.typestore import deserialize, header, msg_type, serialize
+from spin_att_nodes.io.typestore import deserialize, msg_type, ros_header, serialize
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 END_TYPE = "spin_att_msgs/msg/EndOfStream"
 """Type of the ``/<node>/end`` markers."""
-LATCHED_TOPICS = frozenset({"/gps/ephemeris"})
+LATCHED_TOPICS = frozenset({"/gps/ephemeris", "/tf_static"})
 """Topics published transient-local (besides the end markers)."""
 PRODUCERS: dict[str, str] = {
     "/rf/bursts": "replay",
@@ -76,6 +76,7 @@ PRODUCERS: dict[str, str] = {
     "/nav/receiver_state": "replay",
     "/mag/field": "replay",
     "/hci/crossings": "replay",
+    "/truth/attitude": "replay",
     "/gnss/tracks": "tracker",
     "/gnss/diff_phase": "diff_phase",
     "/attitude/batch": "attitude",
@@ -86,6 +87,8 @@ PRODUCERS: dict[str, str] = {
     "/attitude/joint/batch": "attitude_joint",
     "/attitude/joint/quaternion": "attitude_joint",
     "/attitude/joint/angular_velocity": "attitude_joint",
+    "/tf": "frames",
+    "/tf_static": "frames",
 }
 """Default producer node of each graph topic (the default ``upstream`` of a StageNode)."""
 TOPIC_TYPES: dict[str, str] = {
@@ -109,6 +112,8 @@ TOPIC_TYPES: dict[str, str] = {
     "/attitude/joint/batch": "spin_att_msgs/msg/AttitudeBatch",
     "/attitude/joint/quaternion": "geometry_msgs/msg/QuaternionStamped",
     "/attitude/joint/angular_velocity": "geometry_msgs/msg/Vector3Stamped",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
 """Types of the contract topics (docs/architecture.md), e.g. for ``record`` to subscribe before discovery."""
 ACK_TIMEOUT_S = 30.0
@@ -655,7 +660,7 @@ def publish_end(node: Node, pub: Any, counts: dict[str, int], stamp_ns: int) -> 
     end_cls = msg_type(END_TYPE)
     topics = sorted(counts)
     marker = end_cls(
-        header=header(stamp_ns, ""),
+        header=ros_header(stamp_ns, ""),
         node=node.get_name(),
         topics=topics,
         counts=np.array([counts[t] for t in topics], dtype=np.uint64),

@@ -145,7 +145,14 @@ class GraphPlan:
                 "output": str(self.out_bag), "topics": self.recorded_topics(),
                 "expect_end_from": [SOURCE, *self.node_names],
             }},
+            **{s.name: {"ros__parameters": {"upstream": self.upstream(s)}} for s in self.stages},
         }
+
+    def upstream(self, stage: Stage) -> list[str]:
+        """The nodes of this run that publish an input topic of ``stage`` (replay: the replayed ones)."""
+        replayed = set(self.replayed_topics())
+        sources = {SOURCE: replayed, **{s.name: set(s.output_topics) for s in self.stages if s is not stage}}
+        return [name for name, topics in sources.items() if topics & set(stage.input_topics)]
 
     def ros_args(self, generated_file: Path) -> list[str]:
         """``--ros-args --params-file ...`` for every node of the run."""

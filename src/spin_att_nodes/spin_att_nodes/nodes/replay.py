@@ -3,7 +3,7 @@
 | topic | type | meaning |
 |---|---|---|
 | every bag topic (or ``topics``) | as in the bag | the recorded bytes, unchanged; reliable, keep-all; ``/gps/ephemeris`` transient-local |
-| ``/clock`` | rosgraph_msgs/Clock | the log time of the message about to be published (GPS time) |
+| ``/clock`` | rosgraph_msgs/Clock | the log time of the message about to be published (ROS time: UTC, Unix epoch) |
 | ``/replay/topics`` | std_msgs/String | transient-local; once, before any data: the replayed topics, one per line |
 | ``/replay/log_times`` | std_msgs/Header | transient-local, keep-all; before each message: frame_id = its topic, stamp = its bag log time |
 | ``/replay/end`` | spin_att_msgs/EndOfStream | transient-local; messages published per topic, after the last one |
@@ -21,6 +21,10 @@ replayed topic; an entry ``topic=N`` asks N for that topic, e.g. ``/rf/bursts=2`
 after this many MB wait until every subscriber acknowledged them, which bounds the memory that
 reliable keep-all queues hold; an acknowledgement round can take a DDS heartbeat period).
 
+Times are ROS time (UTC on the Unix epoch) as the bag holds them; a bag written before that
+(GPS-time stamps, no time base record) is converted as it is read (:class:`.io.bag.BagReader`),
+so its messages go out with ROS-time stamps too.
+
 The node exits when done (status 0), or with status 2 when the bag cannot be opened or the
 subscribers do not show up in time. Run it with
 ``ros2 run spin_att_nodes replay --ros-args -p bag:=bags/mica_small -p rate:=0.0``.
@@ -37,7 +41,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagError, BagReader
-from spin_att_nodes.io.typestore import header, msg_type, serialize
+from spin_att_nodes.io.typestore import msg_type, ros_header, ros_time, serialize
 from spin_att_nodes.nodes.base import (
     END_TYPE,
     NodeConfigError,
@@ -189,7 +193,6 @@ class ReplayNode(Node):
         start_ns = self._start_ns + round(cfg.start_offset_s * 1e9)
         stop_ns = start_ns + round(cfg.duration_s * 1e9) if cfg.duration_s > 0 else None
         clock_cls = msg_type(CLOCK_TYPE)
-        time_cls = msg_type("builtin_interfaces/msg/Time")
         topic_list = msg_type(STRING_TYPE)(data="\n".join(self._pubs))
         self._topics_pub.publish(serialize(topic_list, STRING_TYPE))
         self.counts = {t: 0 for t in self._pubs}
@@ -207,11 +210,11 @@ class ReplayNode(Node):
                     if delay > 0 and self._stop.wait(delay):
                         return
                 if cfg.publish_clock and t_ns != last_clock:
-                    clock = clock_cls(clock=time_cls(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000))
+                    clock = clock_cls(clock=ros_time(t_ns))
                     if not self._publish(self._clock_pub, serialize(clock, CLOCK_TYPE)):
                         return
                     last_clock = t_ns
-                if not self._publish(self._times_pub, serialize(header(t_ns, topic), HEADER_TYPE)):
+                if not self._publish(self._times_pub, serialize(ros_header(t_ns, topic), HEADER_TYPE)):
                     return
                 if not self._publish(self._pubs[topic], data):
                     return

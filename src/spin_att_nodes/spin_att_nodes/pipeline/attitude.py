@@ -4,7 +4,7 @@
 |---|---|---|---|
 | ``/gnss/diff_phase`` | spin_att_msgs/DiffPhase | in | one arc per burst and PRN, Eq. (9) |
 | ``/attitude/batch`` | spin_att_msgs/AttitudeBatch | out | q0, omega0 at each batch epoch t0 (``header.stamp``), covariance, integers, quality |
-| ``/attitude/quaternion`` | geometry_msgs/QuaternionStamped | out | propagated attitude (eci), ``output_rate_hz`` over each converged batch |
+| ``/attitude/quaternion`` | geometry_msgs/QuaternionStamped | out | propagated attitude (eci), ``output_rate_hz``; each stamp from one batch (:mod:`.stream`) |
 | ``/attitude/angular_velocity`` | geometry_msgs/Vector3Stamped | out | propagated body rate (body), same times |
 
 Batch windows start at ``t_first + k batch_period_s`` (t_first: the first arc's stamp); a batch
@@ -48,6 +48,7 @@ from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSet
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
+from spin_att_nodes.pipeline.stream import BatchStream, Sample
 
 DIFF_PHASE = "spin_att_msgs/msg/DiffPhase"
 ATTITUDE_BATCH = "spin_att_msgs/msg/AttitudeBatch"
@@ -192,6 +193,7 @@ class AttitudeStage:
         self._t_first: float | None = None
         self._next_batch = 0
         self._previous: tuple[float, BatchSolution] | None = None
+        self._stream = BatchStream(self.config.batch_period_s)
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer one arc; solve every batch whose window has closed."""
@@ -231,7 +233,7 @@ class AttitudeStage:
         last = max([a.t_span_gps_s[1] for a in self._arcs] + self._dropped, default=-math.inf)
         while self._window_start(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
             out.extend(self._solve(self._next_batch))
-        return out
+        return out + self._stream.finish()
 
     def _window_start(self, k: int) -> float:
         return (self._t_first if self._t_first is not None else math.inf) + k * self.config.batch_period_s
@@ -256,8 +258,9 @@ class AttitudeStage:
         if reason and dropped:
             reason += f"; {dropped} unusable arcs dropped"
         epoch = arcs[0].eci_epoch_gps_s if arcs else math.nan
+        window_ns = (gps_s_to_ns(start), gps_s_to_ns(end))
         if reason:
-            return [self._batch_msg(t0, epoch, None, arcs, len(prns), reason)]
+            return [self._batch_msg(t0, epoch, None, arcs, len(prns), reason), *self._stream.batch(*window_ns, None)]
         data = BatchData(
             t_rel_s=np.concatenate([a.t_gps_s - t0 for a in arcs]),
             z_m=np.concatenate([a.z_m for a in arcs]),
@@ -278,8 +281,7 @@ class AttitudeStage:
         )
         self._previous = (t0, sol) if sol.converged else None
         out = [self._batch_msg(t0, epoch, sol, arcs, len(prns), sol.status_reason)]
-        if sol.converged:
-            out.extend(self._histories(start, t0, sol))
+        out.extend(self._stream.batch(*window_ns, self._histories(start, t0, sol) if sol.converged else None))
         return out
 
     def extra_models(self, start: float, end: float, t0: float, eci_epoch_gps_s: float) -> tuple[Any, ...]:
@@ -324,23 +326,26 @@ class AttitudeStage:
             status_reason=reason,
             **extra,
         )
-        return Output("/attitude/batch", ATTITUDE_BATCH, msg, t_ns)
+        return Output.stamped("/attitude/batch", ATTITUDE_BATCH, msg)
 
-    def _histories(self, start: float, t0: float, sol: BatchSolution) -> list[Output]:
-        """The solution propagated both ways from t0 over the window, ``output_rate_hz`` from its start."""
+    def _histories(self, start: float, t0: float, sol: BatchSolution) -> list[Sample]:
+        """The solution propagated both ways from t0 over the window, ``output_rate_hz`` from its start
+        (:class:`BatchStream` publishes the part of it that this batch owns)."""
         cfg = self.config
         n = int(math.floor(cfg.batch_length_s * cfg.output_rate_hz + 1e-9))
         t_ns_all = gps_s_to_ns(start) + np.round(np.arange(n) / cfg.output_rate_hz * 1e9).astype(np.int64)
         t_rel = (t_ns_all - gps_s_to_ns(t0)) * 1e-9
         prop = dynamics.propagate_two_sided(sol.omega0_rad_s, t_rel, self._settings.inertia_kg_m2, cfg.max_step_s)
         q = quat.normalize(dynamics.attitude(sol.q0, prop))
-        out: list[Output] = []
+        out: list[Sample] = []
         q_cls, v_cls = msg_type("geometry_msgs/msg/Quaternion"), msg_type("geometry_msgs/msg/Vector3")
         for i in range(n):
             t_ns = int(t_ns_all[i])
             qi, wi = q[i], prop.omega_rad_s[i]
-            out.append(Output("/attitude/quaternion", QUATERNION_STAMPED, msg_type(QUATERNION_STAMPED)(
-                header=header(t_ns, "eci"), quaternion=q_cls(x=qi[0], y=qi[1], z=qi[2], w=qi[3])), t_ns))
-            out.append(Output("/attitude/angular_velocity", VECTOR3_STAMPED, msg_type(VECTOR3_STAMPED)(
-                header=header(t_ns, "body"), vector=v_cls(x=wi[0], y=wi[1], z=wi[2])), t_ns))
+            out.append((t_ns, [
+                Output.stamped("/attitude/quaternion", QUATERNION_STAMPED, msg_type(QUATERNION_STAMPED)(
+                    header=header(t_ns, "eci"), quaternion=q_cls(x=qi[0], y=qi[1], z=qi[2], w=qi[3]))),
+                Output.stamped("/attitude/angular_velocity", VECTOR3_STAMPED, msg_type(VECTOR3_STAMPED)(
+                    header=header(t_ns, "body"), vector=v_cls(x=wi[0], y=wi[1], z=wi[2]))),
+            ]))
         return out

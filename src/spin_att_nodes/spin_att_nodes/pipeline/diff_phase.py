@@ -175,4 +175,4 @@ class DiffPhaseStage:
             half_cycle_corrected=sd.half_cycle_corrected,
             status_reason=reason,
         )
-        return Output("/gnss/diff_phase", DIFF_PHASE, msg, t_ns)
+        return Output.stamped("/gnss/diff_phase", DIFF_PHASE, msg)

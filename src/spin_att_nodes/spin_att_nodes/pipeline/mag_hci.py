@@ -8,7 +8,7 @@
 | ``/hci/crossings`` | spin_att_msgs/HorizonCrossing | in | Earth-limb crossing times, edge, boresight, timing sigma |
 | ``/nav/receiver_state`` | spin_att_msgs/ReceiverState | in | rocket position (IGRF location, Earth angular radius) |
 | ``/attitude/mag_hci/batch`` | spin_att_msgs/AttitudeBatch | out | q0, omega0 at the batch epoch, covariance, quality |
-| ``/attitude/mag_hci/quaternion`` | geometry_msgs/QuaternionStamped | out | propagated attitude (eci), ``output_rate_hz`` over each converged batch |
+| ``/attitude/mag_hci/quaternion`` | geometry_msgs/QuaternionStamped | out | propagated attitude (eci), ``output_rate_hz``; each stamp from one batch (:mod:`.stream`) |
 
 Batches are ``batch_length_s`` long every ``batch_period_s`` from the first receiver state (the
 first magnetometer sample if there is none); the epoch t0 of a batch is the middle of its
@@ -52,6 +52,7 @@ from spin_att_nodes.pipeline.attitude import (
     ATTITUDE_BATCH, DIFF_PHASE, QUATERNION_STAMPED, VECTOR3_STAMPED, AttitudeConfig, AttitudeStage,
 )
 from spin_att_nodes.pipeline.stage import Output
+from spin_att_nodes.pipeline.stream import BatchStream, Sample
 
 MAGNETIC_FIELD = "sensor_msgs/msg/MagneticField"
 HORIZON_CROSSING = "spin_att_msgs/msg/HorizonCrossing"
@@ -259,6 +260,7 @@ class MagHciStage:
         self._settings = self.config.settings()
         self._buf = SensorBuffer(self.config)
         self._next = 0
+        self._stream = BatchStream(self.config.batch_period_s)
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer one sensor message; solve every batch all streams have passed."""
@@ -275,7 +277,7 @@ class MagHciStage:
         last = max(self._buf.last_ns.values())
         while self._start_ns() is not None and self._window(self._next)[1] <= last:
             out.extend(self._solve(self._next))
-        return out
+        return out + self._stream.finish()
 
     def _start_ns(self) -> int | None:
         """Batch alignment: the first receiver state (the only one on_message can see, since a
@@ -312,9 +314,8 @@ class MagHciStage:
                 reasons.append(f"{sol.crossings_rejected} HCI crossing(s) rejected as outliers")
         reason = "" if converged else "; ".join(dict.fromkeys(r for r in reasons if r))
         out = [self._batch_msg(epoch_ns, eci_epoch, sol, converged, reason, hci)]
-        if converged and sol is not None:
-            out.extend(self._history(t0, t1, epoch_ns, sol))
-        return out
+        history = self._history(t0, t1, epoch_ns, sol) if converged and sol is not None else None
+        return out + self._stream.batch(t0, t1, history)
 
     def _batch_msg(
         self, epoch_ns: int, eci_epoch: float, sol: mag_hci.MagHciSolution | None, converged: bool, reason: str,
@@ -345,9 +346,9 @@ class MagHciStage:
             converged=converged,
             status_reason=reason,
         )
-        return Output("/attitude/mag_hci/batch", ATTITUDE_BATCH, msg, epoch_ns)
+        return Output.stamped("/attitude/mag_hci/batch", ATTITUDE_BATCH, msg)
 
-    def _history(self, t0: int, t1: int, epoch_ns: int, sol: mag_hci.MagHciSolution) -> list[Output]:
+    def _history(self, t0: int, t1: int, epoch_ns: int, sol: mag_hci.MagHciSolution) -> list[Sample]:
         cfg = self.config
         step_ns = int(round(1e9 / cfg.output_rate_hz))
         first = -((epoch_ns - t0) // step_ns)
@@ -356,7 +357,8 @@ class MagHciStage:
         q = quat.normalize(dynamics.attitude(sol.q0, prop))
         cls = msg_type(QUATERNION_STAMPED)
         return [
-            Output("/attitude/mag_hci/quaternion", QUATERNION_STAMPED, cls(header=header(int(t), "eci"), quaternion=_quat(qi)), int(t))
+            (int(t), [Output.stamped("/attitude/mag_hci/quaternion", QUATERNION_STAMPED,
+                                     cls(header=header(int(t), "eci"), quaternion=_quat(qi)))])
             for t, qi in zip(t_ns, q)
         ]
 

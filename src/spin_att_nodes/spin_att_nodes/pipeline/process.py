@@ -26,7 +26,7 @@ from typing import Any
 
 import yaml
 
-from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.bag import BagReader, BagWriter, read_custom_data, rewrite_with_custom_data
 from spin_att_nodes.io.typestore import deserialize
 from spin_att_nodes.pipeline.stage import Output, Stage
 
@@ -73,24 +73,17 @@ class ProcessAborted(RuntimeError):
 
 
 def write_run_info(bag: str | Path, info: dict[str, Any]) -> None:
-    """Store ``info`` (JSON) in a finalized bag's metadata ``custom_data`` under :data:`RUN_INFO_KEY`."""
-    path = Path(bag) / "metadata.yaml"
-    meta = yaml.safe_load(path.read_text())
-    body = meta["rosbag2_bagfile_information"]
-    custom = body.get("custom_data") or {}
-    custom[RUN_INFO_KEY] = json.dumps(info, sort_keys=True)
-    body["custom_data"] = custom
-    path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    """Store ``info`` (JSON) in a finalized bag's ``custom_data`` under :data:`RUN_INFO_KEY`
+    (metadata.yaml and the MCAP ``rosbag2`` record; :func:`.bag.rewrite_with_custom_data`)."""
+    rewrite_with_custom_data(bag, {RUN_INFO_KEY: json.dumps(info, sort_keys=True)})
 
 
 def read_run_info(bag: str | Path) -> dict[str, Any] | None:
     """The run information stored by :func:`write_run_info`, or None when the bag has none."""
-    path = Path(bag) / "metadata.yaml"
     try:
-        body = yaml.safe_load(path.read_text())["rosbag2_bagfile_information"]
-    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        raw = read_custom_data(bag).get(RUN_INFO_KEY)
+    except (OSError, yaml.YAMLError, AttributeError, TypeError):
         return None
-    raw = (body.get("custom_data") or {}).get(RUN_INFO_KEY)
     return json.loads(raw) if raw else None
 
 
@@ -195,8 +188,8 @@ def run_process(
         result.flight_s = (last_ns - start_ns) * 1e-9
         result.dropped = chain.dropped
         result.counts = dict(writer.counts)
-    result.wall_s = time.perf_counter() - wall0
-    write_run_info(out_bag, result.run_info())
+        result.wall_s = time.perf_counter() - wall0
+        writer.set_custom_data(RUN_INFO_KEY, json.dumps(result.run_info(), sort_keys=True))
     if failure is not None:
         raise ProcessAborted(out_bag, result, failure) from failure
     return result

@@ -1,6 +1,6 @@
 """The node graph in one place: stage name -> (Stage class, config class), in graph order.
 
-``replay -> tracker -> diff_phase -> attitude (-> mag_hci) -> record`` is defined here and only
+``replay -> tracker -> diff_phase -> attitude (-> mag_hci) -> frames -> record`` is defined here and only
 here; ``spin-att process``, ``spin-att graph``, ``make bench`` and ``launch/spin_att.launch.py``
 all read it. A stage's name is its ROS node name, its executable name and its section of the
 parameter file. Stage modules are imported lazily (``load``), so listing the graph costs nothing
@@ -55,6 +55,7 @@ GRAPH: tuple[StageSpec, ...] = (
     StageSpec("mag_hci", "spin_att_nodes.pipeline.mag_hci", "MagHciStage", "MagHciConfig", optional=True),
     StageSpec("attitude_joint", "spin_att_nodes.pipeline.mag_hci", "JointAttitudeStage", "JointAttitudeConfig",
               optional=True, default=False),
+    StageSpec("frames", "spin_att_nodes.pipeline.frames", "FramesStage", "FramesConfig"),
 )
 """The stage nodes between replay and record, in graph order (each consumes only earlier outputs)."""
 

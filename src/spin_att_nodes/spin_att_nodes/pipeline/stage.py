@@ -10,15 +10,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from spin_att_nodes.io.typestore import ros_stamp_ns
+
 
 @dataclass(frozen=True)
 class Output:
-    """One produced message: topic, typestore message, and bag log time in int ns (GPS time)."""
+    """One produced message: topic, typestore message, and bag log time in int ns (ROS time:
+    UTC since 1970-01-01, as the bag and ``header.stamp`` hold it; ``io/gpstime.py``)."""
 
     topic: str
     typename: str
     msg: Any
     log_time_ns: int
+
+    @classmethod
+    def stamped(cls, topic: str, typename: str, msg: Any) -> "Output":
+        """``msg`` logged at its ``header.stamp``, as ``record`` logs a stage output."""
+        return cls(topic, typename, msg, ros_stamp_ns(msg))
 
 
 class Stage(Protocol):

@@ -1,6 +1,7 @@
 """Run a scenario end to end and write the rosbag2 MCAP bag (``spin-att simulate``).
 
-Topics written (docs/architecture.md; log time = header stamp):
+Topics written (docs/architecture.md; log time = header stamp, ROS time: UTC on the Unix epoch,
+``io/gpstime.py``; the simulation itself runs in GPS time):
 
 | topic | type | content |
 |---|---|---|
@@ -14,6 +15,8 @@ Topics written (docs/architecture.md; log time = header stamp):
 | /truth/tracks | spin_att_msgs/SatTrack | per burst, antenna, PRN above the Earth limb |
 | /truth/diff_phase | spin_att_msgs/DiffPhase | lambda (phi_A - phi_B) incl. line bias, arc_id = burst_index |
 | /truth/line_bias | std_msgs/Float64 | the line bias, m |
+| /tf | tf2_msgs/TFMessage | eci -> body_truth, from /truth/attitude (``pipeline/frames.py``) |
+| /tf_static | tf2_msgs/TFMessage | body -> antenna_<id> (first burst), body -> hci (first crossing) |
 
 Modelled: light-time and Sagnac-corrected ranges to each antenna (lever arm rotated by the
 true attitude), satellite clock (af0..af2, relativistic term, TGD) of the broadcast record,
@@ -40,11 +43,14 @@ from typing import Any, TypeVar
 import numpy as np
 
 from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ
-from spin_att_nodes.gnss.ephemeris import Ephemeris, EphemerisSet, read_rinex_nav
+from spin_att_nodes.gnss.ephemeris import Ephemeris, EphemerisSet, read_rinex_nav, rinex_leap_seconds
 from spin_att_nodes.gnss.frames import ecef_to_eci, enu_rotation
-from spin_att_nodes.io.bag import BagWriter
+from spin_att_nodes.io.bag import BagWriter, read_custom_data
+from spin_att_nodes.io.gpstime import gps_to_ros_ns as log_ns
+from spin_att_nodes.io.gpstime import TIME_BASE_KEY, leap_seconds_for
 from spin_att_nodes.io.convert import ephemeris_to_msg, gps_s_to_ns, receiver_state_to_msg, rf_burst_to_msg
 from spin_att_nodes.io.typestore import header, msg_type
+from spin_att_nodes.pipeline.frames import FramesStage
 from spin_att_nodes.sim.clock import ClockModel
 from spin_att_nodes.sim.geometry import Flight, SignalGeometry
 from spin_att_nodes.sim.ifgen import NavBits, quantize_burst, synthesize
@@ -175,38 +181,48 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
                  if sc.multipath.enabled else None)
     positions = np.asarray(sc.antennas.positions_body_m, dtype=float)
     next_small = 0
+    frames = FramesStage()
+
+    def write(topic: str, typename: str, msg: Any, log_time_ns: int) -> None:
+        bag.write(topic, typename, msg, log_time_ns)
+        if topic in frames.input_topics:
+            for out in frames.on_message(topic, msg, log_time_ns):
+                bag.write(out.topic, out.typename, out.msg, out.log_time_ns)
+
     with BagWriter(out_path) as bag:
+        path = sc.epoch.ephemeris_path
+        _, bag.leap_seconds_source = leap_seconds_for(start_ns, rinex_leap_seconds(path), path.name)
         for prn in sorted(ephemerides):
-            bag.write("/gps/ephemeris", "spin_att_msgs/msg/GpsEphemeris", ephemeris_to_msg(ephemerides[prn]), start_ns)
-        bag.write("/truth/line_bias", "std_msgs/msg/Float64", line_bias_msg(sc.antennas.line_bias_m), start_ns)
+            write("/gps/ephemeris", "spin_att_msgs/msg/GpsEphemeris", ephemeris_to_msg(ephemerides[prn]), log_ns(start_ns))
+        write("/truth/line_bias", "std_msgs/msg/Float64", line_bias_msg(sc.antennas.line_bias_m), log_ns(start_ns))
         for k in progress(range(len(offsets)), len(offsets), "simulate"):
             burst = geometry.burst(k)
             while next_small < len(small) and small[next_small][0] <= burst.stamp_ns:
                 t, topic, typename, msg = small[next_small]
-                bag.write(topic, typename, msg, t)
+                write(topic, typename, msg, log_ns(t))
                 next_small += 1
             raw = synthesize(burst.pieces, len(sc.antennas.ids), burst.n_samples, fe.sample_rate_hz,
                              fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav_bits, complex_samples,
                              rng_for(sc.seed, "if", k), multipath)
             samples = quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
-            bag.write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
+            write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
                 burst.stamp_ns, k, sc.start_gps_s, fe.sample_rate_hz, fe.center_frequency_hz, fe.if_frequency_hz,
-                fe.bits_per_sample, list(sc.antennas.ids), positions, samples), burst.stamp_ns)
+                fe.bits_per_sample, list(sc.antennas.ids), positions, samples), log_ns(burst.stamp_ns))
             tracks, diffs = burst_truth(sc, burst, nav_bits)
             for msg in tracks:
-                bag.write("/truth/tracks", "spin_att_msgs/msg/SatTrack", msg, burst.stamp_ns)
+                write("/truth/tracks", "spin_att_msgs/msg/SatTrack", msg, log_ns(burst.stamp_ns))
             for msg in diffs:
-                bag.write("/truth/diff_phase", "spin_att_msgs/msg/DiffPhase", msg, burst.stamp_ns)
+                write("/truth/diff_phase", "spin_att_msgs/msg/DiffPhase", msg, log_ns(burst.stamp_ns))
         for t, topic, typename, msg in small[next_small:]:
-            bag.write(topic, typename, msg, t)
+            write(topic, typename, msg, log_ns(t))
         return dict(bag.counts)
 
 
 def ensure_default_bag(path: str | Path = DEFAULT_BAG, progress: Progress | None = None) -> Path:
     """The default 60 s MICA-like bag (default scenario and seed) at ``path``, simulated if missing."""
     path = Path(path)
-    if (path / "metadata.yaml").is_file():
-        return path
+    if (path / "metadata.yaml").is_file() and TIME_BASE_KEY in read_custom_data(path):
+        return path  # (a cached bag without the time base record is from before ROS-time stamps: redone)
     if progress is None:
         from spin_att_nodes.cli._progress import progress as bar
         progress = bar
