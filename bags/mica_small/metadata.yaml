@@ -1,22 +1,24 @@
 rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
-  custom_data: null
+  custom_data:
+    spin_att.time_base: '{"gps_minus_utc_s": 18, "leap_seconds_source": "brdc0010.22n
+      LEAP SECONDS (agrees with the IERS table)", "stamps": "ros_utc_unix"}'
   duration:
     nanoseconds: 10000000000
   files:
   - duration:
       nanoseconds: 10000000000
-    message_count: 2929
+    message_count: 3432
     path: mica_small.mcap
     starting_time:
-      nanoseconds_since_epoch: 1325034000000000000
-  message_count: 2929
+      nanoseconds_since_epoch: 1640998782000000000
+  message_count: 3432
   relative_file_paths:
   - mica_small.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1325034000000000000
+    nanoseconds_since_epoch: 1640998782000000000
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 29
@@ -61,6 +63,14 @@ rosbag2_bagfile_information:
         RIHS01_381add86c6c3160644d228ca342182c7fd6c7fab11c7a85ad817a9cc22dbac6e
   - message_count: 501
     topic_metadata:
+      name: /tf
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: tf2_msgs/msg/TFMessage
+      type_description_hash: 
+        RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087
+  - message_count: 501
+    topic_metadata:
       name: /truth/angular_velocity
       offered_qos_profiles: []
       serialization_format: cdr
@@ -75,6 +85,14 @@ rosbag2_bagfile_information:
       type: spin_att_msgs/msg/RfBurst
       type_description_hash: 
         RIHS01_43b27cc1b50c63dc6c71332fbfc9da87b61633819fe33fdbcba7e6f03882b7c3
+  - message_count: 2
+    topic_metadata:
+      name: /tf_static
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: tf2_msgs/msg/TFMessage
+      type_description_hash: 
+        RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087
   - message_count: 640
     topic_metadata:
       name: /truth/tracks

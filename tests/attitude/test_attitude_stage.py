@@ -40,11 +40,15 @@ def test_batches_converge_to_the_truth(small_inputs: Any) -> None:
     assert all(b.num_satellites >= 4 and b.arc_prns[0] == b.reference_prn and b.integer_ambiguities[0] == 0 for b in batches)
     quats = [o for o in outs if o.topic == "/attitude/quaternion"]
     rates = [o for o in outs if o.topic == "/attitude/angular_velocity"]
-    assert len(quats) == len(rates) == 2 * 120
-    # The epoch is the window middle: the 20 Hz history covers [t0 - 3 s, t0 + 3 s) around it.
+    # The epoch is the window middle; one 20 Hz stream over both windows [t0 - 3 s, t0 + 3 s), each
+    # stamp once (pipeline/stream.py): the first batch up to 1 s past its epoch (where the second
+    # batch's window middle is nearer), the second from there to its window end: 10 s = 200 stamps.
+    assert len(quats) == len(rates) == 200
     assert all((b.window_start_rel_s, b.window_end_rel_s) == (-3.0, 3.0) for b in batches)
-    t_q = np.array([stamp_ns(o.msg) for o in quats[:120]])
-    assert (t_q[0], t_q[-1] + 50_000_000) == (stamp_ns(batches[0]) - 3 * 10**9, stamp_ns(batches[0]) + 3 * 10**9)
+    t_q = np.array([stamp_ns(o.msg) for o in quats])
+    t0 = stamp_ns(batches[0])
+    np.testing.assert_array_equal(t_q, t0 - 3 * 10**9 + 50_000_000 * np.arange(200))
+    assert [stamp_ns(o.msg) for o in rates] == list(t_q)
     assert all(o.log_time_ns == o.msg.header.stamp.sec * 10**9 + o.msg.header.stamp.nanosec for o in outs)
     small_inputs.batches = batches
     small_inputs.quaternions = [o.msg for o in quats]

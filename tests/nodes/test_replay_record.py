@@ -23,8 +23,8 @@ from spin_att_nodes.io.typestore import msg_type  # noqa: E402
 from spin_att_nodes.nodes.base import NodeConfigError, qos_for, ros_type  # noqa: E402
 from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
 from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
+from spin_att_nodes.io.gpstime import gps_to_ros_ns  # noqa: E402
 from spin_att_nodes.rosenv import ros_env, workspace_install  # noqa: E402
-from spin_att_nodes.io.gpstime import gps_to_ros_ns
 
 EXE_DIR = workspace_install() / "spin_att_nodes" / "lib" / "spin_att_nodes"
 
@@ -100,6 +100,31 @@ def test_replay_window_topics_and_clock(ros_graph: Any, sample_bag: Path, tmp_pa
     assert replay.counts == {"/rf/bursts": 10, "/gps/ephemeris": 10}
     assert ros_graph.spin_until(lambda: len(clock_ns) == len(want), timeout_s=10)
     assert clock_ns == [m[2] for m in want]
+
+
+def test_a_legacy_gps_stamp_bag_replays_in_ros_time(ros_graph: Any, tmp_path: Path) -> None:
+    # bags/mica_small_gps_stamps: GPS-time stamps, no time base record; replay converts, so the
+    # messages and /clock go out as bags/mica_small (its ROS-time twin) holds them
+    bags = Path(__file__).resolve().parents[2] / "bags"
+    topics = ["/mag/field", "/hci/crossings", "/gps/ephemeris"]
+    clock_ns: list[int] = []
+    listener = ros_graph.add(__import__("rclpy").create_node("listener", context=ros_graph.context))
+    listener.create_subscription(ros_type("rosgraph_msgs/msg/Clock"), "/clock",
+                                 lambda m: clock_ns.append(m.clock.sec * 1_000_000_000 + m.clock.nanosec),
+                                 qos_for("/clock"))
+    out = tmp_path / "out"
+    ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), topics=topics, expect_end_from=["replay"])))
+    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(bags / "mica_small_gps_stamps"), topics=topics, duration_s=2.0,
+        wait_for_subscribers=[*topics, "/clock"])))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    with BagReader(bags / "mica_small") as reader:
+        want = list(reader.raw_messages(topics, reader.start_ns, reader.start_ns + 2_000_000_000))
+    assert len(want) == 29 + 200 + 1
+    assert _read(out) == want  # bytes (stamps converted) and log times of the ROS-time bag
+    assert ros_graph.spin_until(lambda: len(clock_ns) == len({m[2] for m in want}), timeout_s=10)
+    assert clock_ns == sorted({m[2] for m in want})
 
 
 def test_replay_at_rate_keeps_message_spacing(ros_graph: Any, sample_bag: Path, tmp_path: Path) -> None:

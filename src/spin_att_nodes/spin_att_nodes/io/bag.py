@@ -246,9 +246,10 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str]) -> None:
     tmp = bag.with_name(f".{bag.name}.rewrite")
     if tmp.exists():
         raise BagError(f"{tmp}: exists (a previous rewrite was interrupted); remove it")
-    with BagReader(bag) as reader, BagWriter(tmp) as writer:
+    with BagReader(bag) as reader:
         if reader.legacy_gps_stamps:
             raise BagError(f"{bag}: a bag with GPS-time stamps is not rewritten; reprocess it instead")
+    with BagReader(bag) as reader, BagWriter(tmp) as writer:
         for key, value in {**reader.custom_data, **items}.items():
             writer.set_custom_data(key, value)
         writer.leap_seconds_source = json.loads(reader.custom_data[TIME_BASE_KEY])["leap_seconds_source"]

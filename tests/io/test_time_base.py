@@ -1,0 +1,81 @@
+"""Bags written before ROS-time stamps (GPS time on the 1980 epoch, no time base record) are still
+read, replayed and processed: ``BagReader`` converts their stamps and log times as it reads.
+
+``bags/mica_small_gps_stamps`` is ``bags/mica_small`` as the code before issue 11 wrote it; the
+current ``bags/mica_small`` is the same simulation written with ROS-time stamps (plus /tf).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from spin_att_nodes.cli import main
+from spin_att_nodes.io.bag import BagError, BagReader, read_custom_data, rewrite_with_custom_data
+from spin_att_nodes.io.gpstime import TIME_BASE_KEY, gps_to_ros_ns
+from spin_att_nodes.io.samplebag import write_sample_bag
+
+BAGS = Path(__file__).resolve().parents[2] / "bags"
+LEGACY, CURRENT = BAGS / "mica_small_gps_stamps", BAGS / "mica_small"
+NEW_TOPICS = {"/tf", "/tf_static"}
+
+
+def _raw(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
+    out: dict[str, list[tuple[int, bytes]]] = {}
+    with BagReader(bag) as reader:
+        for topic, _, t_ns, data in reader.raw_messages():
+            out.setdefault(topic, []).append((t_ns, data))
+    return out
+
+
+def test_a_legacy_bag_reads_as_the_same_bag_in_ros_time() -> None:
+    with BagReader(LEGACY) as legacy, BagReader(CURRENT) as current:
+        assert legacy.legacy_gps_stamps and not current.legacy_gps_stamps
+        assert (legacy.start_ns, legacy.end_ns) == (current.start_ns, current.end_ns)
+        # the file itself holds GPS time: 18 s of leap seconds and the 1980 epoch away
+        raw_start = int(legacy._open().start_time)
+        assert gps_to_ros_ns(raw_start) == legacy.start_ns and legacy.start_ns - raw_start == (315_964_800 - 18) * 10**9
+    old, new = _raw(LEGACY), _raw(CURRENT)
+    assert set(new) - set(old) == NEW_TOPICS
+    for topic in old:  # every byte and log time, after the conversion
+        assert old[topic] == new[topic], topic
+
+
+def test_a_window_of_a_legacy_bag_is_given_in_ros_time() -> None:
+    with BagReader(LEGACY) as legacy, BagReader(CURRENT) as current:
+        start = current.start_ns + 2 * 10**9
+        window = [(t, d) for _, _, t, d in legacy.raw_messages(["/mag/field"], start, start + 10**9)]
+        assert window == [(t, d) for _, _, t, d in current.raw_messages(["/mag/field"], start, start + 10**9)]
+        assert len(window) == 100
+
+
+def test_info_notes_the_time_base(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", str(LEGACY)]) == 0
+    out = capsys.readouterr().out
+    assert "time base: GPS-time stamps (written before the time base record; converted to ROS time UTC as read" in out
+    assert "start:     2022-01-01 00:59:42.000000000 UTC = GPS week 2190, 522000.000000000 s" in out
+    assert main(["info", str(CURRENT)]) == 0
+    out = capsys.readouterr().out
+    assert "time base: ROS time, UTC on the Unix epoch (GPS - UTC = 18 s, from brdc0010.22n LEAP SECONDS" in out
+    assert "start:     2022-01-01 00:59:42.000000000 UTC" in out
+
+
+def test_every_written_bag_records_its_time_base(tmp_path: Path) -> None:
+    bag = write_sample_bag(tmp_path / "bag", n_messages=20)
+    base = json.loads(read_custom_data(bag)[TIME_BASE_KEY])
+    assert base["stamps"] == "ros_utc_unix" and base["gps_minus_utc_s"] == 18
+    assert base["leap_seconds_source"].startswith("IERS leap-seconds.list")
+
+
+def test_custom_data_rewrite_keeps_every_message(tmp_path: Path) -> None:
+    bag = write_sample_bag(tmp_path / "bag", n_messages=40)
+    before = _raw(bag)
+    rewrite_with_custom_data(bag, {"k": "v"})
+    assert _raw(bag) == before
+    custom = read_custom_data(bag)
+    assert custom["k"] == "v" and TIME_BASE_KEY in custom
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
+    with pytest.raises(BagError, match="GPS-time stamps is not rewritten"):
+        rewrite_with_custom_data(LEGACY, {"k": "v"})
+    assert sorted(p.name for p in BAGS.iterdir() if p.name.startswith(".")) == []
