@@ -7,15 +7,29 @@
   <maintainer email="dev@example.com">spin_att developers</maintainer>
   <license>BSD-3-Clause</license>
 
+  <!-- Every runtime dependency (tests/test_package_xml.py checks each import against this list).
+       ROS packages and rosdep keys of rosdistro's rosdep/{base,python}.yaml; a "-pip" key where
+       no system package exists. python3-mcap-pip and python3-ppigrf-pip are not in rosdistro
+       (no key for them exists yet): rosdep.yaml next to this file defines them. -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>spin_att_msgs</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-ppigrf-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

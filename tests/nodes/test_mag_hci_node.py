@@ -16,7 +16,7 @@ from spin_att_nodes.pipeline.mag_hci import MagHciStage
 from spin_att_nodes.sim.scenario import load_scenario
 from spin_att_nodes.sim.simulate import _sensor_messages, build_flight
 from spin_att_nodes.io.gpstime import gps_to_ros_ns
-from spin_att_nodes.io.typestore import ros_stamp_ns
+from spin_att_nodes.io.typestore import ros_stamp_ns, stamp_ns
 
 BATCH = "/attitude/mag_hci/batch"
 QUAT = "/attitude/mag_hci/quaternion"
@@ -56,7 +56,7 @@ def test_offline_stage_is_accurate_and_honest(sensor_bag: tuple[Path, Any, int])
     assert len(batches) == 3
     for b in batches:
         assert b.converged, b.status_reason
-        t_rel = (b.header.stamp.sec * 1_000_000_000 + b.header.stamp.nanosec - start_ns) * 1e-9
+        t_rel = (stamp_ns(b) - start_ns) * 1e-9
         q_true, w_true = flight.attitude(np.array([t_rel]))
         q0 = np.array([b.q0.x, b.q0.y, b.q0.z, b.q0.w])
         w0 = np.array([b.omega0_body_rad_s.x, b.omega0_body_rad_s.y, b.omega0_body_rad_s.z])
@@ -65,7 +65,9 @@ def test_offline_stage_is_accurate_and_honest(sensor_bag: tuple[Path, Any, int])
         nees = err @ np.linalg.solve(np.asarray(b.covariance).reshape(6, 6), err)
         assert nees < 22.5  # chi-square 6 dof, 99.9 %
         assert b.window_start_rel_s == -3.0 and b.window_end_rel_s == 3.0
-    assert sum(o.topic == QUAT for o in out) == 3 * 121
+    # one 20 Hz stream over the three windows [0, 14] s, each stamp once (pipeline/stream.py)
+    t_q = [stamp_ns(o.msg) - start_ns for o in out if o.topic == QUAT]
+    assert t_q == [k * 50_000_000 for k in range(281)]
 
 
 def test_without_magnetometer_and_hci_every_batch_says_why(sensor_bag: tuple[Path, Any, int]) -> None:
@@ -103,8 +105,8 @@ def test_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, sensor_bag:
     with BagReader(out) as reader:
         got = [msg for _, _, _, msg in reader.messages([BATCH])]
         n_quat = sum(1 for _ in reader.messages([QUAT]))
-    assert node.published == {BATCH: 3, QUAT: 3 * 121}
-    assert n_quat == 3 * 121
+    assert node.published == {BATCH: 3, QUAT: 281}  # one stream over [0, 14] s
+    assert n_quat == 281
     assert len(got) == len(want) == 3
     for g, w in zip(got, want):
         np.testing.assert_allclose([g.q0.x, g.q0.y, g.q0.z, g.q0.w], [w.q0.x, w.q0.y, w.q0.z, w.q0.w], atol=1e-12)
@@ -115,7 +117,8 @@ def test_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, sensor_bag:
 def test_dropouts_and_bad_pulses_degrade_with_reasons(sensor_bag: tuple[Path, Any, int]) -> None:
     """Batch windows (bag time) [0, 6], [4, 10], [8, 14]: a spurious pulse at 1.5 s, the
     magnetometer silent from 4 to 8.5 s, and every HCI pulse after 8 s removed."""
-    bag, flight, start_ns = sensor_bag
+    bag, flight, start_gps_ns = sensor_bag
+    start_ns = gps_to_ros_ns(start_gps_ns)  # log times and stamps are ROS time
     stage = MagHciStage()
     out = []
     spurious_ns = start_ns + 1_500_000_000
@@ -148,7 +151,6 @@ def test_joint_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, tmp_p
     pytest.importorskip("rclpy")
     from rclpy.parameter import Parameter
 
-    from spin_att_nodes.io.typestore import stamp_ns
     from spin_att_nodes.nodes.base import StageNode
     from spin_att_nodes.nodes.record import RecordNode
     from spin_att_nodes.nodes.replay import ReplayNode

@@ -18,7 +18,8 @@ def test_environment_prepends_the_workspace_and_keeps_the_users() -> None:
     assert env["LD_LIBRARY_PATH"].split(os.pathsep)[-1] == "/opt/x/lib"
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "SUBNET"  # the user's choice wins
     assert ros_env({})["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
-    assert Path(env["PYTHONPATH"], "spin_att_msgs", "msg").is_dir()
+    site = env["PYTHONPATH"].split(os.pathsep)
+    assert Path(site[0], "spin_att_msgs", "msg").is_dir() and Path(site[1], "tf2_msgs", "msg").is_dir()
     assert str(workspace_install() / "spin_att_msgs") in env["AMENT_PREFIX_PATH"].split(os.pathsep)
 
 

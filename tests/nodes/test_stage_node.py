@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 
 from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
 from spin_att_nodes.io.samplebag import sample_messages  # noqa: E402
-from spin_att_nodes.io.typestore import header, msg_type  # noqa: E402
+from spin_att_nodes.io.typestore import msg_type, ros_header  # noqa: E402
 from spin_att_nodes.nodes.base import NodeConfigError, StageNode  # noqa: E402
 from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
 from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
@@ -62,7 +62,7 @@ class ScaleStage:
 
     def finish(self) -> list[Output]:
         v = msg_type("geometry_msgs/msg/Vector3")(x=float(self.seen), y=0.0, z=0.0)
-        return [Output(SUMMARY, VEC, msg_type(VEC)(header=header(self.last_ns, "body"), vector=v), self.last_ns)]
+        return [Output(SUMMARY, VEC, msg_type(VEC)(header=ros_header(self.last_ns, "body"), vector=v), self.last_ns)]
 
 
 def _params(**values: Any) -> list[Parameter]:

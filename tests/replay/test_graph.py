@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.io.typestore import stamp_ns
+from spin_att_nodes.io.bag import BagReader, read_custom_data
+from spin_att_nodes.io.gpstime import TIME_BASE_KEY
+from spin_att_nodes.io.typestore import ros_stamp_ns, stamp_ns
 from spin_att_nodes.pipeline.process import read_run_info
 
 from conftest import SMALL_BAG
@@ -39,6 +40,17 @@ def _by_topic(bag: Path) -> dict[str, list[tuple[int, Any]]]:
     ident = {"/gnss/tracks": lambda m: (m.burst_index, m.antenna_id, m.prn)}
     return {t: sorted(v, key=lambda x: (x[0], stamp_ns(x[1]), *ident.get(t, lambda m: ())(x[1])))
             for t, v in out.items()}
+
+
+def _transforms(bag: Path) -> list[tuple[tuple[str, int, str, int], list[float]]]:
+    """Every transform of /tf and /tf_static: ((topic, log time, child frame, stamp), translation + rotation), sorted."""
+    out = []
+    with BagReader(bag) as reader:
+        for topic, _, t_ns, msg in reader.messages(["/tf", "/tf_static"]):
+            for t in msg.transforms:
+                v, q = t.transform.translation, t.transform.rotation
+                out.append(((topic, t_ns, t.child_frame_id, ros_stamp_ns(t)), [v.x, v.y, v.z, q.x, q.y, q.z, q.w]))
+    return sorted(out)
 
 
 def _numbers(msg: Any) -> np.ndarray:
@@ -72,7 +84,11 @@ def test_in_process_graph_agrees_with_process(processed_small: Path, tmp_path: P
         assert [t for t, _ in graph[topic]] == [t for t, _ in offline[topic]]
         for (_, g), (_, p) in zip(graph[topic], offline[topic]):
             np.testing.assert_allclose(_numbers(g), _numbers(p), rtol=0, atol=1e-9)
+    tf_graph, tf_offline = _transforms(out), _transforms(processed_small)
+    assert [k for k, _ in tf_graph] == [k for k, _ in tf_offline] and len(tf_graph) > 900
+    np.testing.assert_allclose(np.array([v for _, v in tf_graph]), np.array([v for _, v in tf_offline]), rtol=0, atol=1e-9)
+    assert read_custom_data(out)[TIME_BASE_KEY] == read_custom_data(processed_small)[TIME_BASE_KEY]
     info = read_run_info(out)
     assert info is not None and info["command"] == "graph (in-process)" and info["complete"]
     assert info["counts"] == _counts(out)
-    assert "graph (in-process) replay -> tracker -> diff_phase -> attitude" in run.stdout
+    assert "graph (in-process) replay -> tracker -> diff_phase -> attitude -> mag_hci -> frames -> record" in run.stdout

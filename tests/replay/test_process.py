@@ -70,7 +70,10 @@ def test_output_holds_every_input_and_the_estimates(processed_small: Path) -> No
         raw_out = [m for m in reader.raw_messages(["/rf/bursts", "/gps/ephemeris"])]
     produced = {t for s in stages_from_file(default_params_file()) for t in s.output_topics}
     assert set(out) == set(inputs) | produced
-    assert {t: out[t] for t in inputs} == inputs
+    # every input topic copied, except those a stage produces (/tf: the frames stage redraws the
+    # truth frame from /truth/attitude, with the estimates' frames)
+    assert {t: out[t] for t in inputs if t not in produced} == {t: n for t, n in inputs.items() if t not in produced}
+    assert set(inputs) & produced == {"/tf", "/tf_static"} and out["/tf_static"] == inputs["/tf_static"]
     assert raw_out == raw_in  # copied byte for byte, same log times
     assert out["/gnss/tracks"] == 20 * 2 * out["/gnss/tracks"] // 40 > 0
     info = read_run_info(processed_small)
@@ -78,6 +81,26 @@ def test_output_holds_every_input_and_the_estimates(processed_small: Path) -> No
     assert info["flight_s"] == pytest.approx(10.0, abs=0.05)
     assert info["realtime_factor"] == pytest.approx(info["flight_s"] / info["wall_s"])
     assert info["counts"] == out
+
+
+def test_a_legacy_gps_stamp_bag_is_processed_like_its_ros_time_twin(processed_small: Path, tmp_path: Path) -> None:
+    # bags/mica_small_gps_stamps: the same simulation as bags/mica_small, written before the stamps
+    # became ROS time; read through the conversion it gives the same output bag, every topic
+    out = tmp_path / "legacy_processed"
+    run_process(SMALL_BAG.parent / "mica_small_gps_stamps", out, stages_from_file(default_params_file()))
+
+    def raw(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
+        got: dict[str, list[tuple[int, bytes]]] = {}
+        with BagReader(bag) as reader:
+            assert not reader.legacy_gps_stamps
+            for topic, _, t_ns, data in reader.raw_messages():
+                got.setdefault(topic, []).append((t_ns, data))
+        return got
+
+    legacy, current = raw(out), raw(processed_small)
+    assert set(legacy) == set(current) and "/tf" in legacy
+    for topic in current:
+        assert legacy[topic] == current[topic], topic
 
 
 def test_drop_raw_leaves_out_the_bursts_only(tmp_path: Path) -> None:

@@ -74,7 +74,9 @@ def run(args: argparse.Namespace) -> int:
         with BagReader(args.out_bag) as reader:
             result.counts = {t: n for t, (_, n) in reader.topics.items()}
             result.flight_s = (reader.end_ns - reader.start_ns) * 1e-9 if result.counts else 0.0
-        write_run_info(args.out_bag, result.run_info())
+        with BagReader(args.in_bag) as reader:
+            source = reader.leap_seconds_source
+        write_run_info(args.out_bag, result.run_info(), source)
     if not result.complete:
         where = (f"{args.out_bag} is finalized and readable with {sum(result.counts.values())} messages"
                  if finalized else f"{args.out_bag} was not written")

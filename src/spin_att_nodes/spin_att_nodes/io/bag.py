@@ -156,6 +156,13 @@ class BagReader:
         (the 1980 epoch), as spin_att wrote them before; they are converted to ROS time on reading."""
         return TIME_BASE_KEY not in self.custom_data
 
+    @property
+    def leap_seconds_source(self) -> str | None:
+        """Where the bag's GPS - UTC came from (its time base record), None for a legacy bag."""
+        if self.legacy_gps_stamps:
+            return None
+        return str(json.loads(self.custom_data[TIME_BASE_KEY]).get("leap_seconds_source", "")) or None
+
     def _to_ros(self, t_ns: int) -> int:
         return gps_to_ros_ns(t_ns) if self.legacy_gps_stamps else t_ns
 
@@ -235,12 +242,13 @@ def read_custom_data(bag: str | Path) -> dict[str, str]:
     return dict(body.get("custom_data") or {})
 
 
-def rewrite_with_custom_data(bag: str | Path, items: dict[str, str]) -> None:
+def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_seconds_source: str | None = None) -> None:
     """Set ``items`` in a finalized bag's ``custom_data``, in metadata.yaml and in the MCAP ``rosbag2``
     record alike: the bag is copied (same topics, types, bytes and log times) and replaced.
 
     For data known only after the writer closed (``spin-att graph``'s run information, written
     once ``record`` exited); a writer that knows it before closing uses :meth:`BagWriter.set_custom_data`.
+    ``leap_seconds_source`` replaces that of the time base record (default: kept).
     """
     bag = Path(bag)
     tmp = bag.with_name(f".{bag.name}.rewrite")
@@ -252,7 +260,7 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str]) -> None:
     with BagReader(bag) as reader, BagWriter(tmp) as writer:
         for key, value in {**reader.custom_data, **items}.items():
             writer.set_custom_data(key, value)
-        writer.leap_seconds_source = json.loads(reader.custom_data[TIME_BASE_KEY])["leap_seconds_source"]
+        writer.leap_seconds_source = leap_seconds_source or reader.leap_seconds_source or writer.leap_seconds_source
         for topic, typename, t_ns, data in reader.raw_messages():
             writer.write_raw(topic, typename, data, t_ns)
     old = bag.with_name(f".{bag.name}.old")

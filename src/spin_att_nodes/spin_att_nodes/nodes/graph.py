@@ -197,7 +197,10 @@ class _Monitor:
 
     def _on_output(self, name: str) -> Callable[[Any], None]:
         def on_msg(msg: Any) -> None:
-            stamp = msg.header.stamp
+            hdr = msg.header if hasattr(msg, "header") else msg.transforms[0].header if msg.transforms else None
+            if hdr is None:
+                return
+            stamp = hdr.stamp
             self._reached[name] = max(self._reached[name], int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
             self._report()
 

@@ -72,10 +72,11 @@ class ProcessAborted(RuntimeError):
         )
 
 
-def write_run_info(bag: str | Path, info: dict[str, Any]) -> None:
+def write_run_info(bag: str | Path, info: dict[str, Any], leap_seconds_source: str | None = None) -> None:
     """Store ``info`` (JSON) in a finalized bag's ``custom_data`` under :data:`RUN_INFO_KEY`
-    (metadata.yaml and the MCAP ``rosbag2`` record; :func:`.bag.rewrite_with_custom_data`)."""
-    rewrite_with_custom_data(bag, {RUN_INFO_KEY: json.dumps(info, sort_keys=True)})
+    (metadata.yaml and the MCAP ``rosbag2`` record; :func:`.bag.rewrite_with_custom_data`), and
+    ``leap_seconds_source`` (the input bag's) in its time base record."""
+    rewrite_with_custom_data(bag, {RUN_INFO_KEY: json.dumps(info, sort_keys=True)}, leap_seconds_source)
 
 
 def read_run_info(bag: str | Path) -> dict[str, Any] | None:
@@ -162,6 +163,7 @@ def run_process(
     failure: BaseException | None = None
     with BagReader(in_bag) as reader, BagWriter(out_bag) as writer:
         start_ns, end_ns = reader.start_ns, reader.end_ns
+        writer.leap_seconds_source = reader.leap_seconds_source or writer.leap_seconds_source
         chain = _Chain(stages, lambda out: writer.write(out.topic, out.typename, out.msg, out.log_time_ns), warn)
         last_ns = start_ns
         try:

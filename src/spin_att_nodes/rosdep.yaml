@@ -1,0 +1,18 @@
+# rosdep keys that rosdistro's rosdep/python.yaml does not have (checked against ros/rosdistro
+# 8468e88, 2026-08-22): pip packages, pinned in ../../requirements.txt. To let rosdep resolve them:
+#   echo "yaml file://$PWD/rosdep.yaml" | sudo tee /etc/ros/rosdep/sources.list.d/50-spin-att.list
+#   rosdep update
+python3-mcap-pip:
+  debian:
+    pip:
+      packages: [mcap]
+  ubuntu:
+    pip:
+      packages: [mcap]
+python3-ppigrf-pip:
+  debian:
+    pip:
+      packages: [ppigrf]
+  ubuntu:
+    pip:
+      packages: [ppigrf]
