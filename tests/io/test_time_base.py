@@ -76,6 +76,7 @@ def test_custom_data_rewrite_keeps_every_message(tmp_path: Path) -> None:
     custom = read_custom_data(bag)
     assert custom["k"] == "v" and TIME_BASE_KEY in custom
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
+    assert sorted(p.name for p in bag.iterdir()) == ["bag.mcap", "metadata.yaml"]
     with pytest.raises(BagError, match="GPS-time stamps is not rewritten"):
         rewrite_with_custom_data(LEGACY, {"k": "v"})
     assert sorted(p.name for p in BAGS.iterdir() if p.name.startswith(".")) == []

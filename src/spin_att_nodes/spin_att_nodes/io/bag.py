@@ -251,12 +251,14 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_second
     ``leap_seconds_source`` replaces that of the time base record (default: kept).
     """
     bag = Path(bag)
-    tmp = bag.with_name(f".{bag.name}.rewrite")
-    if tmp.exists():
-        raise BagError(f"{tmp}: exists (a previous rewrite was interrupted); remove it")
+    work = bag.with_name(f".{bag.name}.rewrite")
+    tmp = work / bag.name  # the .mcap file keeps the bag's name
+    if work.exists():
+        raise BagError(f"{work}: exists (a previous rewrite was interrupted); remove it")
     with BagReader(bag) as reader:
         if reader.legacy_gps_stamps:
             raise BagError(f"{bag}: a bag with GPS-time stamps is not rewritten; reprocess it instead")
+    work.mkdir()
     with BagReader(bag) as reader, BagWriter(tmp) as writer:
         for key, value in {**reader.custom_data, **items}.items():
             writer.set_custom_data(key, value)
@@ -266,6 +268,7 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_second
     old = bag.with_name(f".{bag.name}.old")
     bag.rename(old)
     tmp.rename(bag)
+    work.rmdir()
     for file in old.iterdir():
         file.unlink()
     old.rmdir()
