@@ -105,3 +105,12 @@ def test_references_are_expressed_in_the_estimates_eci_frame(processed_small: Pa
     np.testing.assert_allclose(quat.same_hemisphere(quat.multiply(change, same["mag/HCI"].q)),
                                quat.same_hemisphere(moved["mag/HCI"].q), atol=1e-12)
     np.testing.assert_array_equal(same["truth"].q, moved["truth"].q)  # truth and GPS share the epoch here
+
+
+def test_figure_times_count_from_the_bag_start_in_gps_time(processed_small: Path) -> None:
+    # the bag's log times are ROS time (UTC); the figures' time axes subtract its start from GPS
+    # stamps, so the start is taken back to GPS time: the scenario's window start
+    from spin_att_nodes.report.data import FlightData
+    from spin_att_nodes.sim.scenario import load_scenario
+
+    assert FlightData.read(processed_small).start_s == load_scenario().start_gps_s

@@ -21,6 +21,7 @@ from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.gnss.frames import eci_epoch_change_quaternion
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.convert import ns_to_gps_s
+from spin_att_nodes.io.gpstime import ros_to_gps_ns
 from spin_att_nodes.io.typestore import stamp_ns
 
 Array = NDArray[np.float64]
@@ -107,7 +108,7 @@ class FlightData:
         """Read the plotted topics of ``bag``."""
         data = cls()
         with BagReader(bag) as reader:
-            data.start_s = ns_to_gps_s(reader.start_ns)
+            data.start_s = ns_to_gps_s(ros_to_gps_ns(reader.start_ns))  # GPS, like the stamps read
             for topic, _, _, msg in reader.messages(list(TOPICS)):
                 getattr(data, TOPICS[topic]).append(msg)
         return data

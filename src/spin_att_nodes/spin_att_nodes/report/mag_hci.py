@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 from spin_att_nodes.attitude import quaternion as quat  # noqa: E402
 from spin_att_nodes.io.bag import BagReader  # noqa: E402
 from spin_att_nodes.io.convert import ns_to_gps_s  # noqa: E402
+from spin_att_nodes.io.gpstime import ros_to_gps_ns  # noqa: E402
 from spin_att_nodes.io.typestore import stamp_ns  # noqa: E402
 from spin_att_nodes.scoring import attitude as score_attitude  # noqa: E402
 from spin_att_nodes.scoring import mag_hci as score_mag_hci  # noqa: E402
@@ -62,7 +63,7 @@ def _figure(inputs: dict[str, score_attitude.ScoringInputs], start_s: float, pat
 def extend(bag: Path, out_dir: Path, summary: dict[str, Any]) -> list[Path]:
     """Add ``solutions`` (and its table) to ``summary``; return the figure written (if any)."""
     with BagReader(bag) as reader:
-        topics, start_s = reader.topics, reader.start_ns * 1e-9
+        topics, start_s = reader.topics, ros_to_gps_ns(reader.start_ns) * 1e-9  # GPS, like the stamps read
     if not all(t in topics for t in score_mag_hci.TRUTH):
         summary.setdefault("notes", []).append("no /truth/attitude: the solutions are not scored")
         return []
