@@ -59,7 +59,7 @@ def test_every_message_package_used_is_declared() -> None:
 
 def test_pip_keys_are_pinned_in_requirements() -> None:
     pinned = {m.group(1).lower() for m in re.finditer(r"^([A-Za-z0-9_.-]+)==", REQUIREMENTS.read_text(), re.M)}
-    for key, dist in KEYS.values():
+    for _, dist in KEYS.values():
         assert dist.lower() in pinned, dist
     custom = (PKG / "rosdep.yaml").read_text()
     for key, _ in KEYS.values():

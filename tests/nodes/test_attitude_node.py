@@ -11,10 +11,9 @@ pytest.importorskip("rclpy")
 from stage_graph import SMALL_BAG, run_stage_graph  # noqa: E402
 
 from spin_att_nodes.io.bag import BagWriter  # noqa: E402
-from spin_att_nodes.io.typestore import serialize, stamp_ns  # noqa: E402
+from spin_att_nodes.io.typestore import ros_stamp_ns, serialize, stamp_ns  # noqa: E402
 from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage  # noqa: E402
 from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth, read_inputs  # noqa: E402
-from spin_att_nodes.io.typestore import ros_stamp_ns
 
 OUTPUTS = ["/attitude/batch", "/attitude/quaternion", "/attitude/angular_velocity"]
 

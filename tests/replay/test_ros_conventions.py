@@ -33,8 +33,9 @@ STREAM_KEY = {  # topics with several streams in one topic: the key of one strea
 
 
 @pytest.fixture(scope="module")
-def bag(processed_small: Path) -> Path:
-    return Path(os.environ.get("SPIN_ATT_CONVENTIONS_BAG", processed_small))
+def bag(request: pytest.FixtureRequest) -> Path:
+    other = os.environ.get("SPIN_ATT_CONVENTIONS_BAG")
+    return Path(other) if other else Path(request.getfixturevalue("processed_small"))
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ Explicit GPS fields (``eci_epoch_gps_s``, ``toe_s`` and the like) keep their GPS
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from functools import lru_cache
 from pathlib import Path
@@ -85,8 +85,10 @@ def parse_leap_seconds_list(text: str, source: str) -> LeapSecondTable:
 
 @lru_cache(maxsize=1)
 def leap_second_table() -> LeapSecondTable:
-    """The shipped table (``data/time/leap-seconds.list``)."""
-    return parse_leap_seconds_list(LEAP_SECONDS_FILE.read_text(), f"IERS leap-seconds.list ({LEAP_SECONDS_FILE.name})")
+    """The shipped table (``data/time/leap-seconds.list``); its source names the file's expiry date."""
+    table = parse_leap_seconds_list(LEAP_SECONDS_FILE.read_text(), str(LEAP_SECONDS_FILE))
+    expires = datetime.fromtimestamp(table.expires_unix_s, tz=timezone.utc).date()
+    return replace(table, source=f"IERS leap-seconds.list (expires {expires.isoformat()})")
 
 
 def gps_minus_utc_s(t_gps_ns: int) -> int:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import struct
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -113,7 +113,7 @@ def cdr_stamp_ns(data: bytes | memoryview, typename: str) -> int | None:
     header, so no deserialization is needed (used by ``record`` for every message).
     """
     view = memoryview(data)
-    order = "little" if view[1] & 1 else "big"
+    order: Literal["little", "big"] = "little" if view[1] & 1 else "big"
     if typename == TF_MESSAGE:  # uint32 length, then the first TransformStamped's header
         if len(view) < 16 or int.from_bytes(view[4:8], order) == 0:
             return None
@@ -136,7 +136,7 @@ def cdr_restamp(data: bytes | memoryview, typename: str, t_ros_ns: int) -> bytes
     if not has_header(typename):
         raise ValueError(f"{typename}: no header to restamp")
     out = bytearray(data)
-    order = "little" if out[1] & 1 else "big"
+    order: Literal["little", "big"] = "little" if out[1] & 1 else "big"
     sec, nanosec = divmod(int(t_ros_ns), 1_000_000_000)
     out[4:8] = sec.to_bytes(4, order, signed=True)
     out[8:12] = nanosec.to_bytes(4, order, signed=False)
