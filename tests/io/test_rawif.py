@@ -11,7 +11,7 @@ from spin_att_nodes.cli import main
 from spin_att_nodes.cli.import_if import periodic_bursts, utc_to_gps_ns
 from spin_att_nodes.constants import SECONDS_PER_WEEK
 from spin_att_nodes.gnss.ephemeris import SHIPPED_NAV_DIR
-from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.bag import BagReader, BagWriter, read_custom_data
 from spin_att_nodes.io.convert import (
     RF_BURST,
     ephemeris_from_msg,
@@ -28,7 +28,7 @@ from spin_att_nodes.io.rawif import (
     samples_in_file,
     write_raw,
 )
-from spin_att_nodes.io.gpstime import gps_to_ros_ns
+from spin_att_nodes.io.gpstime import TIME_BASE_KEY, gps_to_ros_ns
 from spin_att_nodes.io.typestore import stamp_ns
 
 IF_DATA = Path(__file__).resolve().parents[1] / "data" / "if"
@@ -299,3 +299,15 @@ def test_import_with_nav_and_receiver_state(tmp_path: Path, capsys: pytest.Captu
     assert main(["import-if", str(raw), "--sample-rate-hz", "1000", "--if-hz", "0", "--encoding", "real-int8",
                  "--start-gps-s", "1325030400", "--receiver-state", str(bad), "--out", str(tmp_path / "b2")]) == 2
     assert "bad.csv: receiver-state CSV lacks column(s) z_m, vx_m_s" in capsys.readouterr().err
+    # the RINEX header's LEAP SECONDS is the source recorded in the bag's time base ...
+    assert "brdc0010.22n LEAP SECONDS (agrees with the IERS table)" in read_custom_data(out)[TIME_BASE_KEY]
+    # ... and one that disagrees with the table is a one-line error, no bag written
+    wrong = tmp_path / "wrong.22n"
+    wrong.write_text((SHIPPED_NAV_DIR / "brdc0010.22n").read_text().replace(
+        "    18                                                      LEAP SECONDS",
+        "    19                                                      LEAP SECONDS"))
+    assert main(["import-if", str(raw), "--sample-rate-hz", "1000", "--if-hz", "0", "--encoding", "real-int8",
+                 "--start-gps-s", "1325030400", "--nav", str(wrong), "--out", str(tmp_path / "b3")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"spin-att: error: {wrong}: LEAP SECONDS 19 disagrees with the leap-second table (18 s at")
+    assert err.count("\n") == 1 and not (tmp_path / "b3").exists()
