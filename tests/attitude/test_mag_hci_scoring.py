@@ -8,10 +8,10 @@ import numpy as np
 
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.io.bag import BagWriter
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
 from spin_att_nodes.io.typestore import header, msg_type
 from spin_att_nodes.report.mag_hci import extend
 from spin_att_nodes.scoring.mag_hci import score_solutions, table
-from spin_att_nodes.io.gpstime import gps_to_ros_ns
 
 T0_NS = 1_325_000_000 * 1_000_000_000
 ERRORS_DEG = {"gps": (0.1, 0.0, 0.0), "mag_hci": (0.0, 0.0, 0.3), "joint": (0.0, 0.05, 0.0)}
@@ -31,7 +31,7 @@ def _write(bag: Path, with_truth: bool) -> None:
     v3 = msg_type("geometry_msgs/msg/Vector3")
     with BagWriter(bag) as writer:
         for i, ti in enumerate(t):
-            t_ns = T0_NS + int(round(ti * 1e9))
+            t_ns = T0_NS + round(ti * 1e9)
             if with_truth:
                 writer.write("/truth/attitude", "geometry_msgs/msg/QuaternionStamped",
                              qs(header=header(t_ns, "eci"), quaternion=_q_msg(q_true[i])), gps_to_ros_ns(t_ns))

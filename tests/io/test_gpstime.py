@@ -1,7 +1,7 @@
 """io/gpstime.py: GPS time <-> ROS time (UTC, Unix epoch) with the IERS leap-second list."""
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 
 import pytest
 
@@ -30,7 +30,7 @@ def test_gps_minus_utc_is_18_s_on_2022_01_01() -> None:
     t_gps = (UNIX_2022 - 315_964_800 + 18) * S + 3_600 * S + 123
     assert gps_minus_utc_s(t_gps) == 18
     assert gps_to_ros_ns(t_gps) == (UNIX_2022 + 3_600) * S + 123
-    assert utc_datetime(gps_to_ros_ns(t_gps)) == datetime(2022, 1, 1, 1, 0, 0, tzinfo=timezone.utc)
+    assert utc_datetime(gps_to_ros_ns(t_gps)) == datetime(2022, 1, 1, 1, 0, 0, tzinfo=UTC)
     assert ros_to_gps_ns(gps_to_ros_ns(t_gps)) == t_gps
 
 
@@ -52,11 +52,12 @@ def test_the_leap_second_at_the_end_of_2016() -> None:
 def test_the_table_is_the_iers_list() -> None:
     table = leap_second_table()
     assert utc_datetime(table.expires_unix_s * S).date().isoformat() == "2026-06-28"
-    steps = dict(zip((utc_datetime(int(t) * S).date().isoformat() for t in table.utc_unix_s), table.gps_minus_utc_s))
+    steps = dict(zip((utc_datetime(int(t) * S).date().isoformat() for t in table.utc_unix_s), table.gps_minus_utc_s,
+                     strict=True))
     assert steps["1981-07-01"] == 1 and steps["2015-07-01"] == 17 and steps["2017-01-01"] == 18
     assert len(steps) == 19  # 1980-01-01 (0 s) and the 18 leap seconds since
     assert gps_minus_utc_s(0) == 0 and gps_minus_utc_s(-S) == 0
-    with pytest.raises(LeapSecondError, match="x.list: no leap-second lines"):
+    with pytest.raises(LeapSecondError, match=r"x\.list: no leap-second lines"):
         parse_leap_seconds_list("# nothing\n", "x.list")
 
 

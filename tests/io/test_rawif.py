@@ -20,6 +20,7 @@ from spin_att_nodes.io.convert import (
     rf_burst_samples,
     rf_burst_to_msg,
 )
+from spin_att_nodes.io.gpstime import TIME_BASE_KEY, gps_to_ros_ns
 from spin_att_nodes.io.rawif import (
     ENCODINGS,
     RawIfError,
@@ -28,7 +29,6 @@ from spin_att_nodes.io.rawif import (
     samples_in_file,
     write_raw,
 )
-from spin_att_nodes.io.gpstime import TIME_BASE_KEY, gps_to_ros_ns
 from spin_att_nodes.io.typestore import stamp_ns
 
 IF_DATA = Path(__file__).resolve().parents[1] / "data" / "if"

@@ -12,11 +12,11 @@ import pytest
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.io.bag import BagReader, BagWriter
 from spin_att_nodes.io.convert import gps_s_to_ns
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
+from spin_att_nodes.io.typestore import ros_stamp_ns, stamp_ns
 from spin_att_nodes.pipeline.mag_hci import MagHciStage
 from spin_att_nodes.sim.scenario import load_scenario
 from spin_att_nodes.sim.simulate import _sensor_messages, build_flight
-from spin_att_nodes.io.gpstime import gps_to_ros_ns
-from spin_att_nodes.io.typestore import ros_stamp_ns, stamp_ns
 
 BATCH = "/attitude/mag_hci/batch"
 QUAT = "/attitude/mag_hci/quaternion"
@@ -108,7 +108,7 @@ def test_node_in_the_graph_matches_the_offline_stage(ros_graph: Any, sensor_bag:
     assert node.published == {BATCH: 3, QUAT: 281}  # one stream over [0, 14] s
     assert n_quat == 281
     assert len(got) == len(want) == 3
-    for g, w in zip(got, want):
+    for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose([g.q0.x, g.q0.y, g.q0.z, g.q0.w], [w.q0.x, w.q0.y, w.q0.z, w.q0.w], atol=1e-12)
         np.testing.assert_allclose(g.covariance, w.covariance, rtol=1e-9)
         assert g.converged == w.converged

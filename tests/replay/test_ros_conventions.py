@@ -95,7 +95,7 @@ def test_tf_static_has_the_antennas_and_the_hci(content: dict[str, Any]) -> None
     assert {t.header.frame_id for t in static.values()} == {"body"}
     # the scenario's antennas (data/scenarios/mica_default.yaml: 0.3 m apart on body x, 0.4 m up z)
     scenario = load_scenario().antennas
-    for antenna_id, xyz in zip(scenario.ids, scenario.positions_body_m):
+    for antenna_id, xyz in zip(scenario.ids, scenario.positions_body_m, strict=True):
         v = static[f"antenna_{antenna_id}"].transform.translation
         r = static[f"antenna_{antenna_id}"].transform.rotation
         np.testing.assert_allclose([v.x, v.y, v.z], xyz, rtol=0, atol=1e-12)

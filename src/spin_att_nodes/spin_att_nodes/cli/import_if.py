@@ -13,7 +13,7 @@ import argparse
 import csv
 import json
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
@@ -41,7 +41,7 @@ from spin_att_nodes.io.typestore import ros_stamp_ns, stamp_ns
 COMMAND = "import-if"
 HELP = "turn raw IF files (one per antenna) into a bag of RF bursts, with ephemeris and receiver state"
 NS_PER_S = 1_000_000_000
-GPS_EPOCH_UTC = datetime(1980, 1, 6, tzinfo=timezone.utc)
+GPS_EPOCH_UTC = datetime(1980, 1, 6, tzinfo=UTC)
 RECEIVER_COLUMNS = ("t_gps_s", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")
 RECEIVER_OPTIONAL = {"sigma_pos_m": 10.0, "sigma_vel_m_s": 0.1, "clock_bias_s": 0.0, "clock_drift_s_s": 0.0}
 """Optional receiver-state CSV columns and the value used when a column is absent."""
@@ -106,7 +106,7 @@ def utc_to_gps_ns(text: str) -> int:
         utc = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
     except ValueError:
         raise ValueError(f"--start-utc: not an ISO 8601 time: {text!r}") from None
-    utc = utc.replace(tzinfo=timezone.utc) if utc.tzinfo is None else utc.astimezone(timezone.utc)
+    utc = utc.replace(tzinfo=UTC) if utc.tzinfo is None else utc.astimezone(UTC)
     if utc < GPS_EPOCH_UTC:
         raise ValueError(f"--start-utc: {text!r} is before the GPS epoch 1980-01-06")
     return gpstime.utc_to_gps_ns(utc)

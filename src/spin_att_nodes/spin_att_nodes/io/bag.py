@@ -84,7 +84,7 @@ class BagWriter:
         self.counts: dict[str, int] = {}
         self.leap_seconds_source = leap_second_table().source
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         self._writer.open()
         return self
 
@@ -136,7 +136,7 @@ class BagReader:
         self.custom_data: dict[str, str] = {}
         """The bag's metadata ``custom_data`` (string -> string)."""
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
             raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{_recover_hint(self.path)}")
         try:

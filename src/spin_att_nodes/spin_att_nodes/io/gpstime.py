@@ -21,7 +21,7 @@ Explicit GPS fields (``eci_epoch_gps_s``, ``toe_s`` and the like) keep their GPS
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from functools import lru_cache
 from pathlib import Path
 
@@ -79,15 +79,15 @@ def parse_leap_seconds_list(text: str, source: str) -> LeapSecondTable:
                 steps.append((int(ntp_s) + NTP_EPOCH_UNIX_S, gps_minus_utc))
     if not steps:
         raise LeapSecondError(f"{source}: no leap-second lines")
-    utc, leap = zip(*steps)
-    return LeapSecondTable(np.array(utc, dtype=np.int64), np.array(leap, dtype=np.int64), expires, source)
+    table = np.array(steps, dtype=np.int64)
+    return LeapSecondTable(table[:, 0], table[:, 1], expires, source)
 
 
 @lru_cache(maxsize=1)
 def leap_second_table() -> LeapSecondTable:
     """The shipped table (``data/time/leap-seconds.list``); its source names the file's expiry date."""
     table = parse_leap_seconds_list(LEAP_SECONDS_FILE.read_text(), str(LEAP_SECONDS_FILE))
-    expires = datetime.fromtimestamp(table.expires_unix_s, tz=timezone.utc).date()
+    expires = datetime.fromtimestamp(table.expires_unix_s, tz=UTC).date()
     return replace(table, source=f"IERS leap-seconds.list (expires {expires.isoformat()})")
 
 
@@ -116,13 +116,13 @@ def ros_to_gps_ns(t_ros_ns: int) -> int:
 def utc_datetime(t_ros_ns: int) -> datetime:
     """ROS time as an aware UTC datetime (microseconds)."""
     sec, nsec = divmod(int(t_ros_ns), NS_PER_S)
-    return datetime.fromtimestamp(sec, tz=timezone.utc).replace(microsecond=nsec // 1000)
+    return datetime.fromtimestamp(sec, tz=UTC).replace(microsecond=nsec // 1000)
 
 
 def utc_to_gps_ns(utc: datetime) -> int:
     """A UTC datetime (naive = UTC) -> GPS time, int ns."""
-    utc = utc.replace(tzinfo=timezone.utc) if utc.tzinfo is None else utc.astimezone(timezone.utc)
-    delta = utc - datetime(1970, 1, 1, tzinfo=timezone.utc)
+    utc = utc.replace(tzinfo=UTC) if utc.tzinfo is None else utc.astimezone(UTC)
+    delta = utc - datetime(1970, 1, 1, tzinfo=UTC)
     t_ros = (delta.days * 86400 + delta.seconds) * NS_PER_S + delta.microseconds * 1000
     return ros_to_gps_ns(t_ros)
 

@@ -7,7 +7,7 @@ workspace: the message definitions are read from ``spin_att_nodes/msg/*.msg`` (a
 from __future__ import annotations
 
 import struct
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
@@ -97,7 +97,7 @@ def stamp_ns(msg: Any) -> int:
     return ros_to_gps_ns(ros_stamp_ns(msg))
 
 
-@lru_cache(maxsize=None)
+@cache
 def has_header(typename: str) -> bool:
     """True when the first field of ``typename`` is a ``std_msgs/Header``."""
     fields = typestore().fielddefs[typename][1]

@@ -2,7 +2,7 @@
 
 | topic | type | direction | meaning |
 |---|---|---|---|
-| ``/attitude/quaternion``, ``/attitude/mag_hci/quaternion``, ``/attitude/joint/quaternion``, ``/truth/attitude`` | geometry_msgs/QuaternionStamped | in | attitude solutions (and the simulator's truth) |
+| ``/attitude/quaternion``, ``.../mag_hci/quaternion``, ``.../joint/quaternion``, ``/truth/attitude`` | QuaternionStamped | in | attitudes |
 | ``/rf/bursts``, ``/hci/crossings`` | spin_att_msgs/RfBurst, HorizonCrossing | in | antenna positions, HCI boresight |
 | ``/tf`` | tf2_msgs/TFMessage | out | ``eci -> body``, ``body_mag_hci``, ``body_joint``, ``body_truth`` |
 | ``/tf_static`` | tf2_msgs/TFMessage | out | transient-local: ``body -> antenna_<id>``, ``body -> hci`` |

@@ -94,7 +94,7 @@ class FramesStage:
     """Stage ``frames`` (see the module docstring)."""
 
     name = "frames"
-    input_topics = {**{t: QUATERNION_STAMPED for t in BODY_FRAMES}, "/rf/bursts": RF_BURST,
+    input_topics = {**dict.fromkeys(BODY_FRAMES, QUATERNION_STAMPED), "/rf/bursts": RF_BURST,
                     "/hci/crossings": HORIZON_CROSSING}
     output_topics = {"/tf": TF_MESSAGE, "/tf_static": TF_MESSAGE}
 
@@ -114,7 +114,7 @@ class FramesStage:
             self._static_done.add(topic)
             positions = np.asarray(msg.antenna_positions_body_m, dtype=float).reshape(-1, 3)
             tfs = [transform(t_ns, BODY_FRAME, antenna_frame(a), p, (0.0, 0.0, 0.0, 1.0))
-                   for a, p in zip(msg.antenna_ids, positions)]
+                   for a, p in zip(msg.antenna_ids, positions, strict=True)]
             return [Output("/tf_static", TF_MESSAGE, tf_message(tfs), t_ns)]
         if topic == "/hci/crossings" and topic not in self._static_done:
             self._static_done.add(topic)

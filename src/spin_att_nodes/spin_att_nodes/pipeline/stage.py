@@ -24,7 +24,7 @@ class Output:
     log_time_ns: int
 
     @classmethod
-    def stamped(cls, topic: str, typename: str, msg: Any) -> "Output":
+    def stamped(cls, topic: str, typename: str, msg: Any) -> Output:
         """``msg`` logged at its ``header.stamp``, as ``record`` logs a stage output."""
         return cls(topic, typename, msg, ros_stamp_ns(msg))
 

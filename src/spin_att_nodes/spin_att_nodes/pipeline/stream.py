@@ -22,7 +22,7 @@ class BatchStream:
     """Cuts consecutive batches' histories into one stream (module docstring)."""
 
     def __init__(self, batch_period_s: float) -> None:
-        self.half_period_ns = int(round(0.5 * batch_period_s * 1e9))
+        self.half_period_ns = round(0.5 * batch_period_s * 1e9)
         self._tail: list[Sample] = []
         self._last_ns: int | None = None
         self._previous_converged = False
