@@ -1,4 +1,4 @@
-"""The spin_att graph for a ROS 2 installation: replay -> tracker -> diff_phase -> attitude (-> mag_hci) -> record.
+"""The spin_att graph for a ROS 2 installation: replay -> tracker -> diff_phase -> attitude (-> mag_hci) -> frames -> record.
 
     ros2 launch spin_att_nodes spin_att.launch.py bag:=bags/mica_small output:=out/mica_small_graph
 
