@@ -8,8 +8,8 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from spin_att_nodes.nodes.base import END_TYPE, TOPIC_TYPES
 from spin_att_nodes.nodes.replay import CLOCK_TYPE, HEADER_TYPE, STRING_TYPE
+from spin_att_nodes.nodes.topics import END_TYPE, TOPIC_TYPES
 
 PKG = Path(__file__).resolve().parents[1] / "src" / "spin_att_nodes"
 REQUIREMENTS = Path(__file__).resolve().parents[1] / "requirements.txt"

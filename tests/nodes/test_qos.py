@@ -6,7 +6,7 @@ import pytest
 pytest.importorskip("rclpy")
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-from spin_att_nodes.nodes.base import qos_for
+from spin_att_nodes.nodes.qos import qos_for
 
 
 @pytest.mark.parametrize("topic, durability", [
