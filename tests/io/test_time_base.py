@@ -61,6 +61,14 @@ def test_info_notes_the_time_base(capsys: pytest.CaptureFixture[str]) -> None:
     assert "start:     2022-01-01 00:59:42.000000000 UTC" in out
 
 
+def test_an_mcap_file_alone_tells_its_time_base_by_its_rosbag2_record(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", str(CURRENT / "mica_small.mcap")]) == 0
+    assert "time base: ROS time, UTC on the Unix epoch" in capsys.readouterr().out
+    assert main(["info", str(LEGACY / "mica_small.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "time base: GPS-time stamps" in out and "start:     2022-01-01 00:59:42.000000000 UTC" in out
+
+
 def test_every_written_bag_records_its_time_base(tmp_path: Path) -> None:
     bag = write_sample_bag(tmp_path / "bag", n_messages=20)
     base = json.loads(read_custom_data(bag)[TIME_BASE_KEY])

@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader
+from mcap.reader import NonSeekingReader, make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -234,12 +234,20 @@ class BagReader:
 
 
 def read_custom_data(bag: str | Path) -> dict[str, str]:
-    """``custom_data`` of a bag's metadata.yaml ({} when it has none or no metadata.yaml)."""
-    path = Path(bag) / "metadata.yaml"
-    if not path.is_file():
-        return {}
-    body = yaml.safe_load(path.read_text()).get("rosbag2_bagfile_information", {})
-    return dict(body.get("custom_data") or {})
+    """A bag's ``custom_data``: from its metadata.yaml, or for an .mcap file from the file's
+    ``rosbag2`` metadata record ({} when there is none)."""
+    bag = Path(bag)
+    if bag.is_file():
+        with bag.open("rb") as stream:
+            records = [dict(m.metadata) for m in make_reader(stream).iter_metadata() if m.name == "rosbag2"]
+        text = records[-1].get("serialized_metadata", "") if records else ""
+        body = yaml.safe_load(text) if text else {}
+    else:
+        path = bag / "metadata.yaml"
+        if not path.is_file():
+            return {}
+        body = yaml.safe_load(path.read_text()).get("rosbag2_bagfile_information", {})
+    return dict((body or {}).get("custom_data") or {})
 
 
 def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_seconds_source: str | None = None) -> None:
