@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 
 from spin_att_nodes.cli import main
 from spin_att_nodes.io.bag import BagError, BagReader, read_custom_data, rewrite_with_custom_data
@@ -67,6 +68,27 @@ def test_an_mcap_file_alone_tells_its_time_base_by_its_rosbag2_record(capsys: py
     assert main(["info", str(LEGACY / "mica_small.mcap")]) == 0
     out = capsys.readouterr().out
     assert "time base: GPS-time stamps" in out and "start:     2022-01-01 00:59:42.000000000 UTC" in out
+
+
+def test_a_bag_recorded_by_rosbag2_is_ros_time_without_the_record(tmp_path: Path) -> None:
+    bag = write_sample_bag(tmp_path / "bag", n_messages=10)
+    meta = bag / "metadata.yaml"
+    body = yaml.safe_load(meta.read_text())
+    info = body["rosbag2_bagfile_information"]
+    info["custom_data"], info["ros_distro"] = None, "kilted"  # as `ros2 bag record` writes it
+    meta.write_text(yaml.safe_dump(body))
+    with BagReader(bag) as reader:
+        assert not reader.legacy_gps_stamps
+        assert [t for _, _, t, _ in reader.raw_messages()] == [t for _, _, t, _ in _raw_list(tmp_path)]
+    info["ros_distro"] = "rosbags"  # spin_att's writer, without the record: a legacy bag
+    meta.write_text(yaml.safe_dump(body))
+    with BagReader(bag) as reader:
+        assert reader.legacy_gps_stamps
+
+
+def _raw_list(tmp_path: Path) -> list[tuple[str, str, int, bytes]]:
+    with BagReader(write_sample_bag(tmp_path / "again", n_messages=10)) as reader:
+        return list(reader.raw_messages())
 
 
 def test_every_written_bag_records_its_time_base(tmp_path: Path) -> None:

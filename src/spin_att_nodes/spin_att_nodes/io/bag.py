@@ -8,8 +8,8 @@ What rosbag2's own MCAP plugin (``rosbag2_storage_mcap``) writes and these bags 
 ``offered_qos_profiles`` and ``topic_type_hash`` (RIHS01) metadata entries, the ``rosbag2``
 metadata record (``serialized_metadata``: the bag's metadata, ``custom_data`` included), chunk
 indexes and statistics, and ``metadata.yaml``. Every bag written here records its time base in
-``custom_data`` (:data:`~spin_att_nodes.io.gpstime.TIME_BASE_KEY`). A bag without that record
-was written before the stamps became ROS time (GPS time on the 1980 epoch): :class:`BagReader`
+``custom_data`` (:data:`~spin_att_nodes.io.gpstime.TIME_BASE_KEY`). A bag of this writer
+(``ros_distro: rosbags``) without that record was written before the stamps became ROS time (GPS time on the 1980 epoch): :class:`BagReader`
 converts its header stamps and log times to ROS time as it reads (``legacy_gps_stamps``).
 """
 from __future__ import annotations
@@ -135,6 +135,7 @@ class BagReader:
         self._reader: AnyReader | None = None
         self.custom_data: dict[str, str] = {}
         """The bag's metadata ``custom_data`` (string -> string)."""
+        self._written_by = ""
 
     def __enter__(self) -> BagReader:
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
@@ -145,16 +146,20 @@ class BagReader:
                 # AnyReader takes any path ending in ".bag" for a ROS 1 bag; a rosbag2 bag is a directory.
                 self._reader.is2, self._reader.readers = True, [Rosbag2Reader(self.path)]
             self._reader.open()
-            self.custom_data = read_custom_data(self.path)
+            meta = _metadata(self.path)
+            self.custom_data = dict(meta.get("custom_data") or {})
+            self._written_by = str(meta.get("ros_distro", ""))
         except Exception as exc:  # rosbags raises several unrelated types
             raise BagError(f"{self.path}: cannot open bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
         return self
 
     @property
     def legacy_gps_stamps(self) -> bool:
-        """True for a bag without the time base record: stamps and log times in it are GPS time
-        (the 1980 epoch), as spin_att wrote them before; they are converted to ROS time on reading."""
-        return TIME_BASE_KEY not in self.custom_data
+        """True for a bag that spin_att wrote (with rosbags: ``ros_distro: rosbags``) without the
+        time base record: its stamps and log times are GPS time (the 1980 epoch), as spin_att wrote
+        them before; they are converted to ROS time on reading. A bag another recorder wrote
+        (``ros2 bag record``: its distribution) is ROS time already."""
+        return TIME_BASE_KEY not in self.custom_data and self._written_by == "rosbags"
 
     @property
     def leap_seconds_source(self) -> str | None:
@@ -236,6 +241,11 @@ class BagReader:
 def read_custom_data(bag: str | Path) -> dict[str, str]:
     """A bag's ``custom_data``: from its metadata.yaml, or for an .mcap file from the file's
     ``rosbag2`` metadata record ({} when there is none)."""
+    return dict(_metadata(bag).get("custom_data") or {})
+
+
+def _metadata(bag: str | Path) -> dict[str, Any]:
+    """The bag's rosbag2 metadata (metadata.yaml, or an .mcap file's ``rosbag2`` record; {} if none)."""
     bag = Path(bag)
     if bag.is_file():
         with bag.open("rb") as stream:
@@ -247,7 +257,7 @@ def read_custom_data(bag: str | Path) -> dict[str, str]:
         if not path.is_file():
             return {}
         body = yaml.safe_load(path.read_text()).get("rosbag2_bagfile_information", {})
-    return dict((body or {}).get("custom_data") or {})
+    return dict(body or {})
 
 
 def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_seconds_source: str | None = None) -> None:
