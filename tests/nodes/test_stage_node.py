@@ -13,7 +13,7 @@ from rclpy.parameter import Parameter
 
 from spin_att_nodes.io.bag import BagReader, BagWriter
 from spin_att_nodes.io.samplebag import sample_messages
-from spin_att_nodes.io.typestore import header, msg_type
+from spin_att_nodes.io.typestore import msg_type, ros_header
 from spin_att_nodes.nodes.base import StageNode
 from spin_att_nodes.nodes.params import NodeConfigError
 from spin_att_nodes.nodes.record import RecordNode
@@ -63,7 +63,7 @@ class ScaleStage:
 
     def finish(self) -> list[Output]:
         v = msg_type("geometry_msgs/msg/Vector3")(x=float(self.seen), y=0.0, z=0.0)
-        return [Output(SUMMARY, VEC, msg_type(VEC)(header=header(self.last_ns, "body"), vector=v), self.last_ns)]
+        return [Output(SUMMARY, VEC, msg_type(VEC)(header=ros_header(self.last_ns, "body"), vector=v), self.last_ns)]
 
 
 def _params(**values: Any) -> list[Parameter]:

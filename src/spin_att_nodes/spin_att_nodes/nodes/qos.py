@@ -1,7 +1,7 @@
 """QoS of the graph's topics, and the wait for acknowledgements before a node leaves.
 
-Every topic is reliable and keep-all (nothing is dropped); ``/gps/ephemeris`` and the
-graph-control topics but ``/<node>/log_times`` are transient-local (:func:`is_latched`).
+Every topic is reliable and keep-all (nothing is dropped); ``/gps/ephemeris``, ``/tf_static`` and
+the graph-control topics but ``/<node>/log_times`` are transient-local (:func:`is_latched`).
 """
 from __future__ import annotations
 
@@ -14,14 +14,14 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from spin_att_nodes.nodes.topics import is_control
 
-LATCHED_TOPICS = frozenset({"/gps/ephemeris"})
+LATCHED_TOPICS = frozenset({"/gps/ephemeris", "/tf_static"})
 """Topics published transient-local (besides the end markers)."""
 ACK_TIMEOUT_S = 30.0
 """How long a node leaving the graph waits for its reliable messages to be acknowledged."""
 
 
 def is_latched(topic: str) -> bool:
-    """True for transient-local topics: ``/gps/ephemeris`` and the control topics but ``/<node>/log_times``.
+    """True for transient-local topics: ``/gps/ephemeris``, ``/tf_static``, the control topics but ``/<node>/log_times``.
 
     ``/<node>/log_times`` carries one message per replayed message: a transient-local keep-all
     writer keeps every sample, and Fast DDS refuses to publish past its resource limit (5000

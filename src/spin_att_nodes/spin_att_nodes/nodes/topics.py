@@ -15,6 +15,7 @@ PRODUCERS: dict[str, str] = {
     "/nav/receiver_state": "replay",
     "/mag/field": "replay",
     "/hci/crossings": "replay",
+    "/truth/attitude": "replay",
     "/gnss/tracks": "tracker",
     "/gnss/diff_phase": "diff_phase",
     "/attitude/batch": "attitude",
@@ -25,6 +26,8 @@ PRODUCERS: dict[str, str] = {
     "/attitude/joint/batch": "attitude_joint",
     "/attitude/joint/quaternion": "attitude_joint",
     "/attitude/joint/angular_velocity": "attitude_joint",
+    "/tf": "frames",
+    "/tf_static": "frames",
 }
 """Default producer node of each graph topic (the default ``upstream`` of a StageNode)."""
 
@@ -49,6 +52,8 @@ TOPIC_TYPES: dict[str, str] = {
     "/attitude/joint/batch": "spin_att_msgs/msg/AttitudeBatch",
     "/attitude/joint/quaternion": "geometry_msgs/msg/QuaternionStamped",
     "/attitude/joint/angular_velocity": "geometry_msgs/msg/Vector3Stamped",
+    "/tf": "tf2_msgs/msg/TFMessage",
+    "/tf_static": "tf2_msgs/msg/TFMessage",
 }
 """Types of the contract topics (docs/architecture.md), e.g. for ``record`` to subscribe before discovery."""
 

@@ -131,4 +131,6 @@ class MisalignedBody:
     def state(self, t_s: ArrayLike) -> tuple[Array, Array]:
         """``(q_body_eci (N, 4), omega_body (N, 3))``."""
         q, w = self.principal.state(t_s)
+        if not np.any(self.q_m[:3]):
+            return q, w  # no misalignment: the principal frame itself, bit for bit
         return quat.normalize(quat.multiply(q, self.q_m)), w @ self._r

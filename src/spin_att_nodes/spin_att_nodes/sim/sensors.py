@@ -97,6 +97,7 @@ def magnetometer(flight: Flight, cfg: Magnetometer, duration_s: float, start_gps
     t_field = t - world.mag_time_tag_s
     q, _ = flight.attitude(t_field)
     b_true = quat.rotate_eci_to_body(q, true_field_eci_t(flight, t_field, start_gps_s))
+    rng.standard_normal(3)  # the hard iron's draw: the world's (sim/world.py), from this same stream
     noisy = apply_mag_calibration(b_true, world) + world.mag_noise_sigma_t * rng.standard_normal(b_true.shape)
     cov = (cfg.noise_sigma_t**2 + cfg.bias_sigma_t**2) * np.eye(3)
     return MagSamples(t, noisy, b_true, world.mag_hard_iron_t, cov)
@@ -113,7 +114,7 @@ class HciCrossings:
 def hci_crossings(flight: Flight, duration_s: float, rng: np.random.Generator) -> HciCrossings:
     """Earth-limb crossings of the HCI boresight inside the window."""
     world, errors = flight.world, flight.scenario.errors.hci
-    boresight = world.hci_boresight_body / np.linalg.norm(world.hci_boresight_body)
+    boresight = world.hci_boresight_body  # a unit vector
     variation_m = errors.horizon_variation_m if errors.enabled else 0.0
 
     def g(t: Array) -> Array:

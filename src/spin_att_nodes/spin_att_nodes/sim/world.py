@@ -102,6 +102,11 @@ def _rng(seed: int) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(b"world")])
 
 
+def _mag_rng(seed: int) -> np.random.Generator:
+    """The magnetometer's generator (``simulate.rng_for(seed, "mag")``)."""
+    return np.random.default_rng([seed, zlib.crc32(b"mag")])
+
+
 def draw_world(sc: Scenario) -> World:
     """Draw the truth of ``sc`` from its nominal values and ``knowledge`` (module docstring).
 
@@ -138,7 +143,9 @@ def draw_world(sc: Scenario) -> World:
         "drift_noise_psd_s2_s3": sc.receiver_clock.drift_noise_psd_s2_s3 * lognormal(),
         "h_minus1": er.oscillator_flicker.h_minus1 * lognormal() if er.oscillator_flicker.enabled else 0.0,
         "mag_noise_sigma_t": sc.magnetometer.noise_sigma_t * lognormal(),
-        "mag_hard_iron_t": sc.magnetometer.bias_sigma_t * normal(3),
+        # the hard iron comes first in the magnetometer's own stream (sim/sensors.py skips it), so a
+        # world without calibration errors gives the magnetometer samples of the ideal world
+        "mag_hard_iron_t": sc.magnetometer.bias_sigma_t * _mag_rng(sc.seed).standard_normal(3),
         "mag_scale": kn.mag_scale_sigma * normal(3) * mag_cal,
         "mag_nonorthogonality_rad": kn.mag_nonorthogonality_sigma_deg * deg * normal(3) * mag_cal,
         "mag_misalignment_rad": kn.mag_misalignment_sigma_deg * deg * normal(3) * mag_cal,
@@ -169,8 +176,11 @@ def draw_world(sc: Scenario) -> World:
 
 
 def _misaligned(nominal_body: ArrayLike, rotation_vector_rad: Array) -> Array:
+    """The unit nominal vector turned by a small rotation (exactly the unit vector for none)."""
     v = np.asarray(nominal_body, dtype=float)
     v = v / np.linalg.norm(v)
+    if not np.any(rotation_vector_rad):
+        return v
     return np.asarray(quat.rotation_matrix(quat.from_rotation_vector(rotation_vector_rad)) @ v)
 
 
