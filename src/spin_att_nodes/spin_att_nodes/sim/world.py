@@ -141,11 +141,12 @@ def draw_world(sc: Scenario) -> World:
         + kn.antenna_position_sigma_m * normal((n_ant, 3)),
         "bias_noise_psd_s2_s": sc.receiver_clock.bias_noise_psd_s2_s * lognormal(),
         "drift_noise_psd_s2_s3": sc.receiver_clock.drift_noise_psd_s2_s3 * lognormal(),
-        "h_minus1": er.oscillator_flicker.h_minus1 * lognormal() if er.oscillator_flicker.enabled else 0.0,
+        "h_minus1": er.oscillator_flicker.h_minus1 * lognormal() * er.oscillator_flicker.enabled,
         "mag_noise_sigma_t": sc.magnetometer.noise_sigma_t * lognormal(),
         # the hard iron comes first in the magnetometer's own stream (sim/sensors.py skips it), so a
-        # world without calibration errors gives the magnetometer samples of the ideal world
-        "mag_hard_iron_t": sc.magnetometer.bias_sigma_t * _mag_rng(sc.seed).standard_normal(3),
+        # world without calibration errors gives the magnetometer samples of the ideal world; the
+        # world's stream still advances by 3 here, which keeps its later draws where they were
+        "mag_hard_iron_t": sc.magnetometer.bias_sigma_t * _mag_rng(sc.seed).standard_normal(3) + 0.0 * normal(3),
         "mag_scale": kn.mag_scale_sigma * normal(3) * mag_cal,
         "mag_nonorthogonality_rad": kn.mag_nonorthogonality_sigma_deg * deg * normal(3) * mag_cal,
         "mag_misalignment_rad": kn.mag_misalignment_sigma_deg * deg * normal(3) * mag_cal,
