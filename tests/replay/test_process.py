@@ -93,11 +93,12 @@ def test_output_holds_every_input_and_the_estimates(processed_small: Path) -> No
     assert info["counts"] == out
 
 
-def test_a_legacy_gps_stamp_bag_is_processed_like_its_ros_time_twin(processed_small: Path, tmp_path: Path) -> None:
+def test_a_legacy_gps_stamp_bag_is_processed_like_its_ros_time_twin(processed_small: Path, ideal_params: Path,
+                                                                    tmp_path: Path) -> None:
     # bags/mica_small_gps_stamps: the same simulation as bags/mica_small, written before the stamps
     # became ROS time; read through the conversion it gives the same output bag, every topic
     out = tmp_path / "legacy_processed"
-    run_process(SMALL_BAG.parent / "mica_small_gps_stamps", out, stages_from_file(default_params_file()))
+    run_process(SMALL_BAG.parent / "mica_small_gps_stamps", out, stages_from_file(ideal_params))
 
     def raw(bag: Path) -> dict[str, list[tuple[int, bytes]]]:
         got: dict[str, list[tuple[int, bytes]]] = {}
