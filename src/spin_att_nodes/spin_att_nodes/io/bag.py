@@ -9,13 +9,17 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
-from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader
+import shutil
+import struct
+import zlib
+
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+from rosbags.rosbag2.storage_mcap import McapWriter
 
+from spin_att_nodes.io import mcap_scan
 from spin_att_nodes.io.typestore import deserialize, serialize, typestore
 
 
@@ -23,14 +27,42 @@ class BagError(RuntimeError):
     """A bag could not be read or written; the message names the path and the problem."""
 
 
+class _CrcMcapWriter(McapWriter):
+    """rosbags' MCAP storage writer, writing each chunk's CRC-32 (rosbags writes 0).
+
+    The data and summary CRCs are filled in after close (:func:`mcap_scan.seal_crcs`).
+    """
+
+    def close_chunk(self) -> None:
+        crc = zlib.crc32(self.chunk.bio.getbuffer())
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        self.bio.seek(start + mcap_scan.CHUNK_CRC_OFFSET)
+        self.bio.write(struct.pack("<I", crc))
+        self.bio.seek(end)
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, metadata)
+        mcap_scan.seal_crcs(self.path)
+
+
+class _CrcWriter(Writer):
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _CrcMcapWriter}
+
+
 class BagWriter:
-    """Write a rosbag2 MCAP bag. Use as a context manager so it is always finalized."""
+    """Write a rosbag2 MCAP bag. Use as a context manager so it is always finalized.
+
+    Every chunk, the data section and the summary carry their CRC-32, so that a reader can
+    tell a damaged bag from a good one (MCAP spec; rosbags itself writes no CRCs).
+    """
 
     def __init__(self, path: str | Path, compress: bool = True) -> None:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"{self.path}: output bag already exists")
-        self._writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._writer = _CrcWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         if compress:
             self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._connections: dict[str, Any] = {}
@@ -69,16 +101,56 @@ class BagWriter:
         self.counts[topic] += 1
 
 
-class BagReader:
-    """Stream messages from a rosbag2 bag in log-time order without loading it whole."""
+class BagIncomplete(BagError):
+    """Fewer messages could be read than the bag's own counts say it holds.
 
-    def __init__(self, path: str | Path) -> None:
+    ``missing`` maps topic -> (messages read, messages the bag's metadata or MCAP summary count).
+    """
+
+    def __init__(self, path: Path, missing: dict[str, tuple[int, int]]) -> None:
+        self.missing = missing
+        super().__init__(f"{path}: messages missing: {describe_missing(missing)}{_recover_hint(path)}; "
+                         "--allow-partial goes on with what can be read")
+
+
+def describe_missing(missing: dict[str, tuple[int, int]]) -> str:
+    """``/rf/bursts read 18 of 20, /mag/field read 0 of 1000`` (sorted by topic)."""
+    return ", ".join(f"{t} read {got} of {want}" for t, (got, want) in sorted(missing.items()))
+
+
+class BagReader:
+    """Stream messages from a rosbag2 bag in log-time order without loading it whole.
+
+    Nothing is lost silently. On open, the data-section CRC of every MCAP file is checked (when
+    its writer computed one, as :class:`BagWriter` does); chunk CRCs are checked as chunks are
+    read. Reading every message of a topic (no time window) and getting fewer than the bag's
+    own counts (metadata.yaml and the MCAP summary statistics, the larger) raises
+    :class:`BagIncomplete` at the end, unless ``allow_partial``: then ``missing`` records the
+    shortfall. When rosbags cannot open a bag whose data section is intact (a damaged summary
+    or index), the messages are read chunk by chunk from the data section instead
+    (:func:`mcap_scan.scan`, file order) and ``fallback`` says why.
+    """
+
+    def __init__(self, path: str | Path, allow_partial: bool = False) -> None:
         self.path = Path(path)
+        self.allow_partial = allow_partial
+        self.missing: dict[str, tuple[int, int]] = {}
+        self.fallback = ""
         self._reader: AnyReader | None = None
+        self._scanned: dict[str, tuple[str, int]] | None = None
+        self._span = (0, -1)
+        self._expected: dict[str, int] = {}
 
     def __enter__(self) -> "BagReader":
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
             raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{_recover_hint(self.path)}")
+        for file in mcap_files(self.path):
+            try:
+                good = mcap_scan.check_data_crc(file)
+            except (OSError, mcap_scan.McapFormatError):
+                continue  # no usable footer: rosbags' error below says so
+            if good is False:
+                raise BagError(f"{file}: damaged: the data section's CRC does not match{_recover_hint(self.path)}")
         try:
             self._reader = AnyReader([self.path], default_typestore=typestore())
             if self.path.is_dir() and not self._reader.is2:
@@ -86,37 +158,84 @@ class BagReader:
                 self._reader.is2, self._reader.readers = True, [Rosbag2Reader(self.path)]
             self._reader.open()
         except Exception as exc:  # rosbags raises several unrelated types
-            raise BagError(f"{self.path}: cannot open bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
+            self._reader = None
+            reason = _one_line(exc)
+            if not self._open_by_scan():
+                raise BagError(f"{self.path}: cannot open bag: {reason}{_recover_hint(self.path)}") from None
+            self.fallback = f"rosbags cannot open it ({reason}); read chunk by chunk"
+            return self
+        for c in self._reader.connections:
+            self._expected[c.topic] = self._expected.get(c.topic, 0) + c.msgcount
+        for topic, count in _summary_counts(self.path).items():
+            self._expected[topic] = max(self._expected.get(topic, 0), count)
         return self
+
+    def _open_by_scan(self) -> bool:
+        """Index a bag by scanning its data section; False when that finds nothing trustworthy."""
+        files = mcap_files(self.path)
+        topics: dict[str, tuple[str, int]] = {}
+        first, last = None, None
+        for file in files:
+            result = mcap_scan.ScanResult()
+            try:
+                for m in mcap_scan.scan(file, result):
+                    typename, count = topics.get(m.topic, (m.typename, 0))
+                    topics[m.topic] = (typename, count + 1)
+                    first = m.log_time_ns if first is None else min(first, m.log_time_ns)
+                    last = m.log_time_ns if last is None else max(last, m.log_time_ns)
+            except (OSError, mcap_scan.McapFormatError):
+                return False
+            if result.skipped or result.data_crc_ok is not True:
+                return False  # only a CRC-checked, undamaged data section stands in for the index
+        if not topics:
+            return False
+        self._scanned = topics
+        self._span = (int(first), int(last))
+        self._expected = {t: n for t, (_, n) in topics.items()}
+        for topic, count in _summary_counts(self.path).items():
+            self._expected[topic] = max(self._expected.get(topic, 0), count)
+        return True
 
     def __exit__(self, *exc: object) -> None:
         if self._reader is not None:
             self._reader.close()
             self._reader = None
+        self._scanned = None
 
-    def _open(self) -> AnyReader:
-        if self._reader is None:
+    def _open(self) -> AnyReader | None:
+        if self._reader is None and self._scanned is None:
             raise BagError(f"{self.path}: bag is not open (use `with BagReader(path) as reader:`)")
         return self._reader
 
     @property
     def topics(self) -> dict[str, tuple[str, int]]:
         """topic -> (typename, message count)."""
+        reader = self._open()
+        if reader is None:
+            return dict(self._scanned or {})
         out: dict[str, tuple[str, int]] = {}
-        for c in self._open().connections:
+        for c in reader.connections:
             name, count = out.get(c.topic, (c.msgtype, 0))
             out[c.topic] = (name, count + c.msgcount)
         return out
 
     @property
+    def expected_counts(self) -> dict[str, int]:
+        """topic -> messages the bag says it holds (metadata.yaml or MCAP statistics, the larger)."""
+        self._open()
+        return dict(self._expected)
+
+    @property
     def start_ns(self) -> int:
         """Log time of the first message, int ns."""
-        return int(self._open().start_time)
+        reader = self._open()
+        return int(reader.start_time) if reader is not None else self._span[0]
 
     @property
     def end_ns(self) -> int:
         """Log time of the last message, int ns (rosbags' ``end_time`` is one past it)."""
-        return int(self._open().end_time) - 1
+        reader = self._open()
+        return int(reader.end_time) - 1 if reader is not None else self._span[1]
 
     def raw_messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
@@ -124,17 +243,40 @@ class BagReader:
         """Yield (topic, typename, log_time_ns, cdr_bytes) in log-time order.
 
         ``topics``: only these (None = all). ``start_ns`` <= log time < ``stop_ns`` (None = open).
+
+        Raises:
+            BagError: the bag cannot be read (damaged chunk, CRC mismatch).
+            BagIncomplete: after the last message, when fewer were read than the bag counts
+                (whole time span only; not with ``allow_partial``, see ``missing``).
         """
         reader = self._open()
-        wanted = None if topics is None else set(topics)
-        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        if not conns:
+        wanted = set(self.topics) if topics is None else set(topics) & set(self.topics)
+        whole = (start_ns is None or start_ns <= self.start_ns) and (stop_ns is None or stop_ns > self.end_ns)
+        seen = dict.fromkeys(wanted, 0)
+        if not wanted:
             return
+        lo, hi = (start_ns if start_ns is not None else -1), (stop_ns if stop_ns is not None else 1 << 64)
         try:
-            for conn, t_ns, data in reader.messages(connections=conns, start=start_ns, stop=stop_ns):
-                yield conn.topic, conn.msgtype, int(t_ns), bytes(data)
+            if reader is None:
+                for file in mcap_files(self.path):
+                    for m in mcap_scan.scan(file, mcap_scan.ScanResult()):
+                        if m.topic in wanted and lo <= m.log_time_ns < hi:
+                            seen[m.topic] += 1
+                            yield m.topic, m.typename, m.log_time_ns, m.data
+            else:
+                conns = [c for c in reader.connections if c.topic in wanted]
+                for conn, t_ns, data in reader.messages(connections=conns, start=start_ns, stop=stop_ns):
+                    seen[conn.topic] += 1
+                    yield conn.topic, conn.msgtype, int(t_ns), bytes(data)
+        except BagError:
+            raise
         except Exception as exc:
             raise BagError(f"{self.path}: cannot read bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
+        if whole:
+            missing = {t: (n, self._expected.get(t, 0)) for t, n in seen.items() if n < self._expected.get(t, 0)}
+            if missing and not self.allow_partial:
+                raise BagIncomplete(self.path, missing)
+            self.missing.update(missing)
 
     def messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
@@ -142,6 +284,22 @@ class BagReader:
         """Yield (topic, typename, log_time_ns, typestore message); arguments as :meth:`raw_messages`."""
         for topic, typename, t_ns, data in self.raw_messages(topics, start_ns, stop_ns):
             yield topic, typename, t_ns, deserialize(data, typename)
+
+
+def _summary_counts(path: Path) -> dict[str, int]:
+    """topic -> message count from the MCAP summary statistics of the bag's files ({} where unreadable)."""
+    out: dict[str, int] = {}
+    for file in mcap_files(path):
+        try:
+            with file.open("rb") as stream:
+                channels, counts, _ = mcap_scan.read_summary(stream, file.stat().st_size)
+        except OSError:
+            continue
+        for cid, count in (counts or {}).items():
+            topic = channels.get(cid, ("", ""))[0]
+            if topic:
+                out[topic] = out.get(topic, 0) + count
+    return out
 
 
 def _one_line(exc: BaseException) -> str:
@@ -159,36 +317,42 @@ def mcap_files(path: str | Path) -> list[Path]:
 def _recover_hint(path: Path) -> str:
     if not mcap_files(path):
         return ""
-    return f" (an unfinished or killed recording? `spin-att recover {path}` rewrites its complete chunks)"
+    return f" (damaged, unfinished or killed? `spin-att recover {path}` rewrites every readable chunk)"
 
 
 def recover_bag(src: str | Path, dst: str | Path, compress: bool = True) -> tuple[dict[str, int], list[str]]:
-    """Rewrite every complete message of a damaged MCAP bag into a new valid bag at ``dst``.
+    """Rewrite every readable message of a damaged MCAP bag into a new valid bag at ``dst``.
 
     ``src`` is a bag directory (metadata.yaml may be missing, as after a killed writer) or an
-    .mcap file. The MCAP files are read as a stream, so everything up to the last complete chunk
-    is kept; the unreadable tail is reported. Messages keep their topics, types, log times and
-    bytes.
+    .mcap file. Each file is walked record by record (:func:`mcap_scan.scan`): a chunk that does
+    not decode (zstd error, bad length, CRC mismatch, truncated header) is skipped and the walk
+    goes on, so everything else is kept. Messages keep their topics, types, log times and bytes.
 
     Returns:
-        (messages written per topic, one note per file whose tail could not be read).
+        (messages written per topic, one line per skipped part: byte range, log times, topics, why).
 
     Raises:
-        BagError: ``src`` has no .mcap file, or a message type is unknown to the typestore.
+        BagError: ``src`` has no .mcap file, or none of its files is an MCAP file.
     """
     files = mcap_files(src)
     if not files:
         raise BagError(f"{src}: no .mcap file to recover")
     notes: list[str] = []
+    unknown: dict[str, int] = {}
     with BagWriter(dst, compress=compress) as writer:
         for file in files:
-            with file.open("rb") as stream:
-                try:
-                    for schema, channel, message in NonSeekingReader(stream).iter_messages(log_time_order=False):
-                        typename = schema.name if schema is not None else ""
-                        if typename not in typestore().types:
-                            raise BagError(f"{file}: topic {channel.topic}: unknown message type {typename!r}")
-                        writer.write_raw(channel.topic, typename, message.data, message.log_time)
-                except (McapError, EOFError) as exc:
-                    notes.append(f"{file}: unreadable from byte {stream.tell()} on: {_one_line(exc)}")
+            result = mcap_scan.ScanResult()
+            try:
+                for m in mcap_scan.scan(file, result):
+                    if m.typename not in typestore().types:
+                        unknown[f"{m.topic} ({m.typename or 'no schema'})"] = unknown.get(m.topic, 0) + 1
+                        continue
+                    writer.write_raw(m.topic, m.typename, m.data, m.log_time_ns)
+            except mcap_scan.McapFormatError as exc:
+                notes.append(str(exc))
+            notes += [s.describe(file) for s in result.skipped]
+    notes += [f"{topic}: {n} messages of an unknown type skipped" for topic, n in sorted(unknown.items())]
+    if not writer.counts:
+        shutil.rmtree(dst, ignore_errors=True)
+        raise BagError(f"{src}: no readable message: " + ("; ".join(notes) or "the files hold none"))
     return dict(writer.counts), notes
