@@ -1,4 +1,9 @@
-"""``spin-att process IN_BAG OUT_BAG``: offline bag-to-bag reprocessing with the graph's stages, no DDS."""
+"""``spin-att process IN_BAG OUT_BAG``: offline bag-to-bag reprocessing with the graph's stages, no DDS.
+
+Exit status: 0 done; 2 an error (one line; the output bag, if started, is finalized);
+:data:`EXIT_NO_ATTITUDE` (3) the run went through but produced no attitude batch (the line says
+why); 130 interrupted (Ctrl-C or SIGTERM, any number of times: the output is finalized).
+"""
 from __future__ import annotations
 
 import argparse
@@ -7,11 +12,14 @@ import sys
 from types import FrameType
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
-from spin_att_nodes.pipeline.process import ProcessAborted, run_process
+from spin_att_nodes.pipeline.process import ProcessAborted, ProcessResult, run_process
 from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
 
 COMMAND = "process"
 HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci), no DDS"
+EXIT_NO_ATTITUDE = 3
+"""Exit status of a run that went through but produced no attitude at all."""
+ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,30 +32,74 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stages", metavar="NAMES", default=None,
                         help="comma-separated subset of the graph to run, e.g. 'tracker' (default: all)")
     parser.add_argument("--drop-raw", action="store_true", help="leave /rf/bursts out of the output bag")
+    parser.add_argument("--allow-partial", action="store_true",
+                        help="go on when fewer input messages can be read than the bag counts "
+                             "(a warning; run_info says complete: false)")
 
 
-def _sigterm(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
+class StopFlag:
+    """SIGINT/SIGTERM handler that only sets a flag: the run stops at the next message boundary.
+
+    No signal, however many and whenever, can interrupt a write or the finalization of a bag.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.count += 1
+        if self.count == 2:
+            print("spin-att: stopping: finalizing the output bag first", file=sys.stderr)
+
+    def __bool__(self) -> bool:
+        return self.count > 0
+
+
+def no_attitude_reason(result: ProcessResult) -> str:
+    """Why a run that included an attitude stage produced none: the counts along the chain and the causes."""
+    chain = ", ".join(f"{t} {result.counts.get(t, 0)}" for t in ("/rf/bursts", "/gnss/tracks", "/gnss/diff_phase"))
+    causes = f"; causes: {'; '.join(result.causes[:3])}" if result.causes else ""
+    return f"no attitude: 0 batches ({chain}){causes}"
+
+
+def print_causes(causes: list[str]) -> None:
+    """The end-of-run summary of the warning causes."""
+    if causes:
+        print(f"spin-att: {len(causes)} warning cause(s):", file=sys.stderr)
+        for line in causes:
+            print(f"  {line}", file=sys.stderr)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the stages over the bag; Ctrl-C or an error still leaves a finalized OUT_BAG."""
-    params = args.params if args.params is not None else default_params_file()
-    stages = stages_from_file(params, args.stages.split(",") if args.stages else None)
-    previous = signal.signal(signal.SIGTERM, _sigterm)
+    stop = StopFlag()
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
+        params = args.params if args.params is not None else default_params_file()
+        stages = stages_from_file(params, args.stages.split(",") if args.stages else None)
+        if stop:
+            raise KeyboardInterrupt
         with FlightProgress("process") as bar:
             result = run_process(args.in_bag, args.out_bag, stages, drop_raw=args.drop_raw, progress=bar.update,
-                                 warn=lambda line: print(f"spin-att: warning: {line}", file=sys.stderr))
+                                 warn=lambda line: print(f"spin-att: warning: {line}", file=sys.stderr),
+                                 allow_partial=args.allow_partial, stop_requested=stop.__bool__)
     except ProcessAborted as exc:
+        print_causes(exc.result.causes)
         print(f"spin-att: {'' if isinstance(exc.cause, KeyboardInterrupt) else 'error: '}{exc}", file=sys.stderr)
         return 130 if isinstance(exc.cause, KeyboardInterrupt) else 2
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     n = sum(result.counts.values())
     print(f"{args.out_bag}: {n} messages, {result.flight_s:.1f} s of flight in {result.wall_s:.1f} s "
           f"({result.realtime_factor:.1f}x realtime), stages {' -> '.join(result.stages)}"
-          + (f", {result.dropped} input messages dropped (see warnings)" if result.dropped else ""))
+          + (f", {result.dropped} input messages dropped (see warnings)" if result.dropped else "")
+          + ("" if result.complete else ", INCOMPLETE: input messages missing (see run_info 'missing')"))
     for topic in sorted(result.counts):
         print(f"  {topic}: {result.counts[topic]}")
+    print_causes(result.causes)
+    wanted = [t for s in stages for t in s.output_topics if t in ATTITUDE_TOPICS]
+    if wanted and not any(result.counts.get(t, 0) for t in wanted):
+        print(f"spin-att: {no_attitude_reason(result)}", file=sys.stderr)
+        return EXIT_NO_ATTITUDE
     return 0

@@ -13,6 +13,7 @@ import shutil
 import struct
 import zlib
 
+import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
@@ -78,10 +79,18 @@ class BagWriter:
         self.close()
 
     def close(self) -> None:
-        """Finalize the bag (writes the MCAP summary and metadata.yaml). Idempotent."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None  # type: ignore[assignment]
+        """Finalize the bag (writes the MCAP summary and metadata.yaml). Idempotent.
+
+        Raises:
+            BagError: the bag cannot be finalized (a full disk): names the path, with the recover hint.
+        """
+        writer, self._writer = self._writer, None  # type: ignore[assignment]
+        if writer is not None:
+            try:
+                writer.close()
+            except OSError as exc:
+                raise BagError(f"{self.path}: cannot finalize the bag: {exc.strerror or exc}"
+                               f"{_recover_hint(self.path)}") from None
 
     def _connection(self, topic: str, typename: str, qos: str = "") -> Any:
         conn = self._connections.get(topic)
@@ -96,8 +105,11 @@ class BagWriter:
         self.write_raw(topic, typename, serialize(msg, typename), log_time_ns)
 
     def write_raw(self, topic: str, typename: str, data: bytes, log_time_ns: int) -> None:
-        """Write one already-serialized CDR message."""
-        self._writer.write(self._connection(topic, typename), int(log_time_ns), data)
+        """Write one already-serialized CDR message (an OSError, e.g. a full disk, is a BagError naming the bag)."""
+        try:
+            self._writer.write(self._connection(topic, typename), int(log_time_ns), data)
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
         self.counts[topic] += 1
 
 
@@ -345,7 +357,8 @@ def recover_bag(src: str | Path, dst: str | Path, compress: bool = True) -> tupl
             try:
                 for m in mcap_scan.scan(file, result):
                     if m.typename not in typestore().types:
-                        unknown[f"{m.topic} ({m.typename or 'no schema'})"] = unknown.get(m.topic, 0) + 1
+                        key = f"{m.topic} ({m.typename or 'no schema'})"
+                        unknown[key] = unknown.get(key, 0) + 1
                         continue
                     writer.write_raw(m.topic, m.typename, m.data, m.log_time_ns)
             except mcap_scan.McapFormatError as exc:
@@ -356,3 +369,67 @@ def recover_bag(src: str | Path, dst: str | Path, compress: bool = True) -> tupl
         shutil.rmtree(dst, ignore_errors=True)
         raise BagError(f"{src}: no readable message: " + ("; ".join(notes) or "the files hold none"))
     return dict(writer.counts), notes
+
+
+def check_bag(path: str | Path) -> tuple[list[str], list[str]]:
+    """Validate a bag completely (``spin-att info --check``); returns (problems, notes).
+
+    Problems: a file that is not MCAP, any part of a file that does not decode (chunk CRC,
+    zstd, framing), a data or summary CRC mismatch, per-topic counts that differ between what
+    the files hold, their MCAP summary statistics and metadata.yaml, a message whose bytes do
+    not decode as its type. Notes: what could not be checked (a writer that computed no CRC).
+    """
+    path = Path(path)
+    problems: list[str] = []
+    notes: list[str] = []
+    files = mcap_files(path)
+    if not files:
+        return [f"{path}: no .mcap file"], notes
+    read: dict[str, int] = {}
+    summary: dict[str, int] = {}
+    undecodable: dict[str, int] = {}
+    for file in files:
+        result = mcap_scan.ScanResult()
+        try:
+            for m in mcap_scan.scan(file, result):
+                read[m.topic] = read.get(m.topic, 0) + 1
+                try:
+                    deserialize(m.data, m.typename)
+                except Exception:  # any decoder failure is the finding
+                    undecodable[m.topic] = undecodable.get(m.topic, 0) + 1
+        except mcap_scan.McapFormatError as exc:
+            problems.append(str(exc))
+            continue
+        problems += [s.describe(file) for s in result.skipped]
+        if result.data_crc is None:
+            problems.append(f"{file}: no DataEnd record (unfinished or truncated file)")
+        elif result.data_crc_ok is False:
+            problems.append(f"{file}: data section CRC mismatch")
+        elif result.data_crc_ok is None:
+            notes.append(f"{file}: no data CRC (written without one): damage outside chunks is not detectable")
+        if result.chunks > result.chunks_with_crc:
+            notes.append(f"{file}: {result.chunks - result.chunks_with_crc} of {result.chunks} chunks carry no CRC")
+        if result.summary_counts is None:
+            problems.append(f"{file}: no readable summary section")
+        else:
+            if result.summary_crc_ok is False:
+                problems.append(f"{file}: summary CRC mismatch")
+            for cid, count in result.summary_counts.items():
+                topic = result.channels.get(cid, (f"channel {cid}", ""))[0]
+                summary[topic] = summary.get(topic, 0) + count
+    problems += [f"{t}: {n} messages do not decode" for t, n in sorted(undecodable.items())]
+    if files and summary:
+        problems += [f"{t}: {read.get(t, 0)} messages readable, the MCAP summary counts {n}"
+                     for t, n in sorted(summary.items()) if read.get(t, 0) != n]
+    if path.is_dir():
+        try:
+            meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            counted = {e["topic_metadata"]["name"]: int(e["message_count"]) for e in meta["topics_with_message_count"]}
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            problems.append(f"{path}/metadata.yaml: unreadable: {_one_line(exc)}")
+        else:
+            problems += [f"{t}: {read.get(t, 0)} messages readable, metadata.yaml counts {n}"
+                         for t, n in sorted(counted.items()) if read.get(t, 0) != n]
+            problems += [f"{t}: {n} messages in the files, not in metadata.yaml"
+                         for t, n in sorted(read.items()) if t not in counted]
+    return problems, notes

@@ -4,9 +4,14 @@ Messages stream from the input bag through every stage whose inputs include thei
 stage outputs cascade to downstream stages and are written to the output bag as produced.
 Memory does not grow with the bag: only what the stages buffer (a few bursts) is held.
 
-As in the nodes (``nodes/base.py: StageNode``), a message a stage cannot handle costs one
-warning line and is dropped, and a failing ``finish()`` costs one line; so ``process`` and
-``graph`` give the same output on the same bag. Anything else that stops the run (Ctrl-C, a
+As in the nodes (``nodes/base.py: StageNode``), a message a stage cannot handle is dropped and
+a failing ``finish()`` is noted; so ``process`` and ``graph`` give the same output on the same
+bag. Warnings go through a :class:`spin_att_nodes.pipeline.causes.CauseLog`: one line per
+distinct cause, then a count, and a summary of the causes at the end (``ProcessResult.causes``).
+
+Nothing is lost silently: reading fewer input messages than the input bag's own counts is an
+error (``BagIncomplete``), or with ``allow_partial`` a warning, and the run information then
+says ``complete: false`` with the shortfall under ``missing``. Anything else that stops the run (Ctrl-C, a
 bag read error, an exception outside the stages) still leaves a finalized, readable output bag
 holding everything written up to that point, and raises :class:`ProcessAborted` saying so.
 
@@ -18,6 +23,7 @@ string; rosbag2 keeps custom data as string -> string), so ``spin-att report`` c
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -26,8 +32,9 @@ from typing import Any
 
 import yaml
 
-from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.bag import BagError, BagReader, BagWriter, describe_missing
 from spin_att_nodes.io.typestore import deserialize
+from spin_att_nodes.pipeline.causes import CauseLog
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 RAW_TOPIC = "/rf/bursts"
@@ -46,6 +53,10 @@ class ProcessResult:
     complete: bool = False
     aborted: str = ""
     dropped: int = 0
+    missing: dict[str, list[int]] = field(default_factory=dict)
+    """topic -> [messages read, messages the input bag counts], for topics that fell short."""
+    causes: list[str] = field(default_factory=list)
+    """Warning summary: one line per distinct cause, ``N x <first occurrence>``."""
     flight_s: float = 0.0
     wall_s: float = 0.0
 
@@ -80,7 +91,14 @@ def write_run_info(bag: str | Path, info: dict[str, Any]) -> None:
     custom = body.get("custom_data") or {}
     custom[RUN_INFO_KEY] = json.dumps(info, sort_keys=True)
     body["custom_data"] = custom
-    path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    tmp = path.with_name(f".{path.name}.tmp")  # a full disk must not leave a truncated metadata.yaml
+    try:
+        tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise BagError(f"{path}: cannot store the run information: {exc.strerror or exc}; "
+                       "the bag itself is finalized") from None
 
 
 def read_run_info(bag: str | Path) -> dict[str, Any] | None:
@@ -97,10 +115,10 @@ def read_run_info(bag: str | Path) -> dict[str, Any] | None:
 class _Chain:
     """The stages in graph order; outputs cascade downstream and into ``sink``."""
 
-    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], warn: Callable[[str], None]):
+    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], causes: CauseLog):
         self.stages = list(stages)
         self.sink = sink
-        self.warn = warn
+        self.causes = causes
         self.dropped = 0
 
     def feed(self, index: int, topic: str, msg: Any, log_time_ns: int) -> None:
@@ -108,10 +126,12 @@ class _Chain:
         stage = self.stages[index]
         try:
             outputs = stage.on_message(topic, msg, log_time_ns)
-        except Exception as exc:  # as StageNode: one line, the message is dropped
+        except Exception as exc:  # as StageNode: one cause, the message is dropped
             self.dropped += 1
-            self.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
+            self.causes.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
             return
+        finally:
+            self.causes.drain(stage)
         self.cascade(index, outputs)
 
     def finish(self, index: int) -> None:
@@ -120,8 +140,10 @@ class _Chain:
         try:
             outputs = stage.finish()
         except Exception as exc:
-            self.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
+            self.causes.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
             return
+        finally:
+            self.causes.drain(stage)
         self.cascade(index, outputs)
 
     def cascade(self, start: int, outputs: list[Output]) -> None:
@@ -144,6 +166,8 @@ def run_process(
     drop_raw: bool = False,
     progress: Callable[[int, int, int], Any] | None = None,
     warn: Callable[[str], None] = _ignore,
+    allow_partial: bool = False,
+    stop_requested: Callable[[], bool] = lambda: False,
 ) -> ProcessResult:
     """Run ``stages`` (in graph order) over ``in_bag`` and write everything to ``out_bag``.
 
@@ -153,23 +177,32 @@ def run_process(
         stages: the stages, in graph order (``pipeline/registry.py``).
         drop_raw: leave ``/rf/bursts`` out of the output.
         progress: called as ``progress(log_time_ns, start_ns, end_ns)`` after each input message.
-        warn: receives one line per dropped message.
+        warn: receives the first line of each warning cause (:class:`CauseLog`).
+        allow_partial: go on when fewer input messages can be read than the bag counts (a
+            warning; ``complete`` is then false and ``missing`` has the numbers).
+        stop_requested: polled between messages; true stops the run as Ctrl-C does (the signal
+            handlers of ``spin-att process`` only set a flag, so no signal can land inside a
+            write and every output is finalized whole).
 
     Input topics that a stage produces itself (old estimates in a reprocessed bag) are not
     copied, so the output holds one version of each.
 
     Raises:
-        ProcessAborted: the run stopped early (Ctrl-C or an exception, kept as ``cause``);
-            the output bag is finalized and holds everything up to that point.
+        ProcessAborted: the run stopped early (Ctrl-C, an input bag that cannot be read whole,
+            or an exception, kept as ``cause``); the output bag is finalized and holds
+            everything up to that point.
     """
     out_bag = Path(out_bag)
     result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages])
     produced = {topic for stage in stages for topic in stage.output_topics}
     wall0 = time.perf_counter()
     failure: BaseException | None = None
-    with BagReader(in_bag) as reader, BagWriter(out_bag) as writer:
+    causes = CauseLog(warn)
+    with BagReader(in_bag, allow_partial=allow_partial) as reader, BagWriter(out_bag) as writer:
         start_ns, end_ns = reader.start_ns, reader.end_ns
-        chain = _Chain(stages, lambda out: writer.write(out.topic, out.typename, out.msg, out.log_time_ns), warn)
+        if reader.fallback:
+            causes.warn(f"{in_bag}: {reader.fallback}")
+        chain = _Chain(stages, lambda out: writer.write(out.topic, out.typename, out.msg, out.log_time_ns), causes)
         last_ns = start_ns
         try:
             for topic, typename, t_ns, raw in reader.raw_messages():
@@ -185,13 +218,21 @@ def run_process(
                 last_ns = t_ns
                 if progress is not None:
                     progress(t_ns, start_ns, end_ns)
+                if stop_requested():
+                    raise KeyboardInterrupt
+            if reader.missing:
+                causes.warn(f"{in_bag}: messages missing, going on without them (--allow-partial): "
+                            f"{describe_missing(reader.missing)}")
             for i in range(len(stages)):
                 chain.finish(i)
-            result.complete = True
+            result.complete = not reader.missing
         except (KeyboardInterrupt, Exception) as exc:  # finalize, then report what the bag holds
             failure = exc
-            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+            reason = ("interrupted" if isinstance(exc, KeyboardInterrupt)
+                      else str(exc) if isinstance(exc, BagError) else f"{type(exc).__name__}: {exc}")
             result.aborted = reason.splitlines()[0] if reason else type(exc).__name__
+        result.missing = {t: [got, want] for t, (got, want) in reader.missing.items()}
+        result.causes = causes.summary()
         result.flight_s = (last_ns - start_ns) * 1e-9
         result.dropped = chain.dropped
         result.counts = dict(writer.counts)

@@ -233,6 +233,11 @@ class TrackerStage:
         self._tau: dict[int, tuple[Any, NDArray[np.float64]]] = {}
         self._searched_ns: dict[tuple[str, int], int] = {}
         self._low: dict[int, float] = {}
+        self._burst_stamps: set[int] = set()
+        self._tracked_ns = -1
+        """Stamp of the latest burst handed to tracking (int ns)."""
+        self.causes: list[str] = []
+        """Warning lines for the runner (``pipeline/causes.py``): duplicates, unusable bursts."""
 
     # -- stream handling ------------------------------------------------------------------------
 
@@ -251,9 +256,27 @@ class TrackerStage:
                 self._states.sort(key=lambda s: s.t_gps_s)
             return self._drain(final=False)
         if topic == "/rf/bursts":
-            self._pending.append((msg, log_time_ns))
+            self._add_burst(msg, log_time_ns)
             return self._drain(final=False)
         return []
+
+    def _add_burst(self, msg: Any, log_time_ns: int) -> None:
+        """Queue a burst in stamp order; a duplicate, or one older than a burst already tracked, is dropped."""
+        t_ns = stamp_ns(msg)
+        if t_ns in self._burst_stamps:
+            self.causes.append(f"tracker: /rf/bursts: duplicate burst {int(msg.burst_index)} "
+                               f"(stamp {t_ns} ns seen before) dropped")
+            return
+        self._burst_stamps.add(t_ns)
+        if t_ns <= self._tracked_ns:
+            self.causes.append(f"tracker: /rf/bursts: burst {int(msg.burst_index)} out of order "
+                               f"(stamp {t_ns} ns before a burst already tracked) dropped")
+            return
+        later = [i for i, (m, _) in enumerate(self._pending) if stamp_ns(m) > t_ns]
+        if later:
+            self.causes.append(f"tracker: /rf/bursts: burst {int(msg.burst_index)} out of order "
+                               f"(stamp {t_ns} ns after a later one); put back in stamp order")
+        self._pending.insert(later[0] if later else len(self._pending), (msg, log_time_ns))
 
     def finish(self) -> list[Output]:
         """Process the bursts still waiting for a receiver state."""
@@ -266,6 +289,7 @@ class TrackerStage:
             if not final and not self._ready(msg):
                 break
             self._pending.pop(0)
+            self._tracked_ns = stamp_ns(msg)
             out.extend(Output("/gnss/tracks", SAT_TRACK, m, t_ns) for m in self.process_burst(msg))
         return out
 
@@ -291,16 +315,19 @@ class TrackerStage:
         try:
             samples = _decode_samples(msg)
         except BadBurst as exc:
+            self.causes.append(f"tracker: burst {int(msg.burst_index)} unusable: {exc}")
             return [self._status_msg(msg, a, p, STATUS_BAD_INPUT, str(exc)) for a in self._antennas for p in prns]
         out: list[Any] = []
         good: dict[str, int] = {}
         for a in self._antennas:
             if a not in ids:
+                self.causes.append(f"tracker: burst {int(msg.burst_index)}: antenna {a} missing")
                 out.extend(self._status_msg(msg, a, p, STATUS_BAD_INPUT, f"antenna {a} missing from burst") for p in prns)
                 continue
             try:
                 _check_antenna(samples[ids.index(a)], int(msg.bits_per_sample), self.config.saturation_fraction)
             except BadBurst as exc:
+                self.causes.append(f"tracker: burst {int(msg.burst_index)} antenna {a} unusable: {exc}")
                 out.extend(self._status_msg(msg, a, p, STATUS_BAD_INPUT, str(exc)) for p in prns)
                 continue
             good[a] = ids.index(a)
@@ -308,6 +335,7 @@ class TrackerStage:
             try:
                 out.extend(self._track(msg, t0, samples, good, prns, aid))
             except ValueError as exc:  # e.g. a burst too short for two intervals
+                self.causes.append(f"tracker: burst {int(msg.burst_index)} not tracked: {exc}")
                 out.extend(self._status_msg(msg, a, p, STATUS_BAD_INPUT, str(exc)) for a in good for p in prns)
         order = {a: i for i, a in enumerate(self._antennas)}
         out.sort(key=lambda m: (order[m.antenna_id], int(m.prn)))
