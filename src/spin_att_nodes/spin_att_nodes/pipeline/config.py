@@ -6,6 +6,7 @@ The same parameter file feeds the ROS nodes (``--params-file``) and ``spin-att p
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -42,7 +43,8 @@ def config_from_mapping(cls: type[C], values: dict[str, Any], where: str = "") -
     """Build the frozen config dataclass ``cls`` from ``values``; unknown names are an error.
 
     Values are converted to the field's default type (int -> float, list -> tuple) so that a
-    YAML ``1`` for a float parameter works; the dataclass ``__post_init__`` validates ranges.
+    YAML ``1`` for a float parameter works; a float that is not finite (``.inf``, ``.nan``) is
+    an error; the dataclass ``__post_init__`` validates ranges.
     """
     fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(values) - set(fields))
@@ -57,15 +59,26 @@ def config_from_mapping(cls: type[C], values: dict[str, Any], where: str = "") -
                     raise TypeError
                 kwargs[name] = value
             elif isinstance(default, float):
+                if isinstance(value, bool):
+                    raise TypeError
                 kwargs[name] = float(value)
+                if not math.isfinite(kwargs[name]):
+                    raise ConfigError(f"{where or cls.__name__}: parameter '{name}' must be finite, got {value!r}")
             elif isinstance(default, int):
                 if isinstance(value, bool) or int(value) != value:
                     raise TypeError
                 kwargs[name] = int(value)
             elif isinstance(default, tuple):
+                if isinstance(value, (str, bytes, dict)):
+                    raise TypeError
                 kwargs[name] = tuple(value)
+                if any(isinstance(v, float) and not math.isfinite(v) for v in kwargs[name]):
+                    raise ConfigError(f"{where or cls.__name__}: parameter '{name}' must hold finite values, "
+                                      f"got {value!r}")
             else:
                 kwargs[name] = type(default)(value)
+        except ConfigError:
+            raise
         except (TypeError, ValueError):
             raise ConfigError(
                 f"{where or cls.__name__}: parameter '{name}' must be {type(default).__name__}, got {value!r}"

@@ -11,9 +11,11 @@ runs only when named (``--stages``).
 """
 from __future__ import annotations
 
+import difflib
 import importlib
 import importlib.util
-from collections.abc import Mapping, Sequence
+import sys
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -100,7 +102,30 @@ def default_params_file() -> Path | None:
     return next((c for c in candidates if c.is_file()), None)
 
 
-def stages_from_file(params_file: str | Path | None, names: Sequence[str] | None = None) -> list[Stage]:
-    """The graph's stages configured from a ROS-style parameter file (None = defaults)."""
+def _stderr_warning(line: str) -> None:
+    print(f"spin-att: warning: {line}", file=sys.stderr)
+
+
+def stages_from_file(
+    params_file: str | Path | None, names: Sequence[str] | None = None,
+    warn: Callable[[str], None] = _stderr_warning,
+) -> list[Stage]:
+    """The graph's stages configured from a ROS-style parameter file (None = defaults).
+
+    A section that names no node of the graph (``trackr:``) is an error: its parameters would
+    silently not apply. A file without parameters costs a warning (``warn``): the defaults are used.
+
+    Raises:
+        ConfigError: an unknown section, parameter or value; the message names it.
+    """
     where = str(params_file) if params_file is not None else "defaults"
-    return build_stages(load_params_file(params_file), graph_specs(names), where=where)
+    params = load_params_file(params_file)
+    known = [SOURCE, *(s.name for s in GRAPH), SINK]
+    unknown = sorted(set(params) - set(known))
+    if unknown:
+        hints = [f"'{u}' (did you mean '{m[0]}'?)" if (m := difflib.get_close_matches(u, known, 1)) else f"'{u}'"
+                 for u in unknown]
+        raise ConfigError(f"{where}: unknown section(s) {', '.join(hints)}; the nodes are {', '.join(known)}")
+    if params_file is not None and not any(params.values()):
+        warn(f"{where}: the file sets no parameters: every stage uses its defaults")
+    return build_stages(params, graph_specs(names), where=where)
