@@ -15,6 +15,7 @@ from spin_att_nodes.io.bag import BagReader, BagWriter  # noqa: E402
 from spin_att_nodes.io.samplebag import sample_messages  # noqa: E402
 from spin_att_nodes.io.typestore import header, msg_type  # noqa: E402
 from spin_att_nodes.nodes.base import NodeConfigError, StageNode  # noqa: E402
+from spin_att_nodes.pipeline.causes import CAUSE_PREFIX  # noqa: E402
 from spin_att_nodes.nodes.record import RecordNode  # noqa: E402
 from spin_att_nodes.nodes.replay import ReplayNode  # noqa: E402
 from spin_att_nodes.pipeline.stage import Output  # noqa: E402
@@ -118,7 +119,7 @@ def test_stage_gets_the_bag_log_times(ros_graph: Any, tmp_path: Path) -> None:
     assert node.stage.log_times == want  # as `spin-att process` would pass them
 
 
-def test_bad_message_costs_one_log_line(
+def test_bad_messages_cost_one_log_line_per_cause_and_a_count(
     ros_graph: Any, sample_bag: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
     inputs = _fields(sample_bag, "/mag/field")
@@ -130,8 +131,10 @@ def test_bad_message_costs_one_log_line(
     assert _fields(tmp_path / "out", SUMMARY)[0][1] == float(len(kept))  # finished after the errors
     assert node.done.is_set()
     dropped = [line for line in capfd.readouterr().err.splitlines() if "message dropped" in line]
-    assert len(dropped) == 20 - len(kept)
-    assert all("/mag/field: message dropped: ValueError: field too large" in line for line in dropped)
+    first = [line for line in dropped if CAUSE_PREFIX not in line]
+    summary = [line for line in dropped if CAUSE_PREFIX in line]
+    assert len(first) == 1 and "/mag/field: message dropped: ValueError: field too large" in first[0]
+    assert len(summary) == 1 and f"{CAUSE_PREFIX}{20 - len(kept)} x /mag/field: message dropped" in summary[0]
 
 
 def test_parameters_declared_with_descriptions(ros_graph: Any) -> None:

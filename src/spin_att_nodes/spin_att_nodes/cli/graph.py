@@ -1,4 +1,8 @@
-"""``spin-att graph IN_BAG OUT_BAG``: the ROS 2 node graph over a bag, one OS process per node or in one process."""
+"""``spin-att graph IN_BAG OUT_BAG``: the ROS 2 node graph over a bag, one OS process per node or in one process.
+
+Exit status as ``spin-att process``: 0 done, 2 an error, 3 no attitude, 130 interrupted. After
+the run the output's copy of every input topic is compared with the input bag's own counts.
+"""
 from __future__ import annotations
 
 import argparse
@@ -8,9 +12,12 @@ import tempfile
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
-from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.cli.process import ATTITUDE_TOPICS, EXIT_NO_ATTITUDE, no_attitude_reason, print_causes
+from spin_att_nodes.io.bag import BagReader, describe_missing, recover_hint
+from spin_att_nodes.pipeline.causes import CAUSE_PREFIX
 from spin_att_nodes.pipeline.process import ProcessResult, write_run_info
 from spin_att_nodes.pipeline.registry import default_params_file, graph_specs, stages_from_file
 
@@ -29,14 +36,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stages", metavar="NAMES", default=None,
                         help="comma-separated subset of the graph to run, e.g. 'tracker' (default: all)")
     parser.add_argument("--drop-raw", action="store_true", help="do not record /rf/bursts")
+    parser.add_argument("--allow-partial", action="store_true",
+                        help="a shortfall of input messages is a warning, not an error (run_info: complete false)")
     parser.add_argument("--domain-id", type=int, default=None,
                         help="ROS_DOMAIN_ID of the run (default: a private one per run)")
     parser.add_argument("--log-dir", metavar="DIR", default=None,
                         help="per-node logs (separate processes; default: a temporary directory, kept on failure)")
 
 
-def _sigterm(signum: int, frame: FrameType | None) -> None:
-    raise KeyboardInterrupt
+class _Interrupt:
+    """SIGINT/SIGTERM: the first stops the run (KeyboardInterrupt); later ones only say it is stopping.
+
+    The parent holds no open output (record writes the bag), so the first signal may land
+    anywhere; a second one must not cut short the orderly stop of the nodes.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+
+    def __call__(self, signum: int, frame: FrameType | None) -> None:
+        self.count += 1
+        if self.count == 1:
+            raise KeyboardInterrupt
+        if self.count == 2:
+            print("spin-att: stopping: waiting for record to finalize the output bag", file=sys.stderr)
+
+
+def _cause_lines(log_dir: Path) -> list[str]:
+    """The stage nodes' end-of-run cause summaries, from their logs."""
+    lines = []
+    for log in sorted(log_dir.glob("*.log")):
+        for line in log.read_text(errors="replace").splitlines():
+            if CAUSE_PREFIX in line:
+                lines.append(f"{log.stem}: {line.split(CAUSE_PREFIX, 1)[1]}")
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -47,11 +80,12 @@ def run(args: argparse.Namespace) -> int:
     names = args.stages.split(",") if args.stages else None
     specs = graph_specs(names)
     plan = GraphPlan.make(args.in_bag, args.out_bag, params, specs, stages_from_file(params, names), args.drop_raw)
+    plan.allow_partial = args.allow_partial
     domain_id, domain_lock = (args.domain_id, None) if args.domain_id is not None else private_domain_id()
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="spin_att_graph_logs_"))
     mode = "in-process" if args.in_process else "processes"
     result = ProcessResult(command=f"graph ({mode})", input_bag=str(args.in_bag), stages=plan.node_names)
-    previous = signal.signal(signal.SIGTERM, _sigterm)
+    previous = {sig: signal.signal(sig, _Interrupt()) for sig in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     try:
         with FlightProgress(f"graph ({mode})") as bar:
@@ -65,17 +99,40 @@ def run(args: argparse.Namespace) -> int:
     except RuntimeError as exc:
         result.aborted = str(exc)
     finally:
-        signal.signal(signal.SIGTERM, previous)
         if domain_lock is not None:
             domain_lock.close()
     result.wall_s = time.perf_counter() - wall0
+    try:
+        return _report(args, plan, result, log_dir, mode)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir: Path, mode: str) -> int:
+    """Compare the counts, store the run information, print the outcome; the exit status."""
     finalized = (Path(args.out_bag) / "metadata.yaml").is_file()
     if finalized:
         with BagReader(args.out_bag) as reader:
             result.counts = {t: n for t, (_, n) in reader.topics.items()}
             result.flight_s = (reader.end_ns - reader.start_ns) * 1e-9 if result.counts else 0.0
+        with BagReader(args.in_bag) as reader:
+            expected = reader.expected_counts
+        if result.complete:
+            short = {t: (result.counts.get(t, 0), expected[t]) for t in plan.recorded_topics()
+                     if t in expected and result.counts.get(t, 0) < expected[t]}
+            result.missing = {t: list(v) for t, v in short.items()}
+            if short:
+                result.complete = False
+                line = f"{args.in_bag}: messages missing in {args.out_bag}: {describe_missing(short)}"
+                if not args.allow_partial:
+                    result.aborted = f"{line}{recover_hint(Path(args.in_bag))}; --allow-partial accepts it"
+                else:
+                    print(f"spin-att: warning: {line} (--allow-partial)", file=sys.stderr)
+        result.causes = [] if args.in_process else _cause_lines(log_dir)
         write_run_info(args.out_bag, result.run_info())
-    if not result.complete:
+    print_causes(result.causes)
+    if result.aborted:
         where = (f"{args.out_bag} is finalized and readable with {sum(result.counts.values())} messages"
                  if finalized else f"{args.out_bag} was not written")
         logs = "" if args.in_process else f" (node logs: {log_dir})"
@@ -91,4 +148,8 @@ def run(args: argparse.Namespace) -> int:
           f"{' -> '.join(['replay', *plan.node_names, 'record'])}")
     for topic in sorted(result.counts):
         print(f"  {topic}: {result.counts[topic]}")
+    wanted = [t for s in plan.stages for t in s.output_topics if t in ATTITUDE_TOPICS]
+    if wanted and not any(result.counts.get(t, 0) for t in wanted):
+        print(f"spin-att: {no_attitude_reason(result)}", file=sys.stderr)
+        return EXIT_NO_ATTITUDE
     return 0

@@ -90,7 +90,7 @@ class BagWriter:
                 writer.close()
             except OSError as exc:
                 raise BagError(f"{self.path}: cannot finalize the bag: {exc.strerror or exc}"
-                               f"{_recover_hint(self.path)}") from None
+                               f"{recover_hint(self.path)}") from None
 
     def _connection(self, topic: str, typename: str, qos: str = "") -> Any:
         conn = self._connections.get(topic)
@@ -121,7 +121,7 @@ class BagIncomplete(BagError):
 
     def __init__(self, path: Path, missing: dict[str, tuple[int, int]]) -> None:
         self.missing = missing
-        super().__init__(f"{path}: messages missing: {describe_missing(missing)}{_recover_hint(path)}; "
+        super().__init__(f"{path}: messages missing: {describe_missing(missing)}{recover_hint(path)}; "
                          "--allow-partial goes on with what can be read")
 
 
@@ -155,14 +155,14 @@ class BagReader:
 
     def __enter__(self) -> "BagReader":
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
-            raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{_recover_hint(self.path)}")
+            raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{recover_hint(self.path)}")
         for file in mcap_files(self.path):
             try:
                 good = mcap_scan.check_data_crc(file)
             except (OSError, mcap_scan.McapFormatError):
                 continue  # no usable footer: rosbags' error below says so
             if good is False:
-                raise BagError(f"{file}: damaged: the data section's CRC does not match{_recover_hint(self.path)}")
+                raise BagError(f"{file}: damaged: the data section's CRC does not match{recover_hint(self.path)}")
         try:
             self._reader = AnyReader([self.path], default_typestore=typestore())
             if self.path.is_dir() and not self._reader.is2:
@@ -173,7 +173,7 @@ class BagReader:
             self._reader = None
             reason = _one_line(exc)
             if not self._open_by_scan():
-                raise BagError(f"{self.path}: cannot open bag: {reason}{_recover_hint(self.path)}") from None
+                raise BagError(f"{self.path}: cannot open bag: {reason}{recover_hint(self.path)}") from None
             self.fallback = f"rosbags cannot open it ({reason}); read chunk by chunk"
             return self
         for c in self._reader.connections:
@@ -283,7 +283,7 @@ class BagReader:
         except BagError:
             raise
         except Exception as exc:
-            raise BagError(f"{self.path}: cannot read bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
+            raise BagError(f"{self.path}: cannot read bag: {_one_line(exc)}{recover_hint(self.path)}") from None
         if whole:
             missing = {t: (n, self._expected.get(t, 0)) for t, n in seen.items() if n < self._expected.get(t, 0)}
             if missing and not self.allow_partial:
@@ -326,7 +326,7 @@ def mcap_files(path: str | Path) -> list[Path]:
     return [path] if path.suffix == ".mcap" and path.is_file() else []
 
 
-def _recover_hint(path: Path) -> str:
+def recover_hint(path: Path) -> str:
     if not mcap_files(path):
         return ""
     return f" (damaged, unfinished or killed? `spin-att recover {path}` rewrites every readable chunk)"

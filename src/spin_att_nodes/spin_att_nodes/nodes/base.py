@@ -64,6 +64,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from spin_att_nodes.io.typestore import deserialize, header, msg_type, serialize
+from spin_att_nodes.nodes.orphan import die_with_parent
+from spin_att_nodes.pipeline.causes import CAUSE_PREFIX, CauseLog
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 END_TYPE = "spin_att_msgs/msg/EndOfStream"
@@ -566,6 +568,7 @@ class StageNode(Node):
         """Set once the own end marker is published."""
         self.config = declare_config(self, config_cls)
         self.stage: Stage = stage_cls(self.config)
+        self.causes = CauseLog(self.get_logger().warning)
         default_upstream = sorted({PRODUCERS[t] for t in self.stage.input_topics if t in PRODUCERS})
         upstream = self._string_list("upstream", default_upstream, "nodes whose /<node>/end ends the input")
         self.exit_on_end = bool(
@@ -625,8 +628,10 @@ class StageNode(Node):
                 self._last_stamp_ns = stamp_or(msg, self._last_stamp_ns)
                 t_ns = self._last_stamp_ns if log_time_ns is None else log_time_ns
                 self.publish(self.stage.on_message(topic, msg, t_ns))
-            except Exception as exc:  # a bad message costs one log line, not the node
-                self.get_logger().error(f"{topic}: message dropped: {type(exc).__name__}: {exc}")
+            except Exception as exc:  # a bad message costs one cause (one log line), not the node
+                self.causes.warn(f"{topic}: message dropped: {type(exc).__name__}: {exc}")
+            finally:
+                self.causes.drain(self.stage)
             self._end.count(topic)
 
     def publish(self, outputs: Iterable[Output]) -> None:
@@ -641,7 +646,11 @@ class StageNode(Node):
         try:
             self.publish(self.stage.finish())
         except Exception as exc:
-            self.get_logger().error(f"finish failed: {type(exc).__name__}: {exc}")
+            self.causes.warn(f"finish failed: {type(exc).__name__}: {exc}")
+        finally:
+            self.causes.drain(self.stage)
+        for line in self.causes.summary():
+            self.get_logger().warning(f"{CAUSE_PREFIX}{line}")
         publish_end(self, self._end_pub, self.published, self._last_stamp_ns)
         self.done.set()
 
@@ -692,6 +701,7 @@ def run_node(make_node: Callable[[], Node], args: list[str] | None = None) -> in
     or interrupted, 1 when the node reports ``failed`` (a non-empty reason), 2 bad parameters (one
     log line); other exceptions propagate.
     """
+    die_with_parent()
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     status = 0

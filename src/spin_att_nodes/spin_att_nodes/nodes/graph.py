@@ -48,6 +48,7 @@ from spin_att_nodes.nodes.base import (
     qos_for,
     ros_type,
 )
+from spin_att_nodes.nodes.orphan import PARENT_ENV
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
@@ -76,6 +77,7 @@ class GraphPlan:
     specs: list[StageSpec]
     stages: list[Stage]
     drop_raw: bool = False
+    allow_partial: bool = False
     bag_topics: dict[str, str] = field(default_factory=dict)
     start_ns: int = 0
     end_ns: int = 0
@@ -139,7 +141,7 @@ class GraphPlan:
         return {
             SOURCE: {"ros__parameters": {
                 "bag": str(self.in_bag), "topics": self.replayed_topics(),
-                "wait_for_subscribers": self.replay_waits_for(),
+                "wait_for_subscribers": self.replay_waits_for(), "allow_partial": self.allow_partial,
             }},
             SINK: {"ros__parameters": {
                 "output": str(self.out_bag), "topics": self.recorded_topics(),
@@ -318,6 +320,7 @@ def run_processes(
     """
     env = ros_env()
     env["ROS_DOMAIN_ID"] = str(domain_id)
+    env[PARENT_ENV] = str(os.getpid())  # the nodes die with this process (nodes/orphan.py)
     env.setdefault("CI", "true")  # the nodes' own output stays plain lines in the logs
     log_dir.mkdir(parents=True, exist_ok=True)
     generated = _write_generated(plan, log_dir)

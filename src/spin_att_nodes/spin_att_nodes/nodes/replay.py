@@ -73,6 +73,9 @@ class ReplayConfig:
     min_subscribers: int = field(default=1, metadata={"description": "matched subscriptions per waited topic"})
     wait_timeout_s: float = field(default=30.0, metadata={"description": "give up waiting for subscribers, s"})
     publish_clock: bool = field(default=True, metadata={"description": "publish /clock from log times"})
+    allow_partial: bool = field(
+        default=False, metadata={"description": "go on when fewer messages can be read than the bag counts"}
+    )
     ack_every_mb: float = field(
         default=64.0,
         metadata={"description": "as fast as possible: wait for acknowledgements after every N MB sent"},
@@ -198,7 +201,7 @@ class ReplayNode(Node):
         last_clock = None
         unacked_bytes = 0
         ack_bytes = cfg.ack_every_mb * 1e6
-        with BagReader(cfg.bag) as reader:
+        with BagReader(cfg.bag, allow_partial=cfg.allow_partial) as reader:
             for topic, _typename, t_ns, data in reader.raw_messages(list(self._pubs), start_ns, stop_ns):
                 if self._stop.is_set():
                     return

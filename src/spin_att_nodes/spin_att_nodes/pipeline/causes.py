@@ -16,6 +16,8 @@ import re
 from collections.abc import Callable
 from typing import Any
 
+CAUSE_PREFIX = "warning cause: "
+"""Prefix of a stage node's end-of-run summary lines in its log (``spin-att graph`` collects them)."""
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|\bnan\b|\binf\b", re.IGNORECASE)
 
 
