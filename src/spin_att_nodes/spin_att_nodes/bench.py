@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -32,7 +31,7 @@ from spin_att_nodes.pipeline.process import run_process
 from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
 from spin_att_nodes.pipeline.stage import Output, Stage
 from spin_att_nodes.sim.scenario import load_scenario
-from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate
+from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate_in_place
 
 LABELS = {"tracker": "track"}
 """Benchmark names of the stages whose name differs (issue 6 says 'track')."""
@@ -76,13 +75,9 @@ def time_simulate(bag: Path, scratch: Path) -> tuple[Path, dict[str, Any]]:
 
     scenario = load_scenario()
     target = scratch / "simulated" if (bag / "metadata.yaml").is_file() else bag
-    tmp = target.with_name(f".{target.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    simulate(scenario, tmp, progress)
+    simulate_in_place(scenario, target, progress)
     wall_s = time.perf_counter() - t0
-    tmp.rename(target)
     return bag, _entry(scenario.window.duration_s, wall_s)
 
 

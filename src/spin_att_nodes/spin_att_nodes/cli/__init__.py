@@ -2,15 +2,25 @@
 
 Each subcommand module defines ``COMMAND`` (its name), ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args) -> int``. Project errors (``ValueError``,
-``RuntimeError`` subclasses raised for bad input) are printed as one line, exit status 2.
+``RuntimeError`` subclasses raised for bad input, ``OSError``) are printed as one line, exit
+status 2. Any other exception is a bug: one line saying so, exit status 2
+(``SPIN_ATT_TRACEBACK=1`` shows the traceback). numpy's floating-point warnings never reach the
+user: every result that matters is checked for finiteness where it is used.
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
+import warnings
 from types import ModuleType
+
+import numpy as np
+
+INTERNAL_ERROR = "internal error"
+"""Marks the one line of an unexpected exception (a bug; the fault-injection suite counts these)."""
 
 
 def _subcommands() -> list[ModuleType]:
@@ -40,13 +50,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``spin-att`` console script."""
     args = build_parser().parse_args(argv)
+    warnings.simplefilter("ignore", RuntimeWarning)
+    np.seterr(all="ignore")
     try:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("spin-att: interrupted", file=sys.stderr)
         return 130
     except (ValueError, RuntimeError, OSError) as exc:
-        print(f"spin-att: error: {exc}", file=sys.stderr)
+        print(f"spin-att: error: {' '.join(str(exc).split()) or type(exc).__name__}", file=sys.stderr)
+        return 2
+    except Exception as exc:
+        if os.environ.get("SPIN_ATT_TRACEBACK"):
+            raise
+        print(f"spin-att: {INTERNAL_ERROR}: {type(exc).__name__}: {exc} (a bug; SPIN_ATT_TRACEBACK=1 shows where)",
+              file=sys.stderr)
         return 2
 
 

@@ -13,6 +13,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from spin_att_nodes.cli._output import removed_on_failure
 from spin_att_nodes.cli._progress import progress
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.convert import ENCODING_COMPLEX, RF_BURST, ns_to_gps_s, rf_burst_samples
@@ -40,9 +41,15 @@ def _file_name(antenna_id: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Export; a failure leaves ``--out`` as it was."""
     out: Path = args.out
-    if out.exists() and any(out.iterdir()):
-        raise RawIfError(f"--out: {out} exists and is not empty")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise RawIfError(f"--out: {out} exists and is not an empty directory")
+    with removed_on_failure(out):
+        return _export(args, out)
+
+
+def _export(args: argparse.Namespace, out: Path) -> int:
     out.mkdir(parents=True, exist_ok=True)
     static: dict[str, Any] | None = None
     bursts: list[dict[str, Any]] = []

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from decimal import Decimal, InvalidOperation
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from spin_att_nodes.cli._output import removed_on_failure
 from spin_att_nodes.cli._progress import progress
 from spin_att_nodes.cli.export_if import SIDECAR_FORMAT
 from spin_att_nodes.constants import F_L1_HZ
@@ -122,22 +124,55 @@ def utc_to_gps_ns(text: str) -> int:
     return (delta.days * 86400 + delta.seconds + leap) * NS_PER_S + delta.microseconds * 1000
 
 
+_SIDECAR_NUMBERS = ("sample_rate_hz", "if_frequency_hz", "center_frequency_hz", "eci_epoch_gps_s")
+_BURST_FIELDS = ("burst_index", "start_ns", "sample_offset", "samples")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def _load_sidecar(path: Path) -> dict[str, Any]:
+    """Read and validate an export-if sidecar: every field present has the right type (RawIfError names it)."""
     try:
         data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise RawIfError(f"{path}: cannot read sidecar: {exc}") from None
     if not isinstance(data, dict) or data.get("format") != SIDECAR_FORMAT:
         raise RawIfError(f"{path}: not an export-if sidecar (format {SIDECAR_FORMAT!r})")
+    for key in _SIDECAR_NUMBERS:
+        if key in data and not _is_number(data[key]):
+            raise RawIfError(f"{path}: {key}: must be a finite number, got {data[key]!r}")
+    if "sample_rate_hz" in data and not data["sample_rate_hz"] > 0:
+        raise RawIfError(f"{path}: sample_rate_hz: must be > 0, got {data['sample_rate_hz']!r}")
+    if "encoding" in data and data["encoding"] not in ENCODINGS:
+        raise RawIfError(f"{path}: encoding: unknown raw IF encoding {data['encoding']!r}")
+    if "bits_per_sample" in data and not (_is_int(data["bits_per_sample"]) and 1 <= data["bits_per_sample"] <= 8):
+        raise RawIfError(f"{path}: bits_per_sample: must be an integer 1..8, got {data['bits_per_sample']!r}")
+    antennas = data.get("antennas", [])
+    if not isinstance(antennas, list) or not all(
+        isinstance(a, dict) and isinstance(a.get("id"), str) and isinstance(a.get("position_body_m"), list)
+        and len(a["position_body_m"]) == 3 and all(_is_number(v) for v in a["position_body_m"]) for a in antennas
+    ):
+        raise RawIfError(f"{path}: antennas: must be a list of {{id: string, position_body_m: [x, y, z]}}")
+    if "bursts" in data:
+        bursts = data["bursts"]
+        if not isinstance(bursts, list) or not bursts:
+            raise RawIfError(f"{path}: bursts: must be a non-empty list")
+        for i, b in enumerate(bursts):
+            if not isinstance(b, dict) or not all(_is_int(b.get(k)) for k in _BURST_FIELDS):
+                raise RawIfError(f"{path}: bursts[{i}]: needs integers {', '.join(_BURST_FIELDS)}, got {b!r}"[:300])
     return data
 
 
 def _sidecar_bursts(side: dict[str, Any], path: Path) -> list[BurstPlan]:
-    try:
-        return [BurstPlan(int(b["burst_index"]), int(b["start_ns"]), int(b["sample_offset"]), int(b["samples"]))
-                for b in side["bursts"]]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise RawIfError(f"{path}: bad bursts list in sidecar: {exc!r}") from None
+    if "bursts" not in side:
+        raise RawIfError(f"{path}: the sidecar lists no bursts")
+    return [BurstPlan(*(int(b[k]) for k in _BURST_FIELDS)) for b in side["bursts"]]
 
 
 def _csv_bursts(path: Path, start_ns: int | None, fs: float, length_s: float | None) -> list[BurstPlan]:
@@ -244,8 +279,11 @@ def run(args: argparse.Namespace) -> int:
     for name, value in (("--sample-rate-hz", fs), ("--if-hz", if_hz), ("--encoding", enc)):
         if value is None:
             raise ValueError(f"{name}: required (or give --sidecar)")
-    if not fs > 0.0:
-        raise ValueError(f"--sample-rate-hz: must be > 0, got {fs}")
+    if not (math.isfinite(fs) and fs > 0.0):
+        raise ValueError(f"--sample-rate-hz: must be finite and > 0, got {fs}")
+    for name, value in (("--if-hz", if_hz), ("--center-frequency-hz", center_hz)):
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: must be finite, got {value}")
     if enc not in ENCODINGS:
         raise RawIfError(f"--encoding: unknown raw IF encoding {enc!r}")
     totals = {samples_in_file(f, enc) for f in args.files}
@@ -269,6 +307,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("--start-gps-s: required (or --start-utc, --burst-times, --sidecar)")
     else:
         plans = periodic_bursts(start_ns, fs, total, args.burst_length_s, args.burst_period_s)
+    if not plans:
+        raise RawIfError(f"{args.files[0]}: no burst fits in the {total} samples of the files")
     for p in plans:
         if p.sample_offset < 0 or p.samples <= 0 or p.sample_offset + p.samples > total:
             raise RawIfError(f"burst {p.burst_index}: samples {p.sample_offset}..{p.sample_offset + p.samples} "
@@ -290,7 +330,7 @@ def run(args: argparse.Namespace) -> int:
     states = read_receiver_states(args.receiver_state) if args.receiver_state is not None else []
     first_ns = min([plans[0].start_ns] + [stamp_ns(s) for s in states])
 
-    with BagWriter(args.out) as writer:
+    with removed_on_failure(args.out), BagWriter(args.out) as writer:
         for eph in ephemerides:
             writer.write("/gps/ephemeris", GPS_EPHEMERIS, ephemeris_to_msg(eph), first_ns)
         for state in states:

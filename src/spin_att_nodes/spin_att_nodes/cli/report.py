@@ -4,6 +4,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from spin_att_nodes.cli._output import removed_on_failure
+
 COMMAND = "report"
 HELP = "flight report of a processed bag: Figs. 4-10 (PNG), summary.json, terminal summary"
 
@@ -19,7 +21,8 @@ def run(args: argparse.Namespace) -> int:
     from spin_att_nodes.report.summary import terminal_summary, write_report
 
     out = Path(args.out) if args.out else Path(f"{str(args.bag).rstrip('/')}_report")
-    summary = write_report(args.bag, out)
+    with removed_on_failure(out):
+        summary = write_report(args.bag, out)
     print(terminal_summary(summary))
     print(f"figures: {out}/fig04..fig10 ({len(summary['figures'])} PNG files); summary: {out / 'summary.json'}")
     return 0

@@ -4,14 +4,13 @@ Messages are typestore instances (:mod:`spin_att_nodes.io.typestore`); times are
 """
 from __future__ import annotations
 
+import shutil
+import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Any
-
-import shutil
-import struct
-import zlib
 
 import yaml
 from rosbags.highlevel import AnyReader
@@ -186,15 +185,14 @@ class BagReader:
         """Index a bag by scanning its data section; False when that finds nothing trustworthy."""
         files = mcap_files(self.path)
         topics: dict[str, tuple[str, int]] = {}
-        first, last = None, None
+        first, last = 1 << 64, -1
         for file in files:
             result = mcap_scan.ScanResult()
             try:
                 for m in mcap_scan.scan(file, result):
                     typename, count = topics.get(m.topic, (m.typename, 0))
                     topics[m.topic] = (typename, count + 1)
-                    first = m.log_time_ns if first is None else min(first, m.log_time_ns)
-                    last = m.log_time_ns if last is None else max(last, m.log_time_ns)
+                    first, last = min(first, m.log_time_ns), max(last, m.log_time_ns)
             except (OSError, mcap_scan.McapFormatError):
                 return False
             if result.skipped or result.data_crc_ok is not True:
@@ -202,7 +200,7 @@ class BagReader:
         if not topics:
             return False
         self._scanned = topics
-        self._span = (int(first), int(last))
+        self._span = (first, last)
         self._expected = {t: n for t, (_, n) in topics.items()}
         for topic, count in _summary_counts(self.path).items():
             self._expected[topic] = max(self._expected.get(topic, 0), count)

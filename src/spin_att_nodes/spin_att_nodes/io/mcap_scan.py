@@ -278,7 +278,7 @@ def scan(path: str | Path, result: ScanResult) -> Iterator[ScannedMessage]:
             if op == OP_CHUNK:
                 result.chunks += 1
                 try:
-                    start_ns, end_ns, crc, records = _decode_chunk(body)
+                    _, _, crc, records = _decode_chunk(body)
                     result.chunks_with_crc += bool(crc)
                     for rop, rbody in _records(records):  # decode the whole chunk before handing anything out
                         if rop == OP_MESSAGE:

@@ -202,6 +202,26 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
         return dict(bag.counts)
 
 
+def simulate_in_place(sc: Scenario, path: str | Path, progress: Progress = _identity) -> dict[str, int]:
+    """:func:`simulate` into ``path``, replacing it only once the new bag is complete.
+
+    The bag is written as ``<parent>/.<name>.tmp<pid>/<name>`` and then moved, so its files carry
+    their final names (rosbags names the .mcap after the directory) and ``path`` never holds a
+    half-written bag.
+    """
+    path = Path(path)
+    staging = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    try:
+        counts = simulate(sc, staging / path.name, progress)
+        shutil.rmtree(path, ignore_errors=True)
+        (staging / path.name).rename(path)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return counts
+
+
 def ensure_default_bag(path: str | Path = DEFAULT_BAG, progress: Progress | None = None) -> Path:
     """The default 60 s MICA-like bag (default scenario and seed) at ``path``, simulated if missing."""
     path = Path(path)
@@ -210,10 +230,5 @@ def ensure_default_bag(path: str | Path = DEFAULT_BAG, progress: Progress | None
     if progress is None:
         from spin_att_nodes.cli._progress import progress as bar
         progress = bar
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.parent.mkdir(parents=True, exist_ok=True)
-    simulate(load_scenario(), tmp, progress)
-    shutil.rmtree(path, ignore_errors=True)
-    tmp.rename(path)
+    simulate_in_place(load_scenario(), path, progress)
     return path
