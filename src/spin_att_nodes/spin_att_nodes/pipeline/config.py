@@ -26,15 +26,17 @@ def load_params_file(path: str | Path | None) -> dict[str, dict[str, Any]]:
     path = Path(path)
     try:
         raw = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ConfigError(f"{path}: cannot read parameter file: {exc}") from None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{path}: cannot read parameter file: {' '.join(str(exc).split())}") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"{path}: parameter file must map node names to ros__parameters")
     out: dict[str, dict[str, Any]] = {}
     for node, body in raw.items():
-        params = (body or {}).get("ros__parameters", {}) if isinstance(body, dict) else None
-        if not isinstance(params, dict):
-            raise ConfigError(f"{path}: '{node}' has no ros__parameters mapping")
+        body = {} if body is None else body
+        params = body.get("ros__parameters") if isinstance(body, dict) else None
+        params = {} if params is None and body == {"ros__parameters": None} or body == {} else params
+        if not isinstance(params, dict) or set(body) - {"ros__parameters"}:
+            raise ConfigError(f"{path}: '{node}' must hold exactly one mapping, ros__parameters")
         out[str(node).lstrip("/")] = params
     return out
 
