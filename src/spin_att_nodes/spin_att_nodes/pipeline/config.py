@@ -34,7 +34,7 @@ def load_params_file(path: str | Path | None) -> dict[str, dict[str, Any]]:
     for node, body in raw.items():
         body = {} if body is None else body
         params = body.get("ros__parameters") if isinstance(body, dict) else None
-        params = {} if params is None and body == {"ros__parameters": None} or body == {} else params
+        params = {} if params is None and isinstance(body, dict) else params
         if not isinstance(params, dict) or set(body) - {"ros__parameters"}:
             raise ConfigError(f"{path}: '{node}' must hold exactly one mapping, ros__parameters")
         out[str(node).lstrip("/")] = params
