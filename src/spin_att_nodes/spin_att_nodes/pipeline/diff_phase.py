@@ -92,13 +92,19 @@ class DiffPhaseStage:
         self._states: list[ReceiverState] = []
         self._bursts: dict[int, list[Any]] = {}
         self._eci_epoch_gps_s = self.config.eci_epoch_gps_s if self.config.eci_epoch_gps_s >= 0.0 else None
+        self.causes: list[str] = []
+        """Warning lines for the runner (``pipeline/causes.py``)."""
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer the input; process every burst that became complete."""
         if topic == "/gps/ephemeris":
             self._ephemerides.add(ephemeris_from_msg(msg))
         elif topic == "/nav/receiver_state":
-            self._states.append(receiver_state_from_msg(msg))
+            state = receiver_state_from_msg(msg)
+            if np.all(np.isfinite(state.position_ecef_m)) and np.all(np.isfinite(state.velocity_ecef_m_s)):
+                self._states.append(state)
+            else:
+                self.causes.append("diff_phase: /nav/receiver_state: non-finite position or velocity: state ignored")
         elif topic == "/gnss/tracks":
             if self._eci_epoch_gps_s is None:
                 self._eci_epoch_gps_s = ns_to_gps_s(stamp_ns(msg))
@@ -158,6 +164,10 @@ class DiffPhaseStage:
                 reason = f"no ephemeris for PRN {prn}"
             else:
                 los = line_of_sight_eci(eph, rocket_position_ecef_m(self._states, t_mid), t_mid, epoch)
+                if not np.all(np.isfinite(los)):
+                    reason, los = f"line of sight to PRN {prn} not finite (ephemeris or receiver state)", np.full(3, np.nan)
+        if not reason and not (np.all(np.isfinite(sd.single_diff_range_m)) and np.all(np.isfinite(sd.sigma_m))):
+            reason = "single difference not finite (track values)"
         msg = msg_type(DIFF_PHASE)(
             header=header(t_ns, "eci"),
             burst_index=burst_index,
