@@ -280,15 +280,25 @@ def scan(path: str | Path, result: ScanResult) -> Iterator[ScannedMessage]:
                 try:
                     _, _, crc, records = _decode_chunk(body)
                     result.chunks_with_crc += bool(crc)
+                    bad: list[str] = []
+                    lost: set[str] = set()
                     for rop, rbody in _records(records):  # decode the whole chunk before handing anything out
                         if rop == OP_MESSAGE:
                             cid, _, log_time = struct.unpack_from("<HIQ", rbody)
                             if cid not in result.channels:
-                                raise McapFormatError(f"message on unknown channel {cid}")
+                                lost.add(f"channel {cid}")
+                                continue
                             topic, typename = result.channels[cid]
                             messages.append(ScannedMessage(topic, typename, log_time, bytes(rbody[22:])))
                         else:
-                            take(rop, rbody)
+                            try:  # a damaged schema or channel record costs only itself
+                                take(rop, rbody)
+                            except (McapFormatError, struct.error, UnicodeDecodeError) as exc:
+                                bad.append(f"record 0x{rop:02x}: {exc}")
+                    if bad or lost:
+                        t0, t1 = struct.unpack_from("<QQ", body)
+                        what = bad + ([f"messages on unknown {', '.join(sorted(lost))} left out"] if lost else [])
+                        result.skipped.append(Skipped(start, walker.pos, "; ".join(what), t0, t1, lost))
                 except (McapFormatError, struct.error, UnicodeDecodeError) as exc:
                     messages.clear()
                     t0, t1 = struct.unpack_from("<QQ", body) if len(body) >= 16 else (None, None)
