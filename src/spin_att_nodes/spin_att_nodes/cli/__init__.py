@@ -49,10 +49,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``spin-att`` console script."""
-    args = build_parser().parse_args(argv)
     warnings.simplefilter("ignore", RuntimeWarning)
     np.seterr(all="ignore")
     try:
+        args = build_parser().parse_args(argv)  # imports every subcommand: Ctrl-C may land here
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         print("spin-att: interrupted", file=sys.stderr)

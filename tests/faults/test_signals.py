@@ -1,0 +1,129 @@
+"""Signals at seeded random times, and the graph's nodes when their parent is killed.
+
+These need real processes. ``spin-att process`` gets SIGINT or SIGTERM once, twice (the second
+20 ms after the first, as an impatient Ctrl-C) or three times, at a seeded random moment of
+its run: it must end with status 130 (or 0 when the run was already over), its output bag
+finalized (metadata.yaml, every CRC good, every message readable) and the last line naming
+it. ``spin-att graph`` killed with SIGKILL must not leave its node processes running.
+"""
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from faultlib import SCALE, Faults
+
+from spin_att_nodes.io.bag import BagReader, check_bag
+
+SIGNAL_CASES = 6 * SCALE
+RUN_LIMIT_S = 120.0
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-c", "import sys; from spin_att_nodes.cli import main; sys.exit(main())", *args]
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "CI": "true", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+
+
+def _finalized(out: Path, faults: Faults) -> None:
+    if not (out / "metadata.yaml").is_file():
+        faults.fail("unfinalized", f"{out} has no metadata.yaml")
+    problems, _ = check_bag(out)
+    if problems:
+        faults.fail("unfinalized", f"{out}: {problems[0]}")
+    with BagReader(out) as reader:
+        list(reader.raw_messages())
+
+
+@pytest.mark.parametrize("case", range(SIGNAL_CASES))
+def test_signals_at_random_times_leave_a_finalized_output(
+    case: int, crc_bag: Path, tmp_path: Path, faults: Faults
+) -> None:
+    rng = random.Random(case)
+    sig = rng.choice((signal.SIGINT, signal.SIGINT, signal.SIGTERM))
+    gaps_s = [0.02] if case % 3 == 1 else [rng.uniform(0.0, 0.3) for _ in range(case % 3)]
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_cli("process", str(crc_bag), str(out), "--stages", "tracker"), env=_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 20.0
+    while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)  # the run has begun (the output bag exists) ...
+    time.sleep(rng.uniform(0.0, 2.0))  # ... then somewhere in it
+    for gap in [0.0, *gaps_s]:
+        time.sleep(gap)
+        if proc.poll() is None:
+            proc.send_signal(sig)
+    try:
+        _, err = proc.communicate(timeout=RUN_LIMIT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        faults.fail("hang", f"process did not end {RUN_LIMIT_S:.0f} s after {sig.name}")
+    lines = err.strip().splitlines()
+    if "Traceback" in err:
+        faults.fail("traceback", err)
+    assert proc.returncode in (0, 130), err
+    _finalized(out, faults)
+    if proc.returncode == 130:
+        assert str(out) in lines[-1] and "finalized and readable" in lines[-1], err
+        faults.clear_error(lines[-1])
+    else:
+        faults.complete()
+
+
+def _children_of(parent: int) -> list[int]:
+    """Processes started by ``spin-att graph`` ``parent`` (they carry its pid in SPIN_ATT_GRAPH_PARENT)."""
+    marker = f"SPIN_ATT_GRAPH_PARENT={parent}".encode()
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if marker in (entry / "environ").read_bytes().split(b"\0"):
+                    found.append(int(entry.name))
+            except OSError:
+                continue
+    return found
+
+
+def test_graph_nodes_die_with_their_killed_parent(crc_bag: Path, tmp_path: Path, faults: Faults) -> None:
+    out = tmp_path / "out"
+    proc = subprocess.Popen(_cli("graph", str(crc_bag), str(out), "--stages", "tracker", "--log-dir",
+                                 str(tmp_path / "logs")), env=_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 90.0
+    while len(_children_of(proc.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    nodes = _children_of(proc.pid)
+    assert len(nodes) >= 2, "the graph's nodes did not start"
+    proc.kill()  # before replay starts: record and tracker alone would wait for it forever
+    proc.wait()
+    deadline = time.monotonic() + 30.0
+    while _alive(nodes) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    left = _alive(nodes)
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    if left:
+        faults.fail("hang", f"{len(left)} node processes outlived their killed parent")
+    if (out / "metadata.yaml").is_file():  # record got SIGINT and finalized what it had
+        _finalized(out, faults)
+    faults.clear_error()
+
+
+def _alive(pids: list[int]) -> list[int]:
+    alive = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.append(pid)
+    return alive
