@@ -149,7 +149,7 @@ def _load_sidecar(path: Path) -> dict[str, Any]:
             raise RawIfError(f"{path}: {key}: must be a finite number, got {data[key]!r}")
     if "sample_rate_hz" in data and not data["sample_rate_hz"] > 0:
         raise RawIfError(f"{path}: sample_rate_hz: must be > 0, got {data['sample_rate_hz']!r}")
-    if "encoding" in data and data["encoding"] not in ENCODINGS:
+    if "encoding" in data and (not isinstance(data["encoding"], str) or data["encoding"] not in ENCODINGS):
         raise RawIfError(f"{path}: encoding: unknown raw IF encoding {data['encoding']!r}")
     if "bits_per_sample" in data and not (_is_int(data["bits_per_sample"]) and 1 <= data["bits_per_sample"] <= 8):
         raise RawIfError(f"{path}: bits_per_sample: must be an integer 1..8, got {data['bits_per_sample']!r}")
