@@ -251,7 +251,7 @@ def test_unusable_bursts_give_one_warning_a_summary_and_exit_3(
     first = [line for line in err.splitlines() if "spin-att: warning:" in line and reason in line]
     assert first and len(first) == len(set(first)), err  # 4 bursts: one line per cause (per antenna at most)
     assert "warning cause(s):" in err and "4 x tracker: burst 0" in err
-    assert "spin-att: no attitude: 0 batches" in err and reason in err.splitlines()[-1]
+    assert "spin-att: no attitude: 0 converged batches" in err and reason in err.splitlines()[-1]
     faults.clear_error(err.splitlines()[-1])
 
 

@@ -15,10 +15,10 @@ from types import FrameType
 from typing import Any
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
-from spin_att_nodes.cli.process import ATTITUDE_TOPICS, EXIT_NO_ATTITUDE, no_attitude_reason, print_causes
+from spin_att_nodes.cli.process import ATTITUDE_TOPICS, EXIT_NO_ATTITUDE, no_attitude, print_causes
 from spin_att_nodes.io.bag import BagReader, describe_missing, recover_hint
-from spin_att_nodes.pipeline.causes import CAUSE_PREFIX
-from spin_att_nodes.pipeline.process import ProcessResult, write_run_info
+from spin_att_nodes.pipeline.causes import CAUSE_PREFIX, CauseLog
+from spin_att_nodes.pipeline.process import ProcessResult, count_batch, write_run_info
 from spin_att_nodes.pipeline.registry import default_params_file, graph_specs, stages_from_file
 
 COMMAND = "graph"
@@ -113,9 +113,12 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
     """Compare the counts, store the run information, print the outcome; the exit status."""
     finalized = (Path(args.out_bag) / "metadata.yaml").is_file()
     if finalized:
+        batches = CauseLog(lambda line: None)
         with BagReader(args.out_bag) as reader:
             result.counts = {t: n for t, (_, n) in reader.topics.items()}
             result.flight_s = (reader.end_ns - reader.start_ns) * 1e-9 if result.counts else 0.0
+            for topic, _, _, msg in reader.messages([t for t in result.counts if t in ATTITUDE_TOPICS]):
+                count_batch(topic, msg, result.converged, batches)
         with BagReader(args.in_bag) as reader:
             expected = reader.expected_counts
         if result.complete:
@@ -129,7 +132,7 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
                     result.aborted = f"{line}{recover_hint(Path(args.in_bag))}; --allow-partial accepts it"
                 else:
                     print(f"spin-att: warning: {line} (--allow-partial)", file=sys.stderr)
-        result.causes = [] if args.in_process else _cause_lines(log_dir)
+        result.causes = ([] if args.in_process else _cause_lines(log_dir)) + batches.summary()
         write_run_info(args.out_bag, result.run_info())
     print_causes(result.causes)
     if result.aborted:
@@ -148,8 +151,8 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
           f"{' -> '.join(['replay', *plan.node_names, 'record'])}")
     for topic in sorted(result.counts):
         print(f"  {topic}: {result.counts[topic]}")
-    wanted = [t for s in plan.stages for t in s.output_topics if t in ATTITUDE_TOPICS]
-    if wanted and not any(result.counts.get(t, 0) for t in wanted):
-        print(f"spin-att: {no_attitude_reason(result)}", file=sys.stderr)
+    reason = no_attitude(plan.stages, result)
+    if reason:
+        print(f"spin-att: {reason}", file=sys.stderr)
         return EXIT_NO_ATTITUDE
     return 0

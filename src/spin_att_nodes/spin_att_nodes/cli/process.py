@@ -1,7 +1,7 @@
 """``spin-att process IN_BAG OUT_BAG``: offline bag-to-bag reprocessing with the graph's stages, no DDS.
 
 Exit status: 0 done; 2 an error (one line; the output bag, if started, is finalized);
-:data:`EXIT_NO_ATTITUDE` (3) the run went through but produced no attitude batch (the line says
+:data:`EXIT_NO_ATTITUDE` (3) the run went through but no attitude batch converged (the line says
 why); 130 interrupted (Ctrl-C or SIGTERM, any number of times: the output is finalized).
 """
 from __future__ import annotations
@@ -10,6 +10,7 @@ import argparse
 import signal
 import sys
 from types import FrameType
+from typing import Any
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
 from spin_att_nodes.pipeline.process import ProcessAborted, ProcessResult, run_process
@@ -18,7 +19,7 @@ from spin_att_nodes.pipeline.registry import default_params_file, stages_from_fi
 COMMAND = "process"
 HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci), no DDS"
 EXIT_NO_ATTITUDE = 3
-"""Exit status of a run that went through but produced no attitude at all."""
+"""Exit status of a run that went through but produced no attitude at all (no converged batch)."""
 ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch")
 
 
@@ -55,11 +56,18 @@ class StopFlag:
         return self.count > 0
 
 
-def no_attitude_reason(result: ProcessResult) -> str:
-    """Why a run that included an attitude stage produced none: the counts along the chain and the causes."""
+def no_attitude(stages: list[Any], result: ProcessResult) -> str:
+    """'' when the run's attitude stages gave at least one converged batch, else why not (one line).
+
+    The counts along the chain and the most frequent warning causes.
+    """
+    wanted = [t for s in stages for t in s.output_topics if t in ATTITUDE_TOPICS]
+    if not wanted or any(result.converged.get(t, 0) for t in wanted):
+        return ""
     chain = ", ".join(f"{t} {result.counts.get(t, 0)}" for t in ("/rf/bursts", "/gnss/tracks", "/gnss/diff_phase"))
+    batches = sum(result.counts.get(t, 0) for t in wanted)
     causes = f"; causes: {'; '.join(result.causes[:3])}" if result.causes else ""
-    return f"no attitude: 0 batches ({chain}){causes}"
+    return f"no attitude: 0 converged batches of {batches} ({chain}){causes}"
 
 
 def print_causes(causes: list[str]) -> None:
@@ -98,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
     for topic in sorted(result.counts):
         print(f"  {topic}: {result.counts[topic]}")
     print_causes(result.causes)
-    wanted = [t for s in stages for t in s.output_topics if t in ATTITUDE_TOPICS]
-    if wanted and not any(result.counts.get(t, 0) for t in wanted):
-        print(f"spin-att: {no_attitude_reason(result)}", file=sys.stderr)
+    reason = no_attitude(stages, result)
+    if reason:
+        print(f"spin-att: {reason}", file=sys.stderr)
         return EXIT_NO_ATTITUDE
     return 0

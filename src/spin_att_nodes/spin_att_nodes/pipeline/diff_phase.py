@@ -168,6 +168,8 @@ class DiffPhaseStage:
                     reason, los = f"line of sight to PRN {prn} not finite (ephemeris or receiver state)", np.full(3, np.nan)
         if not reason and not (np.all(np.isfinite(sd.single_diff_range_m)) and np.all(np.isfinite(sd.sigma_m))):
             reason = "single difference not finite (track values)"
+        if reason:
+            self.causes.append(f"diff_phase: burst {burst_index} PRN {prn}: {reason}")
         msg = msg_type(DIFF_PHASE)(
             header=header(t_ns, "eci"),
             burst_index=burst_index,

@@ -57,6 +57,8 @@ class ProcessResult:
     """topic -> [messages read, messages the input bag counts], for topics that fell short."""
     causes: list[str] = field(default_factory=list)
     """Warning summary: one line per distinct cause, ``N x <first occurrence>``."""
+    converged: dict[str, int] = field(default_factory=dict)
+    """Attitude batch topic -> batches that converged (a batch that did not is a warning cause)."""
     flight_s: float = 0.0
     wall_s: float = 0.0
 
@@ -155,6 +157,15 @@ class _Chain:
                     self.feed(j, out.topic, out.msg, out.log_time_ns)
 
 
+def count_batch(topic: str, msg: Any, converged: dict[str, int], causes: CauseLog) -> None:
+    """Count an attitude batch (a message with ``converged``) by topic; one that did not converge is a cause."""
+    if not hasattr(msg, "converged"):
+        return
+    converged[topic] = converged.get(topic, 0) + bool(msg.converged)
+    if not msg.converged:
+        causes.warn(f"{topic}: batch not converged: {msg.status_reason or 'no reason given'}")
+
+
 def _ignore(_: str) -> None:
     return None
 
@@ -202,7 +213,12 @@ def run_process(
         start_ns, end_ns = reader.start_ns, reader.end_ns
         if reader.fallback:
             causes.warn(f"{in_bag}: {reader.fallback}")
-        chain = _Chain(stages, lambda out: writer.write(out.topic, out.typename, out.msg, out.log_time_ns), causes)
+
+        def sink(out: Output) -> None:
+            writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
+            count_batch(out.topic, out.msg, result.converged, causes)
+
+        chain = _Chain(stages, sink, causes)
         last_ns = start_ns
         try:
             for topic, typename, t_ns, raw in reader.raw_messages():
