@@ -8,7 +8,6 @@ from typing import Any
 import pytest
 from faultlib import CRC_BAG_SECONDS, FAILURE_KINDS, OUTCOMES, PLURAL, SCALE, SMALL_BAG, Faults
 
-
 _RECORDERS: dict[str, Faults] = {}
 
 

@@ -11,6 +11,7 @@ The number of examples is bounded (``max_examples``, x ``SPIN_ATT_FAULTS_SCALE``
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -48,10 +49,8 @@ JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st
 
 
 def _decodes_or_serde_error(data: bytes, typename: str) -> None:
-    try:
+    with contextlib.suppress(SerdeError):
         deserialize(data, typename)
-    except SerdeError:
-        pass
 
 
 @FUZZ

@@ -128,9 +128,8 @@ def test_bags_carry_chunk_data_and_summary_crcs(crc_bag: Path) -> None:
 def test_a_payload_flip_is_an_error_not_another_attitude(crc_bag: Path, tmp_path: Path, faults: Faults) -> None:
     mcap = next(crc_bag.glob("*.mcap"))
     bag = _copy_with(crc_bag, tmp_path, "flip", lambda d: d.__setitem__(len(d) // 2, d[len(d) // 2] ^ 4))
-    with pytest.raises(BagError, match="CRC") as info:
-        with BagReader(bag) as reader:
-            list(reader.raw_messages())
+    with pytest.raises(BagError, match="CRC") as info, BagReader(bag) as reader:
+        list(reader.raw_messages())
     assert mcap.stat().st_size == next(bag.glob("*.mcap")).stat().st_size
     faults.clear_error(str(info.value))
 
@@ -159,9 +158,8 @@ def test_recover_skips_a_zstd_corrupt_chunk_and_keeps_the_rest(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], faults: Faults
 ) -> None:
     bag = _copy_with(SMALL_BAG, tmp_path, "zstd", lambda d: d.__setitem__(1_000_000, d[1_000_000] ^ 0xFF))
-    with pytest.raises(BagError):  # reading it is an error...
-        with BagReader(bag) as reader:
-            list(reader.raw_messages())
+    with pytest.raises(BagError), BagReader(bag) as reader:  # reading it is an error...
+        list(reader.raw_messages())
     assert main(["recover", str(bag), "-o", str(tmp_path / "rec")]) == 0  # ...recover salvages the rest
     out = capsys.readouterr().out
     assert "skipped: " in out and "log times" in out and "topics /" in out

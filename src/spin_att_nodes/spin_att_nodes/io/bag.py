@@ -68,7 +68,7 @@ class BagWriter:
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         self._writer.open()
         return self
 
@@ -152,7 +152,7 @@ class BagReader:
         self._span = (0, -1)
         self._expected: dict[str, int] = {}
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
             raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{recover_hint(self.path)}")
         for file in mcap_files(self.path):

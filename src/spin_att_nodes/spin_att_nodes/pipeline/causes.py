@@ -29,7 +29,7 @@ def cause_key(line: str) -> str:
 class CauseLog:
     """Counts warning lines by cause; emits the first of each through ``emit``."""
 
-    def __init__(self, emit: Callable[[str], None]) -> None:
+    def __init__(self, emit: Callable[[str], object]) -> None:
         self._emit = emit
         self.counts: dict[str, int] = {}
         self.first: dict[str, str] = {}
