@@ -4,6 +4,7 @@
 #   make lint    setup, then ruff (lint) and mypy (types) with the settings in pyproject.toml
 #   make test    setup, lint, then the whole test suite (DDS on loopback, workspace environment set)
 #   make demo    setup, then the main job (see DEMO below)
+#   make faults  setup, then the fault-injection suite at 4x its make-test size; prints its counts
 #   make bench   setup, then the benchmark (spin_att_nodes.bench): realtime factors, bench/results.json
 #
 # Each set-up step is a stamp file that depends on its inputs, so a second run does nothing.
@@ -11,7 +12,7 @@ SHELL := /bin/bash
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 # One BLAS thread: the attitude batch's many small solves gain nothing from threads, and on a
 # 2-core box OpenBLAS threads double its CPU time (60 s bag: 10.4 s -> 5.9 s user, same wall).
-test demo bench: export OPENBLAS_NUM_THREADS ?= 1
+test faults demo bench: export OPENBLAS_NUM_THREADS ?= 1
 PYTHON ?= python3
 VENV := .venv
 VPY := $(CURDIR)/$(VENV)/bin/python
@@ -31,7 +32,7 @@ NODE_SOURCES := $(wildcard src/spin_att_nodes/config/* src/spin_att_nodes/launch
 # The workspace environment (PYTHONPATH, LD_LIBRARY_PATH, AMENT_PREFIX_PATH) for rclpy processes.
 ROSENV = eval "$$($(VPY) -m spin_att_nodes.rosenv)"
 
-.PHONY: setup lint test demo bench clean
+.PHONY: setup lint test faults demo bench clean
 
 $(VPY):
 	$(PYTHON) -m venv $(VENV)
@@ -68,6 +69,14 @@ lint: setup
 
 test: setup lint
 	$(ROSENV) && $(VPY) -m pytest -q -p no:cacheprovider --timeout=300 tests $(PYTEST_ARGS)
+
+# ---- FAULTS: tests/faults (also part of make test) with SPIN_ATT_FAULTS_SCALE=4: more truncation
+# offsets, byte-flip seeds, corruption kinds, signal timings and fuzzing examples. The last line
+# is the tally: cases, clear errors, complete outputs, tracebacks, hangs, silent losses,
+# unfinalized outputs. ----
+faults: setup
+	$(ROSENV) && SPIN_ATT_FAULTS_SCALE=4 CI=true $(VPY) -m pytest -q -p no:cacheprovider --timeout=900 \
+		tests/faults $(PYTEST_ARGS)
 
 # ---- DEMO: the main job (workstream F): simulate the default flight (cached), run the node graph
 # on it (one OS process per node), write the flight report, print the summary. ----
