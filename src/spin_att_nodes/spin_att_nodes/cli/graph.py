@@ -45,21 +45,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 class _Interrupt:
-    """SIGINT/SIGTERM: the first stops the run (KeyboardInterrupt); later ones only say it is stopping.
+    """SIGINT/SIGTERM: the first stops the run; later ones only say it is stopping.
 
-    The parent holds no open output (record writes the bag), so the first signal may land
-    anywhere; a second one must not cut short the orderly stop of the nodes.
+    With separate processes the parent holds no open output (record writes the bag), so the
+    first signal raises KeyboardInterrupt wherever it lands. In-process, record writes in this
+    process: the signal only sets the flag that :func:`run_in_process` polls between callbacks.
+    A second signal never cuts short the orderly stop of the nodes.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, raise_first: bool) -> None:
+        self.raise_first = raise_first
         self.count = 0
 
     def __call__(self, signum: int, frame: FrameType | None) -> None:
         self.count += 1
-        if self.count == 1:
+        if self.count == 1 and self.raise_first:
             raise KeyboardInterrupt
         if self.count == 2:
             print("spin-att: stopping: waiting for record to finalize the output bag", file=sys.stderr)
+
+    def __bool__(self) -> bool:
+        return self.count > 0
 
 
 def _cause_lines(log_dir: Path) -> list[str]:
@@ -85,12 +91,13 @@ def run(args: argparse.Namespace) -> int:
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="spin_att_graph_logs_"))
     mode = "in-process" if args.in_process else "processes"
     result = ProcessResult(command=f"graph ({mode})", input_bag=str(args.in_bag), stages=plan.node_names)
-    previous = {sig: signal.signal(sig, _Interrupt()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    interrupt = _Interrupt(raise_first=not args.in_process)
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
     try:
         with FlightProgress(f"graph ({mode})") as bar:
             if args.in_process:
-                run_in_process(plan, domain_id, bar.update)
+                run_in_process(plan, domain_id, bar.update, interrupt.__bool__)
             else:
                 run_processes(plan, domain_id, log_dir, bar.update)
         result.complete = True

@@ -224,9 +224,13 @@ def _write_generated(plan: GraphPlan, directory: Path) -> Path:
 
 
 def run_in_process(
-    plan: GraphPlan, domain_id: int, progress: Callable[[int, int, int], Any] | None = None
+    plan: GraphPlan, domain_id: int, progress: Callable[[int, int, int], Any] | None = None,
+    stop_requested: Callable[[], bool] = lambda: False,
 ) -> dict[str, int]:
     """Run the graph in this process on one executor; returns record's counts.
+
+    ``stop_requested`` is polled between callbacks; true stops the run as Ctrl-C does (raises
+    KeyboardInterrupt outside any callback, so record's writes are never cut in the middle).
 
     Raises:
         GraphError: a node failed to start or the subscribers did not show up in time.
@@ -240,11 +244,13 @@ def run_in_process(
                 stage_cls, config_cls = spec.load()
                 graph.add(StageNode(stage_cls, config_cls, spec.name, context=ctx))
             monitor = _Monitor(graph.add(rclpy.create_node("graph_monitor", context=ctx)), plan, progress)
-            if not graph.spin_until(lambda: not monitor.short(), STARTUP_TIMEOUT_S):
+            if not graph.spin_until(lambda: stop_requested() or not monitor.short(), STARTUP_TIMEOUT_S):
                 raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
-            replay = graph.add(ReplayNode(context=ctx))
-            graph.spin_until(record.done.is_set, float("inf"))
-            if replay.failed:
+            replay = graph.add(ReplayNode(context=ctx)) if not stop_requested() else None
+            graph.spin_until(lambda: stop_requested() or record.done.is_set(), float("inf"))
+            if stop_requested():
+                raise KeyboardInterrupt
+            if replay is not None and replay.failed:
                 raise GraphError(f"replay: {replay.failed}")
             return record.counts
 
