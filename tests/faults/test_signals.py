@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -69,9 +70,11 @@ def test_signals_at_random_times_leave_a_finalized_output(
     lines = err.strip().splitlines()
     if "Traceback" in err:
         faults.fail("traceback", err)
-    assert proc.returncode in (0, 130), err
+    # 130, or killed by the signal itself when a late one lands after the run's own handlers are
+    # gone (the output is finalized and reported by then; a shell shows 130/143 either way)
+    assert proc.returncode in (0, 130, -signal.SIGINT, -signal.SIGTERM), err
     _finalized(out, faults)
-    if proc.returncode == 130:
+    if proc.returncode != 0:
         assert str(out) in lines[-1] and "finalized and readable" in lines[-1], err
         faults.clear_error(lines[-1])
     else:
@@ -127,3 +130,26 @@ def _alive(pids: list[int]) -> list[int]:
         if state != "Z":
             alive.append(pid)
     return alive
+
+
+def test_graph_compares_the_recorded_counts_with_the_input_bag(
+    crc_bag: Path, tmp_path: Path, faults: Faults
+) -> None:
+    import yaml
+
+    bag = tmp_path / "overcounted"
+    shutil.copytree(crc_bag, bag)
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+    for entry in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
+        if entry["topic_metadata"]["name"] == "/mag/field":
+            entry["message_count"] += 5
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    try:
+        run = subprocess.run(_cli("graph", str(bag), str(tmp_path / "out"), "--stages", "diff_phase", "--in-process"),
+                             env=_env(), capture_output=True, text=True, timeout=RUN_LIMIT_S)
+    except subprocess.TimeoutExpired:
+        faults.fail("hang", f"graph did not end within {RUN_LIMIT_S:.0f} s")
+    last = run.stderr.strip().splitlines()[-1]
+    assert run.returncode == 2 and "/mag/field" in last and "--allow-partial" in last, run.stderr
+    _finalized(tmp_path / "out", faults)
+    faults.clear_error(last)

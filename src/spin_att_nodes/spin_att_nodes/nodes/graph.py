@@ -247,7 +247,8 @@ def run_in_process(
             if not graph.spin_until(lambda: stop_requested() or not monitor.short(), STARTUP_TIMEOUT_S):
                 raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
             replay = graph.add(ReplayNode(context=ctx)) if not stop_requested() else None
-            graph.spin_until(lambda: stop_requested() or record.done.is_set(), float("inf"))
+            graph.spin_until(lambda: stop_requested() or record.done.is_set() or bool(replay and replay.failed),
+                             float("inf"))  # a failed replay sends no end marker: record would wait forever
             if stop_requested():
                 raise KeyboardInterrupt
             if replay is not None and replay.failed:
