@@ -19,6 +19,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 SMALL_BAG = REPO / "bags" / "mica_small"
+LEGACY_BAG = REPO / "bags" / "mica_small_gps_stamps"
+"""mica_small as spin_att wrote it before (GPS-time stamps, and no CRCs: rosbags writes none)."""
 SCALE = max(1, int(os.environ.get("SPIN_ATT_FAULTS_SCALE", "1")))
 """Multiplier of the number of injected faults (1 in ``make test``)."""
 CRC_BAG_SECONDS = 3.0

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from faultlib import SMALL_BAG, Faults
+from faultlib import LEGACY_BAG, SMALL_BAG, Faults
 
 from spin_att_nodes.cli import main
 from spin_att_nodes.io import mcap_scan
@@ -27,8 +27,8 @@ from spin_att_nodes.pipeline.process import ProcessAborted, read_run_info, run_p
 from spin_att_nodes.pipeline.tracker import TrackerConfig, TrackerStage
 
 HEAD_FLIPS = ((1069, 64), (1652, 16), (1967, 32))
-"""Three bit flips near the head of mica_small.mcap (written without CRCs, as main wrote every
-bag) that make rosbags skip the whole first chunk without an error: 355 of 2929 messages."""
+"""Three bit flips near the head of the legacy mica_small.mcap (written without CRCs, as every
+bag was) that make rosbags skip the whole first chunk without an error: 355 of 2929 messages."""
 RF = "spin_att_msgs/msg/RfBurst"
 
 
@@ -46,7 +46,7 @@ def _head_flipped(tmp_path: Path) -> Path:
     def flip(data: bytearray) -> None:
         for pos, bit in HEAD_FLIPS:
             data[pos] ^= bit
-    return _copy_with(SMALL_BAG, tmp_path, "flipped", flip)
+    return _copy_with(LEGACY_BAG, tmp_path, "flipped", flip)
 
 
 # -- silent loss ---------------------------------------------------------------------------------

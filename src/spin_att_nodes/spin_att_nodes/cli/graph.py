@@ -139,8 +139,9 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
                     result.aborted = f"{line}{recover_hint(Path(args.in_bag))}; --allow-partial accepts it"
                 else:
                     print(f"spin-att: warning: {line} (--allow-partial)", file=sys.stderr)
+            source = reader.leap_seconds_source
         result.causes = ([] if args.in_process else _cause_lines(log_dir)) + batches.summary()
-        write_run_info(args.out_bag, result.run_info())
+        write_run_info(args.out_bag, result.run_info(), source)
     print_causes(result.causes)
     if result.aborted:
         where = (f"{args.out_bag} is finalized and readable with {sum(result.counts.values())} messages"

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
-from spin_att_nodes.io.typestore import header, msg_type, serialize
+from spin_att_nodes.io.typestore import msg_type, ros_header, serialize
 from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.topics import END_TYPE, end_topic, ros_type
 
@@ -122,7 +122,7 @@ def publish_end(node: Node, pub: Any, counts: dict[str, int], stamp_ns: int) -> 
     end_cls = msg_type(END_TYPE)
     topics = sorted(counts)
     marker = end_cls(
-        header=header(stamp_ns, ""),
+        header=ros_header(stamp_ns, ""),
         node=node.get_name(),
         topics=topics,
         counts=np.array([counts[t] for t in topics], dtype=np.uint64),
