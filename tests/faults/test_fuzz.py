@@ -78,7 +78,7 @@ def _configs() -> list[type]:
 @FUZZ
 @given(config_cls=st.sampled_from(_configs()), data=st.data())
 def test_random_parameters_give_a_valid_config_or_one_config_error(config_cls: type, data: Any) -> None:
-    names = [f.name for f in dataclasses.fields(config_cls)]
+    names = [f.name for f in dataclasses.fields(config_cls)] or ["no_such_parameter"]
     values = data.draw(st.dictionaries(st.sampled_from(names), JSON | st.floats() | st.lists(st.floats(), max_size=4),
                                        max_size=3))
     try:

@@ -157,7 +157,7 @@ def test_info_check_finds_an_undecodable_message(tmp_path: Path) -> None:
 def test_recover_skips_a_zstd_corrupt_chunk_and_keeps_the_rest(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], faults: Faults
 ) -> None:
-    bag = _copy_with(SMALL_BAG, tmp_path, "zstd", lambda d: d.__setitem__(1_000_000, d[1_000_000] ^ 0xFF))
+    bag = _copy_with(LEGACY_BAG, tmp_path, "zstd", lambda d: d.__setitem__(1_000_000, d[1_000_000] ^ 0xFF))
     with pytest.raises(BagError), BagReader(bag) as reader:  # reading it is an error...
         list(reader.raw_messages())
     assert main(["recover", str(bag), "-o", str(tmp_path / "rec")]) == 0  # ...recover salvages the rest
@@ -302,7 +302,7 @@ def _disk_full_after(monkeypatch: pytest.MonkeyPatch, writes: int, close_fails: 
     from spin_att_nodes.io import bag as bag_module
 
     calls = {"n": 0}
-    real_write, real_close = bag_module._CrcMcapWriter.write, bag_module._CrcMcapWriter.close
+    real_write, real_close = bag_module._Rosbag2McapWriter.write, bag_module._Rosbag2McapWriter.close
 
     def write(self: Any, *args: Any) -> None:
         calls["n"] += 1
@@ -315,8 +315,8 @@ def _disk_full_after(monkeypatch: pytest.MonkeyPatch, writes: int, close_fails: 
             raise OSError(errno.ENOSPC, "No space left on device")
         real_close(self, *args)
 
-    monkeypatch.setattr(bag_module._CrcMcapWriter, "write", write)
-    monkeypatch.setattr(bag_module._CrcMcapWriter, "close", close)
+    monkeypatch.setattr(bag_module._Rosbag2McapWriter, "write", write)
+    monkeypatch.setattr(bag_module._Rosbag2McapWriter, "close", close)
 
 
 @pytest.mark.parametrize("close_fails", [False, True])

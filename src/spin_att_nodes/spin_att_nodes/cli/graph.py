@@ -127,7 +127,7 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
             for topic, _, _, msg in reader.messages([t for t in result.counts if t in ATTITUDE_TOPICS]):
                 count_batch(topic, msg, result.converged, batches)
         with BagReader(args.in_bag) as reader:
-            expected = reader.expected_counts
+            expected, source = reader.expected_counts, reader.leap_seconds_source
         if result.complete:
             short = {t: (result.counts.get(t, 0), expected[t]) for t in plan.recorded_topics()
                      if t in expected and result.counts.get(t, 0) < expected[t]}
@@ -139,7 +139,6 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
                     result.aborted = f"{line}{recover_hint(Path(args.in_bag))}; --allow-partial accepts it"
                 else:
                     print(f"spin-att: warning: {line} (--allow-partial)", file=sys.stderr)
-            source = reader.leap_seconds_source
         result.causes = ([] if args.in_process else _cause_lines(log_dir)) + batches.summary()
         write_run_info(args.out_bag, result.run_info(), source)
     print_causes(result.causes)
