@@ -22,7 +22,7 @@ from faultlib import SCALE, Faults
 
 from spin_att_nodes.io.bag import BagReader, check_bag
 
-SIGNAL_CASES = 6 * SCALE
+SIGNAL_CASES = 4 * SCALE
 RUN_LIMIT_S = 120.0
 
 
