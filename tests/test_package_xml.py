@@ -22,6 +22,7 @@ KEYS = {
     "tqdm": ("python3-tqdm", "tqdm"),
     "rosbags": ("python3-rosbags-pip", "rosbags"),
     "mcap": ("python3-mcap-pip", "mcap"),
+    "zstandard": ("python3-zstandard", "zstandard"),
     "ppigrf": ("python3-ppigrf-pip", "ppigrf"),
 }
 
