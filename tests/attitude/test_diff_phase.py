@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from spin_att_nodes.attitude import diff_phase as dp
+from spin_att_nodes.gnss.ephemeris import SHIPPED_NAV_DIR, EphemerisSet, read_rinex_nav
+from spin_att_nodes.gnss.frames import geodetic_to_ecef
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage, rocket_position_ecef_m
 from spin_att_nodes.io.convert import ReceiverState
@@ -110,3 +112,17 @@ def test_b_is_moved_to_a_sample_times_with_its_doppler() -> None:
     np.testing.assert_allclose(sd.single_diff_range_m, LAM * 0.3, atol=1e-9)
     far = dp.single_difference(t_a, phase_a, np.full(6, 0.01), [], t_a + 5e-4, phase_b, np.full(6, 0.01), [], LAM)
     assert far.t_rel_s.size == 0
+
+
+def test_line_of_sight_of_many_satellites_equals_one_at_a_time() -> None:
+    """diff_phase solves a burst's lines of sight in one call (issue 14): same as one record at a time."""
+    eph_set = EphemerisSet(read_rinex_nav(SHIPPED_NAV_DIR / "brdc1820.10n"))
+    t0 = 962_020_800.0  # 2010-07-01T12:00:00 GPS
+    ephs = [e for e in (eph_set.select(p, t0) for p in range(1, 33)) if e is not None]
+    rx = geodetic_to_ecef(np.radians(np.full(len(ephs), 65.1)), np.radians(np.full(len(ephs), -147.5)),
+                          np.linspace(0.0, 3e5, len(ephs)))
+    t = t0 + 0.5 * np.arange(len(ephs))
+    many = dp.line_of_sight_eci(ephs, rx, t, t0 - 100.0)
+    assert many.shape == (len(ephs), 3)
+    for i, eph in enumerate(ephs):
+        np.testing.assert_allclose(many[i], dp.line_of_sight_eci(eph, rx[i], t[i], t0 - 100.0), rtol=0, atol=1e-12)

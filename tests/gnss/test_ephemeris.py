@@ -241,3 +241,31 @@ def test_light_time_and_sagnac(sets: dict[str, EphemerisSet]) -> None:
         sagnac = OMEGA_EARTH_RAD_S * (pos_tx[k, 0] * rx[k, 1] - pos_tx[k, 1] * rx[k, 0]) / C_M_S
         assert abs(lt.range_m[k] - np.linalg.norm(pos_tx[k] - rx[k]) - sagnac) < 0.01
     np.testing.assert_array_equal(lt.sat_clock_s, clk)
+
+
+def test_stacked_records_equal_one_record_at_a_time(sets: dict[str, EphemerisSet]) -> None:
+    """One call for S satellites (issue 14) gives each record's own single-record result.
+
+    To 1e-13 relative (a few ulp: 3 um at the orbit's 2.6e7 m): the stacked Kepler iteration
+    runs until the slowest record converges, a pass more for some.
+
+    Shared times (N,), one time row per record (S, N), and the light-time solution with one
+    receiver position per record (S, N, 3), as the tracker and diff_phase call them.
+    """
+    t0 = _gps_s("2010-07-01T12:00:00")
+    ephs = [e for e in (sets["brdc1820.10n"].select(p, t0) for p in range(1, 33)) if e is not None]
+    assert len(ephs) > 20
+    t = t0 + np.array([0.0, 0.0228, 300.0])
+    rows = t[None] + 1e-3 * np.arange(len(ephs))[:, None]
+    for times, stacked in ((t, satellite_state(ephs, t)), (rows, satellite_state(ephs, rows))):
+        for i, eph in enumerate(ephs):
+            one = satellite_state(eph, times if times.ndim == 1 else times[i])
+            for a, b in zip(stacked, one):
+                np.testing.assert_allclose(a[i], b, rtol=1e-13, atol=1e-12)
+    rx = geodetic_to_ecef(np.radians([65.12, 65.2, 65.3]), np.radians([-147.48, -147.4, -147.3]), [0.0, 1e5, 3.25e5])
+    lt_shared = light_time_solution(ephs, rx, t)
+    lt_rows = light_time_solution(ephs, np.broadcast_to(rx, (len(ephs), 3, 3)), rows)
+    for i, eph in enumerate(ephs):
+        for stacked, times in ((lt_shared, t), (lt_rows, rows[i])):
+            for a, b in zip(stacked, light_time_solution(eph, rx, times)):
+                np.testing.assert_allclose(a[i], b, rtol=1e-13, atol=1e-12)

@@ -17,6 +17,7 @@
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,14 +109,20 @@ def single_difference(
     return SingleDifference(t, wavelength_m * dphi, wavelength_m * sig, corrected)
 
 
-def line_of_sight_eci(eph: Ephemeris, rx_ecef_m: ArrayLike, t_rx_gps_s: float, eci_epoch_gps_s: float) -> Array:
+def line_of_sight_eci(
+    eph: Ephemeris | Sequence[Ephemeris], rx_ecef_m: ArrayLike, t_rx_gps_s: ArrayLike, eci_epoch_gps_s: float
+) -> Array:
     """Unit line of sight rocket -> satellite in ``eci`` at receive time ``t_rx_gps_s``.
 
     The satellite is taken at its transmit time, rotated into the ECEF frame of ``t_rx``
     (:func:`light_time_solution`); both ends are then in one frame, and the difference is
-    rotated into ``eci`` (``r_eci = Rz(OMEGA_E (t - epoch)) r_ecef``).
+    rotated into ``eci`` (``r_eci = Rz(OMEGA_E (t - epoch)) r_ecef``). One record gives (3,);
+    S records (with S positions (S, 3) and times (S,)) give (S, 3), solved in one call.
     """
-    rx = np.asarray(rx_ecef_m, dtype=float).reshape(1, 3)
-    sol = light_time_solution(eph, rx, np.array([t_rx_gps_s]))
-    d = sol.sat_ecef_m[0] - rx[0]
-    return ecef_to_eci(d / np.linalg.norm(d), t_rx_gps_s, eci_epoch_gps_s)
+    ephs = (eph,) if isinstance(eph, Ephemeris) else tuple(eph)
+    rx = np.asarray(rx_ecef_m, dtype=float).reshape(len(ephs), 1, 3)
+    t = np.asarray(t_rx_gps_s, dtype=float).reshape(len(ephs), 1)
+    sol = light_time_solution(ephs, rx, t)
+    d = sol.sat_ecef_m[:, 0] - rx[:, 0]
+    los = ecef_to_eci(d / np.linalg.norm(d, axis=-1, keepdims=True), t[:, 0], eci_epoch_gps_s)
+    return los[0] if isinstance(eph, Ephemeris) else los

@@ -16,6 +16,7 @@ of the full GPS ``week``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import re
@@ -393,50 +394,75 @@ class EphemerisSet:
 # --------------------------------------------------------------------------------------------
 
 
+_ORBIT_FIELDS = (
+    "sqrt_a_sqrt_m", "eccentricity", "i0_rad", "omega0_rad", "omega_rad", "m0_rad", "delta_n_rad_s",
+    "idot_rad_s", "omega_dot_rad_s", "cuc_rad", "cus_rad", "crc_m", "crs_m", "cic_rad", "cis_rad",
+    "toe_s", "toe_gps_s", "toc_gps_s", "af0_s", "af1_s_s", "af2_s_s2", "tgd_s",
+)
+"""The Ephemeris attributes :func:`satellite_state` reads."""
+
+
+@functools.lru_cache(maxsize=256)
+def _stacked(ephs: tuple[Ephemeris, ...]) -> dict[str, NDArray[np.float64]]:
+    """Each orbit/clock parameter of ``ephs`` as an (S, 1) column (cached: a burst reuses its records)."""
+    return {name: np.array([[getattr(e, name)] for e in ephs], dtype=float) for name in _ORBIT_FIELDS}
+
+
 def satellite_state(
-    eph: Ephemeris, t_tx_gps_s: ArrayLike
+    eph: Ephemeris | Sequence[Ephemeris], t_tx_gps_s: ArrayLike
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Broadcast-orbit satellite state at GPS transmit time(s) ``t_tx_gps_s`` (IS-GPS-200 Table 20-IV).
+
+    ``eph`` is one record, with times (N,); or a sequence of S records evaluated in one call, with
+    times (N,) shared by all or (S, N) one row per record.
 
     Returns:
         pos_ecef_m (N, 3) and vel_ecef_m_s (N, 3) in the ECEF frame of the transmit instant (antenna
         phase centre), clock_bias_s (N,) = af0 + af1 dt + af2 dt^2 + F e sqrt(A) sin E - TGD, and
-        clock_drift_s_s (N,), its time derivative. Week crossovers are handled (20.3.3.4.3).
+        clock_drift_s_s (N,), its time derivative; with S records (S, N, 3), (S, N, 3), (S, N), (S, N).
+        Week crossovers are handled (20.3.3.4.3).
     """
+    if isinstance(eph, Ephemeris):
+        t1 = np.atleast_1d(np.asarray(t_tx_gps_s, dtype=float))
+        pos, vel, clock, drift = satellite_state((eph,), t1[None])
+        return pos[0], vel[0], clock[0], drift[0]
+    p = _stacked(tuple(eph))
     t = np.atleast_1d(np.asarray(t_tx_gps_s, dtype=float))
-    tk = _wrap_half_week(t - eph.toe_gps_s)
-    a = eph.sqrt_a_sqrt_m**2
-    e = eph.eccentricity
-    n = math.sqrt(MU_EARTH_M3_S2 / a**3) + eph.delta_n_rad_s
-    mk = eph.m0_rad + n * tk
+    tk = _wrap_half_week(t - p["toe_gps_s"])
+    a = p["sqrt_a_sqrt_m"] ** 2
+    e = p["eccentricity"]
+    n = np.sqrt(MU_EARTH_M3_S2 / a**3) + p["delta_n_rad_s"]
+    mk = p["m0_rad"] + n * tk
     ek = mk.copy()
     for _ in range(KEPLER_MAX_ITER):  # Newton on Kepler's equation M = E - e sin E
         step = (ek - e * np.sin(ek) - mk) / (1.0 - e * np.cos(ek))
         ek -= step
-        if np.max(np.abs(step)) < KEPLER_TOL_RAD:
+        if np.max(np.abs(step), initial=0.0) < KEPLER_TOL_RAD:
             break
     sin_e, cos_e = np.sin(ek), np.cos(ek)
     one_m_ecos = 1.0 - e * cos_e
     ek_dot = n / one_m_ecos
-    sq = math.sqrt(1.0 - e * e)
+    sq = np.sqrt(1.0 - e * e)
     nu = np.arctan2(sq * sin_e, cos_e - e)
     nu_dot = ek_dot * sq / one_m_ecos
-    phi = nu + eph.omega_rad
+    phi = nu + p["omega_rad"]
     s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
-    du = eph.cus_rad * s2 + eph.cuc_rad * c2
-    dr = eph.crs_m * s2 + eph.crc_m * c2
-    di = eph.cis_rad * s2 + eph.cic_rad * c2
+    cus, cuc, crs, crc, cis, cic = (p[k] for k in ("cus_rad", "cuc_rad", "crs_m", "crc_m", "cis_rad", "cic_rad"))
+    du = cus * s2 + cuc * c2
+    dr = crs * s2 + crc * c2
+    di = cis * s2 + cic * c2
     u = phi + du
     r = a * one_m_ecos + dr
-    inc = eph.i0_rad + di + eph.idot_rad_s * tk
-    u_dot = nu_dot * (1.0 + 2.0 * (eph.cus_rad * c2 - eph.cuc_rad * s2))
-    r_dot = a * e * sin_e * ek_dot + 2.0 * nu_dot * (eph.crs_m * c2 - eph.crc_m * s2)
-    inc_dot = eph.idot_rad_s + 2.0 * nu_dot * (eph.cis_rad * c2 - eph.cic_rad * s2)
-    xp, yp = r * np.cos(u), r * np.sin(u)
-    xp_dot = r_dot * np.cos(u) - r * u_dot * np.sin(u)
-    yp_dot = r_dot * np.sin(u) + r * u_dot * np.cos(u)
-    om_dot = eph.omega_dot_rad_s - OMEGA_EARTH_RAD_S
-    om = eph.omega0_rad + om_dot * tk - OMEGA_EARTH_RAD_S * eph.toe_s
+    inc = p["i0_rad"] + di + p["idot_rad_s"] * tk
+    u_dot = nu_dot * (1.0 + 2.0 * (cus * c2 - cuc * s2))
+    r_dot = a * e * sin_e * ek_dot + 2.0 * nu_dot * (crs * c2 - crc * s2)
+    inc_dot = p["idot_rad_s"] + 2.0 * nu_dot * (cis * c2 - cic * s2)
+    su, cu = np.sin(u), np.cos(u)
+    xp, yp = r * cu, r * su
+    xp_dot = r_dot * cu - r * u_dot * su
+    yp_dot = r_dot * su + r * u_dot * cu
+    om_dot = p["omega_dot_rad_s"] - OMEGA_EARTH_RAD_S
+    om = p["omega0_rad"] + om_dot * tk - OMEGA_EARTH_RAD_S * p["toe_s"]
     so, co = np.sin(om), np.cos(om)
     si, ci = np.sin(inc), np.cos(inc)
     x = xp * co - yp * ci * so
@@ -445,10 +471,10 @@ def satellite_state(
     vx = xp_dot * co - yp_dot * ci * so + yp * si * so * inc_dot - y * om_dot
     vy = xp_dot * so + yp_dot * ci * co - yp * si * co * inc_dot + x * om_dot
     vz = yp_dot * si + yp * ci * inc_dot
-    dt_clk = _wrap_half_week(t - eph.toc_gps_s)
-    rel = F_REL_S_SQRT_M * e * eph.sqrt_a_sqrt_m
-    clock = eph.af0_s + eph.af1_s_s * dt_clk + eph.af2_s_s2 * dt_clk**2 + rel * sin_e - eph.tgd_s
-    drift = eph.af1_s_s + 2.0 * eph.af2_s_s2 * dt_clk + rel * cos_e * ek_dot
+    dt_clk = _wrap_half_week(t - p["toc_gps_s"])
+    rel = F_REL_S_SQRT_M * e * p["sqrt_a_sqrt_m"]
+    clock = p["af0_s"] + p["af1_s_s"] * dt_clk + p["af2_s_s2"] * dt_clk**2 + rel * sin_e - p["tgd_s"]
+    drift = p["af1_s_s"] + 2.0 * p["af2_s_s2"] * dt_clk + rel * cos_e * ek_dot
     return np.stack([x, y, z], axis=-1), np.stack([vx, vy, vz], axis=-1), clock, drift
 
 
@@ -470,23 +496,26 @@ class LightTime(NamedTuple):
     """Its rate."""
 
 
-def light_time_solution(eph: Ephemeris, rx_ecef_m: ArrayLike, t_rx_gps_s: ArrayLike) -> LightTime:
+def light_time_solution(eph: Ephemeris | Sequence[Ephemeris], rx_ecef_m: ArrayLike, t_rx_gps_s: ArrayLike) -> LightTime:
     """Solve ``t_tx = t_rx - |Rz(-w tau) r_sat(t_tx) - r_rx(t_rx)| / c`` (tau = t_rx - t_tx).
 
     ``rx_ecef_m`` (N, 3) is the receiver position at true GPS receive time ``t_rx_gps_s`` (N,).
     The ECEF frame of the transmit instant is inertial over tau, so the Sagnac rotation is
     :func:`eci_to_ecef` over tau. The fixed-point iteration contracts by v/c ~ 1e-5 per pass, so
-    a few passes reach far below a picosecond.
+    a few passes reach far below a picosecond. With a sequence of S records all satellites are
+    solved at once and every field gains a leading axis of S; then ``t_rx_gps_s`` may also be
+    (S, N) and ``rx_ecef_m`` (S, N, 3), one row per record.
     """
-    rx = np.atleast_2d(np.asarray(rx_ecef_m, dtype=float))
+    ephs = (eph,) if isinstance(eph, Ephemeris) else tuple(eph)
     t_rx = np.atleast_1d(np.asarray(t_rx_gps_s, dtype=float))
-    rx, _ = np.broadcast_arrays(rx, t_rx[:, None])
-    tau = np.full(t_rx.shape, 0.075)
+    rx, _ = np.broadcast_arrays(np.asarray(rx_ecef_m, dtype=float), t_rx[..., None])
+    tau = np.full(np.broadcast_shapes((len(ephs), 1), t_rx.shape), 0.075)
     for _ in range(LIGHT_TIME_ITER):
         t_tx = t_rx - tau
-        pos, vel, clk, drift = satellite_state(eph, t_tx)
+        pos, vel, clk, drift = satellite_state(ephs, t_tx)
         sat_rx = eci_to_ecef(pos, tau, 0.0)
         rng = np.linalg.norm(sat_rx - rx, axis=-1)
         tau = rng / C_M_S
     # Everything returned belongs to the last t_tx; tau moved by far below 1e-15 s in that pass.
-    return LightTime(sat_rx, eci_to_ecef(vel, t_rx - t_tx, 0.0), rng, t_tx, clk, drift)
+    lt = LightTime(sat_rx, eci_to_ecef(vel, t_rx - t_tx, 0.0), rng, t_tx, clk, drift)
+    return LightTime(*(f[0] for f in lt)) if isinstance(eph, Ephemeris) else lt

@@ -127,37 +127,43 @@ class DiffPhaseStage:
         for m in tracks:
             if int(m.status) == STATUS_TRACKED and len(m.t_rel_s) > 0:
                 by_prn.setdefault(int(m.prn), {})[str(m.antenna_id)] = m
-        out = []
-        for prn in sorted(by_prn):
-            pair = by_prn[prn]
-            if cfg.antenna_a not in pair or cfg.antenna_b not in pair:
-                continue
-            out.append(self._difference(burst_index, prn, pair[cfg.antenna_a], pair[cfg.antenna_b]))
-        return out
-
-    def _difference(self, burst_index: int, prn: int, ta: Any, tb: Any) -> Output:
-        sd = single_difference(
+        pairs = [(prn, by_prn[prn]) for prn in sorted(by_prn)]
+        pairs = [(prn, pair[cfg.antenna_a], pair[cfg.antenna_b]) for prn, pair in pairs
+                 if cfg.antenna_a in pair and cfg.antenna_b in pair]
+        sds = [single_difference(
             ta.t_rel_s, ta.carrier_phase_cycles, ta.carrier_phase_sigma_cycles, ta.data_bits,
             tb.t_rel_s, tb.carrier_phase_cycles, tb.carrier_phase_sigma_cycles, tb.data_bits,
             LAMBDA_L1_M, tb.doppler_hz,
-        )
-        t_ns = stamp_ns(ta)
-        reason = ""
-        los = np.full(3, np.nan)
-        epoch = float(self._eci_epoch_gps_s if self._eci_epoch_gps_s is not None else ns_to_gps_s(t_ns))
-        if stamp_ns(tb) != t_ns:
-            reason = "tracks of A and B have different stamps"
-        elif sd.t_rel_s.size == 0:
-            reason = "no sample times common to A and B"
-        elif not self._states:
-            reason = "no receiver state"
-        else:
-            t_mid = ns_to_gps_s(t_ns) + 0.5 * (sd.t_rel_s[0] + sd.t_rel_s[-1])
-            eph = self._ephemerides.select(prn, t_mid)
-            if eph is None:
-                reason = f"no ephemeris for PRN {prn}"
+        ) for _, ta, tb in pairs]
+        reasons, solve = [], []
+        for i, ((prn, ta, tb), sd) in enumerate(zip(pairs, sds)):
+            reasons.append("")
+            if stamp_ns(tb) != stamp_ns(ta):
+                reasons[i] = "tracks of A and B have different stamps"
+            elif sd.t_rel_s.size == 0:
+                reasons[i] = "no sample times common to A and B"
+            elif not self._states:
+                reasons[i] = "no receiver state"
             else:
-                los = line_of_sight_eci(eph, rocket_position_ecef_m(self._states, t_mid), t_mid, epoch)
+                t_mid = ns_to_gps_s(stamp_ns(ta)) + 0.5 * (sd.t_rel_s[0] + sd.t_rel_s[-1])
+                eph = self._ephemerides.select(prn, t_mid)
+                if eph is None:
+                    reasons[i] = f"no ephemeris for PRN {prn}"
+                else:
+                    solve.append((i, eph, t_mid))
+        los = np.full((len(pairs), 3), np.nan)
+        if solve:  # every line of sight of the burst in one light-time solution
+            idx, ephs, t_mid = zip(*solve)
+            rx = [rocket_position_ecef_m(self._states, t) for t in t_mid]
+            los[list(idx)] = line_of_sight_eci(ephs, rx, t_mid, self._epoch(stamp_ns(pairs[0][1])))
+        return [self._message(burst_index, prn, ta, sd, los[i], reasons[i])
+                for i, ((prn, ta, _), sd) in enumerate(zip(pairs, sds))]
+
+    def _epoch(self, t_ns: int) -> float:
+        return float(self._eci_epoch_gps_s if self._eci_epoch_gps_s is not None else ns_to_gps_s(t_ns))
+
+    def _message(self, burst_index: int, prn: int, ta: Any, sd: Any, los: np.ndarray, reason: str) -> Output:
+        t_ns = stamp_ns(ta)
         msg = msg_type(DIFF_PHASE)(
             header=header(t_ns, "eci"),
             burst_index=burst_index,
@@ -166,7 +172,7 @@ class DiffPhaseStage:
             antenna_b=self.config.antenna_b,
             baseline_body_m=np.asarray(self.config.baseline_body_m, dtype=float),
             arc_id=burst_index,
-            eci_epoch_gps_s=epoch,
+            eci_epoch_gps_s=self._epoch(t_ns),
             wavelength_m=LAMBDA_L1_M,
             t_rel_s=sd.t_rel_s,
             single_diff_range_m=sd.single_diff_range_m,

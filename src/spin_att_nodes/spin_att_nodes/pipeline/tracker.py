@@ -515,46 +515,54 @@ class TrackerStage:
         times = np.array([t0, t0 + dur])
         rx_pos = pos[None] + vel[None] * (times - t0)[:, None] + 0.5 * acc[None] * ((times - t0) ** 2)[:, None]
         rx_vel = vel[None] + acc[None] * (times - t0)[:, None]
+        chosen = [(prn, self._eph.select(prn, t0)) for prn in self._eph.prns()]
+        chosen = [(prn, eph) for prn, eph in chosen if eph is not None
+                  and not (prn in self._low and 0.0 <= t0 - self._low[prn] < LOW_RECHECK_S)]
+        if not chosen:
+            return None
+        lt = self._light_time(chosen, rx_pos, times)
+        los = lt.sat_ecef_m - rx_pos
+        u = los / np.linalg.norm(los, axis=-1, keepdims=True)
+        elevation_deg = np.degrees(np.arcsin(u[:, 0] @ up))
+        rate_m_s = np.sum((lt.sat_vel_ecef_m_s - rx_vel) * u, axis=-1)
+        f_geo = -rate_m_s / LAMBDA_L1_M + F_L1_HZ * lt.sat_clock_drift_s_s
         out: dict[int, _Aid] = {}
-        for prn in self._eph.prns():
-            eph = self._eph.select(prn, t0)
-            low = self._low.get(prn)
-            if eph is None or (low is not None and 0.0 <= t0 - low < LOW_RECHECK_S):
-                continue
-            lt = self._light_time(prn, eph, rx_pos, times)
-            los = lt.sat_ecef_m - rx_pos
-            u = los / np.linalg.norm(los, axis=-1, keepdims=True)
-            elevation_deg = np.degrees(np.arcsin(float(u[0] @ up)))
-            if elevation_deg < self.config.elevation_mask_deg - LOW_MARGIN_DEG:
+        for i, (prn, _) in enumerate(chosen):
+            if elevation_deg[i] < self.config.elevation_mask_deg - LOW_MARGIN_DEG:
                 self._low[prn] = t0  # far below: skip it for a while
-            if elevation_deg < self.config.elevation_mask_deg:
+            if elevation_deg[i] < self.config.elevation_mask_deg:
                 continue
-            rate_m_s = np.sum((lt.sat_vel_ecef_m_s - rx_vel) * u, axis=-1)
-            f_geo = -rate_m_s / LAMBDA_L1_M + F_L1_HZ * lt.sat_clock_drift_s_s
             out[prn] = _Aid(
-                doppler_hz=float(f_geo[0] + self._clock_hz),
-                doppler_rate_hz_s=float((f_geo[1] - f_geo[0]) / dur),
-                sv_time_s=float(np.mod(lt.t_tx_gps_s[0] - np.floor(t0) + lt.sat_clock_s[0], 1.0)),
-                geometric_doppler_hz=float(f_geo[0]),
-                elevation_deg=float(elevation_deg),
+                doppler_hz=float(f_geo[i, 0] + self._clock_hz),
+                doppler_rate_hz_s=float((f_geo[i, 1] - f_geo[i, 0]) / dur),
+                sv_time_s=float(np.mod(lt.t_tx_gps_s[i, 0] - np.floor(t0) + lt.sat_clock_s[i, 0], 1.0)),
+                geometric_doppler_hz=float(f_geo[i, 0]),
+                elevation_deg=float(elevation_deg[i]),
             )
         return out or None
 
-    def _light_time(self, prn: int, eph: Any, rx_pos: NDArray[np.float64], times: NDArray[np.float64]) -> LightTime:
-        """:func:`light_time_solution`, warm-started from the previous burst's light time.
+    def _light_time(self, chosen: list[tuple[int, Any]], rx_pos: NDArray[np.float64], times: NDArray[np.float64]) -> LightTime:
+        """:func:`light_time_solution` of every chosen (PRN, record), warm-started from the previous
+        burst's light time; fields (S, N) in the order of ``chosen``, all satellites in two calls.
 
         The light time changes by < 2 us between bursts, which moves the satellite by < 1 cm, so
         one evaluation at the previous light time is as good as the full iteration.
         """
-        tau = self._tau.get(prn)
-        if tau is None or tau[0] is not eph:
-            lt = light_time_solution(eph, rx_pos, times)
-        else:
-            pos, vel, clk, drift = satellite_state(eph, times - tau[1])
-            sat = eci_to_ecef(pos, tau[1], 0.0)
+        warm = [i for i, (prn, eph) in enumerate(chosen) if prn in self._tau and self._tau[prn][0] is eph]
+        cold = sorted(set(range(len(chosen))) - set(warm))
+        parts: list[tuple[list[int], LightTime]] = []
+        if cold:
+            parts.append((cold, light_time_solution([chosen[i][1] for i in cold], rx_pos, times)))
+        if warm:
+            tau = np.array([self._tau[chosen[i][0]][1] for i in warm])
+            pos, vel, clk, drift = satellite_state([chosen[i][1] for i in warm], times - tau)
+            sat = eci_to_ecef(pos, tau, 0.0)
             rng = np.linalg.norm(sat - rx_pos, axis=-1)
-            lt = LightTime(sat, eci_to_ecef(vel, tau[1], 0.0), rng, times - tau[1], clk, drift)
-        self._tau[prn] = (eph, lt.range_m / C_M_S)
+            parts.append((warm, LightTime(sat, eci_to_ecef(vel, tau, 0.0), rng, times - tau, clk, drift)))
+        order = np.argsort(np.concatenate([idx for idx, _ in parts]))
+        lt = LightTime(*(np.concatenate(f)[order] for f in zip(*(part for _, part in parts))))
+        for i, (prn, eph) in enumerate(chosen):
+            self._tau[prn] = (eph, lt.range_m[i] / C_M_S)
         return lt
 
     def _coarse_clock(self, z: NDArray[np.complex64], fs: float, n_ms: int, t0: float, aid: dict[int, _Aid],
