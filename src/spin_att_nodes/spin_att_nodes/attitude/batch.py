@@ -49,7 +49,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from spin_att_nodes.attitude import dynamics, lambda_, models
 from spin_att_nodes.attitude import quaternion as quat
@@ -61,6 +60,14 @@ Array = NDArray[np.float64]
 
 N_STATE = 6
 N_REAL = N_STATE + 1  # attitude, rate, delta_rho0
+
+
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The chi-square quantile ``chi2.ppf(probability, dof)``, as scipy.stats computes it
+    (``2 P^-1(dof / 2, probability)``), without importing scipy.stats (2.5 s of start-up)."""
+    from scipy.special import gammaincinv  # on first use: start-up does not pay for it
+
+    return float(2.0 * gammaincinv(0.5 * dof, probability))
 
 
 class BatchError(ValueError):
@@ -386,7 +393,7 @@ def solve_batch(
         raise BatchError(f"batch data: {m} samples cannot determine {N_REAL} real unknowns")
     prob = _Problem(data, settings, extra_models)
     dof = m - N_REAL + sum(x.n_rows - x.n_nuisance for x in prob.extra)
-    threshold = float(chi2.ppf(settings.chi2_probability, dof))
+    threshold = chi2_quantile(settings.chi2_probability, dof)
     minima: list[tuple[float, Array, Array, int]] = []  # cost, q0, omega0, iterations
     restarts = 0
     stop_reason = ""

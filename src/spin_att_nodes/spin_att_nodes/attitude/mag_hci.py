@@ -56,9 +56,9 @@ from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude.batch import chi2_quantile
 from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.earth.horizon import earth_angular_radius_rad
@@ -499,7 +499,7 @@ def _finish(
     prop = stack.propagate(w_b)
     r, j = stack.evaluate(q_b, prop)
     cost = float(r[0] @ r[0])
-    threshold = float(chi2.ppf(settings.chi2_probability, stack.dof))
+    threshold = chi2_quantile(settings.chi2_probability, stack.dof)
     n_mat = j[0].T @ j[0]
     n_cross = 0 if hci is None else int(hci.t_rel_s.size)
     bias = np.zeros(3) if mag is None else mag.bias_body_t(q_b, prop, stack.index[0])[0]

@@ -10,7 +10,6 @@ from __future__ import annotations
 import datetime as dt
 
 import numpy as np
-import ppigrf
 from numpy.typing import ArrayLike, NDArray
 
 from spin_att_nodes.gnss.frames import ecef_to_eci, ecef_to_geodetic, enu_rotation
@@ -26,6 +25,8 @@ def gps_s_to_datetime(t_gps_s: float) -> dt.datetime:
 
 def field_ecef_t(r_ecef_m: ArrayLike, t_gps_s: float) -> NDArray[np.float64]:
     """IGRF main field at ECEF positions (m, shape (N, 3)) at one epoch: ECEF components, tesla."""
+    import ppigrf  # here, not at module level: it imports pandas (0.8 s of every start-up)
+
     r = np.atleast_2d(np.asarray(r_ecef_m, dtype=float))
     lat, lon, h = ecef_to_geodetic(r)
     b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, gps_s_to_datetime(t_gps_s))

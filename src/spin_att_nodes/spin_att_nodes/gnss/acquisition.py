@@ -18,7 +18,6 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-import scipy.stats
 from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CODE_LENGTH, CA_CODE_PERIOD_S
@@ -140,4 +139,6 @@ def detection_threshold(false_alarm_probability: float, n_blocks: int, n_cells: 
     the grid normalises it to 1); the threshold makes the probability that any cell exceeds it
     ``false_alarm_probability`` (union bound).
     """
-    return float(scipy.stats.gamma.isf(false_alarm_probability / n_cells, n_blocks) / n_blocks)
+    from scipy.special import gammainccinv  # on first use: start-up does not pay for it
+
+    return float(gammainccinv(n_blocks, false_alarm_probability / n_cells) / n_blocks)  # Gamma(n_blocks, 1).isf

@@ -39,7 +39,6 @@ from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CODE_LENGTH, CODE_CARRIER_RATIO, NAV_BIT_PERIOD_S
@@ -129,6 +128,8 @@ def dynamics(dt_s: float, params: TrackingParams) -> tuple[FloatArray, FloatArra
     m[:N_STATE, :N_STATE] = -a
     m[:N_STATE, N_STATE:] = g @ qc @ g.T
     m[N_STATE:, N_STATE:] = a.T
+    import scipy.linalg  # on first use: start-up does not pay for it
+
     e = scipy.linalg.expm(m * dt_s)
     f = e[N_STATE:, N_STATE:].T
     q = f @ e[:N_STATE, N_STATE:]
