@@ -112,3 +112,45 @@ def test_bad_input() -> None:
         dynamics.propagate([0.0, 0.0, 1.0], [-0.1], J_TRI)
     with pytest.raises(dynamics.DynamicsError, match="inertia_kg_m2"):
         dynamics.propagate([0.0, 0.0, 1.0], [0.1], np.diag([1.0, -1.0, 1.0]))
+
+
+def _rk4_numpy_reference(omega0: np.ndarray, t: np.ndarray, inertia: np.ndarray, max_step_s: float) -> np.ndarray:
+    """The propagation loop as it was before issue 14 (numpy, dense 25x25 right-hand side)."""
+    lin_b, lin_c = dynamics._linear_maps(inertia)
+    t_end = float(t.max())
+    n_uniform = int(np.ceil(t_end / max_step_s)) + 1
+    grid, inverse = np.unique(np.concatenate([np.linspace(0.0, t_end, n_uniform), t]), return_inverse=True)
+
+    def rhs(y: np.ndarray) -> np.ndarray:
+        return np.matmul(lin_c + (y[:, 4:7] @ lin_b).reshape(-1, 25, 25), y[:, :, None])[:, :, 0]
+
+    y = np.zeros((omega0.shape[0], 25))
+    y[:, 3] = 1.0
+    y[:, 4:7] = omega0
+    y[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
+    out = [y]
+    for k in range(1, grid.size):
+        dt = grid[k] - grid[k - 1]
+        k1 = rhs(y)
+        k2 = rhs(y + (0.5 * dt) * k1)
+        k3 = rhs(y + (0.5 * dt) * k2)
+        k4 = rhs(y + dt * k3)
+        y = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        y[:, :4] /= np.linalg.norm(y[:, :4], axis=1, keepdims=True)
+        out.append(y)
+    return np.moveaxis(np.array(out)[inverse[n_uniform:]], 0, 1)
+
+
+def test_compiled_rk4_equals_the_numpy_loop_it_replaced() -> None:
+    """Issue 14: the numba kernel integrates exactly what the numpy loop did (to rounding)."""
+    inertia = np.array([[0.5, 0.01, 0.0], [0.01, 10.0, 0.1], [0.0, 0.1, 10.2]])  # non-diagonal: all couplings
+    rng = np.random.default_rng(14)
+    w0 = rng.normal(size=(5, 3)) * [3.0, 0.3, 0.3]
+    t = np.concatenate([[0.0, 0.0], np.sort(rng.uniform(0.0, 6.0, 200))])
+    prop = dynamics.propagate(w0, t, inertia)
+    ref = _rk4_numpy_reference(w0, t, inertia, dynamics.DEFAULT_MAX_STEP_S)
+    np.testing.assert_allclose(prop.p, ref[..., :4], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(prop.omega_rad_s, ref[..., 4:7], rtol=0, atol=1e-13)
+    m = ref[..., 7:].reshape(5, t.size, 6, 3)
+    np.testing.assert_allclose(prop.phi_theta_omega, m[..., :3, :], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(prop.phi_omega_omega, m[..., 3:, :], rtol=0, atol=1e-13)

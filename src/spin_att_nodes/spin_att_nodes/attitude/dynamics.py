@@ -19,6 +19,7 @@ LM candidates propagate in one pass over the time grid.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -78,8 +79,8 @@ class Propagation:
 
 
 @lru_cache(maxsize=8)
-def _linear_maps_cached(j_flat: tuple[float, ...]) -> tuple[Array, Array]:
-    return _linear_maps(validate_inertia(np.array(j_flat).reshape(3, 3)))
+def _sparse_maps_cached(j_flat: tuple[float, ...]) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
+    return _sparse_maps(*_linear_maps(validate_inertia(np.array(j_flat).reshape(3, 3))))
 
 
 def _linear_maps(j: Array) -> tuple[Array, Array]:
@@ -111,6 +112,58 @@ def _linear_maps(j: Array) -> tuple[Array, Array]:
     return b.reshape(3, 625), c
 
 
+def _sparse_maps(lin_b: Array, lin_c: Array) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
+    """The nonzero entries of ``c`` and ``b_i`` (:func:`_linear_maps`), in row-major order:
+    rows, columns (nnz,) and values (4, nnz) = [c, b_x, b_y, b_z] (63 of the 625 for a diagonal J)."""
+    stack = np.concatenate([lin_c[None], lin_b.reshape(3, 25, 25)])
+    rows, cols = np.nonzero(np.any(stack != 0.0, axis=0))
+    return rows, cols, np.ascontiguousarray(stack[:, rows, cols])
+
+
+def _rk4(grid: Array, y0: Array, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: Array) -> Array:
+    """Classical RK4 of ``y_dot = (c + sum_i w_i b_i) y`` (w = y[4:7]) over ``grid``, quaternion
+    renormalised after each step; ``y0`` (K, 25) -> the states on the grid (grid, K, 25).
+
+    The matrix is given by its nonzeros (:func:`_sparse_maps`). Written as loops for numba
+    (:func:`_rk4_kernel`): a step is 4 x ~70 multiply-adds per candidate, so numpy's per-call
+    overhead (~40 small calls a step) was the whole cost.
+    """
+    n_grid, k_cand = grid.size, y0.shape[0]
+    out = np.empty((n_grid, k_cand, 25))
+    ks = np.zeros((4, 25))
+    y_stage = np.empty(25)
+    for c in range(k_cand):
+        y = y0[c].copy()
+        out[0, c] = y
+        for k in range(1, n_grid):
+            dt = grid[k] - grid[k - 1]
+            for s in range(4):
+                h = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
+                for i in range(25):
+                    y_stage[i] = y[i] + h * ks[s - 1, i] if s > 0 else y[i]
+                    ks[s, i] = 0.0
+                w_x, w_y, w_z = y_stage[4], y_stage[5], y_stage[6]
+                for n in range(rows.size):
+                    a_ij = vals[0, n] + (w_x * vals[1, n] + w_y * vals[2, n] + w_z * vals[3, n])
+                    ks[s, rows[n]] += a_ij * y_stage[cols[n]]
+            for i in range(25):
+                y[i] = y[i] + (dt / 6.0) * (ks[0, i] + 2.0 * (ks[1, i] + ks[2, i]) + ks[3, i])
+            norm = np.sqrt(y[0] ** 2 + y[1] ** 2 + y[2] ** 2 + y[3] ** 2)
+            for i in range(4):
+                y[i] /= norm
+            for i in range(25):
+                out[k, c, i] = y[i]
+    return out
+
+
+@lru_cache(maxsize=1)
+def _rk4_kernel() -> Callable[..., Array]:
+    """:func:`_rk4` compiled by numba on first use (cached on disk: later processes load it)."""
+    import numba  # here: only a process that propagates pays for the import
+
+    return numba.njit(cache=True)(_rk4)
+
+
 def propagate(
     omega0_rad_s: ArrayLike,
     t_s: ArrayLike,
@@ -132,7 +185,7 @@ def propagate(
         DynamicsError: negative or non-finite times, bad inertia or step.
     """
     j = np.asarray(inertia_kg_m2, dtype=float)
-    lin_b, lin_c = _linear_maps_cached(tuple((np.diag(j.reshape(3)) if j.size == 3 else j).ravel()))
+    rows, cols, vals = _sparse_maps_cached(tuple((np.diag(j.reshape(3)) if j.size == 3 else j).ravel()))
     t = np.asarray(t_s, dtype=float).reshape(-1)
     if not np.all(np.isfinite(t)) or np.any(t < 0.0):
         raise DynamicsError("t_s: times must be finite and >= 0 (relative to the epoch t0)")
@@ -147,24 +200,11 @@ def propagate(
     grid, inverse = np.unique(np.concatenate([np.linspace(0.0, t_end, n_uniform), t]), return_inverse=True)
     idx_of_t = inverse[n_uniform:]
 
-    def rhs(y: Array) -> Array:
-        return np.matmul(lin_c + (y[:, 4:7] @ lin_b).reshape(-1, 25, 25), y[:, :, None])[:, :, 0]
-
-    y = np.zeros((k_cand, 25))
-    y[:, 3] = 1.0
-    y[:, 4:7] = w0
-    y[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
-    out = np.empty((grid.size, k_cand, 25))
-    out[0] = y
-    for k in range(1, grid.size):
-        dt = grid[k] - grid[k - 1]
-        k1 = rhs(y)
-        k2 = rhs(y + (0.5 * dt) * k1)
-        k3 = rhs(y + (0.5 * dt) * k2)
-        k4 = rhs(y + dt * k3)
-        y = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-        y[:, :4] /= np.linalg.norm(y[:, :4], axis=1, keepdims=True)
-        out[k] = y
+    y0 = np.zeros((k_cand, 25))
+    y0[:, 3] = 1.0
+    y0[:, 4:7] = w0
+    y0[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
+    out = _rk4_kernel()(grid, y0, rows, cols, vals)
     sel = np.moveaxis(out[idx_of_t], 0, 1).reshape(lead + (t.size, 25))
     p_t = sel[..., :4]
     m = sel[..., 7:].reshape(lead + (t.size, 6, 3))
