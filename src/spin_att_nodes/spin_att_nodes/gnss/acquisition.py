@@ -61,12 +61,18 @@ def _code_spectrum_conj(prn: int) -> NDArray[np.complex128]:
     return spec
 
 
-def _wiped_spectra(grid: NDArray[np.complex64], sub_khz_hz: NDArray[np.float64]) -> NDArray[np.complex128]:
-    """FFT of each 1 ms block after wiping ``exp(-j 2 pi f t)`` for each sub-kHz offset f: (F, B, 2048)."""
-    n_ms = grid.shape[0]
+@lru_cache(maxsize=8)
+def _sub_khz_rotors(n_ms: int, doppler_step_hz: float, n_sub: int) -> NDArray[np.complex128]:
+    """``exp(-j 2 pi f t)`` on the grid for each sub-kHz offset ``f = i step``: (F, n_ms, 2048), cached."""
     t = np.arange(n_ms * GRID_PER_MS).reshape(n_ms, GRID_PER_MS) * (CA_CODE_PERIOD_S / GRID_PER_MS)
-    rot = np.exp(-2j * np.pi * sub_khz_hz[:, None, None] * t[None])
-    return np.fft.fft(grid[None] * rot, axis=-1)
+    rot = np.exp(-2j * np.pi * (np.arange(n_sub) * doppler_step_hz)[:, None, None] * t[None])
+    rot.setflags(write=False)
+    return rot
+
+
+def _wiped_spectra(grid: NDArray[np.complex64], doppler_step_hz: float, n_sub: int) -> NDArray[np.complex128]:
+    """FFT of each 1 ms block after wiping ``exp(-j 2 pi f t)`` for each sub-kHz offset f: (F, B, 2048)."""
+    return np.fft.fft(grid[None] * _sub_khz_rotors(grid.shape[0], doppler_step_hz, n_sub), axis=-1)
 
 
 def _parabola(ym: NDArray[np.float64], y0: NDArray[np.float64], yp: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -97,7 +103,7 @@ def acquire(
     if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
     grid = grid_samples(z, sample_rate_hz, n_ms)
-    spectra = _wiped_spectra(grid, np.arange(n_sub) * doppler_step_hz)
+    spectra = _wiped_spectra(grid, float(doppler_step_hz), n_sub)
     results = []
     for prn, fc, hw in zip(prns, np.asarray(doppler_center_hz, float), np.asarray(doppler_halfwidth_hz, float)):
         lo = int(np.floor((fc - hw) / doppler_step_hz))
