@@ -19,6 +19,7 @@ LM candidates propagate in one pass over the time grid.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
@@ -120,44 +121,38 @@ def _sparse_maps(lin_b: Array, lin_c: Array) -> tuple[NDArray[np.int64], NDArray
     return rows, cols, np.ascontiguousarray(stack[:, rows, cols])
 
 
-def _rk4(grid: Array, y0: Array, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: Array) -> Array:
+def _rk4(grid: Array, out: Array, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: Array,
+         ks: Array, y_stage: Array) -> None:
     """Classical RK4 of ``y_dot = (c + sum_i w_i b_i) y`` (w = y[4:7]) over ``grid``, quaternion
-    renormalised after each step; ``y0`` (K, 25) -> the states on the grid (grid, K, 25).
+    renormalised after each step: ``out`` (grid, K, 25) holds the states at ``grid[0]`` in
+    ``out[0]`` and receives the others; ``ks`` (4, 25) and ``y_stage`` (25,) are scratch.
 
-    The matrix is given by its nonzeros (:func:`_sparse_maps`). Written as loops for numba
-    (:func:`_rk4_kernel`): a step is 4 x ~70 multiply-adds per candidate, so numpy's per-call
-    overhead (~40 small calls a step) was the whole cost.
+    The matrix is given by its nonzeros (:func:`_sparse_maps`). Scalar loops for numba
+    (:func:`_rk4_kernel`; no array expressions, which multiply its compile time): a step is
+    4 x ~70 multiply-adds per candidate, so numpy's per-call overhead (~40 small calls a step)
+    was the whole cost.
     """
-    n_grid, k_cand = grid.size, y0.shape[0]
-    out = np.empty((n_grid, k_cand, 25))
-    ks = np.zeros((4, 25))
-    y_stage = np.empty(25)
-    for c in range(k_cand):
-        y = y0[c].copy()
-        out[0, c] = y
-        for k in range(1, n_grid):
+    for c in range(out.shape[1]):
+        for k in range(1, grid.size):
             dt = grid[k] - grid[k - 1]
             for s in range(4):
                 h = 0.0 if s == 0 else (dt if s == 3 else 0.5 * dt)
                 for i in range(25):
-                    y_stage[i] = y[i] + h * ks[s - 1, i] if s > 0 else y[i]
+                    y_stage[i] = out[k - 1, c, i] + h * ks[s - 1, i] if s > 0 else out[k - 1, c, i]
                     ks[s, i] = 0.0
                 w_x, w_y, w_z = y_stage[4], y_stage[5], y_stage[6]
                 for n in range(rows.size):
                     a_ij = vals[0, n] + (w_x * vals[1, n] + w_y * vals[2, n] + w_z * vals[3, n])
                     ks[s, rows[n]] += a_ij * y_stage[cols[n]]
             for i in range(25):
-                y[i] = y[i] + (dt / 6.0) * (ks[0, i] + 2.0 * (ks[1, i] + ks[2, i]) + ks[3, i])
-            norm = np.sqrt(y[0] ** 2 + y[1] ** 2 + y[2] ** 2 + y[3] ** 2)
+                out[k, c, i] = out[k - 1, c, i] + (dt / 6.0) * (ks[0, i] + 2.0 * (ks[1, i] + ks[2, i]) + ks[3, i])
+            norm = math.sqrt(out[k, c, 0] ** 2 + out[k, c, 1] ** 2 + out[k, c, 2] ** 2 + out[k, c, 3] ** 2)
             for i in range(4):
-                y[i] /= norm
-            for i in range(25):
-                out[k, c, i] = y[i]
-    return out
+                out[k, c, i] /= norm
 
 
 @lru_cache(maxsize=1)
-def _rk4_kernel() -> Callable[..., Array]:
+def _rk4_kernel() -> Callable[..., None]:
     """:func:`_rk4` compiled by numba on first use (cached on disk: later processes load it)."""
     import numba  # here: only a process that propagates pays for the import
 
@@ -204,7 +199,9 @@ def propagate(
     y0[:, 3] = 1.0
     y0[:, 4:7] = w0
     y0[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
-    out = _rk4_kernel()(grid, y0, rows, cols, vals)
+    out = np.empty((grid.size, k_cand, 25))
+    out[0] = y0
+    _rk4_kernel()(grid, out, rows, cols, vals, np.empty((4, 25)), np.empty(25))
     sel = np.moveaxis(out[idx_of_t], 0, 1).reshape(lead + (t.size, 25))
     p_t = sel[..., :4]
     m = sel[..., 7:].reshape(lead + (t.size, 6, 3))
