@@ -8,17 +8,27 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_default_60s``, simul
   time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls);
 * ``process``: the whole ``spin-att process`` run (bag reading and writing included);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
-  loopback), start-up included, as ``make demo`` runs it.
+  loopback), start-up included, as ``make demo`` runs it;
+* ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
+  300`` (``bags/cache/mica_300s``, simulated when missing), to show the cost growing linearly
+  with flight length (skip with ``--no-long``).
 
-Prints each one's realtime factor (flight time / wall time) and writes ``bench/results.json``;
-for the attitude stage also the mean time per batch and the mean number of restarts.
+Prints each one's realtime factor (flight time / wall time) and its CPU time (user + system, of
+the children too for the graph: on a loaded machine CPU time says more than wall time), and
+writes ``bench/results.json``; for the attitude stage also the mean time per batch and the mean
+number of restarts. A cProfile run of ``process`` on the default flight writes its top entries
+(cumulative and own time) to ``bench/profile.txt`` (skip with ``--no-profile``).
 """
 from __future__ import annotations
 
 import argparse
+import cProfile
+import io
 import json
 import os
 import platform
+import pstats
+import resource
 import shutil
 import subprocess
 import sys
@@ -31,8 +41,14 @@ from spin_att_nodes.cli._flight_progress import FlightProgress
 from spin_att_nodes.pipeline.process import run_process
 from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
 from spin_att_nodes.pipeline.stage import Output, Stage
-from spin_att_nodes.sim.scenario import load_scenario
+from spin_att_nodes.sim.scenario import Scenario, load_scenario
 from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate
+
+LONG_BAG = Path("bags/cache/mica_300s")
+LONG_START_S, LONG_DURATION_S = 180.0, 300.0
+"""The long flight of ``make bench``: ``simulate --start 180 --duration 300``."""
+PROFILE_TOP = 40
+"""Entries of each ``bench/profile.txt`` table."""
 
 LABELS = {"tracker": "track"}
 """Benchmark names of the stages whose name differs (issue 6 says 'track')."""
@@ -47,12 +63,14 @@ class TimedStage:
         self.input_topics = stage.input_topics
         self.output_topics = stage.output_topics
         self.wall_s = 0.0
+        self.cpu_s = 0.0
         self.batches: list[Any] = []
 
     def _timed(self, call: Any, *args: Any) -> list[Output]:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         outputs = call(*args)
         self.wall_s += time.perf_counter() - t0
+        self.cpu_s += time.thread_time() - c0
         self.batches += [o.msg for o in outputs if o.topic.endswith("/batch")]
         return outputs
 
@@ -70,36 +88,71 @@ def _entry(flight_s: float, wall_s: float, **extra: Any) -> dict[str, Any]:
             **extra}
 
 
-def time_simulate(bag: Path, scratch: Path) -> tuple[Path, dict[str, Any]]:
-    """Simulate the default flight (into ``bag`` if missing, else into ``scratch``) and time it."""
+def _cpu_s(who: int = resource.RUSAGE_SELF) -> float:
+    use = resource.getrusage(who)
+    return use.ru_utime + use.ru_stime
+
+
+def time_simulate(bag: Path, scratch: Path, scenario: Scenario | None = None) -> tuple[Path, dict[str, Any]]:
+    """Simulate ``scenario`` (default: the default flight) into ``bag`` if missing, else into
+    ``scratch``, and time it."""
     from spin_att_nodes.cli._progress import progress
 
-    scenario = load_scenario()
-    target = scratch / "simulated" if (bag / "metadata.yaml").is_file() else bag
+    scenario = scenario or load_scenario()
+    target = scratch / f"simulated_{bag.name}" if (bag / "metadata.yaml").is_file() else bag
     tmp = target.with_name(f".{target.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.parent.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     simulate(scenario, tmp, progress)
-    wall_s = time.perf_counter() - t0
+    wall_s, cpu_s = time.perf_counter() - t0, _cpu_s() - c0
     tmp.rename(target)
-    return bag, _entry(scenario.window.duration_s, wall_s)
+    return bag, _entry(scenario.window.duration_s, wall_s, cpu_s=cpu_s)
+
+
+def long_scenario() -> Scenario:
+    """The default scenario over the long window (``--start 180 --duration 300``)."""
+    return load_scenario().replace("window", start_after_launch_s=LONG_START_S, duration_s=LONG_DURATION_S)
+
+
+def time_process(bag: Path, out: Path, params: Path | None, label: str) -> tuple[list[TimedStage], Any, float]:
+    """``run_process`` over ``bag`` with every stage timed; returns the stages, result and CPU s."""
+    stages = [TimedStage(s) for s in stages_from_file(params)]
+    c0 = _cpu_s()
+    with FlightProgress(label) as bar:
+        result = run_process(bag, out, stages, progress=bar.update)
+    return stages, result, _cpu_s() - c0
+
+
+def write_profile(bag: Path, out: Path, params: Path | None, path: Path) -> None:
+    """cProfile of ``run_process`` over ``bag``: the top entries by cumulative and by own time."""
+    stages = stages_from_file(params)
+    prof = cProfile.Profile()
+    with FlightProgress("bench: profile") as bar:
+        prof.runcall(run_process, bag, out, stages, progress=bar.update)
+    text = io.StringIO()
+    for key in ("cumulative", "tottime"):
+        text.write(f"# spin-att process {bag}: top {PROFILE_TOP} by {key} (cProfile; times inflated by it)\n")
+        pstats.Stats(prof, stream=text).strip_dirs().sort_stats(key).print_stats(PROFILE_TOP)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text.getvalue())
 
 
 def time_graph(bag: Path, out: Path, params: Path | None, flight_s: float) -> dict[str, Any]:
     """Run ``spin-att graph`` (separate processes) over ``bag`` into ``out`` and time it."""
     cmd = [sys.executable, "-m", "spin_att_nodes.cli", "graph", str(bag), str(out), "--drop-raw"]
     cmd += ["--params", str(params)] if params else []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s(resource.RUSAGE_CHILDREN)
     run = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "CI": "true"})
-    wall_s = time.perf_counter() - t0
+    wall_s, cpu_s = time.perf_counter() - t0, _cpu_s(resource.RUSAGE_CHILDREN) - c0
     if run.returncode != 0:
         raise RuntimeError(f"bench: spin-att graph failed (status {run.returncode}): {run.stderr.strip()[-500:]}")
-    return _entry(flight_s, wall_s)
+    return _entry(flight_s, wall_s, cpu_s=cpu_s)
 
 
-def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool) -> dict[str, Any]:
-    """Run the benchmark; returns (and writes) the results."""
+def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool, long: bool = True,
+              profile: Path | None = None) -> dict[str, Any]:
+    """Run the benchmark; returns (and writes) the results (``profile``: also bench/profile.txt)."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
                                "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                            "platform": platform.platform()}}
@@ -107,20 +160,28 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
         scratch = Path(tmp)
         if not skip_simulate or not (bag / "metadata.yaml").is_file():
             bag, results["simulate"] = time_simulate(bag, scratch)
-        stages = [TimedStage(s) for s in stages_from_file(params)]
-        with FlightProgress("bench: process") as bar:
-            result = run_process(bag, scratch / "processed", stages, progress=bar.update)
+        stages, result, process_cpu_s = time_process(bag, scratch / "processed", params, "bench: process")
         print("bench: graph (one process per node) ...", flush=True)
         results["graph"] = time_graph(bag, scratch / "graph", params, result.flight_s)
+        if long:
+            if not (LONG_BAG / "metadata.yaml").is_file():
+                _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
+            _, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
+            long_entry = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
+        if profile is not None:
+            write_profile(bag, scratch / "profiled", params, profile)
     for st in stages:
         extra: dict[str, Any] = {}
         if st.batches:
             extra = {"batches": len(st.batches), "mean_s_per_batch": st.wall_s / len(st.batches),
                      "mean_restarts": sum(int(b.restarts) for b in st.batches) / len(st.batches),
                      "converged": sum(bool(b.converged) for b in st.batches)}
-        results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, **extra)
-    results["process"] = _entry(result.flight_s, result.wall_s, stages=result.stages)
+        results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, cpu_s=st.cpu_s, **extra)
+    results["process"] = _entry(result.flight_s, result.wall_s, cpu_s=process_cpu_s, stages=result.stages)
     results["graph"] = results.pop("graph")  # after process in the table
+    if long:
+        results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
+        results["process_300s"] = long_entry
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
     return results
@@ -128,7 +189,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
 
 def format_results(results: dict[str, Any]) -> str:
     """The table printed by ``make bench``."""
-    lines = [f"{'step':<12} {'flight s':>9} {'wall s':>9} {'realtime x':>11}  notes"]
+    lines = [f"{'step':<13} {'flight s':>9} {'wall s':>9} {'realtime x':>11} {'cpu s':>8}  notes"]
     for name, r in results.items():
         if not isinstance(r, dict) or "realtime_factor" not in r:
             continue
@@ -136,7 +197,8 @@ def format_results(results: dict[str, Any]) -> str:
         if "mean_s_per_batch" in r:
             note = (f"{r['batches']} batches, {r['mean_s_per_batch']:.2f} s/batch, "
                     f"{r['mean_restarts']:.1f} restarts/batch, {r['converged']} converged")
-        lines.append(f"{name:<12} {r['flight_s']:>9.1f} {r['wall_s']:>9.2f} {r['realtime_factor']:>11.2f}  {note}")
+        cpu = f"{r['cpu_s']:>8.2f}" if "cpu_s" in r else f"{'':>8}"
+        lines.append(f"{name:<13} {r['flight_s']:>9.1f} {r['wall_s']:>9.2f} {r['realtime_factor']:>11.2f} {cpu}  {note}")
     return "\n".join(lines)
 
 
@@ -147,8 +209,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("bench/results.json"), help="results file")
     parser.add_argument("--params", type=Path, default=None, help="parameter file (default: config/params.yaml)")
     parser.add_argument("--skip-simulate", action="store_true", help="do not time the simulator (bag cached)")
+    parser.add_argument("--no-long", action="store_true", help="leave out the 300 s flight")
+    parser.add_argument("--no-profile", action="store_true", help="leave out the profile (bench/profile.txt)")
+    parser.add_argument("--profile-out", type=Path, default=Path("bench/profile.txt"), help="profile file")
     args = parser.parse_args(argv)
-    results = run_bench(args.bag, args.out, args.params or default_params_file(), args.skip_simulate)
+    results = run_bench(args.bag, args.out, args.params or default_params_file(), args.skip_simulate,
+                        long=not args.no_long, profile=None if args.no_profile else args.profile_out)
     print(format_results(results))
     print(f"machine: {results['machine']['cpus']} CPUs; results: {args.out}")
     return 0
