@@ -1,0 +1,141 @@
+"""The hot functions as they were before the speed work of issue 14, kept as the reference
+that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code path, same bytes).
+
+* :func:`satellite_state_one_record`: the broadcast orbit of one record at a time (scalar
+  parameters), wrapped by :func:`satellite_state_looped` to answer the stacked calls one record
+  at a time (tracker aiding and diff_phase lines of sight were solved per satellite);
+* :func:`propagate_numpy`: the RK4 propagation as a numpy loop over the dense 25 x 25
+  right-hand side (before the numba kernel);
+* the chi-square and Gamma quantiles from scipy.stats (before scipy.special).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2, gamma
+
+from spin_att_nodes.attitude import dynamics, quaternion as quat
+from spin_att_nodes.constants import F_REL_S_SQRT_M, MU_EARTH_M3_S2, OMEGA_EARTH_RAD_S
+from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
+
+Array = NDArray[np.float64]
+
+
+def satellite_state_one_record(
+    eph: Ephemeris, t_tx_gps_s: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Broadcast-orbit satellite state at GPS transmit time(s) ``t_tx_gps_s`` (IS-GPS-200 Table 20-IV).
+
+    Returns:
+        pos_ecef_m (N, 3) and vel_ecef_m_s (N, 3) in the ECEF frame of the transmit instant (antenna
+        phase centre), clock_bias_s (N,) = af0 + af1 dt + af2 dt^2 + F e sqrt(A) sin E - TGD, and
+        clock_drift_s_s (N,), its time derivative. Week crossovers are handled (20.3.3.4.3).
+    """
+    t = np.atleast_1d(np.asarray(t_tx_gps_s, dtype=float))
+    tk = _wrap_half_week(t - eph.toe_gps_s)
+    a = eph.sqrt_a_sqrt_m**2
+    e = eph.eccentricity
+    n = math.sqrt(MU_EARTH_M3_S2 / a**3) + eph.delta_n_rad_s
+    mk = eph.m0_rad + n * tk
+    ek = mk.copy()
+    for _ in range(KEPLER_MAX_ITER):  # Newton on Kepler's equation M = E - e sin E
+        step = (ek - e * np.sin(ek) - mk) / (1.0 - e * np.cos(ek))
+        ek -= step
+        if np.max(np.abs(step)) < KEPLER_TOL_RAD:
+            break
+    sin_e, cos_e = np.sin(ek), np.cos(ek)
+    one_m_ecos = 1.0 - e * cos_e
+    ek_dot = n / one_m_ecos
+    sq = math.sqrt(1.0 - e * e)
+    nu = np.arctan2(sq * sin_e, cos_e - e)
+    nu_dot = ek_dot * sq / one_m_ecos
+    phi = nu + eph.omega_rad
+    s2, c2 = np.sin(2.0 * phi), np.cos(2.0 * phi)
+    du = eph.cus_rad * s2 + eph.cuc_rad * c2
+    dr = eph.crs_m * s2 + eph.crc_m * c2
+    di = eph.cis_rad * s2 + eph.cic_rad * c2
+    u = phi + du
+    r = a * one_m_ecos + dr
+    inc = eph.i0_rad + di + eph.idot_rad_s * tk
+    u_dot = nu_dot * (1.0 + 2.0 * (eph.cus_rad * c2 - eph.cuc_rad * s2))
+    r_dot = a * e * sin_e * ek_dot + 2.0 * nu_dot * (eph.crs_m * c2 - eph.crc_m * s2)
+    inc_dot = eph.idot_rad_s + 2.0 * nu_dot * (eph.cis_rad * c2 - eph.cic_rad * s2)
+    xp, yp = r * np.cos(u), r * np.sin(u)
+    xp_dot = r_dot * np.cos(u) - r * u_dot * np.sin(u)
+    yp_dot = r_dot * np.sin(u) + r * u_dot * np.cos(u)
+    om_dot = eph.omega_dot_rad_s - OMEGA_EARTH_RAD_S
+    om = eph.omega0_rad + om_dot * tk - OMEGA_EARTH_RAD_S * eph.toe_s
+    so, co = np.sin(om), np.cos(om)
+    si, ci = np.sin(inc), np.cos(inc)
+    x = xp * co - yp * ci * so
+    y = xp * so + yp * ci * co
+    z = yp * si
+    vx = xp_dot * co - yp_dot * ci * so + yp * si * so * inc_dot - y * om_dot
+    vy = xp_dot * so + yp_dot * ci * co - yp * si * co * inc_dot + x * om_dot
+    vz = yp_dot * si + yp * ci * inc_dot
+    dt_clk = _wrap_half_week(t - eph.toc_gps_s)
+    rel = F_REL_S_SQRT_M * e * eph.sqrt_a_sqrt_m
+    clock = eph.af0_s + eph.af1_s_s * dt_clk + eph.af2_s_s2 * dt_clk**2 + rel * sin_e - eph.tgd_s
+    drift = eph.af1_s_s + 2.0 * eph.af2_s_s2 * dt_clk + rel * cos_e * ek_dot
+    return np.stack([x, y, z], axis=-1), np.stack([vx, vy, vz], axis=-1), clock, drift
+
+
+
+def satellite_state_looped(eph: Any, t_tx_gps_s: ArrayLike) -> tuple[Array, Array, Array, Array]:
+    """:func:`satellite_state` with a sequence of records answered one record at a time."""
+    if isinstance(eph, Ephemeris):
+        return satellite_state_one_record(eph, t_tx_gps_s)
+    t = np.atleast_1d(np.asarray(t_tx_gps_s, dtype=float))
+    rows = [satellite_state_one_record(e, t if t.ndim == 1 else t[i]) for i, e in enumerate(eph)]
+    return tuple(np.stack([r[k] for r in rows]) for k in range(4))  # type: ignore[return-value]
+
+
+def propagate_numpy(omega0_rad_s: ArrayLike, t_s: ArrayLike, inertia_kg_m2: ArrayLike,
+                    max_step_s: float = dynamics.DEFAULT_MAX_STEP_S) -> dynamics.Propagation:
+    """``dynamics.propagate`` as it was: RK4 as a numpy loop over the dense right-hand side."""
+    j = dynamics.validate_inertia(inertia_kg_m2)
+    lin_b, lin_c = dynamics._linear_maps(j)
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    w0 = np.asarray(omega0_rad_s, dtype=float)
+    lead = w0.shape[:-1]
+    w0 = w0.reshape(-1, 3)
+    t_end = float(t.max()) if t.size else 0.0
+    n_uniform = int(np.ceil(t_end / max_step_s)) + 1
+    grid, inverse = np.unique(np.concatenate([np.linspace(0.0, t_end, n_uniform), t]), return_inverse=True)
+
+    def rhs(y: Array) -> Array:
+        return np.matmul(lin_c + (y[:, 4:7] @ lin_b).reshape(-1, 25, 25), y[:, :, None])[:, :, 0]
+
+    y = np.zeros((w0.shape[0], 25))
+    y[:, 3] = 1.0
+    y[:, 4:7] = w0
+    y[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
+    out = np.empty((grid.size, w0.shape[0], 25))
+    out[0] = y
+    for k in range(1, grid.size):
+        dt = grid[k] - grid[k - 1]
+        k1 = rhs(y)
+        k2 = rhs(y + (0.5 * dt) * k1)
+        k3 = rhs(y + (0.5 * dt) * k2)
+        k4 = rhs(y + dt * k3)
+        y = y + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        y[:, :4] /= np.linalg.norm(y[:, :4], axis=1, keepdims=True)
+        out[k] = y
+    sel = np.moveaxis(out[inverse[n_uniform:]], 0, 1).reshape((*lead, t.size, 25))
+    m = sel[..., 7:].reshape((*lead, t.size, 6, 3))
+    return dynamics.Propagation(t_s=t, p=sel[..., :4], omega_rad_s=sel[..., 4:7],
+                                phi_theta_theta=quat.dcm_body_eci(sel[..., :4]),
+                                phi_theta_omega=m[..., :3, :], phi_omega_omega=m[..., 3:, :])
+
+
+def chi2_quantile_stats(probability: float, dof: int) -> float:
+    """The chi-square quantile as scipy.stats gives it."""
+    return float(chi2.ppf(probability, dof))
+
+
+def detection_threshold_stats(false_alarm_probability: float, n_blocks: int, n_cells: int) -> float:
+    """``acquisition.detection_threshold`` through scipy.stats' Gamma distribution."""
+    return float(gamma.isf(false_alarm_probability / n_cells, n_blocks) / n_blocks)

@@ -1,0 +1,125 @@
+"""Issue 14: the fast paths change no output. ``spin-att process`` on bags/mica_small with the
+code paths of before the speed work (kept in :mod:`old_paths`) against the shipped code.
+
+Every topic has the same messages in the same order with the same log times; every string,
+integer and array shape is equal and every float agrees to 1e-9 (relative to max(1, |x|)),
+except the one documented tolerance: an LM solver's reported ``iterations`` may differ by one,
+because its stopping test compares a cost decrease with a threshold, and rounding-level
+differences in the propagation (numba vs numpy summation order, ~1e-15) can move a step whose
+decrease is at the threshold across it; the solution itself agrees to 1e-9.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import old_paths
+from spin_att_nodes.attitude import batch, dynamics, mag_hci
+from spin_att_nodes.gnss import acquisition, ephemeris
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline import tracker
+from spin_att_nodes.pipeline.process import run_process
+from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
+
+from conftest import SMALL_BAG
+
+REL_TOL = 1e-9
+ITERATION_FIELDS = {".iterations"}
+
+
+def _fields(msg: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    if hasattr(msg, "__dataclass_fields__"):
+        for name in msg.__dataclass_fields__:
+            yield from _fields(getattr(msg, name), f"{prefix}.{name}")
+    elif isinstance(msg, list | tuple):
+        for i, v in enumerate(msg):
+            yield from _fields(v, f"{prefix}[{i}]")
+    else:
+        yield prefix, msg
+
+
+def _messages(bag: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
+    out: dict[str, list[tuple[int, dict[str, Any]]]] = {}
+    with BagReader(bag) as reader:
+        for topic, _, t_ns, msg in reader.messages():
+            out.setdefault(topic, []).append((t_ns, dict(_fields(msg))))
+    return out
+
+
+def _differences(fast: Path, old: Path) -> list[str]:
+    a, b = _messages(fast), _messages(old)
+    bad = [f"topics {sorted(set(a) ^ set(b))} in one bag only"] if set(a) != set(b) else []
+    for topic in sorted(set(a) & set(b)):
+        if len(a[topic]) != len(b[topic]):
+            bad.append(f"{topic}: {len(a[topic])} != {len(b[topic])} messages")
+            continue
+        for i, ((ta, fa), (tb, fb)) in enumerate(zip(a[topic], b[topic], strict=True)):
+            if ta != tb or fa.keys() != fb.keys():
+                bad.append(f"{topic}[{i}]: log time or fields differ")
+                continue
+            for key, va in fa.items():
+                vb = fb[key]
+                if isinstance(va, np.ndarray | float):
+                    xa, xb = np.asarray(va, dtype=float), np.asarray(vb, dtype=float)
+                    if xa.shape != xb.shape or not np.array_equal(np.isnan(xa), np.isnan(xb)):
+                        bad.append(f"{topic}[{i}]{key}: shape or NaNs differ")
+                    elif np.any(np.abs(xa - xb) > REL_TOL * np.maximum(1.0, np.abs(xa))):
+                        bad.append(f"{topic}[{i}]{key}: max |diff| {np.nanmax(np.abs(xa - xb)):.3g}")
+                elif key in ITERATION_FIELDS and topic.endswith("/batch"):
+                    if abs(int(va) - int(vb)) > 1:
+                        bad.append(f"{topic}[{i}]{key}: {va} vs {vb}")
+                elif va != vb:
+                    bad.append(f"{topic}[{i}]{key}: {va!r} != {vb!r}")
+    return bad
+
+
+@pytest.fixture(scope="module")
+def processed_old_paths(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """bags/mica_small through ``run_process`` with every pre-issue-14 hot function patched in."""
+    out = tmp_path_factory.mktemp("old_paths") / "mica_small_old"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ephemeris, "satellite_state", old_paths.satellite_state_looped)
+        mp.setattr(tracker, "satellite_state", old_paths.satellite_state_looped)
+        mp.setattr(dynamics, "propagate", old_paths.propagate_numpy)
+        mp.setattr(batch, "chi2_quantile", old_paths.chi2_quantile_stats)
+        mp.setattr(mag_hci, "chi2_quantile", old_paths.chi2_quantile_stats)
+        mp.setattr(acquisition, "detection_threshold", old_paths.detection_threshold_stats)
+        mp.setattr(tracker, "detection_threshold", old_paths.detection_threshold_stats)
+        run_process(SMALL_BAG, out, stages_from_file(default_params_file()))
+    return out
+
+
+def test_every_output_topic_equals_the_old_code_paths(processed_small: Path, processed_old_paths: Path) -> None:
+    assert _differences(processed_small, processed_old_paths) == []
+
+
+def test_the_comparison_sees_a_change(processed_small: Path, tmp_path: Path) -> None:
+    """The check above can fail: satellite positions moved by 100 m (5e-9 of the range) move the
+    lines of sight beyond the tolerance."""
+    real = ephemeris.satellite_state
+
+    def nudged(eph: Any, t: Any) -> Any:
+        pos, vel, clk, drift = real(eph, t)
+        return pos + 100.0, vel, clk, drift
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ephemeris, "satellite_state", nudged)
+        mp.setattr(tracker, "satellite_state", nudged)
+        run_process(SMALL_BAG, tmp_path / "nudged", stages_from_file(default_params_file(), ["tracker", "diff_phase"]))
+    bad = _differences(processed_small, tmp_path / "nudged")
+    assert any(line.startswith("/gnss/") for line in bad), bad
+
+
+def test_compiled_propagation_equals_the_numpy_loop_it_replaced() -> None:
+    """The numba kernel integrates what the numpy loop did, to rounding (a non-diagonal J: every coupling)."""
+    inertia = np.array([[0.5, 0.01, 0.0], [0.01, 10.0, 0.1], [0.0, 0.1, 10.2]])
+    rng = np.random.default_rng(14)
+    w0 = rng.normal(size=(5, 3)) * [3.0, 0.3, 0.3]
+    t = np.concatenate([[0.0, 0.0], np.sort(rng.uniform(0.0, 6.0, 200))])
+    fast, ref = dynamics.propagate(w0, t, inertia), old_paths.propagate_numpy(w0, t, inertia)
+    for name in ("p", "omega_rad_s", "phi_theta_theta", "phi_theta_omega", "phi_omega_omega"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=0, atol=1e-12, err_msg=name)
