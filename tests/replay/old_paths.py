@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2, gamma
 
-from spin_att_nodes.attitude import dynamics, quaternion as quat
+from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.constants import F_REL_S_SQRT_M, MU_EARTH_M3_S2, OMEGA_EARTH_RAD_S
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
 

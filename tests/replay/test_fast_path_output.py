@@ -18,14 +18,13 @@ import numpy as np
 import pytest
 
 import old_paths
+from conftest import SMALL_BAG
 from spin_att_nodes.attitude import batch, dynamics, mag_hci
 from spin_att_nodes.gnss import acquisition, ephemeris
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline import tracker
 from spin_att_nodes.pipeline.process import run_process
 from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
-
-from conftest import SMALL_BAG
 
 REL_TOL = 1e-9
 ITERATION_FIELDS = {".iterations"}

@@ -33,7 +33,7 @@ import numpy as np
 from spin_att_nodes.attitude.diff_phase import line_of_sight_eci, single_difference
 from spin_att_nodes.constants import LAMBDA_L1_M
 from spin_att_nodes.gnss.ephemeris import EphemerisSet
-from spin_att_nodes.io.convert import ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg, ReceiverState
+from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
 
@@ -127,16 +127,15 @@ class DiffPhaseStage:
         for m in tracks:
             if int(m.status) == STATUS_TRACKED and len(m.t_rel_s) > 0:
                 by_prn.setdefault(int(m.prn), {})[str(m.antenna_id)] = m
-        pairs = [(prn, by_prn[prn]) for prn in sorted(by_prn)]
-        pairs = [(prn, pair[cfg.antenna_a], pair[cfg.antenna_b]) for prn, pair in pairs
-                 if cfg.antenna_a in pair and cfg.antenna_b in pair]
+        pairs = [(prn, by_prn[prn][cfg.antenna_a], by_prn[prn][cfg.antenna_b]) for prn in sorted(by_prn)
+                 if cfg.antenna_a in by_prn[prn] and cfg.antenna_b in by_prn[prn]]
         sds = [single_difference(
             ta.t_rel_s, ta.carrier_phase_cycles, ta.carrier_phase_sigma_cycles, ta.data_bits,
             tb.t_rel_s, tb.carrier_phase_cycles, tb.carrier_phase_sigma_cycles, tb.data_bits,
             LAMBDA_L1_M, tb.doppler_hz,
         ) for _, ta, tb in pairs]
         reasons, solve = [], []
-        for i, ((prn, ta, tb), sd) in enumerate(zip(pairs, sds)):
+        for i, ((prn, ta, tb), sd) in enumerate(zip(pairs, sds, strict=True)):
             reasons.append("")
             if stamp_ns(tb) != stamp_ns(ta):
                 reasons[i] = "tracks of A and B have different stamps"
@@ -153,11 +152,11 @@ class DiffPhaseStage:
                     solve.append((i, eph, t_mid))
         los = np.full((len(pairs), 3), np.nan)
         if solve:  # every line of sight of the burst in one light-time solution
-            idx, ephs, t_mid = zip(*solve)
+            idx, ephs, t_mid = zip(*solve, strict=True)
             rx = [rocket_position_ecef_m(self._states, t) for t in t_mid]
             los[list(idx)] = line_of_sight_eci(ephs, rx, t_mid, self._epoch(stamp_ns(pairs[0][1])))
         return [self._message(burst_index, prn, ta, sd, los[i], reasons[i])
-                for i, ((prn, ta, _), sd) in enumerate(zip(pairs, sds))]
+                for i, ((prn, ta, _), sd) in enumerate(zip(pairs, sds, strict=True))]
 
     def _epoch(self, t_ns: int) -> float:
         return float(self._eci_epoch_gps_s if self._eci_epoch_gps_s is not None else ns_to_gps_s(t_ns))
