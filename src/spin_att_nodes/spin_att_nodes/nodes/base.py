@@ -63,6 +63,7 @@ from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription_content_filter_options import ContentFilterOptions
 
 from spin_att_nodes.io.typestore import deserialize, header, msg_type, serialize
 from spin_att_nodes.pipeline.stage import Output, Stage
@@ -497,7 +498,13 @@ class OrderedLogTimeMatcher(LogTimeMatcher):
 
 class LogTimeSource:
     """Subscribes ``node`` to a source's ``/<source>/topics`` and ``/<source>/log_times`` and feeds
-    a :class:`LogTimeMatcher`; ``deliver(ready)`` gets every batch of paired messages."""
+    a :class:`LogTimeMatcher`; ``deliver(ready)`` gets every batch of paired messages.
+
+    With ``only``, the log-time subscription is content-filtered to those topics (a DDS filter on
+    ``frame_id``, order kept): replay announces every message it sends, and a stage that takes a
+    few of its topics would otherwise handle all of them (17 000 callbacks per node on the 60 s
+    flight, issue 14).
+    """
 
     def __init__(
         self,
@@ -505,13 +512,20 @@ class LogTimeSource:
         source: str,
         deliver: Callable[[list[tuple[str, Any, int | None]]], None],
         matcher: LogTimeMatcher | None = None,
+        only: Iterable[str] | None = None,
     ):
         self.matcher = matcher if matcher is not None else LogTimeMatcher()
         self._deliver = deliver
         names = (topics_topic(source), log_times_topic(source))
+        wanted = sorted(only) if only is not None else None
+        filtered = (
+            ContentFilterOptions(" OR ".join(f"frame_id = %{i}" for i in range(len(wanted))), [f"'{t}'" for t in wanted])
+            if wanted else None
+        )
         self._subs = [
             node.create_subscription(ros_type("std_msgs/msg/String"), names[0], self._on_topics, qos_for(names[0])),
-            node.create_subscription(ros_type("std_msgs/msg/Header"), names[1], self._on_time, qos_for(names[1])),
+            node.create_subscription(ros_type("std_msgs/msg/Header"), names[1], self._on_time, qos_for(names[1]),
+                                     content_filter_options=filtered),
         ]
 
     def data(self, topic: str, item: Any) -> None:
@@ -603,7 +617,8 @@ class StageNode(GraphNode):
         self._last_stamp_ns = 0
         self._end = EndWatch(self, upstream, self.stage.input_topics, end_timeout_s, self._finish)
         self._log_times = (
-            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics))
+            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics),
+                          only=self.stage.input_topics)
             if "replay" in upstream
             else None
         )
