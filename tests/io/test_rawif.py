@@ -11,7 +11,7 @@ from spin_att_nodes.cli import main
 from spin_att_nodes.cli.import_if import periodic_bursts, utc_to_gps_ns
 from spin_att_nodes.constants import SECONDS_PER_WEEK
 from spin_att_nodes.gnss.ephemeris import SHIPPED_NAV_DIR
-from spin_att_nodes.io.bag import BagReader, BagWriter
+from spin_att_nodes.io.bag import BagReader, BagWriter, read_custom_data
 from spin_att_nodes.io.convert import (
     RF_BURST,
     ephemeris_from_msg,
@@ -20,6 +20,7 @@ from spin_att_nodes.io.convert import (
     rf_burst_samples,
     rf_burst_to_msg,
 )
+from spin_att_nodes.io.gpstime import TIME_BASE_KEY, gps_to_ros_ns
 from spin_att_nodes.io.rawif import (
     ENCODINGS,
     RawIfError,
@@ -28,6 +29,7 @@ from spin_att_nodes.io.rawif import (
     samples_in_file,
     write_raw,
 )
+from spin_att_nodes.io.typestore import stamp_ns
 
 IF_DATA = Path(__file__).resolve().parents[1] / "data" / "if"
 PEREGRINE = IF_DATA / "peregrine" / "test_samples.dat"
@@ -144,7 +146,7 @@ def _write_burst_bag(path: Path, complex_: bool) -> None:
             samples = rng.choice(np.array([-3, -1, 1, 3], np.int8), size=shape)
             msg = rf_burst_to_msg(t_ns, k, 1.325e9, 5.714e6, 1575.42e6, 1.405e6, 2, ["A", "B"],
                                   [[0.15, 0, 0.5], [-0.15, 0, 0.5]], samples)
-            writer.write("/rf/bursts", RF_BURST, msg, t_ns)
+            writer.write("/rf/bursts", RF_BURST, msg, gps_to_ros_ns(t_ns))
 
 
 @pytest.mark.parametrize("complex_", [False, True], ids=["real", "complex"])
@@ -180,7 +182,7 @@ def test_export_marks_back_to_back_bursts_contiguous(tmp_path: Path) -> None:
             t_ns = T0_NS + k * 250_000_000 + (k == 2)
             msg = rf_burst_to_msg(t_ns, k, 0.0, 4000.0, 1575.42e6, 0.0, 8, ["A"], [[0, 0, 0]],
                                   np.full((1, 1000), k, np.int8))
-            writer.write("/rf/bursts", RF_BURST, msg, t_ns)
+            writer.write("/rf/bursts", RF_BURST, msg, gps_to_ros_ns(t_ns))
     assert main(["export-if", str(bag), "--out", str(tmp_path / "raw")]) == 0
     side = json.loads((tmp_path / "raw" / "rawif.json").read_text())
     assert side["contiguous"] is True
@@ -258,7 +260,7 @@ def test_import_pocketsdr(tmp_path: Path, path: Path, fs: float, if_hz: float, e
     assert len(msgs) == bursts and {m.samples_per_antenna for m in msgs} == {per_burst}
     assert {m.bits_per_sample for m in msgs} == {2}
     start = utc_to_gps_ns(utc)
-    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - start for m in msgs] == \
+    assert [stamp_ns(m) - start for m in msgs] == \
         [k * 50_000_000 for k in range(bursts)]
     assert msgs[0].eci_epoch_gps_s == start / 1e9
     raw = np.fromfile(path, dtype=np.int8)
@@ -297,3 +299,15 @@ def test_import_with_nav_and_receiver_state(tmp_path: Path, capsys: pytest.Captu
     assert main(["import-if", str(raw), "--sample-rate-hz", "1000", "--if-hz", "0", "--encoding", "real-int8",
                  "--start-gps-s", "1325030400", "--receiver-state", str(bad), "--out", str(tmp_path / "b2")]) == 2
     assert "bad.csv: receiver-state CSV lacks column(s) z_m, vx_m_s" in capsys.readouterr().err
+    # the RINEX header's LEAP SECONDS is the source recorded in the bag's time base ...
+    assert "brdc0010.22n LEAP SECONDS (agrees with the IERS table)" in read_custom_data(out)[TIME_BASE_KEY]
+    # ... and one that disagrees with the table is a one-line error, no bag written
+    wrong = tmp_path / "wrong.22n"
+    wrong.write_text((SHIPPED_NAV_DIR / "brdc0010.22n").read_text().replace(
+        "    18                                                      LEAP SECONDS",
+        "    19                                                      LEAP SECONDS"))
+    assert main(["import-if", str(raw), "--sample-rate-hz", "1000", "--if-hz", "0", "--encoding", "real-int8",
+                 "--start-gps-s", "1325030400", "--nav", str(wrong), "--out", str(tmp_path / "b3")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"spin-att: error: {wrong}: LEAP SECONDS 19 disagrees with the leap-second table (18 s at")
+    assert err.count("\n") == 1 and not (tmp_path / "b3").exists()

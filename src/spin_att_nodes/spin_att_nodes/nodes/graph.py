@@ -39,19 +39,12 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.nodes.base import (
-    END_TYPE,
-    TOPIC_TYPES,
-    StageNode,
-    end_topic,
-    log_times_topic,
-    new_executor,
-    qos_for,
-    ros_type,
-)
+from spin_att_nodes.nodes.base import StageNode, new_executor
+from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
+from spin_att_nodes.nodes.topics import END_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
 from spin_att_nodes.pipeline.process import RAW_TOPIC
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
 from spin_att_nodes.pipeline.stage import Stage
@@ -146,7 +139,14 @@ class GraphPlan:
                 "output": str(self.out_bag), "topics": self.recorded_topics(),
                 "expect_end_from": [SOURCE, *self.node_names],
             }},
+            **{s.name: {"ros__parameters": {"upstream": self.upstream(s)}} for s in self.stages},
         }
+
+    def upstream(self, stage: Stage) -> list[str]:
+        """The nodes of this run that publish an input topic of ``stage`` (replay: the replayed ones)."""
+        replayed = set(self.replayed_topics())
+        sources = {SOURCE: replayed, **{s.name: set(s.output_topics) for s in self.stages if s is not stage}}
+        return [name for name, topics in sources.items() if topics & set(stage.input_topics)]
 
     def ros_args(self, generated_file: Path) -> list[str]:
         """``--ros-args --params-file ...`` for every node of the run."""
@@ -191,7 +191,10 @@ class _Monitor:
 
     def _on_output(self, name: str) -> Callable[[Any], None]:
         def on_msg(msg: Any) -> None:
-            stamp = msg.header.stamp
+            hdr = msg.header if hasattr(msg, "header") else msg.transforms[0].header if msg.transforms else None
+            if hdr is None:
+                return
+            stamp = hdr.stamp
             self._reached[name] = max(self._reached[name], int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
             self._report()
 
