@@ -23,6 +23,7 @@ KEYS = {
     "rosbags": ("python3-rosbags-pip", "rosbags"),
     "mcap": ("python3-mcap-pip", "mcap"),
     "ppigrf": ("python3-ppigrf-pip", "ppigrf"),
+    "numba": ("python3-numba", "numba"),
 }
 
 
