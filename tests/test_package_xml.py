@@ -24,6 +24,7 @@ KEYS = {
     "mcap": ("python3-mcap-pip", "mcap"),
     "zstandard": ("python3-zstandard", "zstandard"),
     "ppigrf": ("python3-ppigrf-pip", "ppigrf"),
+    "numba": ("python3-numba", "numba"),
 }
 
 
