@@ -38,7 +38,8 @@ published per output topic.
 
 End of stream: once every upstream marker arrived and as many messages arrived on each input
 topic as the markers announce, the node calls ``stage.finish()``, publishes what it returns, then
-its own end marker. A message the stage cannot handle (any exception) costs one error log line.
+its own end marker. A message the stage cannot handle (any exception) is dropped: one warning line per distinct cause,
+and at the end a summary of the causes with their counts (``pipeline/causes.py``).
 The ``log_time_ns`` handed to the stage is the message's bag log time as ``spin-att process``
 sees it: for topics from ``replay`` (when it is upstream) the time replay announces on
 ``/replay/log_times`` (:class:`spin_att_nodes.nodes.log_time_matching.LogTimeMatcher`),
@@ -61,9 +62,11 @@ from rclpy.node import Node
 from spin_att_nodes.io.typestore import deserialize, serialize
 from spin_att_nodes.nodes.end_of_stream import EndWatch, publish_end
 from spin_att_nodes.nodes.log_time_matching import LogTimeSource, OrderedLogTimeMatcher, Ready, raw_callback
+from spin_att_nodes.nodes.orphan import die_with_parent
 from spin_att_nodes.nodes.params import NodeConfigError, coerce_parameter, declare_config, reject_parameter_changes
 from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
 from spin_att_nodes.nodes.topics import END_TYPE, PRODUCERS, end_topic, ros_type, stamp_or
+from spin_att_nodes.pipeline.causes import CAUSE_PREFIX, CauseLog
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 
@@ -95,6 +98,7 @@ class StageNode(GraphNode):
         """Set once the own end marker is published."""
         self.config = declare_config(self, config_cls)
         self.stage: Stage = stage_cls(self.config)
+        self.causes = CauseLog(self.get_logger().warning)
         default_upstream = sorted({PRODUCERS[t] for t in self.stage.input_topics if t in PRODUCERS})
         upstream = self._string_list("upstream", default_upstream, "nodes whose /<node>/end ends the input")
         self.exit_on_end = bool(
@@ -118,7 +122,8 @@ class StageNode(GraphNode):
         self._last_stamp_ns = 0
         self._end = EndWatch(self, upstream, self.stage.input_topics, end_timeout_s, self._finish)
         self._log_times = (
-            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics))
+            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics),
+                          only=self.stage.input_topics)
             if "replay" in upstream
             else None
         )
@@ -154,8 +159,10 @@ class StageNode(GraphNode):
                 self._last_stamp_ns = stamp_or(msg, self._last_stamp_ns)
                 t_ns = self._last_stamp_ns if log_time_ns is None else log_time_ns
                 self.publish(self.stage.on_message(topic, msg, t_ns))
-            except Exception as exc:  # a bad message costs one log line, not the node
-                self.get_logger().error(f"{topic}: message dropped: {type(exc).__name__}: {exc}")
+            except Exception as exc:  # a bad message costs one cause (one log line), not the node
+                self.causes.warn(f"{topic}: message dropped: {type(exc).__name__}: {exc}")
+            finally:
+                self.causes.drain(self.stage)
             self._end.count(topic)
 
     def publish(self, outputs: Iterable[Output]) -> None:
@@ -170,7 +177,11 @@ class StageNode(GraphNode):
         try:
             self.publish(self.stage.finish())
         except Exception as exc:
-            self.get_logger().error(f"finish failed: {type(exc).__name__}: {exc}")
+            self.causes.warn(f"finish failed: {type(exc).__name__}: {exc}")
+        finally:
+            self.causes.drain(self.stage)
+        for line in self.causes.summary():
+            self.get_logger().warning(f"{CAUSE_PREFIX}{line}")
         publish_end(self, self._end_pub, self.published, self._last_stamp_ns)
         self.done.set()
 
@@ -206,6 +217,7 @@ def run_node(make_node: Callable[[], GraphNode], args: list[str] | None = None) 
     or interrupted, 1 when the node reports ``failed`` (a non-empty reason), 2 bad parameters (one
     log line); other exceptions propagate.
     """
+    die_with_parent()
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     status = 0

@@ -40,6 +40,7 @@ from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.nodes.base import StageNode, new_executor
+from spin_att_nodes.nodes.orphan import PARENT_ENV
 from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
@@ -70,6 +71,7 @@ class GraphPlan:
     specs: list[StageSpec]
     stages: list[Stage]
     drop_raw: bool = False
+    allow_partial: bool = False
     bag_topics: dict[str, str] = field(default_factory=dict)
     start_ns: int = 0
     end_ns: int = 0
@@ -133,7 +135,7 @@ class GraphPlan:
         return {
             SOURCE: {"ros__parameters": {
                 "bag": str(self.in_bag), "topics": self.replayed_topics(),
-                "wait_for_subscribers": self.replay_waits_for(),
+                "wait_for_subscribers": self.replay_waits_for(), "allow_partial": self.allow_partial,
             }},
             SINK: {"ros__parameters": {
                 "output": str(self.out_bag), "topics": self.recorded_topics(),
@@ -232,9 +234,13 @@ def _write_generated(plan: GraphPlan, directory: Path) -> Path:
 
 
 def run_in_process(
-    plan: GraphPlan, domain_id: int, progress: Callable[[int, int, int], Any] | None = None
+    plan: GraphPlan, domain_id: int, progress: Callable[[int, int, int], Any] | None = None,
+    stop_requested: Callable[[], bool] = lambda: False,
 ) -> dict[str, int]:
     """Run the graph in this process on one executor; returns record's counts.
+
+    ``stop_requested`` is polled between callbacks; true stops the run as Ctrl-C does (raises
+    KeyboardInterrupt outside any callback, so record's writes are never cut in the middle).
 
     Raises:
         GraphError: a node failed to start or the subscribers did not show up in time.
@@ -248,11 +254,14 @@ def run_in_process(
                 stage_cls, config_cls = spec.load()
                 graph.add(StageNode(stage_cls, config_cls, spec.name, context=ctx))
             monitor = _Monitor(graph.add(rclpy.create_node("graph_monitor", context=ctx)), plan, progress)
-            if not graph.spin_until(lambda: not monitor.short(), STARTUP_TIMEOUT_S):
+            if not graph.spin_until(lambda: stop_requested() or not monitor.short(), STARTUP_TIMEOUT_S):
                 raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
-            replay = graph.add(ReplayNode(context=ctx))
-            graph.spin_until(record.done.is_set, float("inf"))
-            if replay.failed:
+            replay = graph.add(ReplayNode(context=ctx)) if not stop_requested() else None
+            graph.spin_until(lambda: stop_requested() or record.done.is_set() or bool(replay and replay.failed),
+                             float("inf"))  # a failed replay sends no end marker: record would wait forever
+            if stop_requested():
+                raise KeyboardInterrupt
+            if replay is not None and replay.failed:
                 raise GraphError(f"replay: {replay.failed}")
             return record.counts
 
@@ -320,6 +329,7 @@ def run_processes(
     """
     env = ros_env()
     env["ROS_DOMAIN_ID"] = str(domain_id)
+    env[PARENT_ENV] = str(os.getpid())  # the nodes die with this process (nodes/orphan.py)
     env.setdefault("CI", "true")  # the nodes' own output stays plain lines in the logs
     log_dir.mkdir(parents=True, exist_ok=True)
     generated = _write_generated(plan, log_dir)

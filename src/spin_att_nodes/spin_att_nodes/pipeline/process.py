@@ -4,9 +4,14 @@ Messages stream from the input bag through every stage whose inputs include thei
 stage outputs cascade to downstream stages and are written to the output bag as produced.
 Memory does not grow with the bag: only what the stages buffer (a few bursts) is held.
 
-As in the nodes (``nodes/base.py: StageNode``), a message a stage cannot handle costs one
-warning line and is dropped, and a failing ``finish()`` costs one line; so ``process`` and
-``graph`` give the same output on the same bag. Anything else that stops the run (Ctrl-C, a
+As in the nodes (``nodes/base.py: StageNode``), a message a stage cannot handle is dropped and
+a failing ``finish()`` is noted; so ``process`` and ``graph`` give the same output on the same
+bag. Warnings go through a :class:`spin_att_nodes.pipeline.causes.CauseLog`: one line per
+distinct cause, then a count, and a summary of the causes at the end (``ProcessResult.causes``).
+
+Nothing is lost silently: reading fewer input messages than the input bag's own counts is an
+error (``BagIncomplete``), or with ``allow_partial`` a warning, and the run information then
+says ``complete: false`` with the shortfall under ``missing``. Anything else that stops the run (Ctrl-C, a
 bag read error, an exception outside the stages) still leaves a finalized, readable output bag
 holding everything written up to that point, and raises :class:`ProcessAborted` saying so.
 
@@ -26,8 +31,16 @@ from typing import Any
 
 import yaml
 
-from spin_att_nodes.io.bag import BagReader, BagWriter, read_custom_data, rewrite_with_custom_data
+from spin_att_nodes.io.bag import (
+    BagError,
+    BagReader,
+    BagWriter,
+    describe_missing,
+    read_custom_data,
+    rewrite_with_custom_data,
+)
 from spin_att_nodes.io.typestore import deserialize
+from spin_att_nodes.pipeline.causes import CauseLog
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 RAW_TOPIC = "/rf/bursts"
@@ -46,6 +59,12 @@ class ProcessResult:
     complete: bool = False
     aborted: str = ""
     dropped: int = 0
+    missing: dict[str, list[int]] = field(default_factory=dict)
+    """topic -> [messages read, messages the input bag counts], for topics that fell short."""
+    causes: list[str] = field(default_factory=list)
+    """Warning summary: one line per distinct cause, ``N x <first occurrence>``."""
+    converged: dict[str, int] = field(default_factory=dict)
+    """Attitude batch topic -> batches that converged (a batch that did not is a warning cause)."""
     flight_s: float = 0.0
     wall_s: float = 0.0
 
@@ -91,10 +110,10 @@ def read_run_info(bag: str | Path) -> dict[str, Any] | None:
 class _Chain:
     """The stages in graph order; outputs cascade downstream and into ``sink``."""
 
-    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], warn: Callable[[str], None]):
+    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], causes: CauseLog):
         self.stages = list(stages)
         self.sink = sink
-        self.warn = warn
+        self.causes = causes
         self.dropped = 0
 
     def feed(self, index: int, topic: str, msg: Any, log_time_ns: int) -> None:
@@ -102,10 +121,12 @@ class _Chain:
         stage = self.stages[index]
         try:
             outputs = stage.on_message(topic, msg, log_time_ns)
-        except Exception as exc:  # as StageNode: one line, the message is dropped
+        except Exception as exc:  # as StageNode: one cause, the message is dropped
             self.dropped += 1
-            self.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
+            self.causes.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
             return
+        finally:
+            self.causes.drain(stage)
         self.cascade(index, outputs)
 
     def finish(self, index: int) -> None:
@@ -114,8 +135,10 @@ class _Chain:
         try:
             outputs = stage.finish()
         except Exception as exc:
-            self.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
+            self.causes.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
             return
+        finally:
+            self.causes.drain(stage)
         self.cascade(index, outputs)
 
     def cascade(self, start: int, outputs: list[Output]) -> None:
@@ -125,6 +148,15 @@ class _Chain:
             for j in range(start + 1, len(self.stages)):
                 if out.topic in self.stages[j].input_topics:
                     self.feed(j, out.topic, out.msg, out.log_time_ns)
+
+
+def count_batch(topic: str, msg: Any, converged: dict[str, int], causes: CauseLog) -> None:
+    """Count an attitude batch (a message with ``converged``) by topic; one that did not converge is a cause."""
+    if not hasattr(msg, "converged"):
+        return
+    converged[topic] = converged.get(topic, 0) + bool(msg.converged)
+    if not msg.converged:
+        causes.warn(f"{topic}: batch not converged: {msg.status_reason or 'no reason given'}")
 
 
 def _ignore(_: str) -> None:
@@ -138,6 +170,8 @@ def run_process(
     drop_raw: bool = False,
     progress: Callable[[int, int, int], Any] | None = None,
     warn: Callable[[str], None] = _ignore,
+    allow_partial: bool = False,
+    stop_requested: Callable[[], bool] = lambda: False,
 ) -> ProcessResult:
     """Run ``stages`` (in graph order) over ``in_bag`` and write everything to ``out_bag``.
 
@@ -147,24 +181,38 @@ def run_process(
         stages: the stages, in graph order (``pipeline/registry.py``).
         drop_raw: leave ``/rf/bursts`` out of the output.
         progress: called as ``progress(log_time_ns, start_ns, end_ns)`` after each input message.
-        warn: receives one line per dropped message.
+        warn: receives the first line of each warning cause (:class:`CauseLog`).
+        allow_partial: go on when fewer input messages can be read than the bag counts (a
+            warning; ``complete`` is then false and ``missing`` has the numbers).
+        stop_requested: polled between messages; true stops the run as Ctrl-C does (the signal
+            handlers of ``spin-att process`` only set a flag, so no signal can land inside a
+            write and every output is finalized whole).
 
     Input topics that a stage produces itself (old estimates in a reprocessed bag) are not
     copied, so the output holds one version of each.
 
     Raises:
-        ProcessAborted: the run stopped early (Ctrl-C or an exception, kept as ``cause``);
-            the output bag is finalized and holds everything up to that point.
+        ProcessAborted: the run stopped early (Ctrl-C, an input bag that cannot be read whole,
+            or an exception, kept as ``cause``); the output bag is finalized and holds
+            everything up to that point.
     """
     out_bag = Path(out_bag)
     result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages])
     produced = {topic for stage in stages for topic in stage.output_topics}
     wall0 = time.perf_counter()
     failure: BaseException | None = None
-    with BagReader(in_bag) as reader, BagWriter(out_bag) as writer:
+    causes = CauseLog(warn)
+    with BagReader(in_bag, allow_partial=allow_partial) as reader, BagWriter(out_bag) as writer:
         start_ns, end_ns = reader.start_ns, reader.end_ns
         writer.leap_seconds_source = reader.leap_seconds_source or writer.leap_seconds_source
-        chain = _Chain(stages, lambda out: writer.write(out.topic, out.typename, out.msg, out.log_time_ns), warn)
+        if reader.fallback:
+            causes.warn(f"{in_bag}: {reader.fallback}")
+
+        def sink(out: Output) -> None:
+            writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
+            count_batch(out.topic, out.msg, result.converged, causes)
+
+        chain = _Chain(stages, sink, causes)
         last_ns = start_ns
         try:
             for topic, typename, t_ns, raw in reader.raw_messages():
@@ -180,13 +228,21 @@ def run_process(
                 last_ns = t_ns
                 if progress is not None:
                     progress(t_ns, start_ns, end_ns)
+                if stop_requested():
+                    raise KeyboardInterrupt
+            if reader.missing:
+                causes.warn(f"{in_bag}: messages missing, going on without them (--allow-partial): "
+                            f"{describe_missing(reader.missing)}")
             for i in range(len(stages)):
                 chain.finish(i)
-            result.complete = True
+            result.complete = not reader.missing
         except (KeyboardInterrupt, Exception) as exc:  # finalize, then report what the bag holds
             failure = exc
-            reason = "interrupted" if isinstance(exc, KeyboardInterrupt) else f"{type(exc).__name__}: {exc}"
+            reason = ("interrupted" if isinstance(exc, KeyboardInterrupt)
+                      else str(exc) if isinstance(exc, BagError) else f"{type(exc).__name__}: {exc}")
             result.aborted = reason.splitlines()[0] if reason else type(exc).__name__
+        result.missing = {t: [got, want] for t, (got, want) in reader.missing.items()}
+        result.causes = causes.summary()
         result.flight_s = (last_ns - start_ns) * 1e-9
         result.dropped = chain.dropped
         result.counts = dict(writer.counts)
