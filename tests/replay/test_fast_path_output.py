@@ -24,7 +24,7 @@ from spin_att_nodes.gnss import acquisition, ephemeris
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline import tracker
 from spin_att_nodes.pipeline.process import run_process
-from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
+from spin_att_nodes.pipeline.registry import stages_from_file
 
 REL_TOL = 1e-9
 ITERATION_FIELDS = {".iterations"}
@@ -77,7 +77,7 @@ def _differences(fast: Path, old: Path) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def processed_old_paths(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def processed_old_paths(tmp_path_factory: pytest.TempPathFactory, ideal_params: Path) -> Path:
     """bags/mica_small through ``run_process`` with every pre-issue-14 hot function patched in."""
     out = tmp_path_factory.mktemp("old_paths") / "mica_small_old"
     with pytest.MonkeyPatch.context() as mp:
@@ -88,7 +88,7 @@ def processed_old_paths(tmp_path_factory: pytest.TempPathFactory) -> Path:
         mp.setattr(mag_hci, "chi2_quantile", old_paths.chi2_quantile_stats)
         mp.setattr(acquisition, "detection_threshold", old_paths.detection_threshold_stats)
         mp.setattr(tracker, "detection_threshold", old_paths.detection_threshold_stats)
-        run_process(SMALL_BAG, out, stages_from_file(default_params_file()))
+        run_process(SMALL_BAG, out, stages_from_file(ideal_params))  # the parameters of processed_small
     return out
 
 
@@ -96,7 +96,7 @@ def test_every_output_topic_equals_the_old_code_paths(processed_small: Path, pro
     assert _differences(processed_small, processed_old_paths) == []
 
 
-def test_the_comparison_sees_a_change(processed_small: Path, tmp_path: Path) -> None:
+def test_the_comparison_sees_a_change(processed_small: Path, ideal_params: Path, tmp_path: Path) -> None:
     """The check above can fail: satellite positions moved by 100 m (5e-9 of the range) move the
     lines of sight beyond the tolerance."""
     real = ephemeris.satellite_state
@@ -108,7 +108,7 @@ def test_the_comparison_sees_a_change(processed_small: Path, tmp_path: Path) -> 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(ephemeris, "satellite_state", nudged)
         mp.setattr(tracker, "satellite_state", nudged)
-        run_process(SMALL_BAG, tmp_path / "nudged", stages_from_file(default_params_file(), ["tracker", "diff_phase"]))
+        run_process(SMALL_BAG, tmp_path / "nudged", stages_from_file(ideal_params, ["tracker", "diff_phase"]))
     bad = _differences(processed_small, tmp_path / "nudged")
     assert any(line.startswith("/gnss/") for line in bad), bad
 
