@@ -8,7 +8,10 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_default_60s``, simul
   time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls);
 * ``process``: the whole ``spin-att process`` run (bag reading and writing included);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
-  loopback), start-up included, as ``make demo`` runs it.
+  loopback), start-up included, as ``make demo`` runs it;
+* ``campaign``: 10 runs of a 10 s flight (simulate, process, score), first one after another in
+  this process, then as ``spin-att campaign`` on a LocalCluster with one worker per core (cluster
+  start-up included); its ratio to the first (``--campaign-only`` runs just this entry).
 
 Prints each one's realtime factor (flight time / wall time) and writes ``bench/results.json``;
 for the attitude stage also the mean time per batch and the mean number of restarts.
@@ -98,6 +101,39 @@ def time_graph(bag: Path, out: Path, params: Path | None, flight_s: float) -> di
     return _entry(flight_s, wall_s)
 
 
+BENCH_CAMPAIGN: dict[str, Any] = {
+    "name": "bench", "seeds": 5, "set": {"window.duration_s": 10.0},
+    "grid": {"bursts.duration_s": [0.0114, 0.0228]},
+}
+"""The campaign entry: 10 runs (2 burst lengths x 5 seeds) of 10 s flights of the default scenario."""
+
+
+def time_campaign(scratch: Path, workers: int) -> dict[str, Any]:
+    """The same 10 runs one after another in this process, then as a campaign on a LocalCluster."""
+    from spin_att_nodes.campaign.runner import run_campaign
+    from spin_att_nodes.campaign.spec import check_runs, spec_from_dict
+    from spin_att_nodes.campaign.task import run_task
+    from spin_att_nodes.cli._progress import progress
+    from spin_att_nodes.sim.scenario import DEFAULT_SCENARIO
+
+    spec = spec_from_dict({**BENCH_CAMPAIGN, "scenario": DEFAULT_SCENARIO.stem})
+    runs = check_runs(spec)
+    flight_s = sum(spec.scenario_for(r).window.duration_s for r in runs)
+    t0 = time.perf_counter()
+    for run in progress(runs, len(runs), "bench: campaign runs one after another", unit="run"):
+        if run_task(spec, run.run_id)["row"]["status"] != "ok":
+            raise RuntimeError(f"bench: campaign run {run.run_id} failed")
+    sequential_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    result = run_campaign(spec, scratch / "campaign", workers=workers, dashboard_address=None,
+                          progress=lambda items, total, desc: progress(items, total, f"bench: {desc}", unit="run"))
+    wall_s = time.perf_counter() - t0
+    if result.failed:
+        raise RuntimeError(f"bench: {result.failed} campaign runs failed")
+    return _entry(flight_s, wall_s, runs=len(runs), workers=result.workers, sequential_wall_s=sequential_s,
+                  ratio_to_sequential=wall_s / sequential_s)
+
+
 def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool) -> dict[str, Any]:
     """Run the benchmark; returns (and writes) the results."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
@@ -112,6 +148,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
             result = run_process(bag, scratch / "processed", stages, progress=bar.update)
         print("bench: graph (one process per node) ...", flush=True)
         results["graph"] = time_graph(bag, scratch / "graph", params, result.flight_s)
+        campaign = time_campaign(scratch, len(os.sched_getaffinity(0)))
     for st in stages:
         extra: dict[str, Any] = {}
         if st.batches:
@@ -121,6 +158,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
         results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, **extra)
     results["process"] = _entry(result.flight_s, result.wall_s, stages=result.stages)
     results["graph"] = results.pop("graph")  # after process in the table
+    results["campaign"] = campaign
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
     return results
@@ -133,6 +171,9 @@ def format_results(results: dict[str, Any]) -> str:
         if not isinstance(r, dict) or "realtime_factor" not in r:
             continue
         note = ""
+        if "ratio_to_sequential" in r:
+            note = (f"{r['runs']} runs on {r['workers']} Dask workers: {r['ratio_to_sequential']:.2f}x the "
+                    f"{r['sequential_wall_s']:.1f} s of the same runs one after another in one process")
         if "mean_s_per_batch" in r:
             note = (f"{r['batches']} batches, {r['mean_s_per_batch']:.2f} s/batch, "
                     f"{r['mean_restarts']:.1f} restarts/batch, {r['converged']} converged")
@@ -147,7 +188,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("bench/results.json"), help="results file")
     parser.add_argument("--params", type=Path, default=None, help="parameter file (default: config/params.yaml)")
     parser.add_argument("--skip-simulate", action="store_true", help="do not time the simulator (bag cached)")
+    parser.add_argument("--campaign-only", action="store_true", help="only the campaign entry (10 runs)")
+    parser.add_argument("--campaign-workers", type=int, default=len(os.sched_getaffinity(0)),
+                        help="LocalCluster workers of the campaign entry (default: one per core)")
     args = parser.parse_args(argv)
+    if args.campaign_only:
+        with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
+            results = {"campaign": time_campaign(Path(tmp), args.campaign_workers)}
+        print(format_results(results))
+        return 0
     results = run_bench(args.bag, args.out, args.params or default_params_file(), args.skip_simulate)
     print(format_results(results))
     print(f"machine: {results['machine']['cpus']} CPUs; results: {args.out}")

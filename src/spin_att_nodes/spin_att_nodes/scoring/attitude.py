@@ -6,7 +6,8 @@ Per batch flagged converged, at its epoch t0 (where its covariance applies):
   axis): ``rms_total``, ``rms_transverse`` (x, y), ``rms_spin_axis`` (z), ``max_total``, deg;
 * rate error ``omega0 - omega_true(t0)``: RMS of its norm, of its transverse (x, y) and
   spin-axis (z) parts, deg/s;
-* NEES ``e^T P^-1 e / 6`` of e = (dtheta, domega), averaged (1 for an honest covariance).
+* NEES ``e^T P^-1 e / 6`` of e = (dtheta, domega), averaged (1 for an honest covariance);
+* ``per_batch``: each batch's total attitude error, rate error norm and NEES.
 
 A batch *converged to the truth* is flagged converged with total error < ``converged_deg``;
 accuracy and NEES are taken over those, the convergence fraction over all batches. The
@@ -227,6 +228,11 @@ def score(inp: ScoringInputs, ratio_threshold: float = 3.0, converged_deg: float
         "ambiguity": {"success_rate": good / checked if checked else math.nan, "arcs_checked": checked, "batches_passing_ratio": passing},
         "restarts": {"mean": float(np.mean([b.restarts for b in flagged])) if flagged else math.nan},
         "iterations": {"mean": float(np.mean([b.iterations for b in flagged])) if flagged else math.nan},
+        "per_batch": {  # the batches converged to the truth, in bag order (campaign CDFs and NEES histograms)
+            "attitude_error_deg": [float(np.degrees(np.linalg.norm(e))) for e in errs],
+            "rate_error_deg_s": [float(np.degrees(np.linalg.norm(w))) for w in rates],
+            "nees": nees,
+        },
     }
 
 
