@@ -17,13 +17,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from spin_att_nodes.campaign.runner import TABLE, CampaignError, read_rows, run_campaign
+from spin_att_nodes.campaign.spec import spec_from_dict
 
-pytest.importorskip("distributed")
-
-from spin_att_nodes.campaign.runner import TABLE, CampaignError, read_rows, run_campaign  # noqa: E402
-from spin_att_nodes.campaign.spec import spec_from_dict  # noqa: E402
-
-SHORT = {
+SHORT: dict[str, Any] = {
     "name": "short", "scenario": "mica_default", "seeds": [1, 2], "stages": ["tracker", "diff_phase", "attitude"],
     "set": {"window.duration_s": 3.0, "attitude.batch_length_s": 2.0, "attitude.batch_period_s": 2.0},
     "grid": {"bursts.duration_s": [0.0114, 0.0228]},
@@ -78,8 +75,8 @@ def test_rerun_skips_the_finished_runs(local_campaign: tuple[Path, Any]) -> None
 
 def test_a_failing_run_is_a_failed_row_and_the_others_finish(tmp_path: Path) -> None:
     # A window 200000 s after launch lies outside the shipped navigation file: simulate raises.
-    spec = dict(SHORT, seeds=[1], grid={"window.start_after_launch_s": [200.0, 200000.0]},
-                set=dict(SHORT["set"], **{"bursts.duration_s": 0.0114}))
+    spec = {**SHORT, "seeds": [1], "grid": {"window.start_after_launch_s": [200.0, 200000.0]},
+            "set": {**SHORT["set"], "bursts.duration_s": 0.0114}}
     result = _local(spec, tmp_path / "c")
     rows = {r["axis.window.start_after_launch_s"]: r for r in read_rows(tmp_path / "c")}
     assert (result.done, result.failed) == (2, 1)
@@ -114,6 +111,7 @@ class DaskProcesses:
         self.tmp = tmp
         self.file = tmp / "scheduler.json"
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.logs: list[Any] = []
         env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
         self._start("scheduler", _dask("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                        "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(self.file)), env)
@@ -126,8 +124,9 @@ class DaskProcesses:
                                     "--nthreads", "1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0"), env)
 
     def _start(self, name: str, cmd: list[str], env: dict[str, str]) -> None:
-        log = open(self.tmp / f"{name}.log", "wb")
-        self.procs[name] = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        self.logs.append((self.tmp / f"{name}.log").open("wb"))  # closed in close()
+        self.procs[name] = subprocess.Popen(cmd, stdout=self.logs[-1], stderr=subprocess.STDOUT, env=env,
+                                            start_new_session=True)
 
     def kill(self, name: str) -> None:
         """SIGKILL a worker's nanny and worker process at once."""
@@ -144,6 +143,8 @@ class DaskProcesses:
                 except subprocess.TimeoutExpired:
                     os.killpg(proc.pid, signal.SIGKILL)
                     proc.wait(10)
+        for log in self.logs:
+            log.close()
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from spin_att_nodes.campaign import report
 from spin_att_nodes.campaign.runner import flatten, read_rows, write_table
 from spin_att_nodes.campaign.spec import CampaignSpecError, check_runs, load_spec, run_id, spec_from_dict
@@ -114,7 +113,7 @@ def test_shipped_campaigns_parse_and_check() -> None:
 def test_flatten_and_table_round_trip(tmp_path: Path) -> None:
     flat = flatten({"a": {"b": 1, "c": [1.0, None]}, "d": None}, "summary.")
     assert flat == {"summary.a.b": 1, "summary.a.c": "[1.0, null]", "summary.d": None}
-    rows = [{"run_id": "b", "status": "ok", "error": None, "x": 1.5, "n": 2},
+    rows: list[dict[str, Any]] = [{"run_id": "b", "status": "ok", "error": None, "x": 1.5, "n": 2},
             {"run_id": "a", "status": "failed", "error": "simulate: boom", "x": None}]
     write_table(tmp_path, rows, {"a": 0, "b": 1})
     back = read_rows(tmp_path)

@@ -146,6 +146,14 @@ def _x_values(labels: list[Any]) -> tuple[np.ndarray, list[str] | None]:
         return np.arange(len(labels), dtype=float), [str(v) for v in labels]
 
 
+def _bars(ax: Any, x: np.ndarray, ticks: list[str] | None, centre: list[float], lo: list[float], hi: list[float],
+          fmt: str = "o-", **kw: Any) -> None:
+    c, lo_a, hi_a = (np.array(v, dtype=float) for v in (centre, lo, hi))
+    ax.errorbar(x, c, yerr=[np.maximum(c - lo_a, 0.0), np.maximum(hi_a - c, 0.0)], fmt=fmt, capsize=4, **kw)
+    if ticks is not None:
+        ax.set_xticks(x, ticks, rotation=20, fontsize=7)
+
+
 def _plot_vs_axis(axis: str, stats: dict[str, dict[str, Any]], labels: dict[str, dict[str, Any]],
                   grid_axes: list[str], path: Path) -> Path:
     import matplotlib
@@ -162,30 +170,23 @@ def _plot_vs_axis(axis: str, stats: dict[str, dict[str, Any]], labels: dict[str,
     flat = panels.ravel()
     for key, variants in series.items():
         x, ticks = _x_values([labels[v].get(axis) for v in variants])
-        label = key or None
-
-        def bars(ax: Any, centre: list[float], lo: list[float], hi: list[float], fmt: str = "o-", **kw: Any) -> None:
-            c, lo_a, hi_a = (np.array(v, dtype=float) for v in (centre, lo, hi))
-            ax.errorbar(x, c, yerr=[np.maximum(c - lo_a, 0.0), np.maximum(hi_a - c, 0.0)], fmt=fmt, capsize=4,
-                        label=kw.pop("label", label), **kw)
-            if ticks is not None:
-                ax.set_xticks(x, ticks, rotation=20, fontsize=7)
-
         st = [stats[v] for v in variants]
-        bars(flat[0], [s["attitude_error_deg"]["median"] for s in st], [s["attitude_error_deg"]["p10"] for s in st],
-             [s["attitude_error_deg"]["p90"] for s in st], label=f"measured {key}".strip())
-        bars(flat[0], [s["predicted_attitude_deg"]["median"] for s in st],
-             [s["predicted_attitude_deg"]["p10"] for s in st], [s["predicted_attitude_deg"]["p90"] for s in st],
-             fmt="s--", alpha=0.6, label=f"covariance predicts {key}".strip())
-        bars(flat[1], [s["rate_error_deg_s"]["median"] for s in st], [s["rate_error_deg_s"]["p10"] for s in st],
-             [s["rate_error_deg_s"]["p90"] for s in st])
-        bars(flat[2], [s["convergence"]["fraction"] for s in st], [s["convergence"]["interval"][0] for s in st],
-             [s["convergence"]["interval"][1] for s in st])
-        bars(flat[3], [s["integers"]["success_rate"] for s in st], [s["integers"]["interval"][0] for s in st],
-             [s["integers"]["interval"][1] for s in st])
-        bars(flat[4], [s["nees"]["mean"] for s in st], [s["nees"]["interval"][0] for s in st],
-             [s["nees"]["interval"][1] for s in st], fmt="o", label="mean NEES, with the honest 95% interval")
-        flat[5].plot(x, [s["run_wall_s"]["median"] for s in st], "o-", label=label)
+
+        def spread(name: str, s: list[dict[str, Any]] = st) -> tuple[list[float], list[float], list[float]]:
+            return [v[name]["median"] for v in s], [v[name]["p10"] for v in s], [v[name]["p90"] for v in s]
+
+        def interval(name: str, centre: str,
+                     s: list[dict[str, Any]] = st) -> tuple[list[float], list[float], list[float]]:
+            return [v[name][centre] for v in s], [v[name]["interval"][0] for v in s], [v[name]["interval"][1] for v in s]
+
+        _bars(flat[0], x, ticks, *spread("attitude_error_deg"), label=f"measured {key}".strip())
+        _bars(flat[0], x, ticks, *spread("predicted_attitude_deg"), fmt="s--", alpha=0.6,
+              label=f"covariance predicts {key}".strip())
+        _bars(flat[1], x, ticks, *spread("rate_error_deg_s"), label=key or None)
+        _bars(flat[2], x, ticks, *interval("convergence", "fraction"), label=key or None)
+        _bars(flat[3], x, ticks, *interval("integers", "success_rate"), label=key or None)
+        _bars(flat[4], x, ticks, *interval("nees", "mean"), fmt="o", label=key or None)
+        flat[5].plot(x, [s["run_wall_s"]["median"] for s in st], "o-", label=key or None)
     flat[4].axhline(1.0, color="0.4", lw=0.8)
     titles = ["attitude RMS per run, deg (median, 10-90 %)", "rate RMS per run, deg/s (median, 10-90 %)",
               "batches converged to the truth (95 % Wilson)", "integer success rate (95 % Wilson)",

@@ -88,10 +88,10 @@ def run_task(spec: CampaignSpec, run_id: str, keep_dir: str | None = None) -> di
         "run_id": run.run_id, "campaign": spec.name, "variant": run.variant_label, "seed": run.seed,
         "version": spec.version, "status": "ok", "error": None, "worker": _worker_name(),
         "host": socket.gethostname(), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
-        "started_utc": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
     keep = keep_dir is not None
-    if keep:
+    if keep_dir is not None:
         work = Path(keep_dir) / run.run_id
         shutil.rmtree(work, ignore_errors=True)
         work.mkdir(parents=True)
@@ -101,7 +101,7 @@ def run_task(spec: CampaignSpec, run_id: str, keep_dir: str | None = None) -> di
     summary, tb = None, None
     try:
         summary = _steps(spec, run, work, row)
-    except Exception as exc:  # a failed run is a row; the campaign goes on
+    except Exception as exc:  # noqa: BLE001 (whatever a step raised, the run is a failed row)
         row["status"] = "failed"
         row["error"] = f"{row['failed_step']}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
         tb = traceback.format_exc()
