@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from spin_att_nodes.campaign.runner import TABLE, CampaignError, read_rows, run_campaign
 from spin_att_nodes.campaign.spec import spec_from_dict
 
@@ -93,7 +94,7 @@ def test_a_failing_run_is_a_failed_row_and_the_others_finish(tmp_path: Path) -> 
 
 
 def test_unreachable_scheduler_is_one_clear_error(tmp_path: Path) -> None:
-    with pytest.raises(CampaignError, match="cannot connect to the Dask scheduler at tcp://127.0.0.1:9"):
+    with pytest.raises(CampaignError, match=r"cannot connect to the Dask scheduler at tcp://127\.0\.0\.1:9"):
         run_campaign(spec_from_dict(SHORT), tmp_path / "c", scheduler="tcp://127.0.0.1:9", connect_timeout_s=2.0)
 
 
@@ -169,7 +170,7 @@ def test_campaign_on_an_existing_scheduler_gives_the_same_table(local_campaign: 
     result = run_campaign(spec_from_dict(SHORT), tmp_path / "c", scheduler=dask_processes.address)
     rows = read_rows(tmp_path / "c")
     assert (result.done, result.failed, result.workers, result.scheduler) == (4, 0, 2, dask_processes.address)
-    assert {r["worker"] for r in rows} <= {w for w in _workers(dask_processes).values()}
+    assert {r["worker"] for r in rows} <= set(_workers(dask_processes).values())
     local = figures(read_rows(out))
     assert figures(rows) == {k: local[k] for k in figures(rows)}
 

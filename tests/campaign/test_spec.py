@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+
 from spin_att_nodes.campaign import report
 from spin_att_nodes.campaign.runner import flatten, read_rows, write_table
 from spin_att_nodes.campaign.spec import CampaignSpecError, check_runs, load_spec, run_id, spec_from_dict
@@ -151,7 +152,7 @@ def _row(variant: str, label: float, seed: int, att: float, nees: list[float], c
 
 
 def test_report_statistics_and_figures(tmp_path: Path) -> None:
-    rows = [_row("a", 1.0, s, att, [0.5, 1.5]) for s, att in zip(range(1, 11), np.linspace(0.1, 1.0, 10))]
+    rows = [_row("a", 1.0, s, att, [0.5, 1.5]) for s, att in zip(range(1, 11), np.linspace(0.1, 1.0, 10), strict=True)]
     rows += [_row("b", 2.0, 1, 0.3, [2.0, 4.0], conv=1), _row("b", 2.0, 2, 0.0, [], status="failed")]
     write_table(tmp_path, rows, {r["run_id"]: i for i, r in enumerate(rows)})
     result = report.write_campaign_report(tmp_path)

@@ -54,8 +54,7 @@ def nees_interval(n_batches: int, confidence: float = CONFIDENCE) -> tuple[float
     if n_batches <= 0:
         return math.nan, math.nan
     k = NEES_DOF * n_batches
-    lo, hi = chi2.ppf([(1 - confidence) / 2, (1 + confidence) / 2], k)
-    return float(lo / k), float(hi / k)
+    return float(chi2.ppf((1 - confidence) / 2, k)) / k, float(chi2.ppf((1 + confidence) / 2, k)) / k
 
 
 def _num(value: Any) -> float:
@@ -191,7 +190,7 @@ def _plot_vs_axis(axis: str, stats: dict[str, dict[str, Any]], labels: dict[str,
     titles = ["attitude RMS per run, deg (median, 10-90 %)", "rate RMS per run, deg/s (median, 10-90 %)",
               "batches converged to the truth (95 % Wilson)", "integer success rate (95 % Wilson)",
               "mean NEES (bars: 95 % chi2 interval of an honest filter)", "wall time per run, s (median)"]
-    for ax, title in zip(flat, titles):
+    for ax, title in zip(flat, titles, strict=True):
         ax.set_title(title, fontsize=9)
         ax.set_xlabel(axis)
         ax.grid(True, alpha=0.3)
@@ -239,7 +238,7 @@ def _plot_nees(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path:
     fig, axes = plt.subplots((n + cols - 1) // cols, cols, figsize=(4.5 * cols, 3.6 * ((n + cols - 1) // cols)),
                              squeeze=False)
     x = np.linspace(0.0, 4.0, 400)
-    for ax, (variant, rows) in zip(axes.ravel(), groups.items()):
+    for ax, (variant, rows) in zip(axes.ravel(), groups.items(), strict=False):  # spare panels hidden below
         nees = np.array(_per_batch([r for r in rows if r.get("status") == "ok"], "nees"))
         if nees.size:
             ax.hist(nees, bins=np.linspace(0.0, max(4.0, float(nees.max())), 25), density=True, alpha=0.6,

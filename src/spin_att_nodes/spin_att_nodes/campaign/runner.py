@@ -109,7 +109,7 @@ def read_rows(out_dir: str | Path) -> list[dict[str, Any]]:
         return []
     try:
         return list(pq.read_table(path).to_pylist())
-    except Exception as exc:  # noqa: BLE001 (pyarrow raises its own types for a damaged file)
+    except Exception as exc:  # pyarrow raises its own types for a damaged file
         raise CampaignError(f"{path}: cannot read the campaign table: {exc}") from None
 
 
@@ -191,7 +191,7 @@ def _check_workers(client: Any) -> int:
     client.wait_for_workers(1, timeout=60)
     try:
         versions = client.run(_worker_version)
-    except Exception as exc:  # noqa: BLE001 (whatever the workers raised, reported in one line)
+    except Exception as exc:  # whatever the workers raised, in one line
         raise CampaignError(f"the Dask workers cannot import spin_att_nodes ({type(exc).__name__}: {exc}); "
                             f"install the same spin_att version ({__version__}) on every worker") from None
     wrong = {w: v for w, v in versions.items() if v != __version__}
@@ -265,7 +265,7 @@ def run_campaign(
             run = by_key[fut.key]
             try:
                 res = fut.result()
-            except Exception as exc:  # noqa: BLE001 (the task could not run: a worker lost too often, ...)
+            except Exception as exc:  # the task could not run: a worker lost too often, ...
                 res = failed_result(run, spec, exc)
             _write_run_files(out, run, res)
             row = make_row(spec, run, res)

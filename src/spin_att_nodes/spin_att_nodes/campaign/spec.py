@@ -121,10 +121,10 @@ class CampaignSpec:
         steps = itertools.product(*(range(len(a.labels)) for a in self.axes))
         out: list[Run] = []
         for combo in steps:
-            variant = tuple((a.name, a.labels[k]) for a, k in zip(self.axes, combo))
+            variant = tuple((a.name, a.labels[k]) for a, k in zip(self.axes, combo, strict=True))
             fields = dict(self.fixed)
-            for a, k in zip(self.axes, combo):
-                fields.update(zip(a.fields, a.values[k]))
+            for a, k in zip(self.axes, combo, strict=True):
+                fields.update(zip(a.fields, a.values[k], strict=True))
             items = tuple(sorted(fields.items()))
             for seed in self.seeds:
                 out.append(Run(run_id(items, seed, self.version), variant, items, seed))
@@ -229,7 +229,7 @@ def _grid_axes(grid: Any, where: str) -> list[Axis]:
             columns = [_plain(body["set"][p], f"{at}.set.{p}") for p in fields]
             if any(not isinstance(c, list) or len(c) != len(labels) for c in columns):
                 raise CampaignSpecError(f"{at}.set: every field needs one value per entry of 'values' ({len(labels)})")
-            axes.append(Axis(str(name), tuple(fields), tuple(labels), tuple(zip(*columns))))
+            axes.append(Axis(str(name), tuple(fields), tuple(labels), tuple(zip(*columns, strict=True))))
         else:
             values = _plain(body, at)
             if not isinstance(values, list) or not values:
@@ -269,7 +269,7 @@ def _random_axes(body: Any, where: str) -> list[Axis]:
     rng = np.random.default_rng(seed)
     columns = {_check_path(p, f"{where}.axes"): _draw(d, rng, n, f"{where}.axes.{p}") for p, d in axes.items()}
     fields = tuple(columns)
-    rows = tuple(zip(*columns.values()))
+    rows = tuple(zip(*columns.values(), strict=True))
     return [Axis(RANDOM_AXIS, fields, tuple(range(n)), rows)]
 
 

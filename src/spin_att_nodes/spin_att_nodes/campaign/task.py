@@ -101,7 +101,7 @@ def run_task(spec: CampaignSpec, run_id: str, keep_dir: str | None = None) -> di
     summary, tb = None, None
     try:
         summary = _steps(spec, run, work, row)
-    except Exception as exc:  # noqa: BLE001 (whatever a step raised, the run is a failed row)
+    except Exception as exc:  # whatever a step raised, the run is a failed row
         row["status"] = "failed"
         row["error"] = f"{row['failed_step']}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
         tb = traceback.format_exc()
