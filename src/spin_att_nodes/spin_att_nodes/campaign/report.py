@@ -13,9 +13,10 @@ Per variant (one combination of the swept axes, over its seeds), from the runs t
 
 Figures (``DIR/report/``): ``attitude_error_cdf.png`` (per variant, the CDF of the per-batch
 total attitude error), ``vs_<axis>.png`` per swept axis (each figure above against the axis
-value (a random sampling: against each sampled field), with error bars: 10th-90th percentile over runs for the errors, the Wilson intervals, the
-chi-square interval), ``nees_histogram.png`` (per-batch NEES of each variant with the density
-of chi2(6)/6 over it). ``report.md`` holds the table, ``report.json`` the numbers.
+value (a random sampling: against each sampled field), with error bars: 10th-90th percentile
+over runs for the errors, the Wilson intervals; for the NEES, the chi-square interval in grey),
+``nees_histogram.png`` (per-batch NEES of each variant with the density of chi2(6)/6 over it).
+``report.md`` holds the table, ``report.json`` the numbers.
 """
 from __future__ import annotations
 
@@ -184,12 +185,14 @@ def _plot_vs_axis(axis: str, stats: dict[str, dict[str, Any]], labels: dict[str,
         _bars(flat[1], x, ticks, *spread("rate_error_deg_s"), label=key or None)
         _bars(flat[2], x, ticks, *interval("convergence", "fraction"), label=key or None)
         _bars(flat[3], x, ticks, *interval("integers", "success_rate"), label=key or None)
-        _bars(flat[4], x, ticks, *interval("nees", "mean"), fmt="o", label=key or None)
+        mean, lo, hi = interval("nees", "mean")  # the interval is where an honest filter's mean falls
+        flat[4].vlines(x, lo, hi, color="0.6", lw=6, alpha=0.5)
+        flat[4].plot(x, mean, "o-", label=key or None)
         flat[5].plot(x, [s["run_wall_s"]["median"] for s in st], "o-", label=key or None)
     flat[4].axhline(1.0, color="0.4", lw=0.8)
     titles = ["attitude RMS per run, deg (median, 10-90 %)", "rate RMS per run, deg/s (median, 10-90 %)",
               "batches converged to the truth (95 % Wilson)", "integer success rate (95 % Wilson)",
-              "mean NEES (bars: 95 % chi2 interval of an honest filter)", "wall time per run, s (median)"]
+              "mean NEES (grey: 95 % chi2 interval of an honest filter)", "wall time per run, s (median)"]
     for ax, title in zip(flat, titles, strict=True):
         ax.set_title(title, fontsize=9)
         ax.set_xlabel(axis)
