@@ -74,25 +74,6 @@ def test_rerun_skips_the_finished_runs(local_campaign: tuple[Path, Any]) -> None
     assert (out / TABLE).read_bytes() == before
 
 
-def test_a_failing_run_is_a_failed_row_and_the_others_finish(tmp_path: Path) -> None:
-    # A window 200000 s after launch lies outside the shipped navigation file: simulate raises.
-    spec = {**SHORT, "seeds": [1], "grid": {"window.start_after_launch_s": [200.0, 200000.0]},
-            "set": {**SHORT["set"], "bursts.duration_s": 0.0114}}
-    result = _local(spec, tmp_path / "c")
-    rows = {r["axis.window.start_after_launch_s"]: r for r in read_rows(tmp_path / "c")}
-    assert (result.done, result.failed) == (2, 1)
-    bad, good = rows[200000.0], rows[200.0]
-    assert bad["status"] == "failed" and bad["failed_step"] == "simulate"
-    assert "simulate: ScenarioError" in bad["error"] and "brdc0010.22n" in bad["error"]
-    assert bad["summary.attitude_error_deg.rms_total"] is None
-    assert "Traceback" in (tmp_path / "c" / "runs" / bad["run_id"] / "error.txt").read_text()
-    assert good["status"] == "ok" and good["summary.batches.total"] >= 1
-    again = _local(spec, tmp_path / "c")  # failed rows count as done ...
-    assert again.done == 0
-    retried = _local(spec, tmp_path / "c", retry_failed=True)  # ... unless asked to retry them
-    assert (retried.done, retried.failed, len(read_rows(tmp_path / "c"))) == (1, 1, 2)
-
-
 def test_unreachable_scheduler_is_one_clear_error(tmp_path: Path) -> None:
     with pytest.raises(CampaignError, match=r"cannot connect to the Dask scheduler at tcp://127\.0\.0\.1:9"):
         run_campaign(spec_from_dict(SHORT), tmp_path / "c", scheduler="tcp://127.0.0.1:9", connect_timeout_s=2.0)
@@ -180,6 +161,29 @@ def _workers(procs: DaskProcesses) -> dict[str, str]:
 
     with Client(procs.address, timeout=30) as client:
         return {w["name"]: addr for addr, w in client.scheduler_info(n_workers=-1)["workers"].items()}
+
+
+def test_a_failing_run_is_a_failed_row_and_the_others_finish(dask_processes: DaskProcesses, tmp_path: Path) -> None:
+    # A window 200000 s after launch lies outside the shipped navigation file: simulate raises.
+    spec = {**SHORT, "seeds": [1], "grid": {"window.start_after_launch_s": [200.0, 200000.0]},
+            "set": {**SHORT["set"], "bursts.duration_s": 0.0114}}
+
+    def run(**kw: Any) -> Any:
+        return run_campaign(spec_from_dict(spec), tmp_path / "c", scheduler=dask_processes.address, **kw)
+
+    result = run()
+    rows = {r["axis.window.start_after_launch_s"]: r for r in read_rows(tmp_path / "c")}
+    assert (result.done, result.failed) == (2, 1)
+    bad, good = rows[200000.0], rows[200.0]
+    assert bad["status"] == "failed" and bad["failed_step"] == "simulate"
+    assert "simulate: ScenarioError" in bad["error"] and "brdc0010.22n" in bad["error"]
+    assert bad["summary.attitude_error_deg.rms_total"] is None
+    assert "Traceback" in (tmp_path / "c" / "runs" / bad["run_id"] / "error.txt").read_text()
+    assert good["status"] == "ok" and good["summary.batches.total"] >= 1
+    again = run()  # failed rows count as done ...
+    assert again.done == 0
+    retried = run(retry_failed=True)  # ... unless asked to retry them
+    assert (retried.done, retried.failed, len(read_rows(tmp_path / "c"))) == (1, 1, 2)
 
 
 def test_a_worker_killed_mid_campaign_has_its_runs_redone_elsewhere(local_campaign: tuple[Path, Any],

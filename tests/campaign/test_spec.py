@@ -170,3 +170,24 @@ def test_report_statistics_and_figures(tmp_path: Path) -> None:
     table = (tmp_path / "report" / "report.md").read_text()
     assert "| 1.0 | 10 (0) | 0.550 / 0.910 / 1.000 |" in table
     assert "| 2.0 | 2 (1) |" in table and "3.00 [" in table
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["campaign", "SPEC", "--out", "OUT", "--workers", "0"], "--workers must be >= 1, got 0"),
+    (["campaign", "SPEC", "--out", "OUT", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"],
+     "--workers applies to the LocalCluster"),
+    (["campaign", "nosuch.yaml", "--out", "OUT"], "nosuch.yaml: cannot read campaign spec"),
+    (["campaign", "BAD", "--out", "OUT"], "bad.yaml.grid.bursts.duration_s: expected a non-empty list"),
+    (["campaign-report", "OUT"], "runs.parquet: no campaign table"),
+])
+def test_cli_errors_are_one_line(args: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    from spin_att_nodes.cli import main
+
+    (tmp_path / "bad.yaml").write_text("name: b\nscenario: mica_default\nseeds: 1\ngrid: {bursts.duration_s: []}\n")
+    (tmp_path / "OUT").mkdir()
+    monkeypatch.chdir(tmp_path)
+    subs = {"SPEC": str(REPO / "campaigns" / "duty_cycle.yaml"), "BAD": "bad.yaml"}
+    assert main([subs.get(a, a) for a in args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("spin-att: error: ") and message in err and "\n" not in err
