@@ -25,6 +25,10 @@ import math
 from pathlib import Path
 from typing import Any
 
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
 import numpy as np
 
 from spin_att_nodes.campaign.runner import LOG, TABLE, read_rows
@@ -146,6 +150,13 @@ def _x_values(labels: list[Any]) -> tuple[np.ndarray, list[str] | None]:
         return np.arange(len(labels), dtype=float), [str(v) for v in labels]
 
 
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def _bars(ax: Any, x: np.ndarray, ticks: list[str] | None, centre: list[float], lo: list[float], hi: list[float],
           fmt: str = "o-", **kw: Any) -> None:
     c, lo_a, hi_a = (np.array(v, dtype=float) for v in (centre, lo, hi))
@@ -156,11 +167,6 @@ def _bars(ax: Any, x: np.ndarray, ticks: list[str] | None, centre: list[float], 
 
 def _plot_vs_axis(axis: str, stats: dict[str, dict[str, Any]], labels: dict[str, dict[str, Any]],
                   grid_axes: list[str], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     others = [a for a in grid_axes if a != axis]
     series: dict[str, list[str]] = {}
     for variant in stats:
@@ -201,18 +207,10 @@ def _plot_vs_axis(axis: str, stats: dict[str, dict[str, Any]], labels: dict[str,
     if len(series) > 1:
         flat[1].legend(fontsize=7)
     fig.suptitle(f"campaign figures against {axis}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _plot_cdf(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     fig, ax = plt.subplots(figsize=(8, 5))
     for variant, rows in groups.items():
         err = np.sort(_per_batch([r for r in rows if r.get("status") == "ok"], "attitude_error_deg"))
@@ -223,17 +221,10 @@ def _plot_cdf(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path:
     ax.set_title("CDF of the attitude error per variant (batches converged to the truth)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _plot_nees(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from scipy.stats import chi2
 
     n = max(1, len(groups))
@@ -252,10 +243,7 @@ def _plot_nees(groups: dict[str, list[dict[str, Any]]], path: Path) -> Path:
         ax.legend(fontsize=7)
     for ax in axes.ravel()[len(groups):]:
         ax.set_visible(False)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def timing(out_dir: Path, rows: list[dict[str, Any]]) -> dict[str, Any]:

@@ -50,12 +50,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from spin_att_nodes import __version__
 from spin_att_nodes.pipeline.config import load_params_file
 from spin_att_nodes.pipeline.registry import GRAPH, build_stages, default_params_file, graph_specs
-from spin_att_nodes.sim.scenario import DATA_DIR, Scenario, scenario_from_dict
+from spin_att_nodes.sim.scenario import DATA_DIR, Scenario, read_yaml, scenario_from_dict
 
 STEPS = ("simulate", "process", "score")
 """The steps of a run, in order; a spec runs a prefix of them."""
@@ -291,10 +290,10 @@ def _base_scenario(value: Any, spec_dir: Path, where: str) -> tuple[str, dict[st
         shipped = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
         raise CampaignSpecError(f"{where}.scenario: {value!r}: no such scenario (shipped: {shipped}; or a YAML path)")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = read_yaml(path, "scenario")
         scenario_from_dict(data)
-    except (OSError, yaml.YAMLError, ValueError) as exc:
-        raise CampaignSpecError(f"{where}.scenario: {path}: {str(exc).splitlines()[0]}") from None
+    except ValueError as exc:
+        raise CampaignSpecError(f"{where}.scenario: {exc}") from None
     return str(data.get("name", path.stem)), data
 
 
@@ -350,12 +349,7 @@ def spec_from_dict(data: Any, where: str = "spec", spec_dir: Path = Path(".")) -
 def load_spec(path: str | Path) -> CampaignSpec:
     """Read a campaign spec YAML (see the module docstring)."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise CampaignSpecError(f"{path}: cannot read campaign spec: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise CampaignSpecError(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
+    data = read_yaml(path, "campaign spec", CampaignSpecError)
     return spec_from_dict(data, where=str(path), spec_dir=path.parent)
 
 

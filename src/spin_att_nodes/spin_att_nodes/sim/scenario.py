@@ -383,11 +383,14 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     Raises:
         ScenarioError: unreadable file, bad YAML, unknown/missing key or bad value.
     """
-    path = Path(path) if path is not None else DEFAULT_SCENARIO
+    return scenario_from_dict(read_yaml(Path(path) if path is not None else DEFAULT_SCENARIO, "scenario"))
+
+
+def read_yaml(path: Path, what: str, error: type[ValueError] = ScenarioError) -> Any:
+    """Parsed YAML of ``path``; an unreadable file or bad YAML is ``error`` in one line naming it."""
     try:
-        data = yaml.safe_load(path.read_text())
+        return yaml.safe_load(path.read_text())
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario: {exc.strerror}") from None
+        raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
-    return scenario_from_dict(data)
+        raise error(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
