@@ -171,7 +171,7 @@ def test_a_failing_run_is_a_failed_row_and_the_others_finish(dask_processes: Das
     def run(**kw: Any) -> Any:
         return run_campaign(spec_from_dict(spec), tmp_path / "c", scheduler=dask_processes.address, **kw)
 
-    result = run()
+    result = run(keep_bags=True)
     rows = {r["axis.window.start_after_launch_s"]: r for r in read_rows(tmp_path / "c")}
     assert (result.done, result.failed) == (2, 1)
     bad, good = rows[200000.0], rows[200.0]
@@ -180,6 +180,9 @@ def test_a_failing_run_is_a_failed_row_and_the_others_finish(dask_processes: Das
     assert bad["summary.attitude_error_deg.rms_total"] is None
     assert "Traceback" in (tmp_path / "c" / "runs" / bad["run_id"] / "error.txt").read_text()
     assert good["status"] == "ok" and good["summary.batches.total"] >= 1
+    kept = tmp_path / "c" / "runs" / good["run_id"]  # --keep-bags: both bags, finalized
+    assert good["bags"] == str(kept.resolve())
+    assert (kept / "simulated" / "metadata.yaml").is_file() and (kept / "processed" / "metadata.yaml").is_file()
     again = run()  # failed rows count as done ...
     assert again.done == 0
     retried = run(retry_failed=True)  # ... unless asked to retry them

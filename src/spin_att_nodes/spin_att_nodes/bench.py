@@ -9,7 +9,7 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_default_60s``, simul
 * ``process``: the whole ``spin-att process`` run (bag reading and writing included);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
   loopback), start-up included, as ``make demo`` runs it;
-* ``campaign``: 10 runs of a 10 s flight (simulate, process, score), first one after another in
+* ``campaign``: 10 runs of a 6 s flight (simulate, process, score), first one after another in
   this process, then as ``spin-att campaign`` on a LocalCluster with one worker per core (cluster
   start-up included); its ratio to the first (``--campaign-only`` runs just this entry).
 
@@ -102,10 +102,13 @@ def time_graph(bag: Path, out: Path, params: Path | None, flight_s: float) -> di
 
 
 BENCH_CAMPAIGN: dict[str, Any] = {
-    "name": "bench", "seeds": 5, "set": {"window.duration_s": 10.0},
+    "name": "bench", "seeds": 5,
+    "set": {"window.duration_s": 6.0, "attitude.batch_length_s": 4.0, "attitude.batch_period_s": 2.0,
+            "mag_hci.batch_length_s": 4.0, "mag_hci.batch_period_s": 2.0},
     "grid": {"bursts.duration_s": [0.0114, 0.0228]},
 }
-"""The campaign entry: 10 runs (2 burst lengths x 5 seeds) of 10 s flights of the default scenario."""
+"""The campaign entry: 10 runs (2 burst lengths x 5 seeds) of 6 s flights of the default scenario,
+every stage, 4 s batches every 2 s (so that a run's steps weigh as in a long flight)."""
 
 
 def time_campaign(scratch: Path, workers: int) -> dict[str, Any]:
