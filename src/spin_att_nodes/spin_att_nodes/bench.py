@@ -122,19 +122,28 @@ def time_campaign(scratch: Path, workers: int) -> dict[str, Any]:
     spec = spec_from_dict({**BENCH_CAMPAIGN, "scenario": DEFAULT_SCENARIO.stem})
     runs = check_runs(spec)
     flight_s = sum(spec.scenario_for(r).window.duration_s for r in runs)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), _cpu_s()
     for run in progress(runs, len(runs), "bench: campaign runs one after another", unit="run"):
         if run_task(spec, run.run_id)["row"]["status"] != "ok":
             raise RuntimeError(f"bench: campaign run {run.run_id} failed")
-    sequential_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    sequential_s, sequential_cpu_s = time.perf_counter() - t0, _cpu_s() - cpu0
+    t0, cpu0 = time.perf_counter(), _cpu_s()
     result = run_campaign(spec, scratch / "campaign", workers=workers, dashboard_address=None,
                           progress=lambda items, total, desc: progress(items, total, f"bench: {desc}", unit="run"))
-    wall_s = time.perf_counter() - t0
+    wall_s, cpu_s = time.perf_counter() - t0, _cpu_s() - cpu0
     if result.failed:
         raise RuntimeError(f"bench: {result.failed} campaign runs failed")
     return _entry(flight_s, wall_s, runs=len(runs), workers=result.workers, sequential_wall_s=sequential_s,
-                  ratio_to_sequential=wall_s / sequential_s)
+                  ratio_to_sequential=wall_s / sequential_s, sequential_cpu_s=sequential_cpu_s, cpu_s=cpu_s,
+                  load_average=os.getloadavg()[0])
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its finished children (a LocalCluster's workers)."""
+    import resource
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool) -> dict[str, Any]:
@@ -176,7 +185,9 @@ def format_results(results: dict[str, Any]) -> str:
         note = ""
         if "ratio_to_sequential" in r:
             note = (f"{r['runs']} runs on {r['workers']} Dask workers: {r['ratio_to_sequential']:.2f}x the "
-                    f"{r['sequential_wall_s']:.1f} s of the same runs one after another in one process")
+                    f"{r['sequential_wall_s']:.1f} s of the same runs one after another in one process "
+                    f"(CPU {r['cpu_s']:.0f} s against {r['sequential_cpu_s']:.0f} s; load average "
+                    f"{r['load_average']:.1f} on {os.cpu_count()} CPUs)")
         if "mean_s_per_batch" in r:
             note = (f"{r['batches']} batches, {r['mean_s_per_batch']:.2f} s/batch, "
                     f"{r['mean_restarts']:.1f} restarts/batch, {r['converged']} converged")
