@@ -37,7 +37,10 @@ TABLE = "runs.parquet"
 RUNS_DIR = "runs"
 LOG = "campaign.json"
 BLAS_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-"""Set in every LocalCluster worker before numpy loads."""
+"""The environment of every LocalCluster worker, set before numpy loads. Dask's default also sets
+``MALLOC_TRIM_THRESHOLD_=65536``, which fixes glibc's mmap threshold at 128 KiB: every large numpy
+temporary is then a fresh mmap, and a run costs 32x the page faults and 1.5x the CPU (6.6 s user
++ 2.8 s sys against 6.2 + 0.2 s for one 6 s flight, measured). So it is left out."""
 
 
 class CampaignError(RuntimeError):
@@ -96,7 +99,8 @@ def failed_result(run: Run, spec: CampaignSpec, exc: BaseException) -> dict[str,
             "summary": None, "traceback": repr(exc)}
 
 
-STRING_COLUMNS = ("error", "failed_step", "bags", "worker", "host", "started_utc", "blas_threads")
+STRING_COLUMNS = ("error", "failed_step", "bags", "worker", "host", "started_utc", "blas_threads",
+                  "malloc_trim_threshold")
 """Columns that hold text even when every run so far left them empty."""
 
 
@@ -165,9 +169,8 @@ def _client(scheduler: str | None, workers: int | None, dashboard_address: str |
             client.close()
         return
     n = workers if workers is not None else len(os.sched_getaffinity(0))
-    # The nanny sets these in each worker process before it starts (dask's own default does the same).
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": {**dask.config.get(
-            "distributed.nanny.pre-spawn-environ", {}), **BLAS_ENV}}):
+    # The nanny sets these in each worker process before it starts (instead of dask's defaults).
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV)}):
         # Every server on loopback: without a dashboard the scheduler's HTTP server (health, metrics)
         # would otherwise take :8787 on all interfaces.
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
