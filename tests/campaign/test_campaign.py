@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from spin_att_nodes.campaign.runner import TABLE, CampaignError, read_rows, run_campaign
+from spin_att_nodes.campaign.runner import TABLE, WORKER_ENV, CampaignError, read_rows, run_campaign
 from spin_att_nodes.campaign.spec import spec_from_dict
 
 SHORT: dict[str, Any] = {
@@ -56,7 +56,7 @@ def test_four_run_campaign_on_a_local_cluster_gives_four_rows(local_campaign: tu
                                                                          (0.0228, 2)]
     assert all(r["status"] == "ok" and r["error"] is None for r in rows)
     assert len({r["worker"] for r in rows}) == 2  # both worker processes ran runs
-    assert all(r["blas_threads"] == "1" and r["malloc_trim_threshold"] is None for r in rows)
+    assert all(r["blas_threads"] == "1" and r["malloc_mmap_threshold"] == WORKER_ENV["MALLOC_MMAP_THRESHOLD_"] for r in rows)
     for r in rows:  # each summary.json kept, and its figures flattened into the row
         summary = json.loads((out / "runs" / r["run_id"] / "summary.json").read_text())
         assert r["summary.attitude_error_deg.rms_total"] == summary["attitude_error_deg"]["rms_total"]
@@ -94,8 +94,8 @@ class DaskProcesses:
         self.file = tmp / "scheduler.json"
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.logs: list[Any] = []
-        # As README's cluster section says: BLAS threads 1, and no MALLOC_TRIM_THRESHOLD_ (Dask's default).
-        env = {**os.environ, "DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": '{"OPENBLAS_NUM_THREADS": 1}'}
+        # As README's cluster section says: BLAS threads 1, and glibc's malloc thresholds raised.
+        env = {**os.environ, "DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": json.dumps(WORKER_ENV)}
         self._start("scheduler", _dask("scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                        "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(self.file)), env)
         deadline = time.monotonic() + 60
@@ -153,7 +153,7 @@ def test_campaign_on_an_existing_scheduler_gives_the_same_table(local_campaign: 
     rows = read_rows(tmp_path / "c")
     assert (result.done, result.failed, result.workers, result.scheduler) == (4, 0, 2, dask_processes.address)
     assert {r["worker"] for r in rows} <= set(_workers(dask_processes).values())
-    assert all(r["blas_threads"] == "1" and r["malloc_trim_threshold"] is None for r in rows)
+    assert all(r["blas_threads"] == "1" and r["malloc_mmap_threshold"] == WORKER_ENV["MALLOC_MMAP_THRESHOLD_"] for r in rows)
     local = figures(read_rows(out))
     assert figures(rows) == {k: local[k] for k in figures(rows)}
 

@@ -36,11 +36,13 @@ from spin_att_nodes.campaign.task import run_task
 TABLE = "runs.parquet"
 RUNS_DIR = "runs"
 LOG = "campaign.json"
-BLAS_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-"""The environment of every LocalCluster worker, set before numpy loads. Dask's default also sets
-``MALLOC_TRIM_THRESHOLD_=65536``, which fixes glibc's mmap threshold at 128 KiB: every large numpy
-temporary is then a fresh mmap, and a run costs 32x the page faults and 1.5x the CPU (6.6 s user
-+ 2.8 s sys against 6.2 + 0.2 s for one 6 s flight, measured). So it is left out."""
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "MALLOC_TRIM_THRESHOLD_": "134217728", "MALLOC_MMAP_THRESHOLD_": "33554432"}
+"""The environment of every LocalCluster worker, set before numpy loads: one BLAS thread, and
+glibc's malloc thresholds. Dask's default ``MALLOC_TRIM_THRESHOLD_=65536`` pins the mmap threshold
+at 128 KiB: every large numpy temporary is then a fresh mmap, and one 6 s flight costs 732722 page
+faults and 6.6 s user + 2.8 s sys, against 23119 and 6.2 + 0.2 s with glibc's defaults, and 655 and
+5.3 + 0.0 s with these values (measured, one run each)."""
 
 
 class CampaignError(RuntimeError):
@@ -100,7 +102,7 @@ def failed_result(run: Run, spec: CampaignSpec, exc: BaseException) -> dict[str,
 
 
 STRING_COLUMNS = ("error", "failed_step", "bags", "worker", "host", "started_utc", "blas_threads",
-                  "malloc_trim_threshold")
+                  "malloc_trim_threshold", "malloc_mmap_threshold")
 """Columns that hold text even when every run so far left them empty."""
 
 
@@ -170,12 +172,12 @@ def _client(scheduler: str | None, workers: int | None, dashboard_address: str |
         return
     n = workers if workers is not None else len(os.sched_getaffinity(0))
     # The nanny sets these in each worker process before it starts (instead of dask's defaults).
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV)}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(WORKER_ENV)}):
         # Every server on loopback: without a dashboard the scheduler's HTTP server (health, metrics)
         # would otherwise take :8787 on all interfaces.
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                                dashboard_address=dashboard_address or "127.0.0.1:0",
-                               scheduler_kwargs={"dashboard": dashboard_address is not None}, env=BLAS_ENV)
+                               scheduler_kwargs={"dashboard": dashboard_address is not None}, env=WORKER_ENV)
     try:
         with Client(cluster) as client:
             yield client

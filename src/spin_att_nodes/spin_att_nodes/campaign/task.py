@@ -89,6 +89,7 @@ def run_task(spec: CampaignSpec, run_id: str, keep_dir: str | None = None) -> di
         "version": spec.version, "status": "ok", "error": None, "worker": _worker_name(),
         "host": socket.gethostname(), "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "malloc_trim_threshold": os.environ.get("MALLOC_TRIM_THRESHOLD_"),
+        "malloc_mmap_threshold": os.environ.get("MALLOC_MMAP_THRESHOLD_"),
         "started_utc": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
     }
     keep = keep_dir is not None
