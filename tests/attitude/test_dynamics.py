@@ -113,3 +113,4 @@ def test_bad_input() -> None:
         dynamics.propagate([0.0, 0.0, 1.0], [-0.1], J_TRI)
     with pytest.raises(dynamics.DynamicsError, match="inertia_kg_m2"):
         dynamics.propagate([0.0, 0.0, 1.0], [0.1], np.diag([1.0, -1.0, 1.0]))
+

@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from rclpy.node import Node
+from rclpy.subscription_content_filter_options import ContentFilterOptions
 
 from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.topics import log_times_topic, ros_type, topics_topic
@@ -119,7 +120,13 @@ class OrderedLogTimeMatcher(LogTimeMatcher):
 
 class LogTimeSource:
     """Subscribes ``node`` to a source's ``/<source>/topics`` and ``/<source>/log_times`` and feeds
-    a :class:`LogTimeMatcher`; ``deliver(ready)`` gets every batch of paired messages."""
+    a :class:`LogTimeMatcher`; ``deliver(ready)`` gets every batch of paired messages.
+
+    With ``only``, the log-time subscription is content-filtered to those topics (a DDS filter on
+    ``frame_id``, order kept): replay announces every message it sends, and a stage that takes a
+    few of its topics would otherwise handle all of them (17 000 callbacks per node on the 60 s
+    flight, issue 14).
+    """
 
     def __init__(
         self,
@@ -127,13 +134,20 @@ class LogTimeSource:
         source: str,
         deliver: Callable[[list[tuple[str, Any, int | None]]], None],
         matcher: LogTimeMatcher | None = None,
+        only: Iterable[str] | None = None,
     ):
         self.matcher = matcher if matcher is not None else LogTimeMatcher()
         self._deliver = deliver
         names = (topics_topic(source), log_times_topic(source))
+        wanted = sorted(only) if only is not None else None
+        filtered = (
+            ContentFilterOptions(" OR ".join(f"frame_id = %{i}" for i in range(len(wanted))), [f"'{t}'" for t in wanted])
+            if wanted else None
+        )
         self._subs = [
             node.create_subscription(ros_type("std_msgs/msg/String"), names[0], self._on_topics, qos_for(names[0])),
-            node.create_subscription(ros_type("std_msgs/msg/Header"), names[1], self._on_time, qos_for(names[1])),
+            node.create_subscription(ros_type("std_msgs/msg/Header"), names[1], self._on_time, qos_for(names[1]),
+                                     content_filter_options=filtered),
         ]
 
     def data(self, topic: str, item: Any) -> None:
