@@ -32,7 +32,6 @@ import os
 import platform
 import pstats
 import resource
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -45,7 +44,7 @@ from spin_att_nodes.pipeline.process import run_process
 from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
 from spin_att_nodes.pipeline.stage import Output, Stage
 from spin_att_nodes.sim.scenario import Scenario, load_scenario
-from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate
+from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate_in_place
 
 LONG_BAG = Path("bags/cache/mica_300s")
 LONG_START_S, LONG_DURATION_S = 180.0, 300.0
@@ -103,13 +102,9 @@ def time_simulate(bag: Path, scratch: Path, scenario: Scenario | None = None) ->
 
     scenario = scenario or load_scenario()
     target = scratch / f"simulated_{bag.name}" if (bag / "metadata.yaml").is_file() else bag
-    tmp = target.with_name(f".{target.name}.tmp{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.parent.mkdir(parents=True, exist_ok=True)
     t0, c0 = time.perf_counter(), _cpu_s()
-    simulate(scenario, tmp, progress)
+    simulate_in_place(scenario, target, progress)
     wall_s, cpu_s = time.perf_counter() - t0, _cpu_s() - c0
-    tmp.rename(target)
     return bag, _entry(scenario.window.duration_s, wall_s, cpu_s=cpu_s)
 
 

@@ -11,10 +11,18 @@ indexes and statistics, and ``metadata.yaml``. Every bag written here records it
 ``custom_data`` (:data:`~spin_att_nodes.io.gpstime.TIME_BASE_KEY`). A bag of this writer
 (``ros_distro: rosbags``) without that record was written before the stamps became ROS time (GPS time on the 1980 epoch): :class:`BagReader`
 converts its header stamps and log times to ROS time as it reads (``legacy_gps_stamps``).
+
+Nothing is lost silently and nothing damaged passes for good: :class:`BagWriter` writes the MCAP
+chunk, data and summary CRC-32s (rosbags writes 0), :class:`BagReader` checks them and compares
+the messages it read with the bag's own counts (:class:`BagIncomplete`), :func:`check_bag` is
+``spin-att info --check`` and :func:`recover_bag` salvages what is readable (:mod:`.mcap_scan`).
 """
 from __future__ import annotations
 
 import json
+import shutil
+import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from io import BytesIO
 from pathlib import Path
@@ -22,14 +30,14 @@ from types import TracebackType
 from typing import Any
 
 import yaml
-from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 
+from spin_att_nodes.io import mcap_scan
 from spin_att_nodes.io.gpstime import (
     ROS_TIME_BASE,
     TIME_BASE_KEY,
@@ -46,7 +54,9 @@ class BagError(RuntimeError):
 
 
 class _Rosbag2McapWriter(McapWriter):
-    """rosbags' MCAP storage, with each channel's ``topic_type_hash`` as rosbag2's plugin writes it."""
+    """rosbags' MCAP storage, with each channel's ``topic_type_hash`` as rosbag2's plugin writes it,
+    and the CRC-32 of each chunk (rosbags writes 0); the data and summary CRCs are filled in after
+    close (:func:`mcap_scan.seal_crcs`)."""
 
     def add_connection(self, connection: Any, offered_qos_profiles: str) -> None:
         metadata = BytesIO()
@@ -60,6 +70,19 @@ class _Rosbag2McapWriter(McapWriter):
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
+    def close_chunk(self) -> None:
+        crc = zlib.crc32(self.chunk.bio.getbuffer())
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        self.bio.seek(start + mcap_scan.CHUNK_CRC_OFFSET)
+        self.bio.write(struct.pack("<I", crc))
+        self.bio.seek(end)
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, metadata)
+        mcap_scan.seal_crcs(self.path)
+
 
 class _Writer(Writer):
     STORAGE_PLUGINS = {StoragePlugin.MCAP: _Rosbag2McapWriter}
@@ -68,7 +91,8 @@ class _Writer(Writer):
 class BagWriter:
     """Write a rosbag2 MCAP bag. Use as a context manager so it is always finalized.
 
-    Log times are ROS time. On close the time base record (:data:`TIME_BASE_KEY`) goes into
+    Every chunk, the data section and the summary carry their CRC-32, so that a reader can tell
+    a damaged bag from a good one. Log times are ROS time. On close the time base record (:data:`TIME_BASE_KEY`) goes into
     ``custom_data``, with GPS - UTC at the bag start and its source (``leap_seconds_source``,
     default the shipped table; simulate and import-if give the RINEX header's when it has one).
     """
@@ -98,16 +122,26 @@ class BagWriter:
         self._writer.set_custom_data(key, value)
 
     def close(self) -> None:
-        """Finalize the bag (writes the MCAP summary and metadata.yaml). Idempotent."""
-        if self._writer is not None:
-            start_gps_ns = ros_to_gps_ns(self._writer.min_timestamp) if any(self.counts.values()) else None
-            self._writer.set_custom_data(TIME_BASE_KEY, json.dumps({
-                "stamps": ROS_TIME_BASE,
-                "gps_minus_utc_s": gps_minus_utc_s(start_gps_ns) if start_gps_ns is not None else None,
-                "leap_seconds_source": self.leap_seconds_source,
-            }, sort_keys=True))
-            self._writer.close()
-            self._writer = None  # type: ignore[assignment]
+        """Finalize the bag (writes the MCAP summary and metadata.yaml). Idempotent.
+
+        Raises:
+            BagError: the bag cannot be finalized (a full disk): names the path, with the recover hint.
+        """
+        writer: _Writer | None = self._writer
+        self._writer = None  # type: ignore[assignment]
+        if writer is None:
+            return
+        start_gps_ns = ros_to_gps_ns(writer.min_timestamp) if any(self.counts.values()) else None
+        writer.set_custom_data(TIME_BASE_KEY, json.dumps({
+            "stamps": ROS_TIME_BASE,
+            "gps_minus_utc_s": gps_minus_utc_s(start_gps_ns) if start_gps_ns is not None else None,
+            "leap_seconds_source": self.leap_seconds_source,
+        }, sort_keys=True))
+        try:
+            writer.close()
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot finalize the bag: {exc.strerror or exc}"
+                           f"{recover_hint(self.path)}") from None
 
     def _connection(self, topic: str, typename: str, qos: str = "") -> Any:
         conn = self._connections.get(topic)
@@ -122,24 +156,67 @@ class BagWriter:
         self.write_raw(topic, typename, serialize(msg, typename), log_time_ns)
 
     def write_raw(self, topic: str, typename: str, data: bytes, log_time_ns: int) -> None:
-        """Write one already-serialized CDR message."""
-        self._writer.write(self._connection(topic, typename), int(log_time_ns), data)
+        """Write one already-serialized CDR message (an OSError, e.g. a full disk, is a BagError naming the bag)."""
+        try:
+            self._writer.write(self._connection(topic, typename), int(log_time_ns), data)
+        except OSError as exc:
+            raise BagError(f"{self.path}: cannot write: {exc.strerror or exc}") from None
         self.counts[topic] += 1
 
 
-class BagReader:
-    """Stream messages from a rosbag2 bag in log-time order without loading it whole."""
+class BagIncomplete(BagError):
+    """Fewer messages could be read than the bag's own counts say it holds.
 
-    def __init__(self, path: str | Path) -> None:
+    ``missing`` maps topic -> (messages read, messages the bag's metadata or MCAP summary count).
+    """
+
+    def __init__(self, path: Path, missing: dict[str, tuple[int, int]]) -> None:
+        self.missing = missing
+        super().__init__(f"{path}: messages missing: {describe_missing(missing)}{recover_hint(path)}; "
+                         "--allow-partial goes on with what can be read")
+
+
+def describe_missing(missing: dict[str, tuple[int, int]]) -> str:
+    """``/rf/bursts read 18 of 20, /mag/field read 0 of 1000`` (sorted by topic)."""
+    return ", ".join(f"{t} read {got} of {want}" for t, (got, want) in sorted(missing.items()))
+
+
+class BagReader:
+    """Stream messages from a rosbag2 bag in log-time order without loading it whole.
+
+    Nothing is lost silently. On open, the data-section CRC of every MCAP file is checked (when
+    its writer computed one, as :class:`BagWriter` does); chunk CRCs are checked as chunks are
+    read. Reading every message of a topic (no time window) and getting fewer than the bag's
+    own counts (metadata.yaml and the MCAP summary statistics, the larger) raises
+    :class:`BagIncomplete` at the end, unless ``allow_partial``: then ``missing`` records the
+    shortfall. When rosbags cannot open a bag whose data section is intact (a damaged summary
+    or index), the messages are read chunk by chunk from the data section instead
+    (:func:`mcap_scan.scan`, file order) and ``fallback`` says why.
+    """
+
+    def __init__(self, path: str | Path, allow_partial: bool = False) -> None:
         self.path = Path(path)
+        self.allow_partial = allow_partial
+        self.missing: dict[str, tuple[int, int]] = {}
+        self.fallback = ""
         self._reader: AnyReader | None = None
         self.custom_data: dict[str, str] = {}
         """The bag's metadata ``custom_data`` (string -> string)."""
         self._written_by = ""
+        self._scanned: dict[str, tuple[str, int]] | None = None
+        self._span = (0, -1)
+        self._expected: dict[str, int] = {}
 
     def __enter__(self) -> BagReader:
         if self.path.is_dir() and not (self.path / "metadata.yaml").is_file():
-            raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{_recover_hint(self.path)}")
+            raise BagError(f"{self.path}: not a finalized bag: metadata.yaml is missing{recover_hint(self.path)}")
+        for file in mcap_files(self.path):
+            try:
+                good = mcap_scan.check_data_crc(file)
+            except (OSError, mcap_scan.McapFormatError):
+                continue  # no usable footer: rosbags' error below says so
+            if good is False:
+                raise BagError(f"{file}: damaged: the data section's CRC does not match{recover_hint(self.path)}")
         try:
             self._reader = AnyReader([self.path], default_typestore=typestore())
             if self.path.is_dir() and not self._reader.is2:
@@ -147,11 +224,50 @@ class BagReader:
                 self._reader.is2, self._reader.readers = True, [Rosbag2Reader(self.path)]
             self._reader.open()
             meta = _metadata(self.path)
-            self.custom_data = dict(meta.get("custom_data") or {})
-            self._written_by = str(meta.get("ros_distro", ""))
         except Exception as exc:  # rosbags raises several unrelated types
-            raise BagError(f"{self.path}: cannot open bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
+            self._reader = None
+            reason = _one_line(exc)
+            if not self._open_by_scan():
+                raise BagError(f"{self.path}: cannot open bag: {reason}{recover_hint(self.path)}") from None
+            self.fallback = f"rosbags cannot open it ({reason}); read chunk by chunk"
+            return self
+        self.custom_data = dict(meta.get("custom_data") or {})
+        self._written_by = str(meta.get("ros_distro", ""))
+        for c in self._reader.connections:
+            self._expected[c.topic] = self._expected.get(c.topic, 0) + c.msgcount
+        for topic, count in _summary_counts(self.path).items():
+            self._expected[topic] = max(self._expected.get(topic, 0), count)
         return self
+
+    def _open_by_scan(self) -> bool:
+        """Index a bag by scanning its data section; False when that finds nothing trustworthy."""
+        topics: dict[str, tuple[str, int]] = {}
+        first, last = 1 << 64, -1
+        for file in mcap_files(self.path):
+            result = mcap_scan.ScanResult()
+            try:
+                for m in mcap_scan.scan(file, result):
+                    typename, count = topics.get(m.topic, (m.typename, 0))
+                    topics[m.topic] = (typename, count + 1)
+                    first, last = min(first, m.log_time_ns), max(last, m.log_time_ns)
+            except (OSError, mcap_scan.McapFormatError):
+                return False
+            if result.skipped or result.data_crc_ok is not True:
+                return False  # only a CRC-checked, undamaged data section stands in for the index
+        if not topics:
+            return False
+        try:
+            meta = _metadata(self.path)
+        except Exception:  # a damaged metadata.yaml: the time base is then unknown, taken as ROS time
+            meta = {}
+        self.custom_data = dict(meta.get("custom_data") or {}) if isinstance(meta, dict) else {}
+        self._written_by = str(meta.get("ros_distro", "")) if isinstance(meta, dict) else ""
+        self._scanned = topics
+        self._span = (first, last)
+        self._expected = {t: n for t, (_, n) in topics.items()}
+        for topic, count in _summary_counts(self.path).items():
+            self._expected[topic] = max(self._expected.get(topic, 0), count)
+        return True
 
     @property
     def legacy_gps_stamps(self) -> bool:
@@ -178,30 +294,58 @@ class BagReader:
         if self._reader is not None:
             self._reader.close()
             self._reader = None
+        self._scanned = None
 
-    def _open(self) -> AnyReader:
-        if self._reader is None:
+    def _open(self) -> AnyReader | None:
+        if self._reader is None and self._scanned is None:
             raise BagError(f"{self.path}: bag is not open (use `with BagReader(path) as reader:`)")
         return self._reader
 
     @property
     def topics(self) -> dict[str, tuple[str, int]]:
         """topic -> (typename, message count)."""
+        reader = self._open()
+        if reader is None:
+            return dict(self._scanned or {})
         out: dict[str, tuple[str, int]] = {}
-        for c in self._open().connections:
+        for c in reader.connections:
             name, count = out.get(c.topic, (c.msgtype, 0))
             out[c.topic] = (name, count + c.msgcount)
         return out
 
     @property
+    def expected_counts(self) -> dict[str, int]:
+        """topic -> messages the bag says it holds (metadata.yaml or MCAP statistics, the larger)."""
+        self._open()
+        return dict(self._expected)
+
+    @property
     def start_ns(self) -> int:
         """Log time of the first message, int ns of ROS time."""
-        return self._to_ros(int(self._open().start_time))
+        reader = self._open()
+        return self._to_ros(int(reader.start_time) if reader is not None else self._span[0])
 
     @property
     def end_ns(self) -> int:
         """Log time of the last message, int ns of ROS time (rosbags' ``end_time`` is one past it)."""
-        return self._to_ros(int(self._open().end_time) - 1)
+        reader = self._open()
+        return self._to_ros(int(reader.end_time) - 1 if reader is not None else self._span[1])
+
+    def _stored(
+        self, wanted: set[str], start: int | None, stop: int | None
+    ) -> Iterator[tuple[str, str, int, bytes]]:
+        """(topic, typename, stored log time, bytes) from rosbags or, in fallback, the chunk scan."""
+        reader = self._open()
+        if reader is not None:
+            conns = [c for c in reader.connections if c.topic in wanted]
+            for conn, t_ns, data in reader.messages(connections=conns, start=start, stop=stop):
+                yield conn.topic, conn.msgtype, int(t_ns), bytes(data)
+            return
+        lo, hi = (start if start is not None else -1), (stop if stop is not None else 1 << 64)
+        for file in mcap_files(self.path):
+            for m in mcap_scan.scan(file, mcap_scan.ScanResult()):
+                if m.topic in wanted and lo <= m.log_time_ns < hi:
+                    yield m.topic, m.typename, m.log_time_ns, m.data
 
     def raw_messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
@@ -210,25 +354,36 @@ class BagReader:
 
         ``topics``: only these (None = all). ``start_ns`` <= log time < ``stop_ns`` (None = open).
         A legacy bag's header stamps and log times are converted from GPS time to ROS time here.
+
+        Raises:
+            BagError: the bag cannot be read (damaged chunk, CRC mismatch).
+            BagIncomplete: after the last message, when fewer were read than the bag counts
+                (whole time span only; not with ``allow_partial``, see ``missing``).
         """
-        reader = self._open()
-        wanted = None if topics is None else set(topics)
-        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
-        if not conns:
+        wanted = set(self.topics) if topics is None else set(topics) & set(self.topics)
+        if not wanted:
             return
+        whole = (start_ns is None or start_ns <= self.start_ns) and (stop_ns is None or stop_ns > self.end_ns)
+        seen = dict.fromkeys(wanted, 0)
         legacy = self.legacy_gps_stamps
         try:
-            for conn, t_ns, data in reader.messages(connections=conns, start=self._from_ros(start_ns),
-                                                    stop=self._from_ros(stop_ns)):
+            for topic, typename, t_ns, raw in self._stored(wanted, self._from_ros(start_ns), self._from_ros(stop_ns)):
+                seen[topic] += 1
                 if not legacy:
-                    yield conn.topic, conn.msgtype, int(t_ns), bytes(data)
+                    yield topic, typename, t_ns, raw
                     continue
-                raw = bytes(data)
-                if has_header(conn.msgtype):
-                    raw = cdr_restamp(raw, conn.msgtype, gps_to_ros_ns(cdr_stamp_ns(raw, conn.msgtype) or 0))
-                yield conn.topic, conn.msgtype, gps_to_ros_ns(int(t_ns)), raw
+                if has_header(typename):
+                    raw = cdr_restamp(raw, typename, gps_to_ros_ns(cdr_stamp_ns(raw, typename) or 0))
+                yield topic, typename, gps_to_ros_ns(t_ns), raw
+        except BagError:
+            raise
         except Exception as exc:
-            raise BagError(f"{self.path}: cannot read bag: {_one_line(exc)}{_recover_hint(self.path)}") from None
+            raise BagError(f"{self.path}: cannot read bag: {_one_line(exc)}{recover_hint(self.path)}") from None
+        if whole:
+            missing = {t: (n, self._expected.get(t, 0)) for t, n in seen.items() if n < self._expected.get(t, 0)}
+            if missing and not self.allow_partial:
+                raise BagIncomplete(self.path, missing)
+            self.missing.update(missing)
 
     def messages(
         self, topics: Iterable[str] | None = None, start_ns: int | None = None, stop_ns: int | None = None
@@ -236,7 +391,6 @@ class BagReader:
         """Yield (topic, typename, log_time_ns, typestore message); arguments as :meth:`raw_messages`."""
         for topic, typename, t_ns, data in self.raw_messages(topics, start_ns, stop_ns):
             yield topic, typename, t_ns, deserialize(data, typename)
-
 
 def read_custom_data(bag: str | Path) -> dict[str, str]:
     """A bag's ``custom_data``: from its metadata.yaml, or for an .mcap file from the file's
@@ -277,12 +431,19 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_second
         if reader.legacy_gps_stamps:
             raise BagError(f"{bag}: a bag with GPS-time stamps is not rewritten; reprocess it instead")
     work.mkdir()
-    with BagReader(bag) as reader, BagWriter(tmp) as writer:
-        for key, value in {**reader.custom_data, **items}.items():
-            writer.set_custom_data(key, value)
-        writer.leap_seconds_source = leap_seconds_source or reader.leap_seconds_source or writer.leap_seconds_source
-        for topic, typename, t_ns, data in reader.raw_messages():
-            writer.write_raw(topic, typename, data, t_ns)
+    try:
+        with BagReader(bag) as reader, BagWriter(tmp) as writer:
+            for key, value in {**reader.custom_data, **items}.items():
+                writer.set_custom_data(key, value)
+            writer.leap_seconds_source = (leap_seconds_source or reader.leap_seconds_source
+                                          or writer.leap_seconds_source)
+            for topic, typename, t_ns, data in reader.raw_messages():
+                writer.write_raw(topic, typename, data, t_ns)
+    except BaseException as exc:  # a full disk, Ctrl-C: the bag stays as it was
+        shutil.rmtree(work, ignore_errors=True)
+        if isinstance(exc, BagError):
+            raise BagError(f"{bag}: custom data not stored ({exc}); the bag itself is unchanged") from None
+        raise
     old = bag.with_name(f".{bag.name}.old")
     bag.rename(old)
     tmp.rename(bag)
@@ -290,6 +451,22 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_second
     for file in old.iterdir():
         file.unlink()
     old.rmdir()
+
+
+def _summary_counts(path: Path) -> dict[str, int]:
+    """topic -> message count from the MCAP summary statistics of the bag's files ({} where unreadable)."""
+    out: dict[str, int] = {}
+    for file in mcap_files(path):
+        try:
+            with file.open("rb") as stream:
+                channels, counts, _ = mcap_scan.read_summary(stream, file.stat().st_size)
+        except OSError:
+            continue
+        for cid, count in (counts or {}).items():
+            topic = channels.get(cid, ("", ""))[0]
+            if topic:
+                out[topic] = out.get(topic, 0) + count
+    return out
 
 
 def _one_line(exc: BaseException) -> str:
@@ -304,39 +481,110 @@ def mcap_files(path: str | Path) -> list[Path]:
     return [path] if path.suffix == ".mcap" and path.is_file() else []
 
 
-def _recover_hint(path: Path) -> str:
+def recover_hint(path: Path) -> str:
     if not mcap_files(path):
         return ""
-    return f" (an unfinished or killed recording? `spin-att recover {path}` rewrites its complete chunks)"
+    return f" (damaged, unfinished or killed? `spin-att recover {path}` rewrites every readable chunk)"
 
 
 def recover_bag(src: str | Path, dst: str | Path, compress: bool = True) -> tuple[dict[str, int], list[str]]:
-    """Rewrite every complete message of a damaged MCAP bag into a new valid bag at ``dst``.
+    """Rewrite every readable message of a damaged MCAP bag into a new valid bag at ``dst``.
 
     ``src`` is a bag directory (metadata.yaml may be missing, as after a killed writer) or an
-    .mcap file. The MCAP files are read as a stream, so everything up to the last complete chunk
-    is kept; the unreadable tail is reported. Messages keep their topics, types, log times and
-    bytes.
+    .mcap file. Each file is walked record by record (:func:`mcap_scan.scan`): a chunk that does
+    not decode (zstd error, bad length, CRC mismatch, truncated header) is skipped and the walk
+    goes on, so everything else is kept. Messages keep their topics, types, log times and bytes.
 
     Returns:
-        (messages written per topic, one note per file whose tail could not be read).
+        (messages written per topic, one line per skipped part: byte range, log times, topics, why).
 
     Raises:
-        BagError: ``src`` has no .mcap file, or a message type is unknown to the typestore.
+        BagError: ``src`` has no .mcap file, or none of its files is an MCAP file.
     """
     files = mcap_files(src)
     if not files:
         raise BagError(f"{src}: no .mcap file to recover")
     notes: list[str] = []
+    unknown: dict[str, int] = {}
     with BagWriter(dst, compress=compress) as writer:
         for file in files:
-            with file.open("rb") as stream:
-                try:
-                    for schema, channel, message in NonSeekingReader(stream).iter_messages(log_time_order=False):
-                        typename = schema.name if schema is not None else ""
-                        if typename not in typestore().types:
-                            raise BagError(f"{file}: topic {channel.topic}: unknown message type {typename!r}")
-                        writer.write_raw(channel.topic, typename, message.data, message.log_time)
-                except (McapError, EOFError) as exc:
-                    notes.append(f"{file}: unreadable from byte {stream.tell()} on: {_one_line(exc)}")
+            result = mcap_scan.ScanResult()
+            try:
+                for m in mcap_scan.scan(file, result):
+                    if m.typename not in typestore().types:
+                        key = f"{m.topic} ({m.typename or 'no schema'})"
+                        unknown[key] = unknown.get(key, 0) + 1
+                        continue
+                    writer.write_raw(m.topic, m.typename, m.data, m.log_time_ns)
+            except mcap_scan.McapFormatError as exc:
+                notes.append(str(exc))
+            notes += [s.describe(file) for s in result.skipped]
+    notes += [f"{topic}: {n} messages of an unknown type skipped" for topic, n in sorted(unknown.items())]
+    if not writer.counts:
+        shutil.rmtree(dst, ignore_errors=True)
+        raise BagError(f"{src}: no readable message: " + ("; ".join(notes) or "the files hold none"))
     return dict(writer.counts), notes
+
+
+def check_bag(path: str | Path) -> tuple[list[str], list[str]]:
+    """Validate a bag completely (``spin-att info --check``); returns (problems, notes).
+
+    Problems: a file that is not MCAP, any part of a file that does not decode (chunk CRC,
+    zstd, framing), a data or summary CRC mismatch, per-topic counts that differ between what
+    the files hold, their MCAP summary statistics and metadata.yaml, a message whose bytes do
+    not decode as its type. Notes: what could not be checked (a writer that computed no CRC).
+    """
+    path = Path(path)
+    problems: list[str] = []
+    notes: list[str] = []
+    files = mcap_files(path)
+    if not files:
+        return [f"{path}: no .mcap file"], notes
+    read: dict[str, int] = {}
+    summary: dict[str, int] = {}
+    undecodable: dict[str, int] = {}
+    for file in files:
+        result = mcap_scan.ScanResult()
+        try:
+            for m in mcap_scan.scan(file, result):
+                read[m.topic] = read.get(m.topic, 0) + 1
+                try:
+                    deserialize(m.data, m.typename)
+                except Exception:  # any decoder failure is the finding
+                    undecodable[m.topic] = undecodable.get(m.topic, 0) + 1
+        except mcap_scan.McapFormatError as exc:
+            problems.append(str(exc))
+            continue
+        problems += [s.describe(file) for s in result.skipped]
+        if result.data_crc is None:
+            problems.append(f"{file}: no DataEnd record (unfinished or truncated file)")
+        elif result.data_crc_ok is False:
+            problems.append(f"{file}: data section CRC mismatch")
+        elif result.data_crc_ok is None:
+            notes.append(f"{file}: no data CRC (written without one): damage outside chunks is not detectable")
+        if result.chunks > result.chunks_with_crc:
+            notes.append(f"{file}: {result.chunks - result.chunks_with_crc} of {result.chunks} chunks carry no CRC")
+        if result.summary_counts is None:
+            problems.append(f"{file}: no readable summary section")
+        else:
+            if result.summary_crc_ok is False:
+                problems.append(f"{file}: summary CRC mismatch")
+            for cid, count in result.summary_counts.items():
+                topic = result.channels.get(cid, (f"channel {cid}", ""))[0]
+                summary[topic] = summary.get(topic, 0) + count
+    problems += [f"{t}: {n} messages do not decode" for t, n in sorted(undecodable.items())]
+    if files and summary:
+        problems += [f"{t}: {read.get(t, 0)} messages readable, the MCAP summary counts {n}"
+                     for t, n in sorted(summary.items()) if read.get(t, 0) != n]
+    if path.is_dir():
+        try:
+            meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            counted = {e["topic_metadata"]["name"]: int(e["message_count"]) for e in meta["topics_with_message_count"]}
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            problems.append(f"{path}/metadata.yaml: unreadable: {_one_line(exc)}")
+        else:
+            problems += [f"{t}: {read.get(t, 0)} messages readable, metadata.yaml counts {n}"
+                         for t, n in sorted(counted.items()) if read.get(t, 0) != n]
+            problems += [f"{t}: {n} messages in the files, not in metadata.yaml"
+                         for t, n in sorted(read.items()) if t not in counted]
+    return problems, notes
