@@ -93,7 +93,7 @@ def test_tf_static_has_the_antennas_and_the_hci(content: dict[str, Any]) -> None
     static = {t.child_frame_id: t for _, _, m in content["msgs"]["/tf_static"] for t in m.transforms}
     assert set(static) == {"antenna_A", "antenna_B", "hci"}
     assert {t.header.frame_id for t in static.values()} == {"body"}
-    # the scenario's antennas (data/scenarios/mica_default.yaml: 0.3 m apart on body x, 0.4 m up z)
+    # the scenario's antennas (data/scenarios/mica_ideal.yaml: 0.3 m apart on body x, 0.4 m up z)
     scenario = load_scenario().antennas
     for antenna_id, xyz in zip(scenario.ids, scenario.positions_body_m, strict=True):
         v = static[f"antenna_{antenna_id}"].transform.translation

@@ -12,6 +12,9 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
   300`` (``bags/cache/mica_300s``, simulated when missing), to show the cost growing linearly
   with flight length (skip with ``--no-long``).
+* ``campaign``: 10 runs of a 6 s flight (simulate, process, score), first one after another in
+  this process, then as ``spin-att campaign`` on a LocalCluster with one worker per core (cluster
+  start-up included); its ratio to the first (``--campaign-only`` runs just this entry).
 
 Prints each one's realtime factor (flight time / wall time) and its CPU time (user + system, of
 the children too for the graph: on a loaded machine CPU time says more than wall time), and
@@ -145,6 +148,48 @@ def time_graph(bag: Path, out: Path, params: Path | None, flight_s: float) -> di
     return _entry(flight_s, wall_s, cpu_s=cpu_s)
 
 
+BENCH_CAMPAIGN: dict[str, Any] = {
+    "name": "bench", "seeds": 5,
+    "set": {"window.duration_s": 6.0, "attitude.batch_length_s": 4.0, "attitude.batch_period_s": 2.0,
+            "mag_hci.batch_length_s": 4.0, "mag_hci.batch_period_s": 2.0},
+    "grid": {"bursts.duration_s": [0.0114, 0.0228]},
+}
+"""The campaign entry: 10 runs (2 burst lengths x 5 seeds) of 6 s flights of the default scenario,
+every stage, 4 s batches every 2 s (so that a run's steps weigh as in a long flight)."""
+
+
+def _all_cpu_s() -> float:
+    """CPU seconds of this process and of its finished children (a LocalCluster's workers)."""
+    return _cpu_s(resource.RUSAGE_SELF) + _cpu_s(resource.RUSAGE_CHILDREN)
+
+
+def time_campaign(scratch: Path, workers: int) -> dict[str, Any]:
+    """The same 10 runs one after another in this process, then as a campaign on a LocalCluster."""
+    from spin_att_nodes.campaign.runner import run_campaign
+    from spin_att_nodes.campaign.spec import check_runs, spec_from_dict
+    from spin_att_nodes.campaign.task import run_task
+    from spin_att_nodes.cli._progress import progress
+    from spin_att_nodes.sim.scenario import DEFAULT_SCENARIO
+
+    spec = spec_from_dict({**BENCH_CAMPAIGN, "scenario": DEFAULT_SCENARIO.stem})
+    runs = check_runs(spec)
+    flight_s = sum(spec.scenario_for(r).window.duration_s for r in runs)
+    t0, cpu0 = time.perf_counter(), _all_cpu_s()
+    for run in progress(runs, len(runs), "bench: campaign runs one after another", unit="run"):
+        if run_task(spec, run.run_id)["row"]["status"] != "ok":
+            raise RuntimeError(f"bench: campaign run {run.run_id} failed")
+    sequential_s, sequential_cpu_s = time.perf_counter() - t0, _all_cpu_s() - cpu0
+    t0, cpu0 = time.perf_counter(), _all_cpu_s()
+    result = run_campaign(spec, scratch / "campaign", workers=workers, dashboard_address=None,
+                          progress=lambda items, total, desc: progress(items, total, f"bench: {desc}", unit="run"))
+    wall_s, cpu_s = time.perf_counter() - t0, _all_cpu_s() - cpu0
+    if result.failed:
+        raise RuntimeError(f"bench: {result.failed} campaign runs failed")
+    return _entry(flight_s, wall_s, runs=len(runs), workers=result.workers, sequential_wall_s=sequential_s,
+                  ratio_to_sequential=wall_s / sequential_s, sequential_cpu_s=sequential_cpu_s, cpu_s=cpu_s,
+                  load_average=os.getloadavg()[0])
+
+
 def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool, long: bool = True,
               profile: Path | None = None) -> dict[str, Any]:
     """Run the benchmark; returns (and writes) the results (``profile``: also bench/profile.txt)."""
@@ -165,6 +210,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
             long_entry = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
         if profile is not None:
             write_profile(bag, scratch / "profiled", params, profile)
+        campaign = time_campaign(scratch, len(os.sched_getaffinity(0)))
     for st in stages:
         extra: dict[str, Any] = {}
         if st.batches:
@@ -177,6 +223,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
     if long:
         results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
         results["process_300s"] = long_entry
+    results["campaign"] = campaign
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
     return results
@@ -189,6 +236,11 @@ def format_results(results: dict[str, Any]) -> str:
         if not isinstance(r, dict) or "realtime_factor" not in r:
             continue
         note = ""
+        if "ratio_to_sequential" in r:
+            note = (f"{r['runs']} runs on {r['workers']} Dask workers: {r['ratio_to_sequential']:.2f}x the "
+                    f"{r['sequential_wall_s']:.1f} s of the same runs one after another in one process "
+                    f"(CPU {r['cpu_s']:.0f} s against {r['sequential_cpu_s']:.0f} s; load average "
+                    f"{r['load_average']:.1f} on {os.cpu_count()} CPUs)")
         if "mean_s_per_batch" in r:
             note = (f"{r['batches']} batches, {r['mean_s_per_batch']:.2f} s/batch, "
                     f"{r['mean_restarts']:.1f} restarts/batch, {r['converged']} converged")
@@ -207,7 +259,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-long", action="store_true", help="leave out the 300 s flight")
     parser.add_argument("--no-profile", action="store_true", help="leave out the profile (bench/profile.txt)")
     parser.add_argument("--profile-out", type=Path, default=Path("bench/profile.txt"), help="profile file")
+    parser.add_argument("--campaign-only", action="store_true", help="only the campaign entry (10 runs)")
+    parser.add_argument("--campaign-workers", type=int, default=len(os.sched_getaffinity(0)),
+                        help="LocalCluster workers of the campaign entry (default: one per core)")
     args = parser.parse_args(argv)
+    if args.campaign_only:
+        with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
+            results = {"campaign": time_campaign(Path(tmp), args.campaign_workers)}
+        print(format_results(results))
+        return 0
     results = run_bench(args.bag, args.out, args.params or default_params_file(), args.skip_simulate,
                         long=not args.no_long, profile=None if args.no_profile else args.profile_out)
     print(format_results(results))

@@ -580,10 +580,14 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     path = Path(path) if path is not None else DEFAULT_SCENARIO
     if path.suffix == "" and path.parent == Path(".") and (SCENARIO_DIR / f"{path}.yaml").is_file():
         path = SCENARIO_DIR / f"{path}.yaml"  # a shipped scenario by name: mica_realistic, mica_ideal
+    return scenario_from_dict(read_yaml(path, "scenario"))
+
+
+def read_yaml(path: Path, what: str, error: type[ValueError] = ScenarioError) -> Any:
+    """Parsed YAML of ``path``; an unreadable file or bad YAML is ``error`` in one line naming it."""
     try:
-        data = yaml.safe_load(path.read_text())
+        return yaml.safe_load(path.read_text())
     except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario: {exc.strerror}") from None
+        raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
-        raise ScenarioError(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
-    return scenario_from_dict(data)
+        raise error(f"{path}: invalid YAML: {str(exc).splitlines()[0]}") from None
