@@ -163,15 +163,17 @@ def _all_cpu_s() -> float:
     return _cpu_s(resource.RUSAGE_SELF) + _cpu_s(resource.RUSAGE_CHILDREN)
 
 
-def time_campaign(scratch: Path, workers: int) -> dict[str, Any]:
-    """The same 10 runs one after another in this process, then as a campaign on a LocalCluster."""
+def time_campaign(scratch: Path, workers: int, flight_s: float = 6.0) -> dict[str, Any]:
+    """The same 10 runs one after another in this process, then as a campaign on a LocalCluster
+    (``flight_s``: each run's flight length; the cluster's start-up weighs less on longer ones)."""
     from spin_att_nodes.campaign.runner import run_campaign
     from spin_att_nodes.campaign.spec import check_runs, spec_from_dict
     from spin_att_nodes.campaign.task import run_task
     from spin_att_nodes.cli._progress import progress
     from spin_att_nodes.sim.scenario import DEFAULT_SCENARIO
 
-    spec = spec_from_dict({**BENCH_CAMPAIGN, "scenario": DEFAULT_SCENARIO.stem})
+    spec = spec_from_dict({**BENCH_CAMPAIGN, "scenario": DEFAULT_SCENARIO.stem,
+                           "set": {**BENCH_CAMPAIGN["set"], "window.duration_s": flight_s}})
     runs = check_runs(spec)
     flight_s = sum(spec.scenario_for(r).window.duration_s for r in runs)
     t0, cpu0 = time.perf_counter(), _all_cpu_s()
@@ -262,10 +264,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--campaign-only", action="store_true", help="only the campaign entry (10 runs)")
     parser.add_argument("--campaign-workers", type=int, default=len(os.sched_getaffinity(0)),
                         help="LocalCluster workers of the campaign entry (default: one per core)")
+    parser.add_argument("--campaign-flight-s", type=float, default=6.0,
+                        help="flight length of each campaign-entry run, s (default: %(default)s)")
     args = parser.parse_args(argv)
     if args.campaign_only:
         with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
-            results = {"campaign": time_campaign(Path(tmp), args.campaign_workers)}
+            results = {"campaign": time_campaign(Path(tmp), args.campaign_workers, args.campaign_flight_s)}
         print(format_results(results))
         return 0
     results = run_bench(args.bag, args.out, args.params or default_params_file(), args.skip_simulate,
