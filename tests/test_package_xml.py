@@ -25,6 +25,9 @@ KEYS = {
     "zstandard": ("python3-zstandard", "zstandard"),
     "ppigrf": ("python3-ppigrf-pip", "ppigrf"),
     "numba": ("python3-numba", "numba"),
+    "dask": ("python3-dask-pip", "dask"),
+    "distributed": ("python3-distributed-pip", "distributed"),
+    "pyarrow": ("python3-pyarrow-pip", "pyarrow"),
 }
 
 

@@ -16,3 +16,25 @@ python3-ppigrf-pip:
   ubuntu:
     pip:
       packages: [ppigrf]
+# dask, distributed, pyarrow (the campaign package): pip keys, not checked against rosdistro.
+python3-dask-pip:
+  debian:
+    pip:
+      packages: [dask]
+  ubuntu:
+    pip:
+      packages: [dask]
+python3-distributed-pip:
+  debian:
+    pip:
+      packages: [distributed]
+  ubuntu:
+    pip:
+      packages: [distributed]
+python3-pyarrow-pip:
+  debian:
+    pip:
+      packages: [pyarrow]
+  ubuntu:
+    pip:
+      packages: [pyarrow]

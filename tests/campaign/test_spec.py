@@ -32,7 +32,22 @@ def test_grid_runs_are_every_combination_times_the_seeds() -> None:
     r = runs[-1]
     assert s.scenario_for(r).bursts.duration_s == 0.0456 and s.scenario_for(r).seed == 4
     assert s.params_for(r)["attitude"]["batch_length_s"] == 8.0
-    assert s.params_for(r)["tracker"] == s.params["tracker"]  # the rest of the parameter file unchanged
+    # the rest of the parameter file unchanged, but for what the scenario's knowledge decides
+    decided = {"clock_phase_psd_cycles2_s", "clock_freq_psd_hz2_s"}
+    assert {k: v for k, v in s.params_for(r)["tracker"].items() if k not in decided} == \
+        {k: v for k, v in s.params["tracker"].items() if k not in decided}
+
+
+def test_without_a_params_file_each_run_gets_its_scenario_knowledge() -> None:
+    s = spec(grid={"antennas.positions_body_m": [[[0.3, 0, 0.4], [-0.3, 0, 0.4]]]})
+    run = s.runs()[0]
+    # the estimator's baseline follows the run's (nominal) antennas, 0.6 m apart on body x
+    assert s.params_for(run)["diff_phase"]["baseline_body_m"] == pytest.approx([0.6, 0.0, 0.0])
+    assert s.params["diff_phase"]["baseline_body_m"] != pytest.approx([0.6, 0.0, 0.0])
+    named = spec(params=str(REPO / "src/spin_att_nodes/config/params.yaml"),
+                 grid={"antennas.positions_body_m": [[[0.3, 0, 0.4], [-0.3, 0, 0.4]]]})
+    assert named.params_for(named.runs()[0])["diff_phase"]["baseline_body_m"] == \
+        named.params["diff_phase"]["baseline_body_m"]  # a named file is taken as it is
 
 
 def test_run_id_is_a_hash_of_fields_seed_and_version() -> None:
