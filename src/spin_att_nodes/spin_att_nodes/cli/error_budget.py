@@ -25,11 +25,7 @@ def run(args: argparse.Namespace) -> int:
     from spin_att_nodes.cli._progress import progress
     from spin_att_nodes.sim.scenario import load_scenario
 
-    sc = load_scenario(args.scenario)
-    if args.start is not None:
-        sc = sc.replace("window", start_after_launch_s=args.start)
-    if args.duration is not None:
-        sc = sc.replace("window", duration_s=args.duration)
+    sc = load_scenario(args.scenario).with_window(args.start, args.duration)
     data = run_budget(sc, args.seeds or DEFAULT_SEEDS, Path(args.out), Path(args.params) if args.params else None,
                       args.only, progress)
     print(markdown(data))

@@ -29,11 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from spin_att_nodes.sim.simulate import simulate
 
-    sc = load_scenario(args.scenario)
-    if args.start is not None:
-        sc = sc.replace("window", start_after_launch_s=args.start)
-    if args.duration is not None:
-        sc = sc.replace("window", duration_s=args.duration)
+    sc = load_scenario(args.scenario).with_window(args.start, args.duration)
     if args.seed is not None:
         sc = sc.replace_seed(args.seed)
     if args.continuous:

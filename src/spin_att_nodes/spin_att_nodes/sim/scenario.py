@@ -357,6 +357,12 @@ class Scenario:
         validate(new)
         return new
 
+    def with_window(self, start_after_launch_s: float | None = None, duration_s: float | None = None) -> Scenario:
+        """A copy with the window's start and/or duration changed (``None`` keeps the scenario's)."""
+        changes = {k: v for k, v in (("start_after_launch_s", start_after_launch_s), ("duration_s", duration_s))
+                   if v is not None}
+        return self.replace("window", **changes) if changes else self
+
 
 def _convert(value: Any, hint: Any, where: str) -> Any:
     origin = typing.get_origin(hint)
