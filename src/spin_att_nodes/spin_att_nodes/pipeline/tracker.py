@@ -69,6 +69,9 @@ LOW_MARGIN_DEG = 5.0
 LOW_RECHECK_S = 20.0
 """A PRN more than LOW_MARGIN_DEG below the elevation mask is not predicted for LOW_RECHECK_S
 (a line of sight turns by < 3 deg in 20 s even from a rocket), which saves most light-time work."""
+PREDICT_MAX_GAP_S = 5.0
+"""A signal is predicted from its last tracked state for this long after it (code drift < 0.02 chip
+aided); a lost signal coasts on that state meanwhile instead of waiting for an FFT detection."""
 
 
 @dataclass(frozen=True)
@@ -224,6 +227,8 @@ class _Last:
     doppler_sigma_hz: float
     doppler_rate_sigma_hz_s: float
     code_sigma_chips: float
+    coasting: bool = False
+    """The signal was lost since (a later burst's prediction from this state failed)."""
 
 
 def _decode_samples(msg: Any) -> NDArray[Any]:
@@ -397,11 +402,18 @@ class TrackerStage:
         nvar = [code_noise_variance(z, fs) for z in zs]
         predicted, to_acquire, reasons = self._plan(msg, t0, names, prns, aid)
         results: dict[tuple[int, int], TrackResult] = {}
+        now_ns = stamp_ns(msg)
         for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params):
+            key = (r.request.antenna, r.request.prn)
+            searched = self._searched_ns.get((names[key[0]], key[1]))
             if self._classify(r)[0] == STATUS_TRACKED:
-                results[(r.request.antenna, r.request.prn)] = r
+                results[key] = r
+            elif self._last[(names[key[0]], key[1])].coasting and searched is not None and (
+                    0 <= (now_ns - searched) * 1e-9 < self.config.reacquisition_interval_s):
+                results[key] = r  # still lost: reported as the coasting prediction found it
             else:
-                to_acquire.append((r.request.antenna, r.request.prn))
+                to_acquire.append(key)
+                self._searched_ns[(names[key[0]], key[1])] = now_ns
         n_ms = int(min(self.config.acquisition_max_ms, np.floor(int(msg.samples_per_antenna) / fs / 1e-3) - 1))
         if n_ms < 1:
             reasons.update(dict.fromkeys(to_acquire, (STATUS_BAD_INPUT, "burst shorter than 2 ms")))
@@ -430,7 +442,10 @@ class TrackerStage:
             for p in prns:
                 last = self._last.get((a, p))
                 searched = self._searched_ns.get((a, p))
-                if last is not None and 0.0 < self._gap_s(msg, last) < 5.0:
+                if last is not None and not 0.0 < self._gap_s(msg, last) < PREDICT_MAX_GAP_S:
+                    del self._last[(a, p)]
+                    last = None
+                if last is not None:
                     predicted.append(self._predict(ai, p, self._gap_s(msg, last), t0, last, aid))
                 elif searched is None or not 0 <= (now_ns - searched) * 1e-9 < cfg.reacquisition_interval_s:
                     to_acquire.append((ai, p))
@@ -493,7 +508,7 @@ class TrackerStage:
     ) -> Any:
         """The SatTrack of one (antenna, PRN); remembers a tracked end state for the next burst."""
         if r is None:
-            self._last.pop((antenna, prn), None)
+            self._coast(antenna, prn)
             status, text = reason or (STATUS_NOT_DETECTED, "not acquired")
             return self._status_msg(msg, antenna, prn, status, text)
         status, text = self._classify(r)
@@ -509,8 +524,16 @@ class TrackerStage:
                 code_sigma_chips=float(r.sigma[-1, 3]),
             )
         else:
-            self._last.pop((antenna, prn), None)
+            self._coast(antenna, prn)
         return self._track_msg(msg, antenna, r, status, text)
+
+    def _coast(self, antenna: str, prn: int) -> None:
+        """A signal not tracked in this burst keeps its last tracked state, marked lost, for the
+        predictions of the next ``PREDICT_MAX_GAP_S`` (fades at the body-blockage edge last a few
+        bursts; an FFT detection needs several dB more C/N0 than tracking from a prediction)."""
+        last = self._last.get((antenna, prn))
+        if last is not None:
+            self._last[(antenna, prn)] = dataclasses.replace(last, coasting=True)
 
     def _classify(self, r: TrackResult) -> tuple[int, str]:
         if r.valid_fraction < self.config.min_valid_fraction:
