@@ -51,9 +51,6 @@ CASES: dict[str, tuple[Callable[[], Any], float, str, int]] = {
     "ReceiverState (mag_hci)": (lambda: MagHciStage(dataclasses.replace(MagHciConfig(), **FAST_MAG_HCI)), 6.6,
                                 "/nav/receiver_state", 3),
 }
-SLOW = {("RfBurst", "header")}
-"""Left out of ``make test`` (in ``make faults``): a burst stamped far from its receiver states is
-tracked unaided, a cold acquisition of every PRN (15 s)."""
 _INT_MAX = {"uint8": 255, "uint16": 65535, "uint32": 2**32 - 1, "int8": 127, "int32": 2**31 - 1}
 
 
@@ -102,8 +99,6 @@ def _params() -> list[Any]:
         typename = _typename(topic)
         for field, node in typestore().fielddefs[typename][1]:
             kinds = list(_corruptions(node))
-            if SCALE == 1 and (label, field) in SLOW:
-                continue
             for kind in kinds if SCALE > 1 else kinds[:1]:
                 cases.append(pytest.param(label, field, kind, id=f"{label}-{field}-{kind}"))
     return cases

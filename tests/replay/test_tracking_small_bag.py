@@ -59,12 +59,12 @@ def test_interleaving_does_not_change_the_output(inputs: list) -> None:
         np.testing.assert_array_equal(x.carrier_phase_cycles, y.carrier_phase_cycles)
 
 
-def _with_burst(inputs: list, change: Any) -> list:
-    """The first two bursts (and everything else up to them), the second one modified by ``change``."""
+def _with_burst(inputs: list, change: Any, last: int = 1) -> list:
+    """Bursts 0..``last`` (and everything else), burst 1 modified by ``change``."""
     out = []
     for topic, msg, t in inputs:
         if topic == "/rf/bursts":
-            if msg.burst_index > 1:
+            if msg.burst_index > last:
                 continue
             if msg.burst_index == 1:
                 msg = copy.deepcopy(msg)
@@ -97,6 +97,14 @@ def _out_of_range(msg: Any) -> None:
     msg.samples[: int(msg.samples_per_antenna)] = -128  # antenna A: not a 2-bit value (e.g. a NaN marker)
 
 
+def _a_day_later(msg: Any) -> None:
+    msg.header.stamp.sec += 86400  # outside the ephemerides: no cold unaided search of every PRN (~15 s)
+
+
+def _a_minute_later(msg: Any) -> None:
+    msg.header.stamp.sec += 60  # the ephemerides still cover it, but 50 s after the last receiver state
+
+
 @pytest.mark.parametrize(
     "change, antennas, reason",
     [
@@ -105,8 +113,11 @@ def _out_of_range(msg: Any) -> None:
         (_unknown_encoding, {"A", "B"}, "unknown encoding"),
         (_one_antenna, {"B"}, "antenna B missing"),
         (_out_of_range, {"A"}, "exceed the 2-bit range"),
+        (_a_day_later, {"A", "B"}, "outside the broadcast ephemerides"),
+        (_a_minute_later, {"A", "B"}, "after the last receiver state (limit receiver_state_max_gap_s"),
     ],
-    ids=["short", "saturated", "encoding", "antenna-missing", "out-of-range"],
+    ids=["short", "saturated", "encoding", "antenna-missing", "out-of-range", "stamp-a-day-later",
+         "stamp-a-minute-later"],
 )
 def test_bad_input_gives_a_status_and_the_stage_keeps_running(inputs: list, change: Any, antennas: set,
                                                               reason: str) -> None:
@@ -118,3 +129,22 @@ def test_bad_input_gives_a_status_and_the_stage_keeps_running(inputs: list, chan
     assert sum(m.status == STATUS_TRACKED for m in msgs if m.burst_index == 0) >= 16
     good = {"A", "B"} - antennas
     assert {m.antenna_id for m in msgs if m.burst_index == 1 and m.status == STATUS_TRACKED} == good
+
+
+def test_a_signal_lost_for_a_burst_is_tracked_again_from_its_last_state(inputs: list) -> None:
+    """Antenna A's samples of burst 1 replaced by noise: every signal there is lost. In burst 2 they
+    are predicted from their burst-0 states and tracked at once (an FFT search found nothing in
+    burst 1, and would otherwise only be repeated after reacquisition_interval_s)."""
+    def noise_on_a(msg: Any) -> None:
+        n = int(msg.samples_per_antenna)
+        msg.samples = msg.samples.copy()
+        msg.samples[:n] = np.random.default_rng(7).choice(np.array([-3, -1, 1, 3], dtype=np.int8), n)
+
+    out = _run(TrackerStage(TrackerConfig()), _with_burst(inputs, noise_on_a, last=2))
+
+    def tracked(burst: int, antenna: str) -> set[int]:
+        return {int(m.prn) for m in out if m.burst_index == burst and m.antenna_id == antenna and m.status == STATUS_TRACKED}
+
+    assert len(tracked(0, "A")) >= 8
+    assert tracked(1, "A") == set()
+    assert tracked(2, "A") >= tracked(0, "A")

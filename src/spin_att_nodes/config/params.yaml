@@ -32,6 +32,7 @@ tracker:
     acquisition_doppler_sigma_hz: 60.0          # Doppler prior 1-sigma after FFT acquisition, Hz
     acquisition_code_sigma_chips: 0.25          # code-phase prior 1-sigma after FFT acquisition, chips
     saturation_fraction: 0.9                    # an antenna with more samples than this at full scale is BAD_INPUT
+    receiver_state_max_gap_s: 10.0              # aided: a burst farther than this outside two or more receiver states is BAD_INPUT, s
 
 diff_phase:
   ros__parameters:

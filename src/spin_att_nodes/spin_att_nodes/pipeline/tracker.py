@@ -17,7 +17,15 @@ Doppler window is the aided prediction +- 3 sigma (unaided: +- ``unaided_doppler
 Tracks with estimated C/N0 below ``detection_cn0_dbhz`` are reported ``STATUS_WEAK``; PRNs not
 found ``STATUS_NOT_DETECTED``; unusable bursts/antennas ``STATUS_BAD_INPUT``, each with a reason.
 
-A PRN not tracked is searched again every ``reacquisition_interval_s``. While the front-end
+A signal lost (not tracked in a burst) coasts on its last tracked state: for
+``PREDICT_MAX_GAP_S`` (5 s) after that state it is predicted in every burst, as a tracked one is
+(aided Doppler, code propagated over the gap), and tracked again from the prediction as soon as
+it is back; a fade at the body-blockage edge lasts a few bursts, and an FFT detection needs
+several dB more C/N0 than tracking from a prediction. A PRN neither tracked nor coasting is
+searched again every ``reacquisition_interval_s`` (a coasting one's failed prediction too). A
+burst stamped outside the ephemerides received, or more than ``receiver_state_max_gap_s``
+outside two or more receiver states, is ``STATUS_BAD_INPUT`` (aided: its time tag disagrees with
+the navigation streams). While the front-end
 clock drift is unknown (first burst), the highest PRNs are searched over its whole a-priori range
 first and the median Doppler residual narrows every other search.
 
@@ -150,6 +158,15 @@ class TrackerConfig:
     acquisition_doppler_sigma_hz: float = field(default=60.0, metadata={"description": "Doppler prior 1-sigma after FFT acquisition, Hz"})
     acquisition_code_sigma_chips: float = field(default=0.25, metadata={"description": "code-phase prior 1-sigma after FFT acquisition, chips"})
     saturation_fraction: float = field(default=0.9, metadata={"description": "an antenna with more samples than this at full scale is BAD_INPUT"})
+    receiver_state_max_gap_s: float = field(
+        default=10.0,
+        metadata={
+            "description": (
+                "aided: a burst stamped farther than this before the first or after the last of two or more receiver "
+                "states is BAD_INPUT (its time tag disagrees with the navigation stream), s"
+            )
+        },
+    )
 
     def __post_init__(self) -> None:
         ms = self.accumulation_interval_s / 1e-3
@@ -174,7 +191,7 @@ class TrackerConfig:
         for name in ("clock_phase_psd_cycles2_s", "clock_freq_psd_hz2_s", "jerk_psd_hz2_s3", "code_psd_chips2_s",
                      "amplitude_psd_1_s", "clock_drift_sigma_s_s", "aided_doppler_sigma_hz", "doppler_rate_sigma_hz_s",
                      "unaided_doppler_rate_sigma_hz_s", "acquisition_doppler_sigma_hz", "acquisition_code_sigma_chips",
-                     "bit_residual_threshold"):
+                     "bit_residual_threshold", "receiver_state_max_gap_s"):
             checks.append((name, np.isfinite(getattr(self, name)) and getattr(self, name) > 0, "finite and > 0"))
         for name, ok, what in checks:
             if not ok:
@@ -361,6 +378,10 @@ class TrackerStage:
         for a in ids:
             if a not in self._antennas:
                 self._antennas.append(a)
+        far = self._outside_aiding(t0)
+        if far:
+            self.causes.append(f"tracker: burst {int(msg.burst_index)} unusable: {far}")
+            return [self._status_msg(msg, a, p, STATUS_BAD_INPUT, far) for a in self._antennas for p in ALL_PRNS]
         aid = self._aiding(t0, float(msg.sample_rate_hz), int(msg.samples_per_antenna))
         prns = sorted(aid) if aid is not None else ALL_PRNS
         try:
@@ -597,6 +618,33 @@ class TrackerStage:
         dt = t_gps_s - s0.t_gps_s
         pos = s0.position_ecef_m + s0.velocity_ecef_m_s * dt + 0.5 * acc * dt**2
         return pos, s0.velocity_ecef_m_s + acc * dt, acc
+
+    def _outside_aiding(self, t0: float) -> str:
+        """Why a burst at ``t0`` lies outside what aids it, or '' (aiding on).
+
+        Outside the span of the broadcast ephemerides received, or farther than
+        ``receiver_state_max_gap_s`` outside that of two or more receiver states, the burst's
+        time tag disagrees with the navigation streams: extrapolated, the aiding would be wrong,
+        and unaided the burst would cost a cold search of every PRN (~15 s). A set of ephemerides
+        that does not cover the capture wants ``aiding: false``.
+        """
+        if not self.config.aiding:
+            return ""
+        if self._eph.prns():
+            lo, hi = self._eph.span_gps_s()
+            if not lo <= t0 <= hi:
+                return (f"burst stamp outside the broadcast ephemerides received (their fit intervals cover "
+                        f"{hi - lo:.0f} s, the stamp is {max(lo - t0, t0 - hi):.0f} s beyond): its time tag "
+                        f"disagrees with the navigation stream")
+        if len(self._states) < 2:
+            return ""
+        first, last = self._states[0].t_gps_s, self._states[-1].t_gps_s
+        gap = max(first - t0, t0 - last)
+        if gap <= self.config.receiver_state_max_gap_s:
+            return ""
+        side = "before the first" if t0 < first else "after the last"
+        return (f"burst stamp {gap:.1f} s {side} receiver state (limit receiver_state_max_gap_s = "
+                f"{self.config.receiver_state_max_gap_s} s): its time tag disagrees with the navigation stream")
 
     def _aiding(self, t0: float, fs: float, n: int) -> dict[int, _Aid] | None:
         """Aided Doppler, Doppler rate and SV time for every visible PRN, or None (unaided)."""
