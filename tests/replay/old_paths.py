@@ -6,7 +6,9 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
   at a time (tracker aiding and diff_phase lines of sight were solved per satellite);
 * :func:`propagate_numpy`: the RK4 propagation as a numpy loop over the dense 25 x 25
   right-hand side (before the numba kernel);
-* the chi-square and Gamma quantiles from scipy.stats (before scipy.special).
+* the chi-square and Gamma quantiles from scipy.stats (before scipy.special);
+* :func:`acquire_gathered`: the FFT acquisition with each PRN's Doppler-shifted spectra
+  gathered from the whole grid by fancy indexing (before two slices per bin).
 """
 from __future__ import annotations
 
@@ -19,7 +21,8 @@ from scipy.stats import chi2, gamma
 
 from spin_att_nodes.attitude import dynamics
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.constants import F_REL_S_SQRT_M, MU_EARTH_M3_S2, OMEGA_EARTH_RAD_S
+from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3_S2, OMEGA_EARTH_RAD_S
+from spin_att_nodes.gnss import acquisition
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
 
 Array = NDArray[np.float64]
@@ -140,3 +143,52 @@ def chi2_quantile_stats(probability: float, dof: int) -> float:
 def detection_threshold_stats(false_alarm_probability: float, n_blocks: int, n_cells: int) -> float:
     """``acquisition.detection_threshold`` through scipy.stats' Gamma distribution."""
     return float(gamma.isf(false_alarm_probability / n_cells, n_blocks) / n_blocks)
+
+
+def acquire_gathered(
+    z: NDArray[np.complex64],
+    sample_rate_hz: float,
+    prns: list[int],
+    doppler_center_hz: NDArray[np.float64],
+    doppler_halfwidth_hz: NDArray[np.float64],
+    n_ms: int,
+    doppler_step_hz: float = 250.0,
+) -> list[acquisition.AcquisitionResult]:
+    """``acquisition.acquire`` as it was: each PRN's shifted spectra gathered by fancy indexing."""
+    n_sub = round(1000.0 / doppler_step_hz)
+    if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
+        raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
+    grid = acquisition.grid_samples(z, sample_rate_hz, n_ms)
+    spectra = acquisition._wiped_spectra(grid, float(doppler_step_hz), n_sub)
+    results = []
+    for prn, fc, hw in zip(prns, np.asarray(doppler_center_hz, float), np.asarray(doppler_halfwidth_hz, float), strict=True):
+        lo = int(np.floor((fc - hw) / doppler_step_hz))
+        hi = int(np.ceil((fc + hw) / doppler_step_hz))
+        bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
+        sub = bins % n_sub
+        khz = (bins - sub) // n_sub
+        # a Doppler of +khz kHz is a shift of the spectrum by +khz bins: X_f[i] = X_0[i + khz]
+        idx = (np.arange(acquisition.GRID_PER_MS)[None, :] + khz[:, None]) % acquisition.GRID_PER_MS
+        spec = spectra[sub[:, None, None], np.arange(n_ms)[None, :, None], idx[:, None, :]]
+        corr = np.fft.ifft(spec * acquisition._code_spectrum_conj(prn)[None, None, :], axis=-1)
+        power = np.sum(np.abs(corr) ** 2, axis=1)  # (bins, 2048)
+        inner = power[1:-1]
+        b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)
+        b += 1
+        peak = power[b, c]
+        d_c = float(acquisition._parabola(power[b, (c - 1) % acquisition.GRID_PER_MS], peak, power[b, (c + 1) % acquisition.GRID_PER_MS]))
+        d_f = float(acquisition._parabola(power[b - 1, c], peak, power[b + 1, c]))
+        lag_chips = (c + d_c) * (CA_CODE_LENGTH / acquisition.GRID_PER_MS)
+        # correlation peak at lag l: the received code at t = 0 is at chip -l (mod 1023)
+        code_phase = float((-lag_chips) % CA_CODE_LENGTH)
+        results.append(
+            acquisition.AcquisitionResult(
+                prn=int(prn),
+                doppler_hz=float((bins[b] + d_f) * doppler_step_hz),
+                code_phase_chips=code_phase,
+                metric=float(peak / np.mean(inner)),
+                n_blocks=n_ms,
+                n_cells=int(inner.size),
+            )
+        )
+    return results

@@ -88,6 +88,7 @@ def processed_old_paths(tmp_path_factory: pytest.TempPathFactory, ideal_params: 
         mp.setattr(mag_hci, "chi2_quantile", old_paths.chi2_quantile_stats)
         mp.setattr(acquisition, "detection_threshold", old_paths.detection_threshold_stats)
         mp.setattr(tracker, "detection_threshold", old_paths.detection_threshold_stats)
+        mp.setattr(tracker, "acquire", old_paths.acquire_gathered)
         run_process(SMALL_BAG, out, stages_from_file(ideal_params))  # the parameters of processed_small
     return out
 

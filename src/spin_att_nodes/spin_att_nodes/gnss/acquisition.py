@@ -75,6 +75,20 @@ def _wiped_spectra(grid: NDArray[np.complex64], doppler_step_hz: float, n_sub: i
     return np.fft.fft(grid[None] * _sub_khz_rotors(grid.shape[0], doppler_step_hz, n_sub), axis=-1)
 
 
+def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
+                      code_conj: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """``X_f[i] C*[i]`` (bins, B, 2048) for each Doppler bin ``f``: a Doppler of +khz kHz is a
+    shift of its sub-kHz spectrum by +khz bins, ``X_f[i] = X_sub[i + khz]``, taken as two slices
+    (no gather of the whole grid)."""
+    out = np.empty((bins.size, *spectra.shape[1:]), dtype=np.complex128)
+    for b, f in enumerate(bins):
+        sub = int(f) % n_sub
+        k = ((int(f) - sub) // n_sub) % GRID_PER_MS
+        np.multiply(spectra[sub, :, k:], code_conj[: GRID_PER_MS - k], out=out[b, :, : GRID_PER_MS - k])
+        np.multiply(spectra[sub, :, :k], code_conj[GRID_PER_MS - k :], out=out[b, :, GRID_PER_MS - k :])
+    return out
+
+
 def _parabola(ym: NDArray[np.float64], y0: NDArray[np.float64], yp: NDArray[np.float64]) -> NDArray[np.float64]:
     den = ym - 2.0 * y0 + yp
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -109,12 +123,7 @@ def acquire(
         lo = int(np.floor((fc - hw) / doppler_step_hz))
         hi = int(np.ceil((fc + hw) / doppler_step_hz))
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
-        sub = bins % n_sub
-        khz = (bins - sub) // n_sub
-        # a Doppler of +khz kHz is a shift of the spectrum by +khz bins: X_f[i] = X_0[i + khz]
-        idx = (np.arange(GRID_PER_MS)[None, :] + khz[:, None]) % GRID_PER_MS
-        spec = spectra[sub[:, None, None], np.arange(n_ms)[None, :, None], idx[:, None, :]]
-        corr = np.fft.ifft(spec * _code_spectrum_conj(prn)[None, None, :], axis=-1)
+        corr = np.fft.ifft(_shifted_products(spectra, bins, n_sub, _code_spectrum_conj(prn)), axis=-1)
         power = np.sum(np.abs(corr) ** 2, axis=1)  # (bins, 2048)
         inner = power[1:-1]
         b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)
