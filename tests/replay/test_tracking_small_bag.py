@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.io.typestore import stamp_ns
 from spin_att_nodes.pipeline.tracker import (
     STATUS_BAD_INPUT,
     STATUS_TRACKED,
     TrackerConfig,
     TrackerStage,
+    _Last,
 )
 from spin_att_nodes.scoring.tracks import read_tracks, score_tracks
 
@@ -148,3 +150,17 @@ def test_a_signal_lost_for_a_burst_is_tracked_again_from_its_last_state(inputs: 
     assert len(tracked(0, "A")) >= 8
     assert tracked(1, "A") == set()
     assert tracked(2, "A") >= tracked(0, "A")
+
+
+@pytest.mark.parametrize(("gap_s", "predicted"), [(4.9, True), (5.1, False)])
+def test_a_lost_signal_coasts_for_five_seconds(inputs: list, gap_s: float, predicted: bool) -> None:
+    """Within PREDICT_MAX_GAP_S of its last tracked state a lost signal is predicted; after it, it is
+    searched (and its state forgotten)."""
+    burst = next(m for topic, m, _ in inputs if topic == "/rf/bursts")
+    stage = TrackerStage(TrackerConfig(aiding=False))
+    stage._last[("A", 7)] = _Last(stamp_ns(burst) - round(gap_s * 1e9), 0.0, 1000.0, 0.0, 500.0, 5.0, 20.0, 0.01,
+                                  coasting=True)
+    plan, to_acquire, _ = stage._plan(burst, 0.0, ["A"], [7], None)
+    assert [r.prn for r in plan] == ([7] if predicted else [])
+    assert to_acquire == ([] if predicted else [(0, 7)])
+    assert (("A", 7) in stage._last) == predicted
