@@ -4,10 +4,17 @@
 WGS-84 ECEF and into the project's ECI frame (:mod:`spin_att_nodes.gnss.frames`).
 The IGRF date is taken from GPS time without the GPS-UTC leap-second offset: the secular
 variation over those seconds is far below a picotesla.
+
+``ppigrf`` reads and parses its coefficient file (``IGRF14.shc``, into pandas frames) on every
+call, 0.2-0.3 s each; :func:`_ppigrf` makes that reader remember the frames it has read (the
+model is evaluated from copies, so the remembered frames never change): the same field, bit for
+bit, from one read per process.
 """
 from __future__ import annotations
 
 import datetime as dt
+from functools import lru_cache
+from types import ModuleType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -23,10 +30,20 @@ def gps_s_to_datetime(t_gps_s: float) -> dt.datetime:
     return GPS_EPOCH + dt.timedelta(seconds=float(t_gps_s))
 
 
+@lru_cache(maxsize=1)
+def _ppigrf() -> ModuleType:
+    """``ppigrf``, its coefficient-file reader cached (module docstring). Imported here, not at
+    module level: it imports pandas (0.8 s of every start-up)."""
+    import ppigrf
+    import ppigrf.ppigrf as impl
+
+    impl.read_shc = lru_cache(maxsize=4)(impl.read_shc)  # igrf_gc looks it up on every call
+    return ppigrf
+
+
 def field_ecef_t(r_ecef_m: ArrayLike, t_gps_s: float) -> NDArray[np.float64]:
     """IGRF main field at ECEF positions (m, shape (N, 3)) at one epoch: ECEF components, tesla."""
-    import ppigrf  # here, not at module level: it imports pandas (0.8 s of every start-up)
-
+    ppigrf = _ppigrf()
     r = np.atleast_2d(np.asarray(r_ecef_m, dtype=float))
     lat, lon, h = ecef_to_geodetic(r)
     b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, gps_s_to_datetime(t_gps_s))
