@@ -29,10 +29,15 @@ deviation), 2-bit sign-magnitude ``{-3, -1, 1, 3}`` or 1-bit ``{-1, 1}``.
 from __future__ import annotations
 
 import itertools
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import cast
 
 import numpy as np
+import scipy.fft as sp_fft
 from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, F_L1_HZ, NAV_BIT_PERIOD_S
@@ -46,6 +51,8 @@ NODES_PER_PIECE = POLY_DEGREE + 1
 MAX_PIECE_S = 0.025
 MS_PER_BIT = round(NAV_BIT_PERIOD_S * 1000)
 REFLECTION_GRID = 65
+BLOCK_SAMPLES = 16384
+"""Samples per block of :func:`synthesize` (the rays' scratch of a block stays in cache)."""
 
 
 def lobatto_nodes(n: int = NODES_PER_PIECE) -> Array:
@@ -107,14 +114,15 @@ class SignalPiece:
     reflections: tuple[tuple[float, Array], ...] = ()
     """Reflected rays: (relative amplitude, carrier offset polynomial in x, cycles)."""
 
-    def reflection_gain(self, x: Array) -> Array:
-        """The rays' complex gain on the direct signal, ``1 + sum_k a_k exp(j 2 pi c_k(x))``, at ``x``:
-        their excess paths (< 1 m, under 0.004 chip) leave the code as it is, so the reflections
-        are a slowly varying amplitude and carrier-phase modulation. Evaluated on 65 points of
-        the piece and interpolated linearly (the offsets change by hundredths of a cycle per piece)."""
-        x_c = np.linspace(-1.0, 1.0, REFLECTION_GRID)
-        g_c = 1.0 + sum(a * np.exp(2j * np.pi * np.polyval(c, x_c)) for a, c in self.reflections)
-        return np.interp(x, x_c, np.abs(g_c)) * np.exp(1j * np.interp(x, x_c, np.unwrap(np.angle(g_c))))
+    def reflection_grid(self) -> tuple[Array, Array]:
+        """The rays' complex gain on the direct signal, ``g = 1 + sum_k a_k exp(j 2 pi c_k(x))``,
+        as ``(|g|, unwrapped arg g in rad)`` on :data:`REFLECTION_GRID` points of the piece
+        (``x`` = :func:`reflection_grid_x`): their excess paths (< 1 m, under 0.004 chip) leave
+        the code as it is, so the reflections are a slowly varying amplitude and carrier-phase
+        modulation, interpolated linearly between these points (the offsets change by hundredths
+        of a cycle per piece)."""
+        g_c = 1.0 + sum(a * np.exp(2j * np.pi * np.polyval(c, reflection_grid_x())) for a, c in self.reflections)
+        return np.abs(g_c), np.unwrap(np.angle(g_c))
 
     def x(self, t_rel_s: Array) -> Array:
         return (np.asarray(t_rel_s, dtype=float) - self.t_mid_s) / self.half_s
@@ -173,14 +181,22 @@ class NavBits:
     def __init__(self, seed: int, first_gps_s: float, last_gps_s: float, prns: list[int]) -> None:
         self.first_bit = int(np.floor(first_gps_s / NAV_BIT_PERIOD_S)) - 2
         n = int(np.ceil(last_gps_s / NAV_BIT_PERIOD_S)) + 2 - self.first_bit
+        self._table = np.zeros((33, n), dtype=np.int8)  # row p: PRN p (rows of absent PRNs zero)
         self._bits: dict[int, NDArray[np.int8]] = {}
         for prn in prns:
             rng = np.random.default_rng([seed, 0x4E415642, prn])  # "NAVB"
-            self._bits[prn] = (1 - 2 * rng.integers(0, 2, n)).astype(np.int8)
+            self._table[prn] = 1 - 2 * rng.integers(0, 2, n)
+            self._bits[prn] = self._table[prn]
+        self._table.setflags(write=False)
 
     def bits_of(self, prn: int) -> NDArray[np.int8]:
         """All bits of ``prn``; element ``i`` is bit number ``first_bit + i``."""
         return self._bits[prn]
+
+    def table(self) -> NDArray[np.int8]:
+        """Every PRN's bits, shape (33, n): row p is :meth:`bits_of` ``(p)`` (zeros for PRNs
+        without bits), like :func:`spin_att_nodes.gnss.codes.ca_code_table`. Read-only."""
+        return self._table
 
     def bits(self, prn: int, bit_index: NDArray[np.int64]) -> NDArray[np.int8]:
         """Data bits of ``prn`` for absolute bit numbers ``bit_index``."""
@@ -193,33 +209,10 @@ def bit_index(stamp_ms: int, chips: Array) -> NDArray[np.int64]:
     return np.floor_divide(stamp_ms + ms, MS_PER_BIT)
 
 
-def _horner(coef: Array, x: Array) -> Array:
-    """``numpy.polyval(coef, x)`` (same operations, same result) without temporaries."""
-    y = np.full(x.shape, coef[0])
-    for c in coef[1:]:
-        y *= x
-        y += c
-    return y
-
-
-def _code_times_bits(
-    code: NDArray[np.int8], bits: NDArray[np.int8], first_bit: int, chips: Array, stamp_ms: int
-) -> NDArray[np.int8]:
-    """``c(t) d(t)`` for unwrapped chips (increasing in time); same result as indexing the code
-    with ``floor(chips) mod 1023`` and the bits with :func:`bit_index`, in float arithmetic
-    (exact for integer-valued floats below 2^53) and with the few bit edges found by search."""
-    k = np.floor(chips)
-    ms = np.floor(k / CA_CODE_LENGTH)
-    out = code[(k - CA_CODE_LENGTH * ms).astype(np.intp)]
-    # data bit number changes where stamp_ms + ms crosses a multiple of 20 ms
-    bit_lo = (stamp_ms + int(ms[0])) // MS_PER_BIT
-    bit_hi = (stamp_ms + int(ms[-1])) // MS_PER_BIT
-    edges_ms = np.arange(bit_lo + 1, bit_hi + 1) * MS_PER_BIT - stamp_ms
-    starts = np.concatenate([[0], np.searchsorted(ms, edges_ms, side="left"), [len(ms)]])
-    for j, bit in enumerate(range(bit_lo, bit_hi + 1)):
-        if bits[bit - first_bit] < 0:
-            out[starts[j] : starts[j + 1]] *= -1
-    return out
+def reflection_grid_x() -> Array:
+    """The normalised piece times of :meth:`SignalPiece.reflection_grid`: ``REFLECTION_GRID``
+    points evenly over [-1, 1]."""
+    return np.linspace(-1.0, 1.0, REFLECTION_GRID)
 
 
 def quantize(x: Array, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:
@@ -229,6 +222,207 @@ def quantize(x: Array, bits_per_sample: int, threshold_sigma: float) -> NDArray[
         return sign
     threshold = threshold_sigma * float(np.std(x))
     return (sign * np.where(np.abs(x) > threshold, np.int8(3), np.int8(1))).astype(np.int8)
+
+
+@dataclass(frozen=True)
+class RayTable:
+    """Every ray of a burst that carries signal (each piece's direct ray, then its random-phase
+    multipath ray), in the order they add into the samples, as the arrays the kernels read.
+
+    Per ray: ``antenna``, samples ``[n0, n1)``, the piece's ``t_mid_s``/``half_s``, its chip
+    polynomial and its carrier polynomial with the IF folded in (:class:`SignalPiece`),
+    ``amplitude``, ``delay_chips`` (code) and ``phase0_cycles`` (carrier) of the ray, the
+    ``prn`` (row of the C/A and bit tables), and the piece's reflection grid (``gain_row``,
+    -1 for none) into ``grid_abs``/``grid_cycles`` (``|g|`` and ``arg g / 2 pi``, and their
+    interpolation slopes).
+    """
+
+    antenna: NDArray[np.int64]
+    n0: NDArray[np.int64]
+    n1: NDArray[np.int64]
+    t_mid_s: Array
+    half_s: Array
+    chip_coef: Array
+    phase_coef: Array
+    amplitude: Array
+    delay_chips: Array
+    phase0_cycles: Array
+    prn: NDArray[np.int64]
+    gain_row: NDArray[np.int64]
+    grid_abs: Array
+    grid_cycles: Array
+    slope_abs: Array
+    slope_cycles: Array
+
+
+def ray_table(pieces: list[SignalPiece], if_frequency_hz: float, multipath: tuple[float, float] | None,
+              mp_phase: Array) -> RayTable:
+    """The :class:`RayTable` of ``pieces`` (those with zero amplitude carry no signal: left out)."""
+    rows: list[tuple[int, int, int, float, float, Array, Array, float, float, float, int, int]] = []
+    grids: list[tuple[Array, Array]] = []
+    for p in pieces:
+        if p.amplitude <= 0.0:
+            continue
+        # fold the IF term f_IF (t_mid + half x) into the phase polynomial
+        coef = p.phase_coef.copy()
+        coef[-1] += if_frequency_hz * p.t_mid_s + p.phase_int_cycles
+        coef[-2] += if_frequency_hz * p.half_s
+        coef[-1] -= np.floor(coef[-1])
+        gain_row = -1
+        if p.reflections:
+            gain_row = len(grids)
+            grids.append(p.reflection_grid())
+        rays = [(p.amplitude, 0.0, 0.0)]
+        if multipath is not None and multipath[0] > 0.0:
+            rays.append((p.amplitude * multipath[0], multipath[1], float(mp_phase[p.antenna, p.prn])))
+        rows += [(p.antenna, p.n0, p.n1, p.t_mid_s, p.half_s, p.chip_coef, coef, amp, delay, phase0, p.prn, gain_row)
+                 for amp, delay, phase0 in rays]
+    x_c = reflection_grid_x()
+    g_abs = np.array([g[0] for g in grids]).reshape(-1, REFLECTION_GRID)
+    g_cyc = np.array([g[1] / (2.0 * np.pi) for g in grids]).reshape(-1, REFLECTION_GRID)
+    col = list(zip(*rows, strict=True)) if rows else [()] * 12
+
+    def ints(i: int) -> NDArray[np.int64]:
+        return np.array(col[i], dtype=np.int64)
+
+    def floats(i: int) -> Array:
+        return np.array(col[i], dtype=np.float64)
+
+    def poly(i: int) -> Array:
+        return np.array(col[i], dtype=np.float64).reshape(-1, POLY_DEGREE + 1)
+
+    return RayTable(ints(0), ints(1), ints(2), floats(3), floats(4), poly(5), poly(6), floats(7), floats(8),
+                    floats(9), ints(10), ints(11), g_abs, g_cyc,
+                    _slopes(x_c, g_abs), _slopes(x_c, g_cyc))
+
+
+def _slopes(x: Array, f: Array) -> Array:
+    """numpy.interp's slopes between the grid points (the same expression; it precomputes them
+    for long inputs), with a zero one appended at the last point."""
+    return np.concatenate([(f[:, 1:] - f[:, :-1]) / (x[1:] - x[:-1]), np.zeros((len(f), 1))], axis=1)
+
+
+def _ray_terms(active: NDArray[np.int64], lo: int, hi: int, fs: float, n0: NDArray[np.int64],
+               n1: NDArray[np.int64], t_mid: Array, half: Array, chip_coef: Array, phase_coef: Array,
+               amplitude: Array, delay_chips: Array, phase0: Array, prn: NDArray[np.int64],
+               gain_row: NDArray[np.int64], grid_x: Array, grid_abs: Array, grid_cycles: Array, slope_abs: Array,
+               slope_cycles: Array, code: NDArray[np.int8], bits: NDArray[np.int8], first_bit: int, stamp_ms: int,
+               arg: NDArray[np.float32], weight: Array) -> None:
+    """For the rays ``active`` over samples ``[lo, hi)``: the carrier argument
+    ``2 pi frac(phi_IF(x) + arg g / 2 pi + phase0)`` as float32 into ``arg`` and the weight
+    ``a |g| c d`` into ``weight`` (row j: ray ``active[j]``; zero outside the ray's samples).
+
+    The operations of the numpy formulation, sample by sample (module docstring): Horner
+    polynomials in ``x``; the chip ``floor(chips) mod 1023`` and the bit ``floor((stamp + ms) /
+    20 ms)`` (``ms`` = whole code periods), followed from sample to sample by integer steps;
+    the reflection gain ``|g|`` and phase interpolated from the piece's grid as ``numpy.interp``
+    does. Scalar loops, compiled by numba (:func:`_kernels`)."""
+    two_pi = 2.0 * np.pi
+    xs = np.empty(hi - lo)
+    jg = np.empty(hi - lo, dtype=np.int64)
+    dx = np.empty(hi - lo)
+    chips = np.empty(hi - lo)
+    total = np.empty(hi - lo)
+    sign_of_chip = np.empty(hi - lo + 2, dtype=np.int8)  # a block's chips span fewer than its samples
+    last = grid_x.size - 1
+    x_of = -1  # the ray whose piece times xs (and jg, dx) hold
+    for j in range(active.size):
+        r = active[j]
+        a0, a1 = max(lo, n0[r]), min(hi, n1[r])
+        for i in range(lo, a0):
+            arg[j, i - lo] = 0.0
+            weight[j, i - lo] = 0.0
+        for i in range(a1, hi):
+            arg[j, i - lo] = 0.0
+            weight[j, i - lo] = 0.0
+        if x_of < 0 or n0[x_of] != n0[r] or n1[x_of] != n1[r] or t_mid[x_of] != t_mid[r] or half[x_of] != half[r]:
+            x_of, q = r, 0
+            for i in range(a0, a1):  # x, and numpy.interp's interval j and offset x - x_j (0 at and beyond the ends)
+                x = (i / fs - t_mid[r]) / half[r]
+                xs[i - lo] = x
+                if x < grid_x[0]:
+                    jg[i - lo], dx[i - lo] = 0, 0.0
+                elif x >= grid_x[last]:
+                    jg[i - lo], dx[i - lo] = last, 0.0
+                else:
+                    while x >= grid_x[q + 1]:
+                        q += 1
+                    jg[i - lo], dx[i - lo] = q, x - grid_x[q]
+        # the polynomials (coefficients in locals, no branches: vectorised by the compiler)
+        c0, c1, c2, c3, c4 = chip_coef[r, 0], chip_coef[r, 1], chip_coef[r, 2], chip_coef[r, 3], chip_coef[r, 4]
+        p0, p1, p2, p3, p4 = phase_coef[r, 0], phase_coef[r, 1], phase_coef[r, 2], phase_coef[r, 3], phase_coef[r, 4]
+        delay = delay_chips[r]
+        lowest, highest = np.inf, -np.inf
+        for m in range(a0 - lo, a1 - lo):
+            x = xs[m]
+            c = (((c0 * x + c1) * x + c2) * x + c3) * x + c4 - delay
+            chips[m] = c
+            total[m] = (((p0 * x + p1) * x + p2) * x + p3) * x + p4
+            lowest, highest = min(lowest, c), max(highest, c)
+        if a1 <= a0:
+            continue
+        # c d for every whole chip k the block reaches: code[k mod 1023] bit[floor((stamp + k // 1023) / 20 ms)]
+        k_min = int(np.floor(lowest))
+        k_span = int(np.floor(highest)) - k_min + 1
+        if k_span > sign_of_chip.size:
+            sign_of_chip = np.empty(k_span, dtype=np.int8)
+        code_r, bits_r = code[prn[r]], bits[prn[r]]
+        ms = k_min // CA_CODE_LENGTH
+        index = k_min - CA_CODE_LENGTH * ms
+        for n in range(k_span):
+            if index == CA_CODE_LENGTH:
+                index, ms = 0, ms + 1
+            sign_of_chip[n] = code_r[index] * bits_r[(stamp_ms + ms) // MS_PER_BIT - first_bit]
+            index += 1
+        g = gain_row[r]
+        arg_j, weight_j = arg[j], weight[j]
+        amp, phase = amplitude[r], phase0[r]
+        if g >= 0:  # the reflection gain: |g| as weight, arg g / 2 pi onto the carrier
+            s_abs, f_abs, s_cyc, f_cyc = slope_abs[g], grid_abs[g], slope_cycles[g], grid_cycles[g]
+            for m in range(a0 - lo, a1 - lo):
+                q = jg[m]
+                frac = total[m] + (s_cyc[q] * dx[m] + f_cyc[q]) + phase
+                frac -= np.floor(frac)
+                arg_j[m] = np.float32(two_pi * frac)
+                weight_j[m] = amp * (s_abs[q] * dx[m] + f_abs[q]) * sign_of_chip[int(np.floor(chips[m])) - k_min]
+        else:
+            for m in range(a0 - lo, a1 - lo):
+                frac = total[m] + phase
+                frac -= np.floor(frac)
+                arg_j[m] = np.float32(two_pi * frac)
+                weight_j[m] = amp * 1.0 * sign_of_chip[int(np.floor(chips[m])) - k_min]
+
+
+def _accumulate(active: NDArray[np.int64], lo: int, hi: int, antenna: NDArray[np.int64], n0: NDArray[np.int64],
+                n1: NDArray[np.int64], weight: Array, carrier: NDArray[np.float32], out: Array) -> None:
+    """``out[antenna, i] += weight * carrier`` for the rays ``active`` (in their order, each over
+    its own samples) and the samples ``i`` in ``[lo, hi)``."""
+    for j in range(active.size):
+        r = active[j]
+        a = antenna[r]
+        for i in range(max(lo, n0[r]), min(hi, n1[r])):
+            out[a, i] += weight[j, i - lo] * carrier[j, i - lo]
+
+
+@lru_cache(maxsize=1)
+def _kernels() -> tuple[Callable[..., None], Callable[..., None]]:
+    """:func:`_ray_terms` and :func:`_accumulate` compiled by numba on first use (without the
+    GIL, so that blocks run on every core; cached on disk: later processes load them)."""
+    import numba  # here: only a process that synthesises samples pays for the import
+
+    return numba.njit(cache=True, nogil=True)(_ray_terms), numba.njit(cache=True, nogil=True)(_accumulate)
+
+
+def threads() -> int:
+    """Threads for the samples: one per usable core, or ``OMP_NUM_THREADS`` when set (a campaign
+    worker, one per core, has 1)."""
+    return int(os.environ.get("OMP_NUM_THREADS") or len(os.sched_getaffinity(0)))
+
+
+@lru_cache(maxsize=1)
+def _block_pool() -> ThreadPoolExecutor:
+    """The threads of :func:`synthesize`'s blocks (:func:`threads`)."""
+    return ThreadPoolExecutor(max_workers=threads())
 
 
 def synthesize(
@@ -247,44 +441,37 @@ def synthesize(
 
     ``multipath`` = (relative amplitude, excess delay in chips) adds one delayed ray per
     satellite with a random carrier phase (not part of the truth); the pieces' own reflected
-    rays (vehicle multipath) are added too.
+    rays (vehicle multipath, :meth:`SignalPiece.reflection_grid`) are added too.
+
+    Blocks of :data:`BLOCK_SAMPLES` samples are computed in parallel (one thread per core): per
+    block, the compiled :func:`_ray_terms` gives every ray's float32 carrier argument and weight,
+    numpy's float32 ``cos`` (or ``exp(j arg)``) the carrier, and :func:`_accumulate` adds the
+    rays in order, so the result does not depend on the number of threads.
     """
-    code_table = ca_code_table()
     dtype = np.complex128 if complex_samples else np.float64
     out: Samples = np.zeros((n_antennas, n_samples), dtype=dtype)
-    x_cache: dict[tuple[int, int], Array] = {}
     mp_phase = rng.uniform(0.0, 1.0, size=(n_antennas, 33))
-    for p in pieces:
-        if p.amplitude <= 0.0:
-            continue
-        key = (p.n0, p.n1)
-        if key not in x_cache:
-            x_cache[key] = p.x(np.arange(p.n0, p.n1) / sample_rate_hz)
-        x = x_cache[key]
-        # fold the IF term f_IF (t_mid + half x) into the phase polynomial
-        coef = p.phase_coef.copy()
-        coef[-1] += if_frequency_hz * p.t_mid_s + p.phase_int_cycles
-        coef[-2] += if_frequency_hz * p.half_s
-        coef[-1] -= np.floor(coef[-1])
-        rays = [(p.amplitude, 0.0, 0.0)]
-        if multipath is not None and multipath[0] > 0.0:
-            rays.append((p.amplitude * multipath[0], multipath[1], mp_phase[p.antenna, p.prn]))
-        chips0 = _horner(p.chip_coef, x)
-        total = _horner(coef, x)
-        gain: Array | float = 1.0
-        if p.reflections:
-            g = p.reflection_gain(x)
-            gain, total = np.abs(g), total + np.angle(g) / (2.0 * np.pi)
-        for amp, delay_chips, phase0 in rays:
-            sign = _code_times_bits(code_table[p.prn], nav_bits.bits_of(p.prn), nav_bits.first_bit,
-                                    chips0 - delay_chips, stamp_ms)
-            frac = total + phase0
-            frac -= np.floor(frac)
-            arg = (2.0 * np.pi * frac).astype(np.float32)
-            if complex_samples:
-                out[p.antenna, p.n0 : p.n1] += amp * gain * sign * np.exp(1j * arg)
-            else:
-                out[p.antenna, p.n0 : p.n1] += (amp * gain * sign) * np.cos(arg)
+    rays = ray_table(pieces, if_frequency_hz, multipath, mp_phase)
+    if rays.n0.size:
+        terms, accumulate = _kernels()
+        code, bits = ca_code_table(), nav_bits.table()
+        grid_x = reflection_grid_x()
+        rails = (out.real, out.imag) if complex_samples else (out,)
+
+        def block(lo: int) -> None:
+            hi = min(lo + BLOCK_SAMPLES, n_samples)
+            active = np.flatnonzero((rays.n0 < hi) & (rays.n1 > lo))
+            arg = np.empty((active.size, hi - lo), dtype=np.float32)
+            weight = np.empty((active.size, hi - lo))
+            terms(active, lo, hi, sample_rate_hz, rays.n0, rays.n1, rays.t_mid_s, rays.half_s, rays.chip_coef,
+                  rays.phase_coef, rays.amplitude, rays.delay_chips, rays.phase0_cycles, rays.prn, rays.gain_row,
+                  grid_x, rays.grid_abs, rays.grid_cycles, rays.slope_abs, rays.slope_cycles, code, bits,
+                  nav_bits.first_bit, stamp_ms, arg, weight)
+            carriers = (lambda e: (e.real, e.imag))(np.exp(1j * arg)) if complex_samples else (np.cos(arg, out=arg),)
+            for rail, carrier in zip(rails, carriers, strict=True):
+                accumulate(active, lo, hi, rays.antenna, rays.n0, rays.n1, weight, carrier, rail)
+
+        list(_block_pool().map(block, range(0, n_samples, BLOCK_SAMPLES)))
     noise = rng.standard_normal((n_antennas, n_samples))
     if complex_samples:
         out += noise + 1j * rng.standard_normal((n_antennas, n_samples))
@@ -293,28 +480,54 @@ def synthesize(
     return out
 
 
+@lru_cache(maxsize=4)
+def _chain_responses(n: int, complex_samples: bool, sample_rate_hz: float, if_frequency_hz: float,
+                     bandwidth_hz: float, order: int, delays_s: tuple[float, ...]) -> tuple[int, NDArray[np.complex128]]:
+    """Each chain's circular impulse response (length ``n``) as the spectrum of a linear
+    convolution of length ``m >= 2 n - 1`` (a fast FFT size): ``(m, spectra (chains, m or m/2+1))``."""
+    if complex_samples:
+        f = np.fft.fftfreq(n, 1.0 / sample_rate_hz)
+        offset = f - if_frequency_hz
+    else:
+        f = np.fft.rfftfreq(n, 1.0 / sample_rate_hz)
+        offset = np.abs(f) - if_frequency_hz
+    gain = 1.0 / np.sqrt(1.0 + (offset / (0.5 * bandwidth_hz)) ** (2 * order))
+    response = gain * np.exp(-2j * np.pi * f * np.asarray(delays_s, dtype=float)[:, None])
+    m = sp_fft.next_fast_len(2 * n - 1, real=not complex_samples)
+    if complex_samples:
+        return m, sp_fft.fft(sp_fft.ifft(response, axis=-1), m, axis=-1)
+    return m, sp_fft.rfft(sp_fft.irfft(response, n, axis=-1), m, axis=-1)
+
+
 def band_limit(samples: Samples, sample_rate_hz: float, if_frequency_hz: float, bandwidth_hz: float, order: int,
                delays_s: Array) -> Samples:
     """Each antenna chain's band-pass filter and group delay, applied to its (unquantised) samples.
 
     Zero-phase Butterworth magnitude ``|H(f)| = 1 / sqrt(1 + ((|f| - f_IF) / (B / 2))^(2 order))``
-    about the IF (``f`` from the burst's FFT; for complex samples ``f - f_IF`` signed), times the
-    chain's delay ``exp(-j 2 pi f delay)``. The filter's common group delay would act as a
+    about the IF (``f`` on the burst's FFT grid; for complex samples ``f - f_IF`` signed), times
+    the chain's delay ``exp(-j 2 pi f delay)``. The filter's common group delay would act as a
     receiver clock bias on every signal alike, so only the differential delay is modelled; the
     filter is applied circularly over the burst (its impulse response, ~1 us, is far shorter).
+
+    Computed as the circular convolution with the response's impulse response ``h``: the linear
+    convolution by FFTs of a fast length ``m >= 2 n - 1`` (n itself, 130279 samples, is prime),
+    folded back onto n samples (the same result as filtering on the n-point grid, to rounding).
     """
-    n = samples.shape[-1]
-    if np.iscomplexobj(samples):
-        f = np.fft.fftfreq(n, 1.0 / sample_rate_hz)
-        offset = f - if_frequency_hz
-        spectrum = np.fft.fft(samples, axis=-1)
+    x = np.asarray(samples)
+    n = x.shape[-1]
+    delays = tuple(float(d) for d in np.asarray(delays_s, dtype=float).reshape(-1))
+    complex_samples = np.iscomplexobj(x)
+    m, spectra = _chain_responses(n, complex_samples, float(sample_rate_hz), float(if_frequency_hz),
+                                  float(bandwidth_hz), int(order), delays)
+    workers = threads()
+    linear: Samples
+    if complex_samples:
+        linear = sp_fft.ifft(sp_fft.fft(x, m, axis=-1, workers=workers) * spectra, axis=-1, workers=workers)
     else:
-        f = np.fft.rfftfreq(n, 1.0 / sample_rate_hz)
-        offset = np.abs(f) - if_frequency_hz
-        spectrum = np.fft.rfft(samples, axis=-1)
-    gain = 1.0 / np.sqrt(1.0 + (offset / (0.5 * bandwidth_hz)) ** (2 * order))
-    shaped = spectrum * gain * np.exp(-2j * np.pi * f * np.asarray(delays_s, dtype=float)[:, None])
-    return np.fft.ifft(shaped, axis=-1) if np.iscomplexobj(samples) else np.fft.irfft(shaped, n, axis=-1)
+        linear = sp_fft.irfft(sp_fft.rfft(x.real, m, axis=-1, workers=workers) * spectra, m, axis=-1, workers=workers)
+    out = linear[..., :n].copy()
+    out[..., : n - 1] += linear[..., n : 2 * n - 1]
+    return out
 
 
 def quantize_burst(samples: Samples, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:

@@ -46,10 +46,12 @@ import os
 import shutil
 import zlib
 from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ
 from spin_att_nodes.gnss.antex import PhaseCentreModel, read_antex
@@ -62,7 +64,7 @@ from spin_att_nodes.io.gpstime import gps_to_ros_ns as log_ns
 from spin_att_nodes.io.typestore import header, msg_type
 from spin_att_nodes.pipeline.frames import FramesStage
 from spin_att_nodes.sim.clock import ClockModel
-from spin_att_nodes.sim.geometry import Flight, SignalGeometry
+from spin_att_nodes.sim.geometry import BurstSignals, Flight, SignalGeometry
 from spin_att_nodes.sim.ifgen import NavBits, band_limit, quantize_burst, synthesize
 from spin_att_nodes.sim.pattern import PatchPattern
 from spin_att_nodes.sim.rigid_body import MisalignedBody, RigidBodyTruth, initial_state
@@ -232,29 +234,41 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
             for out in frames.on_message(topic, msg, log_time_ns):
                 bag.write(out.topic, out.typename, out.msg, out.log_time_ns)
 
-    with BagWriter(out_path) as bag:
+    def rf_samples(burst: BurstSignals) -> NDArray[np.int8]:
+        """The quantised samples of one burst (their kernels release the GIL)."""
+        raw = synthesize(burst.pieces, len(sc.antennas.ids), burst.n_samples, fe.sample_rate_hz,
+                         fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav_bits, complex_samples,
+                         rng_for(sc.seed, "if", burst.burst_index), multipath)
+        if rf.enabled:
+            raw = band_limit(raw, fe.sample_rate_hz, fe.if_frequency_hz, rf.bandwidth_hz, rf.filter_order,
+                             chain_delays_s)
+        return quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
+
+    # burst k+1's samples are made in a thread while this one writes burst k's messages
+    with BagWriter(out_path) as bag, ThreadPoolExecutor(max_workers=1) as ahead:
         path = sc.epoch.ephemeris_path
         _, bag.leap_seconds_source = leap_seconds_for(start_ns, rinex_leap_seconds(path), path.name)
         for prn in sorted(ephemerides):
             write("/gps/ephemeris", "spin_att_msgs/msg/GpsEphemeris", ephemeris_to_msg(ephemerides[prn]), log_ns(start_ns))
         write("/truth/line_bias", "std_msgs/msg/Float64", line_bias_msg(sc.antennas.line_bias_m), log_ns(start_ns))
-        for k in progress(range(len(offsets)), len(offsets), "simulate"):
+
+        def start(k: int) -> tuple[BurstSignals, Future[NDArray[np.int8]]]:
             burst = geometry.burst(k)
+            return burst, ahead.submit(rf_samples, burst)
+
+        pending = start(0) if offsets else None
+        for k in progress(range(len(offsets)), len(offsets), "simulate"):
+            assert pending is not None
+            burst, samples = pending
+            pending = start(k + 1) if k + 1 < len(offsets) else None
             while next_small < len(small) and small[next_small][0] <= burst.stamp_ns:
                 t, topic, typename, msg = small[next_small]
                 write(topic, typename, msg, log_ns(t))
                 next_small += 1
-            raw = synthesize(burst.pieces, len(sc.antennas.ids), burst.n_samples, fe.sample_rate_hz,
-                             fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav_bits, complex_samples,
-                             rng_for(sc.seed, "if", k), multipath)
-            if rf.enabled:
-                raw = band_limit(raw, fe.sample_rate_hz, fe.if_frequency_hz, rf.bandwidth_hz, rf.filter_order,
-                                 chain_delays_s)
-            samples = quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
+            tracks, diffs = burst_truth(sc, burst, nav_bits, baseline_true)
             write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
                 burst.stamp_ns, k, sc.start_gps_s, fe.sample_rate_hz, fe.center_frequency_hz, fe.if_frequency_hz,
-                fe.bits_per_sample, list(sc.antennas.ids), positions, samples), log_ns(burst.stamp_ns))
-            tracks, diffs = burst_truth(sc, burst, nav_bits, baseline_true)
+                fe.bits_per_sample, list(sc.antennas.ids), positions, samples.result()), log_ns(burst.stamp_ns))
             for msg in tracks:
                 write("/truth/tracks", "spin_att_msgs/msg/SatTrack", msg, log_ns(burst.stamp_ns))
             for msg in diffs:
