@@ -319,8 +319,10 @@ def _ray_terms(active: NDArray[np.int64], lo: int, hi: int, fs: float, n0: NDArr
     does. Scalar loops, compiled by numba (:func:`_kernels`)."""
     two_pi = 2.0 * np.pi
     xs = np.empty(hi - lo)
-    jg = np.empty(hi - lo, dtype=np.int64)
     dx = np.empty(hi - lo)
+    run_q = np.empty(grid_x.size + 1, dtype=np.int64)
+    run_start = np.empty(grid_x.size + 2, dtype=np.int64)
+    n_runs = 0
     chips = np.empty(hi - lo)
     total = np.empty(hi - lo)
     sign_of_chip = np.empty(hi - lo + 2, dtype=np.int8)  # a block's chips span fewer than its samples
@@ -336,18 +338,24 @@ def _ray_terms(active: NDArray[np.int64], lo: int, hi: int, fs: float, n0: NDArr
             arg[j, i - lo] = 0.0
             weight[j, i - lo] = 0.0
         if x_of < 0 or n0[x_of] != n0[r] or n1[x_of] != n1[r] or t_mid[x_of] != t_mid[r] or half[x_of] != half[r]:
-            x_of, q = r, 0
-            for i in range(a0, a1):  # x, and numpy.interp's interval j and offset x - x_j (0 at and beyond the ends)
+            # x, and numpy.interp's interval q and offset x - x_q (0 at and beyond the ends), as
+            # runs of samples in one interval: run u holds samples [run_start[u], run_start[u + 1])
+            x_of, q, n_runs = r, 0, 0
+            for i in range(a0, a1):
                 x = (i / fs - t_mid[r]) / half[r]
                 xs[i - lo] = x
                 if x < grid_x[0]:
-                    jg[i - lo], dx[i - lo] = 0, 0.0
+                    q_i, dx[i - lo] = 0, 0.0
                 elif x >= grid_x[last]:
-                    jg[i - lo], dx[i - lo] = last, 0.0
+                    q_i, dx[i - lo] = last, 0.0
                 else:
                     while x >= grid_x[q + 1]:
                         q += 1
-                    jg[i - lo], dx[i - lo] = q, x - grid_x[q]
+                    q_i, dx[i - lo] = q, x - grid_x[q]
+                if n_runs == 0 or q_i != run_q[n_runs - 1]:
+                    run_q[n_runs], run_start[n_runs] = q_i, i - lo
+                    n_runs += 1
+            run_start[n_runs] = a1 - lo
         # the polynomials (coefficients in locals, no branches: vectorised by the compiler)
         c0, c1, c2, c3, c4 = chip_coef[r, 0], chip_coef[r, 1], chip_coef[r, 2], chip_coef[r, 3], chip_coef[r, 4]
         p0, p1, p2, p3, p4 = phase_coef[r, 0], phase_coef[r, 1], phase_coef[r, 2], phase_coef[r, 3], phase_coef[r, 4]
@@ -377,20 +385,23 @@ def _ray_terms(active: NDArray[np.int64], lo: int, hi: int, fs: float, n0: NDArr
         g = gain_row[r]
         arg_j, weight_j = arg[j], weight[j]
         amp, phase = amplitude[r], phase0[r]
-        if g >= 0:  # the reflection gain: |g| as weight, arg g / 2 pi onto the carrier
-            s_abs, f_abs, s_cyc, f_cyc = slope_abs[g], grid_abs[g], slope_cycles[g], grid_cycles[g]
-            for m in range(a0 - lo, a1 - lo):
-                q = jg[m]
-                frac = total[m] + (s_cyc[q] * dx[m] + f_cyc[q]) + phase
-                frac -= np.floor(frac)
-                arg_j[m] = np.float32(two_pi * frac)
-                weight_j[m] = amp * (s_abs[q] * dx[m] + f_abs[q]) * sign_of_chip[int(np.floor(chips[m])) - k_min]
+        if g >= 0:  # the reflection gain: |g| into the weight, arg g / 2 pi onto the carrier
+            for u in range(n_runs):
+                q = run_q[u]
+                s_abs, f_abs, s_cyc, f_cyc = slope_abs[g, q], grid_abs[g, q], slope_cycles[g, q], grid_cycles[g, q]
+                for m in range(run_start[u], run_start[u + 1]):
+                    frac = total[m] + (s_cyc * dx[m] + f_cyc) + phase
+                    frac -= np.floor(frac)
+                    arg_j[m] = np.float32(two_pi * frac)
+                    weight_j[m] = amp * (s_abs * dx[m] + f_abs)
         else:
             for m in range(a0 - lo, a1 - lo):
                 frac = total[m] + phase
                 frac -= np.floor(frac)
                 arg_j[m] = np.float32(two_pi * frac)
-                weight_j[m] = amp * 1.0 * sign_of_chip[int(np.floor(chips[m])) - k_min]
+                weight_j[m] = amp * 1.0
+        for m in range(a0 - lo, a1 - lo):
+            weight_j[m] = weight_j[m] * sign_of_chip[int(np.floor(chips[m])) - k_min]
 
 
 def _accumulate(active: NDArray[np.int64], lo: int, hi: int, antenna: NDArray[np.int64], n0: NDArray[np.int64],
@@ -399,9 +410,9 @@ def _accumulate(active: NDArray[np.int64], lo: int, hi: int, antenna: NDArray[np
     its own samples) and the samples ``i`` in ``[lo, hi)``."""
     for j in range(active.size):
         r = active[j]
-        a = antenna[r]
+        out_a, weight_j, carrier_j = out[antenna[r]], weight[j], carrier[j]
         for i in range(max(lo, n0[r]), min(hi, n1[r])):
-            out[a, i] += weight[j, i - lo] * carrier[j, i - lo]
+            out_a[i] += weight_j[i - lo] * carrier_j[i - lo]
 
 
 @lru_cache(maxsize=1)

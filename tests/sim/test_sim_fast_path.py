@@ -1,0 +1,86 @@
+"""The fast IF synthesis and RF-chain filter (sim/ifgen.py, issue 14) against the old code path
+kept in :mod:`old_sim_paths`: the same samples to rounding, the same quantised samples, and the
+same bag, byte for byte.
+
+Tolerance: the unquantised samples agree to 1e-12 (they differ by a few 1e-16): the kernels
+interpolate the reflections' gain and phase directly, where the old path interpolated them into
+a complex gain and split it again (``abs``, ``angle``), and the band-pass runs as a zero-padded
+convolution instead of a length-n FFT; both differ only in float rounding. The quantiser sees
+such a change only for a sample within ~1e-15 of a threshold, so the bags are identical (the
+60 s default flight too: 20409 messages, checked when this was written).
+"""
+from __future__ import annotations
+
+import glob
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import old_sim_paths as old
+import pytest
+from mcap.reader import make_reader
+
+from spin_att_nodes.io.convert import gps_s_to_ns
+from spin_att_nodes.sim import ifgen, simulate
+from spin_att_nodes.sim.geometry import BurstSignals, SignalGeometry
+from spin_att_nodes.sim.scenario import Scenario, load_scenario
+
+DURATION_S = 1.5
+
+
+@pytest.fixture(scope="module")
+def world() -> tuple[Scenario, BurstSignals, ifgen.NavBits]:
+    """The default (realistic) scenario's first burst: every satellite with its vehicle reflections."""
+    sc = load_scenario().replace("window", duration_s=DURATION_S)
+    eph = simulate.select_ephemerides(sc)
+    geometry = SignalGeometry(simulate.build_flight(sc), eph, gps_s_to_ns(sc.start_gps_s), sc.burst_starts_rel_s)
+    nav = ifgen.NavBits(sc.seed, sc.start_gps_s - 2.0, sc.start_gps_s + DURATION_S + 2.0, sorted(eph))
+    return sc, geometry.burst(0), nav
+
+
+@pytest.mark.parametrize(("complex_samples", "multipath"), [(False, None), (True, None), (False, (0.3, 0.2))])
+def test_samples_equal_the_old_path(world: tuple[Scenario, BurstSignals, ifgen.NavBits], complex_samples: bool,
+                                    multipath: tuple[float, float] | None) -> None:
+    sc, burst, nav = world
+    fe, rf = sc.front_end, sc.errors.rf_chains
+    assert any(p.reflections for p in burst.pieces)  # the reflection gain is exercised
+    args = (burst.pieces, 2, burst.n_samples, fe.sample_rate_hz, fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav,
+            complex_samples)
+    new = ifgen.synthesize(*args, np.random.default_rng(5), multipath)
+    ref = old.synthesize(*args, np.random.default_rng(5), multipath)
+    np.testing.assert_allclose(new, ref, rtol=0.0, atol=1e-12)
+    delays = np.array([0.0, rf.differential_group_delay_s])
+    filt = (fe.sample_rate_hz, fe.if_frequency_hz, rf.bandwidth_hz, rf.filter_order, delays)
+    new_f, ref_f = ifgen.band_limit(new, *filt), old.band_limit(ref, *filt)
+    np.testing.assert_allclose(new_f, ref_f, rtol=0.0, atol=1e-12)
+    np.testing.assert_array_equal(ifgen.quantize_burst(new_f, 2, fe.agc_threshold_sigma),
+                                  ifgen.quantize_burst(ref_f, 2, fe.agc_threshold_sigma))
+
+
+def test_samples_do_not_depend_on_the_number_of_threads(world: tuple[Scenario, BurstSignals, ifgen.NavBits],
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    sc, burst, nav = world
+    fe = sc.front_end
+    args = (burst.pieces, 2, burst.n_samples, fe.sample_rate_hz, fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav,
+            False)
+    many = ifgen.synthesize(*args, np.random.default_rng(5))
+    with ThreadPoolExecutor(max_workers=1) as one:
+        monkeypatch.setattr(ifgen, "_block_pool", lambda: one)
+        single = ifgen.synthesize(*args, np.random.default_rng(5))
+    np.testing.assert_array_equal(many, single)
+
+
+def _messages(bag: Path) -> list[tuple[str, int, bytes]]:
+    with open(glob.glob(str(bag / "*.mcap"))[0], "rb") as f:
+        return [(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def test_bag_is_byte_identical_to_the_old_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    sc = load_scenario().replace("window", duration_s=DURATION_S)
+    simulate.simulate(sc, tmp_path / "fast")
+    monkeypatch.setattr(simulate, "synthesize", old.synthesize)
+    monkeypatch.setattr(simulate, "band_limit", old.band_limit)
+    simulate.simulate(sc, tmp_path / "old")
+    fast, ref = _messages(tmp_path / "fast"), _messages(tmp_path / "old")
+    assert sum(topic == "/rf/bursts" for topic, _, _ in ref) == 3
+    assert fast == ref
