@@ -42,9 +42,11 @@ the same seed gives identical message bytes.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import shutil
 import zlib
+from collections import deque
 from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -78,6 +80,8 @@ T = TypeVar("T")
 Progress = Callable[[Iterable[Any], int, str], Iterable[Any]]
 DEFAULT_BAG = Path("bags/cache/mica_realistic_60s")
 MARGIN_S = 1.0
+LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES = 32, 64 * 2**20
+"""At most this many bursts (and this many bytes of their samples) are made ahead of the writer."""
 """The attitude, clock and orbit models extend this far beyond the window (clock bias, light time)."""
 
 
@@ -216,7 +220,6 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
     offsets = sc.burst_starts_rel_s
     geometry = SignalGeometry(flight, ephemerides, start_ns, offsets)
     nav_bits = NavBits(sc.seed, sc.start_gps_s - 2.0, sc.start_gps_s + sc.window.duration_s + 2.0, sorted(ephemerides))
-    small = _sensor_messages(sc, flight, start_ns)
     fe = sc.front_end
     complex_samples = fe.encoding == "complex"
     multipath = ((sc.multipath.relative_amplitude, sc.multipath.excess_delay_m / C_M_S * CA_CHIP_RATE_HZ)
@@ -244,37 +247,49 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
                              chain_delays_s)
         return quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
 
-    # burst k+1's samples are made in a thread while this one writes burst k's messages
+    # The bursts' samples are made in a thread, up to `lookahead` bursts ahead of the writer: meanwhile
+    # this thread makes the sensor messages and then writes burst after burst.
+    lookahead = max(1, min(LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES // (len(sc.antennas.ids) * sc.samples_per_burst
+                                                                  * (2 if complex_samples else 1))))
+    queue: deque[tuple[BurstSignals, Future[NDArray[np.int8]]]] = deque()
+    to_start = iter(range(len(offsets)))
     with BagWriter(out_path) as bag, ThreadPoolExecutor(max_workers=1) as ahead:
-        path = sc.epoch.ephemeris_path
-        _, bag.leap_seconds_source = leap_seconds_for(start_ns, rinex_leap_seconds(path), path.name)
-        for prn in sorted(ephemerides):
-            write("/gps/ephemeris", "spin_att_msgs/msg/GpsEphemeris", ephemeris_to_msg(ephemerides[prn]), log_ns(start_ns))
-        write("/truth/line_bias", "std_msgs/msg/Float64", line_bias_msg(sc.antennas.line_bias_m), log_ns(start_ns))
 
-        def start(k: int) -> tuple[BurstSignals, Future[NDArray[np.int8]]]:
-            burst = geometry.burst(k)
-            return burst, ahead.submit(rf_samples, burst)
+        def fill() -> None:
+            for k in itertools.islice(to_start, lookahead - len(queue)):
+                burst = geometry.burst(k)
+                queue.append((burst, ahead.submit(rf_samples, burst)))
 
-        pending = start(0) if offsets else None
-        for k in progress(range(len(offsets)), len(offsets), "simulate"):
-            assert pending is not None
-            burst, samples = pending
-            pending = start(k + 1) if k + 1 < len(offsets) else None
-            while next_small < len(small) and small[next_small][0] <= burst.stamp_ns:
-                t, topic, typename, msg = small[next_small]
+        try:
+            fill()
+            small = _sensor_messages(sc, flight, start_ns)
+            path = sc.epoch.ephemeris_path
+            _, bag.leap_seconds_source = leap_seconds_for(start_ns, rinex_leap_seconds(path), path.name)
+            for prn in sorted(ephemerides):
+                write("/gps/ephemeris", "spin_att_msgs/msg/GpsEphemeris", ephemeris_to_msg(ephemerides[prn]),
+                      log_ns(start_ns))
+            write("/truth/line_bias", "std_msgs/msg/Float64", line_bias_msg(sc.antennas.line_bias_m), log_ns(start_ns))
+            for k in progress(range(len(offsets)), len(offsets), "simulate"):
+                burst, samples = queue.popleft()
+                fill()
+                while next_small < len(small) and small[next_small][0] <= burst.stamp_ns:
+                    t, topic, typename, msg = small[next_small]
+                    write(topic, typename, msg, log_ns(t))
+                    next_small += 1
+                tracks, diffs = burst_truth(sc, burst, nav_bits, baseline_true)
+                write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
+                    burst.stamp_ns, k, sc.start_gps_s, fe.sample_rate_hz, fe.center_frequency_hz,
+                    fe.if_frequency_hz, fe.bits_per_sample, list(sc.antennas.ids), positions, samples.result()),
+                    log_ns(burst.stamp_ns))
+                for msg in tracks:
+                    write("/truth/tracks", "spin_att_msgs/msg/SatTrack", msg, log_ns(burst.stamp_ns))
+                for msg in diffs:
+                    write("/truth/diff_phase", "spin_att_msgs/msg/DiffPhase", msg, log_ns(burst.stamp_ns))
+        finally:
+            for _, samples in queue:
+                samples.cancel()
+            for t, topic, typename, msg in small[next_small:]:
                 write(topic, typename, msg, log_ns(t))
-                next_small += 1
-            tracks, diffs = burst_truth(sc, burst, nav_bits, baseline_true)
-            write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
-                burst.stamp_ns, k, sc.start_gps_s, fe.sample_rate_hz, fe.center_frequency_hz, fe.if_frequency_hz,
-                fe.bits_per_sample, list(sc.antennas.ids), positions, samples.result()), log_ns(burst.stamp_ns))
-            for msg in tracks:
-                write("/truth/tracks", "spin_att_msgs/msg/SatTrack", msg, log_ns(burst.stamp_ns))
-            for msg in diffs:
-                write("/truth/diff_phase", "spin_att_msgs/msg/DiffPhase", msg, log_ns(burst.stamp_ns))
-        for t, topic, typename, msg in small[next_small:]:
-            write(topic, typename, msg, log_ns(t))
         return dict(bag.counts)
 
 
