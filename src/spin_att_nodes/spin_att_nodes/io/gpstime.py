@@ -20,6 +20,7 @@ Explicit GPS fields (``eci_epoch_gps_s``, ``toe_s`` and the like) keep their GPS
 """
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from functools import lru_cache
@@ -91,11 +92,20 @@ def leap_second_table() -> LeapSecondTable:
     return replace(table, source=f"IERS leap-seconds.list (expires {expires.isoformat()})")
 
 
+@lru_cache(maxsize=1)
+def _steps() -> tuple[list[int], list[int], list[int]]:
+    """The shipped table as plain ints for :func:`bisect_right` (every message stamp passes here:
+    no array per call): GPS start ns, POSIX start ns and GPS - UTC s of each step."""
+    table = leap_second_table()
+    return ([int(t) for t in table.gps_start_ns], [int(t) * NS_PER_S for t in table.utc_unix_s],
+            [int(s) for s in table.gps_minus_utc_s])
+
+
 def gps_minus_utc_s(t_gps_ns: int) -> int:
     """GPS - UTC in seconds at GPS time ``t_gps_ns`` (0 before the first leap second, 1981-07-01)."""
-    table = leap_second_table()
-    i = int(np.searchsorted(table.gps_start_ns, int(t_gps_ns), side="right")) - 1
-    return int(table.gps_minus_utc_s[i]) if i >= 0 else 0
+    gps_start_ns, _, leaps = _steps()
+    i = bisect_right(gps_start_ns, int(t_gps_ns)) - 1
+    return leaps[i] if i >= 0 else 0
 
 
 def gps_to_ros_ns(t_gps_ns: int) -> int:
@@ -107,9 +117,9 @@ def gps_to_ros_ns(t_gps_ns: int) -> int:
 def ros_to_gps_ns(t_ros_ns: int) -> int:
     """ROS time (int ns since 1970-01-01 UTC, POSIX) -> GPS time (int ns since 1980-01-06)."""
     t = int(t_ros_ns)
-    table = leap_second_table()
-    i = int(np.searchsorted(table.utc_unix_s * NS_PER_S, t, side="right")) - 1
-    leap = int(table.gps_minus_utc_s[i]) if i >= 0 else 0
+    _, utc_start_ns, leaps = _steps()
+    i = bisect_right(utc_start_ns, t) - 1
+    leap = leaps[i] if i >= 0 else 0
     return t - (GPS_EPOCH_UNIX_S - leap) * NS_PER_S
 
 

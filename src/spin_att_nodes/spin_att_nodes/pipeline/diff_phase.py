@@ -91,6 +91,7 @@ class DiffPhaseStage:
         self._ephemerides = EphemerisSet()
         self._states: list[ReceiverState] = []
         self._bursts: dict[int, list[Any]] = {}
+        self._t_end: dict[int, float] = {}  # burst -> its last sample time, GPS s (kept as tracks arrive)
         self._eci_epoch_gps_s = self.config.eci_epoch_gps_s if self.config.eci_epoch_gps_s >= 0.0 else None
         self.causes: list[str] = []
         """Warning lines for the runner (``pipeline/causes.py``)."""
@@ -108,7 +109,10 @@ class DiffPhaseStage:
         elif topic == "/gnss/tracks":
             if self._eci_epoch_gps_s is None:
                 self._eci_epoch_gps_s = ns_to_gps_s(stamp_ns(msg))
-            self._bursts.setdefault(int(msg.burst_index), []).append(msg)
+            k = int(msg.burst_index)
+            self._bursts.setdefault(k, []).append(msg)
+            t_end = ns_to_gps_s(stamp_ns(msg)) + (float(msg.t_rel_s[-1]) if len(msg.t_rel_s) else 0.0)
+            self._t_end[k] = max(self._t_end.get(k, -math.inf), t_end)
         return self._ready(final=False)
 
     def finish(self) -> list[Output]:
@@ -120,10 +124,9 @@ class DiffPhaseStage:
         latest = max(self._bursts, default=-1)
         t_state = self._states[-1].t_gps_s if self._states else -math.inf
         for k in sorted(self._bursts):
-            tracks = self._bursts[k]
-            t_end = max(ns_to_gps_s(stamp_ns(m)) + (float(m.t_rel_s[-1]) if len(m.t_rel_s) else 0.0) for m in tracks)
-            if not final and (k == latest or t_state < t_end):
+            if not final and (k == latest or t_state < self._t_end[k]):
                 break
+            del self._t_end[k]
             out.extend(self._process(k, self._bursts.pop(k)))
         return out
 
