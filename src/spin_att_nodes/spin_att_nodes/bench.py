@@ -5,8 +5,14 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
 * ``simulate``: the simulator writing the default flight (into a scratch bag when the cached
   one already exists, so the figure is always measured);
 * ``track``, ``diff_phase``, ``attitude`` (and ``mag_hci`` when installed): each stage's own
-  time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls);
-* ``process``: the whole ``spin-att process`` run (bag reading and writing included);
+  time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls, measured
+  where the stage runs: the tracker in the worker process, ``pipeline/pipelined.py``);
+* ``process``: the whole ``spin-att process`` command (a child process: start-up, bag reading
+  and writing included), with ``startup_s``, its time outside the run itself (interpreter,
+  imports, stage construction, exit);
+* ``cli_help``: ``spin-att --help``, the best of 3;
+* ``numba``: the first attitude propagation in a fresh process with an empty numba cache (cold:
+  compile) and again with the cache it left (warm: load);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
   loopback), start-up included, as ``make demo`` runs it;
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
@@ -16,7 +22,8 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   this process, then as ``spin-att campaign`` on a LocalCluster with one worker per core (cluster
   start-up included); its ratio to the first (``--campaign-only`` runs just this entry).
 
-Prints each one's realtime factor (flight time / wall time) and its CPU time (user + system, of
+``--steps`` runs only the named entries (e.g. ``--steps process,graph``; the stage entries come
+with ``process``). Prints each one's realtime factor (flight time / wall time) and its CPU time (user + system, of
 the children too for the graph: on a loaded machine CPU time says more than wall time), and
 writes ``bench/results.json``; for the attitude stage also the mean time per batch and the mean
 number of restarts. A cProfile run of ``process`` on the default flight writes its top entries
@@ -36,13 +43,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
-from spin_att_nodes.pipeline.process import run_process
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.process import ProcessResult, read_run_info, run_process
 from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
-from spin_att_nodes.pipeline.stage import Output, Stage
 from spin_att_nodes.sim.scenario import Scenario, load_scenario
 from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate_in_place
 
@@ -53,36 +62,20 @@ PROFILE_TOP = 40
 """Entries of each ``bench/profile.txt`` table."""
 
 LABELS = {"tracker": "track"}
+BATCH_TOPICS = {"attitude": ("/attitude/batch",), "mag_hci": ("/attitude/mag_hci/batch",),
+                "attitude_joint": ("/attitude/joint/batch",)}
+"""The batch topic of each batch stage (for the per-batch figures)."""
 """Benchmark names of the stages whose name differs (issue 6 says 'track')."""
 
 
-class TimedStage:
-    """Wraps a stage; accumulates the wall time of its calls and keeps its batch outputs."""
+@dataclass
+class StageTiming:
+    """One stage's time inside a ``process`` run (from its run information) and its batches."""
 
-    def __init__(self, stage: Stage) -> None:
-        self.stage = stage
-        self.name = stage.name
-        self.input_topics = stage.input_topics
-        self.output_topics = stage.output_topics
-        self.wall_s = 0.0
-        self.cpu_s = 0.0
-        self.batches: list[Any] = []
-
-    def _timed(self, call: Any, *args: Any) -> list[Output]:
-        t0, c0 = time.perf_counter(), time.thread_time()
-        outputs = call(*args)
-        self.wall_s += time.perf_counter() - t0
-        self.cpu_s += time.thread_time() - c0
-        self.batches += [o.msg for o in outputs if o.topic.endswith("/batch")]
-        return outputs
-
-    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
-        """Timed :meth:`Stage.on_message`."""
-        return self._timed(self.stage.on_message, topic, msg, log_time_ns)
-
-    def finish(self) -> list[Output]:
-        """Timed :meth:`Stage.finish`."""
-        return self._timed(self.stage.finish)
+    name: str
+    wall_s: float
+    cpu_s: float
+    batches: list[Any] = field(default_factory=list)
 
 
 def _entry(flight_s: float, wall_s: float, **extra: Any) -> dict[str, Any]:
@@ -113,17 +106,64 @@ def long_scenario() -> Scenario:
     return load_scenario().replace("window", start_after_launch_s=LONG_START_S, duration_s=LONG_DURATION_S)
 
 
-def time_process(bag: Path, out: Path, params: Path | None, label: str) -> tuple[list[TimedStage], Any, float]:
-    """``run_process`` over ``bag`` with every stage timed; returns the stages, result and CPU s."""
-    stages = [TimedStage(s) for s in stages_from_file(params)]
-    c0 = _cpu_s()
-    with FlightProgress(label) as bar:
-        result = run_process(bag, out, stages, progress=bar.update)
-    return stages, result, _cpu_s() - c0
+def time_process(bag: Path, out: Path, params: Path | None, label: str) -> tuple[list[StageTiming], Any, float]:
+    """``spin-att process`` over ``bag`` as a child process (start-up included); returns each
+    stage's timing (with its batches, read back from ``out``), the result and the CPU s.
+
+    The result's ``wall_s`` is the command's; ``startup_s`` is what it spent outside the run.
+    """
+    cmd = [sys.executable, "-m", "spin_att_nodes.cli", "process", str(bag), str(out)]
+    cmd += ["--params", str(params)] if params else []
+    print(f"{label} ...", flush=True)
+    t0, c0 = time.perf_counter(), _cpu_s(resource.RUSAGE_CHILDREN)
+    run = subprocess.run(cmd, capture_output=True, text=True,
+                         env={**os.environ, "CI": "true"})
+    wall_s, cpu_s = time.perf_counter() - t0, _cpu_s(resource.RUSAGE_CHILDREN) - c0
+    info = read_run_info(out)
+    if run.returncode != 0 or info is None:
+        raise RuntimeError(f"bench: spin-att process failed (status {run.returncode}): {run.stderr.strip()[-500:]}")
+    result = ProcessResult(**{k: v for k, v in info.items() if k in ProcessResult.__dataclass_fields__})
+    result.startup_s = wall_s - result.wall_s  # type: ignore[attr-defined]
+    result.wall_s = wall_s
+    stages = [StageTiming(name, result.stage_wall_s[name], result.stage_cpu_s[name]) for name in result.stages]
+    with BagReader(out) as reader:
+        for topic, _, _, msg in reader.messages([t for t in reader.topics if t.endswith("/batch")]):
+            for st in stages:
+                if topic in BATCH_TOPICS.get(st.name, ()):
+                    st.batches.append(msg)
+    return stages, result, cpu_s
+
+
+def time_cli_help(repeats: int = 3) -> dict[str, Any]:
+    """``spin-att --help`` (the best of ``repeats``): the start-up every command pays at least."""
+    walls = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "spin_att_nodes.cli", "--help"], capture_output=True, check=True)
+        walls.append(time.perf_counter() - t0)
+    return {"wall_s": min(walls)}
+
+
+NUMBA_PROBE = (
+    "import time, numpy as np; t0 = time.perf_counter(); from spin_att_nodes.attitude import dynamics; "
+    "dynamics.propagate(np.array([0.0, 0.0, 1.9]), np.linspace(0, 6, 61), np.array([5.2, 5.0, 1.1])); "
+    "print(time.perf_counter() - t0)"
+)
+
+
+def time_numba() -> dict[str, Any]:
+    """The first propagation of a fresh process: with an empty numba cache (cold: compiles) and
+    with the cache that left (warm: loads it), import included."""
+    with tempfile.TemporaryDirectory(prefix="spin_att_numba_") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cold, warm = (float(subprocess.run([sys.executable, "-c", NUMBA_PROBE], capture_output=True, text=True,
+                                           env=env, check=True).stdout) for _ in range(2))
+    return {"cold_s": cold, "warm_s": warm}
 
 
 def write_profile(bag: Path, out: Path, params: Path | None, path: Path) -> None:
-    """cProfile of ``run_process`` over ``bag``: the top entries by cumulative and by own time."""
+    """cProfile of ``run_process`` over ``bag``, every stage in this process (a profile cannot
+    see into a worker): the top entries by cumulative and by own time."""
     stages = stages_from_file(params)
     prof = cProfile.Profile()
     with FlightProgress("bench: profile") as bar:
@@ -192,40 +232,60 @@ def time_campaign(scratch: Path, workers: int, flight_s: float = 6.0) -> dict[st
                   load_average=os.getloadavg()[0])
 
 
-def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: bool, long: bool = True,
-              profile: Path | None = None) -> dict[str, Any]:
-    """Run the benchmark; returns (and writes) the results (``profile``: also bench/profile.txt)."""
+STEPS = ("simulate", "process", "graph", "process_300s", "profile", "cli_help", "numba", "campaign")
+"""The entries of a full ``make bench``, in the order they run (``--steps`` picks some)."""
+
+
+def _flight_s(bag: Path) -> float:
+    with BagReader(bag) as reader:
+        return (reader.end_ns - reader.start_ns) * 1e-9
+
+
+def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[str] = STEPS,
+              profile: Path | None = None, skip_simulate: bool = False) -> dict[str, Any]:
+    """Run the benchmark's ``steps``; returns (and writes) the results (``profile``: where the
+    profile step writes its table, bench/profile.txt)."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
                                "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                                           "platform": platform.platform()}}
+                                           "platform": platform.platform(), "load_average": os.getloadavg()[0]}}
     with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
         scratch = Path(tmp)
-        if not skip_simulate or not (bag / "metadata.yaml").is_file():
+        if ("simulate" in steps and not skip_simulate) or not (bag / "metadata.yaml").is_file():
             bag, results["simulate"] = time_simulate(bag, scratch)
-        stages, result, process_cpu_s = time_process(bag, scratch / "processed", params, "bench: process")
-        print("bench: graph (one process per node) ...", flush=True)
-        results["graph"] = time_graph(bag, scratch / "graph", params, result.flight_s)
-        if long:
+        if "process" in steps:
+            stages, result, process_cpu_s = time_process(bag, scratch / "processed", params, "bench: process")
+            for st in stages:
+                extra: dict[str, Any] = {}
+                if st.batches:
+                    extra = {"batches": len(st.batches), "mean_s_per_batch": st.wall_s / len(st.batches),
+                             "mean_restarts": sum(int(b.restarts) for b in st.batches) / len(st.batches),
+                             "converged": sum(bool(b.converged) for b in st.batches)}
+                results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, cpu_s=st.cpu_s, **extra)
+            results["process"] = _entry(result.flight_s, result.wall_s, cpu_s=process_cpu_s, stages=result.stages,
+                                        startup_s=result.startup_s)
+        if "graph" in steps:
+            print("bench: graph (one process per node) ...", flush=True)
+            results["graph"] = time_graph(bag, scratch / "graph", params, _flight_s(bag))
+            if "process" in results:
+                results["graph"]["ratio_to_process"] = (results["graph"]["realtime_factor"]
+                                                        / results["process"]["realtime_factor"])
+        if "process_300s" in steps:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
             _, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
-            long_entry = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
-        if profile is not None:
+            results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
+            results["process_300s"] = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
+            if "process" in results:
+                results["process_300s"]["ratio_to_60s"] = (results["process_300s"]["realtime_factor"]
+                                                           / results["process"]["realtime_factor"])
+        if "profile" in steps and profile is not None:
             write_profile(bag, scratch / "profiled", params, profile)
-        campaign = time_campaign(scratch, len(os.sched_getaffinity(0)))
-    for st in stages:
-        extra: dict[str, Any] = {}
-        if st.batches:
-            extra = {"batches": len(st.batches), "mean_s_per_batch": st.wall_s / len(st.batches),
-                     "mean_restarts": sum(int(b.restarts) for b in st.batches) / len(st.batches),
-                     "converged": sum(bool(b.converged) for b in st.batches)}
-        results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, cpu_s=st.cpu_s, **extra)
-    results["process"] = _entry(result.flight_s, result.wall_s, cpu_s=process_cpu_s, stages=result.stages)
-    results["graph"] = results.pop("graph")  # after process in the table
-    if long:
-        results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
-        results["process_300s"] = long_entry
-    results["campaign"] = campaign
+        if "cli_help" in steps:
+            results["cli_help"] = time_cli_help()
+        if "numba" in steps:
+            results["numba"] = time_numba()
+        if "campaign" in steps:
+            results["campaign"] = time_campaign(scratch, len(os.sched_getaffinity(0)))
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
     return results
@@ -246,8 +306,21 @@ def format_results(results: dict[str, Any]) -> str:
         if "mean_s_per_batch" in r:
             note = (f"{r['batches']} batches, {r['mean_s_per_batch']:.2f} s/batch, "
                     f"{r['mean_restarts']:.1f} restarts/batch, {r['converged']} converged")
+        if "startup_s" in r:
+            note = f"start-up and exit {r['startup_s']:.2f} s"
+        if "ratio_to_process" in r:
+            note = f"{r['ratio_to_process']:.2f}x the realtime factor of process"
+        if "ratio_to_60s" in r:
+            note = f"{r['ratio_to_60s']:.2f}x the realtime factor of the 60 s process run"
         cpu = f"{r['cpu_s']:>8.2f}" if "cpu_s" in r else f"{'':>8}"
         lines.append(f"{name:<13} {r['flight_s']:>9.1f} {r['wall_s']:>9.2f} {r['realtime_factor']:>11.2f} {cpu}  {note}")
+    if "cli_help" in results:
+        lines.append(f"spin-att --help: {results['cli_help']['wall_s']:.2f} s (best of 3)")
+    if "numba" in results:
+        lines.append(f"numba: first propagation in a fresh process {results['numba']['cold_s']:.2f} s with an empty "
+                     f"cache (compile), {results['numba']['warm_s']:.2f} s with the cache (import + load)")
+    lines.append(f"load average at the start: {results.get('machine', {}).get('load_average', float('nan')):.1f} "
+                 f"on {os.cpu_count()} CPUs (a loaded machine depresses every realtime factor)")
     return "\n".join(lines)
 
 
@@ -261,6 +334,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-long", action="store_true", help="leave out the 300 s flight")
     parser.add_argument("--no-profile", action="store_true", help="leave out the profile (bench/profile.txt)")
     parser.add_argument("--profile-out", type=Path, default=Path("bench/profile.txt"), help="profile file")
+    parser.add_argument("--steps", default=",".join(STEPS),
+                        help="comma-separated entries to run (default: all, %(default)s)")
     parser.add_argument("--campaign-only", action="store_true", help="only the campaign entry (10 runs)")
     parser.add_argument("--campaign-workers", type=int, default=len(os.sched_getaffinity(0)),
                         help="LocalCluster workers of the campaign entry (default: one per core)")
@@ -272,8 +347,13 @@ def main(argv: list[str] | None = None) -> int:
             results = {"campaign": time_campaign(Path(tmp), args.campaign_workers, args.campaign_flight_s)}
         print(format_results(results))
         return 0
-    results = run_bench(args.bag, args.out, args.params or default_params_file(), args.skip_simulate,
-                        long=not args.no_long, profile=None if args.no_profile else args.profile_out)
+    steps = [s for s in args.steps.split(",") if s]
+    unknown = sorted(set(steps) - set(STEPS))
+    if unknown:
+        parser.error(f"--steps: unknown step(s) {', '.join(unknown)}; the steps are {', '.join(STEPS)}")
+    steps = [s for s in steps if not (args.no_long and s == "process_300s") and not (args.no_profile and s == "profile")]
+    results = run_bench(args.bag, args.out, args.params or default_params_file(), steps,
+                        profile=args.profile_out, skip_simulate=args.skip_simulate)
     print(format_results(results))
     print(f"machine: {results['machine']['cpus']} CPUs; results: {args.out}")
     return 0

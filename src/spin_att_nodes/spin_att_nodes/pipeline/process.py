@@ -22,9 +22,11 @@ string; rosbag2 keeps custom data as string -> string), so ``spin-att report`` c
 """
 from __future__ import annotations
 
+import contextlib
 import json
+import multiprocessing
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,9 +43,11 @@ from spin_att_nodes.io.bag import (
 )
 from spin_att_nodes.io.typestore import deserialize
 from spin_att_nodes.pipeline.causes import CauseLog
+from spin_att_nodes.pipeline.pipelined import Event, Pipelined, Read, StageTimes, pipelined_messages
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 RAW_TOPIC = "/rf/bursts"
+ATTITUDE_BATCH = "spin_att_msgs/msg/AttitudeBatch"
 RUN_INFO_KEY = "spin_att.run_info"
 """Key of the run information in the output bag's metadata ``custom_data``."""
 
@@ -67,6 +71,12 @@ class ProcessResult:
     """Attitude batch topic -> batches that converged (a batch that did not is a warning cause)."""
     flight_s: float = 0.0
     wall_s: float = 0.0
+    stage_wall_s: dict[str, float] = field(default_factory=dict)
+    """Stage name -> wall seconds in its ``on_message`` and ``finish`` calls (where it ran)."""
+    stage_cpu_s: dict[str, float] = field(default_factory=dict)
+    """Stage name -> CPU seconds of the same calls (its thread's)."""
+    split: int = 0
+    """Leading stages that ran in a worker process (:mod:`.pipelined`; 0: all in one process)."""
 
     @property
     def realtime_factor(self) -> float:
@@ -108,19 +118,27 @@ def read_run_info(bag: str | Path) -> dict[str, Any] | None:
 
 
 class _Chain:
-    """The stages in graph order; outputs cascade downstream and into ``sink``."""
+    """The stages in graph order; outputs cascade downstream and into ``sink``.
 
-    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], causes: CauseLog):
+    ``times`` (optional) accumulates each stage's call times; ``forward`` (optional) is called
+    with each output after the stages of this chain took it (the worker of
+    :mod:`.pipelined` hands it on from there to the stages of the main process).
+    """
+
+    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], causes: Any,
+                 times: StageTimes | None = None, forward: Callable[[Output], None] | None = None):
         self.stages = list(stages)
         self.sink = sink
         self.causes = causes
         self.dropped = 0
+        self.times = times if times is not None else StageTimes()
+        self.forward = forward
 
     def feed(self, index: int, topic: str, msg: Any, log_time_ns: int) -> None:
         """Hand one message to stage ``index`` and cascade what it returns."""
         stage = self.stages[index]
         try:
-            outputs = stage.on_message(topic, msg, log_time_ns)
+            outputs = self.times.timed(stage.name, stage.on_message, topic, msg, log_time_ns)
         except Exception as exc:  # as StageNode: one cause, the message is dropped
             self.dropped += 1
             self.causes.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
@@ -133,7 +151,7 @@ class _Chain:
         """End of stream for stage ``index``."""
         stage = self.stages[index]
         try:
-            outputs = stage.finish()
+            outputs = self.times.timed(stage.name, stage.finish)
         except Exception as exc:
             self.causes.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
             return
@@ -145,9 +163,15 @@ class _Chain:
         """Write ``outputs`` and feed them to the stages after ``start`` that consume them."""
         for out in outputs:
             self.sink(out)
-            for j in range(start + 1, len(self.stages)):
-                if out.topic in self.stages[j].input_topics:
-                    self.feed(j, out.topic, out.msg, out.log_time_ns)
+            self.deliver(out, start + 1)
+            if self.forward is not None:
+                self.forward(out)
+
+    def deliver(self, out: Output, first: int = 0) -> None:
+        """Feed ``out`` to the stages from ``first`` on that consume its topic."""
+        for j in range(first, len(self.stages)):
+            if out.topic in self.stages[j].input_topics:
+                self.feed(j, out.topic, out.msg, out.log_time_ns)
 
 
 def count_batch(topic: str, msg: Any, converged: dict[str, int], causes: CauseLog) -> None:
@@ -172,6 +196,7 @@ def run_process(
     warn: Callable[[str], None] = _ignore,
     allow_partial: bool = False,
     stop_requested: Callable[[], bool] = lambda: False,
+    split: int = 0,
 ) -> ProcessResult:
     """Run ``stages`` (in graph order) over ``in_bag`` and write everything to ``out_bag``.
 
@@ -187,6 +212,9 @@ def run_process(
         stop_requested: polled between messages; true stops the run as Ctrl-C does (the signal
             handlers of ``spin-att process`` only set a flag, so no signal can land inside a
             write and every output is finalized whole).
+        split: run the first ``split`` stages in a worker process (:mod:`.pipelined`: the same
+            output, on two cores); 0 (or fewer than two stages, or a daemonic process, which may
+            not start one) runs everything here.
 
     Input topics that a stage produces itself (old estimates in a reprocessed bag) are not
     copied, so the output holds one version of each.
@@ -197,12 +225,16 @@ def run_process(
             everything up to that point.
     """
     out_bag = Path(out_bag)
-    result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages])
+    split = min(max(split, 0), len(stages) - 1) if not multiprocessing.current_process().daemon else 0
+    result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages], split=split)
     produced = {topic for stage in stages for topic in stage.output_topics}
     wall0 = time.perf_counter()
     failure: BaseException | None = None
     causes = CauseLog(warn)
-    with BagReader(in_bag, allow_partial=allow_partial) as reader, BagWriter(out_bag) as writer:
+    with contextlib.ExitStack() as stack:
+        reader = stack.enter_context(BagReader(in_bag, allow_partial=allow_partial))
+        writer = stack.enter_context(BagWriter(out_bag))
+        pipe = stack.enter_context(Pipelined(stages, split)) if split else None
         start_ns, end_ns = reader.start_ns, reader.end_ns
         writer.leap_seconds_source = reader.leap_seconds_source or writer.leap_seconds_source
         if reader.fallback:
@@ -212,28 +244,39 @@ def run_process(
             writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
             count_batch(out.topic, out.msg, result.converged, causes)
 
-        chain = _Chain(stages, sink, causes)
+        chain = _Chain(stages[split:], sink, causes)
+        replay = _Replay(writer, chain, causes, result)
         last_ns = start_ns
         try:
-            for topic, typename, t_ns, raw in reader.raw_messages():
-                if topic in produced:
-                    continue
-                if not (drop_raw and topic == RAW_TOPIC):
-                    writer.write_raw(topic, typename, raw, t_ns)
-                consumers = [i for i, s in enumerate(stages) if topic in s.input_topics]
+            if pipe is None:
+                items: Iterator[tuple[Any, list[Event]]] = (
+                    (Read(topic, typename, t_ns, raw, to_worker=False), []) for topic, typename, t_ns, raw in reader.raw_messages()
+                    if topic not in produced)
+            else:
+                items = pipelined_messages(reader.raw_messages(), pipe, lambda topic: topic not in produced)
+            for item, events in items:
+                if item.error is not None:
+                    raise item.error
+                if not (drop_raw and item.topic == RAW_TOPIC):
+                    writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
+                replay(events)
+                consumers = [i for i, s in enumerate(chain.stages) if item.topic in s.input_topics]
                 if consumers:
-                    msg = deserialize(raw, typename)
+                    msg = item.msg if item.msg is not None else deserialize(item.raw, item.typename)
                     for i in consumers:
-                        chain.feed(i, topic, msg, t_ns)
-                last_ns = t_ns
+                        chain.feed(i, item.topic, msg, item.t_ns)
+                last_ns = item.t_ns
                 if progress is not None:
-                    progress(t_ns, start_ns, end_ns)
+                    progress(item.t_ns, start_ns, end_ns)
                 if stop_requested():
                     raise KeyboardInterrupt
             if reader.missing:
                 causes.warn(f"{in_bag}: messages missing, going on without them (--allow-partial): "
                             f"{describe_missing(reader.missing)}")
-            for i in range(len(stages)):
+            if pipe is not None:
+                pipe.send_finish()
+                replay(pipe.reply())
+            for i in range(len(chain.stages)):
                 chain.finish(i)
             result.complete = not reader.missing
         except (KeyboardInterrupt, Exception) as exc:  # finalize, then report what the bag holds
@@ -244,10 +287,45 @@ def run_process(
         result.missing = {t: [got, want] for t, (got, want) in reader.missing.items()}
         result.causes = causes.summary()
         result.flight_s = (last_ns - start_ns) * 1e-9
-        result.dropped = chain.dropped
+        result.dropped = chain.dropped + replay.dropped
         result.counts = dict(writer.counts)
+        result.stage_wall_s = {s.name: replay.times.wall_s.get(s.name, chain.times.wall_s.get(s.name, 0.0))
+                               for s in stages}
+        result.stage_cpu_s = {s.name: replay.times.cpu_s.get(s.name, chain.times.cpu_s.get(s.name, 0.0))
+                              for s in stages}
         result.wall_s = time.perf_counter() - wall0
         writer.set_custom_data(RUN_INFO_KEY, json.dumps(result.run_info(), sort_keys=True))
     if failure is not None:
         raise ProcessAborted(out_bag, result, failure) from failure
     return result
+
+
+class _Replay:
+    """Replays the worker's events (:mod:`.pipelined`) into the writer and the main chain."""
+
+    def __init__(self, writer: BagWriter, chain: _Chain, causes: CauseLog, result: ProcessResult) -> None:
+        self.writer, self.chain, self.causes, self.result = writer, chain, causes, result
+        self.dropped = 0
+        self.times = StageTimes()
+
+    def __call__(self, events: list[Event]) -> None:
+        outs: list[Output] = []
+        for event in events:
+            kind = event[0]
+            if kind == "out":
+                _, topic, typename, raw, t_ns = event
+                self.writer.write_raw(topic, typename, raw, t_ns)
+                deliver = typename == ATTITUDE_BATCH or any(topic in s.input_topics for s in self.chain.stages)
+                out = Output(topic, typename, deserialize(raw, typename) if deliver else None, t_ns)
+                if out.msg is not None:
+                    count_batch(topic, out.msg, self.result.converged, self.causes)
+                outs.append(out)
+            elif kind == "feed":
+                self.chain.deliver(outs[event[1]])
+            elif kind == "warn":
+                self.causes.warn(event[1])
+            elif kind == "drop":
+                self.dropped += 1
+            elif kind == "times":
+                self.times.wall_s.update(event[1])
+                self.times.cpu_s.update(event[2])

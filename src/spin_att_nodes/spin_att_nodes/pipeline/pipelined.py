@@ -1,0 +1,232 @@
+"""Pipeline parallelism for ``spin-att process``: the first stages in a second OS process.
+
+The graph runs each node in its own process; ``process`` runs the same stages in one, which on
+2 cores leaves one idle. Here the leading stages (``split`` of them: the tracker, by default)
+run in a worker process and the rest in this one, connected by queues of serialized CDR
+messages, as the graph's nodes are by DDS: the worker gets the bag bytes of its inputs and
+sends back the bytes of its outputs, which this process writes as they are and deserializes for
+its own stages. The stages see the same bytes as in the graph.
+
+The output is the sequential run's, message for message and in the same order (not only per
+topic): for every input message the worker records what its stages did, in order, as events
+(an output written, an output to hand on to the later stages after the worker's own stages
+took it, a warning line), and this process replays them at the point where the sequential
+run (:class:`spin_att_nodes.pipeline.process._Chain`) would have done the same. The worker
+works ahead by up to :data:`WINDOW` input messages; this process waits for a message's events
+only when it reaches that message. Per-stage wall and CPU times are measured where each stage
+runs (the worker's come back with its end-of-stream events).
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+import queue
+import signal
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from spin_att_nodes.io.typestore import deserialize, serialize
+from spin_att_nodes.pipeline.causes import CauseLog
+from spin_att_nodes.pipeline.stage import Output, Stage
+
+WINDOW = 32
+"""Input messages the worker may be ahead of this process (bounds the memory both hold)."""
+POLL_S = 1.0
+"""How often a wait for the worker checks that it is still alive, s."""
+
+Event = tuple[Any, ...]
+"""``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", k)``: hand the
+k-th output of this reply on to the later stages; ``("warn", line)``: a warning line;
+``("drop",)``: an input message a stage dropped; ``("times", wall_s, cpu_s)`` (end of stream)."""
+
+
+class WorkerDied(RuntimeError):
+    """The worker process ended without answering (killed, out of memory)."""
+
+
+@dataclass
+class StageTimes:
+    """Wall and CPU seconds spent in each stage's ``on_message`` and ``finish`` calls."""
+
+    wall_s: dict[str, float] = field(default_factory=dict)
+    cpu_s: dict[str, float] = field(default_factory=dict)
+
+    def timed(self, name: str, call: Callable[..., Any], *args: Any) -> Any:
+        """``call(*args)``, its time added to stage ``name``."""
+        t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            return call(*args)
+        finally:
+            self.wall_s[name] = self.wall_s.get(name, 0.0) + time.perf_counter() - t0
+            self.cpu_s[name] = self.cpu_s.get(name, 0.0) + time.thread_time() - c0
+
+
+class _EventLog(CauseLog):
+    """The worker's sink, cause log and forward hook: everything becomes an event, in order
+    (the warning lines are counted by the main process's :class:`CauseLog` when replayed)."""
+
+    def __init__(self) -> None:
+        super().__init__(print)
+        self.events: list[Event] = []
+        self._index: dict[int, int] = {}  # id(output) -> its place among this reply's outputs
+
+    def sink(self, out: Output) -> None:
+        self._index[id(out)] = len(self._index)
+        self.events.append(("out", out.topic, out.typename, serialize(out.msg, out.typename), out.log_time_ns))
+
+    def forward(self, out: Output) -> None:
+        self.events.append(("feed", self._index[id(out)]))
+
+    def warn(self, line: str) -> None:
+        self.events.append(("warn", line))
+
+    def take(self) -> list[Event]:
+        events, self.events, self._index = self.events, [], {}
+        return events
+
+
+def _worker(stages: Sequence[Stage], requests: Any, replies: Any, parent_pid: int) -> None:
+    """The worker process: feed the leading stages, answer each request with its events."""
+    from spin_att_nodes.pipeline.process import _Chain  # the sequential cascade, reused as it is
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (Ctrl-C reaches both)
+    log = _EventLog()
+    times = StageTimes()
+    chain = _Chain(stages, log.sink, log, times=times, forward=log.forward)
+    while True:
+        try:
+            request = requests.get(timeout=POLL_S)
+        except queue.Empty:
+            if os.getppid() != parent_pid:  # the parent was killed: nobody is waiting
+                return
+            continue
+        if request is None:
+            return
+        if request[0] == "msg":
+            _, topic, typename, raw, t_ns = request
+            msg = deserialize(raw, typename)
+            dropped = chain.dropped
+            for i, stage in enumerate(chain.stages):
+                if topic in stage.input_topics:
+                    chain.feed(i, topic, msg, t_ns)
+            log.events += [("drop",)] * (chain.dropped - dropped)
+        else:  # end of stream
+            for i in range(len(chain.stages)):
+                chain.finish(i)
+            log.events.append(("times", times.wall_s, times.cpu_s))
+        replies.put(log.take())
+
+
+@dataclass
+class Read:
+    """One input message as read; ``msg`` once deserialized here, ``error`` if that failed."""
+
+    topic: str
+    typename: str
+    t_ns: int
+    raw: bytes
+    to_worker: bool
+    msg: Any = None
+    error: BaseException | None = None
+
+
+class Pipelined:
+    """The worker process running ``stages[:split]`` and the queues to it (a context manager)."""
+
+    def __init__(self, stages: Sequence[Stage], split: int) -> None:
+        self.lead = list(stages[:split])
+        self.lead_topics = {t for s in self.lead for t in s.input_topics}
+        self.produced = {t: s for s in self.lead for t in s.output_topics}
+        # fork when no other thread runs here (no re-import: starts at once), else spawn (fork is
+        # unsafe with threads); the feeder threads of an earlier run's queues do not count
+        others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
+        ctx: Any = multiprocessing.get_context("spawn" if others else "fork")
+        self._requests = ctx.Queue()
+        self._replies = ctx.Queue()
+        self._proc = ctx.Process(target=_worker, args=(self.lead, self._requests, self._replies, os.getpid()),
+                                 name="spin-att-process-worker", daemon=True)
+        self._proc.start()
+
+    def __enter__(self) -> Pipelined:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the worker (at once if it is still busy)."""
+        if self._proc.is_alive():
+            self._requests.put(None)
+            self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.terminate()
+            self._proc.join(timeout=2.0)
+        for q in (self._requests, self._replies):  # nobody reads them any more: do not wait to flush
+            q.cancel_join_thread()
+            q.close()
+
+    def send(self, topic: str, typename: str, raw: bytes, t_ns: int) -> None:
+        self._requests.put(("msg", topic, typename, raw, t_ns))
+
+    def send_finish(self) -> None:
+        self._requests.put(("finish",))
+
+    def reply(self) -> list[Event]:
+        """The events of the oldest unanswered request (waits; :class:`WorkerDied` if it died)."""
+        while True:
+            try:
+                events: list[Event] = self._replies.get(timeout=POLL_S)
+                return events
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    raise WorkerDied(f"the worker process of stage(s) {', '.join(s.name for s in self.lead)} "
+                                     f"died (exit status {self._proc.exitcode})") from None
+
+
+def pipelined_messages(
+    messages: Iterator[tuple[str, str, int, bytes]], pipe: Pipelined, wanted: Callable[[str], bool],
+) -> Iterator[tuple[Read, list[Event]]]:
+    """Yield each input message (``wanted`` topics) with the worker's events for it, in bag order.
+
+    The worker gets a message's bytes as soon as it is read, up to :data:`WINDOW` ahead; a
+    message the worker does not take comes with no events. A message that cannot be
+    deserialized here is yielded with its ``error`` (raised by the caller at that point, after
+    everything before it, as the sequential run would).
+    """
+    pending: deque[Read] = deque()
+    in_flight = 0
+
+    def ready() -> tuple[Read, list[Event]]:
+        nonlocal in_flight
+        item = pending.popleft()
+        if not item.to_worker:
+            return item, []
+        in_flight -= 1
+        return item, pipe.reply()
+
+    try:
+        for topic, typename, t_ns, raw in messages:
+            if not wanted(topic):
+                continue
+            item = Read(topic, typename, t_ns, raw, topic in pipe.lead_topics)
+            if item.to_worker:
+                try:
+                    item.msg = deserialize(raw, typename)  # fails here, in order, as the sequential run would
+                except Exception as exc:
+                    item.to_worker, item.error = False, exc
+                else:
+                    pipe.send(topic, typename, raw, t_ns)
+                    in_flight += 1
+            pending.append(item)
+            while pending and (in_flight >= WINDOW or not pending[0].to_worker):
+                yield ready()
+    except Exception:
+        while pending:  # what was read before a read error is handled first
+            yield ready()
+        raise
+    while pending:
+        yield ready()

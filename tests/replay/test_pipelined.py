@@ -1,0 +1,86 @@
+"""Issue 14: ``run_process(..., split=1)`` (the tracker in a worker process, ``pipeline/pipelined.py``)
+writes the bag the sequential run writes, message for message in the same order, and its
+failures end as the sequential run's do (a dropped message is one cause; a dead worker is a
+clear error with the output finalized)."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from conftest import SMALL_BAG
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.frames import FramesStage
+from spin_att_nodes.pipeline.process import ProcessAborted, run_process
+from spin_att_nodes.pipeline.registry import stages_from_file
+from spin_att_nodes.pipeline.stage import Output
+
+
+def _raw(bag: Path) -> list[tuple[str, int, bytes]]:
+    with BagReader(bag) as reader:
+        return [(topic, t_ns, bytes(raw)) for topic, _, t_ns, raw in reader.raw_messages()]
+
+
+def test_the_tracker_in_a_worker_process_writes_the_sequential_bag(processed_small: Path, ideal_params: Path,
+                                                                  tmp_path: Path) -> None:
+    result = run_process(SMALL_BAG, tmp_path / "pipelined", stages_from_file(ideal_params), split=1)
+    assert result.split == 1 and result.complete and result.dropped == 0
+    assert result.stage_cpu_s["tracker"] > 0.0 and result.stage_cpu_s["attitude"] > 0.0
+    fast, sequential = _raw(tmp_path / "pipelined"), _raw(processed_small)
+    assert len(fast) == len(sequential) > 5000
+    assert fast == sequential
+
+
+class _Burst:
+    """A first stage on the bursts: one output per burst, raising on burst ``bad`` (or, with
+    ``die``, killing its process there)."""
+
+    name = "burst_counter"
+    input_topics = {"/rf/bursts": "spin_att_msgs/msg/RfBurst"}
+    output_topics = {"/burst_counter/count": "std_msgs/msg/String"}
+
+    def __init__(self, bad: int, die: bool = False) -> None:
+        self.bad, self.die, self.seen = bad, die, 0
+        self.causes: list[str] = []
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        from spin_att_nodes.io.typestore import msg_type
+
+        self.seen += 1
+        if self.seen == self.bad:
+            if self.die:
+                os._exit(3)
+            raise ValueError(f"burst {self.seen} is bad")
+        self.causes.append(f"burst {self.seen} seen")
+        return [Output("/burst_counter/count", "std_msgs/msg/String",
+                       msg_type("std_msgs/msg/String")(data=str(self.seen)), log_time_ns)]
+
+    def finish(self) -> list[Output]:
+        return []
+
+
+def test_a_stage_error_in_the_worker_costs_the_message_and_one_cause_as_in_one_process(tmp_path: Path) -> None:
+    runs = {}
+    for split in (0, 1):
+        lines: list[str] = []
+        result = run_process(SMALL_BAG, tmp_path / f"split{split}", [_Burst(bad=3), FramesStage()],
+                             warn=lines.append, split=split)
+        runs[split] = (result.dropped, result.causes, lines, result.counts, _raw(tmp_path / f"split{split}"))
+    assert runs[1] == runs[0]
+    dropped, causes, lines, counts, _ = runs[1]
+    assert dropped == 1 and "burst_counter: /rf/bursts: message dropped: ValueError: burst 3 is bad" in lines
+    assert counts["/burst_counter/count"] == counts["/rf/bursts"] - 1
+    assert any(c.startswith(f"{counts['/rf/bursts'] - 1} x burst 1 seen") for c in causes)
+
+
+def test_a_dead_worker_is_one_clear_error_and_the_output_is_finalized(tmp_path: Path) -> None:
+    with pytest.raises(ProcessAborted) as info:
+        run_process(SMALL_BAG, tmp_path / "out", [_Burst(bad=2, die=True), FramesStage()], split=1)
+    assert "worker process of stage(s) burst_counter died (exit status 3)" in str(info.value)
+    assert "finalized and readable" in str(info.value)
+    written = _raw(tmp_path / "out")  # readable: finalized
+    # the reply to burst 1 may die unsent with the worker; nothing after burst 2 was written
+    assert sum(topic == "/burst_counter/count" for topic, _, _ in written) <= 1
+    assert sum(topic == "/rf/bursts" for topic, _, _ in written) <= 1
