@@ -217,3 +217,40 @@ def _phases(rng: np.random.Generator, q0: np.ndarray, w0: np.ndarray):  # type: 
         return make_batch(rng, q0, w0, noise=False)
     finally:
         synthetic.INERTIA = saved
+
+
+def test_horizon_variation_consider_terms_cover_a_horizon_that_varies_with_azimuth() -> None:
+    """The truth's horizon is 40 km + a cos(az) at each crossing's azimuth ``az`` (computed here by
+    hand): the estimate's error is, to first order, the consider shift of that term at 1-sigma
+    ``a``, so it lies in the span of what the term adds to the covariance, at ~1 sigma there."""
+    body, q0, w0 = _truth(4)
+    a_m = 3500.0
+    up = R_ECI_M / np.linalg.norm(R_ECI_M)
+    east = np.cross([0.0, 0.0, 1.0], up)
+    east /= np.linalg.norm(east)
+    north = np.cross(up, east)
+
+    def limb_varying(t: np.ndarray) -> np.ndarray:
+        q, _ = body.state(np.atleast_1d(t))
+        u = quat.rotate_body_to_eci(q, BORESIGHT / np.linalg.norm(BORESIGHT))
+        az = np.arctan2(u @ east, u @ north)
+        return limb_function_rad(u, np.broadcast_to(R_ECI_M, u.shape), HORIZON_M + a_m * np.cos(az))
+
+    mag, hci = _models(body, np.zeros(3), noise_t=2e-8)
+    grid = np.linspace(-HALF_S, HALF_S, 601)
+    g = limb_varying(grid)
+    idx = np.flatnonzero(np.signbit(g[:-1]) != np.signbit(g[1:]))
+    t_c = np.array([brentq(lambda x: float(limb_varying(x)[0]), grid[i], grid[i + 1], xtol=1e-13) for i in idx])
+    assert t_c.size == hci.t_rel_s.size >= 3
+    hci = mh.HciModel(t_c, hci.boresight_body, hci.position_eci_m, hci.edge, hci.timing_sigma_s, HORIZON_M)
+    sols = {}
+    for sigma in (0.0, a_m):
+        settings = mh.MagHciSettings(INERTIA, SPIN_PERIOD_S, max_step_s=0.02, consider=mh.ConsiderSigmas(hci_horizon_variation_m=sigma))
+        sols[sigma] = mh.solve_mag_hci(mag, hci, settings, np.random.default_rng(2))
+        assert sols[sigma].converged, sols[sigma].status_reason
+    err = np.concatenate([quat.attitude_error_body_rad(sols[a_m].q0, q0), sols[a_m].omega0_rad_s - w0])
+    added = sols[a_m].covariance - sols[0.0].covariance  # dx_cos dx_cos^T + dx_sin dx_sin^T
+    span = np.linalg.svd(added)[0][:, :2]
+    assert np.linalg.norm(quat.attitude_error_body_rad(sols[a_m].q0, q0)) > 1e-4  # the horizon moved the estimate
+    assert np.linalg.norm(err - span @ (span.T @ err)) < 0.1 * np.linalg.norm(err)
+    assert 0.7 < float(err @ np.linalg.pinv(added, rcond=1e-9) @ err) < 1.4

@@ -107,7 +107,8 @@ mag_hci:
     mag_soft_iron_sigma: 0.005           # knowledge.mag_soft_iron_sigma
     mag_time_tag_sigma_s: 0.003          # knowledge.mag_time_tag_sigma_s
     hci_boresight_sigma_deg: 0.3         # knowledge.hci_boresight_sigma_deg
-    hci_horizon_sigma_m: 4637.0          # sqrt(knowledge.hci_horizon_altitude_sigma_m^2 + errors.hci.horizon_variation_m^2 / 2)
+    hci_horizon_sigma_m: 3000.0          # knowledge.hci_horizon_altitude_sigma_m: the flight's mean horizon
+    hci_horizon_variation_sigma_m: 3536.0  # errors.hci.horizon_variation_m / sqrt(2): each of a, b in a cos(az) + b sin(az)
     hci_timing_bias_sigma_s: 0.002       # knowledge.hci_timing_bias_sigma_s
 
 attitude_joint:                          # the joint GPS + magnetometer + HCI batch (issue 7)
@@ -138,5 +139,6 @@ attitude_joint:                          # the joint GPS + magnetometer + HCI ba
     mag_soft_iron_sigma: 0.005
     mag_time_tag_sigma_s: 0.003
     hci_boresight_sigma_deg: 0.3
-    hci_horizon_sigma_m: 4637.0
+    hci_horizon_sigma_m: 3000.0
+    hci_horizon_variation_sigma_m: 3536.0
     hci_timing_bias_sigma_s: 0.002

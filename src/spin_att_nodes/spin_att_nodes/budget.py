@@ -12,7 +12,9 @@ Per world and solution (GPS batch, mag/HCI, joint), over all its batches of all 
 attitude RMS at the batch epochs (deg), the rate RMS (deg/s), the mean NEES, and the batches
 converged / total and confidently wrong (> 3 sigma). A run's result is kept in
 ``OUT/runs/<world>_<seed>.json``, so an interrupted budget resumes; its bags are deleted once
-scored.
+scored. The runs are independent: with ``workers`` (or ``scheduler``) they run as tasks on Dask,
+the campaign's cluster (:mod:`spin_att_nodes.campaign.runner`: a LocalCluster on 127.0.0.1, or
+an existing scheduler), each in its own work directory.
 """
 from __future__ import annotations
 
@@ -89,21 +91,39 @@ def combine(runs: Iterable[dict[str, Any]]) -> dict[str, dict[str, float]]:
     }
 
 
+def _run_path(out: Path, world: str, seed: int) -> Path:
+    return out / "runs" / f"{world.replace(' ', '_')}_{seed}.json"
+
+
 def run_budget(sc: Scenario, seeds: Iterable[int], out: Path, params: Path | None = None,
                only: Iterable[str] | None = None,
-               progress: Callable[[Iterable[Any], int, str], Iterable[Any]] = lambda it, n, d: it) -> dict[str, Any]:
-    """The budget over ``seeds`` into ``out`` (``budget.json``, ``budget.md``); returns the table data."""
+               progress: Callable[[Iterable[Any], int, str], Iterable[Any]] = lambda it, n, d: it,
+               workers: int | None = None, scheduler: str | None = None) -> dict[str, Any]:
+    """The budget over ``seeds`` into ``out`` (``budget.json``, ``budget.md``); returns the table data.
+    With ``workers`` or ``scheduler`` the runs not yet done are Dask tasks (module docstring)."""
     params = params if params is not None else default_params_file()
     table = {k: v for k, v in worlds(sc).items() if only is None or k in set(only)}
     seeds = list(seeds)
-    jobs = [(w, s) for w in table for s in seeds]
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    for world, seed in progress(jobs, len(jobs), "error budget"):
-        path = out / "runs" / f"{world.replace(' ', '_')}_{seed}.json"
-        if not path.is_file():
-            path.write_text(json.dumps(run_one(table[world].replace_seed(seed), out / "work", params)))
-    rows = {w: combine(json.loads((out / "runs" / f"{w.replace(' ', '_')}_{s}.json").read_text()) for s in seeds)
-            for w in table}
+    todo = [(w, s) for w in table for s in seeds if not _run_path(out, w, s).is_file()]
+    if workers is None and scheduler is None:
+        for world, seed in progress(todo, len(todo), "error budget"):
+            _run_path(out, world, seed).write_text(json.dumps(run_one(table[world].replace_seed(seed), out / "work", params)))
+    elif todo:
+        from distributed import as_completed
+
+        from spin_att_nodes.campaign.runner import _check_workers, _client
+
+        with _client(scheduler, workers, None, 20.0) as client:
+            _check_workers(client)
+            futures = {client.submit(run_one, table[w].replace_seed(s), (out / "work" / f"{w.replace(' ', '_')}_{s}").resolve(),
+                                     params, key=f"spin-att-budget-{w.replace(' ', '_')}-{s}", pure=False): (w, s)
+                       for w, s in todo}
+            for fut in progress(as_completed(futures), len(futures), "error budget"):
+                world, seed = futures[fut]
+                _run_path(out, world, seed).write_text(json.dumps(fut.result()))
+                fut.release()
+    rows = {w: combine(json.loads(_run_path(out, w, s).read_text()) for s in seeds) for w in table}
     data = {"scenario": sc.name, "duration_s": sc.window.duration_s, "start_after_launch_s": sc.window.start_after_launch_s,
             "seeds": seeds, "params": str(params), "worlds": rows}
     (out / "budget.json").write_text(json.dumps(data, indent=1))

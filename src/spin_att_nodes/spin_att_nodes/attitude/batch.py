@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 from spin_att_nodes.attitude import dynamics, lambda_, models
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
+from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
 
 if TYPE_CHECKING:  # mag_hci imports this module
     from spin_att_nodes.attitude.mag_hci import ConsiderSigmas, MeasurementModel
@@ -145,6 +146,10 @@ class EstimatorSettings:
     horizontal phase-centre offsets), m."""
     extra_consider: ConsiderSigmas | None = None
     """Consider terms of the extra (magnetometer / HCI) models (:func:`.mag_hci.model_variants`)."""
+    phase_centre: SingleDiffPhaseCentre | None = None
+    """The antennas' phase-centre calibrations, a term of the measurement model
+    (:func:`.models.predict_single_diff`); None: uncalibrated (the pattern is left to
+    ``phase_bias_sigma_m``). The start screening ranks by the geometric term alone."""
 
     @property
     def nominal_omega_rad_s(self) -> Array:
@@ -236,7 +241,8 @@ class _Problem:
 
     def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[models.ArcIntegerFix, Array]:
         d = self.data
-        h, h_jac = models.predict_single_diff(q0, prop, self.time_index, self.time_shift_s, d.los_eci, d.baseline_body_m)
+        h, h_jac = models.predict_single_diff(q0, prop, self.time_index, self.time_shift_s, d.los_eci, d.baseline_body_m,
+                                              self.settings.phase_centre)
         fix = models.fix_arc_integers(d.z_m[None] - h, self.weight, d.arc_index, self.n_arcs, self.reference_arc, d.wavelength_m)
         if not self.extra:
             return fix, h_jac

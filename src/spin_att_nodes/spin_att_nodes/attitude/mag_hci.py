@@ -41,7 +41,7 @@ residual exceeds ``outlier_sigma`` or whose predicted edge direction (space -> E
 batch re-solved (spurious pulses), never below ``min_crossings``; at the end every dropped
 crossing consistent with the final solution is taken back (one dropped while an outlier
 still pulled the solution). The 6x6 covariance is the
-inverse information with the bias marginalised. Converged = chi-square consistent cost
+inverse information with the bias marginalised (and the consider terms below). Converged = chi-square consistent cost
 (``chi2_probability``) and at least ``min_crossings`` crossings (without them the rotation
 about the field line is unobservable from the magnetometer).
 
@@ -50,8 +50,12 @@ knows only to a 1-sigma (:class:`ConsiderSigmas`, from the scenario's knowledge 
 to the covariance as ``sum_p dx_p dx_p^T``: the inertia tensor's elements, a constant field error
 beyond IGRF per eci axis, the magnetometer's scale factors, non-orthogonality, misalignment and
 soft iron (each term of ``C - I``, acting on the predicted body field), its time tag, the HCI
-boresight (two tilts), the horizon altitude and the HCI timing bias. Each ``dx_p`` comes from the
-residual change of the perturbed model at the solution.
+boresight (two tilts), the horizon altitude (a common shift, and its variation with the tangent
+point: ``a cos(az) + b sin(az)`` of each crossing's azimuth ``az``, which moves the two edges of a
+turn differently) and the HCI timing bias. Each ``dx_p`` comes from the residual change of the
+perturbed model at the solution. Before them, the covariance is scaled by the a-posteriori
+variance factor ``cost / dof`` where that exceeds 1 (as the GPS batch's): the noise levels are
+known only to a factor.
 
 The epoch may lie inside the batch (:func:`.dynamics.propagate_two_sided`): with unmodelled torques the
 torque-free fit is best in the middle of the window, which is where the mag/HCI stage puts it.
@@ -71,7 +75,7 @@ from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import chi2_quantile
 from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.attitude.dynamics import propagate_two_sided
-from spin_att_nodes.earth.horizon import earth_angular_radius_rad
+from spin_att_nodes.earth.horizon import azimuth_rad, earth_angular_radius_rad
 from spin_att_nodes.earth.magfield import field_eci_t
 from spin_att_nodes.gnss.frames import ecef_to_eci
 
@@ -210,6 +214,9 @@ class HciModel:
     """Height of the sensed horizon above the ellipsoid, m."""
     min_rate_rad_s: float = 0.05
     """Floor of |d(nadir angle)/dt| in the time conversion, rad/s."""
+    horizon_offset_m: Array | None = None
+    """(H,) change of the horizon altitude at each crossing (the consider terms of its variation
+    with the tangent point, :func:`model_variants`), m; None: none."""
 
     def __post_init__(self) -> None:
         h = self.t_rel_s.shape[0]
@@ -232,6 +239,7 @@ class HciModel:
         return replace(
             self, t_rel_s=self.t_rel_s[keep], boresight_body=self.boresight_body[keep],
             position_eci_m=self.position_eci_m[keep], edge=self.edge[keep], timing_sigma_s=self.timing_sigma_s[keep],
+            horizon_offset_m=None if self.horizon_offset_m is None else self.horizon_offset_m[keep],
         )
 
     def limb(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array, Array]:
@@ -242,7 +250,8 @@ class HciModel:
         u = self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True)
         cos_a = np.clip(np.sum(nadir_body * u, axis=-1), -1.0, 1.0)
         sin_a = np.maximum(np.sqrt(1.0 - cos_a**2), 1e-9)
-        g = np.arccos(cos_a) - earth_angular_radius_rad(r, self.horizon_altitude_m)
+        altitude = self.horizon_altitude_m if self.horizon_offset_m is None else self.horizon_altitude_m + self.horizon_offset_m
+        g = np.arccos(cos_a) - earth_angular_radius_rad(r, altitude)
         dg = np.cross(nadir_body, u) / sin_a[..., None]
         omega_t = np.broadcast_to(prop.omega_rad_s[:, time_index], dg.shape)
         return g, dg, np.sum(dg * omega_t, axis=-1)
@@ -273,6 +282,10 @@ class ConsiderSigmas:
     mag_time_tag_s: float = 0.0
     hci_boresight_rad: float = 0.0
     hci_horizon_altitude_m: float = 0.0
+    hci_horizon_variation_m: float = 0.0
+    """Each of the amplitudes ``a, b`` of ``a cos(az) + b sin(az)``, the horizon altitude's variation
+    with the azimuth ``az`` of the crossing (its tangent point), which a common shift misses: the
+    two edges of a turn see the horizon at different azimuths."""
     hci_timing_bias_s: float = 0.0
 
 
@@ -563,6 +576,11 @@ def model_variants(models: list[MeasurementModel], c: ConsiderSigmas, q_b: Array
                 swap(model, replace(model, boresight_body=turned))
             if c.hci_horizon_altitude_m > 0.0:
                 swap(model, replace(model, horizon_altitude_m=model.horizon_altitude_m + c.hci_horizon_altitude_m))
+            if c.hci_horizon_variation_m > 0.0:
+                bore_eci = quat.rotate_body_to_eci(_attitude_at(q_b, prop, idx)[0], bore)
+                az = azimuth_rad(bore_eci, model.position_eci_m)
+                for wave in (np.cos(az), np.sin(az)):
+                    swap(model, replace(model, horizon_offset_m=c.hci_horizon_variation_m * wave))
             if c.hci_timing_bias_s > 0.0:
                 swap(model, replace(model, t_rel_s=model.t_rel_s + c.hci_timing_bias_s))
     return variants
@@ -603,8 +621,11 @@ def _finish(
         reason = "no magnetometer samples in the window"
     elif np.linalg.cond(n_mat) > 1e14:
         reason = "mag/HCI information matrix is singular"
+    # a-posteriori variance factor, as in the GPS batch: the noise levels are known to a factor
+    # (knowledge.noise_level_sigma_log), so residuals that say the sigmas were optimistic
+    # (cost / dof > 1) grow the covariance; it never shrinks below the sigmas' own
     covariance = np.full((N_STATE, N_STATE), np.nan) if reason else consider_covariance(
-        np.linalg.inv(n_mat), _consider_shifts(stack, q_b, w_b, r[0], j[0], n_mat))
+        np.linalg.inv(n_mat) * max(1.0, cost / stack.dof), _consider_shifts(stack, q_b, w_b, r[0], j[0], n_mat))
     if not reason and cost > threshold:
         reason = f"cost {cost:.1f} above the chi-square bound {threshold:.1f}"
     return MagHciSolution(

@@ -4,7 +4,9 @@
 
 * :func:`predict_single_diff` evaluates the geometric term and its Jacobian with respect to the
   body-frame attitude error at t0 and the rate error at t0 (``dtheta0``, ``domega0``),
-  through the dynamics sensitivities of :mod:`.dynamics`.
+  through the dynamics sensitivities of :mod:`.dynamics`; with the antennas' calibrations
+  (ANTEX, :class:`..gnss.antex.SingleDiffPhaseCentre`) it adds their differential phase-centre
+  offset and variation along the body-frame line of sight, which only the batch knows.
 * For fixed (q0, omega0) the residual is linear in (delta_rho0, dn): one real bias common to
   every arc and one integer per arc. :func:`fix_arc_integers` solves that integer least-squares
   problem exactly and vectorised over many candidates: an arc's samples enter only through
@@ -30,6 +32,7 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.attitude import dynamics
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
 
 Array = NDArray[np.float64]
 
@@ -94,6 +97,7 @@ def predict_single_diff(
     time_shift_s: Array,
     los_eci: Array,
     baseline_body_m: Array,
+    phase_centre: SingleDiffPhaseCentre | None = None,
 ) -> tuple[Array, Array]:
     """Geometric term of Eq. (9) and its Jacobian for candidates ``q0`` (K, 4).
 
@@ -105,6 +109,9 @@ def predict_single_diff(
             :func:`.dynamics.advance`).
         los_eci: (M, 3) unit lines of sight rocket -> satellite.
         baseline_body_m: (M, 3) baseline b_AB = r_A - r_B in body.
+        phase_centre: the antennas' calibrations (ANTEX), or None (uncalibrated): their
+            differential PCO and PCV along the body-frame line of sight ``A(q(t)) los`` join
+            ``h`` and its gradient joins ``dh/ddtheta(t)``.
 
     Returns:
         h (K, M) in m and H (K, M, 6) = dh / d(dtheta0, domega0), with
@@ -115,6 +122,9 @@ def predict_single_diff(
     los_body = quat.rotate_eci_to_body(q_t, los_eci[None])
     h = np.einsum("kmi,mi->km", los_body, baseline_body_m)
     g = np.cross(baseline_body_m[None], los_body)
+    if phase_centre is not None:
+        h = h + phase_centre.single_diff_m(los_body)
+        g = g + phase_centre.gradient_m(los_body)
     h_theta = np.einsum("kmi,kmij->kmj", g, phi_tt)
     h_omega = np.einsum("kmi,kmij->kmj", g, phi_tw)
     return h, np.concatenate([h_theta, h_omega], axis=-1)

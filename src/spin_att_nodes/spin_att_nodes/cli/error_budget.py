@@ -18,6 +18,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="only these worlds, e.g. 'all on' 'no vehicle_multipath'")
     parser.add_argument("--out", default="out/error_budget", metavar="DIR",
                         help="output directory: budget.json, budget.md, runs/ (kept: a rerun resumes)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="run the runs on a Dask LocalCluster of N worker processes on 127.0.0.1 (default: one after another)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run the runs on an existing Dask cluster, tcp://HOST:PORT")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -27,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario).with_window(args.start, args.duration)
     data = run_budget(sc, args.seeds or DEFAULT_SEEDS, Path(args.out), Path(args.params) if args.params else None,
-                      args.only, progress)
+                      args.only, progress, args.workers, args.scheduler)
     print(markdown(data))
     print(f"error budget: {args.out}/budget.md, {args.out}/budget.json")
     return 0

@@ -32,6 +32,18 @@ def earth_angular_radius_rad(r_m: ArrayLike, horizon_altitude_m: ArrayLike = 0.0
     return np.arcsin(np.clip(radius / np.linalg.norm(r, axis=-1), -1.0, 1.0))
 
 
+def azimuth_rad(direction: ArrayLike, r_m: ArrayLike) -> Array:
+    """Azimuth of ``direction`` in the local horizontal frame at ``r`` (same frame, z = polar axis:
+    east ``z x up``, north ``up x east``), clockwise from north, rad."""
+    u = np.asarray(direction, dtype=float)
+    r = np.asarray(r_m, dtype=float)
+    up = r / np.linalg.norm(r, axis=-1, keepdims=True)
+    east = np.cross([0.0, 0.0, 1.0], up)
+    east /= np.linalg.norm(east, axis=-1, keepdims=True)
+    north = np.cross(up, east)
+    return np.arctan2(np.sum(u * east, axis=-1), np.sum(u * north, axis=-1))
+
+
 def nadir_angle_rad(boresight: ArrayLike, r_m: ArrayLike) -> Array:
     """Angle between unit vector ``boresight`` and the nadir ``-r/|r|`` (same frame), rad."""
     u = np.asarray(boresight, dtype=float)

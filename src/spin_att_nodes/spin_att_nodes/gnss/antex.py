@@ -80,6 +80,41 @@ def range_error_m(pattern: PhaseCentreModel, los_body: ArrayLike, boresight_body
     return -(pattern.pco_neu_m[0] * en + pattern.pco_neu_m[1] * ee + pattern.pco_neu_m[2] * eu) + pattern.pcv_at_m(zen, az)
 
 
+@dataclass(frozen=True)
+class SingleDiffPhaseCentre:
+    """The phase-centre term of the single difference ``lambda (phi_A - phi_B)`` of two calibrated
+    antennas on one boresight, as a function of the body-frame line of sight (the correction of
+    ``diff_phase`` that only the attitude batch can apply: it alone knows ``e`` in body).
+
+    Each antenna measures ``rho_ARP + dr(e)`` with ``dr = -PCO . e + PCV`` (:func:`range_error_m`),
+    and the phase is ``phi = -rho / lambda``, so the single difference of the ARPs' ranges gains
+    ``-(dr_A(e) - dr_B(e))``: the differential PCO acts like a baseline change, the differential
+    PCV does not cancel (two units of one type differ by a few mm near the horizon).
+    """
+
+    a: PhaseCentreModel
+    b: PhaseCentreModel
+    boresight_body: Array
+    """Boresight (antenna U axis) of both antennas, body."""
+
+    STEP_RAD = 1e-4
+    """Rotation of the central differences in :meth:`gradient_m` (the ANTEX grids are 5 deg)."""
+
+    def single_diff_m(self, los_body: ArrayLike) -> Array:
+        """``-(dr_A(e) - dr_B(e))`` along unit lines of sight ``e`` (..., 3), body, m."""
+        return range_error_m(self.b, los_body, self.boresight_body) - range_error_m(self.a, los_body, self.boresight_body)
+
+    def gradient_m(self, los_body: ArrayLike) -> Array:
+        """(..., 3) derivative of :meth:`single_diff_m` with respect to a body-frame rotation error
+        ``dtheta``, which turns ``e`` into ``e + e x dtheta`` (central differences), m/rad."""
+        e = np.asarray(los_body, dtype=float)
+        out = np.empty(e.shape)
+        for k in range(3):
+            de = self.STEP_RAD * np.cross(e, np.eye(3)[k])
+            out[..., k] = (self.single_diff_m(e + de) - self.single_diff_m(e - de)) / (2.0 * self.STEP_RAD)
+        return out
+
+
 def antenna_axes(boresight_body: ArrayLike) -> tuple[Array, Array, Array]:
     """(N, E, U) unit vectors of the antenna frame in body (module docstring)."""
     u = np.asarray(boresight_body, dtype=float)
@@ -176,6 +211,23 @@ def _values(text: str, n: int, path: Path, i: int) -> Array:
     if len(text.rstrip()) < 8 * n:
         raise AntexError(f"{path}:{i + 1}: expected {n} PCV values, got {text.strip()!r}")
     return np.array([float(text[8 * k : 8 * k + 8]) for k in range(n)]) * 1e-3
+
+
+def read_entry(path: str | Path, antenna_type: str = "") -> AntennaPattern:
+    """One antenna's L1 calibration from an ANTEX 1.4 file: the entry ``antenna_type`` (the
+    ``TYPE / SERIAL NO`` field, stripped), or the file's only entry when it is empty.
+
+    Raises:
+        AntexError: unreadable file, malformed entry, or no such (or no unique) entry.
+    """
+    entries = read_antex(path)
+    if antenna_type:
+        if antenna_type not in entries:
+            raise AntexError(f"{path}: no L1 entry {antenna_type!r} (entries: {', '.join(map(repr, entries)) or 'none'})")
+        return entries[antenna_type]
+    if len(entries) != 1:
+        raise AntexError(f"{path}: {len(entries)} L1 entries, name one ({', '.join(map(repr, entries)) or 'none'})")
+    return next(iter(entries.values()))
 
 
 def write_antex(path: str | Path, patterns: list[AntennaPattern], agency: str = "spin_att") -> None:

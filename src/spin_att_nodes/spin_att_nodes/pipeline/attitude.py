@@ -31,6 +31,13 @@ across the burst, which the mean partly averages out: on the default bag the per
 correlation with correlation time ``sample_correlation_time_s`` (:func:`.models.reduce_arc`),
 for trackers whose errors decorrelate within a burst (an earlier tracker version: 4 ms).
 
+Antenna calibrations: with ``antex_file_a`` and ``antex_file_b`` (ANTEX 1.4, each antenna's
+L1 entry, ``antex_type_a`` / ``antex_type_b``) the batch's measurement model gains the
+antennas' differential phase-centre offset and variation along the body-frame line of sight
+(:func:`.models.predict_single_diff`; ``diff_phase`` cannot apply it, it does not know the
+attitude). Without them (the default) the model is the geometric term alone and the pattern
+is part of ``phase_model_sigma_m``.
+
 Arcs with a ``status_reason``, a non-finite value or a non-positive sigma are dropped. A batch
 with fewer than ``min_satellites`` PRNs or ``min_arcs`` arcs is published not converged with
 the reason, and the stage goes on. Only converged batches produce the 20 Hz histories.
@@ -46,6 +53,7 @@ import numpy as np
 from spin_att_nodes.attitude import dynamics, models
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch
+from spin_att_nodes.gnss.antex import AntexError, SingleDiffPhaseCentre, read_entry
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
@@ -108,6 +116,19 @@ class AttitudeConfig:
         default=0.0, metadata={"description": "consider term: 1-sigma of each baseline component, m (knowledge: antenna survey "
                                "and horizontal phase-centre offsets of both antennas)"}
     )
+    antex_file_a: str = field(
+        default="", metadata={"description": "ANTEX 1.4 file with antenna A's L1 phase-centre calibration (PCO, PCV); "
+                              "empty: uncalibrated (both antennas or neither)"}
+    )
+    antex_type_a: str = field(
+        default="", metadata={"description": "antenna A's entry in antex_file_a (TYPE / SERIAL NO); empty: the file's only entry"}
+    )
+    antex_file_b: str = field(default="", metadata={"description": "ANTEX 1.4 file with antenna B's L1 calibration"})
+    antex_type_b: str = field(default="", metadata={"description": "antenna B's entry in antex_file_b; empty: the file's only entry"})
+    antenna_boresight_body: tuple[float, ...] = field(
+        default=(0.0, 0.0, 1.0), metadata={"description": "boresight (ANTEX up axis) of both antennas in body; their "
+                                           "north axis is body x projected normal to it (gnss/antex.py)"}
+    )
 
     def __post_init__(self) -> None:
         checks = [
@@ -135,11 +156,33 @@ class AttitudeConfig:
             ("inertia_sigma_fraction", 0.0 <= self.inertia_sigma_fraction < 0.5, "in [0, 0.5)"),
             ("principal_axis_sigma_deg", 0.0 <= self.principal_axis_sigma_deg < 10.0, "in [0, 10)"),
             ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
+            ("antex_file_b", bool(self.antex_file_a) == bool(self.antex_file_b),
+             "given with antex_file_a (both antennas calibrated, or neither)"),
+            ("antenna_boresight_body", len(self.antenna_boresight_body) == 3 and np.linalg.norm(self.antenna_boresight_body) > 0.0,
+             "a non-zero 3-vector"),
         ]
         for name, ok, what in checks:
             if not ok:
                 raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
         dynamics.validate_inertia(self.inertia_matrix())
+        self.phase_centre()  # an unreadable calibration is an error here, at start-up
+
+    def phase_centre(self) -> SingleDiffPhaseCentre | None:
+        """The antennas' calibrations from ``antex_file_a`` / ``antex_file_b`` (None without them).
+
+        Raises:
+            ValueError: a file is unreadable or lacks the entry (the message names the parameter).
+        """
+        if not self.antex_file_a:
+            return None
+        patterns = []
+        for ab in ("a", "b"):
+            path, kind = getattr(self, f"antex_file_{ab}"), getattr(self, f"antex_type_{ab}")
+            try:
+                patterns.append(read_entry(path, kind))
+            except AntexError as exc:
+                raise ValueError(f"antex_file_{ab}: {exc}") from None
+        return SingleDiffPhaseCentre(patterns[0], patterns[1], np.asarray(self.antenna_boresight_body, dtype=float))
 
     @property
     def epoch_offset(self) -> float:
@@ -168,6 +211,7 @@ class AttitudeConfig:
             inertia_sigma_fraction=self.inertia_sigma_fraction,
             principal_axis_sigma_rad=math.radians(self.principal_axis_sigma_deg),
             baseline_sigma_m=self.baseline_sigma_m,
+            phase_centre=self.phase_centre(),
         )
 
 

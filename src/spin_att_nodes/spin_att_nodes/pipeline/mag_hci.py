@@ -93,6 +93,10 @@ class SensorParams:
     mag_time_tag_sigma_s: float = field(default=0.0, metadata={"description": "magnetometer time tag against GPS time, 1-sigma, s"})
     hci_boresight_sigma_deg: float = field(default=0.0, metadata={"description": "HCI boresight per tilt axis, 1-sigma, deg"})
     hci_horizon_sigma_m: float = field(default=0.0, metadata={"description": "horizon altitude over a batch, 1-sigma, m"})
+    hci_horizon_variation_sigma_m: float = field(
+        default=0.0, metadata={"description": "horizon altitude's variation with the crossing's azimuth az: 1-sigma of each of "
+                               "a, b in a cos(az) + b sin(az), m"}
+    )
     hci_timing_bias_sigma_s: float = field(default=0.0, metadata={"description": "HCI timing bias, 1-sigma, s"})
 
     def check_sensor_params(self) -> None:
@@ -121,14 +125,15 @@ class SensorParams:
             mag_nonorthogonality_rad=rad(self.mag_nonorthogonality_sigma_deg),
             mag_misalignment_rad=rad(self.mag_misalignment_sigma_deg), mag_soft_iron=self.mag_soft_iron_sigma,
             mag_time_tag_s=self.mag_time_tag_sigma_s, hci_boresight_rad=rad(self.hci_boresight_sigma_deg),
-            hci_horizon_altitude_m=self.hci_horizon_sigma_m, hci_timing_bias_s=self.hci_timing_bias_sigma_s,
+            hci_horizon_altitude_m=self.hci_horizon_sigma_m, hci_horizon_variation_m=self.hci_horizon_variation_sigma_m,
+            hci_timing_bias_s=self.hci_timing_bias_sigma_s,
         )
 
 
 SENSOR_CONSIDER_PARAMS = (
     "field_model_sigma_t", "mag_scale_sigma", "mag_nonorthogonality_sigma_deg", "mag_misalignment_sigma_deg",
     "mag_soft_iron_sigma", "mag_time_tag_sigma_s", "hci_boresight_sigma_deg", "hci_horizon_sigma_m",
-    "hci_timing_bias_sigma_s",
+    "hci_horizon_variation_sigma_m", "hci_timing_bias_sigma_s",
 )
 """The sensor models' consider terms (the knowledge section's 1-sigmas)."""
 

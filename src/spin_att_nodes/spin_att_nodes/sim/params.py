@@ -8,9 +8,10 @@ with ``write_params_file(load_scenario("mica_ideal"), ...)``.
 
 Derived terms: the baseline's 1-sigma per component is
 ``sqrt(2 (antenna_position_sigma^2 + pco_horizontal_sigma^2))`` (two antennas, each surveyed and
-with its own horizontal phase-centre offset); the horizon's over a batch
-``sqrt(hci_horizon_altitude_sigma^2 + horizon_variation^2 / 2)`` (the mean of the flight and the
-RMS of its variation with the tangent point).
+with its own horizontal phase-centre offset); the horizon's variation with the tangent point,
+``A cos(az - az_0)`` of unknown phase ``az_0``, is ``a cos(az) + b sin(az)`` with ``a`` and ``b``
+each of 1-sigma ``A / sqrt(2)`` (``hci_horizon_variation_sigma_m``), on top of the flight's mean
+(``hci_horizon_sigma_m`` = ``knowledge.hci_horizon_altitude_sigma_m``).
 """
 from __future__ import annotations
 
@@ -45,7 +46,8 @@ def estimator_params(sc: Scenario) -> dict[str, dict[str, Any]]:
         "mag_soft_iron_sigma": kn.mag_soft_iron_sigma,
         "mag_time_tag_sigma_s": kn.mag_time_tag_sigma_s,
         "hci_boresight_sigma_deg": kn.hci_boresight_sigma_deg,
-        "hci_horizon_sigma_m": math.sqrt(kn.hci_horizon_altitude_sigma_m**2 + 0.5 * variation**2),
+        "hci_horizon_sigma_m": kn.hci_horizon_altitude_sigma_m,
+        "hci_horizon_variation_sigma_m": variation / math.sqrt(2.0),
         "hci_timing_bias_sigma_s": kn.hci_timing_bias_sigma_s,
     }
     dynamics = {

@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.earth.horizon import azimuth_rad
 from spin_att_nodes.sim.scenario import Scenario, ScenarioError
 
 Array = NDArray[np.float64]
@@ -206,11 +207,5 @@ def extra_field_ecef_t(r_ecef_m: ArrayLike, world: World) -> Array:
 
 def horizon_altitude_m(boresight_eci: ArrayLike, r_eci_m: ArrayLike, world: World, variation_m: float) -> Array:
     """The horizon altitude seen along ``boresight`` from ``r`` (module docstring), m."""
-    u = np.asarray(boresight_eci, dtype=float)
-    r = np.asarray(r_eci_m, dtype=float)
-    up = r / np.linalg.norm(r, axis=-1, keepdims=True)
-    east = np.cross([0.0, 0.0, 1.0], up)
-    east /= np.linalg.norm(east, axis=-1, keepdims=True)
-    north = np.cross(up, east)
-    az = np.arctan2(np.sum(u * east, axis=-1), np.sum(u * north, axis=-1))
+    az = azimuth_rad(boresight_eci, r_eci_m)
     return world.hci_horizon_altitude_m + variation_m * np.cos(az - world.hci_horizon_azimuth_rad)

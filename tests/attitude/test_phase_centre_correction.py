@@ -1,0 +1,135 @@
+"""The antennas' ANTEX calibrations as a term of the batch's measurement model (issue 12).
+
+The truth here is computed independently of the estimator's code: the patch formula of
+``sim/pattern.py`` written out by hand on the body-frame line of sight, for two units that
+differ as two real ones do. The estimator sees only the ANTEX file of that truth (5 deg grid,
+0.01 mm), as a flight team with calibrated antennas would.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from spin_att_nodes.attitude import batch, dynamics, models
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.constants import LAMBDA_L1_M
+from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre, read_entry, write_antex
+from spin_att_nodes.pipeline.attitude import AttitudeConfig
+from spin_att_nodes.pipeline.config import ConfigError, config_from_mapping
+from spin_att_nodes.sim.pattern import PatchPattern, pattern_grid
+
+from . import synthetic as syn
+
+# Two units of one patch type (PCO N, E, U; mean PCV at the horizon; each unit's own azimuth
+# terms): the magnitudes of errors.phase_centre in mica_realistic, a few mm apart near the horizon.
+UNITS = {
+    "PATCH_A         NONE": (np.array([0.0012, -0.0009, 0.055]), -0.008, np.array([0.003, -0.004, 0.002, 0.0025])),
+    "PATCH_B         NONE": (np.array([-0.0008, 0.0011, 0.057]), -0.008, np.array([-0.002, 0.003, -0.0035, 0.001])),
+}
+
+
+def _range_error_by_hand(unit: tuple[np.ndarray, float, np.ndarray], los_body: np.ndarray) -> np.ndarray:
+    """``-PCO . e + PCV``, boresight +z: antenna N = body x, E = N x U = -body y, zenith = off-boresight."""
+    pco, p_low, c = unit
+    e = los_body / np.linalg.norm(los_body, axis=-1, keepdims=True)
+    n, east, up = e[..., 0], -e[..., 1], e[..., 2]
+    z2 = (np.degrees(np.arccos(up)) / 90.0) ** 2
+    az = np.arctan2(east, n)
+    pcv = z2 * (p_low + c[0] * np.cos(az) + c[1] * np.sin(az) + c[2] * np.cos(2 * az) + c[3] * np.sin(2 * az))
+    return -(pco[0] * n + pco[1] * east + pco[2] * up) + pcv
+
+
+@pytest.fixture()
+def antex_file(tmp_path: Path) -> Path:
+    path = tmp_path / "units.atx"
+    write_antex(path, [pattern_grid(PatchPattern(*u), name) for name, u in UNITS.items()])
+    return path
+
+
+def _calibrated_batch(rng: np.random.Generator) -> tuple[batch.BatchData, np.ndarray, np.ndarray]:
+    """12 bursts of 8 satellites within 75 deg of the boresight, the phases of the true
+    antennas (noise-free); returns the data and the true (q0, omega0)."""
+    q0, w0 = syn.true_state(rng)
+    zen, az = np.radians(rng.uniform(15.0, 75.0, 8)), rng.uniform(0.0, 2 * np.pi, 8)
+    los_body0 = np.stack([np.sin(zen) * np.cos(az), np.sin(zen) * np.sin(az), np.cos(zen)], -1)
+    los = quat.rotate_body_to_eci(q0, los_body0)
+    t = np.repeat(0.5 * np.arange(12) - 2.75, 8)
+    los_m = np.tile(los, (12, 1))
+    q_t = dynamics.attitude(q0, dynamics.propagate_two_sided(w0, t, syn.INERTIA, 0.01))
+    e_body = quat.rotate_eci_to_body(q_t, los_m)
+    names = list(UNITS)
+    # phi = -(rho_ARP + dr) / lambda per antenna: the single difference loses dr_A - dr_B
+    z = (e_body @ syn.BASELINE_BODY_M - (_range_error_by_hand(UNITS[names[0]], e_body)
+                                         - _range_error_by_hand(UNITS[names[1]], e_body)) + 0.021)
+    ints = rng.integers(-20, 20, t.size)
+    data = batch.BatchData(
+        t_rel_s=t, z_m=z + LAMBDA_L1_M * ints, sigma_m=np.full(t.size, 0.003), los_eci=los_m,
+        baseline_body_m=np.tile(syn.BASELINE_BODY_M, (t.size, 1)), arc_index=np.arange(t.size), wavelength_m=LAMBDA_L1_M,
+    )
+    return data, q0, w0
+
+
+def _solve(data: batch.BatchData, q0: np.ndarray, w0: np.ndarray, pc: SingleDiffPhaseCentre | None) -> np.ndarray:
+    settings = batch.EstimatorSettings(inertia_kg_m2=syn.INERTIA, spin_period_s=syn.SPIN_PERIOD_S, max_step_s=0.02,
+                                       screen_starts=256, max_restarts=8, phase_centre=pc)
+    sol = batch.solve_batch(data, settings, np.random.default_rng(5), extra_starts=((q0, w0),))
+    return np.concatenate([quat.attitude_error_body_rad(sol.q0, q0), sol.omega0_rad_s - w0])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_with_the_true_antex_the_pattern_error_vanishes(antex_file: Path, seed: int) -> None:
+    data, q0, w0 = _calibrated_batch(np.random.default_rng(seed))
+    pc = SingleDiffPhaseCentre(read_entry(antex_file, "PATCH_A         NONE"), read_entry(antex_file, "PATCH_B         NONE"),
+                               np.array([0.0, 0.0, 1.0]))
+    err_uncal, err_cal = _solve(data, q0, w0, None), _solve(data, q0, w0, pc)
+    att_uncal, att_cal = np.linalg.norm(err_uncal[:3]), np.linalg.norm(err_cal[:3])
+    assert att_uncal > np.radians(0.2)  # mm of differential pattern on a 0.3 m baseline
+    assert att_cal < 0.02 * att_uncal and att_cal < np.radians(0.005)  # what is left: the 5 deg grid, 0.01 mm
+    assert np.linalg.norm(err_cal[3:]) < 0.02 * np.linalg.norm(err_uncal[3:])
+
+
+def test_the_pattern_term_and_its_jacobian(antex_file: Path) -> None:
+    rng = np.random.default_rng(3)
+    data, q0, w0 = _calibrated_batch(rng)
+    a, b = read_entry(antex_file, "PATCH_A         NONE"), read_entry(antex_file, "PATCH_B         NONE")
+    prop = dynamics.propagate_two_sided(w0[None], np.unique(data.t_rel_s), syn.INERTIA, 0.01)
+    idx = np.searchsorted(np.unique(data.t_rel_s), data.t_rel_s)
+    shift = np.zeros(data.t_rel_s.size)
+
+    def predict(q: np.ndarray, pc: SingleDiffPhaseCentre | None) -> tuple[np.ndarray, np.ndarray]:
+        return models.predict_single_diff(q[None], prop, idx, shift, data.los_eci, data.baseline_body_m, pc)
+
+    h0, _ = predict(q0, None)
+    # one unit on both antennas: the pattern cancels in the single difference
+    h_same, _ = predict(q0, SingleDiffPhaseCentre(a, a, np.array([0.0, 0.0, 1.0])))
+    np.testing.assert_allclose(h_same, h0, atol=1e-12)
+    pc = SingleDiffPhaseCentre(a, b, np.array([0.0, 0.0, 1.0]))
+    h, jac = predict(q0, pc)
+    assert 1e-3 < np.max(np.abs(h - h0)) < 2e-2
+    # attitude columns of the Jacobian against central differences of h (body-frame turns at t0)
+    step = 1e-6
+    for k in range(3):
+        dq = quat.from_rotation_vector(step * np.eye(3)[k])
+        hp, _ = predict(quat.multiply(q0, dq), pc)
+        hm, _ = predict(quat.multiply(q0, quat.conjugate(dq)), pc)
+        np.testing.assert_allclose(jac[0, :, k], (hp - hm)[0] / (2 * step), atol=1e-6)
+
+
+def test_calibration_parameters_load_the_files_and_name_what_is_wrong(antex_file: Path) -> None:
+    cfg = config_from_mapping(AttitudeConfig, {"antex_file_a": str(antex_file), "antex_type_a": "PATCH_A         NONE",
+                                               "antex_file_b": str(antex_file), "antex_type_b": "PATCH_B         NONE"})
+    pc = cfg.settings().phase_centre
+    assert pc is not None and pc.a.antenna_type == "PATCH_A         NONE" and pc.b.antenna_type == "PATCH_B         NONE"
+    assert AttitudeConfig().settings().phase_centre is None  # the shipped default: uncalibrated
+    with pytest.raises(ConfigError, match="antex_file_b: must be given with antex_file_a"):
+        config_from_mapping(AttitudeConfig, {"antex_file_a": str(antex_file)})
+    with pytest.raises(ConfigError, match=r"antex_file_b: .*no L1 entry 'PATCH_C'"):
+        config_from_mapping(AttitudeConfig, {"antex_file_a": str(antex_file), "antex_type_a": "PATCH_A         NONE",
+                                             "antex_file_b": str(antex_file), "antex_type_b": "PATCH_C"})
+    with pytest.raises(ConfigError, match=r"antex_file_a: .*2 L1 entries, name one"):
+        config_from_mapping(AttitudeConfig, {"antex_file_a": str(antex_file), "antex_file_b": str(antex_file)})
+    with pytest.raises(ConfigError, match=r"antex_file_a: .*cannot read ANTEX file"):
+        config_from_mapping(AttitudeConfig, {"antex_file_a": str(antex_file.with_name("missing.atx")),
+                                             "antex_file_b": str(antex_file)})
