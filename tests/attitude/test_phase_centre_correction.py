@@ -133,3 +133,40 @@ def test_calibration_parameters_load_the_files_and_name_what_is_wrong(antex_file
     with pytest.raises(ConfigError, match=r"antex_file_a: .*cannot read ANTEX file"):
         config_from_mapping(AttitudeConfig, {"antex_file_a": str(antex_file.with_name("missing.atx")),
                                              "antex_file_b": str(antex_file)})
+
+
+def test_the_correction_is_what_the_simulator_puts_into_the_single_difference(tmp_path: Path) -> None:
+    """The simulator's carrier phases with the antennas' phase centres on, minus the same world
+    with them off, are the phase-centre term of each single difference; the estimator's term,
+    from the ANTEX file of the simulator's true units, matches it along the body-frame line of
+    sight at each burst's centre (the sign and order of the difference included)."""
+    from spin_att_nodes.io.convert import gps_s_to_ns
+    from spin_att_nodes.sim.geometry import SignalGeometry
+    from spin_att_nodes.sim.scenario import load_scenario
+    from spin_att_nodes.sim.simulate import build_flight, phase_patterns, select_ephemerides
+
+    ideal = load_scenario("mica_ideal").replace("window", duration_s=3.0)
+    on = ideal.replace("errors", phase_centre=load_scenario().errors.phase_centre)
+    flight = build_flight(on)
+    units = phase_patterns(on, flight.world)
+    assert units is not None
+    path = tmp_path / "true_units.atx"
+    write_antex(path, [pattern_grid(u, f"UNIT_{k}") for k, u in enumerate(units)])  # type: ignore[arg-type]
+    pc = SingleDiffPhaseCentre(read_entry(path, "UNIT_0"), read_entry(path, "UNIT_1"), np.array(on.antennas.boresight_body))
+    start_ns = gps_s_to_ns(on.start_gps_s)
+    geo_on = SignalGeometry(flight, select_ephemerides(on), start_ns, on.burst_starts_rel_s)
+    geo_off = SignalGeometry(build_flight(ideal), select_ephemerides(ideal), start_ns, ideal.burst_starts_rel_s)
+    piece, node = len(geo_on.bounds) // 2, len(geo_on.node_x) // 2
+    t_mid = np.asarray(on.burst_starts_rel_s) + 0.5 * (on.samples_per_burst - 1) / on.front_end.sample_rate_hz
+    q_mid, _ = flight.attitude(t_mid - flight.clock.bias_s(t_mid))
+    checked, largest = 0, 0.0
+    for prn, los_eci in geo_on.los_eci.items():
+        def single_diff_m(geo: SignalGeometry, p: int = prn) -> np.ndarray:
+            return LAMBDA_L1_M * (geo.phi_cycles[(0, p)] - geo.phi_cycles[(1, p)])[:, piece, node]
+        term_sim = single_diff_m(geo_on) - single_diff_m(geo_off)
+        e_body = quat.rotate_eci_to_body(q_mid, los_eci)
+        visible = np.degrees(np.arccos(e_body[:, 2])) < 85.0
+        np.testing.assert_allclose(pc.single_diff_m(e_body)[visible], term_sim[visible], atol=2e-5)
+        checked += int(visible.sum())
+        largest = max(largest, float(np.max(np.abs(term_sim[visible]), initial=0.0)))
+    assert checked > 20 and largest > 5e-3  # mm of differential pattern, matched to 0.02 mm
