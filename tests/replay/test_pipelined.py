@@ -1,7 +1,7 @@
-"""Issue 14: ``run_process(..., split=1)`` (the tracker in a worker process, ``pipeline/pipelined.py``)
+"""Issue 14: ``run_process(..., worker=...)`` (stages in a worker process, ``pipeline/pipelined.py``)
 writes the bag the sequential run writes, message for message in the same order, and its
 failures end as the sequential run's do (a dropped message is one cause; a dead worker is a
-clear error with the output finalized)."""
+clear error with the output finalized; a worker stage that needs a main-process stage is refused)."""
 from __future__ import annotations
 
 import os
@@ -13,6 +13,7 @@ import pytest
 from conftest import SMALL_BAG
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.frames import FramesStage
+from spin_att_nodes.pipeline.pipelined import PipelineError
 from spin_att_nodes.pipeline.process import ProcessAborted, run_process
 from spin_att_nodes.pipeline.registry import stages_from_file
 from spin_att_nodes.pipeline.stage import Output
@@ -23,14 +24,23 @@ def _raw(bag: Path) -> list[tuple[str, int, bytes]]:
         return [(topic, t_ns, bytes(raw)) for topic, _, t_ns, raw in reader.raw_messages()]
 
 
-def test_the_tracker_in_a_worker_process_writes_the_sequential_bag(processed_small: Path, ideal_params: Path,
-                                                                  tmp_path: Path) -> None:
-    result = run_process(SMALL_BAG, tmp_path / "pipelined", stages_from_file(ideal_params), split=1)
-    assert result.split == 1 and result.complete and result.dropped == 0
+@pytest.mark.parametrize("worker", [("tracker",), ("tracker", "mag_hci")])
+def test_stages_in_a_worker_process_write_the_sequential_bag(processed_small: Path, ideal_params: Path,
+                                                             tmp_path: Path, worker: tuple[str, ...]) -> None:
+    result = run_process(SMALL_BAG, tmp_path / "pipelined", stages_from_file(ideal_params), worker=worker)
+    assert result.worker == list(worker) and result.complete and result.dropped == 0
     assert result.stage_cpu_s["tracker"] > 0.0 and result.stage_cpu_s["attitude"] > 0.0
+    assert result.stage_cpu_s["mag_hci"] > 0.0
     fast, sequential = _raw(tmp_path / "pipelined"), _raw(processed_small)
     assert len(fast) == len(sequential) > 5000
     assert fast == sequential
+
+
+def test_a_worker_stage_fed_by_a_main_process_stage_is_refused(ideal_params: Path, tmp_path: Path) -> None:
+    with pytest.raises(PipelineError, match="stage diff_phase cannot run in the worker process: it takes the "
+                                            "output of tracker, which runs outside it"):
+        run_process(SMALL_BAG, tmp_path / "out", stages_from_file(ideal_params), worker=("diff_phase",))
+    assert not (tmp_path / "out").exists()
 
 
 class _Burst:
@@ -63,13 +73,13 @@ class _Burst:
 
 def test_a_stage_error_in_the_worker_costs_the_message_and_one_cause_as_in_one_process(tmp_path: Path) -> None:
     runs = {}
-    for split in (0, 1):
+    for name, worker in (("one", ()), ("two", ("burst_counter",))):
         lines: list[str] = []
-        result = run_process(SMALL_BAG, tmp_path / f"split{split}", [_Burst(bad=3), FramesStage()],
-                             warn=lines.append, split=split)
-        runs[split] = (result.dropped, result.causes, lines, result.counts, _raw(tmp_path / f"split{split}"))
-    assert runs[1] == runs[0]
-    dropped, causes, lines, counts, _ = runs[1]
+        result = run_process(SMALL_BAG, tmp_path / name, [_Burst(bad=3), FramesStage()], warn=lines.append,
+                             worker=worker)
+        runs[name] = (result.dropped, result.causes, lines, result.counts, _raw(tmp_path / name))
+    assert runs["two"] == runs["one"]
+    dropped, causes, lines, counts, _ = runs["two"]
     assert dropped == 1 and "burst_counter: /rf/bursts: message dropped: ValueError: burst 3 is bad" in lines
     assert counts["/burst_counter/count"] == counts["/rf/bursts"] - 1
     assert any(c.startswith(f"{counts['/rf/bursts'] - 1} x burst 1 seen") for c in causes)
@@ -77,7 +87,7 @@ def test_a_stage_error_in_the_worker_costs_the_message_and_one_cause_as_in_one_p
 
 def test_a_dead_worker_is_one_clear_error_and_the_output_is_finalized(tmp_path: Path) -> None:
     with pytest.raises(ProcessAborted) as info:
-        run_process(SMALL_BAG, tmp_path / "out", [_Burst(bad=2, die=True), FramesStage()], split=1)
+        run_process(SMALL_BAG, tmp_path / "out", [_Burst(bad=2, die=True), FramesStage()], worker=("burst_counter",))
     assert "worker process of stage(s) burst_counter died (exit status 3)" in str(info.value)
     assert "finalized and readable" in str(info.value)
     written = _raw(tmp_path / "out")  # readable: finalized

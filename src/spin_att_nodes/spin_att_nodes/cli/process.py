@@ -21,8 +21,9 @@ HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci),
 EXIT_NO_ATTITUDE = 3
 """Exit status of a run that went through but produced no attitude at all (no converged batch)."""
 ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch")
-PIPELINE_SPLIT = 1
-"""Leading stages (the tracker) run in a worker process (``pipeline/pipelined.py``), the rest here."""
+WORKER_STAGES = ("tracker",)
+"""Stages run in a worker process by default (``pipeline/pipelined.py``), the rest here: the
+tracker took about as much CPU as the other stages together on the default flight."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,9 +36,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--stages", metavar="NAMES", default=None,
                         help="comma-separated subset of the graph to run, e.g. 'tracker' (default: all)")
     parser.add_argument("--drop-raw", action="store_true", help="leave /rf/bursts out of the output bag")
-    parser.add_argument("--one-process", action="store_true",
-                        help="run every stage in this process (default: the tracker in a second process, "
-                             "so the stages use two cores; the output is the same)")
+    parser.add_argument("--worker-stages", metavar="NAMES", default=",".join(WORKER_STAGES),
+                        help="comma-separated stages to run in a second process, so that the stages use two "
+                             "cores (the output is the same); they must take nothing from the others "
+                             "(default: %(default)s)")
+    parser.add_argument("--one-process", action="store_true", help="run every stage in this process")
     parser.add_argument("--allow-partial", action="store_true",
                         help="go on when fewer input messages can be read than the bag counts "
                              "(a warning; run_info says complete: false)")
@@ -96,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             result = run_process(args.in_bag, args.out_bag, stages, drop_raw=args.drop_raw, progress=bar.update,
                                  warn=lambda line: print(f"spin-att: warning: {line}", file=sys.stderr),
                                  allow_partial=args.allow_partial, stop_requested=stop.__bool__,
-                                 split=0 if args.one_process else PIPELINE_SPLIT)
+                                 worker=() if args.one_process else [n for n in args.worker_stages.split(",") if n])
     except ProcessAborted as exc:
         print_causes(exc.result.causes)
         print(f"spin-att: {'' if isinstance(exc.cause, KeyboardInterrupt) else 'error: '}{exc}", file=sys.stderr)

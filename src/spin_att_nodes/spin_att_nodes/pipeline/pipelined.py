@@ -8,10 +8,11 @@ sends back the bytes of its outputs, which this process writes as they are and d
 its own stages. The stages see the same bytes as in the graph.
 
 The output is the sequential run's, message for message and in the same order (not only per
-topic): for every input message the worker records what its stages did, in order, as events
-(an output written, an output to hand on to the later stages after the worker's own stages
-took it, a warning line), and this process replays them at the point where the sequential
-run (:class:`spin_att_nodes.pipeline.process._Chain`) would have done the same. The worker
+topic): the worker runs the sequential cascade (:class:`spin_att_nodes.pipeline.process._Chain`)
+over the whole graph, with each stage of this process replaced by a proxy that records the call
+it gets; for every input message it sends back what happened, in order, as events (an output
+written, a message or output to feed to a stage here, a stage here to finish, a warning line),
+and this process replays them, so every call happens in the sequential run's order. The worker
 works ahead by up to :data:`WINDOW` input messages; this process waits for a message's events
 only when it reaches that message. Per-stage wall and CPU times are measured where each stage
 runs (the worker's come back with its end-of-stream events).
@@ -25,7 +26,7 @@ import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,9 +40,67 @@ POLL_S = 1.0
 """How often a wait for the worker checks that it is still alive, s."""
 
 Event = tuple[Any, ...]
-"""``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", k)``: hand the
-k-th output of this reply on to the later stages; ``("warn", line)``: a warning line;
-``("drop",)``: an input message a stage dropped; ``("times", wall_s, cpu_s)`` (end of stream)."""
+"""``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", j, k)``: feed
+stage j here with the k-th output of this reply (k None: the input message); ``("finish", j)``:
+finish stage j here; ``("warn", line)``: a warning line; ``("drop",)``: an input message a
+stage dropped; ``("times", wall_s, cpu_s)``: the worker's stage times (end of stream)."""
+
+
+class PipelineError(ValueError):
+    """The stages asked for in the worker take input from a stage outside it."""
+
+
+@dataclass
+class Remote:
+    """A stage that runs elsewhere: its name and topics only. In the worker its calls become
+    events (:class:`_Proxy`); in this process it stands for a worker stage and is never fed."""
+
+    name: str
+    input_topics: dict[str, str]
+    output_topics: dict[str, str]
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        return []
+
+    def finish(self) -> list[Output]:
+        return []
+
+
+def remote(stage: Stage, inputs: bool = True) -> Remote:
+    """The :class:`Remote` of ``stage`` (``inputs`` False: with no input topics)."""
+    return Remote(stage.name, dict(stage.input_topics) if inputs else {}, dict(stage.output_topics))
+
+
+class _Proxy:
+    """In the worker: a stage of the main process; each call is recorded as an event."""
+
+    def __init__(self, index: int, stage: Remote, log: _EventLog) -> None:
+        self.index, self.name, self.log = index, stage.name, log
+        self.input_topics, self.output_topics = stage.input_topics, stage.output_topics
+
+    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
+        self.log.events.append(("feed", self.index, self.log.ref(msg)))
+        return []
+
+    def finish(self) -> list[Output]:
+        self.log.events.append(("finish", self.index))
+        return []
+
+
+def worker_split(stages: Sequence[Stage], names: Collection[str]) -> set[int]:
+    """The indices of the stages named ``names`` (those present), checked to take nothing from the others.
+
+    Raises:
+        PipelineError: a named stage consumes the output of a stage outside the worker.
+    """
+    inside = {i for i, s in enumerate(stages) if s.name in names}
+    outside = {t: s.name for i, s in enumerate(stages) if i not in inside for t in s.output_topics}
+    for i in sorted(inside):
+        fed = sorted({outside[t] for t in stages[i].input_topics if t in outside})
+        if fed:
+            raise PipelineError(f"stage {stages[i].name} cannot run in the worker process: it takes the output of "
+                                f"{', '.join(fed)}, which runs outside it")
+    return inside
 
 
 class WorkerDied(RuntimeError):
@@ -72,14 +131,15 @@ class _EventLog(CauseLog):
     def __init__(self) -> None:
         super().__init__(print)
         self.events: list[Event] = []
-        self._index: dict[int, int] = {}  # id(output) -> its place among this reply's outputs
+        self._index: dict[int, int] = {}  # id(output message) -> its place among this reply's outputs
 
     def sink(self, out: Output) -> None:
-        self._index[id(out)] = len(self._index)
+        self._index[id(out.msg)] = len(self._index)
         self.events.append(("out", out.topic, out.typename, serialize(out.msg, out.typename), out.log_time_ns))
 
-    def forward(self, out: Output) -> None:
-        self.events.append(("feed", self._index[id(out)]))
+    def ref(self, msg: Any) -> int | None:
+        """The place of output message ``msg`` in this reply; None for the input message."""
+        return self._index.get(id(msg))
 
     def warn(self, line: str) -> None:
         self.events.append(("warn", line))
@@ -89,14 +149,17 @@ class _EventLog(CauseLog):
         return events
 
 
-def _worker(stages: Sequence[Stage], requests: Any, replies: Any, parent_pid: int) -> None:
-    """The worker process: feed the leading stages, answer each request with its events."""
+def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, parent_pid: int) -> None:
+    """The worker process: the graph's cascade with the main process's stages as proxies;
+    answers each request with its events."""
     from spin_att_nodes.pipeline.process import _Chain  # the sequential cascade, reused as it is
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (Ctrl-C reaches both)
     log = _EventLog()
     times = StageTimes()
-    chain = _Chain(stages, log.sink, log, times=times, forward=log.forward)
+    chain = _Chain([_Proxy(i, s, log) if isinstance(s, Remote) else s for i, s in enumerate(stages)],
+                   log.sink, log, times=times)
+    own = {s.name for s in stages if not isinstance(s, Remote)}
     while True:
         try:
             request = requests.get(timeout=POLL_S)
@@ -117,7 +180,8 @@ def _worker(stages: Sequence[Stage], requests: Any, replies: Any, parent_pid: in
         else:  # end of stream
             for i in range(len(chain.stages)):
                 chain.finish(i)
-            log.events.append(("times", times.wall_s, times.cpu_s))
+            log.events.append(("times", {k: v for k, v in times.wall_s.items() if k in own},
+                               {k: v for k, v in times.cpu_s.items() if k in own}))
         replies.put(log.take())
 
 
@@ -135,19 +199,20 @@ class Read:
 
 
 class Pipelined:
-    """The worker process running ``stages[:split]`` and the queues to it (a context manager)."""
+    """The worker process running the stages at ``inside`` (:func:`worker_split`) and the queues
+    to it (a context manager)."""
 
-    def __init__(self, stages: Sequence[Stage], split: int) -> None:
-        self.lead = list(stages[:split])
+    def __init__(self, stages: Sequence[Stage], inside: Collection[int]) -> None:
+        self.lead = [s for i, s in enumerate(stages) if i in inside]
         self.lead_topics = {t for s in self.lead for t in s.input_topics}
-        self.produced = {t: s for s in self.lead for t in s.output_topics}
+        graph = [s if i in inside else remote(s) for i, s in enumerate(stages)]
         # fork when no other thread runs here (no re-import: starts at once), else spawn (fork is
         # unsafe with threads); the feeder threads of an earlier run's queues do not count
         others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
         ctx: Any = multiprocessing.get_context("spawn" if others else "fork")
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()
-        self._proc = ctx.Process(target=_worker, args=(self.lead, self._requests, self._replies, os.getpid()),
+        self._proc = ctx.Process(target=_worker, args=(graph, self._requests, self._replies, os.getpid()),
                                  name="spin-att-process-worker", daemon=True)
         self._proc.start()
 

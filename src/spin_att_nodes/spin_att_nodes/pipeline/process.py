@@ -26,7 +26,7 @@ import contextlib
 import json
 import multiprocessing
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +43,15 @@ from spin_att_nodes.io.bag import (
 )
 from spin_att_nodes.io.typestore import deserialize
 from spin_att_nodes.pipeline.causes import CauseLog
-from spin_att_nodes.pipeline.pipelined import Event, Pipelined, Read, StageTimes, pipelined_messages
+from spin_att_nodes.pipeline.pipelined import (
+    Event,
+    Pipelined,
+    Read,
+    StageTimes,
+    pipelined_messages,
+    remote,
+    worker_split,
+)
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 RAW_TOPIC = "/rf/bursts"
@@ -75,8 +83,8 @@ class ProcessResult:
     """Stage name -> wall seconds in its ``on_message`` and ``finish`` calls (where it ran)."""
     stage_cpu_s: dict[str, float] = field(default_factory=dict)
     """Stage name -> CPU seconds of the same calls (its thread's)."""
-    split: int = 0
-    """Leading stages that ran in a worker process (:mod:`.pipelined`; 0: all in one process)."""
+    worker: list[str] = field(default_factory=list)
+    """Stages that ran in a worker process (:mod:`.pipelined`; empty: all in one process)."""
 
     @property
     def realtime_factor(self) -> float:
@@ -120,19 +128,16 @@ def read_run_info(bag: str | Path) -> dict[str, Any] | None:
 class _Chain:
     """The stages in graph order; outputs cascade downstream and into ``sink``.
 
-    ``times`` (optional) accumulates each stage's call times; ``forward`` (optional) is called
-    with each output after the stages of this chain took it (the worker of
-    :mod:`.pipelined` hands it on from there to the stages of the main process).
+    ``times`` (optional) accumulates each stage's call times.
     """
 
     def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], causes: Any,
-                 times: StageTimes | None = None, forward: Callable[[Output], None] | None = None):
+                 times: StageTimes | None = None):
         self.stages = list(stages)
         self.sink = sink
         self.causes = causes
         self.dropped = 0
         self.times = times if times is not None else StageTimes()
-        self.forward = forward
 
     def feed(self, index: int, topic: str, msg: Any, log_time_ns: int) -> None:
         """Hand one message to stage ``index`` and cascade what it returns."""
@@ -163,15 +168,9 @@ class _Chain:
         """Write ``outputs`` and feed them to the stages after ``start`` that consume them."""
         for out in outputs:
             self.sink(out)
-            self.deliver(out, start + 1)
-            if self.forward is not None:
-                self.forward(out)
-
-    def deliver(self, out: Output, first: int = 0) -> None:
-        """Feed ``out`` to the stages from ``first`` on that consume its topic."""
-        for j in range(first, len(self.stages)):
-            if out.topic in self.stages[j].input_topics:
-                self.feed(j, out.topic, out.msg, out.log_time_ns)
+            for j in range(start + 1, len(self.stages)):
+                if out.topic in self.stages[j].input_topics:
+                    self.feed(j, out.topic, out.msg, out.log_time_ns)
 
 
 def count_batch(topic: str, msg: Any, converged: dict[str, int], causes: CauseLog) -> None:
@@ -196,7 +195,7 @@ def run_process(
     warn: Callable[[str], None] = _ignore,
     allow_partial: bool = False,
     stop_requested: Callable[[], bool] = lambda: False,
-    split: int = 0,
+    worker: Collection[str] = (),
 ) -> ProcessResult:
     """Run ``stages`` (in graph order) over ``in_bag`` and write everything to ``out_bag``.
 
@@ -212,9 +211,12 @@ def run_process(
         stop_requested: polled between messages; true stops the run as Ctrl-C does (the signal
             handlers of ``spin-att process`` only set a flag, so no signal can land inside a
             write and every output is finalized whole).
-        split: run the first ``split`` stages in a worker process (:mod:`.pipelined`: the same
-            output, on two cores); 0 (or fewer than two stages, or a daemonic process, which may
-            not start one) runs everything here.
+        worker: names of stages to run in a worker process (:mod:`.pipelined`: the same
+            output, on two cores); they must take nothing from the others. Empty (or every
+            stage named, or a daemonic process, which may not start one) runs everything here.
+
+    Raises ``PipelineError`` (before anything runs) when a ``worker`` stage takes the output of
+    a stage outside it.
 
     Input topics that a stage produces itself (old estimates in a reprocessed bag) are not
     copied, so the output holds one version of each.
@@ -225,8 +227,10 @@ def run_process(
             everything up to that point.
     """
     out_bag = Path(out_bag)
-    split = min(max(split, 0), len(stages) - 1) if not multiprocessing.current_process().daemon else 0
-    result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages], split=split)
+    inside = worker_split(stages, worker) if not multiprocessing.current_process().daemon else set()
+    inside = inside if len(inside) < len(stages) else set()
+    result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages],
+                           worker=[s.name for i, s in enumerate(stages) if i in inside])
     produced = {topic for stage in stages for topic in stage.output_topics}
     wall0 = time.perf_counter()
     failure: BaseException | None = None
@@ -234,7 +238,7 @@ def run_process(
     with contextlib.ExitStack() as stack:
         reader = stack.enter_context(BagReader(in_bag, allow_partial=allow_partial))
         writer = stack.enter_context(BagWriter(out_bag))
-        pipe = stack.enter_context(Pipelined(stages, split)) if split else None
+        pipe = stack.enter_context(Pipelined(stages, inside)) if inside else None
         start_ns, end_ns = reader.start_ns, reader.end_ns
         writer.leap_seconds_source = reader.leap_seconds_source or writer.leap_seconds_source
         if reader.fallback:
@@ -244,7 +248,7 @@ def run_process(
             writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
             count_batch(out.topic, out.msg, result.converged, causes)
 
-        chain = _Chain(stages[split:], sink, causes)
+        chain = _Chain([remote(s, inputs=False) if i in inside else s for i, s in enumerate(stages)], sink, causes)
         replay = _Replay(writer, chain, causes, result)
         last_ns = start_ns
         try:
@@ -259,8 +263,11 @@ def run_process(
                     raise item.error
                 if not (drop_raw and item.topic == RAW_TOPIC):
                     writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
-                replay(events)
-                consumers = [i for i, s in enumerate(chain.stages) if item.topic in s.input_topics]
+                if item.to_worker:  # the worker says which stages here take it, and when
+                    replay(events, item)
+                    consumers = []
+                else:
+                    consumers = [i for i, s in enumerate(chain.stages) if item.topic in s.input_topics]
                 if consumers:
                     msg = item.msg if item.msg is not None else deserialize(item.raw, item.typename)
                     for i in consumers:
@@ -273,11 +280,12 @@ def run_process(
             if reader.missing:
                 causes.warn(f"{in_bag}: messages missing, going on without them (--allow-partial): "
                             f"{describe_missing(reader.missing)}")
-            if pipe is not None:
+            if pipe is not None:  # the worker finishes its stages and says when to finish each one here
                 pipe.send_finish()
-                replay(pipe.reply())
-            for i in range(len(chain.stages)):
-                chain.finish(i)
+                replay(pipe.reply(), None)
+            else:
+                for i in range(len(chain.stages)):
+                    chain.finish(i)
             result.complete = not reader.missing
         except (KeyboardInterrupt, Exception) as exc:  # finalize, then report what the bag holds
             failure = exc
@@ -308,20 +316,24 @@ class _Replay:
         self.dropped = 0
         self.times = StageTimes()
 
-    def __call__(self, events: list[Event]) -> None:
+    def __call__(self, events: list[Event], item: Read | None) -> None:
         outs: list[Output] = []
         for event in events:
             kind = event[0]
             if kind == "out":
                 _, topic, typename, raw, t_ns = event
                 self.writer.write_raw(topic, typename, raw, t_ns)
-                deliver = typename == ATTITUDE_BATCH or any(topic in s.input_topics for s in self.chain.stages)
-                out = Output(topic, typename, deserialize(raw, typename) if deliver else None, t_ns)
+                wanted = typename == ATTITUDE_BATCH or any(topic in s.input_topics for s in self.chain.stages)
+                out = Output(topic, typename, deserialize(raw, typename) if wanted else None, t_ns)
                 if out.msg is not None:
                     count_batch(topic, out.msg, self.result.converged, self.causes)
                 outs.append(out)
             elif kind == "feed":
-                self.chain.deliver(outs[event[1]])
+                _, j, k = event
+                fed = Output(item.topic, item.typename, item.msg, item.t_ns) if k is None and item else outs[k]
+                self.chain.feed(j, fed.topic, fed.msg, fed.log_time_ns)
+            elif kind == "finish":
+                self.chain.finish(event[1])
             elif kind == "warn":
                 self.causes.warn(event[1])
             elif kind == "drop":
