@@ -28,14 +28,19 @@ def normalize(q: Array) -> Array:
 
 
 def multiply(p: Array, q: Array) -> Array:
-    """Hamilton product ``p (x) q`` in [x, y, z, w] order (apply q first, then p)."""
+    """Hamilton product ``p (x) q`` in [x, y, z, w] order (apply q first, then p):
+    ``[p_w q_v + q_w p_v + p_v x q_v, p_w q_w - p_v . q_v]``, written out per component (numpy's
+    ``cross`` and ``concatenate`` cost more than the arithmetic on the hot paths' small arrays)."""
     p = np.asarray(p, dtype=float)
     q = np.asarray(q, dtype=float)
-    pv, pw = p[..., :3], p[..., 3:4]
-    qv, qw = q[..., :3], q[..., 3:4]
-    vec = pw * qv + qw * pv + np.cross(pv, qv)
-    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    return np.concatenate([vec, w], axis=-1)
+    px, py, pz, pw = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qx, qy, qz, qw = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    out[..., 0] = pw * qx + qw * px + (py * qz - pz * qy)
+    out[..., 1] = pw * qy + qw * py + (pz * qx - px * qz)
+    out[..., 2] = pw * qz + qw * pz + (px * qy - py * qx)
+    out[..., 3] = pw * qw - (px * qx + py * qy + pz * qz)
+    return out
 
 
 def conjugate(q: Array) -> Array:
@@ -47,11 +52,12 @@ def conjugate(q: Array) -> Array:
 def cross_matrix(v: Array) -> Array:
     """The cross-product matrix ``[v x]`` so that ``[v x] u = v x u``; shape (..., 3, 3)."""
     v = np.asarray(v, dtype=float)
-    z = np.zeros(v.shape[:-1])
-    x, y, w = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack(
-        [np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2
-    )
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    out[..., 0, 1], out[..., 0, 2] = -z, y
+    out[..., 1, 0], out[..., 1, 2] = z, -x
+    out[..., 2, 0], out[..., 2, 1] = -y, x
+    return out
 
 
 def rotation_matrix(q: Array) -> Array:
@@ -60,15 +66,15 @@ def rotation_matrix(q: Array) -> Array:
 
 
 def dcm_body_eci(q: Array) -> Array:
-    """The paper's attitude matrix ``A(q)``: maps eci coordinates into body (Eq. 9)."""
+    """The paper's attitude matrix ``A(q)``: maps eci coordinates into body (Eq. 9),
+    ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]``, its diagonal and off-diagonal terms added in place."""
     q = np.asarray(q, dtype=float)
     v, w = q[..., :3], q[..., 3]
-    eye = np.eye(3)
-    return (
-        (w**2 - np.sum(v * v, axis=-1))[..., None, None] * eye
-        + 2.0 * v[..., :, None] * v[..., None, :]
-        - 2.0 * w[..., None, None] * cross_matrix(v)
-    )
+    out = (2.0 * v[..., :, None]) * v[..., None, :]
+    diag = np.einsum("...ii->...i", out)
+    diag += (w**2 - np.sum(v * v, axis=-1))[..., None]
+    out -= (2.0 * w)[..., None, None] * cross_matrix(v)
+    return out
 
 
 def rotate_body_to_eci(q: Array, v_body: Array) -> Array:
