@@ -70,7 +70,7 @@ def dcm_body_eci(q: Array) -> Array:
     ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]``, its diagonal and off-diagonal terms added in place."""
     q = np.asarray(q, dtype=float)
     v, w = q[..., :3], q[..., 3]
-    out = (2.0 * v[..., :, None]) * v[..., None, :]
+    out: Array = (2.0 * v[..., :, None]) * v[..., None, :]
     diag = np.einsum("...ii->...i", out)
     diag += (w**2 - np.sum(v * v, axis=-1))[..., None]
     out -= (2.0 * w)[..., None, None] * cross_matrix(v)
