@@ -50,6 +50,7 @@ from __future__ import annotations
 import abc
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -215,7 +216,8 @@ def run_node(make_node: Callable[[], GraphNode], args: list[str] | None = None) 
 
     The node may expose ``close()`` (always called, also on Ctrl-C and exceptions). Exit status: 0 done
     or interrupted, 1 when the node reports ``failed`` (a non-empty reason), 2 bad parameters (one
-    log line); other exceptions propagate.
+    log line); other exceptions propagate. At the end the node logs the CPU seconds of its
+    process, those of its start-up (imports, rclpy, construction) apart (where a graph's time goes).
     """
     die_with_parent()
     rclpy.init(args=sys.argv if args is None else args)
@@ -223,10 +225,12 @@ def run_node(make_node: Callable[[], GraphNode], args: list[str] | None = None) 
     status = 0
     try:
         node = make_node()
+        startup_cpu_s = time.process_time()
         forever = threading.Event()
         spin_until_done(node, node.done if node.exit_on_end else forever)
         if node.context.ok():
             wait_all_acked(node, node.all_publishers())
+        node.get_logger().info(f"cpu: {time.process_time():.2f} s, of which start-up {startup_cpu_s:.2f} s")
         status = 1 if getattr(node, "failed", "") else 0
     except NodeConfigError as exc:
         print(f"[ERROR] {exc}", file=sys.stderr)
