@@ -147,7 +147,7 @@ def time_cli_help(repeats: int = 3) -> dict[str, Any]:
 NUMBA_PROBE = (
     "import time, numpy as np; t0 = time.perf_counter(); from spin_att_nodes.attitude import dynamics; "
     "dynamics.propagate(np.array([0.0, 0.0, 1.9]), np.linspace(0, 6, 61), np.array([5.2, 5.0, 1.1])); "
-    "print(time.perf_counter() - t0)"
+    "print(time.perf_counter() - t0, time.process_time())"
 )
 
 
@@ -156,9 +156,10 @@ def time_numba() -> dict[str, Any]:
     with the cache that left (warm: loads it), import included."""
     with tempfile.TemporaryDirectory(prefix="spin_att_numba_") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        cold, warm = (float(subprocess.run([sys.executable, "-c", NUMBA_PROBE], capture_output=True, text=True,
-                                           env=env, check=True).stdout) for _ in range(2))
-    return {"cold_s": cold, "warm_s": warm}
+        (cold, cold_cpu), (warm, warm_cpu) = (
+            map(float, subprocess.run([sys.executable, "-c", NUMBA_PROBE], capture_output=True, text=True, env=env,
+                                      check=True).stdout.split()) for _ in range(2))
+    return {"cold_s": cold, "warm_s": warm, "cold_cpu_s": cold_cpu, "warm_cpu_s": warm_cpu}
 
 
 def write_profile(bag: Path, out: Path, params: Path | None, path: Path) -> None:
@@ -317,8 +318,10 @@ def format_results(results: dict[str, Any]) -> str:
     if "cli_help" in results:
         lines.append(f"spin-att --help: {results['cli_help']['wall_s']:.2f} s (best of 3)")
     if "numba" in results:
-        lines.append(f"numba: first propagation in a fresh process {results['numba']['cold_s']:.2f} s with an empty "
-                     f"cache (compile), {results['numba']['warm_s']:.2f} s with the cache (import + load)")
+        nb = results["numba"]
+        lines.append(f"numba: first propagation in a fresh process {nb['cold_s']:.2f} s ({nb['cold_cpu_s']:.2f} CPU s, "
+                     f"the process's whole) with an empty cache (compile), {nb['warm_s']:.2f} s "
+                     f"({nb['warm_cpu_s']:.2f} CPU s) with the cache (import + load)")
     lines.append(f"load average at the start: {results.get('machine', {}).get('load_average', float('nan')):.1f} "
                  f"on {os.cpu_count()} CPUs (a loaded machine depresses every realtime factor)")
     return "\n".join(lines)
