@@ -105,6 +105,11 @@ class MeasurementModel(Protocol):
         """Nuisance parameters eliminated inside the model (for the degrees of freedom)."""
         ...
 
+    def residual(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
+        """The whitened residual of :meth:`whitened` alone (K, R), without the Jacobian (where
+        only costs are needed: the screening of many starts, the consider terms)."""
+        ...
+
     def whitened(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array]:
         """Whitened residual (K, R) and prediction Jacobian (K, R, 6) for candidates q0 (K, 4).
 
@@ -175,17 +180,28 @@ class MagModel:
         return w_n / (w_n.sum() + self.bias_sigma_t**-2)
 
     def whitened(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array]:
+        r_rows, j_rows = self._rows(q0, prop, time_index, jacobian=True)
+        assert j_rows is not None
+        return r_rows, j_rows
+
+    def residual(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
+        return self._rows(q0, prop, time_index, jacobian=False)[0]
+
+    def _rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64],
+              jacobian: bool) -> tuple[Array, Array | None]:
         b = self.predict_body_t(q0, prop, time_index)
-        jac = _chain(quat.cross_matrix(b), prop, time_index)  # (K, M, 3, 6)
+        jac = _chain(quat.cross_matrix(b), prop, time_index) if jacobian else None  # (K, M, 3, 6)
         resid = self.field_body_t - b
         k = resid.shape[0]
         s_r = self.noise_sigma_t[None, :, None]
         if self.bias_sigma_t == 0.0:
-            return (resid / s_r).reshape(k, -1), (jac / s_r[..., None]).reshape(k, -1, N_STATE)
+            return (resid / s_r).reshape(k, -1), None if jac is None else (jac / s_r[..., None]).reshape(k, -1, N_STATE)
         c = self._bias_gain()
         bias = np.einsum("m,kmi->ki", c, resid)
-        jac_bias = np.einsum("m,kmij->kij", c, jac)  # d bias / dx = -jac_bias
         r_rows = np.concatenate([((resid - bias[:, None]) / s_r).reshape(k, -1), -bias / self.bias_sigma_t], 1)
+        if jac is None:
+            return r_rows, None
+        jac_bias = np.einsum("m,kmij->kij", c, jac)  # d bias / dx = -jac_bias
         j_rows = np.concatenate(
             [((jac - jac_bias[:, None]) / s_r[..., None]).reshape(k, -1, N_STATE), -jac_bias / self.bias_sigma_t], 1
         )
@@ -261,6 +277,12 @@ class HciModel:
         scale = 1.0 / (self.timing_sigma_s * np.maximum(np.abs(g_dot), self.min_rate_rad_s))
         jac = _chain(dg[..., None, :], prop, time_index)[..., 0, :]
         return -g * scale, jac * scale[..., None]
+
+    def residual(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
+        g, _, g_dot = self.limb(q0, prop, time_index)
+        scale = 1.0 / (self.timing_sigma_s * np.maximum(np.abs(g_dot), self.min_rate_rad_s))
+        residual: Array = -g * scale
+        return residual
 
     def edge_consistent(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> NDArray[np.bool_]:
         """(K, H) true where the predicted crossing direction matches the measured edge."""
@@ -420,6 +442,11 @@ class _Stack:
         # the node grid already bounds every step by max_step_s
         return propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, math.inf)
 
+    def residual(self, q0: Array, prop: dynamics.Propagation) -> Array:
+        """The stacked whitened residual of :meth:`evaluate` alone (K, R)."""
+        parts = [m.residual(q0, prop, idx) for m, idx in zip(self.models, self.index, strict=True)]
+        return np.concatenate([np.broadcast_to(p, (q0.shape[0], *p.shape[1:])) for p in parts], axis=1)
+
     def evaluate(self, q0: Array, prop: dynamics.Propagation) -> tuple[Array, Array]:
         """Stacked whitened residual (K, R) and Jacobian (K, R, 6)."""
         parts = [m.whitened(q0, prop, idx) for m, idx in zip(self.models, self.index, strict=True)]
@@ -484,7 +511,7 @@ def solve_mag_hci(
     # Screening: uniform q0 at the nominal spin share one propagation.
     w_nom = settings.nominal_omega_rad_s
     q_s = quat.random_uniform(rng, settings.screen_starts)
-    r_s, _ = stack.evaluate(q_s, stack.propagate(w_nom[None]))
+    r_s = stack.residual(q_s, stack.propagate(w_nom[None]))
     order = np.argsort(np.einsum("kr,kr->k", r_s, r_s), kind="stable")[: settings.lm_starts]
     q0, w0, cost, iters = _lm(stack, q_s[order].copy(), np.tile(w_nom, (order.size, 1)), settings.max_iterations)
     best = int(np.argmin(cost))
@@ -495,7 +522,7 @@ def solve_mag_hci(
         angles = 2.0 * math.pi * np.arange(settings.field_rotation_starts) / settings.field_rotation_starts
         turns = quat.from_rotation_vector(angles[:, None] * (axis / np.linalg.norm(axis))[None])
         q_r = quat.normalize(quat.multiply(turns, q0[best][None]))
-        r_r, _ = stack.evaluate(q_r, stack.propagate(w_nom[None]))
+        r_r = stack.residual(q_r, stack.propagate(w_nom[None]))
         # the cheapest turn of each of lm_starts equal sectors (a wrong rate can favour one side)
         sectors = np.array_split(np.arange(angles.size), min(settings.lm_starts, angles.size))
         c_r = np.einsum("kr,kr->k", r_r, r_r)
@@ -532,7 +559,7 @@ def solve_mag_hci(
 def _hci_scores(stack: _Stack, hci: HciModel, q_b: Array, w_b: Array) -> Array:
     """|time residual| in sigmas per crossing; infinite where the predicted edge is wrong."""
     prop = stack.propagate(w_b)
-    r_h, _ = hci.whitened(q_b, prop, stack.index[-1])
+    r_h = hci.residual(q_b, prop, stack.index[-1])
     return np.where(hci.edge_consistent(q_b, prop, stack.index[-1])[0], np.abs(r_h[0]), np.inf)
 
 
@@ -598,7 +625,7 @@ def _consider_shifts(stack: _Stack, q_b: Array, w_b: Array, r0: Array, j0: Array
     shifts = []
     for models, settings in variants:
         s_k = _Stack(models, settings)
-        r_k, _ = s_k.evaluate(q_b, s_k.propagate(w_b))
+        r_k = s_k.residual(q_b, s_k.propagate(w_b))
         shifts.append(np.linalg.solve(n_mat, j0.T @ (r_k[0] - r0)))
     return shifts
 
