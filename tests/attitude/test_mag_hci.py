@@ -118,6 +118,20 @@ def test_whitened_jacobians_match_finite_differences() -> None:
         assert np.abs(j[0] - num).max() < 1e-5 * np.abs(num).max()
 
 
+@pytest.mark.parametrize("bias_sigma_t", [0.0, 2e-7])
+def test_the_residual_only_path_gives_the_whitened_residual_bit_for_bit(bias_sigma_t: float) -> None:
+    """Issue 14: the screening, outlier scores and consider terms use ``residual`` (no Jacobian);
+    it must be exactly ``whitened``'s residual, for many candidates sharing one propagation."""
+    body, _, w0 = _truth(4)
+    mag, hci = _models(body, np.array([3e-8, -9e-8, 1.5e-7]), bias_sigma_t=bias_sigma_t)
+    q = quat.random_uniform(np.random.default_rng(4), 64)
+    stack = mh._Stack([mag, hci], SETTINGS)
+    prop = stack.propagate(w0[None])
+    for model, idx in zip((mag, hci), stack.index, strict=True):
+        assert np.array_equal(model.residual(q, prop, idx), model.whitened(q, prop, idx)[0])
+    assert np.array_equal(stack.residual(q, prop), stack.evaluate(q, prop)[0])
+
+
 def _g(hci: mh.HciModel, q: np.ndarray, w: np.ndarray, t_u: np.ndarray, idx: np.ndarray, dx: np.ndarray) -> np.ndarray:
     """The limb function g at the perturbed state (for central differences)."""
     prop = mh.propagate_two_sided(w + dx[3:], t_u, INERTIA, 0.02)

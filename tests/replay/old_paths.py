@@ -192,3 +192,30 @@ def acquire_gathered(
             )
         )
     return results
+
+
+def multiply_stacked(p: Array, q: Array) -> Array:
+    """Hamilton product ``p (x) q`` as it was: ``np.cross`` and ``np.concatenate``."""
+    p = np.asarray(p, dtype=float)
+    q = np.asarray(q, dtype=float)
+    pv, pw = p[..., :3], p[..., 3:4]
+    qv, qw = q[..., :3], q[..., 3:4]
+    vec = pw * qv + qw * pv + np.cross(pv, qv)
+    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
+    return np.concatenate([vec, w], axis=-1)
+
+
+def cross_matrix_stacked(v: Array) -> Array:
+    """``[v x]`` as it was: nested ``np.stack``."""
+    v = np.asarray(v, dtype=float)
+    z = np.zeros(v.shape[:-1])
+    x, y, w = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([np.stack([z, -w, y], -1), np.stack([w, z, -x], -1), np.stack([-y, x, z], -1)], -2)
+
+
+def dcm_body_eci_stacked(q: Array) -> Array:
+    """``A(q)`` as it was: three full 3x3 terms added."""
+    q = np.asarray(q, dtype=float)
+    v, w = q[..., :3], q[..., 3]
+    return ((w**2 - np.sum(v * v, axis=-1))[..., None, None] * np.eye(3) + 2.0 * v[..., :, None] * v[..., None, :]
+            - 2.0 * w[..., None, None] * cross_matrix_stacked(v))

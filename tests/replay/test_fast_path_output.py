@@ -20,6 +20,7 @@ import pytest
 import old_paths
 from conftest import SMALL_BAG
 from spin_att_nodes.attitude import batch, dynamics, mag_hci
+from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.gnss import acquisition, ephemeris
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline import tracker
@@ -123,3 +124,15 @@ def test_compiled_propagation_equals_the_numpy_loop_it_replaced() -> None:
     fast, ref = dynamics.propagate(w0, t, inertia), old_paths.propagate_numpy(w0, t, inertia)
     for name in ("p", "omega_rad_s", "phi_theta_theta", "phi_theta_omega", "phi_omega_omega"):
         np.testing.assert_allclose(getattr(fast, name), getattr(ref, name), rtol=0, atol=1e-12, err_msg=name)
+
+
+def test_quaternion_helpers_equal_the_stacked_versions_they_replaced_bit_for_bit() -> None:
+    """multiply, cross_matrix and dcm_body_eci written per component give the old results exactly
+    (same operations in the same order), broadcast shapes included."""
+    rng = np.random.default_rng(14)
+    for shape_p, shape_q in (((4,), (4,)), ((8, 300, 4), (300, 4)), ((2048, 4), (2048, 4)), ((3, 1, 4), (1, 120, 4))):
+        p, q = rng.normal(size=shape_p), rng.normal(size=shape_q)
+        assert np.array_equal(quat.multiply(p, q), old_paths.multiply_stacked(p, q))
+        assert np.array_equal(quat.cross_matrix(p[..., :3]), old_paths.cross_matrix_stacked(p[..., :3]))
+        u = quat.normalize(p)
+        assert np.array_equal(quat.dcm_body_eci(u), old_paths.dcm_body_eci_stacked(u))
