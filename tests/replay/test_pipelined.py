@@ -94,3 +94,19 @@ def test_a_dead_worker_is_one_clear_error_and_the_output_is_finalized(tmp_path: 
     # the reply to burst 1 may die unsent with the worker; nothing after burst 2 was written
     assert sum(topic == "/burst_counter/count" for topic, _, _ in written) <= 1
     assert sum(topic == "/rf/bursts" for topic, _, _ in written) <= 1
+
+
+def test_the_worker_numbers_outputs_right_when_earlier_ones_are_gone() -> None:
+    """The worker refers to an output by its place in the reply, found by object identity: an
+    output handed on and dropped must not lend its identity (and so its place) to a later one
+    (seen with tracker,mag_hci in the worker on the 60 s flight: /tf in a different order)."""
+    from spin_att_nodes.io.typestore import msg_type
+    from spin_att_nodes.pipeline.pipelined import _EventLog
+
+    log = _EventLog()
+    for k in range(50):
+        msg = msg_type("std_msgs/msg/String")(data=str(k))
+        log.sink(Output("/x", "std_msgs/msg/String", msg, k))
+        assert log.ref(msg) == k
+        del msg  # the cascade is done with it
+    assert len(log.take()) == 50

@@ -132,9 +132,11 @@ class _EventLog(CauseLog):
         super().__init__(print)
         self.events: list[Event] = []
         self._index: dict[int, int] = {}  # id(output message) -> its place among this reply's outputs
+        self._kept: list[Any] = []  # those messages, alive until the reply is sent: no id is reused
 
     def sink(self, out: Output) -> None:
-        self._index[id(out.msg)] = len(self._index)
+        self._index[id(out.msg)] = len(self._kept)
+        self._kept.append(out.msg)
         self.events.append(("out", out.topic, out.typename, serialize(out.msg, out.typename), out.log_time_ns))
 
     def ref(self, msg: Any) -> int | None:
@@ -145,7 +147,7 @@ class _EventLog(CauseLog):
         self.events.append(("warn", line))
 
     def take(self) -> list[Event]:
-        events, self.events, self._index = self.events, [], {}
+        events, self.events, self._index, self._kept = self.events, [], {}, []
         return events
 
 
