@@ -5,7 +5,9 @@ samples, same bag bytes).
 * :func:`reflection_gain`: a piece's reflected rays as a complex gain, from 65 grid points
   interpolated to every sample, then split again into magnitude and angle;
 * :func:`synthesize`: one satellite-antenna piece at a time, numpy temporaries over the samples;
-* :func:`band_limit`: the Butterworth band-pass by a length-n FFT (n = 130279 is prime: Bluestein).
+* :func:`band_limit`: the Butterworth band-pass by a length-n FFT (n = 130279 is prime: Bluestein);
+* :func:`rigid_body_derivative`: the truth dynamics' derivative with ``numpy.cross`` (and
+  ``numpy.polyfit`` itself for the pieces' polynomials).
 """
 from __future__ import annotations
 
@@ -109,3 +111,15 @@ def band_limit(samples: NDArray[np.generic], sample_rate_hz: float, if_frequency
     gain = 1.0 / np.sqrt(1.0 + (offset / (0.5 * bandwidth_hz)) ** (2 * order))
     shaped = spectrum * gain * np.exp(-2j * np.pi * f * np.asarray(delays_s, dtype=float)[:, None])
     return np.fft.ifft(shaped, axis=-1) if np.iscomplexobj(samples) else np.fft.irfft(shaped, n, axis=-1)
+
+
+def rigid_body_derivative(y: Array, inertia_kg_m2: Array, dissipation_kg_m2_s: float) -> Array:
+    """``sim/rigid_body.derivative`` with ``numpy.cross``."""
+    from spin_att_nodes.attitude import quaternion as quat
+
+    q, omega = y[:4], y[4:]
+    h = inertia_kg_m2 * omega
+    tau = -dissipation_kg_m2_s * (omega - (omega @ h) / (h @ h) * h)
+    omega_dot = (-np.cross(omega, h) + tau) / inertia_kg_m2
+    q_dot = 0.5 * quat.multiply(q, np.concatenate([omega, [0.0]]))
+    return np.concatenate([q_dot, omega_dot])

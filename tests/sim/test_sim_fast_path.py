@@ -21,7 +21,7 @@ import pytest
 from mcap.reader import make_reader
 
 from spin_att_nodes.io.convert import gps_s_to_ns
-from spin_att_nodes.sim import ifgen, simulate
+from spin_att_nodes.sim import ifgen, rigid_body, simulate
 from spin_att_nodes.sim.geometry import BurstSignals, SignalGeometry
 from spin_att_nodes.sim.scenario import Scenario, load_scenario
 
@@ -68,6 +68,18 @@ def test_samples_do_not_depend_on_the_number_of_threads(world: tuple[Scenario, B
         monkeypatch.setattr(ifgen, "_block_pool", lambda: one)
         single = ifgen.synthesize(*args, np.random.default_rng(5))
     np.testing.assert_array_equal(many, single)
+
+
+def test_piece_fit_and_truth_dynamics_equal_numpy_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    nodes = ifgen.lobatto_nodes()
+    for _ in range(500):
+        y = rng.standard_normal(len(nodes)) * 10.0 ** rng.uniform(-3, 8) + rng.uniform(-1e5, 1e5)
+        np.testing.assert_array_equal(ifgen._polyfit(nodes, y), np.polyfit(nodes, y, ifgen.POLY_DEGREE))
+        state = rng.standard_normal(7) * 10.0 ** rng.uniform(-3, 3, 7)
+        inertia, damping = rng.uniform(0.1, 10.0, 3), rng.uniform(0.0, 1.0)
+        np.testing.assert_array_equal(rigid_body.derivative(state, inertia, damping),
+                                      old.rigid_body_derivative(state, inertia, damping))
 
 
 def _messages(bag: Path) -> list[tuple[str, int, bytes]]:

@@ -144,6 +144,24 @@ class SignalPiece:
         return cast(Array, np.polyval(self.chip_coef, self.x(t_rel_s)))
 
 
+@lru_cache(maxsize=4)
+def _fit_matrix(node_x: tuple[float, ...]) -> tuple[Array, Array, float]:
+    """``numpy.polyfit``'s scaled Vandermonde matrix, its column scales and ``rcond`` for the nodes."""
+    x = np.asarray(node_x) + 0.0
+    lhs = np.vander(x, POLY_DEGREE + 1)
+    scale = np.sqrt((lhs * lhs).sum(axis=0))
+    lhs /= scale
+    return lhs, scale, len(x) * float(np.finfo(x.dtype).eps)
+
+
+def _polyfit(node_x: Array, y: Array) -> Array:
+    """``numpy.polyfit(node_x, y, POLY_DEGREE)``: the same least-squares solve on the same matrix
+    (so the same coefficients, bit for bit), the matrix made once per node set."""
+    lhs, scale, rcond = _fit_matrix(tuple(float(v) for v in node_x))
+    c = np.linalg.lstsq(lhs, np.asarray(y) + 0.0, rcond)[0]
+    return c / scale
+
+
 def fit_piece(
     prn: int,
     antenna: int,
@@ -163,10 +181,10 @@ def fit_piece(
     t_mid, half = 0.5 * (t_first + t_last), max(0.5 * (t_last - t_first), 0.5 / sample_rate_hz)
     t_nodes = t_mid + half * node_x
     phase_int = float(np.round(phi_cycles[len(phi_cycles) // 2]))
-    phase_coef = np.polyfit(node_x, phi_cycles - phase_int, POLY_DEGREE)
-    chip_coef = np.polyfit(node_x, CA_CHIP_RATE_HZ * (t_nodes - tau_s), POLY_DEGREE)
+    phase_coef = _polyfit(node_x, phi_cycles - phase_int)
+    chip_coef = _polyfit(node_x, CA_CHIP_RATE_HZ * (t_nodes - tau_s))
     reflections = tuple(
-        (r.relative_amplitude, np.polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(r.excess_delay_s), POLY_DEGREE))
+        (r.relative_amplitude, _polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(r.excess_delay_s)))
         for r in (rays or [])
     )
     return SignalPiece(prn, antenna, n0, n1, t_mid, half, phase_int, phase_coef, chip_coef, float(amplitude), reflections)
@@ -478,7 +496,11 @@ def synthesize(
                   rays.phase_coef, rays.amplitude, rays.delay_chips, rays.phase0_cycles, rays.prn, rays.gain_row,
                   grid_x, rays.grid_abs, rays.grid_cycles, rays.slope_abs, rays.slope_cycles, code, bits,
                   nav_bits.first_bit, stamp_ms, arg, weight)
-            carriers = (lambda e: (e.real, e.imag))(np.exp(1j * arg)) if complex_samples else (np.cos(arg, out=arg),)
+            if complex_samples:
+                phasor = np.exp(1j * arg)  # complex64, as the old path's exp(1j * float32)
+                carriers: tuple[NDArray[np.float32], ...] = (phasor.real, phasor.imag)
+            else:
+                carriers = (np.cos(arg, out=arg),)
             for rail, carrier in zip(rails, carriers, strict=True):
                 accumulate(active, lo, hi, rays.antenna, rays.n0, rays.n1, weight, carrier, rail)
 

@@ -31,7 +31,11 @@ def derivative(y: Array, inertia_kg_m2: Array, dissipation_kg_m2_s: float) -> Ar
     q, omega = y[:4], y[4:]
     h = inertia_kg_m2 * omega
     tau = -dissipation_kg_m2_s * (omega - (omega @ h) / (h @ h) * h)
-    omega_dot = (-np.cross(omega, h) + tau) / inertia_kg_m2
+    # omega x h with numpy.cross's operations (products, then their difference), without its
+    # per-call overhead (the integrator calls this thousands of times)
+    cross = np.array([omega[1] * h[2] - omega[2] * h[1], omega[2] * h[0] - omega[0] * h[2],
+                      omega[0] * h[1] - omega[1] * h[0]])
+    omega_dot = (-cross + tau) / inertia_kg_m2
     q_dot = 0.5 * quat.multiply(q, np.concatenate([omega, [0.0]]))
     return np.concatenate([q_dot, omega_dot])
 
