@@ -96,3 +96,20 @@ def test_bag_is_byte_identical_to_the_old_path(tmp_path: Path, monkeypatch: pyte
     fast, ref = _messages(tmp_path / "fast"), _messages(tmp_path / "old")
     assert sum(topic == "/rf/bursts" for topic, _, _ in ref) == 3
     assert fast == ref
+
+
+def test_a_forked_child_synthesises_with_its_own_threads(world: tuple[Scenario, BurstSignals, ifgen.NavBits]) -> None:
+    import multiprocessing
+
+    sc, burst, nav = world
+    fe = sc.front_end
+    args = (burst.pieces, 2, burst.n_samples, fe.sample_rate_hz, fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav,
+            False)
+    here = ifgen.synthesize(*args, np.random.default_rng(5))  # the parent's pool exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        there = pool.apply_async(_synthesize_in_child, (args,)).get(timeout=120)
+    np.testing.assert_array_equal(here, there)
+
+
+def _synthesize_in_child(args: tuple[object, ...]) -> np.ndarray:
+    return ifgen.synthesize(*args, np.random.default_rng(5))  # type: ignore[arg-type]

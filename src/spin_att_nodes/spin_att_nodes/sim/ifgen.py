@@ -450,8 +450,12 @@ def threads() -> int:
 
 @lru_cache(maxsize=1)
 def _block_pool() -> ThreadPoolExecutor:
-    """The threads of :func:`synthesize`'s blocks (:func:`threads`)."""
+    """The threads of :func:`synthesize`'s blocks (:func:`threads`); a forked child makes its own
+    (the parent's threads do not exist there)."""
     return ThreadPoolExecutor(max_workers=threads())
+
+
+os.register_at_fork(after_in_child=_block_pool.cache_clear)
 
 
 def synthesize(
