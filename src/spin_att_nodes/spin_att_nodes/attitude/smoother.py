@@ -64,9 +64,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import dynamics, pattern, solver
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.attitude.batch import chi2_quantile
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -263,6 +266,13 @@ class SmootherSolution:
     (inertia ratios, misalignment), for :func:`sample`."""
     acceleration_psd_rad2_s3: float = 0.0
     """The process-noise density used (:func:`acceleration_psd`), for :func:`sample`."""
+    nominal_inertia_kg_m2: Array = field(default_factory=lambda: np.eye(3))
+    """The prior (nominal) tensor the dynamics globals are relative to."""
+    dynamics_estimated: tuple[str, ...] = ()
+    """Names of the estimated dynamics globals (the D of the cross covariance), in order."""
+    knot_spacing_s: float = 2.0
+    node_spacing_s: float = 0.05
+    max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
 
     def inertia_ratios(self) -> tuple[Array, Array]:
         """(rho_x, rho_y) and their 2x2 covariance."""
@@ -284,16 +294,471 @@ class StreamSamples:
     the dynamics globals' uncertainty and the process noise over the gap."""
 
 
+ACCELERATION_PSD_FLOOR_RAD2_S3 = 1e-12
+"""Numerical floor of the process noise (a torque-free world): 1.4e-6 rad/s per 2 s, far below any
+rate the phases resolve, so the defects stay finite weights rather than hard constraints."""
+
+DYNAMICS_NAMES = ("inertia_ratio_x", "inertia_ratio_y", "axis_misalignment_x_rad", "axis_misalignment_y_rad",
+                  "axis_misalignment_z_rad")
+FD_STEP = 1e-6
+"""Forward-difference step of the dynamics globals (ratios ~ 4.7, angles in rad)."""
+
+
 def acceleration_psd(settings: SmootherSettings, omega_rad_s: Array) -> float:
     """White angular-acceleration density per body axis ``q_a``, rad^2/s^3 (module docstring).
 
     The nominal dissipation torque ``tau = -c omega_perp`` (``omega_perp``: omega's part normal
-    to ``h = J omega``) gives an angular acceleration of RMS ``a = c |omega_perp| / J_t``
-    (``J_t``: the mean transverse moment) over the given (initial) rates; over one knot
-    interval ``s`` it changes the rate by ``a s``, which a random walk of density
-    ``q = a^2 s`` matches. Plus ``extra_acceleration_psd_rad2_s3``.
+    to ``h = J omega``) gives the angular acceleration ``J^-1 tau``, of mean square ``a^2`` over
+    the given (initial) rates, nearly all of it in the two transverse axes (``a^2 / 2`` each).
+    Over one knot interval ``s`` it changes the rate by about ``a s``; a random walk of
+    density ``q`` per axis changes it by ``sqrt(q s)`` per axis, so ``q = a^2 s / 2``. Plus
+    ``extra_acceleration_psd_rad2_s3``, floored at :data:`ACCELERATION_PSD_FLOOR_RAD2_S3`.
     """
-    raise NotImplementedError("smoother-core: in progress (see /work/wt/SMOOTHER_API.md)")
+    j = dynamics.validate_inertia(settings.inertia_kg_m2)
+    w = np.atleast_2d(np.asarray(omega_rad_s, dtype=float))
+    h = w @ j.T
+    w_perp = w - (np.sum(w * h, axis=1) / np.sum(h * h, axis=1))[:, None] * h
+    acc = -settings.dissipation_coefficient_kg_m2_s * w_perp @ np.linalg.inv(j).T
+    a2 = float(np.mean(np.sum(acc * acc, axis=1))) if w.size else 0.0
+    q = 0.5 * a2 * settings.knot_spacing_s + settings.extra_acceleration_psd_rad2_s3
+    return max(q, ACCELERATION_PSD_FLOOR_RAD2_S3)
+
+
+# --- the inertia parametrisation -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _InertiaFrame:
+    """The nominal tensor's principal frame ``V`` (columns nearest body x, y, z) and moments."""
+
+    axes: Array
+    moments: Array
+
+    @staticmethod
+    def of(inertia_kg_m2: Array) -> _InertiaFrame:
+        j = dynamics.validate_inertia(inertia_kg_m2)
+        lam, vec = np.linalg.eigh(j)
+        order = [int(np.argmax(np.abs(vec[i]))) for i in range(3)]
+        if sorted(order) != [0, 1, 2]:  # degenerate: keep eigh's order
+            order = [0, 1, 2]
+        v = vec[:, order]
+        v = v * np.sign(np.diag(v))[None, :]
+        return _InertiaFrame(v, lam[order])
+
+    def nominal_params(self) -> Array:
+        return np.array([self.moments[0] / self.moments[2], self.moments[1] / self.moments[2], 0.0, 0.0, 0.0])
+
+    def tensor(self, params: Array) -> Array:
+        """``J = V R(alpha) diag(rho_x J_z, rho_y J_z, J_z) R(alpha)^T V^T``."""
+        r = self.axes @ quat.rotation_matrix(quat.from_rotation_vector(params[2:5]))
+        d = self.moments[2] * np.array([params[0], params[1], 1.0])
+        j = (r * d[None, :]) @ r.T
+        return 0.5 * (j + j.T)
+
+    def params_of(self, inertia_kg_m2: Array) -> Array:
+        """(rho_x, rho_y, alpha) of a tensor near the nominal one (inverse of :meth:`tensor`)."""
+        jp = self.axes.T @ dynamics.validate_inertia(inertia_kg_m2) @ self.axes
+        fr = _InertiaFrame.of(jp)
+        rot = fr.axes
+        if np.linalg.det(rot) < 0.0:
+            rot = rot * np.array([1.0, 1.0, -1.0])[None, :]
+        alpha = quat.to_rotation_vector(_quat_from_matrix(rot))
+        return np.array([fr.moments[0] / fr.moments[2], fr.moments[1] / fr.moments[2], *alpha])
+
+
+def _quat_from_matrix(r: Array) -> Array:
+    """Quaternion with ``rotation_matrix(q) = r`` (Shepperd's method, proper rotations)."""
+    tr = float(np.trace(r))
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = np.array([(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s])
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + r[i, i] - r[j, j] - r[k, k], 1e-300))
+        q = np.zeros(4)
+        q[i] = 0.25 * s
+        q[j] = (r[j, i] + r[i, j]) / s
+        q[k] = (r[k, i] + r[i, k]) / s
+        q[3] = (r[k, j] - r[j, k]) / s
+    return quat.normalize(q)
+
+
+# --- the state and the problem ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _State:
+    q: Array
+    """(N, 4) knot attitudes."""
+    omega: Array
+    """(N, 3) knot rates."""
+    bias: Array
+    """(N,) knot line biases, m."""
+    dyn: Array
+    """(5,) rho_x, rho_y, alpha (3)."""
+    pattern: Array
+    """(n,) harmonics, m."""
+
+
+def _flat(prop: dynamics.Propagation) -> dynamics.Propagation:
+    """A (N, G) propagation of N knots on G common offsets as one (N G) history."""
+    n, g = prop.p.shape[:2]
+    return dynamics.Propagation(
+        t_s=np.tile(prop.t_s, n), p=prop.p.reshape(n * g, 4), omega_rad_s=prop.omega_rad_s.reshape(n * g, 3),
+        phi_theta_theta=prop.phi_theta_theta.reshape(n * g, 3, 3), phi_theta_omega=prop.phi_theta_omega.reshape(n * g, 3, 3),
+        phi_omega_omega=prop.phi_omega_omega.reshape(n * g, 3, 3),
+    )
+
+
+class _KnotGrid:
+    """Knot times and the common propagation offsets ``[-s/2 .. s]`` (node spacing), with the
+    nearest knot, node and small remainder of any time."""
+
+    def __init__(self, knot_t_rel_s: Array, settings: SmootherSettings) -> None:
+        s, node = settings.knot_spacing_s, settings.node_spacing_s
+        self.knot_t = knot_t_rel_s
+        self.spacing = s
+        n_back = math.ceil(0.5 * s / node)
+        n_fwd = math.ceil(s / node)
+        self.offsets = np.concatenate([np.linspace(-n_back * node, 0.0, n_back + 1)[:-1], np.linspace(0.0, s, n_fwd + 1)])
+        self.j0 = n_back
+        self.j_end = self.offsets.size - 1
+        self.max_step_s = settings.max_step_s
+
+    def locate(self, t_rel_s: Array) -> tuple[IntArray, IntArray, Array, Array]:
+        """(knot, flat node index, remainder from the node, offset from the knot) of each time."""
+        k = np.clip(np.rint((t_rel_s - self.knot_t[0]) / self.spacing), 0, self.knot_t.size - 1).astype(np.int64)
+        off = t_rel_s - self.knot_t[k]
+        j = np.clip(np.rint(off / (self.offsets[1] - self.offsets[0])).astype(np.int64) + self.j0, 0, self.offsets.size - 1)
+        return k, k * self.offsets.size + j, off - self.offsets[j], off
+
+    def propagate(self, omega: Array, inertia: Array) -> dynamics.Propagation:
+        return dynamics.propagate_two_sided(omega, self.offsets, inertia, self.max_step_s)
+
+
+def _phi6(prop: dynamics.Propagation, j: int | slice) -> Array:
+    """``[[Phi_tt, Phi_tw], [0, Phi_ww]]`` at node(s) ``j`` of a (N, G) propagation, (N, ..., 6, 6)."""
+    tt, tw, ww = prop.phi_theta_theta[:, j], prop.phi_theta_omega[:, j], prop.phi_omega_omega[:, j]
+    top = np.concatenate([tt, tw], axis=-1)
+    bottom = np.concatenate([np.zeros_like(ww), ww], axis=-1)
+    return np.concatenate([top, bottom], axis=-2)
+
+
+def _defect_whitening(grid: _KnotGrid, prop: dynamics.Propagation, q_a: float) -> Array:
+    """``Q_k^-1/2`` (N-1, 6, 6) of the continuity defects: ``Q = q_a int_0^s Phi(s, tau) G G^T
+    Phi(s, tau)^T dtau``, ``Phi(s, tau) = Phi(s) Phi(tau)^-1`` (trapezoid over the forward nodes)."""
+    tau = grid.offsets[grid.j0 :]
+    phi = _phi6(prop, slice(grid.j0, None))[:-1]  # (N-1, F, 6, 6): knots 0..N-2
+    m = np.linalg.solve(np.swapaxes(phi, -1, -2), np.swapaxes(phi[:, -1:], -1, -2))  # (Phi(s) Phi(tau)^-1)^T
+    m = np.swapaxes(m, -1, -2)[..., :, 3:]  # (N-1, F, 6, 3)
+    w = np.zeros(tau.size)
+    w[1:] += 0.5 * np.diff(tau)
+    w[:-1] += 0.5 * np.diff(tau)
+    q = q_a * np.einsum("f,kfia,kfja->kij", w, m, m) + 1e-30 * np.eye(6)
+    return np.linalg.inv(np.linalg.cholesky(q))
+
+
+@dataclass(frozen=True)
+class _Evaluation:
+    """Everything one linearisation produced (besides the Linearization itself)."""
+
+    integers: IntArray
+    residual_m: Array
+    """(M,) fixed residual of every arc (excluded ones too), m."""
+    prop: dynamics.Propagation
+
+
+class _Problem:
+    """The multiple-shooting least squares of one data set (module docstring)."""
+
+    def __init__(self, data: SmootherData, settings: SmootherSettings, knot_t_rel_s: Array) -> None:
+        self.data = data
+        self.settings = settings
+        self.grid = _KnotGrid(knot_t_rel_s, settings)
+        self.frame = _InertiaFrame.of(settings.inertia_kg_m2)
+        self.n_knots = knot_t_rel_s.size
+        self.sigma = np.hypot(data.sigma_m, settings.phase_model_sigma_m)
+        self.k_meas, self.node_meas, self.dt_meas, _ = self.grid.locate(data.t_rel_s)
+        self.used = np.ones(data.n_arcs, dtype=bool)
+        # Dynamics globals: estimated where the knowledge gives them a non-zero prior sigma.
+        f, a = settings.inertia_sigma_fraction, settings.principal_axis_sigma_rad
+        self.dyn_prior = self.frame.nominal_params()
+        rho = self.dyn_prior[:2]
+        prior_cov = np.zeros((5, 5))
+        prior_cov[:2, :2] = f**2 * np.array([[2.0 * rho[0] ** 2, rho[0] * rho[1]], [rho[0] * rho[1], 2.0 * rho[1] ** 2]])
+        prior_cov[2:, 2:] = a**2 * np.eye(3)
+        self.dyn_est = np.flatnonzero(np.diag(prior_cov) > 0.0)
+        sub = prior_cov[np.ix_(self.dyn_est, self.dyn_est)]
+        self.dyn_prior_whitening = np.linalg.inv(np.linalg.cholesky(sub)) if self.dyn_est.size else np.zeros((0, 0))
+        self.n_pattern = pattern.n_coefficients(settings.pattern_degree) if settings.pattern_sigma_m > 0.0 else 0
+        self.pattern_sigma = settings.pattern_sigma_m / math.sqrt(max(self.n_pattern, 1))
+        self.col_globals = N_KNOT * self.n_knots
+        self.n_unknowns = self.col_globals + self.dyn_est.size + self.n_pattern
+        self.q_a = ACCELERATION_PSD_FLOOR_RAD2_S3
+        self.defect_whitening = np.zeros((max(self.n_knots - 1, 0), 6, 6))
+        self.bias_sigma = math.sqrt(settings.line_bias_rw_psd_m2_s * settings.knot_spacing_s)
+
+    def inertia(self, dyn: Array) -> Array:
+        return self.frame.tensor(dyn)
+
+    def set_process_noise(self, x: _State, q_a: float) -> None:
+        """Defect weights at the state ``x`` (held fixed during one LM solve)."""
+        self.q_a = q_a
+        if self.n_knots > 1:
+            self.defect_whitening = _defect_whitening(self.grid, self.grid.propagate(x.omega, self.inertia(x.dyn)), q_a)
+
+    def retract(self, x: _State, dx: Array) -> _State:
+        d = dx[: self.col_globals].reshape(self.n_knots, N_KNOT)
+        dyn = x.dyn.copy()
+        dyn[self.dyn_est] += dx[self.col_globals : self.col_globals + self.dyn_est.size]
+        return _State(
+            q=quat.normalize(quat.multiply(x.q, quat.from_rotation_vector(d[:, :3]))),
+            omega=x.omega + d[:, 3:6],
+            bias=x.bias + d[:, 6],
+            dyn=dyn,
+            pattern=x.pattern + dx[self.col_globals + self.dyn_est.size :],
+        )
+
+    def evaluate(self, x: _State) -> tuple[solver.Linearization, _Evaluation]:
+        """Residual and sparse Jacobian (measurements, defects, priors) with the integers fixed."""
+        d, g = self.data, self.grid
+        inertia = self.inertia(x.dyn)
+        prop = g.propagate(x.omega, inertia)
+        flat = _flat(prop)
+        p_m, phi_tt, phi_tw = dynamics.advance(flat, self.node_meas, self.dt_meas)
+        k = self.k_meas
+        q_t = quat.multiply(x.q[k], p_m)
+        u = quat.rotate_eci_to_body(q_t, d.los_eci)
+        grad = np.cross(d.baseline_body_m, u)  # dh / d dtheta(t)
+        h = np.sum(u * d.baseline_body_m, axis=1) + x.bias[k]
+        y_lm = np.zeros((u.shape[0], 0))
+        if self.n_pattern:
+            y_lm = pattern.real_harmonics(u, self.settings.pattern_degree)
+            p0 = y_lm @ x.pattern
+            h = h + p0
+            for i in range(3):  # d pattern / d dtheta_i: u -> u + u x e_i dtheta_i
+                u_i = u + FD_STEP * np.cross(u, np.eye(3)[i])
+                grad[:, i] += (pattern.real_harmonics(u_i, self.settings.pattern_degree) @ x.pattern - p0) / FD_STEP
+        r_fix = d.z_m - h
+        integers = np.rint(r_fix / d.wavelength_m).astype(np.int64)
+        res_m = r_fix - d.wavelength_m * integers
+        # Dynamics globals by forward differences of the propagation.
+        n_d = self.dyn_est.size
+        dth_meas = np.zeros((k.size, 3, n_d))
+        dth_end = np.zeros((self.n_knots, 3, n_d))
+        dw_end = np.zeros((self.n_knots, 3, n_d))
+        for c, i in enumerate(self.dyn_est):
+            dyn_i = x.dyn.copy()
+            dyn_i[i] += FD_STEP
+            prop_i = g.propagate(x.omega, self.inertia(dyn_i))
+            p_i = dynamics.advance(_flat(prop_i), self.node_meas, self.dt_meas)[0]
+            dth_meas[:, :, c] = quat.attitude_error_body_rad(p_i, p_m) / FD_STEP
+            dth_end[:, :, c] = quat.attitude_error_body_rad(prop_i.p[:, g.j_end], prop.p[:, g.j_end]) / FD_STEP
+            dw_end[:, :, c] = (prop_i.omega_rad_s[:, g.j_end] - prop.omega_rad_s[:, g.j_end]) / FD_STEP
+        rows: list[Array] = []
+        cols: list[Array] = []
+        vals: list[Array] = []
+        resid: list[Array] = []
+        n_row = 0
+        # Measurement rows (used arcs).
+        use = np.flatnonzero(self.used)
+        s_u = self.sigma[use]
+        jac_m = np.concatenate([
+            np.einsum("mi,mij->mj", grad[use], phi_tt[use]), np.einsum("mi,mij->mj", grad[use], phi_tw[use]),
+            np.ones((use.size, 1)), np.einsum("mi,mic->mc", grad[use], dth_meas[use]), y_lm[use],
+        ], axis=1) / s_u[:, None]
+        kc = N_KNOT * k[use]
+        col_m = np.concatenate([kc[:, None] + np.arange(N_KNOT)[None, :],
+                                np.broadcast_to(self.col_globals + np.arange(n_d + self.n_pattern), (use.size, n_d + self.n_pattern))],
+                               axis=1)
+        rows.append(np.repeat(np.arange(use.size), col_m.shape[1]))
+        cols.append(col_m.ravel())
+        vals.append(jac_m.ravel())
+        resid.append(res_m[use] / s_u)
+        n_row += use.size
+        # Continuity defects (knots k -> k + 1).
+        if self.n_knots > 1:
+            n_l = self.n_knots - 1
+            q_pred = quat.multiply(x.q[:-1], prop.p[:-1, g.j_end])
+            e = np.concatenate([quat.attitude_error_body_rad(x.q[1:], q_pred), x.omega[1:] - prop.omega_rad_s[:-1, g.j_end]], 1)
+            de = np.zeros((n_l, 6, 12 + n_d))
+            de[:, :, :6] = -_phi6(prop, g.j_end)[:-1]
+            de[:, :, 6:12] = np.eye(6)
+            de[:, :3, 12:] = -dth_end[:-1]
+            de[:, 3:, 12:] = -dw_end[:-1]
+            wde = self.defect_whitening @ de
+            base = N_KNOT * np.arange(n_l)
+            c_link = np.concatenate([base[:, None] + np.arange(6), base[:, None] + N_KNOT + np.arange(6),
+                                     np.broadcast_to(self.col_globals + np.arange(n_d), (n_l, n_d))], axis=1)
+            r_idx = n_row + 6 * np.arange(n_l)[:, None] + np.arange(6)[None, :]
+            rows.append(np.repeat(r_idx.ravel(), 12 + n_d))
+            cols.append(np.repeat(c_link[:, None, :], 6, axis=1).ravel())
+            vals.append(wde.ravel())
+            resid.append(-np.einsum("kij,kj->ki", self.defect_whitening, e).ravel())
+            n_row += 6 * n_l
+            # Line-bias random walk.
+            rb = n_row + np.arange(n_l)
+            rows.append(np.repeat(rb, 2))
+            cols.append(np.stack([base + 6, base + N_KNOT + 6], 1).ravel())
+            vals.append(np.tile([-1.0, 1.0], n_l) / self.bias_sigma)
+            resid.append(-(x.bias[1:] - x.bias[:-1]) / self.bias_sigma)
+            n_row += n_l
+        # Priors of the globals.
+        if n_d:
+            rows.append(np.repeat(n_row + np.arange(n_d), n_d))
+            cols.append(np.tile(self.col_globals + np.arange(n_d), n_d))
+            vals.append(self.dyn_prior_whitening.ravel())
+            resid.append(-self.dyn_prior_whitening @ (x.dyn - self.dyn_prior)[self.dyn_est])
+            n_row += n_d
+        if self.n_pattern:
+            rows.append(n_row + np.arange(self.n_pattern))
+            cols.append(self.col_globals + n_d + np.arange(self.n_pattern))
+            vals.append(np.full(self.n_pattern, 1.0 / self.pattern_sigma))
+            resid.append(-x.pattern / self.pattern_sigma)
+            n_row += self.n_pattern
+        jac = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
+        lin = solver.Linearization(np.concatenate(resid), jac)
+        return lin, _Evaluation(integers, res_m, prop)
+
+    def linearize(self, x: _State) -> solver.Linearization:
+        return self.evaluate(x)[0]
+
+
+# --- driver ----------------------------------------------------------------------------------
+
+
+def _knot_times(data: SmootherData, settings: SmootherSettings) -> Array:
+    t0, t1 = float(data.t_rel_s.min()), float(data.t_rel_s.max())
+    n = max(2, math.ceil((t1 - t0) / settings.knot_spacing_s - 1e-9) + 1)
+    return t0 + settings.knot_spacing_s * np.arange(n)
+
+
+def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
+    """Knots from the nearest initial state, propagated with the nominal inertia; the line bias
+    from the circular mean of the geometric residuals (mod lambda)."""
+    d = prob.data
+    t_init = np.array([s.t_gps_s for s in initial]) - d.t_ref_gps_s
+    knot_t = prob.grid.knot_t
+    nearest = np.argmin(np.abs(knot_t[:, None] - t_init[None, :]), axis=1)
+    q = np.zeros((knot_t.size, 4))
+    w = np.zeros((knot_t.size, 3))
+    inertia = prob.inertia(prob.dyn_prior)
+    for i in np.unique(nearest):
+        sel = np.flatnonzero(nearest == i)
+        st = initial[int(i)]
+        prop = dynamics.propagate_two_sided(np.asarray(st.omega_rad_s, dtype=float), knot_t[sel] - t_init[i], inertia,
+                                            prob.settings.max_step_s)
+        q[sel] = dynamics.attitude(quat.normalize(np.asarray(st.q, dtype=float)), prop)
+        w[sel] = prop.omega_rad_s
+    q = quat.same_hemisphere(quat.normalize(q))
+    x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern))
+    res = prob.evaluate(x)[1].residual_m + 0.0
+    # z - h (mod lambda): the bias is the circular mean of the residuals on the lambda circle.
+    lam = d.wavelength_m
+    phase = np.angle(np.sum(np.exp(2j * math.pi * res / lam) / prob.sigma**2))
+    return _State(q, w, np.full(knot_t.size, lam * phase / (2.0 * math.pi)), x.dyn, x.pattern)
+
+
+def _selected_inverse(n_mat: sp.csc_matrix, prob: _Problem) -> tuple[Array, Array, Array, Array]:
+    """Blocks of ``N^-1`` by chunked sparse solves (never the whole inverse): per-knot 7x7,
+    knot-dynamics (N, 7, D), and the columns of the globals, first and last bias (n, G + 2)."""
+    import scipy.sparse.linalg as spla
+
+    lu = spla.splu(n_mat)
+    n_k, n_d = prob.n_knots, prob.dyn_est.size
+    knot_blocks = np.zeros((n_k, N_KNOT, N_KNOT))
+    cross = np.zeros((n_k, N_KNOT, n_d))
+    chunk = prob.settings.covariance_chunk_knots
+    for lo in range(0, n_k, chunk):
+        hi = min(lo + chunk, n_k)
+        c = np.arange(N_KNOT * lo, N_KNOT * hi)
+        e = np.zeros((prob.n_unknowns, c.size))
+        e[c, np.arange(c.size)] = 1.0
+        x = lu.solve(e)
+        blk = x[c].reshape(hi - lo, N_KNOT, hi - lo, N_KNOT)
+        knot_blocks[lo:hi] = blk[np.arange(hi - lo), :, np.arange(hi - lo), :]
+        dyn_rows = x[prob.col_globals : prob.col_globals + n_d].reshape(n_d, hi - lo, N_KNOT)
+        cross[lo:hi] = np.transpose(dyn_rows, (1, 2, 0))
+    g_cols = np.concatenate([np.arange(prob.col_globals, prob.n_unknowns), [6, N_KNOT * (n_k - 1) + 6]])
+    e = np.zeros((prob.n_unknowns, g_cols.size))
+    e[g_cols, np.arange(g_cols.size)] = 1.0
+    xg = lu.solve(e)
+    return knot_blocks, cross, xg[g_cols], g_cols
+
+
+def _arc_quality(prob: _Problem, ev: _Evaluation) -> tuple[Array, Array]:
+    """LAMBDA's ratio and bootstrapped success rate of each arc's scalar ILS given the state:
+    float ambiguity ``a = (z - h) / lambda`` of variance ``(sigma / lambda)^2``; best integer
+    at ``|r|``, runner-up at ``lambda - |r|`` (scalar case of :func:`.lambda_.solve`)."""
+    lam = prob.data.wavelength_m
+    r = np.abs(ev.residual_m)
+    with np.errstate(divide="ignore"):
+        ratio = np.where(r > 0.0, ((lam - r) / np.maximum(r, 1e-300)) ** 2, np.inf)
+    sd = prob.sigma / lam
+    from scipy.special import erf
+
+    return ratio, np.asarray(erf(1.0 / (2.0 * math.sqrt(2.0) * sd)), dtype=float)
+
+
+def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluation, iterations: int, converged: bool,
+              reason: str, variance_factor_ok: bool) -> SmootherSolution:
+    d, st = prob.data, prob.settings
+    n_mat, _ = solver.normal_equations(lin)
+    n_rows = lin.residual.size
+    dof = n_rows - prob.n_unknowns
+    cost = lin.cost
+    factor = max(1.0, cost / max(dof, 1)) if variance_factor_ok else 1.0
+    knot_blocks, cross, g_block, g_cols = _selected_inverse(sp.csc_matrix(n_mat), prob)
+    knot_blocks *= factor
+    cross *= factor
+    g_block *= factor
+    n_d, n_p = prob.dyn_est.size, prob.n_pattern
+    # Globals: all 5 dynamics names (held: prior, zero covariance), pattern, derived bias terms.
+    names = [*DYNAMICS_NAMES, *(pattern.harmonic_names(st.pattern_degree) if n_p else []), "line_bias_m", "line_bias_drift_m_s"]
+    span = float(prob.grid.knot_t[-1] - prob.grid.knot_t[0])
+    values = np.concatenate([x.dyn, x.pattern, [x.bias[0], (x.bias[-1] - x.bias[0]) / span]])
+    # Linear map from the solved columns (est dyn, pattern, b_first, b_last) to the names.
+    t_map = np.zeros((len(names), g_cols.size))
+    for c, i in enumerate(prob.dyn_est):
+        t_map[i, c] = 1.0
+    t_map[5 : 5 + n_p, n_d : n_d + n_p] = np.eye(n_p)
+    t_map[-2, -2] = 1.0
+    t_map[-1, -2], t_map[-1, -1] = -1.0 / span, 1.0 / span
+    g_cov = t_map @ g_block @ t_map.T
+    ratio, success = _arc_quality(prob, ev)
+    chi2 = chi2_quantile(st.chi2_probability, max(dof, 1))
+    return SmootherSolution(
+        t_ref_gps_s=d.t_ref_gps_s,
+        eci_epoch_gps_s=d.eci_epoch_gps_s,
+        knot_t_gps_s=d.t_ref_gps_s + prob.grid.knot_t,
+        q=quat.same_hemisphere(x.q),
+        omega_rad_s=x.omega,
+        covariance=knot_blocks[:, :6, :6].copy(),
+        line_bias_m=x.bias,
+        line_bias_sigma_m=np.sqrt(knot_blocks[:, 6, 6]),
+        global_names=tuple(names),
+        global_values=values,
+        global_covariance=0.5 * (g_cov + g_cov.T),
+        inertia_kg_m2=prob.inertia(x.dyn),
+        pattern_degree=st.pattern_degree if n_p else 0,
+        pattern_coefficients_m=x.pattern,
+        arcs=ArcQuality(d.arc_id, d.prn, ev.integers, ev.residual_m, ratio, success, ~prob.used),
+        excluded_arcs=int(np.count_nonzero(~prob.used)),
+        converged=converged,
+        iterations=iterations,
+        cost=cost,
+        dof=dof,
+        chi2_threshold=chi2,
+        status_reason=reason,
+        knot_dynamics_cross_covariance=cross[:, :6, :],
+        acceleration_psd_rad2_s3=prob.q_a,
+        nominal_inertia_kg_m2=dynamics.validate_inertia(st.inertia_kg_m2),
+        dynamics_estimated=tuple(DYNAMICS_NAMES[i] for i in prob.dyn_est),
+        knot_spacing_s=st.knot_spacing_s,
+        node_spacing_s=st.node_spacing_s,
+        max_step_s=st.max_step_s,
+    )
 
 
 def smooth(data: SmootherData, initial: Sequence[InitialState], settings: SmootherSettings) -> SmootherSolution:
@@ -301,21 +766,85 @@ def smooth(data: SmootherData, initial: Sequence[InitialState], settings: Smooth
 
     Args:
         data: every arc of the flight (or of the lag window), one measurement each.
-        initial: converged batch states (at least one), any order; their signs are made
-            consistent and the knots are started from the nearest one by propagation.
+        initial: converged batch states (at least one), any order; their signs need not agree:
+            each knot starts from the nearest one, propagated with the nominal inertia.
         settings: knowledge and tuning.
 
     Raises:
         SmootherError: no data, no initial state, or fewer measurements than unknowns.
     """
-    raise NotImplementedError("smoother-core: in progress (see /work/wt/SMOOTHER_API.md)")
+    if data.n_arcs == 0 or not initial:
+        raise SmootherError("smoother: needs at least one arc and one initial (batch) state")
+    prob = _Problem(data, settings, _knot_times(data, settings))
+    if data.n_arcs <= N_KNOT + prob.dyn_est.size + prob.n_pattern:
+        raise SmootherError(f"smoother: {data.n_arcs} arcs are too few for the unknowns")
+    x = _initial_state(prob, initial)
+    q_a = acceleration_psd(settings, x.omega)
+    lm = solver.LMSettings(max_iterations=settings.max_iterations)
+    threshold = chi2_quantile(settings.outlier_probability, 1)
+    iterations = 0
+    result: solver.LMResult[_State] | None = None
+    for round_ in range(settings.max_outlier_rounds + 2):
+        prob.set_process_noise(x, q_a)
+        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm)
+        x, iterations = result.x, iterations + result.iterations
+        if round_ == 0:
+            continue  # once more with the defect weights at the solution
+        ev = prob.evaluate(x)[1]
+        bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
+        if not bad.any() or round_ > settings.max_outlier_rounds:
+            break
+        prob.used &= ~bad
+    assert result is not None
+    lin, ev = prob.evaluate(x)
+    return _solution(prob, x, lin, ev, iterations, result.converged, "" if result.converged else result.reason, True)
+
+
+def _gap_noise(q_a: float, off_s: Array) -> Array:
+    """Process noise over a gap ``o`` from a knot, (T, 6, 6): ``q_a [[|o|^3/3, sgn(o) o^2/2],
+    [sgn(o) o^2/2, |o|]]`` per axis (the body's rotation over half a knot interval neglected)."""
+    a = np.abs(off_s)
+    blk = q_a * np.stack([np.stack([a**3 / 3.0, np.sign(off_s) * a**2 / 2.0], -1),
+                          np.stack([np.sign(off_s) * a**2 / 2.0, a], -1)], -2)  # (T, 2, 2)
+    return np.einsum("tab,ij->taibj", blk, np.eye(3)).reshape(-1, 6, 6)
 
 
 def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
-    """The continuous stream at ``t_gps_s`` (any order inside or near the knot span): each time
-    propagated from its nearest knot with the estimated inertia, covariance
-    ``Phi P_k Phi^T`` (with the dynamics globals' part) ``+ Q(t - t_k)``."""
-    raise NotImplementedError("smoother-core: in progress (see /work/wt/SMOOTHER_API.md)")
+    """The continuous stream at ``t_gps_s`` (inside or near the knot span): each time propagated
+    from its nearest knot with the estimated inertia, covariance ``Phi P_k Phi^T`` plus the
+    dynamics globals' part (``Phi_g``, forward differences) plus the gap's process noise."""
+    sol = solution
+    t = np.asarray(t_gps_s, dtype=float).reshape(-1)
+    settings = SmootherSettings(inertia_kg_m2=sol.nominal_inertia_kg_m2, knot_spacing_s=sol.knot_spacing_s,
+                                node_spacing_s=sol.node_spacing_s, max_step_s=sol.max_step_s)
+    grid = _KnotGrid(sol.knot_t_gps_s - sol.t_ref_gps_s, settings)
+    k, node, dt, off = grid.locate(t - sol.t_ref_gps_s)
+    frame = _InertiaFrame.of(sol.nominal_inertia_kg_m2)
+    dyn = frame.params_of(sol.inertia_kg_m2)
+    prop = grid.propagate(sol.omega_rad_s, sol.inertia_kg_m2)
+    flat = _flat(prop)
+    p, phi_tt, phi_tw = dynamics.advance(flat, node, dt)
+    w = flat.omega_rad_s[node] + dt[:, None] * dynamics.euler_omega_dot(flat.omega_rad_s[node], sol.inertia_kg_m2)
+    phi = np.zeros((t.size, 6, 6))
+    phi[:, :3, :3], phi[:, :3, 3:], phi[:, 3:, 3:] = phi_tt, phi_tw, flat.phi_omega_omega[node]
+    cov = phi @ sol.covariance[k] @ np.swapaxes(phi, 1, 2)
+    names = sol.dynamics_estimated
+    if names:
+        phi_g = np.zeros((t.size, 6, len(names)))
+        for c, name in enumerate(names):
+            dyn_i = dyn.copy()
+            dyn_i[DYNAMICS_NAMES.index(name)] += FD_STEP
+            flat_i = _flat(grid.propagate(sol.omega_rad_s, frame.tensor(dyn_i)))
+            p_i = dynamics.advance(flat_i, node, dt)[0]
+            phi_g[:, :3, c] = quat.attitude_error_body_rad(p_i, p) / FD_STEP
+            phi_g[:, 3:, c] = (flat_i.omega_rad_s[node] - flat.omega_rad_s[node]) / FD_STEP
+        gi = [sol.global_names.index(n) for n in names]
+        p_g = sol.global_covariance[np.ix_(gi, gi)]
+        c_kg = phi @ sol.knot_dynamics_cross_covariance[k] @ np.swapaxes(phi_g, 1, 2)
+        cov = cov + c_kg + np.swapaxes(c_kg, 1, 2) + phi_g @ p_g @ np.swapaxes(phi_g, 1, 2)
+    cov = cov + _gap_noise(sol.acceleration_psd_rad2_s3, off)
+    q = quat.multiply(sol.q[k], p)
+    return StreamSamples(t, quat.same_hemisphere(quat.normalize(q)), w, 0.5 * (cov + np.swapaxes(cov, 1, 2)))
 
 
 def cramer_rao_bound(
@@ -331,8 +860,18 @@ def cramer_rao_bound(
 
     The truth histories (T,) are interpolated to the knots (slerp, linear); the globals are
     taken at ``inertia_kg_m2`` (the true tensor when known, else the nominal) and a zero pattern;
-    the integers are the true ones (rounding at the truth). The returned solution holds the
-    truth at the knots and the inverse information as its covariance (``iterations = 0``);
-    :func:`sample` gives the bound at any time.
+    the integers are the true ones (rounding at the truth), every arc used. The process noise is
+    that of :func:`smooth` (from the knowledge at the true rates). The returned solution holds
+    the truth at the knots and the inverse information as its covariance (``iterations = 0``,
+    no a-posteriori variance factor); :func:`sample` gives the bound at any time.
     """
-    raise NotImplementedError("smoother-core: in progress (see /work/wt/SMOOTHER_API.md)")
+    prob = _Problem(data, settings, _knot_times(data, settings))
+    t_rel = np.asarray(t_truth_gps_s, dtype=float) - data.t_ref_gps_s
+    knot_t = prob.grid.knot_t
+    q = quat.slerp_history(t_rel, quat.same_hemisphere(np.asarray(q_truth, dtype=float)), knot_t)
+    w = np.stack([np.interp(knot_t, t_rel, np.asarray(omega_truth_rad_s)[:, i]) for i in range(3)], -1)
+    dyn = prob.frame.params_of(inertia_kg_m2) if inertia_kg_m2 is not None else prob.dyn_prior.copy()
+    x = _State(q, w, np.full(knot_t.size, float(line_bias_m)), dyn, np.zeros(prob.n_pattern))
+    prob.set_process_noise(x, acceleration_psd(settings, w))
+    lin, ev = prob.evaluate(x)
+    return _solution(prob, x, lin, ev, 0, True, "Cramér-Rao bound at the given states", False)

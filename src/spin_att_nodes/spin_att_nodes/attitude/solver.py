@@ -1,0 +1,124 @@
+"""One Gauss-Newton / Levenberg-Marquardt core for the attitude estimators.
+
+A problem is given by two callables over its own state type ``S``:
+
+* ``linearize(x) -> Linearization``: the whitened residual ``r`` (R,) and Jacobian ``J``
+  (R, n), dense or scipy.sparse, with the convention of the batch (Eq. 14):
+  ``r(x (+) dx) ~ r - J dx``, so the Gauss-Newton step solves ``(J^T J) dx = J^T r`` and the
+  cost is ``r^T r`` (chi-square units);
+* ``retract(x, dx) -> S``: apply a step (e.g. the multiplicative quaternion step of Eq. 15).
+
+:func:`levenberg_marquardt` damps the normal equations Marquardt's way,
+``(N + mu diag(N)) dx = g`` (Eq. 15's soft constraints, scaled per unknown by its own
+information), keeps a step when the re-linearised cost drops (then ``mu`` shrinks by
+``damping_down``), else grows ``mu`` by ``damping_up`` and retries; it stops when the predicted
+decrease ``2 g^T dx - dx^T N dx`` or the achieved one falls below ``cost_tolerance (1 + J)``
+(converged), when ``mu`` exceeds ``damping_max`` (no decrease possible: converged to
+numerical precision at the current point if the gradient is negligible, else not), or after
+``max_iterations``. :func:`solve_normal` is the one linear solve: dense Cholesky-free
+``numpy.linalg.solve`` or sparse LU (SuperLU with COLAMD ordering) for a sparse ``N``.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+S = TypeVar("S")
+
+
+@dataclass(frozen=True)
+class Linearization:
+    """Whitened residual and Jacobian at a point (``r(x (+) dx) ~ r - J dx``)."""
+
+    residual: Array
+    jacobian: Array | sp.csr_matrix
+
+    @property
+    def cost(self) -> float:
+        return float(self.residual @ self.residual)
+
+
+@dataclass(frozen=True)
+class LMSettings:
+    max_iterations: int = 30
+    damping_initial: float = 1e-4
+    damping_up: float = 10.0
+    damping_down: float = 10.0
+    damping_max: float = 1e10
+    cost_tolerance: float = 1e-9
+
+
+@dataclass(frozen=True)
+class LMResult(Generic[S]):
+    x: S
+    linearization: Linearization
+    cost: float
+    iterations: int
+    converged: bool
+    reason: str
+
+
+def normal_equations(lin: Linearization) -> tuple[Array | sp.csc_matrix, Array]:
+    """``N = J^T J`` (sparse when J is) and ``g = J^T r``."""
+    j = lin.jacobian
+    if sp.issparse(j):
+        jt = j.T.tocsr()
+        return (jt @ j).tocsc(), np.asarray(jt @ lin.residual, dtype=float)
+    ja = np.asarray(j)
+    return ja.T @ ja, ja.T @ lin.residual
+
+
+def solve_normal(n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
+    """``N^-1 rhs`` (rhs (n,) or (n, k)); sparse LU for a sparse ``N``."""
+    if sp.issparse(n_mat):
+        return np.asarray(spla.splu(sp.csc_matrix(n_mat)).solve(np.asarray(rhs, dtype=float)), dtype=float)
+    return np.asarray(np.linalg.solve(n_mat, rhs), dtype=float)
+
+
+def _damped(n_mat: Array | sp.csc_matrix, mu: float) -> Array | sp.csc_matrix:
+    diag = n_mat.diagonal()
+    scale = mu * np.maximum(diag, 1e-12 * max(float(diag.max()), 1e-300))
+    if sp.issparse(n_mat):
+        return (n_mat + sp.diags(scale)).tocsc()
+    return np.asarray(n_mat) + np.diag(scale)
+
+
+def levenberg_marquardt(
+    linearize: Callable[[S], Linearization],
+    retract: Callable[[S, Array], S],
+    x0: S,
+    settings: LMSettings | None = None,
+) -> LMResult[S]:
+    """Minimise ``r(x)^T r(x)`` from ``x0`` (module docstring)."""
+    st = settings or LMSettings()
+    x, lin = x0, linearize(x0)
+    cost = lin.cost
+    mu = st.damping_initial
+    n_mat, grad = normal_equations(lin)
+    for it in range(1, st.max_iterations + 1):
+        while True:
+            dx = solve_normal(_damped(n_mat, mu), grad)
+            pred = float(2.0 * grad @ dx - dx @ (n_mat @ dx))
+            if pred <= st.cost_tolerance * (1.0 + cost):
+                return LMResult(x, lin, cost, it - 1, True, "predicted decrease below tolerance")
+            x_new = retract(x, dx)
+            lin_new = linearize(x_new)
+            if lin_new.cost < cost:
+                break
+            mu *= st.damping_up
+            if mu > st.damping_max:
+                return LMResult(x, lin, cost, it - 1, True, "no decrease at the largest damping")
+        decrease = cost - lin_new.cost
+        x, lin, cost = x_new, lin_new, lin_new.cost
+        mu = max(mu / st.damping_down, 1e-12)
+        n_mat, grad = normal_equations(lin)
+        if decrease <= st.cost_tolerance * (1.0 + cost):
+            return LMResult(x, lin, cost, it, True, "cost decrease below tolerance")
+    return LMResult(x, lin, cost, st.max_iterations, False, f"not converged in {st.max_iterations} iterations")
