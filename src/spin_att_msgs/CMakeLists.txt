@@ -34,6 +34,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SatTrack.msg"
   "msg/DiffPhase.msg"
   "msg/AttitudeBatch.msg"
+  "msg/SmoothedSolution.msg"
   "msg/EndOfStream.msg"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )

@@ -33,6 +33,7 @@ setup(
             "attitude = spin_att_nodes.nodes.attitude:main",
             "mag_hci = spin_att_nodes.nodes.mag_hci:main",
             "attitude_joint = spin_att_nodes.nodes.attitude_joint:main",
+            "attitude_smoother = spin_att_nodes.nodes.attitude_smoother:main",
             "frames = spin_att_nodes.nodes.frames:main",
         ],
     },

@@ -140,3 +140,28 @@ attitude_joint:                          # the joint GPS + magnetometer + HCI ba
     hci_boresight_sigma_deg: 0.3
     hci_horizon_sigma_m: 4637.0
     hci_timing_bias_sigma_s: 0.002
+
+attitude_smoother:                       # the flight-long smoother (issue 13): one solution over every single difference
+  ros__parameters:
+    inertia_kg_m2: [5.2, 5.0, 1.1]       # nominal, as for attitude; the ratios and axes are estimated from the prior below
+    inertia_sigma_fraction: 0.03         # knowledge.inertia_sigma_fraction: prior of each principal moment
+    principal_axis_sigma_deg: 0.3        # knowledge.principal_axis_misalignment_sigma_deg: prior per axis
+    dissipation_coefficient_kg_m2_s: 0.01  # nominal boom dissipation (rigid_body section): sets the process noise
+    extra_acceleration_psd_rad2_s3: 0.0
+    line_bias_rw_psd_m2_s: 5.0e-8
+    pattern_degree: 4                    # differential phase pattern: real harmonics of degrees 2..4
+    pattern_sigma_m: 0.004               # knowledge.phase_pattern_sigma_m: prior RMS of the pattern
+    phase_model_sigma_m: 0.004           # knowledge.phase_pattern_sigma_m: white model error per arc, as for attitude
+    knot_spacing_s: 2.0
+    node_spacing_s: 0.05
+    max_step_s: 0.1
+    max_iterations: 30
+    max_outlier_rounds: 4
+    outlier_probability: 0.999
+    chi2_probability: 0.999
+    covariance_chunk_knots: 64
+    arc_reduction: mean                  # as for attitude
+    sample_correlation_time_s: 0.004
+    output_rate_hz: 20.0
+    lag_s: 0.0                           # 0: the whole flight at the end of the input; > 0: segments of this length
+    lag_overlap_s: 10.0

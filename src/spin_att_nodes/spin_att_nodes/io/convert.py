@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spin_att_nodes.attitude.smoother import ArcQuality, SmootherSolution
 from spin_att_nodes.gnss.ephemeris import Ephemeris
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 
@@ -182,3 +183,107 @@ def rf_burst_samples(msg: Any) -> NDArray[np.int8]:
             f"{n_ant} antennas x {n} samples x {per}"
         )
     return data.reshape((n_ant, n, 2) if per == 2 else (n_ant, n))
+
+
+SMOOTHED_SOLUTION = "spin_att_msgs/msg/SmoothedSolution"
+
+
+def _f64(values: Any) -> NDArray[np.float64]:
+    return np.asarray(values, dtype=float)
+
+
+def smoothed_solution_to_msg(sol: SmootherSolution, stream_ns: tuple[int, int], num_satellites: int) -> Any:
+    """A typestore ``spin_att_msgs/msg/SmoothedSolution`` of a smoother solution (header at its
+    first knot, frame "eci"); ``stream_ns`` = [first, end) GPS ns of the stream it publishes."""
+    t0_ns = gps_s_to_ns(float(sol.knot_t_gps_s[0]))
+    q_cls, v_cls = msg_type("geometry_msgs/msg/Quaternion"), msg_type("geometry_msgs/msg/Vector3")
+    arcs = sol.arcs
+    used = ~arcs.excluded
+    f64, u32 = np.float64, np.uint32
+    return msg_type(SMOOTHED_SOLUTION)(
+        header=header(t0_ns, "eci"),
+        eci_epoch_gps_s=float(sol.eci_epoch_gps_s),
+        stream_start_rel_s=(stream_ns[0] - t0_ns) / NS_PER_S,
+        stream_end_rel_s=(stream_ns[1] - t0_ns) / NS_PER_S,
+        knot_rel_s=np.asarray(sol.knot_t_gps_s - ns_to_gps_s(t0_ns), dtype=f64),
+        knot_q=[q_cls(x=q[0], y=q[1], z=q[2], w=q[3]) for q in np.asarray(sol.q, dtype=float)],
+        knot_omega_body_rad_s=[v_cls(x=w[0], y=w[1], z=w[2]) for w in np.asarray(sol.omega_rad_s, dtype=float)],
+        knot_covariance=np.asarray(sol.covariance, dtype=f64).reshape(-1),
+        line_bias_m=np.asarray(sol.line_bias_m, dtype=f64),
+        line_bias_sigma_m=np.asarray(sol.line_bias_sigma_m, dtype=f64),
+        global_names=list(sol.global_names),
+        global_values=np.asarray(sol.global_values, dtype=f64),
+        global_covariance=np.asarray(sol.global_covariance, dtype=f64).reshape(-1),
+        inertia_kg_m2=np.asarray(sol.inertia_kg_m2, dtype=f64).reshape(9),
+        nominal_inertia_kg_m2=np.asarray(sol.nominal_inertia_kg_m2, dtype=f64).reshape(9),
+        pattern_degree=int(sol.pattern_degree),
+        pattern_coefficients_m=np.asarray(sol.pattern_coefficients_m, dtype=f64),
+        dynamics_estimated=list(sol.dynamics_estimated),
+        knot_dynamics_cross_covariance=np.asarray(sol.knot_dynamics_cross_covariance, dtype=f64).reshape(-1),
+        acceleration_psd_rad2_s3=float(sol.acceleration_psd_rad2_s3),
+        knot_spacing_s=float(sol.knot_spacing_s),
+        node_spacing_s=float(sol.node_spacing_s),
+        max_step_s=float(sol.max_step_s),
+        arc_prns=np.asarray(arcs.prn, dtype=np.uint8),
+        arc_ids=np.asarray(arcs.arc_id, dtype=u32),
+        integer_ambiguities=np.asarray(arcs.integer, dtype=np.int32),
+        arc_ratio=np.asarray(arcs.ratio, dtype=f64),
+        arc_success_rate=np.asarray(arcs.success_rate, dtype=f64),
+        arc_excluded=np.asarray(arcs.excluded, dtype=bool),
+        arc_residual_m=np.asarray(arcs.residual_m, dtype=f64),
+        min_ratio=float(np.min(arcs.ratio[used])) if used.any() else float("nan"),
+        success_rate=float(np.prod(arcs.success_rate[used])) if used.any() else float("nan"),
+        excluded_arcs=int(sol.excluded_arcs),
+        num_measurements=int(used.sum()),
+        num_satellites=int(num_satellites),
+        cost=float(sol.cost),
+        dof=max(int(sol.dof), 0),
+        chi2_threshold=float(sol.chi2_threshold),
+        iterations=int(sol.iterations),
+        converged=bool(sol.converged),
+        status_reason=str(sol.status_reason),
+    )
+
+
+def smoothed_solution_from_msg(msg: Any) -> SmootherSolution:
+    """The :class:`SmootherSolution` a SmoothedSolution message holds (what
+    :func:`spin_att_nodes.attitude.smoother.sample` needs to give the stream's covariance)."""
+    t0 = ns_to_gps_s(stamp_ns(msg))
+    n, g = len(msg.knot_rel_s), len(msg.global_names)
+    names_d = tuple(str(s) for s in msg.dynamics_estimated)
+    return SmootherSolution(
+        t_ref_gps_s=t0,
+        eci_epoch_gps_s=float(msg.eci_epoch_gps_s),
+        knot_t_gps_s=t0 + _f64(msg.knot_rel_s),
+        q=np.array([[q.x, q.y, q.z, q.w] for q in msg.knot_q], dtype=float).reshape(n, 4),
+        omega_rad_s=np.array([[w.x, w.y, w.z] for w in msg.knot_omega_body_rad_s], dtype=float).reshape(n, 3),
+        covariance=_f64(msg.knot_covariance).reshape(n, 6, 6),
+        line_bias_m=_f64(msg.line_bias_m),
+        line_bias_sigma_m=_f64(msg.line_bias_sigma_m),
+        global_names=tuple(str(s) for s in msg.global_names),
+        global_values=_f64(msg.global_values),
+        global_covariance=_f64(msg.global_covariance).reshape(g, g),
+        inertia_kg_m2=_f64(msg.inertia_kg_m2).reshape(3, 3),
+        pattern_degree=int(msg.pattern_degree),
+        pattern_coefficients_m=_f64(msg.pattern_coefficients_m),
+        arcs=ArcQuality(
+            arc_id=np.asarray(msg.arc_ids, dtype=np.int64), prn=np.asarray(msg.arc_prns, dtype=np.int64),
+            integer=np.asarray(msg.integer_ambiguities, dtype=np.int64), residual_m=_f64(msg.arc_residual_m),
+            ratio=_f64(msg.arc_ratio), success_rate=_f64(msg.arc_success_rate),
+            excluded=np.asarray(msg.arc_excluded, dtype=bool),
+        ),
+        excluded_arcs=int(msg.excluded_arcs),
+        converged=bool(msg.converged),
+        iterations=int(msg.iterations),
+        cost=float(msg.cost),
+        dof=int(msg.dof),
+        chi2_threshold=float(msg.chi2_threshold),
+        status_reason=str(msg.status_reason),
+        knot_dynamics_cross_covariance=_f64(msg.knot_dynamics_cross_covariance).reshape(n, 6, len(names_d)),
+        acceleration_psd_rad2_s3=float(msg.acceleration_psd_rad2_s3),
+        nominal_inertia_kg_m2=_f64(msg.nominal_inertia_kg_m2).reshape(3, 3),
+        dynamics_estimated=names_d,
+        knot_spacing_s=float(msg.knot_spacing_s),
+        node_spacing_s=float(msg.node_spacing_s),
+        max_step_s=float(msg.max_step_s),
+    )

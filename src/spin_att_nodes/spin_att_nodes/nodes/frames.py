@@ -2,14 +2,14 @@
 
 | topic | type | direction | meaning |
 |---|---|---|---|
-| ``/attitude/quaternion``, ``.../mag_hci/quaternion``, ``.../joint/quaternion``, ``/truth/attitude`` | QuaternionStamped | in | attitudes |
+| ``/attitude/quaternion``, ``.../mag_hci/quaternion``, ``.../joint/quaternion``, ``.../smoothed/quaternion``, ``/truth/attitude`` | QuaternionStamped | in | attitudes |
 | ``/rf/bursts``, ``/hci/crossings`` | spin_att_msgs/RfBurst, HorizonCrossing | in | antenna positions, HCI boresight |
-| ``/tf`` | tf2_msgs/TFMessage | out | ``eci -> body``, ``body_mag_hci``, ``body_joint``, ``body_truth`` |
+| ``/tf`` | tf2_msgs/TFMessage | out | ``eci -> body``, ``body_mag_hci``, ``body_joint``, ``body_smoothed``, ``body_truth`` |
 | ``/tf_static`` | tf2_msgs/TFMessage | out | transient-local: ``body -> antenna_<id>``, ``body -> hci`` |
 | ``/frames/end`` | spin_att_msgs/EndOfStream | out | end of stream |
 
 Parameters: ``upstream`` (default: the producers of every input topic, ``attitude_joint``
-included: run by hand without it, give ``upstream:=[replay, attitude, mag_hci]``).
+included: run by hand without it, give ``upstream:=[replay, attitude, mag_hci, attitude_smoother]``).
 """
 from __future__ import annotations
 

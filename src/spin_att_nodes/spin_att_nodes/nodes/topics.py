@@ -26,6 +26,9 @@ PRODUCERS: dict[str, str] = {
     "/attitude/joint/batch": "attitude_joint",
     "/attitude/joint/quaternion": "attitude_joint",
     "/attitude/joint/angular_velocity": "attitude_joint",
+    "/attitude/smoothed/solution": "attitude_smoother",
+    "/attitude/smoothed/quaternion": "attitude_smoother",
+    "/attitude/smoothed/angular_velocity": "attitude_smoother",
     "/tf": "frames",
     "/tf_static": "frames",
 }
@@ -52,6 +55,9 @@ TOPIC_TYPES: dict[str, str] = {
     "/attitude/joint/batch": "spin_att_msgs/msg/AttitudeBatch",
     "/attitude/joint/quaternion": "geometry_msgs/msg/QuaternionStamped",
     "/attitude/joint/angular_velocity": "geometry_msgs/msg/Vector3Stamped",
+    "/attitude/smoothed/solution": "spin_att_msgs/msg/SmoothedSolution",
+    "/attitude/smoothed/quaternion": "geometry_msgs/msg/QuaternionStamped",
+    "/attitude/smoothed/angular_velocity": "geometry_msgs/msg/Vector3Stamped",
     "/tf": "tf2_msgs/msg/TFMessage",
     "/tf_static": "tf2_msgs/msg/TFMessage",
 }

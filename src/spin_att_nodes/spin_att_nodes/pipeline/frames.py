@@ -5,6 +5,7 @@
 | ``/attitude/quaternion`` | geometry_msgs/QuaternionStamped | in | -> ``eci -> body`` |
 | ``/attitude/mag_hci/quaternion`` | geometry_msgs/QuaternionStamped | in | -> ``eci -> body_mag_hci`` |
 | ``/attitude/joint/quaternion`` | geometry_msgs/QuaternionStamped | in | -> ``eci -> body_joint`` |
+| ``/attitude/smoothed/quaternion`` | geometry_msgs/QuaternionStamped | in | -> ``eci -> body_smoothed`` |
 | ``/truth/attitude`` | geometry_msgs/QuaternionStamped | in | -> ``eci -> body_truth`` (simulated bags) |
 | ``/rf/bursts`` | spin_att_msgs/RfBurst | in | the first burst's antenna positions -> ``body -> antenna_<id>`` |
 | ``/hci/crossings`` | spin_att_msgs/HorizonCrossing | in | the first crossing's boresight -> ``body -> hci`` |
@@ -47,6 +48,7 @@ BODY_FRAMES: dict[str, str] = {
     "/attitude/quaternion": "body",
     "/attitude/mag_hci/quaternion": "body_mag_hci",
     "/attitude/joint/quaternion": "body_joint",
+    "/attitude/smoothed/quaternion": "body_smoothed",
     "/truth/attitude": "body_truth",
 }
 """Attitude topic -> the child frame of its ``eci -> child`` transforms."""

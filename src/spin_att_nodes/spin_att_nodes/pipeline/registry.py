@@ -57,6 +57,7 @@ GRAPH: tuple[StageSpec, ...] = (
     StageSpec("mag_hci", "spin_att_nodes.pipeline.mag_hci", "MagHciStage", "MagHciConfig", optional=True),
     StageSpec("attitude_joint", "spin_att_nodes.pipeline.mag_hci", "JointAttitudeStage", "JointAttitudeConfig",
               optional=True, default=False),
+    StageSpec("attitude_smoother", "spin_att_nodes.pipeline.smoother", "SmootherStage", "SmootherConfig"),
     StageSpec("frames", "spin_att_nodes.pipeline.frames", "FramesStage", "FramesConfig"),
 )
 """The stage nodes between replay and record, in graph order (each consumes only earlier outputs)."""

@@ -67,6 +67,15 @@ def estimator_params(sc: Scenario) -> dict[str, dict[str, Any]]:
         "attitude": {**dynamics, **phases},
         "mag_hci": {**dynamics, **sensors},
         "attitude_joint": {**dynamics, **phases, **sensors},
+        "attitude_smoother": {
+            "inertia_kg_m2": inertia,
+            "inertia_sigma_fraction": kn.inertia_sigma_fraction,
+            "principal_axis_sigma_deg": kn.principal_axis_misalignment_sigma_deg,
+            "dissipation_coefficient_kg_m2_s": (sc.rigid_body.dissipation_coefficient_kg_m2_s
+                                                if sc.rigid_body.dissipation_enabled else 0.0),
+            "pattern_sigma_m": kn.phase_pattern_sigma_m,
+            "phase_model_sigma_m": kn.phase_pattern_sigma_m,
+        },
     }
 
 
