@@ -2,7 +2,7 @@
 
 | topic | type | direction | meaning |
 |---|---|---|---|
-| ``/attitude/quaternion``, ``.../mag_hci/quaternion``, ``.../joint/quaternion``, ``.../smoothed/quaternion``, ``/truth/attitude`` | QuaternionStamped | in | attitudes |
+| ``/attitude/quaternion``, ``.../mag_hci/...``, ``.../joint/...``, ``.../smoothed/...``, ``/truth/attitude`` | QuaternionStamped | in | attitudes |
 | ``/rf/bursts``, ``/hci/crossings`` | spin_att_msgs/RfBurst, HorizonCrossing | in | antenna positions, HCI boresight |
 | ``/tf`` | tf2_msgs/TFMessage | out | ``eci -> body``, ``body_mag_hci``, ``body_joint``, ``body_smoothed``, ``body_truth`` |
 | ``/tf_static`` | tf2_msgs/TFMessage | out | transient-local: ``body -> antenna_<id>``, ``body -> hci`` |

@@ -37,6 +37,7 @@ without a single usable arc publishes nothing and says so in one line (``causes`
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -156,7 +157,7 @@ class SmootherConfig:
 
 
 @dataclass(frozen=True)
-class _Arc:
+class Arc:
     """One DiffPhase message reduced to its one measurement."""
 
     stamp_gps_s: float
@@ -169,6 +170,42 @@ class _Arc:
     arc_id: int
     wavelength_m: float
     eci_epoch_gps_s: float
+
+
+def reduce_arc(msg: Any, config: SmootherConfig) -> Arc | None:
+    """One DiffPhase message as its one measurement (``arc_reduction``, as the batch stage), None
+    when it is unusable (:func:`.attitude._usable`, or a bad eci epoch or wavelength)."""
+    if not _usable(msg) or not math.isfinite(float(msg.eci_epoch_gps_s)) or not float(msg.wavelength_m) > 0.0:
+        return None
+    t_stamp = ns_to_gps_s(stamp_ns(msg))
+    t_rel = np.asarray(msg.t_rel_s, dtype=float)
+    t_w, z_w, sigma_w = ARC_REDUCTIONS[config.arc_reduction](
+        t_rel, np.asarray(msg.single_diff_range_m, dtype=float), np.asarray(msg.sigma_m, dtype=float),
+        config.sample_correlation_time_s,
+    )
+    return Arc(
+        stamp_gps_s=t_stamp, t_gps_s=t_stamp + float(t_w), z_m=float(z_w), sigma_m=float(sigma_w),
+        los_eci=np.asarray(msg.los_eci, dtype=float), baseline_body_m=np.asarray(msg.baseline_body_m, dtype=float),
+        prn=int(msg.prn), arc_id=int(msg.arc_id), wavelength_m=float(msg.wavelength_m),
+        eci_epoch_gps_s=float(msg.eci_epoch_gps_s),
+    )
+
+
+def smoother_data(arcs: Sequence[Arc]) -> smoother.SmootherData:
+    """The smoother's data of reduced arcs (one eci frame: the first arc's), times from the first arc's stamp."""
+    t_ref = arcs[0].stamp_gps_s
+    return smoother.SmootherData(
+        t_ref_gps_s=t_ref,
+        t_rel_s=np.array([a.t_gps_s - t_ref for a in arcs]),
+        z_m=np.array([a.z_m for a in arcs]),
+        sigma_m=np.array([a.sigma_m for a in arcs]),
+        los_eci=np.array([a.los_eci for a in arcs]).reshape(-1, 3),
+        baseline_body_m=np.array([a.baseline_body_m for a in arcs]).reshape(-1, 3),
+        prn=np.array([a.prn for a in arcs], dtype=np.int64),
+        arc_id=np.array([a.arc_id for a in arcs], dtype=np.int64),
+        wavelength_m=arcs[0].wavelength_m,
+        eci_epoch_gps_s=arcs[0].eci_epoch_gps_s,
+    )
 
 
 class SmootherStage:
@@ -185,7 +222,7 @@ class SmootherStage:
     def __init__(self, config: SmootherConfig | None = None) -> None:
         self.config = config or SmootherConfig()
         self._settings = self.config.settings()
-        self._arcs: list[_Arc] = []
+        self._arcs: list[Arc] = []
         self._starts: list[tuple[float, np.ndarray, np.ndarray, float]] = []  # (t0, q0, omega0, eci epoch)
         self._anchor_ns: int | None = None  # the first arc's stamp: origin of the segments and the stream grid
         self._last_arc_s = -math.inf
@@ -211,7 +248,7 @@ class SmootherStage:
             if self._anchor_ns is None:
                 self._anchor_ns = t_ns
             self._last_arc_s = max(self._last_arc_s, t_s)
-            self._add_arc(t_s, msg)
+            self._add_arc(msg)
         out: list[Output] = []
         while self.config.lag_s > 0.0 and self._anchor_ns is not None:
             _, end = self._segment_span(self._segment)
@@ -234,21 +271,12 @@ class SmootherStage:
             out.extend(self._solve_segment(last=self._segment_span(self._segment + 1)[0] > self._last_arc_s))
         return out
 
-    def _add_arc(self, t_stamp: float, msg: Any) -> None:
-        if not _usable(msg) or not math.isfinite(float(msg.eci_epoch_gps_s)) or not float(msg.wavelength_m) > 0.0:
+    def _add_arc(self, msg: Any) -> None:
+        arc = reduce_arc(msg, self.config)
+        if arc is None:
             self._dropped += 1
-            return
-        t_rel = np.asarray(msg.t_rel_s, dtype=float)
-        t_w, z_w, sigma_w = ARC_REDUCTIONS[self.config.arc_reduction](
-            t_rel, np.asarray(msg.single_diff_range_m, dtype=float), np.asarray(msg.sigma_m, dtype=float),
-            self.config.sample_correlation_time_s,
-        )
-        self._arcs.append(_Arc(
-            stamp_gps_s=t_stamp, t_gps_s=t_stamp + float(t_w), z_m=float(z_w), sigma_m=float(sigma_w),
-            los_eci=np.asarray(msg.los_eci, dtype=float), baseline_body_m=np.asarray(msg.baseline_body_m, dtype=float),
-            prn=int(msg.prn), arc_id=int(msg.arc_id), wavelength_m=float(msg.wavelength_m),
-            eci_epoch_gps_s=float(msg.eci_epoch_gps_s),
-        ))
+        else:
+            self._arcs.append(arc)
 
     def _segment_span(self, k: int) -> tuple[float, float]:
         assert self._anchor_ns is not None
@@ -268,7 +296,7 @@ class SmootherStage:
             return []
         return self._solve(arcs, starts, start, math.inf if last else end)
 
-    def _solve(self, arcs: list[_Arc], starts: list[tuple[float, np.ndarray, np.ndarray, float]],
+    def _solve(self, arcs: list[Arc], starts: list[tuple[float, np.ndarray, np.ndarray, float]],
                stream_from_s: float, stream_to_s: float) -> list[Output]:
         """Solve over ``arcs`` and publish the solution and its stream within [from, to)."""
         epoch = arcs[0].eci_epoch_gps_s
@@ -276,19 +304,8 @@ class SmootherStage:
         if other:
             self.causes.append(f"{self.name}: {other} arcs in another eci frame than the first arc's dropped")
             arcs = [a for a in arcs if a.eci_epoch_gps_s == epoch]
-        t_ref = arcs[0].stamp_gps_s
-        data = smoother.SmootherData(
-            t_ref_gps_s=t_ref,
-            t_rel_s=np.array([a.t_gps_s - t_ref for a in arcs]),
-            z_m=np.array([a.z_m for a in arcs]),
-            sigma_m=np.array([a.sigma_m for a in arcs]),
-            los_eci=np.array([a.los_eci for a in arcs]).reshape(-1, 3),
-            baseline_body_m=np.array([a.baseline_body_m for a in arcs]).reshape(-1, 3),
-            prn=np.array([a.prn for a in arcs], dtype=np.int64),
-            arc_id=np.array([a.arc_id for a in arcs], dtype=np.int64),
-            wavelength_m=arcs[0].wavelength_m,
-            eci_epoch_gps_s=epoch,
-        )
+        data = smoother_data(arcs)
+        t_ref = data.t_ref_gps_s
         initial = [smoother.InitialState(t, quat.multiply(eci_epoch_change_quaternion(e, epoch), q), w)
                    for t, q, w, e in starts]
         n_sats = len({a.prn for a in arcs})

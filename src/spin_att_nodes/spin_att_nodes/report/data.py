@@ -36,6 +36,8 @@ TOPICS = {
     "/attitude/mag_hci/quaternion": "mag_hci_quaternions",
     "/attitude/mag_hci/batch": "mag_hci_batches",
     "/truth/diff_phase": "truth_diff_phase",
+    "/attitude/smoothed/quaternion": "smoothed_quaternions",
+    "/attitude/smoothed/angular_velocity": "smoothed_rates",
 }
 
 
@@ -101,6 +103,8 @@ class FlightData:
     mag_hci_quaternions: list[Any] = field(default_factory=list)
     mag_hci_batches: list[Any] = field(default_factory=list)
     truth_diff_phase: list[Any] = field(default_factory=list)
+    smoothed_quaternions: list[Any] = field(default_factory=list)
+    smoothed_rates: list[Any] = field(default_factory=list)
     start_s: float = 0.0
 
     @classmethod
@@ -133,6 +137,15 @@ class FlightData:
     def stream(self) -> tuple[Array, Array]:
         """The 20 Hz attitude estimate: times, quaternions [x, y, z, w]."""
         return _times(self.quaternions), np.array([_q(m.quaternion) for m in self.quaternions]).reshape(-1, 4)
+
+    def smoothed_stream(self) -> tuple[Array, Array]:
+        """The flight-long smoother's attitude stream (issue 13): times, quaternions [x, y, z, w]."""
+        return (_times(self.smoothed_quaternions),
+                np.array([_q(m.quaternion) for m in self.smoothed_quaternions]).reshape(-1, 4))
+
+    def smoothed_rate_stream(self) -> tuple[Array, Array]:
+        """The smoother's body-rate stream: times, rad/s."""
+        return _times(self.smoothed_rates), np.array([_v(m.vector) for m in self.smoothed_rates]).reshape(-1, 3)
 
     def rate_stream(self) -> tuple[Array, Array]:
         """The 20 Hz body-rate estimate: times, rad/s."""

@@ -10,6 +10,9 @@
 | ``fig09_total_discrepancy.png`` | Fig. 9 | total angle discrepancy |
 | ``fig10_angular_velocity.png`` | Fig. 10 | body rates: propagated estimate, batch omega0 (x) with +-1 sigma (red o), truth |
 
+Where the bag has the flight-long smoother's stream (``/attitude/smoothed/*``, issue 13), Figs. 6-10
+draw it too (orange line): its quaternions and rates, and its discrepancy against each reference.
+
 Discrepancy = ``attitude_error_body_rad(q_est, q_ref)`` (``attitude/quaternion.py``): the body-frame
 small rotation from the reference to the estimate (z = spin axis). The +-1 sigma of a quaternion
 component at a batch epoch maps the batch's 3x3 attitude covariance through
@@ -36,6 +39,8 @@ from spin_att_nodes.report.data import FlightData, Reference
 Array = NDArray[np.float64]
 REF_STYLES = {"truth": {"color": "k", "ls": "--"}, "mag/HCI": {"color": "tab:green", "ls": "-."}}
 EST_STYLE = {"color": "tab:blue", "marker": ".", "ls": "none", "ms": 2.0}
+SMOOTHED_STYLE = {"color": "tab:orange", "lw": 1.2}
+"""The flight-long smoother's stream (issue 13), drawn beside the batches' in Figs. 6-10."""
 DPI = 120
 
 
@@ -161,10 +166,14 @@ def fig_quaternion(data: FlightData, refs: list[Reference], out: Path) -> Path:
         q_r = r.attitude(t_r)
         curves.append((r, t_r, _aligned(q_r, ref.attitude(t_r)) if ref is not None else q_r))
     fig, axes = plt.subplots(4, 1, figsize=(9, 9), sharex=True)
+    t_s, q_s = data.smoothed_stream()
+    q_s = _aligned(q_s, ref.attitude(t_s)) if ref is not None and t_s.size else _continuous(q_s)
     for k, ax in enumerate(axes):
         for r, t_r, q_r in curves:
             ax.plot(t_r - data.start_s, q_r[:, k], lw=1.0, label=r.label, **REF_STYLES.get(r.label, {}))
         _estimate_with_epochs(ax, t - data.start_s, q[:, k], t_b - data.start_s, q_b[:, k], sig[:, k], "q_0")
+        if t_s.size:
+            ax.plot(t_s - data.start_s, q_s[:, k], label="smoother", **SMOOTHED_STYLE)
         ax.set_ylabel(f"$q_{k + 1}$ ({'xyzw'[k]})")
         ax.grid(True, alpha=0.3)
     axes[0].set_title("Fig. 6: quaternion time histories (body in eci)")
@@ -173,9 +182,8 @@ def fig_quaternion(data: FlightData, refs: list[Reference], out: Path) -> Path:
     return _save(fig, path)
 
 
-def _discrepancies(data: FlightData, refs: list[Reference]) -> list[tuple[Reference, Array, Array]]:
-    """Per reference: stream times and body-frame discrepancy (deg) where the reference covers them."""
-    t, q = data.stream()
+def _discrepancies(refs: list[Reference], t: Array, q: Array) -> list[tuple[Reference, Array, Array]]:
+    """Per reference: the stream's times and body-frame discrepancy (deg) where the reference covers them."""
     out = []
     for r in refs:
         ok = r.covers(t)
@@ -200,7 +208,7 @@ def _discrepancy_fig(
         return _no_data(path, title, why)
     fig, axes = plt.subplots(len(rows), 1, figsize=(9, 2.8 * len(rows) + 0.6), sharex=True, squeeze=False)
     for (ylabel, of_err, of_sig), ax in zip(rows, axes[:, 0], strict=True):
-        for r, t, err in _discrepancies(data, refs):
+        for r, t, err in _discrepancies(refs, *data.stream()):
             style = {"color": REF_STYLES.get(r.label, {}).get("color", "tab:blue")}
             ax.plot(t - data.start_s, of_err(err), ".", ms=2.0, label=f"GPS - {r.label}", **style)
             t_b, e_b, s_b = _epoch_discrepancy(data, r)
@@ -212,6 +220,10 @@ def _discrepancy_fig(
                 for s in (-1, 1):
                     ax.plot(t_b - data.start_s, of_err(e_b) + s * of_sig(s_b), "o", mfc="none", color="tab:red",
                             ms=6, label=r"$\pm 1\sigma$ at batch epoch" if s == 1 else None)
+        for r, t, err in _discrepancies(refs, *data.smoothed_stream()):
+            if t.size:
+                ax.plot(t - data.start_s, of_err(err), label=f"smoother - {r.label}", **SMOOTHED_STYLE,
+                        ls="-" if r is refs[0] else ":")
         ax.axhline(0.0, color="0.5", lw=0.8)
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
@@ -246,6 +258,7 @@ def fig_angular_velocity(data: FlightData, refs: list[Reference], out: Path) -> 
     if t.size == 0 and t_b.size == 0:
         return _no_data(path, "Fig. 10: angular velocity", "no converged /attitude/batch")
     sig = np.sqrt(np.diagonal(cov[:, 3:, 3:], axis1=1, axis2=2)).reshape(-1, 3)
+    t_s, w_s = data.smoothed_rate_stream()
     lo, hi = min(t.min(initial=np.inf), t_b.min(initial=np.inf)), max(t.max(initial=-np.inf), t_b.max(initial=-np.inf))
     fig, axes = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
     for k, ax in enumerate(axes):
@@ -259,6 +272,8 @@ def fig_angular_velocity(data: FlightData, refs: list[Reference], out: Path) -> 
                         **REF_STYLES.get(r.label, {}))
         _estimate_with_epochs(ax, t - data.start_s, np.degrees(w[:, k]), t_b - data.start_s, np.degrees(w_b[:, k]),
                               np.degrees(sig[:, k]), r"\omega_0")
+        if t_s.size:
+            ax.plot(t_s - data.start_s, np.degrees(w_s[:, k]), label="smoother", **SMOOTHED_STYLE)
         ax.set_ylabel(rf"$\omega_{'xyz'[k]}$, deg/s")
         ax.grid(True, alpha=0.3)
     axes[0].set_title("Fig. 10: angular velocity of body w.r.t. eci, body components")

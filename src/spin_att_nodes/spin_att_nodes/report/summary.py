@@ -14,9 +14,10 @@ covariances claim, the one accuracy figure a real flight (no truth) has
 (``scoring/attitude.py: predicted_accuracy``); plus the rest of both scorers' output,
 ``reference``, ``figures``, ``notes``.
 
-An extension module ``spin_att_nodes.report.mag_hci`` (issue 7), when installed, is called as
-``extend(bag, out_dir, summary) -> list[Path]``: it adds its keys (e.g. ``solutions``) to
-``summary`` and returns the figures it wrote.
+Extension modules ``spin_att_nodes.report.mag_hci`` (issue 7) and ``spin_att_nodes.report.smoother``
+(issue 13), when installed, are called in that order as ``extend(bag, out_dir, summary) ->
+list[Path]``: each adds its keys (e.g. ``solutions``, ``solutions.smoother``) to ``summary`` and
+returns the figures it wrote.
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from spin_att_nodes.report.figures import write_figures
 from spin_att_nodes.scoring import attitude as score_attitude
 from spin_att_nodes.scoring import tracks as score_tracks
 
-EXTENSIONS = ("spin_att_nodes.report.mag_hci",)
+EXTENSIONS = ("spin_att_nodes.report.mag_hci", "spin_att_nodes.report.smoother")
 """Report extensions called when installed (see the module docstring)."""
 
 
