@@ -8,6 +8,13 @@ alone, tracker errors excluded. ``--from-truth-crb`` does the same with each arc
 per-burst Cramér-Rao bound of its true C/N0 (:func:`..scoring.attitude.crb_sigma_m`), one draw
 per arc: the accuracy floor of the batch behind a perfect tracker. When the stages ran, their wall times (attitude: per batch
 and against the flight time the arcs cover) are printed too.
+
+When the bag holds the flight-long smoother's solution (``/attitude/smoothed/*``, issue 13), its
+figures follow (:mod:`..scoring.smoother`: every stream sample against the truth, NEES,
+continuity, inertia ratios, phase pattern) next to its Cramér-Rao bound: its information
+matrix at the truth on the bag's single differences, with the smoother section of ``--params``
+(default: the shipped file). ``--scenario``/``--world-seed`` name the simulated world, whose
+drawn inertia the bag does not carry: the ratios' truth and the bound's tensor.
 """
 from __future__ import annotations
 
@@ -23,8 +30,11 @@ import numpy as np
 from spin_att_nodes.cli._progress import progress
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.config import config_from_mapping, load_params_file
+from spin_att_nodes.pipeline.registry import default_params_file
 from spin_att_nodes.pipeline.stage import Output
 from spin_att_nodes.scoring.attitude import ScoringInputs, crb_sigma_m, noisy_diff_phase_from_truth, read_inputs, score
+from spin_att_nodes.scoring.smoother import crb_figures, read_smoother, smoother_lines, world_truth
+from spin_att_nodes.scoring.smoother import score as score_smoother
 from spin_att_nodes.scoring.tracks import read_tracks
 
 COMMAND = "score-attitude"
@@ -44,6 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="seed of the --from-truth(-crb) noise (default 1)")
     parser.add_argument("--ratio-threshold", type=float, default=3.0, help="LAMBDA ratio an arc's batch must pass (default 3)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    parser.add_argument("--scenario", default=None,
+                        help="the scenario the bag was simulated from: its drawn truth beyond the bag (the inertia) "
+                             "scores the smoother's inertia ratios and bounds it (with --world-seed)")
+    parser.add_argument("--world-seed", type=int, default=None, help="the seed the bag was simulated with (default: the scenario's)")
 
 
 def _collect(inp: ScoringInputs, outs: list[Output]) -> None:
@@ -108,6 +122,20 @@ def run_stages(args: argparse.Namespace, inp: ScoringInputs) -> dict[str, float]
     return out
 
 
+def smoother_figures(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The flight-long smoother's figures (``/attitude/smoothed/*``) with its Cramér-Rao bound at
+    the truth (``crb``), None when the bag has no smoother solution."""
+    from spin_att_nodes.pipeline.smoother import SmootherConfig
+
+    inp = read_smoother(args.bag)
+    if not inp.solutions:
+        return None
+    world = world_truth(args.scenario, args.world_seed) if args.scenario else None
+    params_file = args.params if args.params is not None else default_params_file()
+    config = config_from_mapping(SmootherConfig, load_params_file(params_file).get("attitude_smoother", {}), "attitude_smoother")
+    return {**score_smoother(inp, world), "crb": crb_figures(inp, config, world)}
+
+
 def run(args: argparse.Namespace) -> int:
     """Print the figures."""
     inp = read_inputs(args.bag)
@@ -115,10 +143,16 @@ def run(args: argparse.Namespace) -> int:
     if args.run or args.from_truth is not None or args.from_truth_crb:
         figures["timing"] = run_stages(args, inp)
     figures.update(score(inp, ratio_threshold=args.ratio_threshold))
+    smoothed = smoother_figures(args)
+    if smoothed is not None:
+        figures["smoother"] = smoothed
     if args.json:
         print(json.dumps(figures, sort_keys=True))
     else:
         for group, values in figures.items():
+            if group == "smoother":
+                print("\n".join(smoother_lines(group, values, values["crb"])))
+                continue
             if isinstance(values, dict):
                 print(f"{group}: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in values.items()))
             else:
