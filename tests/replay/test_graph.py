@@ -22,7 +22,8 @@ from spin_att_nodes.pipeline.process import read_run_info
 
 pytest.importorskip("rclpy")
 
-ESTIMATES = ("/attitude/batch", "/attitude/quaternion", "/attitude/angular_velocity")
+ESTIMATES = ("/attitude/batch", "/attitude/quaternion", "/attitude/angular_velocity", "/attitude/smoothed/solution",
+             "/attitude/smoothed/quaternion", "/attitude/smoothed/angular_velocity")
 
 
 def _counts(bag: Path) -> dict[str, int]:
@@ -53,6 +54,11 @@ def _transforms(bag: Path) -> list[tuple[tuple[str, int, str, int], list[float]]
 
 
 def _numbers(msg: Any) -> np.ndarray:
+    if hasattr(msg, "knot_q"):  # SmoothedSolution
+        return np.r_[[v for q in msg.knot_q for v in (q.x, q.y, q.z, q.w)],
+                     [v for w in msg.knot_omega_body_rad_s for v in (w.x, w.y, w.z)], np.asarray(msg.knot_covariance),
+                     np.asarray(msg.global_values), np.asarray(msg.global_covariance), np.asarray(msg.line_bias_m),
+                     np.asarray(msg.integer_ambiguities, dtype=float), msg.cost, float(msg.converged)]
     if hasattr(msg, "q0"):
         return np.r_[msg.q0.x, msg.q0.y, msg.q0.z, msg.q0.w, msg.omega0_body_rad_s.x, msg.omega0_body_rad_s.y,
                      msg.omega0_body_rad_s.z, np.asarray(msg.covariance), msg.delta_rho0_m, msg.cost,
@@ -91,4 +97,5 @@ def test_in_process_graph_agrees_with_process(processed_small: Path, ideal_param
     info = read_run_info(out)
     assert info is not None and info["command"] == "graph (in-process)" and info["complete"]
     assert info["counts"] == _counts(out)
-    assert "graph (in-process) replay -> tracker -> diff_phase -> attitude -> mag_hci -> frames -> record" in run.stdout
+    assert ("graph (in-process) replay -> tracker -> diff_phase -> attitude -> mag_hci -> attitude_smoother -> frames "
+            "-> record") in run.stdout
