@@ -4,8 +4,9 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
 
 * ``simulate``: the simulator writing the default flight (into a scratch bag when the cached
   one already exists, so the figure is always measured);
-* ``track``, ``diff_phase``, ``attitude`` (and ``mag_hci`` when installed): each stage's own
-  time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls);
+* ``track``, ``diff_phase``, ``attitude``, ``attitude_smoother`` (and ``mag_hci`` when
+  installed): each stage's own time inside one ``spin-att process`` run (its ``on_message`` and
+  ``finish`` calls); ``attitude_smoother_300s``: the flight-long smoother's on the 300 s flight;
 * ``process``: the whole ``spin-att process`` run (bag reading and writing included);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
   loopback), start-up included, as ``make demo`` runs it;
@@ -208,8 +209,10 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
         if long:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
-            _, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
+            long_stages, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
             long_entry = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
+            long_smoother = [_entry(long_result.flight_s, st.wall_s, cpu_s=st.cpu_s) for st in long_stages
+                             if st.name == "attitude_smoother"]
         if profile is not None:
             write_profile(bag, scratch / "profiled", params, profile)
         campaign = time_campaign(scratch, len(os.sched_getaffinity(0)))
@@ -225,6 +228,8 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, skip_simulate: boo
     if long:
         results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
         results["process_300s"] = long_entry
+        if long_smoother:
+            results["attitude_smoother_300s"] = long_smoother[0]
     results["campaign"] = campaign
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
