@@ -20,7 +20,7 @@ COMMAND = "process"
 HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci), no DDS"
 EXIT_NO_ATTITUDE = 3
 """Exit status of a run that went through but produced no attitude at all (no converged batch)."""
-ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch")
+ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch", "/attitude/smoothed/solution")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
