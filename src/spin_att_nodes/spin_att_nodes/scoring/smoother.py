@@ -52,21 +52,11 @@ TOPICS = (SOLUTION, QUATERNION, RATE, "/gnss/diff_phase", "/truth/attitude", "/t
 
 
 @dataclass
-class SmootherInputs:
-    """The smoother's outputs and the truth, as typestore messages."""
+class SmootherInputs(score_attitude.ScoringInputs):
+    """The smoother's outputs (``quaternions``: its stream) and the truth, as typestore messages."""
 
     solutions: list[Any] = field(default_factory=list)
-    quaternions: list[Any] = field(default_factory=list)
     rates: list[Any] = field(default_factory=list)
-    diff_phase: list[Any] = field(default_factory=list)
-    truth_attitude: list[Any] = field(default_factory=list)
-    truth_rate: list[Any] = field(default_factory=list)
-    truth_diff_phase: list[Any] = field(default_factory=list)
-    line_bias_m: float = math.nan
-
-    @property
-    def truth_eci_epoch_gps_s(self) -> float | None:
-        return float(self.truth_diff_phase[0].eci_epoch_gps_s) if self.truth_diff_phase else None
 
     @property
     def has_truth(self) -> bool:
