@@ -18,9 +18,12 @@ what the smoother publishes:
   step beyond the true motion in units of that step's sigma (``sqrt`` of the two samples'
   attitude variances summed: an upper bound, correlated neighbours differ less);
 * ``inertia_ratios``: estimate, 1-sigma and, given the true tensor (a simulated world's, which
-  the bag does not carry: ``world_inertia``), the truth and the error in sigmas;
+  the bag does not carry: :func:`world_truth`), the truth and the error in sigmas;
 * ``pattern``: the estimated differential phase pattern against the true one over the part of
-  the sky that was seen (:func:`true_pattern_samples`);
+  the sky that was seen (the body-frame lines of sight of ``/truth/diff_phase``): given the
+  simulated world, its phase centres and vehicle reflectors (:meth:`WorldTruth.differential_pattern_m`),
+  else the phase centres alone as ``/truth/diff_phase`` holds them (:func:`true_pattern_samples`;
+  the reflections are not in it);
 * ``crb`` (:func:`crb_figures`): the smoother's information matrix at the truth
   (:func:`..attitude.smoother.cramer_rao_bound`) sampled at the stream's stamps: the RMS a
   perfect estimator would reach on these data.
@@ -193,6 +196,35 @@ class WorldTruth:
     """True principal moments, body x, y, z order."""
     inertia_body_kg_m2: np.ndarray
     """True tensor in body (products of inertia from the principal-axis misalignment)."""
+    scenario: Any
+    world: Any
+
+    def differential_pattern_m(self, u_body: np.ndarray) -> np.ndarray:
+        """The true differential phase pattern in single-difference metres at body lines of sight
+        ``u_body`` (N, 3): what antenna A's phase less antenna B's gets from their phase centres
+        (``-(range_error_A - range_error_B)``, :func:`..gnss.antex.range_error_m`) and from the
+        vehicle's reflectors (the direct ray's composite phase ``arg(1 + sum a_k exp(j 2 pi
+        (1/2 - excess_k / lambda)))``, as :mod:`..sim.ifgen` builds the signal)."""
+        from spin_att_nodes.constants import LAMBDA_L1_M
+        from spin_att_nodes.gnss.antex import range_error_m
+        from spin_att_nodes.sim.reflections import REFLECTION_PHASE_CYCLES, reflect
+        from spin_att_nodes.sim.simulate import phase_patterns
+
+        sc, an = self.scenario, self.scenario.antennas
+        boresight = np.asarray(an.boresight_body, dtype=float)
+        patterns = phase_patterns(sc, self.world)
+        mp = sc.errors.vehicle_multipath
+        out = np.zeros(len(u_body))
+        for a, sign in ((0, 1.0), (1, -1.0)):
+            if patterns is not None:
+                out -= sign * range_error_m(patterns[a], u_body, boresight)
+            gain = np.ones(len(u_body), dtype=complex)
+            for refl in (mp.reflectors if mp.enabled else ()):
+                ray = reflect(self.world.antenna_positions_body_m[a], u_body, refl, mp.reflection_coefficient, boresight,
+                              an.gain_rolloff_db_at_90_deg)
+                gain += ray.relative_amplitude * np.exp(2j * np.pi * (REFLECTION_PHASE_CYCLES - ray.excess_path_m / LAMBDA_L1_M))
+            out += sign * LAMBDA_L1_M * np.angle(gain) / (2.0 * np.pi)
+        return out
 
 
 def world_truth(scenario: str, seed: int | None) -> WorldTruth:
@@ -204,7 +236,8 @@ def world_truth(scenario: str, seed: int | None) -> WorldTruth:
     if seed is not None:
         sc = sc.replace_seed(seed)
     world = draw_world(sc)
-    return WorldTruth(np.asarray(world.inertia_kg_m2, dtype=float), np.asarray(world.inertia_body_kg_m2(), dtype=float))
+    return WorldTruth(np.asarray(world.inertia_kg_m2, dtype=float), np.asarray(world.inertia_body_kg_m2(), dtype=float),
+                      sc, world)
 
 
 def score(inp: SmootherInputs, world: WorldTruth | None = None) -> dict[str, Any]:
@@ -223,6 +256,8 @@ def score(inp: SmootherInputs, world: WorldTruth | None = None) -> dict[str, Any
     sols = [smoothed_solution_from_msg(m) for m in converged]
     stats = score_attitude._error_stats(e_att)
     u_body, true_pattern = true_pattern_samples(inp, truth, stream.eci_epoch_gps_s)
+    if world is not None:
+        true_pattern = world.differential_pattern_m(u_body)
     last = sols[-1] if sols else None
     return {
         "attitude_error_deg": stats,
