@@ -17,8 +17,8 @@ from spin_att_nodes.io.convert import ns_to_gps_s, smoothed_solution_from_msg
 from spin_att_nodes.io.gpstime import gps_to_ros_ns
 from spin_att_nodes.io.typestore import deserialize, serialize, stamp_ns
 from spin_att_nodes.pipeline.attitude import AttitudeConfig, AttitudeStage
-from spin_att_nodes.pipeline.stage import Output
 from spin_att_nodes.pipeline.smoother import SmootherConfig, SmootherStage
+from spin_att_nodes.pipeline.stage import Output
 from spin_att_nodes.scoring import smoother as score_smoother
 from spin_att_nodes.scoring.attitude import noisy_diff_phase_from_truth, read_inputs
 
