@@ -114,3 +114,23 @@ def test_figure_times_count_from_the_bag_start_in_gps_time(processed_small: Path
     from spin_att_nodes.sim.scenario import load_scenario
 
     assert FlightData.read(processed_small).start_s == load_scenario().start_gps_s
+
+
+def test_the_smoother_is_scored_beside_the_batches(small_report: tuple[Path, dict[str, Any]], processed_small: Path,
+                                                   ideal_params: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """solutions.smoother has every key of solutions.gps, its numbers are scoring/smoother.py's, and
+    score-attitude prints it next to its Cramer-Rao bound."""
+    from spin_att_nodes.scoring import smoother as score_smoother
+
+    _, s = small_report
+    smoothed, gps = s["solutions"]["smoother"], s["solutions"]["gps"]
+    assert set(gps) <= set(smoothed)
+    direct = score_smoother.score(score_smoother.read_smoother(processed_small))
+    assert smoothed["attitude_error_deg"]["rms_total"] == pytest.approx(direct["attitude_error_deg"]["rms_total"], rel=1e-12)
+    assert smoothed["continuity"]["duplicate_stamps"] == 0 and smoothed["continuity"]["steps_beyond_true_plus_3_sigma"] == 0
+    assert smoothed["batches"] == {"total": 1, "converged": 1, "flagged_converged": 1, "confidently_wrong": 0}
+    assert any(line.startswith("smoother ") for line in s["solutions_table"])
+    assert main(["score-attitude", str(processed_small), "--params", str(ideal_params), "--scenario", "mica_ideal"]) == 0
+    printed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("smoother")]
+    assert "Cramer-Rao bound" in printed[0] and "0 duplicate stamps" in printed[1]
+    assert "(truth 4.72727, " in printed[2]  # mica_ideal's nominal moments are its truth: 5.2 / 1.1
