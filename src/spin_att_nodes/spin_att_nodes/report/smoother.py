@@ -12,9 +12,11 @@ figure). Figs. 6-10 draw the smoother's stream themselves (``report/figures.py``
 * ``fig12_phase_pattern.png``: the estimated differential phase pattern (real harmonics of
   degrees 2..L, :mod:`..attitude.pattern`) as a sky plot in body coordinates (off-boresight
   angle from body +z as the radius, azimuth from body +x), and beside it, when the bag has
-  truth, the true one at every direction the flight saw (:func:`..scoring.smoother.true_pattern_samples`),
-  both with degrees 0 and 1 taken out over the seen directions (the line bias and a baseline
-  error: not part of the estimated pattern).
+  truth, the true one at every direction the flight saw (:func:`..scoring.smoother.true_pattern_samples`:
+  the antenna phase centres as ``/truth/diff_phase`` holds them; the vehicle reflections, which the
+  bag does not hold, are scored by ``score-attitude --scenario``), both with degrees 0 and 1 taken
+  out over the seen directions (the line bias and a baseline error: not part of the estimated
+  pattern).
 """
 from __future__ import annotations
 
@@ -34,7 +36,8 @@ from spin_att_nodes.scoring import mag_hci as score_mag_hci
 from spin_att_nodes.scoring import smoother as score_smoother
 
 
-def _sky(ax: Any, u_body: np.ndarray, value_mm: np.ndarray, title: str, vmax: float, scatter: bool) -> Any:
+def _sky(ax: Any, u_body: np.ndarray, value_mm: np.ndarray, title: str, vmax: float, scatter: bool,
+         theta_max_deg: float) -> Any:
     """One polar sky plot: radius = off-boresight angle (deg) from body +z, angle = azimuth from body +x."""
     theta_deg = np.degrees(np.arccos(np.clip(u_body[..., 2], -1.0, 1.0)))
     az = np.arctan2(u_body[..., 1], u_body[..., 0])
@@ -44,29 +47,33 @@ def _sky(ax: Any, u_body: np.ndarray, value_mm: np.ndarray, title: str, vmax: fl
         art = ax.pcolormesh(az, theta_deg, value_mm, cmap="RdBu_r", vmin=-vmax, vmax=vmax, shading="auto")
     ax.set_title(title, fontsize=9)
     ax.set_rlabel_position(135)
-    ax.set_ylim(0.0, 180.0)
+    ax.set_ylim(0.0, theta_max_deg)
     return art
 
 
-def fig_phase_pattern(sol: Any, u_seen: np.ndarray, true_m: np.ndarray | None, path: Path) -> Path:
-    """``fig12_phase_pattern.png`` (module docstring)."""
-    az, theta = np.meshgrid(np.linspace(-np.pi, np.pi, 121), np.radians(np.linspace(0.0, 180.0, 61)))
+def fig_phase_pattern(sol: Any, u_seen: np.ndarray, true_m: np.ndarray | None, true_label: str, path: Path) -> Path:
+    """``fig12_phase_pattern.png`` (module docstring): over the seen part of the sky (10 deg beyond
+    the largest off-boresight angle seen), the whole sky when the seen directions are unknown."""
+    theta_seen = np.degrees(np.arccos(np.clip(u_seen[:, 2], -1.0, 1.0))) if u_seen.size else np.array([170.0])
+    theta_max = min(180.0, float(theta_seen.max()) + 10.0)
+    az, theta = np.meshgrid(np.linspace(-np.pi, np.pi, 121), np.radians(np.linspace(0.0, theta_max, 61)))
     u_grid = np.stack([np.sin(theta) * np.cos(az), np.sin(theta) * np.sin(az), np.cos(theta)], axis=-1)
     est_grid = pattern.evaluate(sol.pattern_coefficients_m, u_grid, sol.pattern_degree) * 1e3
     panels = 2 if true_m is not None and true_m.size else 1
-    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels, 5.0), subplot_kw={"projection": "polar"}, squeeze=False)
-    vmax = float(np.nanmax(np.abs(est_grid))) if est_grid.size else 1.0
+    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels + 1.0, 5.0), subplot_kw={"projection": "polar"}, squeeze=False)
+    vmax = float(np.nanmax(np.abs(est_grid)))
+    true_mm = np.zeros(0)
     if panels == 2 and true_m is not None:
         low = np.column_stack([np.ones(len(u_seen)), u_seen])
         true_mm = (true_m - low @ np.linalg.lstsq(low, true_m, rcond=None)[0]) * 1e3
         vmax = max(vmax, float(np.percentile(np.abs(true_mm), 99)))
-    art = _sky(axes[0, 0], u_grid, est_grid, f"estimated (degrees 2..{sol.pattern_degree}), mm", vmax or 1.0, False)
+    vmax = vmax if vmax > 0.0 else 1.0
+    art = _sky(axes[0, 0], u_grid, est_grid, f"estimated (degrees 2..{sol.pattern_degree}), mm", vmax, False, theta_max)
     if u_seen.size:
-        th = np.degrees(np.arccos(np.clip(u_seen[:, 2], -1.0, 1.0)))
-        axes[0, 0].plot(np.arctan2(u_seen[:, 1], u_seen[:, 0]), th, ",", color="0.3", alpha=0.3)
+        axes[0, 0].plot(np.arctan2(u_seen[:, 1], u_seen[:, 0]), theta_seen, ",", color="0.3", alpha=0.3)
     if panels == 2:
-        _sky(axes[0, 1], u_seen, true_mm, "true at the seen directions (degrees 0, 1 removed), mm", vmax or 1.0, True)
-    fig.colorbar(art, ax=axes.ravel().tolist(), shrink=0.8, label="differential phase pattern, mm")
+        _sky(axes[0, 1], u_seen, true_mm, f"true at the seen directions ({true_label}), mm", vmax, True, theta_max)
+    fig.colorbar(art, ax=axes.ravel().tolist(), shrink=0.8, label="differential phase pattern (degrees 0, 1 removed), mm")
     fig.suptitle("Fig. 12: differential phase pattern in body coordinates (radius: angle from body +z, deg)")
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -102,4 +109,4 @@ def extend(bag: Path, out_dir: Path, summary: dict[str, Any]) -> list[Path]:
         }
     if sol.pattern_degree < 2:
         return []
-    return [fig_phase_pattern(sol, u_seen, true_m, out_dir / "fig12_phase_pattern.png")]
+    return [fig_phase_pattern(sol, u_seen, true_m, "phase centres, from /truth/diff_phase", out_dir / "fig12_phase_pattern.png")]
