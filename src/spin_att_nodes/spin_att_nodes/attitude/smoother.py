@@ -34,6 +34,10 @@ problem over every single difference of the flight, by **multiple shooting**:
     prior RMS of the whole pattern over the sky is ``pattern_sigma_m``. **Degree 0** is the line
     bias; **degree 1** is ``c . u``, exactly a baseline error ``db . u``, which the attitude and
     the baseline take up: it is left out (no prior tie-down);
+  * the baseline's error ``db`` (body, 3), prior ``baseline_sigma_m`` per component (the antenna
+    survey and horizontal phase-centre offsets: the batch's consider term), entering as
+    ``db . u``; with the misalignment it is what limits the body-frame attitude (a rotation
+    about the baseline is seen only through the dynamics);
   * the line bias is the knot state ``b_k`` (the constant: its level; the drift: its random
     walk); the solution reports ``line_bias_m`` (at the first knot) and ``line_bias_drift_m_s``
     (mean rate over the flight) among the globals.
@@ -169,6 +173,9 @@ class SmootherSettings:
     0: no pattern estimated."""
     phase_model_sigma_m: float = 0.0
     """White model error per arc added to ``sigma_m`` in quadrature (knowledge), m."""
+    baseline_sigma_m: float = 0.0
+    """Prior 1-sigma of each body component of the baseline error (antenna survey and horizontal
+    phase-centre offsets, knowledge); 0 holds the baseline as given."""
     max_iterations: int = 30
     """Levenberg-Marquardt iterations per solve."""
     max_outlier_rounds: int = 4
@@ -191,6 +198,7 @@ class SmootherSettings:
             ("line_bias_rw_psd_m2_s", self.line_bias_rw_psd_m2_s > 0.0, "> 0"),
             ("pattern_sigma_m", self.pattern_sigma_m >= 0.0, ">= 0"),
             ("phase_model_sigma_m", self.phase_model_sigma_m >= 0.0, ">= 0"),
+            ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
             ("max_iterations", self.max_iterations >= 1, ">= 1"),
             ("max_outlier_rounds", self.max_outlier_rounds >= 0, ">= 0"),
             ("outlier_probability", 0.0 < self.outlier_probability < 1.0, "in (0, 1)"),
@@ -240,9 +248,10 @@ class SmootherSolution:
     line_bias_sigma_m: Array
     """(N,) its 1-sigma, m."""
     global_names: tuple[str, ...]
-    """Names of the global parameters, e.g. ``inertia_ratio_x``, ``inertia_ratio_y``,
-    ``axis_misalignment_x_rad`` .. ``_z_rad``, ``pattern_l2_m-2`` .., then the derived
-    ``line_bias_m`` (first knot) and ``line_bias_drift_m_s`` (mean over the flight)."""
+    """Names of the global parameters: ``inertia_ratio_x``, ``inertia_ratio_y``,
+    ``axis_misalignment_{x,y,z}_rad``, ``baseline_error_{x,y,z}_m``, ``pattern_l{l}_m{m}`` (when
+    estimated), then the derived ``line_bias_m`` (first knot) and ``line_bias_drift_m_s`` (mean
+    over the flight)."""
     global_values: Array
     """(G,) their values (held ones at their prior)."""
     global_covariance: Array
@@ -300,8 +309,16 @@ rate the phases resolve, so the defects stay finite weights rather than hard con
 
 DYNAMICS_NAMES = ("inertia_ratio_x", "inertia_ratio_y", "axis_misalignment_x_rad", "axis_misalignment_y_rad",
                   "axis_misalignment_z_rad")
+BASELINE_NAMES = ("baseline_error_x_m", "baseline_error_y_m", "baseline_error_z_m")
 FD_STEP = 1e-6
-"""Forward-difference step of the dynamics globals (ratios ~ 4.7, angles in rad)."""
+"""Forward-difference step of the inertia parameters in the sensitivities (ratios ~ 4.7, angles in rad)."""
+CONTINUATION_START_RAD2_S3 = 1e-4
+"""Process noise of the first (loosest) solve: 0.014 rad/s per 2 s knot interval, several times
+the batches' disagreement."""
+CONTINUATION_FACTOR = 100.0
+DECREMENT_TOLERANCE_CHI2 = 1e-4
+"""Converged when a full Gauss-Newton step would gain less than this (chi-square units): the
+optimum is within 0.01 sigma."""
 
 
 def acceleration_psd(settings: SmootherSettings, omega_rad_s: Array) -> float:
@@ -399,6 +416,8 @@ class _State:
     """(5,) rho_x, rho_y, alpha (3)."""
     pattern: Array
     """(n,) harmonics, m."""
+    baseline: Array
+    """(3,) baseline error, body, m."""
 
 
 def _flat(prop: dynamics.Propagation) -> dynamics.Propagation:
@@ -459,6 +478,49 @@ def _defect_whitening(grid: _KnotGrid, prop: dynamics.Propagation, q_a: float) -
     return np.linalg.inv(np.linalg.cholesky(q))
 
 
+def _right_jacobian_inverse(phi: Array) -> Array:
+    """``Jr^-1(phi)`` (..., 3, 3) of SO(3): ``log(exp(phi) exp(d)) = phi + Jr^-1(phi) d + O(d^2)``,
+    ``Jr^-1 = I + [phi x]/2 + (1/t^2 - (1 + cos t) / (2 t sin t)) [phi x]^2``, ``t = |phi|``."""
+    t = np.linalg.norm(phi, axis=-1)
+    small = t < 1e-4
+    ts = np.where(small, 1.0, t)
+    c = np.where(small, 1.0 / 12.0 + t**2 / 720.0, 1.0 / ts**2 - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
+    px = quat.cross_matrix(phi)
+    return np.eye(3) + 0.5 * px + c[..., None, None] * (px @ px)
+
+
+def _dynamics_sensitivity(grid: _KnotGrid, prop: dynamics.Propagation, frame: _InertiaFrame, dyn: Array,
+                          est: IntArray) -> Array:
+    """d(dtheta(t), omega(t)) / d(dynamics globals ``est``) on every node, (N, G, 6, D).
+
+    Variation of constants on the variational equations: a change ``dg`` of the inertia
+    parameters forces ``domega_dot`` by ``B = df/dg`` (``f = -J^-1 (omega x J omega)``, Eq. 11), so
+    ``dx(t) = Phi(t) int_0^t Phi(tau)^-1 [0; B(tau)] dtau dg``; the integral is the trapezoid
+    over the nodes, outward from the knot both ways (it only steers the steps: the residuals
+    are exact)."""
+    n_d = est.size
+    n, g = prop.p.shape[:2]
+    if n_d == 0:
+        return np.zeros((n, g, 6, 0))
+    w = prop.omega_rad_s
+    f0 = dynamics.euler_omega_dot(w, frame.tensor(dyn))
+    b = np.zeros((n, g, 6, n_d))
+    for c, i in enumerate(est):
+        dyn_i = dyn.copy()
+        dyn_i[i] += FD_STEP
+        b[:, :, 3:, c] = (dynamics.euler_omega_dot(w, frame.tensor(dyn_i)) - f0) / FD_STEP
+    phi = _phi6(prop, slice(None))  # (N, G, 6, 6)
+    integrand = np.linalg.solve(phi, b)  # Phi(tau)^-1 B
+    tau = grid.offsets
+    acc = np.zeros_like(integrand)
+    j0 = grid.j0
+    for j in range(j0 + 1, g):
+        acc[:, j] = acc[:, j - 1] + 0.5 * (tau[j] - tau[j - 1]) * (integrand[:, j] + integrand[:, j - 1])
+    for j in range(j0 - 1, -1, -1):
+        acc[:, j] = acc[:, j + 1] + 0.5 * (tau[j] - tau[j + 1]) * (integrand[:, j] + integrand[:, j + 1])
+    return phi @ acc
+
+
 @dataclass(frozen=True)
 class _Evaluation:
     """Everything one linearisation produced (besides the Linearization itself)."""
@@ -493,8 +555,13 @@ class _Problem:
         self.dyn_prior_whitening = np.linalg.inv(np.linalg.cholesky(sub)) if self.dyn_est.size else np.zeros((0, 0))
         self.n_pattern = pattern.n_coefficients(settings.pattern_degree) if settings.pattern_sigma_m > 0.0 else 0
         self.pattern_sigma = settings.pattern_sigma_m / math.sqrt(max(self.n_pattern, 1))
+        self.n_baseline = 3 if settings.baseline_sigma_m > 0.0 else 0
         self.col_globals = N_KNOT * self.n_knots
-        self.n_unknowns = self.col_globals + self.dyn_est.size + self.n_pattern
+        self.n_linear = self.n_baseline + self.n_pattern
+        """Globals that enter the measurements linearly: baseline error (3), then the pattern."""
+        self.linear_prior_sigma = np.concatenate([np.full(self.n_baseline, settings.baseline_sigma_m),
+                                                  np.full(self.n_pattern, self.pattern_sigma)])
+        self.n_unknowns = self.col_globals + self.dyn_est.size + self.n_linear
         self.q_a = ACCELERATION_PSD_FLOOR_RAD2_S3
         self.defect_whitening = np.zeros((max(self.n_knots - 1, 0), 6, 6))
         self.bias_sigma = math.sqrt(settings.line_bias_rw_psd_m2_s * settings.knot_spacing_s)
@@ -517,7 +584,8 @@ class _Problem:
             omega=x.omega + d[:, 3:6],
             bias=x.bias + d[:, 6],
             dyn=dyn,
-            pattern=x.pattern + dx[self.col_globals + self.dyn_est.size :],
+            pattern=x.pattern + dx[self.col_globals + self.dyn_est.size + self.n_baseline :],
+            baseline=x.baseline + (dx[self.col_globals + self.dyn_est.size :][: self.n_baseline] if self.n_baseline else 0.0),
         )
 
     def evaluate(self, x: _State) -> tuple[solver.Linearization, _Evaluation]:
@@ -530,8 +598,9 @@ class _Problem:
         k = self.k_meas
         q_t = quat.multiply(x.q[k], p_m)
         u = quat.rotate_eci_to_body(q_t, d.los_eci)
-        grad = np.cross(d.baseline_body_m, u)  # dh / d dtheta(t)
-        h = np.sum(u * d.baseline_body_m, axis=1) + x.bias[k]
+        b_m = d.baseline_body_m + x.baseline
+        grad = np.cross(b_m, u)  # dh / d dtheta(t)
+        h = np.sum(u * b_m, axis=1) + x.bias[k]
         y_lm = np.zeros((u.shape[0], 0))
         if self.n_pattern:
             y_lm = pattern.real_harmonics(u, self.settings.pattern_degree)
@@ -543,19 +612,12 @@ class _Problem:
         r_fix = d.z_m - h
         integers = np.rint(r_fix / d.wavelength_m).astype(np.int64)
         res_m = r_fix - d.wavelength_m * integers
-        # Dynamics globals by forward differences of the propagation.
+        # Dynamics globals: sensitivities by quadrature along the propagation.
         n_d = self.dyn_est.size
-        dth_meas = np.zeros((k.size, 3, n_d))
-        dth_end = np.zeros((self.n_knots, 3, n_d))
-        dw_end = np.zeros((self.n_knots, 3, n_d))
-        for c, i in enumerate(self.dyn_est):
-            dyn_i = x.dyn.copy()
-            dyn_i[i] += FD_STEP
-            prop_i = g.propagate(x.omega, self.inertia(dyn_i))
-            p_i = dynamics.advance(_flat(prop_i), self.node_meas, self.dt_meas)[0]
-            dth_meas[:, :, c] = quat.attitude_error_body_rad(p_i, p_m) / FD_STEP
-            dth_end[:, :, c] = quat.attitude_error_body_rad(prop_i.p[:, g.j_end], prop.p[:, g.j_end]) / FD_STEP
-            dw_end[:, :, c] = (prop_i.omega_rad_s[:, g.j_end] - prop.omega_rad_s[:, g.j_end]) / FD_STEP
+        sens = _dynamics_sensitivity(g, prop, self.frame, x.dyn, self.dyn_est)  # (N, G, 6, D)
+        dth_meas = sens.reshape(-1, 6, n_d)[self.node_meas, :3] if n_d else np.zeros((k.size, 3, 0))
+        dth_end = sens[:, g.j_end, :3]
+        dw_end = sens[:, g.j_end, 3:]
         rows: list[Array] = []
         cols: list[Array] = []
         vals: list[Array] = []
@@ -566,11 +628,11 @@ class _Problem:
         s_u = self.sigma[use]
         jac_m = np.concatenate([
             np.einsum("mi,mij->mj", grad[use], phi_tt[use]), np.einsum("mi,mij->mj", grad[use], phi_tw[use]),
-            np.ones((use.size, 1)), np.einsum("mi,mic->mc", grad[use], dth_meas[use]), y_lm[use],
+            np.ones((use.size, 1)), np.einsum("mi,mic->mc", grad[use], dth_meas[use]), u[use, : self.n_baseline], y_lm[use],
         ], axis=1) / s_u[:, None]
         kc = N_KNOT * k[use]
         col_m = np.concatenate([kc[:, None] + np.arange(N_KNOT)[None, :],
-                                np.broadcast_to(self.col_globals + np.arange(n_d + self.n_pattern), (use.size, n_d + self.n_pattern))],
+                                np.broadcast_to(self.col_globals + np.arange(n_d + self.n_linear), (use.size, n_d + self.n_linear))],
                                axis=1)
         rows.append(np.repeat(np.arange(use.size), col_m.shape[1]))
         cols.append(col_m.ravel())
@@ -581,12 +643,16 @@ class _Problem:
         if self.n_knots > 1:
             n_l = self.n_knots - 1
             q_pred = quat.multiply(x.q[:-1], prop.p[:-1, g.j_end])
-            e = np.concatenate([quat.attitude_error_body_rad(x.q[1:], q_pred), x.omega[1:] - prop.omega_rad_s[:-1, g.j_end]], 1)
+            e_th = quat.attitude_error_body_rad(x.q[1:], q_pred)
+            e = np.concatenate([e_th, x.omega[1:] - prop.omega_rad_s[:-1, g.j_end]], 1)
+            # e_theta = log(q_pred^-1 q_k+1): d/d dtheta_k+1 = Jr^-1(e), d/d(pred error) = -Jl^-1(e) = -Jr^-1(-e).
             de = np.zeros((n_l, 6, 12 + n_d))
             de[:, :, :6] = -_phi6(prop, g.j_end)[:-1]
-            de[:, :, 6:12] = np.eye(6)
             de[:, :3, 12:] = -dth_end[:-1]
             de[:, 3:, 12:] = -dw_end[:-1]
+            de[:, :3] = np.einsum("kij,kjc->kic", _right_jacobian_inverse(-e_th), de[:, :3])
+            de[:, :3, 6:9] = _right_jacobian_inverse(e_th)
+            de[:, 3:, 9:12] = np.eye(3)
             wde = self.defect_whitening @ de
             base = N_KNOT * np.arange(n_l)
             c_link = np.concatenate([base[:, None] + np.arange(6), base[:, None] + N_KNOT + np.arange(6),
@@ -611,12 +677,12 @@ class _Problem:
             vals.append(self.dyn_prior_whitening.ravel())
             resid.append(-self.dyn_prior_whitening @ (x.dyn - self.dyn_prior)[self.dyn_est])
             n_row += n_d
-        if self.n_pattern:
-            rows.append(n_row + np.arange(self.n_pattern))
-            cols.append(self.col_globals + n_d + np.arange(self.n_pattern))
-            vals.append(np.full(self.n_pattern, 1.0 / self.pattern_sigma))
-            resid.append(-x.pattern / self.pattern_sigma)
-            n_row += self.n_pattern
+        if self.n_linear:
+            rows.append(n_row + np.arange(self.n_linear))
+            cols.append(self.col_globals + n_d + np.arange(self.n_linear))
+            vals.append(1.0 / self.linear_prior_sigma)
+            resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
+            n_row += self.n_linear
         jac = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
         lin = solver.Linearization(np.concatenate(resid), jac)
         return lin, _Evaluation(integers, res_m, prop)
@@ -652,12 +718,12 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
         q[sel] = dynamics.attitude(quat.normalize(np.asarray(st.q, dtype=float)), prop)
         w[sel] = prop.omega_rad_s
     q = quat.same_hemisphere(quat.normalize(q))
-    x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern))
+    x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern), np.zeros(3))
     res = prob.evaluate(x)[1].residual_m + 0.0
     # z - h (mod lambda): the bias is the circular mean of the residuals on the lambda circle.
     lam = d.wavelength_m
     phase = np.angle(np.sum(np.exp(2j * math.pi * res / lam) / prob.sigma**2))
-    return _State(q, w, np.full(knot_t.size, lam * phase / (2.0 * math.pi)), x.dyn, x.pattern)
+    return _State(q, w, np.full(knot_t.size, lam * phase / (2.0 * math.pi)), x.dyn, x.pattern, x.baseline)
 
 
 def _selected_inverse(n_mat: sp.csc_matrix, prob: _Problem) -> tuple[Array, Array, Array, Array]:
@@ -713,16 +779,18 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
     knot_blocks *= factor
     cross *= factor
     g_block *= factor
-    n_d, n_p = prob.dyn_est.size, prob.n_pattern
-    # Globals: all 5 dynamics names (held: prior, zero covariance), pattern, derived bias terms.
-    names = [*DYNAMICS_NAMES, *(pattern.harmonic_names(st.pattern_degree) if n_p else []), "line_bias_m", "line_bias_drift_m_s"]
+    n_d, n_b, n_p = prob.dyn_est.size, prob.n_baseline, prob.n_pattern
+    # Globals: the 5 dynamics and 3 baseline names (held: prior, zero covariance), pattern, derived bias terms.
+    names = [*DYNAMICS_NAMES, *BASELINE_NAMES, *(pattern.harmonic_names(st.pattern_degree) if n_p else []), "line_bias_m",
+             "line_bias_drift_m_s"]
     span = float(prob.grid.knot_t[-1] - prob.grid.knot_t[0])
-    values = np.concatenate([x.dyn, x.pattern, [x.bias[0], (x.bias[-1] - x.bias[0]) / span]])
-    # Linear map from the solved columns (est dyn, pattern, b_first, b_last) to the names.
+    values = np.concatenate([x.dyn, x.baseline, x.pattern, [x.bias[0], (x.bias[-1] - x.bias[0]) / span]])
+    # Linear map from the solved columns (est dyn, baseline, pattern, b_first, b_last) to the names.
     t_map = np.zeros((len(names), g_cols.size))
     for c, i in enumerate(prob.dyn_est):
         t_map[i, c] = 1.0
-    t_map[5 : 5 + n_p, n_d : n_d + n_p] = np.eye(n_p)
+    t_map[5 : 5 + n_b, n_d : n_d + n_b] = np.eye(n_b)
+    t_map[8 : 8 + n_p, n_d + n_b : n_d + n_b + n_p] = np.eye(n_p)
     t_map[-2, -2] = 1.0
     t_map[-1, -2], t_map[-1, -1] = -1.0 / span, 1.0 / span
     g_cov = t_map @ g_block @ t_map.T
@@ -776,23 +844,30 @@ def smooth(data: SmootherData, initial: Sequence[InitialState], settings: Smooth
     if data.n_arcs == 0 or not initial:
         raise SmootherError("smoother: needs at least one arc and one initial (batch) state")
     prob = _Problem(data, settings, _knot_times(data, settings))
-    if data.n_arcs <= N_KNOT + prob.dyn_est.size + prob.n_pattern:
+    if data.n_arcs <= N_KNOT + prob.dyn_est.size + prob.n_linear:
         raise SmootherError(f"smoother: {data.n_arcs} arcs are too few for the unknowns")
     x = _initial_state(prob, initial)
     q_a = acceleration_psd(settings, x.omega)
-    lm = solver.LMSettings(max_iterations=settings.max_iterations)
+    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2)
     threshold = chi2_quantile(settings.outlier_probability, 1)
     iterations = 0
     result: solver.LMResult[_State] | None = None
-    for round_ in range(settings.max_outlier_rounds + 2):
+    # Continuation: the batches' knots disagree by far more than a stiff process noise allows, so
+    # the defects are first weighted loosely (the knots fit their own data) and tightened by
+    # CONTINUATION_FACTOR per solve down to q_a; then the outlier rounds at q_a.
+    n_loose = max(0, math.ceil(math.log(CONTINUATION_START_RAD2_S3 / q_a) / math.log(CONTINUATION_FACTOR)))
+    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, 0, -1)]
+    for q_stage in schedule:
+        prob.set_process_noise(x, q_stage)
+        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm)
+        x, iterations = result.x, iterations + result.iterations
+    for round_ in range(settings.max_outlier_rounds + 1):
         prob.set_process_noise(x, q_a)
         result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm)
         x, iterations = result.x, iterations + result.iterations
-        if round_ == 0:
-            continue  # once more with the defect weights at the solution
         ev = prob.evaluate(x)[1]
         bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
-        if not bad.any() or round_ > settings.max_outlier_rounds:
+        if not bad.any() or round_ == settings.max_outlier_rounds:
             break
         prob.used &= ~bad
     assert result is not None
@@ -830,14 +905,8 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     cov = phi @ sol.covariance[k] @ np.swapaxes(phi, 1, 2)
     names = sol.dynamics_estimated
     if names:
-        phi_g = np.zeros((t.size, 6, len(names)))
-        for c, name in enumerate(names):
-            dyn_i = dyn.copy()
-            dyn_i[DYNAMICS_NAMES.index(name)] += FD_STEP
-            flat_i = _flat(grid.propagate(sol.omega_rad_s, frame.tensor(dyn_i)))
-            p_i = dynamics.advance(flat_i, node, dt)[0]
-            phi_g[:, :3, c] = quat.attitude_error_body_rad(p_i, p) / FD_STEP
-            phi_g[:, 3:, c] = (flat_i.omega_rad_s[node] - flat.omega_rad_s[node]) / FD_STEP
+        est = np.array([DYNAMICS_NAMES.index(n) for n in names], dtype=np.int64)
+        phi_g = _dynamics_sensitivity(grid, prop, frame, dyn, est).reshape(-1, 6, est.size)[node]
         gi = [sol.global_names.index(n) for n in names]
         p_g = sol.global_covariance[np.ix_(gi, gi)]
         c_kg = phi @ sol.knot_dynamics_cross_covariance[k] @ np.swapaxes(phi_g, 1, 2)
@@ -871,7 +940,7 @@ def cramer_rao_bound(
     q = quat.slerp_history(t_rel, quat.same_hemisphere(np.asarray(q_truth, dtype=float)), knot_t)
     w = np.stack([np.interp(knot_t, t_rel, np.asarray(omega_truth_rad_s)[:, i]) for i in range(3)], -1)
     dyn = prob.frame.params_of(inertia_kg_m2) if inertia_kg_m2 is not None else prob.dyn_prior.copy()
-    x = _State(q, w, np.full(knot_t.size, float(line_bias_m)), dyn, np.zeros(prob.n_pattern))
+    x = _State(q, w, np.full(knot_t.size, float(line_bias_m)), dyn, np.zeros(prob.n_pattern), np.zeros(3))
     prob.set_process_noise(x, acceleration_psd(settings, w))
     lin, ev = prob.evaluate(x)
     return _solution(prob, x, lin, ev, 0, True, "Cramér-Rao bound at the given states", False)

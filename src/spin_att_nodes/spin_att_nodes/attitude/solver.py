@@ -11,11 +11,11 @@ A problem is given by two callables over its own state type ``S``:
 :func:`levenberg_marquardt` damps the normal equations Marquardt's way,
 ``(N + mu diag(N)) dx = g`` (Eq. 15's soft constraints, scaled per unknown by its own
 information), keeps a step when the re-linearised cost drops (then ``mu`` shrinks by
-``damping_down``), else grows ``mu`` by ``damping_up`` and retries; it stops when the predicted
-decrease ``2 g^T dx - dx^T N dx`` or the achieved one falls below ``cost_tolerance (1 + J)``
-(converged), when ``mu`` exceeds ``damping_max`` (no decrease possible: converged to
-numerical precision at the current point if the gradient is negligible, else not), or after
-``max_iterations``. :func:`solve_normal` is the one linear solve: dense Cholesky-free
+``damping_down``), else grows ``mu`` by ``damping_up`` and retries; it stops (converged) when the
+Gauss-Newton decrement ``g^T N^-1 g`` (what a full step could still gain) or the achieved
+decrease falls below ``cost_tolerance (1 + J)`` (the decrement also below the absolute
+``decrement_tolerance``), and (not converged) when ``mu`` exceeds
+``damping_max`` without a decrease or after ``max_iterations``. :func:`solve_normal` is the one linear solve: dense Cholesky-free
 ``numpy.linalg.solve`` or sparse LU (SuperLU with COLAMD ordering) for a sparse ``N``.
 """
 from __future__ import annotations
@@ -53,6 +53,10 @@ class LMSettings:
     damping_down: float = 10.0
     damping_max: float = 1e10
     cost_tolerance: float = 1e-9
+    """Relative: stop when a decrease (achieved, or the Gauss-Newton decrement) is below ``cost_tolerance (1 + J)``."""
+    decrement_tolerance: float = 0.0
+    """Absolute, chi-square units: stop when the Gauss-Newton decrement ``dx^T N dx`` is below it (the
+    optimum is then within ``sqrt(decrement_tolerance)`` sigma)."""
 
 
 @dataclass(frozen=True)
@@ -103,18 +107,18 @@ def levenberg_marquardt(
     mu = st.damping_initial
     n_mat, grad = normal_equations(lin)
     for it in range(1, st.max_iterations + 1):
+        # Gauss-Newton decrement g^T N^-1 g: what a full step could still gain.
+        if float(grad @ solve_normal(_damped(n_mat, 1e-12), grad)) <= st.cost_tolerance * (1.0 + cost) + st.decrement_tolerance:
+            return LMResult(x, lin, cost, it - 1, True, "Gauss-Newton decrement below tolerance")
         while True:
             dx = solve_normal(_damped(n_mat, mu), grad)
-            pred = float(2.0 * grad @ dx - dx @ (n_mat @ dx))
-            if pred <= st.cost_tolerance * (1.0 + cost):
-                return LMResult(x, lin, cost, it - 1, True, "predicted decrease below tolerance")
             x_new = retract(x, dx)
             lin_new = linearize(x_new)
             if lin_new.cost < cost:
                 break
             mu *= st.damping_up
             if mu > st.damping_max:
-                return LMResult(x, lin, cost, it - 1, True, "no decrease at the largest damping")
+                return LMResult(x, lin, cost, it - 1, False, "no decrease at the largest damping")
         decrease = cost - lin_new.cost
         x, lin, cost = x_new, lin_new, lin_new.cost
         mu = max(mu / st.damping_down, 1e-12)

@@ -1,0 +1,267 @@
+"""The flight-long smoother (issue 13) against independently computed truths.
+
+Truths come from the simulator's DOP853 rigid-body integrator (synthetic_flight), the closed-form
+axisymmetric rotor (test_dynamics) and dense linear algebra; never from the smoother itself.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from spin_att_nodes.attitude import lambda_, pattern, solver
+from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.attitude import smoother as sm
+from spin_att_nodes.constants import LAMBDA_L1_M
+
+from . import synthetic_flight as sf
+from .test_dynamics import J_AXI, _analytic_axisymmetric
+
+# --- pattern --------------------------------------------------------------------------------
+
+
+def _sphere_quadrature(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre in cos(theta) x uniform in phi: exact for polynomials of degree < 2n."""
+    z, wz = np.polynomial.legendre.leggauss(n)
+    phi = 2.0 * np.pi * np.arange(2 * n) / (2 * n)
+    zz, pp = np.meshgrid(z, phi, indexing="ij")
+    s = np.sqrt(1.0 - zz**2)
+    u = np.stack([s * np.cos(pp), s * np.sin(pp), zz], -1).reshape(-1, 3)
+    w = (wz[:, None] * np.full(phi.size, 1.0 / (2 * n))[None, :]).reshape(-1) / 2.0  # mean over the sphere
+    return u, w
+
+
+def test_real_harmonics_are_4pi_orthonormal() -> None:
+    u, w = _sphere_quadrature(12)
+    y = pattern.real_harmonics(u, 6)
+    assert y.shape[1] == pattern.n_coefficients(6) == 45
+    gram = np.einsum("k,ki,kj->ij", w, y, y)
+    np.testing.assert_allclose(gram, np.eye(45), atol=1e-12)
+
+
+def test_degree_two_closed_forms() -> None:
+    rng = np.random.default_rng(3)
+    u = rng.standard_normal((50, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    x, y, z = u.T
+    s15 = math.sqrt(15.0)
+    expected = np.stack([s15 * x * y, s15 * y * z, math.sqrt(5.0) / 2.0 * (3 * z**2 - 1), s15 * x * z,
+                         s15 / 2.0 * (x**2 - y**2)], -1)
+    np.testing.assert_allclose(pattern.real_harmonics(u, 2), expected, atol=1e-12)
+    assert pattern.harmonic_names(2) == [f"pattern_l2_m{m}" for m in range(-2, 3)]
+
+
+# --- solver core ----------------------------------------------------------------------------
+
+
+def test_sparse_and_dense_linear_algebra_agree() -> None:
+    """One LM problem (a nonlinear fit) solved with a dense and a scipy.sparse Jacobian."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 3.0, 40)
+    truth = np.array([1.3, -0.4, 2.1])
+    y = truth[0] * np.exp(truth[1] * t) + np.sin(truth[2] * t) + 1e-3 * rng.standard_normal(t.size)
+
+    def lin(x: np.ndarray, sparse: bool) -> solver.Linearization:
+        f = x[0] * np.exp(x[1] * t) + np.sin(x[2] * t)
+        j = np.stack([np.exp(x[1] * t), x[0] * t * np.exp(x[1] * t), t * np.cos(x[2] * t)], 1) / 1e-3
+        return solver.Linearization((y - f) / 1e-3, sp.csr_matrix(j) if sparse else j)
+
+    dense = solver.levenberg_marquardt(lambda x: lin(x, False), lambda x, d: x + d, np.array([1.0, 0.0, 2.0]))
+    sparse = solver.levenberg_marquardt(lambda x: lin(x, True), lambda x, d: x + d, np.array([1.0, 0.0, 2.0]))
+    assert dense.converged and sparse.converged
+    np.testing.assert_allclose(sparse.x, dense.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dense.x, truth, atol=5e-3)
+    n_d, _ = solver.normal_equations(dense.linearization)
+    n_s, _ = solver.normal_equations(sparse.linearization)
+    rhs = np.eye(3)
+    np.testing.assert_allclose(solver.solve_normal(n_s, rhs), np.linalg.inv(np.asarray(n_d)), rtol=1e-10)
+
+
+# --- smoother -------------------------------------------------------------------------------
+
+
+def _settings(**kw: float) -> sm.SmootherSettings:
+    return sm.SmootherSettings(inertia_kg_m2=sf.PRINCIPAL_KG_M2, **kw)  # type: ignore[arg-type]
+
+
+def _errors(flight: sf.Flight, out: sm.StreamSamples) -> tuple[np.ndarray, np.ndarray]:
+    q_t, w_t = flight.truth.state(out.t_gps_s - flight.data.t_ref_gps_s)
+    return quat.attitude_error_body_rad(out.q, q_t), out.omega_rad_s - w_t
+
+
+def test_noise_free_recovery_of_states_inertia_ratios_and_pattern() -> None:
+    """Noise-free arcs (weighted as 0.3 mm) of a torque-free body whose transverse moments are
+    3 % above the nominal ones and whose antennas add a known degree-2..3 pattern: every
+    estimate lands on the truth, far inside its own sigma (the priors' pull, ~(sigma_post /
+    sigma_prior)^2 of the offset, and the propagation's approximations are all that is left).
+
+    Of the two ratios the mean transverse one sets the nutation frequency and is what the
+    data decide; their difference (the asymmetry J_xx - J_yy) acts at second order in the
+    coning and stays near its prior. The principal-axis misalignment is held (known) here: with
+    it free, a constant body-frame attitude offset plus a misalignment is another torque-free
+    motion, and the degree >= 2 harmonics' degree-1 part over the seen half sky trades against
+    it (see test_misalignment_about_the_baseline_is_the_rate_floor)."""
+    rng = np.random.default_rng(21)
+    principal = sf.PRINCIPAL_KG_M2 * np.array([1.03, 1.03, 1.0])
+    coefs = 0.001 * rng.standard_normal(pattern.n_coefficients(3))
+    fl = sf.make_flight(rng, duration_s=40.0, noise=False, sigma_m=3e-4, principal_kg_m2=principal, pattern_degree=3,
+                        pattern_coefficients_m=coefs, n_sats=9, coning_rad=0.1)
+    st = _settings(inertia_sigma_fraction=0.03, pattern_degree=3, pattern_sigma_m=0.04)  # a wide prior: no pull
+    sol = sm.smooth(fl.data, fl.initial, st)
+    assert sol.converged and sol.excluded_arcs == 0
+    rho, cov = sol.inertia_ratios()
+    rho_true = principal[:2] / principal[2]
+    mean, sig_mean = rho.mean(), 0.5 * math.sqrt(cov.sum())
+    prior_sig_mean = 0.03 * rho_true.mean() * math.sqrt(1.5)  # (var_x + var_y + 2 cov) / 4 of the prior
+    assert abs(mean - rho_true.mean()) < 0.05 * sig_mean, (mean, rho_true, sig_mean)
+    assert sig_mean < 0.05 * prior_sig_mean  # the data, not the prior, decide it
+    assert np.all(np.abs(rho - rho_true) < 3.0 * np.sqrt(np.diag(cov)))
+    # The pattern over the part of the sky the arcs saw (the rest is the prior's); its mean
+    # there is one with the line bias (degree 0), so the two are compared together.
+    q_arc, _ = fl.truth.state(fl.data.t_rel_s)
+    u_seen = quat.rotate_eci_to_body(q_arc, fl.data.los_eci)
+    p_true = pattern.evaluate(coefs, u_seen, 3) + fl.line_bias_m
+    p_est = pattern.evaluate(sol.pattern_coefficients_m, u_seen, sol.pattern_degree) + sol.line_bias_m[0]
+    assert np.sqrt(np.mean((p_est - p_true) ** 2)) < 0.01 * np.std(p_true)
+    np.testing.assert_array_equal(sol.arcs.integer, fl.integers)
+    out = sm.sample(sol, fl.data.t_ref_gps_s + np.arange(0.5, 39.0, 0.05))
+    e_att, e_w = _errors(fl, out)
+    sig_att = np.sqrt(np.trace(out.covariance[:, :3, :3], axis1=1, axis2=2))
+    assert np.max(np.linalg.norm(e_att, axis=1) / sig_att) < 0.05
+    assert np.max(np.linalg.norm(e_att, axis=1)) < 3e-5
+    assert np.max(np.linalg.norm(e_w, axis=1)) < 3e-5
+
+
+def test_axisymmetric_rotor_nutation_in_closed_form() -> None:
+    """Arcs from the closed-form axisymmetric torque-free motion (precession about H, body
+    nutation at lambda = w_z (J_z - J_t) / J_t): the smoothed stream follows it everywhere,
+    between the knots too, and its transverse rate turns at lambda."""
+    rng = np.random.default_rng(8)
+    q0 = quat.random_uniform(rng)
+    w0 = np.array([0.05, -0.02, 1.9])
+    t = np.repeat(0.011 + 0.5 * np.arange(60), 8) + rng.uniform(-0.005, 0.005, 480)
+    los = rng.standard_normal((8, 3))
+    los /= np.linalg.norm(los, axis=1, keepdims=True)
+    los_m = np.tile(los, (60, 1))
+    q_t, _ = _analytic_axisymmetric(q0, w0, t)
+    b = sf.BASELINE_BODY_M
+    z = quat.rotate_eci_to_body(q_t, los_m) @ b + 0.02 + LAMBDA_L1_M * rng.integers(-20, 20, t.size)
+    data = sm.SmootherData(
+        t_ref_gps_s=0.0, t_rel_s=t, z_m=z, sigma_m=np.full(t.size, 0.003), los_eci=los_m,
+        baseline_body_m=np.tile(b, (t.size, 1)), prn=np.tile(np.arange(1, 9), 60), arc_id=np.arange(t.size),
+        wavelength_m=LAMBDA_L1_M, eci_epoch_gps_s=0.0,
+    )
+    t_i = np.arange(2.0, 30.0, 4.0)
+    q_i, w_i = _analytic_axisymmetric(q0, w0, t_i)
+    initial = [sm.InitialState(float(a), quat.multiply(qi, quat.from_rotation_vector(0.01 * rng.standard_normal(3))),
+                               wi + 0.003 * rng.standard_normal(3)) for a, qi, wi in zip(t_i, q_i, w_i, strict=True)]
+    sol = sm.smooth(data, initial, sm.SmootherSettings(inertia_kg_m2=J_AXI))
+    assert sol.converged
+    t_s = np.arange(0.2, 29.8, 0.05)
+    out = sm.sample(sol, t_s)
+    q_ref, w_ref = _analytic_axisymmetric(q0, w0, t_s)
+    assert np.max(np.linalg.norm(quat.attitude_error_body_rad(out.q, q_ref), axis=1)) < 2e-5
+    assert np.max(np.linalg.norm(out.omega_rad_s - w_ref, axis=1)) < 2e-5
+    lam = w0[2] * (J_AXI[2, 2] - J_AXI[0, 0]) / J_AXI[0, 0]
+    turn = np.unwrap(np.angle(out.omega_rad_s[:, 0] + 1j * out.omega_rad_s[:, 1]))
+    assert abs(np.polyfit(t_s, turn, 1)[0] - lam) < 1e-5 * abs(lam)
+
+
+def test_outlier_arcs_are_excluded_and_counted() -> None:
+    rng = np.random.default_rng(4)
+    fl = sf.make_flight(rng, duration_s=30.0)
+    bad = rng.choice(fl.data.n_arcs, 6, replace=False)
+    z = fl.data.z_m.copy()
+    z[bad] += rng.choice([-1.0, 1.0], 6) * 0.04  # 13 sigma, far from a whole cycle
+    sol = sm.smooth(replace(fl.data, z_m=z), fl.initial, _settings())
+    assert set(bad) <= set(np.flatnonzero(sol.arcs.excluded))
+    assert sol.excluded_arcs == np.count_nonzero(sol.arcs.excluded) <= 6 + 2
+    clean = sm.smooth(fl.data, fl.initial, _settings())
+    assert clean.excluded_arcs <= 2
+    e_bad = _errors(fl, sm.sample(sol, clean.knot_t_gps_s))[0]
+    e_clean = _errors(fl, sm.sample(clean, clean.knot_t_gps_s))[0]
+    assert np.sqrt(np.mean(e_bad**2)) < 1.2 * np.sqrt(np.mean(e_clean**2))
+
+
+def test_arc_quality_is_lambdas_scalar_figures() -> None:
+    rng = np.random.default_rng(6)
+    fl = sf.make_flight(rng, duration_s=12.0)
+    sol = sm.smooth(fl.data, fl.initial, _settings())
+    sigma = fl.data.sigma_m
+    for i in rng.choice(fl.data.n_arcs, 5, replace=False):
+        a_hat = sol.arcs.residual_m[i] / LAMBDA_L1_M + 7.0  # any integer offset
+        lam = lambda_.solve(np.array([a_hat]), np.array([[(sigma[i] / LAMBDA_L1_M) ** 2]]))
+        assert lam.best[0] == 7
+        assert sol.arcs.ratio[i] == pytest.approx(lam.ratio, rel=1e-9)
+        assert sol.arcs.success_rate[i] == pytest.approx(lam.success_rate, rel=1e-12)
+
+
+def test_covariance_blocks_are_the_dense_inverse_information() -> None:
+    """The chunked sparse selected inverse equals the dense inverse of the same information."""
+    rng = np.random.default_rng(9)
+    fl = sf.make_flight(rng, duration_s=16.0)
+    st = _settings(inertia_sigma_fraction=0.03, principal_axis_sigma_rad=0.005, pattern_degree=2,
+                   pattern_sigma_m=0.004, covariance_chunk_knots=3)
+    sol = sm.smooth(fl.data, fl.initial, st)
+    prob = sm._Problem(fl.data, st, sm._knot_times(fl.data, st))
+    prob.used = ~sol.arcs.excluded
+    x = sm._State(sol.q, sol.omega_rad_s, sol.line_bias_m, sm._InertiaFrame.of(st.inertia_kg_m2).params_of(sol.inertia_kg_m2),
+                  sol.pattern_coefficients_m, sol.global_values[5:8])
+    prob.set_process_noise(x, sol.acceleration_psd_rad2_s3)
+    lin = prob.linearize(x)
+    jd = lin.jacobian.toarray()
+    p_dense = np.linalg.inv(jd.T @ jd) * max(1.0, sol.cost / sol.dof)
+    for k in range(sol.knot_t_gps_s.size):
+        blk = p_dense[7 * k : 7 * k + 6, 7 * k : 7 * k + 6]
+        # (the information's condition number is ~1e12: stiff defects next to weak globals)
+        np.testing.assert_allclose(sol.covariance[k], blk, rtol=1e-4, atol=1e-4 * np.abs(blk).max())
+    g0 = 7 * sol.knot_t_gps_s.size
+    g_dense = p_dense[g0 : g0 + 5, g0 : g0 + 5]
+    np.testing.assert_allclose(sol.global_covariance[:5, :5], g_dense, rtol=1e-4, atol=1e-4 * np.abs(g_dense).max())
+
+
+def test_cramer_rao_bound_is_the_inverse_information_at_the_truth() -> None:
+    """CRB from the smoother equals the inverse of J^T J with J from finite differences of the
+    residuals at the truth (not the smoother's analytic Jacobian)."""
+    rng = np.random.default_rng(10)
+    fl = sf.make_flight(rng, duration_s=10.0, dissipation_kg_m2_s=0.01)
+    st = _settings(dissipation_coefficient_kg_m2_s=0.01, inertia_sigma_fraction=0.03)
+    crb = sm.cramer_rao_bound(fl.data, st, fl.data.t_ref_gps_s + fl.t_truth_s, fl.q_truth, fl.omega_truth, fl.line_bias_m,
+                              inertia_kg_m2=fl.inertia_body_kg_m2)
+    prob = sm._Problem(fl.data, st, sm._knot_times(fl.data, st))
+    x = sm._State(crb.q, crb.omega_rad_s, crb.line_bias_m, prob.frame.params_of(crb.inertia_kg_m2), crb.pattern_coefficients_m, np.zeros(3))
+    prob.set_process_noise(x, crb.acceleration_psd_rad2_s3)
+    r0 = prob.linearize(x).residual
+    n = prob.n_unknowns
+    jac = np.zeros((r0.size, n))
+    for c in range(n):
+        h = 1e-7 if c % 7 != 6 else 1e-6
+        dx = np.zeros(n)
+        dx[c] = h
+        rp = prob.linearize(prob.retract(x, dx)).residual
+        dx[c] = -h
+        rm = prob.linearize(prob.retract(x, dx)).residual
+        jac[:, c] = -(rp - rm) / (2 * h)
+    p = np.linalg.inv(jac.T @ jac)
+    for k in range(crb.knot_t_gps_s.size):
+        np.testing.assert_allclose(crb.covariance[k], p[7 * k : 7 * k + 6, 7 * k : 7 * k + 6], rtol=5e-3, atol=5e-3 * np.abs(p[7 * k : 7 * k + 6, 7 * k : 7 * k + 6]).max())
+    # and the bound at a knot is what sample() reports there
+    out = sm.sample(crb, crb.knot_t_gps_s[1:2])
+    np.testing.assert_allclose(out.covariance[0], crb.covariance[1], rtol=1e-9, atol=1e-18)
+
+
+def test_bad_input_is_one_clear_error() -> None:
+    rng = np.random.default_rng(1)
+    fl = sf.make_flight(rng, duration_s=6.0)
+    with pytest.raises(sm.SmootherError, match="initial"):
+        sm.smooth(fl.data, [], _settings())
+    with pytest.raises(sm.SmootherError, match="shapes"):
+        replace(fl.data, z_m=fl.data.z_m[:-1])
+    with pytest.raises(sm.SmootherError, match="sigma"):
+        replace(fl.data, sigma_m=np.zeros_like(fl.data.sigma_m))
+    with pytest.raises(sm.SmootherError, match="knot_spacing_s"):
+        _settings(knot_spacing_s=0.0)
