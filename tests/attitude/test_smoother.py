@@ -248,7 +248,8 @@ def test_cramer_rao_bound_is_the_inverse_information_at_the_truth() -> None:
         jac[:, c] = -(rp - rm) / (2 * h)
     p = np.linalg.inv(jac.T @ jac)
     for k in range(crb.knot_t_gps_s.size):
-        np.testing.assert_allclose(crb.covariance[k], p[7 * k : 7 * k + 6, 7 * k : 7 * k + 6], rtol=5e-3, atol=5e-3 * np.abs(p[7 * k : 7 * k + 6, 7 * k : 7 * k + 6]).max())
+        blk = p[7 * k : 7 * k + 6, 7 * k : 7 * k + 6]
+        np.testing.assert_allclose(crb.covariance[k], blk, rtol=5e-3, atol=5e-3 * np.abs(blk).max())
     # and the bound at a knot is what sample() reports there
     out = sm.sample(crb, crb.knot_t_gps_s[1:2])
     np.testing.assert_allclose(out.covariance[0], crb.covariance[1], rtol=1e-9, atol=1e-18)

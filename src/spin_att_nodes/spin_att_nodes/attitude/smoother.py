@@ -161,7 +161,11 @@ class SmootherSettings:
     (:func:`.dynamics.advance`, error ~ |omega_dot| (node/2)^2 / 2), s."""
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
     dissipation_coefficient_kg_m2_s: float = 0.0
-    """Nominal boom dissipation ``c`` (rigid_body section): sets the process noise (:func:`acceleration_psd`)."""
+    """Nominal boom dissipation ``c`` (rigid_body section), modelled in the propagation to first
+    order (:func:`dissipation_acceleration`)."""
+    dissipation_sigma_fraction: float = 0.0
+    """Relative 1-sigma of ``c``: the process noise covers it (:func:`acceleration_psd`); the
+    knowledge section gives none (the nominal value is taken as known): 0."""
     extra_acceleration_psd_rad2_s3: float = 0.0
     """Further white angular acceleration density per body axis (other unmodelled torques), rad^2/s^3."""
     line_bias_rw_psd_m2_s: float = 5.0e-8
@@ -194,6 +198,7 @@ class SmootherSettings:
             ("inertia_sigma_fraction", 0.0 <= self.inertia_sigma_fraction < 0.5, "in [0, 0.5)"),
             ("principal_axis_sigma_rad", 0.0 <= self.principal_axis_sigma_rad < 0.2, "in [0, 0.2)"),
             ("dissipation_coefficient_kg_m2_s", self.dissipation_coefficient_kg_m2_s >= 0.0, ">= 0"),
+            ("dissipation_sigma_fraction", 0.0 <= self.dissipation_sigma_fraction <= 10.0, "in [0, 10]"),
             ("extra_acceleration_psd_rad2_s3", self.extra_acceleration_psd_rad2_s3 >= 0.0, ">= 0"),
             ("line_bias_rw_psd_m2_s", self.line_bias_rw_psd_m2_s > 0.0, "> 0"),
             ("pattern_sigma_m", self.pattern_sigma_m >= 0.0, ">= 0"),
@@ -282,6 +287,8 @@ class SmootherSolution:
     knot_spacing_s: float = 2.0
     node_spacing_s: float = 0.05
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
+    dissipation_coefficient_kg_m2_s: float = 0.0
+    """The nominal dissipation the propagation models (:func:`sample` applies it too)."""
 
     def inertia_ratios(self) -> tuple[Array, Array]:
         """(rho_x, rho_y) and their 2x2 covariance."""
@@ -325,19 +332,25 @@ def acceleration_psd(settings: SmootherSettings, omega_rad_s: Array) -> float:
     """White angular-acceleration density per body axis ``q_a``, rad^2/s^3 (module docstring).
 
     The nominal dissipation torque ``tau = -c omega_perp`` (``omega_perp``: omega's part normal
-    to ``h = J omega``) gives the angular acceleration ``J^-1 tau``, of mean square ``a^2`` over
-    the given (initial) rates, nearly all of it in the two transverse axes (``a^2 / 2`` each).
-    Over one knot interval ``s`` it changes the rate by about ``a s``; a random walk of
-    density ``q`` per axis changes it by ``sqrt(q s)`` per axis, so ``q = a^2 s / 2``. Plus
-    ``extra_acceleration_psd_rad2_s3``, floored at :data:`ACCELERATION_PSD_FLOOR_RAD2_S3`.
+    to ``h = J omega``) gives the angular acceleration ``a = J^-1 tau``; ``omega_perp`` is the
+    transverse rate, which turns in the body at the nutation rate
+    ``lambda = omega_z (J_z - J_t) / J_t`` (``J_t``: the mean transverse moment), so over one knot
+    interval ``s`` the torque-free model misses ``|int a dt| = |a| |2 sin(lambda s / 2) / lambda|``
+    of rate (``|a| s`` without nutation). A random walk of density ``q`` per axis misses
+    ``3 q s`` in mean square, so ``q = mean(|a|^2) (2 sin(lambda s / 2) / lambda)^2 / (3 s)`` over
+    the given (initial) rates, plus ``extra_acceleration_psd_rad2_s3``, floored at
+    :data:`ACCELERATION_PSD_FLOOR_RAD2_S3`.
     """
     j = dynamics.validate_inertia(settings.inertia_kg_m2)
     w = np.atleast_2d(np.asarray(omega_rad_s, dtype=float))
-    h = w @ j.T
-    w_perp = w - (np.sum(w * h, axis=1) / np.sum(h * h, axis=1))[:, None] * h
-    acc = -settings.dissipation_coefficient_kg_m2_s * w_perp @ np.linalg.inv(j).T
-    a2 = float(np.mean(np.sum(acc * acc, axis=1))) if w.size else 0.0
-    q = 0.5 * a2 * settings.knot_spacing_s + settings.extra_acceleration_psd_rad2_s3
+    s = settings.knot_spacing_s
+    c_sigma = settings.dissipation_sigma_fraction * settings.dissipation_coefficient_kg_m2_s
+    acc = dissipation_acceleration(w, j, c_sigma)
+    j_t = 0.5 * (j[0, 0] + j[1, 1])
+    lam = np.abs(w[:, 2] * (j[2, 2] - j_t) / j_t)
+    gain = np.where(lam * s > 1e-9, (2.0 * np.sin(0.5 * lam * s) / np.maximum(lam, 1e-300)) ** 2, s * s)
+    a2 = float(np.mean(np.sum(acc * acc, axis=1) * gain)) if w.size else 0.0
+    q = a2 / (3.0 * s) + settings.extra_acceleration_psd_rad2_s3
     return max(q, ACCELERATION_PSD_FLOOR_RAD2_S3)
 
 
@@ -509,16 +522,49 @@ def _dynamics_sensitivity(grid: _KnotGrid, prop: dynamics.Propagation, frame: _I
         dyn_i = dyn.copy()
         dyn_i[i] += FD_STEP
         b[:, :, 3:, c] = (dynamics.euler_omega_dot(w, frame.tensor(dyn_i)) - f0) / FD_STEP
+    return _forced_response(grid, prop, b)
+
+
+def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array) -> Array:
+    """``dx(t) = Phi(t) int_0^t Phi(tau)^-1 B(tau) dtau`` on every node (variation of constants on
+    the variational equations), for forcings ``B`` (N, G, 6, K); trapezoid over the nodes,
+    outward from the knot both ways. Returns (N, G, 6, K)."""
     phi = _phi6(prop, slice(None))  # (N, G, 6, 6)
-    integrand = np.linalg.solve(phi, b)  # Phi(tau)^-1 B
+    integrand = np.linalg.solve(phi, forcing)  # Phi(tau)^-1 B
     tau = grid.offsets
     acc = np.zeros_like(integrand)
     j0 = grid.j0
-    for j in range(j0 + 1, g):
+    for j in range(j0 + 1, tau.size):
         acc[:, j] = acc[:, j - 1] + 0.5 * (tau[j] - tau[j - 1]) * (integrand[:, j] + integrand[:, j - 1])
     for j in range(j0 - 1, -1, -1):
         acc[:, j] = acc[:, j + 1] + 0.5 * (tau[j] - tau[j + 1]) * (integrand[:, j] + integrand[:, j + 1])
     return phi @ acc
+
+
+def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficient_kg_m2_s: float) -> Array:
+    """``J^-1 tau`` of the boom dissipation torque ``tau = -c (omega - (omega . h) h / |h|^2)``,
+    ``h = J omega`` (the rigid-body model of :mod:`spin_att_nodes.sim.rigid_body` with the nominal
+    coefficient), rad/s^2, for rates (..., 3)."""
+    h = omega_rad_s @ inertia_kg_m2.T
+    w_perp = omega_rad_s - (np.sum(omega_rad_s * h, axis=-1) / np.sum(h * h, axis=-1))[..., None] * h
+    return -coefficient_kg_m2_s * w_perp @ np.linalg.inv(inertia_kg_m2).T
+
+
+def _with_dissipation(grid: _KnotGrid, prop: dynamics.Propagation, inertia: Array, coefficient: float) -> dynamics.Propagation:
+    """The torque-free propagation corrected, to first order in ``c``, by the nominal dissipation
+    torque: its forced response ``(dtheta, domega)`` (:func:`_forced_response`) applied as
+    ``p (x) exp(dtheta)``, ``omega + domega``. The second-order remainder (~1e-8 rad over a knot
+    interval at the nominal c) is left to the process noise; the sensitivities stay the
+    torque-free ones (they only steer the steps)."""
+    if coefficient == 0.0:
+        return prop
+    forcing = np.zeros((*prop.omega_rad_s.shape[:2], 6, 1))
+    forcing[..., 3:, 0] = dissipation_acceleration(prop.omega_rad_s, inertia, coefficient)
+    dx = _forced_response(grid, prop, forcing)[..., 0]
+    p = quat.multiply(prop.p, quat.from_rotation_vector(dx[..., :3]))
+    return dynamics.Propagation(t_s=prop.t_s, p=p, omega_rad_s=prop.omega_rad_s + dx[..., 3:],
+                                phi_theta_theta=quat.dcm_body_eci(p), phi_theta_omega=prop.phi_theta_omega,
+                                phi_omega_omega=prop.phi_omega_omega)
 
 
 @dataclass(frozen=True)
@@ -569,11 +615,16 @@ class _Problem:
     def inertia(self, dyn: Array) -> Array:
         return self.frame.tensor(dyn)
 
+    def propagate(self, omega: Array, inertia: Array) -> tuple[dynamics.Propagation, dynamics.Propagation]:
+        """(torque-free, dissipation-corrected) propagations of the knots."""
+        prop = self.grid.propagate(omega, inertia)
+        return prop, _with_dissipation(self.grid, prop, inertia, self.settings.dissipation_coefficient_kg_m2_s)
+
     def set_process_noise(self, x: _State, q_a: float) -> None:
         """Defect weights at the state ``x`` (held fixed during one LM solve)."""
         self.q_a = q_a
         if self.n_knots > 1:
-            self.defect_whitening = _defect_whitening(self.grid, self.grid.propagate(x.omega, self.inertia(x.dyn)), q_a)
+            self.defect_whitening = _defect_whitening(self.grid, self.propagate(x.omega, self.inertia(x.dyn))[0], q_a)
 
     def retract(self, x: _State, dx: Array) -> _State:
         d = dx[: self.col_globals].reshape(self.n_knots, N_KNOT)
@@ -592,7 +643,7 @@ class _Problem:
         """Residual and sparse Jacobian (measurements, defects, priors) with the integers fixed."""
         d, g = self.data, self.grid
         inertia = self.inertia(x.dyn)
-        prop = g.propagate(x.omega, inertia)
+        prop_free, prop = self.propagate(x.omega, inertia)
         flat = _flat(prop)
         p_m, phi_tt, phi_tw = dynamics.advance(flat, self.node_meas, self.dt_meas)
         k = self.k_meas
@@ -614,7 +665,7 @@ class _Problem:
         res_m = r_fix - d.wavelength_m * integers
         # Dynamics globals: sensitivities by quadrature along the propagation.
         n_d = self.dyn_est.size
-        sens = _dynamics_sensitivity(g, prop, self.frame, x.dyn, self.dyn_est)  # (N, G, 6, D)
+        sens = _dynamics_sensitivity(g, prop_free, self.frame, x.dyn, self.dyn_est)  # (N, G, 6, D)
         dth_meas = sens.reshape(-1, 6, n_d)[self.node_meas, :3] if n_d else np.zeros((k.size, 3, 0))
         dth_end = sens[:, g.j_end, :3]
         dw_end = sens[:, g.j_end, 3:]
@@ -647,7 +698,7 @@ class _Problem:
             e = np.concatenate([e_th, x.omega[1:] - prop.omega_rad_s[:-1, g.j_end]], 1)
             # e_theta = log(q_pred^-1 q_k+1): d/d dtheta_k+1 = Jr^-1(e), d/d(pred error) = -Jl^-1(e) = -Jr^-1(-e).
             de = np.zeros((n_l, 6, 12 + n_d))
-            de[:, :, :6] = -_phi6(prop, g.j_end)[:-1]
+            de[:, :, :6] = -_phi6(prop_free, g.j_end)[:-1]
             de[:, :3, 12:] = -dth_end[:-1]
             de[:, 3:, 12:] = -dw_end[:-1]
             de[:, :3] = np.einsum("kij,kjc->kic", _right_jacobian_inverse(-e_th), de[:, :3])
@@ -826,6 +877,7 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
         knot_spacing_s=st.knot_spacing_s,
         node_spacing_s=st.node_spacing_s,
         max_step_s=st.max_step_s,
+        dissipation_coefficient_kg_m2_s=st.dissipation_coefficient_kg_m2_s,
     )
 
 
@@ -896,17 +948,21 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     k, node, dt, off = grid.locate(t - sol.t_ref_gps_s)
     frame = _InertiaFrame.of(sol.nominal_inertia_kg_m2)
     dyn = frame.params_of(sol.inertia_kg_m2)
-    prop = grid.propagate(sol.omega_rad_s, sol.inertia_kg_m2)
+    prop_free = grid.propagate(sol.omega_rad_s, sol.inertia_kg_m2)
+    prop = _with_dissipation(grid, prop_free, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
     flat = _flat(prop)
     p, phi_tt, phi_tw = dynamics.advance(flat, node, dt)
-    w = flat.omega_rad_s[node] + dt[:, None] * dynamics.euler_omega_dot(flat.omega_rad_s[node], sol.inertia_kg_m2)
+    w_node = flat.omega_rad_s[node]
+    w_dot = dynamics.euler_omega_dot(w_node, sol.inertia_kg_m2)
+    w_dot = w_dot + dissipation_acceleration(w_node, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
+    w = w_node + dt[:, None] * w_dot
     phi = np.zeros((t.size, 6, 6))
     phi[:, :3, :3], phi[:, :3, 3:], phi[:, 3:, 3:] = phi_tt, phi_tw, flat.phi_omega_omega[node]
     cov = phi @ sol.covariance[k] @ np.swapaxes(phi, 1, 2)
     names = sol.dynamics_estimated
     if names:
         est = np.array([DYNAMICS_NAMES.index(n) for n in names], dtype=np.int64)
-        phi_g = _dynamics_sensitivity(grid, prop, frame, dyn, est).reshape(-1, 6, est.size)[node]
+        phi_g = _dynamics_sensitivity(grid, prop_free, frame, dyn, est).reshape(-1, 6, est.size)[node]
         gi = [sol.global_names.index(n) for n in names]
         p_g = sol.global_covariance[np.ix_(gi, gi)]
         c_kg = phi @ sol.knot_dynamics_cross_covariance[k] @ np.swapaxes(phi_g, 1, 2)
