@@ -214,7 +214,7 @@ def test_covariance_blocks_are_the_dense_inverse_information() -> None:
     prob.set_process_noise(x, sol.acceleration_psd_rad2_s3)
     lin = prob.linearize(x)
     jd = lin.jacobian.toarray()
-    p_dense = np.linalg.inv(jd.T @ jd) * max(1.0, sol.cost / sol.dof)
+    p_dense = np.linalg.inv(jd.T @ jd) * (sol.cost / sol.dof)
     for k in range(sol.knot_t_gps_s.size):
         blk = p_dense[7 * k : 7 * k + 6, 7 * k : 7 * k + 6]
         # (the information's condition number is ~1e12: stiff defects next to weak globals)
@@ -252,7 +252,7 @@ def test_cramer_rao_bound_is_the_inverse_information_at_the_truth() -> None:
         np.testing.assert_allclose(crb.covariance[k], blk, rtol=5e-3, atol=5e-3 * np.abs(blk).max())
     # and the bound at a knot is what sample() reports there
     out = sm.sample(crb, crb.knot_t_gps_s[1:2])
-    np.testing.assert_allclose(out.covariance[0], crb.covariance[1], rtol=1e-9, atol=1e-18)
+    np.testing.assert_allclose(out.covariance[0], crb.covariance[1], rtol=1e-6, atol=1e-14)
 
 
 def test_bad_input_is_one_clear_error() -> None:

@@ -55,7 +55,8 @@ problem over every single difference of the flight, by **multiple shooting**:
   columns: an arrowhead), never a dense matrix of the whole flight. Initialised from the
   batches (their quaternions made sign-consistent, :func:`.quaternion.same_hemisphere`, and
   propagated to the knots from the nearest batch epoch).
-* **Covariance** from the information matrix at the solution: per-knot 6x6 of
+* **Covariance** from the information matrix at the solution, times the a-posteriori variance
+  of unit weight ``J / dof`` (the residuals' verdict on the sigmas, either way): per-knot 6x6 of
   ``(dtheta_k, domega_k)``, the globals' covariance, and their cross terms (chunked sparse
   solves, never the whole inverse). :func:`sample` propagates it from the nearest knot.
 * **Cramér-Rao bound** (:func:`cramer_rao_bound`): the same information at given (true)
@@ -396,6 +397,13 @@ class _InertiaFrame:
         return np.array([fr.moments[0] / fr.moments[2], fr.moments[1] / fr.moments[2], *alpha])
 
 
+def dynamics_params(nominal_inertia_kg_m2: Array, inertia_kg_m2: Array) -> Array:
+    """The dynamics globals ``(rho_x, rho_y, alpha_x, alpha_y, alpha_z)`` (names
+    :data:`DYNAMICS_NAMES`) of a tensor relative to the nominal one's principal frame, e.g. of a
+    simulated world's true tensor for scoring."""
+    return _InertiaFrame.of(nominal_inertia_kg_m2).params_of(inertia_kg_m2)
+
+
 def _quat_from_matrix(r: Array) -> Array:
     """Quaternion with ``rotation_matrix(q) = r`` (Shepperd's method, proper rotations)."""
     tr = float(np.trace(r))
@@ -553,18 +561,24 @@ def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficie
 def _with_dissipation(grid: _KnotGrid, prop: dynamics.Propagation, inertia: Array, coefficient: float) -> dynamics.Propagation:
     """The torque-free propagation corrected, to first order in ``c``, by the nominal dissipation
     torque: its forced response ``(dtheta, domega)`` (:func:`_forced_response`) applied as
-    ``p (x) exp(dtheta)``, ``omega + domega``. The second-order remainder (~1e-8 rad over a knot
-    interval at the nominal c) is left to the process noise; the sensitivities stay the
-    torque-free ones (they only steer the steps)."""
+    ``p (x) exp(dtheta)``, ``omega + domega``; the rate sensitivities likewise, with the forcing
+    ``[0; D Phi_ww]`` (``D = d(J^-1 tau) / d omega``, by differences). The second-order remainder
+    (~1e-8 rad over a knot interval at the nominal c) is left to the process noise."""
     if coefficient == 0.0:
         return prop
-    forcing = np.zeros((*prop.omega_rad_s.shape[:2], 6, 1))
-    forcing[..., 3:, 0] = dissipation_acceleration(prop.omega_rad_s, inertia, coefficient)
-    dx = _forced_response(grid, prop, forcing)[..., 0]
+    w = prop.omega_rad_s
+    a0 = dissipation_acceleration(w, inertia, coefficient)
+    forcing = np.zeros((*w.shape[:2], 6, 4))
+    forcing[..., 3:, 0] = a0
+    d_mat = np.stack([(dissipation_acceleration(w + FD_STEP * np.eye(3)[i], inertia, coefficient) - a0) / FD_STEP
+                      for i in range(3)], axis=-1)  # (N, G, 3, 3)
+    forcing[..., 3:, 1:] = d_mat @ prop.phi_omega_omega
+    resp = _forced_response(grid, prop, forcing)
+    dx = resp[..., 0]
     p = quat.multiply(prop.p, quat.from_rotation_vector(dx[..., :3]))
-    return dynamics.Propagation(t_s=prop.t_s, p=p, omega_rad_s=prop.omega_rad_s + dx[..., 3:],
-                                phi_theta_theta=quat.dcm_body_eci(p), phi_theta_omega=prop.phi_theta_omega,
-                                phi_omega_omega=prop.phi_omega_omega)
+    return dynamics.Propagation(t_s=prop.t_s, p=p, omega_rad_s=w + dx[..., 3:], phi_theta_theta=quat.dcm_body_eci(p),
+                                phi_theta_omega=prop.phi_theta_omega + resp[..., :3, 1:],
+                                phi_omega_omega=prop.phi_omega_omega + resp[..., 3:, 1:])
 
 
 @dataclass(frozen=True)
@@ -698,7 +712,7 @@ class _Problem:
             e = np.concatenate([e_th, x.omega[1:] - prop.omega_rad_s[:-1, g.j_end]], 1)
             # e_theta = log(q_pred^-1 q_k+1): d/d dtheta_k+1 = Jr^-1(e), d/d(pred error) = -Jl^-1(e) = -Jr^-1(-e).
             de = np.zeros((n_l, 6, 12 + n_d))
-            de[:, :, :6] = -_phi6(prop_free, g.j_end)[:-1]
+            de[:, :, :6] = -_phi6(prop, g.j_end)[:-1]
             de[:, :3, 12:] = -dth_end[:-1]
             de[:, 3:, 12:] = -dw_end[:-1]
             de[:, :3] = np.einsum("kij,kjc->kic", _right_jacobian_inverse(-e_th), de[:, :3])
@@ -825,7 +839,9 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
     n_rows = lin.residual.size
     dof = n_rows - prob.n_unknowns
     cost = lin.cost
-    factor = max(1.0, cost / max(dof, 1)) if variance_factor_ok else 1.0
+    # A-posteriori variance of unit weight J / dof (over ~1000 residuals: +-5 %), both ways: the
+    # residuals, never the truth, say how far the sigmas (tracker, model error) were off.
+    factor = cost / max(dof, 1) if variance_factor_ok else 1.0
     knot_blocks, cross, g_block, g_cols = _selected_inverse(sp.csc_matrix(n_mat), prob)
     knot_blocks *= factor
     cross *= factor
