@@ -34,6 +34,10 @@ problem over every single difference of the flight, by **multiple shooting**:
     prior RMS of the whole pattern over the sky is ``pattern_sigma_m``. **Degree 0** is the line
     bias; **degree 1** is ``c . u``, exactly a baseline error ``db . u``, which the attitude and
     the baseline take up: it is left out (no prior tie-down);
+  * the baseline's error ``db`` (body, 3), prior ``baseline_sigma_m`` per component (the antenna
+    survey and horizontal phase-centre offsets: the batch's consider term), entering as
+    ``db . u``; with the misalignment it is what limits the body-frame attitude (a rotation
+    about the baseline is seen only through the dynamics);
   * the line bias is the knot state ``b_k`` (the constant: its level; the drift: its random
     walk); the solution reports ``line_bias_m`` (at the first knot) and ``line_bias_drift_m_s``
     (mean rate over the flight) among the globals.
@@ -51,7 +55,8 @@ problem over every single difference of the flight, by **multiple shooting**:
   columns: an arrowhead), never a dense matrix of the whole flight. Initialised from the
   batches (their quaternions made sign-consistent, :func:`.quaternion.same_hemisphere`, and
   propagated to the knots from the nearest batch epoch).
-* **Covariance** from the information matrix at the solution: per-knot 6x6 of
+* **Covariance** from the information matrix at the solution, times the a-posteriori variance
+  of unit weight ``J / dof`` (the residuals' verdict on the sigmas, either way): per-knot 6x6 of
   ``(dtheta_k, domega_k)``, the globals' covariance, and their cross terms (chunked sparse
   solves, never the whole inverse). :func:`sample` propagates it from the nearest knot.
 * **Cramér-Rao bound** (:func:`cramer_rao_bound`): the same information at given (true)
@@ -157,7 +162,11 @@ class SmootherSettings:
     (:func:`.dynamics.advance`, error ~ |omega_dot| (node/2)^2 / 2), s."""
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
     dissipation_coefficient_kg_m2_s: float = 0.0
-    """Nominal boom dissipation ``c`` (rigid_body section): sets the process noise (:func:`acceleration_psd`)."""
+    """Nominal boom dissipation ``c`` (rigid_body section), modelled in the propagation to first
+    order (:func:`dissipation_acceleration`)."""
+    dissipation_sigma_fraction: float = 0.0
+    """Relative 1-sigma of ``c``: the process noise covers it (:func:`acceleration_psd`); the
+    knowledge section gives none (the nominal value is taken as known): 0."""
     extra_acceleration_psd_rad2_s3: float = 0.0
     """Further white angular acceleration density per body axis (other unmodelled torques), rad^2/s^3."""
     line_bias_rw_psd_m2_s: float = 5.0e-8
@@ -169,6 +178,9 @@ class SmootherSettings:
     0: no pattern estimated."""
     phase_model_sigma_m: float = 0.0
     """White model error per arc added to ``sigma_m`` in quadrature (knowledge), m."""
+    baseline_sigma_m: float = 0.0
+    """Prior 1-sigma of each body component of the baseline error (antenna survey and horizontal
+    phase-centre offsets, knowledge); 0 holds the baseline as given."""
     max_iterations: int = 30
     """Levenberg-Marquardt iterations per solve."""
     max_outlier_rounds: int = 4
@@ -187,10 +199,12 @@ class SmootherSettings:
             ("inertia_sigma_fraction", 0.0 <= self.inertia_sigma_fraction < 0.5, "in [0, 0.5)"),
             ("principal_axis_sigma_rad", 0.0 <= self.principal_axis_sigma_rad < 0.2, "in [0, 0.2)"),
             ("dissipation_coefficient_kg_m2_s", self.dissipation_coefficient_kg_m2_s >= 0.0, ">= 0"),
+            ("dissipation_sigma_fraction", 0.0 <= self.dissipation_sigma_fraction <= 10.0, "in [0, 10]"),
             ("extra_acceleration_psd_rad2_s3", self.extra_acceleration_psd_rad2_s3 >= 0.0, ">= 0"),
             ("line_bias_rw_psd_m2_s", self.line_bias_rw_psd_m2_s > 0.0, "> 0"),
             ("pattern_sigma_m", self.pattern_sigma_m >= 0.0, ">= 0"),
             ("phase_model_sigma_m", self.phase_model_sigma_m >= 0.0, ">= 0"),
+            ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
             ("max_iterations", self.max_iterations >= 1, ">= 1"),
             ("max_outlier_rounds", self.max_outlier_rounds >= 0, ">= 0"),
             ("outlier_probability", 0.0 < self.outlier_probability < 1.0, "in (0, 1)"),
@@ -240,9 +254,10 @@ class SmootherSolution:
     line_bias_sigma_m: Array
     """(N,) its 1-sigma, m."""
     global_names: tuple[str, ...]
-    """Names of the global parameters, e.g. ``inertia_ratio_x``, ``inertia_ratio_y``,
-    ``axis_misalignment_x_rad`` .. ``_z_rad``, ``pattern_l2_m-2`` .., then the derived
-    ``line_bias_m`` (first knot) and ``line_bias_drift_m_s`` (mean over the flight)."""
+    """Names of the global parameters: ``inertia_ratio_x``, ``inertia_ratio_y``,
+    ``axis_misalignment_{x,y,z}_rad``, ``baseline_error_{x,y,z}_m``, ``pattern_l{l}_m{m}`` (when
+    estimated), then the derived ``line_bias_m`` (first knot) and ``line_bias_drift_m_s`` (mean
+    over the flight)."""
     global_values: Array
     """(G,) their values (held ones at their prior)."""
     global_covariance: Array
@@ -273,6 +288,8 @@ class SmootherSolution:
     knot_spacing_s: float = 2.0
     node_spacing_s: float = 0.05
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
+    dissipation_coefficient_kg_m2_s: float = 0.0
+    """The nominal dissipation the propagation models (:func:`sample` applies it too)."""
 
     def inertia_ratios(self) -> tuple[Array, Array]:
         """(rho_x, rho_y) and their 2x2 covariance."""
@@ -300,27 +317,41 @@ rate the phases resolve, so the defects stay finite weights rather than hard con
 
 DYNAMICS_NAMES = ("inertia_ratio_x", "inertia_ratio_y", "axis_misalignment_x_rad", "axis_misalignment_y_rad",
                   "axis_misalignment_z_rad")
+BASELINE_NAMES = ("baseline_error_x_m", "baseline_error_y_m", "baseline_error_z_m")
 FD_STEP = 1e-6
-"""Forward-difference step of the dynamics globals (ratios ~ 4.7, angles in rad)."""
+"""Forward-difference step of the inertia parameters in the sensitivities (ratios ~ 4.7, angles in rad)."""
+CONTINUATION_START_RAD2_S3 = 1e-4
+"""Process noise of the first (loosest) solve: 0.014 rad/s per 2 s knot interval, several times
+the batches' disagreement."""
+CONTINUATION_FACTOR = 100.0
+DECREMENT_TOLERANCE_CHI2 = 1e-4
+"""Converged when a full Gauss-Newton step would gain less than this (chi-square units): the
+optimum is within 0.01 sigma."""
 
 
 def acceleration_psd(settings: SmootherSettings, omega_rad_s: Array) -> float:
     """White angular-acceleration density per body axis ``q_a``, rad^2/s^3 (module docstring).
 
     The nominal dissipation torque ``tau = -c omega_perp`` (``omega_perp``: omega's part normal
-    to ``h = J omega``) gives the angular acceleration ``J^-1 tau``, of mean square ``a^2`` over
-    the given (initial) rates, nearly all of it in the two transverse axes (``a^2 / 2`` each).
-    Over one knot interval ``s`` it changes the rate by about ``a s``; a random walk of
-    density ``q`` per axis changes it by ``sqrt(q s)`` per axis, so ``q = a^2 s / 2``. Plus
-    ``extra_acceleration_psd_rad2_s3``, floored at :data:`ACCELERATION_PSD_FLOOR_RAD2_S3`.
+    to ``h = J omega``) gives the angular acceleration ``a = J^-1 tau``; ``omega_perp`` is the
+    transverse rate, which turns in the body at the nutation rate
+    ``lambda = omega_z (J_z - J_t) / J_t`` (``J_t``: the mean transverse moment), so over one knot
+    interval ``s`` the torque-free model misses ``|int a dt| = |a| |2 sin(lambda s / 2) / lambda|``
+    of rate (``|a| s`` without nutation). A random walk of density ``q`` per axis misses
+    ``3 q s`` in mean square, so ``q = mean(|a|^2) (2 sin(lambda s / 2) / lambda)^2 / (3 s)`` over
+    the given (initial) rates, plus ``extra_acceleration_psd_rad2_s3``, floored at
+    :data:`ACCELERATION_PSD_FLOOR_RAD2_S3`.
     """
     j = dynamics.validate_inertia(settings.inertia_kg_m2)
     w = np.atleast_2d(np.asarray(omega_rad_s, dtype=float))
-    h = w @ j.T
-    w_perp = w - (np.sum(w * h, axis=1) / np.sum(h * h, axis=1))[:, None] * h
-    acc = -settings.dissipation_coefficient_kg_m2_s * w_perp @ np.linalg.inv(j).T
-    a2 = float(np.mean(np.sum(acc * acc, axis=1))) if w.size else 0.0
-    q = 0.5 * a2 * settings.knot_spacing_s + settings.extra_acceleration_psd_rad2_s3
+    s = settings.knot_spacing_s
+    c_sigma = settings.dissipation_sigma_fraction * settings.dissipation_coefficient_kg_m2_s
+    acc = dissipation_acceleration(w, j, c_sigma)
+    j_t = 0.5 * (j[0, 0] + j[1, 1])
+    lam = np.abs(w[:, 2] * (j[2, 2] - j_t) / j_t)
+    gain = np.where(lam * s > 1e-9, (2.0 * np.sin(0.5 * lam * s) / np.maximum(lam, 1e-300)) ** 2, s * s)
+    a2 = float(np.mean(np.sum(acc * acc, axis=1) * gain)) if w.size else 0.0
+    q = a2 / (3.0 * s) + settings.extra_acceleration_psd_rad2_s3
     return max(q, ACCELERATION_PSD_FLOOR_RAD2_S3)
 
 
@@ -366,6 +397,13 @@ class _InertiaFrame:
         return np.array([fr.moments[0] / fr.moments[2], fr.moments[1] / fr.moments[2], *alpha])
 
 
+def dynamics_params(nominal_inertia_kg_m2: Array, inertia_kg_m2: Array) -> Array:
+    """The dynamics globals ``(rho_x, rho_y, alpha_x, alpha_y, alpha_z)`` (names
+    :data:`DYNAMICS_NAMES`) of a tensor relative to the nominal one's principal frame, e.g. of a
+    simulated world's true tensor for scoring."""
+    return _InertiaFrame.of(nominal_inertia_kg_m2).params_of(inertia_kg_m2)
+
+
 def _quat_from_matrix(r: Array) -> Array:
     """Quaternion with ``rotation_matrix(q) = r`` (Shepperd's method, proper rotations)."""
     tr = float(np.trace(r))
@@ -399,6 +437,8 @@ class _State:
     """(5,) rho_x, rho_y, alpha (3)."""
     pattern: Array
     """(n,) harmonics, m."""
+    baseline: Array
+    """(3,) baseline error, body, m."""
 
 
 def _flat(prop: dynamics.Propagation) -> dynamics.Propagation:
@@ -459,6 +499,88 @@ def _defect_whitening(grid: _KnotGrid, prop: dynamics.Propagation, q_a: float) -
     return np.linalg.inv(np.linalg.cholesky(q))
 
 
+def _right_jacobian_inverse(phi: Array) -> Array:
+    """``Jr^-1(phi)`` (..., 3, 3) of SO(3): ``log(exp(phi) exp(d)) = phi + Jr^-1(phi) d + O(d^2)``,
+    ``Jr^-1 = I + [phi x]/2 + (1/t^2 - (1 + cos t) / (2 t sin t)) [phi x]^2``, ``t = |phi|``."""
+    t = np.linalg.norm(phi, axis=-1)
+    small = t < 1e-4
+    ts = np.where(small, 1.0, t)
+    c = np.where(small, 1.0 / 12.0 + t**2 / 720.0, 1.0 / ts**2 - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
+    px = quat.cross_matrix(phi)
+    return np.eye(3) + 0.5 * px + c[..., None, None] * (px @ px)
+
+
+def _dynamics_sensitivity(grid: _KnotGrid, prop: dynamics.Propagation, frame: _InertiaFrame, dyn: Array,
+                          est: IntArray) -> Array:
+    """d(dtheta(t), omega(t)) / d(dynamics globals ``est``) on every node, (N, G, 6, D).
+
+    Variation of constants on the variational equations: a change ``dg`` of the inertia
+    parameters forces ``domega_dot`` by ``B = df/dg`` (``f = -J^-1 (omega x J omega)``, Eq. 11), so
+    ``dx(t) = Phi(t) int_0^t Phi(tau)^-1 [0; B(tau)] dtau dg``; the integral is the trapezoid
+    over the nodes, outward from the knot both ways (it only steers the steps: the residuals
+    are exact)."""
+    n_d = est.size
+    n, g = prop.p.shape[:2]
+    if n_d == 0:
+        return np.zeros((n, g, 6, 0))
+    w = prop.omega_rad_s
+    f0 = dynamics.euler_omega_dot(w, frame.tensor(dyn))
+    b = np.zeros((n, g, 6, n_d))
+    for c, i in enumerate(est):
+        dyn_i = dyn.copy()
+        dyn_i[i] += FD_STEP
+        b[:, :, 3:, c] = (dynamics.euler_omega_dot(w, frame.tensor(dyn_i)) - f0) / FD_STEP
+    return _forced_response(grid, prop, b)
+
+
+def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array) -> Array:
+    """``dx(t) = Phi(t) int_0^t Phi(tau)^-1 B(tau) dtau`` on every node (variation of constants on
+    the variational equations), for forcings ``B`` (N, G, 6, K); trapezoid over the nodes,
+    outward from the knot both ways. Returns (N, G, 6, K)."""
+    phi = _phi6(prop, slice(None))  # (N, G, 6, 6)
+    integrand = np.linalg.solve(phi, forcing)  # Phi(tau)^-1 B
+    tau = grid.offsets
+    acc = np.zeros_like(integrand)
+    j0 = grid.j0
+    for j in range(j0 + 1, tau.size):
+        acc[:, j] = acc[:, j - 1] + 0.5 * (tau[j] - tau[j - 1]) * (integrand[:, j] + integrand[:, j - 1])
+    for j in range(j0 - 1, -1, -1):
+        acc[:, j] = acc[:, j + 1] + 0.5 * (tau[j] - tau[j + 1]) * (integrand[:, j] + integrand[:, j + 1])
+    return phi @ acc
+
+
+def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficient_kg_m2_s: float) -> Array:
+    """``J^-1 tau`` of the boom dissipation torque ``tau = -c (omega - (omega . h) h / |h|^2)``,
+    ``h = J omega`` (the rigid-body model of :mod:`spin_att_nodes.sim.rigid_body` with the nominal
+    coefficient), rad/s^2, for rates (..., 3)."""
+    h = omega_rad_s @ inertia_kg_m2.T
+    w_perp = omega_rad_s - (np.sum(omega_rad_s * h, axis=-1) / np.sum(h * h, axis=-1))[..., None] * h
+    return -coefficient_kg_m2_s * w_perp @ np.linalg.inv(inertia_kg_m2).T
+
+
+def _with_dissipation(grid: _KnotGrid, prop: dynamics.Propagation, inertia: Array, coefficient: float) -> dynamics.Propagation:
+    """The torque-free propagation corrected, to first order in ``c``, by the nominal dissipation
+    torque: its forced response ``(dtheta, domega)`` (:func:`_forced_response`) applied as
+    ``p (x) exp(dtheta)``, ``omega + domega``; the rate sensitivities likewise, with the forcing
+    ``[0; D Phi_ww]`` (``D = d(J^-1 tau) / d omega``, by differences). The second-order remainder
+    (~1e-8 rad over a knot interval at the nominal c) is left to the process noise."""
+    if coefficient == 0.0:
+        return prop
+    w = prop.omega_rad_s
+    a0 = dissipation_acceleration(w, inertia, coefficient)
+    forcing = np.zeros((*w.shape[:2], 6, 4))
+    forcing[..., 3:, 0] = a0
+    d_mat = np.stack([(dissipation_acceleration(w + FD_STEP * np.eye(3)[i], inertia, coefficient) - a0) / FD_STEP
+                      for i in range(3)], axis=-1)  # (N, G, 3, 3)
+    forcing[..., 3:, 1:] = d_mat @ prop.phi_omega_omega
+    resp = _forced_response(grid, prop, forcing)
+    dx = resp[..., 0]
+    p = quat.multiply(prop.p, quat.from_rotation_vector(dx[..., :3]))
+    return dynamics.Propagation(t_s=prop.t_s, p=p, omega_rad_s=w + dx[..., 3:], phi_theta_theta=quat.dcm_body_eci(p),
+                                phi_theta_omega=prop.phi_theta_omega + resp[..., :3, 1:],
+                                phi_omega_omega=prop.phi_omega_omega + resp[..., 3:, 1:])
+
+
 @dataclass(frozen=True)
 class _Evaluation:
     """Everything one linearisation produced (besides the Linearization itself)."""
@@ -493,8 +615,13 @@ class _Problem:
         self.dyn_prior_whitening = np.linalg.inv(np.linalg.cholesky(sub)) if self.dyn_est.size else np.zeros((0, 0))
         self.n_pattern = pattern.n_coefficients(settings.pattern_degree) if settings.pattern_sigma_m > 0.0 else 0
         self.pattern_sigma = settings.pattern_sigma_m / math.sqrt(max(self.n_pattern, 1))
+        self.n_baseline = 3 if settings.baseline_sigma_m > 0.0 else 0
         self.col_globals = N_KNOT * self.n_knots
-        self.n_unknowns = self.col_globals + self.dyn_est.size + self.n_pattern
+        self.n_linear = self.n_baseline + self.n_pattern
+        """Globals that enter the measurements linearly: baseline error (3), then the pattern."""
+        self.linear_prior_sigma = np.concatenate([np.full(self.n_baseline, settings.baseline_sigma_m),
+                                                  np.full(self.n_pattern, self.pattern_sigma)])
+        self.n_unknowns = self.col_globals + self.dyn_est.size + self.n_linear
         self.q_a = ACCELERATION_PSD_FLOOR_RAD2_S3
         self.defect_whitening = np.zeros((max(self.n_knots - 1, 0), 6, 6))
         self.bias_sigma = math.sqrt(settings.line_bias_rw_psd_m2_s * settings.knot_spacing_s)
@@ -502,11 +629,16 @@ class _Problem:
     def inertia(self, dyn: Array) -> Array:
         return self.frame.tensor(dyn)
 
+    def propagate(self, omega: Array, inertia: Array) -> tuple[dynamics.Propagation, dynamics.Propagation]:
+        """(torque-free, dissipation-corrected) propagations of the knots."""
+        prop = self.grid.propagate(omega, inertia)
+        return prop, _with_dissipation(self.grid, prop, inertia, self.settings.dissipation_coefficient_kg_m2_s)
+
     def set_process_noise(self, x: _State, q_a: float) -> None:
         """Defect weights at the state ``x`` (held fixed during one LM solve)."""
         self.q_a = q_a
         if self.n_knots > 1:
-            self.defect_whitening = _defect_whitening(self.grid, self.grid.propagate(x.omega, self.inertia(x.dyn)), q_a)
+            self.defect_whitening = _defect_whitening(self.grid, self.propagate(x.omega, self.inertia(x.dyn))[0], q_a)
 
     def retract(self, x: _State, dx: Array) -> _State:
         d = dx[: self.col_globals].reshape(self.n_knots, N_KNOT)
@@ -517,21 +649,23 @@ class _Problem:
             omega=x.omega + d[:, 3:6],
             bias=x.bias + d[:, 6],
             dyn=dyn,
-            pattern=x.pattern + dx[self.col_globals + self.dyn_est.size :],
+            pattern=x.pattern + dx[self.col_globals + self.dyn_est.size + self.n_baseline :],
+            baseline=x.baseline + (dx[self.col_globals + self.dyn_est.size :][: self.n_baseline] if self.n_baseline else 0.0),
         )
 
     def evaluate(self, x: _State) -> tuple[solver.Linearization, _Evaluation]:
         """Residual and sparse Jacobian (measurements, defects, priors) with the integers fixed."""
         d, g = self.data, self.grid
         inertia = self.inertia(x.dyn)
-        prop = g.propagate(x.omega, inertia)
+        prop_free, prop = self.propagate(x.omega, inertia)
         flat = _flat(prop)
         p_m, phi_tt, phi_tw = dynamics.advance(flat, self.node_meas, self.dt_meas)
         k = self.k_meas
         q_t = quat.multiply(x.q[k], p_m)
         u = quat.rotate_eci_to_body(q_t, d.los_eci)
-        grad = np.cross(d.baseline_body_m, u)  # dh / d dtheta(t)
-        h = np.sum(u * d.baseline_body_m, axis=1) + x.bias[k]
+        b_m = d.baseline_body_m + x.baseline
+        grad = np.cross(b_m, u)  # dh / d dtheta(t)
+        h = np.sum(u * b_m, axis=1) + x.bias[k]
         y_lm = np.zeros((u.shape[0], 0))
         if self.n_pattern:
             y_lm = pattern.real_harmonics(u, self.settings.pattern_degree)
@@ -543,19 +677,12 @@ class _Problem:
         r_fix = d.z_m - h
         integers = np.rint(r_fix / d.wavelength_m).astype(np.int64)
         res_m = r_fix - d.wavelength_m * integers
-        # Dynamics globals by forward differences of the propagation.
+        # Dynamics globals: sensitivities by quadrature along the propagation.
         n_d = self.dyn_est.size
-        dth_meas = np.zeros((k.size, 3, n_d))
-        dth_end = np.zeros((self.n_knots, 3, n_d))
-        dw_end = np.zeros((self.n_knots, 3, n_d))
-        for c, i in enumerate(self.dyn_est):
-            dyn_i = x.dyn.copy()
-            dyn_i[i] += FD_STEP
-            prop_i = g.propagate(x.omega, self.inertia(dyn_i))
-            p_i = dynamics.advance(_flat(prop_i), self.node_meas, self.dt_meas)[0]
-            dth_meas[:, :, c] = quat.attitude_error_body_rad(p_i, p_m) / FD_STEP
-            dth_end[:, :, c] = quat.attitude_error_body_rad(prop_i.p[:, g.j_end], prop.p[:, g.j_end]) / FD_STEP
-            dw_end[:, :, c] = (prop_i.omega_rad_s[:, g.j_end] - prop.omega_rad_s[:, g.j_end]) / FD_STEP
+        sens = _dynamics_sensitivity(g, prop_free, self.frame, x.dyn, self.dyn_est)  # (N, G, 6, D)
+        dth_meas = sens.reshape(-1, 6, n_d)[self.node_meas, :3] if n_d else np.zeros((k.size, 3, 0))
+        dth_end = sens[:, g.j_end, :3]
+        dw_end = sens[:, g.j_end, 3:]
         rows: list[Array] = []
         cols: list[Array] = []
         vals: list[Array] = []
@@ -566,11 +693,11 @@ class _Problem:
         s_u = self.sigma[use]
         jac_m = np.concatenate([
             np.einsum("mi,mij->mj", grad[use], phi_tt[use]), np.einsum("mi,mij->mj", grad[use], phi_tw[use]),
-            np.ones((use.size, 1)), np.einsum("mi,mic->mc", grad[use], dth_meas[use]), y_lm[use],
+            np.ones((use.size, 1)), np.einsum("mi,mic->mc", grad[use], dth_meas[use]), u[use, : self.n_baseline], y_lm[use],
         ], axis=1) / s_u[:, None]
         kc = N_KNOT * k[use]
         col_m = np.concatenate([kc[:, None] + np.arange(N_KNOT)[None, :],
-                                np.broadcast_to(self.col_globals + np.arange(n_d + self.n_pattern), (use.size, n_d + self.n_pattern))],
+                                np.broadcast_to(self.col_globals + np.arange(n_d + self.n_linear), (use.size, n_d + self.n_linear))],
                                axis=1)
         rows.append(np.repeat(np.arange(use.size), col_m.shape[1]))
         cols.append(col_m.ravel())
@@ -581,12 +708,16 @@ class _Problem:
         if self.n_knots > 1:
             n_l = self.n_knots - 1
             q_pred = quat.multiply(x.q[:-1], prop.p[:-1, g.j_end])
-            e = np.concatenate([quat.attitude_error_body_rad(x.q[1:], q_pred), x.omega[1:] - prop.omega_rad_s[:-1, g.j_end]], 1)
+            e_th = quat.attitude_error_body_rad(x.q[1:], q_pred)
+            e = np.concatenate([e_th, x.omega[1:] - prop.omega_rad_s[:-1, g.j_end]], 1)
+            # e_theta = log(q_pred^-1 q_k+1): d/d dtheta_k+1 = Jr^-1(e), d/d(pred error) = -Jl^-1(e) = -Jr^-1(-e).
             de = np.zeros((n_l, 6, 12 + n_d))
             de[:, :, :6] = -_phi6(prop, g.j_end)[:-1]
-            de[:, :, 6:12] = np.eye(6)
             de[:, :3, 12:] = -dth_end[:-1]
             de[:, 3:, 12:] = -dw_end[:-1]
+            de[:, :3] = np.einsum("kij,kjc->kic", _right_jacobian_inverse(-e_th), de[:, :3])
+            de[:, :3, 6:9] = _right_jacobian_inverse(e_th)
+            de[:, 3:, 9:12] = np.eye(3)
             wde = self.defect_whitening @ de
             base = N_KNOT * np.arange(n_l)
             c_link = np.concatenate([base[:, None] + np.arange(6), base[:, None] + N_KNOT + np.arange(6),
@@ -611,12 +742,12 @@ class _Problem:
             vals.append(self.dyn_prior_whitening.ravel())
             resid.append(-self.dyn_prior_whitening @ (x.dyn - self.dyn_prior)[self.dyn_est])
             n_row += n_d
-        if self.n_pattern:
-            rows.append(n_row + np.arange(self.n_pattern))
-            cols.append(self.col_globals + n_d + np.arange(self.n_pattern))
-            vals.append(np.full(self.n_pattern, 1.0 / self.pattern_sigma))
-            resid.append(-x.pattern / self.pattern_sigma)
-            n_row += self.n_pattern
+        if self.n_linear:
+            rows.append(n_row + np.arange(self.n_linear))
+            cols.append(self.col_globals + n_d + np.arange(self.n_linear))
+            vals.append(1.0 / self.linear_prior_sigma)
+            resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
+            n_row += self.n_linear
         jac = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
         lin = solver.Linearization(np.concatenate(resid), jac)
         return lin, _Evaluation(integers, res_m, prop)
@@ -652,12 +783,12 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
         q[sel] = dynamics.attitude(quat.normalize(np.asarray(st.q, dtype=float)), prop)
         w[sel] = prop.omega_rad_s
     q = quat.same_hemisphere(quat.normalize(q))
-    x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern))
+    x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern), np.zeros(3))
     res = prob.evaluate(x)[1].residual_m + 0.0
     # z - h (mod lambda): the bias is the circular mean of the residuals on the lambda circle.
     lam = d.wavelength_m
     phase = np.angle(np.sum(np.exp(2j * math.pi * res / lam) / prob.sigma**2))
-    return _State(q, w, np.full(knot_t.size, lam * phase / (2.0 * math.pi)), x.dyn, x.pattern)
+    return _State(q, w, np.full(knot_t.size, lam * phase / (2.0 * math.pi)), x.dyn, x.pattern, x.baseline)
 
 
 def _selected_inverse(n_mat: sp.csc_matrix, prob: _Problem) -> tuple[Array, Array, Array, Array]:
@@ -708,21 +839,25 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
     n_rows = lin.residual.size
     dof = n_rows - prob.n_unknowns
     cost = lin.cost
-    factor = max(1.0, cost / max(dof, 1)) if variance_factor_ok else 1.0
+    # A-posteriori variance of unit weight J / dof (over ~1000 residuals: +-5 %), both ways: the
+    # residuals, never the truth, say how far the sigmas (tracker, model error) were off.
+    factor = cost / max(dof, 1) if variance_factor_ok else 1.0
     knot_blocks, cross, g_block, g_cols = _selected_inverse(sp.csc_matrix(n_mat), prob)
     knot_blocks *= factor
     cross *= factor
     g_block *= factor
-    n_d, n_p = prob.dyn_est.size, prob.n_pattern
-    # Globals: all 5 dynamics names (held: prior, zero covariance), pattern, derived bias terms.
-    names = [*DYNAMICS_NAMES, *(pattern.harmonic_names(st.pattern_degree) if n_p else []), "line_bias_m", "line_bias_drift_m_s"]
+    n_d, n_b, n_p = prob.dyn_est.size, prob.n_baseline, prob.n_pattern
+    # Globals: the 5 dynamics and 3 baseline names (held: prior, zero covariance), pattern, derived bias terms.
+    names = [*DYNAMICS_NAMES, *BASELINE_NAMES, *(pattern.harmonic_names(st.pattern_degree) if n_p else []), "line_bias_m",
+             "line_bias_drift_m_s"]
     span = float(prob.grid.knot_t[-1] - prob.grid.knot_t[0])
-    values = np.concatenate([x.dyn, x.pattern, [x.bias[0], (x.bias[-1] - x.bias[0]) / span]])
-    # Linear map from the solved columns (est dyn, pattern, b_first, b_last) to the names.
+    values = np.concatenate([x.dyn, x.baseline, x.pattern, [x.bias[0], (x.bias[-1] - x.bias[0]) / span]])
+    # Linear map from the solved columns (est dyn, baseline, pattern, b_first, b_last) to the names.
     t_map = np.zeros((len(names), g_cols.size))
     for c, i in enumerate(prob.dyn_est):
         t_map[i, c] = 1.0
-    t_map[5 : 5 + n_p, n_d : n_d + n_p] = np.eye(n_p)
+    t_map[5 : 5 + n_b, n_d : n_d + n_b] = np.eye(n_b)
+    t_map[8 : 8 + n_p, n_d + n_b : n_d + n_b + n_p] = np.eye(n_p)
     t_map[-2, -2] = 1.0
     t_map[-1, -2], t_map[-1, -1] = -1.0 / span, 1.0 / span
     g_cov = t_map @ g_block @ t_map.T
@@ -758,6 +893,7 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
         knot_spacing_s=st.knot_spacing_s,
         node_spacing_s=st.node_spacing_s,
         max_step_s=st.max_step_s,
+        dissipation_coefficient_kg_m2_s=st.dissipation_coefficient_kg_m2_s,
     )
 
 
@@ -776,23 +912,30 @@ def smooth(data: SmootherData, initial: Sequence[InitialState], settings: Smooth
     if data.n_arcs == 0 or not initial:
         raise SmootherError("smoother: needs at least one arc and one initial (batch) state")
     prob = _Problem(data, settings, _knot_times(data, settings))
-    if data.n_arcs <= N_KNOT + prob.dyn_est.size + prob.n_pattern:
+    if data.n_arcs <= N_KNOT + prob.dyn_est.size + prob.n_linear:
         raise SmootherError(f"smoother: {data.n_arcs} arcs are too few for the unknowns")
     x = _initial_state(prob, initial)
     q_a = acceleration_psd(settings, x.omega)
-    lm = solver.LMSettings(max_iterations=settings.max_iterations)
+    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2)
     threshold = chi2_quantile(settings.outlier_probability, 1)
     iterations = 0
     result: solver.LMResult[_State] | None = None
-    for round_ in range(settings.max_outlier_rounds + 2):
+    # Continuation: the batches' knots disagree by far more than a stiff process noise allows, so
+    # the defects are first weighted loosely (the knots fit their own data) and tightened by
+    # CONTINUATION_FACTOR per solve down to q_a; then the outlier rounds at q_a.
+    n_loose = max(0, math.ceil(math.log(CONTINUATION_START_RAD2_S3 / q_a) / math.log(CONTINUATION_FACTOR)))
+    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, 0, -1)]
+    for q_stage in schedule:
+        prob.set_process_noise(x, q_stage)
+        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm)
+        x, iterations = result.x, iterations + result.iterations
+    for round_ in range(settings.max_outlier_rounds + 1):
         prob.set_process_noise(x, q_a)
         result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm)
         x, iterations = result.x, iterations + result.iterations
-        if round_ == 0:
-            continue  # once more with the defect weights at the solution
         ev = prob.evaluate(x)[1]
         bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
-        if not bad.any() or round_ > settings.max_outlier_rounds:
+        if not bad.any() or round_ == settings.max_outlier_rounds:
             break
         prob.used &= ~bad
     assert result is not None
@@ -821,23 +964,21 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     k, node, dt, off = grid.locate(t - sol.t_ref_gps_s)
     frame = _InertiaFrame.of(sol.nominal_inertia_kg_m2)
     dyn = frame.params_of(sol.inertia_kg_m2)
-    prop = grid.propagate(sol.omega_rad_s, sol.inertia_kg_m2)
+    prop_free = grid.propagate(sol.omega_rad_s, sol.inertia_kg_m2)
+    prop = _with_dissipation(grid, prop_free, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
     flat = _flat(prop)
     p, phi_tt, phi_tw = dynamics.advance(flat, node, dt)
-    w = flat.omega_rad_s[node] + dt[:, None] * dynamics.euler_omega_dot(flat.omega_rad_s[node], sol.inertia_kg_m2)
+    w_node = flat.omega_rad_s[node]
+    w_dot = dynamics.euler_omega_dot(w_node, sol.inertia_kg_m2)
+    w_dot = w_dot + dissipation_acceleration(w_node, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
+    w = w_node + dt[:, None] * w_dot
     phi = np.zeros((t.size, 6, 6))
     phi[:, :3, :3], phi[:, :3, 3:], phi[:, 3:, 3:] = phi_tt, phi_tw, flat.phi_omega_omega[node]
     cov = phi @ sol.covariance[k] @ np.swapaxes(phi, 1, 2)
     names = sol.dynamics_estimated
     if names:
-        phi_g = np.zeros((t.size, 6, len(names)))
-        for c, name in enumerate(names):
-            dyn_i = dyn.copy()
-            dyn_i[DYNAMICS_NAMES.index(name)] += FD_STEP
-            flat_i = _flat(grid.propagate(sol.omega_rad_s, frame.tensor(dyn_i)))
-            p_i = dynamics.advance(flat_i, node, dt)[0]
-            phi_g[:, :3, c] = quat.attitude_error_body_rad(p_i, p) / FD_STEP
-            phi_g[:, 3:, c] = (flat_i.omega_rad_s[node] - flat.omega_rad_s[node]) / FD_STEP
+        est = np.array([DYNAMICS_NAMES.index(n) for n in names], dtype=np.int64)
+        phi_g = _dynamics_sensitivity(grid, prop_free, frame, dyn, est).reshape(-1, 6, est.size)[node]
         gi = [sol.global_names.index(n) for n in names]
         p_g = sol.global_covariance[np.ix_(gi, gi)]
         c_kg = phi @ sol.knot_dynamics_cross_covariance[k] @ np.swapaxes(phi_g, 1, 2)
@@ -871,7 +1012,7 @@ def cramer_rao_bound(
     q = quat.slerp_history(t_rel, quat.same_hemisphere(np.asarray(q_truth, dtype=float)), knot_t)
     w = np.stack([np.interp(knot_t, t_rel, np.asarray(omega_truth_rad_s)[:, i]) for i in range(3)], -1)
     dyn = prob.frame.params_of(inertia_kg_m2) if inertia_kg_m2 is not None else prob.dyn_prior.copy()
-    x = _State(q, w, np.full(knot_t.size, float(line_bias_m)), dyn, np.zeros(prob.n_pattern))
+    x = _State(q, w, np.full(knot_t.size, float(line_bias_m)), dyn, np.zeros(prob.n_pattern), np.zeros(3))
     prob.set_process_noise(x, acceleration_psd(settings, w))
     lin, ev = prob.evaluate(x)
     return _solution(prob, x, lin, ev, 0, True, "Cramér-Rao bound at the given states", False)
