@@ -133,4 +133,4 @@ def test_the_smoother_is_scored_beside_the_batches(small_report: tuple[Path, dic
     assert main(["score-attitude", str(processed_small), "--params", str(ideal_params), "--scenario", "mica_ideal"]) == 0
     printed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("smoother")]
     assert "Cramer-Rao bound" in printed[0] and "0 duplicate stamps" in printed[1]
-    assert "(truth 4.72727, " in printed[2]  # mica_ideal's nominal moments are its truth: 5.2 / 1.1
+    assert "Jxx/Jzz 4.7273 +- 0.0000 (truth 4.7273, " in printed[2]  # mica_ideal's nominal moments are its truth: 5.2 / 1.1

@@ -104,7 +104,7 @@ def extend(bag: Path, out_dir: Path, summary: dict[str, Any]) -> list[Path]:
         summary["smoother"] = {
             "predicted": {"attitude_rms_deg": score_attitude._rms_sigma_deg(stream.covariance[ok, :3, :3]),
                           "rate_rms_deg_s": score_attitude._rms_sigma_deg(stream.covariance[ok, 3:, 3:])},
-            "inertia_ratios": score_smoother.inertia_figures(sol, None),
+            "inertia": score_smoother.inertia_figures(sol, None),
             "batches": {"total": len(inp.solutions), "converged": len(converged)},
         }
     if sol.pattern_degree < 2:

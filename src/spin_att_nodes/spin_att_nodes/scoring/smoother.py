@@ -17,8 +17,9 @@ what the smoother publishes:
 * ``continuity``: duplicate stamps and the steps between consecutive samples, the largest
   step beyond the true motion in units of that step's sigma (``sqrt`` of the two samples'
   attitude variances summed: an upper bound, correlated neighbours differ less);
-* ``inertia_ratios``: estimate, 1-sigma and, given the true tensor (a simulated world's, which
-  the bag does not carry: :func:`world_truth`), the truth and the error in sigmas;
+* ``inertia``: the inertia ratios and the principal-axis misalignment: estimate, 1-sigma
+  and, given the true tensor (a simulated world's, which the bag does not carry:
+  :func:`world_truth`), the truth and the error in sigmas;
 * ``pattern``: the estimated differential phase pattern against the true one over the part of
   the sky that was seen (the body-frame lines of sight of ``/truth/diff_phase``): given the
   simulated world, its phase centres and vehicle reflectors (:meth:`WorldTruth.differential_pattern_m`),
@@ -174,15 +175,15 @@ def pattern_figures(sol: smoother.SmootherSolution, u_body: np.ndarray, true_m: 
             "error_rms_m": float(np.sqrt(np.mean((e - t) ** 2)))}
 
 
-def inertia_figures(sol: smoother.SmootherSolution, true_moments_kg_m2: np.ndarray | None) -> dict[str, Any]:
-    """Inertia ratios J_xx/J_zz, J_yy/J_zz: estimate, 1-sigma, and, given the true principal
-    moments (body x, y, z order), the truth and the error in sigmas."""
-    values, cov = sol.inertia_ratios()
-    sigma = np.sqrt(np.diag(cov))
-    out: dict[str, Any] = {"estimate": values.tolist(), "sigma": sigma.tolist()}
-    if true_moments_kg_m2 is not None:
-        j = np.asarray(true_moments_kg_m2, dtype=float)
-        truth = np.array([j[0] / j[2], j[1] / j[2]])
+def inertia_figures(sol: smoother.SmootherSolution, true_inertia_body_kg_m2: np.ndarray | None) -> dict[str, Any]:
+    """Inertia ratios J_xx/J_zz, J_yy/J_zz and the principal-axis misalignment (rad): estimate,
+    1-sigma and, given the true tensor, the truth (:func:`..attitude.smoother.dynamics_params`,
+    the smoother's own parametrisation) and the error in sigmas (NaN for a term held at its prior)."""
+    i = [sol.global_names.index(n) for n in smoother.DYNAMICS_NAMES]
+    values, sigma = sol.global_values[i], np.sqrt(np.diag(sol.global_covariance)[i])
+    out: dict[str, Any] = {"names": list(smoother.DYNAMICS_NAMES), "estimate": values.tolist(), "sigma": sigma.tolist()}
+    if true_inertia_body_kg_m2 is not None:
+        truth = smoother.dynamics_params(sol.nominal_inertia_kg_m2, np.asarray(true_inertia_body_kg_m2, dtype=float))
         out["truth"] = truth.tolist()
         out["error_sigma"] = ((values - truth) / np.where(sigma > 0.0, sigma, np.nan)).tolist()
     return out
@@ -192,8 +193,6 @@ def inertia_figures(sol: smoother.SmootherSolution, true_moments_kg_m2: np.ndarr
 class WorldTruth:
     """What a simulated world's truth holds beyond the bag (``simulate --scenario --seed``)."""
 
-    principal_moments_kg_m2: np.ndarray
-    """True principal moments, body x, y, z order."""
     inertia_body_kg_m2: np.ndarray
     """True tensor in body (products of inertia from the principal-axis misalignment)."""
     scenario: Any
@@ -236,8 +235,7 @@ def world_truth(scenario: str, seed: int | None) -> WorldTruth:
     if seed is not None:
         sc = sc.replace_seed(seed)
     world = draw_world(sc)
-    return WorldTruth(np.asarray(world.inertia_kg_m2, dtype=float), np.asarray(world.inertia_body_kg_m2(), dtype=float),
-                      sc, world)
+    return WorldTruth(np.asarray(world.inertia_body_kg_m2(), dtype=float), sc, world)
 
 
 def score(inp: SmootherInputs, world: WorldTruth | None = None) -> dict[str, Any]:
@@ -273,7 +271,7 @@ def score(inp: SmootherInputs, world: WorldTruth | None = None) -> dict[str, Any
         "continuity": continuity(stream, truth),
         "excluded_arcs": int(sum(m.excluded_arcs for m in converged)),
         "iterations": int(sum(m.iterations for m in converged)),
-        "inertia_ratios": inertia_figures(last, world.principal_moments_kg_m2 if world else None) if last is not None else {},
+        "inertia": inertia_figures(last, world.inertia_body_kg_m2 if world else None) if last is not None else {},
         "pattern": pattern_figures(last, u_body, true_pattern) if last is not None else {},
     }
 
@@ -321,13 +319,15 @@ def smoother_lines(name: str, s: dict[str, Any], crb: dict[str, float] | None = 
     c = s["continuity"]
     lines.append(f"{name} stream: {c['samples']} samples, {c['duplicate_stamps']} duplicate stamps, max step "
                  f"{f(c['max_step_deg'])} deg, max step beyond the true motion {f(c.get('max_excess_step_sigma'), '.2f')} sigma")
-    ir = s.get("inertia_ratios") or {}
+    ir = s.get("inertia") or {}
     if ir:
         truth = ir.get("truth")
-        lines.append(f"{name} inertia ratios: " + ", ".join(
-            f"{k} {ir['estimate'][i]:.5f} +- {ir['sigma'][i]:.5f}"
-            + (f" (truth {truth[i]:.5f}, {ir['error_sigma'][i]:+.2f} sigma)" if truth else "")
-            for i, k in enumerate(("Jxx/Jzz", "Jyy/Jzz"))))
+        labels = ("Jxx/Jzz", "Jyy/Jzz", "axis misalignment x deg", "y deg", "z deg")
+        scale = (1.0, 1.0, *(3 * (math.degrees(1.0),)))
+        lines.append(f"{name} inertia: " + ", ".join(
+            f"{k} {ir['estimate'][i] * scale[i]:.4f} +- {ir['sigma'][i] * scale[i]:.4f}"
+            + (f" (truth {truth[i] * scale[i]:.4f}, {ir['error_sigma'][i]:+.2f} sigma)" if truth else "")
+            for i, k in enumerate(labels)))
     p = s.get("pattern") or {}
     if p.get("degree", 0) >= 2:
         lines.append(f"{name} phase pattern (degrees 2..{p['degree']}): error rms {f(1e3 * p['error_rms_m'], '.3f')} mm, "
