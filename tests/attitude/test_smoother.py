@@ -113,7 +113,10 @@ def test_noise_free_recovery_of_states_inertia_ratios_and_pattern() -> None:
     st = _settings(inertia_sigma_fraction=0.03, pattern_degree=3, pattern_sigma_m=0.04)  # a wide prior: no pull
     sol = sm.smooth(fl.data, fl.initial, st)
     assert sol.converged and sol.excluded_arcs == 0
+    # noise-free residuals shrink the a-posteriori variance factor J / dof: use the information's own sigmas
+    unit = sol.cost / sol.dof
     rho, cov = sol.inertia_ratios()
+    cov = cov / unit
     rho_true = principal[:2] / principal[2]
     mean, sig_mean = rho.mean(), 0.5 * math.sqrt(cov.sum())
     prior_sig_mean = 0.03 * rho_true.mean() * math.sqrt(1.5)  # (var_x + var_y + 2 cov) / 4 of the prior
@@ -130,7 +133,7 @@ def test_noise_free_recovery_of_states_inertia_ratios_and_pattern() -> None:
     np.testing.assert_array_equal(sol.arcs.integer, fl.integers)
     out = sm.sample(sol, fl.data.t_ref_gps_s + np.arange(0.5, 39.0, 0.05))
     e_att, e_w = _errors(fl, out)
-    sig_att = np.sqrt(np.trace(out.covariance[:, :3, :3], axis1=1, axis2=2))
+    sig_att = np.sqrt(np.trace(out.covariance[:, :3, :3], axis1=1, axis2=2) / unit)
     assert np.max(np.linalg.norm(e_att, axis=1) / sig_att) < 0.05
     assert np.max(np.linalg.norm(e_att, axis=1)) < 3e-5
     assert np.max(np.linalg.norm(e_w, axis=1)) < 3e-5
