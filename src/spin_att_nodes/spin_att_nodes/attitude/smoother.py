@@ -81,6 +81,8 @@ IntArray = NDArray[np.int64]
 
 N_KNOT = 7
 """Unknowns per knot: dtheta (3, body, rad), domega (3, body, rad/s), line bias (1, m)."""
+KNOT_BANDWIDTH = 2 * N_KNOT - 1
+"""Half-bandwidth of the knots' block of the normal equations: a defect couples neighbours only."""
 
 
 class SmootherError(ValueError):
@@ -311,7 +313,7 @@ class StreamSamples:
     the dynamics globals' uncertainty and the process noise over the gap."""
 
 
-ACCELERATION_PSD_FLOOR_RAD2_S3 = 1e-12
+ACCELERATION_PSD_FLOOR_RAD2_S3 = 1e-10
 """Numerical floor of the process noise (a torque-free world): 1.4e-6 rad/s per 2 s, far below any
 rate the phases resolve, so the defects stay finite weights rather than hard constraints."""
 
@@ -323,7 +325,7 @@ FD_STEP = 1e-6
 CONTINUATION_START_RAD2_S3 = 1e-4
 """Process noise of the first (loosest) solve: 0.014 rad/s per 2 s knot interval, several times
 the batches' disagreement."""
-CONTINUATION_FACTOR = 100.0
+CONTINUATION_FACTOR = 1000.0
 DECREMENT_TOLERANCE_CHI2 = 1e-4
 """Converged when a full Gauss-Newton step would gain less than this (chi-square units): the
 optimum is within 0.01 sigma."""
@@ -510,35 +512,13 @@ def _right_jacobian_inverse(phi: Array) -> Array:
     return np.eye(3) + 0.5 * px + c[..., None, None] * (px @ px)
 
 
-def _dynamics_sensitivity(grid: _KnotGrid, prop: dynamics.Propagation, frame: _InertiaFrame, dyn: Array,
-                          est: IntArray) -> Array:
-    """d(dtheta(t), omega(t)) / d(dynamics globals ``est``) on every node, (N, G, 6, D).
-
-    Variation of constants on the variational equations: a change ``dg`` of the inertia
-    parameters forces ``domega_dot`` by ``B = df/dg`` (``f = -J^-1 (omega x J omega)``, Eq. 11), so
-    ``dx(t) = Phi(t) int_0^t Phi(tau)^-1 [0; B(tau)] dtau dg``; the integral is the trapezoid
-    over the nodes, outward from the knot both ways (it only steers the steps: the residuals
-    are exact)."""
-    n_d = est.size
-    n, g = prop.p.shape[:2]
-    if n_d == 0:
-        return np.zeros((n, g, 6, 0))
-    w = prop.omega_rad_s
-    f0 = dynamics.euler_omega_dot(w, frame.tensor(dyn))
-    b = np.zeros((n, g, 6, n_d))
-    for c, i in enumerate(est):
-        dyn_i = dyn.copy()
-        dyn_i[i] += FD_STEP
-        b[:, :, 3:, c] = (dynamics.euler_omega_dot(w, frame.tensor(dyn_i)) - f0) / FD_STEP
-    return _forced_response(grid, prop, b)
-
-
 def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array) -> Array:
-    """``dx(t) = Phi(t) int_0^t Phi(tau)^-1 B(tau) dtau`` on every node (variation of constants on
-    the variational equations), for forcings ``B`` (N, G, 6, K); trapezoid over the nodes,
-    outward from the knot both ways. Returns (N, G, 6, K)."""
-    phi = _phi6(prop, slice(None))  # (N, G, 6, 6)
-    integrand = np.linalg.solve(phi, forcing)  # Phi(tau)^-1 B
+    """``dx(t) = Phi(t) int_0^t Phi(tau)^-1 [0; F(tau)] dtau`` on every node (variation of
+    constants on the variational equations) for rate forcings ``F`` (N, G, 3, K); trapezoid over
+    the nodes, outward from the knot both ways. With ``Phi = [[A, B], [0, C]]`` (``A`` a rotation)
+    ``Phi^-1 [0; F] = [-A^T B C^-1 F; C^-1 F]``. Returns (N, G, 6, K)."""
+    y = np.linalg.solve(prop.phi_omega_omega, forcing)
+    integrand = np.concatenate([-np.swapaxes(prop.phi_theta_theta, -1, -2) @ (prop.phi_theta_omega @ y), y], axis=-2)
     tau = grid.offsets
     acc = np.zeros_like(integrand)
     j0 = grid.j0
@@ -546,7 +526,7 @@ def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array
         acc[:, j] = acc[:, j - 1] + 0.5 * (tau[j] - tau[j - 1]) * (integrand[:, j] + integrand[:, j - 1])
     for j in range(j0 - 1, -1, -1):
         acc[:, j] = acc[:, j + 1] + 0.5 * (tau[j] - tau[j + 1]) * (integrand[:, j] + integrand[:, j + 1])
-    return phi @ acc
+    return _phi6(prop, slice(None)) @ acc
 
 
 def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficient_kg_m2_s: float) -> Array:
@@ -558,27 +538,49 @@ def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficie
     return -coefficient_kg_m2_s * w_perp @ np.linalg.inv(inertia_kg_m2).T
 
 
-def _with_dissipation(grid: _KnotGrid, prop: dynamics.Propagation, inertia: Array, coefficient: float) -> dynamics.Propagation:
-    """The torque-free propagation corrected, to first order in ``c``, by the nominal dissipation
-    torque: its forced response ``(dtheta, domega)`` (:func:`_forced_response`) applied as
-    ``p (x) exp(dtheta)``, ``omega + domega``; the rate sensitivities likewise, with the forcing
-    ``[0; D Phi_ww]`` (``D = d(J^-1 tau) / d omega``, by differences). The second-order remainder
-    (~1e-8 rad over a knot interval at the nominal c) is left to the process noise."""
-    if coefficient == 0.0:
-        return prop
+def _propagate_knots(grid: _KnotGrid, omega: Array, frame: _InertiaFrame, dyn: Array, est: IntArray,
+                     coefficient: float) -> tuple[dynamics.Propagation, Array]:
+    """The knots propagated over the grid, and d(dtheta(t), omega(t)) / d(dynamics globals ``est``)
+    on every node (N, G, 6, D); both through one forced response (:func:`_forced_response`) of
+    the torque-free propagation (Eqs. 10-12, :func:`.dynamics.propagate_two_sided`):
+
+    * the inertia globals: a change ``dg`` forces ``domega_dot`` by ``df/dg``
+      (``f = -J^-1 (omega x J omega)``, Eq. 11, by differences);
+    * the nominal dissipation torque, to first order in ``c``: its response ``(dtheta, domega)``
+      is applied as ``p (x) exp(dtheta)``, ``omega + domega``, and the rate sensitivities get the
+      response to ``D Phi_ww`` (``D = d(J^-1 tau) / d omega``, by differences). The second-order
+      remainder (~1e-8 rad over a knot interval at the nominal c) is the process noise's.
+    """
+    inertia = frame.tensor(dyn)
+    prop = grid.propagate(omega, inertia)
     w = prop.omega_rad_s
-    a0 = dissipation_acceleration(w, inertia, coefficient)
-    forcing = np.zeros((*w.shape[:2], 6, 4))
-    forcing[..., 3:, 0] = a0
-    d_mat = np.stack([(dissipation_acceleration(w + FD_STEP * np.eye(3)[i], inertia, coefficient) - a0) / FD_STEP
-                      for i in range(3)], axis=-1)  # (N, G, 3, 3)
-    forcing[..., 3:, 1:] = d_mat @ prop.phi_omega_omega
+    n_d = est.size
+    cols = [np.zeros((*w.shape, 0))]
+    if n_d:
+        f0 = dynamics.euler_omega_dot(w, inertia)
+        for i in est:
+            dyn_i = dyn.copy()
+            dyn_i[i] += FD_STEP
+            cols.append(((dynamics.euler_omega_dot(w, frame.tensor(dyn_i)) - f0) / FD_STEP)[..., None])
+    if coefficient > 0.0:
+        a0 = dissipation_acceleration(w, inertia, coefficient)
+        d_mat = np.stack([(dissipation_acceleration(w + FD_STEP * np.eye(3)[i], inertia, coefficient) - a0) / FD_STEP
+                          for i in range(3)], axis=-1)  # (N, G, 3, 3)
+        cols += [a0[..., None], d_mat @ prop.phi_omega_omega]
+    forcing = np.concatenate(cols, axis=-1)
+    if forcing.shape[-1] == 0:
+        return prop, np.zeros((*w.shape[:2], 6, 0))
     resp = _forced_response(grid, prop, forcing)
-    dx = resp[..., 0]
+    if coefficient == 0.0:
+        return prop, resp
+    dx = resp[..., n_d]
     p = quat.multiply(prop.p, quat.from_rotation_vector(dx[..., :3]))
-    return dynamics.Propagation(t_s=prop.t_s, p=p, omega_rad_s=w + dx[..., 3:], phi_theta_theta=quat.dcm_body_eci(p),
-                                phi_theta_omega=prop.phi_theta_omega + resp[..., :3, 1:],
-                                phi_omega_omega=prop.phi_omega_omega + resp[..., 3:, 1:])
+    corrected = dynamics.Propagation(
+        t_s=prop.t_s, p=p, omega_rad_s=w + dx[..., 3:], phi_theta_theta=quat.dcm_body_eci(p),
+        phi_theta_omega=prop.phi_theta_omega + resp[..., :3, n_d + 1 :],
+        phi_omega_omega=prop.phi_omega_omega + resp[..., 3:, n_d + 1 :],
+    )
+    return corrected, resp[..., :n_d]
 
 
 @dataclass(frozen=True)
@@ -629,16 +631,15 @@ class _Problem:
     def inertia(self, dyn: Array) -> Array:
         return self.frame.tensor(dyn)
 
-    def propagate(self, omega: Array, inertia: Array) -> tuple[dynamics.Propagation, dynamics.Propagation]:
-        """(torque-free, dissipation-corrected) propagations of the knots."""
-        prop = self.grid.propagate(omega, inertia)
-        return prop, _with_dissipation(self.grid, prop, inertia, self.settings.dissipation_coefficient_kg_m2_s)
+    def propagate(self, x: _State) -> tuple[dynamics.Propagation, Array]:
+        """The knots' propagation and dynamics sensitivities (:func:`_propagate_knots`)."""
+        return _propagate_knots(self.grid, x.omega, self.frame, x.dyn, self.dyn_est, self.settings.dissipation_coefficient_kg_m2_s)
 
     def set_process_noise(self, x: _State, q_a: float) -> None:
         """Defect weights at the state ``x`` (held fixed during one LM solve)."""
         self.q_a = q_a
         if self.n_knots > 1:
-            self.defect_whitening = _defect_whitening(self.grid, self.propagate(x.omega, self.inertia(x.dyn))[0], q_a)
+            self.defect_whitening = _defect_whitening(self.grid, self.propagate(x)[0], q_a)
 
     def retract(self, x: _State, dx: Array) -> _State:
         d = dx[: self.col_globals].reshape(self.n_knots, N_KNOT)
@@ -656,8 +657,7 @@ class _Problem:
     def evaluate(self, x: _State) -> tuple[solver.Linearization, _Evaluation]:
         """Residual and sparse Jacobian (measurements, defects, priors) with the integers fixed."""
         d, g = self.data, self.grid
-        inertia = self.inertia(x.dyn)
-        prop_free, prop = self.propagate(x.omega, inertia)
+        prop, sens = self.propagate(x)  # sens: (N, G, 6, D)
         flat = _flat(prop)
         p_m, phi_tt, phi_tw = dynamics.advance(flat, self.node_meas, self.dt_meas)
         k = self.k_meas
@@ -679,7 +679,6 @@ class _Problem:
         res_m = r_fix - d.wavelength_m * integers
         # Dynamics globals: sensitivities by quadrature along the propagation.
         n_d = self.dyn_est.size
-        sens = _dynamics_sensitivity(g, prop_free, self.frame, x.dyn, self.dyn_est)  # (N, G, 6, D)
         dth_meas = sens.reshape(-1, 6, n_d)[self.node_meas, :3] if n_d else np.zeros((k.size, 3, 0))
         dth_end = sens[:, g.j_end, :3]
         dw_end = sens[:, g.j_end, 3:]
@@ -755,6 +754,10 @@ class _Problem:
     def linearize(self, x: _State) -> solver.Linearization:
         return self.evaluate(x)[0]
 
+    def linear_solve(self, n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
+        """The normal equations' solve: banded knots, dense globals (:class:`.solver.Arrowhead`)."""
+        return solver.Arrowhead.factor(n_mat, self.col_globals, KNOT_BANDWIDTH).solve(rhs)
+
 
 # --- driver ----------------------------------------------------------------------------------
 
@@ -792,11 +795,10 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
 
 
 def _selected_inverse(n_mat: sp.csc_matrix, prob: _Problem) -> tuple[Array, Array, Array, Array]:
-    """Blocks of ``N^-1`` by chunked sparse solves (never the whole inverse): per-knot 7x7,
-    knot-dynamics (N, 7, D), and the columns of the globals, first and last bias (n, G + 2)."""
-    import scipy.sparse.linalg as spla
-
-    lu = spla.splu(n_mat)
+    """Blocks of ``N^-1`` by chunked solves of the arrowhead factorisation (never the whole
+    inverse): per-knot 7x7, knot-dynamics (N, 7, D), and the columns of the globals, first and
+    last bias (n, G + 2)."""
+    lu = solver.Arrowhead.factor(n_mat, prob.col_globals, KNOT_BANDWIDTH)
     n_k, n_d = prob.n_knots, prob.dyn_est.size
     knot_blocks = np.zeros((n_k, N_KNOT, N_KNOT))
     cross = np.zeros((n_k, N_KNOT, n_d))
@@ -927,11 +929,11 @@ def smooth(data: SmootherData, initial: Sequence[InitialState], settings: Smooth
     schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, 0, -1)]
     for q_stage in schedule:
         prob.set_process_noise(x, q_stage)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm)
+        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
         x, iterations = result.x, iterations + result.iterations
     for round_ in range(settings.max_outlier_rounds + 1):
         prob.set_process_noise(x, q_a)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm)
+        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
         x, iterations = result.x, iterations + result.iterations
         ev = prob.evaluate(x)[1]
         bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
@@ -964,8 +966,9 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     k, node, dt, off = grid.locate(t - sol.t_ref_gps_s)
     frame = _InertiaFrame.of(sol.nominal_inertia_kg_m2)
     dyn = frame.params_of(sol.inertia_kg_m2)
-    prop_free = grid.propagate(sol.omega_rad_s, sol.inertia_kg_m2)
-    prop = _with_dissipation(grid, prop_free, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
+    names = sol.dynamics_estimated
+    est = np.array([DYNAMICS_NAMES.index(n) for n in names], dtype=np.int64)
+    prop, sens = _propagate_knots(grid, sol.omega_rad_s, frame, dyn, est, sol.dissipation_coefficient_kg_m2_s)
     flat = _flat(prop)
     p, phi_tt, phi_tw = dynamics.advance(flat, node, dt)
     w_node = flat.omega_rad_s[node]
@@ -975,10 +978,8 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     phi = np.zeros((t.size, 6, 6))
     phi[:, :3, :3], phi[:, :3, 3:], phi[:, 3:, 3:] = phi_tt, phi_tw, flat.phi_omega_omega[node]
     cov = phi @ sol.covariance[k] @ np.swapaxes(phi, 1, 2)
-    names = sol.dynamics_estimated
     if names:
-        est = np.array([DYNAMICS_NAMES.index(n) for n in names], dtype=np.int64)
-        phi_g = _dynamics_sensitivity(grid, prop_free, frame, dyn, est).reshape(-1, 6, est.size)[node]
+        phi_g = sens.reshape(-1, 6, est.size)[node]
         gi = [sol.global_names.index(n) for n in names]
         p_g = sol.global_covariance[np.ix_(gi, gi)]
         c_kg = phi @ sol.knot_dynamics_cross_covariance[k] @ np.swapaxes(phi_g, 1, 2)

@@ -33,6 +33,11 @@ Array = NDArray[np.float64]
 S = TypeVar("S")
 
 
+GN_DAMPING = 1e-12
+"""Relative damping of the Gauss-Newton solve (a numerical floor on the diagonal); below it the
+LM step is the Gauss-Newton step."""
+
+
 @dataclass(frozen=True)
 class Linearization:
     """Whitened residual and Jacobian at a point (``r(x (+) dx) ~ r - J dx``)."""
@@ -99,30 +104,96 @@ def levenberg_marquardt(
     retract: Callable[[S, Array], S],
     x0: S,
     settings: LMSettings | None = None,
+    linear_solve: Callable[[Array | sp.csc_matrix, Array], Array] | None = None,
 ) -> LMResult[S]:
-    """Minimise ``r(x)^T r(x)`` from ``x0`` (module docstring)."""
+    """Minimise ``r(x)^T r(x)`` from ``x0`` (module docstring); ``linear_solve(N, g)`` replaces
+    :func:`solve_normal` (e.g. an :class:`Arrowhead` factorisation for a smoother)."""
     st = settings or LMSettings()
+    solve = linear_solve or solve_normal
     x, lin = x0, linearize(x0)
     cost = lin.cost
     mu = st.damping_initial
     n_mat, grad = normal_equations(lin)
     for it in range(1, st.max_iterations + 1):
-        # Gauss-Newton decrement g^T N^-1 g: what a full step could still gain.
-        if float(grad @ solve_normal(_damped(n_mat, 1e-12), grad)) <= st.cost_tolerance * (1.0 + cost) + st.decrement_tolerance:
+        # Gauss-Newton step and decrement g^T N^-1 g (what a full step could still gain); the
+        # step is also the damped one while mu is negligible (one factorisation per iteration).
+        dx_gn = solve(_damped(n_mat, GN_DAMPING), grad)
+        if float(grad @ dx_gn) <= st.cost_tolerance * (1.0 + cost) + st.decrement_tolerance:
             return LMResult(x, lin, cost, it - 1, True, "Gauss-Newton decrement below tolerance")
         while True:
-            dx = solve_normal(_damped(n_mat, mu), grad)
+            dx = dx_gn if mu <= GN_DAMPING else solve(_damped(n_mat, mu), grad)
             x_new = retract(x, dx)
             lin_new = linearize(x_new)
             if lin_new.cost < cost:
                 break
-            mu *= st.damping_up
+            mu = max(mu, GN_DAMPING) * st.damping_up
             if mu > st.damping_max:
                 return LMResult(x, lin, cost, it - 1, False, "no decrease at the largest damping")
         decrease = cost - lin_new.cost
         x, lin, cost = x_new, lin_new, lin_new.cost
-        mu = max(mu / st.damping_down, 1e-12)
+        mu = mu / st.damping_down
         n_mat, grad = normal_equations(lin)
         if decrease <= st.cost_tolerance * (1.0 + cost):
             return LMResult(x, lin, cost, it, True, "cost decrease below tolerance")
     return LMResult(x, lin, cost, st.max_iterations, False, f"not converged in {st.max_iterations} iterations")
+
+
+@dataclass(frozen=True)
+class Arrowhead:
+    """Factorisation of a symmetric positive-definite ``N = [[A, B], [B^T, C]]`` whose leading
+    ``n_band`` unknowns form a band matrix ``A`` (half-bandwidth ``bandwidth``: e.g. the knots of
+    a smoother, each coupled to its neighbours only) and whose last ``n - n_band`` (the global
+    parameters) are dense: banded Cholesky of ``A`` (LAPACK pbtrf), ``Z = A^-1 B`` and the Schur
+    complement ``S = C - B^T Z``. Never forms a dense n x n matrix."""
+
+    a_band: Array
+    """``A`` in LAPACK lower band storage, Cholesky-factored."""
+    z: Array
+    """``A^-1 B`` (n_band, G)."""
+    b: Array
+    """``B`` (n_band, G)."""
+    s_chol: Array
+    """Cholesky factor of the Schur complement (G, G)."""
+    n_band: int
+
+    @staticmethod
+    def factor(n_mat: sp.spmatrix | Array, n_band: int, bandwidth: int) -> Arrowhead:
+        import scipy.linalg as sla
+
+        csr = sp.csr_matrix(n_mat)
+        a = csr[:n_band, :n_band].tocoo()
+        lower = a.row >= a.col
+        if np.any(a.row - a.col > bandwidth):
+            raise ValueError(f"arrowhead: the banded block has entries beyond bandwidth {bandwidth}")
+        ab = np.zeros((bandwidth + 1, n_band))
+        ab[a.row[lower] - a.col[lower], a.col[lower]] = a.data[lower]
+        chol = sla.cholesky_banded(ab, lower=True)
+        b = csr[:n_band, n_band:].toarray()
+        c = csr[n_band:, n_band:].toarray()
+        z = sla.cho_solve_banded((chol, True), b) if b.size else b
+        s = c - b.T @ z
+        s_chol = np.linalg.cholesky(0.5 * (s + s.T)) if s.size else s
+        return Arrowhead(chol, z, b, s_chol, n_band)
+
+    def _a_solve(self, rhs: Array) -> Array:
+        import scipy.linalg as sla
+
+        return np.asarray(sla.cho_solve_banded((self.a_band, True), rhs), dtype=float)
+
+    def _s_solve(self, rhs: Array) -> Array:
+        import scipy.linalg as sla
+
+        return np.asarray(sla.cho_solve((self.s_chol, True), rhs), dtype=float) if self.s_chol.size else rhs[:0]
+
+    def solve(self, rhs: Array) -> Array:
+        """``N^-1 rhs`` for rhs (n,) or (n, k)."""
+        r_a, r_g = rhs[: self.n_band], rhs[self.n_band :]
+        y = self._a_solve(r_a)
+        x_g = self._s_solve(r_g - self.b.T @ y)
+        return np.concatenate([y - self.z @ x_g, x_g])
+
+    def inverse_columns(self, cols: NDArray[np.int64]) -> Array:
+        """Columns ``cols`` of ``N^-1`` (n, len(cols))."""
+        e = np.zeros((self.n_band + self.z.shape[1], cols.size))
+        e[cols, np.arange(cols.size)] = 1.0
+        return self.solve(e)
