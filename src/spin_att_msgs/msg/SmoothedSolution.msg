@@ -14,7 +14,8 @@ geometry_msgs/Vector3[] knot_omega_body_rad_s  # body rate w.r.t. eci, in "body"
 float64[] knot_covariance             # N row-major 6x6 of (dtheta_body rad (3), domega_body rad/s (3))
 float64[] line_bias_m                 # line bias at each knot, m
 float64[] line_bias_sigma_m           # its 1-sigma, m
-# global parameters (G): inertia ratios, principal-axis misalignment, phase pattern, line bias and drift
+# global parameters (G): inertia ratios, principal-axis misalignment, baseline error, phase pattern,
+# line bias and drift
 string[] global_names
 float64[] global_values
 float64[] global_covariance           # row-major GxG (0 rows/columns for parameters held at their prior)
@@ -26,6 +27,7 @@ float64[] pattern_coefficients_m      # their coefficients, m (pattern.harmonic_
 string[] dynamics_estimated           # names of the D estimated dynamics globals
 float64[] knot_dynamics_cross_covariance  # N row-major 6xD: each knot's (dtheta, domega) with them
 float64 acceleration_psd_rad2_s3      # process noise: white angular acceleration per body axis
+float64 dissipation_coefficient_kg_m2_s  # the nominal boom dissipation modelled in the propagation
 float64 knot_spacing_s
 float64 node_spacing_s
 float64 max_step_s

@@ -149,7 +149,9 @@ attitude_smoother:                       # the flight-long smoother (issue 13): 
     inertia_kg_m2: [5.2, 5.0, 1.1]       # nominal, as for attitude; the ratios and axes are estimated from the prior below
     inertia_sigma_fraction: 0.03         # knowledge.inertia_sigma_fraction: prior of each principal moment
     principal_axis_sigma_deg: 0.3        # knowledge.principal_axis_misalignment_sigma_deg: prior per axis
-    dissipation_coefficient_kg_m2_s: 0.01  # nominal boom dissipation (rigid_body section): sets the process noise
+    dissipation_coefficient_kg_m2_s: 0.01  # nominal boom dissipation (rigid_body section), modelled in the propagation
+    dissipation_sigma_fraction: 0.0      # the knowledge gives no 1-sigma for it
+    baseline_sigma_m: 0.002              # as for attitude: antenna survey and horizontal phase-centre offsets, both antennas
     extra_acceleration_psd_rad2_s3: 0.0
     line_bias_rw_psd_m2_s: 5.0e-8
     pattern_degree: 4                    # differential phase pattern: real harmonics of degrees 2..4

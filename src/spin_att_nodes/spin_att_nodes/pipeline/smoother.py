@@ -9,8 +9,8 @@
 | ``/attitude/smoothed/angular_velocity`` | geometry_msgs/Vector3Stamped | out | smoothed body rate (body), same times |
 
 The mathematics is :func:`spin_att_nodes.attitude.smoother.smooth` (multiple shooting over knots
-every ``knot_spacing_s``, inertia ratios, principal-axis misalignment, line bias and its drift,
-differential phase pattern; sparse Levenberg-Marquardt). This stage gathers its inputs and
+every ``knot_spacing_s``, inertia ratios, principal-axis misalignment, baseline error, line bias
+and its drift, differential phase pattern; sparse Levenberg-Marquardt). This stage gathers its inputs and
 publishes its solution:
 
 * **Arcs**: each DiffPhase message is reduced to one measurement exactly as the batch stage does
@@ -83,7 +83,13 @@ class SmootherConfig:
         default=0.0, metadata={"description": "prior 1-sigma of the principal axes per axis, deg (knowledge; 0 holds them)"}
     )
     dissipation_coefficient_kg_m2_s: float = field(
-        default=0.01, metadata={"description": "nominal boom dissipation coefficient (sets the process noise), kg m^2/s"}
+        default=0.01, metadata={"description": "nominal boom dissipation coefficient, modelled in the propagation, kg m^2/s"}
+    )
+    dissipation_sigma_fraction: float = field(
+        default=0.0, metadata={"description": "relative 1-sigma of the dissipation coefficient (process noise covers it)"}
+    )
+    baseline_sigma_m: float = field(
+        default=0.0, metadata={"description": "prior 1-sigma of each baseline component, m (knowledge, as for attitude)"}
     )
     extra_acceleration_psd_rad2_s3: float = field(
         default=0.0, metadata={"description": "further white angular acceleration density per body axis, rad^2/s^3"}
@@ -143,6 +149,8 @@ class SmootherConfig:
             node_spacing_s=self.node_spacing_s,
             max_step_s=self.max_step_s,
             dissipation_coefficient_kg_m2_s=self.dissipation_coefficient_kg_m2_s,
+            dissipation_sigma_fraction=self.dissipation_sigma_fraction,
+            baseline_sigma_m=self.baseline_sigma_m,
             extra_acceleration_psd_rad2_s3=self.extra_acceleration_psd_rad2_s3,
             line_bias_rw_psd_m2_s=self.line_bias_rw_psd_m2_s,
             pattern_degree=self.pattern_degree,
@@ -364,7 +372,8 @@ class SmootherStage:
             global_covariance=np.zeros(0), inertia_kg_m2=np.asarray(self._settings.inertia_kg_m2, dtype=float).reshape(9),
             nominal_inertia_kg_m2=np.asarray(self._settings.inertia_kg_m2, dtype=float).reshape(9), pattern_degree=0,
             pattern_coefficients_m=np.zeros(0), dynamics_estimated=[], knot_dynamics_cross_covariance=np.zeros(0),
-            acceleration_psd_rad2_s3=nan, knot_spacing_s=self.config.knot_spacing_s,
+            acceleration_psd_rad2_s3=nan, dissipation_coefficient_kg_m2_s=self.config.dissipation_coefficient_kg_m2_s,
+            knot_spacing_s=self.config.knot_spacing_s,
             node_spacing_s=self.config.node_spacing_s, max_step_s=self.config.max_step_s,
             arc_prns=data.prn.astype(np.uint8), arc_ids=data.arc_id.astype(np.uint32),
             integer_ambiguities=np.zeros(data.n_arcs, dtype=np.int32), arc_ratio=np.full(data.n_arcs, nan),

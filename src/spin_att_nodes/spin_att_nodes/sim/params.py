@@ -77,6 +77,7 @@ def estimator_params(sc: Scenario) -> dict[str, dict[str, Any]]:
                                                 if sc.rigid_body.dissipation_enabled else 0.0),
             "pattern_sigma_m": kn.phase_pattern_sigma_m,
             "phase_model_sigma_m": kn.phase_pattern_sigma_m,
+            "baseline_sigma_m": phases["baseline_sigma_m"],
         },
     }
 
