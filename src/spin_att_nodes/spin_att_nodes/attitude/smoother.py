@@ -159,7 +159,7 @@ class SmootherSettings:
     """Prior: the principal axes known to this angle per axis (knowledge), rad; 0 holds them."""
     knot_spacing_s: float = 2.0
     """Spacing s of the knots (1-4 s), s."""
-    node_spacing_s: float = 0.05
+    node_spacing_s: float = 0.1
     """Propagation grid around each knot; a measurement is advanced from its nearest node
     (:func:`.dynamics.advance`, error ~ |omega_dot| (node/2)^2 / 2), s."""
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
@@ -288,7 +288,7 @@ class SmootherSolution:
     dynamics_estimated: tuple[str, ...] = ()
     """Names of the estimated dynamics globals (the D of the cross covariance), in order."""
     knot_spacing_s: float = 2.0
-    node_spacing_s: float = 0.05
+    node_spacing_s: float = 0.1
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
     dissipation_coefficient_kg_m2_s: float = 0.0
     """The nominal dissipation the propagation models (:func:`sample` applies it too)."""
@@ -313,9 +313,10 @@ class StreamSamples:
     the dynamics globals' uncertainty and the process noise over the gap."""
 
 
-ACCELERATION_PSD_FLOOR_RAD2_S3 = 1e-10
-"""Numerical floor of the process noise (a torque-free world): 1.4e-6 rad/s per 2 s, far below any
-rate the phases resolve, so the defects stay finite weights rather than hard constraints."""
+ACCELERATION_PSD_FLOOR_RAD2_S3 = 1e-12
+"""Floor of the process noise: the propagation's own approximations (the quadrature of the
+dissipation's response, RK4, the advance from the nearest node), ~1.5e-6 rad/s and rad per 2 s
+knot interval (sqrt(q s), sqrt(q s^3 / 3))."""
 
 DYNAMICS_NAMES = ("inertia_ratio_x", "inertia_ratio_y", "axis_misalignment_x_rad", "axis_misalignment_y_rad",
                   "axis_misalignment_z_rad")
@@ -326,9 +327,10 @@ CONTINUATION_START_RAD2_S3 = 1e-4
 """Process noise of the first (loosest) solve: 0.014 rad/s per 2 s knot interval, several times
 the batches' disagreement."""
 CONTINUATION_FACTOR = 1000.0
-DECREMENT_TOLERANCE_CHI2 = 1e-4
+DECREMENT_TOLERANCE_CHI2 = 1e-2
 """Converged when a full Gauss-Newton step would gain less than this (chi-square units): the
-optimum is within 0.01 sigma."""
+optimum is within 0.1 sigma (the Jacobian's approximations next to the stiff defects allow
+little finer)."""
 
 
 def acceleration_psd(settings: SmootherSettings, omega_rad_s: Array) -> float:
@@ -519,13 +521,12 @@ def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array
     ``Phi^-1 [0; F] = [-A^T B C^-1 F; C^-1 F]``. Returns (N, G, 6, K)."""
     y = np.linalg.solve(prop.phi_omega_omega, forcing)
     integrand = np.concatenate([-np.swapaxes(prop.phi_theta_theta, -1, -2) @ (prop.phi_theta_omega @ y), y], axis=-2)
-    tau = grid.offsets
-    acc = np.zeros_like(integrand)
+    dt = np.diff(grid.offsets)[None, :, None, None]
+    inc = 0.5 * dt * (integrand[:, 1:] + integrand[:, :-1])  # trapezoid between nodes j and j + 1
     j0 = grid.j0
-    for j in range(j0 + 1, tau.size):
-        acc[:, j] = acc[:, j - 1] + 0.5 * (tau[j] - tau[j - 1]) * (integrand[:, j] + integrand[:, j - 1])
-    for j in range(j0 - 1, -1, -1):
-        acc[:, j] = acc[:, j + 1] + 0.5 * (tau[j] - tau[j + 1]) * (integrand[:, j] + integrand[:, j + 1])
+    acc = np.zeros_like(integrand)
+    acc[:, j0 + 1 :] = np.cumsum(inc[:, j0:], axis=1)
+    acc[:, :j0] = -np.cumsum(inc[:, :j0][:, ::-1], axis=1)[:, ::-1]
     return _phi6(prop, slice(None)) @ acc
 
 
@@ -682,8 +683,8 @@ class _Problem:
         dth_meas = sens.reshape(-1, 6, n_d)[self.node_meas, :3] if n_d else np.zeros((k.size, 3, 0))
         dth_end = sens[:, g.j_end, :3]
         dw_end = sens[:, g.j_end, 3:]
-        rows: list[Array] = []
-        cols: list[Array] = []
+        rows: list[IntArray] = []
+        cols: list[IntArray] = []
         vals: list[Array] = []
         resid: list[Array] = []
         n_row = 0
@@ -747,7 +748,9 @@ class _Problem:
             vals.append(1.0 / self.linear_prior_sigma)
             resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
             n_row += self.n_linear
-        jac = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
+        jac: sp.csr_matrix = sp.csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns)
+        )
         lin = solver.Linearization(np.concatenate(resid), jac)
         return lin, _Evaluation(integers, res_m, prop)
 
@@ -765,7 +768,7 @@ class _Problem:
 def _knot_times(data: SmootherData, settings: SmootherSettings) -> Array:
     t0, t1 = float(data.t_rel_s.min()), float(data.t_rel_s.max())
     n = max(2, math.ceil((t1 - t0) / settings.knot_spacing_s - 1e-9) + 1)
-    return t0 + settings.knot_spacing_s * np.arange(n)
+    return np.asarray(t0 + settings.knot_spacing_s * np.arange(n), dtype=float)
 
 
 def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
@@ -945,6 +948,10 @@ def smooth(data: SmootherData, initial: Sequence[InitialState], settings: Smooth
     return _solution(prob, x, lin, ev, iterations, result.converged, "" if result.converged else result.reason, True)
 
 
+SAMPLE_NODE_SPACING_S = 0.02
+"""Node spacing of :func:`sample`'s propagation: the advance error is then below 2e-6 rad."""
+
+
 def _gap_noise(q_a: float, off_s: Array) -> Array:
     """Process noise over a gap ``o`` from a knot, (T, 6, 6): ``q_a [[|o|^3/3, sgn(o) o^2/2],
     [sgn(o) o^2/2, |o|]]`` per axis (the body's rotation over half a knot interval neglected)."""
@@ -960,8 +967,9 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     dynamics globals' part (``Phi_g``, forward differences) plus the gap's process noise."""
     sol = solution
     t = np.asarray(t_gps_s, dtype=float).reshape(-1)
+    # a finer grid than the solve's: the advance from the nearest node errs by ~|omega_dot| dt^2 / 2
     settings = SmootherSettings(inertia_kg_m2=sol.nominal_inertia_kg_m2, knot_spacing_s=sol.knot_spacing_s,
-                                node_spacing_s=sol.node_spacing_s, max_step_s=sol.max_step_s)
+                                node_spacing_s=min(sol.node_spacing_s, SAMPLE_NODE_SPACING_S), max_step_s=sol.max_step_s)
     grid = _KnotGrid(sol.knot_t_gps_s - sol.t_ref_gps_s, settings)
     k, node, dt, off = grid.locate(t - sol.t_ref_gps_s)
     frame = _InertiaFrame.of(sol.nominal_inertia_kg_m2)

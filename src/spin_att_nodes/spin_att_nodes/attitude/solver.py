@@ -160,19 +160,24 @@ class Arrowhead:
     def factor(n_mat: sp.spmatrix | Array, n_band: int, bandwidth: int) -> Arrowhead:
         import scipy.linalg as sla
 
-        csr = sp.csr_matrix(n_mat)
-        a = csr[:n_band, :n_band].tocoo()
-        lower = a.row >= a.col
-        if np.any(a.row - a.col > bandwidth):
+        coo = sp.coo_matrix(n_mat)  # type: ignore[arg-type]
+        r, c, v = coo.row, coo.col, coo.data
+        n_g = coo.shape[0] - n_band
+        in_a = (r < n_band) & (c <= r)
+        if np.any(r[in_a] - c[in_a] > bandwidth):
             raise ValueError(f"arrowhead: the banded block has entries beyond bandwidth {bandwidth}")
         ab = np.zeros((bandwidth + 1, n_band))
-        ab[a.row[lower] - a.col[lower], a.col[lower]] = a.data[lower]
+        np.add.at(ab, (r[in_a] - c[in_a], c[in_a]), v[in_a])
         chol = sla.cholesky_banded(ab, lower=True)
-        b = csr[:n_band, n_band:].toarray()
-        c = csr[n_band:, n_band:].toarray()
-        z = sla.cho_solve_banded((chol, True), b) if b.size else b
-        s = c - b.T @ z
-        s_chol = np.linalg.cholesky(0.5 * (s + s.T)) if s.size else s
+        in_b = (r < n_band) & (c >= n_band)
+        b = np.zeros((n_band, n_g))
+        np.add.at(b, (r[in_b], c[in_b] - n_band), v[in_b])
+        in_c = (r >= n_band) & (c >= n_band)
+        cmat = np.zeros((n_g, n_g))
+        np.add.at(cmat, (r[in_c] - n_band, c[in_c] - n_band), v[in_c])
+        z = np.asarray(sla.cho_solve_banded((chol, True), b), dtype=float) if b.size else b
+        s = cmat - b.T @ z
+        s_chol = np.asarray(np.linalg.cholesky(0.5 * (s + s.T)), dtype=float) if s.size else s
         return Arrowhead(chol, z, b, s_chol, n_band)
 
     def _a_solve(self, rhs: Array) -> Array:
