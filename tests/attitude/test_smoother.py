@@ -271,3 +271,24 @@ def test_bad_input_is_one_clear_error() -> None:
         replace(fl.data, sigma_m=np.zeros_like(fl.data.sigma_m))
     with pytest.raises(sm.SmootherError, match="knot_spacing_s"):
         _settings(knot_spacing_s=0.0)
+
+
+def test_misalignment_about_the_baseline_is_the_rate_floor() -> None:
+    """With one baseline (body x) a rotation of the body about it is seen only through the
+    dynamics, so a principal-axis misalignment about x (prior sigma a) is not observable: the
+    bound on the body-frame transverse rate is then ~ omega_z a (the spin axis tilts by a in the
+    body frame), far above the bound with the axes known. About y the data inform it."""
+    rng = np.random.default_rng(12)
+    fl = sf.make_flight(rng, duration_s=30.0)
+    a = 0.005
+    args = (fl.data.t_ref_gps_s + fl.t_truth_s, fl.q_truth, fl.omega_truth, fl.line_bias_m)
+    known = sm.cramer_rao_bound(fl.data, _settings(), *args)
+    free = sm.cramer_rao_bound(fl.data, _settings(principal_axis_sigma_rad=a), *args)
+    w_z = float(np.mean(fl.omega_truth[:, 2]))
+    sig_wy_known = np.sqrt(np.median(known.covariance[:, 4, 4]))
+    sig_wy_free = np.sqrt(np.median(free.covariance[:, 4, 4]))
+    assert sig_wy_free > 0.8 * w_z * a > 5.0 * sig_wy_known
+    i_x, i_y = free.global_names.index("axis_misalignment_x_rad"), free.global_names.index("axis_misalignment_y_rad")
+    sig = np.sqrt(np.diag(free.global_covariance))
+    assert sig[i_x] > 0.95 * a  # the prior's, nothing learnt
+    assert sig[i_y] < 0.8 * a  # the data inform it
