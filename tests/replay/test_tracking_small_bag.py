@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.io.typestore import stamp_ns
 from spin_att_nodes.pipeline.tracker import (
     STATUS_BAD_INPUT,
     STATUS_TRACKED,
     TrackerConfig,
     TrackerStage,
+    _Last,
 )
 from spin_att_nodes.scoring.tracks import read_tracks, score_tracks
 
@@ -59,12 +61,12 @@ def test_interleaving_does_not_change_the_output(inputs: list) -> None:
         np.testing.assert_array_equal(x.carrier_phase_cycles, y.carrier_phase_cycles)
 
 
-def _with_burst(inputs: list, change: Any) -> list:
-    """The first two bursts (and everything else up to them), the second one modified by ``change``."""
+def _with_burst(inputs: list, change: Any, last: int = 1) -> list:
+    """Bursts 0..``last`` (and everything else), burst 1 modified by ``change``."""
     out = []
     for topic, msg, t in inputs:
         if topic == "/rf/bursts":
-            if msg.burst_index > 1:
+            if msg.burst_index > last:
                 continue
             if msg.burst_index == 1:
                 msg = copy.deepcopy(msg)
@@ -97,6 +99,14 @@ def _out_of_range(msg: Any) -> None:
     msg.samples[: int(msg.samples_per_antenna)] = -128  # antenna A: not a 2-bit value (e.g. a NaN marker)
 
 
+def _a_day_later(msg: Any) -> None:
+    msg.header.stamp.sec += 86400  # outside the ephemerides: no cold unaided search of every PRN (~15 s)
+
+
+def _a_minute_later(msg: Any) -> None:
+    msg.header.stamp.sec += 60  # the ephemerides still cover it, but 50 s after the last receiver state
+
+
 @pytest.mark.parametrize(
     "change, antennas, reason",
     [
@@ -105,8 +115,11 @@ def _out_of_range(msg: Any) -> None:
         (_unknown_encoding, {"A", "B"}, "unknown encoding"),
         (_one_antenna, {"B"}, "antenna B missing"),
         (_out_of_range, {"A"}, "exceed the 2-bit range"),
+        (_a_day_later, {"A", "B"}, "outside the broadcast ephemerides"),
+        (_a_minute_later, {"A", "B"}, "after the last receiver state (limit receiver_state_max_gap_s"),
     ],
-    ids=["short", "saturated", "encoding", "antenna-missing", "out-of-range"],
+    ids=["short", "saturated", "encoding", "antenna-missing", "out-of-range", "stamp-a-day-later",
+         "stamp-a-minute-later"],
 )
 def test_bad_input_gives_a_status_and_the_stage_keeps_running(inputs: list, change: Any, antennas: set,
                                                               reason: str) -> None:
@@ -118,3 +131,36 @@ def test_bad_input_gives_a_status_and_the_stage_keeps_running(inputs: list, chan
     assert sum(m.status == STATUS_TRACKED for m in msgs if m.burst_index == 0) >= 16
     good = {"A", "B"} - antennas
     assert {m.antenna_id for m in msgs if m.burst_index == 1 and m.status == STATUS_TRACKED} == good
+
+
+def test_a_signal_lost_for_a_burst_is_tracked_again_from_its_last_state(inputs: list) -> None:
+    """Antenna A's samples of burst 1 replaced by noise: every signal there is lost. In burst 2 they
+    are predicted from their burst-0 states and tracked at once (an FFT search found nothing in
+    burst 1, and would otherwise only be repeated after reacquisition_interval_s)."""
+    def noise_on_a(msg: Any) -> None:
+        n = int(msg.samples_per_antenna)
+        msg.samples = msg.samples.copy()
+        msg.samples[:n] = np.random.default_rng(7).choice(np.array([-3, -1, 1, 3], dtype=np.int8), n)
+
+    out = _run(TrackerStage(TrackerConfig()), _with_burst(inputs, noise_on_a, last=2))
+
+    def tracked(burst: int, antenna: str) -> set[int]:
+        return {int(m.prn) for m in out if m.burst_index == burst and m.antenna_id == antenna and m.status == STATUS_TRACKED}
+
+    assert len(tracked(0, "A")) >= 8
+    assert tracked(1, "A") == set()
+    assert tracked(2, "A") >= tracked(0, "A")
+
+
+@pytest.mark.parametrize(("gap_s", "predicted"), [(4.9, True), (5.1, False)])
+def test_a_lost_signal_coasts_for_five_seconds(inputs: list, gap_s: float, predicted: bool) -> None:
+    """Within PREDICT_MAX_GAP_S of its last tracked state a lost signal is predicted; after it, it is
+    searched (and its state forgotten)."""
+    burst = next(m for topic, m, _ in inputs if topic == "/rf/bursts")
+    stage = TrackerStage(TrackerConfig(aiding=False))
+    stage._last[("A", 7)] = _Last(stamp_ns(burst) - round(gap_s * 1e9), 0.0, 1000.0, 0.0, 500.0, 5.0, 20.0, 0.01,
+                                  coasting=True)
+    plan, to_acquire, _ = stage._plan(burst, 0.0, ["A"], [7], None)
+    assert [r.prn for r in plan] == ([7] if predicted else [])
+    assert to_acquire == ([] if predicted else [(0, 7)])
+    assert (("A", 7) in stage._last) == predicted
