@@ -219,7 +219,7 @@ def test_covariance_blocks_are_the_dense_inverse_information() -> None:
     prob.set_process_noise(x, sol.acceleration_psd_rad2_s3)
     lin = prob.linearize(x)
     jd = lin.jacobian.toarray()
-    p_dense = np.linalg.inv(jd.T @ jd) * (sol.cost / sol.dof)
+    p_dense = np.linalg.inv(jd.T @ jd) * (sol.cost / sol.dof)  # white weights: J / dof either way
     for k in range(sol.knot_t_gps_s.size):
         blk = p_dense[7 * k : 7 * k + 6, 7 * k : 7 * k + 6]
         # (the information's condition number is ~1e12: stiff defects next to weak globals)
@@ -292,3 +292,63 @@ def test_misalignment_about_the_baseline_is_the_rate_floor() -> None:
     sig = np.sqrt(np.diag(free.global_covariance))
     assert sig[i_x] > 0.95 * a  # the prior's, nothing learnt
     assert sig[i_y] < 0.8 * a  # the data inform it
+
+
+def test_consider_covariance_covers_an_injected_pattern_above_the_estimated_degrees() -> None:
+    """A differential pattern of degrees 3..6 (one draw of coefficients of 1-sigma
+    ``s / sqrt(n)``, RMS ``s`` over the sky) on noise-free arcs, while the smoother estimates
+    degree 2 only and considers 3..6 at ``s``: the smoother's (nonlinear) error at every knot is
+    ``sum_p (c_p / sigma_p) dx_p`` of its consider shifts to first order, so their outer-product
+    sum is the covariance of that error over draws; and the solution's covariance is the
+    formal one plus exactly that sum."""
+    rng = np.random.default_rng(31)
+    s_c, top = 0.004, 6
+    n_low, n_all = pattern.n_coefficients(2), pattern.n_coefficients(top)
+    sig_p = s_c / math.sqrt(n_all - n_low)
+    coefs = np.zeros(n_all)
+    coefs[n_low:] = sig_p * rng.standard_normal(n_all - n_low)
+    fl = sf.make_flight(rng, duration_s=16.0, noise=False, sigma_m=0.003, pattern_degree=top, pattern_coefficients_m=coefs,
+                        n_sats=9, coning_rad=0.1)
+    base = _settings(pattern_degree=2, pattern_sigma_m=0.004, pattern_consider_degree=top)
+    sol = sm.smooth(fl.data, fl.initial, replace(base, pattern_consider_sigma_m=s_c))
+    sol_0 = sm.smooth(fl.data, fl.initial, replace(base, pattern_consider_sigma_m=0.0))
+    assert sol.converged and sol.excluded_arcs == 0 and sol.cost == pytest.approx(sol_0.cost, rel=1e-9)
+    assert sol.cost / sol.dof > 1.0  # so both carry the same factor J / dof (white rule or max(1, .))
+    st = replace(base, pattern_consider_sigma_m=s_c)
+    prob = sm._Problem(fl.data, st, sm._knot_times(fl.data, st))
+    x = sm._State(sol.q, sol.omega_rad_s, sol.line_bias_m, prob.frame.params_of(sol.inertia_kg_m2), sol.pattern_coefficients_m,
+                  np.zeros(3))
+    prob.set_process_noise(x, sol.acceleration_psd_rad2_s3)
+    lin, ev = prob.evaluate(x)
+    lu = solver.Arrowhead.factor(solver.normal_equations(lin)[0], prob.col_globals, sm.KNOT_BANDWIDTH)
+    dx = sm._consider_shifts(prob, lin, lu, ev)  # (P, n): one per harmonic of degrees 3..6
+    assert dx.shape[0] == n_all - n_low
+    dx_k = dx[:, : prob.col_globals].reshape(dx.shape[0], prob.n_knots, sm.N_KNOT)[:, :, :6]
+    # the covariance is the formal one (same solution, same factor) plus the consider sum
+    np.testing.assert_allclose(sol.covariance - sol_0.covariance, np.einsum("pki,pkj->kij", dx_k, dx_k),
+                               rtol=1e-6, atol=1e-9 * np.abs(sol.covariance).max())
+    # the actual error at the knots (nonlinear solve) against the linear prediction
+    q_t, w_t = fl.truth.state(sol.knot_t_gps_s - fl.data.t_ref_gps_s)
+    err = np.concatenate([quat.attitude_error_body_rad(sol.q, q_t), sol.omega_rad_s - w_t], 1)
+    pred = np.einsum("p,pki->ki", coefs[n_low:] / sig_p, dx_k)
+    assert np.sqrt(np.mean(np.sum(err[:, :3] ** 2, 1))) > 1e-4  # the pattern moves the attitude: not a vacuous check
+    np.testing.assert_allclose(err, pred, atol=0.05 * np.abs(pred).max())
+    # and the consider part dominates what the formal covariance alone would claim
+    nees_formal = np.einsum("ki,kij,kj->k", err, np.linalg.inv(sol_0.covariance), err).mean() / 6.0
+    nees = np.einsum("ki,kij,kj->k", err, np.linalg.inv(sol.covariance), err).mean() / 6.0
+    assert nees < 2.0 < nees_formal, (nees, nees_formal)
+
+
+def test_variance_factor_deflates_only_white_weights() -> None:
+    """Noise-free arcs (J / dof ~ 0): with the tracker's white sigmas alone the covariance is
+    scaled by J / dof (the residuals' estimate of the unit variance); with any model-error budget
+    (here a negligible 1 nm, same weights) it is never scaled below the formal inverse
+    information, as the batch's ``max(1, J / dof)``."""
+    rng = np.random.default_rng(33)
+    fl = sf.make_flight(rng, duration_s=16.0, noise=False, n_sats=9, coning_rad=0.1)
+    st = _settings(inertia_sigma_fraction=0.03, pattern_degree=2, pattern_sigma_m=0.004)
+    white = sm.smooth(fl.data, fl.initial, st)
+    budget = sm.smooth(fl.data, fl.initial, replace(st, phase_model_sigma_m=1e-9, pattern_consider_sigma_m=0.0))
+    unit = white.cost / white.dof
+    assert unit < 0.1
+    np.testing.assert_allclose(budget.covariance, white.covariance / unit, rtol=1e-3, atol=1e-6 * np.abs(budget.covariance).max())

@@ -56,9 +56,29 @@ problem over every single difference of the flight, by **multiple shooting**:
   batches (their quaternions made sign-consistent, :func:`.quaternion.same_hemisphere`, and
   propagated to the knots from the nearest batch epoch).
 * **Covariance** from the information matrix at the solution, times the a-posteriori variance
-  of unit weight ``J / dof`` (the residuals' verdict on the sigmas, either way): per-knot 6x6 of
+  of unit weight ``J / dof``, plus the consider terms below: per-knot 6x6 of
   ``(dtheta_k, domega_k)``, the globals' covariance, and their cross terms (chunked sparse
-  solves, never the whole inverse). :func:`sample` propagates it from the nearest knot.
+  solves, never the whole inverse). :func:`sample` propagates it from the nearest knot. The
+  factor ``J / dof`` is applied both ways only when the weights are the tracker's white sigmas
+  alone (no model-error budget: the ideal world's knowledge), where it is an unbiased estimate
+  of the unit variance (relative 1-sigma ``sqrt(2 / dof)``, 4 % over ~1300 arcs). With a
+  model-error budget it is ``max(1, J / dof)``, as the batch: part of a correlated model error
+  goes into the estimate (attitude, pattern, bias) instead of the residuals, so a small
+  ``J / dof`` is no evidence that the budget was too large.
+* **Consider covariance** (:mod:`.consider`, Bierman 1977 Ch. VII): the pattern above the
+  estimated degrees (vehicle multipath, fine structure of the phase centres) is not estimated
+  but is a fixed function of the body-frame line of sight, so one satellite's error repeats
+  every spin and the knots' errors correlate over the flight: no white weight covers it. It is
+  taken as the harmonics of degrees ``L + 1 .. pattern_consider_degree`` (``L`` = the
+  estimated ``pattern_degree``; 2 when none is estimated), each off by
+  ``pattern_consider_sigma_m / sqrt(n)`` (RMS ``pattern_consider_sigma_m`` over the sky, the
+  knowledge's whole ``phase_pattern_sigma_m``: the knowledge does not split its budget by
+  degree, so none of it is credited to degrees 2..L); each adds ``dx_p dx_p^T`` with
+  ``dx_p = N^-1 J^T W dr_p`` (``dr_p`` its residual change at the arcs' body-frame lines of
+  sight). ``pattern_consider_degree`` (12) bounds the angular scale (~15 deg); finer structure
+  is left to the white ``phase_model_sigma_m``. The inertia,
+  misalignment and baseline are estimated with their knowledge priors (globals above), so
+  they need no consider term.
 * **Cramér-Rao bound** (:func:`cramer_rao_bound`): the same information at given (true)
   states, integers known: the smoother's floor.
 """
@@ -180,6 +200,13 @@ class SmootherSettings:
     0: no pattern estimated."""
     phase_model_sigma_m: float = 0.0
     """White model error per arc added to ``sigma_m`` in quadrature (knowledge), m."""
+    pattern_consider_sigma_m: float | None = None
+    """Consider term: RMS over the sky of the pattern above the estimated degrees (degrees
+    ``pattern_degree + 1 .. pattern_consider_degree``), m (module docstring, **Consider
+    covariance**); None: ``phase_model_sigma_m`` (the knowledge's whole single-difference budget,
+    ``phase_pattern_sigma_m``, as the batch stage takes it); 0: none."""
+    pattern_consider_degree: int = 12
+    """Highest degree of the considered pattern (module docstring, **Consider covariance**)."""
     baseline_sigma_m: float = 0.0
     """Prior 1-sigma of each body component of the baseline error (antenna survey and horizontal
     phase-centre offsets, knowledge); 0 holds the baseline as given."""
@@ -206,6 +233,9 @@ class SmootherSettings:
             ("line_bias_rw_psd_m2_s", self.line_bias_rw_psd_m2_s > 0.0, "> 0"),
             ("pattern_sigma_m", self.pattern_sigma_m >= 0.0, ">= 0"),
             ("phase_model_sigma_m", self.phase_model_sigma_m >= 0.0, ">= 0"),
+            ("pattern_consider_sigma_m", self.pattern_consider_sigma_m is None or self.pattern_consider_sigma_m >= 0.0,
+             ">= 0 or None"),
+            ("pattern_consider_degree", self.pattern_consider_degree >= 2, ">= 2"),
             ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
             ("max_iterations", self.max_iterations >= 1, ">= 1"),
             ("max_outlier_rounds", self.max_outlier_rounds >= 0, ">= 0"),
@@ -592,6 +622,8 @@ class _Evaluation:
     residual_m: Array
     """(M,) fixed residual of every arc (excluded ones too), m."""
     prop: dynamics.Propagation
+    u_body: Array
+    """(M, 3) body-frame line of sight of every arc at its time."""
 
 
 class _Problem:
@@ -752,7 +784,7 @@ class _Problem:
             (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns)
         )
         lin = solver.Linearization(np.concatenate(resid), jac)
-        return lin, _Evaluation(integers, res_m, prop)
+        return lin, _Evaluation(integers, res_m, prop, u)
 
     def linearize(self, x: _State) -> solver.Linearization:
         return self.evaluate(x)[0]
@@ -797,11 +829,10 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
     return _State(q, w, np.full(knot_t.size, lam * phase / (2.0 * math.pi)), x.dyn, x.pattern, x.baseline)
 
 
-def _selected_inverse(n_mat: sp.csc_matrix, prob: _Problem) -> tuple[Array, Array, Array, Array]:
+def _selected_inverse(lu: solver.Arrowhead, prob: _Problem) -> tuple[Array, Array, Array, Array]:
     """Blocks of ``N^-1`` by chunked solves of the arrowhead factorisation (never the whole
     inverse): per-knot 7x7, knot-dynamics (N, 7, D), and the columns of the globals, first and
     last bias (n, G + 2)."""
-    lu = solver.Arrowhead.factor(n_mat, prob.col_globals, KNOT_BANDWIDTH)
     n_k, n_d = prob.n_knots, prob.dyn_est.size
     knot_blocks = np.zeros((n_k, N_KNOT, N_KNOT))
     cross = np.zeros((n_k, N_KNOT, n_d))
@@ -823,6 +854,31 @@ def _selected_inverse(n_mat: sp.csc_matrix, prob: _Problem) -> tuple[Array, Arra
     return knot_blocks, cross, xg[g_cols], g_cols
 
 
+def _white_error_model(settings: SmootherSettings) -> bool:
+    """True when the weights are the tracker's own sigmas alone (no model-error budget, no
+    consider term): then ``J / dof`` estimates the variance of unit weight (relative 1-sigma
+    ``sqrt(2 / dof)``) either way (module docstring, **Covariance**)."""
+    s_c = settings.phase_model_sigma_m if settings.pattern_consider_sigma_m is None else settings.pattern_consider_sigma_m
+    return settings.phase_model_sigma_m == 0.0 and s_c == 0.0
+
+
+def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrowhead, ev: _Evaluation) -> Array:
+    """(P, n) estimate shifts ``dx_p = N^-1 J^T W dr_p`` (:mod:`.consider`) of each harmonic
+    above the estimated degrees, off by its 1-sigma (module docstring, **Consider covariance**);
+    (0, n) when there is none."""
+    st = prob.settings
+    s_c = st.phase_model_sigma_m if st.pattern_consider_sigma_m is None else st.pattern_consider_sigma_m
+    low = (st.pattern_degree if prob.n_pattern else 1) + 1
+    use = np.flatnonzero(prob.used)
+    if s_c <= 0.0 or use.size == 0 or st.pattern_consider_degree < low:
+        return np.zeros((0, prob.n_unknowns))
+    y = pattern.real_harmonics(ev.u_body[use], st.pattern_consider_degree, min_degree=low)
+    # whitened residual change of each harmonic at its sigma (the measurement rows come first)
+    dr = y * (s_c / math.sqrt(y.shape[1]) / prob.sigma[use])[:, None]
+    j_m = sp.csr_matrix(lin.jacobian)[: use.size]
+    return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
+
+
 def _arc_quality(prob: _Problem, ev: _Evaluation) -> tuple[Array, Array]:
     """LAMBDA's ratio and bootstrapped success rate of each arc's scalar ILS given the state:
     float ambiguity ``a = (z - h) / lambda`` of variance ``(sigma / lambda)^2``; best integer
@@ -838,19 +894,23 @@ def _arc_quality(prob: _Problem, ev: _Evaluation) -> tuple[Array, Array]:
 
 
 def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluation, iterations: int, converged: bool,
-              reason: str, variance_factor_ok: bool) -> SmootherSolution:
+              reason: str, posterior: bool) -> SmootherSolution:
     d, st = prob.data, prob.settings
     n_mat, _ = solver.normal_equations(lin)
     n_rows = lin.residual.size
     dof = n_rows - prob.n_unknowns
     cost = lin.cost
-    # A-posteriori variance of unit weight J / dof (over ~1000 residuals: +-5 %), both ways: the
-    # residuals, never the truth, say how far the sigmas (tracker, model error) were off.
-    factor = cost / max(dof, 1) if variance_factor_ok else 1.0
-    knot_blocks, cross, g_block, g_cols = _selected_inverse(sp.csc_matrix(n_mat), prob)
-    knot_blocks *= factor
-    cross *= factor
-    g_block *= factor
+    lu = solver.Arrowhead.factor(sp.csc_matrix(n_mat), prob.col_globals, KNOT_BANDWIDTH)
+    knot_blocks, cross, g_block, g_cols = _selected_inverse(lu, prob)
+    if posterior:  # the a-posteriori variance factor and the consider terms (module docstring)
+        unit = cost / max(dof, 1)
+        factor = unit if _white_error_model(st) else max(1.0, unit)
+        dx = _consider_shifts(prob, lin, lu, ev)
+        dx_k = dx[:, : prob.col_globals].reshape(dx.shape[0], prob.n_knots, N_KNOT)
+        dx_d = dx[:, prob.col_globals : prob.col_globals + prob.dyn_est.size]
+        knot_blocks = factor * knot_blocks + np.einsum("pki,pkj->kij", dx_k, dx_k)
+        cross = factor * cross + np.einsum("pki,pj->kij", dx_k, dx_d)
+        g_block = factor * g_block + dx[:, g_cols].T @ dx[:, g_cols]
     n_d, n_b, n_p = prob.dyn_est.size, prob.n_baseline, prob.n_pattern
     # Globals: the 5 dynamics and 3 baseline names (held: prior, zero covariance), pattern, derived bias terms.
     names = [*DYNAMICS_NAMES, *BASELINE_NAMES, *(pattern.harmonic_names(st.pattern_degree) if n_p else []), "line_bias_m",
