@@ -4,9 +4,10 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
 
 * ``simulate``: the simulator writing the default flight (into a scratch bag when the cached
   one already exists, so the figure is always measured);
-* ``track``, ``diff_phase``, ``attitude`` (and ``mag_hci`` when installed): each stage's own
-  time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls, measured
-  where the stage runs: the tracker in the worker process, ``pipeline/pipelined.py``);
+* ``track``, ``diff_phase``, ``attitude``, ``attitude_smoother`` (and ``mag_hci`` when
+  installed): each stage's own time inside one ``spin-att process`` run (its ``on_message`` and
+  ``finish`` calls, measured where the stage runs: the tracker in the worker process,
+  ``pipeline/pipelined.py``); ``attitude_smoother_300s``: the flight-long smoother's on the 300 s flight;
 * ``process``: the whole ``spin-att process`` command (a child process: start-up, bag reading
   and writing included), with ``startup_s``, its time outside the run itself (interpreter,
   imports, stage construction, exit);
@@ -273,9 +274,12 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
         if "process_300s" in steps:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
-            _, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
+            long_stages, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
             results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
             results["process_300s"] = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
+            for st in long_stages:
+                if st.name == "attitude_smoother":
+                    results["attitude_smoother_300s"] = _entry(long_result.flight_s, st.wall_s, cpu_s=st.cpu_s)
             if "process" in results:
                 results["process_300s"]["ratio_to_60s"] = (results["process_300s"]["realtime_factor"]
                                                            / results["process"]["realtime_factor"])

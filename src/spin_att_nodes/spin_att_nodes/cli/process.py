@@ -20,7 +20,7 @@ COMMAND = "process"
 HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci), no DDS"
 EXIT_NO_ATTITUDE = 3
 """Exit status of a run that went through but produced no attitude at all (no converged batch)."""
-ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch")
+ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch", "/attitude/smoothed/solution")
 WORKER_STAGES = ("tracker",)
 """Stages run in a worker process by default (``pipeline/pipelined.py``), the rest here: the
 tracker took about as much CPU as the other stages together on the default flight."""
