@@ -4,13 +4,12 @@ failures end as the sequential run's do (a dropped message is one cause; a dead 
 clear error with the output finalized; a worker stage that needs a main-process stage is refused)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
-from typing import Any
 
 import pytest
 
 from conftest import SMALL_BAG
+from pipelined_stages import BurstCounter
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.frames import FramesStage
 from spin_att_nodes.pipeline.pipelined import PipelineError
@@ -43,39 +42,11 @@ def test_a_worker_stage_fed_by_a_main_process_stage_is_refused(ideal_params: Pat
     assert not (tmp_path / "out").exists()
 
 
-class _Burst:
-    """A first stage on the bursts: one output per burst, raising on burst ``bad`` (or, with
-    ``die``, killing its process there)."""
-
-    name = "burst_counter"
-    input_topics = {"/rf/bursts": "spin_att_msgs/msg/RfBurst"}
-    output_topics = {"/burst_counter/count": "std_msgs/msg/String"}
-
-    def __init__(self, bad: int, die: bool = False) -> None:
-        self.bad, self.die, self.seen = bad, die, 0
-        self.causes: list[str] = []
-
-    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
-        from spin_att_nodes.io.typestore import msg_type
-
-        self.seen += 1
-        if self.seen == self.bad:
-            if self.die:
-                os._exit(3)
-            raise ValueError(f"burst {self.seen} is bad")
-        self.causes.append(f"burst {self.seen} seen")
-        return [Output("/burst_counter/count", "std_msgs/msg/String",
-                       msg_type("std_msgs/msg/String")(data=str(self.seen)), log_time_ns)]
-
-    def finish(self) -> list[Output]:
-        return []
-
-
 def test_a_stage_error_in_the_worker_costs_the_message_and_one_cause_as_in_one_process(tmp_path: Path) -> None:
     runs = {}
     for name, worker in (("one", ()), ("two", ("burst_counter",))):
         lines: list[str] = []
-        result = run_process(SMALL_BAG, tmp_path / name, [_Burst(bad=3), FramesStage()], warn=lines.append,
+        result = run_process(SMALL_BAG, tmp_path / name, [BurstCounter(bad=3), FramesStage()], warn=lines.append,
                              worker=worker)
         runs[name] = (result.dropped, result.causes, lines, result.counts, _raw(tmp_path / name))
     assert runs["two"] == runs["one"]
@@ -87,7 +58,7 @@ def test_a_stage_error_in_the_worker_costs_the_message_and_one_cause_as_in_one_p
 
 def test_a_dead_worker_is_one_clear_error_and_the_output_is_finalized(tmp_path: Path) -> None:
     with pytest.raises(ProcessAborted) as info:
-        run_process(SMALL_BAG, tmp_path / "out", [_Burst(bad=2, die=True), FramesStage()], worker=("burst_counter",))
+        run_process(SMALL_BAG, tmp_path / "out", [BurstCounter(bad=2, die=True), FramesStage()], worker=("burst_counter",))
     assert "worker process of stage(s) burst_counter died (exit status 3)" in str(info.value)
     assert "finalized and readable" in str(info.value)
     written = _raw(tmp_path / "out")  # readable: finalized
