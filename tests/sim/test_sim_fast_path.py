@@ -21,7 +21,7 @@ import pytest
 from mcap.reader import make_reader
 
 from spin_att_nodes.io.convert import gps_s_to_ns
-from spin_att_nodes.sim import ifgen, simulate
+from spin_att_nodes.sim import ifgen, rigid_body, simulate
 from spin_att_nodes.sim.geometry import BurstSignals, SignalGeometry
 from spin_att_nodes.sim.scenario import Scenario, load_scenario
 
@@ -70,6 +70,18 @@ def test_samples_do_not_depend_on_the_number_of_threads(world: tuple[Scenario, B
     np.testing.assert_array_equal(many, single)
 
 
+def test_piece_fit_and_truth_dynamics_equal_numpy_bit_for_bit() -> None:
+    rng = np.random.default_rng(3)
+    nodes = ifgen.lobatto_nodes()
+    for _ in range(500):
+        y = rng.standard_normal(len(nodes)) * 10.0 ** rng.uniform(-3, 8) + rng.uniform(-1e5, 1e5)
+        np.testing.assert_array_equal(ifgen._polyfit(nodes, y), np.polyfit(nodes, y, ifgen.POLY_DEGREE))
+        state = rng.standard_normal(7) * 10.0 ** rng.uniform(-3, 3, 7)
+        inertia, damping = rng.uniform(0.1, 10.0, 3), rng.uniform(0.0, 1.0)
+        np.testing.assert_array_equal(rigid_body.derivative(state, inertia, damping),
+                                      old.rigid_body_derivative(state, inertia, damping))
+
+
 def _messages(bag: Path) -> list[tuple[str, int, bytes]]:
     with open(glob.glob(str(bag / "*.mcap"))[0], "rb") as f:
         return [(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
@@ -84,3 +96,20 @@ def test_bag_is_byte_identical_to_the_old_path(tmp_path: Path, monkeypatch: pyte
     fast, ref = _messages(tmp_path / "fast"), _messages(tmp_path / "old")
     assert sum(topic == "/rf/bursts" for topic, _, _ in ref) == 3
     assert fast == ref
+
+
+def test_a_forked_child_synthesises_with_its_own_threads(world: tuple[Scenario, BurstSignals, ifgen.NavBits]) -> None:
+    import multiprocessing
+
+    sc, burst, nav = world
+    fe = sc.front_end
+    args = (burst.pieces, 2, burst.n_samples, fe.sample_rate_hz, fe.if_frequency_hz, burst.stamp_ns // 1_000_000, nav,
+            False)
+    here = ifgen.synthesize(*args, np.random.default_rng(5))  # the parent's pool exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        there = pool.apply_async(_synthesize_in_child, (args,)).get(timeout=120)
+    np.testing.assert_array_equal(here, there)
+
+
+def _synthesize_in_child(args: tuple[object, ...]) -> np.ndarray:
+    return ifgen.synthesize(*args, np.random.default_rng(5))  # type: ignore[arg-type]

@@ -4,9 +4,10 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
 
 * ``simulate``: the simulator writing the default flight (into a scratch bag when the cached
   one already exists, so the figure is always measured);
-* ``track``, ``diff_phase``, ``attitude`` (and ``mag_hci`` when installed): each stage's own
-  time inside one ``spin-att process`` run (its ``on_message`` and ``finish`` calls, measured
-  where the stage runs: the tracker in the worker process, ``pipeline/pipelined.py``);
+* ``track``, ``diff_phase``, ``attitude``, ``attitude_smoother`` (and ``mag_hci`` when
+  installed): each stage's own time inside one ``spin-att process`` run (its ``on_message`` and
+  ``finish`` calls, measured where the stage runs: the tracker in the worker process,
+  ``pipeline/pipelined.py``); ``attitude_smoother_300s``: the flight-long smoother's on the 300 s flight;
 * ``process``: the whole ``spin-att process`` command (a child process: start-up, bag reading
   and writing included), with ``startup_s``, its time outside the run itself (interpreter,
   imports, stage construction, exit);
@@ -147,7 +148,7 @@ def time_cli_help(repeats: int = 3) -> dict[str, Any]:
 NUMBA_PROBE = (
     "import time, numpy as np; t0 = time.perf_counter(); from spin_att_nodes.attitude import dynamics; "
     "dynamics.propagate(np.array([0.0, 0.0, 1.9]), np.linspace(0, 6, 61), np.array([5.2, 5.0, 1.1])); "
-    "print(time.perf_counter() - t0)"
+    "print(time.perf_counter() - t0, time.process_time())"
 )
 
 
@@ -156,9 +157,10 @@ def time_numba() -> dict[str, Any]:
     with the cache that left (warm: loads it), import included."""
     with tempfile.TemporaryDirectory(prefix="spin_att_numba_") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        cold, warm = (float(subprocess.run([sys.executable, "-c", NUMBA_PROBE], capture_output=True, text=True,
-                                           env=env, check=True).stdout) for _ in range(2))
-    return {"cold_s": cold, "warm_s": warm}
+        (cold, cold_cpu), (warm, warm_cpu) = (
+            map(float, subprocess.run([sys.executable, "-c", NUMBA_PROBE], capture_output=True, text=True, env=env,
+                                      check=True).stdout.split()) for _ in range(2))
+    return {"cold_s": cold, "warm_s": warm, "cold_cpu_s": cold_cpu, "warm_cpu_s": warm_cpu}
 
 
 def write_profile(bag: Path, out: Path, params: Path | None, path: Path) -> None:
@@ -272,9 +274,12 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
         if "process_300s" in steps:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
-            _, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
+            long_stages, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
             results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
             results["process_300s"] = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
+            for st in long_stages:
+                if st.name == "attitude_smoother":
+                    results["attitude_smoother_300s"] = _entry(long_result.flight_s, st.wall_s, cpu_s=st.cpu_s)
             if "process" in results:
                 results["process_300s"]["ratio_to_60s"] = (results["process_300s"]["realtime_factor"]
                                                            / results["process"]["realtime_factor"])
@@ -317,8 +322,10 @@ def format_results(results: dict[str, Any]) -> str:
     if "cli_help" in results:
         lines.append(f"spin-att --help: {results['cli_help']['wall_s']:.2f} s (best of 3)")
     if "numba" in results:
-        lines.append(f"numba: first propagation in a fresh process {results['numba']['cold_s']:.2f} s with an empty "
-                     f"cache (compile), {results['numba']['warm_s']:.2f} s with the cache (import + load)")
+        nb = results["numba"]
+        lines.append(f"numba: first propagation in a fresh process {nb['cold_s']:.2f} s ({nb['cold_cpu_s']:.2f} CPU s, "
+                     f"the process's whole) with an empty cache (compile), {nb['warm_s']:.2f} s "
+                     f"({nb['warm_cpu_s']:.2f} CPU s) with the cache (import + load)")
     lines.append(f"load average at the start: {results.get('machine', {}).get('load_average', float('nan')):.1f} "
                  f"on {os.cpu_count()} CPUs (a loaded machine depresses every realtime factor)")
     return "\n".join(lines)
