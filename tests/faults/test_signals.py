@@ -21,6 +21,7 @@ import pytest
 from faultlib import SCALE, Faults
 
 from spin_att_nodes.io.bag import BagReader, check_bag
+from spin_att_nodes.pipeline.process import read_run_info
 
 SIGNAL_CASES = 4 * SCALE
 RUN_LIMIT_S = 120.0
@@ -74,7 +75,11 @@ def test_signals_at_random_times_leave_a_finalized_output(
     # gone (the output is finalized and reported by then; a shell shows 130/143 either way)
     assert proc.returncode in (0, 130, -signal.SIGINT, -signal.SIGTERM), err
     _finalized(out, faults)
-    if proc.returncode != 0:
+    # a late signal may end the process after the run went through: the bag's run information
+    # then says complete and not aborted (stdout's report may be lost with a SIGTERM)
+    info = read_run_info(out) or {}
+    went_through = bool(info.get("complete")) and not info.get("aborted")
+    if proc.returncode != 0 and not went_through:
         assert str(out) in lines[-1] and "finalized and readable" in lines[-1], err
         faults.clear_error(lines[-1])
     else:
