@@ -14,6 +14,8 @@ All functions broadcast over leading axes (``(..., 4)`` and ``(..., 3)`` arrays)
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -63,6 +65,24 @@ def cross_matrix(v: Array) -> Array:
 def rotation_matrix(q: Array) -> Array:
     """``R(q)``: maps body coordinates to eci coordinates, ``v_eci = R v_body``."""
     return np.swapaxes(dcm_body_eci(q), -1, -2)
+
+
+def from_rotation_matrix(r: Array) -> Array:
+    """Quaternion with ``rotation_matrix(q) = r`` (Shepperd's method, proper rotations)."""
+    tr = float(np.trace(r))
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = np.array([(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s])
+    else:
+        i = int(np.argmax(np.diag(r)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + r[i, i] - r[j, j] - r[k, k], 1e-300))
+        q = np.zeros(4)
+        q[i] = 0.25 * s
+        q[j] = (r[j, i] + r[i, j]) / s
+        q[k] = (r[k, i] + r[i, k]) / s
+        q[3] = (r[k, j] - r[j, k]) / s
+    return normalize(q)
 
 
 def dcm_body_eci(q: Array) -> Array:

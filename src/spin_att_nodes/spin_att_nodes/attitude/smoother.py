@@ -427,7 +427,7 @@ class _InertiaFrame:
         rot = fr.axes
         if np.linalg.det(rot) < 0.0:
             rot = rot * np.array([1.0, 1.0, -1.0])[None, :]
-        alpha = quat.to_rotation_vector(_quat_from_matrix(rot))
+        alpha = quat.to_rotation_vector(quat.from_rotation_matrix(rot))
         return np.array([fr.moments[0] / fr.moments[2], fr.moments[1] / fr.moments[2], *alpha])
 
 
@@ -437,23 +437,6 @@ def dynamics_params(nominal_inertia_kg_m2: Array, inertia_kg_m2: Array) -> Array
     simulated world's true tensor for scoring."""
     return _InertiaFrame.of(nominal_inertia_kg_m2).params_of(inertia_kg_m2)
 
-
-def _quat_from_matrix(r: Array) -> Array:
-    """Quaternion with ``rotation_matrix(q) = r`` (Shepperd's method, proper rotations)."""
-    tr = float(np.trace(r))
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(1.0 + tr)
-        q = np.array([(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, 0.25 * s])
-    else:
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + r[i, i] - r[j, j] - r[k, k], 1e-300))
-        q = np.zeros(4)
-        q[i] = 0.25 * s
-        q[j] = (r[j, i] + r[i, j]) / s
-        q[k] = (r[k, i] + r[i, k]) / s
-        q[3] = (r[k, j] - r[j, k]) / s
-    return quat.normalize(q)
 
 
 # --- the state and the problem ---------------------------------------------------------------
