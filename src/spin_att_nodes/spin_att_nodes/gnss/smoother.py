@@ -18,8 +18,6 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.gnss.srif import srif_covariance, srif_estimate
-
 FloatArray = NDArray[np.float64]
 
 
@@ -45,35 +43,19 @@ def rts_smooth(
 
     ``r_last``, ``z_last`` are the filter's information of ``x_K`` (after the last step).
     ``f`` (n, n) is the transition matrix, the same for every interval. With ``covariance``
-    False only the means are computed (no QR) and the covariances are NaN.
+    False only the means are computed (no QR) and the covariances are NaN. The pass runs
+    compiled (:func:`kernels.rts_backward`).
     """
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     n_k = rt_vv.shape[-3]
     n = f.shape[-1]
     lead = rt_vv.shape[:-3]
-    f_inv = np.linalg.inv(f)
+    f = np.ascontiguousarray(f, dtype=float)
     xs = np.empty((*lead, n_k + 1, n))
     covs = np.empty((*lead, n_k + 1, n, n))
-    r_s, z_s = r_last, z_last
-    x_s = srif_estimate(r_s, z_s)
-    xs[..., n_k, :] = x_s
-    covs[..., n_k, :, :] = srif_covariance(r_s) if covariance else np.nan
-    a = np.zeros((*lead, 2 * n, 2 * n + 1))
-    for k in range(n_k - 1, -1, -1):
-        rvv, rvx, zv = rt_vv[..., k, :, :], rt_vx[..., k, :, :], zeta_v[..., k, :]
-        v_s = srif_estimate(rvv, zv - (rvx @ x_s[..., None])[..., 0])
-        x_s = (f_inv @ (x_s - v_s)[..., None])[..., 0]
-        xs[..., k, :] = x_s
-        if not covariance:
-            covs[..., k, :, :] = np.nan
-            continue
-        a[..., :n, :n] = rvv + rvx
-        a[..., :n, n : 2 * n] = rvx @ f
-        a[..., :n, 2 * n] = zv
-        a[..., n:, :n] = r_s
-        a[..., n:, n : 2 * n] = r_s @ f
-        a[..., n:, 2 * n] = z_s
-        # numpy 2.4's stubs type every mode as QRResult; mode="r" returns R alone
-        r: FloatArray = np.linalg.qr(a, mode="r")  # type: ignore[assignment]
-        r_s, z_s = r[..., n : 2 * n, n : 2 * n], r[..., n : 2 * n, 2 * n]
-        covs[..., k, :, :] = srif_covariance(r_s)
+    flat = kernels.flat_batch
+    kernels.rts_backward(f, np.linalg.inv(f), flat(rt_vv, lead, (n_k, n, n)), flat(rt_vx, lead, (n_k, n, n)),
+                         flat(zeta_v, lead, (n_k, n)), flat(r_last, lead, (n, n)), flat(z_last, lead, (n,)), covariance,
+                         xs.reshape(-1, n_k + 1, n), covs.reshape(-1, n_k + 1, n, n))
     return Smoothed(xs, covs)

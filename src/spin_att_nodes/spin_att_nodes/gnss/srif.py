@@ -17,7 +17,7 @@ smoother (:mod:`smoother`). Every array may carry leading batch axes.
 """
 from __future__ import annotations
 
-from typing import NamedTuple, cast
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,40 +59,41 @@ def srif_step(
 
     ``wh`` (..., m, n) and ``wy`` (..., m) are the whitened measurement rows (zero rows = no
     measurement). Returns the new information pair, the smoother rows and ``||zeta_r||^2``.
+    The stacking and the Householder QR run compiled (:func:`kernels.srif_steps`).
     """
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     r_k = np.asarray(r_k, dtype=float)
     lead = np.broadcast_shapes(r_k.shape[:-2], np.shape(z_k)[:-1], wh.shape[:-2], np.shape(wy)[:-1])
     n = r_k.shape[-1]
     m = wh.shape[-2]
-    a = np.zeros((*lead, 2 * n + m, 2 * n + 1))
-    a[..., :n, :n] = r_vv
-    rf = r_k @ f_inv
-    a[..., n : 2 * n, :n] = -rf
-    a[..., n : 2 * n, n : 2 * n] = rf
-    a[..., n : 2 * n, 2 * n] = z_k
-    hf = wh @ f_inv
-    a[..., 2 * n :, :n] = -hf
-    a[..., 2 * n :, n : 2 * n] = hf
-    a[..., 2 * n :, 2 * n] = wy
-    # LAPACK's raw output holds R in its upper triangle (transposed); only the two diagonal
-    # blocks need their Householder vectors masked off
-    r = np.swapaxes(np.linalg.qr(a, mode="raw")[0], -1, -2)
-    return SrifStep(
-        r_next=np.triu(r[..., n : 2 * n, n : 2 * n]),
-        z_next=r[..., n : 2 * n, 2 * n],
-        rt_vv=np.triu(r[..., :n, :n]),
-        rt_vx=r[..., :n, n : 2 * n],
-        zeta_v=r[..., :n, 2 * n],
-        residual_sq=r[..., 2 * n, 2 * n] ** 2,
-    )
+
+    b = int(np.prod(lead, dtype=np.int64))
+    out = SrifStep(np.empty((b, n, n)), np.empty((b, n)), np.empty((b, n, n)), np.empty((b, n, n)), np.empty((b, n)),
+                   np.empty(b))
+    flat = kernels.flat_batch
+    kernels.srif_steps(flat(r_k, lead, (n, n)), flat(z_k, lead, (n,)), flat(f_inv, (), (n, n))[0],
+                       flat(r_vv, (), (n, n))[0], flat(wh, lead, (m, n)), flat(wy, lead, (m,)), *out)
+    return SrifStep(*(x.reshape((*lead, *x.shape[1:])) for x in out))
 
 
 def srif_estimate(r: FloatArray, z: FloatArray) -> FloatArray:
-    """``x = R^-1 z`` (batched)."""
-    return cast(FloatArray, np.linalg.solve(r, z[..., None])[..., 0])
+    """``x = R^-1 z`` (batched; ``R`` upper triangular, as every R of the filter and smoother)."""
+    from spin_att_nodes.gnss import kernels
+
+    r = np.asarray(r, dtype=float)
+    out = np.empty(np.broadcast_shapes(r.shape[:-1], np.shape(z)))
+    n = r.shape[-1]
+    lead = out.shape[:-1]
+    kernels.estimates(kernels.flat_batch(r, lead, (n, n)), kernels.flat_batch(z, lead, (n,)), out.reshape(-1, n))
+    return out
 
 
 def srif_covariance(r: FloatArray) -> FloatArray:
-    """``P = R^-1 R^-T`` (batched)."""
-    r_inv = np.linalg.inv(r)
-    return cast(FloatArray, r_inv @ np.swapaxes(r_inv, -1, -2))
+    """``P = R^-1 R^-T`` (batched; ``R`` upper triangular)."""
+    from spin_att_nodes.gnss import kernels
+
+    r = np.ascontiguousarray(r, dtype=float)
+    out = np.empty(r.shape)
+    kernels.covariances(r.reshape(-1, *r.shape[-2:]), out.reshape(-1, *r.shape[-2:]))
+    return out

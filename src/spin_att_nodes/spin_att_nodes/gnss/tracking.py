@@ -51,7 +51,7 @@ from spin_att_nodes.gnss.correlators import (
 )
 from spin_att_nodes.gnss.discriminator import LmaResult, lma_fit
 from spin_att_nodes.gnss.smoother import Smoothed, rts_smooth
-from spin_att_nodes.gnss.srif import process_noise_information, srif_estimate, srif_step
+from spin_att_nodes.gnss.srif import process_noise_information
 
 FloatArray = NDArray[np.float64]
 N_STATE = 5
@@ -152,11 +152,6 @@ def measurement_matrix(dt_s: float) -> FloatArray:
     return h
 
 
-def _wrap(x: FloatArray) -> FloatArray:
-    """Wrap cycles to [-0.5, 0.5), Eq. (5)."""
-    return x - np.round(x)
-
-
 def bit_edge_mask(sv_time_s: float, t_start_s: FloatArray, doppler_hz: float, f_carrier_hz: float) -> NDArray[np.bool_]:
     """Intervals whose start is a navigation-bit edge (SV time a multiple of 20 ms).
 
@@ -212,52 +207,33 @@ def _filter_smooth(
     model: _Model,
     covariance: bool,
 ) -> tuple[Smoothed, NDArray[np.int8]]:
-    """Forward SRIF with the data-bit test (Eqs. 4-7) over all tracks in lockstep, then RTS."""
+    """Forward SRIF with the data-bit test (Eqs. 4-7), then RTS.
+
+    Per interval the phase innovation is formed under both data-bit hypotheses (the bit stays,
+    or it flips: half a cycle), each wrapped to half a cycle (Eq. 5); where the interval starts
+    at a candidate bit edge both SRIF steps are taken and the flip is accepted when its
+    innovation is the smaller and its residual norm ``||zeta_r||^2`` (Eq. 7) is lower by more
+    than ``bit_residual_threshold``; after a flip the bit edges are known (every 20 ms from it:
+    bit synchronisation). Compiled, track by track (:func:`kernels.srif_bit_filter`).
+    """
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     n_tr, k_max = valid.shape
-    h = model.h
     y = np.stack([lma.doppler_offset_hz, lma.code_offset_chips, lma.phase_cycles, lma.amplitude], axis=-1)
     cov = np.where(valid[..., None, None], lma.covariance, np.eye(4))
     w = np.linalg.inv(np.linalg.cholesky(cov)) * valid[..., None, None]  # zero rows: no measurement
-    r_k = np.zeros((n_tr, N_STATE, N_STATE))
-    r_k[:, np.arange(N_STATE), np.arange(N_STATE)] = 1.0 / sig0
-    z_k = x0 / sig0
-    beta = np.zeros(n_tr)  # accumulated bit phase (0 or 0.5 cycles) relative to the first interval
+    r0 = np.zeros((n_tr, N_STATE, N_STATE))
+    r0[:, np.arange(N_STATE), np.arange(N_STATE)] = 1.0 / sig0
     bits = np.ones((n_tr, k_max), dtype=np.int8)
     keep_vv = np.zeros((n_tr, k_max, N_STATE, N_STATE))
     keep_vx = np.zeros((n_tr, k_max, N_STATE, N_STATE))
     keep_zv = np.zeros((n_tr, k_max, N_STATE))
-    rows = np.arange(n_tr)
-    edges = edges.copy()
+    r_k, z_k = np.empty((n_tr, N_STATE, N_STATE)), np.empty((n_tr, N_STATE))
     period = max(1, round(NAV_BIT_PERIOD_S / model.dt_s))
-    for k in range(k_max):
-        y_pred = srif_estimate(r_k, z_k) @ h.T
-        # Eqs. (4)-(5): the bit stays (A) or flips (B); each innovation wrapped to half a cycle
-        nu_same = _wrap(y[:, k, 2] - beta - y_pred[:, 2])
-        nu_flip = _wrap(nu_same + 0.5)
-        test = bool(np.any(edges[:, k] & valid[:, k]))  # no candidate edge: one hypothesis only
-        y_hyp = np.repeat(y[:, k][None], 2 if test else 1, axis=0)  # (hypotheses, T, 4)
-        y_hyp[0, :, 2] = y_pred[:, 2] + nu_same
-        if test:
-            y_hyp[1, :, 2] = y_pred[:, 2] + nu_flip
-        wk = w[:, k]
-        step = srif_step(r_k[None], z_k[None], model.f_inv, model.r_vv, (wk @ h)[None], (wk[None] @ y_hyp[..., None])[..., 0])
-        flip = np.zeros(n_tr, dtype=bool)
-        if test:
-            flip = (
-                edges[:, k]
-                & valid[:, k]
-                & (np.abs(nu_flip) < np.abs(nu_same))
-                & (step.residual_sq[0] - step.residual_sq[1] > model.params.bit_residual_threshold)
-            )
-        pick = (flip.astype(np.int64), rows)
-        r_k, z_k = step.r_next[pick], step.z_next[pick]
-        keep_vv[:, k], keep_vx[:, k], keep_zv[:, k] = step.rt_vv[pick], step.rt_vx[pick], step.zeta_v[pick]
-        beta = np.mod(beta + 0.5 * flip, 1.0)
-        bits[:, k] = np.where(beta == 0.0, 1, -1)
-        # after a flip the bit edges are known: every 20 ms from it (bit synchronisation)
-        if flip.any():
-            later = np.arange(k + 1, k_max)
-            edges[np.ix_(flip, later)] = ((later - k) % period == 0)[None, :]
+    kernels.srif_bit_filter(np.ascontiguousarray(y), np.ascontiguousarray(w), np.ascontiguousarray(valid),
+                            edges.copy(), r0, np.ascontiguousarray(x0 / sig0), np.ascontiguousarray(model.f_inv),
+                            np.ascontiguousarray(model.r_vv), np.ascontiguousarray(model.h), period,
+                            float(model.params.bit_residual_threshold), keep_vv, keep_vx, keep_zv, r_k, z_k, bits)
     return rts_smooth(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits
 
 

@@ -1,0 +1,287 @@
+"""Compiled inner loops of the tracker (numba, scalar loops, compiled code cached on disk).
+
+The square-root filter and smoother work on thousands of tiny matrices (5 states, 14 x 11 QR
+problems per track and interval); numpy's and LAPACK's per-call overhead was their whole cost.
+These kernels do the same arithmetic one scalar at a time: the Householder triangularisation is
+LAPACK ``dgeqr2``'s (reflector ``beta = -sign(alpha) ||x||``, so R has LAPACK's signs), the
+triangular solves are back-substitutions. Results agree with the numpy/LAPACK path to rounding
+(1e-15 relative), not bit for bit (summation order).
+
+This module imports numba; :mod:`srif` and :mod:`smoother` import it on first use, so start-up
+does not pay for it. Scalar loops only: array expressions multiply numba's compile time.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+jit = numba.njit(cache=True, nogil=True)
+
+
+def flat_batch(x: FloatArray, lead: tuple[int, ...], tail: tuple[int, ...]) -> FloatArray:
+    """``x`` broadcast to ``lead + tail`` as a contiguous float64 (prod(lead), *tail) array."""
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (*lead, *tail))).reshape(-1, *tail)
+
+
+@jit
+def triangularise(a: FloatArray, n_reflect: int) -> None:
+    """Householder QR of ``a`` (m, c) in place, LAPACK ``dgeqr2`` without keeping Q: on return
+    the upper triangle of the first ``n_reflect`` columns' rows holds R (below it: zeros)."""
+    m, c = a.shape
+    for i in range(n_reflect):
+        x2 = 0.0
+        for r in range(i + 1, m):
+            x2 += a[r, i] * a[r, i]
+        if x2 == 0.0:
+            continue  # H = I (LAPACK: tau = 0)
+        alpha = a[i, i]
+        beta = -math.copysign(math.sqrt(alpha * alpha + x2), alpha)
+        tau = (beta - alpha) / beta
+        scale = 1.0 / (alpha - beta)
+        for r in range(i + 1, m):
+            a[r, i] *= scale
+        a[i, i] = beta
+        for j in range(i + 1, c):
+            w = a[i, j]
+            for r in range(i + 1, m):
+                w += a[r, i] * a[r, j]
+            w *= tau
+            a[i, j] -= w
+            for r in range(i + 1, m):
+                a[r, j] -= w * a[r, i]
+        for r in range(i + 1, m):
+            a[r, i] = 0.0
+
+
+@jit
+def back_substitute(r: FloatArray, z: FloatArray, out: FloatArray) -> None:
+    """``out = R^-1 z`` for upper-triangular ``r`` (n, n)."""
+    n = r.shape[0]
+    for i in range(n - 1, -1, -1):
+        s = z[i]
+        for j in range(i + 1, n):
+            s -= r[i, j] * out[j]
+        out[i] = s / r[i, i]
+
+
+@jit
+def triangular_covariance(r: FloatArray, out: FloatArray) -> None:
+    """``out = R^-1 R^-T`` for upper-triangular ``r`` (n, n)."""
+    n = r.shape[0]
+    inv = np.zeros((n, n))
+    for i in range(n - 1, -1, -1):  # columns of R^-1 (upper triangular), row by row from the bottom
+        inv[i, i] = 1.0 / r[i, i]
+        for j in range(i + 1, n):
+            s = 0.0
+            for k in range(i + 1, j + 1):
+                s += r[i, k] * inv[k, j]
+            inv[i, j] = -s / r[i, i]
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(max(i, j), n):
+                s += inv[i, k] * inv[j, k]
+            out[i, j] = s
+
+
+@jit
+def estimates(r: FloatArray, z: FloatArray, out: FloatArray) -> None:
+    """``out[b] = R[b]^-1 z[b]`` over a batch (B, n, n), (B, n)."""
+    for b in range(r.shape[0]):
+        back_substitute(r[b], z[b], out[b])
+
+
+@jit
+def covariances(r: FloatArray, out: FloatArray) -> None:
+    """``out[b] = R[b]^-1 R[b]^-T`` over a batch (B, n, n)."""
+    for b in range(r.shape[0]):
+        triangular_covariance(r[b], out[b])
+
+
+@jit
+def srif_stack_step(r_k: FloatArray, z_k: FloatArray, f_inv: FloatArray, r_vv: FloatArray, wh: FloatArray,
+                    wy: FloatArray, a: FloatArray, r_next: FloatArray, z_next: FloatArray, rt_vv: FloatArray,
+                    rt_vx: FloatArray, zeta_v: FloatArray) -> float:
+    """One :func:`srif.srif_step` (see there): stack into ``a`` (2n+m, 2n+1), triangularise,
+    split into the outputs; returns ``||zeta_r||^2``."""
+    n = f_inv.shape[0]
+    m = wh.shape[0]
+    a[:] = 0.0
+    for i in range(n):
+        for j in range(n):
+            a[i, j] = r_vv[i, j]
+            rf = 0.0
+            for k in range(n):
+                rf += r_k[i, k] * f_inv[k, j]
+            a[n + i, j] = -rf
+            a[n + i, n + j] = rf
+        a[n + i, 2 * n] = z_k[i]
+    for i in range(m):
+        for j in range(n):
+            hf = 0.0
+            for k in range(n):
+                hf += wh[i, k] * f_inv[k, j]
+            a[2 * n + i, j] = -hf
+            a[2 * n + i, n + j] = hf
+        a[2 * n + i, 2 * n] = wy[i]
+    triangularise(a, 2 * n + 1)
+    for i in range(n):
+        for j in range(n):
+            r_next[i, j] = a[n + i, n + j]
+            rt_vv[i, j] = a[i, j]
+            rt_vx[i, j] = a[i, n + j]
+        z_next[i] = a[n + i, 2 * n]
+        zeta_v[i] = a[i, 2 * n]
+    return a[2 * n, 2 * n] ** 2
+
+
+@jit
+def srif_steps(r_k: FloatArray, z_k: FloatArray, f_inv: FloatArray, r_vv: FloatArray, wh: FloatArray, wy: FloatArray,
+               r_next: FloatArray, z_next: FloatArray, rt_vv: FloatArray, rt_vx: FloatArray, zeta_v: FloatArray,
+               residual_sq: FloatArray) -> None:
+    """:func:`srif_stack_step` over a batch (B, ...)."""
+    n = f_inv.shape[0]
+    a = np.empty((2 * n + wh.shape[1], 2 * n + 1))
+    for b in range(r_k.shape[0]):
+        residual_sq[b] = srif_stack_step(r_k[b], z_k[b], f_inv, r_vv, wh[b], wy[b], a, r_next[b], z_next[b],
+                                         rt_vv[b], rt_vx[b], zeta_v[b])
+
+
+@jit
+def srif_bit_filter(y: FloatArray, w: FloatArray, valid: NDArray[np.bool_], edges: NDArray[np.bool_], r0: FloatArray,
+                    z0: FloatArray, f_inv: FloatArray, r_vv: FloatArray, h: FloatArray, period: int,
+                    bit_threshold: float, keep_vv: FloatArray, keep_vx: FloatArray, keep_zv: FloatArray,
+                    r_last: FloatArray, z_last: FloatArray, bits: NDArray[np.int8]) -> None:
+    """The forward pass of :func:`tracking._filter_smooth` (see there), track by track.
+
+    Per interval k: the prediction ``y_pred = H R^-1 z``; the innovations of the phase under the
+    two data-bit hypotheses of Eqs. (4)-(5), each wrapped to half a cycle; the SRIF step of each
+    (the second only at a candidate edge with a measurement); the bit flips when its innovation
+    is the smaller one and its residual norm is lower by more than ``bit_threshold`` (Eq. 7's
+    residual test). After a flip the later candidate edges are every ``period`` intervals from it.
+    ``edges`` is modified in place.
+    """
+    n_tr, k_max = valid.shape
+    n, m = f_inv.shape[0], h.shape[0]
+    a = np.empty((2 * n + m, 2 * n + 1))
+    r_k = np.empty((n, n))
+    z_k = np.empty(n)
+    x = np.empty(n)
+    wh = np.empty((m, n))
+    wy = np.empty((2, m))
+    yk = np.empty(m)
+    out_r = np.empty((2, n, n))
+    out_z = np.empty((2, n))
+    out_vv = np.empty((2, n, n))
+    out_vx = np.empty((2, n, n))
+    out_zv = np.empty((2, n))
+    res = np.empty(2)
+    for t in range(n_tr):
+        r_k[:] = r0[t]
+        z_k[:] = z0[t]
+        beta = 0.0
+        for k in range(k_max):
+            back_substitute(r_k, z_k, x)
+            y_pred_phase = 0.0
+            for j in range(n):
+                y_pred_phase += h[2, j] * x[j]
+            d = y[t, k, 2] - beta - y_pred_phase
+            nu_same = d - np.rint(d)
+            d = nu_same + 0.5
+            nu_flip = d - np.rint(d)
+            test = edges[t, k] and valid[t, k]
+            for i in range(m):
+                for j in range(n):
+                    s = 0.0
+                    for q in range(m):
+                        s += w[t, k, i, q] * h[q, j]
+                    wh[i, j] = s
+            for hyp in range(2 if test else 1):
+                for i in range(m):
+                    yk[i] = y[t, k, i]
+                yk[2] = y_pred_phase + (nu_flip if hyp == 1 else nu_same)
+                for i in range(m):
+                    s = 0.0
+                    for q in range(m):
+                        s += w[t, k, i, q] * yk[q]
+                    wy[hyp, i] = s
+                res[hyp] = srif_stack_step(r_k, z_k, f_inv, r_vv, wh, wy[hyp], a, out_r[hyp], out_z[hyp],
+                                           out_vv[hyp], out_vx[hyp], out_zv[hyp])
+            flip = test and abs(nu_flip) < abs(nu_same) and res[0] - res[1] > bit_threshold
+            pick = 1 if flip else 0
+            r_k[:] = out_r[pick]
+            z_k[:] = out_z[pick]
+            keep_vv[t, k] = out_vv[pick]
+            keep_vx[t, k] = out_vx[pick]
+            keep_zv[t, k] = out_zv[pick]
+            if flip:
+                beta = 0.5 - beta
+                for later in range(k + 1, k_max):
+                    edges[t, later] = (later - k) % period == 0
+            bits[t, k] = 1 if beta == 0.0 else -1
+        r_last[t] = r_k
+        z_last[t] = z_k
+
+
+@jit
+def rts_backward(f: FloatArray, f_inv: FloatArray, rt_vv: FloatArray, rt_vx: FloatArray, zeta_v: FloatArray,
+                 r_last: FloatArray, z_last: FloatArray, covariance: bool, xs: FloatArray, covs: FloatArray) -> None:
+    """:func:`smoother.rts_smooth`'s backward pass over a batch (B, K, ...) (see there)."""
+    n_b, n_k, n = rt_vv.shape[0], rt_vv.shape[1], f.shape[0]
+    a = np.empty((2 * n, 2 * n + 1))
+    r_s = np.empty((n, n))
+    z_s = np.empty(n)
+    x_s = np.empty(n)
+    rhs = np.empty(n)
+    v_s = np.empty(n)
+    for b in range(n_b):
+        r_s[:] = r_last[b]
+        z_s[:] = z_last[b]
+        back_substitute(r_s, z_s, x_s)
+        xs[b, n_k] = x_s
+        if covariance:
+            triangular_covariance(r_s, covs[b, n_k])
+        else:
+            covs[b, n_k] = np.nan
+        for k in range(n_k - 1, -1, -1):
+            rvv, rvx, zv = rt_vv[b, k], rt_vx[b, k], zeta_v[b, k]
+            for i in range(n):
+                s = 0.0
+                for j in range(n):
+                    s += rvx[i, j] * x_s[j]
+                rhs[i] = zv[i] - s
+            back_substitute(rvv, rhs, v_s)
+            for i in range(n):
+                rhs[i] = x_s[i] - v_s[i]
+            for i in range(n):
+                s = 0.0
+                for j in range(n):
+                    s += f_inv[i, j] * rhs[j]
+                x_s[i] = s
+            xs[b, k] = x_s
+            if not covariance:
+                covs[b, k] = np.nan
+                continue
+            for i in range(n):
+                for j in range(n):
+                    s_v = 0.0
+                    s_s = 0.0
+                    for q in range(n):
+                        s_v += rvx[i, q] * f[q, j]
+                        s_s += r_s[i, q] * f[q, j]
+                    a[i, j] = rvv[i, j] + rvx[i, j]
+                    a[i, n + j] = s_v
+                    a[n + i, j] = r_s[i, j]
+                    a[n + i, n + j] = s_s
+                a[i, 2 * n] = zv[i]
+                a[n + i, 2 * n] = z_s[i]
+            triangularise(a, 2 * n)
+            for i in range(n):
+                for j in range(n):
+                    r_s[i, j] = a[n + i, n + j]
+                z_s[i] = a[n + i, 2 * n]
+            triangular_covariance(r_s, covs[b, k])
