@@ -105,16 +105,18 @@ def code_replica(
 ) -> NDArray[np.float32]:
     """Samples ``n_lo..n_hi-1`` of ``c(floor(tau_0 + rate n / fs) mod 1023)`` as float32 +-1.
 
-    Built chip by chip (``np.repeat`` over the chip boundaries), ~5x faster than per-sample floors.
+    Built chip by chip from the chip boundaries (compiled, :func:`kernels.code_replica`), ~5x
+    faster than per-sample floors. The boundary of chip ``j`` is ``ceil((j - tau_0) fs / rate)``:
+    a sample within rounding of it belongs to one chip or the other depending on the last bit of
+    ``tau_0``, so the replica (and the bank, by up to 2 samples' worth) is not a continuous
+    function of the code phase.
     """
-    step = rate_chips_s / sample_rate_hz
-    c_lo = int(np.floor(code_phase0_chips + step * n_lo))
-    c_hi = int(np.floor(code_phase0_chips + step * (n_hi - 1)))
-    j = np.arange(c_lo + 1, c_hi + 1, dtype=np.float64)
-    bounds = np.ceil((j - code_phase0_chips) / step - 1e-9).astype(np.int64)
-    counts = np.diff(np.concatenate([[n_lo], bounds, [n_hi]]))
-    chips = code[np.arange(c_lo, c_hi + 1, dtype=np.int64) % CA_CODE_LENGTH].astype(np.float32)
-    return np.repeat(chips, counts)
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
+    out = np.empty(max(int(n_hi) - int(n_lo), 0), dtype=np.float32)
+    kernels.code_replica(np.ascontiguousarray(code), float(code_phase0_chips), rate_chips_s / sample_rate_hz, int(n_lo),
+                         int(n_hi), out)
+    return out
 
 
 AUTOCORR_LAGS = 3

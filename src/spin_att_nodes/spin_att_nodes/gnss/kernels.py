@@ -285,3 +285,21 @@ def rts_backward(f: FloatArray, f_inv: FloatArray, rt_vv: FloatArray, rt_vx: Flo
                     r_s[i, j] = a[n + i, n + j]
                 z_s[i] = a[n + i, 2 * n]
             triangular_covariance(r_s, covs[b, k])
+
+
+
+@jit
+def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: float, n_lo: int, n_hi: int,
+                 out: NDArray[np.float32]) -> None:
+    """:func:`correlators.code_replica` (see there) into ``out`` (n_hi - n_lo,), chip by chip: chip
+    ``j`` starts at sample ``ceil((j - tau_0) / step - 1e-9)``."""
+    c = int(math.floor(code_phase0_chips + step_chips * n_lo))
+    c_hi = int(math.floor(code_phase0_chips + step_chips * (n_hi - 1)))
+    n = n_lo
+    while c <= c_hi:
+        end = n_hi if c == c_hi else int(math.ceil((float(c + 1) - code_phase0_chips) / step_chips - 1e-9))
+        value = np.float32(code[c % code.size])
+        while n < end:
+            out[n - n_lo] = value
+            n += 1
+        c += 1
