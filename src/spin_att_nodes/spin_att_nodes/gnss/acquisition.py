@@ -72,7 +72,9 @@ def _sub_khz_rotors(n_ms: int, doppler_step_hz: float, n_sub: int) -> NDArray[np
 
 def _wiped_spectra(grid: NDArray[np.complex64], doppler_step_hz: float, n_sub: int) -> NDArray[np.complex128]:
     """FFT of each 1 ms block after wiping ``exp(-j 2 pi f t)`` for each sub-kHz offset f: (F, B, 2048)."""
-    return np.fft.fft(grid[None] * _sub_khz_rotors(grid.shape[0], doppler_step_hz, n_sub), axis=-1)
+    import scipy.fft  # on first use; pocketfft as numpy's (the same values), in place on the scratch product
+
+    return scipy.fft.fft(grid[None] * _sub_khz_rotors(grid.shape[0], doppler_step_hz, n_sub), axis=-1, overwrite_x=True)
 
 
 def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
@@ -116,6 +118,8 @@ def acquire(
     n_sub = round(1000.0 / doppler_step_hz)
     if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
+    import scipy.fft
+
     grid = grid_samples(z, sample_rate_hz, n_ms)
     spectra = _wiped_spectra(grid, float(doppler_step_hz), n_sub)
     results = []
@@ -123,8 +127,8 @@ def acquire(
         lo = int(np.floor((fc - hw) / doppler_step_hz))
         hi = int(np.ceil((fc + hw) / doppler_step_hz))
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
-        corr = np.fft.ifft(_shifted_products(spectra, bins, n_sub, _code_spectrum_conj(prn)), axis=-1)
-        power = np.sum(np.abs(corr) ** 2, axis=1)  # (bins, 2048)
+        corr = scipy.fft.ifft(_shifted_products(spectra, bins, n_sub, _code_spectrum_conj(prn)), axis=-1, overwrite_x=True)
+        power = np.sum(corr.real**2 + corr.imag**2, axis=1)  # |corr|^2 summed over the blocks: (bins, 2048)
         inner = power[1:-1]
         b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)
         b += 1

@@ -16,10 +16,9 @@ an interval accumulation is then ``sqrt(2 C/N0 T)``.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO
@@ -98,6 +97,19 @@ def _ramp(cycles_per_sample: float, n: int) -> NDArray[np.complex64]:
     hi = np.exp(-2j * np.pi * cycles_per_sample * 64 * np.arange(n_hi))
     lo = np.exp(-2j * np.pi * cycles_per_sample * np.arange(64))
     return (hi[:, None] * lo[None, :]).astype(np.complex64).reshape(-1)[:n]
+
+
+def _strided_view(a: NDArray[Any], start: int, shape: tuple[int, ...], strides_items: tuple[int, ...]) -> NDArray[Any]:
+    """Read-only view of contiguous ``a`` from item ``start`` (``as_strided`` without its
+    per-call cost; strides in items, every index stays inside ``a``)."""
+    itemsize = a.itemsize
+    last = start + sum((n - 1) * st for n, st in zip(shape, strides_items, strict=True))
+    if start < 0 or last >= a.size or not a.flags.c_contiguous:
+        raise ValueError(f"strided view: items [{start}, {last}] outside an array of {a.size}")
+    view: NDArray[Any] = np.ndarray(shape, a.dtype, buffer=a, offset=start * itemsize,
+                                    strides=tuple(st * itemsize for st in strides_items))
+    view.flags.writeable = False
+    return view
 
 
 def code_replica(
@@ -246,7 +258,7 @@ def correlator_bank(
     starts = first_sample + samples_per_interval * np.arange(k_n)
     block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
     in_rot = _ramp(doppler_hz / sample_rate_hz, used)
-    z_iv = as_strided(z[first_sample:], shape=(k_n, used), strides=(z.itemsize * samples_per_interval, z.itemsize))
+    z_iv = _strided_view(np.ascontiguousarray(z), first_sample, (k_n, used), (samples_per_interval, 1))
     x = z_iv * in_rot[None, :]
     x *= block_rot[:, None]
     # one code replica over the extended span; each offset is a shifted view of it
@@ -256,7 +268,7 @@ def correlator_bank(
     xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
     out = np.empty((k_n, subblocks, offs.size), dtype=np.complex128)
     for m, o in enumerate(offs):
-        sl = as_strided(rep[o - o_lo :], shape=(k_n, subblocks, 1, lp), strides=(4 * samples_per_interval, 4 * lp, 0, 4))
+        sl = _strided_view(rep, int(o - o_lo), (k_n, subblocks, 1, lp), (samples_per_interval, lp, 0, 1))
         acc = np.matmul(sl, xr)[..., 0, :]
         out[..., m] = acc[..., 0] + 1j * acc[..., 1]
     out /= np.sqrt(noise_var * used)
