@@ -28,6 +28,29 @@ def flat_batch(x: FloatArray, lead: tuple[int, ...], tail: tuple[int, ...]) -> F
 
 
 @jit
+def copy_matrix(dst: FloatArray, src: FloatArray) -> None:
+    """``dst[:] = src`` for 2-D arrays, as loops (array expressions multiply compile time)."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@jit
+def copy_vector(dst: FloatArray, src: FloatArray) -> None:
+    """``dst[:] = src`` for 1-D arrays."""
+    for i in range(dst.shape[0]):
+        dst[i] = src[i]
+
+
+@jit
+def fill_matrix(dst: FloatArray, value: float) -> None:
+    """``dst[:] = value`` for 2-D arrays."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = value
+
+
+@jit
 def triangularise(a: FloatArray, n_reflect: int) -> None:
     """Householder QR of ``a`` (m, c) in place, LAPACK ``dgeqr2`` without keeping Q: on return
     the upper triangle of the first ``n_reflect`` columns' rows holds R (below it: zeros)."""
@@ -110,7 +133,7 @@ def srif_stack_step(r_k: FloatArray, z_k: FloatArray, f_inv: FloatArray, r_vv: F
     split into the outputs; returns ``||zeta_r||^2``."""
     n = f_inv.shape[0]
     m = wh.shape[0]
-    a[:] = 0.0
+    fill_matrix(a, 0.0)
     for i in range(n):
         for j in range(n):
             a[i, j] = r_vv[i, j]
@@ -181,8 +204,8 @@ def srif_bit_filter(y: FloatArray, w: FloatArray, valid: NDArray[np.bool_], edge
     out_zv = np.empty((2, n))
     res = np.empty(2)
     for t in range(n_tr):
-        r_k[:] = r0[t]
-        z_k[:] = z0[t]
+        copy_matrix(r_k, r0[t])
+        copy_vector(z_k, z0[t])
         beta = 0.0
         for k in range(k_max):
             back_substitute(r_k, z_k, x)
@@ -213,18 +236,18 @@ def srif_bit_filter(y: FloatArray, w: FloatArray, valid: NDArray[np.bool_], edge
                                            out_vv[hyp], out_vx[hyp], out_zv[hyp])
             flip = test and abs(nu_flip) < abs(nu_same) and res[0] - res[1] > bit_threshold
             pick = 1 if flip else 0
-            r_k[:] = out_r[pick]
-            z_k[:] = out_z[pick]
-            keep_vv[t, k] = out_vv[pick]
-            keep_vx[t, k] = out_vx[pick]
-            keep_zv[t, k] = out_zv[pick]
+            copy_matrix(r_k, out_r[pick])
+            copy_vector(z_k, out_z[pick])
+            copy_matrix(keep_vv[t, k], out_vv[pick])
+            copy_matrix(keep_vx[t, k], out_vx[pick])
+            copy_vector(keep_zv[t, k], out_zv[pick])
             if flip:
                 beta = 0.5 - beta
                 for later in range(k + 1, k_max):
                     edges[t, later] = (later - k) % period == 0
             bits[t, k] = 1 if beta == 0.0 else -1
-        r_last[t] = r_k
-        z_last[t] = z_k
+        copy_matrix(r_last[t], r_k)
+        copy_vector(z_last[t], z_k)
 
 
 @jit
@@ -239,14 +262,14 @@ def rts_backward(f: FloatArray, f_inv: FloatArray, rt_vv: FloatArray, rt_vx: Flo
     rhs = np.empty(n)
     v_s = np.empty(n)
     for b in range(n_b):
-        r_s[:] = r_last[b]
-        z_s[:] = z_last[b]
+        copy_matrix(r_s, r_last[b])
+        copy_vector(z_s, z_last[b])
         back_substitute(r_s, z_s, x_s)
-        xs[b, n_k] = x_s
+        copy_vector(xs[b, n_k], x_s)
         if covariance:
             triangular_covariance(r_s, covs[b, n_k])
         else:
-            covs[b, n_k] = np.nan
+            fill_matrix(covs[b, n_k], np.nan)
         for k in range(n_k - 1, -1, -1):
             rvv, rvx, zv = rt_vv[b, k], rt_vx[b, k], zeta_v[b, k]
             for i in range(n):
@@ -262,9 +285,9 @@ def rts_backward(f: FloatArray, f_inv: FloatArray, rt_vv: FloatArray, rt_vx: Flo
                 for j in range(n):
                     s += f_inv[i, j] * rhs[j]
                 x_s[i] = s
-            xs[b, k] = x_s
+            copy_vector(xs[b, k], x_s)
             if not covariance:
-                covs[b, k] = np.nan
+                fill_matrix(covs[b, k], np.nan)
                 continue
             for i in range(n):
                 for j in range(n):
