@@ -8,7 +8,13 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
   right-hand side (before the numba kernel);
 * the chi-square and Gamma quantiles from scipy.stats (before scipy.special);
 * :func:`acquire_gathered`: the FFT acquisition with each PRN's Doppler-shifted spectra
-  gathered from the whole grid by fancy indexing (before two slices per bin).
+  gathered from the whole grid by fancy indexing (before two slices per bin), numpy's FFTs and
+  ``|corr|^2`` by ``np.abs`` (before scipy.fft in place and ``re^2 + im^2``);
+* :func:`filter_smooth_loop`: the tracker's SRIF with the data-bit test as a Python loop over
+  the intervals, every track's step one stacked LAPACK QR (:func:`srif_step_lapack`), and the RTS
+  smoother the same (:func:`rts_smooth_lapack`), before the numba kernels of ``gnss/kernels.py``;
+* :func:`code_replica_repeat`: the code replica by ``np.repeat`` over the chip runs (before the
+  kernel that writes it chip by chip).
 """
 from __future__ import annotations
 
@@ -21,9 +27,12 @@ from scipy.stats import chi2, gamma
 
 from spin_att_nodes.attitude import dynamics
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3_S2, OMEGA_EARTH_RAD_S
+from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3_S2, NAV_BIT_PERIOD_S, OMEGA_EARTH_RAD_S
 from spin_att_nodes.gnss import acquisition
+from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
+from spin_att_nodes.gnss.smoother import Smoothed
+from spin_att_nodes.gnss.srif import SrifStep
 
 Array = NDArray[np.float64]
 
@@ -159,7 +168,7 @@ def acquire_gathered(
     if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
     grid = acquisition.grid_samples(z, sample_rate_hz, n_ms)
-    spectra = acquisition._wiped_spectra(grid, float(doppler_step_hz), n_sub)
+    spectra = np.fft.fft(grid[None] * acquisition._sub_khz_rotors(grid.shape[0], float(doppler_step_hz), n_sub), axis=-1)
     results = []
     for prn, fc, hw in zip(prns, np.asarray(doppler_center_hz, float), np.asarray(doppler_halfwidth_hz, float), strict=True):
         lo = int(np.floor((fc - hw) / doppler_step_hz))
@@ -219,3 +228,137 @@ def dcm_body_eci_stacked(q: Array) -> Array:
     v, w = q[..., :3], q[..., 3]
     return ((w**2 - np.sum(v * v, axis=-1))[..., None, None] * np.eye(3) + 2.0 * v[..., :, None] * v[..., None, :]
             - 2.0 * w[..., None, None] * cross_matrix_stacked(v))
+
+
+def code_replica_repeat(
+    code: NDArray[np.int8], code_phase0_chips: float, rate_chips_s: float, sample_rate_hz: float, n_lo: int, n_hi: int
+) -> NDArray[np.float32]:
+    """``correlators.code_replica`` as it was: ``np.repeat`` of the chips over the boundaries."""
+    step = rate_chips_s / sample_rate_hz
+    c_lo = int(np.floor(code_phase0_chips + step * n_lo))
+    c_hi = int(np.floor(code_phase0_chips + step * (n_hi - 1)))
+    j = np.arange(c_lo + 1, c_hi + 1, dtype=np.float64)
+    bounds = np.ceil((j - code_phase0_chips) / step - 1e-9).astype(np.int64)
+    counts = np.diff(np.concatenate([[n_lo], bounds, [n_hi]]))
+    chips = code[np.arange(c_lo, c_hi + 1, dtype=np.int64) % CA_CODE_LENGTH].astype(np.float32)
+    return np.repeat(chips, counts)
+
+
+def srif_estimate_solve(r: Array, z: Array) -> Array:
+    """``srif.srif_estimate`` as it was: ``np.linalg.solve``."""
+    return np.asarray(np.linalg.solve(r, z[..., None])[..., 0])
+
+
+def srif_covariance_inv(r: Array) -> Array:
+    """``srif.srif_covariance`` as it was: ``np.linalg.inv``."""
+    r_inv = np.linalg.inv(r)
+    return np.asarray(r_inv @ np.swapaxes(r_inv, -1, -2))
+
+
+def srif_step_lapack(r_k: Array, z_k: Array, f_inv: Array, r_vv: Array, wh: Array, wy: Array) -> SrifStep:
+    """``srif.srif_step`` as it was: the stacked matrix built by numpy, LAPACK's QR (raw mode)."""
+    r_k = np.asarray(r_k, dtype=float)
+    lead = np.broadcast_shapes(r_k.shape[:-2], np.shape(z_k)[:-1], wh.shape[:-2], np.shape(wy)[:-1])
+    n = r_k.shape[-1]
+    m = wh.shape[-2]
+    a = np.zeros((*lead, 2 * n + m, 2 * n + 1))
+    a[..., :n, :n] = r_vv
+    rf = r_k @ f_inv
+    a[..., n : 2 * n, :n] = -rf
+    a[..., n : 2 * n, n : 2 * n] = rf
+    a[..., n : 2 * n, 2 * n] = z_k
+    hf = wh @ f_inv
+    a[..., 2 * n :, :n] = -hf
+    a[..., 2 * n :, n : 2 * n] = hf
+    a[..., 2 * n :, 2 * n] = wy
+    r = np.swapaxes(np.linalg.qr(a, mode="raw")[0], -1, -2)
+    return SrifStep(
+        r_next=np.triu(r[..., n : 2 * n, n : 2 * n]),
+        z_next=r[..., n : 2 * n, 2 * n],
+        rt_vv=np.triu(r[..., :n, :n]),
+        rt_vx=r[..., :n, n : 2 * n],
+        zeta_v=r[..., :n, 2 * n],
+        residual_sq=r[..., 2 * n, 2 * n] ** 2,
+    )
+
+
+def rts_smooth_lapack(f: Array, rt_vv: Array, rt_vx: Array, zeta_v: Array, r_last: Array, z_last: Array,
+                      covariance: bool = True) -> Smoothed:
+    """``smoother.rts_smooth`` as it was: a Python loop over the intervals, LAPACK's QR per step."""
+    n_k = rt_vv.shape[-3]
+    n = f.shape[-1]
+    lead = rt_vv.shape[:-3]
+    f_inv = np.linalg.inv(f)
+    xs = np.empty((*lead, n_k + 1, n))
+    covs = np.empty((*lead, n_k + 1, n, n))
+    r_s, z_s = r_last, z_last
+    x_s = srif_estimate_solve(r_s, z_s)
+    xs[..., n_k, :] = x_s
+    covs[..., n_k, :, :] = srif_covariance_inv(r_s) if covariance else np.nan
+    a = np.zeros((*lead, 2 * n, 2 * n + 1))
+    for k in range(n_k - 1, -1, -1):
+        rvv, rvx, zv = rt_vv[..., k, :, :], rt_vx[..., k, :, :], zeta_v[..., k, :]
+        v_s = srif_estimate_solve(rvv, zv - (rvx @ x_s[..., None])[..., 0])
+        x_s = (f_inv @ (x_s - v_s)[..., None])[..., 0]
+        xs[..., k, :] = x_s
+        if not covariance:
+            covs[..., k, :, :] = np.nan
+            continue
+        a[..., :n, :n] = rvv + rvx
+        a[..., :n, n : 2 * n] = rvx @ f
+        a[..., :n, 2 * n] = zv
+        a[..., n:, :n] = r_s
+        a[..., n:, n : 2 * n] = r_s @ f
+        a[..., n:, 2 * n] = z_s
+        r: Array = np.linalg.qr(a, mode="r")  # type: ignore[assignment]
+        r_s, z_s = r[..., n : 2 * n, n : 2 * n], r[..., n : 2 * n, 2 * n]
+        covs[..., k, :, :] = srif_covariance_inv(r_s)
+    return Smoothed(xs, covs)
+
+
+def filter_smooth_loop(lma: LmaResult, valid: NDArray[np.bool_], edges: NDArray[np.bool_], x0: Array, sig0: Array,
+                       model: Any, covariance: bool) -> tuple[Smoothed, NDArray[np.int8]]:
+    """``tracking._filter_smooth`` as it was: all tracks in lockstep, one Python iteration per interval."""
+    n_state = 5
+    n_tr, k_max = valid.shape
+    h = model.h
+    y = np.stack([lma.doppler_offset_hz, lma.code_offset_chips, lma.phase_cycles, lma.amplitude], axis=-1)
+    cov = np.where(valid[..., None, None], lma.covariance, np.eye(4))
+    w = np.linalg.inv(np.linalg.cholesky(cov)) * valid[..., None, None]
+    r_k = np.zeros((n_tr, n_state, n_state))
+    r_k[:, np.arange(n_state), np.arange(n_state)] = 1.0 / sig0
+    z_k = x0 / sig0
+    beta = np.zeros(n_tr)
+    bits = np.ones((n_tr, k_max), dtype=np.int8)
+    keep_vv = np.zeros((n_tr, k_max, n_state, n_state))
+    keep_vx = np.zeros((n_tr, k_max, n_state, n_state))
+    keep_zv = np.zeros((n_tr, k_max, n_state))
+    rows = np.arange(n_tr)
+    edges = edges.copy()
+    period = max(1, round(NAV_BIT_PERIOD_S / model.dt_s))
+    for k in range(k_max):
+        y_pred = srif_estimate_solve(r_k, z_k) @ h.T
+        d = y[:, k, 2] - beta - y_pred[:, 2]
+        nu_same = d - np.round(d)
+        nu_flip = (nu_same + 0.5) - np.round(nu_same + 0.5)
+        test = bool(np.any(edges[:, k] & valid[:, k]))
+        y_hyp = np.repeat(y[:, k][None], 2 if test else 1, axis=0)
+        y_hyp[0, :, 2] = y_pred[:, 2] + nu_same
+        if test:
+            y_hyp[1, :, 2] = y_pred[:, 2] + nu_flip
+        wk = w[:, k]
+        step = srif_step_lapack(r_k[None], z_k[None], model.f_inv, model.r_vv, (wk @ h)[None],
+                                (wk[None] @ y_hyp[..., None])[..., 0])
+        flip = np.zeros(n_tr, dtype=bool)
+        if test:
+            flip = (edges[:, k] & valid[:, k] & (np.abs(nu_flip) < np.abs(nu_same))
+                    & (step.residual_sq[0] - step.residual_sq[1] > model.params.bit_residual_threshold))
+        pick = (flip.astype(np.int64), rows)
+        r_k, z_k = step.r_next[pick], step.z_next[pick]
+        keep_vv[:, k], keep_vx[:, k], keep_zv[:, k] = step.rt_vv[pick], step.rt_vx[pick], step.zeta_v[pick]
+        beta = np.mod(beta + 0.5 * flip, 1.0)
+        bits[:, k] = np.where(beta == 0.0, 1, -1)
+        if flip.any():
+            later = np.arange(k + 1, k_max)
+            edges[np.ix_(flip, later)] = ((later - k) % period == 0)[None, :]
+    return rts_smooth_lapack(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits

@@ -21,7 +21,8 @@ import old_paths
 from conftest import SMALL_BAG
 from spin_att_nodes.attitude import batch, dynamics, mag_hci
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.gnss import acquisition, ephemeris
+from spin_att_nodes.gnss import acquisition, correlators, ephemeris, kernels, tracking
+from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline import tracker
 from spin_att_nodes.pipeline.process import run_process
@@ -90,6 +91,8 @@ def processed_old_paths(tmp_path_factory: pytest.TempPathFactory, ideal_params: 
         mp.setattr(acquisition, "detection_threshold", old_paths.detection_threshold_stats)
         mp.setattr(tracker, "detection_threshold", old_paths.detection_threshold_stats)
         mp.setattr(tracker, "acquire", old_paths.acquire_gathered)
+        mp.setattr(tracking, "_filter_smooth", old_paths.filter_smooth_loop)
+        mp.setattr(correlators, "code_replica", old_paths.code_replica_repeat)
         run_process(SMALL_BAG, out, stages_from_file(ideal_params))  # the parameters of processed_small
     return out
 
@@ -136,3 +139,76 @@ def test_quaternion_helpers_equal_the_stacked_versions_they_replaced_bit_for_bit
         assert np.array_equal(quat.cross_matrix(p[..., :3]), old_paths.cross_matrix_stacked(p[..., :3]))
         u = quat.normalize(p)
         assert np.array_equal(quat.dcm_body_eci(u), old_paths.dcm_body_eci_stacked(u))
+
+
+def test_householder_kernel_gives_lapacks_r_signs_included() -> None:
+    """``kernels.triangularise`` is LAPACK dgeqr2 without Q: the same R (its row signs too) to
+    rounding, on the shapes the filter (14 x 11, 11 reflections) and smoother (10 x 11, 10) use."""
+    rng = np.random.default_rng(14)
+    for m, c, n_reflect in ((14, 11, 11), (10, 11, 10), (6, 4, 4)):
+        for _ in range(20):
+            a = rng.normal(size=(m, c)) * rng.uniform(1e-3, 1e3, size=c)
+            a[rng.integers(m), :] = 0.0  # a zero row, as a missing measurement gives
+            ref = np.linalg.qr(a, mode="r")
+            mine = a.copy()
+            kernels.triangularise(mine, n_reflect)
+            np.testing.assert_allclose(mine[:n_reflect], ref[:n_reflect], rtol=0, atol=1e-12 * np.abs(a).max())
+            assert not np.any(np.tril(mine, -1))
+
+
+def test_compiled_code_replica_equals_the_repeat_it_replaced_bit_for_bit() -> None:
+    """Chip boundaries by the same float64 operations: whole-chip phases, negative starts, every PRN."""
+    from spin_att_nodes.gnss.codes import ca_code_table
+
+    codes = ca_code_table()
+    rng = np.random.default_rng(14)
+    for i in range(300):
+        phase = float(rng.uniform(-2.0, 1030.0)) if i % 3 else float(rng.integers(0, 1023))
+        rate = 1.023e6 + float(rng.uniform(-5.0, 5.0))
+        lo = int(rng.integers(-10, 100))
+        hi = lo + int(rng.integers(1, 20000))
+        prn = 1 + i % 32
+        assert np.array_equal(correlators.code_replica(codes[prn], phase, rate, 5.714e6, lo, hi),
+                              old_paths.code_replica_repeat(codes[prn], phase, rate, 5.714e6, lo, hi))
+
+
+def test_compiled_filter_equals_the_lapack_loop_it_replaced() -> None:
+    """The SRIF with the data-bit test and the RTS smoother (kernels) against the Python loop over
+    stacked LAPACK QRs it replaced: same bit decisions, states and covariances to 1e-9, on
+    tracks with half-cycle flips at 20 ms edges (known and unknown edges), missing intervals and
+    a one-track burst."""
+    params = tracking.TrackingParams()
+    dt, k_max = 1e-3, 22
+    f, q = tracking.dynamics(dt, params)
+    model = tracking._Model(dt, f, np.linalg.inv(f), tracking.process_noise_information(q),
+                            tracking.measurement_matrix(dt), params)
+    rng = np.random.default_rng(14)
+    for n_tr in (1, 9):
+        t = np.arange(k_max) * dt
+        flips = rng.integers(0, 2, size=(n_tr, 2))
+        flips[0] = (1, 0)
+        bit_phase = 0.5 * ((t[None, :] >= 0.004) * flips[:, :1] + (t[None, :] >= 0.024) * flips[:, 1:])
+        phase = (0.3 * t[None, :] * rng.normal(size=(n_tr, 1)) + bit_phase + rng.normal(0, 0.03, (n_tr, k_max)) + 0.5) % 1.0 - 0.5
+        amp = 3.0 + rng.normal(0, 0.2, (n_tr, k_max))
+        sig = np.array([30.0, 0.05, 0.03, 0.2])
+        cov = np.broadcast_to(np.diag(sig**2), (n_tr, k_max, 4, 4)).copy()
+        cov[..., 0, 2] = cov[..., 2, 0] = 0.3 * sig[0] * sig[2]
+        lma = LmaResult(
+            doppler_offset_hz=rng.normal(0, 30.0, (n_tr, k_max)), code_offset_chips=rng.normal(0, 0.05, (n_tr, k_max)),
+            phase_cycles=phase, amplitude=amp, amplitude_complex=amp + 0j, start_amplitude=amp + 0j,
+            start_noise_var=np.ones((n_tr, k_max)), covariance=cov, valid=np.ones((n_tr, k_max), bool))
+        valid = rng.uniform(size=(n_tr, k_max)) > 0.1
+        edges = np.zeros((n_tr, k_max), bool)
+        edges[:, 4::20] = True
+        edges[::2] = True  # SV time unknown: every interval a candidate until a flip
+        edges[:, 0] = False
+        x0 = np.zeros((n_tr, 5))
+        x0[:, 0], x0[:, 4] = phase[:, 0], amp[:, 0]
+        sig0 = np.tile([0.5, 60.0, 5.0, 0.25, 20.0], (n_tr, 1))
+        for covariance in (True, False):
+            fast, fast_bits = tracking._filter_smooth(lma, valid, edges, x0, sig0, model, covariance)
+            ref, ref_bits = old_paths.filter_smooth_loop(lma, valid, edges, x0, sig0, model, covariance)
+            assert np.array_equal(fast_bits, ref_bits)
+            np.testing.assert_allclose(fast.x, ref.x, rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(fast.covariance, ref.covariance, rtol=1e-9, atol=1e-12)
+        assert np.any(fast_bits < 0), "no flip tested"

@@ -316,11 +316,11 @@ def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: f
                  out: NDArray[np.float32]) -> None:
     """:func:`correlators.code_replica` (see there) into ``out`` (n_hi - n_lo,), chip by chip: chip
     ``j`` starts at sample ``ceil((j - tau_0) / step - 1e-9)``."""
-    c = int(math.floor(code_phase0_chips + step_chips * n_lo))
-    c_hi = int(math.floor(code_phase0_chips + step_chips * (n_hi - 1)))
+    c = math.floor(code_phase0_chips + step_chips * n_lo)
+    c_hi = math.floor(code_phase0_chips + step_chips * (n_hi - 1))
     n = n_lo
     while c <= c_hi:
-        end = n_hi if c == c_hi else int(math.ceil((float(c + 1) - code_phase0_chips) / step_chips - 1e-9))
+        end = n_hi if c == c_hi else math.ceil((float(c + 1) - code_phase0_chips) / step_chips - 1e-9)
         value = np.float32(code[c % code.size])
         while n < end:
             out[n - n_lo] = value

@@ -55,7 +55,8 @@ def rts_smooth(
     xs = np.empty((*lead, n_k + 1, n))
     covs = np.empty((*lead, n_k + 1, n, n))
     flat = kernels.flat_batch
-    kernels.rts_backward(f, np.linalg.inv(f), flat(rt_vv, lead, (n_k, n, n)), flat(rt_vx, lead, (n_k, n, n)),
+    f_inv = np.ascontiguousarray(np.linalg.inv(f), dtype=np.float64)
+    kernels.rts_backward(f, f_inv, flat(rt_vv, lead, (n_k, n, n)), flat(rt_vx, lead, (n_k, n, n)),
                          flat(zeta_v, lead, (n_k, n)), flat(r_last, lead, (n, n)), flat(z_last, lead, (n,)), covariance,
                          xs.reshape(-1, n_k + 1, n), covs.reshape(-1, n_k + 1, n, n))
     return Smoothed(xs, covs)
