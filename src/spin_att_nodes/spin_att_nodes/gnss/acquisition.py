@@ -6,7 +6,8 @@ The baseband burst (:func:`correlators.baseband`) is integrated and dumped onto 
 shift of its spectrum (1 ms blocks have 1 kHz FFT bins), so only ``1000 / step`` wipe-offs are
 transformed per burst and shared by every PRN. Per PRN and Doppler bin, the spectra are
 multiplied by the conjugate code spectrum and transformed back; ``|.|^2`` is summed over the
-blocks. Peak code phase and Doppler are refined by parabolic interpolation.
+blocks. Peak code phase and Doppler are refined by parabolic interpolation; the guard bin
+either side of the search, needed only for that, is evaluated at the peak's lag alone.
 
 Detection metric: the peak divided by the mean of the search grid (noise floor); its noise-only
 distribution depends only on the block count and grid size, not on the noise level, so
@@ -91,6 +92,16 @@ def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], 
     return out
 
 
+def _lag_power(spectra: NDArray[np.complex128], doppler_bin: int, n_sub: int, code_conj: NDArray[np.complex128],
+               lag: int) -> float:
+    """One cell of the search, ``sum_blocks |ifft(X_f C*)[lag]|^2``, by a direct sum at that lag
+    (what the inverse FFT of the whole bin would give there, to rounding)."""
+    prod = _shifted_products(spectra, np.array([doppler_bin]), n_sub, code_conj)[0]
+    twiddle = np.exp(2j * np.pi * ((np.arange(GRID_PER_MS) * lag) % GRID_PER_MS) / GRID_PER_MS)
+    corr = (prod @ twiddle) / GRID_PER_MS
+    return float(np.sum(corr.real**2 + corr.imag**2))
+
+
 def _parabola(ym: NDArray[np.float64], y0: NDArray[np.float64], yp: NDArray[np.float64]) -> NDArray[np.float64]:
     den = ym - 2.0 * y0 + yp
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -127,14 +138,17 @@ def acquire(
         lo = int(np.floor((fc - hw) / doppler_step_hz))
         hi = int(np.ceil((fc + hw) / doppler_step_hz))
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
-        corr = scipy.fft.ifft(_shifted_products(spectra, bins, n_sub, _code_spectrum_conj(prn)), axis=-1, overwrite_x=True)
-        power = np.sum(corr.real**2 + corr.imag**2, axis=1)  # |corr|^2 summed over the blocks: (bins, 2048)
-        inner = power[1:-1]
+        code_conj = _code_spectrum_conj(prn)
+        corr = scipy.fft.ifft(_shifted_products(spectra, bins[1:-1], n_sub, code_conj), axis=-1, overwrite_x=True)
+        inner = np.sum(corr.real**2 + corr.imag**2, axis=1)  # |corr|^2 summed over the blocks: (inner bins, 2048)
         b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)
+        peak = inner[b, c]
+        d_c = float(_parabola(inner[b, (c - 1) % GRID_PER_MS], peak, inner[b, (c + 1) % GRID_PER_MS]))
+        # the Doppler neighbours at the peak's lag: an inner bin's, or a guard bin's at that lag alone
+        side = [inner[b + d, c] if 0 <= b + d < len(inner) else _lag_power(spectra, int(bins[b + 1 + d]), n_sub,
+                                                                          code_conj, int(c)) for d in (-1, 1)]
+        d_f = float(_parabola(side[0], peak, side[1]))
         b += 1
-        peak = power[b, c]
-        d_c = float(_parabola(power[b, (c - 1) % GRID_PER_MS], peak, power[b, (c + 1) % GRID_PER_MS]))
-        d_f = float(_parabola(power[b - 1, c], peak, power[b + 1, c]))
         lag_chips = (c + d_c) * (CA_CODE_LENGTH / GRID_PER_MS)
         # correlation peak at lag l: the received code at t = 0 is at chip -l (mod 1023)
         code_phase = float((-lag_chips) % CA_CODE_LENGTH)
