@@ -93,13 +93,13 @@ def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], 
 
 
 def _lag_power(spectra: NDArray[np.complex128], doppler_bin: int, n_sub: int, code_conj: NDArray[np.complex128],
-               lag: int) -> float:
+               lag: int) -> NDArray[np.float64]:
     """One cell of the search, ``sum_blocks |ifft(X_f C*)[lag]|^2``, by a direct sum at that lag
     (what the inverse FFT of the whole bin would give there, to rounding)."""
     prod = _shifted_products(spectra, np.array([doppler_bin]), n_sub, code_conj)[0]
     twiddle = np.exp(2j * np.pi * ((np.arange(GRID_PER_MS) * lag) % GRID_PER_MS) / GRID_PER_MS)
     corr = (prod @ twiddle) / GRID_PER_MS
-    return float(np.sum(corr.real**2 + corr.imag**2))
+    return np.asarray(np.sum(corr.real**2 + corr.imag**2))
 
 
 def _parabola(ym: NDArray[np.float64], y0: NDArray[np.float64], yp: NDArray[np.float64]) -> NDArray[np.float64]:
