@@ -26,7 +26,15 @@ from spin_att_nodes.gnss.ephemeris import Ephemeris, light_time_solution
 from spin_att_nodes.gnss.frames import ecef_to_eci, eci_to_ecef
 from spin_att_nodes.sim import antennas as ant
 from spin_att_nodes.sim.clock import ClockModel
-from spin_att_nodes.sim.ifgen import Ray, SignalPiece, amplitude_for_cn0, fit_piece, lobatto_nodes, piece_bounds
+from spin_att_nodes.sim.ifgen import (
+    SignalPiece,
+    amplitude_for_cn0,
+    fit_pieces,
+    lobatto_nodes,
+    piece_bounds,
+    piece_span,
+    ray_phase_coef,
+)
 from spin_att_nodes.sim.reflections import reflect
 from spin_att_nodes.sim.rigid_body import MisalignedBody
 from spin_att_nodes.sim.scenario import Scenario
@@ -158,6 +166,12 @@ class SignalGeometry:
         self.off_rad: dict[tuple[int, int], Array] = {}
         self.rays: dict[tuple[int, int], list[tuple[Array, Array]]] = {}
         """(antenna, prn) -> per reflector (relative amplitude, excess path m), each of ``shape``."""
+        self.piece_t_mid_s, self.piece_half_s = piece_span(*np.array(self.bounds).T, fs)
+        t_nodes = self.piece_t_mid_s[:, None] + self.piece_half_s[:, None] * self.node_x
+        self.fits: dict[tuple[int, int], tuple[Array, Array, Array]] = {}
+        """(antenna, prn) -> the pieces' :func:`.ifgen.fit_pieces`, of ``(n_bursts, n_pieces)``."""
+        self.ray_coefs: dict[tuple[int, int], list[Array]] = {}
+        """(antenna, prn) -> per reflector its :func:`.ifgen.ray_phase_coef`, ``(n_bursts, n_pieces, 5)``."""
         self.above_limb: dict[int, NDArray[np.bool_]] = {}
         self.los_eci: dict[int, Array] = {}
         for prn in sorted(eph):
@@ -180,6 +194,8 @@ class SignalGeometry:
                     ray = reflect(flight.world.antenna_positions_body_m[a], los_body, refl, mp.reflection_coefficient,
                                   boresight, an.gain_rolloff_db_at_90_deg)
                     self.rays[(a, prn)].append((ray.relative_amplitude.reshape(shape), ray.excess_path_m.reshape(shape)))
+                self.ray_coefs[(a, prn)] = [ray_phase_coef(self.node_x, path / C_M_S) for _, path in self.rays[(a, prn)]]
+                self.fits[(a, prn)] = fit_pieces(self.node_x, t_nodes, tau.reshape(shape), phi.reshape(shape))
                 self.tau_s[(a, prn)] = tau.reshape(shape)
                 self.phi_cycles[(a, prn)] = phi.reshape(shape)
                 self.off_rad[(a, prn)] = ant.off_boresight_rad(los_body, boresight).reshape(shape)
@@ -195,18 +211,20 @@ class SignalGeometry:
         pieces: list[SignalPiece] = []
         info: dict[tuple[int, int], TrackInfo] = {}
         los: dict[int, Array] = {}
-        for (a, prn), tau in self.tau_s.items():
+        b = burst_index
+        for (a, prn), (phase_int, phase_coef, chip_coef) in self.fits.items():
             if not self.above_limb[prn][burst_index]:
                 continue
             los[prn] = self.los_eci[prn][burst_index]
             off_deg = np.degrees(self.off_rad[(a, prn)][burst_index, :, mid_node])
             cn0 = sc.front_end.cn0_boresight_dbhz + ant.gain_db(np.radians(off_deg), sc.antennas.gain_rolloff_db_at_90_deg)
             amp = np.where(off_deg > cutoff_deg, 0.0, amplitude_for_cn0(cn0, fs, complex_samples))
-            phi = self.phi_cycles[(a, prn)][burst_index]
             for i, (n0, n1) in enumerate(self.bounds):
-                rays = [Ray(float(rel[burst_index, i, mid_node]), path[burst_index, i] / C_M_S)
-                        for rel, path in self.rays[(a, prn)] if rel[burst_index, i, mid_node] > 0.0]
-                pieces.append(fit_piece(prn, a, n0, n1, fs, self.node_x, tau[burst_index, i], phi[i], float(amp[i]), rays))
+                rays = tuple((float(rel[b, i, mid_node]), coef[b, i])
+                             for (rel, _), coef in zip(self.rays[(a, prn)], self.ray_coefs[(a, prn)], strict=True)
+                             if rel[b, i, mid_node] > 0.0)
+                pieces.append(SignalPiece(prn, a, n0, n1, float(self.piece_t_mid_s[i]), float(self.piece_half_s[i]),
+                                          float(phase_int[b, i]), phase_coef[b, i], chip_coef[b, i], float(amp[i]), rays))
             blocked = bool(off_deg[mid_piece] > cutoff_deg)
             reason = (f"blocked by the body: {off_deg[mid_piece]:.1f} deg off boresight > cutoff "
                       f"{cutoff_deg:g} deg") if blocked else ""

@@ -155,11 +155,37 @@ def _fit_matrix(node_x: tuple[float, ...]) -> tuple[Array, Array, float]:
 
 
 def _polyfit(node_x: Array, y: Array) -> Array:
-    """``numpy.polyfit(node_x, y, POLY_DEGREE)``: the same least-squares solve on the same matrix
-    (so the same coefficients, bit for bit), the matrix made once per node set."""
+    """``numpy.polyfit(node_x, y, POLY_DEGREE)`` for each row of ``y`` (shape ``(..., len(node_x))``,
+    coefficients ``(..., POLY_DEGREE + 1)``): the same least-squares solve on the same matrix, every
+    row a column of one right-hand side (so the same coefficients, bit for bit), the matrix made
+    once per node set."""
     lhs, scale, rcond = _fit_matrix(tuple(float(v) for v in node_x))
-    c = np.linalg.lstsq(lhs, np.asarray(y) + 0.0, rcond)[0]
-    return c / scale
+    y = np.asarray(y) + 0.0
+    c = np.linalg.lstsq(lhs, y.reshape(-1, y.shape[-1]).T, rcond)[0] / scale[:, None]
+    return c.T.reshape(*y.shape[:-1], POLY_DEGREE + 1)
+
+
+def piece_span(n0: NDArray[np.int64], n1: NDArray[np.int64], sample_rate_hz: float) -> tuple[Array, Array]:
+    """``(t_mid_s, half_s)`` of pieces over samples ``[n0, n1)``: the middle and half length of
+    their first-to-last sample span (at least half a sample)."""
+    t_first, t_last = np.asarray(n0) / sample_rate_hz, (np.asarray(n1) - 1) / sample_rate_hz
+    return 0.5 * (t_first + t_last), np.maximum(0.5 * (t_last - t_first), 0.5 / sample_rate_hz)
+
+
+def fit_pieces(node_x: Array, t_nodes_s: Array, tau_s: Array, phi_cycles: Array) -> tuple[Array, Array, Array]:
+    """``(phase_int_cycles, phase_coef, chip_coef)`` of :class:`SignalPiece` for pieces along the
+    leading axes of ``tau_s`` and ``phi_cycles`` (``(..., len(node_x))``, at the receiver times
+    ``t_nodes_s`` of the nodes ``node_x``): ``phase_int`` is ``phi`` at the middle node, rounded."""
+    phase_int = np.round(phi_cycles[..., len(node_x) // 2])
+    phase_coef = _polyfit(node_x, phi_cycles - phase_int[..., None])
+    chip_coef = _polyfit(node_x, CA_CHIP_RATE_HZ * (t_nodes_s - tau_s))
+    return phase_int, phase_coef, chip_coef
+
+
+def ray_phase_coef(node_x: Array, excess_delay_s: Array) -> Array:
+    """A reflected ray's carrier offset polynomial (cycles) through its excess delays at the nodes:
+    it lags by ``f_L1 delay`` cycles plus the half cycle of the reflection (:mod:`.reflections`)."""
+    return _polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(excess_delay_s))
 
 
 def fit_piece(
@@ -174,20 +200,13 @@ def fit_piece(
     amplitude: float,
     rays: list[Ray] | None = None,
 ) -> SignalPiece:
-    """The polynomials of one piece through ``tau`` and ``phi`` at the nodes ``node_x``; each
-    reflected ray's carrier lags by ``f_L1 delay`` cycles plus the half cycle of the reflection
-    (:mod:`.reflections`)."""
-    t_first, t_last = n0 / sample_rate_hz, (n1 - 1) / sample_rate_hz
-    t_mid, half = 0.5 * (t_first + t_last), max(0.5 * (t_last - t_first), 0.5 / sample_rate_hz)
-    t_nodes = t_mid + half * node_x
-    phase_int = float(np.round(phi_cycles[len(phi_cycles) // 2]))
-    phase_coef = _polyfit(node_x, phi_cycles - phase_int)
-    chip_coef = _polyfit(node_x, CA_CHIP_RATE_HZ * (t_nodes - tau_s))
-    reflections = tuple(
-        (r.relative_amplitude, _polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(r.excess_delay_s)))
-        for r in (rays or [])
-    )
-    return SignalPiece(prn, antenna, n0, n1, t_mid, half, phase_int, phase_coef, chip_coef, float(amplitude), reflections)
+    """The polynomials of one piece through ``tau`` and ``phi`` at the nodes ``node_x``
+    (:func:`fit_pieces`), with each reflected ray's (:func:`ray_phase_coef`)."""
+    t_mid, half = (float(v) for v in piece_span(np.int64(n0), np.int64(n1), sample_rate_hz))
+    phase_int, phase_coef, chip_coef = fit_pieces(node_x, t_mid + half * node_x, tau_s, phi_cycles)
+    reflections = tuple((r.relative_amplitude, ray_phase_coef(node_x, r.excess_delay_s)) for r in (rays or []))
+    return SignalPiece(prn, antenna, n0, n1, t_mid, half, float(phase_int), phase_coef, chip_coef, float(amplitude),
+                       reflections)
 
 
 class NavBits:

@@ -43,23 +43,41 @@ def truth_grid(n_samples: int, sample_rate_hz: float, step_s: float) -> Array:
     return np.arange(int(np.floor(last / step_s + 1e-9)) + 1, dtype=np.float64) * step_s
 
 
-def _piece_values(pieces: list[SignalPiece], t_rel: Array, sample_rate_hz: float) -> dict[str, Array]:
-    """Evaluate one (antenna, PRN)'s pieces on ``t_rel`` (each time from the piece holding it)."""
-    starts = np.array([p.n0 for p in pieces]) / sample_rate_hz
-    which = np.clip(np.searchsorted(starts, t_rel, side="right") - 1, 0, len(pieces) - 1)
-    out = {k: np.empty(len(t_rel)) for k in ("phase_int", "phase_frac", "doppler", "rate", "chips", "amp")}
-    for i, p in enumerate(pieces):
-        m = which == i
-        if not np.any(m):
-            continue
-        t = t_rel[m]
-        out["phase_int"][m] = p.phase_int_cycles
-        out["phase_frac"][m] = p.carrier_phase_cycles(t) - p.phase_int_cycles
-        out["doppler"][m] = p.doppler_hz(t)
-        out["rate"][m] = p.doppler_rate_hz_s(t)
-        out["chips"][m] = p.chips(t)
-        out["amp"][m] = p.amplitude
-    return out
+def _horner(coef: Array, x: Array) -> Array:
+    """``numpy.polyval`` with a polynomial per point (``coef`` ``(..., degree + 1)`` at ``x`` ``(...)``):
+    the same operations in the same order, so the same values bit for bit."""
+    y = np.zeros_like(x)
+    for j in range(coef.shape[-1]):
+        y = y * x + coef[..., j]
+    return y
+
+
+def _piece_values(pieces: list[list[SignalPiece]], t_rel: Array, sample_rate_hz: float) -> dict[str, Array]:
+    """Evaluate each (antenna, PRN)'s pieces on ``t_rel``, each time from the piece holding it, all
+    at once: ``(len(pieces), len(t_rel))`` per quantity, bit for bit :class:`SignalPiece`'s methods
+    (``numpy.polyder``'s coefficients, ``numpy.polyval``'s Horner steps)."""
+    flat = [p for pcs in pieces for p in pcs]
+    first = np.cumsum([0] + [len(pcs) for pcs in pieces[:-1]])
+    which = np.stack([
+        f + np.clip(np.searchsorted(np.array([p.n0 for p in pcs]) / sample_rate_hz, t_rel, side="right") - 1,
+                    0, len(pcs) - 1)
+        for f, pcs in zip(first, pieces, strict=True)
+    ])
+    t_mid, half = (np.array([getattr(p, k) for p in flat])[which] for k in ("t_mid_s", "half_s"))
+    phase_int, amp = (np.array([getattr(p, k) for p in flat])[which] for k in ("phase_int_cycles", "amplitude"))
+    phase_coef, chip_coef = (np.array([getattr(p, k) for p in flat])[which] for k in ("phase_coef", "chip_coef"))
+    n = phase_coef.shape[-1] - 1
+    d1 = phase_coef[..., :-1] * np.arange(n, 0, -1)
+    d2 = d1[..., :-1] * np.arange(n - 1, 0, -1)
+    x = (t_rel - t_mid) / half
+    return {
+        "phase_int": phase_int,
+        "phase_frac": (phase_int + _horner(phase_coef, x)) - phase_int,
+        "doppler": _horner(d1, x) / half,
+        "rate": _horner(d2, x) / half**2,
+        "chips": _horner(chip_coef, x),
+        "amp": amp,
+    }
 
 
 def burst_truth(
@@ -74,7 +92,8 @@ def burst_truth(
     by_key: dict[tuple[int, int], list[SignalPiece]] = {}
     for p in burst.pieces:
         by_key.setdefault((p.antenna, p.prn), []).append(p)
-    values = {key: _piece_values(pcs, t_rel, fs) for key, pcs in by_key.items()}
+    stacked = _piece_values(list(by_key.values()), t_rel, fs)
+    values = {key: {k: v[i] for k, v in stacked.items()} for i, key in enumerate(by_key)}
     track_cls = msg_type(SAT_TRACK)
     tracks = []
     for (a, prn), info in sorted(burst.info.items(), key=lambda kv: (kv[0][0], kv[0][1])):
