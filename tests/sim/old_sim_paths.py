@@ -7,16 +7,21 @@ samples, same bag bytes).
 * :func:`synthesize`: one satellite-antenna piece at a time, numpy temporaries over the samples;
 * :func:`band_limit`: the Butterworth band-pass by a length-n FFT (n = 130279 is prime: Bluestein);
 * :func:`rigid_body_derivative`: the truth dynamics' derivative with ``numpy.cross`` (and
-  ``numpy.polyfit`` itself for the pieces' polynomials).
+  ``numpy.polyfit`` itself for the pieces' polynomials);
+* :func:`geometry_burst`: ``SignalGeometry.burst`` fitting one piece at a time with ``numpy.polyfit``;
+* :func:`piece_values`: the truth pieces evaluated one (antenna, PRN) and one piece at a time
+  with :class:`SignalPiece`'s own methods.
 """
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.constants import CA_CODE_LENGTH
+from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ, CA_CODE_LENGTH, F_L1_HZ
 from spin_att_nodes.gnss.codes import ca_code_table
-from spin_att_nodes.sim.ifgen import MS_PER_BIT, REFLECTION_GRID, NavBits, SignalPiece
+from spin_att_nodes.sim import antennas as ant
+from spin_att_nodes.sim.geometry import BurstSignals, SignalGeometry, TrackInfo
+from spin_att_nodes.sim.ifgen import MS_PER_BIT, POLY_DEGREE, REFLECTION_GRID, NavBits, SignalPiece, amplitude_for_cn0
 
 Array = NDArray[np.float64]
 
@@ -123,3 +128,68 @@ def rigid_body_derivative(y: Array, inertia_kg_m2: Array, dissipation_kg_m2_s: f
     omega_dot = (-np.cross(omega, h) + tau) / inertia_kg_m2
     q_dot = 0.5 * quat.multiply(q, np.concatenate([omega, [0.0]]))
     return np.concatenate([q_dot, omega_dot])
+
+
+def fit_piece(prn: int, antenna: int, n0: int, n1: int, fs: float, node_x: Array, tau_s: Array, phi_cycles: Array,
+              amplitude: float, rays: list[tuple[float, Array]]) -> SignalPiece:
+    """One piece's polynomials by ``numpy.polyfit``; ``rays`` as (relative amplitude, excess delay s)."""
+    t_first, t_last = n0 / fs, (n1 - 1) / fs
+    t_mid, half = 0.5 * (t_first + t_last), max(0.5 * (t_last - t_first), 0.5 / fs)
+    t_nodes = t_mid + half * node_x
+    phase_int = float(np.round(phi_cycles[len(phi_cycles) // 2]))
+    phase_coef = np.polyfit(node_x, phi_cycles - phase_int, POLY_DEGREE)
+    chip_coef = np.polyfit(node_x, CA_CHIP_RATE_HZ * (t_nodes - tau_s), POLY_DEGREE)
+    reflections = tuple((a, np.polyfit(node_x, 0.5 - F_L1_HZ * np.asarray(d), POLY_DEGREE)) for a, d in rays)
+    return SignalPiece(prn, antenna, n0, n1, t_mid, half, phase_int, phase_coef, chip_coef, float(amplitude), reflections)
+
+
+def geometry_burst(self: SignalGeometry, burst_index: int) -> BurstSignals:
+    """``SignalGeometry.burst`` as it was: one :func:`fit_piece` per piece."""
+    sc = self.scenario
+    fs = sc.front_end.sample_rate_hz
+    mid_node, mid_piece = len(self.node_x) // 2, len(self.bounds) // 2
+    cutoff_deg = sc.antennas.blockage_cutoff_deg
+    complex_samples = sc.front_end.encoding == "complex"
+    pieces: list[SignalPiece] = []
+    info: dict[tuple[int, int], TrackInfo] = {}
+    los: dict[int, Array] = {}
+    for (a, prn), tau in self.tau_s.items():
+        if not self.above_limb[prn][burst_index]:
+            continue
+        los[prn] = self.los_eci[prn][burst_index]
+        off_deg = np.degrees(self.off_rad[(a, prn)][burst_index, :, mid_node])
+        cn0 = sc.front_end.cn0_boresight_dbhz + ant.gain_db(np.radians(off_deg), sc.antennas.gain_rolloff_db_at_90_deg)
+        amp = np.where(off_deg > cutoff_deg, 0.0, amplitude_for_cn0(cn0, fs, complex_samples))
+        phi = self.phi_cycles[(a, prn)][burst_index]
+        for i, (n0, n1) in enumerate(self.bounds):
+            rays = [(float(rel[burst_index, i, mid_node]), path[burst_index, i] / C_M_S)
+                    for rel, path in self.rays[(a, prn)] if rel[burst_index, i, mid_node] > 0.0]
+            pieces.append(fit_piece(prn, a, n0, n1, fs, self.node_x, tau[burst_index, i], phi[i], float(amp[i]), rays))
+        blocked = bool(off_deg[mid_piece] > cutoff_deg)
+        reason = (f"blocked by the body: {off_deg[mid_piece]:.1f} deg off boresight > cutoff "
+                  f"{cutoff_deg:g} deg") if blocked else ""
+        info[(a, prn)] = TrackInfo(not blocked, reason, float(off_deg[mid_piece]), float(cn0[mid_piece]))
+    stamp_ns = self.start_ns + round(self.offsets_s[burst_index] * 1000.0) * 1_000_000
+    return BurstSignals(burst_index, stamp_ns, self.offsets_s[burst_index], self.n_samples, pieces, info, los)
+
+
+def _one_key_values(pieces: list[SignalPiece], t_rel: Array, sample_rate_hz: float) -> dict[str, Array]:
+    starts = np.array([p.n0 for p in pieces]) / sample_rate_hz
+    which = np.clip(np.searchsorted(starts, t_rel, side="right") - 1, 0, len(pieces) - 1)
+    out = {k: np.empty(len(t_rel)) for k in ("phase_int", "phase_frac", "doppler", "rate", "chips", "amp")}
+    for i, p in enumerate(pieces):
+        m = which == i
+        t = t_rel[m]
+        out["phase_int"][m] = p.phase_int_cycles
+        out["phase_frac"][m] = p.carrier_phase_cycles(t) - p.phase_int_cycles
+        out["doppler"][m] = p.doppler_hz(t)
+        out["rate"][m] = p.doppler_rate_hz_s(t)
+        out["chips"][m] = p.chips(t)
+        out["amp"][m] = p.amplitude
+    return out
+
+
+def piece_values(pieces: list[list[SignalPiece]], t_rel: Array, sample_rate_hz: float) -> dict[str, Array]:
+    """The truth's piece values one (antenna, PRN) and one piece at a time, stacked."""
+    each = [_one_key_values(pcs, t_rel, sample_rate_hz) for pcs in pieces]
+    return {k: np.stack([v[k] for v in each]) for k in each[0]}

@@ -1,6 +1,8 @@
-"""The fast IF synthesis and RF-chain filter (sim/ifgen.py, issue 14) against the old code path
-kept in :mod:`old_sim_paths`: the same samples to rounding, the same quantised samples, and the
-same bag, byte for byte.
+"""The fast IF synthesis and RF-chain filter (sim/ifgen.py, issue 14), the pieces' polynomials
+fitted for all bursts at once (sim/geometry.py) and the truth evaluated for all pieces of a burst
+at once (sim/truth.py) against the old code paths kept in :mod:`old_sim_paths`: the same samples
+to rounding, the same quantised samples, the same polynomials and truth bit for bit, and the same
+bag, byte for byte.
 
 Tolerance: the unquantised samples agree to 1e-12 (they differ by a few 1e-16): the kernels
 interpolate the reflections' gain and phase directly, where the old path interpolated them into
@@ -11,6 +13,7 @@ such a change only for a sample within ~1e-15 of a threshold, so the bags are id
 """
 from __future__ import annotations
 
+import dataclasses
 import glob
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -21,7 +24,7 @@ import pytest
 from mcap.reader import make_reader
 
 from spin_att_nodes.io.convert import gps_s_to_ns
-from spin_att_nodes.sim import ifgen, rigid_body, simulate
+from spin_att_nodes.sim import ifgen, rigid_body, simulate, truth
 from spin_att_nodes.sim.geometry import BurstSignals, SignalGeometry
 from spin_att_nodes.sim.scenario import Scenario, load_scenario
 
@@ -82,6 +85,39 @@ def test_piece_fit_and_truth_dynamics_equal_numpy_bit_for_bit() -> None:
                                       old.rigid_body_derivative(state, inertia, damping))
 
 
+def test_pieces_and_truth_equal_the_old_path_bit_for_bit() -> None:
+    sc = load_scenario().replace("window", duration_s=DURATION_S)
+    eph = simulate.select_ephemerides(sc)
+    geometry = SignalGeometry(simulate.build_flight(sc), eph, gps_s_to_ns(sc.start_gps_s), sc.burst_starts_rel_s)
+    fs = sc.front_end.sample_rate_hz
+    t_rel = truth.truth_grid(geometry.n_samples, fs, sc.truth.grid_step_s)
+    for k in range(len(sc.burst_starts_rel_s)):
+        new, ref = geometry.burst(k), old.geometry_burst(geometry, k)
+        assert new.info == ref.info and new.los_eci.keys() == ref.los_eci.keys()
+        assert any(p.reflections for p in new.pieces)
+        assert len(new.pieces) == len(ref.pieces)
+        for p, q in zip(new.pieces, ref.pieces, strict=True):
+            assert (p.prn, p.antenna, p.n0, p.n1, p.t_mid_s, p.half_s, p.phase_int_cycles, p.amplitude) == (
+                q.prn, q.antenna, q.n0, q.n1, q.t_mid_s, q.half_s, q.phase_int_cycles, q.amplitude)
+            np.testing.assert_array_equal(p.phase_coef, q.phase_coef)
+            np.testing.assert_array_equal(p.chip_coef, q.chip_coef)
+            assert [a for a, _ in p.reflections] == [a for a, _ in q.reflections]
+            for (_, c), (_, d) in zip(p.reflections, q.reflections, strict=True):
+                np.testing.assert_array_equal(c, d)
+        by_key: dict[tuple[int, int], list[ifgen.SignalPiece]] = {}
+        for p in new.pieces:
+            by_key.setdefault((p.antenna, p.prn), []).append(p)
+        # two pieces per key as well: the time grid split between them
+        halves = [[dataclasses.replace(p, n1=p.n0 + 60000), dataclasses.replace(p, n0=p.n0 + 60000,
+                                                                               phase_int_cycles=p.phase_int_cycles + 1)]
+                  for pcs in by_key.values() for p in pcs]
+        for pieces in (list(by_key.values()), halves):
+            got, want = truth._piece_values(pieces, t_rel, fs), old.piece_values(pieces, t_rel, fs)
+            assert got.keys() == want.keys()
+            for name in got:
+                np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+
+
 def _messages(bag: Path) -> list[tuple[str, int, bytes]]:
     with open(glob.glob(str(bag / "*.mcap"))[0], "rb") as f:
         return [(ch.topic, m.log_time, bytes(m.data)) for _, ch, m in make_reader(f).iter_messages(log_time_order=False)]
@@ -92,6 +128,8 @@ def test_bag_is_byte_identical_to_the_old_path(tmp_path: Path, monkeypatch: pyte
     simulate.simulate(sc, tmp_path / "fast")
     monkeypatch.setattr(simulate, "synthesize", old.synthesize)
     monkeypatch.setattr(simulate, "band_limit", old.band_limit)
+    monkeypatch.setattr(SignalGeometry, "burst", old.geometry_burst)
+    monkeypatch.setattr(truth, "_piece_values", old.piece_values)
     simulate.simulate(sc, tmp_path / "old")
     fast, ref = _messages(tmp_path / "fast"), _messages(tmp_path / "old")
     assert sum(topic == "/rf/bursts" for topic, _, _ in ref) == 3
