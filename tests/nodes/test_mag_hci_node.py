@@ -31,8 +31,11 @@ def sensor_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Any, int
     start_ns = gps_s_to_ns(sc.start_gps_s)
     path = tmp_path_factory.mktemp("mag_hci") / "bag"
     with BagWriter(path) as writer:
-        for t_ns, topic, typename, msg in _sensor_messages(sc, flight, start_ns):
-            writer.write(topic, typename, msg, gps_to_ros_ns(t_ns))
+        for t_ns, topic, typename, msg, data in _sensor_messages(sc, flight, start_ns):
+            if data is None:
+                writer.write(topic, typename, msg, gps_to_ros_ns(t_ns))
+            else:
+                writer.write_raw(topic, typename, data, gps_to_ros_ns(t_ns))
     return path, flight, start_ns
 
 

@@ -11,6 +11,8 @@ from functools import cache, lru_cache
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
+from numpy.typing import NDArray
 from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
@@ -141,3 +143,26 @@ def cdr_restamp(data: bytes | memoryview, typename: str, t_ros_ns: int) -> bytes
     out[4:8] = sec.to_bytes(4, order, signed=True)
     out[8:12] = nanosec.to_bytes(4, order, signed=False)
     return bytes(out)
+
+
+def header_float64_cdr(t_ros_ns: NDArray[np.int64], frame_id: str, values: NDArray[np.float64]) -> list[bytes]:
+    """The CDR bytes (little endian, as :func:`serialize` pads them) of messages made of a
+    ``std_msgs/Header`` and then only float64 fields (``geometry_msgs/QuaternionStamped``:
+    x, y, z, w; ``Vector3Stamped``; ``sensor_msgs/MagneticField``: the vector, then the
+    covariance), one per row of ``values`` (``(N, k)``, in field order), all at once.
+
+    The layout (OMG CDR, alignment from the start of the body): int32 sec, uint32 nanosec, uint32
+    length of ``frame_id`` with its NUL, its bytes and the NUL, zeros up to a multiple of 8, then
+    the k doubles (the body ends on a multiple of 8, so the message is already padded to 4).
+    """
+    name = frame_id.encode() + b"\x00"
+    head = b"\x00\x01\x00\x00" + bytes(8) + struct.pack("<I", len(name)) + name
+    head += bytes(-(len(head) - 4) % 8)
+    v = np.ascontiguousarray(values, dtype="<f8")
+    sec, nanosec = np.divmod(np.asarray(t_ros_ns, dtype=np.int64), 1_000_000_000)
+    rows = np.empty((len(v), len(head) + v.shape[1] * 8), dtype=np.uint8)
+    rows[:, :len(head)] = np.frombuffer(head, dtype=np.uint8)
+    rows[:, 4:8] = sec.astype("<i4").view(np.uint8).reshape(-1, 4)
+    rows[:, 8:12] = nanosec.astype("<u4").view(np.uint8).reshape(-1, 4)
+    rows[:, len(head):] = v.view(np.uint8).reshape(len(v), -1)
+    return [r.tobytes() for r in rows]

@@ -63,7 +63,7 @@ from spin_att_nodes.io.bag import BagWriter, read_custom_data
 from spin_att_nodes.io.convert import ephemeris_to_msg, gps_s_to_ns, receiver_state_to_msg, rf_burst_to_msg
 from spin_att_nodes.io.gpstime import TIME_BASE_KEY, leap_seconds_for
 from spin_att_nodes.io.gpstime import gps_to_ros_ns as log_ns
-from spin_att_nodes.io.typestore import header, msg_type
+from spin_att_nodes.io.typestore import header, header_float64_cdr, msg_type
 from spin_att_nodes.pipeline.frames import FramesStage
 from spin_att_nodes.sim.clock import ClockModel
 from spin_att_nodes.sim.geometry import BurstSignals, Flight, SignalGeometry
@@ -73,7 +73,7 @@ from spin_att_nodes.sim.rigid_body import MisalignedBody, RigidBodyTruth, initia
 from spin_att_nodes.sim.scenario import Scenario, ScenarioError, load_scenario
 from spin_att_nodes.sim.sensors import hci_crossings, magnetometer, receiver_states, sample_times
 from spin_att_nodes.sim.trajectory import Trajectory
-from spin_att_nodes.sim.truth import attitude_msgs, burst_truth, line_bias_msg
+from spin_att_nodes.sim.truth import SensorMessage, attitude_msgs, burst_truth, line_bias_msg
 from spin_att_nodes.sim.world import World, draw_world
 
 T = TypeVar("T")
@@ -175,31 +175,32 @@ def _identity(items: Iterable[T], total: int, desc: str) -> Iterable[T]:
     return items
 
 
-def _sensor_messages(sc: Scenario, flight: Flight, start_ns: int) -> list[tuple[int, str, str, Any]]:
-    """Every non-RF, non-track message of the window as (log_ns, topic, typename, msg)."""
+def _sensor_messages(sc: Scenario, flight: Flight, start_ns: int) -> list[SensorMessage]:
+    """Every non-RF, non-track message of the window as ``(log_ns, topic, typename, msg, cdr)``
+    (:data:`.truth.SensorMessage`; the many fixed-layout ones as CDR bytes alone)."""
     def t_ns(t_s: float) -> int:
         return start_ns + gps_s_to_ns(float(t_s))
 
-    out: list[tuple[int, str, str, Any]] = []
+    out: list[SensorMessage] = []
     rs = receiver_states(flight, sc.secondary_receiver, sc.window.duration_s, rng_for(sc.seed, "receiver"))
     for i, t in enumerate(rs.t_s):
         out.append((t_ns(t), "/nav/receiver_state", "spin_att_msgs/msg/ReceiverState", receiver_state_to_msg(
             t_ns(t), rs.position_ecef_m[i], rs.velocity_ecef_m_s[i], rs.clock_bias_s[i], rs.clock_drift_s_s[i],
-            rs.position_covariance_m2, rs.velocity_covariance_m2_s2)))
+            rs.position_covariance_m2, rs.velocity_covariance_m2_s2), None))
     mag = magnetometer(flight, sc.magnetometer, sc.window.duration_s, sc.start_gps_s, rng_for(sc.seed, "mag"))
-    mag_cls, vec_cls = msg_type("sensor_msgs/msg/MagneticField"), msg_type("geometry_msgs/msg/Vector3")
     cov = mag.covariance_t2.reshape(-1).astype(float)
-    for t, b in zip(mag.t_s, mag.field_body_t, strict=True):
-        out.append((t_ns(t), "/mag/field", "sensor_msgs/msg/MagneticField", mag_cls(
-            header=header(t_ns(t), "body"), magnetic_field=vec_cls(x=float(b[0]), y=float(b[1]), z=float(b[2])),
-            magnetic_field_covariance=cov)))
+    mag_ns = [t_ns(t) for t in mag.t_s]
+    values = np.hstack([mag.field_body_t, np.broadcast_to(cov, (len(mag_ns), len(cov)))])
+    mag_cdr = header_float64_cdr(np.array([log_ns(t) for t in mag_ns], dtype=np.int64), "body", values)
+    out.extend((t, "/mag/field", "sensor_msgs/msg/MagneticField", None, data)
+               for t, data in zip(mag_ns, mag_cdr, strict=True))
     hci = hci_crossings(flight, sc.window.duration_s, rng_for(sc.seed, "hci"))
     hci_cls = msg_type("spin_att_msgs/msg/HorizonCrossing")
     bore = np.asarray(sc.hci.boresight_body, dtype=float) / np.linalg.norm(sc.hci.boresight_body)
     for t, falling in zip(hci.t_s, hci.space_to_earth, strict=True):
         out.append((t_ns(t), "/hci/crossings", "spin_att_msgs/msg/HorizonCrossing", hci_cls(
             header=header(t_ns(t), "body"), sensor_id=sc.hci.sensor_id, edge=0 if falling else 1,
-            boresight_body=bore, timing_sigma_s=sc.hci.timing_sigma_s)))
+            boresight_body=bore, timing_sigma_s=sc.hci.timing_sigma_s), None))
     t_att = sample_times(sc.window.duration_s, sc.truth.attitude_rate_hz, include_end=True)
     q, w = flight.attitude(t_att)
     out.extend(attitude_msgs([t_ns(t) for t in t_att], q, w))
@@ -231,8 +232,11 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
     next_small = 0
     frames = FramesStage()
 
-    def write(topic: str, typename: str, msg: Any, log_time_ns: int) -> None:
-        bag.write(topic, typename, msg, log_time_ns)
+    def write(topic: str, typename: str, msg: Any, log_time_ns: int, data: bytes | None = None) -> None:
+        if data is None:
+            bag.write(topic, typename, msg, log_time_ns)
+        else:
+            bag.write_raw(topic, typename, data, log_time_ns)
         if topic in frames.input_topics:
             for out in frames.on_message(topic, msg, log_time_ns):
                 bag.write(out.topic, out.typename, out.msg, out.log_time_ns)
@@ -273,8 +277,8 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
                 burst, samples = queue.popleft()
                 fill()
                 while next_small < len(small) and small[next_small][0] <= burst.stamp_ns:
-                    t, topic, typename, msg = small[next_small]
-                    write(topic, typename, msg, log_ns(t))
+                    t, topic, typename, msg, data = small[next_small]
+                    write(topic, typename, msg, log_ns(t), data)
                     next_small += 1
                 tracks, diffs = burst_truth(sc, burst, nav_bits, baseline_true)
                 write("/rf/bursts", "spin_att_msgs/msg/RfBurst", rf_burst_to_msg(
@@ -288,8 +292,8 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
         finally:
             for _, samples in queue:
                 samples.cancel()
-            for t, topic, typename, msg in small[next_small:]:
-                write(topic, typename, msg, log_ns(t))
+            for t, topic, typename, msg, data in small[next_small:]:
+                write(topic, typename, msg, log_ns(t), data)
         return dict(bag.counts)
 
 

@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CODE_LENGTH, LAMBDA_L1_M
-from spin_att_nodes.io.typestore import header, msg_type
+from spin_att_nodes.io.gpstime import gps_to_ros_ns
+from spin_att_nodes.io.typestore import header, header_float64_cdr, msg_type, ros_header
 from spin_att_nodes.sim.geometry import BurstSignals
 from spin_att_nodes.sim.ifgen import NavBits, SignalPiece, bit_index
 from spin_att_nodes.sim.scenario import Scenario
@@ -34,6 +35,8 @@ QUATERNION_STAMPED = "geometry_msgs/msg/QuaternionStamped"
 VECTOR3_STAMPED = "geometry_msgs/msg/Vector3Stamped"
 FLOAT64 = "std_msgs/msg/Float64"
 STATUS_TRACKED = 0
+SensorMessage = tuple[int, str, str, Any, bytes | None]
+"""``(log time GPS ns, topic, typename, message or None, its CDR bytes or None)``: at least one given."""
 STATUS_NOT_DETECTED = 2
 
 
@@ -150,16 +153,20 @@ def burst_truth(
     return tracks, diffs
 
 
-def attitude_msgs(t_ns: list[int], q: Array, omega_body: Array) -> list[tuple[int, str, str, Any]]:
-    """/truth/attitude and /truth/angular_velocity as ``(log_ns, topic, typename, msg)``."""
+def attitude_msgs(t_ns: list[int], q: Array, omega_body: Array) -> list[SensorMessage]:
+    """/truth/attitude and /truth/angular_velocity as ``(log_ns, topic, typename, msg, cdr)``
+    (GPS times ``t_ns``): the attitude with its message (the frames stage reads it), the angular
+    velocity as CDR bytes alone."""
     q_cls, qs_cls = msg_type("geometry_msgs/msg/Quaternion"), msg_type(QUATERNION_STAMPED)
-    v_cls, vs_cls = msg_type("geometry_msgs/msg/Vector3"), msg_type(VECTOR3_STAMPED)
-    out = []
-    for t, qi, wi in zip(t_ns, q, omega_body, strict=True):
+    t_ros = np.array([gps_to_ros_ns(t) for t in t_ns], dtype=np.int64)
+    q_cdr = header_float64_cdr(t_ros, "eci", q)
+    w_cdr = header_float64_cdr(t_ros, "body", omega_body)
+    out: list[SensorMessage] = []
+    for t, t_r, qi, q_data, w_data in zip(t_ns, t_ros, q, q_cdr, w_cdr, strict=True):
         out.append((t, "/truth/attitude", QUATERNION_STAMPED, qs_cls(
-            header=header(t, "eci"), quaternion=q_cls(x=float(qi[0]), y=float(qi[1]), z=float(qi[2]), w=float(qi[3])))))
-        out.append((t, "/truth/angular_velocity", VECTOR3_STAMPED, vs_cls(
-            header=header(t, "body"), vector=v_cls(x=float(wi[0]), y=float(wi[1]), z=float(wi[2])))))
+            header=ros_header(int(t_r), "eci"),
+            quaternion=q_cls(x=float(qi[0]), y=float(qi[1]), z=float(qi[2]), w=float(qi[3]))), q_data))
+        out.append((t, "/truth/angular_velocity", VECTOR3_STAMPED, None, w_data))
     return out
 
 
