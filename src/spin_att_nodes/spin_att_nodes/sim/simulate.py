@@ -80,7 +80,7 @@ T = TypeVar("T")
 Progress = Callable[[Iterable[Any], int, str], Iterable[Any]]
 DEFAULT_BAG = Path("bags/cache/mica_realistic_60s")
 MARGIN_S = 1.0
-LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES = 32, 64 * 2**20
+LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES = 256, 64 * 2**20
 """At most this many bursts (and this many bytes of their samples) are made ahead of the writer."""
 """The attitude, clock and orbit models extend this far beyond the window (clock bias, light time)."""
 
