@@ -166,7 +166,8 @@ class SignalGeometry:
         self.off_rad: dict[tuple[int, int], Array] = {}
         self.rays: dict[tuple[int, int], list[tuple[Array, Array]]] = {}
         """(antenna, prn) -> per reflector (relative amplitude, excess path m), each of ``shape``."""
-        self.piece_t_mid_s, self.piece_half_s = piece_span(*np.array(self.bounds).T, fs)
+        bounds = np.array(self.bounds, dtype=np.int64)
+        self.piece_t_mid_s, self.piece_half_s = piece_span(bounds[:, 0], bounds[:, 1], fs)
         t_nodes = self.piece_t_mid_s[:, None] + self.piece_half_s[:, None] * self.node_x
         self.fits: dict[tuple[int, int], tuple[Array, Array, Array]] = {}
         """(antenna, prn) -> the pieces' :func:`.ifgen.fit_pieces`, of ``(n_bursts, n_pieces)``."""

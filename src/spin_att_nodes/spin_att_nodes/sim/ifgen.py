@@ -165,7 +165,7 @@ def _polyfit(node_x: Array, y: Array) -> Array:
     return c.T.reshape(*y.shape[:-1], POLY_DEGREE + 1)
 
 
-def piece_span(n0: NDArray[np.int64], n1: NDArray[np.int64], sample_rate_hz: float) -> tuple[Array, Array]:
+def piece_span(n0: NDArray[np.int64] | int, n1: NDArray[np.int64] | int, sample_rate_hz: float) -> tuple[Array, Array]:
     """``(t_mid_s, half_s)`` of pieces over samples ``[n0, n1)``: the middle and half length of
     their first-to-last sample span (at least half a sample)."""
     t_first, t_last = np.asarray(n0) / sample_rate_hz, (np.asarray(n1) - 1) / sample_rate_hz
@@ -202,7 +202,7 @@ def fit_piece(
 ) -> SignalPiece:
     """The polynomials of one piece through ``tau`` and ``phi`` at the nodes ``node_x``
     (:func:`fit_pieces`), with each reflected ray's (:func:`ray_phase_coef`)."""
-    t_mid, half = (float(v) for v in piece_span(np.int64(n0), np.int64(n1), sample_rate_hz))
+    t_mid, half = (float(v) for v in piece_span(n0, n1, sample_rate_hz))
     phase_int, phase_coef, chip_coef = fit_pieces(node_x, t_mid + half * node_x, tau_s, phi_cycles)
     reflections = tuple((r.relative_amplitude, ray_phase_coef(node_x, r.excess_delay_s)) for r in (rays or []))
     return SignalPiece(prn, antenna, n0, n1, t_mid, half, float(phase_int), phase_coef, chip_coef, float(amplitude),
