@@ -10,8 +10,7 @@ from spin_att_nodes.attitude import diff_phase as dp
 from spin_att_nodes.gnss.ephemeris import SHIPPED_NAV_DIR, EphemerisSet, read_rinex_nav
 from spin_att_nodes.gnss.frames import geodetic_to_ecef
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.io.convert import ReceiverState
-from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage, rocket_position_ecef_m
+from spin_att_nodes.pipeline.diff_phase import DiffPhaseConfig, DiffPhaseStage
 
 LAM = 0.19
 SMALL_BAG = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
@@ -58,16 +57,6 @@ def test_single_difference_flags_the_repair() -> None:
     sd = dp.single_difference(t, np.full(4, 0.3), np.full(4, 0.01), [1, 1, 1, 1], t, np.zeros(4), np.full(4, 0.01), [-1, -1, -1, -1], LAM)
     assert sd.half_cycle_corrected
     np.testing.assert_allclose(np.mod(sd.single_diff_range_m / LAM, 1.0), 0.8)
-
-
-def test_rocket_position_interpolates_and_extrapolates() -> None:
-    def state(t: float, x: float, v: float) -> ReceiverState:
-        return ReceiverState(t, np.array([x, 0.0, 0.0]), np.array([v, 0.0, 0.0]), 0.0, 0.0, np.eye(3), np.eye(3))
-
-    states = [state(10.0, 100.0, 5.0), state(11.0, 106.0, 7.0)]
-    assert rocket_position_ecef_m(states, 10.25)[0] == pytest.approx(101.5)
-    assert rocket_position_ecef_m(states, 9.0)[0] == pytest.approx(95.0)
-    assert rocket_position_ecef_m(states, 12.0)[0] == pytest.approx(113.0)
 
 
 def test_config_errors() -> None:

@@ -95,7 +95,6 @@ mag_hci:
     hci_min_rate_rad_s: 0.05
     min_crossings: 2
     outlier_sigma: 5.0
-    position_fit_degree: 3
     position_margin_s: 2.0
     eci_epoch_gps_s: -1.0                # < 0: the first receiver state (the bag start)
     # consider terms from the default scenario's knowledge section (mica_realistic.yaml), not tuned against truth:
@@ -123,7 +122,6 @@ attitude_joint:                          # the joint GPS + magnetometer + HCI ba
     hci_min_rate_rad_s: 0.05
     min_crossings: 2
     outlier_sigma: 5.0
-    position_fit_degree: 3
     position_margin_s: 2.0
     eci_epoch_gps_s: -1.0                # < 0: the phases' eci epoch
     inertia_kg_m2: [5.2, 5.0, 1.1]       # nominal, as for attitude

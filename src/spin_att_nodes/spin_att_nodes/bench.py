@@ -9,8 +9,8 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   ``finish`` calls, measured where the stage runs: the tracker in the worker process,
   ``pipeline/pipelined.py``); ``attitude_smoother_300s``: the flight-long smoother's on the 300 s flight;
 * ``process``: the whole ``spin-att process`` command (a child process: start-up, bag reading
-  and writing included), with ``startup_s``, its time outside the run itself (interpreter,
-  imports, stage construction, exit);
+  and writing included), with ``startup_s``, its start-up before the first message (interpreter,
+  imports, stage construction, bag opening, the worker's start; from the run information);
 * ``cli_help``: ``spin-att --help``, the best of 3;
 * ``numba``: the first attitude propagation in a fresh process with an empty numba cache (cold:
   compile) and again with the cache it left (warm: load);
@@ -111,7 +111,7 @@ def time_process(bag: Path, out: Path, params: Path | None, label: str) -> tuple
     """``spin-att process`` over ``bag`` as a child process (start-up included); returns each
     stage's timing (with its batches, read back from ``out``), the result and the CPU s.
 
-    The result's ``wall_s`` is the command's; ``startup_s`` is what it spent outside the run.
+    The result's ``wall_s`` is the command's; ``startup_s`` its start-up before the first message.
     """
     cmd = [sys.executable, "-m", "spin_att_nodes.cli", "process", str(bag), str(out)]
     cmd += ["--params", str(params)] if params else []
@@ -124,7 +124,6 @@ def time_process(bag: Path, out: Path, params: Path | None, label: str) -> tuple
     if run.returncode != 0 or info is None:
         raise RuntimeError(f"bench: spin-att process failed (status {run.returncode}): {run.stderr.strip()[-500:]}")
     result = ProcessResult(**{k: v for k, v in info.items() if k in ProcessResult.__dataclass_fields__})
-    result.startup_s = wall_s - result.wall_s  # type: ignore[attr-defined]
     result.wall_s = wall_s
     stages = [StageTiming(name, result.stage_wall_s[name], result.stage_cpu_s[name]) for name in result.stages]
     with BagReader(out) as reader:
@@ -312,7 +311,7 @@ def format_results(results: dict[str, Any]) -> str:
             note = (f"{r['batches']} batches, {r['mean_s_per_batch']:.2f} s/batch, "
                     f"{r['mean_restarts']:.1f} restarts/batch, {r['converged']} converged")
         if "startup_s" in r:
-            note = f"start-up and exit {r['startup_s']:.2f} s"
+            note = f"start-up {r['startup_s']:.2f} s before the first message"
         if "ratio_to_process" in r:
             note = f"{r['ratio_to_process']:.2f}x the realtime factor of process"
         if "ratio_to_60s" in r:

@@ -78,6 +78,7 @@ from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.earth.horizon import azimuth_rad, earth_angular_radius_rad
 from spin_att_nodes.earth.magfield import field_eci_t
 from spin_att_nodes.gnss.frames import ecef_to_eci
+from spin_att_nodes.gnss.receiver_path import ReceiverPath
 
 Array = NDArray[np.float64]
 N_STATE = 6
@@ -355,40 +356,12 @@ class MagHciSolution:
     status_reason: str
 
 
-@dataclass(frozen=True)
-class PositionFit:
-    """Least-squares polynomial of the rocket's ECEF position over one batch (smooths the
-    secondary receiver's white position noise)."""
-
-    t_ref_gps_s: float
-    coefficients: Array
-    """(degree + 1, 3), highest power first, in (t - t_ref) seconds."""
-
-    def ecef_m(self, t_rel_s: Array) -> Array:
-        """ECEF positions at ``t_ref + t_rel_s``, (N, 3) m."""
-        t = np.asarray(t_rel_s, dtype=float)
-        return np.stack([np.polyval(self.coefficients[:, i], t) for i in range(3)], axis=-1)
-
-
-def fit_positions(t_rel_s: Array, position_ecef_m: Array, t_ref_gps_s: float, degree: int) -> PositionFit:
-    """Fit the receiver positions (times relative to ``t_ref_gps_s``) with a polynomial of at
-    most ``degree`` (fewer states: lower degree).
-
-    Raises:
-        MagHciError: no receiver state.
-    """
-    if t_rel_s.size == 0:
-        raise MagHciError("no /nav/receiver_state near the batch: the rocket position is unknown")
-    deg = min(degree, t_rel_s.size - 1)
-    coeffs = np.polyfit(t_rel_s, position_ecef_m, deg) if deg > 0 else position_ecef_m.mean(axis=0, keepdims=True)
-    return PositionFit(t_ref_gps_s, np.asarray(coeffs).reshape(deg + 1, 3))
-
-
 def build_mag_model(
-    t_rel_s: Array, field_body_t: Array, positions: PositionFit, eci_epoch_gps_s: float,
+    t_rel_s: Array, field_body_t: Array, path: ReceiverPath, t_ref_gps_s: float, eci_epoch_gps_s: float,
     noise_sigma_t: float, bias_sigma_t: float, bin_s: float, model_sigma_t: float,
 ) -> MagModel:
-    """Magnetometer rows of one batch: samples averaged in ``bin_s`` bins, IGRF at the rocket.
+    """Magnetometer rows of one batch (times ``t_rel_s`` after ``t_ref_gps_s``): samples averaged
+    in ``bin_s`` bins, IGRF at the rocket (on the receiver's ``path``).
 
     Averaging ``n`` samples divides the white noise by ``sqrt(n)``; ``model_sigma_t`` is added in
     quadrature to every bin: the error of the model itself per bin (unmodelled torques such as
@@ -405,7 +378,7 @@ def build_mag_model(
     b_bin = cast(Array, np.stack([np.bincount(inverse, weights=field_body_t[:, i], minlength=bins.size) for i in range(3)], -1))
     b_bin /= counts[:, None]
     b_eci = (
-        field_eci_t(positions.ecef_m(t_bin), positions.t_ref_gps_s + t_bin, eci_epoch_gps_s)
+        field_eci_t(path.position_ecef_m_at(t_ref_gps_s + t_bin), t_ref_gps_s + t_bin, eci_epoch_gps_s)
         if t_bin.size else np.zeros((0, 3))
     )
     return MagModel(t_bin, b_bin, b_eci, np.sqrt(noise_sigma_t**2 / counts + model_sigma_t**2), bias_sigma_t)
@@ -413,10 +386,11 @@ def build_mag_model(
 
 def build_hci_model(
     t_rel_s: Array, boresight_body: Array, edge: NDArray[np.int64], timing_sigma_s: Array,
-    positions: PositionFit, eci_epoch_gps_s: float, horizon_altitude_m: float, min_rate_rad_s: float,
+    path: ReceiverPath, t_ref_gps_s: float, eci_epoch_gps_s: float, horizon_altitude_m: float, min_rate_rad_s: float,
 ) -> HciModel:
-    """HCI rows of one batch: the rocket's eci position at each crossing from the fit."""
-    r_eci = ecef_to_eci(positions.ecef_m(t_rel_s), positions.t_ref_gps_s + t_rel_s, eci_epoch_gps_s)
+    """HCI rows of one batch (times ``t_rel_s`` after ``t_ref_gps_s``): the rocket's eci position
+    at each crossing, on the receiver's ``path``."""
+    r_eci = ecef_to_eci(path.position_ecef_m_at(t_ref_gps_s + t_rel_s), t_ref_gps_s + t_rel_s, eci_epoch_gps_s)
     return HciModel(t_rel_s, boresight_body, r_eci.reshape(-1, 3), edge, timing_sigma_s, horizon_altitude_m, min_rate_rad_s)
 
 

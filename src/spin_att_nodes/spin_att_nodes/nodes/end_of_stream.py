@@ -4,6 +4,7 @@ node downstream ends its input once every upstream marker arrived and as many me
 each topic as the markers announce (or, after a timeout, with the shortfall logged)."""
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -62,7 +63,8 @@ class EndWatch:
     """Subscribes a node to its upstream end markers and fires ``on_complete`` exactly once.
 
     ``count(topic)`` must be called for every data message. After every marker arrived, a timer
-    gives up on missing messages when nothing arrived for ``timeout_s`` (logged as an error).
+    gives up on missing messages when nothing arrived for ``timeout_s`` (logged as an error);
+    arrivals are timed on the monotonic clock (a ROS clock read costs 40 us, per message).
     """
 
     def __init__(
@@ -78,7 +80,7 @@ class EndWatch:
         self.timeout_s = timeout_s
         self.fired = False
         self._on_complete = on_complete
-        self._last_arrival_ns = node.get_clock().now().nanoseconds
+        self._last_arrival_ns = time.monotonic_ns()
         end_cls = ros_type(END_TYPE)
         self._subs = [
             node.create_subscription(end_cls, end_topic(name), self._on_marker, qos_for(end_topic(name)))
@@ -89,12 +91,12 @@ class EndWatch:
     def count(self, topic: str) -> None:
         """A data message arrived on ``topic``."""
         self.tracker.count(topic)
-        self._last_arrival_ns = self.node.get_clock().now().nanoseconds
+        self._last_arrival_ns = time.monotonic_ns()
         self._check()
 
     def _on_marker(self, msg: Any) -> None:
         self.tracker.marker(msg)
-        self._last_arrival_ns = self.node.get_clock().now().nanoseconds
+        self._last_arrival_ns = time.monotonic_ns()
         self._check()
 
     def _check(self) -> None:
@@ -104,7 +106,7 @@ class EndWatch:
     def _on_timer(self) -> None:
         if self.fired or not self.tracker.markers_in():
             return
-        idle_s = (self.node.get_clock().now().nanoseconds - self._last_arrival_ns) * 1e-9
+        idle_s = (time.monotonic_ns() - self._last_arrival_ns) * 1e-9
         if idle_s >= self.timeout_s:
             self.node.get_logger().error(
                 f"end of stream with messages missing after {self.timeout_s} s: {self.tracker.missing()}"

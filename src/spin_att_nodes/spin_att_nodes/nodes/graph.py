@@ -6,7 +6,9 @@ the user's parameter file (``--params-file``) plus a generated one that sets wha
 
 * ``replay``: ``bag``, the ``topics`` record or a stage takes, and ``wait_for_subscribers`` with
   every topic's number of subscribers (``topic=N``: the stages taking it, plus record), so no
-  node misses the first messages;
+  node misses the first messages; ``publish_clock`` false: every log time a node needs comes on
+  ``/replay/log_times`` and every stage output has a header stamp, so ``/clock`` (one message per
+  log time, to record) would be 17 000 publications and callbacks for nothing on the 60 s flight;
 * ``record``: ``output``, the ``topics`` to record (input topics, less ``/rf/bursts`` with
   ``drop_raw`` and less what the stages produce, plus every stage output) and
   ``expect_end_from`` (replay and every stage): the bag is finalized once every
@@ -39,6 +41,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.io.typestore import cdr_stamp_ns
 from spin_att_nodes.nodes.base import StageNode, new_executor
 from spin_att_nodes.nodes.orphan import PARENT_ENV
 from spin_att_nodes.nodes.qos import qos_for
@@ -53,6 +56,8 @@ from spin_att_nodes.rosenv import reserve_domain_id, ros_env, workspace_install
 
 STARTUP_TIMEOUT_S = 60.0
 """How long the nodes may take to start and subscribe before the run is abandoned."""
+FAILURE_POLL_S = 0.1
+"""How often the run checks for a node that exited with an error."""
 STOP_TIMEOUT_S = 15.0
 """After Ctrl-C or a failure: how long a node may take to exit on SIGINT (then SIGTERM, SIGKILL)."""
 
@@ -136,6 +141,7 @@ class GraphPlan:
             SOURCE: {"ros__parameters": {
                 "bag": str(self.in_bag), "topics": self.replayed_topics(),
                 "wait_for_subscribers": self.replay_waits_for(), "allow_partial": self.allow_partial,
+                "publish_clock": False,
             }},
             SINK: {"ros__parameters": {
                 "output": str(self.out_bag), "topics": self.recorded_topics(),
@@ -174,6 +180,7 @@ class _Monitor:
 
     Progress = the least flight time reached by any stage: the latest stamp on each stage's
     main output (its ``*/batch`` topic if it has one), the bag end once its end marker is out.
+    The outputs come raw, their stamps read from the CDR bytes (no message object per message).
     """
 
     def __init__(self, node: Node, plan: GraphPlan, progress: Callable[[int, int, int], Any] | None) -> None:
@@ -188,19 +195,19 @@ class _Monitor:
             outputs = sorted(stage.output_topics, key=lambda t: (not t.endswith("/batch"), t))
             if outputs:
                 topic = outputs[0]
-                node.create_subscription(ros_type(stage.output_topics[topic]), topic, self._on_output(name),
-                                         qos_for(topic))
+                typename = stage.output_topics[topic]
+                node.create_subscription(ros_type(typename), topic, self._on_output(name, typename),
+                                         qos_for(topic), raw=True)
 
-    def _on_output(self, name: str) -> Callable[[Any], None]:
-        def on_msg(msg: Any) -> None:
-            hdr = msg.header if hasattr(msg, "header") else msg.transforms[0].header if msg.transforms else None
-            if hdr is None:
+    def _on_output(self, name: str, typename: str) -> Callable[[bytes], None]:
+        def on_raw(data: bytes) -> None:
+            stamp_ns = cdr_stamp_ns(data, typename)
+            if stamp_ns is None:
                 return
-            stamp = hdr.stamp
-            self._reached[name] = max(self._reached[name], int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec))
+            self._reached[name] = max(self._reached[name], stamp_ns)
             self._report()
 
-        return on_msg
+        return on_raw
 
     def _on_end(self, msg: Any) -> None:
         self.ended.add(str(msg.node))
@@ -343,13 +350,17 @@ def run_processes(
     monitor = _Monitor(node, plan, progress)
 
     def spin_until(predicate: Callable[[], bool], timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
+        now = time.monotonic()
+        deadline, next_check = now + timeout_s, now
         while not predicate():
-            bad = procs.failed()
-            if bad:
-                name = next(iter(bad))
-                raise GraphError(f"node {name} exited with status {bad[name]}:\n{procs.log_tail(name)}")
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if now >= next_check:  # every 0.1 s, not per message (a waitpid per node each time)
+                next_check = now + FAILURE_POLL_S
+                bad = procs.failed()
+                if bad:
+                    name = next(iter(bad))
+                    raise GraphError(f"node {name} exited with status {bad[name]}:\n{procs.log_tail(name)}")
+            if now > deadline:
                 return False
             executor.spin_once(timeout_sec=0.05)
         return True

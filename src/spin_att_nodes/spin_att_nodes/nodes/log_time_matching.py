@@ -12,6 +12,7 @@ from typing import Any
 from rclpy.node import Node
 from rclpy.subscription_content_filter_options import ContentFilterOptions
 
+from spin_att_nodes.io.typestore import HEADER_TYPE, header_from_cdr
 from spin_att_nodes.nodes.qos import qos_for
 from spin_att_nodes.nodes.topics import log_times_topic, ros_type, topics_topic
 
@@ -125,7 +126,7 @@ class LogTimeSource:
     With ``only``, the log-time subscription is content-filtered to those topics (a DDS filter on
     ``frame_id``, order kept): replay announces every message it sends, and a stage that takes a
     few of its topics would otherwise handle all of them (17 000 callbacks per node on the 60 s
-    flight, issue 14).
+    flight, issue 14). The log times come raw and are read straight from their CDR bytes.
     """
 
     def __init__(
@@ -146,8 +147,8 @@ class LogTimeSource:
         )
         self._subs = [
             node.create_subscription(ros_type("std_msgs/msg/String"), names[0], self._on_topics, qos_for(names[0])),
-            node.create_subscription(ros_type("std_msgs/msg/Header"), names[1], self._on_time, qos_for(names[1]),
-                                     content_filter_options=filtered),
+            node.create_subscription(ros_type(HEADER_TYPE), names[1], self._on_time, qos_for(names[1]),
+                                     content_filter_options=filtered, raw=True),
         ]
 
     def data(self, topic: str, item: Any) -> None:
@@ -161,9 +162,9 @@ class LogTimeSource:
     def _on_topics(self, msg: Any) -> None:
         self._deliver(self.matcher.topics(t for t in str(msg.data).split("\n") if t))
 
-    def _on_time(self, msg: Any) -> None:
-        t_ns = int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec)
-        self._deliver(self.matcher.log_time(str(msg.frame_id), t_ns))
+    def _on_time(self, data: bytes) -> None:
+        topic, t_ns = header_from_cdr(data)  # raw: no message object per announced log time
+        self._deliver(self.matcher.log_time(topic, t_ns))
 
 
 Ready = list[tuple[str, tuple[str, bytes], int | None]]

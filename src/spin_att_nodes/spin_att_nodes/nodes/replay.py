@@ -40,7 +40,7 @@ from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from spin_att_nodes.io.bag import BagError, BagReader
-from spin_att_nodes.io.typestore import msg_type, ros_header, ros_time, serialize
+from spin_att_nodes.io.typestore import HEADER_TYPE, header_cdr, msg_type, ros_time, serialize
 from spin_att_nodes.nodes.base import GraphNode, run_node
 from spin_att_nodes.nodes.end_of_stream import publish_end
 from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes
@@ -48,7 +48,6 @@ from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
 from spin_att_nodes.nodes.topics import END_TYPE, end_topic, log_times_topic, ros_type, topics_topic
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
-HEADER_TYPE = "std_msgs/msg/Header"
 STRING_TYPE = "std_msgs/msg/String"
 
 
@@ -207,7 +206,7 @@ class ReplayNode(GraphNode):
                     if not self._publish(self._clock_pub, serialize(clock, CLOCK_TYPE)):
                         return
                     last_clock = t_ns
-                if not self._publish(self._times_pub, serialize(ros_header(t_ns, topic), HEADER_TYPE)):
+                if not self._publish(self._times_pub, header_cdr(t_ns, topic)):
                     return
                 if not self._publish(self._pubs[topic], data):
                     return

@@ -14,8 +14,8 @@ repair of :mod:`spin_att_nodes.attitude.diff_phase`, and the unit line of sight 
 phase continuity. A message that cannot be made usable (no ephemeris, no common samples) is
 still published with ``status_reason`` set and NaN line of sight, so downstream can count it.
 
-The rocket position at mid-burst is the secondary receiver's: linear interpolation between
-the bracketing states (extrapolation with the velocity of the nearest one at the ends).
+The rocket position at mid-burst is the secondary receiver's path through its navigation
+solutions (:class:`spin_att_nodes.gnss.receiver_path.ReceiverPath`, as the tracker aids with).
 ``eci`` is the frame that coincides with ECEF at ``eci_epoch_gps_s``; the default (< 0) takes
 the stamp of the first track's burst, which is the bag's start (``simulate``, ``import-if``).
 
@@ -33,6 +33,7 @@ import numpy as np
 from spin_att_nodes.attitude.diff_phase import line_of_sight_eci, single_difference
 from spin_att_nodes.constants import LAMBDA_L1_M
 from spin_att_nodes.gnss.ephemeris import EphemerisSet
+from spin_att_nodes.gnss.receiver_path import ReceiverPath
 from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
@@ -65,18 +66,6 @@ class DiffPhaseConfig:
             raise ValueError(f"baseline_body_m: must be a finite non-zero 3-vector, got {self.baseline_body_m!r}")
         if not math.isfinite(self.eci_epoch_gps_s):
             raise ValueError(f"eci_epoch_gps_s: must be finite, got {self.eci_epoch_gps_s!r}")
-
-
-def rocket_position_ecef_m(states: list[ReceiverState], t_gps_s: float) -> np.ndarray:
-    """Secondary-receiver position at ``t_gps_s`` (states in time order, at least one)."""
-    times = np.array([s.t_gps_s for s in states])
-    i = int(np.searchsorted(times, t_gps_s))
-    if 0 < i < len(states):
-        a, b = states[i - 1], states[i]
-        f = (t_gps_s - a.t_gps_s) / (b.t_gps_s - a.t_gps_s)
-        return (1.0 - f) * a.position_ecef_m + f * b.position_ecef_m
-    s = states[min(i, len(states) - 1)]
-    return s.position_ecef_m + s.velocity_ecef_m_s * (t_gps_s - s.t_gps_s)
 
 
 class DiffPhaseStage:
@@ -162,7 +151,7 @@ class DiffPhaseStage:
         los = np.full((len(pairs), 3), np.nan)
         if solve:  # every line of sight of the burst in one light-time solution
             idx, ephs, t_mid = zip(*solve, strict=True)
-            rx = [rocket_position_ecef_m(self._states, t) for t in t_mid]
+            rx = ReceiverPath.from_states(self._states).position_ecef_m_at(np.array(t_mid))
             los[list(idx)] = line_of_sight_eci(ephs, rx, t_mid, self._epoch(stamp_ns(pairs[0][1])))
         return [self._message(burst_index, prn, ta, sd, los[i], reasons[i])
                 for i, ((prn, ta, _), sd) in enumerate(zip(pairs, sds, strict=True))]

@@ -47,7 +47,8 @@ from numpy.typing import NDArray
 from spin_att_nodes.attitude import dynamics, mag_hci
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import EstimatorSettings
-from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s, receiver_state_from_msg
+from spin_att_nodes.gnss.receiver_path import ReceiverPath
+from spin_att_nodes.io.convert import ReceiverState, gps_s_to_ns, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.attitude import (
     ATTITUDE_BATCH,
@@ -81,8 +82,7 @@ class SensorParams:
     hci_min_rate_rad_s: float = field(default=0.05, metadata={"description": "floor of |d nadir angle / dt| in the time residual, rad/s"})
     min_crossings: int = field(default=2, metadata={"description": "fewer HCI crossings in a batch: not converged"})
     outlier_sigma: float = field(default=5.0, metadata={"description": "HCI crossing time residual (sigmas) above which it is rejected"})
-    position_fit_degree: int = field(default=3, metadata={"description": "polynomial degree of the receiver-position fit per batch"})
-    position_margin_s: float = field(default=2.0, metadata={"description": "receiver states this far outside the window join the fit, s"})
+    position_margin_s: float = field(default=2.0, metadata={"description": "receiver states this far outside the window join its path, s"})
     eci_epoch_gps_s: float = field(default=-1.0, metadata={"description": "eci epoch, GPS s (< 0: first receiver state; joint: the phases' epoch)"})
     # consider terms of the sensor models (attitude/mag_hci.py): the knowledge section's 1-sigmas, 0 leaves a term out
     field_model_sigma_t: float = field(default=0.0, metadata={"description": "field beyond IGRF, 1-sigma per eci axis over a batch, T"})
@@ -110,7 +110,6 @@ class SensorParams:
             ("hci_min_rate_rad_s", self.hci_min_rate_rad_s > 0.0, "> 0"),
             ("min_crossings", self.min_crossings >= 0, ">= 0"),
             ("outlier_sigma", self.outlier_sigma > 0.0, "> 0"),
-            ("position_fit_degree", 0 <= self.position_fit_degree <= 5, "in 0..5"),
             ("position_margin_s", self.position_margin_s >= 0.0, ">= 0"),
         ] + [(name, getattr(self, name) >= 0.0, ">= 0") for name in SENSOR_CONSIDER_PARAMS]
         for name, ok, what in checks:
@@ -212,7 +211,7 @@ class SensorBuffer:
         self.mag_ns: list[int] = []
         self.mag_t: list[NDArray[np.float64]] = []
         self.hci: list[tuple[int, NDArray[np.float64], int, float]] = []  # t_ns, boresight, edge, sigma
-        self.states: list[tuple[int, NDArray[np.float64]]] = []  # t_ns, ecef position
+        self.states: list[tuple[int, ReceiverState]] = []
         self.last_ns = dict.fromkeys(SENSOR_TOPICS, -1)
         self.first_state_ns: int | None = None
         self.first_mag_ns: int | None = None
@@ -237,8 +236,8 @@ class SensorBuffer:
             state = receiver_state_from_msg(msg)
             if self.first_state_ns is None:
                 self.first_state_ns = t_ns
-            if np.all(np.isfinite(state.position_ecef_m)):
-                self.states.append((t_ns, state.position_ecef_m))
+            if np.all(np.isfinite(state.position_ecef_m)) and np.all(np.isfinite(state.velocity_ecef_m_s)):
+                self.states.append((t_ns, state))
 
     def passed(self, t_ns: int) -> bool:
         """True when every sensor stream has a message stamped after ``t_ns``."""
@@ -263,14 +262,14 @@ class SensorBuffer:
         reasons: list[str] = []
         if not st:
             return None, None, ["no /nav/receiver_state in or near the window: rocket position unknown"]
-        t_st = np.array([(t - epoch_ns) * 1e-9 for t, _ in st])
-        fit = mag_hci.fit_positions(t_st, np.array([r for _, r in st]), ns_to_gps_s(epoch_ns), p.position_fit_degree)
+        path = ReceiverPath.from_states([s for _, s in st])
+        t_ref_gps_s = ns_to_gps_s(epoch_ns)
         mag = None
         sel = [i for i, t in enumerate(self.mag_ns) if t0_ns <= t <= t1_ns]
         if sel:
             t_rel = np.array([(self.mag_ns[i] - epoch_ns) * 1e-9 for i in sel])
             mag = mag_hci.build_mag_model(
-                t_rel, np.array([self.mag_t[i] for i in sel]), fit, eci_epoch_gps_s,
+                t_rel, np.array([self.mag_t[i] for i in sel]), path, t_ref_gps_s, eci_epoch_gps_s,
                 p.mag_noise_sigma_t, p.mag_bias_sigma_t, p.mag_bin_s, p.mag_model_sigma_t,
             )
         n_bins = 0 if mag is None else mag.t_rel_s.size
@@ -283,7 +282,7 @@ class SensorBuffer:
             hci = mag_hci.build_hci_model(
                 np.array([(h[0] - epoch_ns) * 1e-9 for h in cross]), np.array([h[1] for h in cross]),
                 np.array([h[2] for h in cross], dtype=np.int64), np.array([h[3] for h in cross]),
-                fit, eci_epoch_gps_s, p.hci_horizon_altitude_m, p.hci_min_rate_rad_s,
+                path, t_ref_gps_s, eci_epoch_gps_s, p.hci_horizon_altitude_m, p.hci_min_rate_rad_s,
             )
         if len(cross) < p.min_crossings:
             reasons.append(f"{len(cross)} HCI crossing(s) (< {p.min_crossings})")

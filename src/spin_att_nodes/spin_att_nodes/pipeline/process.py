@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import psutil
 import yaml
 
 from spin_att_nodes.io.bag import (
@@ -85,6 +86,10 @@ class ProcessResult:
     """Stage name -> CPU seconds of the same calls (its thread's)."""
     worker: list[str] = field(default_factory=list)
     """Stages that ran in a worker process (:mod:`.pipelined`; empty: all in one process)."""
+    startup_s: float = 0.0
+    """Wall seconds from this process's start (interpreter launch, imports, stage construction,
+    bag opening, the worker's start) to the first input message read: the start-up of
+    ``spin-att process`` (``make bench``)."""
 
     @property
     def realtime_factor(self) -> float:
@@ -261,6 +266,8 @@ def run_process(
             for item, events in items:
                 if item.error is not None:
                     raise item.error
+                if not result.startup_s:
+                    result.startup_s = time.time() - psutil.Process().create_time()
                 if not (drop_raw and item.topic == RAW_TOPIC):
                     writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
                 if item.to_worker:  # the worker says which stages here take it, and when

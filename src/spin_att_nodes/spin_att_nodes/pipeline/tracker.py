@@ -59,6 +59,7 @@ from spin_att_nodes.gnss.acquisition import acquire, detection_threshold
 from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
 from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTime, light_time_solution, satellite_state
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, eci_to_ecef, enu_rotation
+from spin_att_nodes.gnss.receiver_path import ReceiverPath
 from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, TrackResult, track_burst
 from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
@@ -602,22 +603,10 @@ class TrackerStage:
     # -- aiding ---------------------------------------------------------------------------------
 
     def _receiver_at(self, t_gps_s: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
-        """Receiver position, velocity, acceleration at ``t_gps_s`` from the bracketing states."""
+        """Receiver position, velocity, acceleration at ``t_gps_s`` (:class:`ReceiverPath`)."""
         if not self._states:
             return None
-        times = np.array([s.t_gps_s for s in self._states])
-        i = int(np.searchsorted(times, t_gps_s))
-        if len(self._states) == 1:
-            s = self._states[0]
-            dt = t_gps_s - s.t_gps_s
-            return s.position_ecef_m + s.velocity_ecef_m_s * dt, s.velocity_ecef_m_s, np.zeros(3)
-        i = min(max(i, 1), len(self._states) - 1)
-        s0, s1 = self._states[i - 1], self._states[i]
-        span = s1.t_gps_s - s0.t_gps_s
-        acc = (s1.velocity_ecef_m_s - s0.velocity_ecef_m_s) / span
-        dt = t_gps_s - s0.t_gps_s
-        pos = s0.position_ecef_m + s0.velocity_ecef_m_s * dt + 0.5 * acc * dt**2
-        return pos, s0.velocity_ecef_m_s + acc * dt, acc
+        return ReceiverPath.from_states(self._states).state_ecef(t_gps_s)
 
     def _outside_aiding(self, t0: float) -> str:
         """Why a burst at ``t0`` lies outside what aids it, or '' (aiding on).
