@@ -90,7 +90,21 @@ def test_output_holds_every_input_and_the_estimates(processed_small: Path) -> No
     assert info is not None and info["complete"] and info["aborted"] == ""
     assert info["flight_s"] == pytest.approx(10.0, abs=0.05)
     assert info["realtime_factor"] == pytest.approx(info["flight_s"] / info["wall_s"])
+    assert 0.0 < info["startup_s"] < 600.0  # the pytest process's age at the first message
     assert info["counts"] == out
+
+
+def test_seconds_since_process_start_is_the_age_of_a_fresh_process() -> None:
+    import subprocess
+    import sys
+    import time
+
+    t0 = time.monotonic()
+    out = subprocess.run([sys.executable, "-c", "import time; time.sleep(0.3); "
+                          "from spin_att_nodes.pipeline.process import seconds_since_process_start as f; print(f())"],
+                         capture_output=True, text=True, check=True).stdout
+    age_s = float(out)
+    assert 0.29 <= age_s <= time.monotonic() - t0 + 0.01  # 10 ms: clock-tick resolution
 
 
 def test_a_legacy_gps_stamp_bag_is_processed_like_its_ros_time_twin(processed_small: Path, ideal_params: Path,

@@ -7,14 +7,17 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from spin_att_nodes.attitude.smoother import ArcQuality, SmootherSolution
 from spin_att_nodes.gnss.ephemeris import Ephemeris
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
+
+if TYPE_CHECKING:  # imported where used: the smoother pulls in scipy.sparse, which the tracker,
+    # diff_phase and frames nodes (and process's start-up) would pay for (0.3 s each)
+    from spin_att_nodes.attitude.smoother import SmootherSolution
 
 NS_PER_S = 1_000_000_000
 GPS_EPHEMERIS = "spin_att_msgs/msg/GpsEphemeris"
@@ -249,6 +252,8 @@ def smoothed_solution_to_msg(sol: SmootherSolution, stream_ns: tuple[int, int], 
 def smoothed_solution_from_msg(msg: Any) -> SmootherSolution:
     """The :class:`SmootherSolution` a SmoothedSolution message holds (what
     :func:`spin_att_nodes.attitude.smoother.sample` needs to give the stream's covariance)."""
+    from spin_att_nodes.attitude.smoother import ArcQuality, SmootherSolution
+
     t0 = ns_to_gps_s(stamp_ns(msg))
     n, g = len(msg.knot_rel_s), len(msg.global_names)
     names_d = tuple(str(s) for s in msg.dynamics_estimated)

@@ -25,13 +25,13 @@ from __future__ import annotations
 import contextlib
 import json
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import psutil
 import yaml
 
 from spin_att_nodes.io.bag import (
@@ -112,6 +112,16 @@ class ProcessAborted(RuntimeError):
             f"{result.aborted}; {out_bag} is finalized and readable with {n} messages "
             f"up to {result.flight_s:.1f} s of flight"
         )
+
+
+def seconds_since_process_start() -> float:
+    """Wall seconds since this process started (its start time in ``/proc/self/stat``, in clock
+    ticks since boot, against the boot clock: 10 ms resolution; 0 where there is no /proc)."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return time.clock_gettime(time.CLOCK_BOOTTIME) - int(fields[19]) / os.sysconf("SC_CLK_TCK")
 
 
 def write_run_info(bag: str | Path, info: dict[str, Any], leap_seconds_source: str | None = None) -> None:
@@ -267,7 +277,7 @@ def run_process(
                 if item.error is not None:
                     raise item.error
                 if not result.startup_s:
-                    result.startup_s = time.time() - psutil.Process().create_time()
+                    result.startup_s = seconds_since_process_start()
                 if not (drop_raw and item.topic == RAW_TOPIC):
                     writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
                 if item.to_worker:  # the worker says which stages here take it, and when
