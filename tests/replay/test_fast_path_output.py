@@ -3,10 +3,15 @@ code paths of before the speed work (kept in :mod:`old_paths`) against the shipp
 
 Every topic has the same messages in the same order with the same log times; every string,
 integer and array shape is equal and every float agrees to 1e-9 (relative to max(1, |x|)),
-except the one documented tolerance: an LM solver's reported ``iterations`` may differ by one,
+except two documented tolerances: an LM solver's reported ``iterations`` may differ by one,
 because its stopping test compares a cost decrease with a threshold, and rounding-level
 differences in the propagation (numba vs numpy summation order, ~1e-15) can move a step whose
-decrease is at the threshold across it; the solution itself agrees to 1e-9.
+decrease is at the threshold across it; the solution itself agrees to 1e-9. LAMBDA ratios
+(second-best over best squared distance of the integer search) are compared as their reciprocals,
+to 1e-9: an arc whose float solution lies almost on an integer has a huge ratio (one smoother arc
+on bags/mica_small: 1.88e11, 238 apart between the two paths), whose near-zero denominator turns the same
+rounding-level differences into 1e-9 of the ratio, while the reciprocal (the normalised best
+distance) is as well conditioned as the solution.
 """
 from __future__ import annotations
 
@@ -29,6 +34,7 @@ from spin_att_nodes.pipeline.registry import stages_from_file
 
 REL_TOL = 1e-9
 ITERATION_FIELDS = {".iterations"}
+RATIO_FIELDS = {".ratio", ".min_ratio", ".arc_ratio"}
 
 
 def _fields(msg: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
@@ -65,6 +71,9 @@ def _differences(fast: Path, old: Path) -> list[str]:
                 vb = fb[key]
                 if isinstance(va, np.ndarray | float):
                     xa, xb = np.asarray(va, dtype=float), np.asarray(vb, dtype=float)
+                    if key in RATIO_FIELDS:
+                        with np.errstate(divide="ignore"):
+                            xa, xb = 1.0 / xa, 1.0 / xb
                     if xa.shape != xb.shape or not np.array_equal(np.isnan(xa), np.isnan(xb)):
                         bad.append(f"{topic}[{i}]{key}: shape or NaNs differ")
                     elif np.any(np.abs(xa - xb) > REL_TOL * np.maximum(1.0, np.abs(xa))):
