@@ -16,7 +16,10 @@ interpolated positions linearly (which ignores the velocities: up to ``a dt^2 / 
 at 10 m/s^2 over 1 s) and mag/HCI fitted a cubic to each batch's positions. Every one of those
 differs from the others by the position noise (metres), which moves a line of sight to a GPS
 satellite 20 000 km away by < 1e-6 rad, the IGRF field by < 0.1 nT and the Earth's angular
-radius by < 1e-6 rad: far below what any consumer resolves.
+radius seen from 300 km by about 4e-7 rad per metre (``tan(rho) / r``): far below what any consumer
+resolves. Measured on the default 60 s flight against the three former interpolators: the lines
+of sight moved by up to 3e-7, the GPS batch's and the smoother's attitude figures by < 1e-6 deg,
+mag/HCI's by up to 6e-4 deg (its errors are 1.4 deg RMS); ``/gnss/tracks`` is unchanged bit for bit.
 """
 from __future__ import annotations
 
