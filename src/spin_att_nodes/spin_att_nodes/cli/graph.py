@@ -126,8 +126,7 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
             result.flight_s = (reader.end_ns - reader.start_ns) * 1e-9 if result.counts else 0.0
             for topic, _, _, msg in reader.messages([t for t in result.counts if t in ATTITUDE_TOPICS]):
                 count_batch(topic, msg, result.converged, batches)
-        with BagReader(args.in_bag) as reader:
-            expected, source = reader.expected_counts, reader.leap_seconds_source
+        expected, source = plan.expected_counts, plan.leap_seconds_source
         if result.complete:
             short = {t: (result.counts.get(t, 0), expected[t]) for t in plan.recorded_topics()
                      if t in expected and result.counts.get(t, 0) < expected[t]}

@@ -427,23 +427,23 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_second
     tmp = work / bag.name  # the .mcap file keeps the bag's name
     if work.exists():
         raise BagError(f"{work}: exists (a previous rewrite was interrupted); remove it")
-    with BagReader(bag) as reader:
+    with BagReader(bag) as reader:  # opened once (a bag's metadata costs 0.1-0.3 s to parse)
         if reader.legacy_gps_stamps:
             raise BagError(f"{bag}: a bag with GPS-time stamps is not rewritten; reprocess it instead")
-    work.mkdir()
-    try:
-        with BagReader(bag) as reader, BagWriter(tmp) as writer:
-            for key, value in {**reader.custom_data, **items}.items():
-                writer.set_custom_data(key, value)
-            writer.leap_seconds_source = (leap_seconds_source or reader.leap_seconds_source
-                                          or writer.leap_seconds_source)
-            for topic, typename, t_ns, data in reader.raw_messages():
-                writer.write_raw(topic, typename, data, t_ns)
-    except BaseException as exc:  # a full disk, Ctrl-C: the bag stays as it was
-        shutil.rmtree(work, ignore_errors=True)
-        if isinstance(exc, BagError):
-            raise BagError(f"{bag}: custom data not stored ({exc}); the bag itself is unchanged") from None
-        raise
+        work.mkdir()
+        try:
+            with BagWriter(tmp) as writer:
+                for key, value in {**reader.custom_data, **items}.items():
+                    writer.set_custom_data(key, value)
+                writer.leap_seconds_source = (leap_seconds_source or reader.leap_seconds_source
+                                              or writer.leap_seconds_source)
+                for topic, typename, t_ns, data in reader.raw_messages():
+                    writer.write_raw(topic, typename, data, t_ns)
+        except BaseException as exc:  # a full disk, Ctrl-C: the bag stays as it was
+            shutil.rmtree(work, ignore_errors=True)
+            if isinstance(exc, BagError):
+                raise BagError(f"{bag}: custom data not stored ({exc}); the bag itself is unchanged") from None
+            raise
     old = bag.with_name(f".{bag.name}.old")
     bag.rename(old)
     tmp.rename(bag)

@@ -80,6 +80,10 @@ class GraphPlan:
     bag_topics: dict[str, str] = field(default_factory=dict)
     start_ns: int = 0
     end_ns: int = 0
+    expected_counts: dict[str, int] = field(default_factory=dict)
+    """The input bag's own message count per topic (what record must end up with)."""
+    leap_seconds_source: str | None = None
+    """The input bag's leap-second source (kept in the output's time base record)."""
 
     @classmethod
     def make(
@@ -92,6 +96,7 @@ class GraphPlan:
         with BagReader(plan.in_bag) as reader:
             plan.bag_topics = {t: typename for t, (typename, _) in reader.topics.items()}
             plan.start_ns, plan.end_ns = reader.start_ns, reader.end_ns
+            plan.expected_counts, plan.leap_seconds_source = reader.expected_counts, reader.leap_seconds_source
         if plan.out_bag.exists():
             raise GraphError(f"{plan.out_bag}: output bag already exists")
         return plan
