@@ -183,8 +183,12 @@ def private_domain_id() -> tuple[int, IO[bytes] | None]:
 class _Monitor:
     """A node that counts subscriptions in the graph and follows the run for the progress bar.
 
-    Progress = the least flight time reached by any stage: the latest stamp on each stage's
-    main output (its ``*/batch`` topic if it has one), the bag end once its end marker is out.
+    Progress = the least flight time reached by the stages under way: the latest stamp on each
+    stage's main output (its ``*/batch`` topic if it has one), the bag end once its end marker is
+    out. A stage counts from its first output on, so one that publishes only at the end (the
+    flight-long smoother with ``lag_s`` 0) does not hold the bar at the start for the whole run;
+    the bar never goes back (a batch stage's first output, stamped at its window middle, comes
+    after the tracker is well past it).
     The outputs come raw, their stamps read from the CDR bytes (no message object per message).
     """
 
@@ -193,7 +197,8 @@ class _Monitor:
         self.plan = plan
         self.ended: set[str] = set()
         self._progress = progress
-        self._reached = dict.fromkeys(plan.node_names, plan.start_ns)
+        self._reached: dict[str, int] = {}
+        self._shown_ns = plan.start_ns
         for name in [SOURCE, *plan.node_names]:
             node.create_subscription(ros_type(END_TYPE), end_topic(name), self._on_end, qos_for(end_topic(name)))
         for name, stage in zip(plan.node_names, plan.stages, strict=True):
@@ -209,21 +214,21 @@ class _Monitor:
             stamp_ns = cdr_stamp_ns(data, typename)
             if stamp_ns is None:
                 return
-            self._reached[name] = max(self._reached[name], stamp_ns)
+            self._reached[name] = max(self._reached.get(name, stamp_ns), stamp_ns)
             self._report()
 
         return on_raw
 
     def _on_end(self, msg: Any) -> None:
         self.ended.add(str(msg.node))
-        if str(msg.node) in self._reached:
+        if str(msg.node) in self.plan.node_names:
             self._reached[str(msg.node)] = self.plan.end_ns
         self._report()
 
     def _report(self) -> None:
         if self._progress is not None:
-            reached = min(self._reached.values(), default=self.plan.end_ns)
-            self._progress(reached, self.plan.start_ns, self.plan.end_ns)
+            self._shown_ns = max(self._shown_ns, min(self._reached.values(), default=self.plan.start_ns))
+            self._progress(self._shown_ns, self.plan.start_ns, self.plan.end_ns)
 
     def short(self) -> dict[str, str]:
         """topic -> 'seen/expected' for topics whose subscribers are not all in the graph yet."""
