@@ -114,3 +114,30 @@ def test_bad_input() -> None:
     with pytest.raises(dynamics.DynamicsError, match="inertia_kg_m2"):
         dynamics.propagate([0.0, 0.0, 1.0], [0.1], np.diag([1.0, -1.0, 1.0]))
 
+
+
+def test_dissipation_both_ways_against_the_simulators_integrator() -> None:
+    """With a boom dissipation torque (sim.rigid_body's model, DOP853 at 1e-12) the RK4 follows
+    the truth forward and backward from the epoch (backward = forward from -omega0 with -c), and
+    its Phi_tw, Phi_ww are the central differences of the propagation."""
+    from spin_att_nodes.sim.rigid_body import RigidBodyTruth
+
+    j, c = np.array([5.2, 5.0, 1.1]), 0.05
+    w0 = np.array([0.1, -0.05, 1.93])
+    t = np.linspace(-3.0, 3.0, 61)
+    prop = dynamics.propagate_two_sided(w0, t, j, 0.02, c)
+    # truth from the state at -3 s (itself from the backward RK4) must come back to w0 at 0
+    truth = RigidBodyTruth(0.0, 6.0, prop.p[0], prop.omega_rad_s[0], j, c)
+    q_t, w_t = truth.state(t + 3.0)
+    q_rel = quat.multiply(quat.conjugate(q_t[30]), q_t)  # body(t) relative to body(0)
+    assert np.max(np.abs(quat.attitude_error_body_rad(prop.p, q_rel))) < 1e-7
+    assert np.max(np.abs(prop.omega_rad_s - w_t)) < 1e-7
+    torque_free = dynamics.propagate_two_sided(w0, t, j, 0.02)
+    assert np.max(np.abs(torque_free.omega_rad_s - w_t)) > 1e-3  # the torque matters at this c
+    h = 1e-6
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = h
+        a, b = (dynamics.propagate_two_sided(w0 + s * e, t, j, 0.02, c) for s in (1.0, -1.0))
+        np.testing.assert_allclose(quat.attitude_error_body_rad(a.p, b.p) / (2 * h), prop.phi_theta_omega[:, :, i], atol=1e-6)
+        np.testing.assert_allclose((a.omega_rad_s - b.omega_rad_s) / (2 * h), prop.phi_omega_omega[:, :, i], atol=1e-8)

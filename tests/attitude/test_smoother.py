@@ -352,3 +352,39 @@ def test_variance_factor_deflates_only_white_weights() -> None:
     unit = white.cost / white.dof
     assert unit < 0.1
     np.testing.assert_allclose(budget.covariance, white.covariance / unit, rtol=1e-3, atol=1e-6 * np.abs(budget.covariance).max())
+
+
+def test_jacobian_is_the_residuals_derivative_with_dissipation_and_dynamics_globals() -> None:
+    """The analytic Jacobian against central differences of the residual, block by block
+    (measurements, continuity defects x attitude, rate, dynamics globals), at a start like the
+    batches' (the stiff defects of the final process noise), with the dissipation torque and
+    every global estimated. The Gauss-Newton steps converge only as far as these agree: with the
+    dissipation to first order and trapezoid sensitivities the rate and dynamics blocks were
+    1e-3..2e-2 off and the 300 s flight did not converge in 30 iterations."""
+    rng = np.random.default_rng(10)
+    fl = sf.make_flight(rng, duration_s=12.0, dissipation_kg_m2_s=0.01, coning_rad=0.1)
+    st = _settings(dissipation_coefficient_kg_m2_s=0.01, inertia_sigma_fraction=0.03, principal_axis_sigma_rad=0.005,
+                   pattern_degree=2, pattern_sigma_m=0.004, baseline_sigma_m=0.002)
+    prob = sm._Problem(fl.data, st, sm._knot_times(fl.data, st))
+    x = sm._initial_state(prob, fl.initial)
+    prob.set_process_noise(x, 1e-12)
+    lin = prob.linearize(x)
+    ja = lin.jacobian.toarray()
+    n = prob.n_unknowns
+    jn = np.zeros_like(ja)
+    for c in range(n):
+        h = 1e-7 if c < prob.col_globals and c % 7 != 6 else 1e-6
+        dx = np.zeros(n)
+        dx[c] = h
+        rp = prob.linearize(prob.retract(x, dx)).residual
+        dx[c] = -h
+        jn[:, c] = -(rp - prob.linearize(prob.retract(x, dx)).residual) / (2 * h)
+    m, nk = int(prob.used.sum()), prob.n_knots
+    rows = {"measurements": slice(0, m), "defects": slice(m, m + 6 * (nk - 1))}
+    cols = {"attitude": [7 * k + i for k in range(nk) for i in range(3)],
+            "rate": [7 * k + 3 + i for k in range(nk) for i in range(3)],
+            "dynamics": list(range(prob.col_globals, prob.col_globals + prob.dyn_est.size))}
+    for rn, rs in rows.items():
+        for cn, cs in cols.items():
+            a, b = ja[rs][:, cs], jn[rs][:, cs]
+            assert np.abs(a - b).max() < 3e-4 * np.abs(b).max(), (rn, cn, np.abs(a - b).max() / np.abs(b).max())

@@ -122,10 +122,16 @@ def _sparse_maps(lin_b: Array, lin_c: Array) -> tuple[NDArray[np.int64], NDArray
 
 
 def _rk4(grid: Array, out: Array, rows: NDArray[np.int64], cols: NDArray[np.int64], vals: Array,
-         ks: Array, y_stage: Array) -> None:
+         ks: Array, y_stage: Array, c_diss: float, j: Array, j_inv: Array, hv: Array, jh: Array, dperp: Array) -> None:
     """Classical RK4 of ``y_dot = (c + sum_i w_i b_i) y`` (w = y[4:7]) over ``grid``, quaternion
     renormalised after each step: ``out`` (grid, K, 25) holds the states at ``grid[0]`` in
     ``out[0]`` and receives the others; ``ks`` (4, 25) and ``y_stage`` (25,) are scratch.
+
+    With ``c_diss != 0`` the boom dissipation torque ``tau = -c w_perp``, ``w_perp = w - (w . h) h
+    / |h|^2``, ``h = J w`` (the rigid-body model of :mod:`spin_att_nodes.sim.rigid_body`) adds
+    ``J^-1 tau`` to ``w_dot`` and ``D Phi_ww`` to ``Phi_ww_dot``, ``D = -c J^-1 d w_perp / d w``,
+    ``d w_perp / d w = I - 2 h h^T / |h|^2 - r J + 2 r / |h|^2 h (J h)^T``, ``r = (w . h) / |h|^2``
+    (``j``, ``j_inv``: J and its inverse; ``hv``, ``jh`` (3,), ``dperp`` (3, 3): scratch).
 
     The matrix is given by its nonzeros (:func:`_sparse_maps`). Scalar loops for numba
     (:func:`_rk4_kernel`; no array expressions, which multiply its compile time): a step is
@@ -144,6 +150,26 @@ def _rk4(grid: Array, out: Array, rows: NDArray[np.int64], cols: NDArray[np.int6
                 for n in range(rows.size):
                     a_ij = vals[0, n] + (w_x * vals[1, n] + w_y * vals[2, n] + w_z * vals[3, n])
                     ks[s, rows[n]] += a_ij * y_stage[cols[n]]
+                if c_diss != 0.0:  # the dissipation (docstring), h = J w
+                    h_x = j[0, 0] * w_x + j[0, 1] * w_y + j[0, 2] * w_z
+                    h_y = j[1, 0] * w_x + j[1, 1] * w_y + j[1, 2] * w_z
+                    h_z = j[2, 0] * w_x + j[2, 1] * w_y + j[2, 2] * w_z
+                    hh = h_x * h_x + h_y * h_y + h_z * h_z
+                    r = (w_x * h_x + w_y * h_y + w_z * h_z) / hh
+                    hv[0], hv[1], hv[2] = h_x, h_y, h_z
+                    for a in range(3):
+                        jh[a] = j[a, 0] * h_x + j[a, 1] * h_y + j[a, 2] * h_z
+                    for a in range(3):
+                        for b in range(3):
+                            dperp[a, b] = (1.0 if a == b else 0.0) - 2.0 * hv[a] * hv[b] / hh - r * j[a, b] \
+                                + 2.0 * r / hh * hv[a] * jh[b]
+                        ks[s, 4 + a] -= c_diss * (j_inv[a, 0] * (w_x - r * h_x) + j_inv[a, 1] * (w_y - r * h_y)
+                                                  + j_inv[a, 2] * (w_z - r * h_z))
+                    for a in range(3):
+                        for b in range(3):
+                            d_ab = -c_diss * (j_inv[a, 0] * dperp[0, b] + j_inv[a, 1] * dperp[1, b] + j_inv[a, 2] * dperp[2, b])
+                            for col in range(3):
+                                ks[s, 7 + 3 * (3 + a) + col] += d_ab * y_stage[7 + 3 * (3 + b) + col]
             for i in range(25):
                 out[k, c, i] = out[k - 1, c, i] + (dt / 6.0) * (ks[0, i] + 2.0 * (ks[1, i] + ks[2, i]) + ks[3, i])
             norm = math.sqrt(out[k, c, 0] ** 2 + out[k, c, 1] ** 2 + out[k, c, 2] ** 2 + out[k, c, 3] ** 2)
@@ -164,6 +190,7 @@ def propagate(
     t_s: ArrayLike,
     inertia_kg_m2: ArrayLike,
     max_step_s: float = DEFAULT_MAX_STEP_S,
+    dissipation_coefficient_kg_m2_s: float = 0.0,
 ) -> Propagation:
     """Integrate Eqs. (10)-(11) and the variational equations from t0 = 0 to the times ``t_s``.
 
@@ -175,6 +202,8 @@ def propagate(
         t_s: non-negative times relative to t0, (N,), any order, repeats allowed.
         inertia_kg_m2: J, (3, 3) or its 3 principal moments.
         max_step_s: RK4 step bound; the grid is the union of the uniform steps and ``t_s``.
+        dissipation_coefficient_kg_m2_s: ``c`` of a boom dissipation torque ``-c omega_perp``
+            added to Eq. (11) and its variational equation (:func:`_rk4`); 0: torque-free.
 
     Raises:
         DynamicsError: negative or non-finite times, bad inertia or step.
@@ -201,7 +230,9 @@ def propagate(
     y0[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
     out = np.empty((grid.size, k_cand, 25))
     out[0] = y0
-    _rk4_kernel()(grid, out, rows, cols, vals, np.empty((4, 25)), np.empty(25))
+    j33 = validate_inertia(j)
+    _rk4_kernel()(grid, out, rows, cols, vals, np.empty((4, 25)), np.empty(25), float(dissipation_coefficient_kg_m2_s), j33,
+                  np.linalg.inv(j33), np.empty(3), np.empty(3), np.empty((3, 3)))
     sel = np.moveaxis(out[idx_of_t], 0, 1).reshape((*lead, t.size, 25))
     p_t = sel[..., :4]
     m = sel[..., 7:].reshape((*lead, t.size, 6, 3))
@@ -216,21 +247,24 @@ def propagate(
 
 
 def propagate_two_sided(
-    omega0_rad_s: Array, t_s: Array, inertia_kg_m2: Array, max_step_s: float = DEFAULT_MAX_STEP_S
+    omega0_rad_s: Array, t_s: Array, inertia_kg_m2: Array, max_step_s: float = DEFAULT_MAX_STEP_S,
+    dissipation_coefficient_kg_m2_s: float = 0.0,
 ) -> Propagation:
     """:func:`propagate` for times on both sides of the epoch (t < 0 allowed).
 
     Euler's equation is quadratic in omega, so the motion backward from t0 is the forward motion
     from ``-omega0``: with ``p'``, ``omega'`` propagated from ``-omega0`` over ``s = -t``,
     ``p(t) = p'(s)``, ``omega(t) = -omega'(s)``, ``Phi_tw(t) = -Phi'_tw(s)``,
-    ``Phi_ww(t) = Phi'_ww(s)`` (and ``Phi_tt = A(p)`` as always).
+    ``Phi_ww(t) = Phi'_ww(s)`` (and ``Phi_tt = A(p)`` as always). A dissipation torque is linear
+    in omega (odd), so backward it is the forward motion with ``-c``.
     """
     t = np.asarray(t_s, dtype=float)
     neg = t < 0.0
-    fwd = propagate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s)
+    c = dissipation_coefficient_kg_m2_s
+    fwd = propagate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s, c)
     if not neg.any():
         return fwd
-    bwd = propagate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s)
+    bwd = propagate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s, -c)
     sel = neg[:, None]
     p = np.where(sel, bwd.p, fwd.p)
     return Propagation(

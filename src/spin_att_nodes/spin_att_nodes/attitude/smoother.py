@@ -8,8 +8,8 @@ problem over every single difference of the flight, by **multiple shooting**:
   ``dtheta_k``, as :mod:`.quaternion`), the body rate ``omega_k`` and the line bias ``b_k``.
 * **Measurements**, Eq. (9) plus the pattern: each arc's one measurement (reduced as the batch
   does, :data:`spin_att_nodes.pipeline.attitude.ARC_REDUCTIONS`) at time ``t`` is predicted
-  from its *nearest* knot by the torque-free propagation of Eqs. (10)-(12)
-  (:func:`.dynamics.propagate_two_sided`, sensitivities ``Phi_tt``, ``Phi_tw``):
+  from its *nearest* knot by the propagation of Eqs. (10)-(12) with the nominal boom
+  dissipation torque (:func:`.dynamics.propagate_two_sided`, sensitivities ``Phi_tt``, ``Phi_tw``):
 
       z = los_eci^T A^T(q(t)) b_AB + b_k + pattern(A(q(t)) los_eci) + lambda n_arc + w
 
@@ -184,8 +184,8 @@ class SmootherSettings:
     (:func:`.dynamics.advance`, error ~ |omega_dot| (node/2)^2 / 2), s."""
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
     dissipation_coefficient_kg_m2_s: float = 0.0
-    """Nominal boom dissipation ``c`` (rigid_body section), modelled in the propagation to first
-    order (:func:`dissipation_acceleration`)."""
+    """Nominal boom dissipation ``c`` (rigid_body section), modelled in the propagation
+    (:func:`.dynamics.propagate`, the torque of :func:`dissipation_acceleration`)."""
     dissipation_sigma_fraction: float = 0.0
     """Relative 1-sigma of ``c``: the process noise covers it (:func:`acceleration_psd`); the
     knowledge section gives none (the nominal value is taken as known): 0."""
@@ -344,8 +344,8 @@ class StreamSamples:
 
 
 ACCELERATION_PSD_FLOOR_RAD2_S3 = 1e-12
-"""Floor of the process noise: the propagation's own approximations (the quadrature of the
-dissipation's response, RK4, the advance from the nearest node), ~1.5e-6 rad/s and rad per 2 s
+"""Floor of the process noise: the propagation's own approximations (RK4, the quadrature of
+the dynamics globals' sensitivities, the advance from the nearest node), ~1.5e-6 rad/s and rad per 2 s
 knot interval (sqrt(q s), sqrt(q s^3 / 3))."""
 
 DYNAMICS_NAMES = ("inertia_ratio_x", "inertia_ratio_y", "axis_misalignment_x_rad", "axis_misalignment_y_rad",
@@ -490,8 +490,8 @@ class _KnotGrid:
         j = np.clip(np.rint(off / (self.offsets[1] - self.offsets[0])).astype(np.int64) + self.j0, 0, self.offsets.size - 1)
         return k, k * self.offsets.size + j, off - self.offsets[j], off
 
-    def propagate(self, omega: Array, inertia: Array) -> dynamics.Propagation:
-        return dynamics.propagate_two_sided(omega, self.offsets, inertia, self.max_step_s)
+    def propagate(self, omega: Array, inertia: Array, dissipation_coefficient_kg_m2_s: float) -> dynamics.Propagation:
+        return dynamics.propagate_two_sided(omega, self.offsets, inertia, self.max_step_s, dissipation_coefficient_kg_m2_s)
 
 
 def _phi6(prop: dynamics.Propagation, j: int | slice) -> Array:
@@ -529,18 +529,37 @@ def _right_jacobian_inverse(phi: Array) -> Array:
 
 def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array) -> Array:
     """``dx(t) = Phi(t) int_0^t Phi(tau)^-1 [0; F(tau)] dtau`` on every node (variation of
-    constants on the variational equations) for rate forcings ``F`` (N, G, 3, K); trapezoid over
-    the nodes, outward from the knot both ways. With ``Phi = [[A, B], [0, C]]`` (``A`` a rotation)
+    constants on the variational equations) for rate forcings ``F`` (N, G, 3, K); fourth-order
+    quadrature over the nodes (:func:`_cumulative_integral`), outward from the knot both ways. With ``Phi = [[A, B], [0, C]]`` (``A`` a rotation)
     ``Phi^-1 [0; F] = [-A^T B C^-1 F; C^-1 F]``. Returns (N, G, 6, K)."""
     y = np.linalg.solve(prop.phi_omega_omega, forcing)
     integrand = np.concatenate([-np.swapaxes(prop.phi_theta_theta, -1, -2) @ (prop.phi_theta_omega @ y), y], axis=-2)
-    dt = np.diff(grid.offsets)[None, :, None, None]
-    inc = 0.5 * dt * (integrand[:, 1:] + integrand[:, :-1])  # trapezoid between nodes j and j + 1
-    j0 = grid.j0
+    j0, off = grid.j0, grid.offsets
     acc = np.zeros_like(integrand)
-    acc[:, j0 + 1 :] = np.cumsum(inc[:, j0:], axis=1)
-    acc[:, :j0] = -np.cumsum(inc[:, :j0][:, ::-1], axis=1)[:, ::-1]
+    acc[:, j0:] = _cumulative_integral(integrand[:, j0:], float(off[-1] - off[j0]) / (off.size - 1 - j0))
+    if j0:
+        acc[:, j0::-1] = -_cumulative_integral(integrand[:, j0::-1], float(off[j0] - off[0]) / j0)
     return _phi6(prop, slice(None)) @ acc
+
+
+def _cumulative_integral(f: Array, h: float) -> Array:
+    """``int_0^{t_j} f`` on the uniform nodes ``t_j = j h`` of axis 1 (``f``: (N, n + 1, ...)),
+    fourth order: each interval by the cubic through its four nearest nodes (one-sided at the
+    ends; the trapezoid when n < 3). The integrand of :func:`_forced_response` turns with the
+    spin (~0.1 rad per node), where the trapezoid's relative error (w h)^2 / 12 ~ 1e-3 put the
+    Jacobian of the stiff defects that far off their residuals: the Gauss-Newton steps then
+    failed to converge; this one is ~1e-5 off."""
+    n = f.shape[1] - 1
+    if n < 3:
+        inc = 0.5 * h * (f[:, 1:] + f[:, :-1])
+    else:
+        inc = np.empty_like(f[:, 1:])
+        inc[:, 1:-1] = (h / 24.0) * (13.0 * (f[:, 1:-2] + f[:, 2:-1]) - f[:, :-3] - f[:, 3:])
+        inc[:, 0] = (h / 24.0) * (9.0 * f[:, 0] + 19.0 * f[:, 1] - 5.0 * f[:, 2] + f[:, 3])
+        inc[:, -1] = (h / 24.0) * (9.0 * f[:, -1] + 19.0 * f[:, -2] - 5.0 * f[:, -3] + f[:, -4])
+    out = np.zeros_like(f)
+    out[:, 1:] = np.cumsum(inc, axis=1)
+    return out
 
 
 def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficient_kg_m2_s: float) -> Array:
@@ -554,47 +573,40 @@ def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficie
 
 def _propagate_knots(grid: _KnotGrid, omega: Array, frame: _InertiaFrame, dyn: Array, est: IntArray,
                      coefficient: float) -> tuple[dynamics.Propagation, Array]:
-    """The knots propagated over the grid, and d(dtheta(t), omega(t)) / d(dynamics globals ``est``)
-    on every node (N, G, 6, D); both through one forced response (:func:`_forced_response`) of
-    the torque-free propagation (Eqs. 10-12, :func:`.dynamics.propagate_two_sided`):
-
-    * the inertia globals: a change ``dg`` forces ``domega_dot`` by ``df/dg``
-      (``f = -J^-1 (omega x J omega)``, Eq. 11, by differences);
-    * the nominal dissipation torque, to first order in ``c``: its response ``(dtheta, domega)``
-      is applied as ``p (x) exp(dtheta)``, ``omega + domega``, and the rate sensitivities get the
-      response to ``D Phi_ww`` (``D = d(J^-1 tau) / d omega``, by differences). The second-order
-      remainder (~1e-8 rad over a knot interval at the nominal c) is the process noise's.
-    """
+    """The knots propagated over the grid with the nominal boom dissipation torque
+    (:func:`.dynamics.propagate_two_sided`, Eqs. 10-12 plus ``-c omega_perp``, in the RK4 with
+    its variational equation), and d(dtheta(t), omega(t)) / d(dynamics globals ``est``) on every
+    node (N, G, 6, D): a change ``dg`` forces ``domega_dot`` by ``df/dg`` (``f`` = Eq. 11 plus
+    the dissipation, by differences), integrated along the propagation
+    (:func:`_forced_response`)."""
     inertia = frame.tensor(dyn)
-    prop = grid.propagate(omega, inertia)
+    prop = grid.propagate(omega, inertia, coefficient)
     w = prop.omega_rad_s
-    n_d = est.size
-    cols = [np.zeros((*w.shape, 0))]
-    if n_d:
-        f0 = dynamics.euler_omega_dot(w, inertia)
-        for i in est:
-            dyn_i = dyn.copy()
-            dyn_i[i] += FD_STEP
-            cols.append(((dynamics.euler_omega_dot(w, frame.tensor(dyn_i)) - f0) / FD_STEP)[..., None])
-    if coefficient > 0.0:
-        a0 = dissipation_acceleration(w, inertia, coefficient)
-        d_mat = np.stack([(dissipation_acceleration(w + FD_STEP * np.eye(3)[i], inertia, coefficient) - a0) / FD_STEP
-                          for i in range(3)], axis=-1)  # (N, G, 3, 3)
-        cols += [a0[..., None], d_mat @ prop.phi_omega_omega]
-    forcing = np.concatenate(cols, axis=-1)
-    if forcing.shape[-1] == 0:
+    if est.size == 0:
         return prop, np.zeros((*w.shape[:2], 6, 0))
-    resp = _forced_response(grid, prop, forcing)
-    if coefficient == 0.0:
-        return prop, resp
-    dx = resp[..., n_d]
-    p = quat.multiply(prop.p, quat.from_rotation_vector(dx[..., :3]))
-    corrected = dynamics.Propagation(
-        t_s=prop.t_s, p=p, omega_rad_s=w + dx[..., 3:], phi_theta_theta=quat.dcm_body_eci(p),
-        phi_theta_omega=prop.phi_theta_omega + resp[..., :3, n_d + 1 :],
-        phi_omega_omega=prop.phi_omega_omega + resp[..., 3:, n_d + 1 :],
-    )
-    return corrected, resp[..., :n_d]
+    f0 = _omega_dot(w, inertia, coefficient)
+    cols = []
+    for i in est:
+        dyn_i = dyn.copy()
+        dyn_i[i] += FD_STEP
+        cols.append((_omega_dot(w, frame.tensor(dyn_i), coefficient) - f0) / FD_STEP)
+    return prop, _forced_response(grid, prop, np.stack(cols, axis=-1))
+
+
+def _omega_dot(omega_rad_s: Array, inertia_kg_m2: Array, coefficient_kg_m2_s: float) -> Array:
+    """Eq. (11) plus the dissipation's ``J^-1 tau`` (:func:`dissipation_acceleration`)."""
+    return dynamics.euler_omega_dot(omega_rad_s, inertia_kg_m2) + dissipation_acceleration(omega_rad_s, inertia_kg_m2,
+                                                                                           coefficient_kg_m2_s)
+
+
+def _advance_sensitivity(sens: Array, omega_nodes: Array, node: IntArray, dt_s: Array) -> Array:
+    """``d dtheta(t) / d g`` at ``t = node + dt`` (M, 3, D) from the nodes' sensitivities (N, G, 6, D):
+    one Euler step of its variational equation ``d/dt S_theta = -[omega x] S_theta + S_omega``
+    (as :func:`.dynamics.advance` steps ``Phi_tw``), so the measurements' Jacobian follows the
+    residual between the nodes to ``O(dt^2)``."""
+    s = sens.reshape(sens.shape[0] * sens.shape[1], 6, sens.shape[-1])[node]
+    w = omega_nodes[node]
+    return s[:, :3] + dt_s[:, None, None] * (s[:, 3:] - np.cross(w[:, :, None], s[:, :3], axis=1))
 
 
 @dataclass(frozen=True)
@@ -695,7 +707,7 @@ class _Problem:
         res_m = r_fix - d.wavelength_m * integers
         # Dynamics globals: sensitivities by quadrature along the propagation.
         n_d = self.dyn_est.size
-        dth_meas = sens.reshape(-1, 6, n_d)[self.node_meas, :3] if n_d else np.zeros((k.size, 3, 0))
+        dth_meas = _advance_sensitivity(sens, flat.omega_rad_s, self.node_meas, self.dt_meas)
         dth_end = sens[:, g.j_end, :3]
         dw_end = sens[:, g.j_end, 3:]
         rows: list[IntArray] = []
@@ -787,7 +799,7 @@ def _knot_times(data: SmootherData, settings: SmootherSettings) -> Array:
 
 
 def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
-    """Knots from the nearest initial state, propagated with the nominal inertia; the line bias
+    """Knots from the nearest initial state, propagated with the nominal inertia and dissipation; the line bias
     from the circular mean of the geometric residuals (mod lambda)."""
     d = prob.data
     t_init = np.array([s.t_gps_s for s in initial]) - d.t_ref_gps_s
@@ -800,7 +812,7 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
         sel = np.flatnonzero(nearest == i)
         st = initial[int(i)]
         prop = dynamics.propagate_two_sided(np.asarray(st.omega_rad_s, dtype=float), knot_t[sel] - t_init[i], inertia,
-                                            prob.settings.max_step_s)
+                                            prob.settings.max_step_s, prob.settings.dissipation_coefficient_kg_m2_s)
         q[sel] = dynamics.attitude(quat.normalize(np.asarray(st.q, dtype=float)), prop)
         w[sel] = prop.omega_rad_s
     q = quat.same_hemisphere(quat.normalize(q))
@@ -1023,9 +1035,7 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     flat = _flat(prop)
     p, phi_tt, phi_tw = dynamics.advance(flat, node, dt)
     w_node = flat.omega_rad_s[node]
-    w_dot = dynamics.euler_omega_dot(w_node, sol.inertia_kg_m2)
-    w_dot = w_dot + dissipation_acceleration(w_node, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
-    w = w_node + dt[:, None] * w_dot
+    w = w_node + dt[:, None] * _omega_dot(w_node, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
     phi = np.zeros((t.size, 6, 6))
     phi[:, :3, :3], phi[:, :3, 3:], phi[:, 3:, 3:] = phi_tt, phi_tw, flat.phi_omega_omega[node]
     cov = phi @ sol.covariance[k] @ np.swapaxes(phi, 1, 2)
