@@ -388,3 +388,23 @@ def test_jacobian_is_the_residuals_derivative_with_dissipation_and_dynamics_glob
         for cn, cs in cols.items():
             a, b = ja[rs][:, cs], jn[rs][:, cs]
             assert np.abs(a - b).max() < 3e-4 * np.abs(b).max(), (rn, cn, np.abs(a - b).max() / np.abs(b).max())
+
+
+def test_block_assembled_normal_equations_are_j_transpose_j() -> None:
+    """The smoother sums its normal equations block by block (Arrowhead.assemble), never from
+    the sparse J: they equal the dense J^T J and J^T r of the same rows, with every global
+    estimated, an excluded arc and the dissipation on."""
+    rng = np.random.default_rng(10)
+    fl = sf.make_flight(rng, duration_s=12.0, dissipation_kg_m2_s=0.01, coning_rad=0.1)
+    st = _settings(dissipation_coefficient_kg_m2_s=0.01, inertia_sigma_fraction=0.03, principal_axis_sigma_rad=0.005,
+                   pattern_degree=2, pattern_sigma_m=0.004, baseline_sigma_m=0.002)
+    prob = sm._Problem(fl.data, st, sm._knot_times(fl.data, st))
+    prob.used[3] = False
+    x = sm._initial_state(prob, fl.initial)
+    prob.set_process_noise(x, 1e-9)
+    lin = prob.linearize(x)
+    assert lin.normal is not None
+    j = lin.jacobian.toarray()
+    n_mat, grad = lin.normal
+    np.testing.assert_allclose(n_mat.toarray(), j.T @ j, rtol=0, atol=1e-13 * np.abs(j.T @ j).max())
+    np.testing.assert_allclose(grad, j.T @ lin.residual, rtol=0, atol=1e-13 * np.abs(j.T @ lin.residual).max())

@@ -208,9 +208,14 @@ def propagate(
     Raises:
         DynamicsError: negative or non-finite times, bad inertia or step.
     """
+    t = np.asarray(t_s, dtype=float).reshape(-1)
+    return _unpack(t, _integrate(omega0_rad_s, t, inertia_kg_m2, max_step_s, dissipation_coefficient_kg_m2_s))
+
+
+def _integrate(omega0_rad_s: ArrayLike, t: Array, inertia_kg_m2: ArrayLike, max_step_s: float, c_diss: float) -> Array:
+    """The packed states (:func:`propagate`) at the times ``t`` (N,), (..., N, 25)."""
     j = np.asarray(inertia_kg_m2, dtype=float)
     rows, cols, vals = _sparse_maps_cached(tuple((np.diag(j.reshape(3)) if j.size == 3 else j).ravel()))
-    t = np.asarray(t_s, dtype=float).reshape(-1)
     if not np.all(np.isfinite(t)) or np.any(t < 0.0):
         raise DynamicsError("t_s: times must be finite and >= 0 (relative to the epoch t0)")
     if not max_step_s > 0.0:
@@ -231,11 +236,14 @@ def propagate(
     out = np.empty((grid.size, k_cand, 25))
     out[0] = y0
     j33 = validate_inertia(j)
-    _rk4_kernel()(grid, out, rows, cols, vals, np.empty((4, 25)), np.empty(25), float(dissipation_coefficient_kg_m2_s), j33,
+    _rk4_kernel()(grid, out, rows, cols, vals, np.empty((4, 25)), np.empty(25), float(c_diss), j33,
                   np.linalg.inv(j33), np.empty(3), np.empty(3), np.empty((3, 3)))
-    sel = np.moveaxis(out[idx_of_t], 0, 1).reshape((*lead, t.size, 25))
+    return np.moveaxis(out[idx_of_t], 0, 1).reshape((*lead, t.size, 25))
+
+
+def _unpack(t: Array, sel: Array) -> Propagation:
     p_t = sel[..., :4]
-    m = sel[..., 7:].reshape((*lead, t.size, 6, 3))
+    m = sel[..., 7:].reshape((*sel.shape[:-1], 6, 3))
     return Propagation(
         t_s=t,
         p=p_t,
@@ -258,23 +266,19 @@ def propagate_two_sided(
     ``Phi_ww(t) = Phi'_ww(s)`` (and ``Phi_tt = A(p)`` as always). A dissipation torque is linear
     in omega (odd), so backward it is the forward motion with ``-c``.
     """
-    t = np.asarray(t_s, dtype=float)
+    t = np.asarray(t_s, dtype=float).reshape(-1)
     neg = t < 0.0
     c = dissipation_coefficient_kg_m2_s
-    fwd = propagate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s, c)
     if not neg.any():
-        return fwd
-    bwd = propagate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s, -c)
-    sel = neg[:, None]
-    p = np.where(sel, bwd.p, fwd.p)
-    return Propagation(
-        t_s=t,
-        p=p,
-        omega_rad_s=np.where(sel, -bwd.omega_rad_s, fwd.omega_rad_s),
-        phi_theta_theta=quat.dcm_body_eci(p),
-        phi_theta_omega=np.where(sel[..., None], -bwd.phi_theta_omega, fwd.phi_theta_omega),
-        phi_omega_omega=np.where(sel[..., None], bwd.phi_omega_omega, fwd.phi_omega_omega),
-    )
+        return propagate(omega0_rad_s, t, inertia_kg_m2, max_step_s, c)
+    fwd = _integrate(omega0_rad_s, t[~neg], inertia_kg_m2, max_step_s, c)
+    bwd = _integrate(-np.asarray(omega0_rad_s), -t[neg], inertia_kg_m2, max_step_s, -c)
+    bwd[..., 4:7] *= -1.0  # omega(t) = -omega'(s)
+    bwd[..., 7:16] *= -1.0  # Phi_tw(t) = -Phi'_tw(s) (the first 3 rows of the packed 6 x 3)
+    packed = np.empty((*fwd.shape[:-2], t.size, 25))
+    packed[..., ~neg, :] = fwd
+    packed[..., neg, :] = bwd
+    return _unpack(t, packed)
 
 
 def advance(prop: Propagation, index: NDArray[np.int64], dt_s: Array) -> tuple[Array, Array, Array]:

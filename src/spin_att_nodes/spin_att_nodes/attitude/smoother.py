@@ -530,16 +530,29 @@ def _right_jacobian_inverse(phi: Array) -> Array:
 def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array) -> Array:
     """``dx(t) = Phi(t) int_0^t Phi(tau)^-1 [0; F(tau)] dtau`` on every node (variation of
     constants on the variational equations) for rate forcings ``F`` (N, G, 3, K); fourth-order
-    quadrature over the nodes (:func:`_cumulative_integral`), outward from the knot both ways. With ``Phi = [[A, B], [0, C]]`` (``A`` a rotation)
-    ``Phi^-1 [0; F] = [-A^T B C^-1 F; C^-1 F]``. Returns (N, G, 6, K)."""
-    y = np.linalg.solve(prop.phi_omega_omega, forcing)
+    quadrature over the nodes (:func:`_cumulative_integral`), outward from the knot both ways.
+    With ``Phi = [[A, B], [0, C]]`` (``A`` a rotation) ``Phi^-1 [0; F] = [-A^T B C^-1 F; C^-1 F]``.
+    Returns (N, G, 6, K)."""
+    y = _solve3(prop.phi_omega_omega, forcing)
     integrand = np.concatenate([-np.swapaxes(prop.phi_theta_theta, -1, -2) @ (prop.phi_theta_omega @ y), y], axis=-2)
     j0, off = grid.j0, grid.offsets
     acc = np.zeros_like(integrand)
     acc[:, j0:] = _cumulative_integral(integrand[:, j0:], float(off[-1] - off[j0]) / (off.size - 1 - j0))
     if j0:
         acc[:, j0::-1] = -_cumulative_integral(integrand[:, j0::-1], float(off[j0] - off[0]) / j0)
-    return _phi6(prop, slice(None)) @ acc
+    a_th, a_w = acc[..., :3, :], acc[..., 3:, :]
+    return np.concatenate([prop.phi_theta_theta @ a_th + prop.phi_theta_omega @ a_w, prop.phi_omega_omega @ a_w], axis=-2)
+
+
+def _solve3(m: Array, rhs: Array) -> Array:
+    """``m^-1 rhs`` for stacks of 3x3 ``m`` (..., 3, 3) and ``rhs`` (..., 3, K), by the adjugate
+    (one vectorised pass instead of a LAPACK call per matrix)."""
+    c0 = np.cross(m[..., 1, :], m[..., 2, :])
+    c1 = np.cross(m[..., 2, :], m[..., 0, :])
+    c2 = np.cross(m[..., 0, :], m[..., 1, :])
+    det = np.sum(m[..., 0, :] * c0, axis=-1)
+    inv = np.stack([c0, c1, c2], axis=-1) / det[..., None, None]
+    return np.asarray(inv @ rhs, dtype=float)
 
 
 def _cumulative_integral(f: Array, h: float) -> Array:
@@ -778,8 +791,42 @@ class _Problem:
         jac: sp.csr_matrix = sp.csr_matrix(
             (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns)
         )
-        lin = solver.Linearization(np.concatenate(resid), jac)
+        r_all = np.concatenate(resid)
+        n_mat = self._normal_matrix(k[use], jac_m, wde if self.n_knots > 1 else np.zeros((0, 6, 12 + n_d)))
+        lin = solver.Linearization(r_all, jac, (n_mat, np.asarray(jac.T @ r_all, dtype=float)))
         return lin, _Evaluation(integers, res_m, prop, u)
+
+    def _normal_matrix(self, k_m: IntArray, jac_m: Array, wde: Array) -> sp.csc_matrix:
+        """``J^T J`` of :meth:`evaluate`'s rows summed block by block (:meth:`.solver.Arrowhead.assemble`):
+        each measurement row (knot ``k``'s 7 columns, the globals) adds to ``A_kk``, ``B_k`` and
+        ``C``; each defect (knots ``k``, ``k + 1``, the dynamics globals) to ``A_kk``,
+        ``A_(k+1)(k+1)``, ``A_(k+1)k``, ``B_k``, ``B_(k+1)`` and ``C``; the bias walk and the priors
+        likewise. Never forms ``J^T J`` from the sparse ``J``."""
+        n_k, n_d = self.n_knots, self.dyn_est.size
+        n_g = self.n_unknowns - self.col_globals
+        j7, jg = jac_m[:, :N_KNOT], jac_m[:, N_KNOT:]
+        group = sp.csr_matrix((np.ones(k_m.size), (k_m, np.arange(k_m.size))), shape=(n_k, k_m.size))
+        diagonal = np.asarray(group @ (j7[:, :, None] * j7[:, None, :]).reshape(k_m.size, -1)).reshape(n_k, N_KNOT, N_KNOT)
+        border = np.asarray(group @ (j7[:, :, None] * jg[:, None, :]).reshape(k_m.size, -1)).reshape(n_k, N_KNOT, n_g)
+        corner = jg.T @ jg
+        lower = np.zeros((max(n_k - 1, 0), N_KNOT, N_KNOT))
+        if n_k > 1:
+            left, right, dyn = wde[:, :, :6], wde[:, :, 6:12], wde[:, :, 12:]
+            diagonal[:-1, :6, :6] += np.einsum("kai,kaj->kij", left, left)
+            diagonal[1:, :6, :6] += np.einsum("kai,kaj->kij", right, right)
+            lower[:, :6, :6] = np.einsum("kai,kaj->kij", right, left)
+            border[:-1, :6, :n_d] += np.einsum("kai,kaj->kij", left, dyn)
+            border[1:, :6, :n_d] += np.einsum("kai,kaj->kij", right, dyn)
+            corner[:n_d, :n_d] += np.einsum("kai,kaj->ij", dyn, dyn)
+            w_b = 1.0 / self.bias_sigma**2
+            diagonal[:-1, 6, 6] += w_b
+            diagonal[1:, 6, 6] += w_b
+            lower[:, 6, 6] = -w_b
+        if n_d:
+            corner[:n_d, :n_d] += self.dyn_prior_whitening.T @ self.dyn_prior_whitening
+        if self.n_linear:
+            corner[n_d:, n_d:] += np.diag(1.0 / self.linear_prior_sigma**2)
+        return solver.Arrowhead.assemble(diagonal, lower, border, corner)
 
     def linearize(self, x: _State) -> solver.Linearization:
         return self.evaluate(x)[0]

@@ -44,6 +44,9 @@ class Linearization:
 
     residual: Array
     jacobian: Array | sp.csr_matrix
+    normal: tuple[Array | sp.csc_matrix, Array] | None = None
+    """``(J^T J, J^T r)`` when the problem assembles them itself from its structure (e.g.
+    :meth:`Arrowhead.assemble`); None: :func:`normal_equations` forms them from ``J``."""
 
     @property
     def cost(self) -> float:
@@ -75,7 +78,9 @@ class LMResult(Generic[S]):
 
 
 def normal_equations(lin: Linearization) -> tuple[Array | sp.csc_matrix, Array]:
-    """``N = J^T J`` (sparse when J is) and ``g = J^T r``."""
+    """``N = J^T J`` (sparse when J is) and ``g = J^T r`` (the linearisation's own when it has them)."""
+    if lin.normal is not None:
+        return lin.normal
     j = lin.jacobian
     if sp.issparse(j):
         jt = j.T.tocsr()
@@ -161,24 +166,48 @@ class Arrowhead:
         import scipy.linalg as sla
 
         coo = sp.coo_matrix(n_mat)  # type: ignore[arg-type]
+        coo.sum_duplicates()  # unique (row, column) pairs: the blocks fill by assignment
         r, c, v = coo.row, coo.col, coo.data
         n_g = coo.shape[0] - n_band
         in_a = (r < n_band) & (c <= r)
         if np.any(r[in_a] - c[in_a] > bandwidth):
             raise ValueError(f"arrowhead: the banded block has entries beyond bandwidth {bandwidth}")
         ab = np.zeros((bandwidth + 1, n_band))
-        np.add.at(ab, (r[in_a] - c[in_a], c[in_a]), v[in_a])
+        ab[r[in_a] - c[in_a], c[in_a]] = v[in_a]
         chol = sla.cholesky_banded(ab, lower=True)
         in_b = (r < n_band) & (c >= n_band)
         b = np.zeros((n_band, n_g))
-        np.add.at(b, (r[in_b], c[in_b] - n_band), v[in_b])
+        b[r[in_b], c[in_b] - n_band] = v[in_b]
         in_c = (r >= n_band) & (c >= n_band)
         cmat = np.zeros((n_g, n_g))
-        np.add.at(cmat, (r[in_c] - n_band, c[in_c] - n_band), v[in_c])
+        cmat[r[in_c] - n_band, c[in_c] - n_band] = v[in_c]
         z = np.asarray(sla.cho_solve_banded((chol, True), b), dtype=float) if b.size else b
         s = cmat - b.T @ z
         s_chol = np.asarray(np.linalg.cholesky(0.5 * (s + s.T)), dtype=float) if s.size else s
         return Arrowhead(chol, z, b, s_chol, n_band)
+
+    @staticmethod
+    def assemble(diagonal: Array, lower: Array, border: Array, corner: Array) -> sp.csc_matrix:
+        """The symmetric ``N`` (both triangles) of block-tridiagonal ``A`` and dense border and
+        corner, as :meth:`factor` takes it: ``diagonal`` (K, b, b) the blocks ``A_kk``, ``lower``
+        (K - 1, b, b) the blocks ``A_(k+1) k``, ``border`` (K, b, G) the rows of ``B``, ``corner``
+        (G, G) ``C``. For a problem that sums its normal equations block by block instead of
+        forming ``J^T J`` (see :attr:`Linearization.normal`)."""
+        n_k, nb, n_g = border.shape
+        n_band = n_k * nb
+        k_i = np.arange(n_k)[:, None, None] * nb
+        ij_r = np.arange(nb)[None, :, None]
+        ij_c = np.arange(nb)[None, None, :]
+        d_r, d_c = np.broadcast_to(k_i + ij_r, diagonal.shape), np.broadcast_to(k_i + ij_c, diagonal.shape)
+        l_r, l_c = np.broadcast_to(k_i[1:] + ij_r, lower.shape), np.broadcast_to(k_i[:-1] + ij_c, lower.shape)
+        b_r = np.broadcast_to(k_i + ij_r, border.shape)
+        b_c = np.broadcast_to(n_band + np.arange(n_g)[None, None, :], border.shape)
+        c_r, c_c = np.meshgrid(n_band + np.arange(n_g), n_band + np.arange(n_g), indexing="ij")
+        rows = np.concatenate([d_r.ravel(), l_r.ravel(), l_c.ravel(), b_r.ravel(), b_c.ravel(), c_r.ravel()])
+        cols = np.concatenate([d_c.ravel(), l_c.ravel(), l_r.ravel(), b_c.ravel(), b_r.ravel(), c_c.ravel()])
+        vals = np.concatenate([diagonal.ravel(), lower.ravel(), lower.ravel(), border.ravel(), border.ravel(), corner.ravel()])
+        n = n_band + n_g
+        return sp.csc_matrix((vals, (rows, cols)), shape=(n, n))
 
     def _a_solve(self, rhs: Array) -> Array:
         import scipy.linalg as sla
