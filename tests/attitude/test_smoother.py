@@ -408,3 +408,47 @@ def test_block_assembled_normal_equations_are_j_transpose_j() -> None:
     n_mat, grad = lin.normal
     np.testing.assert_allclose(n_mat.toarray(), j.T @ j, rtol=0, atol=1e-13 * np.abs(j.T @ j).max())
     np.testing.assert_allclose(grad, j.T @ lin.residual, rtol=0, atol=1e-13 * np.abs(j.T @ lin.residual).max())
+
+
+def test_undetermined_attitude_is_one_clear_error_never_a_linalg_crash() -> None:
+    """An information matrix that is not positive definite (or numerically singular) is one
+    SmootherError naming the unknown, never numpy's LinAlgError: a zero baseline leaves the
+    attitude unobserved. Seed 32's flight (one satellite in view, where a LinAlgError was once
+    seen) either solves with a positive-definite covariance or says why."""
+    rng = np.random.default_rng(1)
+    fl = sf.make_flight(rng, duration_s=12.0)
+    blind = replace(fl.data, baseline_body_m=np.zeros_like(fl.data.baseline_body_m))
+    with pytest.raises(sm.SmootherError, match=r"^smoother: the normal equations are not positive definite at knot \d+ "):
+        sm.smooth(blind, fl.initial, _settings())
+    truth = (fl.data.t_ref_gps_s + fl.t_truth_s, fl.q_truth, fl.omega_truth, fl.line_bias_m)
+    with pytest.raises(sm.SmootherError, match="not positive definite"):
+        sm.cramer_rao_bound(blind, _settings(), *truth)
+    rng = np.random.default_rng(32)
+    one = sf.make_flight(rng, duration_s=30.0)
+    assert np.unique(one.data.prn).size == 1
+    try:
+        sol = sm.smooth(one.data, one.initial, _settings())
+    except sm.SmootherError as exc:
+        assert str(exc).startswith("smoother: ") and "\n" not in str(exc)
+    else:
+        assert np.all(np.linalg.eigvalsh(sol.covariance) > 0.0)
+
+
+def test_arrowhead_names_the_pivot_that_fails() -> None:
+    """Arrowhead.factor: an indefinite or rank-deficient N is a NotPositiveDefiniteError at the
+    first unknown whose pivot fails (band or border), a positive-definite one solves as dense."""
+    rng = np.random.default_rng(2)
+    a = rng.standard_normal((40, 12))
+    n_mat = a.T @ a
+    lu = solver.Arrowhead.factor(n_mat, 9, 8)
+    np.testing.assert_allclose(lu.solve(np.eye(12)), np.linalg.inv(n_mat), rtol=1e-9, atol=1e-12)
+    bad = n_mat.copy()
+    bad[4, :], bad[:, 4] = 0.0, 0.0  # unknown 4 (in the band) has no information
+    with pytest.raises(solver.NotPositiveDefiniteError, match="unknown 4 ") as exc:
+        solver.Arrowhead.factor(bad, 9, 8)
+    assert exc.value.unknown == 4
+    dup = n_mat.copy()
+    dup[:, 11], dup[11, :] = dup[:, 10], dup[10, :]  # border unknowns 10 and 11 the same column of J
+    dup[11, 11] = dup[10, 10]
+    with pytest.raises(solver.NotPositiveDefiniteError, match="Schur complement"):
+        solver.Arrowhead.factor(dup, 9, 8)

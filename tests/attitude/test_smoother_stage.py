@@ -149,3 +149,20 @@ def test_lag_segments_make_one_stream_whatever_the_interleaving(whole: list[Outp
     assert t_lag == sorted(set(t_lag)) == [stamp_ns(m) for m in _stream(whole)]  # same stamps, each once
     late, _ = _run([(DIFF_PHASE, m) for m in diff_phase] + [(BATCH, b) for b in batches], config)  # batches last
     assert [(o.topic, serialize(o.msg, o.typename)) for o in late] == [(o.topic, serialize(o.msg, o.typename)) for o in outs]
+
+
+def test_undetermined_state_is_a_solution_saying_why(inputs: tuple[list[Any], list[Any], Any]) -> None:
+    """Arcs whose baseline is zero carry no attitude information: the normal equations are not
+    positive definite, and the stage publishes a SmoothedSolution that says so in one line
+    (no stream, no crash)."""
+    diff_phase, batches, _ = inputs
+    blind = []
+    for m in diff_phase:
+        c = copy.deepcopy(m)
+        c.baseline_body_m = np.zeros_like(np.asarray(c.baseline_body_m, dtype=float))
+        blind.append(c)
+    outs, _ = _run(_feed(blind, batches))
+    assert [o.topic for o in outs] == ["/attitude/smoothed/solution"]
+    msg = deserialize(serialize(outs[0].msg, outs[0].typename), outs[0].typename)
+    assert not msg.converged and msg.status_reason.startswith("smoother: the normal equations are not positive definite at ")
+    assert "\n" not in msg.status_reason

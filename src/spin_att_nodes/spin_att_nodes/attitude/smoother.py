@@ -831,6 +831,22 @@ class _Problem:
     def linearize(self, x: _State) -> solver.Linearization:
         return self.evaluate(x)[0]
 
+    def undetermined(self, exc: solver.NotPositiveDefiniteError) -> str:
+        """One line for normal equations that are not positive definite: the unknown whose pivot
+        failed (a knot's component and time, or a global) and what the data were."""
+        i = exc.unknown
+        if i < self.col_globals:
+            comp = ("dtheta_x", "dtheta_y", "dtheta_z", "omega_x", "omega_y", "omega_z", "line bias")[i % N_KNOT]
+            where = f"knot {i // N_KNOT} ({comp}, t = {self.grid.knot_t[i // N_KNOT]:+.1f} s from the first arc)"
+        else:
+            names = [DYNAMICS_NAMES[j] for j in self.dyn_est] + list(BASELINE_NAMES[: self.n_baseline]) \
+                + (pattern.harmonic_names(self.settings.pattern_degree) if self.n_pattern else [])
+            where = f"global {names[min(i - self.col_globals, len(names) - 1)]}"
+        used = np.flatnonzero(self.used)
+        n_sats = np.unique(self.data.prn[used]).size
+        return (f"smoother: the normal equations are not positive definite at {where}: {used.size} arcs of {n_sats} "
+                f"satellites do not determine the state there")
+
     def linear_solve(self, n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
         """The normal equations' solve: banded knots, dense globals (:class:`.solver.Arrowhead`)."""
         return solver.Arrowhead.factor(n_mat, self.col_globals, KNOT_BANDWIDTH).solve(rhs)
@@ -1014,13 +1030,24 @@ def smooth(data: SmootherData, initial: Sequence[InitialState], settings: Smooth
         settings: knowledge and tuning.
 
     Raises:
-        SmootherError: no data, no initial state, or fewer measurements than unknowns.
+        SmootherError: no data, no initial state, fewer measurements than unknowns, or normal
+            equations that are not positive definite (the arcs do not determine the state: one
+            line naming the first undetermined unknown, :meth:`_Problem.undetermined`).
     """
     if data.n_arcs == 0 or not initial:
         raise SmootherError("smoother: needs at least one arc and one initial (batch) state")
     prob = _Problem(data, settings, _knot_times(data, settings))
     if data.n_arcs <= N_KNOT + prob.dyn_est.size + prob.n_linear:
         raise SmootherError(f"smoother: {data.n_arcs} arcs are too few for the unknowns")
+    try:
+        return _smooth(prob, initial)
+    except solver.NotPositiveDefiniteError as exc:
+        raise SmootherError(prob.undetermined(exc)) from None
+
+
+def _smooth(prob: _Problem, initial: Sequence[InitialState]) -> SmootherSolution:
+    """:func:`smooth` after its checks."""
+    settings = prob.settings
     x = _initial_state(prob, initial)
     q_a = acceleration_psd(settings, x.omega)
     lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2)
@@ -1124,4 +1151,7 @@ def cramer_rao_bound(
     x = _State(q, w, np.full(knot_t.size, float(line_bias_m)), dyn, np.zeros(prob.n_pattern), np.zeros(3))
     prob.set_process_noise(x, acceleration_psd(settings, w))
     lin, ev = prob.evaluate(x)
-    return _solution(prob, x, lin, ev, 0, True, "Cramér-Rao bound at the given states", False)
+    try:
+        return _solution(prob, x, lin, ev, 0, True, "Cramér-Rao bound at the given states", False)
+    except solver.NotPositiveDefiniteError as exc:
+        raise SmootherError(prob.undetermined(exc)) from None

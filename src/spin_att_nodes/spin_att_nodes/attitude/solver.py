@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -143,6 +143,22 @@ def levenberg_marquardt(
     return LMResult(x, lin, cost, st.max_iterations, False, f"not converged in {st.max_iterations} iterations")
 
 
+PIVOT_RATIO_MIN = 1e-14
+"""Smallest pivot ``L_ii^2 / N_ii`` an :class:`Arrowhead` accepts: the share of unknown i's own
+information left once the unknowns before it are known. Below it the conditional variance is
+rounding noise (``eps / ratio`` > 2 %): the data do not determine that unknown (healthy smoother
+runs of 60-300 s stay above 2e-11)."""
+
+
+class NotPositiveDefiniteError(RuntimeError):
+    """The normal equations are not (numerically) positive definite: the data do not determine
+    the unknowns. ``unknown`` is the first one whose pivot failed (its index in ``N``)."""
+
+    def __init__(self, unknown: int, what: str) -> None:
+        super().__init__(f"normal equations not positive definite at unknown {unknown} ({what})")
+        self.unknown = unknown
+
+
 @dataclass(frozen=True)
 class Arrowhead:
     """Factorisation of a symmetric positive-definite ``N = [[A, B], [B^T, C]]`` whose leading
@@ -174,7 +190,8 @@ class Arrowhead:
             raise ValueError(f"arrowhead: the banded block has entries beyond bandwidth {bandwidth}")
         ab = np.zeros((bandwidth + 1, n_band))
         ab[r[in_a] - c[in_a], c[in_a]] = v[in_a]
-        chol = sla.cholesky_banded(ab, lower=True)
+        chol = Arrowhead._cholesky(lambda: sla.cholesky_banded(ab, lower=True), 0, "banded block")
+        Arrowhead._check_pivots(chol[0] ** 2, ab[0], 0, "banded block")
         in_b = (r < n_band) & (c >= n_band)
         b = np.zeros((n_band, n_g))
         b[r[in_b], c[in_b] - n_band] = v[in_b]
@@ -182,9 +199,35 @@ class Arrowhead:
         cmat = np.zeros((n_g, n_g))
         cmat[r[in_c] - n_band, c[in_c] - n_band] = v[in_c]
         z = np.asarray(sla.cho_solve_banded((chol, True), b), dtype=float) if b.size else b
-        s = cmat - b.T @ z
-        s_chol = np.asarray(np.linalg.cholesky(0.5 * (s + s.T)), dtype=float) if s.size else s
+        s: Array = 0.5 * (cmat - b.T @ z + (cmat - b.T @ z).T)
+        s_chol = s
+        if s.size:
+            s_chol = Arrowhead._cholesky(lambda: np.linalg.cholesky(s), n_band, "Schur complement of the border")
+            Arrowhead._check_pivots(np.diag(s_chol) ** 2, np.diag(cmat), n_band, "Schur complement of the border")
         return Arrowhead(chol, z, b, s_chol, n_band)
+
+    @staticmethod
+    def _check_pivots(pivots: Array, diagonal: Array, first: int, what: str) -> None:
+        """:class:`NotPositiveDefiniteError` at the first pivot below :data:`PIVOT_RATIO_MIN` of its diagonal."""
+        ratio = pivots / np.maximum(diagonal, 1e-300)
+        bad = np.flatnonzero(~(ratio >= PIVOT_RATIO_MIN))
+        if bad.size:
+            raise NotPositiveDefiniteError(first + int(bad[0]), f"{what}: pivot keeps {ratio[bad[0]]:.1e} of its information")
+
+    @staticmethod
+    def _cholesky(factor: Callable[[], NDArray[np.floating[Any]]], first: int, what: str) -> Array:
+        """``factor()``, its LinAlgError ("k-th leading minor not positive definite") as a
+        :class:`NotPositiveDefiniteError` naming the unknown (``first + k - 1``); a factor that is
+        not finite (overflow of a near-singular pivot) likewise."""
+        try:
+            chol = np.asarray(factor(), dtype=float)
+        except np.linalg.LinAlgError as exc:
+            digits = str(exc).split("-th", 1)[0].strip()
+            k = int(digits) if digits.isdigit() else 1
+            raise NotPositiveDefiniteError(first + k - 1, what) from None
+        if not np.all(np.isfinite(chol)):
+            raise NotPositiveDefiniteError(first, f"{what}: non-finite factor")
+        return chol
 
     @staticmethod
     def assemble(diagonal: Array, lower: Array, border: Array, corner: Array) -> sp.csc_matrix:
