@@ -187,6 +187,7 @@ def test_outlier_arcs_are_excluded_and_counted() -> None:
     assert sol.excluded_arcs == np.count_nonzero(sol.arcs.excluded) <= 6 + 2
     clean = sm.smooth(fl.data, fl.initial, _settings())
     assert clean.excluded_arcs <= 2
+    assert sol.converged and clean.converged  # the re-solve without the excluded arcs too
     e_bad = _errors(fl, sm.sample(sol, clean.knot_t_gps_s))[0]
     e_clean = _errors(fl, sm.sample(clean, clean.knot_t_gps_s))[0]
     assert np.sqrt(np.mean(e_bad**2)) < 1.2 * np.sqrt(np.mean(e_clean**2))

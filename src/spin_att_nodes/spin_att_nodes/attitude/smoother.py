@@ -1050,23 +1050,25 @@ def _smooth(prob: _Problem, initial: Sequence[InitialState]) -> SmootherSolution
     settings = prob.settings
     x = _initial_state(prob, initial)
     q_a = acceleration_psd(settings, x.omega)
-    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2)
+    # Stop when a full Gauss-Newton step could gain, or the step taken did gain, less than
+    # DECREMENT_TOLERANCE_CHI2 (the relative cost_tolerance scaled by the number of arcs ~ the cost).
+    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2,
+                           cost_tolerance=DECREMENT_TOLERANCE_CHI2 / (1.0 + prob.data.n_arcs))
     threshold = chi2_quantile(settings.outlier_probability, 1)
     iterations = 0
     result: solver.LMResult[_State] | None = None
     # Continuation: the batches' knots disagree by far more than a stiff process noise allows, so
     # the defects are first weighted loosely (the knots fit their own data) and tightened by
-    # CONTINUATION_FACTOR per solve down to q_a; then the outlier rounds at q_a.
+    # CONTINUATION_FACTOR per solve down to q_a; each outlier round starts again one step looser
+    # than q_a from the last solution (without the arcs it excluded, the stiff solve alone
+    # crawls: its Gauss-Newton steps overshoot in the weakly determined dynamics globals).
     n_loose = max(0, math.ceil(math.log(CONTINUATION_START_RAD2_S3 / q_a) / math.log(CONTINUATION_FACTOR)))
-    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, 0, -1)]
-    for q_stage in schedule:
-        prob.set_process_noise(x, q_stage)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
-        x, iterations = result.x, iterations + result.iterations
+    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, -1, -1)]
     for round_ in range(settings.max_outlier_rounds + 1):
-        prob.set_process_noise(x, q_a)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
-        x, iterations = result.x, iterations + result.iterations
+        for q_stage in schedule if round_ == 0 else schedule[-2:]:
+            prob.set_process_noise(x, q_stage)
+            result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
+            x, iterations = result.x, iterations + result.iterations
         ev = prob.evaluate(x)[1]
         bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
         if not bad.any() or round_ == settings.max_outlier_rounds:
