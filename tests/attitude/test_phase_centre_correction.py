@@ -7,6 +7,7 @@ differ as two real ones do. The estimator sees only the ANTEX file of that truth
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,13 +15,16 @@ import pytest
 
 from spin_att_nodes.attitude import batch, dynamics, models
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.attitude import smoother as sm
 from spin_att_nodes.constants import LAMBDA_L1_M
 from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre, read_entry, write_antex
 from spin_att_nodes.pipeline.attitude import AttitudeConfig
 from spin_att_nodes.pipeline.config import ConfigError, config_from_mapping
+from spin_att_nodes.pipeline.smoother import SmootherConfig
 from spin_att_nodes.sim.pattern import PatchPattern, pattern_grid
 
 from . import synthetic as syn
+from . import synthetic_flight as sf
 
 # Two units of one patch type (PCO N, E, U; mean PCV at the horizon; each unit's own azimuth
 # terms): the magnitudes of errors.phase_centre in mica_realistic, a few mm apart near the horizon.
@@ -115,6 +119,40 @@ def test_the_pattern_term_and_its_jacobian(antex_file: Path) -> None:
         hp, _ = predict(quat.multiply(q0, dq), pc)
         hm, _ = predict(quat.multiply(q0, quat.conjugate(dq)), pc)
         np.testing.assert_allclose(jac[0, :, k], (hp - hm)[0] / (2 * step), atol=1e-6)
+
+
+def test_the_smoother_applies_the_calibrations_as_the_batch(antex_file: Path) -> None:
+    """The flight-long smoother on noise-free arcs of the true antennas (the same hand-written
+    truth): with the ANTEX calibrations in its settings (the ``attitude_smoother`` section's
+    ``antex_file_a``/``_b``, as the batch's) the attitude and rate land on the truth; without
+    them the differential pattern turns the solution by a tenth of a degree or more."""
+    rng = np.random.default_rng(23)
+    fl = sf.make_flight(rng, duration_s=16.0, noise=False, sigma_m=0.003, n_sats=9, coning_rad=0.1)
+    q_arc, _ = fl.truth.state(fl.data.t_rel_s)
+    e_body = quat.rotate_eci_to_body(q_arc, fl.data.los_eci)
+    names = list(UNITS)
+    z = fl.data.z_m - (_range_error_by_hand(UNITS[names[0]], e_body) - _range_error_by_hand(UNITS[names[1]], e_body))
+    data = replace(fl.data, z_m=z)
+    cfg = config_from_mapping(SmootherConfig, {"inertia_kg_m2": list(sf.PRINCIPAL_KG_M2), "dissipation_coefficient_kg_m2_s": 0.0,
+                                               "antex_file_a": str(antex_file), "antex_type_a": names[0],
+                                               "antex_file_b": str(antex_file), "antex_type_b": names[1]})
+    calibrated = cfg.settings()
+    assert calibrated.phase_centre is not None
+    t = fl.data.t_ref_gps_s + np.arange(1.0, 15.0, 0.05)
+    q_t, w_t = fl.truth.state(t - fl.data.t_ref_gps_s)
+    errs = []
+    for st in (calibrated, replace(calibrated, phase_centre=None)):
+        sol = sm.smooth(data, fl.initial, st)
+        assert sol.converged
+        out = sm.sample(sol, t)
+        errs.append((np.linalg.norm(quat.attitude_error_body_rad(out.q, q_t), axis=1).max(),
+                     np.linalg.norm(out.omega_rad_s - w_t, axis=1).max()))
+    (att_cal, w_cal), (att_uncal, w_uncal) = errs
+    assert att_uncal > np.radians(0.1)
+    assert att_cal < 0.02 * att_uncal and att_cal < np.radians(0.005)
+    assert w_cal < 0.05 * w_uncal
+    with pytest.raises(ConfigError, match="antex_file_b: must be given with antex_file_a"):
+        config_from_mapping(SmootherConfig, {"antex_file_a": str(antex_file)})
 
 
 def test_calibration_parameters_load_the_files_and_name_what_is_wrong(antex_file: Path) -> None:

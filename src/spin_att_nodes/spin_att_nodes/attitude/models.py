@@ -90,6 +90,22 @@ def reduce_arc(t_s: Array, z_m: Array, sigma_m: Array, correlation_time_s: float
     return float(w @ t), float(w @ z_m), math.sqrt(var)
 
 
+def geometric_term(los_body: Array, baseline_body_m: Array,
+                   phase_centre: SingleDiffPhaseCentre | None = None) -> tuple[Array, Array]:
+    """Eq. (9)'s geometric term at body-frame lines of sight ``e = A(q(t)) los`` (..., 3):
+    ``h = e . b_AB`` plus, with the antennas' calibrations (ANTEX), their differential PCO and
+    PCV along ``e`` (:meth:`..gnss.antex.SingleDiffPhaseCentre.single_diff_m`); and ``dh /
+    ddtheta(t)`` (..., 3) for a body-frame rotation error (``e -> e + e x dtheta``):
+    ``b x e`` plus the calibration's gradient. The batch (:func:`predict_single_diff`) and the
+    smoother (:mod:`.smoother`) both predict through it."""
+    h = np.sum(los_body * baseline_body_m, axis=-1)
+    g = np.cross(baseline_body_m, los_body)
+    if phase_centre is not None:
+        h = h + phase_centre.single_diff_m(los_body)
+        g = g + phase_centre.gradient_m(los_body)
+    return h, g
+
+
 def predict_single_diff(
     q0: Array,
     prop: dynamics.Propagation,
@@ -119,12 +135,7 @@ def predict_single_diff(
     """
     p, phi_tt, phi_tw = dynamics.advance(prop, time_index, time_shift_s)
     q_t = quat.multiply(q0[:, None, :], p)
-    los_body = quat.rotate_eci_to_body(q_t, los_eci[None])
-    h = np.einsum("kmi,mi->km", los_body, baseline_body_m)
-    g = np.cross(baseline_body_m[None], los_body)
-    if phase_centre is not None:
-        h = h + phase_centre.single_diff_m(los_body)
-        g = g + phase_centre.gradient_m(los_body)
+    h, g = geometric_term(quat.rotate_eci_to_body(q_t, los_eci[None]), baseline_body_m, phase_centre)
     h_theta = np.einsum("kmi,kmij->kmj", g, phi_tt)
     h_omega = np.einsum("kmi,kmij->kmj", g, phi_tw)
     return h, np.concatenate([h_theta, h_omega], axis=-1)

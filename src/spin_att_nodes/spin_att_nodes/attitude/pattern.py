@@ -37,6 +37,21 @@ def n_coefficients(degree: int, min_degree: int = MIN_DEGREE) -> int:
     return max(0, (degree + 1) ** 2 - min_degree**2)
 
 
+def coefficient_sigma_m(rms_m: float, top_degree: int, min_degree: int = MIN_DEGREE) -> float:
+    """Prior 1-sigma of each harmonic when a pattern of RMS ``rms_m`` over the sky spreads its
+    variance evenly over the harmonics of degrees ``min_degree..top_degree``: a flat spectrum per
+    coefficient, band-limited at ``top_degree``, m.
+
+    The physics: a reflection whose path excess is ``delta(e) = 2 h (e . n)`` (a surface at
+    distance ``h``, :mod:`..sim.reflections`' image method) adds a phase ``~ Gamma sin(k delta)``,
+    the imaginary part of a plane wave ``exp(i 2 k h e . n)``, whose expansion
+    ``sum_l (2l + 1) i^l j_l(2kh) P_l(e . n)`` carries a power per harmonic that is flat in ``l``
+    (``j_l(x)^2`` averages ``1 / (2 x^2)`` for ``l < x``) up to ``l ~ 2 k h`` and falls off
+    steeply above: white up to a degree set by the farthest reflector. The patch antennas'
+    PCV is smoother still (degrees <= 4), inside that band."""
+    return rms_m / math.sqrt(max(n_coefficients(top_degree, min_degree), 1))
+
+
 def harmonic_names(degree: int, min_degree: int = MIN_DEGREE) -> list[str]:
     """``pattern_l{l}_m{m}`` in the order of :func:`real_harmonics`' columns."""
     return [f"pattern_l{lv}_m{m}" for lv in range(min_degree, degree + 1) for m in range(-lv, lv + 1)]

@@ -30,10 +30,17 @@ problem over every single difference of the flight, by **multiple shooting**:
   * the principal-axis misalignment, a small rotation ``alpha`` (3) of the principal axes,
     ``J = R(alpha) diag(J) R(alpha)^T``, prior ``principal_axis_sigma_rad`` per axis;
   * the differential phase pattern, real spherical harmonics of degrees 2..L of the body-frame
-    line of sight (:mod:`.pattern`); prior: each coefficient ``pattern_sigma_m / sqrt(n)`` so the
-    prior RMS of the whole pattern over the sky is ``pattern_sigma_m``. **Degree 0** is the line
-    bias; **degree 1** is ``c . u``, exactly a baseline error ``db . u``, which the attitude and
-    the baseline take up: it is left out (no prior tie-down);
+    line of sight (:mod:`.pattern`), beyond the antennas' calibrations when the settings give
+    them (``phase_centre``, ANTEX, applied as in the batch: :func:`.models.geometric_term`).
+    Prior: one stated spectrum for the whole pattern, the knowledge's ``pattern_sigma_m``
+    (``phase_pattern_sigma_m``) spread evenly over the harmonics of degrees
+    2..``pattern_consider_degree`` (:func:`.pattern.coefficient_sigma_m`: flat per coefficient,
+    the spectrum of a reflection's plane wave, band-limited by the farthest reflector), so each
+    estimated coefficient has 1-sigma ``pattern_sigma_m / sqrt(n(2..top))`` whatever L is, and
+    the degrees above L keep their share as a consider term (**Consider covariance**); nothing
+    of the spectrum is counted twice. **Degree 0** is the line bias; **degree 1** is ``c . u``,
+    exactly a baseline error ``db . u``, which the attitude and the baseline take up: it is
+    left out (no prior tie-down; the baseline error's own prior, below, bounds it);
   * the baseline's error ``db`` (body, 3), prior ``baseline_sigma_m`` per component (the antenna
     survey and horizontal phase-centre offsets: the batch's consider term), entering as
     ``db . u``; with the misalignment it is what limits the body-frame attitude (a rotation
@@ -70,13 +77,15 @@ problem over every single difference of the flight, by **multiple shooting**:
   but is a fixed function of the body-frame line of sight, so one satellite's error repeats
   every spin and the knots' errors correlate over the flight: no white weight covers it. It is
   taken as the harmonics of degrees ``L + 1 .. pattern_consider_degree`` (``L`` = the
-  estimated ``pattern_degree``; 2 when none is estimated), each off by
-  ``pattern_consider_sigma_m / sqrt(n)`` (RMS ``pattern_consider_sigma_m`` over the sky, the
-  knowledge's whole ``phase_pattern_sigma_m``: the knowledge does not split its budget by
-  degree, so none of it is credited to degrees 2..L); each adds ``dx_p dx_p^T`` with
+  estimated ``pattern_degree``; 1 when none is estimated), each off by the spectrum's
+  per-coefficient sigma, ``pattern_consider_sigma_m / sqrt(n(2..top))``
+  (:func:`.pattern.coefficient_sigma_m`; ``pattern_consider_sigma_m`` is the RMS of the whole
+  spectrum, by default the knowledge's ``phase_pattern_sigma_m``, as the prior's); each adds
+  ``dx_p dx_p^T`` with
   ``dx_p = N^-1 J^T W dr_p`` (``dr_p`` its residual change at the arcs' body-frame lines of
-  sight). ``pattern_consider_degree`` (12) bounds the angular scale (~15 deg); finer structure
-  is left to the white ``phase_model_sigma_m``. The inertia,
+  sight). ``pattern_consider_degree`` (12), the spectrum's top, bounds the angular scale
+  (~15 deg, ``2 k h`` of a reflector ``h`` = 0.18 m from the antennas: the deck and mast
+  around them); finer structure is left to the white ``phase_model_sigma_m``. The inertia,
   misalignment and baseline are estimated with their knowledge priors (globals above), so
   they need no consider term.
 * **Cramér-Rao bound** (:func:`cramer_rao_bound`): the same information at given (true)
@@ -92,9 +101,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from spin_att_nodes.attitude import dynamics, pattern, solver
+from spin_att_nodes.attitude import dynamics, models, pattern, solver
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import chi2_quantile
+from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -194,19 +204,22 @@ class SmootherSettings:
     line_bias_rw_psd_m2_s: float = 5.0e-8
     """Random-walk density of the line bias, m^2/s (a few hundredths of a cycle in ten minutes)."""
     pattern_degree: int = 4
-    """L: harmonics of degrees 2..L (< 2: no pattern)."""
+    """L: harmonics of degrees 2..L (< 2: no pattern), at most ``pattern_consider_degree``."""
     pattern_sigma_m: float = 0.0
-    """Prior RMS of the differential pattern over the sky (knowledge ``phase_pattern_sigma_m``);
-    0: no pattern estimated."""
+    """Prior RMS over the sky of the whole differential pattern, degrees 2..``pattern_consider_degree``
+    (knowledge ``phase_pattern_sigma_m``), spread evenly over their harmonics
+    (:func:`.pattern.coefficient_sigma_m`); 0: no pattern estimated."""
     phase_model_sigma_m: float = 0.0
     """White model error per arc added to ``sigma_m`` in quadrature (knowledge), m."""
     pattern_consider_sigma_m: float | None = None
-    """Consider term: RMS over the sky of the pattern above the estimated degrees (degrees
-    ``pattern_degree + 1 .. pattern_consider_degree``), m (module docstring, **Consider
-    covariance**); None: ``phase_model_sigma_m`` (the knowledge's whole single-difference budget,
-    ``phase_pattern_sigma_m``, as the batch stage takes it); 0: none."""
+    """Consider term: RMS over the sky of the whole pattern spectrum (degrees
+    2..``pattern_consider_degree``), of which the degrees above ``pattern_degree`` are considered
+    at their share, m (module docstring, **Consider covariance**); None: ``phase_model_sigma_m``
+    (the knowledge's single-difference budget, ``phase_pattern_sigma_m``, as the batch stage
+    takes it); 0: none."""
     pattern_consider_degree: int = 12
-    """Highest degree of the considered pattern (module docstring, **Consider covariance**)."""
+    """Top degree of the pattern's spectrum: of the prior and the considered pattern (module
+    docstring, **Consider covariance**)."""
     baseline_sigma_m: float = 0.0
     """Prior 1-sigma of each body component of the baseline error (antenna survey and horizontal
     phase-centre offsets, knowledge); 0 holds the baseline as given."""
@@ -220,6 +233,10 @@ class SmootherSettings:
     """For the reported ``chi2_threshold`` of the total cost."""
     covariance_chunk_knots: int = 64
     """Knots per chunk of the sparse covariance solves (memory bound, not accuracy)."""
+    phase_centre: SingleDiffPhaseCentre | None = None
+    """The antennas' calibrations (ANTEX), or None (uncalibrated): their differential PCO and
+    PCV join the prediction as in the batch (:func:`.models.geometric_term`); the estimated
+    pattern is then what the calibrations leave."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -235,7 +252,7 @@ class SmootherSettings:
             ("phase_model_sigma_m", self.phase_model_sigma_m >= 0.0, ">= 0"),
             ("pattern_consider_sigma_m", self.pattern_consider_sigma_m is None or self.pattern_consider_sigma_m >= 0.0,
              ">= 0 or None"),
-            ("pattern_consider_degree", self.pattern_consider_degree >= 2, ">= 2"),
+            ("pattern_consider_degree", self.pattern_consider_degree >= max(2, self.pattern_degree), ">= 2 and >= pattern_degree"),
             ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
             ("max_iterations", self.max_iterations >= 1, ">= 1"),
             ("max_outlier_rounds", self.max_outlier_rounds >= 0, ">= 0"),
@@ -632,7 +649,7 @@ class _Problem:
         sub = prior_cov[np.ix_(self.dyn_est, self.dyn_est)]
         self.dyn_prior_whitening = np.linalg.inv(np.linalg.cholesky(sub)) if self.dyn_est.size else np.zeros((0, 0))
         self.n_pattern = pattern.n_coefficients(settings.pattern_degree) if settings.pattern_sigma_m > 0.0 else 0
-        self.pattern_sigma = settings.pattern_sigma_m / math.sqrt(max(self.n_pattern, 1))
+        self.pattern_sigma = pattern.coefficient_sigma_m(settings.pattern_sigma_m, settings.pattern_consider_degree)
         self.n_baseline = 3 if settings.baseline_sigma_m > 0.0 else 0
         self.col_globals = N_KNOT * self.n_knots
         self.n_linear = self.n_baseline + self.n_pattern
@@ -679,9 +696,8 @@ class _Problem:
         k = self.k_meas
         q_t = quat.multiply(x.q[k], p_m)
         u = quat.rotate_eci_to_body(q_t, d.los_eci)
-        b_m = d.baseline_body_m + x.baseline
-        grad = np.cross(b_m, u)  # dh / d dtheta(t)
-        h = np.sum(u * b_m, axis=1) + x.bias[k]
+        h, grad = models.geometric_term(u, d.baseline_body_m + x.baseline, self.settings.phase_centre)  # grad: dh / d dtheta(t)
+        h = h + x.bias[k]
         y_lm = np.zeros((u.shape[0], 0))
         if self.n_pattern:
             y_lm = pattern.real_harmonics(u, self.settings.pattern_degree)
@@ -857,7 +873,7 @@ def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrow
         return np.zeros((0, prob.n_unknowns))
     y = pattern.real_harmonics(ev.u_body[use], st.pattern_consider_degree, min_degree=low)
     # whitened residual change of each harmonic at its sigma (the measurement rows come first)
-    dr = y * (s_c / math.sqrt(y.shape[1]) / prob.sigma[use])[:, None]
+    dr = y * (pattern.coefficient_sigma_m(s_c, st.pattern_consider_degree) / prob.sigma[use])[:, None]
     j_m = sp.csr_matrix(lin.jacobian)[: use.size]
     return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
 

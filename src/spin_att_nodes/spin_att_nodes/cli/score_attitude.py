@@ -133,7 +133,7 @@ def smoother_figures(args: argparse.Namespace) -> dict[str, Any] | None:
     world = world_truth(args.scenario, args.world_seed) if args.scenario else None
     params_file = args.params if args.params is not None else default_params_file()
     config = config_from_mapping(SmootherConfig, load_params_file(params_file).get("attitude_smoother", {}), "attitude_smoother")
-    return {**score_smoother(inp, world), "crb": crb_figures(inp, config, world)}
+    return {**score_smoother(inp, world, config.phase_centre()), "crb": crb_figures(inp, config, world)}
 
 
 def run(args: argparse.Namespace) -> int:

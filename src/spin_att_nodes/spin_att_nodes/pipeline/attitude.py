@@ -69,7 +69,53 @@ ARC_REDUCTIONS = {"mean": models.correlated_mean, "best_sample": models.best_sam
 
 
 @dataclass(frozen=True)
-class AttitudeConfig:
+class AntennaCalibrationConfig:
+    """The antennas' ANTEX calibrations, parameters of every stage that predicts the single
+    difference at a body-frame line of sight (``attitude``, ``attitude_smoother``)."""
+
+    antex_file_a: str = field(
+        default="", metadata={"description": "ANTEX 1.4 file with antenna A's L1 phase-centre calibration (PCO, PCV); "
+                              "empty: uncalibrated (both antennas or neither)"}
+    )
+    antex_type_a: str = field(
+        default="", metadata={"description": "antenna A's entry in antex_file_a (TYPE / SERIAL NO); empty: the file's only entry"}
+    )
+    antex_file_b: str = field(default="", metadata={"description": "ANTEX 1.4 file with antenna B's L1 calibration"})
+    antex_type_b: str = field(default="", metadata={"description": "antenna B's entry in antex_file_b; empty: the file's only entry"})
+    antenna_boresight_body: tuple[float, ...] = field(
+        default=(0.0, 0.0, 1.0), metadata={"description": "boresight (ANTEX up axis) of both antennas in body; their "
+                                           "north axis is body x projected normal to it (gnss/antex.py)"}
+    )
+
+    def antex_checks(self) -> list[tuple[str, bool, str]]:
+        """(name, ok, what) of these parameters, for the stage's ``__post_init__``."""
+        return [
+            ("antex_file_b", bool(self.antex_file_a) == bool(self.antex_file_b),
+             "given with antex_file_a (both antennas calibrated, or neither)"),
+            ("antenna_boresight_body", len(self.antenna_boresight_body) == 3 and np.linalg.norm(self.antenna_boresight_body) > 0.0,
+             "a non-zero 3-vector"),
+        ]
+
+    def phase_centre(self) -> SingleDiffPhaseCentre | None:
+        """The antennas' calibrations from ``antex_file_a`` / ``antex_file_b`` (None without them).
+
+        Raises:
+            ValueError: a file is unreadable or lacks the entry (the message names the parameter).
+        """
+        if not self.antex_file_a:
+            return None
+        patterns = []
+        for ab in ("a", "b"):
+            path, kind = getattr(self, f"antex_file_{ab}"), getattr(self, f"antex_type_{ab}")
+            try:
+                patterns.append(read_entry(path, kind))
+            except AntexError as exc:
+                raise ValueError(f"antex_file_{ab}: {exc}") from None
+        return SingleDiffPhaseCentre(patterns[0], patterns[1], np.asarray(self.antenna_boresight_body, dtype=float))
+
+
+@dataclass(frozen=True)
+class AttitudeConfig(AntennaCalibrationConfig):
     """Parameters of the ``attitude`` node (SI units in the names). Defaults: the nominal values of mica_realistic (never its drawn truth)."""
 
     inertia_kg_m2: tuple[float, ...] = field(
@@ -116,20 +162,6 @@ class AttitudeConfig:
         default=0.0, metadata={"description": "consider term: 1-sigma of each baseline component, m (knowledge: antenna survey "
                                "and horizontal phase-centre offsets of both antennas)"}
     )
-    antex_file_a: str = field(
-        default="", metadata={"description": "ANTEX 1.4 file with antenna A's L1 phase-centre calibration (PCO, PCV); "
-                              "empty: uncalibrated (both antennas or neither)"}
-    )
-    antex_type_a: str = field(
-        default="", metadata={"description": "antenna A's entry in antex_file_a (TYPE / SERIAL NO); empty: the file's only entry"}
-    )
-    antex_file_b: str = field(default="", metadata={"description": "ANTEX 1.4 file with antenna B's L1 calibration"})
-    antex_type_b: str = field(default="", metadata={"description": "antenna B's entry in antex_file_b; empty: the file's only entry"})
-    antenna_boresight_body: tuple[float, ...] = field(
-        default=(0.0, 0.0, 1.0), metadata={"description": "boresight (ANTEX up axis) of both antennas in body; their "
-                                           "north axis is body x projected normal to it (gnss/antex.py)"}
-    )
-
     def __post_init__(self) -> None:
         checks = [
             ("inertia_kg_m2", len(self.inertia_kg_m2) in (3, 9), "3 or 9 values"),
@@ -156,33 +188,13 @@ class AttitudeConfig:
             ("inertia_sigma_fraction", 0.0 <= self.inertia_sigma_fraction < 0.5, "in [0, 0.5)"),
             ("principal_axis_sigma_deg", 0.0 <= self.principal_axis_sigma_deg < 10.0, "in [0, 10)"),
             ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
-            ("antex_file_b", bool(self.antex_file_a) == bool(self.antex_file_b),
-             "given with antex_file_a (both antennas calibrated, or neither)"),
-            ("antenna_boresight_body", len(self.antenna_boresight_body) == 3 and np.linalg.norm(self.antenna_boresight_body) > 0.0,
-             "a non-zero 3-vector"),
+            *self.antex_checks(),
         ]
         for name, ok, what in checks:
             if not ok:
                 raise ValueError(f"{name}: must be {what}, got {getattr(self, name)!r}")
         dynamics.validate_inertia(self.inertia_matrix())
         self.phase_centre()  # an unreadable calibration is an error here, at start-up
-
-    def phase_centre(self) -> SingleDiffPhaseCentre | None:
-        """The antennas' calibrations from ``antex_file_a`` / ``antex_file_b`` (None without them).
-
-        Raises:
-            ValueError: a file is unreadable or lacks the entry (the message names the parameter).
-        """
-        if not self.antex_file_a:
-            return None
-        patterns = []
-        for ab in ("a", "b"):
-            path, kind = getattr(self, f"antex_file_{ab}"), getattr(self, f"antex_type_{ab}")
-            try:
-                patterns.append(read_entry(path, kind))
-            except AntexError as exc:
-                raise ValueError(f"antex_file_{ab}: {exc}") from None
-        return SingleDiffPhaseCentre(patterns[0], patterns[1], np.asarray(self.antenna_boresight_body, dtype=float))
 
     @property
     def epoch_offset(self) -> float:

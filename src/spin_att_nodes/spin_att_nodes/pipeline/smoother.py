@@ -16,6 +16,10 @@ publishes its solution:
 * **Arcs**: each DiffPhase message is reduced to one measurement exactly as the batch stage does
   (``arc_reduction``, :data:`.attitude.ARC_REDUCTIONS`); unusable arcs (a ``status_reason``, a
   non-finite value, a non-positive sigma: :func:`.attitude._usable`) are dropped and counted.
+* **Antenna calibrations**: with ``antex_file_a`` / ``antex_file_b`` (as the ``attitude`` stage:
+  :class:`.attitude.AntennaCalibrationConfig`) the model gains the antennas' differential PCO
+  and PCV along the body-frame line of sight, by the batch's own code
+  (:func:`..attitude.models.geometric_term`); the estimated pattern is then what they leave.
 * **Initial states**: every converged ``/attitude/batch`` (t0, q0, omega0), rotated into the
   arcs' eci frame when its epoch differs (:func:`..gnss.frames.eci_epoch_change_quaternion`).
 * **When**: with ``lag_s = 0`` (default) the whole flight is solved once, at the end of the input
@@ -59,6 +63,7 @@ from spin_att_nodes.pipeline.attitude import (
     DIFF_PHASE,
     QUATERNION_STAMPED,
     VECTOR3_STAMPED,
+    AntennaCalibrationConfig,
     _usable,
 )
 from spin_att_nodes.pipeline.stage import Output
@@ -69,7 +74,7 @@ ANGULAR_VELOCITY_TOPIC = "/attitude/smoothed/angular_velocity"
 
 
 @dataclass(frozen=True)
-class SmootherConfig:
+class SmootherConfig(AntennaCalibrationConfig):
     """Parameters of the ``attitude_smoother`` node (SI units in the names). Defaults: the nominal
     values and knowledge of mica_realistic (never its drawn truth), as ``attitude``."""
 
@@ -97,7 +102,12 @@ class SmootherConfig:
     line_bias_rw_psd_m2_s: float = field(default=5.0e-8, metadata={"description": "random-walk density of the line bias, m^2/s"})
     pattern_degree: int = field(default=4, metadata={"description": "differential phase pattern: real harmonics of degrees 2..L"})
     pattern_sigma_m: float = field(
-        default=0.0, metadata={"description": "prior RMS of the differential phase pattern over the sky, m (knowledge; 0: none)"}
+        default=0.0, metadata={"description": "prior RMS of the differential phase pattern over the sky, degrees 2..pattern_top_degree, "
+                               "spread evenly over their harmonics, m (knowledge; 0: none)"}
+    )
+    pattern_top_degree: int = field(
+        default=12, metadata={"description": "top degree of the pattern's prior spectrum; the degrees above pattern_degree are a "
+                              "consider term"}
     )
     phase_model_sigma_m: float = field(
         default=0.0, metadata={"description": "white model error per arc added to the tracker's sigma, m (knowledge)"}
@@ -128,7 +138,9 @@ class SmootherConfig:
             ("output_rate_hz", self.output_rate_hz > 0.0, "> 0"),
             ("lag_s", self.lag_s == 0.0 or self.lag_s >= 2.0 * self.knot_spacing_s, "0 or >= 2 knot_spacing_s"),
             ("lag_overlap_s", self.lag_overlap_s >= 0.0, ">= 0"),
-            ("pattern_degree", 0 <= self.pattern_degree <= 12, "in 0..12"),
+            ("pattern_degree", 0 <= self.pattern_degree <= self.pattern_top_degree, "in 0..pattern_top_degree"),
+            ("pattern_top_degree", 2 <= self.pattern_top_degree <= 20, "in 2..20"),
+            *self.antex_checks(),
         ]
         for name, ok, what in checks:
             if not ok:
@@ -156,11 +168,13 @@ class SmootherConfig:
             pattern_degree=self.pattern_degree,
             pattern_sigma_m=self.pattern_sigma_m,
             phase_model_sigma_m=self.phase_model_sigma_m,
+            pattern_consider_degree=self.pattern_top_degree,
             max_iterations=self.max_iterations,
             max_outlier_rounds=self.max_outlier_rounds,
             outlier_probability=self.outlier_probability,
             chi2_probability=self.chi2_probability,
             covariance_chunk_knots=self.covariance_chunk_knots,
+            phase_centre=self.phase_centre(),
         )
 
 

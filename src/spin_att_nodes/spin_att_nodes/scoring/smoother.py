@@ -43,6 +43,7 @@ import numpy as np
 
 from spin_att_nodes.attitude import pattern, smoother
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.convert import ns_to_gps_s, smoothed_solution_from_msg
 from spin_att_nodes.io.typestore import stamp_ns
@@ -158,8 +159,11 @@ def true_pattern_samples(inp: SmootherInputs, truth: score_attitude._TruthAttitu
     return u_body, d - lam * np.round(d / lam)
 
 
-def pattern_figures(sol: smoother.SmootherSolution, u_body: np.ndarray, true_m: np.ndarray) -> dict[str, Any]:
-    """The estimated pattern against the true one at the seen directions ``u_body``.
+def pattern_figures(sol: smoother.SmootherSolution, u_body: np.ndarray, true_m: np.ndarray,
+                    phase_centre: SingleDiffPhaseCentre | None = None) -> dict[str, Any]:
+    """The estimated pattern against the true one at the seen directions ``u_body``; with the
+    antennas' calibrations the smoother applied (``phase_centre``), the estimate is theirs plus
+    the estimated harmonics (what the smoother's model adds to the geometric term).
 
     Degrees 0 and 1 are taken out of both by least squares over the seen directions (degree 0
     is the line bias, degree 1 a baseline error: neither belongs to the estimated pattern), so
@@ -168,6 +172,8 @@ def pattern_figures(sol: smoother.SmootherSolution, u_body: np.ndarray, true_m: 
     if true_m.size == 0 or sol.pattern_degree < 2:
         return {"degree": int(sol.pattern_degree), "true_rms_m": math.nan, "error_rms_m": math.nan, "directions": int(true_m.size)}
     est = pattern.evaluate(sol.pattern_coefficients_m, u_body, sol.pattern_degree)
+    if phase_centre is not None:
+        est = est + phase_centre.single_diff_m(u_body)
     low = np.column_stack([np.ones(len(u_body)), u_body])
     t, e = (v - low @ np.linalg.lstsq(low, v, rcond=None)[0] for v in (true_m, est))
     return {"degree": int(sol.pattern_degree), "directions": int(true_m.size),
@@ -238,8 +244,10 @@ def world_truth(scenario: str, seed: int | None) -> WorldTruth:
     return WorldTruth(np.asarray(world.inertia_body_kg_m2(), dtype=float), sc, world)
 
 
-def score(inp: SmootherInputs, world: WorldTruth | None = None) -> dict[str, Any]:
-    """The smoother's figures (module docstring). Raises ValueError when the bag has no truth."""
+def score(inp: SmootherInputs, world: WorldTruth | None = None, phase_centre: SingleDiffPhaseCentre | None = None
+          ) -> dict[str, Any]:
+    """The smoother's figures (module docstring; ``phase_centre``: the calibrations the smoother
+    applied, for the pattern). Raises ValueError when the bag has no truth."""
     truth = score_attitude._TruthAttitude(inp.truth_attitude, inp.truth_rate, inp.truth_eci_epoch_gps_s)
     stream = stream_of(inp)
     q_true = truth.attitude(stream.t_gps_s, stream.eci_epoch_gps_s)
@@ -272,7 +280,7 @@ def score(inp: SmootherInputs, world: WorldTruth | None = None) -> dict[str, Any
         "excluded_arcs": int(sum(m.excluded_arcs for m in converged)),
         "iterations": int(sum(m.iterations for m in converged)),
         "inertia": inertia_figures(last, world.inertia_body_kg_m2 if world else None) if last is not None else {},
-        "pattern": pattern_figures(last, u_body, true_pattern) if last is not None else {},
+        "pattern": pattern_figures(last, u_body, true_pattern, phase_centre) if last is not None else {},
     }
 
 
