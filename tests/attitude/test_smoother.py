@@ -110,7 +110,7 @@ def test_noise_free_recovery_of_states_inertia_ratios_and_pattern() -> None:
     coefs = 0.001 * rng.standard_normal(pattern.n_coefficients(3))
     fl = sf.make_flight(rng, duration_s=40.0, noise=False, sigma_m=3e-4, principal_kg_m2=principal, pattern_degree=3,
                         pattern_coefficients_m=coefs, n_sats=9, coning_rad=0.1)
-    # a wide prior (the spectrum of degrees 2..3 only, 11.5 mm per coefficient): no pull
+    # a wide prior (the spectrum of degrees 2..3 only, 11-13 mm per coefficient): no pull
     st = _settings(inertia_sigma_fraction=0.03, pattern_degree=3, pattern_sigma_m=0.04, pattern_consider_degree=3)
     sol = sm.smooth(fl.data, fl.initial, st)
     assert sol.converged and sol.excluded_arcs == 0
@@ -296,18 +296,18 @@ def test_misalignment_about_the_baseline_is_the_rate_floor() -> None:
 
 
 def test_consider_covariance_covers_an_injected_pattern_above_the_estimated_degrees() -> None:
-    """A differential pattern of degrees 3..6 (one draw of coefficients of 1-sigma
-    ``sigma_p``, 4 mm RMS over the sky) on noise-free arcs, while the smoother estimates degree 2
-    only and considers 3..6 at ``sigma_p`` each (a spectrum of RMS ``s = sigma_p sqrt(n(2..6))``
-    over degrees 2..6): the smoother's (nonlinear) error at every knot is
+    """A differential pattern of degrees 3..6 (one draw of coefficients of 1-sigma ``sigma_p``,
+    the share of degrees 3..6 of a spectrum of RMS ``s`` over degrees 2..6, equal per degree:
+    4 mm RMS over the sky) on noise-free arcs, while the smoother estimates degree 2 only and
+    considers 3..6 at ``sigma_p``: the smoother's (nonlinear) error at every knot is
     ``sum_p (c_p / sigma_p) dx_p`` of its consider shifts to first order, so their outer-product
     sum is the covariance of that error over draws; and the solution's covariance is the
     formal one plus exactly that sum."""
     rng = np.random.default_rng(31)
     top = 6
     n_low, n_all = pattern.n_coefficients(2), pattern.n_coefficients(top)
-    sig_p = 0.004 / math.sqrt(n_all - n_low)
-    s_c = sig_p * math.sqrt(n_all)
+    s_c = 0.004 * math.sqrt(5.0 / 4.0)
+    sig_p = pattern.coefficient_sigmas_m(s_c, top, top, min_degree=3)
     coefs = np.zeros(n_all)
     coefs[n_low:] = sig_p * rng.standard_normal(n_all - n_low)
     fl = sf.make_flight(rng, duration_s=16.0, noise=False, sigma_m=0.003, pattern_degree=top, pattern_coefficients_m=coefs,

@@ -37,19 +37,29 @@ def n_coefficients(degree: int, min_degree: int = MIN_DEGREE) -> int:
     return max(0, (degree + 1) ** 2 - min_degree**2)
 
 
-def coefficient_sigma_m(rms_m: float, top_degree: int, min_degree: int = MIN_DEGREE) -> float:
-    """Prior 1-sigma of each harmonic when a pattern of RMS ``rms_m`` over the sky spreads its
-    variance evenly over the harmonics of degrees ``min_degree..top_degree``: a flat spectrum per
-    coefficient, band-limited at ``top_degree``, m.
+def degree_rms_m(rms_m: float, top_degree: int) -> float:
+    """RMS over the sky of each degree ``l`` of a pattern of RMS ``rms_m`` whose power is spread
+    evenly over the degrees ``2..top_degree`` (equal power per degree, band-limited), m.
 
     The physics: a reflection whose path excess is ``delta(e) = 2 h (e . n)`` (a surface at
     distance ``h``, :mod:`..sim.reflections`' image method) adds a phase ``~ Gamma sin(k delta)``,
-    the imaginary part of a plane wave ``exp(i 2 k h e . n)``, whose expansion
-    ``sum_l (2l + 1) i^l j_l(2kh) P_l(e . n)`` carries a power per harmonic that is flat in ``l``
-    (``j_l(x)^2`` averages ``1 / (2 x^2)`` for ``l < x``) up to ``l ~ 2 k h`` and falls off
-    steeply above: white up to a degree set by the farthest reflector. The patch antennas'
-    PCV is smoother still (degrees <= 4), inside that band."""
-    return rms_m / math.sqrt(max(n_coefficients(top_degree, min_degree), 1))
+    the imaginary part of a plane wave ``exp(i 2 k h e . n)``; its expansion
+    ``sum_l (2l + 1) i^l j_l(2kh) P_l(e . n)`` spreads the reflection's power evenly over the
+    ``~(2kh)^2`` harmonics of degrees up to ``2kh`` (``j_l(x)^2`` averages ``1 / (2 x^2)`` for
+    ``l < x``) and falls off steeply above. Surfaces at distances spread evenly up to ``h_max``
+    (the deck, a mast, fittings) then give each harmonic of degree ``l`` a variance
+    ``~ 1/l - 1/L``, a power per degree ``~ (2l + 1) / l``: about equal per degree up to
+    ``L = 2 k h_max``; the patch antennas' PCV lies in the lowest degrees, inside that band.
+    ``top_degree`` is that ``L``. Degrees 0 and 1 are not in the pattern (module docstring): the
+    line bias and the baseline error (with its own knowledge prior) are."""
+    return rms_m / math.sqrt(max(top_degree - MIN_DEGREE + 1, 1))
+
+
+def coefficient_sigmas_m(rms_m: float, top_degree: int, degree: int, min_degree: int = MIN_DEGREE) -> Array:
+    """(n,) prior 1-sigma of each harmonic of degrees ``min_degree..degree`` (the order of
+    :func:`real_harmonics`) under :func:`degree_rms_m`'s spectrum: ``degree_rms / sqrt(2l + 1)``, m."""
+    return np.array([degree_rms_m(rms_m, top_degree) / math.sqrt(2 * lv + 1)
+                     for lv in range(min_degree, degree + 1) for _ in range(2 * lv + 1)], dtype=float)
 
 
 def harmonic_names(degree: int, min_degree: int = MIN_DEGREE) -> list[str]:

@@ -33,12 +33,13 @@ problem over every single difference of the flight, by **multiple shooting**:
     line of sight (:mod:`.pattern`), beyond the antennas' calibrations when the settings give
     them (``phase_centre``, ANTEX, applied as in the batch: :func:`.models.geometric_term`).
     Prior: one stated spectrum for the whole pattern, the knowledge's ``pattern_sigma_m``
-    (``phase_pattern_sigma_m``) spread evenly over the harmonics of degrees
-    2..``pattern_consider_degree`` (:func:`.pattern.coefficient_sigma_m`: flat per coefficient,
-    the spectrum of a reflection's plane wave, band-limited by the farthest reflector), so each
-    estimated coefficient has 1-sigma ``pattern_sigma_m / sqrt(n(2..top))`` whatever L is, and
-    the degrees above L keep their share as a consider term (**Consider covariance**); nothing
-    of the spectrum is counted twice. **Degree 0** is the line bias; **degree 1** is ``c . u``,
+    (``phase_pattern_sigma_m``) spread with equal power over the degrees
+    2..``pattern_consider_degree`` (``top``) and evenly over each degree's ``2l + 1`` harmonics
+    (:func:`.pattern.coefficient_sigmas_m`: the spectrum of reflections from surfaces at
+    distances spread up to the farthest, which sets ``top``, :func:`.pattern.degree_rms_m`), so
+    a coefficient of degree ``l`` has 1-sigma ``pattern_sigma_m / sqrt((top - 1)(2l + 1))``
+    whatever L is, and the degrees above L keep their share as a consider term (**Consider
+    covariance**); nothing of the spectrum is counted twice. **Degree 0** is the line bias; **degree 1** is ``c . u``,
     exactly a baseline error ``db . u``, which the attitude and the baseline take up: it is
     left out (no prior tie-down; the baseline error's own prior, below, bounds it);
   * the baseline's error ``db`` (body, 3), prior ``baseline_sigma_m`` per component (the antenna
@@ -78,8 +79,8 @@ problem over every single difference of the flight, by **multiple shooting**:
   every spin and the knots' errors correlate over the flight: no white weight covers it. It is
   taken as the harmonics of degrees ``L + 1 .. pattern_consider_degree`` (``L`` = the
   estimated ``pattern_degree``; 1 when none is estimated), each off by the spectrum's
-  per-coefficient sigma, ``pattern_consider_sigma_m / sqrt(n(2..top))``
-  (:func:`.pattern.coefficient_sigma_m`; ``pattern_consider_sigma_m`` is the RMS of the whole
+  sigma of its degree, ``pattern_consider_sigma_m / sqrt((top - 1)(2l + 1))``
+  (:func:`.pattern.coefficient_sigmas_m`; ``pattern_consider_sigma_m`` is the RMS of the whole
   spectrum, by default the knowledge's ``phase_pattern_sigma_m``, as the prior's); each adds
   ``dx_p dx_p^T`` with
   ``dx_p = N^-1 J^T W dr_p`` (``dr_p`` its residual change at the arcs' body-frame lines of
@@ -207,8 +208,8 @@ class SmootherSettings:
     """L: harmonics of degrees 2..L (< 2: no pattern), at most ``pattern_consider_degree``."""
     pattern_sigma_m: float = 0.0
     """Prior RMS over the sky of the whole differential pattern, degrees 2..``pattern_consider_degree``
-    (knowledge ``phase_pattern_sigma_m``), spread evenly over their harmonics
-    (:func:`.pattern.coefficient_sigma_m`); 0: no pattern estimated."""
+    (knowledge ``phase_pattern_sigma_m``), equal power per degree
+    (:func:`.pattern.coefficient_sigmas_m`); 0: no pattern estimated."""
     phase_model_sigma_m: float = 0.0
     """White model error per arc added to ``sigma_m`` in quadrature (knowledge), m."""
     pattern_consider_sigma_m: float | None = None
@@ -649,13 +650,13 @@ class _Problem:
         sub = prior_cov[np.ix_(self.dyn_est, self.dyn_est)]
         self.dyn_prior_whitening = np.linalg.inv(np.linalg.cholesky(sub)) if self.dyn_est.size else np.zeros((0, 0))
         self.n_pattern = pattern.n_coefficients(settings.pattern_degree) if settings.pattern_sigma_m > 0.0 else 0
-        self.pattern_sigma = pattern.coefficient_sigma_m(settings.pattern_sigma_m, settings.pattern_consider_degree)
+        top = settings.pattern_consider_degree
+        self.pattern_sigma = pattern.coefficient_sigmas_m(settings.pattern_sigma_m, top, settings.pattern_degree)[: self.n_pattern]
         self.n_baseline = 3 if settings.baseline_sigma_m > 0.0 else 0
         self.col_globals = N_KNOT * self.n_knots
         self.n_linear = self.n_baseline + self.n_pattern
         """Globals that enter the measurements linearly: baseline error (3), then the pattern."""
-        self.linear_prior_sigma = np.concatenate([np.full(self.n_baseline, settings.baseline_sigma_m),
-                                                  np.full(self.n_pattern, self.pattern_sigma)])
+        self.linear_prior_sigma = np.concatenate([np.full(self.n_baseline, settings.baseline_sigma_m), self.pattern_sigma])
         self.n_unknowns = self.col_globals + self.dyn_est.size + self.n_linear
         self.q_a = ACCELERATION_PSD_FLOOR_RAD2_S3
         self.defect_whitening = np.zeros((max(self.n_knots - 1, 0), 6, 6))
@@ -873,7 +874,8 @@ def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrow
         return np.zeros((0, prob.n_unknowns))
     y = pattern.real_harmonics(ev.u_body[use], st.pattern_consider_degree, min_degree=low)
     # whitened residual change of each harmonic at its sigma (the measurement rows come first)
-    dr = y * (pattern.coefficient_sigma_m(s_c, st.pattern_consider_degree) / prob.sigma[use])[:, None]
+    sig = pattern.coefficient_sigmas_m(s_c, st.pattern_consider_degree, st.pattern_consider_degree, min_degree=low)
+    dr = y * sig[None, :] / prob.sigma[use][:, None]
     j_m = sp.csr_matrix(lin.jacobian)[: use.size]
     return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
 

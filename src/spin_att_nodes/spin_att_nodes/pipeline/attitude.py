@@ -92,7 +92,7 @@ class AntennaCalibrationConfig:
         return [
             ("antex_file_b", bool(self.antex_file_a) == bool(self.antex_file_b),
              "given with antex_file_a (both antennas calibrated, or neither)"),
-            ("antenna_boresight_body", len(self.antenna_boresight_body) == 3 and np.linalg.norm(self.antenna_boresight_body) > 0.0,
+            ("antenna_boresight_body", len(self.antenna_boresight_body) == 3 and bool(np.linalg.norm(self.antenna_boresight_body) > 0.0),
              "a non-zero 3-vector"),
         ]
 

@@ -103,7 +103,7 @@ class SmootherConfig(AntennaCalibrationConfig):
     pattern_degree: int = field(default=4, metadata={"description": "differential phase pattern: real harmonics of degrees 2..L"})
     pattern_sigma_m: float = field(
         default=0.0, metadata={"description": "prior RMS of the differential phase pattern over the sky, degrees 2..pattern_top_degree, "
-                               "spread evenly over their harmonics, m (knowledge; 0: none)"}
+                               "equal power per degree, m (knowledge; 0: none)"}
     )
     pattern_top_degree: int = field(
         default=12, metadata={"description": "top degree of the pattern's prior spectrum; the degrees above pattern_degree are a "
