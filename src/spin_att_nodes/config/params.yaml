@@ -154,8 +154,9 @@ attitude_smoother:                       # the flight-long smoother (issue 13): 
     baseline_sigma_m: 0.002              # as for attitude: antenna survey and horizontal phase-centre offsets, both antennas
     extra_acceleration_psd_rad2_s3: 0.0
     line_bias_rw_psd_m2_s: 5.0e-8
-    pattern_degree: 4                    # differential phase pattern: real harmonics of degrees 2..4
-    pattern_sigma_m: 0.004               # knowledge.phase_pattern_sigma_m: prior RMS of the pattern
+    pattern_degree: 12                   # differential phase pattern: real harmonics of degrees 2..12, the whole prior spectrum
+    pattern_top_degree: 12               # top of the prior spectrum: 2 k h for surfaces up to h ~ 0.18 m from the antennas
+    pattern_sigma_m: 0.004               # knowledge.phase_pattern_sigma_m: prior RMS of the pattern, equal power per degree 2..12
     phase_model_sigma_m: 0.004           # knowledge.phase_pattern_sigma_m: white model error per arc, as for attitude
     knot_spacing_s: 2.0
     node_spacing_s: 0.05

@@ -204,8 +204,11 @@ class SmootherSettings:
     """Further white angular acceleration density per body axis (other unmodelled torques), rad^2/s^3."""
     line_bias_rw_psd_m2_s: float = 5.0e-8
     """Random-walk density of the line bias, m^2/s (a few hundredths of a cycle in ten minutes)."""
-    pattern_degree: int = 4
-    """L: harmonics of degrees 2..L (< 2: no pattern), at most ``pattern_consider_degree``."""
+    pattern_degree: int = 12
+    """L: harmonics of degrees 2..L (< 2: no pattern), at most ``pattern_consider_degree``; by
+    default all of the prior's spectrum (nothing left to the consider term). Each degree up to
+    12 lowers the 60 s flights' cost by several times what a degree of noise would (the
+    F-test of README, The flight-long smoother)."""
     pattern_sigma_m: float = 0.0
     """Prior RMS over the sky of the whole differential pattern, degrees 2..``pattern_consider_degree``
     (knowledge ``phase_pattern_sigma_m``), equal power per degree

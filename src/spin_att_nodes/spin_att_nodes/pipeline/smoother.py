@@ -100,7 +100,8 @@ class SmootherConfig(AntennaCalibrationConfig):
         default=0.0, metadata={"description": "further white angular acceleration density per body axis, rad^2/s^3"}
     )
     line_bias_rw_psd_m2_s: float = field(default=5.0e-8, metadata={"description": "random-walk density of the line bias, m^2/s"})
-    pattern_degree: int = field(default=4, metadata={"description": "differential phase pattern: real harmonics of degrees 2..L"})
+    pattern_degree: int = field(default=12, metadata={"description": "differential phase pattern: real harmonics of degrees 2..L "
+                                                      "(<= pattern_top_degree)"})
     pattern_sigma_m: float = field(
         default=0.0, metadata={"description": "prior RMS of the differential phase pattern over the sky, degrees 2..pattern_top_degree, "
                                "equal power per degree, m (knowledge; 0: none)"}
