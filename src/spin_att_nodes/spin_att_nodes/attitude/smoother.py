@@ -816,7 +816,7 @@ class _Problem:
         lin = solver.Linearization(r_all, jac, (n_mat, np.asarray(jac.T @ r_all, dtype=float)))
         return lin, _Evaluation(integers, res_m, prop, u)
 
-    def _normal_matrix(self, k_m: IntArray, jac_m: Array, wde: Array) -> sp.csc_matrix:
+    def _normal_matrix(self, k_m: IntArray, jac_m: Array, wde: Array) -> solver.ArrowheadMatrix:
         """``J^T J`` of :meth:`evaluate`'s rows summed block by block (:meth:`.solver.Arrowhead.assemble`):
         each measurement row (knot ``k``'s 7 columns, the globals) adds to ``A_kk``, ``B_k`` and
         ``C``; each defect (knots ``k``, ``k + 1``, the dynamics globals) to ``A_kk``,
@@ -825,9 +825,12 @@ class _Problem:
         n_k, n_d = self.n_knots, self.dyn_est.size
         n_g = self.n_unknowns - self.col_globals
         j7, jg = jac_m[:, :N_KNOT], jac_m[:, N_KNOT:]
-        group = sp.csr_matrix((np.ones(k_m.size), (k_m, np.arange(k_m.size))), shape=(n_k, k_m.size))
-        diagonal = np.asarray(group @ (j7[:, :, None] * j7[:, None, :]).reshape(k_m.size, -1)).reshape(n_k, N_KNOT, N_KNOT)
-        border = np.asarray(group @ (j7[:, :, None] * jg[:, None, :]).reshape(k_m.size, -1)).reshape(n_k, N_KNOT, n_g)
+        # S (7N, M): row 7k + i holds column i of the knot-block rows of knot k, so S @ [j7, jg] sums them per knot
+        s_k = sp.csr_matrix((j7.ravel(), ((N_KNOT * k_m)[:, None] + np.arange(N_KNOT)[None, :]).ravel(),
+                             np.arange(k_m.size + 1) * N_KNOT), shape=(k_m.size, N_KNOT * n_k)).T.tocsr()
+        sums = np.asarray(s_k @ jac_m).reshape(n_k, N_KNOT, N_KNOT + n_g)
+        diagonal = np.ascontiguousarray(sums[:, :, :N_KNOT])
+        border = np.ascontiguousarray(sums[:, :, N_KNOT:])
         corner = jg.T @ jg
         lower = np.zeros((max(n_k - 1, 0), N_KNOT, N_KNOT))
         if n_k > 1:
@@ -867,7 +870,7 @@ class _Problem:
         return (f"smoother: the normal equations are not positive definite at {where}: {used.size} arcs of {n_sats} "
                 f"satellites do not determine the state there")
 
-    def linear_solve(self, n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
+    def linear_solve(self, n_mat: solver.NormalMatrix, rhs: Array) -> Array:
         """The normal equations' solve: banded knots, dense globals (:class:`.solver.Arrowhead`)."""
         return solver.Arrowhead.factor(n_mat, self.col_globals, KNOT_BANDWIDTH).solve(rhs)
 
@@ -979,7 +982,7 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
     n_rows = lin.residual.size
     dof = n_rows - prob.n_unknowns
     cost = lin.cost
-    lu = solver.Arrowhead.factor(sp.csc_matrix(n_mat), prob.col_globals, KNOT_BANDWIDTH)
+    lu = solver.Arrowhead.factor(n_mat, prob.col_globals, KNOT_BANDWIDTH)
     knot_blocks, cross, g_block, g_cols = _selected_inverse(lu, prob)
     if posterior:  # the a-posteriori variance factor and the consider terms (module docstring)
         unit = cost / max(dof, 1)

@@ -39,12 +39,52 @@ LM step is the Gauss-Newton step."""
 
 
 @dataclass(frozen=True)
+class ArrowheadMatrix:
+    """A symmetric ``N = [[A, B], [B^T, C]]`` held by its structure (:class:`Arrowhead`): ``A``
+    banded in LAPACK lower band storage, the border ``B`` and the corner ``C`` dense. Built by
+    :meth:`Arrowhead.assemble`; the LM core damps it (:func:`_damped`) and :meth:`Arrowhead.factor`
+    takes it without a sparse round trip."""
+
+    band: Array
+    """(bandwidth + 1, n_band): ``band[i - j, j] = A[i, j]`` for ``i >= j``."""
+    border: Array
+    """(n_band, G)."""
+    corner: Array
+    """(G, G)."""
+
+    def diagonal(self) -> Array:
+        return np.concatenate([self.band[0], np.diag(self.corner)])
+
+    def plus_diagonal(self, d: Array) -> ArrowheadMatrix:
+        """``N + diag(d)``."""
+        n_band = self.band.shape[1]
+        band = self.band.copy()
+        band[0] += d[:n_band]
+        return ArrowheadMatrix(band, self.border, self.corner + np.diag(d[n_band:]))
+
+    def toarray(self) -> Array:
+        """The dense ``N`` (for tests and small problems)."""
+        n_band, n_g = self.border.shape
+        full = np.zeros((n_band + n_g, n_band + n_g))
+        for off in range(self.band.shape[0]):
+            i = np.arange(off, n_band)
+            full[i, i - off] = self.band[off, : n_band - off]
+            full[i - off, i] = self.band[off, : n_band - off]
+        full[:n_band, n_band:], full[n_band:, :n_band], full[n_band:, n_band:] = self.border, self.border.T, self.corner
+        return full
+
+
+NormalMatrix = Array | sp.csc_matrix | ArrowheadMatrix
+"""``N = J^T J`` as the LM core takes it: dense, sparse, or by its arrowhead structure."""
+
+
+@dataclass(frozen=True)
 class Linearization:
     """Whitened residual and Jacobian at a point (``r(x (+) dx) ~ r - J dx``)."""
 
     residual: Array
     jacobian: Array | sp.csr_matrix
-    normal: tuple[Array | sp.csc_matrix, Array] | None = None
+    normal: tuple[NormalMatrix, Array] | None = None
     """``(J^T J, J^T r)`` when the problem assembles them itself from its structure (e.g.
     :meth:`Arrowhead.assemble`); None: :func:`normal_equations` forms them from ``J``."""
 
@@ -77,7 +117,7 @@ class LMResult(Generic[S]):
     reason: str
 
 
-def normal_equations(lin: Linearization) -> tuple[Array | sp.csc_matrix, Array]:
+def normal_equations(lin: Linearization) -> tuple[NormalMatrix, Array]:
     """``N = J^T J`` (sparse when J is) and ``g = J^T r`` (the linearisation's own when it has them)."""
     if lin.normal is not None:
         return lin.normal
@@ -89,16 +129,21 @@ def normal_equations(lin: Linearization) -> tuple[Array | sp.csc_matrix, Array]:
     return ja.T @ ja, ja.T @ lin.residual
 
 
-def solve_normal(n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
-    """``N^-1 rhs`` (rhs (n,) or (n, k)); sparse LU for a sparse ``N``."""
+def solve_normal(n_mat: NormalMatrix, rhs: Array) -> Array:
+    """``N^-1 rhs`` (rhs (n,) or (n, k)); sparse LU for a sparse ``N``, dense for an arrowhead one
+    (a problem with that structure passes :meth:`Arrowhead.factor` as its ``linear_solve``)."""
+    if isinstance(n_mat, ArrowheadMatrix):
+        n_mat = n_mat.toarray()
     if sp.issparse(n_mat):
         return np.asarray(spla.splu(sp.csc_matrix(n_mat)).solve(np.asarray(rhs, dtype=float)), dtype=float)
     return np.asarray(np.linalg.solve(n_mat, rhs), dtype=float)
 
 
-def _damped(n_mat: Array | sp.csc_matrix, mu: float) -> Array | sp.csc_matrix:
+def _damped(n_mat: NormalMatrix, mu: float) -> NormalMatrix:
     diag = n_mat.diagonal()
     scale = mu * np.maximum(diag, 1e-12 * max(float(diag.max()), 1e-300))
+    if isinstance(n_mat, ArrowheadMatrix):
+        return n_mat.plus_diagonal(scale)
     if sp.issparse(n_mat):
         return (n_mat + sp.diags(scale)).tocsc()
     return np.asarray(n_mat) + np.diag(scale)
@@ -109,7 +154,7 @@ def levenberg_marquardt(
     retract: Callable[[S, Array], S],
     x0: S,
     settings: LMSettings | None = None,
-    linear_solve: Callable[[Array | sp.csc_matrix, Array], Array] | None = None,
+    linear_solve: Callable[[NormalMatrix, Array], Array] | None = None,
 ) -> LMResult[S]:
     """Minimise ``r(x)^T r(x)`` from ``x0`` (module docstring); ``linear_solve(N, g)`` replaces
     :func:`solve_normal` (e.g. an :class:`Arrowhead` factorisation for a smoother)."""
@@ -159,6 +204,8 @@ class NotPositiveDefiniteError(RuntimeError):
         self.unknown = unknown
 
 
+
+
 @dataclass(frozen=True)
 class Arrowhead:
     """Factorisation of a symmetric positive-definite ``N = [[A, B], [B^T, C]]`` whose leading
@@ -178,9 +225,28 @@ class Arrowhead:
     n_band: int
 
     @staticmethod
-    def factor(n_mat: sp.spmatrix | Array, n_band: int, bandwidth: int) -> Arrowhead:
+    def factor(n_mat: sp.spmatrix | Array | ArrowheadMatrix, n_band: int, bandwidth: int) -> Arrowhead:
         import scipy.linalg as sla
 
+        if isinstance(n_mat, ArrowheadMatrix):
+            if n_mat.band.shape != (bandwidth + 1, n_band):
+                raise ValueError(f"arrowhead: band {n_mat.band.shape} is not ({bandwidth + 1}, {n_band})")
+            ab, b, cmat = n_mat.band, n_mat.border, n_mat.corner
+        else:
+            ab, b, cmat = Arrowhead._blocks(n_mat, n_band, bandwidth)
+        chol = Arrowhead._cholesky(lambda: sla.cholesky_banded(ab, lower=True), 0, "banded block")
+        Arrowhead._check_pivots(chol[0] ** 2, ab[0], 0, "banded block")
+        z = np.asarray(sla.cho_solve_banded((chol, True), b), dtype=float) if b.size else b
+        s: Array = 0.5 * (cmat - b.T @ z + (cmat - b.T @ z).T)
+        s_chol = s
+        if s.size:
+            s_chol = Arrowhead._cholesky(lambda: np.linalg.cholesky(s), n_band, "Schur complement of the border")
+            Arrowhead._check_pivots(np.diag(s_chol) ** 2, np.diag(cmat), n_band, "Schur complement of the border")
+        return Arrowhead(chol, z, b, s_chol, n_band)
+
+    @staticmethod
+    def _blocks(n_mat: sp.spmatrix | Array, n_band: int, bandwidth: int) -> tuple[Array, Array, Array]:
+        """(band of ``A``, ``B``, ``C``) of a sparse or dense ``N``."""
         coo = sp.coo_matrix(n_mat)  # type: ignore[arg-type]
         coo.sum_duplicates()  # unique (row, column) pairs: the blocks fill by assignment
         r, c, v = coo.row, coo.col, coo.data
@@ -190,21 +256,13 @@ class Arrowhead:
             raise ValueError(f"arrowhead: the banded block has entries beyond bandwidth {bandwidth}")
         ab = np.zeros((bandwidth + 1, n_band))
         ab[r[in_a] - c[in_a], c[in_a]] = v[in_a]
-        chol = Arrowhead._cholesky(lambda: sla.cholesky_banded(ab, lower=True), 0, "banded block")
-        Arrowhead._check_pivots(chol[0] ** 2, ab[0], 0, "banded block")
         in_b = (r < n_band) & (c >= n_band)
         b = np.zeros((n_band, n_g))
         b[r[in_b], c[in_b] - n_band] = v[in_b]
         in_c = (r >= n_band) & (c >= n_band)
         cmat = np.zeros((n_g, n_g))
         cmat[r[in_c] - n_band, c[in_c] - n_band] = v[in_c]
-        z = np.asarray(sla.cho_solve_banded((chol, True), b), dtype=float) if b.size else b
-        s: Array = 0.5 * (cmat - b.T @ z + (cmat - b.T @ z).T)
-        s_chol = s
-        if s.size:
-            s_chol = Arrowhead._cholesky(lambda: np.linalg.cholesky(s), n_band, "Schur complement of the border")
-            Arrowhead._check_pivots(np.diag(s_chol) ** 2, np.diag(cmat), n_band, "Schur complement of the border")
-        return Arrowhead(chol, z, b, s_chol, n_band)
+        return ab, b, cmat
 
     @staticmethod
     def _check_pivots(pivots: Array, diagonal: Array, first: int, what: str) -> None:
@@ -230,27 +288,22 @@ class Arrowhead:
         return chol
 
     @staticmethod
-    def assemble(diagonal: Array, lower: Array, border: Array, corner: Array) -> sp.csc_matrix:
-        """The symmetric ``N`` (both triangles) of block-tridiagonal ``A`` and dense border and
-        corner, as :meth:`factor` takes it: ``diagonal`` (K, b, b) the blocks ``A_kk``, ``lower``
-        (K - 1, b, b) the blocks ``A_(k+1) k``, ``border`` (K, b, G) the rows of ``B``, ``corner``
-        (G, G) ``C``. For a problem that sums its normal equations block by block instead of
-        forming ``J^T J`` (see :attr:`Linearization.normal`)."""
+    def assemble(diagonal: Array, lower: Array, border: Array, corner: Array) -> ArrowheadMatrix:
+        """``N`` of block-tridiagonal ``A``, dense border and corner: ``diagonal`` (K, b, b) the
+        blocks ``A_kk``, ``lower`` (K - 1, b, b) the blocks ``A_(k+1) k``, ``border`` (K, b, G) the
+        rows of ``B``, ``corner`` (G, G) ``C`` (half-bandwidth ``2 b - 1``). For a problem that
+        sums its normal equations block by block instead of forming ``J^T J``
+        (:attr:`Linearization.normal`)."""
         n_k, nb, n_g = border.shape
-        n_band = n_k * nb
-        k_i = np.arange(n_k)[:, None, None] * nb
-        ij_r = np.arange(nb)[None, :, None]
-        ij_c = np.arange(nb)[None, None, :]
-        d_r, d_c = np.broadcast_to(k_i + ij_r, diagonal.shape), np.broadcast_to(k_i + ij_c, diagonal.shape)
-        l_r, l_c = np.broadcast_to(k_i[1:] + ij_r, lower.shape), np.broadcast_to(k_i[:-1] + ij_c, lower.shape)
-        b_r = np.broadcast_to(k_i + ij_r, border.shape)
-        b_c = np.broadcast_to(n_band + np.arange(n_g)[None, None, :], border.shape)
-        c_r, c_c = np.meshgrid(n_band + np.arange(n_g), n_band + np.arange(n_g), indexing="ij")
-        rows = np.concatenate([d_r.ravel(), l_r.ravel(), l_c.ravel(), b_r.ravel(), b_c.ravel(), c_r.ravel()])
-        cols = np.concatenate([d_c.ravel(), l_c.ravel(), l_r.ravel(), b_c.ravel(), b_r.ravel(), c_c.ravel()])
-        vals = np.concatenate([diagonal.ravel(), lower.ravel(), lower.ravel(), border.ravel(), border.ravel(), corner.ravel()])
-        n = n_band + n_g
-        return sp.csc_matrix((vals, (rows, cols)), shape=(n, n))
+        band = np.zeros((2 * nb, n_k * nb))
+        i, j = np.meshgrid(np.arange(nb), np.arange(nb), indexing="ij")
+        low = i >= j
+        col = nb * np.arange(n_k)[:, None] + j[low][None, :]
+        band[np.broadcast_to((i - j)[low], col.shape), col] = diagonal[:, low]
+        if n_k > 1:
+            col = nb * np.arange(n_k - 1)[:, None] + j.ravel()[None, :]
+            band[np.broadcast_to(nb + (i - j).ravel(), col.shape), col] = lower.reshape(n_k - 1, -1)
+        return ArrowheadMatrix(band, border.reshape(n_k * nb, n_g), corner)
 
     def _a_solve(self, rhs: Array) -> Array:
         import scipy.linalg as sla
