@@ -27,8 +27,12 @@ publishes its solution:
   ``lag_s`` from the first arc's stamp; segment ``k`` is solved from the arcs and batches stamped
   within ``lag_overlap_s`` of it, once both inputs have passed its end plus ``lag_overlap_s``
   (or at ``finish()``), and publishes the stream over its own ``lag_s`` only. Both rules depend
-  on stamps and per-topic order alone, so the graph and ``process`` agree. Segments meet with a
-  small step (two solutions of nearly the same data); the whole-flight solve has none.
+  on stamps and per-topic order alone, so the graph and ``process`` agree. Each segment
+  estimates its own globals (inertia, pattern) from its own data, so segments differ from the
+  whole-flight solve (300 s flight, ``lag_s`` 60: 0.19 deg median attitude, 0.08 deg/s rate) but
+  meet smoothly: at a join the step between two samples differs from the whole-flight stream's
+  by < 0.001 deg (they share ``lag_overlap_s`` of data). The cost per segment does not grow with
+  the recording.
 * **The stream**: stamps on one grid, the first arc's stamp plus ``n / output_rate_hz``, from the
   first to the last measurement, each from :func:`..attitude.smoother.sample` (the nearest knot
   propagated with the estimated inertia). Stamps leave in increasing order, each once; only a
