@@ -716,8 +716,9 @@ class _Problem:
             baseline=x.baseline + (dx[self.col_globals + self.dyn_est.size :][: self.n_baseline] if self.n_baseline else 0.0),
         )
 
-    def evaluate(self, x: _State) -> tuple[solver.Linearization, _Evaluation]:
-        """Residual and sparse Jacobian (measurements, defects, priors) with the integers fixed."""
+    def evaluate(self, x: _State, jacobian: bool = True) -> tuple[solver.Linearization, _Evaluation]:
+        """Residual, normal equations and (``jacobian``) the sparse Jacobian (measurements,
+        defects, priors) with the integers fixed."""
         d, g = self.data, self.grid
         prop, sens = self.propagate(x)  # sens: (N, G, 6, D)
         flat = _flat(prop)
@@ -808,12 +809,12 @@ class _Problem:
             vals.append(1.0 / self.linear_prior_sigma)
             resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
             n_row += self.n_linear
-        jac: sp.csr_matrix = sp.csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns)
-        )
         r_all = np.concatenate(resid)
+        r_c, c_c, v_c = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        grad_n = np.asarray(np.bincount(c_c, weights=v_c * r_all[r_c], minlength=self.n_unknowns), dtype=float)  # J^T r
         n_mat = self._normal_matrix(k[use], jac_m, wde if self.n_knots > 1 else np.zeros((0, 6, 12 + n_d)))
-        lin = solver.Linearization(r_all, jac, (n_mat, np.asarray(jac.T @ r_all, dtype=float)))
+        jac = sp.csr_matrix((v_c, (r_c, c_c)), shape=(n_row, self.n_unknowns)) if jacobian else None
+        lin = solver.Linearization(r_all, jac, (n_mat, grad_n))
         return lin, _Evaluation(integers, res_m, prop, u)
 
     def _normal_matrix(self, k_m: IntArray, jac_m: Array, wde: Array) -> solver.ArrowheadMatrix:
@@ -853,6 +854,10 @@ class _Problem:
 
     def linearize(self, x: _State) -> solver.Linearization:
         return self.evaluate(x)[0]
+
+    def linearize_normal(self, x: _State) -> solver.Linearization:
+        """:meth:`linearize` without the sparse ``J`` (the LM steps need only the normal equations)."""
+        return self.evaluate(x, jacobian=False)[0]
 
     def undetermined(self, exc: solver.NotPositiveDefiniteError) -> str:
         """One line for normal equations that are not positive definite: the unknown whose pivot
@@ -903,7 +908,7 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
         w[sel] = prop.omega_rad_s
     q = quat.same_hemisphere(quat.normalize(q))
     x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern), np.zeros(3))
-    res = prob.evaluate(x)[1].residual_m + 0.0
+    res = prob.evaluate(x, jacobian=False)[1].residual_m + 0.0
     # z - h (mod lambda): the bias is the circular mean of the residuals on the lambda circle.
     lam = d.wavelength_m
     phase = np.angle(np.sum(np.exp(2j * math.pi * res / lam) / prob.sigma**2))
@@ -957,6 +962,7 @@ def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrow
     # whitened residual change of each harmonic at its sigma (the measurement rows come first)
     sig = pattern.coefficient_sigmas_m(s_c, st.pattern_consider_degree, st.pattern_consider_degree, min_degree=low)
     dr = y * sig[None, :] / prob.sigma[use][:, None]
+    assert lin.jacobian is not None  # _solution's linearisation has it
     j_m = sp.csr_matrix(lin.jacobian)[: use.size]
     return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
 
@@ -1091,9 +1097,9 @@ def _smooth(prob: _Problem, initial: Sequence[InitialState]) -> SmootherSolution
     for round_ in range(settings.max_outlier_rounds + 1):
         for q_stage in schedule if round_ == 0 else schedule[-2:]:
             prob.set_process_noise(x, q_stage)
-            result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
+            result = solver.levenberg_marquardt(prob.linearize_normal, prob.retract, x, lm, prob.linear_solve)
             x, iterations = result.x, iterations + result.iterations
-        ev = prob.evaluate(x)[1]
+        ev = prob.evaluate(x, jacobian=False)[1]
         bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
         if not bad.any() or round_ == settings.max_outlier_rounds:
             break

@@ -83,7 +83,8 @@ class Linearization:
     """Whitened residual and Jacobian at a point (``r(x (+) dx) ~ r - J dx``)."""
 
     residual: Array
-    jacobian: Array | sp.csr_matrix
+    jacobian: Array | sp.csr_matrix | None
+    """None only with ``normal`` given (a problem that needs no ``J`` for its steps)."""
     normal: tuple[NormalMatrix, Array] | None = None
     """``(J^T J, J^T r)`` when the problem assembles them itself from its structure (e.g.
     :meth:`Arrowhead.assemble`); None: :func:`normal_equations` forms them from ``J``."""
@@ -122,6 +123,8 @@ def normal_equations(lin: Linearization) -> tuple[NormalMatrix, Array]:
     if lin.normal is not None:
         return lin.normal
     j = lin.jacobian
+    if j is None:
+        raise ValueError("normal_equations: a linearisation without a Jacobian must carry its normal equations")
     if sp.issparse(j):
         jt = j.T.tocsr()
         return (jt @ j).tocsc(), np.asarray(jt @ lin.residual, dtype=float)
