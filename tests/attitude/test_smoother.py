@@ -53,6 +53,21 @@ def test_degree_two_closed_forms() -> None:
     assert pattern.harmonic_names(2) == [f"pattern_l2_m{m}" for m in range(-2, 3)]
 
 
+def test_prior_spectrum_spreads_the_budget_equally_over_the_degrees() -> None:
+    """The pattern's prior (pattern.coefficient_sigmas_m): the variances of all harmonics of
+    degrees 2..top sum to the budget's square (its RMS over the sky, the harmonics being
+    4-pi-orthonormal), each degree holds the same share, and the harmonics of one degree the
+    same sigma; a lower estimated degree takes the first coefficients unchanged."""
+    rms, top = 0.004, 12
+    sig = pattern.coefficient_sigmas_m(rms, top, top)
+    assert sig.size == pattern.n_coefficients(top)
+    assert float(np.sum(sig**2)) == pytest.approx(rms**2, rel=1e-12)
+    per_degree = [float(np.sum(pattern.coefficient_sigmas_m(rms, top, lv, min_degree=lv) ** 2)) for lv in range(2, top + 1)]
+    np.testing.assert_allclose(per_degree, rms**2 / (top - 1), rtol=1e-12)
+    np.testing.assert_array_equal(pattern.coefficient_sigmas_m(rms, top, 4), sig[: pattern.n_coefficients(4)])
+    np.testing.assert_array_equal(pattern.coefficient_sigmas_m(rms, top, top, min_degree=5), sig[pattern.n_coefficients(4):])
+
+
 # --- solver core ----------------------------------------------------------------------------
 
 
