@@ -4,9 +4,10 @@ from __future__ import annotations
 import os
 import sys
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from tqdm import tqdm
+if TYPE_CHECKING:  # imported with the first bar: after the first message (process's start-up), never under CI=true
+    from tqdm import tqdm
 
 
 class FlightProgress:
@@ -41,6 +42,8 @@ class FlightProgress:
                 self._next_tenth += 1
             return
         if self._bar is None:
+            from tqdm import tqdm
+
             self._bar = tqdm(total=round(total_s, 1), desc=self.desc, unit="s", file=sys.stderr, leave=False,
                              bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s of flight [{elapsed}<{remaining}]")
         self._bar.update(round(done_s, 1) - self._bar.n)
