@@ -48,9 +48,10 @@ def degree_rms_m(rms_m: float, top_degree: int) -> float:
     ``~(2kh)^2`` harmonics of degrees up to ``2kh`` (``j_l(x)^2`` averages ``1 / (2 x^2)`` for
     ``l < x``) and falls off steeply above. Surfaces at distances spread evenly up to ``h_max``
     (the deck, a mast, fittings) then give each harmonic of degree ``l`` a variance
-    ``~ 1/l - 1/L``, a power per degree ``~ (2l + 1) / l``: about equal per degree up to
-    ``L = 2 k h_max``; the patch antennas' PCV lies in the lowest degrees, inside that band.
-    ``top_degree`` is that ``L``. Degrees 0 and 1 are not in the pattern (module docstring): the
+    ``~ 1/l - 1/L`` (``L = 2 k h_max``), a power per degree ``~ (2l + 1)(1/l - 1/L)``: about 2
+    at the low degrees, falling towards ``L``; this spectrum takes it as equal up to ``L``, a
+    round form that errs towards the high degrees. The patch antennas' PCV lies in the lowest
+    degrees, inside that band. ``top_degree`` is that ``L``. Degrees 0 and 1 are not in the pattern (module docstring): the
     line bias and the baseline error (with its own knowledge prior) are."""
     return rms_m / math.sqrt(max(top_degree - MIN_DEGREE + 1, 1))
 
