@@ -716,8 +716,9 @@ class _Problem:
             baseline=x.baseline + (dx[self.col_globals + self.dyn_est.size :][: self.n_baseline] if self.n_baseline else 0.0),
         )
 
-    def evaluate(self, x: _State) -> tuple[solver.Linearization, _Evaluation]:
-        """Residual and sparse Jacobian (measurements, defects, priors) with the integers fixed."""
+    def evaluate(self, x: _State, jacobian: bool = True) -> tuple[solver.Linearization, _Evaluation]:
+        """Residual, normal equations and (``jacobian``) the sparse Jacobian (measurements,
+        defects, priors) with the integers fixed."""
         d, g = self.data, self.grid
         prop, sens = self.propagate(x)  # sens: (N, G, 6, D)
         flat = _flat(prop)
@@ -808,15 +809,15 @@ class _Problem:
             vals.append(1.0 / self.linear_prior_sigma)
             resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
             n_row += self.n_linear
-        jac: sp.csr_matrix = sp.csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns)
-        )
         r_all = np.concatenate(resid)
+        r_c, c_c, v_c = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        grad_n = np.asarray(np.bincount(c_c, weights=v_c * r_all[r_c], minlength=self.n_unknowns), dtype=float)  # J^T r
         n_mat = self._normal_matrix(k[use], jac_m, wde if self.n_knots > 1 else np.zeros((0, 6, 12 + n_d)))
-        lin = solver.Linearization(r_all, jac, (n_mat, np.asarray(jac.T @ r_all, dtype=float)))
+        jac = sp.csr_matrix((v_c, (r_c, c_c)), shape=(n_row, self.n_unknowns)) if jacobian else None
+        lin = solver.Linearization(r_all, jac, (n_mat, grad_n))
         return lin, _Evaluation(integers, res_m, prop, u)
 
-    def _normal_matrix(self, k_m: IntArray, jac_m: Array, wde: Array) -> sp.csc_matrix:
+    def _normal_matrix(self, k_m: IntArray, jac_m: Array, wde: Array) -> solver.ArrowheadMatrix:
         """``J^T J`` of :meth:`evaluate`'s rows summed block by block (:meth:`.solver.Arrowhead.assemble`):
         each measurement row (knot ``k``'s 7 columns, the globals) adds to ``A_kk``, ``B_k`` and
         ``C``; each defect (knots ``k``, ``k + 1``, the dynamics globals) to ``A_kk``,
@@ -825,9 +826,12 @@ class _Problem:
         n_k, n_d = self.n_knots, self.dyn_est.size
         n_g = self.n_unknowns - self.col_globals
         j7, jg = jac_m[:, :N_KNOT], jac_m[:, N_KNOT:]
-        group = sp.csr_matrix((np.ones(k_m.size), (k_m, np.arange(k_m.size))), shape=(n_k, k_m.size))
-        diagonal = np.asarray(group @ (j7[:, :, None] * j7[:, None, :]).reshape(k_m.size, -1)).reshape(n_k, N_KNOT, N_KNOT)
-        border = np.asarray(group @ (j7[:, :, None] * jg[:, None, :]).reshape(k_m.size, -1)).reshape(n_k, N_KNOT, n_g)
+        # S (7N, M): row 7k + i holds column i of the knot-block rows of knot k, so S @ [j7, jg] sums them per knot
+        s_k = sp.csr_matrix((j7.ravel(), ((N_KNOT * k_m)[:, None] + np.arange(N_KNOT)[None, :]).ravel(),
+                             np.arange(k_m.size + 1) * N_KNOT), shape=(k_m.size, N_KNOT * n_k)).T.tocsr()
+        sums = np.asarray(s_k @ jac_m).reshape(n_k, N_KNOT, N_KNOT + n_g)
+        diagonal = np.ascontiguousarray(sums[:, :, :N_KNOT])
+        border = np.ascontiguousarray(sums[:, :, N_KNOT:])
         corner = jg.T @ jg
         lower = np.zeros((max(n_k - 1, 0), N_KNOT, N_KNOT))
         if n_k > 1:
@@ -851,6 +855,10 @@ class _Problem:
     def linearize(self, x: _State) -> solver.Linearization:
         return self.evaluate(x)[0]
 
+    def linearize_normal(self, x: _State) -> solver.Linearization:
+        """:meth:`linearize` without the sparse ``J`` (the LM steps need only the normal equations)."""
+        return self.evaluate(x, jacobian=False)[0]
+
     def undetermined(self, exc: solver.NotPositiveDefiniteError) -> str:
         """One line for normal equations that are not positive definite: the unknown whose pivot
         failed (a knot's component and time, or a global) and what the data were."""
@@ -867,7 +875,7 @@ class _Problem:
         return (f"smoother: the normal equations are not positive definite at {where}: {used.size} arcs of {n_sats} "
                 f"satellites do not determine the state there")
 
-    def linear_solve(self, n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
+    def linear_solve(self, n_mat: solver.NormalMatrix, rhs: Array) -> Array:
         """The normal equations' solve: banded knots, dense globals (:class:`.solver.Arrowhead`)."""
         return solver.Arrowhead.factor(n_mat, self.col_globals, KNOT_BANDWIDTH).solve(rhs)
 
@@ -900,7 +908,7 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
         w[sel] = prop.omega_rad_s
     q = quat.same_hemisphere(quat.normalize(q))
     x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern), np.zeros(3))
-    res = prob.evaluate(x)[1].residual_m + 0.0
+    res = prob.evaluate(x, jacobian=False)[1].residual_m + 0.0
     # z - h (mod lambda): the bias is the circular mean of the residuals on the lambda circle.
     lam = d.wavelength_m
     phase = np.angle(np.sum(np.exp(2j * math.pi * res / lam) / prob.sigma**2))
@@ -954,6 +962,7 @@ def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrow
     # whitened residual change of each harmonic at its sigma (the measurement rows come first)
     sig = pattern.coefficient_sigmas_m(s_c, st.pattern_consider_degree, st.pattern_consider_degree, min_degree=low)
     dr = y * sig[None, :] / prob.sigma[use][:, None]
+    assert lin.jacobian is not None  # _solution's linearisation has it
     j_m = sp.csr_matrix(lin.jacobian)[: use.size]
     return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
 
@@ -979,7 +988,7 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
     n_rows = lin.residual.size
     dof = n_rows - prob.n_unknowns
     cost = lin.cost
-    lu = solver.Arrowhead.factor(sp.csc_matrix(n_mat), prob.col_globals, KNOT_BANDWIDTH)
+    lu = solver.Arrowhead.factor(n_mat, prob.col_globals, KNOT_BANDWIDTH)
     knot_blocks, cross, g_block, g_cols = _selected_inverse(lu, prob)
     if posterior:  # the a-posteriori variance factor and the consider terms (module docstring)
         unit = cost / max(dof, 1)
@@ -1071,24 +1080,26 @@ def _smooth(prob: _Problem, initial: Sequence[InitialState]) -> SmootherSolution
     settings = prob.settings
     x = _initial_state(prob, initial)
     q_a = acceleration_psd(settings, x.omega)
-    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2)
+    # Stop when a full Gauss-Newton step could gain, or the step taken did gain, less than
+    # DECREMENT_TOLERANCE_CHI2 (the relative cost_tolerance scaled by the number of arcs ~ the cost).
+    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2,
+                           cost_tolerance=DECREMENT_TOLERANCE_CHI2 / (1.0 + prob.data.n_arcs))
     threshold = chi2_quantile(settings.outlier_probability, 1)
     iterations = 0
     result: solver.LMResult[_State] | None = None
     # Continuation: the batches' knots disagree by far more than a stiff process noise allows, so
     # the defects are first weighted loosely (the knots fit their own data) and tightened by
-    # CONTINUATION_FACTOR per solve down to q_a; then the outlier rounds at q_a.
+    # CONTINUATION_FACTOR per solve down to q_a; each outlier round starts again one step looser
+    # than q_a from the last solution (without the arcs it excluded, the stiff solve alone
+    # crawls: its Gauss-Newton steps overshoot in the weakly determined dynamics globals).
     n_loose = max(0, math.ceil(math.log(CONTINUATION_START_RAD2_S3 / q_a) / math.log(CONTINUATION_FACTOR)))
-    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, 0, -1)]
-    for q_stage in schedule:
-        prob.set_process_noise(x, q_stage)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
-        x, iterations = result.x, iterations + result.iterations
+    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, -1, -1)]
     for round_ in range(settings.max_outlier_rounds + 1):
-        prob.set_process_noise(x, q_a)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
-        x, iterations = result.x, iterations + result.iterations
-        ev = prob.evaluate(x)[1]
+        for q_stage in schedule if round_ == 0 else schedule[-2:]:
+            prob.set_process_noise(x, q_stage)
+            result = solver.levenberg_marquardt(prob.linearize_normal, prob.retract, x, lm, prob.linear_solve)
+            x, iterations = result.x, iterations + result.iterations
+        ev = prob.evaluate(x, jacobian=False)[1]
         bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
         if not bad.any() or round_ == settings.max_outlier_rounds:
             break
