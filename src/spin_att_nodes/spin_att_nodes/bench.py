@@ -12,8 +12,9 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   and writing included), with ``startup_s``, its start-up before the first message (interpreter,
   imports, stage construction, bag opening, the worker's start; from the run information);
 * ``cli_help``: ``spin-att --help``, the best of 3;
-* ``numba``: the first attitude propagation in a fresh process with an empty numba cache (cold:
-  compile) and again with the cache it left (warm: load);
+* ``numba``: a 1 s ``simulate`` and ``process`` of the 10 s fixture bag in fresh processes with an
+  empty numba cache (cold: every kernel compiles) and again with the cache it left (warm: load);
+  every other step runs after a warm-up that fills numba's cache, so none of them pays a compile;
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
   loopback), start-up included, as ``make demo`` runs it;
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
@@ -40,6 +41,7 @@ import os
 import platform
 import pstats
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -144,21 +146,40 @@ def time_cli_help(repeats: int = 3) -> dict[str, Any]:
     return {"wall_s": min(walls)}
 
 
-NUMBA_PROBE = (
-    "import time, numpy as np; t0 = time.perf_counter(); from spin_att_nodes.attitude import dynamics; "
-    "dynamics.propagate(np.array([0.0, 0.0, 1.9]), np.linspace(0, 6, 61), np.array([5.2, 5.0, 1.1])); "
-    "print(time.perf_counter() - t0, time.process_time())"
-)
+NUMBA_BAG = Path("bags/mica_small")
+"""The 10 s fixture bag whose processing compiles (or loads) every compiled kernel of ``process``."""
 
 
-def time_numba() -> dict[str, Any]:
-    """The first propagation of a fresh process: with an empty numba cache (cold: compiles) and
-    with the cache that left (warm: loads it), import included."""
+def _numba_runs(scratch: Path, env: dict[str, str]) -> tuple[float, float]:
+    """A 1 s ``simulate`` (the IF synthesis kernels) and ``process --one-process`` of
+    :data:`NUMBA_BAG` (the tracker's, LAMBDA's, the integer fixing's and the dynamics' kernels), as
+    child processes: (wall s, CPU s) of the two together."""
+    cli = [sys.executable, "-m", "spin_att_nodes.cli"]
+    t0, c0 = time.perf_counter(), _cpu_s(resource.RUSAGE_CHILDREN)
+    for cmd in (["simulate", "--duration", "1", "--out", str(scratch / "sim")],
+                ["process", str(NUMBA_BAG), str(scratch / "proc"), "--one-process", "--drop-raw"]):
+        scratch.mkdir(parents=True, exist_ok=True)
+        run = subprocess.run(cli + cmd, capture_output=True, text=True, env={**env, "CI": "true"})
+        if run.returncode != 0:
+            raise RuntimeError(f"bench: spin-att {cmd[0]} failed (status {run.returncode}): {run.stderr.strip()[-500:]}")
+        shutil.rmtree(scratch, ignore_errors=True)
+    return time.perf_counter() - t0, _cpu_s(resource.RUSAGE_CHILDREN) - c0
+
+
+def warm_numba_cache(scratch: Path) -> None:
+    """Compile (or load) every kernel into numba's own cache before anything is timed, so that no
+    timed step pays a first compile (:func:`time_numba` measures that cost on its own)."""
+    print("bench: warming the numba cache ...", flush=True)
+    _numba_runs(scratch, dict(os.environ))
+
+
+def time_numba(scratch: Path) -> dict[str, Any]:
+    """The JIT's first-run cost: :func:`_numba_runs` with an empty numba cache (cold: every kernel
+    compiles) and again with the cache that left (warm: import + load); the difference is the
+    compile a fresh checkout pays once."""
     with tempfile.TemporaryDirectory(prefix="spin_att_numba_") as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        (cold, cold_cpu), (warm, warm_cpu) = (
-            map(float, subprocess.run([sys.executable, "-c", NUMBA_PROBE], capture_output=True, text=True, env=env,
-                                      check=True).stdout.split()) for _ in range(2))
+        (cold, cold_cpu), (warm, warm_cpu) = (_numba_runs(scratch, env) for _ in range(2))
     return {"cold_s": cold, "warm_s": warm, "cold_cpu_s": cold_cpu, "warm_cpu_s": warm_cpu}
 
 
@@ -251,6 +272,8 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
                                            "platform": platform.platform(), "load_average": os.getloadavg()[0]}}
     with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
         scratch = Path(tmp)
+        if set(steps) - {"cli_help", "numba"}:
+            warm_numba_cache(scratch / "warm")
         if ("simulate" in steps and not skip_simulate) or not (bag / "metadata.yaml").is_file():
             bag, results["simulate"] = time_simulate(bag, scratch)
         if "process" in steps:
@@ -287,7 +310,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
         if "cli_help" in steps:
             results["cli_help"] = time_cli_help()
         if "numba" in steps:
-            results["numba"] = time_numba()
+            results["numba"] = time_numba(scratch / "numba")
         if "campaign" in steps:
             results["campaign"] = time_campaign(scratch, len(os.sched_getaffinity(0)))
     out_json.parent.mkdir(parents=True, exist_ok=True)
@@ -322,9 +345,9 @@ def format_results(results: dict[str, Any]) -> str:
         lines.append(f"spin-att --help: {results['cli_help']['wall_s']:.2f} s (best of 3)")
     if "numba" in results:
         nb = results["numba"]
-        lines.append(f"numba: first propagation in a fresh process {nb['cold_s']:.2f} s ({nb['cold_cpu_s']:.2f} CPU s, "
-                     f"the process's whole) with an empty cache (compile), {nb['warm_s']:.2f} s "
-                     f"({nb['warm_cpu_s']:.2f} CPU s) with the cache (import + load)")
+        lines.append(f"numba: simulate 1 s + process {NUMBA_BAG} in fresh processes {nb['cold_s']:.2f} s "
+                     f"({nb['cold_cpu_s']:.2f} CPU s) with an empty cache (every kernel compiles), {nb['warm_s']:.2f} s "
+                     f"({nb['warm_cpu_s']:.2f} CPU s) with the cache it left (import + load)")
     lines.append(f"load average at the start: {results.get('machine', {}).get('load_average', float('nan')):.1f} "
                  f"on {os.cpu_count()} CPUs (a loaded machine depresses every realtime factor)")
     return "\n".join(lines)
