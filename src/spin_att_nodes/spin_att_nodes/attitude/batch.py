@@ -11,7 +11,9 @@ reference arc, whose integer delta_rho0 absorbs).
   frame, ``q0 <- q0 (x) exp(dtheta0/2)``, so ``dq0s = dtheta0/2``) and domega0, with the
   integers held at the current optimum and delta_rho0 eliminated, plus the soft-constraint
   rows ``gamma dq0s = 0`` and ``gamma T domega0 = 0`` (T = nominal spin period). A step is kept
-  when the re-solved cost J_new < J; otherwise gamma grows (Levenberg-Marquardt).
+  when the re-solved cost J_new < J; otherwise gamma grows (Levenberg-Marquardt): the one LM
+  core of the attitude estimators (:func:`.solver.lock_step_lm`, with this damping as
+  :class:`.solver.SoftConstraints`); the batch keeps only its linearisation and retraction.
 * **Starts**: q0 uniform on SO(3), omega0 the nominal spin. Each round draws
   ``screen_starts`` of them; the best quarter by cost J take a few Gauss-Newton steps in q0
   alone and are ordered by the refined J (cheap: one shared propagation, :func:`_screen`);
@@ -50,7 +52,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.attitude import dynamics, lambda_, models
+from spin_att_nodes.attitude import dynamics, lambda_, models, solver
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
@@ -179,19 +181,6 @@ class BatchSolution:
     status_reason: str
 
 
-@dataclass
-class _Candidates:
-    """Lock-step LM state of K candidates."""
-
-    q0: Array
-    omega0: Array
-    fix: models.ArcIntegerFix
-    h_jac: Array
-    gamma: Array
-    iterations: NDArray[np.int64]
-    active: NDArray[np.bool_]
-
-
 SCREEN_REFINE_FRACTION = 0.25
 """Share of a round's draws, lowest J first, refined and ranked (the truth's basin ranked
 within the best quarter on every default-bag batch even where its raw rank was poor)."""
@@ -265,73 +254,43 @@ class _Problem:
         grad = np.einsum("kmi,km->ki", hw, residual) - s * ((residual[:, :m] @ w) / w.sum())[:, None]
         return n_mat, grad
 
-    def step(self, cand: _Candidates) -> tuple[Array, Array]:
-        """Eq. (15) step per candidate with its gamma; returns (dx (K, 6), predicted decrease (K,))."""
-        n_mat, grad = self.normal_equations(cand.h_jac, cand.fix.residual_m)
-        damp = cand.gamma[:, None] ** 2 * self.damping[None]
-        dx = np.linalg.solve(n_mat + damp[:, :, None] * np.eye(N_STATE)[None], grad[:, :, None])[:, :, 0]
-        pred = 2.0 * np.einsum("ki,ki->k", grad, dx) - np.einsum("ki,kij,kj->k", dx, n_mat, dx)
-        return dx, pred
-
-    def gamma_scale(self, h_jac: Array) -> Array:
-        """Per-candidate gamma unit: sqrt of the mean information diagonal over the damping."""
-        n_mat, _ = self.normal_equations(h_jac, np.zeros(h_jac.shape[:2]))
-        return np.sqrt(np.einsum("kii->ki", n_mat) / self.damping[None]).mean(axis=1)
+    def linearize(self, x: tuple[Array, Array]) -> solver.GaussNewton:
+        """Eq. (14) at K points (q0, omega0) in normal form: the integers at their optimum,
+        delta_rho0 eliminated (:meth:`normal_equations`)."""
+        fix, h_jac = self.evaluate(x[0], self.propagate(x[1]))
+        n_mat, grad = self.normal_equations(h_jac, fix.residual_m)
+        return solver.GaussNewton(fix.cost, n_mat, grad)
 
 
-def _apply(q0: Array, omega0: Array, dx: Array) -> tuple[Array, Array]:
+def retract(x: tuple[Array, Array], dx: Array) -> tuple[Array, Array]:
+    """The multiplicative step of Eq. (15) for K states (q0, omega0): ``q0 <- q0 (x) exp(dtheta0/2)``
+    (``dq0s = dtheta0 / 2``), ``omega0 <- omega0 + domega0``."""
+    q0, omega0 = x
     return quat.normalize(quat.multiply(q0, quat.from_rotation_vector(dx[:, :3]))), omega0 + dx[:, 3:]
 
 
-def _run_lm(prob: _Problem, q0: Array, omega0: Array) -> tuple[_Candidates, NDArray[np.bool_]]:
-    """Levenberg-Marquardt in lock-step for K starts (Section IV, steps 2-4).
+LM_STOPPING_DECREASE_REL = 1e-10
+"""A kept step that lowers J by at most this times (1 + J) ends a start (converged)."""
+LM_PREDICTED_DECREASE_REL = 1e-9
+"""A step whose predicted decrease is at most this times (1 + J) is not taken (at the minimum)."""
+
+
+def _run_lm(prob: _Problem, q0: Array, omega0: Array) -> solver.LockStepResult[tuple[Array, Array]]:
+    """Levenberg-Marquardt in lock-step for K starts (Section IV, steps 2-4) on the one core
+    (:func:`.solver.lock_step_lm`) with Eq. (15)'s damping (:class:`.solver.SoftConstraints`).
 
     Starts whose gamma = 0 step has ``|(dq0s, domega0)| > start_reject_norm`` are rejected
-    (returned mask) without iterating.
+    (the result's mask) without iterating.
     """
     st = prob.settings
-    fix, h_jac = prob.evaluate(q0, prob.propagate(omega0))
-    k = q0.shape[0]
-    cand = _Candidates(q0, omega0, fix, h_jac, np.zeros(k), np.zeros(k, dtype=np.int64), np.ones(k, dtype=bool))
-    scale = prob.gamma_scale(h_jac)
-    dx0, _ = prob.step(cand)
-    rejected = np.sqrt(np.sum((0.5 * dx0[:, :3]) ** 2, axis=1) + np.sum(dx0[:, 3:] ** 2, axis=1)) > st.start_reject_norm
-    cand.active &= ~rejected
-    for _ in range(st.max_iterations):
-        idx = np.flatnonzero(cand.active)
-        if idx.size == 0:
-            break
-        sub = _Candidates(
-            cand.q0[idx], cand.omega0[idx], _take(cand.fix, idx), cand.h_jac[idx], cand.gamma[idx], cand.iterations[idx], cand.active[idx]
-        )
-        dx, pred = prob.step(sub)
-        cost = sub.fix.cost
-        at_min = pred <= 1e-9 * (1.0 + cost)
-        q_new, w_new = _apply(sub.q0, sub.omega0, dx)
-        fix_new, jac_new = prob.evaluate(q_new, prob.propagate(w_new))
-        better = (fix_new.cost < cost) & ~at_min
-        cand.iterations[idx] += 1
-        take = idx[better]
-        cand.q0[take], cand.omega0[take], cand.h_jac[take] = q_new[better], w_new[better], jac_new[better]
-        cand.fix = _put(cand.fix, take, _take(fix_new, np.flatnonzero(better)))
-        gamma = sub.gamma
-        gamma = np.where(better, gamma / 10.0, np.where(gamma == 0.0, st.gamma_initial_rel * scale[idx], gamma * math.sqrt(10.0)))
-        gamma = np.where(better & (gamma < st.gamma_initial_rel * scale[idx]), 0.0, gamma)
-        cand.gamma[idx] = gamma
-        small = better & (cost - fix_new.cost <= 1e-10 * (1.0 + cost))
-        stuck = ~better & (gamma > st.gamma_max_rel * scale[idx])
-        cand.active[idx[at_min | small | stuck]] = False
-    return cand, rejected
 
+    def reject(dx: Array) -> NDArray[np.bool_]:
+        norm = np.sqrt(np.sum((0.5 * dx[:, :3]) ** 2, axis=1) + np.sum(dx[:, 3:] ** 2, axis=1))
+        return np.asarray(norm > st.start_reject_norm)
 
-def _take(fix: models.ArcIntegerFix, idx: NDArray[np.int64]) -> models.ArcIntegerFix:
-    return models.ArcIntegerFix(fix.delta_rho0_m[idx], fix.integers[idx], fix.residual_m[idx], fix.cost[idx])
-
-
-def _put(fix: models.ArcIntegerFix, idx: NDArray[np.int64], new: models.ArcIntegerFix) -> models.ArcIntegerFix:
-    d, n, r, c = fix.delta_rho0_m.copy(), fix.integers.copy(), fix.residual_m.copy(), fix.cost.copy()
-    d[idx], n[idx], r[idx], c[idx] = new.delta_rho0_m, new.integers, new.residual_m, new.cost
-    return models.ArcIntegerFix(d, n, r, c)
+    rule = solver.SoftConstraints(prob.damping, st.gamma_initial_rel, st.gamma_max_rel)
+    stop = solver.Stopping(st.max_iterations, LM_STOPPING_DECREASE_REL, "before", LM_PREDICTED_DECREASE_REL)
+    return solver.lock_step_lm(prob.linearize, retract, (q0, omega0), rule, stop, reject)
 
 
 def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
@@ -364,7 +323,7 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
 
     fix, jac = cost_and_jacobian(q0)
     keep = np.argsort(fix.cost, kind="stable")[: max(1, int(SCREEN_REFINE_FRACTION * q0.shape[0]))]
-    q0, jac, fix = q0[keep], jac[keep], _take(fix, keep)
+    q0, jac, fix = q0[keep], jac[keep], solver.take(fix, keep)
     for _ in range(st.screen_refine_steps):
         jw_t = np.swapaxes(jac * w[None, :, None], 1, 2)
         s = jw_t.sum(axis=2)
@@ -379,7 +338,7 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
         better = fix_new.cost < fix.cost
         q0 = np.where(better[:, None], q_new, q0)
         jac = np.where(better[:, None, None], jac_new, jac)
-        fix = _put(fix, np.flatnonzero(better), _take(fix_new, np.flatnonzero(better)))
+        fix = solver.put(fix, np.flatnonzero(better), solver.take(fix_new, np.flatnonzero(better)))
     order = np.argsort(fix.cost, kind="stable")
     return q0[order], np.tile(w_nom, (order.size, 1))
 
@@ -422,10 +381,10 @@ def solve_batch(
 
     def run(q0: Array, w0: Array) -> None:
         nonlocal restarts
-        cand, rejected = _run_lm(prob, q0, w0)
-        restarts += int(np.count_nonzero(~rejected))
-        for i in np.flatnonzero(~rejected):
-            minima.append((float(cand.fix.cost[i]), cand.q0[i], cand.omega0[i], int(cand.iterations[i])))
+        res = _run_lm(prob, q0, w0)
+        restarts += int(np.count_nonzero(~res.rejected))
+        for i in np.flatnonzero(~res.rejected):
+            minima.append((float(res.system.cost[i]), res.x[0][i], res.x[1][i], int(res.iterations[i])))
         minima.sort(key=lambda x: x[0])
 
     def done() -> str:

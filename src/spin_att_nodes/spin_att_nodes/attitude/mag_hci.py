@@ -29,7 +29,8 @@ feed the GPS batch as extra rows (:func:`spin_att_nodes.attitude.batch.solve_bat
 
 **Estimator** (:func:`solve_mag_hci`): random q0 uniform on SO(3) at the nominal spin are
 screened by cost (one shared propagation) and the best ``lm_starts`` enter a lock-step
-Levenberg-Marquardt (Marquardt's diagonal scaling). The magnetometer fixes every direction but
+Levenberg-Marquardt (Marquardt's diagonal scaling; the one LM core, :func:`.solver.lock_step_lm`
+with :class:`.solver.Marquardt`, and the GPS batch's multiplicative step). The magnetometer fixes every direction but
 the rotation about the field line, where the few HCI rows leave several local minima, so the
 best of them is turned about the mean field direction to ``field_rotation_starts`` evenly
 spaced angles at the nominal spin, ranked by cost (one shared propagation), and the cheapest
@@ -70,9 +71,9 @@ from typing import Protocol, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import dynamics, solver
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.attitude.batch import chi2_quantile
+from spin_att_nodes.attitude.batch import chi2_quantile, retract
 from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.earth.horizon import azimuth_rad, earth_angular_radius_rad
@@ -455,41 +456,29 @@ class _Stack:
         j = np.concatenate([np.broadcast_to(p[1], (k, *p[1].shape[1:])) for p in parts], axis=1)
         return r, j
 
+    def linearize(self, x: tuple[Array, Array]) -> solver.GaussNewton:
+        """The Gauss-Newton system of K states (q0, omega0) (Eq. 14 in normal form)."""
+        return solver.GaussNewton.whitened(*self.evaluate(x[0], self.propagate(x[1])))
+
     @property
     def dof(self) -> int:
         return sum(m.n_rows - m.n_nuisance for m in self.models) - N_STATE
 
 
+LM_DAMPING = solver.Marquardt(initial=1e-3)
+"""Marquardt's relative damping, ``(N + lam diag(N)) dx = g`` (Eq. 15's soft constraints scaled
+per unknown by its own information)."""
+LM_DECREASE_REL = 1e-6
+"""A kept step that lowers the cost by at most this times (1 + J) ends a start (1e-6 of
+chi-square: converged)."""
+
+
 def _lm(stack: _Stack, q0: Array, omega0: Array, max_iterations: int) -> tuple[Array, Array, Array, NDArray[np.int64]]:
-    """Lock-step Levenberg-Marquardt for K starts; returns (q0, omega0, cost, iterations)."""
-    r, j = stack.evaluate(q0, stack.propagate(omega0))
-    cost = np.einsum("kr,kr->k", r, r)
-    k = q0.shape[0]
-    lam = np.full(k, 1e-3)
-    iters = np.zeros(k, dtype=np.int64)
-    active = np.ones(k, dtype=bool)
-    for _ in range(max_iterations):
-        idx = np.flatnonzero(active)
-        if idx.size == 0:
-            break
-        n_mat = np.einsum("kri,krj->kij", j[idx], j[idx])
-        grad = np.einsum("kri,kr->ki", j[idx], r[idx])
-        diag = np.einsum("kii->ki", n_mat)
-        damped = n_mat + (lam[idx, None] * diag)[:, :, None] * np.eye(N_STATE)
-        dx = np.linalg.solve(damped, grad[:, :, None])[:, :, 0]
-        q_new = quat.normalize(quat.multiply(q0[idx], quat.from_rotation_vector(dx[:, :3])))
-        w_new = omega0[idx] + dx[:, 3:]
-        r_new, j_new = stack.evaluate(q_new, stack.propagate(w_new))
-        c_new = np.einsum("kr,kr->k", r_new, r_new)
-        better = c_new < cost[idx]
-        iters[idx] += 1
-        take = idx[better]
-        q0[take], omega0[take], r[take], j[take] = q_new[better], w_new[better], r_new[better], j_new[better]
-        small = better & (cost[idx] - c_new <= 1e-6 * (1.0 + c_new))  # 1e-6 of chi-square: converged
-        cost[take] = c_new[better]
-        lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
-        active[idx[small | (lam[idx] > 1e10)]] = False
-    return q0, omega0, cost, iters
+    """Lock-step Levenberg-Marquardt for K starts on the one core (:func:`.solver.lock_step_lm`);
+    returns (q0, omega0, cost, iterations)."""
+    res = solver.lock_step_lm(stack.linearize, retract, (q0, omega0), LM_DAMPING,
+                              solver.Stopping(max_iterations, LM_DECREASE_REL, "after"))
+    return res.x[0], res.x[1], res.system.cost, res.iterations
 
 
 def solve_mag_hci(

@@ -1,28 +1,38 @@
-"""One Gauss-Newton / Levenberg-Marquardt core for the attitude estimators.
+"""One Gauss-Newton / Levenberg-Marquardt core for the attitude estimators (Eqs. 14-15).
 
-A problem is given by two callables over its own state type ``S``:
+A problem is its linearisation and its retraction, over its own state type ``S``:
 
-* ``linearize(x) -> Linearization``: the whitened residual ``r`` (R,) and Jacobian ``J``
-  (R, n), dense or scipy.sparse, with the convention of the batch (Eq. 14):
+* ``linearize(x)``: the whitened residual and Jacobian with the convention of the batch (Eq. 14),
   ``r(x (+) dx) ~ r - J dx``, so the Gauss-Newton step solves ``(J^T J) dx = J^T r`` and the
-  cost is ``r^T r`` (chi-square units);
-* ``retract(x, dx) -> S``: apply a step (e.g. the multiplicative quaternion step of Eq. 15).
+  cost is ``r^T r`` (chi-square units); a problem may hand over its normal equations
+  ``N dx = g`` directly (the batch eliminates delta_rho0 in them, :class:`GaussNewton`);
+* ``retract(x, dx)``: apply a step (e.g. the multiplicative quaternion step of Eq. 15).
 
-:func:`levenberg_marquardt` damps the normal equations Marquardt's way,
-``(N + mu diag(N)) dx = g`` (Eq. 15's soft constraints, scaled per unknown by its own
-information), keeps a step when the re-linearised cost drops (then ``mu`` shrinks by
-``damping_down``), else grows ``mu`` by ``damping_up`` and retries; it stops (converged) when the
-Gauss-Newton decrement ``g^T N^-1 g`` (what a full step could still gain) or the achieved
-decrease falls below ``cost_tolerance (1 + J)`` (the decrement also below the absolute
-``decrement_tolerance``), and (not converged) when ``mu`` exceeds
-``damping_max`` without a decrease or after ``max_iterations``. :func:`solve_normal` is the one linear solve: dense Cholesky-free
+Every estimator takes its steps with the same step / accept / stop logic:
+
+* **Step**: the damped normal equations ``(N + D) dx = g``, ``D`` from a damping rule
+  (:class:`Marquardt`, :class:`SoftConstraints`; the rule keeps one state per start).
+* **Accept**: a step is kept when the re-linearised cost drops; the rule then relaxes its damping,
+  else it stiffens it and the start tries again from the same point (Levenberg-Marquardt).
+* **Stop** (:class:`Stopping`): converged when a kept step lowered the cost by at most
+  ``decrease_rel (1 + J)``, or (before a step) when it predicts a decrease below
+  ``predicted_rel (1 + J)``; not converged when the rule's damping is exhausted without a
+  decrease, or after ``max_iterations``.
+
+Two drivers run it: :func:`lock_step_lm` iterates K starts in lock-step (dense n x n normal
+equations per start, one vectorised linearisation of every start still iterating per step: the
+GPS batch's and the mag/HCI batch's random starts), and :func:`levenberg_marquardt` one start,
+dense or scipy.sparse ``N``, with the Gauss-Newton decrement test and a pluggable linear solve
+(the flight-long smoother). :func:`solve_normal` is the one linear solve: dense Cholesky-free
 ``numpy.linalg.solve`` or sparse LU (SuperLU with COLAMD ordering) for a sparse ``N``.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Any, Generic, Literal, Protocol, TypeVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -30,6 +40,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
+Mask = NDArray[np.bool_]
 S = TypeVar("S")
 
 
@@ -51,7 +62,236 @@ class Linearization:
 
 
 @dataclass(frozen=True)
+class GaussNewton:
+    """The Gauss-Newton system of K starts at their points: cost ``J`` (K,), information ``N``
+    (K, n, n) and gradient ``g`` (K, n), the step solving ``N dx = g`` (Eq. 14 in normal form)."""
+
+    cost: Array
+    n_mat: Array
+    grad: Array
+
+    @staticmethod
+    def whitened(residual: Array, jacobian: Array) -> GaussNewton:
+        """From whitened residuals (K, R) and Jacobians (K, R, n): ``N = J^T J``, ``g = J^T r``."""
+        return GaussNewton(
+            np.einsum("kr,kr->k", residual, residual),
+            np.einsum("kri,krj->kij", jacobian, jacobian),
+            np.einsum("kri,kr->ki", jacobian, residual),
+        )
+
+
+class Damping(Protocol):
+    """A damping rule: the matrix ``D`` added to ``N`` and how it changes, per start; its state
+    is one row per start (K, s)."""
+
+    def start(self, n_diag: Array) -> Array:
+        """The state of K starts from the diagonals of their information at the start (K, n)."""
+        ...
+
+    def damped(self, n_mat: Array, state: Array) -> Array:
+        """``N + D`` for K starts (K, n, n)."""
+        ...
+
+    def after(self, state: Array, better: Mask) -> Array:
+        """The state after a step that lowered the cost (``better``) or did not."""
+        ...
+
+    def exhausted(self, state: Array) -> Mask:
+        """Starts whose damping has grown past its bound (no decrease can be found)."""
+        ...
+
+
+def _marquardt_diagonal(diag: Array, mu: Array, floor_rel: float) -> Array:
+    """``mu diag(N)``, each diagonal element floored at ``floor_rel`` times the largest (rows K)."""
+    top = np.maximum(diag.max(axis=-1, keepdims=True), 1e-300)
+    return mu[..., None] * np.maximum(diag, floor_rel * top)
+
+
+@dataclass(frozen=True)
+class Marquardt:
+    """Marquardt's relative damping ``D = mu diag(N)`` (Eq. 15's soft constraints scaled per
+    unknown by its own information): ``mu`` starts at ``initial``, shrinks by ``down`` after a
+    kept step and grows by ``up`` (from at least ``minimum``) after a rejected one; exhausted
+    beyond ``maximum``. The effective ``mu`` is at least ``minimum`` and each diagonal element at
+    least ``floor_rel`` times the largest (numerical floors; 0: none). State: ``[mu]``."""
+
+    initial: float = 1e-4
+    up: float = 10.0
+    down: float = 10.0
+    maximum: float = 1e10
+    minimum: float = 0.0
+    floor_rel: float = 0.0
+
+    def start(self, n_diag: Array) -> Array:
+        return np.full((n_diag.shape[0], 1), self.initial)
+
+    def damped(self, n_mat: Array, state: Array) -> Array:
+        scale = _marquardt_diagonal(np.einsum("kii->ki", n_mat), np.maximum(state[:, 0], self.minimum), self.floor_rel)
+        return n_mat + scale[:, :, None] * np.eye(n_mat.shape[-1])
+
+    def damped_one(self, n_mat: Array | sp.csc_matrix, mu: float) -> Array | sp.csc_matrix:
+        """``N + D`` of one start, ``N`` dense or sparse."""
+        scale = _marquardt_diagonal(np.asarray(n_mat.diagonal()), np.array(max(mu, self.minimum)), self.floor_rel)
+        if sp.issparse(n_mat):
+            return (n_mat + sp.diags(scale)).tocsc()
+        return np.asarray(n_mat) + np.diag(scale)
+
+    def after(self, state: Array, better: Mask) -> Array:
+        return np.where(better[:, None], state / self.down, np.maximum(state, self.minimum) * self.up)
+
+    def exhausted(self, state: Array) -> Mask:
+        return np.asarray(state[:, 0] > self.maximum)
+
+
+@dataclass(frozen=True)
+class SoftConstraints:
+    """Eq. (15)'s damping: the rows ``gamma W dx = 0`` appended to Eq. (14), ``D = gamma^2 W^2``
+    with the fixed ``weight_sq = diag(W^2)`` (the batch: ``dq0s = dtheta0 / 2`` and ``T domega0``,
+    so ``[1/4, 1/4, 1/4, T^2, T^2, T^2]``). ``gamma`` is 0 (the Gauss-Newton step) until a step
+    fails; it then starts at ``initial_rel`` times the start's unit ``s`` (the mean of
+    ``sqrt(N_ii / W_ii^2)`` at the start) and grows by ``sqrt(10)`` per failure, shrinks by 10
+    per kept step and drops back to 0 below ``initial_rel s``; exhausted beyond ``max_rel s``.
+    State: ``[gamma, s]``."""
+
+    weight_sq: Array
+    initial_rel: float
+    max_rel: float
+
+    def start(self, n_diag: Array) -> Array:
+        scale = np.sqrt(n_diag / self.weight_sq[None]).mean(axis=1)
+        return np.stack([np.zeros(scale.size), scale], axis=1)
+
+    def damped(self, n_mat: Array, state: Array) -> Array:
+        damp = state[:, 0, None] ** 2 * self.weight_sq[None]
+        return n_mat + damp[:, :, None] * np.eye(n_mat.shape[-1])[None]
+
+    def after(self, state: Array, better: Mask) -> Array:
+        gamma, unit = state[:, 0], self.initial_rel * state[:, 1]
+        gamma = np.where(better, gamma / 10.0, np.where(gamma == 0.0, unit, gamma * math.sqrt(10.0)))
+        gamma = np.where(better & (gamma < unit), 0.0, gamma)
+        return np.stack([gamma, state[:, 1]], axis=1)
+
+    def exhausted(self, state: Array) -> Mask:
+        return np.asarray(state[:, 0] > self.max_rel * state[:, 1])
+
+
+@dataclass(frozen=True)
+class Stopping:
+    """When a start stops (module docstring). ``decrease_of``: the cost the decrease is compared
+    with, before or after the step; ``predicted_rel``: None for no test before a step."""
+
+    max_iterations: int
+    decrease_rel: float
+    decrease_of: Literal["before", "after"] = "after"
+    predicted_rel: float | None = None
+
+
+def judge(damping: Damping, state: Array, cost: Array, cost_new: Array, stop: Stopping) -> tuple[Mask, Array, Mask, Mask]:
+    """The accept / stop logic of one step of K starts: ``(better, state, converged, stuck)``:
+    kept steps, the rule's new state, starts converged by a small decrease, starts whose
+    damping is exhausted without a decrease."""
+    better = cost_new < cost
+    state = damping.after(state, better)
+    ref = cost if stop.decrease_of == "before" else cost_new
+    converged = better & (cost - cost_new <= stop.decrease_rel * (1.0 + ref))
+    return better, state, converged, ~better & damping.exhausted(state)
+
+
+def take(tree: Any, idx: NDArray[np.int64]) -> Any:
+    """Rows ``idx`` of every array in a tuple / dataclass of arrays with a leading start axis."""
+    if isinstance(tree, np.ndarray):
+        return tree[idx]
+    if isinstance(tree, tuple):
+        return tuple(take(t, idx) for t in tree)
+    return dataclasses.replace(tree, **{f.name: take(getattr(tree, f.name), idx) for f in dataclasses.fields(tree)})
+
+
+def put(tree: Any, idx: NDArray[np.int64], new: Any) -> Any:
+    """A copy of ``tree`` with its rows ``idx`` replaced by ``new`` (same structure)."""
+    if isinstance(tree, np.ndarray):
+        out = tree.copy()
+        out[idx] = new
+        return out
+    if isinstance(tree, tuple):
+        return tuple(put(t, idx, n) for t, n in zip(tree, new, strict=True))
+    return dataclasses.replace(
+        tree, **{f.name: put(getattr(tree, f.name), idx, getattr(new, f.name)) for f in dataclasses.fields(tree)}
+    )
+
+
+@dataclass(frozen=True)
+class LockStepResult(Generic[S]):
+    """K starts after :func:`lock_step_lm`: their points and Gauss-Newton systems there, the
+    steps tried per start and the starts rejected at once."""
+
+    x: S
+    system: GaussNewton
+    iterations: NDArray[np.int64]
+    rejected: Mask
+
+
+def lock_step_lm(
+    linearize: Callable[[S], GaussNewton],
+    retract: Callable[[S, Array], S],
+    x0: S,
+    damping: Damping,
+    stop: Stopping,
+    reject_first: Callable[[Array], Mask] | None = None,
+) -> LockStepResult[S]:
+    """Levenberg-Marquardt for K starts in lock-step (module docstring).
+
+    ``x0`` is an array, or a tuple or dataclass of arrays, with a leading start axis K
+    (:func:`take`); ``linearize`` gets the starts still iterating, stacked.
+    ``reject_first(dx)`` marks starts whose first step (damping at its start: the Gauss-Newton
+    step of :class:`SoftConstraints`) disqualifies them; they are dropped without a step (the
+    batch's step-norm test, Section IV step 2).
+    """
+    system = linearize(x0)
+    x = x0
+    k = system.cost.size
+    state = damping.start(np.einsum("kii->ki", system.n_mat))
+    iterations = np.zeros(k, dtype=np.int64)
+    active = np.ones(k, dtype=bool)
+    rejected = np.zeros(k, dtype=bool)
+    for trial in range(stop.max_iterations):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        n_mat, grad, cost = system.n_mat[idx], system.grad[idx], system.cost[idx]
+        dx = np.asarray(np.linalg.solve(damping.damped(n_mat, state[idx]), grad[:, :, None])[:, :, 0], dtype=np.float64)
+        if trial == 0 and reject_first is not None:
+            rejected = reject_first(dx)
+            keep = ~rejected
+            active &= keep
+            idx, dx, n_mat, grad, cost = idx[keep], dx[keep], n_mat[keep], grad[keep], cost[keep]
+            if idx.size == 0:
+                break
+        at_min = np.zeros(idx.size, dtype=bool)
+        if stop.predicted_rel is not None:
+            pred = 2.0 * np.einsum("ki,ki->k", grad, dx) - np.einsum("ki,kij,kj->k", dx, n_mat, dx)
+            at_min = pred <= stop.predicted_rel * (1.0 + cost)
+        iterations[idx] += 1
+        tried = np.flatnonzero(~at_min)
+        cost_new = np.full(idx.size, np.inf)
+        if tried.size:
+            x_try = retract(take(x, idx[tried]), dx[tried])
+            sys_try = linearize(x_try)
+            cost_new[tried] = sys_try.cost
+        better, state_i, converged, stuck = judge(damping, state[idx], cost, cost_new, stop)
+        state[idx] = state_i
+        if better.any():
+            keep_try = np.flatnonzero(better[tried])
+            x = put(x, idx[better], take(x_try, keep_try))
+            system = put(system, idx[better], take(sys_try, keep_try))
+        active[idx[at_min | converged | stuck]] = False
+    return LockStepResult(x, system, iterations, rejected)
+
+
+@dataclass(frozen=True)
 class LMSettings:
+    """Settings of :func:`levenberg_marquardt`: :class:`Marquardt` damping (with the
+    :data:`GN_DAMPING` floors) and its stopping tolerances."""
+
     max_iterations: int = 30
     damping_initial: float = 1e-4
     damping_up: float = 10.0
@@ -62,6 +302,14 @@ class LMSettings:
     decrement_tolerance: float = 0.0
     """Absolute, chi-square units: stop when the Gauss-Newton decrement ``dx^T N dx`` is below it (the
     optimum is then within ``sqrt(decrement_tolerance)`` sigma)."""
+
+    @property
+    def damping(self) -> Marquardt:
+        return Marquardt(self.damping_initial, self.damping_up, self.damping_down, self.damping_max, GN_DAMPING, 1e-12)
+
+    @property
+    def stopping(self) -> Stopping:
+        return Stopping(self.max_iterations, self.cost_tolerance, "after")
 
 
 @dataclass(frozen=True)
@@ -91,14 +339,6 @@ def solve_normal(n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
     return np.asarray(np.linalg.solve(n_mat, rhs), dtype=float)
 
 
-def _damped(n_mat: Array | sp.csc_matrix, mu: float) -> Array | sp.csc_matrix:
-    diag = n_mat.diagonal()
-    scale = mu * np.maximum(diag, 1e-12 * max(float(diag.max()), 1e-300))
-    if sp.issparse(n_mat):
-        return (n_mat + sp.diags(scale)).tocsc()
-    return np.asarray(n_mat) + np.diag(scale)
-
-
 def levenberg_marquardt(
     linearize: Callable[[S], Linearization],
     retract: Callable[[S, Array], S],
@@ -106,35 +346,40 @@ def levenberg_marquardt(
     settings: LMSettings | None = None,
     linear_solve: Callable[[Array | sp.csc_matrix, Array], Array] | None = None,
 ) -> LMResult[S]:
-    """Minimise ``r(x)^T r(x)`` from ``x0`` (module docstring); ``linear_solve(N, g)`` replaces
-    :func:`solve_normal` (e.g. an :class:`Arrowhead` factorisation for a smoother)."""
+    """Minimise ``r(x)^T r(x)`` from one start ``x0`` (module docstring), any state type, dense
+    or sparse ``N``; ``linear_solve(N, g)`` replaces :func:`solve_normal` (e.g. an
+    :class:`Arrowhead` factorisation for a smoother).
+
+    Before each step from a new point it stops (converged) when the Gauss-Newton decrement
+    ``g^T N^-1 g`` (what a full step could still gain) is below ``cost_tolerance (1 + J)`` plus
+    the absolute ``decrement_tolerance``; while ``mu`` is at the floor the damped step is that
+    Gauss-Newton step (one factorisation per point). Steps count when kept.
+    """
     st = settings or LMSettings()
+    rule, stop = st.damping, st.stopping
     solve = linear_solve or solve_normal
     x, lin = x0, linearize(x0)
     cost = lin.cost
-    mu = st.damping_initial
+    state = rule.start(np.zeros((1, 0)))
     n_mat, grad = normal_equations(lin)
     for it in range(1, st.max_iterations + 1):
-        # Gauss-Newton step and decrement g^T N^-1 g (what a full step could still gain); the
-        # step is also the damped one while mu is negligible (one factorisation per iteration).
-        dx_gn = solve(_damped(n_mat, GN_DAMPING), grad)
+        dx_gn = solve(rule.damped_one(n_mat, GN_DAMPING), grad)
         if float(grad @ dx_gn) <= st.cost_tolerance * (1.0 + cost) + st.decrement_tolerance:
             return LMResult(x, lin, cost, it - 1, True, "Gauss-Newton decrement below tolerance")
         while True:
-            dx = dx_gn if mu <= GN_DAMPING else solve(_damped(n_mat, mu), grad)
+            mu = float(state[0, 0])
+            dx = dx_gn if mu <= GN_DAMPING else solve(rule.damped_one(n_mat, mu), grad)
             x_new = retract(x, dx)
             lin_new = linearize(x_new)
-            if lin_new.cost < cost:
+            better, state, converged, stuck = judge(rule, state, np.full(1, cost), np.full(1, lin_new.cost), stop)
+            if better[0]:
                 break
-            mu = max(mu, GN_DAMPING) * st.damping_up
-            if mu > st.damping_max:
+            if stuck[0]:
                 return LMResult(x, lin, cost, it - 1, False, "no decrease at the largest damping")
-        decrease = cost - lin_new.cost
         x, lin, cost = x_new, lin_new, lin_new.cost
-        mu = mu / st.damping_down
-        n_mat, grad = normal_equations(lin)
-        if decrease <= st.cost_tolerance * (1.0 + cost):
+        if converged[0]:
             return LMResult(x, lin, cost, it, True, "cost decrease below tolerance")
+        n_mat, grad = normal_equations(lin)
     return LMResult(x, lin, cost, st.max_iterations, False, f"not converged in {st.max_iterations} iterations")
 
 
