@@ -63,9 +63,9 @@ torque-free fit is best in the middle of the window, which is where the mag/HCI 
 """
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Protocol, cast
 
 import numpy as np
@@ -259,16 +259,24 @@ class HciModel:
             horizon_offset_m=None if self.horizon_offset_m is None else self.horizon_offset_m[keep],
         )
 
+    @cached_property
+    def _geometry(self) -> tuple[Array, Array, Array]:
+        """What does not depend on the attitude: the unit nadir (eci) and boresight (body) per
+        crossing and the Earth's angular radius ``rho`` there."""
+        r = self.position_eci_m
+        altitude = self.horizon_altitude_m if self.horizon_offset_m is None else self.horizon_altitude_m + self.horizon_offset_m
+        return (-r / np.linalg.norm(r, axis=-1, keepdims=True),
+                self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True),
+                earth_angular_radius_rad(r, altitude))
+
     def limb(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array, Array]:
         """``g = alpha - rho`` (K, H) rad, ``dg/ddtheta(t)`` (K, H, 3) and ``g_dot`` (K, H) rad/s."""
         q_t = _attitude_at(q0, prop, time_index)
-        r = self.position_eci_m
-        nadir_body = quat.rotate_eci_to_body(q_t, -r / np.linalg.norm(r, axis=-1, keepdims=True))
-        u = self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True)
+        nadir_eci, u, rho = self._geometry
+        nadir_body = quat.rotate_eci_to_body(q_t, nadir_eci)
         cos_a = np.clip(np.sum(nadir_body * u, axis=-1), -1.0, 1.0)
         sin_a = np.maximum(np.sqrt(1.0 - cos_a**2), 1e-9)
-        altitude = self.horizon_altitude_m if self.horizon_offset_m is None else self.horizon_altitude_m + self.horizon_offset_m
-        g = np.arccos(cos_a) - earth_angular_radius_rad(r, altitude)
+        g = np.arccos(cos_a) - rho
         dg = np.cross(nadir_body, u) / sin_a[..., None]
         omega_t = np.broadcast_to(prop.omega_rad_s[:, time_index], dg.shape)
         return g, dg, np.sum(dg * omega_t, axis=-1)
@@ -424,17 +432,27 @@ def build_hci_model(
 class _Stack:
     """The models of one batch on a shared time grid."""
 
-    def __init__(self, models: list[MeasurementModel], settings: MagHciSettings) -> None:
+    def __init__(self, models: list[MeasurementModel], settings: MagHciSettings, grid: _Stack | None = None) -> None:
+        """``grid``: a stack whose models have the same times, whose grid is taken over."""
         self.models = models
         self.settings = settings
+        if grid is not None:
+            self.t_unique, self.index = grid.t_unique, grid.index
+            return
         times = [np.asarray(m.t_rel_s, dtype=float) for m in models]
         t_all = np.concatenate(times)
         # RK4 nodes: the measurement times themselves (0.1 s apart for the magnetometer bins)
-        # plus fillers wherever a gap exceeds max_step_s, instead of a uniform grid on top.
+        # plus fillers wherever a gap exceeds max_step_s, instead of a uniform grid on top:
+        # np.linspace(a, b, n)[1:-1] with n = ceil((b - a) / max_step_s) + 1, for every gap at once.
         nodes = np.unique(np.append(t_all, 0.0))
-        fill = [np.linspace(a, b, int(np.ceil((b - a) / settings.max_step_s)) + 1)[1:-1]
-                for a, b in itertools.pairwise(nodes) if b - a > settings.max_step_s]
-        self.t_unique = np.unique(np.concatenate([nodes, *fill]))
+        gap = np.diff(nodes)
+        big = np.flatnonzero(gap > settings.max_step_s)
+        n = np.ceil(gap[big] / settings.max_step_s).astype(np.int64) + 1
+        step = gap[big] / (n - 1)
+        of = np.repeat(np.arange(big.size), n - 2)
+        i = np.arange(of.size) - np.repeat(np.cumsum(n - 2) - (n - 2), n - 2) + 1
+        fill = i.astype(float) * step[of] + nodes[big][of]
+        self.t_unique = np.unique(np.concatenate([nodes, fill]))
         inverse = np.searchsorted(self.t_unique, t_all)
         bounds = np.cumsum([0] + [t.size for t in times])
         self.index = [inverse[bounds[i] : bounds[i + 1]] for i in range(len(models))]
@@ -602,19 +620,24 @@ def model_variants(models: list[MeasurementModel], c: ConsiderSigmas, q_b: Array
     return variants
 
 
-def _consider_shifts(stack: _Stack, q_b: Array, w_b: Array, r0: Array, j0: Array, n_mat: Array) -> list[Array]:
-    """Estimate shifts ``dx_p`` of the consider terms (module docstring)."""
+def _consider_shifts(stack: _Stack, prop: dynamics.Propagation, q_b: Array, w_b: Array, r0: Array, j0: Array,
+                     n_mat: Array) -> list[Array]:
+    """Estimate shifts ``dx_p`` of the consider terms (module docstring) at the solution
+    ``q_b``, ``w_b`` propagated as ``prop``. A variant whose models keep their times keeps the
+    stack's grid, and its propagation too where the inertia is the stack's."""
     st = stack.settings
     c = st.consider
     variants: list[tuple[list[MeasurementModel], MagHciSettings]] = [
         (stack.models, replace(st, inertia_kg_m2=j_k))
         for j_k in inertia_perturbations(st.inertia_kg_m2, c.inertia_fraction, c.principal_axis_rad)
     ]
-    variants += [(m, st) for m in model_variants(stack.models, c, q_b, stack.propagate(w_b), stack.index)]
+    variants += [(m, st) for m in model_variants(stack.models, c, q_b, prop, stack.index)]
     shifts = []
     for models, settings in variants:
-        s_k = _Stack(models, settings)
-        r_k = s_k.residual(q_b, s_k.propagate(w_b))
+        same_times = all(a.t_rel_s is b.t_rel_s or np.array_equal(a.t_rel_s, b.t_rel_s)
+                         for a, b in zip(models, stack.models, strict=True))
+        s_k = _Stack(models, settings, stack if same_times else None)
+        r_k = s_k.residual(q_b, prop if same_times and settings is st else s_k.propagate(w_b))
         shifts.append(np.linalg.solve(n_mat, j0.T @ (r_k[0] - r0)))
     return shifts
 
@@ -641,7 +664,7 @@ def _finish(
     # (knowledge.noise_level_sigma_log), so residuals that say the sigmas were optimistic
     # (cost / dof > 1) grow the covariance; it never shrinks below the sigmas' own
     covariance = np.full((N_STATE, N_STATE), np.nan) if reason else consider_covariance(
-        np.linalg.inv(n_mat) * max(1.0, cost / stack.dof), _consider_shifts(stack, q_b, w_b, r[0], j[0], n_mat))
+        np.linalg.inv(n_mat) * max(1.0, cost / stack.dof), _consider_shifts(stack, prop, q_b, w_b, r[0], j[0], n_mat))
     if not reason and cost > threshold:
         reason = f"cost {cost:.1f} above the chi-square bound {threshold:.1f}"
     return MagHciSolution(
