@@ -436,6 +436,8 @@ class _Stack:
         """``grid``: a stack whose models have the same times, whose grid is taken over."""
         self.models = models
         self.settings = settings
+        self.t_unique: Array
+        self.index: list[NDArray[np.int64]]
         if grid is not None:
             self.t_unique, self.index = grid.t_unique, grid.index
             return
