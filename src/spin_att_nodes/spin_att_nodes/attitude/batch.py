@@ -313,17 +313,23 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     b_t0 = quat.rotate_body_to_eci(p_m, d.baseline_body_m)  # b in body(t0)
     w = prob.weight
 
-    def cost_and_jacobian(q: Array) -> tuple[models.ArcIntegerFix, Array]:
+    def cost(q: Array) -> tuple[models.ArcIntegerFix, Array]:
         los_b0 = np.matmul(d.los_eci[None], quat.rotation_matrix(q))  # A(q0) los, (K, M, 3)
         h = np.sum(los_b0 * b_t0[None], axis=2)
-        fix = models.fix_arc_integers(d.z_m[None] - h, w, d.arc_index, prob.n_arcs, prob.reference_arc, d.wavelength_m)
+        return models.fix_arc_integers(d.z_m[None] - h, w, d.arc_index, prob.n_arcs, prob.reference_arc, d.wavelength_m), los_b0
+
+    def jacobian(los_b0: Array) -> Array:  # b_t0 x los_b0
         bx, by, bz = b_t0[None, :, 0], b_t0[None, :, 1], b_t0[None, :, 2]
         lx, ly, lz = los_b0[..., 0], los_b0[..., 1], los_b0[..., 2]
-        return fix, np.stack([by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx], axis=2)  # b_t0 x los_b0
+        return np.stack([by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx], axis=2)
 
-    fix, jac = cost_and_jacobian(q0)
+    def cost_and_jacobian(q: Array) -> tuple[models.ArcIntegerFix, Array]:
+        fix, los_b0 = cost(q)
+        return fix, jacobian(los_b0)
+
+    fix, los_b0 = cost(q0)  # the Jacobian only for the draws that are refined
     keep = np.argsort(fix.cost, kind="stable")[: max(1, int(SCREEN_REFINE_FRACTION * q0.shape[0]))]
-    q0, jac, fix = q0[keep], jac[keep], solver.take(fix, keep)
+    q0, jac, fix = q0[keep], jacobian(los_b0[keep]), solver.take(fix, keep)
     for _ in range(st.screen_refine_steps):
         jw_t = np.swapaxes(jac * w[None, :, None], 1, 2)
         s = jw_t.sum(axis=2)
