@@ -179,11 +179,6 @@ def propagate(
     Raises:
         DynamicsError: negative or non-finite times, bad inertia or step.
     """
-    return _propagation(*_integrate(omega0_rad_s, t_s, inertia_kg_m2, max_step_s))
-
-
-def _integrate(omega0_rad_s: ArrayLike, t_s: ArrayLike, inertia_kg_m2: ArrayLike, max_step_s: float) -> tuple[Array, Array]:
-    """:func:`propagate`'s times and packed states ``[p, omega, Phi_tw; Phi_ww]`` (..., N, 25)."""
     j = np.asarray(inertia_kg_m2, dtype=float)
     rows, cols, vals = _sparse_maps_cached(tuple((np.diag(j.reshape(3)) if j.size == 3 else j).ravel()))
     t = np.asarray(t_s, dtype=float).reshape(-1)
@@ -208,13 +203,8 @@ def _integrate(omega0_rad_s: ArrayLike, t_s: ArrayLike, inertia_kg_m2: ArrayLike
     out[0] = y0
     _rk4_kernel()(grid, out, rows, cols, vals, np.empty((4, 25)), np.empty(25))
     sel = np.moveaxis(out[idx_of_t], 0, 1).reshape((*lead, t.size, 25))
-    return t, sel
-
-
-def _propagation(t: Array, sel: Array) -> Propagation:
-    """The :class:`Propagation` of packed states ``sel`` (..., N, 25) on the times ``t``."""
     p_t = sel[..., :4]
-    m = sel[..., 7:].reshape((*sel.shape[:-1], 6, 3))
+    m = sel[..., 7:].reshape((*lead, t.size, 6, 3))
     return Propagation(
         t_s=t,
         p=p_t,
@@ -237,13 +227,19 @@ def propagate_two_sided(
     """
     t = np.asarray(t_s, dtype=float)
     neg = t < 0.0
-    _, fwd = _integrate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s)
+    fwd = propagate(omega0_rad_s, np.where(neg, 0.0, t), inertia_kg_m2, max_step_s)
     if not neg.any():
-        return _propagation(t, fwd)
-    _, bwd = _integrate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s)
-    # packed [p (4), omega (3), Phi_tw (9), Phi_ww (9)]: omega and Phi_tw change sign backward
-    sign = np.concatenate([np.ones(4), -np.ones(12), np.ones(9)])
-    return _propagation(t, np.where(neg[:, None], bwd * sign, fwd))
+        return fwd
+    bwd = propagate(-np.asarray(omega0_rad_s), np.where(neg, -t, 0.0), inertia_kg_m2, max_step_s)
+    sel = neg[:, None]
+    return Propagation(
+        t_s=t,
+        p=np.where(sel, bwd.p, fwd.p),
+        omega_rad_s=np.where(sel, -bwd.omega_rad_s, fwd.omega_rad_s),
+        phi_theta_theta=np.where(sel[..., None], bwd.phi_theta_theta, fwd.phi_theta_theta),  # A(p), per sample
+        phi_theta_omega=np.where(sel[..., None], -bwd.phi_theta_omega, fwd.phi_theta_omega),
+        phi_omega_omega=np.where(sel[..., None], bwd.phi_omega_omega, fwd.phi_omega_omega),
+    )
 
 
 def advance(prop: Propagation, index: NDArray[np.int64], dt_s: Array) -> tuple[Array, Array, Array]:
