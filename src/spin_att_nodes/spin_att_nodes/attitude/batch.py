@@ -423,12 +423,18 @@ def solve_batch(
     return _finish(prob, minima, restarts, threshold, dof, stop_reason)
 
 
-def _consider_shifts(prob: _Problem, q0: Array, w0: Array, fix: models.ArcIntegerFix, h_jac: Array,
-                     n_mat: Array) -> list[Array]:
+def _consider_shifts(prob: _Problem, prop: dynamics.Propagation, q0: Array, w0: Array, fix: models.ArcIntegerFix,
+                     h_jac: Array, n_mat: Array) -> list[Array]:
     """Estimate shifts ``dx_p`` of the consider terms (:mod:`.consider`): the inertia tensor's
-    elements, the baseline's components and a constant phase error per satellite."""
+    elements, the baseline's components and a constant phase error per satellite, at the
+    solution ``q0``, ``w0`` propagated as ``prop`` (which a variant with the same inertia and
+    times reuses)."""
     d, st = prob.data, prob.settings
     m = d.z_m.size
+
+    def fixed(prob_k: _Problem) -> models.ArcIntegerFix:
+        same = prob_k.settings is st and np.array_equal(prob_k.t_unique, prob.t_unique)
+        return prob_k.evaluate(q0[None], prop if same else prob_k.propagate(w0[None]))[0]
 
     def raw(f: models.ArcIntegerFix) -> Array:  # z - h on the phase rows, the extra models' rows after them
         r = f.residual_m[0].copy()
@@ -439,20 +445,16 @@ def _consider_shifts(prob: _Problem, q0: Array, w0: Array, fix: models.ArcIntege
     shifts: list[Array] = []
     for j_k in inertia_perturbations(st.inertia_kg_m2, st.inertia_sigma_fraction, st.principal_axis_sigma_rad):
         prob_k = _Problem(d, replace(st, inertia_kg_m2=j_k), prob.extra)
-        fix_k, _ = prob_k.evaluate(q0[None], prob_k.propagate(w0[None]))
-        shifts.append(raw(fix_k) - base)
+        shifts.append(raw(fixed(prob_k)) - base)
     for k in range(3) if st.baseline_sigma_m > 0.0 else ():
         prob_k = _Problem(replace(d, baseline_body_m=d.baseline_body_m + st.baseline_sigma_m * np.eye(3)[k]), st, prob.extra)
-        fix_k, _ = prob_k.evaluate(q0[None], prob_k.propagate(w0[None]))
-        shifts.append(raw(fix_k) - base)
+        shifts.append(raw(fixed(prob_k)) - base)
     if st.extra_consider is not None and prob.extra:
         from spin_att_nodes.attitude.mag_hci import model_variants
 
-        prop = prob.propagate(w0[None])
         for models_k in model_variants(list(prob.extra), st.extra_consider, q0[None], prop, prob.extra_index):
             prob_k = _Problem(d, st, models_k)
-            fix_k, _ = prob_k.evaluate(q0[None], prob_k.propagate(w0[None]))
-            shifts.append(raw(fix_k) - base)
+            shifts.append(raw(fixed(prob_k)) - base)
     if st.phase_bias_sigma_m > 0.0 and d.prn is not None:
         for prn in np.unique(d.prn):
             dr = np.zeros(base.size)
@@ -478,12 +480,13 @@ def _finish(
             converged=False, status_reason="every start was rejected by the step-norm test",
         )
     cost, q0, w0, iters = minima[0]
-    fix, h_jac = prob.evaluate(q0[None], prob.propagate(w0[None]))
+    prop = prob.propagate(w0[None])
+    fix, h_jac = prob.evaluate(q0[None], prop)
     n_mat, _ = prob.normal_equations(h_jac, fix.residual_m)
     # A-posteriori variance factor: when the fit says the sigmas were optimistic (J / dof > 1),
     # the covariance grows by that factor; it never shrinks below the sigmas' own.
     covariance = np.linalg.inv(n_mat[0]) * max(1.0, float(fix.cost[0]) / dof)
-    covariance = consider_covariance(covariance, _consider_shifts(prob, q0, w0, fix, h_jac, n_mat[0]))
+    covariance = consider_covariance(covariance, _consider_shifts(prob, prop, q0, w0, fix, h_jac, n_mat[0]))
     # Eq. (14) float integers given (q0, omega0), then LAMBDA for the validation figures.
     n_hat, q_n, _ = models.float_ambiguities(
         fix.residual_m[0, : d.z_m.size] + d.wavelength_m * fix.integers[0][d.arc_index] + fix.delta_rho0_m[0],
