@@ -17,9 +17,7 @@ implementation aspects", and RTKLIB's ``lambda.c`` (same algorithm, same test ve
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -72,48 +70,27 @@ def ltdl(q: ArrayLike) -> tuple[Array, Array]:
     return low, d
 
 
-def _reduce(low: Array, d: Array, z: Array) -> None:
-    """Decorrelate ``low``, ``d`` in place and accumulate ``Z`` in ``z`` (identity on entry): the
-    loop of :func:`reduce`, in scalar loops for numba (:func:`_kernels`).
+def _gauss(low: Array, z: Array, i: int, j: int) -> None:
+    """Integer Gauss transformation: make ``|L[i, j]| <= 1/2`` (column j minus mu times column i)."""
+    mu = math.floor(low[i, j] + 0.5)
+    if mu != 0:
+        low[i:, j] -= mu * low[i:, i]
+        z[:, j] -= mu * z[:, i]
 
-    * Integer Gauss transformation (i, j): make ``|L[i, j]| <= 1/2`` (column j minus mu times
-      column i, ``mu = round(L[i, j])``).
-    * Permutation (j, j+1), de Jonge & Tiberius (1996), Sect. 3.4: swap ambiguities j and j+1
-      where the conditional variance ``delta = d_j + L[j+1, j]^2 d_{j+1}`` is below ``d_{j+1}``,
-      updating L and d.
-    """
-    n = d.size
-    j = n - 2
-    k = n - 2
-    while j >= 0:
-        if j <= k:
-            for i in range(j + 1, n):
-                mu = math.floor(low[i, j] + 0.5)
-                if mu != 0:
-                    for r in range(i, n):
-                        low[r, j] -= mu * low[r, i]
-                    for r in range(n):
-                        z[r, j] -= mu * z[r, i]
-        delta = d[j] + low[j + 1, j] ** 2 * d[j + 1]
-        if delta + 1e-6 < d[j + 1]:
-            eta = d[j] / delta
-            lam = d[j + 1] * low[j + 1, j] / delta
-            d[j] = eta * d[j + 1]
-            d[j + 1] = delta
-            for c in range(j):
-                a0 = low[j, c]
-                a1 = low[j + 1, c]
-                low[j, c] = -low[j + 1, j] * a0 + a1
-                low[j + 1, c] = eta * a0 + lam * a1
-            low[j + 1, j] = lam
-            for r in range(j + 2, n):
-                low[r, j], low[r, j + 1] = low[r, j + 1], low[r, j]
-            for r in range(n):
-                z[r, j], z[r, j + 1] = z[r, j + 1], z[r, j]
-            k = j
-            j = n - 2
-        else:
-            j -= 1
+
+def _permute(low: Array, d: Array, j: int, delta: float, z: Array) -> None:
+    """Swap ambiguities j and j+1, updating L and d (de Jonge & Tiberius 1996, Sect. 3.4)."""
+    eta = d[j] / delta
+    lam = d[j + 1] * low[j + 1, j] / delta
+    d[j] = eta * d[j + 1]
+    d[j + 1] = delta
+    a0 = low[j, :j].copy()
+    a1 = low[j + 1, :j].copy()
+    low[j, :j] = -low[j + 1, j] * a0 + a1
+    low[j + 1, :j] = eta * a0 + lam * a1
+    low[j + 1, j] = lam
+    low[j + 2 :, [j, j + 1]] = low[j + 2 :, [j + 1, j]]
+    z[:, [j, j + 1]] = z[:, [j + 1, j]]
 
 
 def reduce(low: Array, d: Array) -> Array:
@@ -121,23 +98,45 @@ def reduce(low: Array, d: Array) -> Array:
 
     After the call ``Z^T Q Z = L^T diag(d) L`` with the reduced ``L``, ``d``; ``Z`` is unimodular.
     """
-    z = np.eye(d.size)
-    _kernels()[0](low, d, z)
+    n = d.size
+    z = np.eye(n)
+    j = n - 2
+    k = n - 2
+    while j >= 0:
+        if j <= k:
+            for i in range(j + 1, n):
+                _gauss(low, z, i, j)
+        delta = d[j] + low[j + 1, j] ** 2 * d[j + 1]
+        if delta + 1e-6 < d[j + 1]:
+            _permute(low, d, j, delta, z)
+            k = j
+            j = n - 2
+        else:
+            j -= 1
     return z
 
 
-def _search(low: Array, d: Array, z_hat: Array, cand: Array, sq: Array) -> bool:
-    """Schnorr-Euchner depth-first search for the ``m`` best integer vectors of
-    ``L^T diag(d) L`` around ``z_hat`` (:func:`search`), filling ``cand`` (n, m) and ``sq``
-    (m,), unordered; false when it did not finish in :data:`SEARCH_LOOP_MAX` steps. Scalar
-    loops for numba (:func:`_kernels`)."""
+def _sgn(x: float) -> float:
+    return -1.0 if x <= 0.0 else 1.0
+
+
+def search(low: Array, d: Array, z_hat: Array, m: int = 2) -> tuple[Array, Array]:
+    """Schnorr-Euchner search for the ``m`` best integer vectors of ``L^T diag(d) L``.
+
+    Returns:
+        (candidates (n, m), squared norms (m,)), ascending.
+
+    Raises:
+        LambdaError: the search did not finish within :data:`SEARCH_LOOP_MAX` steps.
+    """
     n = d.size
-    m = sq.size
     s_mat = np.zeros((n, n))
     dist = np.zeros(n)
     zb = np.zeros(n)
     zc = np.zeros(n)
     step = np.zeros(n)
+    cand = np.zeros((n, m))
+    sq = np.zeros(m)
     found = 0
     imax = 0
     maxdist = math.inf
@@ -145,19 +144,18 @@ def _search(low: Array, d: Array, z_hat: Array, cand: Array, sq: Array) -> bool:
     zb[k] = z_hat[k]
     zc[k] = math.floor(zb[k] + 0.5)
     y = zb[k] - zc[k]
-    step[k] = -1.0 if y <= 0.0 else 1.0
+    step[k] = _sgn(y)
     for _ in range(SEARCH_LOOP_MAX):
         newdist = dist[k] + y * y / d[k]
         if newdist < maxdist:
             if k != 0:  # go down a level
                 k -= 1
                 dist[k] = newdist
-                for c in range(k + 1):
-                    s_mat[k, c] = s_mat[k + 1, c] + (zc[k + 1] - zb[k + 1]) * low[k + 1, c]
+                s_mat[k, : k + 1] = s_mat[k + 1, : k + 1] + (zc[k + 1] - zb[k + 1]) * low[k + 1, : k + 1]
                 zb[k] = z_hat[k] + s_mat[k, k]
                 zc[k] = math.floor(zb[k] + 0.5)
                 y = zb[k] - zc[k]
-                step[k] = -1.0 if y <= 0.0 else 1.0
+                step[k] = _sgn(y)
             else:  # a full candidate
                 if found < m:
                     if found == 0 or newdist > sq[imax]:
@@ -173,41 +171,18 @@ def _search(low: Array, d: Array, z_hat: Array, cand: Array, sq: Array) -> bool:
                     maxdist = sq[imax]
                 zc[0] += step[0]  # next valid integer at level 0 (zig-zag)
                 y = zb[0] - zc[0]
-                step[0] = -step[0] - (-1.0 if step[0] <= 0.0 else 1.0)
+                step[0] = -step[0] - _sgn(step[0])
         else:  # exit this level, move up
             if k == n - 1:
-                return True
+                break
             k += 1
             zc[k] += step[k]
             y = zb[k] - zc[k]
-            step[k] = -step[k] - (-1.0 if step[k] <= 0.0 else 1.0)
-    return False
-
-
-def search(low: Array, d: Array, z_hat: Array, m: int = 2) -> tuple[Array, Array]:
-    """Schnorr-Euchner search for the ``m`` best integer vectors of ``L^T diag(d) L``.
-
-    Returns:
-        (candidates (n, m), squared norms (m,)), ascending.
-
-    Raises:
-        LambdaError: the search did not finish within :data:`SEARCH_LOOP_MAX` steps.
-    """
-    cand = np.zeros((d.size, m))
-    sq = np.zeros(m)
-    if not _kernels()[1](low, d, z_hat, cand, sq):
+            step[k] = -step[k] - _sgn(step[k])
+    else:
         raise LambdaError("lambda: integer search did not finish")
     order = np.argsort(sq, kind="stable")
     return cand[:, order], sq[order]
-
-
-@lru_cache(maxsize=1)
-def _kernels() -> tuple[Callable[..., None], Callable[..., bool]]:
-    """:func:`_reduce` and :func:`_search` compiled by numba on first use (cached on disk: later
-    processes load them); in Python they took 0.14 s per batch of ~120 arcs."""
-    import numba  # here: only a process that fixes integers pays for the import
-
-    return numba.njit(cache=True)(_reduce), numba.njit(cache=True)(_search)
 
 
 def bootstrap_success_rate(d: ArrayLike) -> float:

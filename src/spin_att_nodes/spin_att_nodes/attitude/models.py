@@ -25,9 +25,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -132,45 +130,6 @@ def predict_single_diff(
     return h, np.concatenate([h_theta, h_omega], axis=-1)
 
 
-def _best_offset(y: Array, w_arc: Array, w_tot: float, s1_base: Array, s2_base: Array, x_best: Array) -> None:
-    """The minimising ``x`` of the periodic piecewise quadratic of :func:`fix_arc_integers` per
-    candidate (rows of the breakpoints ``y``), into ``x_best``: the breakpoints sorted, the
-    segment sums accumulated, each segment's minimiser clipped to it and the cheapest taken.
-    Scalar loops for numba (:func:`_kernels`), each operation as the numpy expression it
-    replaced (segment j has j points passed: residuals ``c_p - x`` with ``c_p = y_p + 1/2``
-    for those, ``y_p - 1/2`` for the others)."""
-    n = y.shape[1]
-    for k in range(y.shape[0]):
-        order = np.argsort(y[k])
-        cum_w = 0.0
-        cum_wy = 0.0
-        best_cost = math.inf
-        best_x = 0.0
-        for j in range(n):
-            yj = y[k, order[j]]
-            lower = y[k, order[n - 1]] - 1.0 if j == 0 else y[k, order[j - 1]]
-            s1 = s1_base[k] + cum_w
-            s2 = s2_base[k] + 2.0 * cum_wy
-            x = s1 / w_tot
-            x = x if x > lower else lower
-            x = x if x < yj else yj
-            cost = w_tot * (x * x) - 2.0 * x * s1 + s2
-            if cost < best_cost:
-                best_cost, best_x = cost, x
-            wj = w_arc[order[j]]
-            cum_w += wj
-            cum_wy += wj * yj
-        x_best[k] = best_x
-
-
-@lru_cache(maxsize=1)
-def _kernels() -> tuple[Callable[..., None]]:
-    """:func:`_best_offset` compiled by numba on first use (cached on disk)."""
-    import numba  # here: only a process that fixes integers pays for the import
-
-    return (numba.njit(cache=True)(_best_offset),)
-
-
 @dataclass(frozen=True)
 class ArcIntegerFix:
     """ILS solution of ``r = delta_rho0 + lambda n_arc + w`` per candidate (K leading)."""
@@ -195,23 +154,31 @@ def fix_arc_integers(
     returned relative to ``reference_arc``, whose integer is absorbed into delta_rho0 (Eq. 9).
     """
     r = np.atleast_2d(residual_m)
+    k_cand = r.shape[0]
     w_arc = np.bincount(arc_index, weights=weight_m2, minlength=n_arcs)
-    # Weighted arc means, in cycles, for every candidate: one sample per arc is a gather (the
-    # product with the indicator gives exactly r_i w_i then), else one matrix product.
-    single = arc_index.size == n_arcs and np.array_equal(np.bincount(arc_index, minlength=n_arcs), np.ones(n_arcs))
-    if single:
-        sample = np.argsort(arc_index)
-        u = (r[:, sample] * weight_m2[sample]) / w_arc / wavelength_m
-    else:
-        indicator = np.zeros((arc_index.size, n_arcs))
-        indicator[np.arange(arc_index.size), arc_index] = weight_m2
-        u = (r @ indicator) / w_arc / wavelength_m
+    # Weighted arc means, in cycles, for every candidate (one matrix product with the indicator).
+    indicator = np.zeros((arc_index.size, n_arcs))
+    indicator[np.arange(arc_index.size), arc_index] = weight_m2
+    u = (r @ indicator) / w_arc / wavelength_m
     # Breakpoints y_p in [0, 1): the integer of arc p steps where x crosses y_p.
     y = np.mod(u - 0.5, 1.0)
+    order = np.argsort(y, axis=1)
+    ys = np.take_along_axis(y, order, axis=1)
+    ws = w_arc[order]
+    w_tot = w_arc.sum()
     s1_base = (w_arc * (y - 0.5)).sum(axis=1)
     s2_base = (w_arc * (y - 0.5) ** 2).sum(axis=1)
-    x_best = np.empty(r.shape[0])
-    _kernels()[0](y, w_arc, float(w_arc.sum()), s1_base, s2_base, x_best)
+    zero = np.zeros((k_cand, 1))
+    cum_w = np.concatenate([zero, np.cumsum(ws, axis=1)[:, :-1]], axis=1)
+    cum_wy = np.concatenate([zero, np.cumsum(ws * ys, axis=1)[:, :-1]], axis=1)
+    # Segment j (j points already passed): residuals c_p - x with c_p = y_p + 1/2 (passed) or y_p - 1/2.
+    s1 = s1_base[:, None] + cum_w
+    s2 = s2_base[:, None] + 2.0 * cum_wy
+    lower = np.concatenate([ys[:, -1:] - 1.0, ys[:, :-1]], axis=1)
+    x = np.clip(s1 / w_tot, lower, ys)
+    seg_cost = w_tot * x**2 - 2.0 * x * s1 + s2
+    best = np.argmin(seg_cost, axis=1)
+    x_best = x[np.arange(k_cand), best]
     n_abs = np.rint(u - x_best[:, None])
     n_rel = n_abs - n_abs[:, reference_arc : reference_arc + 1]
     drho0 = (r - wavelength_m * n_rel[:, arc_index]) @ weight_m2 / weight_m2.sum()
