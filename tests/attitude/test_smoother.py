@@ -53,6 +53,21 @@ def test_degree_two_closed_forms() -> None:
     assert pattern.harmonic_names(2) == [f"pattern_l2_m{m}" for m in range(-2, 3)]
 
 
+def test_prior_spectrum_spreads_the_budget_equally_over_the_degrees() -> None:
+    """The pattern's prior (pattern.coefficient_sigmas_m): the variances of all harmonics of
+    degrees 2..top sum to the budget's square (its RMS over the sky, the harmonics being
+    4-pi-orthonormal), each degree holds the same share, and the harmonics of one degree the
+    same sigma; a lower estimated degree takes the first coefficients unchanged."""
+    rms, top = 0.004, 12
+    sig = pattern.coefficient_sigmas_m(rms, top, top)
+    assert sig.size == pattern.n_coefficients(top)
+    assert float(np.sum(sig**2)) == pytest.approx(rms**2, rel=1e-12)
+    per_degree = [float(np.sum(pattern.coefficient_sigmas_m(rms, top, lv, min_degree=lv) ** 2)) for lv in range(2, top + 1)]
+    np.testing.assert_allclose(per_degree, rms**2 / (top - 1), rtol=1e-12)
+    np.testing.assert_array_equal(pattern.coefficient_sigmas_m(rms, top, 4), sig[: pattern.n_coefficients(4)])
+    np.testing.assert_array_equal(pattern.coefficient_sigmas_m(rms, top, top, min_degree=5), sig[pattern.n_coefficients(4):])
+
+
 # --- solver core ----------------------------------------------------------------------------
 
 
@@ -110,7 +125,8 @@ def test_noise_free_recovery_of_states_inertia_ratios_and_pattern() -> None:
     coefs = 0.001 * rng.standard_normal(pattern.n_coefficients(3))
     fl = sf.make_flight(rng, duration_s=40.0, noise=False, sigma_m=3e-4, principal_kg_m2=principal, pattern_degree=3,
                         pattern_coefficients_m=coefs, n_sats=9, coning_rad=0.1)
-    st = _settings(inertia_sigma_fraction=0.03, pattern_degree=3, pattern_sigma_m=0.04)  # a wide prior: no pull
+    # a wide prior (the spectrum of degrees 2..3 only, 11-13 mm per coefficient): no pull
+    st = _settings(inertia_sigma_fraction=0.03, pattern_degree=3, pattern_sigma_m=0.04, pattern_consider_degree=3)
     sol = sm.smooth(fl.data, fl.initial, st)
     assert sol.converged and sol.excluded_arcs == 0
     # noise-free residuals shrink the a-posteriori variance factor J / dof: use the information's own sigmas
@@ -187,6 +203,7 @@ def test_outlier_arcs_are_excluded_and_counted() -> None:
     assert sol.excluded_arcs == np.count_nonzero(sol.arcs.excluded) <= 6 + 2
     clean = sm.smooth(fl.data, fl.initial, _settings())
     assert clean.excluded_arcs <= 2
+    assert sol.converged and clean.converged  # the re-solve without the excluded arcs too
     e_bad = _errors(fl, sm.sample(sol, clean.knot_t_gps_s))[0]
     e_clean = _errors(fl, sm.sample(clean, clean.knot_t_gps_s))[0]
     assert np.sqrt(np.mean(e_bad**2)) < 1.2 * np.sqrt(np.mean(e_clean**2))
@@ -295,16 +312,18 @@ def test_misalignment_about_the_baseline_is_the_rate_floor() -> None:
 
 
 def test_consider_covariance_covers_an_injected_pattern_above_the_estimated_degrees() -> None:
-    """A differential pattern of degrees 3..6 (one draw of coefficients of 1-sigma
-    ``s / sqrt(n)``, RMS ``s`` over the sky) on noise-free arcs, while the smoother estimates
-    degree 2 only and considers 3..6 at ``s``: the smoother's (nonlinear) error at every knot is
+    """A differential pattern of degrees 3..6 (one draw of coefficients of 1-sigma ``sigma_p``,
+    the share of degrees 3..6 of a spectrum of RMS ``s`` over degrees 2..6, equal per degree:
+    4 mm RMS over the sky) on noise-free arcs, while the smoother estimates degree 2 only and
+    considers 3..6 at ``sigma_p``: the smoother's (nonlinear) error at every knot is
     ``sum_p (c_p / sigma_p) dx_p`` of its consider shifts to first order, so their outer-product
     sum is the covariance of that error over draws; and the solution's covariance is the
     formal one plus exactly that sum."""
     rng = np.random.default_rng(31)
-    s_c, top = 0.004, 6
+    top = 6
     n_low, n_all = pattern.n_coefficients(2), pattern.n_coefficients(top)
-    sig_p = s_c / math.sqrt(n_all - n_low)
+    s_c = 0.004 * math.sqrt(5.0 / 4.0)
+    sig_p = pattern.coefficient_sigmas_m(s_c, top, top, min_degree=3)
     coefs = np.zeros(n_all)
     coefs[n_low:] = sig_p * rng.standard_normal(n_all - n_low)
     fl = sf.make_flight(rng, duration_s=16.0, noise=False, sigma_m=0.003, pattern_degree=top, pattern_coefficients_m=coefs,
@@ -352,3 +371,103 @@ def test_variance_factor_deflates_only_white_weights() -> None:
     unit = white.cost / white.dof
     assert unit < 0.1
     np.testing.assert_allclose(budget.covariance, white.covariance / unit, rtol=1e-3, atol=1e-6 * np.abs(budget.covariance).max())
+
+
+def test_jacobian_is_the_residuals_derivative_with_dissipation_and_dynamics_globals() -> None:
+    """The analytic Jacobian against central differences of the residual, block by block
+    (measurements, continuity defects x attitude, rate, dynamics globals), at a start like the
+    batches' (the stiff defects of the final process noise), with the dissipation torque and
+    every global estimated. The Gauss-Newton steps converge only as far as these agree: with the
+    dissipation to first order and trapezoid sensitivities the rate and dynamics blocks were
+    1e-3..2e-2 off and the 300 s flight did not converge in 30 iterations."""
+    rng = np.random.default_rng(10)
+    fl = sf.make_flight(rng, duration_s=12.0, dissipation_kg_m2_s=0.01, coning_rad=0.1)
+    st = _settings(dissipation_coefficient_kg_m2_s=0.01, inertia_sigma_fraction=0.03, principal_axis_sigma_rad=0.005,
+                   pattern_degree=2, pattern_sigma_m=0.004, baseline_sigma_m=0.002)
+    prob = sm._Problem(fl.data, st, sm._knot_times(fl.data, st))
+    x = sm._initial_state(prob, fl.initial)
+    prob.set_process_noise(x, 1e-12)
+    lin = prob.linearize(x)
+    ja = lin.jacobian.toarray()
+    n = prob.n_unknowns
+    jn = np.zeros_like(ja)
+    for c in range(n):
+        h = 1e-7 if c < prob.col_globals and c % 7 != 6 else 1e-6
+        dx = np.zeros(n)
+        dx[c] = h
+        rp = prob.linearize(prob.retract(x, dx)).residual
+        dx[c] = -h
+        jn[:, c] = -(rp - prob.linearize(prob.retract(x, dx)).residual) / (2 * h)
+    m, nk = int(prob.used.sum()), prob.n_knots
+    rows = {"measurements": slice(0, m), "defects": slice(m, m + 6 * (nk - 1))}
+    cols = {"attitude": [7 * k + i for k in range(nk) for i in range(3)],
+            "rate": [7 * k + 3 + i for k in range(nk) for i in range(3)],
+            "dynamics": list(range(prob.col_globals, prob.col_globals + prob.dyn_est.size))}
+    for rn, rs in rows.items():
+        for cn, cs in cols.items():
+            a, b = ja[rs][:, cs], jn[rs][:, cs]
+            assert np.abs(a - b).max() < 3e-4 * np.abs(b).max(), (rn, cn, np.abs(a - b).max() / np.abs(b).max())
+
+
+def test_block_assembled_normal_equations_are_j_transpose_j() -> None:
+    """The smoother sums its normal equations block by block (Arrowhead.assemble), never from
+    the sparse J: they equal the dense J^T J and J^T r of the same rows, with every global
+    estimated, an excluded arc and the dissipation on."""
+    rng = np.random.default_rng(10)
+    fl = sf.make_flight(rng, duration_s=12.0, dissipation_kg_m2_s=0.01, coning_rad=0.1)
+    st = _settings(dissipation_coefficient_kg_m2_s=0.01, inertia_sigma_fraction=0.03, principal_axis_sigma_rad=0.005,
+                   pattern_degree=2, pattern_sigma_m=0.004, baseline_sigma_m=0.002)
+    prob = sm._Problem(fl.data, st, sm._knot_times(fl.data, st))
+    prob.used[3] = False
+    x = sm._initial_state(prob, fl.initial)
+    prob.set_process_noise(x, 1e-9)
+    lin = prob.linearize(x)
+    assert lin.normal is not None
+    j = lin.jacobian.toarray()
+    n_mat, grad = lin.normal
+    np.testing.assert_allclose(n_mat.toarray(), j.T @ j, rtol=0, atol=1e-13 * np.abs(j.T @ j).max())
+    np.testing.assert_allclose(grad, j.T @ lin.residual, rtol=0, atol=1e-13 * np.abs(j.T @ lin.residual).max())
+
+
+def test_undetermined_attitude_is_one_clear_error_never_a_linalg_crash() -> None:
+    """An information matrix that is not positive definite (or numerically singular) is one
+    SmootherError naming the unknown, never numpy's LinAlgError: a zero baseline leaves the
+    attitude unobserved. Seed 32's flight (one satellite in view, where a LinAlgError was once
+    seen) either solves with a positive-definite covariance or says why."""
+    rng = np.random.default_rng(1)
+    fl = sf.make_flight(rng, duration_s=12.0)
+    blind = replace(fl.data, baseline_body_m=np.zeros_like(fl.data.baseline_body_m))
+    with pytest.raises(sm.SmootherError, match=r"^smoother: the normal equations are not positive definite at knot \d+ "):
+        sm.smooth(blind, fl.initial, _settings())
+    truth = (fl.data.t_ref_gps_s + fl.t_truth_s, fl.q_truth, fl.omega_truth, fl.line_bias_m)
+    with pytest.raises(sm.SmootherError, match="not positive definite"):
+        sm.cramer_rao_bound(blind, _settings(), *truth)
+    rng = np.random.default_rng(32)
+    one = sf.make_flight(rng, duration_s=30.0)
+    assert np.unique(one.data.prn).size == 1
+    try:
+        sol = sm.smooth(one.data, one.initial, _settings())
+    except sm.SmootherError as exc:
+        assert str(exc).startswith("smoother: ") and "\n" not in str(exc)
+    else:
+        assert np.all(np.linalg.eigvalsh(sol.covariance) > 0.0)
+
+
+def test_arrowhead_names_the_pivot_that_fails() -> None:
+    """Arrowhead.factor: an indefinite or rank-deficient N is a NotPositiveDefiniteError at the
+    first unknown whose pivot fails (band or border), a positive-definite one solves as dense."""
+    rng = np.random.default_rng(2)
+    a = rng.standard_normal((40, 12))
+    n_mat = a.T @ a
+    lu = solver.Arrowhead.factor(n_mat, 9, 8)
+    np.testing.assert_allclose(lu.solve(np.eye(12)), np.linalg.inv(n_mat), rtol=1e-9, atol=1e-12)
+    bad = n_mat.copy()
+    bad[4, :], bad[:, 4] = 0.0, 0.0  # unknown 4 (in the band) has no information
+    with pytest.raises(solver.NotPositiveDefiniteError, match="unknown 4 ") as exc:
+        solver.Arrowhead.factor(bad, 9, 8)
+    assert exc.value.unknown == 4
+    dup = n_mat.copy()
+    dup[:, 11], dup[11, :] = dup[:, 10], dup[10, :]  # border unknowns 10 and 11 the same column of J
+    dup[11, 11] = dup[10, 10]
+    with pytest.raises(solver.NotPositiveDefiniteError, match="Schur complement"):
+        solver.Arrowhead.factor(dup, 9, 8)

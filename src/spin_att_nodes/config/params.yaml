@@ -95,7 +95,6 @@ mag_hci:
     hci_min_rate_rad_s: 0.05
     min_crossings: 2
     outlier_sigma: 5.0
-    position_fit_degree: 3
     position_margin_s: 2.0
     eci_epoch_gps_s: -1.0                # < 0: the first receiver state (the bag start)
     # consider terms from the default scenario's knowledge section (mica_realistic.yaml), not tuned against truth:
@@ -123,7 +122,6 @@ attitude_joint:                          # the joint GPS + magnetometer + HCI ba
     hci_min_rate_rad_s: 0.05
     min_crossings: 2
     outlier_sigma: 5.0
-    position_fit_degree: 3
     position_margin_s: 2.0
     eci_epoch_gps_s: -1.0                # < 0: the phases' eci epoch
     inertia_kg_m2: [5.2, 5.0, 1.1]       # nominal, as for attitude
@@ -154,8 +152,9 @@ attitude_smoother:                       # the flight-long smoother (issue 13): 
     baseline_sigma_m: 0.002              # as for attitude: antenna survey and horizontal phase-centre offsets, both antennas
     extra_acceleration_psd_rad2_s3: 0.0
     line_bias_rw_psd_m2_s: 5.0e-8
-    pattern_degree: 4                    # differential phase pattern: real harmonics of degrees 2..4
-    pattern_sigma_m: 0.004               # knowledge.phase_pattern_sigma_m: prior RMS of the pattern
+    pattern_degree: 12                   # differential phase pattern: real harmonics of degrees 2..12, the whole prior spectrum
+    pattern_top_degree: 12               # top of the prior spectrum: 2 k h for surfaces up to h ~ 0.18 m from the antennas
+    pattern_sigma_m: 0.004               # knowledge.phase_pattern_sigma_m: prior RMS of the pattern, equal power per degree 2..12
     phase_model_sigma_m: 0.004           # knowledge.phase_pattern_sigma_m: white model error per arc, as for attitude
     knot_spacing_s: 2.0
     node_spacing_s: 0.05
