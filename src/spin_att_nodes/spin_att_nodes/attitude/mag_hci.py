@@ -29,7 +29,8 @@ feed the GPS batch as extra rows (:func:`spin_att_nodes.attitude.batch.solve_bat
 
 **Estimator** (:func:`solve_mag_hci`): random q0 uniform on SO(3) at the nominal spin are
 screened by cost (one shared propagation) and the best ``lm_starts`` enter a lock-step
-Levenberg-Marquardt (Marquardt's diagonal scaling). The magnetometer fixes every direction but
+Levenberg-Marquardt (Marquardt's diagonal scaling; the one LM core, :func:`.solver.lock_step_lm`
+with :class:`.solver.Marquardt`, and the GPS batch's multiplicative step). The magnetometer fixes every direction but
 the rotation about the field line, where the few HCI rows leave several local minima, so the
 best of them is turned about the mean field direction to ``field_rotation_starts`` evenly
 spaced angles at the nominal spin, ranked by cost (one shared propagation), and the cheapest
@@ -62,22 +63,23 @@ torque-free fit is best in the middle of the window, which is where the mag/HCI 
 """
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
 
-from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import dynamics, solver
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.attitude.batch import chi2_quantile
+from spin_att_nodes.attitude.batch import chi2_quantile, retract
 from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
 from spin_att_nodes.attitude.dynamics import propagate_two_sided
 from spin_att_nodes.earth.horizon import azimuth_rad, earth_angular_radius_rad
 from spin_att_nodes.earth.magfield import field_eci_t
 from spin_att_nodes.gnss.frames import ecef_to_eci
+from spin_att_nodes.gnss.receiver_path import ReceiverPath
 
 Array = NDArray[np.float64]
 N_STATE = 6
@@ -258,16 +260,24 @@ class HciModel:
             horizon_offset_m=None if self.horizon_offset_m is None else self.horizon_offset_m[keep],
         )
 
+    @cached_property
+    def _geometry(self) -> tuple[Array, Array, Array]:
+        """What does not depend on the attitude: the unit nadir (eci) and boresight (body) per
+        crossing and the Earth's angular radius ``rho`` there."""
+        r = self.position_eci_m
+        altitude = self.horizon_altitude_m if self.horizon_offset_m is None else self.horizon_altitude_m + self.horizon_offset_m
+        return (-r / np.linalg.norm(r, axis=-1, keepdims=True),
+                self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True),
+                earth_angular_radius_rad(r, altitude))
+
     def limb(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array, Array]:
         """``g = alpha - rho`` (K, H) rad, ``dg/ddtheta(t)`` (K, H, 3) and ``g_dot`` (K, H) rad/s."""
         q_t = _attitude_at(q0, prop, time_index)
-        r = self.position_eci_m
-        nadir_body = quat.rotate_eci_to_body(q_t, -r / np.linalg.norm(r, axis=-1, keepdims=True))
-        u = self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True)
+        nadir_eci, u, rho = self._geometry
+        nadir_body = quat.rotate_eci_to_body(q_t, nadir_eci)
         cos_a = np.clip(np.sum(nadir_body * u, axis=-1), -1.0, 1.0)
         sin_a = np.maximum(np.sqrt(1.0 - cos_a**2), 1e-9)
-        altitude = self.horizon_altitude_m if self.horizon_offset_m is None else self.horizon_altitude_m + self.horizon_offset_m
-        g = np.arccos(cos_a) - earth_angular_radius_rad(r, altitude)
+        g = np.arccos(cos_a) - rho
         dg = np.cross(nadir_body, u) / sin_a[..., None]
         omega_t = np.broadcast_to(prop.omega_rad_s[:, time_index], dg.shape)
         return g, dg, np.sum(dg * omega_t, axis=-1)
@@ -355,40 +365,12 @@ class MagHciSolution:
     status_reason: str
 
 
-@dataclass(frozen=True)
-class PositionFit:
-    """Least-squares polynomial of the rocket's ECEF position over one batch (smooths the
-    secondary receiver's white position noise)."""
-
-    t_ref_gps_s: float
-    coefficients: Array
-    """(degree + 1, 3), highest power first, in (t - t_ref) seconds."""
-
-    def ecef_m(self, t_rel_s: Array) -> Array:
-        """ECEF positions at ``t_ref + t_rel_s``, (N, 3) m."""
-        t = np.asarray(t_rel_s, dtype=float)
-        return np.stack([np.polyval(self.coefficients[:, i], t) for i in range(3)], axis=-1)
-
-
-def fit_positions(t_rel_s: Array, position_ecef_m: Array, t_ref_gps_s: float, degree: int) -> PositionFit:
-    """Fit the receiver positions (times relative to ``t_ref_gps_s``) with a polynomial of at
-    most ``degree`` (fewer states: lower degree).
-
-    Raises:
-        MagHciError: no receiver state.
-    """
-    if t_rel_s.size == 0:
-        raise MagHciError("no /nav/receiver_state near the batch: the rocket position is unknown")
-    deg = min(degree, t_rel_s.size - 1)
-    coeffs = np.polyfit(t_rel_s, position_ecef_m, deg) if deg > 0 else position_ecef_m.mean(axis=0, keepdims=True)
-    return PositionFit(t_ref_gps_s, np.asarray(coeffs).reshape(deg + 1, 3))
-
-
 def build_mag_model(
-    t_rel_s: Array, field_body_t: Array, positions: PositionFit, eci_epoch_gps_s: float,
+    t_rel_s: Array, field_body_t: Array, path: ReceiverPath, t_ref_gps_s: float, eci_epoch_gps_s: float,
     noise_sigma_t: float, bias_sigma_t: float, bin_s: float, model_sigma_t: float,
 ) -> MagModel:
-    """Magnetometer rows of one batch: samples averaged in ``bin_s`` bins, IGRF at the rocket.
+    """Magnetometer rows of one batch (times ``t_rel_s`` after ``t_ref_gps_s``): samples averaged
+    in ``bin_s`` bins, IGRF at the rocket (on the receiver's ``path``).
 
     Averaging ``n`` samples divides the white noise by ``sqrt(n)``; ``model_sigma_t`` is added in
     quadrature to every bin: the error of the model itself per bin (unmodelled torques such as
@@ -405,7 +387,7 @@ def build_mag_model(
     b_bin = cast(Array, np.stack([np.bincount(inverse, weights=field_body_t[:, i], minlength=bins.size) for i in range(3)], -1))
     b_bin /= counts[:, None]
     b_eci = (
-        field_eci_t(positions.ecef_m(t_bin), positions.t_ref_gps_s + t_bin, eci_epoch_gps_s)
+        field_eci_t(path.position_ecef_m_at(t_ref_gps_s + t_bin), t_ref_gps_s + t_bin, eci_epoch_gps_s)
         if t_bin.size else np.zeros((0, 3))
     )
     return MagModel(t_bin, b_bin, b_eci, np.sqrt(noise_sigma_t**2 / counts + model_sigma_t**2), bias_sigma_t)
@@ -413,27 +395,40 @@ def build_mag_model(
 
 def build_hci_model(
     t_rel_s: Array, boresight_body: Array, edge: NDArray[np.int64], timing_sigma_s: Array,
-    positions: PositionFit, eci_epoch_gps_s: float, horizon_altitude_m: float, min_rate_rad_s: float,
+    path: ReceiverPath, t_ref_gps_s: float, eci_epoch_gps_s: float, horizon_altitude_m: float, min_rate_rad_s: float,
 ) -> HciModel:
-    """HCI rows of one batch: the rocket's eci position at each crossing from the fit."""
-    r_eci = ecef_to_eci(positions.ecef_m(t_rel_s), positions.t_ref_gps_s + t_rel_s, eci_epoch_gps_s)
+    """HCI rows of one batch (times ``t_rel_s`` after ``t_ref_gps_s``): the rocket's eci position
+    at each crossing, on the receiver's ``path``."""
+    r_eci = ecef_to_eci(path.position_ecef_m_at(t_ref_gps_s + t_rel_s), t_ref_gps_s + t_rel_s, eci_epoch_gps_s)
     return HciModel(t_rel_s, boresight_body, r_eci.reshape(-1, 3), edge, timing_sigma_s, horizon_altitude_m, min_rate_rad_s)
 
 
 class _Stack:
     """The models of one batch on a shared time grid."""
 
-    def __init__(self, models: list[MeasurementModel], settings: MagHciSettings) -> None:
+    def __init__(self, models: list[MeasurementModel], settings: MagHciSettings, grid: _Stack | None = None) -> None:
+        """``grid``: a stack whose models have the same times, whose grid is taken over."""
         self.models = models
         self.settings = settings
+        self.t_unique: Array
+        self.index: list[NDArray[np.int64]]
+        if grid is not None:
+            self.t_unique, self.index = grid.t_unique, grid.index
+            return
         times = [np.asarray(m.t_rel_s, dtype=float) for m in models]
         t_all = np.concatenate(times)
         # RK4 nodes: the measurement times themselves (0.1 s apart for the magnetometer bins)
-        # plus fillers wherever a gap exceeds max_step_s, instead of a uniform grid on top.
+        # plus fillers wherever a gap exceeds max_step_s, instead of a uniform grid on top:
+        # np.linspace(a, b, n)[1:-1] with n = ceil((b - a) / max_step_s) + 1, for every gap at once.
         nodes = np.unique(np.append(t_all, 0.0))
-        fill = [np.linspace(a, b, int(np.ceil((b - a) / settings.max_step_s)) + 1)[1:-1]
-                for a, b in itertools.pairwise(nodes) if b - a > settings.max_step_s]
-        self.t_unique = np.unique(np.concatenate([nodes, *fill]))
+        gap = np.diff(nodes)
+        big = np.flatnonzero(gap > settings.max_step_s)
+        n = np.ceil(gap[big] / settings.max_step_s).astype(np.int64) + 1
+        step = gap[big] / (n - 1)
+        of = np.repeat(np.arange(big.size), n - 2)
+        i = np.arange(of.size) - np.repeat(np.cumsum(n - 2) - (n - 2), n - 2) + 1
+        fill = i.astype(float) * step[of] + nodes[big][of]
+        self.t_unique = np.unique(np.concatenate([nodes, fill]))
         inverse = np.searchsorted(self.t_unique, t_all)
         bounds = np.cumsum([0] + [t.size for t in times])
         self.index = [inverse[bounds[i] : bounds[i + 1]] for i in range(len(models))]
@@ -455,41 +450,29 @@ class _Stack:
         j = np.concatenate([np.broadcast_to(p[1], (k, *p[1].shape[1:])) for p in parts], axis=1)
         return r, j
 
+    def linearize(self, x: tuple[Array, Array]) -> solver.GaussNewton:
+        """The Gauss-Newton system of K states (q0, omega0) (Eq. 14 in normal form)."""
+        return solver.GaussNewton.whitened(*self.evaluate(x[0], self.propagate(x[1])))
+
     @property
     def dof(self) -> int:
         return sum(m.n_rows - m.n_nuisance for m in self.models) - N_STATE
 
 
+LM_DAMPING = solver.Marquardt(initial=1e-3)
+"""Marquardt's relative damping, ``(N + lam diag(N)) dx = g`` (Eq. 15's soft constraints scaled
+per unknown by its own information)."""
+LM_DECREASE_REL = 1e-6
+"""A kept step that lowers the cost by at most this times (1 + J) ends a start (1e-6 of
+chi-square: converged)."""
+
+
 def _lm(stack: _Stack, q0: Array, omega0: Array, max_iterations: int) -> tuple[Array, Array, Array, NDArray[np.int64]]:
-    """Lock-step Levenberg-Marquardt for K starts; returns (q0, omega0, cost, iterations)."""
-    r, j = stack.evaluate(q0, stack.propagate(omega0))
-    cost = np.einsum("kr,kr->k", r, r)
-    k = q0.shape[0]
-    lam = np.full(k, 1e-3)
-    iters = np.zeros(k, dtype=np.int64)
-    active = np.ones(k, dtype=bool)
-    for _ in range(max_iterations):
-        idx = np.flatnonzero(active)
-        if idx.size == 0:
-            break
-        n_mat = np.einsum("kri,krj->kij", j[idx], j[idx])
-        grad = np.einsum("kri,kr->ki", j[idx], r[idx])
-        diag = np.einsum("kii->ki", n_mat)
-        damped = n_mat + (lam[idx, None] * diag)[:, :, None] * np.eye(N_STATE)
-        dx = np.linalg.solve(damped, grad[:, :, None])[:, :, 0]
-        q_new = quat.normalize(quat.multiply(q0[idx], quat.from_rotation_vector(dx[:, :3])))
-        w_new = omega0[idx] + dx[:, 3:]
-        r_new, j_new = stack.evaluate(q_new, stack.propagate(w_new))
-        c_new = np.einsum("kr,kr->k", r_new, r_new)
-        better = c_new < cost[idx]
-        iters[idx] += 1
-        take = idx[better]
-        q0[take], omega0[take], r[take], j[take] = q_new[better], w_new[better], r_new[better], j_new[better]
-        small = better & (cost[idx] - c_new <= 1e-6 * (1.0 + c_new))  # 1e-6 of chi-square: converged
-        cost[take] = c_new[better]
-        lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
-        active[idx[small | (lam[idx] > 1e10)]] = False
-    return q0, omega0, cost, iters
+    """Lock-step Levenberg-Marquardt for K starts on the one core (:func:`.solver.lock_step_lm`);
+    returns (q0, omega0, cost, iterations)."""
+    res = solver.lock_step_lm(stack.linearize, retract, (q0, omega0), LM_DAMPING,
+                              solver.Stopping(max_iterations, LM_DECREASE_REL, "after"))
+    return res.x[0], res.x[1], res.system.cost, res.iterations
 
 
 def solve_mag_hci(
@@ -613,19 +596,24 @@ def model_variants(models: list[MeasurementModel], c: ConsiderSigmas, q_b: Array
     return variants
 
 
-def _consider_shifts(stack: _Stack, q_b: Array, w_b: Array, r0: Array, j0: Array, n_mat: Array) -> list[Array]:
-    """Estimate shifts ``dx_p`` of the consider terms (module docstring)."""
+def _consider_shifts(stack: _Stack, prop: dynamics.Propagation, q_b: Array, w_b: Array, r0: Array, j0: Array,
+                     n_mat: Array) -> list[Array]:
+    """Estimate shifts ``dx_p`` of the consider terms (module docstring) at the solution
+    ``q_b``, ``w_b`` propagated as ``prop``. A variant whose models keep their times keeps the
+    stack's grid, and its propagation too where the inertia is the stack's."""
     st = stack.settings
     c = st.consider
     variants: list[tuple[list[MeasurementModel], MagHciSettings]] = [
         (stack.models, replace(st, inertia_kg_m2=j_k))
         for j_k in inertia_perturbations(st.inertia_kg_m2, c.inertia_fraction, c.principal_axis_rad)
     ]
-    variants += [(m, st) for m in model_variants(stack.models, c, q_b, stack.propagate(w_b), stack.index)]
+    variants += [(m, st) for m in model_variants(stack.models, c, q_b, prop, stack.index)]
     shifts = []
     for models, settings in variants:
-        s_k = _Stack(models, settings)
-        r_k = s_k.residual(q_b, s_k.propagate(w_b))
+        same_times = all(a.t_rel_s is b.t_rel_s or np.array_equal(a.t_rel_s, b.t_rel_s)
+                         for a, b in zip(models, stack.models, strict=True))
+        s_k = _Stack(models, settings, stack if same_times else None)
+        r_k = s_k.residual(q_b, prop if same_times and settings is st else s_k.propagate(w_b))
         shifts.append(np.linalg.solve(n_mat, j0.T @ (r_k[0] - r0)))
     return shifts
 
@@ -652,7 +640,7 @@ def _finish(
     # (knowledge.noise_level_sigma_log), so residuals that say the sigmas were optimistic
     # (cost / dof > 1) grow the covariance; it never shrinks below the sigmas' own
     covariance = np.full((N_STATE, N_STATE), np.nan) if reason else consider_covariance(
-        np.linalg.inv(n_mat) * max(1.0, cost / stack.dof), _consider_shifts(stack, q_b, w_b, r[0], j[0], n_mat))
+        np.linalg.inv(n_mat) * max(1.0, cost / stack.dof), _consider_shifts(stack, prop, q_b, w_b, r[0], j[0], n_mat))
     if not reason and cost > threshold:
         reason = f"cost {cost:.1f} above the chi-square bound {threshold:.1f}"
     return MagHciSolution(

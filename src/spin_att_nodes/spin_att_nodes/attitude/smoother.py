@@ -8,8 +8,8 @@ problem over every single difference of the flight, by **multiple shooting**:
   ``dtheta_k``, as :mod:`.quaternion`), the body rate ``omega_k`` and the line bias ``b_k``.
 * **Measurements**, Eq. (9) plus the pattern: each arc's one measurement (reduced as the batch
   does, :data:`spin_att_nodes.pipeline.attitude.ARC_REDUCTIONS`) at time ``t`` is predicted
-  from its *nearest* knot by the torque-free propagation of Eqs. (10)-(12)
-  (:func:`.dynamics.propagate_two_sided`, sensitivities ``Phi_tt``, ``Phi_tw``):
+  from its *nearest* knot by the propagation of Eqs. (10)-(12) with the nominal boom
+  dissipation torque (:func:`.dynamics.propagate_two_sided`, sensitivities ``Phi_tt``, ``Phi_tw``):
 
       z = los_eci^T A^T(q(t)) b_AB + b_k + pattern(A(q(t)) los_eci) + lambda n_arc + w
 
@@ -30,10 +30,18 @@ problem over every single difference of the flight, by **multiple shooting**:
   * the principal-axis misalignment, a small rotation ``alpha`` (3) of the principal axes,
     ``J = R(alpha) diag(J) R(alpha)^T``, prior ``principal_axis_sigma_rad`` per axis;
   * the differential phase pattern, real spherical harmonics of degrees 2..L of the body-frame
-    line of sight (:mod:`.pattern`); prior: each coefficient ``pattern_sigma_m / sqrt(n)`` so the
-    prior RMS of the whole pattern over the sky is ``pattern_sigma_m``. **Degree 0** is the line
-    bias; **degree 1** is ``c . u``, exactly a baseline error ``db . u``, which the attitude and
-    the baseline take up: it is left out (no prior tie-down);
+    line of sight (:mod:`.pattern`), beyond the antennas' calibrations when the settings give
+    them (``phase_centre``, ANTEX, applied as in the batch: :func:`.models.geometric_term`).
+    Prior: one stated spectrum for the whole pattern, the knowledge's ``pattern_sigma_m``
+    (``phase_pattern_sigma_m``) spread with equal power over the degrees
+    2..``pattern_consider_degree`` (``top``) and evenly over each degree's ``2l + 1`` harmonics
+    (:func:`.pattern.coefficient_sigmas_m`: the spectrum of reflections from surfaces at
+    distances spread up to the farthest, which sets ``top``, :func:`.pattern.degree_rms_m`), so
+    a coefficient of degree ``l`` has 1-sigma ``pattern_sigma_m / sqrt((top - 1)(2l + 1))``
+    whatever L is, and the degrees above L keep their share as a consider term (**Consider
+    covariance**); nothing of the spectrum is counted twice. **Degree 0** is the line bias; **degree 1** is ``c . u``,
+    exactly a baseline error ``db . u``, which the attitude and the baseline take up: it is
+    left out (no prior tie-down; the baseline error's own prior, below, bounds it);
   * the baseline's error ``db`` (body, 3), prior ``baseline_sigma_m`` per component (the antenna
     survey and horizontal phase-centre offsets: the batch's consider term), entering as
     ``db . u``; with the misalignment it is what limits the body-frame attitude (a rotation
@@ -70,13 +78,15 @@ problem over every single difference of the flight, by **multiple shooting**:
   but is a fixed function of the body-frame line of sight, so one satellite's error repeats
   every spin and the knots' errors correlate over the flight: no white weight covers it. It is
   taken as the harmonics of degrees ``L + 1 .. pattern_consider_degree`` (``L`` = the
-  estimated ``pattern_degree``; 2 when none is estimated), each off by
-  ``pattern_consider_sigma_m / sqrt(n)`` (RMS ``pattern_consider_sigma_m`` over the sky, the
-  knowledge's whole ``phase_pattern_sigma_m``: the knowledge does not split its budget by
-  degree, so none of it is credited to degrees 2..L); each adds ``dx_p dx_p^T`` with
+  estimated ``pattern_degree``; 1 when none is estimated), each off by the spectrum's
+  sigma of its degree, ``pattern_consider_sigma_m / sqrt((top - 1)(2l + 1))``
+  (:func:`.pattern.coefficient_sigmas_m`; ``pattern_consider_sigma_m`` is the RMS of the whole
+  spectrum, by default the knowledge's ``phase_pattern_sigma_m``, as the prior's); each adds
+  ``dx_p dx_p^T`` with
   ``dx_p = N^-1 J^T W dr_p`` (``dr_p`` its residual change at the arcs' body-frame lines of
-  sight). ``pattern_consider_degree`` (12) bounds the angular scale (~15 deg); finer structure
-  is left to the white ``phase_model_sigma_m``. The inertia,
+  sight). ``pattern_consider_degree`` (12), the spectrum's top, bounds the angular scale
+  (~15 deg, ``2 k h`` of a reflector ``h`` = 0.18 m from the antennas: the deck and mast
+  around them); finer structure is left to the white ``phase_model_sigma_m``. The inertia,
   misalignment and baseline are estimated with their knowledge priors (globals above), so
   they need no consider term.
 * **Cramér-Rao bound** (:func:`cramer_rao_bound`): the same information at given (true)
@@ -92,9 +102,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from spin_att_nodes.attitude import dynamics, pattern, solver
+from spin_att_nodes.attitude import dynamics, models, pattern, solver
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import chi2_quantile
+from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -184,8 +195,8 @@ class SmootherSettings:
     (:func:`.dynamics.advance`, error ~ |omega_dot| (node/2)^2 / 2), s."""
     max_step_s: float = dynamics.DEFAULT_MAX_STEP_S
     dissipation_coefficient_kg_m2_s: float = 0.0
-    """Nominal boom dissipation ``c`` (rigid_body section), modelled in the propagation to first
-    order (:func:`dissipation_acceleration`)."""
+    """Nominal boom dissipation ``c`` (rigid_body section), modelled in the propagation
+    (:func:`.dynamics.propagate`, the torque of :func:`dissipation_acceleration`)."""
     dissipation_sigma_fraction: float = 0.0
     """Relative 1-sigma of ``c``: the process noise covers it (:func:`acceleration_psd`); the
     knowledge section gives none (the nominal value is taken as known): 0."""
@@ -193,20 +204,26 @@ class SmootherSettings:
     """Further white angular acceleration density per body axis (other unmodelled torques), rad^2/s^3."""
     line_bias_rw_psd_m2_s: float = 5.0e-8
     """Random-walk density of the line bias, m^2/s (a few hundredths of a cycle in ten minutes)."""
-    pattern_degree: int = 4
-    """L: harmonics of degrees 2..L (< 2: no pattern)."""
+    pattern_degree: int = 12
+    """L: harmonics of degrees 2..L (< 2: no pattern), at most ``pattern_consider_degree``; by
+    default all of the prior's spectrum (nothing left to the consider term). Each degree up to
+    12 lowers the 60 s flights' cost by several times what a degree of noise would (the
+    F-test of README, The flight-long smoother)."""
     pattern_sigma_m: float = 0.0
-    """Prior RMS of the differential pattern over the sky (knowledge ``phase_pattern_sigma_m``);
-    0: no pattern estimated."""
+    """Prior RMS over the sky of the whole differential pattern, degrees 2..``pattern_consider_degree``
+    (knowledge ``phase_pattern_sigma_m``), equal power per degree
+    (:func:`.pattern.coefficient_sigmas_m`); 0: no pattern estimated."""
     phase_model_sigma_m: float = 0.0
     """White model error per arc added to ``sigma_m`` in quadrature (knowledge), m."""
     pattern_consider_sigma_m: float | None = None
-    """Consider term: RMS over the sky of the pattern above the estimated degrees (degrees
-    ``pattern_degree + 1 .. pattern_consider_degree``), m (module docstring, **Consider
-    covariance**); None: ``phase_model_sigma_m`` (the knowledge's whole single-difference budget,
-    ``phase_pattern_sigma_m``, as the batch stage takes it); 0: none."""
+    """Consider term: RMS over the sky of the whole pattern spectrum (degrees
+    2..``pattern_consider_degree``), of which the degrees above ``pattern_degree`` are considered
+    at their share, m (module docstring, **Consider covariance**); None: ``phase_model_sigma_m``
+    (the knowledge's single-difference budget, ``phase_pattern_sigma_m``, as the batch stage
+    takes it); 0: none."""
     pattern_consider_degree: int = 12
-    """Highest degree of the considered pattern (module docstring, **Consider covariance**)."""
+    """Top degree of the pattern's spectrum: of the prior and the considered pattern (module
+    docstring, **Consider covariance**)."""
     baseline_sigma_m: float = 0.0
     """Prior 1-sigma of each body component of the baseline error (antenna survey and horizontal
     phase-centre offsets, knowledge); 0 holds the baseline as given."""
@@ -220,6 +237,10 @@ class SmootherSettings:
     """For the reported ``chi2_threshold`` of the total cost."""
     covariance_chunk_knots: int = 64
     """Knots per chunk of the sparse covariance solves (memory bound, not accuracy)."""
+    phase_centre: SingleDiffPhaseCentre | None = None
+    """The antennas' calibrations (ANTEX), or None (uncalibrated): their differential PCO and
+    PCV join the prediction as in the batch (:func:`.models.geometric_term`); the estimated
+    pattern is then what the calibrations leave."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -235,7 +256,7 @@ class SmootherSettings:
             ("phase_model_sigma_m", self.phase_model_sigma_m >= 0.0, ">= 0"),
             ("pattern_consider_sigma_m", self.pattern_consider_sigma_m is None or self.pattern_consider_sigma_m >= 0.0,
              ">= 0 or None"),
-            ("pattern_consider_degree", self.pattern_consider_degree >= 2, ">= 2"),
+            ("pattern_consider_degree", self.pattern_consider_degree >= max(2, self.pattern_degree), ">= 2 and >= pattern_degree"),
             ("baseline_sigma_m", 0.0 <= self.baseline_sigma_m < 0.1, "in [0, 0.1)"),
             ("max_iterations", self.max_iterations >= 1, ">= 1"),
             ("max_outlier_rounds", self.max_outlier_rounds >= 0, ">= 0"),
@@ -344,8 +365,8 @@ class StreamSamples:
 
 
 ACCELERATION_PSD_FLOOR_RAD2_S3 = 1e-12
-"""Floor of the process noise: the propagation's own approximations (the quadrature of the
-dissipation's response, RK4, the advance from the nearest node), ~1.5e-6 rad/s and rad per 2 s
+"""Floor of the process noise: the propagation's own approximations (RK4, the quadrature of
+the dynamics globals' sensitivities, the advance from the nearest node), ~1.5e-6 rad/s and rad per 2 s
 knot interval (sqrt(q s), sqrt(q s^3 / 3))."""
 
 DYNAMICS_NAMES = ("inertia_ratio_x", "inertia_ratio_y", "axis_misalignment_x_rad", "axis_misalignment_y_rad",
@@ -490,8 +511,8 @@ class _KnotGrid:
         j = np.clip(np.rint(off / (self.offsets[1] - self.offsets[0])).astype(np.int64) + self.j0, 0, self.offsets.size - 1)
         return k, k * self.offsets.size + j, off - self.offsets[j], off
 
-    def propagate(self, omega: Array, inertia: Array) -> dynamics.Propagation:
-        return dynamics.propagate_two_sided(omega, self.offsets, inertia, self.max_step_s)
+    def propagate(self, omega: Array, inertia: Array, dissipation_coefficient_kg_m2_s: float) -> dynamics.Propagation:
+        return dynamics.propagate_two_sided(omega, self.offsets, inertia, self.max_step_s, dissipation_coefficient_kg_m2_s)
 
 
 def _phi6(prop: dynamics.Propagation, j: int | slice) -> Array:
@@ -529,18 +550,50 @@ def _right_jacobian_inverse(phi: Array) -> Array:
 
 def _forced_response(grid: _KnotGrid, prop: dynamics.Propagation, forcing: Array) -> Array:
     """``dx(t) = Phi(t) int_0^t Phi(tau)^-1 [0; F(tau)] dtau`` on every node (variation of
-    constants on the variational equations) for rate forcings ``F`` (N, G, 3, K); trapezoid over
-    the nodes, outward from the knot both ways. With ``Phi = [[A, B], [0, C]]`` (``A`` a rotation)
-    ``Phi^-1 [0; F] = [-A^T B C^-1 F; C^-1 F]``. Returns (N, G, 6, K)."""
-    y = np.linalg.solve(prop.phi_omega_omega, forcing)
+    constants on the variational equations) for rate forcings ``F`` (N, G, 3, K); fourth-order
+    quadrature over the nodes (:func:`_cumulative_integral`), outward from the knot both ways.
+    With ``Phi = [[A, B], [0, C]]`` (``A`` a rotation) ``Phi^-1 [0; F] = [-A^T B C^-1 F; C^-1 F]``.
+    Returns (N, G, 6, K)."""
+    y = _solve3(prop.phi_omega_omega, forcing)
     integrand = np.concatenate([-np.swapaxes(prop.phi_theta_theta, -1, -2) @ (prop.phi_theta_omega @ y), y], axis=-2)
-    dt = np.diff(grid.offsets)[None, :, None, None]
-    inc = 0.5 * dt * (integrand[:, 1:] + integrand[:, :-1])  # trapezoid between nodes j and j + 1
-    j0 = grid.j0
+    j0, off = grid.j0, grid.offsets
     acc = np.zeros_like(integrand)
-    acc[:, j0 + 1 :] = np.cumsum(inc[:, j0:], axis=1)
-    acc[:, :j0] = -np.cumsum(inc[:, :j0][:, ::-1], axis=1)[:, ::-1]
-    return _phi6(prop, slice(None)) @ acc
+    acc[:, j0:] = _cumulative_integral(integrand[:, j0:], float(off[-1] - off[j0]) / (off.size - 1 - j0))
+    if j0:
+        acc[:, j0::-1] = -_cumulative_integral(integrand[:, j0::-1], float(off[j0] - off[0]) / j0)
+    a_th, a_w = acc[..., :3, :], acc[..., 3:, :]
+    return np.concatenate([prop.phi_theta_theta @ a_th + prop.phi_theta_omega @ a_w, prop.phi_omega_omega @ a_w], axis=-2)
+
+
+def _solve3(m: Array, rhs: Array) -> Array:
+    """``m^-1 rhs`` for stacks of 3x3 ``m`` (..., 3, 3) and ``rhs`` (..., 3, K), by the adjugate
+    (one vectorised pass instead of a LAPACK call per matrix)."""
+    c0 = np.cross(m[..., 1, :], m[..., 2, :])
+    c1 = np.cross(m[..., 2, :], m[..., 0, :])
+    c2 = np.cross(m[..., 0, :], m[..., 1, :])
+    det = np.sum(m[..., 0, :] * c0, axis=-1)
+    inv = np.stack([c0, c1, c2], axis=-1) / det[..., None, None]
+    return np.asarray(inv @ rhs, dtype=float)
+
+
+def _cumulative_integral(f: Array, h: float) -> Array:
+    """``int_0^{t_j} f`` on the uniform nodes ``t_j = j h`` of axis 1 (``f``: (N, n + 1, ...)),
+    fourth order: each interval by the cubic through its four nearest nodes (one-sided at the
+    ends; the trapezoid when n < 3). The integrand of :func:`_forced_response` turns with the
+    spin (~0.1 rad per node), where the trapezoid's relative error (w h)^2 / 12 ~ 1e-3 put the
+    Jacobian of the stiff defects that far off their residuals: the Gauss-Newton steps then
+    failed to converge; this one is ~1e-5 off."""
+    n = f.shape[1] - 1
+    if n < 3:
+        inc = 0.5 * h * (f[:, 1:] + f[:, :-1])
+    else:
+        inc = np.empty_like(f[:, 1:])
+        inc[:, 1:-1] = (h / 24.0) * (13.0 * (f[:, 1:-2] + f[:, 2:-1]) - f[:, :-3] - f[:, 3:])
+        inc[:, 0] = (h / 24.0) * (9.0 * f[:, 0] + 19.0 * f[:, 1] - 5.0 * f[:, 2] + f[:, 3])
+        inc[:, -1] = (h / 24.0) * (9.0 * f[:, -1] + 19.0 * f[:, -2] - 5.0 * f[:, -3] + f[:, -4])
+    out = np.zeros_like(f)
+    out[:, 1:] = np.cumsum(inc, axis=1)
+    return out
 
 
 def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficient_kg_m2_s: float) -> Array:
@@ -554,47 +607,40 @@ def dissipation_acceleration(omega_rad_s: Array, inertia_kg_m2: Array, coefficie
 
 def _propagate_knots(grid: _KnotGrid, omega: Array, frame: _InertiaFrame, dyn: Array, est: IntArray,
                      coefficient: float) -> tuple[dynamics.Propagation, Array]:
-    """The knots propagated over the grid, and d(dtheta(t), omega(t)) / d(dynamics globals ``est``)
-    on every node (N, G, 6, D); both through one forced response (:func:`_forced_response`) of
-    the torque-free propagation (Eqs. 10-12, :func:`.dynamics.propagate_two_sided`):
-
-    * the inertia globals: a change ``dg`` forces ``domega_dot`` by ``df/dg``
-      (``f = -J^-1 (omega x J omega)``, Eq. 11, by differences);
-    * the nominal dissipation torque, to first order in ``c``: its response ``(dtheta, domega)``
-      is applied as ``p (x) exp(dtheta)``, ``omega + domega``, and the rate sensitivities get the
-      response to ``D Phi_ww`` (``D = d(J^-1 tau) / d omega``, by differences). The second-order
-      remainder (~1e-8 rad over a knot interval at the nominal c) is the process noise's.
-    """
+    """The knots propagated over the grid with the nominal boom dissipation torque
+    (:func:`.dynamics.propagate_two_sided`, Eqs. 10-12 plus ``-c omega_perp``, in the RK4 with
+    its variational equation), and d(dtheta(t), omega(t)) / d(dynamics globals ``est``) on every
+    node (N, G, 6, D): a change ``dg`` forces ``domega_dot`` by ``df/dg`` (``f`` = Eq. 11 plus
+    the dissipation, by differences), integrated along the propagation
+    (:func:`_forced_response`)."""
     inertia = frame.tensor(dyn)
-    prop = grid.propagate(omega, inertia)
+    prop = grid.propagate(omega, inertia, coefficient)
     w = prop.omega_rad_s
-    n_d = est.size
-    cols = [np.zeros((*w.shape, 0))]
-    if n_d:
-        f0 = dynamics.euler_omega_dot(w, inertia)
-        for i in est:
-            dyn_i = dyn.copy()
-            dyn_i[i] += FD_STEP
-            cols.append(((dynamics.euler_omega_dot(w, frame.tensor(dyn_i)) - f0) / FD_STEP)[..., None])
-    if coefficient > 0.0:
-        a0 = dissipation_acceleration(w, inertia, coefficient)
-        d_mat = np.stack([(dissipation_acceleration(w + FD_STEP * np.eye(3)[i], inertia, coefficient) - a0) / FD_STEP
-                          for i in range(3)], axis=-1)  # (N, G, 3, 3)
-        cols += [a0[..., None], d_mat @ prop.phi_omega_omega]
-    forcing = np.concatenate(cols, axis=-1)
-    if forcing.shape[-1] == 0:
+    if est.size == 0:
         return prop, np.zeros((*w.shape[:2], 6, 0))
-    resp = _forced_response(grid, prop, forcing)
-    if coefficient == 0.0:
-        return prop, resp
-    dx = resp[..., n_d]
-    p = quat.multiply(prop.p, quat.from_rotation_vector(dx[..., :3]))
-    corrected = dynamics.Propagation(
-        t_s=prop.t_s, p=p, omega_rad_s=w + dx[..., 3:], phi_theta_theta=quat.dcm_body_eci(p),
-        phi_theta_omega=prop.phi_theta_omega + resp[..., :3, n_d + 1 :],
-        phi_omega_omega=prop.phi_omega_omega + resp[..., 3:, n_d + 1 :],
-    )
-    return corrected, resp[..., :n_d]
+    f0 = _omega_dot(w, inertia, coefficient)
+    cols = []
+    for i in est:
+        dyn_i = dyn.copy()
+        dyn_i[i] += FD_STEP
+        cols.append((_omega_dot(w, frame.tensor(dyn_i), coefficient) - f0) / FD_STEP)
+    return prop, _forced_response(grid, prop, np.stack(cols, axis=-1))
+
+
+def _omega_dot(omega_rad_s: Array, inertia_kg_m2: Array, coefficient_kg_m2_s: float) -> Array:
+    """Eq. (11) plus the dissipation's ``J^-1 tau`` (:func:`dissipation_acceleration`)."""
+    return dynamics.euler_omega_dot(omega_rad_s, inertia_kg_m2) + dissipation_acceleration(omega_rad_s, inertia_kg_m2,
+                                                                                           coefficient_kg_m2_s)
+
+
+def _advance_sensitivity(sens: Array, omega_nodes: Array, node: IntArray, dt_s: Array) -> Array:
+    """``d dtheta(t) / d g`` at ``t = node + dt`` (M, 3, D) from the nodes' sensitivities (N, G, 6, D):
+    one Euler step of its variational equation ``d/dt S_theta = -[omega x] S_theta + S_omega``
+    (as :func:`.dynamics.advance` steps ``Phi_tw``), so the measurements' Jacobian follows the
+    residual between the nodes to ``O(dt^2)``."""
+    s = sens.reshape(sens.shape[0] * sens.shape[1], 6, sens.shape[-1])[node]
+    w = omega_nodes[node]
+    return s[:, :3] + dt_s[:, None, None] * (s[:, 3:] - np.cross(w[:, :, None], s[:, :3], axis=1))
 
 
 @dataclass(frozen=True)
@@ -632,13 +678,13 @@ class _Problem:
         sub = prior_cov[np.ix_(self.dyn_est, self.dyn_est)]
         self.dyn_prior_whitening = np.linalg.inv(np.linalg.cholesky(sub)) if self.dyn_est.size else np.zeros((0, 0))
         self.n_pattern = pattern.n_coefficients(settings.pattern_degree) if settings.pattern_sigma_m > 0.0 else 0
-        self.pattern_sigma = settings.pattern_sigma_m / math.sqrt(max(self.n_pattern, 1))
+        top = settings.pattern_consider_degree
+        self.pattern_sigma = pattern.coefficient_sigmas_m(settings.pattern_sigma_m, top, settings.pattern_degree)[: self.n_pattern]
         self.n_baseline = 3 if settings.baseline_sigma_m > 0.0 else 0
         self.col_globals = N_KNOT * self.n_knots
         self.n_linear = self.n_baseline + self.n_pattern
         """Globals that enter the measurements linearly: baseline error (3), then the pattern."""
-        self.linear_prior_sigma = np.concatenate([np.full(self.n_baseline, settings.baseline_sigma_m),
-                                                  np.full(self.n_pattern, self.pattern_sigma)])
+        self.linear_prior_sigma = np.concatenate([np.full(self.n_baseline, settings.baseline_sigma_m), self.pattern_sigma])
         self.n_unknowns = self.col_globals + self.dyn_est.size + self.n_linear
         self.q_a = ACCELERATION_PSD_FLOOR_RAD2_S3
         self.defect_whitening = np.zeros((max(self.n_knots - 1, 0), 6, 6))
@@ -670,8 +716,9 @@ class _Problem:
             baseline=x.baseline + (dx[self.col_globals + self.dyn_est.size :][: self.n_baseline] if self.n_baseline else 0.0),
         )
 
-    def evaluate(self, x: _State) -> tuple[solver.Linearization, _Evaluation]:
-        """Residual and sparse Jacobian (measurements, defects, priors) with the integers fixed."""
+    def evaluate(self, x: _State, jacobian: bool = True) -> tuple[solver.Linearization, _Evaluation]:
+        """Residual, normal equations and (``jacobian``) the sparse Jacobian (measurements,
+        defects, priors) with the integers fixed."""
         d, g = self.data, self.grid
         prop, sens = self.propagate(x)  # sens: (N, G, 6, D)
         flat = _flat(prop)
@@ -679,9 +726,8 @@ class _Problem:
         k = self.k_meas
         q_t = quat.multiply(x.q[k], p_m)
         u = quat.rotate_eci_to_body(q_t, d.los_eci)
-        b_m = d.baseline_body_m + x.baseline
-        grad = np.cross(b_m, u)  # dh / d dtheta(t)
-        h = np.sum(u * b_m, axis=1) + x.bias[k]
+        h, grad = models.geometric_term(u, d.baseline_body_m + x.baseline, self.settings.phase_centre)  # grad: dh / d dtheta(t)
+        h = h + x.bias[k]
         y_lm = np.zeros((u.shape[0], 0))
         if self.n_pattern:
             y_lm = pattern.real_harmonics(u, self.settings.pattern_degree)
@@ -695,7 +741,7 @@ class _Problem:
         res_m = r_fix - d.wavelength_m * integers
         # Dynamics globals: sensitivities by quadrature along the propagation.
         n_d = self.dyn_est.size
-        dth_meas = sens.reshape(-1, 6, n_d)[self.node_meas, :3] if n_d else np.zeros((k.size, 3, 0))
+        dth_meas = _advance_sensitivity(sens, flat.omega_rad_s, self.node_meas, self.dt_meas)
         dth_end = sens[:, g.j_end, :3]
         dw_end = sens[:, g.j_end, 3:]
         rows: list[IntArray] = []
@@ -763,16 +809,73 @@ class _Problem:
             vals.append(1.0 / self.linear_prior_sigma)
             resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
             n_row += self.n_linear
-        jac: sp.csr_matrix = sp.csr_matrix(
-            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns)
-        )
-        lin = solver.Linearization(np.concatenate(resid), jac)
+        r_all = np.concatenate(resid)
+        r_c, c_c, v_c = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        grad_n = np.asarray(np.bincount(c_c, weights=v_c * r_all[r_c], minlength=self.n_unknowns), dtype=float)  # J^T r
+        n_mat = self._normal_matrix(k[use], jac_m, wde if self.n_knots > 1 else np.zeros((0, 6, 12 + n_d)))
+        jac = sp.csr_matrix((v_c, (r_c, c_c)), shape=(n_row, self.n_unknowns)) if jacobian else None
+        lin = solver.Linearization(r_all, jac, (n_mat, grad_n))
         return lin, _Evaluation(integers, res_m, prop, u)
+
+    def _normal_matrix(self, k_m: IntArray, jac_m: Array, wde: Array) -> solver.ArrowheadMatrix:
+        """``J^T J`` of :meth:`evaluate`'s rows summed block by block (:meth:`.solver.Arrowhead.assemble`):
+        each measurement row (knot ``k``'s 7 columns, the globals) adds to ``A_kk``, ``B_k`` and
+        ``C``; each defect (knots ``k``, ``k + 1``, the dynamics globals) to ``A_kk``,
+        ``A_(k+1)(k+1)``, ``A_(k+1)k``, ``B_k``, ``B_(k+1)`` and ``C``; the bias walk and the priors
+        likewise. Never forms ``J^T J`` from the sparse ``J``."""
+        n_k, n_d = self.n_knots, self.dyn_est.size
+        n_g = self.n_unknowns - self.col_globals
+        j7, jg = jac_m[:, :N_KNOT], jac_m[:, N_KNOT:]
+        # S (7N, M): row 7k + i holds column i of the knot-block rows of knot k, so S @ [j7, jg] sums them per knot
+        s_k = sp.csr_matrix((j7.ravel(), ((N_KNOT * k_m)[:, None] + np.arange(N_KNOT)[None, :]).ravel(),
+                             np.arange(k_m.size + 1) * N_KNOT), shape=(k_m.size, N_KNOT * n_k)).T.tocsr()
+        sums = np.asarray(s_k @ jac_m).reshape(n_k, N_KNOT, N_KNOT + n_g)
+        diagonal = np.ascontiguousarray(sums[:, :, :N_KNOT])
+        border = np.ascontiguousarray(sums[:, :, N_KNOT:])
+        corner = jg.T @ jg
+        lower = np.zeros((max(n_k - 1, 0), N_KNOT, N_KNOT))
+        if n_k > 1:
+            left, right, dyn = wde[:, :, :6], wde[:, :, 6:12], wde[:, :, 12:]
+            diagonal[:-1, :6, :6] += np.einsum("kai,kaj->kij", left, left)
+            diagonal[1:, :6, :6] += np.einsum("kai,kaj->kij", right, right)
+            lower[:, :6, :6] = np.einsum("kai,kaj->kij", right, left)
+            border[:-1, :6, :n_d] += np.einsum("kai,kaj->kij", left, dyn)
+            border[1:, :6, :n_d] += np.einsum("kai,kaj->kij", right, dyn)
+            corner[:n_d, :n_d] += np.einsum("kai,kaj->ij", dyn, dyn)
+            w_b = 1.0 / self.bias_sigma**2
+            diagonal[:-1, 6, 6] += w_b
+            diagonal[1:, 6, 6] += w_b
+            lower[:, 6, 6] = -w_b
+        if n_d:
+            corner[:n_d, :n_d] += self.dyn_prior_whitening.T @ self.dyn_prior_whitening
+        if self.n_linear:
+            corner[n_d:, n_d:] += np.diag(1.0 / self.linear_prior_sigma**2)
+        return solver.Arrowhead.assemble(diagonal, lower, border, corner)
 
     def linearize(self, x: _State) -> solver.Linearization:
         return self.evaluate(x)[0]
 
-    def linear_solve(self, n_mat: Array | sp.csc_matrix, rhs: Array) -> Array:
+    def linearize_normal(self, x: _State) -> solver.Linearization:
+        """:meth:`linearize` without the sparse ``J`` (the LM steps need only the normal equations)."""
+        return self.evaluate(x, jacobian=False)[0]
+
+    def undetermined(self, exc: solver.NotPositiveDefiniteError) -> str:
+        """One line for normal equations that are not positive definite: the unknown whose pivot
+        failed (a knot's component and time, or a global) and what the data were."""
+        i = exc.unknown
+        if i < self.col_globals:
+            comp = ("dtheta_x", "dtheta_y", "dtheta_z", "omega_x", "omega_y", "omega_z", "line bias")[i % N_KNOT]
+            where = f"knot {i // N_KNOT} ({comp}, t = {self.grid.knot_t[i // N_KNOT]:+.1f} s from the first arc)"
+        else:
+            names = [DYNAMICS_NAMES[j] for j in self.dyn_est] + list(BASELINE_NAMES[: self.n_baseline]) \
+                + (pattern.harmonic_names(self.settings.pattern_degree) if self.n_pattern else [])
+            where = f"global {names[min(i - self.col_globals, len(names) - 1)]}"
+        used = np.flatnonzero(self.used)
+        n_sats = np.unique(self.data.prn[used]).size
+        return (f"smoother: the normal equations are not positive definite at {where}: {used.size} arcs of {n_sats} "
+                f"satellites do not determine the state there")
+
+    def linear_solve(self, n_mat: solver.NormalMatrix, rhs: Array) -> Array:
         """The normal equations' solve: banded knots, dense globals (:class:`.solver.Arrowhead`)."""
         return solver.Arrowhead.factor(n_mat, self.col_globals, KNOT_BANDWIDTH).solve(rhs)
 
@@ -787,7 +890,7 @@ def _knot_times(data: SmootherData, settings: SmootherSettings) -> Array:
 
 
 def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
-    """Knots from the nearest initial state, propagated with the nominal inertia; the line bias
+    """Knots from the nearest initial state, propagated with the nominal inertia and dissipation; the line bias
     from the circular mean of the geometric residuals (mod lambda)."""
     d = prob.data
     t_init = np.array([s.t_gps_s for s in initial]) - d.t_ref_gps_s
@@ -800,12 +903,12 @@ def _initial_state(prob: _Problem, initial: Sequence[InitialState]) -> _State:
         sel = np.flatnonzero(nearest == i)
         st = initial[int(i)]
         prop = dynamics.propagate_two_sided(np.asarray(st.omega_rad_s, dtype=float), knot_t[sel] - t_init[i], inertia,
-                                            prob.settings.max_step_s)
+                                            prob.settings.max_step_s, prob.settings.dissipation_coefficient_kg_m2_s)
         q[sel] = dynamics.attitude(quat.normalize(np.asarray(st.q, dtype=float)), prop)
         w[sel] = prop.omega_rad_s
     q = quat.same_hemisphere(quat.normalize(q))
     x = _State(q, w, np.zeros(knot_t.size), prob.dyn_prior.copy(), np.zeros(prob.n_pattern), np.zeros(3))
-    res = prob.evaluate(x)[1].residual_m + 0.0
+    res = prob.evaluate(x, jacobian=False)[1].residual_m + 0.0
     # z - h (mod lambda): the bias is the circular mean of the residuals on the lambda circle.
     lam = d.wavelength_m
     phase = np.angle(np.sum(np.exp(2j * math.pi * res / lam) / prob.sigma**2))
@@ -857,7 +960,9 @@ def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrow
         return np.zeros((0, prob.n_unknowns))
     y = pattern.real_harmonics(ev.u_body[use], st.pattern_consider_degree, min_degree=low)
     # whitened residual change of each harmonic at its sigma (the measurement rows come first)
-    dr = y * (s_c / math.sqrt(y.shape[1]) / prob.sigma[use])[:, None]
+    sig = pattern.coefficient_sigmas_m(s_c, st.pattern_consider_degree, st.pattern_consider_degree, min_degree=low)
+    dr = y * sig[None, :] / prob.sigma[use][:, None]
+    assert lin.jacobian is not None  # _solution's linearisation has it
     j_m = sp.csr_matrix(lin.jacobian)[: use.size]
     return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
 
@@ -883,7 +988,7 @@ def _solution(prob: _Problem, x: _State, lin: solver.Linearization, ev: _Evaluat
     n_rows = lin.residual.size
     dof = n_rows - prob.n_unknowns
     cost = lin.cost
-    lu = solver.Arrowhead.factor(sp.csc_matrix(n_mat), prob.col_globals, KNOT_BANDWIDTH)
+    lu = solver.Arrowhead.factor(n_mat, prob.col_globals, KNOT_BANDWIDTH)
     knot_blocks, cross, g_block, g_cols = _selected_inverse(lu, prob)
     if posterior:  # the a-posteriori variance factor and the consider terms (module docstring)
         unit = cost / max(dof, 1)
@@ -955,33 +1060,46 @@ def smooth(data: SmootherData, initial: Sequence[InitialState], settings: Smooth
         settings: knowledge and tuning.
 
     Raises:
-        SmootherError: no data, no initial state, or fewer measurements than unknowns.
+        SmootherError: no data, no initial state, fewer measurements than unknowns, or normal
+            equations that are not positive definite (the arcs do not determine the state: one
+            line naming the first undetermined unknown, :meth:`_Problem.undetermined`).
     """
     if data.n_arcs == 0 or not initial:
         raise SmootherError("smoother: needs at least one arc and one initial (batch) state")
     prob = _Problem(data, settings, _knot_times(data, settings))
     if data.n_arcs <= N_KNOT + prob.dyn_est.size + prob.n_linear:
         raise SmootherError(f"smoother: {data.n_arcs} arcs are too few for the unknowns")
+    try:
+        return _smooth(prob, initial)
+    except solver.NotPositiveDefiniteError as exc:
+        raise SmootherError(prob.undetermined(exc)) from None
+
+
+def _smooth(prob: _Problem, initial: Sequence[InitialState]) -> SmootherSolution:
+    """:func:`smooth` after its checks."""
+    settings = prob.settings
     x = _initial_state(prob, initial)
     q_a = acceleration_psd(settings, x.omega)
-    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2)
+    # Stop when a full Gauss-Newton step could gain, or the step taken did gain, less than
+    # DECREMENT_TOLERANCE_CHI2 (the relative cost_tolerance scaled by the number of arcs ~ the cost).
+    lm = solver.LMSettings(max_iterations=settings.max_iterations, decrement_tolerance=DECREMENT_TOLERANCE_CHI2,
+                           cost_tolerance=DECREMENT_TOLERANCE_CHI2 / (1.0 + prob.data.n_arcs))
     threshold = chi2_quantile(settings.outlier_probability, 1)
     iterations = 0
     result: solver.LMResult[_State] | None = None
     # Continuation: the batches' knots disagree by far more than a stiff process noise allows, so
     # the defects are first weighted loosely (the knots fit their own data) and tightened by
-    # CONTINUATION_FACTOR per solve down to q_a; then the outlier rounds at q_a.
+    # CONTINUATION_FACTOR per solve down to q_a; each outlier round starts again one step looser
+    # than q_a from the last solution (without the arcs it excluded, the stiff solve alone
+    # crawls: its Gauss-Newton steps overshoot in the weakly determined dynamics globals).
     n_loose = max(0, math.ceil(math.log(CONTINUATION_START_RAD2_S3 / q_a) / math.log(CONTINUATION_FACTOR)))
-    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, 0, -1)]
-    for q_stage in schedule:
-        prob.set_process_noise(x, q_stage)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
-        x, iterations = result.x, iterations + result.iterations
+    schedule = [q_a * CONTINUATION_FACTOR**m for m in range(n_loose, -1, -1)]
     for round_ in range(settings.max_outlier_rounds + 1):
-        prob.set_process_noise(x, q_a)
-        result = solver.levenberg_marquardt(prob.linearize, prob.retract, x, lm, prob.linear_solve)
-        x, iterations = result.x, iterations + result.iterations
-        ev = prob.evaluate(x)[1]
+        for q_stage in schedule if round_ == 0 else schedule[-2:]:
+            prob.set_process_noise(x, q_stage)
+            result = solver.levenberg_marquardt(prob.linearize_normal, prob.retract, x, lm, prob.linear_solve)
+            x, iterations = result.x, iterations + result.iterations
+        ev = prob.evaluate(x, jacobian=False)[1]
         bad = prob.used & ((ev.residual_m / prob.sigma) ** 2 > threshold)
         if not bad.any() or round_ == settings.max_outlier_rounds:
             break
@@ -1023,9 +1141,7 @@ def sample(solution: SmootherSolution, t_gps_s: Array) -> StreamSamples:
     flat = _flat(prop)
     p, phi_tt, phi_tw = dynamics.advance(flat, node, dt)
     w_node = flat.omega_rad_s[node]
-    w_dot = dynamics.euler_omega_dot(w_node, sol.inertia_kg_m2)
-    w_dot = w_dot + dissipation_acceleration(w_node, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
-    w = w_node + dt[:, None] * w_dot
+    w = w_node + dt[:, None] * _omega_dot(w_node, sol.inertia_kg_m2, sol.dissipation_coefficient_kg_m2_s)
     phi = np.zeros((t.size, 6, 6))
     phi[:, :3, :3], phi[:, :3, 3:], phi[:, 3:, 3:] = phi_tt, phi_tw, flat.phi_omega_omega[node]
     cov = phi @ sol.covariance[k] @ np.swapaxes(phi, 1, 2)
@@ -1067,4 +1183,7 @@ def cramer_rao_bound(
     x = _State(q, w, np.full(knot_t.size, float(line_bias_m)), dyn, np.zeros(prob.n_pattern), np.zeros(3))
     prob.set_process_noise(x, acceleration_psd(settings, w))
     lin, ev = prob.evaluate(x)
-    return _solution(prob, x, lin, ev, 0, True, "Cramér-Rao bound at the given states", False)
+    try:
+        return _solution(prob, x, lin, ev, 0, True, "Cramér-Rao bound at the given states", False)
+    except solver.NotPositiveDefiniteError as exc:
+        raise SmootherError(prob.undetermined(exc)) from None
