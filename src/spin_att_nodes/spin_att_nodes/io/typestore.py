@@ -180,12 +180,10 @@ def header_float64_cdr(t_ros_ns: NDArray[np.int64], frame_id: str, values: NDArr
     x, y, z, w; ``Vector3Stamped``; ``sensor_msgs/MagneticField``: the vector, then the
     covariance), one per row of ``values`` (``(N, k)``, in field order), all at once.
 
-    The layout (OMG CDR, alignment from the start of the body): int32 sec, uint32 nanosec, uint32
-    length of ``frame_id`` with its NUL, its bytes and the NUL, zeros up to a multiple of 8, then
-    the k doubles (the body ends on a multiple of 8, so the message is already padded to 4).
+    The layout (OMG CDR, alignment from the start of the body): the header (:func:`header_cdr`),
+    zeros up to a multiple of 8, then the k doubles (the body ends on a multiple of 8, so the message is already padded to 4).
     """
-    name = frame_id.encode() + b"\x00"
-    head = b"\x00\x01\x00\x00" + bytes(8) + struct.pack("<I", len(name)) + name
+    head = header_cdr(0, frame_id)  # the stamps are filled in below
     head += bytes(-(len(head) - 4) % 8)
     v = np.ascontiguousarray(values, dtype="<f8")
     sec, nanosec = np.divmod(np.asarray(t_ros_ns, dtype=np.int64), 1_000_000_000)
