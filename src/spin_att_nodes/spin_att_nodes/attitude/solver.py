@@ -569,9 +569,3 @@ class Arrowhead:
         y = self._a_solve(r_a)
         x_g = self._s_solve(r_g - self.b.T @ y)
         return np.concatenate([y - self.z @ x_g, x_g])
-
-    def inverse_columns(self, cols: NDArray[np.int64]) -> Array:
-        """Columns ``cols`` of ``N^-1`` (n, len(cols))."""
-        e = np.zeros((self.n_band + self.z.shape[1], cols.size))
-        e[cols, np.arange(cols.size)] = 1.0
-        return self.solve(e)

@@ -79,6 +79,7 @@ class DiffPhaseStage:
         self.config = config or DiffPhaseConfig()
         self._ephemerides = EphemerisSet()
         self._states: list[ReceiverState] = []
+        self._path: ReceiverPath | None = None  # through self._states, made when first needed after a change
         self._bursts: dict[int, list[Any]] = {}
         self._t_end: dict[int, float] = {}  # burst -> its last sample time, GPS s (kept as tracks arrive)
         self._eci_epoch_gps_s = self.config.eci_epoch_gps_s if self.config.eci_epoch_gps_s >= 0.0 else None
@@ -93,6 +94,7 @@ class DiffPhaseStage:
             state = receiver_state_from_msg(msg)
             if np.all(np.isfinite(state.position_ecef_m)) and np.all(np.isfinite(state.velocity_ecef_m_s)):
                 self._states.append(state)
+                self._path = None
             else:
                 self.causes.append("diff_phase: /nav/receiver_state: non-finite position or velocity: state ignored")
         elif topic == "/gnss/tracks":
@@ -151,7 +153,9 @@ class DiffPhaseStage:
         los = np.full((len(pairs), 3), np.nan)
         if solve:  # every line of sight of the burst in one light-time solution
             idx, ephs, t_mid = zip(*solve, strict=True)
-            rx = ReceiverPath.from_states(self._states).position_ecef_m_at(np.array(t_mid))
+            if self._path is None:
+                self._path = ReceiverPath.from_states(self._states)
+            rx = self._path.position_ecef_m_at(np.array(t_mid))
             los[list(idx)] = line_of_sight_eci(ephs, rx, t_mid, self._epoch(stamp_ns(pairs[0][1])))
         return [self._message(burst_index, prn, ta, sd, los[i], reasons[i])
                 for i, ((prn, ta, _), sd) in enumerate(zip(pairs, sds, strict=True))]

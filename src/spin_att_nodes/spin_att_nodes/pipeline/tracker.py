@@ -293,6 +293,7 @@ class TrackerStage:
         self._predicted_params = dataclasses.replace(self._params, passes=self.config.predicted_tracking_passes)
         self._eph = EphemerisSet()
         self._states: list[ReceiverState] = []
+        self._path: ReceiverPath | None = None  # through self._states, made when first needed after a change
         self._pending: list[tuple[Any, int]] = []
         self._antennas: list[str] = []
         self._last: dict[tuple[str, int], _Last] = {}
@@ -323,6 +324,7 @@ class TrackerStage:
             if all(np.isfinite(state.position_ecef_m)) and all(np.isfinite(state.velocity_ecef_m_s)):
                 self._states.append(state)
                 self._states.sort(key=lambda s: s.t_gps_s)
+                self._path = None
             return self._drain(final=False)
         if topic == "/rf/bursts":
             self._add_burst(msg, log_time_ns)
@@ -606,7 +608,9 @@ class TrackerStage:
         """Receiver position, velocity, acceleration at ``t_gps_s`` (:class:`ReceiverPath`)."""
         if not self._states:
             return None
-        return ReceiverPath.from_states(self._states).state_ecef(t_gps_s)
+        if self._path is None:
+            self._path = ReceiverPath.from_states(self._states)
+        return self._path.state_ecef(t_gps_s)
 
     def _outside_aiding(self, t0: float) -> str:
         """Why a burst at ``t0`` lies outside what aids it, or '' (aiding on).
