@@ -304,6 +304,8 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     draw in the basin of the truth ranks by its basin rather than by its first guess. The
     paper's step-norm test is applied when a start enters LM.
     """
+    from spin_att_nodes.attitude import kernels  # numba: on first use, not at start-up
+
     st = prob.settings
     q0 = quat.random_uniform(rng, st.screen_starts)
     w_nom = st.nominal_omega_rad_s
@@ -312,24 +314,25 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     p_m = dynamics.advance(prop, prob.time_index, prob.time_shift_s)[0][0]
     b_t0 = quat.rotate_body_to_eci(p_m, d.baseline_body_m)  # b in body(t0)
     w = prob.weight
+    los, b_t0, z = (np.ascontiguousarray(x, dtype=np.float64) for x in (d.los_eci, b_t0, d.z_m))
+    arc = np.ascontiguousarray(d.arc_index, dtype=np.int64)
 
-    def cost(q: Array) -> tuple[models.ArcIntegerFix, Array]:
-        los_b0 = np.matmul(d.los_eci[None], quat.rotation_matrix(q))  # A(q0) los, (K, M, 3)
-        h = np.sum(los_b0 * b_t0[None], axis=2)
-        return models.fix_arc_integers(d.z_m[None] - h, w, d.arc_index, prob.n_arcs, prob.reference_arc, d.wavelength_m), los_b0
+    def cost(q: Array, with_jacobian: bool) -> tuple[models.ArcIntegerFix, Array]:
+        """The integer fix at ``h = (A(q0) los) . b_t0`` and the Jacobian ``b_t0 x A(q0) los``
+        (K, M, 3) of K draws (:func:`.kernels.screen_rows`); without it only the costs are kept."""
+        k = q.shape[0]
+        rows = k if with_jacobian else 1
+        drho0, costs = np.empty(k), np.empty(k)
+        ints, res = np.empty((rows, prob.n_arcs), dtype=np.int64), np.empty((rows, w.size))
+        jac = np.empty((k if with_jacobian else 0, w.size, 3))
+        kernels.screen_rows(np.ascontiguousarray(q, dtype=np.float64), los, b_t0, z, w, arc, prob.n_arcs,
+                            prob.reference_arc, d.wavelength_m, drho0, ints, res, costs, jac)
+        return models.ArcIntegerFix(drho0, ints, res, costs), jac
 
-    def jacobian(los_b0: Array) -> Array:  # b_t0 x los_b0
-        bx, by, bz = b_t0[None, :, 0], b_t0[None, :, 1], b_t0[None, :, 2]
-        lx, ly, lz = los_b0[..., 0], los_b0[..., 1], los_b0[..., 2]
-        return np.stack([by * lz - bz * ly, bz * lx - bx * lz, bx * ly - by * lx], axis=2)
-
-    def cost_and_jacobian(q: Array) -> tuple[models.ArcIntegerFix, Array]:
-        fix, los_b0 = cost(q)
-        return fix, jacobian(los_b0)
-
-    fix, los_b0 = cost(q0)  # the Jacobian only for the draws that are refined
-    keep = np.argsort(fix.cost, kind="stable")[: max(1, int(SCREEN_REFINE_FRACTION * q0.shape[0]))]
-    q0, jac, fix = q0[keep], jacobian(los_b0[keep]), solver.take(fix, keep)
+    # Rank every draw by J, then the best ones again with their Jacobians (the same J: same arithmetic).
+    keep = np.argsort(cost(q0, False)[0].cost, kind="stable")[: max(1, int(SCREEN_REFINE_FRACTION * q0.shape[0]))]
+    q0 = q0[keep]
+    fix, jac = cost(q0, True)
     for _ in range(st.screen_refine_steps):
         jw_t = np.swapaxes(jac * w[None, :, None], 1, 2)
         s = jw_t.sum(axis=2)
@@ -340,7 +343,7 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
         norm = np.linalg.norm(step, axis=1, keepdims=True)
         step *= np.minimum(1.0, 0.3 / np.maximum(norm, 1e-300))
         q_new = quat.multiply(q0, quat.from_rotation_vector(step))
-        fix_new, jac_new = cost_and_jacobian(q_new)
+        fix_new, jac_new = cost(q_new, True)
         better = fix_new.cost < fix.cost
         q0 = np.where(better[:, None], q_new, q0)
         jac = np.where(better[:, None, None], jac_new, jac)

@@ -79,9 +79,37 @@ class Propagation:
     """d omega(t) / d omega0, (..., N, 3, 3)."""
 
 
+@dataclass(frozen=True)
+class _InertiaTerms:
+    """What the RK4 needs of one inertia tensor (:func:`_inertia_terms`)."""
+
+    rows: NDArray[np.int64]
+    cols: NDArray[np.int64]
+    vals: Array
+    j: Array
+    j_inv: Array
+
+
 @lru_cache(maxsize=8)
-def _sparse_maps_cached(j_flat: tuple[float, ...]) -> tuple[NDArray[np.int64], NDArray[np.int64], Array]:
-    return _sparse_maps(*_linear_maps(validate_inertia(np.array(j_flat).reshape(3, 3))))
+def _inertia_terms(j_flat: tuple[float, ...]) -> _InertiaTerms:
+    """The validated J (3, 3), its inverse and the nonzeros of the packed right-hand side
+    (:func:`_sparse_maps`), made once per inertia (an LM iteration propagates with the same J)."""
+    j = validate_inertia(np.array(j_flat).reshape(3, 3))
+    return _InertiaTerms(*_sparse_maps(*_linear_maps(j)), j, np.asarray(np.linalg.inv(j), dtype=np.float64))
+
+
+@lru_cache(maxsize=32)
+def _time_grid(t_bytes: bytes, max_step_s: float) -> tuple[Array, NDArray[np.int64]]:
+    """The RK4 grid of the times ``t`` (float64 bytes): the union of the uniform steps up to
+    ``max(t)`` and ``t``, sorted, and the index of each time in it (read-only). Cached: the LM
+    propagates the same times at every iteration of a batch (the RK4 kernel only reads the grid)."""
+    t = np.frombuffer(t_bytes, dtype=np.float64)
+    t_end = float(t.max()) if t.size else 0.0
+    n_uniform = int(np.ceil(t_end / max_step_s)) + 1
+    grid, inverse = np.unique(np.concatenate([np.linspace(0.0, t_end, n_uniform), t]), return_inverse=True)
+    idx = inverse[n_uniform:]
+    idx.setflags(write=False)
+    return grid, idx
 
 
 def _linear_maps(j: Array) -> tuple[Array, Array]:
@@ -215,7 +243,7 @@ def propagate(
 def _integrate(omega0_rad_s: ArrayLike, t: Array, inertia_kg_m2: ArrayLike, max_step_s: float, c_diss: float) -> Array:
     """The packed states (:func:`propagate`) at the times ``t`` (N,), (..., N, 25)."""
     j = np.asarray(inertia_kg_m2, dtype=float)
-    rows, cols, vals = _sparse_maps_cached(tuple((np.diag(j.reshape(3)) if j.size == 3 else j).ravel()))
+    terms = _inertia_terms(tuple((np.diag(j.reshape(3)) if j.size == 3 else j).ravel()))
     if not np.all(np.isfinite(t)) or np.any(t < 0.0):
         raise DynamicsError("t_s: times must be finite and >= 0 (relative to the epoch t0)")
     if not max_step_s > 0.0:
@@ -224,10 +252,7 @@ def _integrate(omega0_rad_s: ArrayLike, t: Array, inertia_kg_m2: ArrayLike, max_
     lead = w0.shape[:-1]
     w0 = w0.reshape(-1, 3)
     k_cand = w0.shape[0]
-    t_end = float(t.max()) if t.size else 0.0
-    n_uniform = int(np.ceil(t_end / max_step_s)) + 1
-    grid, inverse = np.unique(np.concatenate([np.linspace(0.0, t_end, n_uniform), t]), return_inverse=True)
-    idx_of_t = inverse[n_uniform:]
+    grid, idx_of_t = _time_grid(np.ascontiguousarray(t, dtype=np.float64).tobytes(), float(max_step_s))
 
     y0 = np.zeros((k_cand, 25))
     y0[:, 3] = 1.0
@@ -235,9 +260,8 @@ def _integrate(omega0_rad_s: ArrayLike, t: Array, inertia_kg_m2: ArrayLike, max_
     y0[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
     out = np.empty((grid.size, k_cand, 25))
     out[0] = y0
-    j33 = validate_inertia(j)
-    _rk4_kernel()(grid, out, rows, cols, vals, np.empty((4, 25)), np.empty(25), float(c_diss), j33,
-                  np.linalg.inv(j33), np.empty(3), np.empty(3), np.empty((3, 3)))
+    _rk4_kernel()(grid, out, terms.rows, terms.cols, terms.vals, np.empty((4, 25)), np.empty(25), float(c_diss), terms.j,
+                  terms.j_inv, np.empty(3), np.empty(3), np.empty((3, 3)))
     return np.moveaxis(out[idx_of_t], 0, 1).reshape((*lead, t.size, 25))
 
 

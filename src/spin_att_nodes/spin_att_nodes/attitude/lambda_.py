@@ -51,77 +51,45 @@ class LambdaResult:
 
 
 def ltdl(q: ArrayLike) -> tuple[Array, Array]:
-    """Factor ``Q = L^T diag(d) L`` (L unit lower triangular), processing rows from the last.
+    """Factor ``Q = L^T diag(d) L`` (L unit lower triangular), processing rows from the last:
+    ``d_i = a_ii``, row ``i`` of ``L`` is ``a_i,:i+1 / a_ii`` and ``a_:i,:i -= a_:i,i a_i,:i / a_ii``
+    (compiled, :func:`.kernels.lambda_ltdl`).
 
     Raises:
         LambdaError: ``Q`` is not positive definite.
     """
+    from spin_att_nodes.attitude import kernels  # numba: on first use, not at start-up
+
     a = np.array(q, dtype=float)
     n = a.shape[0]
     low = np.zeros((n, n))
     d = np.zeros(n)
-    for i in range(n - 1, -1, -1):
-        d[i] = a[i, i]
-        if not d[i] > 0.0:
-            raise LambdaError("lambda: ambiguity covariance is not positive definite")
-        row = a[i, : i + 1] / math.sqrt(d[i])
-        a[:i, :i] -= np.outer(row[:i], row[:i])
-        low[i, : i + 1] = row / row[i]
+    if not kernels.lambda_ltdl(a, low, d):
+        raise LambdaError("lambda: ambiguity covariance is not positive definite")
     return low, d
-
-
-def _gauss(low: Array, z: Array, i: int, j: int) -> None:
-    """Integer Gauss transformation: make ``|L[i, j]| <= 1/2`` (column j minus mu times column i)."""
-    mu = math.floor(low[i, j] + 0.5)
-    if mu != 0:
-        low[i:, j] -= mu * low[i:, i]
-        z[:, j] -= mu * z[:, i]
-
-
-def _permute(low: Array, d: Array, j: int, delta: float, z: Array) -> None:
-    """Swap ambiguities j and j+1, updating L and d (de Jonge & Tiberius 1996, Sect. 3.4)."""
-    eta = d[j] / delta
-    lam = d[j + 1] * low[j + 1, j] / delta
-    d[j] = eta * d[j + 1]
-    d[j + 1] = delta
-    a0 = low[j, :j].copy()
-    a1 = low[j + 1, :j].copy()
-    low[j, :j] = -low[j + 1, j] * a0 + a1
-    low[j + 1, :j] = eta * a0 + lam * a1
-    low[j + 1, j] = lam
-    low[j + 2 :, [j, j + 1]] = low[j + 2 :, [j + 1, j]]
-    z[:, [j, j + 1]] = z[:, [j + 1, j]]
 
 
 def reduce(low: Array, d: Array) -> Array:
     """Decorrelate in place (integer Gauss transformations + permutations); return ``Z``.
 
     After the call ``Z^T Q Z = L^T diag(d) L`` with the reduced ``L``, ``d``; ``Z`` is unimodular.
+    From the last pair of ambiguities to the first: make ``|L_ij| <= 1/2`` below the diagonal of
+    column j by integer Gauss transformations, and swap j and j + 1 (de Jonge & Tiberius 1996,
+    Sect. 3.4) when that lowers ``d_(j+1)``, then start again from the last pair
+    (compiled, :func:`.kernels.lambda_reduce`).
     """
-    n = d.size
-    z = np.eye(n)
-    j = n - 2
-    k = n - 2
-    while j >= 0:
-        if j <= k:
-            for i in range(j + 1, n):
-                _gauss(low, z, i, j)
-        delta = d[j] + low[j + 1, j] ** 2 * d[j + 1]
-        if delta + 1e-6 < d[j + 1]:
-            _permute(low, d, j, delta, z)
-            k = j
-            j = n - 2
-        else:
-            j -= 1
+    from spin_att_nodes.attitude import kernels
+
+    z = np.eye(d.size)
+    kernels.lambda_reduce(low, d, z)
     return z
 
 
-def _sgn(x: float) -> float:
-    return -1.0 if x <= 0.0 else 1.0
-
-
 def search(low: Array, d: Array, z_hat: Array, m: int = 2) -> tuple[Array, Array]:
-    """Schnorr-Euchner search for the ``m`` best integer vectors of ``L^T diag(d) L``.
+    """Schnorr-Euchner search for the ``m`` best integer vectors of ``L^T diag(d) L``:
+    depth-first from the last level, each level's integers in zig-zag order around its
+    conditional estimate, the ellipsoid shrinking to the m-th best squared norm found
+    (compiled, :func:`.kernels.lambda_search`).
 
     Returns:
         (candidates (n, m), squared norms (m,)), ascending.
@@ -129,57 +97,12 @@ def search(low: Array, d: Array, z_hat: Array, m: int = 2) -> tuple[Array, Array
     Raises:
         LambdaError: the search did not finish within :data:`SEARCH_LOOP_MAX` steps.
     """
-    n = d.size
-    s_mat = np.zeros((n, n))
-    dist = np.zeros(n)
-    zb = np.zeros(n)
-    zc = np.zeros(n)
-    step = np.zeros(n)
-    cand = np.zeros((n, m))
+    from spin_att_nodes.attitude import kernels
+
+    cand = np.zeros((d.size, m))
     sq = np.zeros(m)
-    found = 0
-    imax = 0
-    maxdist = math.inf
-    k = n - 1
-    zb[k] = z_hat[k]
-    zc[k] = math.floor(zb[k] + 0.5)
-    y = zb[k] - zc[k]
-    step[k] = _sgn(y)
-    for _ in range(SEARCH_LOOP_MAX):
-        newdist = dist[k] + y * y / d[k]
-        if newdist < maxdist:
-            if k != 0:  # go down a level
-                k -= 1
-                dist[k] = newdist
-                s_mat[k, : k + 1] = s_mat[k + 1, : k + 1] + (zc[k + 1] - zb[k + 1]) * low[k + 1, : k + 1]
-                zb[k] = z_hat[k] + s_mat[k, k]
-                zc[k] = math.floor(zb[k] + 0.5)
-                y = zb[k] - zc[k]
-                step[k] = _sgn(y)
-            else:  # a full candidate
-                if found < m:
-                    if found == 0 or newdist > sq[imax]:
-                        imax = found
-                    cand[:, found] = zc
-                    sq[found] = newdist
-                    found += 1
-                else:
-                    if newdist < sq[imax]:
-                        cand[:, imax] = zc
-                        sq[imax] = newdist
-                        imax = int(np.argmax(sq))
-                    maxdist = sq[imax]
-                zc[0] += step[0]  # next valid integer at level 0 (zig-zag)
-                y = zb[0] - zc[0]
-                step[0] = -step[0] - _sgn(step[0])
-        else:  # exit this level, move up
-            if k == n - 1:
-                break
-            k += 1
-            zc[k] += step[k]
-            y = zb[k] - zc[k]
-            step[k] = -step[k] - _sgn(step[k])
-    else:
+    if not kernels.lambda_search(np.ascontiguousarray(low, dtype=float), np.ascontiguousarray(d, dtype=float),
+                                 np.ascontiguousarray(z_hat, dtype=float), cand, sq, SEARCH_LOOP_MAX):
         raise LambdaError("lambda: integer search did not finish")
     order = np.argsort(sq, kind="stable")
     return cand[:, order], sq[order]

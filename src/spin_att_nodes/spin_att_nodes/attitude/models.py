@@ -163,38 +163,24 @@ def fix_arc_integers(
     ``weight_m2`` (M,) is ``1 / sigma^2``. Minimises ``sum_i w_i (r_i - delta_rho0 - lambda n_arc(i))^2``
     over the real ``delta_rho0`` and the integers, see the module docstring; the integers are
     returned relative to ``reference_arc``, whose integer is absorbed into delta_rho0 (Eq. 9).
+
+    Per candidate: the arcs' weighted means ``u_p`` in cycles, the breakpoints
+    ``y_p = (u_p - 1/2) mod 1`` sorted, and on each segment between two of them the optimal ``x``
+    (clipped to the segment) and its cost; the best segment gives ``n_p = round(u_p - x)``, then
+    ``delta_rho0`` is the weighted mean of ``r - lambda n``. Compiled (:func:`.kernels.fix_rows`):
+    the weighted sums run in a loop where numpy handed them to BLAS, so the results differ from
+    a numpy evaluation by rounding (~1e-16 relative), the integers not at all.
     """
-    r = np.atleast_2d(residual_m)
+    from spin_att_nodes.attitude import kernels  # numba: on first use, not at start-up
+
+    r = np.ascontiguousarray(np.atleast_2d(residual_m), dtype=np.float64)
     k_cand = r.shape[0]
-    w_arc = np.bincount(arc_index, weights=weight_m2, minlength=n_arcs)
-    # Weighted arc means, in cycles, for every candidate (one matrix product with the indicator).
-    indicator = np.zeros((arc_index.size, n_arcs))
-    indicator[np.arange(arc_index.size), arc_index] = weight_m2
-    u = (r @ indicator) / w_arc / wavelength_m
-    # Breakpoints y_p in [0, 1): the integer of arc p steps where x crosses y_p.
-    y = np.mod(u - 0.5, 1.0)
-    order = np.argsort(y, axis=1)
-    ys = np.take_along_axis(y, order, axis=1)
-    ws = w_arc[order]
-    w_tot = w_arc.sum()
-    s1_base = (w_arc * (y - 0.5)).sum(axis=1)
-    s2_base = (w_arc * (y - 0.5) ** 2).sum(axis=1)
-    zero = np.zeros((k_cand, 1))
-    cum_w = np.concatenate([zero, np.cumsum(ws, axis=1)[:, :-1]], axis=1)
-    cum_wy = np.concatenate([zero, np.cumsum(ws * ys, axis=1)[:, :-1]], axis=1)
-    # Segment j (j points already passed): residuals c_p - x with c_p = y_p + 1/2 (passed) or y_p - 1/2.
-    s1 = s1_base[:, None] + cum_w
-    s2 = s2_base[:, None] + 2.0 * cum_wy
-    lower = np.concatenate([ys[:, -1:] - 1.0, ys[:, :-1]], axis=1)
-    x = np.clip(s1 / w_tot, lower, ys)
-    seg_cost = w_tot * x**2 - 2.0 * x * s1 + s2
-    best = np.argmin(seg_cost, axis=1)
-    x_best = x[np.arange(k_cand), best]
-    n_abs = np.rint(u - x_best[:, None])
-    n_rel = n_abs - n_abs[:, reference_arc : reference_arc + 1]
-    drho0 = (r - wavelength_m * n_rel[:, arc_index]) @ weight_m2 / weight_m2.sum()
-    res = r - drho0[:, None] - wavelength_m * n_rel[:, arc_index]
-    return ArcIntegerFix(drho0, n_rel.astype(np.int64), res, (res**2) @ weight_m2)
+    drho0, cost = np.empty(k_cand), np.empty(k_cand)
+    ints = np.empty((k_cand, n_arcs), dtype=np.int64)
+    res = np.empty_like(r)
+    kernels.fix_rows(r, np.ascontiguousarray(weight_m2, dtype=np.float64), np.ascontiguousarray(arc_index, dtype=np.int64),
+                     int(n_arcs), int(reference_arc), float(wavelength_m), drho0, ints, res, cost)
+    return ArcIntegerFix(drho0, ints, res, cost)
 
 
 def float_ambiguities(
