@@ -95,31 +95,61 @@ def test_search_that_does_not_finish_is_an_error(monkeypatch: pytest.MonkeyPatch
         lambda_.search(low, d, np.array([0.4, 0.3, 0.2]))
 
 
-def test_screen_cost_is_the_integer_fix_of_the_geometric_term() -> None:
-    """``screen_rows`` = ``fix_arc_integers(z - (A(q) los) . b)`` with ``b x A(q) los`` as Jacobian
-    (numpy written out here), and its costs-only mode gives the same costs."""
+def _screen_case(k: int) -> tuple[np.ndarray, ...]:
     rng = np.random.default_rng(3)
-    m, k = 50, 9
+    m = 50
     q = quat.random_uniform(rng, k)
     los = rng.standard_normal((m, 3))
     los /= np.linalg.norm(los, axis=1, keepdims=True)
     b = np.tile([0.4, 0.1, 0.02], (m, 1)) + 0.01 * rng.standard_normal((m, 3))
     z = rng.normal(0.0, 0.3, m)
     w = 1.0 / rng.uniform(0.003, 0.006, m) ** 2
-    arc = np.arange(m, dtype=np.int64) // 2
-    e = np.einsum("kij,mj->kmi", quat.dcm_body_eci(q), los)
-    want = models.fix_arc_integers(z[None] - np.sum(e * b[None], axis=2), w, arc, m // 2, 3, LAMBDA_M)
-    out = np.empty(k), np.empty((k, m // 2), dtype=np.int64), np.empty((k, m)), np.empty(k), np.empty((k, m, 3))
-    kernels.screen_rows(q, los, b, z, w, arc, m // 2, 3, LAMBDA_M, *out)
-    drho0, ints, res, cost, jac = out
-    np.testing.assert_array_equal(ints, want.integers)
-    np.testing.assert_allclose(drho0, want.delta_rho0_m, rtol=0.0, atol=1e-12)
-    np.testing.assert_allclose(res, want.residual_m, rtol=0.0, atol=1e-12)
-    np.testing.assert_allclose(cost, want.cost, rtol=1e-12)
-    np.testing.assert_allclose(jac, np.cross(b[None], e), rtol=0.0, atol=1e-15)
-    cheap = np.empty(k), np.empty((1, m // 2), dtype=np.int64), np.empty((1, m)), np.empty(k), np.empty((0, m, 3))
-    kernels.screen_rows(q, los, b, z, w, arc, m // 2, 3, LAMBDA_M, *cheap)
-    np.testing.assert_array_equal(cheap[3], cost)
+    return q, los, b, z, w, np.arange(m, dtype=np.int64) // 2
+
+
+def _numpy_screen_fix(q: np.ndarray, los: np.ndarray, b: np.ndarray, z: np.ndarray, w: np.ndarray,
+                      arc: np.ndarray) -> tuple[models.ArcIntegerFix, np.ndarray]:
+    """The screening's cost and Jacobian as the numpy code of before wrote them (batch._screen at a520820)."""
+    los_b0 = np.matmul(los[None], quat.rotation_matrix(q))
+    fix = models.fix_arc_integers(z[None] - np.sum(los_b0 * b[None], axis=2), w, arc, arc.max() + 1, 3, LAMBDA_M)
+    return fix, np.cross(b[None], los_b0)
+
+
+def test_screen_costs_are_the_integer_fix_of_the_geometric_term() -> None:
+    q, los, b, z, w, arc = _screen_case(9)
+    cost = np.empty(q.shape[0])
+    kernels.screen_costs(q, los, b, z, w, arc, arc.max() + 1, 3, LAMBDA_M, cost)
+    np.testing.assert_allclose(cost, _numpy_screen_fix(q, los, b, z, w, arc)[0].cost, rtol=1e-12)
+
+
+def test_screen_refinement_equals_the_numpy_steps_of_before() -> None:
+    """``screen_refine`` = the vectorised Gauss-Newton steps of a520820's ``batch._screen`` (kept
+    here), to rounding."""
+    q, los, b, z, w, arc = _screen_case(40)
+    fix, jac = _numpy_screen_fix(q, los, b, z, w, arc)
+    q_old = q.copy()
+    for _ in range(3):
+        jw_t = np.swapaxes(jac * w[None, :, None], 1, 2)
+        s = jw_t.sum(axis=2)
+        n_mat = np.matmul(jw_t, jac) - s[:, :, None] * s[:, None, :] / w.sum()
+        grad = np.matmul(jw_t, fix.residual_m[:, :, None])[:, :, 0]
+        n_mat += 1e-9 * np.einsum("kii->k", n_mat)[:, None, None] * np.eye(3)
+        step = np.linalg.solve(n_mat, grad[:, :, None])[:, :, 0]
+        step *= np.minimum(1.0, 0.3 / np.maximum(np.linalg.norm(step, axis=1, keepdims=True), 1e-300))
+        q_new = quat.multiply(q_old, quat.from_rotation_vector(step))
+        fix_new, jac_new = _numpy_screen_fix(q_new, los, b, z, w, arc)
+        better = fix_new.cost < fix.cost
+        q_old = np.where(better[:, None], q_new, q_old)
+        jac = np.where(better[:, None, None], jac_new, jac)
+        fix = models.ArcIntegerFix(*(np.where(better.reshape(-1, *[1] * (x.ndim - 1)), y, x)
+                                     for x, y in zip((fix.delta_rho0_m, fix.integers, fix.residual_m, fix.cost),
+                                                     (fix_new.delta_rho0_m, fix_new.integers, fix_new.residual_m,
+                                                      fix_new.cost), strict=True)))
+    cost = np.empty(q.shape[0])
+    kernels.screen_refine(q, los, b, z, w, arc, arc.max() + 1, 3, LAMBDA_M, 3, 0.3, cost)
+    assert np.count_nonzero(np.abs(q - _screen_case(40)[0]).max(axis=1) > 1e-3) > 20  # most draws moved
+    np.testing.assert_allclose(q, q_old, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(cost, fix.cost, rtol=1e-12)
 
 
 def test_pairwise_sum_is_numpys() -> None:

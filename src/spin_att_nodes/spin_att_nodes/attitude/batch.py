@@ -185,6 +185,9 @@ SCREEN_REFINE_FRACTION = 0.25
 """Share of a round's draws, lowest J first, refined and ranked (the truth's basin ranked
 within the best quarter on every default-bag batch even where its raw rank was poor)."""
 
+SCREEN_MAX_STEP_RAD = 0.3
+"""Largest Gauss-Newton step of a draw's refinement in :func:`_screen`, rad."""
+
 NODE_GAP_S = 0.01
 """Phase samples closer than this in time (one burst) share a propagation node."""
 
@@ -300,9 +303,11 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     baseline in body(t0) coordinates, ``dh/ddtheta0 = (b_t0 x A(q0) los)^T``. Before ranking,
     the best :data:`SCREEN_REFINE_FRACTION` of the draws by J (the others are dropped) take
     ``screen_refine_steps`` cheap Gauss-Newton steps in q0 alone (omega0 held at
-    the nominal spin, integers re-solved, a step kept only if J drops, |step| <= 0.3 rad), so a
-    draw in the basin of the truth ranks by its basin rather than by its first guess. The
-    paper's step-norm test is applied when a start enters LM.
+    the nominal spin, integers re-solved, a step kept only if J drops, |step| <=
+    :data:`SCREEN_MAX_STEP_RAD`), so a draw in the basin of the truth ranks by its basin rather
+    than by its first guess. The paper's step-norm test is applied when a start enters LM.
+    Compiled, one draw at a time (:func:`.kernels.screen_costs`, :func:`.kernels.screen_refine`):
+    the same steps as numpy's vectorised code of before, to rounding (sums in another order).
     """
     from spin_att_nodes.attitude import kernels  # numba: on first use, not at start-up
 
@@ -313,42 +318,16 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     d = prob.data
     p_m = dynamics.advance(prop, prob.time_index, prob.time_shift_s)[0][0]
     b_t0 = quat.rotate_body_to_eci(p_m, d.baseline_body_m)  # b in body(t0)
-    w = prob.weight
     los, b_t0, z = (np.ascontiguousarray(x, dtype=np.float64) for x in (d.los_eci, b_t0, d.z_m))
-    arc = np.ascontiguousarray(d.arc_index, dtype=np.int64)
-
-    def cost(q: Array, with_jacobian: bool) -> tuple[models.ArcIntegerFix, Array]:
-        """The integer fix at ``h = (A(q0) los) . b_t0`` and the Jacobian ``b_t0 x A(q0) los``
-        (K, M, 3) of K draws (:func:`.kernels.screen_rows`); without it only the costs are kept."""
-        k = q.shape[0]
-        rows = k if with_jacobian else 1
-        drho0, costs = np.empty(k), np.empty(k)
-        ints, res = np.empty((rows, prob.n_arcs), dtype=np.int64), np.empty((rows, w.size))
-        jac = np.empty((k if with_jacobian else 0, w.size, 3))
-        kernels.screen_rows(np.ascontiguousarray(q, dtype=np.float64), los, b_t0, z, w, arc, prob.n_arcs,
-                            prob.reference_arc, d.wavelength_m, drho0, ints, res, costs, jac)
-        return models.ArcIntegerFix(drho0, ints, res, costs), jac
-
-    # Rank every draw by J, then the best ones again with their Jacobians (the same J: same arithmetic).
-    keep = np.argsort(cost(q0, False)[0].cost, kind="stable")[: max(1, int(SCREEN_REFINE_FRACTION * q0.shape[0]))]
-    q0 = q0[keep]
-    fix, jac = cost(q0, True)
-    for _ in range(st.screen_refine_steps):
-        jw_t = np.swapaxes(jac * w[None, :, None], 1, 2)
-        s = jw_t.sum(axis=2)
-        n_mat = np.matmul(jw_t, jac) - s[:, :, None] * s[:, None, :] / w.sum()
-        grad = np.matmul(jw_t, fix.residual_m[:, :, None])[:, :, 0]
-        n_mat += 1e-9 * np.einsum("kii->k", n_mat)[:, None, None] * np.eye(3)
-        step = np.linalg.solve(n_mat, grad[:, :, None])[:, :, 0]
-        norm = np.linalg.norm(step, axis=1, keepdims=True)
-        step *= np.minimum(1.0, 0.3 / np.maximum(norm, 1e-300))
-        q_new = quat.multiply(q0, quat.from_rotation_vector(step))
-        fix_new, jac_new = cost(q_new, True)
-        better = fix_new.cost < fix.cost
-        q0 = np.where(better[:, None], q_new, q0)
-        jac = np.where(better[:, None, None], jac_new, jac)
-        fix = solver.put(fix, np.flatnonzero(better), solver.take(fix_new, np.flatnonzero(better)))
-    order = np.argsort(fix.cost, kind="stable")
+    args = (los, b_t0, z, prob.weight, np.ascontiguousarray(d.arc_index, dtype=np.int64), prob.n_arcs, prob.reference_arc,
+            d.wavelength_m)
+    cost = np.empty(q0.shape[0])
+    kernels.screen_costs(q0, *args, cost)
+    keep = np.argsort(cost, kind="stable")[: max(1, int(SCREEN_REFINE_FRACTION * q0.shape[0]))]
+    q0 = np.ascontiguousarray(q0[keep])
+    cost = np.empty(q0.shape[0])
+    kernels.screen_refine(q0, *args, st.screen_refine_steps, SCREEN_MAX_STEP_RAD, cost)  # q0 in place
+    order = np.argsort(cost, kind="stable")
     return q0[order], np.tile(w_nom, (order.size, 1))
 
 

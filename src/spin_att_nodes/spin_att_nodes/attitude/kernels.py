@@ -4,9 +4,10 @@
   one integer per arc, the periodic piecewise quadratic scanned after one sort), one candidate at
   a time. numpy did it in ~25 passes over (K, P) arrays with a sort in between, which was most of
   the random-start screening (K = 2048 draws of ~130 arcs per batch).
-* :func:`screen_rows`: the screening's cost of K draws of q0 that share one propagation of the
-  nominal spin (:func:`.batch._screen`): ``h = (A(q0) los) . b_t0``, the integer fix of ``z - h``
-  and, on request, the Jacobian ``b_t0 x A(q0) los``.
+* :func:`screen_costs`, :func:`screen_refine`: the screening of the random starts
+  (:func:`.batch._screen`), K draws of q0 that share one propagation of the nominal spin: their
+  cost (``h = (A(q0) los) . b_t0``, the integer fix of ``z - h``), and the Gauss-Newton steps in
+  q0 of the best of them (Jacobian ``b_t0 x A(q0) los``), one draw at a time.
 * :func:`lambda_ltdl`, :func:`lambda_reduce`, :func:`lambda_search`: LAMBDA's factorisation,
   decorrelation and Schnorr-Euchner search (:mod:`.lambda_`), the same scalar arithmetic as the
   numpy loops they replace (bit for bit).
@@ -209,46 +210,138 @@ def fix_rows(r: Array, w: Array, arc: NDArray[np.int64], n_arcs: int, ref: int, 
 
 
 @jit
-def screen_rows(q: Array, los: Array, b_t0: Array, z: Array, w: Array, arc: NDArray[np.int64], n_arcs: int, ref: int,
-                lam: float, drho0: Array, ints: NDArray[np.int64], res: Array, cost: Array, jac: Array) -> None:
-    """The screening cost of K draws ``q`` (K, 4) (:func:`.batch._screen`): ``A(q)`` as
-    :func:`.quaternion.dcm_body_eci`, ``e = A(q) los`` (M, 3), ``h = e . b_t0``, then
-    :func:`fix_rows` of ``z - h``; with ``jac`` (K, M, 3) (not (0, M, 3)) also ``b_t0 x e``.
-    Outputs as :func:`fix_rows`; ``ints`` and ``res`` may have one row (each draw's overwrites
-    the last) when only the costs are wanted."""
+def _screen_draw(q: Array, los: Array, b_t0: Array, z: Array, w: Array, arc: NDArray[np.int64], w_arc: Array,
+                 w_tot: float, w_sum: float, ref: int, lam: float, scratch: tuple[Array, Array, Array, Array, Array],
+                 order: NDArray[np.int64], ints: NDArray[np.int64], res: Array, jac: Array, want_jac: bool) -> tuple[float, float]:
+    """One draw ``q`` (4,) of :func:`screen_rows`: ``A(q)`` as :func:`.quaternion.dcm_body_eci`,
+    ``e = A(q) los``, ``r = z - e . b_t0`` into ``scratch[4]``, its integer fix into ``ints``,
+    ``res``; with ``want_jac`` the Jacobian ``b_t0 x e`` into ``jac`` (M, 3). Returns
+    ``(delta_rho0, cost)``."""
+    u, y, t1, t2, r = scratch
+    vx, vy, vz, qw = q[0], q[1], q[2], q[3]
+    d = qw * qw - ((vx * vx + vy * vy) + vz * vz)
+    a00, a11, a22 = 2.0 * vx * vx + d, 2.0 * vy * vy + d, 2.0 * vz * vz + d
+    a01, a02 = 2.0 * vx * vy - 2.0 * qw * -vz, 2.0 * vx * vz - 2.0 * qw * vy
+    a10, a12 = 2.0 * vy * vx - 2.0 * qw * vz, 2.0 * vy * vz - 2.0 * qw * -vx
+    a20, a21 = 2.0 * vz * vx - 2.0 * qw * -vy, 2.0 * vz * vy - 2.0 * qw * vx
+    for i in range(z.size):
+        ex = los[i, 0] * a00 + los[i, 1] * a01 + los[i, 2] * a02
+        ey = los[i, 0] * a10 + los[i, 1] * a11 + los[i, 2] * a12
+        ez = los[i, 0] * a20 + los[i, 1] * a21 + los[i, 2] * a22
+        r[i] = z[i] - ((ex * b_t0[i, 0] + ey * b_t0[i, 1]) + ez * b_t0[i, 2])
+        if want_jac:
+            jac[i, 0] = b_t0[i, 1] * ez - b_t0[i, 2] * ey
+            jac[i, 1] = b_t0[i, 2] * ex - b_t0[i, 0] * ez
+            jac[i, 2] = b_t0[i, 0] * ey - b_t0[i, 1] * ex
+    return _fix_row(r, w, arc, w_arc, w_tot, w_sum, ref, lam, u, y, t1, t2, order, ints, res)
+
+
+@jit
+def _screen_setup(w: Array, arc: NDArray[np.int64], n_arcs: int, m: int) -> tuple[
+        Array, float, float, tuple[Array, Array, Array, Array, Array], NDArray[np.int64]]:
+    """The arcs' weights, their sum, the weights' sum and the scratch of :func:`_screen_draw`."""
     w_arc = _arc_weights(w, arc, n_arcs)
-    w_tot = pairwise_sum(w_arc, 0, n_arcs)
-    w_sum = pairwise_sum(w, 0, w.size)
-    u, y, t1, t2 = np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs)
-    order = np.empty(2 * n_arcs + 1, dtype=np.int64)
-    m = z.size
-    r = np.empty(m)
-    a = np.empty((3, 3))
-    want_jac = jac.shape[0] > 0
-    keep_rows = res.shape[0] == q.shape[0]
+    scratch = (np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs), np.empty(m))
+    return (w_arc, pairwise_sum(w_arc, 0, n_arcs), pairwise_sum(w, 0, w.size), scratch,
+            np.empty(2 * n_arcs + 1, dtype=np.int64))
+
+
+@jit
+def screen_costs(q: Array, los: Array, b_t0: Array, z: Array, w: Array, arc: NDArray[np.int64], n_arcs: int, ref: int,
+                 lam: float, cost: Array) -> None:
+    """The screening cost J of K draws ``q`` (K, 4) (:func:`.batch._screen`): the integer fix
+    (:func:`fix_rows`) of ``z - h`` at ``h = (A(q) los) . b_t0``, into ``cost`` (K,)."""
+    w_arc, w_tot, w_sum, scratch, order = _screen_setup(w, arc, n_arcs, z.size)
+    ints, res, jac = np.empty(n_arcs, dtype=np.int64), np.empty(z.size), np.empty((0, 3))
     for k in range(q.shape[0]):
-        vx, vy, vz, qw = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
-        d = qw * qw - ((vx * vx + vy * vy) + vz * vz)
-        a[0, 0] = 2.0 * vx * vx + d
-        a[1, 1] = 2.0 * vy * vy + d
-        a[2, 2] = 2.0 * vz * vz + d
-        a[0, 1] = 2.0 * vx * vy - 2.0 * qw * -vz
-        a[0, 2] = 2.0 * vx * vz - 2.0 * qw * vy
-        a[1, 0] = 2.0 * vy * vx - 2.0 * qw * vz
-        a[1, 2] = 2.0 * vy * vz - 2.0 * qw * -vx
-        a[2, 0] = 2.0 * vz * vx - 2.0 * qw * -vy
-        a[2, 1] = 2.0 * vz * vy - 2.0 * qw * vx
-        for i in range(m):
-            ex = los[i, 0] * a[0, 0] + los[i, 1] * a[0, 1] + los[i, 2] * a[0, 2]
-            ey = los[i, 0] * a[1, 0] + los[i, 1] * a[1, 1] + los[i, 2] * a[1, 2]
-            ez = los[i, 0] * a[2, 0] + los[i, 1] * a[2, 1] + los[i, 2] * a[2, 2]
-            r[i] = z[i] - ((ex * b_t0[i, 0] + ey * b_t0[i, 1]) + ez * b_t0[i, 2])
-            if want_jac:
-                jac[k, i, 0] = b_t0[i, 1] * ez - b_t0[i, 2] * ey
-                jac[k, i, 1] = b_t0[i, 2] * ex - b_t0[i, 0] * ez
-                jac[k, i, 2] = b_t0[i, 0] * ey - b_t0[i, 1] * ex
-        row = k if keep_rows else 0
-        drho0[k], cost[k] = _fix_row(r, w, arc, w_arc, w_tot, w_sum, ref, lam, u, y, t1, t2, order, ints[row], res[row])
+        cost[k] = _screen_draw(q[k], los, b_t0, z, w, arc, w_arc, w_tot, w_sum, ref, lam, scratch, order, ints, res, jac,
+                               False)[1]
+
+
+@jit
+def _solve3(n: Array, g: Array, x: Array) -> None:
+    """``x = n^-1 g`` for a 3 x 3 ``n`` (destroyed; ``g`` too): Gaussian elimination with
+    partial pivoting (LAPACK ``gesv``'s pivots, its rounding to ~1e-16)."""
+    for c in range(3):
+        p = c
+        for r in range(c + 1, 3):
+            if abs(n[r, c]) > abs(n[p, c]):
+                p = r
+        if p != c:
+            for j in range(3):
+                n[c, j], n[p, j] = n[p, j], n[c, j]
+            g[c], g[p] = g[p], g[c]
+        for r in range(c + 1, 3):
+            f = n[r, c] / n[c, c]
+            for j in range(c + 1, 3):
+                n[r, j] -= f * n[c, j]
+            g[r] -= f * g[c]
+    for c in range(2, -1, -1):
+        acc = g[c]
+        for j in range(c + 1, 3):
+            acc -= n[c, j] * x[j]
+        x[c] = acc / n[c, c]
+
+
+@jit
+def screen_refine(q: Array, los: Array, b_t0: Array, z: Array, w: Array, arc: NDArray[np.int64], n_arcs: int, ref: int,
+                  lam: float, steps: int, max_step_rad: float, cost: Array) -> None:
+    """``steps`` Gauss-Newton steps in q0 alone of each draw ``q`` (K, 4) (in place) from its
+    cost J (:func:`.batch._screen`): the normal equations of the Jacobian ``b_t0 x A(q) los``
+    with delta_rho0 eliminated (integers held), ``N += 1e-9 tr(N) I``, the step limited to
+    ``max_step_rad``, ``q <- q (x) exp(step / 2)`` kept only where J drops; ``cost`` (K,) gets
+    each draw's final J."""
+    m = z.size
+    w_arc, w_tot, w_sum, scratch, order = _screen_setup(w, arc, n_arcs, m)
+    ints, res, jac = np.empty(n_arcs, dtype=np.int64), np.empty(m), np.empty((m, 3))
+    ints_t, res_t, jac_t = np.empty(n_arcs, dtype=np.int64), np.empty(m), np.empty((m, 3))
+    n, g, x, s, q_t = np.empty((3, 3)), np.empty(3), np.empty(3), np.empty(3), np.empty(4)
+    for k in range(q.shape[0]):
+        c_k = _screen_draw(q[k], los, b_t0, z, w, arc, w_arc, w_tot, w_sum, ref, lam, scratch, order, ints, res, jac,
+                           True)[1]
+        for _ in range(steps):
+            for i in range(3):
+                s[i] = 0.0
+                g[i] = 0.0
+                for j in range(3):
+                    n[i, j] = 0.0
+            for mi in range(m):
+                for i in range(3):
+                    jw = jac[mi, i] * w[mi]
+                    s[i] += jw
+                    g[i] += jw * res[mi]
+                    for j in range(3):
+                        n[i, j] += jw * jac[mi, j]
+            for i in range(3):
+                for j in range(3):
+                    n[i, j] -= s[i] * s[j] / w_sum
+            ridge = 1e-9 * (n[0, 0] + n[1, 1] + n[2, 2])
+            for i in range(3):
+                n[i, i] += ridge
+            _solve3(n, g, x)
+            norm = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+            scale = min(1.0, max_step_rad / max(norm, 1e-300))
+            for i in range(3):
+                x[i] *= scale
+            angle = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])  # the rotation vector's exp (from_rotation_vector)
+            half = 0.5 * angle
+            sc = math.sin(half) / angle if angle > 1e-12 else 0.5
+            dx, dy, dz, dw = sc * x[0], sc * x[1], sc * x[2], math.cos(half)
+            px, py, pz, pw = q[k, 0], q[k, 1], q[k, 2], q[k, 3]  # q (x) dq (quaternion.multiply)
+            q_t[0] = pw * dx + dw * px + (py * dz - pz * dy)
+            q_t[1] = pw * dy + dw * py + (pz * dx - px * dz)
+            q_t[2] = pw * dz + dw * pz + (px * dy - py * dx)
+            q_t[3] = pw * dw - (px * dx + py * dy + pz * dz)
+            c_t = _screen_draw(q_t, los, b_t0, z, w, arc, w_arc, w_tot, w_sum, ref, lam, scratch, order, ints_t, res_t,
+                               jac_t, True)[1]
+            if c_t < c_k:  # kept: the new point, its residuals and Jacobian
+                c_k = c_t
+                for i in range(4):
+                    q[k, i] = q_t[i]
+                ints, ints_t = ints_t, ints
+                res, res_t = res_t, res
+                jac, jac_t = jac_t, jac
+        cost[k] = c_k
 
 
 @jit
