@@ -20,6 +20,19 @@ def test_rotation_matrix_is_scipys_body_to_parent_matrix(rng: np.random.Generato
     assert np.allclose(quat.dcm_body_eci(q), np.swapaxes(Rotation.from_quat(q).as_matrix(), 1, 2), atol=1e-14)
 
 
+def test_attitude_matrix_per_element_equals_the_vectorised_form_of_before(rng: np.random.Generator) -> None:
+    """Issue 14: ``dcm_body_eci`` written out per element gives a520820's vectorised
+    ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]`` (kept here) bit for bit, unit or not."""
+    for q in (quat.random_uniform(rng, (8 * 132)).reshape(8, 132, 4), 3.0 * rng.standard_normal((5, 4)),
+              np.array([0.0, -0.0, 0.6, -0.8])):
+        v, w = q[..., :3], q[..., 3]
+        before = (2.0 * v[..., :, None]) * v[..., None, :]
+        np.einsum("...ii->...i", before)[...] += (w**2 - np.sum(v * v, axis=-1))[..., None]
+        before -= (2.0 * w)[..., None, None] * quat.cross_matrix(v)
+        got = quat.dcm_body_eci(q)
+        assert np.array_equal(got, before) and np.array_equal(np.signbit(got), np.signbit(before))
+
+
 def test_multiply_composes_like_scipy(rng: np.random.Generator) -> None:
     p, q = quat.random_uniform(rng, 20), quat.random_uniform(rng, 20)
     expected = (Rotation.from_quat(p) * Rotation.from_quat(q)).as_quat()

@@ -87,13 +87,23 @@ def from_rotation_matrix(r: Array) -> Array:
 
 def dcm_body_eci(q: Array) -> Array:
     """The paper's attitude matrix ``A(q)``: maps eci coordinates into body (Eq. 9),
-    ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]``, its diagonal and off-diagonal terms added in place."""
+    ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]``, written out per element (on the hot paths' small
+    stacks numpy's per-call cost, not the arithmetic, was the whole cost): element ``(i, j)`` is
+    ``(2 v_i) v_j``, plus ``w^2 - |v|^2`` on the diagonal, minus ``(2 w) [v x]_ij`` off it."""
     q = np.asarray(q, dtype=float)
-    v, w = q[..., :3], q[..., 3]
-    out: Array = (2.0 * v[..., :, None]) * v[..., None, :]
-    diag = np.einsum("...ii->...i", out)
-    diag += (w**2 - np.sum(v * v, axis=-1))[..., None]
-    out -= (2.0 * w)[..., None, None] * cross_matrix(v)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    x2, y2, z2, w2 = 2.0 * x, 2.0 * y, 2.0 * z, 2.0 * w
+    d = w * w - ((x * x + y * y) + z * z)
+    out = np.empty((*q.shape[:-1], 3, 3))
+    out[..., 0, 0] = x2 * x + d
+    out[..., 0, 1] = x2 * y - w2 * -z
+    out[..., 0, 2] = x2 * z - w2 * y
+    out[..., 1, 0] = y2 * x - w2 * z
+    out[..., 1, 1] = y2 * y + d
+    out[..., 1, 2] = y2 * z - w2 * -x
+    out[..., 2, 0] = z2 * x - w2 * -y
+    out[..., 2, 1] = z2 * y - w2 * x
+    out[..., 2, 2] = z2 * z + d
     return out
 
 
