@@ -44,6 +44,7 @@ times of either sign; the dynamics propagate both ways, :func:`.dynamics.propaga
 """
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -227,6 +228,14 @@ class _Problem:
         self.reference_arc = int(np.argmax(arc_w))
         t = settings.spin_period_s
         self.damping = np.array([0.25, 0.25, 0.25, t * t, t * t, t * t])
+
+    def variant(self, data: BatchData | None = None, settings: EstimatorSettings | None = None) -> _Problem:
+        """This problem with ``data`` of the same times, sigmas and arcs (other baselines) or
+        ``settings`` of the same spin period (another inertia): its nodes, weights and
+        reference arc are kept, not recomputed (the consider terms' variants)."""
+        out = copy.copy(self)
+        out.data, out.settings = data or self.data, settings or self.settings
+        return out
 
     def propagate(self, omega0: Array) -> dynamics.Propagation:
         return dynamics.propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, self.settings.max_step_s)
@@ -426,11 +435,10 @@ def _consider_shifts(prob: _Problem, prop: dynamics.Propagation, q0: Array, w0: 
     base = raw(fix)
     shifts: list[Array] = []
     for j_k in inertia_perturbations(st.inertia_kg_m2, st.inertia_sigma_fraction, st.principal_axis_sigma_rad):
-        prob_k = _Problem(d, replace(st, inertia_kg_m2=j_k), prob.extra)
-        shifts.append(raw(fixed(prob_k)) - base)
+        shifts.append(raw(fixed(prob.variant(settings=replace(st, inertia_kg_m2=j_k)))) - base)
     for k in range(3) if st.baseline_sigma_m > 0.0 else ():
-        prob_k = _Problem(replace(d, baseline_body_m=d.baseline_body_m + st.baseline_sigma_m * np.eye(3)[k]), st, prob.extra)
-        shifts.append(raw(fixed(prob_k)) - base)
+        data_k = replace(d, baseline_body_m=d.baseline_body_m + st.baseline_sigma_m * np.eye(3)[k])
+        shifts.append(raw(fixed(prob.variant(data=data_k))) - base)
     if st.extra_consider is not None and prob.extra:
         from spin_att_nodes.attitude.mag_hci import model_variants
 
