@@ -28,7 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
-jit = numba.njit(cache=True, nogil=True)
+jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+"""Division by zero gives inf / nan as in numpy (not Python's ZeroDivisionError), and no checks."""
 
 PAIRWISE_BLOCK = 128
 """numpy's ``PW_BLOCKSIZE``: rows up to this length are summed with 8 accumulators."""
