@@ -10,7 +10,7 @@ import pytest
 
 from conftest import SMALL_BAG
 from pipelined_stages import BurstCounter
-from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.io.bag import BagReader, BagWriter
 from spin_att_nodes.pipeline.frames import FramesStage
 from spin_att_nodes.pipeline.pipelined import PipelineError
 from spin_att_nodes.pipeline.process import ProcessAborted, run_process
@@ -54,6 +54,27 @@ def test_a_stage_error_in_the_worker_costs_the_message_and_one_cause_as_in_one_p
     assert dropped == 1 and "burst_counter: /rf/bursts: message dropped: ValueError: burst 3 is bad" in lines
     assert counts["/burst_counter/count"] == counts["/rf/bursts"] - 1
     assert any(c.startswith(f"{counts['/rf/bursts'] - 1} x burst 1 seen") for c in causes)
+
+
+def test_an_input_message_that_does_not_decode_stops_the_run_where_the_sequential_run_stops(tmp_path: Path) -> None:
+    """The worker alone deserializes the messages only it takes; one that does not decode there
+    ends the run at that message, with the sequential run's error, output and counts."""
+    bad = tmp_path / "bad"
+    with BagReader(SMALL_BAG) as reader, BagWriter(bad) as writer:
+        bursts = 0
+        for topic, typename, t_ns, raw in reader.raw_messages():
+            if topic == "/rf/bursts":
+                bursts += 1
+                raw = raw[:100] if bursts == 3 else raw
+            writer.write_raw(topic, typename, raw, t_ns)
+    runs = {}
+    for name, worker in (("one", ()), ("two", ("burst_counter",))):
+        with pytest.raises(ProcessAborted) as info:
+            run_process(bad, tmp_path / name, [BurstCounter(bad=0), FramesStage()], worker=worker)
+        runs[name] = (info.value.result.aborted, info.value.result.counts, _raw(tmp_path / name))
+    assert runs["two"] == runs["one"]
+    assert "SerdeError: spin_att_msgs/msg/RfBurst: cannot deserialize" in runs["one"][0]
+    assert runs["one"][1]["/rf/bursts"] == 3 and runs["one"][1]["/burst_counter/count"] == 2
 
 
 def test_a_dead_worker_is_one_clear_error_and_the_output_is_finalized(tmp_path: Path) -> None:

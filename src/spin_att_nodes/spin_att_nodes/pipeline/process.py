@@ -274,19 +274,19 @@ def run_process(
             else:
                 items = pipelined_messages(reader.raw_messages(), pipe, lambda topic: topic not in produced)
             for item, events in items:
-                if item.error is not None:
-                    raise item.error
                 if not result.startup_s:
                     result.startup_s = seconds_since_process_start()
                 if not (drop_raw and item.topic == RAW_TOPIC):
                     writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
+                if item.error is not None:  # copied, then the run stops, as where it is deserialized here
+                    raise item.error
                 if item.to_worker:  # the worker says which stages here take it, and when
                     replay(events, item)
                     consumers = []
                 else:
                     consumers = [i for i, s in enumerate(chain.stages) if item.topic in s.input_topics]
                 if consumers:
-                    msg = item.msg if item.msg is not None else deserialize(item.raw, item.typename)
+                    msg = item.message()
                     for i in consumers:
                         chain.feed(i, item.topic, msg, item.t_ns)
                 last_ns = item.t_ns
@@ -299,7 +299,8 @@ def run_process(
                             f"{describe_missing(reader.missing)}")
             if pipe is not None:  # the worker finishes its stages and says when to finish each one here
                 pipe.send_finish()
-                replay(pipe.reply(), None)
+                for events in pipe.finish_replies():
+                    replay(events, None)
             else:
                 for i in range(len(chain.stages)):
                     chain.finish(i)
@@ -347,7 +348,7 @@ class _Replay:
                 outs.append(out)
             elif kind == "feed":
                 _, j, k = event
-                fed = Output(item.topic, item.typename, item.msg, item.t_ns) if k is None and item else outs[k]
+                fed = Output(item.topic, item.typename, item.message(), item.t_ns) if k is None and item else outs[k]
                 self.chain.feed(j, fed.topic, fed.msg, fed.log_time_ns)
             elif kind == "finish":
                 self.chain.finish(event[1])
