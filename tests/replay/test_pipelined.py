@@ -30,6 +30,8 @@ def test_stages_in_a_worker_process_write_the_sequential_bag(processed_small: Pa
     assert result.worker == list(worker) and result.complete and result.dropped == 0
     assert result.stage_cpu_s["tracker"] > 0.0 and result.stage_cpu_s["attitude"] > 0.0
     assert result.stage_cpu_s["mag_hci"] > 0.0
+    assert result.worker_cpu_s >= sum(t for name, t in result.stage_cpu_s.items() if name in worker)
+    assert result.cpu_s >= sum(t for name, t in result.stage_cpu_s.items() if name not in worker)
     fast, sequential = _raw(tmp_path / "pipelined"), _raw(processed_small)
     assert len(fast) == len(sequential) > 5000
     assert fast == sequential

@@ -56,7 +56,8 @@ Event = tuple[Any, ...]
 """``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", j, k)``: feed
 stage j here with the k-th output of this reply (k None: the input message); ``("finish", j)``:
 finish stage j here; ``("warn", line)``: a warning line; ``("drop",)``: an input message a
-stage dropped; ``("times", wall_s, cpu_s)``: the worker's stage times (end of stream); ``("error",
+stage dropped; ``("times", wall_s, cpu_s, process_cpu_s)``: the worker's stage times and
+its own CPU time (end of stream); ``("error",
 exc)``: the input message did not deserialize (the only event of its reply); ``("more",)``: the
 last event of a part of the end-of-stream reply (:data:`MORE`)."""
 
@@ -199,7 +200,7 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
                     replies.put([[*log.take(), MORE]])
                 chain.finish(i)
             log.events.append(("times", {k: v for k, v in times.wall_s.items() if k in own},
-                               {k: v for k, v in times.cpu_s.items() if k in own}))
+                               {k: v for k, v in times.cpu_s.items() if k in own}, time.process_time()))
             replies.put([log.take()])
 
 

@@ -86,6 +86,11 @@ class ProcessResult:
     """Stage name -> CPU seconds of the same calls (its thread's)."""
     worker: list[str] = field(default_factory=list)
     """Stages that ran in a worker process (:mod:`.pipelined`; empty: all in one process)."""
+    cpu_s: float = 0.0
+    """CPU seconds of this process (all its threads, start-up included) at the end of the run."""
+    worker_cpu_s: float = 0.0
+    """CPU seconds of the worker process (0 without one): with :attr:`cpu_s` and the stage
+    times, how the work falls on the two processes."""
     startup_s: float = 0.0
     """Wall seconds from this process's start (interpreter launch, imports, stage construction,
     bag opening, the worker's start) to the first input message read: the start-up of
@@ -320,6 +325,7 @@ def run_process(
         result.stage_cpu_s = {s.name: replay.times.cpu_s.get(s.name, chain.times.cpu_s.get(s.name, 0.0))
                               for s in stages}
         result.wall_s = time.perf_counter() - wall0
+        result.cpu_s = time.process_time()
         writer.set_custom_data(RUN_INFO_KEY, json.dumps(result.run_info(), sort_keys=True))
     if failure is not None:
         raise ProcessAborted(out_bag, result, failure) from failure
@@ -359,3 +365,4 @@ class _Replay:
             elif kind == "times":
                 self.times.wall_s.update(event[1])
                 self.times.cpu_s.update(event[2])
+                self.result.worker_cpu_s = event[3]
