@@ -14,7 +14,9 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
   the intervals, every track's step one stacked LAPACK QR (:func:`srif_step_lapack`), and the RTS
   smoother the same (:func:`rts_smooth_lapack`), before the numba kernels of ``gnss/kernels.py``;
 * :func:`code_replica_repeat`: the code replica by ``np.repeat`` over the chip runs (before the
-  kernel that writes it chip by chip).
+  kernel that writes it chip by chip);
+* :func:`correlator_bank_per_offset`: the correlator bank with one strided replica view and one
+  complex assembly per code offset (before the slices of one view into one float32 array).
 """
 from __future__ import annotations
 
@@ -362,3 +364,38 @@ def filter_smooth_loop(lma: LmaResult, valid: NDArray[np.bool_], edges: NDArray[
             later = np.arange(k + 1, k_max)
             edges[np.ix_(flip, later)] = ((later - k) % period == 0)[None, :]
     return rts_smooth_lapack(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits
+
+
+def correlator_bank_per_offset(
+    z: NDArray[np.complex64], noise_var: float, code: NDArray[np.int8], sample_rate_hz: float, doppler_hz: float,
+    code_phase0_chips: float, first_sample: int, n_intervals: int, samples_per_interval: int, subblocks: int,
+    offset_samples: Array,
+) -> NDArray[np.complex128]:
+    """``correlators.correlator_bank``'s sums as they were (main a520820), without the geometry."""
+    from spin_att_nodes.gnss import correlators
+
+    lp = samples_per_interval // subblocks
+    used = lp * subblocks
+    k_n = int(n_intervals)
+    offs_f = np.asarray(offset_samples, dtype=float)
+    frac = float(offs_f.min() - np.floor(offs_f.min()))
+    offs = np.round(offs_f - frac).astype(np.int64)
+    o_lo, o_hi = int(offs.min()), int(offs.max())
+    last = first_sample + samples_per_interval * (k_n - 1) + used
+    starts = first_sample + samples_per_interval * np.arange(k_n)
+    block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
+    in_rot = correlators._ramp(doppler_hz / sample_rate_hz, used)
+    z_iv = correlators._strided_view(np.ascontiguousarray(z), first_sample, (k_n, used), (samples_per_interval, 1))
+    x = z_iv * in_rot[None, :]
+    x *= block_rot[:, None]
+    rate = correlators.code_rate_chips_s(doppler_hz)
+    rep = correlators.code_replica(code, code_phase0_chips + frac * rate / sample_rate_hz, rate, sample_rate_hz,
+                                   first_sample + o_lo, last + o_hi)
+    xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
+    out = np.empty((k_n, subblocks, offs.size), dtype=np.complex128)
+    for m, o in enumerate(offs):
+        sl = correlators._strided_view(rep, int(o - o_lo), (k_n, subblocks, 1, lp), (samples_per_interval, lp, 0, 1))
+        acc = np.matmul(sl, xr)[..., 0, :]
+        out[..., m] = acc[..., 0] + 1j * acc[..., 1]
+    out /= np.sqrt(noise_var * used)
+    return out

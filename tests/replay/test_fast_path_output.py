@@ -181,6 +181,32 @@ def test_compiled_code_replica_equals_the_repeat_it_replaced_bit_for_bit() -> No
                               old_paths.code_replica_repeat(codes[prn], phase, rate, 5.714e6, lo, hi))
 
 
+def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit() -> None:
+    """The bank's replica slices into one float32 array give the old per-offset sums exactly
+    (the same np.matmul calls), for odd and even tap counts, half-sample offsets, one interval."""
+    from spin_att_nodes.gnss.codes import ca_code_table
+
+    codes = ca_code_table()
+    rng = np.random.default_rng(14)
+    fs, spi = 5.714e6, 5714
+    z = (rng.normal(size=50000) + 1j * rng.normal(size=50000)).astype(np.complex64) * 3
+    for i, offs in enumerate(([-3.0, -1.0, 1.0, 3.0], [-1.5, -0.5, 0.5, 1.5], [-2.0, 0.0, 2.0], [-4.0, -2.0, 0.0, 2.0, 4.0])):
+        args = (z, 1.7, codes[1 + i], fs, float(rng.uniform(-5e3, 5e3)), float(rng.uniform(0, 1023)), 7 + i,
+                1 + 2 * i, spi, (4, 3, 1, 4)[i], np.array(offs))
+        assert np.array_equal(correlators.correlator_bank(*args)[0], old_paths.correlator_bank_per_offset(*args))
+
+
+def test_compiled_block_power_equals_the_numpy_sum_it_replaced_bit_for_bit() -> None:
+    """The acquisition's ``sum_b |corr|^2`` (kernels.block_power) against the numpy expression it
+    replaced, on one block, many blocks, one bin and values of very different sizes."""
+    rng = np.random.default_rng(14)
+    for shape in ((9, 20, 2048), (3, 7, 2048), (1, 1, 2048), (17, 12, 64)):
+        corr = (rng.normal(size=shape) + 1j * rng.normal(size=shape)) * 10.0 ** rng.uniform(-3, 6, size=shape)
+        out = np.empty((shape[0], shape[2]))
+        kernels.block_power(corr, out)
+        assert np.array_equal(out, np.sum(corr.real**2 + corr.imag**2, axis=1))
+
+
 def test_compiled_filter_equals_the_lapack_loop_it_replaced() -> None:
     """The SRIF with the data-bit test and the RTS smoother (kernels) against the Python loop over
     stacked LAPACK QRs it replaced: same bit decisions, states and covariances to 1e-9, on

@@ -131,6 +131,8 @@ def acquire(
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
     import scipy.fft
 
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     grid = grid_samples(z, sample_rate_hz, n_ms)
     spectra = _wiped_spectra(grid, float(doppler_step_hz), n_sub)
     results = []
@@ -140,7 +142,8 @@ def acquire(
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
         code_conj = _code_spectrum_conj(prn)
         corr = scipy.fft.ifft(_shifted_products(spectra, bins[1:-1], n_sub, code_conj), axis=-1, overwrite_x=True)
-        inner = np.sum(corr.real**2 + corr.imag**2, axis=1)  # |corr|^2 summed over the blocks: (inner bins, 2048)
+        inner = np.empty((corr.shape[0], GRID_PER_MS))  # |corr|^2 summed over the blocks: (inner bins, 2048)
+        kernels.block_power(corr, inner)
         b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)
         peak = inner[b, c]
         d_c = float(_parabola(inner[b, (c - 1) % GRID_PER_MS], peak, inner[b, (c + 1) % GRID_PER_MS]))

@@ -75,7 +75,7 @@ def code_noise_variance(z: NDArray[np.complex64], sample_rate_hz: float) -> floa
     lp = max(1, round(NOISE_BLOCK_S * sample_rate_hz))
     n_blk = n // lp
     reps = _noise_replicas(n, float(sample_rate_hz))[:, : n_blk * lp].reshape(NOISE_CODES, n_blk, lp)
-    zr = np.ascontiguousarray(z[: n_blk * lp]).astype(np.complex64).view(np.float32).reshape(n_blk, lp, 2)
+    zr = np.ascontiguousarray(z[: n_blk * lp]).astype(np.complex64, copy=False).view(np.float32).reshape(n_blk, lp, 2)
     acc = np.matmul(np.swapaxes(reps, 0, 1), zr)  # (blocks, codes, 2)
     return float(np.mean(acc.astype(np.float64) ** 2) / lp)
 
@@ -266,11 +266,13 @@ def correlator_bank(
     rep = code_replica(code, code_phase0_chips + frac * rate / sample_rate_hz, rate, sample_rate_hz,
                        first_sample + o_lo, last + o_hi)
     xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
-    out = np.empty((k_n, subblocks, offs.size), dtype=np.complex128)
-    for m, o in enumerate(offs):
-        sl = _strided_view(rep, int(o - o_lo), (k_n, subblocks, 1, lp), (samples_per_interval, lp, 0, 1))
-        acc = np.matmul(sl, xr)[..., 0, :]
-        out[..., m] = acc[..., 0] + 1j * acc[..., 1]
+    # replica m = samples o_m - o_lo.. of every sub-block: slices of one view (float32 sums by
+    # np.matmul, i.e. OpenBLAS sgemv: kernels and tests rely on that order)
+    reps = _strided_view(rep, 0, (k_n, subblocks, 1, lp + o_hi - o_lo), (samples_per_interval, lp, 0, 1))
+    acc = np.empty((k_n, subblocks, offs.size, 2), dtype=np.float32)
+    for m, o in enumerate((offs - o_lo).tolist()):
+        np.matmul(reps[..., o : o + lp], xr, out=acc[:, :, m : m + 1, :])
+    out = (acc[..., 0] + 1j * acc[..., 1]).astype(np.complex128)
     out /= np.sqrt(noise_var * used)
     geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs_f, sample_rate_hz, doppler_hz)
     return out, geom

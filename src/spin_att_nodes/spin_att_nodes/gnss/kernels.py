@@ -326,3 +326,22 @@ def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: f
             out[n - n_lo] = value
             n += 1
         c += 1
+
+
+@jit
+def block_power(corr: NDArray[np.complex128], out: FloatArray) -> None:
+    """``out[f, c] = sum_b |corr[f, b, c]|^2`` (F, B, C) -> (F, C), the blocks added in order as
+    ``np.sum(corr.real**2 + corr.imag**2, axis=1)`` adds them (the same float64 operations, bit for
+    bit), without its three temporaries of the whole grid."""
+    n_f, n_b, n_c = corr.shape
+    for f in range(n_f):
+        o = out[f]
+        first = corr[f, 0]
+        for c in range(n_c):
+            v = first[c]
+            o[c] = v.real * v.real + v.imag * v.imag
+        for b in range(1, n_b):
+            row = corr[f, b]
+            for c in range(n_c):
+                v = row[c]
+                o[c] += v.real * v.real + v.imag * v.imag
