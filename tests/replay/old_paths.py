@@ -16,7 +16,9 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
 * :func:`code_replica_repeat`: the code replica by ``np.repeat`` over the chip runs (before the
   kernel that writes it chip by chip);
 * :func:`correlator_bank_per_offset`: the correlator bank with one strided replica view and one
-  complex assembly per code offset (before the slices of one view into one float32 array).
+  complex assembly per code offset (before the slices of one view into one float32 array);
+* :func:`shifted_products_sliced`: the acquisition's Doppler-shifted spectrum products as two
+  numpy multiplies per bin (before the compiled kernel).
 """
 from __future__ import annotations
 
@@ -398,4 +400,17 @@ def correlator_bank_per_offset(
         acc = np.matmul(sl, xr)[..., 0, :]
         out[..., m] = acc[..., 0] + 1j * acc[..., 1]
     out /= np.sqrt(noise_var * used)
+    return out
+
+
+def shifted_products_sliced(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
+                            code_conj: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """``acquisition._shifted_products`` as it was: two slices per bin, numpy's complex multiply."""
+    n = acquisition.GRID_PER_MS
+    out = np.empty((bins.size, *spectra.shape[1:]), dtype=np.complex128)
+    for b, f in enumerate(bins):
+        sub = int(f) % n_sub
+        k = ((int(f) - sub) // n_sub) % n
+        np.multiply(spectra[sub, :, k:], code_conj[: n - k], out=out[b, :, : n - k])
+        np.multiply(spectra[sub, :, :k], code_conj[n - k :], out=out[b, :, n - k :])
     return out

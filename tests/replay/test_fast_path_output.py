@@ -166,19 +166,22 @@ def test_householder_kernel_gives_lapacks_r_signs_included() -> None:
 
 
 def test_compiled_code_replica_equals_the_repeat_it_replaced_bit_for_bit() -> None:
-    """Chip boundaries by the same float64 operations: whole-chip phases, negative starts, every PRN."""
+    """Chip boundaries by the same float64 operations: whole-chip phases, negative starts, every PRN,
+    sample rates from 1.1 to 16.4 MHz (the fixed-width chip writes: 2 to 18 samples), replicas
+    shorter than one chip."""
     from spin_att_nodes.gnss.codes import ca_code_table
 
     codes = ca_code_table()
     rng = np.random.default_rng(14)
-    for i in range(300):
+    for i in range(600):
         phase = float(rng.uniform(-2.0, 1030.0)) if i % 3 else float(rng.integers(0, 1023))
         rate = 1.023e6 + float(rng.uniform(-5.0, 5.0))
+        fs = (5.714e6, 2.046e6, 16.368e6, 1.1e6, 4.0e6)[i % 5]
         lo = int(rng.integers(-10, 100))
-        hi = lo + int(rng.integers(1, 20000))
+        hi = lo + (int(rng.integers(1, 20000)) if i % 7 else int(rng.integers(1, 4)))
         prn = 1 + i % 32
-        assert np.array_equal(correlators.code_replica(codes[prn], phase, rate, 5.714e6, lo, hi),
-                              old_paths.code_replica_repeat(codes[prn], phase, rate, 5.714e6, lo, hi))
+        assert np.array_equal(correlators.code_replica(codes[prn], phase, rate, fs, lo, hi),
+                              old_paths.code_replica_repeat(codes[prn], phase, rate, fs, lo, hi))
 
 
 def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit() -> None:
@@ -205,6 +208,20 @@ def test_compiled_block_power_equals_the_numpy_sum_it_replaced_bit_for_bit() -> 
         out = np.empty((shape[0], shape[2]))
         kernels.block_power(corr, out)
         assert np.array_equal(out, np.sum(corr.real**2 + corr.imag**2, axis=1))
+
+
+def test_compiled_shifted_products_equal_numpys_multiply_bit_for_bit() -> None:
+    """kernels.shifted_products forms each complex product as numpy's SIMD multiply does (fused
+    multiply-adds, on FMA hardware: x86-64 with AVX2, as numpy's dispatch picks it): every bin of
+    negative, zero and wrapped shifts, one block and many, against the numpy slices it replaced."""
+    rng = np.random.default_rng(14)
+    n = acquisition.GRID_PER_MS
+    for n_sub, n_blk, bins in ((4, 20, np.arange(-30, -21)), (1, 1, np.array([0, 1, -1, 2047, 2048, 5000])),
+                               (8, 3, np.arange(-9000, 9000, 997))):
+        spectra = (rng.normal(size=(n_sub, n_blk, n)) + 1j * rng.normal(size=(n_sub, n_blk, n))) * 1e4
+        code_conj = np.conj(np.fft.fft(rng.choice([-1.0, 1.0], n)))
+        assert np.array_equal(acquisition._shifted_products(spectra, bins, n_sub, code_conj),
+                              old_paths.shifted_products_sliced(spectra, bins, n_sub, code_conj))
 
 
 def test_compiled_filter_equals_the_lapack_loop_it_replaced() -> None:

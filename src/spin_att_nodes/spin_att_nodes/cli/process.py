@@ -21,11 +21,9 @@ HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci),
 EXIT_NO_ATTITUDE = 3
 """Exit status of a run that went through but produced no attitude at all (no converged batch)."""
 ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch", "/attitude/smoothed/solution")
-WORKER_STAGES = ("tracker", "mag_hci")
+WORKER_STAGES = ("tracker",)
 """Stages run in a worker process by default (``pipeline/pipelined.py``), the rest here: the
-tracker and the mag/HCI batch (which takes only sensor topics) against diff_phase, the GPS
-attitude, the smoother, frames and the bag's reading and writing, which all stay here: on the
-default flight the two processes then take about the same CPU time."""
+tracker took about as much CPU as the other stages together on the default flight."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

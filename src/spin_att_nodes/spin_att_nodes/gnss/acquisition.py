@@ -81,14 +81,12 @@ def _wiped_spectra(grid: NDArray[np.complex64], doppler_step_hz: float, n_sub: i
 def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
                       code_conj: NDArray[np.complex128]) -> NDArray[np.complex128]:
     """``X_f[i] C*[i]`` (bins, B, 2048) for each Doppler bin ``f``: a Doppler of +khz kHz is a
-    shift of its sub-kHz spectrum by +khz bins, ``X_f[i] = X_sub[i + khz]``, taken as two slices
-    (no gather of the whole grid)."""
+    shift of its sub-kHz spectrum by +khz bins, ``X_f[i] = X_sub[i + khz]`` (compiled,
+    :func:`kernels.shifted_products`: no gather of the whole grid, one pass)."""
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     out = np.empty((bins.size, *spectra.shape[1:]), dtype=np.complex128)
-    for b, f in enumerate(bins):
-        sub = int(f) % n_sub
-        k = ((int(f) - sub) // n_sub) % GRID_PER_MS
-        np.multiply(spectra[sub, :, k:], code_conj[: GRID_PER_MS - k], out=out[b, :, : GRID_PER_MS - k])
-        np.multiply(spectra[sub, :, :k], code_conj[GRID_PER_MS - k :], out=out[b, :, GRID_PER_MS - k :])
+    kernels.shifted_products(spectra, np.ascontiguousarray(bins, dtype=np.int64), n_sub, code_conj, out)
     return out
 
 

@@ -13,9 +13,11 @@ does not pay for it. Scalar loops only: array expressions multiply numba's compi
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -315,17 +317,47 @@ def rts_backward(f: FloatArray, f_inv: FloatArray, rt_vv: FloatArray, rt_vx: Flo
 def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: float, n_lo: int, n_hi: int,
                  out: NDArray[np.float32]) -> None:
     """:func:`correlators.code_replica` (see there) into ``out`` (n_hi - n_lo,), chip by chip: chip
-    ``j`` starts at sample ``ceil((j - tau_0) / step - 1e-9)``."""
-    c = math.floor(code_phase0_chips + step_chips * n_lo)
+    ``c`` runs from the end of the one before to sample ``ceil((c + 1 - tau_0) / step - 1e-9)``
+    (none if that is not later), the last one to ``n_hi``.
+
+    The chip ends are computed first (a loop without branches, vector divisions), then each chip
+    writes a fixed ``width`` samples (its own, then some of the next chips', which overwrite
+    them): the chip lengths alternate (5 or 6 samples at 5.714 MHz), and a loop of that length
+    mispredicted its exit once per chip.
+    """
+    c_lo = math.floor(code_phase0_chips + step_chips * n_lo)
     c_hi = math.floor(code_phase0_chips + step_chips * (n_hi - 1))
+    n_chips = c_hi - c_lo + 1
+    ends = np.empty(n_chips, np.int64)
+    for j in range(n_chips - 1):
+        ends[j] = math.ceil((float(c_lo + j + 1) - code_phase0_chips) / step_chips - 1e-9)
+    ends[n_chips - 1] = n_hi
+    width = math.ceil(1.0 / step_chips) + 2
+    idx = c_lo % code.size
     n = n_lo
-    while c <= c_hi:
-        end = n_hi if c == c_hi else math.ceil((float(c + 1) - code_phase0_chips) / step_chips - 1e-9)
-        value = np.float32(code[c % code.size])
-        while n < end:
-            out[n - n_lo] = value
-            n += 1
-        c += 1
+    for j in range(n_chips):
+        value = np.float32(code[idx])
+        end = ends[j]
+        if end - n > width or n + max(width, 8) > n_hi:  # a chip cut by n_lo (the first), or the last ones
+            for i in range(n, end):
+                out[i - n_lo] = value
+        elif width <= 8:  # one vector store
+            seg = out[n - n_lo:]  # constant indices: no negative-index wrap per store
+            seg[0] = value
+            seg[1] = value
+            seg[2] = value
+            seg[3] = value
+            seg[4] = value
+            seg[5] = value
+            seg[6] = value
+            seg[7] = value
+        else:
+            for i in range(width):
+                out[n - n_lo + i] = value
+        n = max(n, end)
+        idx += 1
+        if idx == code.size:
+            idx = 0
 
 
 @jit
@@ -345,3 +377,44 @@ def block_power(corr: NDArray[np.complex128], out: FloatArray) -> None:
             for c in range(n_c):
                 v = row[c]
                 o[c] += v.real * v.real + v.imag * v.imag
+
+
+def _fma_typing(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.fma(*args)
+
+    return a(a, b, c), codegen
+
+
+_fma: Any = intrinsic(_fma_typing)
+"""``_fma(a, b, c)`` in compiled code: ``a b + c`` rounded once (LLVM ``fma``: one instruction on
+FMA hardware)."""
+
+
+@jit
+def _cmul(a: complex, b: complex) -> complex:
+    """``a b`` as numpy's SIMD complex multiply forms it on FMA hardware (AVX2/AVX-512):
+    ``re = fma(ar, br, -(ai bi))``, ``im = fma(ar, bi, ai br)``."""
+    return complex(_fma(a.real, b.real, -(a.imag * b.imag)), _fma(a.real, b.imag, a.imag * b.real))
+
+
+@jit
+def shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
+                     code_conj: NDArray[np.complex128], out: NDArray[np.complex128]) -> None:
+    """:func:`acquisition._shifted_products` (see there) into ``out`` (bins, B, N): ``out[b, :, i] =
+    spectra[sub, :, (i + k) mod N] C*[i]`` with ``sub = f mod n_sub``, ``k = (f - sub) / n_sub mod N``,
+    each product as numpy's complex multiply forms it (:func:`_cmul`, bit for bit)."""
+    n = code_conj.size
+    for b in range(bins.size):
+        sub = bins[b] % n_sub
+        k = ((bins[b] - sub) // n_sub) % n
+        for blk in range(spectra.shape[1]):
+            src = spectra[sub, blk]
+            head = src[k:]
+            dst = out[b, blk]
+            for i in range(n - k):
+                dst[i] = _cmul(head[i], code_conj[i])
+            tail = dst[n - k:]
+            conj_tail = code_conj[n - k:]
+            for i in range(k):
+                tail[i] = _cmul(src[i], conj_tail[i])

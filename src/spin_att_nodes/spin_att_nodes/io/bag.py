@@ -22,10 +22,7 @@ from __future__ import annotations
 import json
 import shutil
 import struct
-import sys
 import zlib
-from array import array
-from collections import defaultdict
 from collections.abc import Iterable, Iterator
 from io import BytesIO
 from pathlib import Path
@@ -38,7 +35,7 @@ from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-from rosbags.rosbag2.storage_mcap import Channel, McapWriter, PendingChunk, write_channel, write_string
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 
 from spin_att_nodes.io import mcap_scan
 from spin_att_nodes.io.gpstime import (
@@ -50,14 +47,6 @@ from spin_att_nodes.io.gpstime import (
     ros_to_gps_ns,
 )
 from spin_att_nodes.io.typestore import cdr_restamp, cdr_stamp_ns, deserialize, has_header, serialize, typestore
-
-
-OP_MESSAGE = 0x05
-"""MCAP opcode of a Message record."""
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
-"""A Message record up to its data: opcode, record length, channel id, sequence, log time, publish time."""
-CHUNK_SIZE = 1 << 20
-"""A chunk is closed once its uncompressed records pass this many bytes (rosbags' size)."""
 
 
 class BagError(RuntimeError):
@@ -81,53 +70,14 @@ class _Rosbag2McapWriter(McapWriter):
         self.channel_stats[connection.id] = 0
         write_channel(self.chunk.bio, self.channels[-1], self.schemas)
 
-    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
-        """rosbags' ``McapWriter.write`` (the same Message record, index entry and statistics, the
-        chunk closed past 1 MiB), with the record's header packed at once: a third of its cost."""
-        chunk, cid = self.chunk, connection.id
-        bio = chunk.bio
-        if timestamp < chunk.message_start_time:
-            chunk.message_start_time = timestamp
-            self.message_start_time = min(timestamp, self.message_start_time)
-        if timestamp > chunk.message_end_time:
-            chunk.message_end_time = timestamp
-            self.message_end_time = max(timestamp, self.message_end_time)
-        self.channel_stats[cid] += 1
-        chunk.msgs[cid].append((timestamp, bio.tell()))
-        bio.write(_MESSAGE_HEAD.pack(OP_MESSAGE, _MESSAGE_HEAD.size - 9 + len(data), cid, 0, timestamp, timestamp))
-        bio.write(data)
-        if bio.tell() > CHUNK_SIZE:
-            self.close_chunk()
-
     def close_chunk(self) -> None:
-        """rosbags' ``McapWriter.close_chunk`` (the Chunk record, one MessageIndex record per
-        channel, the ChunkIndex kept for the summary; the same bytes), with the chunk's CRC-32
-        (rosbags writes 0) and each message index packed at once."""
-        chunk, bio = self.chunk, self.bio
-        body = chunk.bio.getvalue()
-        compressed = self.compressor(body) if self.compression else body
-        compression = self.compression.encode()
-        head = struct.pack("<QQQI", chunk.message_start_time, chunk.message_end_time, len(body), zlib.crc32(body))
-        chunk_start = bio.tell()
-        bio.write(struct.pack("<BQ", 0x06, len(head) + 4 + len(compression) + 8 + len(compressed)) + head
-                  + struct.pack("<I", len(compression)) + compression + struct.pack("<Q", len(compressed)))
-        bio.write(compressed)
-        chunk_end = bio.tell()
-        offsets = []
-        for cid, msgs in chunk.msgs.items():
-            offsets.append((cid, bio.tell()))
-            entries = array("Q", [v for entry in msgs for v in entry])
-            if sys.byteorder != "little":
-                entries.byteswap()
-            bio.write(struct.pack("<BQHI", 0x07, 6 + len(entries) * 8, cid, len(entries) * 8) + entries.tobytes())
-        rec = BytesIO()
-        rec.write(struct.pack("<QQQQI", chunk.message_start_time, chunk.message_end_time, chunk_start,
-                              chunk_end - chunk_start, len(offsets) * 10))
-        rec.write(b"".join(struct.pack("<HQ", cid, offset) for cid, offset in offsets))
-        rec.write(struct.pack("<QI", bio.tell() - chunk_end, len(compression)) + compression
-                  + struct.pack("<QQ", len(compressed), len(body)))
-        self.chunks.append(rec)
-        self.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+        crc = zlib.crc32(self.chunk.bio.getbuffer())
+        start = self.bio.tell()
+        super().close_chunk()
+        end = self.bio.tell()
+        self.bio.seek(start + mcap_scan.CHUNK_CRC_OFFSET)
+        self.bio.write(struct.pack("<I", crc))
+        self.bio.seek(end)
 
     def close(self, version: int, metadata: str) -> None:
         super().close(version, metadata)
@@ -136,20 +86,6 @@ class _Rosbag2McapWriter(McapWriter):
 
 class _Writer(Writer):
     STORAGE_PLUGINS = {StoragePlugin.MCAP: _Rosbag2McapWriter}
-
-    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
-        """rosbags' ``Writer.write`` for chunk compression or none, without its check that
-        ``connection`` is one of the bag's (a comparison with each; :class:`BagWriter` only
-        passes its own)."""
-        if self.storage is None or self.compression_mode == CompressionMode.MESSAGE:
-            super().write(connection, timestamp, data)
-            return
-        self.storage.write(connection, timestamp, data)
-        self.counts[connection.id] += 1
-        if timestamp < self.min_timestamp:
-            self.min_timestamp = timestamp
-        if timestamp > self.max_timestamp:
-            self.max_timestamp = timestamp
 
 
 class BagWriter:

@@ -5,9 +5,7 @@ The graph runs each node in its own process; ``process`` runs the same stages in
 run in a worker process and the rest in this one, connected by queues of serialized CDR
 messages, as the graph's nodes are by DDS: the worker gets the bag bytes of its inputs and
 sends back the bytes of its outputs, which this process writes as they are and deserializes for
-its own stages. The stages see the same bytes as in the graph. An input message only the worker
-takes is deserialized there only; one that does not decode comes back as an ``("error", exc)``
-event, raised here when the run reaches it, as the sequential run would.
+its own stages. The stages see the same bytes as in the graph.
 
 The output is the sequential run's, message for message and in the same order (not only per
 topic): the worker runs the sequential cascade (:class:`spin_att_nodes.pipeline.process._Chain`)
@@ -15,13 +13,9 @@ over the whole graph, with each stage of this process replaced by a proxy that r
 it gets; for every input message it sends back what happened, in order, as events (an output
 written, a message or output to feed to a stage here, a stage here to finish, a warning line),
 and this process replays them, so every call happens in the sequential run's order. The worker
-works ahead by up to :data:`WINDOW` input messages (and :data:`WINDOW_BYTES`: several seconds of
-flight, so that neither process waits on the other's slow messages, a burst to track or a batch
-to solve); this process waits for a message's events only when it reaches that message. Requests
-and replies travel in batches of up to :data:`BATCH` messages (a queue round trip costs more than
-most messages' work); a batch is sent whenever this process is about to wait, and at once for a
-large message (a burst), so the worker never idles on a batch being filled. Per-stage wall and
-CPU times are measured where each stage runs (the worker's come back with its end-of-stream events).
+works ahead by up to :data:`WINDOW` input messages; this process waits for a message's events
+only when it reaches that message. Per-stage wall and CPU times are measured where each stage
+runs (the worker's come back with its end-of-stream events).
 """
 from __future__ import annotations
 
@@ -40,15 +34,8 @@ from spin_att_nodes.io.typestore import deserialize, serialize
 from spin_att_nodes.pipeline.causes import CauseLog
 from spin_att_nodes.pipeline.stage import Output, Stage
 
-WINDOW = 1024
-"""Input messages the worker may be ahead of this process (with :data:`WINDOW_BYTES`, bounds the
-memory both hold): about 8 s of the default flight's worker inputs."""
-WINDOW_BYTES = 48 << 20
-"""Bytes of input messages the worker may be ahead of this process (about 180 bursts)."""
-BATCH = 16
-"""Input messages sent to the worker in one request (its replies come back in the same batches)."""
-SEND_AT_ONCE_BYTES = 64 << 10
-"""A message at least this large (a burst) is sent with its batch at once."""
+WINDOW = 32
+"""Input messages the worker may be ahead of this process (bounds the memory both hold)."""
 POLL_S = 1.0
 """How often a wait for the worker checks that it is still alive, s."""
 
@@ -56,8 +43,7 @@ Event = tuple[Any, ...]
 """``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", j, k)``: feed
 stage j here with the k-th output of this reply (k None: the input message); ``("finish", j)``:
 finish stage j here; ``("warn", line)``: a warning line; ``("drop",)``: an input message a
-stage dropped; ``("times", wall_s, cpu_s)``: the worker's stage times (end of stream); ``("error",
-exc)``: the input message did not deserialize (the only event of its reply)."""
+stage dropped; ``("times", wall_s, cpu_s)``: the worker's stage times (end of stream)."""
 
 
 class PipelineError(ValueError):
@@ -185,34 +171,25 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
             continue
         if request is None:
             return
-        if request[0] == "msgs":
-            replies.put([_worker_message(chain, log, *message) for message in request[1]])
+        if request[0] == "msg":
+            _, topic, typename, raw, t_ns = request
+            msg = deserialize(raw, typename)
+            dropped = chain.dropped
+            for i, stage in enumerate(chain.stages):
+                if topic in stage.input_topics:
+                    chain.feed(i, topic, msg, t_ns)
+            log.events += [("drop",)] * (chain.dropped - dropped)
         else:  # end of stream
             for i in range(len(chain.stages)):
                 chain.finish(i)
             log.events.append(("times", {k: v for k, v in times.wall_s.items() if k in own},
                                {k: v for k, v in times.cpu_s.items() if k in own}))
-            replies.put([log.take()])
-
-
-def _worker_message(chain: Any, log: _EventLog, topic: str, typename: str, raw: bytes, t_ns: int) -> list[Event]:
-    """The worker's events for one input message (``[("error", exc)]`` if it does not deserialize)."""
-    try:
-        msg = deserialize(raw, typename)
-    except Exception as exc:  # raised by this process when it reaches the message
-        return [("error", exc)]
-    dropped = chain.dropped
-    for i, stage in enumerate(chain.stages):
-        if topic in stage.input_topics:
-            chain.feed(i, topic, msg, t_ns)
-    log.events += [("drop",)] * (chain.dropped - dropped)
-    return log.take()
+        replies.put(log.take())
 
 
 @dataclass
 class Read:
-    """One input message as read; ``msg`` once deserialized here (:meth:`message`), ``error`` if
-    that failed (here or in the worker)."""
+    """One input message as read; ``msg`` once deserialized here, ``error`` if that failed."""
 
     topic: str
     typename: str
@@ -221,12 +198,6 @@ class Read:
     to_worker: bool
     msg: Any = None
     error: BaseException | None = None
-
-    def message(self) -> Any:
-        """The deserialized message (deserialized on the first call)."""
-        if self.msg is None:
-            self.msg = deserialize(self.raw, self.typename)
-        return self.msg
 
 
 class Pipelined:
@@ -246,8 +217,6 @@ class Pipelined:
         self._proc = ctx.Process(target=_worker, args=(graph, self._requests, self._replies, os.getpid()),
                                  name="spin-att-process-worker", daemon=True)
         self._proc.start()
-        self._outbox: list[tuple[str, str, bytes, int]] = []
-        self._inbox: deque[list[Event]] = deque()
 
     def __enter__(self) -> Pipelined:
         return self
@@ -268,34 +237,21 @@ class Pipelined:
             q.close()
 
     def send(self, topic: str, typename: str, raw: bytes, t_ns: int) -> None:
-        """Queue one input message for the worker (sent with its batch: full, large, or :meth:`reply`)."""
-        self._outbox.append((topic, typename, raw, t_ns))
-        if len(self._outbox) >= BATCH or len(raw) >= SEND_AT_ONCE_BYTES:
-            self.flush()
-
-    def flush(self) -> None:
-        """Send the queued input messages."""
-        if self._outbox:
-            self._requests.put(("msgs", self._outbox))
-            self._outbox = []
+        self._requests.put(("msg", topic, typename, raw, t_ns))
 
     def send_finish(self) -> None:
-        self.flush()
         self._requests.put(("finish",))
 
     def reply(self) -> list[Event]:
-        """The events of the oldest unanswered message or end of stream (waits, after sending
-        what is queued; :class:`WorkerDied` if the worker died)."""
-        if not self._inbox:
-            self.flush()
-        while not self._inbox:
+        """The events of the oldest unanswered request (waits; :class:`WorkerDied` if it died)."""
+        while True:
             try:
-                self._inbox.extend(self._replies.get(timeout=POLL_S))
+                events: list[Event] = self._replies.get(timeout=POLL_S)
+                return events
             except queue.Empty:
                 if not self._proc.is_alive():
                     raise WorkerDied(f"the worker process of stage(s) {', '.join(s.name for s in self.lead)} "
                                      f"died (exit status {self._proc.exitcode})") from None
-        return self._inbox.popleft()
 
 
 def pipelined_messages(
@@ -303,26 +259,21 @@ def pipelined_messages(
 ) -> Iterator[tuple[Read, list[Event]]]:
     """Yield each input message (``wanted`` topics) with the worker's events for it, in bag order.
 
-    The worker gets a message's bytes as soon as it is read, up to :data:`WINDOW` messages and
-    :data:`WINDOW_BYTES` ahead; a message the worker does not take comes with no events. A
-    message that cannot be deserialized (in the worker) is yielded with its ``error`` (raised by
-    the caller at that point, after everything before it, as the sequential run would).
+    The worker gets a message's bytes as soon as it is read, up to :data:`WINDOW` ahead; a
+    message the worker does not take comes with no events. A message that cannot be
+    deserialized here is yielded with its ``error`` (raised by the caller at that point, after
+    everything before it, as the sequential run would).
     """
     pending: deque[Read] = deque()
-    in_flight = in_flight_bytes = 0
+    in_flight = 0
 
     def ready() -> tuple[Read, list[Event]]:
-        nonlocal in_flight, in_flight_bytes
+        nonlocal in_flight
         item = pending.popleft()
         if not item.to_worker:
             return item, []
         in_flight -= 1
-        in_flight_bytes -= len(item.raw)
-        events = pipe.reply()
-        if events and events[0][0] == "error":
-            item.error = events[0][1]
-            return item, []
-        return item, events
+        return item, pipe.reply()
 
     try:
         for topic, typename, t_ns, raw in messages:
@@ -330,11 +281,15 @@ def pipelined_messages(
                 continue
             item = Read(topic, typename, t_ns, raw, topic in pipe.lead_topics)
             if item.to_worker:
-                pipe.send(topic, typename, raw, t_ns)
-                in_flight += 1
-                in_flight_bytes += len(raw)
+                try:
+                    item.msg = deserialize(raw, typename)  # fails here, in order, as the sequential run would
+                except Exception as exc:
+                    item.to_worker, item.error = False, exc
+                else:
+                    pipe.send(topic, typename, raw, t_ns)
+                    in_flight += 1
             pending.append(item)
-            while pending and (in_flight >= WINDOW or in_flight_bytes >= WINDOW_BYTES or not pending[0].to_worker):
+            while pending and (in_flight >= WINDOW or not pending[0].to_worker):
                 yield ready()
     except Exception:
         while pending:  # what was read before a read error is handled first

@@ -286,7 +286,7 @@ def run_process(
                 else:
                     consumers = [i for i, s in enumerate(chain.stages) if item.topic in s.input_topics]
                 if consumers:
-                    msg = item.message()
+                    msg = item.msg if item.msg is not None else deserialize(item.raw, item.typename)
                     for i in consumers:
                         chain.feed(i, item.topic, msg, item.t_ns)
                 last_ns = item.t_ns
@@ -347,7 +347,7 @@ class _Replay:
                 outs.append(out)
             elif kind == "feed":
                 _, j, k = event
-                fed = Output(item.topic, item.typename, item.message(), item.t_ns) if k is None and item else outs[k]
+                fed = Output(item.topic, item.typename, item.msg, item.t_ns) if k is None and item else outs[k]
                 self.chain.feed(j, fed.topic, fed.msg, fed.log_time_ns)
             elif kind == "finish":
                 self.chain.finish(event[1])
