@@ -239,6 +239,13 @@ def correlator_bank(
     half a sample for an even number of taps); their differences must be whole samples, so one
     replica serves every tap. Returns ``S`` (K, P, M) and its geometry.
 
+    The float32 sums are ``np.matmul``'s, i.e. OpenBLAS ``sgemv`` per sub-block (four samples per
+    step, two pair sums added to the running sum). Any other order moves the tracks (a chip
+    boundary is sample-quantised, so rounding-level changes reach the next burst's bank centre):
+    float64 sums of the same products moved ``score-tracks``' NEES means by 1e-4 to 2e-4 and the
+    carrier phases by up to 7.5e-4 cycles on the 60 s flight. Compiled kernels in that exact order
+    (numba, scalar or vectorised over sub-blocks after a transpose) measured no faster than it.
+
     Raises:
         ValueError: the intervals run past the samples.
     """
