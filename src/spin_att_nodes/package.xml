@@ -30,13 +30,13 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
-  <exec_depend>python3-ppigrf-pip</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-dask-pip</exec_depend>
   <exec_depend>python3-distributed-pip</exec_depend>
   <exec_depend>python3-pyarrow-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-ppigrf-pip</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

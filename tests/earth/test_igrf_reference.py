@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from spin_att_nodes.earth.magfield import GPS_EPOCH, field_ecef_t, field_eci_t
+from spin_att_nodes.earth.magfield import field_ecef_t, field_eci_t
+from spin_att_nodes.gnss.ephemeris import GPS_EPOCH
 from spin_att_nodes.gnss.frames import ecef_to_eci, enu_rotation, geodetic_to_ecef
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "igrf" / "ncei_igrf2020_64N_147W_5km.csv"
