@@ -539,6 +539,7 @@ class _Stack:
         self.settings = settings
         self.t_unique: Array
         self.index: list[NDArray[np.int64]]
+        self._last: tuple[bytes, dynamics.Propagation] | None = None
         if grid is not None:
             self.t_unique, self.index = grid.t_unique, grid.index
             return
@@ -561,8 +562,14 @@ class _Stack:
         self.index = [inverse[bounds[i] : bounds[i + 1]] for i in range(len(models))]
 
     def propagate(self, omega0: Array) -> dynamics.Propagation:
-        # the node grid already bounds every step by max_step_s
-        return propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, math.inf)
+        """The propagation of candidate rates ``omega0`` (K, 3) on the grid; the last one is kept
+        (the screening and the turns about the field share the nominal spin's, the outlier scores
+        and the covariance the solution's)."""
+        key = np.ascontiguousarray(omega0, dtype=float).tobytes() + bytes(str(np.shape(omega0)), "ascii")
+        if self._last is None or self._last[0] != key:
+            # the node grid already bounds every step by max_step_s
+            self._last = key, propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, math.inf)
+        return self._last[1]
 
     def residual(self, q0: Array, prop: dynamics.Propagation) -> Array:
         """The stacked whitened residual of :meth:`evaluate` alone (K, R)."""
