@@ -64,9 +64,8 @@ torque-free fit is best in the middle of the window, which is where the mag/HCI 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from functools import cache, cached_property
+from functools import cached_property
 from typing import NamedTuple, Protocol, cast
 
 import numpy as np
@@ -127,122 +126,13 @@ def _attitude_at(q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.i
     return quat.multiply(q0[:, None, :], prop.p[:, time_index])
 
 
-def _mag_rows(body0: Array, phi_tt: Array, phi_tw: Array, field_body: Array, sigma: Array, gain: Array,
-              bias_sigma: float, jacobian: bool, r_out: Array, j_out: Array, b_out: Array, bias_out: Array) -> None:
-    """:class:`MagModel`'s rows for K candidates (scalar loops for numba, :func:`_compiled`).
-
-    ``b = A(q(t)) B_eci = A(p(t)) A(q0) B_eci`` (``q = q0 (x) p``, ``Phi_tt = A(p)``; ``body0``:
-    ``A(q0) B_eci`` (K, M, 3)) into ``b_out``
-    (K, M, 3); the Jacobian of ``b`` is ``[b x] [Phi_tt | Phi_tw]`` (K, M, 3, 6); the bias estimate
-    ``sum_i c_i (z_i - b_i)`` into ``bias_out`` (K, 3); the whitened rows (module docstring) into
-    ``r_out`` (K, R) and, with ``jacobian``, ``j_out`` (K, R, 6). ``phi_tt``, ``phi_tw`` (K or 1,
-    M, 3, 3): the propagation at the model's times.
-    """
-    m_n = field_body.shape[0]
-    jac_bias = np.zeros((3, 6))
-    for k in range(body0.shape[0]):
-        kp = 0 if phi_tt.shape[0] == 1 else k
-        bias_x = bias_y = bias_z = 0.0
-        jac_bias[:] = 0.0
-        for i in range(m_n):
-            v0, v1, v2 = body0[k, i, 0], body0[k, i, 1], body0[k, i, 2]
-            t = phi_tt[kp, i]
-            b0 = t[0, 0] * v0 + t[0, 1] * v1 + t[0, 2] * v2
-            b1 = t[1, 0] * v0 + t[1, 1] * v1 + t[1, 2] * v2
-            b2 = t[2, 0] * v0 + t[2, 1] * v1 + t[2, 2] * v2
-            b_out[k, i, 0], b_out[k, i, 1], b_out[k, i, 2] = b0, b1, b2
-            c = gain[i]
-            for a, b_a in ((0, b0), (1, b1), (2, b2)):
-                r_out[k, 3 * i + a] = field_body[i, a] - b_a
-            bias_x += c * r_out[k, 3 * i]
-            bias_y += c * r_out[k, 3 * i + 1]
-            bias_z += c * r_out[k, 3 * i + 2]
-            if jacobian:
-                for col in range(6):
-                    f = phi_tt[kp, i] if col < 3 else phi_tw[kp, i]
-                    c0, c1, c2 = f[0, col % 3], f[1, col % 3], f[2, col % 3]
-                    row = 3 * i
-                    j_out[k, row, col] = b1 * c2 - b2 * c1
-                    j_out[k, row + 1, col] = b2 * c0 - b0 * c2
-                    j_out[k, row + 2, col] = b0 * c1 - b1 * c0
-                    for a in range(3):
-                        jac_bias[a, col] += c * j_out[k, row + a, col]
-        bias_out[k, 0], bias_out[k, 1], bias_out[k, 2] = bias_x, bias_y, bias_z
-        for i in range(m_n):
-            for a in range(3):
-                row = 3 * i + a
-                r_out[k, row] = (r_out[k, row] - bias_out[k, a]) / sigma[i]
-                if jacobian:
-                    for col in range(6):
-                        j_out[k, row, col] = (j_out[k, row, col] - jac_bias[a, col]) / sigma[i]
-        if bias_sigma > 0.0:
-            for a in range(3):
-                r_out[k, 3 * m_n + a] = -bias_out[k, a] / bias_sigma
-                if jacobian:
-                    for col in range(6):
-                        j_out[k, 3 * m_n + a, col] = -jac_bias[a, col] / bias_sigma
-
-
-def _hci_rows(body0: Array, phi_tt: Array, phi_tw: Array, omega: Array, boresight: Array, rho: Array,
-              sigma: Array, min_rate: float, jacobian: bool, g_out: Array, dg_out: Array, g_dot_out: Array,
-              r_out: Array, j_out: Array) -> None:
-    """:class:`HciModel`'s limb function and rows for K candidates (scalar loops for numba,
-    :func:`_compiled`): with ``n = A(p(t)) A(q0) nadir_eci`` (``body0``: ``A(q0) nadir_eci`` (K, H, 3)) and ``cos alpha = n . u``, ``g = alpha -
-    rho`` into ``g_out`` (K, H), ``dg/ddtheta(t) = (n x u) / sin(alpha)`` into ``dg_out`` (K, H, 3),
-    ``g_dot = dg . omega`` into ``g_dot_out``, the time rows ``-g / (sigma max(|g_dot|, min_rate))``
-    into ``r_out`` (K, H) and, with ``jacobian``, ``dg [Phi_tt | Phi_tw]`` over the same scale into
-    ``j_out`` (K, H, 6). ``phi_tt``, ``phi_tw`` (K or 1, H, 3, 3), ``omega`` (K or 1, H, 3): the
-    propagation at the crossing times.
-    """
-    for k in range(body0.shape[0]):
-        kp = 0 if phi_tt.shape[0] == 1 else k
-        for i in range(boresight.shape[0]):
-            v0, v1, v2 = body0[k, i, 0], body0[k, i, 1], body0[k, i, 2]
-            t = phi_tt[kp, i]
-            n0 = t[0, 0] * v0 + t[0, 1] * v1 + t[0, 2] * v2
-            n1 = t[1, 0] * v0 + t[1, 1] * v1 + t[1, 2] * v2
-            n2 = t[2, 0] * v0 + t[2, 1] * v1 + t[2, 2] * v2
-            u0, u1, u2 = boresight[i, 0], boresight[i, 1], boresight[i, 2]
-            cos_a = min(max(n0 * u0 + n1 * u1 + n2 * u2, -1.0), 1.0)
-            sin_a = max(math.sqrt(1.0 - cos_a * cos_a), 1e-9)
-            g = math.acos(cos_a) - rho[i]
-            d0, d1, d2 = (n1 * u2 - n2 * u1) / sin_a, (n2 * u0 - n0 * u2) / sin_a, (n0 * u1 - n1 * u0) / sin_a
-            g_dot = d0 * omega[kp, i, 0] + d1 * omega[kp, i, 1] + d2 * omega[kp, i, 2]
-            scale = 1.0 / (sigma[i] * max(abs(g_dot), min_rate))
-            g_out[k, i], g_dot_out[k, i] = g, g_dot
-            dg_out[k, i, 0], dg_out[k, i, 1], dg_out[k, i, 2] = d0, d1, d2
-            r_out[k, i] = -g * scale
-            if jacobian:
-                for col in range(6):
-                    f = phi_tt[kp, i] if col < 3 else phi_tw[kp, i]
-                    j_out[k, i, col] = (d0 * f[0, col % 3] + d1 * f[1, col % 3] + d2 * f[2, col % 3]) * scale
-
-
-@cache
-def _compiled(kernel: Callable[..., None]) -> Callable[..., None]:
-    """``kernel`` compiled by numba on first use (cached on disk: later processes load it)."""
-    import numba  # here: only a process that evaluates the models pays for the import
-
-    return cast(Callable[..., None], numba.njit(cache=True)(kernel))
-
-
-def _at(prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array, Array]:
-    """``Phi_tt``, ``Phi_tw`` (K, N, 3, 3) and ``omega`` (K, N, 3) at the model's times, contiguous."""
-    return prop.phi_theta_theta[:, time_index], prop.phi_theta_omega[:, time_index], prop.omega_rad_s[:, time_index]
-
-
-def _rotated(q0: Array, v_eci: Array) -> Array:
-    """``A(q0) v`` (K, N, 3) for candidates (K, 4) and vectors (N, 3), contiguous."""
-    return _c(np.swapaxes(quat.dcm_body_eci(q0) @ v_eci.T, 1, 2))
-
-
 def _c(a: ArrayLike) -> Array:
     """A writable C-contiguous float64 copy (one array type for the compiled kernels)."""
     return np.array(a, dtype=np.float64, order="C")
 
 
 class MagRows(NamedTuple):
-    """:func:`_mag_rows`' outputs."""
+    """:func:`.mag_hci_kernels.mag_rows`' outputs."""
 
     residual: Array
     jacobian: Array | None
@@ -251,7 +141,7 @@ class MagRows(NamedTuple):
 
 
 class LimbRows(NamedTuple):
-    """:func:`_hci_rows`' outputs."""
+    """:func:`.mag_hci_kernels.hci_rows`' outputs."""
 
     g_rad: Array
     dg_dtheta: Array
@@ -319,16 +209,16 @@ class MagModel:
         return self.rows(q0, prop, time_index, jacobian=False).residual
 
     def rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], jacobian: bool) -> MagRows:
-        """Prediction, bias and whitened rows of candidates ``q0`` (:func:`_mag_rows`)."""
+        """Prediction, bias and whitened rows of candidates ``q0`` (:func:`.mag_hci_kernels.mag_rows`)."""
+        from spin_att_nodes.attitude import mag_hci_kernels  # numba: on first use, not at start-up
+
         k, m = q0.shape[0], self.t_rel_s.size
-        phi_tt, phi_tw, _ = _at(prop, time_index)
-        field_body, field_eci, sigma, gain = self._data
         out = MagRows(np.empty((k, self.n_rows)), np.empty((k, self.n_rows, N_STATE)) if jacobian else None,
                       np.empty((k, m, 3)), np.empty((k, 3)))
-        _compiled(_mag_rows)(_rotated(q0, field_eci), phi_tt, phi_tw, field_body, sigma, gain, float(self.bias_sigma_t),
-                             jacobian, out.residual,
-                             np.empty((0, 0, N_STATE)) if out.jacobian is None else out.jacobian, out.predicted_body_t,
-                             out.bias_body_t)
+        mag_hci_kernels.mag_rows(_c(q0), prop.phi_theta_theta, prop.phi_theta_omega, time_index, *self._data,
+                                 float(self.bias_sigma_t), out.residual,
+                                 np.empty((0, 0, N_STATE)) if out.jacobian is None else out.jacobian,
+                                 out.predicted_body_t, out.bias_body_t)
         return out
 
 
@@ -398,15 +288,17 @@ class HciModel:
         return rows.g_rad, rows.dg_dtheta, rows.g_dot_rad_s
 
     def rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], jacobian: bool) -> LimbRows:
-        """Limb function, its rate and the whitened time rows of candidates ``q0`` (:func:`_hci_rows`)."""
+        """Limb function, its rate and the whitened time rows of candidates ``q0``
+        (:func:`.mag_hci_kernels.hci_rows`)."""
+        from spin_att_nodes.attitude import mag_hci_kernels  # numba: on first use, not at start-up
+
         k, h = q0.shape[0], self.t_rel_s.size
-        phi_tt, phi_tw, omega = _at(prop, time_index)
         out = LimbRows(np.empty((k, h)), np.empty((k, h, 3)), np.empty((k, h)), np.empty((k, h)),
                        np.empty((k, h, N_STATE)) if jacobian else None)
-        nadir_eci, boresight, rho = self._geometry
-        _compiled(_hci_rows)(_rotated(q0, nadir_eci), phi_tt, phi_tw, omega, boresight, rho, self._sigma, float(self.min_rate_rad_s),
-                             jacobian, out.g_rad, out.dg_dtheta, out.g_dot_rad_s, out.residual,
-                             np.empty((0, 0, N_STATE)) if out.jacobian is None else out.jacobian)
+        mag_hci_kernels.hci_rows(_c(q0), prop.phi_theta_theta, prop.phi_theta_omega, prop.omega_rad_s, time_index,
+                                 *self._geometry, self._sigma, float(self.min_rate_rad_s), out.g_rad, out.dg_dtheta,
+                                 out.g_dot_rad_s, out.residual,
+                                 np.empty((0, 0, N_STATE)) if out.jacobian is None else out.jacobian)
         return out
 
     @cached_property
