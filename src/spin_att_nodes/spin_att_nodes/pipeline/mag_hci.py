@@ -209,7 +209,7 @@ class SensorBuffer:
     def __init__(self, params: SensorParams) -> None:
         self.params = params
         self.mag_ns: list[int] = []
-        self.mag_t: list[NDArray[np.float64]] = []
+        self.mag_t: list[tuple[float, float, float]] = []
         self.hci: list[tuple[int, NDArray[np.float64], int, float]] = []  # t_ns, boresight, edge, sigma
         self.states: list[tuple[int, ReceiverState]] = []
         self.last_ns = dict.fromkeys(SENSOR_TOPICS, -1)
@@ -221,10 +221,11 @@ class SensorBuffer:
         t_ns = stamp_ns(msg)
         self.last_ns[topic] = max(self.last_ns[topic], t_ns)
         if topic == "/mag/field":
-            b = np.array([msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z], dtype=float)
+            f = msg.magnetic_field
+            b = (float(f.x), float(f.y), float(f.z))  # 6000 a minute: no small arrays per message
             if self.first_mag_ns is None:
                 self.first_mag_ns = t_ns
-            if np.all(np.isfinite(b)):
+            if math.isfinite(b[0]) and math.isfinite(b[1]) and math.isfinite(b[2]):
                 self.mag_ns.append(t_ns)
                 self.mag_t.append(b)
         elif topic == "/hci/crossings":
