@@ -16,6 +16,7 @@ import datetime as dt
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import ppigrf
@@ -25,7 +26,10 @@ from scipy.special import lpmv
 from spin_att_nodes.earth import igrf
 from spin_att_nodes.earth.magfield import field_ecef_t
 from spin_att_nodes.gnss.ephemeris import GPS_EPOCH
-from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation, geodetic_to_ecef
+from spin_att_nodes.gnss.frames import enu_rotation, geodetic_to_ecef
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "replay"))
+import old_paths  # tests/replay's old code paths: the field until a520820
 
 T_GPS_S = (1_325_030_400.0, 1_325_030_400.0 + 3.7e7, 1.0e9, 5.0e8, 1.4e9)  # 2022, 2023, 2011, 1995, 2024
 
@@ -50,19 +54,11 @@ def test_geocentric_components_equal_ppigrf(t_gps_s: float) -> None:
     assert np.max(np.abs(ours - ref) / scale) < 1e-12
 
 
-def _ppigrf_ecef_t(r_ecef_m: np.ndarray, t_gps_s: float) -> np.ndarray:
-    """The field of earth/magfield.py at a520820: ppigrf's geodetic components, rotated to ECEF."""
-    lat, lon, h = ecef_to_geodetic(r_ecef_m)
-    b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, _datetime(t_gps_s))
-    b_enu = np.stack([b_e[0], b_n[0], b_u[0]], axis=-1) * 1e-9
-    return np.einsum("nji,nj->ni", enu_rotation(lat, lon), b_enu)
-
-
 @pytest.mark.parametrize("t_gps_s", T_GPS_S[:3])
 def test_ecef_field_is_ppigrfs_less_its_small_angle_error(t_gps_s: float) -> None:
     lat, lon, h = _points(200)
     r = geodetic_to_ecef(lat, lon, h)
-    ours, old = field_ecef_t(r, t_gps_s), _ppigrf_ecef_t(r, t_gps_s)
+    ours, old = field_ecef_t(r, t_gps_s), old_paths.field_ecef_t_ppigrf(r, t_gps_s)
     norm = np.linalg.norm(old, axis=1)
     np.testing.assert_allclose(np.linalg.norm(ours, axis=1), norm, rtol=1e-13)
     angle = np.linalg.norm(np.cross(old, ours), axis=1) / norm**2

@@ -14,10 +14,13 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
   the intervals, every track's step one stacked LAPACK QR (:func:`srif_step_lapack`), and the RTS
   smoother the same (:func:`rts_smooth_lapack`), before the numba kernels of ``gnss/kernels.py``;
 * :func:`code_replica_repeat`: the code replica by ``np.repeat`` over the chip runs (before the
-  kernel that writes it chip by chip).
+  kernel that writes it chip by chip);
+* :func:`field_ecef_t_ppigrf`: the IGRF field from ppigrf's geodetic components (before the own
+  synthesis of ``earth/igrf.py``).
 """
 from __future__ import annotations
 
+import datetime as dt
 import math
 from typing import Any
 
@@ -31,6 +34,7 @@ from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3
 from spin_att_nodes.gnss import acquisition
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
+from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
 from spin_att_nodes.gnss.smoother import Smoothed
 from spin_att_nodes.gnss.srif import SrifStep
 
@@ -362,3 +366,14 @@ def filter_smooth_loop(lma: LmaResult, valid: NDArray[np.bool_], edges: NDArray[
             later = np.arange(k + 1, k_max)
             edges[np.ix_(flip, later)] = ((later - k) % period == 0)[None, :]
     return rts_smooth_lapack(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits
+
+
+def field_ecef_t_ppigrf(r_ecef_m: ArrayLike, t_gps_s: float) -> Array:
+    """``earth.magfield.field_ecef_t`` until a520820: ppigrf's geodetic east/north/up components
+    (nT) at the geodetic position, rotated to ECEF, tesla."""
+    import ppigrf
+
+    lat, lon, h = ecef_to_geodetic(np.atleast_2d(np.asarray(r_ecef_m, dtype=float)))
+    date = dt.datetime(1980, 1, 6) + dt.timedelta(seconds=float(t_gps_s))
+    b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, date)
+    return np.einsum("nji,nj->ni", enu_rotation(lat, lon), np.stack([b_e[0], b_n[0], b_u[0]], axis=-1) * 1e-9)

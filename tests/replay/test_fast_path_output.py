@@ -12,6 +12,15 @@ to 1e-9: an arc whose float solution lies almost on an integer has a huge ratio 
 on bags/mica_small: 1.88e11, 238 apart between the two paths), whose near-zero denominator turns the same
 rounding-level differences into 1e-9 of the ratio, while the reciprocal (the normalised best
 distance) is as well conditioned as the solution.
+
+The magnetometer's reference field is the third: the old path is ppigrf's
+(:func:`old_paths.field_ecef_t_ppigrf`), whose rotation into geodetic components turns the
+field by ``delta - sin(delta)`` (``delta`` the geodetic-geocentric latitude difference), up to
+6.3e-9 rad (``tests/earth/test_igrf_synthesis.py``). What the field feeds (``/attitude/mag_hci/*``,
+``/attitude/joint/*`` and their ``/tf`` frames) therefore agrees to :data:`IGRF_TOL` (1e-8)
+instead of 1e-9, the batch cost (a sum of squared residuals that each move by the turn) to 1e-6
+relative, and the reported iterations (summed over a batch's up to four LM runs, each of whose
+stopping tests the turn can move) by up to four.
 """
 from __future__ import annotations
 
@@ -26,6 +35,7 @@ import old_paths
 from conftest import SMALL_BAG
 from spin_att_nodes.attitude import batch, dynamics, mag_hci
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.earth import magfield
 from spin_att_nodes.gnss import acquisition, correlators, ephemeris, kernels, tracking
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.io.bag import BagReader
@@ -34,6 +44,8 @@ from spin_att_nodes.pipeline.process import run_process
 from spin_att_nodes.pipeline.registry import stages_from_file
 
 REL_TOL = 1e-9
+IGRF_TOL = 1e-8
+IGRF_COST_REL_TOL = 1e-6
 ITERATION_FIELDS = {".iterations"}
 RATIO_FIELDS = {".ratio", ".min_ratio", ".arc_ratio"}
 
@@ -57,6 +69,14 @@ def _messages(bag: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
     return out
 
 
+def _fed_by_igrf(topic: str, fields: dict[str, Any]) -> bool:
+    """The messages that the magnetometer's reference field reaches (module docstring)."""
+    if topic.startswith(("/attitude/mag_hci/", "/attitude/joint/")):
+        return True
+    return topic == "/tf" and any(k.endswith(".child_frame_id") and v in ("body_mag_hci", "body_joint")
+                                  for k, v in fields.items())
+
+
 def _differences(fast: Path, old: Path) -> list[str]:
     a, b = _messages(fast), _messages(old)
     bad = [f"topics {sorted(set(a) ^ set(b))} in one bag only"] if set(a) != set(b) else []
@@ -68,6 +88,7 @@ def _differences(fast: Path, old: Path) -> list[str]:
             if ta != tb or fa.keys() != fb.keys():
                 bad.append(f"{topic}[{i}]: log time or fields differ")
                 continue
+            igrf = _fed_by_igrf(topic, fa)
             for key, va in fa.items():
                 vb = fb[key]
                 if isinstance(va, np.ndarray | float):
@@ -75,12 +96,15 @@ def _differences(fast: Path, old: Path) -> list[str]:
                     if key in RATIO_FIELDS:
                         with np.errstate(divide="ignore"):
                             xa, xb = 1.0 / xa, 1.0 / xb
+                    tol = REL_TOL * np.maximum(1.0, np.abs(xa))
+                    if igrf:
+                        tol = IGRF_COST_REL_TOL * np.abs(xa) if key == ".cost" else IGRF_TOL * np.maximum(1.0, np.abs(xa))
                     if xa.shape != xb.shape or not np.array_equal(np.isnan(xa), np.isnan(xb)):
                         bad.append(f"{topic}[{i}]{key}: shape or NaNs differ")
-                    elif np.any(np.abs(xa - xb) > REL_TOL * np.maximum(1.0, np.abs(xa))):
+                    elif np.any(np.abs(xa - xb) > tol):
                         bad.append(f"{topic}[{i}]{key}: max |diff| {np.nanmax(np.abs(xa - xb)):.3g}")
                 elif key in ITERATION_FIELDS and topic.endswith("/batch"):
-                    if abs(int(va) - int(vb)) > 1:
+                    if abs(int(va) - int(vb)) > (4 if igrf else 1):
                         bad.append(f"{topic}[{i}]{key}: {va} vs {vb}")
                 elif va != vb:
                     bad.append(f"{topic}[{i}]{key}: {va!r} != {vb!r}")
@@ -102,6 +126,7 @@ def processed_old_paths(tmp_path_factory: pytest.TempPathFactory, ideal_params: 
         mp.setattr(tracker, "acquire", old_paths.acquire_gathered)
         mp.setattr(tracking, "_filter_smooth", old_paths.filter_smooth_loop)
         mp.setattr(correlators, "code_replica", old_paths.code_replica_repeat)
+        mp.setattr(magfield, "field_ecef_t", old_paths.field_ecef_t_ppigrf)
         run_process(SMALL_BAG, out, stages_from_file(ideal_params))  # the parameters of processed_small
     return out
 
