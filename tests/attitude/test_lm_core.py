@@ -6,7 +6,12 @@ Reference: ``tests/data/reference/lm_core_reference.npz``, the inputs and output
 ``solve_batch`` and ``solve_mag_hci`` call of a realistic 60 s flight plus synthetic GPS batches
 that take the LM through rejected starts, growing damping, restart chunks and no convergence,
 computed by the code of before (main at 8f26239; :mod:`lm_reference` says how). Every float
-agrees to 1e-9 (relative to max(1, |x|)); integers, flags and reasons are equal.
+agrees to 1e-9 (relative to max(1, |x|)); integers, flags and reasons are equal, except a mag/HCI
+batch's reported ``iterations``, which may differ by up to :data:`MAG_ITERATIONS_TOL`: its rows
+are compiled loops since issue 14 (``attitude/mag_hci_kernels.py``, the same arithmetic in another
+order), and near a minimum an LM trial changes the cost by ~1e-13 relative, so whether it is kept
+(``cost_new < cost``) and when the damping lets the stopping test fire turn on rounding; the
+solution itself agrees to 1e-9 (6 of the 14 flight batches count 1-4 trials more or fewer).
 """
 from __future__ import annotations
 
@@ -25,6 +30,7 @@ from .lm_reference import unflatten
 
 REFERENCE = Path(__file__).resolve().parents[1] / "data" / "reference" / "lm_core_reference.npz"
 REL_TOL = 1e-9
+MAG_ITERATIONS_TOL = 5
 
 
 @pytest.fixture(scope="module")
@@ -44,11 +50,14 @@ def _rng(store: dict[str, Any], key: str) -> np.random.Generator:
     return rng
 
 
-def _differences(new: Any, ref: Any) -> list[str]:
+def _differences(new: Any, ref: Any, iterations_tol: int = 0) -> list[str]:
     bad = []
     for f in dataclasses.fields(ref):
         a, b = getattr(new, f.name), getattr(ref, f.name)
-        if isinstance(b, np.ndarray | float) and not isinstance(b, bool):
+        if f.name == "iterations" and iterations_tol:
+            if abs(a - b) > iterations_tol:
+                bad.append(f"{f.name}: {a!r} != {b!r} (by more than {iterations_tol})")
+        elif isinstance(b, np.ndarray | float) and not isinstance(b, bool):
             xa, xb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
             if xa.shape != xb.shape or not np.array_equal(np.isnan(xa), np.isnan(xb)):
                 bad.append(f"{f.name}: shape or NaNs differ")
@@ -89,7 +98,7 @@ def test_mag_hci_batches_equal_the_loop_of_before(store: dict[str, Any]) -> None
     for key in _cases(store, "mag_hci"):
         new = mag_hci.solve_mag_hci(unflatten(store, f"{key}.in.mag"), unflatten(store, f"{key}.in.hci"),
                                     unflatten(store, f"{key}.in.settings"), _rng(store, key))
-        diff = _differences(new, unflatten(store, f"{key}.out"))
+        diff = _differences(new, unflatten(store, f"{key}.out"), iterations_tol=MAG_ITERATIONS_TOL)
         if diff:
             bad[key] = diff
     assert bad == {}
