@@ -81,14 +81,12 @@ def _wiped_spectra(grid: NDArray[np.complex64], doppler_step_hz: float, n_sub: i
 def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
                       code_conj: NDArray[np.complex128]) -> NDArray[np.complex128]:
     """``X_f[i] C*[i]`` (bins, B, 2048) for each Doppler bin ``f``: a Doppler of +khz kHz is a
-    shift of its sub-kHz spectrum by +khz bins, ``X_f[i] = X_sub[i + khz]``, taken as two slices
-    (no gather of the whole grid)."""
+    shift of its sub-kHz spectrum by +khz bins, ``X_f[i] = X_sub[i + khz]`` (compiled,
+    :func:`kernels.shifted_products`: no gather of the whole grid, one pass)."""
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     out = np.empty((bins.size, *spectra.shape[1:]), dtype=np.complex128)
-    for b, f in enumerate(bins):
-        sub = int(f) % n_sub
-        k = ((int(f) - sub) // n_sub) % GRID_PER_MS
-        np.multiply(spectra[sub, :, k:], code_conj[: GRID_PER_MS - k], out=out[b, :, : GRID_PER_MS - k])
-        np.multiply(spectra[sub, :, :k], code_conj[GRID_PER_MS - k :], out=out[b, :, GRID_PER_MS - k :])
+    kernels.shifted_products(spectra, np.ascontiguousarray(bins, dtype=np.int64), n_sub, code_conj, out)
     return out
 
 
@@ -131,6 +129,8 @@ def acquire(
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
     import scipy.fft
 
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     grid = grid_samples(z, sample_rate_hz, n_ms)
     spectra = _wiped_spectra(grid, float(doppler_step_hz), n_sub)
     results = []
@@ -140,7 +140,8 @@ def acquire(
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
         code_conj = _code_spectrum_conj(prn)
         corr = scipy.fft.ifft(_shifted_products(spectra, bins[1:-1], n_sub, code_conj), axis=-1, overwrite_x=True)
-        inner = np.sum(corr.real**2 + corr.imag**2, axis=1)  # |corr|^2 summed over the blocks: (inner bins, 2048)
+        inner = np.empty((corr.shape[0], GRID_PER_MS))  # |corr|^2 summed over the blocks: (inner bins, 2048)
+        kernels.block_power(corr, inner)
         b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)
         peak = inner[b, c]
         d_c = float(_parabola(inner[b, (c - 1) % GRID_PER_MS], peak, inner[b, (c + 1) % GRID_PER_MS]))
