@@ -18,10 +18,13 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
 * :func:`correlator_bank_per_offset`: the correlator bank with one strided replica view and one
   complex assembly per code offset (before the slices of one view into one float32 array);
 * :func:`shifted_products_sliced`: the acquisition's Doppler-shifted spectrum products as two
-  numpy multiplies per bin (before the compiled kernel).
+  numpy multiplies per bin (before the compiled kernel);
+* :func:`field_ecef_t_ppigrf`: the IGRF field from ppigrf's geodetic components (before the own
+  synthesis of ``earth/igrf.py``).
 """
 from __future__ import annotations
 
+import datetime as dt
 import math
 from typing import Any
 
@@ -35,6 +38,7 @@ from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3
 from spin_att_nodes.gnss import acquisition
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
+from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
 from spin_att_nodes.gnss.smoother import Smoothed
 from spin_att_nodes.gnss.srif import SrifStep
 
@@ -414,3 +418,14 @@ def shifted_products_sliced(spectra: NDArray[np.complex128], bins: NDArray[np.in
         np.multiply(spectra[sub, :, k:], code_conj[: n - k], out=out[b, :, : n - k])
         np.multiply(spectra[sub, :, :k], code_conj[n - k :], out=out[b, :, n - k :])
     return out
+
+
+def field_ecef_t_ppigrf(r_ecef_m: ArrayLike, t_gps_s: float) -> Array:
+    """``earth.magfield.field_ecef_t`` until a520820: ppigrf's geodetic east/north/up components
+    (nT) at the geodetic position, rotated to ECEF, tesla."""
+    import ppigrf
+
+    lat, lon, h = ecef_to_geodetic(np.atleast_2d(np.asarray(r_ecef_m, dtype=float)))
+    date = dt.datetime(1980, 1, 6) + dt.timedelta(seconds=float(t_gps_s))
+    b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, date)
+    return np.einsum("nji,nj->ni", enu_rotation(lat, lon), np.stack([b_e[0], b_n[0], b_u[0]], axis=-1) * 1e-9)
