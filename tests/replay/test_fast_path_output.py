@@ -12,6 +12,15 @@ to 1e-9: an arc whose float solution lies almost on an integer has a huge ratio 
 on bags/mica_small: 1.88e11, 238 apart between the two paths), whose near-zero denominator turns the same
 rounding-level differences into 1e-9 of the ratio, while the reciprocal (the normalised best
 distance) is as well conditioned as the solution.
+
+The magnetometer's reference field is the third: the old path is ppigrf's
+(:func:`old_paths.field_ecef_t_ppigrf`), whose rotation into geodetic components turns the
+field by ``delta - sin(delta)`` (``delta`` the geodetic-geocentric latitude difference), up to
+6.3e-9 rad (``tests/earth/test_igrf_synthesis.py``). What the field feeds (``/attitude/mag_hci/*``,
+``/attitude/joint/*`` and their ``/tf`` frames) therefore agrees to :data:`IGRF_TOL` (1e-8)
+instead of 1e-9, the batch cost (a sum of squared residuals that each move by the turn) to 1e-6
+relative, and the reported iterations (summed over a batch's up to four LM runs, each of whose
+stopping tests the turn can move) by up to four.
 """
 from __future__ import annotations
 
@@ -26,6 +35,7 @@ import old_paths
 from conftest import SMALL_BAG
 from spin_att_nodes.attitude import batch, dynamics, mag_hci
 from spin_att_nodes.attitude import quaternion as quat
+from spin_att_nodes.earth import magfield
 from spin_att_nodes.gnss import acquisition, correlators, ephemeris, kernels, tracking
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.io.bag import BagReader
@@ -34,6 +44,8 @@ from spin_att_nodes.pipeline.process import run_process
 from spin_att_nodes.pipeline.registry import stages_from_file
 
 REL_TOL = 1e-9
+IGRF_TOL = 1e-8
+IGRF_COST_REL_TOL = 1e-6
 ITERATION_FIELDS = {".iterations"}
 RATIO_FIELDS = {".ratio", ".min_ratio", ".arc_ratio"}
 
@@ -57,6 +69,14 @@ def _messages(bag: Path) -> dict[str, list[tuple[int, dict[str, Any]]]]:
     return out
 
 
+def _fed_by_igrf(topic: str, fields: dict[str, Any]) -> bool:
+    """The messages that the magnetometer's reference field reaches (module docstring)."""
+    if topic.startswith(("/attitude/mag_hci/", "/attitude/joint/")):
+        return True
+    return topic == "/tf" and any(k.endswith(".child_frame_id") and v in ("body_mag_hci", "body_joint")
+                                  for k, v in fields.items())
+
+
 def _differences(fast: Path, old: Path) -> list[str]:
     a, b = _messages(fast), _messages(old)
     bad = [f"topics {sorted(set(a) ^ set(b))} in one bag only"] if set(a) != set(b) else []
@@ -68,6 +88,7 @@ def _differences(fast: Path, old: Path) -> list[str]:
             if ta != tb or fa.keys() != fb.keys():
                 bad.append(f"{topic}[{i}]: log time or fields differ")
                 continue
+            igrf = _fed_by_igrf(topic, fa)
             for key, va in fa.items():
                 vb = fb[key]
                 if isinstance(va, np.ndarray | float):
@@ -75,12 +96,15 @@ def _differences(fast: Path, old: Path) -> list[str]:
                     if key in RATIO_FIELDS:
                         with np.errstate(divide="ignore"):
                             xa, xb = 1.0 / xa, 1.0 / xb
+                    tol = REL_TOL * np.maximum(1.0, np.abs(xa))
+                    if igrf:
+                        tol = IGRF_COST_REL_TOL * np.abs(xa) if key == ".cost" else IGRF_TOL * np.maximum(1.0, np.abs(xa))
                     if xa.shape != xb.shape or not np.array_equal(np.isnan(xa), np.isnan(xb)):
                         bad.append(f"{topic}[{i}]{key}: shape or NaNs differ")
-                    elif np.any(np.abs(xa - xb) > REL_TOL * np.maximum(1.0, np.abs(xa))):
+                    elif np.any(np.abs(xa - xb) > tol):
                         bad.append(f"{topic}[{i}]{key}: max |diff| {np.nanmax(np.abs(xa - xb)):.3g}")
                 elif key in ITERATION_FIELDS and topic.endswith("/batch"):
-                    if abs(int(va) - int(vb)) > 1:
+                    if abs(int(va) - int(vb)) > (4 if igrf else 1):
                         bad.append(f"{topic}[{i}]{key}: {va} vs {vb}")
                 elif va != vb:
                     bad.append(f"{topic}[{i}]{key}: {va!r} != {vb!r}")
@@ -102,6 +126,7 @@ def processed_old_paths(tmp_path_factory: pytest.TempPathFactory, ideal_params: 
         mp.setattr(tracker, "acquire", old_paths.acquire_gathered)
         mp.setattr(tracking, "_filter_smooth", old_paths.filter_smooth_loop)
         mp.setattr(correlators, "code_replica", old_paths.code_replica_repeat)
+        mp.setattr(magfield, "field_ecef_t", old_paths.field_ecef_t_ppigrf)
         run_process(SMALL_BAG, out, stages_from_file(ideal_params))  # the parameters of processed_small
     return out
 
@@ -166,19 +191,62 @@ def test_householder_kernel_gives_lapacks_r_signs_included() -> None:
 
 
 def test_compiled_code_replica_equals_the_repeat_it_replaced_bit_for_bit() -> None:
-    """Chip boundaries by the same float64 operations: whole-chip phases, negative starts, every PRN."""
+    """Chip boundaries by the same float64 operations: whole-chip phases, negative starts, every PRN,
+    sample rates from 1.1 to 16.4 MHz (the fixed-width chip writes: 2 to 18 samples), replicas
+    shorter than one chip."""
     from spin_att_nodes.gnss.codes import ca_code_table
 
     codes = ca_code_table()
     rng = np.random.default_rng(14)
-    for i in range(300):
+    for i in range(600):
         phase = float(rng.uniform(-2.0, 1030.0)) if i % 3 else float(rng.integers(0, 1023))
         rate = 1.023e6 + float(rng.uniform(-5.0, 5.0))
+        fs = (5.714e6, 2.046e6, 16.368e6, 1.1e6, 4.0e6)[i % 5]
         lo = int(rng.integers(-10, 100))
-        hi = lo + int(rng.integers(1, 20000))
+        hi = lo + (int(rng.integers(1, 20000)) if i % 7 else int(rng.integers(1, 4)))
         prn = 1 + i % 32
-        assert np.array_equal(correlators.code_replica(codes[prn], phase, rate, 5.714e6, lo, hi),
-                              old_paths.code_replica_repeat(codes[prn], phase, rate, 5.714e6, lo, hi))
+        assert np.array_equal(correlators.code_replica(codes[prn], phase, rate, fs, lo, hi),
+                              old_paths.code_replica_repeat(codes[prn], phase, rate, fs, lo, hi))
+
+
+def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit() -> None:
+    """The bank's replica slices into one float32 array give the old per-offset sums exactly
+    (the same np.matmul calls), for odd and even tap counts, half-sample offsets, one interval."""
+    from spin_att_nodes.gnss.codes import ca_code_table
+
+    codes = ca_code_table()
+    rng = np.random.default_rng(14)
+    fs, spi = 5.714e6, 5714
+    z = (rng.normal(size=50000) + 1j * rng.normal(size=50000)).astype(np.complex64) * 3
+    for i, offs in enumerate(([-3.0, -1.0, 1.0, 3.0], [-1.5, -0.5, 0.5, 1.5], [-2.0, 0.0, 2.0], [-4.0, -2.0, 0.0, 2.0, 4.0])):
+        args = (z, 1.7, codes[1 + i], fs, float(rng.uniform(-5e3, 5e3)), float(rng.uniform(0, 1023)), 7 + i,
+                1 + 2 * i, spi, (4, 3, 1, 4)[i], np.array(offs))
+        assert np.array_equal(correlators.correlator_bank(*args)[0], old_paths.correlator_bank_per_offset(*args))
+
+
+def test_compiled_block_power_equals_the_numpy_sum_it_replaced_bit_for_bit() -> None:
+    """The acquisition's ``sum_b |corr|^2`` (kernels.block_power) against the numpy expression it
+    replaced, on one block, many blocks, one bin and values of very different sizes."""
+    rng = np.random.default_rng(14)
+    for shape in ((9, 20, 2048), (3, 7, 2048), (1, 1, 2048), (17, 12, 64)):
+        corr = (rng.normal(size=shape) + 1j * rng.normal(size=shape)) * 10.0 ** rng.uniform(-3, 6, size=shape)
+        out = np.empty((shape[0], shape[2]))
+        kernels.block_power(corr, out)
+        assert np.array_equal(out, np.sum(corr.real**2 + corr.imag**2, axis=1))
+
+
+def test_compiled_shifted_products_equal_numpys_multiply_bit_for_bit() -> None:
+    """kernels.shifted_products forms each complex product as numpy's SIMD multiply does (fused
+    multiply-adds, on FMA hardware: x86-64 with AVX2, as numpy's dispatch picks it): every bin of
+    negative, zero and wrapped shifts, one block and many, against the numpy slices it replaced."""
+    rng = np.random.default_rng(14)
+    n = acquisition.GRID_PER_MS
+    for n_sub, n_blk, bins in ((4, 20, np.arange(-30, -21)), (1, 1, np.array([0, 1, -1, 2047, 2048, 5000])),
+                               (8, 3, np.arange(-9000, 9000, 997))):
+        spectra = (rng.normal(size=(n_sub, n_blk, n)) + 1j * rng.normal(size=(n_sub, n_blk, n))) * 1e4
+        code_conj = np.conj(np.fft.fft(rng.choice([-1.0, 1.0], n)))
+        assert np.array_equal(acquisition._shifted_products(spectra, bins, n_sub, code_conj),
+                              old_paths.shifted_products_sliced(spectra, bins, n_sub, code_conj))
 
 
 def test_compiled_filter_equals_the_lapack_loop_it_replaced() -> None:
