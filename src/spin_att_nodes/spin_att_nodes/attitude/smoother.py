@@ -730,12 +730,9 @@ class _Problem:
         h = h + x.bias[k]
         y_lm = np.zeros((u.shape[0], 0))
         if self.n_pattern:
-            y_lm = pattern.real_harmonics(u, self.settings.pattern_degree)
-            p0 = y_lm @ x.pattern
+            y_lm, p0, grad_u = pattern.pattern_gradient(x.pattern, u, self.settings.pattern_degree)
             h = h + p0
-            for i in range(3):  # d pattern / d dtheta_i: u -> u + u x e_i dtheta_i
-                u_i = u + FD_STEP * np.cross(u, np.eye(3)[i])
-                grad[:, i] += (pattern.real_harmonics(u_i, self.settings.pattern_degree) @ x.pattern - p0) / FD_STEP
+            grad[:, :3] += np.cross(grad_u, u)  # d pattern / d dtheta: u -> u + u x dtheta, grad . (u x e_i) = (grad x u)_i
         r_fix = d.z_m - h
         integers = np.rint(r_fix / d.wavelength_m).astype(np.int64)
         res_m = r_fix - d.wavelength_m * integers
