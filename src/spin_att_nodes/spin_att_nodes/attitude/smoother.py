@@ -754,14 +754,21 @@ class _Problem:
             np.ones((use.size, 1)), np.einsum("mi,mic->mc", grad[use], dth_meas[use]), u[use, : self.n_baseline], y_lm[use],
         ], axis=1) / s_u[:, None]
         kc = N_KNOT * k[use]
-        col_m = np.concatenate([kc[:, None] + np.arange(N_KNOT)[None, :],
-                                np.broadcast_to(self.col_globals + np.arange(n_d + self.n_linear), (use.size, n_d + self.n_linear))],
-                               axis=1)
-        rows.append(np.repeat(np.arange(use.size), col_m.shape[1]))
-        cols.append(col_m.ravel())
-        vals.append(jac_m.ravel())
-        resid.append(res_m[use] / s_u)
+        col_k = kc[:, None] + np.arange(N_KNOT)[None, :]
+        r_m = res_m[use] / s_u
+        # J^T r of the measurement rows by blocks (the knots' 7 columns, the dense globals): their
+        # sparse triplets (the bulk of J) are built only when J itself is wanted.
+        grad_n = np.bincount(col_k.ravel(), weights=(jac_m[:, :N_KNOT] * r_m[:, None]).ravel(), minlength=self.n_unknowns)
+        grad_n[self.col_globals:] += jac_m[:, N_KNOT:].T @ r_m
+        if jacobian:
+            col_m = np.concatenate([col_k, np.broadcast_to(self.col_globals + np.arange(n_d + self.n_linear),
+                                                           (use.size, n_d + self.n_linear))], axis=1)
+            rows.append(np.repeat(np.arange(use.size), col_m.shape[1]))
+            cols.append(col_m.ravel())
+            vals.append(jac_m.ravel())
+        resid.append(r_m)
         n_row += use.size
+        n_sparse = len(rows)  # the triplets from here on (defects, bias walk, priors) enter J^T r below
         # Continuity defects (knots k -> k + 1).
         if self.n_knots > 1:
             n_l = self.n_knots - 1
@@ -807,10 +814,12 @@ class _Problem:
             resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
             n_row += self.n_linear
         r_all = np.concatenate(resid)
-        r_c, c_c, v_c = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        grad_n = np.asarray(np.bincount(c_c, weights=v_c * r_all[r_c], minlength=self.n_unknowns), dtype=float)  # J^T r
+        if len(rows) > n_sparse:
+            r_c, c_c = np.concatenate(rows[n_sparse:]), np.concatenate(cols[n_sparse:])
+            grad_n += np.bincount(c_c, weights=np.concatenate(vals[n_sparse:]) * r_all[r_c], minlength=self.n_unknowns)
         n_mat = self._normal_matrix(k[use], jac_m, wde if self.n_knots > 1 else np.zeros((0, 6, 12 + n_d)))
-        jac = sp.csr_matrix((v_c, (r_c, c_c)), shape=(n_row, self.n_unknowns)) if jacobian else None
+        jac = (sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
+               if jacobian else None)
         lin = solver.Linearization(r_all, jac, (n_mat, grad_n))
         return lin, _Evaluation(integers, res_m, prop, u)
 
