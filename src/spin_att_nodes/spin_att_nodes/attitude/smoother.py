@@ -99,7 +99,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from spin_att_nodes.attitude import dynamics, models, pattern, solver
@@ -758,7 +757,8 @@ class _Problem:
         r_m = res_m[use] / s_u
         # J^T r of the measurement rows by blocks (the knots' 7 columns, the dense globals): their
         # sparse triplets (the bulk of J) are built only when J itself is wanted.
-        grad_n = np.bincount(col_k.ravel(), weights=(jac_m[:, :N_KNOT] * r_m[:, None]).ravel(), minlength=self.n_unknowns)
+        grad_n: Array = np.bincount(col_k.ravel(), weights=(jac_m[:, :N_KNOT] * r_m[:, None]).ravel(),
+                                    minlength=self.n_unknowns).astype(float)
         grad_n[self.col_globals:] += jac_m[:, N_KNOT:].T @ r_m
         if jacobian:
             col_m = np.concatenate([col_k, np.broadcast_to(self.col_globals + np.arange(n_d + self.n_linear),
@@ -818,8 +818,11 @@ class _Problem:
             r_c, c_c = np.concatenate(rows[n_sparse:]), np.concatenate(cols[n_sparse:])
             grad_n += np.bincount(c_c, weights=np.concatenate(vals[n_sparse:]) * r_all[r_c], minlength=self.n_unknowns)
         n_mat = self._normal_matrix(k[use], jac_m, wde if self.n_knots > 1 else np.zeros((0, 6, 12 + n_d)))
-        jac = (sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
-               if jacobian else None)
+        jac = None
+        if jacobian:
+            import scipy.sparse as sp  # on first use, as in :mod:`.solver`: importing the module stays light
+
+            jac = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
         lin = solver.Linearization(r_all, jac, (n_mat, grad_n))
         return lin, _Evaluation(integers, res_m, prop, u)
 
@@ -832,6 +835,8 @@ class _Problem:
         n_k, n_d = self.n_knots, self.dyn_est.size
         n_g = self.n_unknowns - self.col_globals
         j7, jg = jac_m[:, :N_KNOT], jac_m[:, N_KNOT:]
+        import scipy.sparse as sp
+
         # S (7N, M): row 7k + i holds column i of the knot-block rows of knot k, so S @ [j7, jg] sums them per knot
         s_k = sp.csr_matrix((j7.ravel(), ((N_KNOT * k_m)[:, None] + np.arange(N_KNOT)[None, :]).ravel(),
                              np.arange(k_m.size + 1) * N_KNOT), shape=(k_m.size, N_KNOT * n_k)).T.tocsr()
@@ -969,6 +974,8 @@ def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrow
     sig = pattern.coefficient_sigmas_m(s_c, st.pattern_consider_degree, st.pattern_consider_degree, min_degree=low)
     dr = y * sig[None, :] / prob.sigma[use][:, None]
     assert lin.jacobian is not None  # _solution's linearisation has it
+    import scipy.sparse as sp
+
     j_m = sp.csr_matrix(lin.jacobian)[: use.size]
     return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
 
