@@ -53,35 +53,33 @@ def test_degree_two_closed_forms() -> None:
     assert pattern.harmonic_names(2) == [f"pattern_l2_m{m}" for m in range(-2, 3)]
 
 
-def test_pattern_gradient_is_the_central_difference_of_the_pattern() -> None:
-    """pattern.pattern_gradient (analytic, from the Legendre recursion) against central
+def test_pattern_rotation_gradient_is_the_central_difference_of_the_pattern() -> None:
+    """pattern.pattern_rotation_gradient (analytic, from the Legendre recursion) against central
     differences of pattern.evaluate along small rotations ``u -> u + h u x e_i``, at degree 12
     (the shipped one), the poles included: to 1e-7 of the largest derivative (the differences'
-    own error is ~h^2 |Y'''| / 6); the gradient is tangent, and Y and Y c are real_harmonics' own."""
+    own error is ~h^2 |Y'''| / 6); Y and Y c are real_harmonics' own."""
     rng = np.random.default_rng(4)
     u = rng.standard_normal((300, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     u[:2] = [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]
     c = rng.standard_normal(pattern.n_coefficients(12))
-    y, p, g = pattern.pattern_gradient(c, u, 12)
+    y, p, g = pattern.pattern_rotation_gradient(c, u, 12)
     np.testing.assert_array_equal(y, pattern.real_harmonics(u, 12))
     np.testing.assert_allclose(p, y @ c, rtol=1e-14, atol=0)
-    assert np.abs(np.sum(g * u, axis=1)).max() < 1e-12 * np.abs(g).max()
     h = 1e-5
     for i in range(3):
         t = np.cross(u, np.eye(3)[i])
         fd = (pattern.evaluate(c, u + h * t, 12) - pattern.evaluate(c, u - h * t, 12)) / (2 * h)
-        np.testing.assert_allclose(np.sum(g * t, axis=1), fd, rtol=0, atol=1e-7 * np.abs(fd).max())
+        np.testing.assert_allclose(g[:, i], fd, rtol=0, atol=1e-7 * np.abs(fd).max())
 
 
 def _pattern_gradient_forward_differences(c: np.ndarray, u: np.ndarray, degree: int) -> tuple[np.ndarray, ...]:
     """The smoother's pattern derivative before the analytic one (issue 14): forward differences
-    of step FD_STEP along ``u -> u + h u x e_i``, returned as the tangent gradient ``u x d``
-    (whose ``grad . (u x e_i)`` is ``d_i``)."""
+    of step FD_STEP along ``u -> u + h u x e_i``."""
     y = pattern.real_harmonics(u, degree)
     p0 = y @ c
     d = np.stack([(pattern.evaluate(c, u + sm.FD_STEP * np.cross(u, e), degree) - p0) / sm.FD_STEP for e in np.eye(3)], 1)
-    return y, p0, np.cross(u, d)
+    return y, p0, d
 
 
 def test_analytic_pattern_gradient_moves_the_solution_by_the_forward_differences_error_only(
@@ -98,7 +96,7 @@ def test_analytic_pattern_gradient_moves_the_solution_by_the_forward_differences
     fl = sf.make_flight(rng, duration_s=20.0, pattern_degree=6, pattern_coefficients_m=coefs, coning_rad=0.1)
     st = _settings(pattern_degree=6, pattern_sigma_m=0.01, pattern_consider_degree=8)
     new = sm.smooth(fl.data, fl.initial, st)
-    monkeypatch.setattr(pattern, "pattern_gradient", _pattern_gradient_forward_differences)
+    monkeypatch.setattr(pattern, "pattern_rotation_gradient", _pattern_gradient_forward_differences)
     old = sm.smooth(fl.data, fl.initial, st)
     assert new.converged and old.converged
     assert np.abs(quat.attitude_error_body_rad(new.q, old.q)).max() < 1e-7

@@ -20,7 +20,10 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
 * :func:`shifted_products_sliced`: the acquisition's Doppler-shifted spectrum products as two
   numpy multiplies per bin (before the compiled kernel);
 * :func:`field_ecef_t_ppigrf`: the IGRF field from ppigrf's geodetic components (before the own
-  synthesis of ``earth/igrf.py``).
+  synthesis of ``earth/igrf.py``);
+* :func:`pattern_gradient_forward_differences`: the smoother's pattern harmonics as numpy columns
+  (:func:`real_harmonics_columns`) and their rotation derivative by forward differences (before
+  the compiled kernel with the analytic gradient of ``attitude/pattern.py``).
 """
 from __future__ import annotations
 
@@ -32,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2, gamma
 
-from spin_att_nodes.attitude import dynamics
+from spin_att_nodes.attitude import dynamics, smoother
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3_S2, NAV_BIT_PERIOD_S, OMEGA_EARTH_RAD_S
 from spin_att_nodes.gnss import acquisition
@@ -429,3 +432,39 @@ def field_ecef_t_ppigrf(r_ecef_m: ArrayLike, t_gps_s: float) -> Array:
     date = dt.datetime(1980, 1, 6) + dt.timedelta(seconds=float(t_gps_s))
     b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, date)
     return np.einsum("nji,nj->ni", enu_rotation(lat, lon), np.stack([b_e[0], b_n[0], b_u[0]], axis=-1) * 1e-9)
+
+
+def real_harmonics_columns(u_body: Array, degree: int, min_degree: int = 2) -> Array:
+    """The real harmonics as one numpy expression per column (before the compiled kernel of
+    ``attitude/pattern.py``): the recursion on ``P_l^m / sin^m`` over arrays, ``(x + i y)^m`` by
+    a complex power, each column ``N_lm q_lm Re/Im w^|m|`` stacked."""
+    u = np.asarray(u_body, dtype=float)
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    x, y, z = u[..., 0], u[..., 1], u[..., 2]
+    xy = (x + 1j * y)[..., None] ** np.arange(degree + 1)
+    q: list[list[Array]] = [[np.zeros_like(z)] * (degree + 1) for _ in range(degree + 1)]
+    for m in range(degree + 1):
+        q[m][m] = np.full_like(z, float(math.prod(range(1, 2 * m, 2))))
+        if m + 1 <= degree:
+            q[m + 1][m] = z * (2 * m + 1) * q[m][m]
+        for lv in range(m + 2, degree + 1):
+            q[lv][m] = ((2 * lv - 1) * z * q[lv - 1][m] - (lv + m - 1) * q[lv - 2][m]) / (lv - m)
+    cols = []
+    for lv in range(min_degree, degree + 1):
+        for m in range(-lv, lv + 1):
+            a = abs(m)
+            norm = math.sqrt((2 * lv + 1) * (1 if a == 0 else 2) * math.factorial(lv - a) / math.factorial(lv + a))
+            cols.append(norm * q[lv][a] * (xy[..., a].real if m >= 0 else xy[..., a].imag))
+    return np.stack(cols, axis=-1) if cols else np.zeros((*z.shape, 0))
+
+
+def pattern_gradient_forward_differences(coefficients_m: Array, u_body: Array, degree: int) -> tuple[Array, Array, Array]:
+    """The smoother's pattern term before the analytic gradient: :func:`real_harmonics_columns`
+    and forward differences of step ``FD_STEP`` along the rotations ``u -> u + h u x e_i`` (its
+    three extra harmonic evaluations)."""
+    c = np.asarray(coefficients_m, dtype=float)
+    y = real_harmonics_columns(u_body, degree)
+    p0 = y @ c
+    h = smoother.FD_STEP
+    d = np.stack([(real_harmonics_columns(u_body + h * np.cross(u_body, e), degree) @ c - p0) / h for e in np.eye(3)], 1)
+    return y, p0, d

@@ -33,7 +33,7 @@ import pytest
 
 import old_paths
 from conftest import SMALL_BAG
-from spin_att_nodes.attitude import batch, dynamics, mag_hci
+from spin_att_nodes.attitude import batch, dynamics, mag_hci, pattern
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.earth import magfield
 from spin_att_nodes.gnss import acquisition, correlators, ephemeris, kernels, tracking
@@ -127,6 +127,7 @@ def processed_old_paths(tmp_path_factory: pytest.TempPathFactory, ideal_params: 
         mp.setattr(tracking, "_filter_smooth", old_paths.filter_smooth_loop)
         mp.setattr(correlators, "code_replica", old_paths.code_replica_repeat)
         mp.setattr(magfield, "field_ecef_t", old_paths.field_ecef_t_ppigrf)
+        mp.setattr(pattern, "pattern_rotation_gradient", old_paths.pattern_gradient_forward_differences)
         run_process(SMALL_BAG, out, stages_from_file(ideal_params))  # the parameters of processed_small
     return out
 
@@ -150,6 +151,20 @@ def test_the_comparison_sees_a_change(processed_small: Path, ideal_params: Path,
         run_process(SMALL_BAG, tmp_path / "nudged", stages_from_file(ideal_params, ["tracker", "diff_phase"]))
     bad = _differences(processed_small, tmp_path / "nudged")
     assert any(line.startswith("/gnss/") for line in bad), bad
+
+
+def test_compiled_harmonics_equal_the_numpy_columns_they_replaced() -> None:
+    """pattern.real_harmonics (compiled, ``w^m`` by products) against the numpy columns (complex
+    power) to 1e-14, degrees 0..20 from several lowest degrees, the poles included; 1-D and 3-D
+    inputs keep their shape."""
+    rng = np.random.default_rng(5)
+    u = rng.standard_normal((2, 60, 3))
+    u[0, :2] = [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]
+    for degree, low in ((12, 2), (20, 13), (3, 0), (1, 2)):
+        fast, old = pattern.real_harmonics(u, degree, low), old_paths.real_harmonics_columns(u, degree, low)
+        assert fast.shape == old.shape
+        np.testing.assert_allclose(fast, old, rtol=0, atol=1e-14 * max(1.0, np.abs(old).max(initial=0.0)))
+    assert pattern.real_harmonics(u[0, 5], 4).shape == (pattern.n_coefficients(4),)
 
 
 def test_compiled_propagation_equals_the_numpy_loop_it_replaced() -> None:

@@ -89,7 +89,7 @@ def _harmonics(u: Array, deg: IntArray, order: IntArray, cosine: NDArray[np.bool
     """Fill ``y`` (N, n) with ``Y_lm`` at the unit rows ``u`` (N, 3) (the columns ``deg``,
     ``order = |m|``, ``cosine = m >= 0``, ``norm = N_lm``) and, when ``coefficients_m`` has n
     entries, ``grad`` (N, 3) with the gradient on the sphere of ``sum c_lm Y_lm``
-    (:func:`pattern_gradient`); ``q`` (L + 1, L + 2), ``re``, ``im`` (L + 1,) are work space.
+    (:func:`pattern_rotation_gradient`); ``q`` (L + 1, L + 2), ``re``, ``im`` (L + 1,) are work space.
 
     Per row: ``Re w^m``, ``Im w^m`` of ``w = x + i y`` by ``w^m = w^(m-1) w``; ``q_lm`` by
     :func:`_legendre`'s recursion; ``Y = N_lm q_l|m| Re/Im w^|m|``. The gradient (of that extension
@@ -159,16 +159,16 @@ def real_harmonics(u_body: Array, degree: int, min_degree: int = MIN_DEGREE) -> 
     return y.reshape(*np.shape(u_body)[:-1], y.shape[1])
 
 
-def pattern_gradient(coefficients_m: Array, u_body: Array, degree: int) -> tuple[Array, Array, Array]:
+def pattern_rotation_gradient(coefficients_m: Array, u_body: Array, degree: int) -> tuple[Array, Array, Array]:
     """:func:`real_harmonics` ``Y`` (N, n) at ``u_body`` (N, 3), the pattern ``Y c`` (N,) and its
-    gradient on the sphere (N, 3), m per unit of ``u``: tangent at ``u``, so the pattern's change
-    for a small rotation ``u -> u + u x dtheta`` is ``grad . (u x dtheta)``. Analytic
-    (:func:`_harmonics`), where the smoother took forward differences before."""
+    derivative (N, 3) in a small rotation ``dtheta`` of the line of sight, ``u -> u + u x dtheta``
+    (an attitude error in the body frame), m/rad: ``(grad Y c) x u`` with the gradient on the
+    sphere analytic (:func:`_harmonics`), where the smoother took forward differences before."""
     c = np.asarray(coefficients_m, dtype=float)
     if c.size != n_coefficients(degree):
-        raise ValueError(f"pattern_gradient: {c.size} coefficients for degree {degree} (want {n_coefficients(degree)})")
+        raise ValueError(f"pattern_rotation_gradient: {c.size} coefficients for degree {degree} (want {n_coefficients(degree)})")
     y, grad = _evaluate(u_body, degree, MIN_DEGREE, c)
-    return y, y @ c, grad
+    return y, y @ c, np.cross(grad, np.asarray(u_body, dtype=float).reshape(-1, 3))
 
 
 def evaluate(coefficients_m: Array, u_body: Array, degree: int) -> Array:

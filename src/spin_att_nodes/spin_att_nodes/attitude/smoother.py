@@ -729,9 +729,9 @@ class _Problem:
         h = h + x.bias[k]
         y_lm = np.zeros((u.shape[0], 0))
         if self.n_pattern:
-            y_lm, p0, grad_u = pattern.pattern_gradient(x.pattern, u, self.settings.pattern_degree)
+            y_lm, p0, dp_dtheta = pattern.pattern_rotation_gradient(x.pattern, u, self.settings.pattern_degree)
             h = h + p0
-            grad[:, :3] += np.cross(grad_u, u)  # d pattern / d dtheta: u -> u + u x dtheta, grad . (u x e_i) = (grad x u)_i
+            grad[:, :3] += dp_dtheta  # d pattern / d dtheta(t): u -> u + u x dtheta
         r_fix = d.z_m - h
         integers = np.rint(r_fix / d.wavelength_m).astype(np.int64)
         res_m = r_fix - d.wavelength_m * integers
