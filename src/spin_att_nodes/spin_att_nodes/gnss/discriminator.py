@@ -152,6 +152,9 @@ def lma_fit(
         damp = jtj + mu[..., None, None] * (np.diagonal(jtj, axis1=-2, axis2=-1)[..., None] * eye) + 1e-9 * eye
         step = np.linalg.solve(damp, jtr[..., None])[..., 0]
         trial = theta + step
+        if iterations == 1:  # the Gauss-Newton step is taken, and nothing uses its cost or Jacobian
+            theta = trial
+            break
         c_new, r_new, j_new = cost_of(trial)
         good = np.ones(lead, dtype=bool) if it == 0 else c_new < cost
         theta = np.where(good[..., None], trial, theta)

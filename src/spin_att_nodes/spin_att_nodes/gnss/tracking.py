@@ -185,7 +185,9 @@ def coherent_cn0_dbhz(
     if amplitude.size == 0:
         return -np.inf
     c = np.real(amplitude * np.exp(-2j * np.pi * (phase_avg_cycles + 0.5 * (bits < 0))))
-    power = float(np.mean(c)) ** 2 - 0.5 * float(np.mean(noise_var)) / c.size
+    # means as np.mean forms them (the same pairwise sum, then one division), without its wrapper
+    mean_c = float(np.add.reduce(c)) / c.size
+    power = mean_c**2 - 0.5 * (float(np.add.reduce(noise_var)) / noise_var.size) / c.size
     return float(10.0 * np.log10(power / (2.0 * dt_s))) if power > 0 else -np.inf
 
 
@@ -339,7 +341,7 @@ def track_burst(
                 sigma=sig[i, : k_n + 1],
                 data_bits=np.append(bits[i, :k_n], bits[i, k_n - 1]).astype(np.int8),
                 cn0_dbhz=cn0,
-                valid_fraction=float(v.mean()),
+                valid_fraction=np.count_nonzero(v) / v.size,
             )
         )
     return out
