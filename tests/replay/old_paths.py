@@ -18,7 +18,10 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
 * :func:`correlator_bank_per_offset`: the correlator bank with one strided replica view and one
   complex assembly per code offset (before the slices of one view into one float32 array);
 * :func:`shifted_products_sliced`: the acquisition's Doppler-shifted spectrum products as two
-  numpy multiplies per bin (before the compiled kernel).
+  numpy multiplies per bin (before the compiled kernel);
+* :func:`lma_fit_evaluating_trial`: the discriminator evaluating the model, residual and
+  Jacobian at the Gauss-Newton step's point even with one iteration (nothing used them);
+* :func:`coherent_cn0_dbhz_np_mean`: the C/N0 estimate with its means by ``np.mean``.
 """
 from __future__ import annotations
 
@@ -32,7 +35,7 @@ from scipy.stats import chi2, gamma
 from spin_att_nodes.attitude import dynamics
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3_S2, NAV_BIT_PERIOD_S, OMEGA_EARTH_RAD_S
-from spin_att_nodes.gnss import acquisition
+from spin_att_nodes.gnss import acquisition, discriminator
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
 from spin_att_nodes.gnss.smoother import Smoothed
@@ -414,3 +417,112 @@ def shifted_products_sliced(spectra: NDArray[np.complex128], bins: NDArray[np.in
         np.multiply(spectra[sub, :, k:], code_conj[: n - k], out=out[b, :, : n - k])
         np.multiply(spectra[sub, :, :k], code_conj[n - k :], out=out[b, :, n - k :])
     return out
+
+
+def lma_fit_evaluating_trial(
+    bank: NDArray[np.complex128],
+    sub_mid_rel_s: Array,
+    sub_duration_s: float,
+    offsets_chips: Array,
+    autocorrelation: Array,
+    doppler0_hz: Array,
+    code0_chips: Array,
+    iterations: int = 1,
+) -> discriminator.LmaResult:
+    """``discriminator.lma_fit`` as it was (main a520820): the trial point is evaluated even when
+    nothing uses it (one iteration)."""
+    bank = np.asarray(bank, dtype=np.complex128)
+    lead = bank.shape[:-2]
+    n_sub, n_off = bank.shape[-2:]
+    offs = np.asarray(offsets_chips, dtype=float)
+    rho = np.asarray(autocorrelation, dtype=float)[..., None, :]  # broadcast over the interval axis
+    wm = discriminator._whitener(offs, rho[..., None, :], n_sub)  # (..., 1, 1, M, M)
+    wm_t = np.swapaxes(wm, -1, -2)[..., 0, :, :].astype(np.complex128)  # (..., 1, M, M)
+    wm_c = wm.astype(np.complex128)
+
+    def whiten_data(c: NDArray[np.complex128]) -> Array:
+        w = c @ wm_t
+        return np.concatenate([w.real.reshape(*lead, -1), w.imag.reshape(*lead, -1)], axis=-1)
+
+    def whiten_jac(c: NDArray[np.complex128]) -> Array:
+        w = wm_c @ c
+        return np.concatenate([w.real.reshape(*lead, -1, 4), w.imag.reshape(*lead, -1, 4)], axis=-2)
+
+    y = whiten_data(bank)
+    theta = np.zeros((*lead, 4))
+    theta[..., 2] = doppler0_hz
+    theta[..., 3] = code0_chips
+    unit = theta.copy()
+    unit[..., 0] = 1.0
+    gw = whiten_data(discriminator.model(unit, sub_mid_rel_s, sub_duration_s, offs, rho)[0])
+    half = n_sub * n_off
+    gw_c = gw[..., :half] + 1j * gw[..., half:]
+    yc = y[..., :half] + 1j * y[..., half:]
+    g_norm = np.maximum(np.sum(np.abs(gw_c) ** 2, -1), 1e-300)
+    a0 = np.sum(np.conj(gw_c) * yc, -1) / g_norm
+    theta[..., 0], theta[..., 1] = a0.real, a0.imag
+
+    def cost_of(th: Array) -> tuple[Array, Array, Array]:
+        m, jac = discriminator.model(th, sub_mid_rel_s, sub_duration_s, offs, rho)
+        r = y - whiten_data(m)
+        return np.sum(r * r, -1), r, whiten_jac(jac)
+
+    cost, res, jw = cost_of(theta)
+    eye = np.eye(4)
+    jw_start = jw
+    mu = np.zeros(lead)
+    for it in range(iterations):
+        jwt = np.swapaxes(jw, -1, -2)
+        jtj = jwt @ jw
+        jtr = (jwt @ res[..., None])[..., 0]
+        damp = jtj + mu[..., None, None] * (np.diagonal(jtj, axis1=-2, axis2=-1)[..., None] * eye) + 1e-9 * eye
+        step = np.linalg.solve(damp, jtr[..., None])[..., 0]
+        trial = theta + step
+        c_new, r_new, j_new = cost_of(trial)
+        good = np.ones(lead, dtype=bool) if it == 0 else c_new < cost
+        theta = np.where(good[..., None], trial, theta)
+        cost = np.where(good, c_new, cost)
+        res = np.where(good[..., None], r_new, res)
+        jw = np.where(good[..., None, None], j_new, jw)
+        mu = np.where(good, np.maximum(mu * 0.1, 1e-4), np.maximum(mu * 10.0, 1e-3))
+    # covariance from the Jacobian at the start point for the single-step estimator, else at the end
+    jw = jw_start if iterations == 1 else jw
+    jtj = np.swapaxes(jw, -1, -2) @ jw
+    cov_theta = np.linalg.inv(jtj + 1e-9 * eye)
+    a = theta[..., 0] + 1j * theta[..., 1]
+    amp = np.abs(a)
+    amp2 = np.maximum(amp**2, 1e-300)
+    # y = (df, dtau, phase, |a|) as functions of theta = (Re a, Im a, df, dtau)
+    jy = np.zeros((*lead, 4, 4))
+    jy[..., 0, 2] = 1.0
+    jy[..., 1, 3] = 1.0
+    jy[..., 2, 0] = -theta[..., 1] / (2.0 * np.pi * amp2)
+    jy[..., 2, 1] = theta[..., 0] / (2.0 * np.pi * amp2)
+    jy[..., 3, 0] = theta[..., 0] / np.sqrt(amp2)
+    jy[..., 3, 1] = theta[..., 1] / np.sqrt(amp2)
+    cov_y = jy @ cov_theta @ np.swapaxes(jy, -1, -2)
+    valid = (np.abs(theta[..., 3]) <= np.max(np.abs(offs))) & (np.abs(theta[..., 2]) < 0.5 / sub_duration_s)
+    valid &= np.all(np.isfinite(cov_y), axis=(-1, -2))
+    return discriminator.LmaResult(
+        doppler_offset_hz=theta[..., 2],
+        code_offset_chips=theta[..., 3],
+        phase_cycles=np.angle(a) / (2.0 * np.pi),
+        amplitude=amp,
+        amplitude_complex=a,
+        start_amplitude=a0,
+        start_noise_var=2.0 / g_norm,
+        covariance=cov_y,
+        valid=valid,
+    )
+
+
+def coherent_cn0_dbhz_np_mean(
+    amplitude: NDArray[np.complex128], phase_avg_cycles: Array, bits: NDArray[np.int8], noise_var: Array,
+    dt_s: float,
+) -> float:
+    """``tracking.coherent_cn0_dbhz`` as it was: the means by ``np.mean``."""
+    if amplitude.size == 0:
+        return -np.inf
+    c = np.real(amplitude * np.exp(-2j * np.pi * (phase_avg_cycles + 0.5 * (bits < 0))))
+    power = float(np.mean(c)) ** 2 - 0.5 * float(np.mean(noise_var)) / c.size
+    return float(10.0 * np.log10(power / (2.0 * dt_s))) if power > 0 else -np.inf

@@ -26,7 +26,7 @@ import old_paths
 from conftest import SMALL_BAG
 from spin_att_nodes.attitude import batch, dynamics, mag_hci
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.gnss import acquisition, correlators, ephemeris, kernels, tracking
+from spin_att_nodes.gnss import acquisition, correlators, discriminator, ephemeris, kernels, tracking
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline import tracker
@@ -102,6 +102,8 @@ def processed_old_paths(tmp_path_factory: pytest.TempPathFactory, ideal_params: 
         mp.setattr(tracker, "acquire", old_paths.acquire_gathered)
         mp.setattr(tracking, "_filter_smooth", old_paths.filter_smooth_loop)
         mp.setattr(correlators, "code_replica", old_paths.code_replica_repeat)
+        mp.setattr(tracking, "lma_fit", old_paths.lma_fit_evaluating_trial)
+        mp.setattr(tracking, "coherent_cn0_dbhz", old_paths.coherent_cn0_dbhz_np_mean)
         run_process(SMALL_BAG, out, stages_from_file(ideal_params))  # the parameters of processed_small
     return out
 
@@ -264,3 +266,36 @@ def test_compiled_filter_equals_the_lapack_loop_it_replaced() -> None:
             np.testing.assert_allclose(fast.x, ref.x, rtol=1e-9, atol=1e-9)
             np.testing.assert_allclose(fast.covariance, ref.covariance, rtol=1e-9, atol=1e-12)
         assert np.any(fast_bits < 0), "no flip tested"
+
+
+def test_discriminator_equals_the_version_evaluating_its_unused_trial_bit_for_bit() -> None:
+    """One iteration no longer evaluates the model at the Gauss-Newton point (nothing used it):
+    every output as before, exactly; with more iterations (the trial decides the step) too.
+    Banks of two tracks, 4 sub-blocks, 4 taps, as the tracker forms them, at 30 and 45 dB-Hz."""
+    from spin_att_nodes.gnss.correlators import code_autocorrelation
+
+    rng = np.random.default_rng(14)
+    k_n, n_sub = 20, 4
+    offs = np.array([-1.5, -0.5, 0.5, 1.5]) * 0.179
+    sub_mid = (np.arange(n_sub) + 0.5) * 2.5e-4 - 5e-4
+    rho = np.stack([code_autocorrelation(3), code_autocorrelation(17)])
+    for amp, iterations in ((4.0, 1), (30.0, 1), (4.0, 3), (30.0, 5)):
+        df, dtau = rng.normal(0.0, 40.0, (2, k_n)), rng.normal(0.0, 0.05, (2, k_n))
+        theta = np.stack([amp * np.cos(rng.uniform(0, 6.3, (2, k_n))), amp * np.sin(rng.uniform(0, 6.3, (2, k_n))),
+                          df, dtau], axis=-1)
+        clean = discriminator.model(theta, sub_mid, 2.5e-4, offs, rho[:, None, :])[0]
+        bank = clean + (rng.normal(size=clean.shape) + 1j * rng.normal(size=clean.shape)) / np.sqrt(2 * n_sub)
+        args = (bank, sub_mid, 2.5e-4, offs, rho, df + rng.normal(0, 20, df.shape), dtau + rng.normal(0, 0.02, df.shape))
+        new = discriminator.lma_fit(*args, iterations=iterations)
+        old = old_paths.lma_fit_evaluating_trial(*args, iterations=iterations)
+        for name, a in new._asdict().items():
+            assert np.array_equal(a, getattr(old, name), equal_nan=True), name
+
+
+def test_cn0_estimate_equals_the_np_mean_version_bit_for_bit() -> None:
+    """The C/N0 means by one pairwise sum and one division, as ``np.mean`` forms them: 1 to 300 intervals."""
+    rng = np.random.default_rng(14)
+    for k in (1, 2, 7, 8, 9, 45, 128, 300):
+        args = (rng.normal(3, 1, k) + 1j * rng.normal(0, 1, k), rng.normal(0, 0.1, k),
+                rng.choice(np.array([-1, 1], dtype=np.int8), k), rng.uniform(0.1, 0.3, k), 1e-3)
+        assert tracking.coherent_cn0_dbhz(*args) == old_paths.coherent_cn0_dbhz_np_mean(*args)
