@@ -42,6 +42,15 @@ def test_bank_equals_direct_sum() -> None:
     np.testing.assert_allclose(geom.t_start_s, (n0 + spi * np.arange(3)) / FS)
 
 
+
+def test_bank_refuses_bad_offsets_and_intervals_past_the_samples() -> None:
+    """Offsets must differ by whole samples (one replica serves every tap); the intervals must lie in the burst."""
+    z = np.ones(20000, dtype=np.complex64)
+    with pytest.raises(ValueError, match="whole samples"):
+        correlator_bank(z, 1.0, ca_code(5), FS, 0.0, 0.0, 40, 2, 5714, 4, np.array([-1.5, 0.0, 1.5]))
+    with pytest.raises(ValueError, match="bank needs samples"):
+        correlator_bank(z, 1.0, ca_code(5), FS, 0.0, 0.0, 40, 4, 5714, 4, np.array([-1.5, -0.5, 0.5, 1.5]))
+
 def test_code_replica_matches_floor_formula() -> None:
     code = ca_code(9)
     rep = code_replica(code, 1022.7, 1.023e6 + 2.0, FS, -3, 6000)

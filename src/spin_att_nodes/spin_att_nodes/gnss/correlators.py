@@ -15,6 +15,7 @@ an interval accumulation is then ``sqrt(2 C/N0 T)``.
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import Any, NamedTuple
 
@@ -253,11 +254,12 @@ def correlator_bank(
     used = lp * subblocks
     k_n = int(n_intervals)
     offs_f = np.asarray(offset_samples, dtype=float)
-    frac = float(offs_f.min() - np.floor(offs_f.min()))
-    offs = np.round(offs_f - frac).astype(np.int64)
-    if np.max(np.abs(offs + frac - offs_f)) > 1e-9:
+    offs_list = offs_f.tolist()  # a few taps: Python floats, the same roundings as numpy's
+    frac = min(offs_list) - math.floor(min(offs_list))
+    offs = [round(o - frac) for o in offs_list]
+    if max(abs(o + frac - o_f) for o, o_f in zip(offs, offs_list, strict=True)) > 1e-9:
         raise ValueError("offset_samples: the offsets must differ by whole samples")
-    o_lo, o_hi = int(offs.min()), int(offs.max())
+    o_lo, o_hi = min(offs), max(offs)
     last = first_sample + samples_per_interval * (k_n - 1) + used
     if first_sample < 0 or last > z.shape[-1]:
         raise ValueError(f"intervals: bank needs samples [{first_sample}, {last}), burst has {z.shape[-1]}")
@@ -276,9 +278,9 @@ def correlator_bank(
     # replica m = samples o_m - o_lo.. of every sub-block: slices of one view (float32 sums by
     # np.matmul, i.e. OpenBLAS sgemv: kernels and tests rely on that order)
     reps = _strided_view(rep, 0, (k_n, subblocks, 1, lp + o_hi - o_lo), (samples_per_interval, lp, 0, 1))
-    acc = np.empty((k_n, subblocks, offs.size, 2), dtype=np.float32)
-    for m, o in enumerate((offs - o_lo).tolist()):
-        np.matmul(reps[..., o : o + lp], xr, out=acc[:, :, m : m + 1, :])
+    acc = np.empty((k_n, subblocks, len(offs), 2), dtype=np.float32)
+    for m, o in enumerate(offs):
+        np.matmul(reps[..., o - o_lo : o - o_lo + lp], xr, out=acc[:, :, m : m + 1, :])
     out = (acc[..., 0] + 1j * acc[..., 1]).astype(np.complex128)
     out /= np.sqrt(noise_var * used)
     geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs_f, sample_rate_hz, doppler_hz)
