@@ -21,10 +21,13 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
   numpy multiplies per bin (before the compiled kernel);
 * :func:`lma_fit_evaluating_trial`: the discriminator evaluating the model, residual and
   Jacobian at the Gauss-Newton step's point even with one iteration (nothing used them);
-* :func:`coherent_cn0_dbhz_np_mean`: the C/N0 estimate with its means by ``np.mean``.
+* :func:`coherent_cn0_dbhz_np_mean`: the C/N0 estimate with its means by ``np.mean``;
+* :func:`field_ecef_t_ppigrf`: the IGRF field from ppigrf's geodetic components (before the own
+  synthesis of ``earth/igrf.py``).
 """
 from __future__ import annotations
 
+import datetime as dt
 import math
 from typing import Any
 
@@ -38,6 +41,7 @@ from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3
 from spin_att_nodes.gnss import acquisition, discriminator
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
+from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
 from spin_att_nodes.gnss.smoother import Smoothed
 from spin_att_nodes.gnss.srif import SrifStep
 
@@ -526,3 +530,14 @@ def coherent_cn0_dbhz_np_mean(
     c = np.real(amplitude * np.exp(-2j * np.pi * (phase_avg_cycles + 0.5 * (bits < 0))))
     power = float(np.mean(c)) ** 2 - 0.5 * float(np.mean(noise_var)) / c.size
     return float(10.0 * np.log10(power / (2.0 * dt_s))) if power > 0 else -np.inf
+
+
+def field_ecef_t_ppigrf(r_ecef_m: ArrayLike, t_gps_s: float) -> Array:
+    """``earth.magfield.field_ecef_t`` until a520820: ppigrf's geodetic east/north/up components
+    (nT) at the geodetic position, rotated to ECEF, tesla."""
+    import ppigrf
+
+    lat, lon, h = ecef_to_geodetic(np.atleast_2d(np.asarray(r_ecef_m, dtype=float)))
+    date = dt.datetime(1980, 1, 6) + dt.timedelta(seconds=float(t_gps_s))
+    b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, date)
+    return np.einsum("nji,nj->ni", enu_rotation(lat, lon), np.stack([b_e[0], b_n[0], b_u[0]], axis=-1) * 1e-9)

@@ -66,10 +66,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from typing import Protocol, cast
+from typing import NamedTuple, Protocol, cast
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from spin_att_nodes.attitude import dynamics, solver
 from spin_att_nodes.attitude import quaternion as quat
@@ -126,11 +126,28 @@ def _attitude_at(q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.i
     return quat.multiply(q0[:, None, :], prop.p[:, time_index])
 
 
-def _chain(dh_dtheta: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
-    """(K, N, R, 3) Jacobians w.r.t. dtheta(t) -> (K, N, R, 6) w.r.t. (dtheta0, domega0)."""
-    h_theta = dh_dtheta @ prop.phi_theta_theta[:, time_index]
-    h_omega = dh_dtheta @ prop.phi_theta_omega[:, time_index]
-    return np.concatenate([h_theta, h_omega], axis=-1)
+def _c(a: ArrayLike) -> Array:
+    """A writable C-contiguous float64 copy (one array type for the compiled kernels)."""
+    return np.array(a, dtype=np.float64, order="C")
+
+
+class MagRows(NamedTuple):
+    """:func:`.mag_hci_kernels.mag_rows`' outputs."""
+
+    residual: Array
+    jacobian: Array | None
+    predicted_body_t: Array
+    bias_body_t: Array
+
+
+class LimbRows(NamedTuple):
+    """:func:`.mag_hci_kernels.hci_rows`' outputs."""
+
+    g_rad: Array
+    dg_dtheta: Array
+    g_dot_rad_s: Array
+    residual: Array
+    jacobian: Array | None
 
 
 @dataclass(frozen=True)
@@ -168,46 +185,41 @@ class MagModel:
 
     def predict_body_t(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
         """``A(q(t)) B_eci(t)`` without the bias, (K, M, 3)."""
-        return quat.rotate_eci_to_body(_attitude_at(q0, prop, time_index), self.field_eci_t)
+        return self.rows(q0, prop, time_index, jacobian=False).predicted_body_t
 
     def bias_body_t(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
         """The eliminated bias estimate per candidate, (K, 3), tesla."""
-        return np.einsum("m,kmi->ki", self._bias_gain(), self.field_body_t - self.predict_body_t(q0, prop, time_index))
+        return self.rows(q0, prop, time_index, jacobian=False).bias_body_t
 
-    def _bias_gain(self) -> Array:
-        """``c_i = w_i / (sum_j w_j + w_b)`` with ``w = 1/sigma^2``: bias = sum_i c_i (z_i - h_i)."""
-        if self.bias_sigma_t == 0.0:
-            return np.zeros(self.t_rel_s.size)
+    @cached_property
+    def _data(self) -> tuple[Array, Array, Array, Array]:
+        """The kernel's inputs: measured and reference field, sigmas and the bias gain
+        ``c_i = w_i / (sum_j w_j + w_b)`` with ``w = 1/sigma^2`` (bias = sum_i c_i (z_i - h_i); 0
+        without a bias)."""
         w_n = self.noise_sigma_t**-2
-        return w_n / (w_n.sum() + self.bias_sigma_t**-2)
+        gain = np.zeros(self.t_rel_s.size) if self.bias_sigma_t == 0.0 else w_n / (w_n.sum() + self.bias_sigma_t**-2)
+        return _c(self.field_body_t), _c(self.field_eci_t), _c(self.noise_sigma_t), _c(gain)
 
     def whitened(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array]:
-        r_rows, j_rows = self._rows(q0, prop, time_index, jacobian=True)
-        assert j_rows is not None
-        return r_rows, j_rows
+        rows = self.rows(q0, prop, time_index, jacobian=True)
+        assert rows.jacobian is not None
+        return rows.residual, rows.jacobian
 
     def residual(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
-        return self._rows(q0, prop, time_index, jacobian=False)[0]
+        return self.rows(q0, prop, time_index, jacobian=False).residual
 
-    def _rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64],
-              jacobian: bool) -> tuple[Array, Array | None]:
-        b = self.predict_body_t(q0, prop, time_index)
-        jac = _chain(quat.cross_matrix(b), prop, time_index) if jacobian else None  # (K, M, 3, 6)
-        resid = self.field_body_t - b
-        k = resid.shape[0]
-        s_r = self.noise_sigma_t[None, :, None]
-        if self.bias_sigma_t == 0.0:
-            return (resid / s_r).reshape(k, -1), None if jac is None else (jac / s_r[..., None]).reshape(k, -1, N_STATE)
-        c = self._bias_gain()
-        bias = np.einsum("m,kmi->ki", c, resid)
-        r_rows = np.concatenate([((resid - bias[:, None]) / s_r).reshape(k, -1), -bias / self.bias_sigma_t], 1)
-        if jac is None:
-            return r_rows, None
-        jac_bias = np.einsum("m,kmij->kij", c, jac)  # d bias / dx = -jac_bias
-        j_rows = np.concatenate(
-            [((jac - jac_bias[:, None]) / s_r[..., None]).reshape(k, -1, N_STATE), -jac_bias / self.bias_sigma_t], 1
-        )
-        return r_rows, j_rows
+    def rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], jacobian: bool) -> MagRows:
+        """Prediction, bias and whitened rows of candidates ``q0`` (:func:`.mag_hci_kernels.mag_rows`)."""
+        from spin_att_nodes.attitude import mag_hci_kernels  # numba: on first use, not at start-up
+
+        k, m = q0.shape[0], self.t_rel_s.size
+        out = MagRows(np.empty((k, self.n_rows)), np.empty((k, self.n_rows, N_STATE)) if jacobian else None,
+                      np.empty((k, m, 3)), np.empty((k, 3)))
+        mag_hci_kernels.mag_rows(_c(q0), prop.phi_theta_theta, prop.phi_theta_omega, time_index, *self._data,
+                                 float(self.bias_sigma_t), out.residual,
+                                 np.empty((0, 0, N_STATE)) if out.jacobian is None else out.jacobian,
+                                 out.predicted_body_t, out.bias_body_t)
+        return out
 
 
 EDGE_SPACE_TO_EARTH = 0
@@ -266,33 +278,40 @@ class HciModel:
         crossing and the Earth's angular radius ``rho`` there."""
         r = self.position_eci_m
         altitude = self.horizon_altitude_m if self.horizon_offset_m is None else self.horizon_altitude_m + self.horizon_offset_m
-        return (-r / np.linalg.norm(r, axis=-1, keepdims=True),
-                self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True),
-                earth_angular_radius_rad(r, altitude))
+        return (_c(-r / np.linalg.norm(r, axis=-1, keepdims=True)),
+                _c(self.boresight_body / np.linalg.norm(self.boresight_body, axis=-1, keepdims=True)),
+                _c(np.broadcast_to(earth_angular_radius_rad(r, altitude), self.t_rel_s.shape)))
 
     def limb(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array, Array]:
         """``g = alpha - rho`` (K, H) rad, ``dg/ddtheta(t)`` (K, H, 3) and ``g_dot`` (K, H) rad/s."""
-        q_t = _attitude_at(q0, prop, time_index)
-        nadir_eci, u, rho = self._geometry
-        nadir_body = quat.rotate_eci_to_body(q_t, nadir_eci)
-        cos_a = np.clip(np.sum(nadir_body * u, axis=-1), -1.0, 1.0)
-        sin_a = np.maximum(np.sqrt(1.0 - cos_a**2), 1e-9)
-        g = np.arccos(cos_a) - rho
-        dg = np.cross(nadir_body, u) / sin_a[..., None]
-        omega_t = np.broadcast_to(prop.omega_rad_s[:, time_index], dg.shape)
-        return g, dg, np.sum(dg * omega_t, axis=-1)
+        rows = self.rows(q0, prop, time_index, jacobian=False)
+        return rows.g_rad, rows.dg_dtheta, rows.g_dot_rad_s
+
+    def rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], jacobian: bool) -> LimbRows:
+        """Limb function, its rate and the whitened time rows of candidates ``q0``
+        (:func:`.mag_hci_kernels.hci_rows`)."""
+        from spin_att_nodes.attitude import mag_hci_kernels  # numba: on first use, not at start-up
+
+        k, h = q0.shape[0], self.t_rel_s.size
+        out = LimbRows(np.empty((k, h)), np.empty((k, h, 3)), np.empty((k, h)), np.empty((k, h)),
+                       np.empty((k, h, N_STATE)) if jacobian else None)
+        mag_hci_kernels.hci_rows(_c(q0), prop.phi_theta_theta, prop.phi_theta_omega, prop.omega_rad_s, time_index,
+                                 *self._geometry, self._sigma, float(self.min_rate_rad_s), out.g_rad, out.dg_dtheta,
+                                 out.g_dot_rad_s, out.residual,
+                                 np.empty((0, 0, N_STATE)) if out.jacobian is None else out.jacobian)
+        return out
+
+    @cached_property
+    def _sigma(self) -> Array:
+        return _c(self.timing_sigma_s)
 
     def whitened(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> tuple[Array, Array]:
-        g, dg, g_dot = self.limb(q0, prop, time_index)
-        scale = 1.0 / (self.timing_sigma_s * np.maximum(np.abs(g_dot), self.min_rate_rad_s))
-        jac = _chain(dg[..., None, :], prop, time_index)[..., 0, :]
-        return -g * scale, jac * scale[..., None]
+        rows = self.rows(q0, prop, time_index, jacobian=True)
+        assert rows.jacobian is not None
+        return rows.residual, rows.jacobian
 
     def residual(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> Array:
-        g, _, g_dot = self.limb(q0, prop, time_index)
-        scale = 1.0 / (self.timing_sigma_s * np.maximum(np.abs(g_dot), self.min_rate_rad_s))
-        residual: Array = -g * scale
-        return residual
+        return self.rows(q0, prop, time_index, jacobian=False).residual
 
     def edge_consistent(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64]) -> NDArray[np.bool_]:
         """(K, H) true where the predicted crossing direction matches the measured edge."""
@@ -412,6 +431,7 @@ class _Stack:
         self.settings = settings
         self.t_unique: Array
         self.index: list[NDArray[np.int64]]
+        self._last: tuple[bytes, dynamics.Propagation] | None = None
         if grid is not None:
             self.t_unique, self.index = grid.t_unique, grid.index
             return
@@ -434,8 +454,14 @@ class _Stack:
         self.index = [inverse[bounds[i] : bounds[i + 1]] for i in range(len(models))]
 
     def propagate(self, omega0: Array) -> dynamics.Propagation:
-        # the node grid already bounds every step by max_step_s
-        return propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, math.inf)
+        """The propagation of candidate rates ``omega0`` (K, 3) on the grid; the last one is kept
+        (the screening and the turns about the field share the nominal spin's, the outlier scores
+        and the covariance the solution's)."""
+        key = np.ascontiguousarray(omega0, dtype=float).tobytes() + bytes(str(np.shape(omega0)), "ascii")
+        if self._last is None or self._last[0] != key:
+            # the node grid already bounds every step by max_step_s
+            self._last = key, propagate_two_sided(omega0, self.t_unique, self.settings.inertia_kg_m2, math.inf)
+        return self._last[1]
 
     def residual(self, q0: Array, prop: dynamics.Propagation) -> Array:
         """The stacked whitened residual of :meth:`evaluate` alone (K, R)."""

@@ -86,6 +86,11 @@ class ProcessResult:
     """Stage name -> CPU seconds of the same calls (its thread's)."""
     worker: list[str] = field(default_factory=list)
     """Stages that ran in a worker process (:mod:`.pipelined`; empty: all in one process)."""
+    cpu_s: float = 0.0
+    """CPU seconds of this process (all its threads, start-up included) at the end of the run."""
+    worker_cpu_s: float = 0.0
+    """CPU seconds of the worker process (0 without one): with :attr:`cpu_s` and the stage
+    times, how the work falls on the two processes."""
     startup_s: float = 0.0
     """Wall seconds from this process's start (interpreter launch, imports, stage construction,
     bag opening, the worker's start) to the first input message read: the start-up of
@@ -274,19 +279,19 @@ def run_process(
             else:
                 items = pipelined_messages(reader.raw_messages(), pipe, lambda topic: topic not in produced)
             for item, events in items:
-                if item.error is not None:
-                    raise item.error
                 if not result.startup_s:
                     result.startup_s = seconds_since_process_start()
                 if not (drop_raw and item.topic == RAW_TOPIC):
                     writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
+                if item.error is not None:  # copied, then the run stops, as where it is deserialized here
+                    raise item.error
                 if item.to_worker:  # the worker says which stages here take it, and when
                     replay(events, item)
                     consumers = []
                 else:
                     consumers = [i for i, s in enumerate(chain.stages) if item.topic in s.input_topics]
                 if consumers:
-                    msg = item.msg if item.msg is not None else deserialize(item.raw, item.typename)
+                    msg = item.message()
                     for i in consumers:
                         chain.feed(i, item.topic, msg, item.t_ns)
                 last_ns = item.t_ns
@@ -299,7 +304,8 @@ def run_process(
                             f"{describe_missing(reader.missing)}")
             if pipe is not None:  # the worker finishes its stages and says when to finish each one here
                 pipe.send_finish()
-                replay(pipe.reply(), None)
+                for events in pipe.finish_replies():
+                    replay(events, None)
             else:
                 for i in range(len(chain.stages)):
                     chain.finish(i)
@@ -319,6 +325,7 @@ def run_process(
         result.stage_cpu_s = {s.name: replay.times.cpu_s.get(s.name, chain.times.cpu_s.get(s.name, 0.0))
                               for s in stages}
         result.wall_s = time.perf_counter() - wall0
+        result.cpu_s = time.process_time()
         writer.set_custom_data(RUN_INFO_KEY, json.dumps(result.run_info(), sort_keys=True))
     if failure is not None:
         raise ProcessAborted(out_bag, result, failure) from failure
@@ -347,7 +354,7 @@ class _Replay:
                 outs.append(out)
             elif kind == "feed":
                 _, j, k = event
-                fed = Output(item.topic, item.typename, item.msg, item.t_ns) if k is None and item else outs[k]
+                fed = Output(item.topic, item.typename, item.message(), item.t_ns) if k is None and item else outs[k]
                 self.chain.feed(j, fed.topic, fed.msg, fed.log_time_ns)
             elif kind == "finish":
                 self.chain.finish(event[1])
@@ -358,3 +365,4 @@ class _Replay:
             elif kind == "times":
                 self.times.wall_s.update(event[1])
                 self.times.cpu_s.update(event[2])
+                self.result.worker_cpu_s = event[3]
