@@ -397,15 +397,15 @@ def _ray_terms(active: NDArray[np.int64], lo: int, hi: int, fs: float, n0: NDArr
         c0, c1, c2, c3, c4 = chip_coef[r, 0], chip_coef[r, 1], chip_coef[r, 2], chip_coef[r, 3], chip_coef[r, 4]
         p0, p1, p2, p3, p4 = phase_coef[r, 0], phase_coef[r, 1], phase_coef[r, 2], phase_coef[r, 3], phase_coef[r, 4]
         delay = delay_chips[r]
-        lowest, highest = np.inf, -np.inf
         for m in range(a0 - lo, a1 - lo):
             x = xs[m]
-            c = (((c0 * x + c1) * x + c2) * x + c3) * x + c4 - delay
-            chips[m] = c
+            chips[m] = (((c0 * x + c1) * x + c2) * x + c3) * x + c4 - delay
             total[m] = (((p0 * x + p1) * x + p2) * x + p3) * x + p4
-            lowest, highest = min(lowest, c), max(highest, c)
         if a1 <= a0:
             continue
+        lowest, highest = chips[a0 - lo], chips[a0 - lo]  # (a loop of its own: the one above vectorises)
+        for m in range(a0 - lo + 1, a1 - lo):
+            lowest, highest = min(lowest, chips[m]), max(highest, chips[m])
         # c d for every whole chip k the block reaches: code[k mod 1023] bit[floor((stamp + k // 1023) / 20 ms)]
         k_min = int(np.floor(lowest))
         k_span = int(np.floor(highest)) - k_min + 1
@@ -430,15 +430,13 @@ def _ray_terms(active: NDArray[np.int64], lo: int, hi: int, fs: float, n0: NDArr
                     frac = total[m] + (s_cyc * dx[m] + f_cyc) + phase
                     frac -= np.floor(frac)
                     arg_j[m] = np.float32(two_pi * frac)
-                    weight_j[m] = amp * (s_abs * dx[m] + f_abs)
+                    weight_j[m] = amp * (s_abs * dx[m] + f_abs) * sign_of_chip[int(np.floor(chips[m])) - k_min]
         else:
             for m in range(a0 - lo, a1 - lo):
                 frac = total[m] + phase
                 frac -= np.floor(frac)
                 arg_j[m] = np.float32(two_pi * frac)
-                weight_j[m] = amp * 1.0
-        for m in range(a0 - lo, a1 - lo):
-            weight_j[m] = weight_j[m] * sign_of_chip[int(np.floor(chips[m])) - k_min]
+                weight_j[m] = amp * 1.0 * sign_of_chip[int(np.floor(chips[m])) - k_min]
 
 
 def _accumulate(active: NDArray[np.int64], lo: int, hi: int, antenna: NDArray[np.int64], n0: NDArray[np.int64],
