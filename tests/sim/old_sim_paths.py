@@ -4,6 +4,9 @@ samples, same bag bytes).
 
 * :func:`reflection_gain`: a piece's reflected rays as a complex gain, from 65 grid points
   interpolated to every sample, then split again into magnitude and angle;
+* :func:`reflection_grid`: one piece's gain grid ``(|g|, unwrapped arg g)`` (the fast path makes
+  every piece's at once);
+* :func:`quantize`: the AGC and quantiser in numpy (``where`` on the signs and magnitudes);
 * :func:`synthesize`: one satellite-antenna piece at a time, numpy temporaries over the samples;
 * :func:`band_limit`: the Butterworth band-pass by a length-n FFT (n = 130279 is prime: Bluestein);
 * :func:`rigid_body_derivative`: the truth dynamics' derivative with ``numpy.cross`` (and
@@ -31,6 +34,22 @@ def reflection_gain(p: SignalPiece, x: Array) -> Array:
     x_c = np.linspace(-1.0, 1.0, REFLECTION_GRID)
     g_c = 1.0 + sum(a * np.exp(2j * np.pi * np.polyval(c, x_c)) for a, c in p.reflections)
     return np.interp(x, x_c, np.abs(g_c)) * np.exp(1j * np.interp(x, x_c, np.unwrap(np.angle(g_c))))
+
+
+def reflection_grid(p: SignalPiece) -> tuple[Array, Array]:
+    """``g = 1 + sum_k a_k exp(j 2 pi c_k(x))`` on the 65 grid points as ``(|g|, unwrapped arg g)``."""
+    g_c = 1.0 + sum(a * np.exp(2j * np.pi * np.polyval(c, np.linspace(-1.0, 1.0, REFLECTION_GRID)))
+                    for a, c in p.reflections)
+    return np.abs(g_c), np.unwrap(np.angle(g_c))
+
+
+def quantize(x: Array, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:
+    """2-bit sign/magnitude {-3,-1,1,3} at ``threshold_sigma * std(x)``, or the sign."""
+    sign = np.where(x < 0.0, np.int8(-1), np.int8(1)).astype(np.int8)
+    if bits_per_sample == 1:
+        return sign
+    threshold = threshold_sigma * float(np.std(x))
+    return (sign * np.where(np.abs(x) > threshold, np.int8(3), np.int8(1))).astype(np.int8)
 
 
 def _horner(coef: Array, x: Array) -> Array:

@@ -60,6 +60,28 @@ def test_samples_equal_the_old_path(world: tuple[Scenario, BurstSignals, ifgen.N
                                   ifgen.quantize_burst(ref_f, 2, fe.agc_threshold_sigma))
 
 
+def test_reflection_grids_and_quantiser_equal_the_old_path_bit_for_bit(
+        world: tuple[Scenario, BurstSignals, ifgen.NavBits]) -> None:
+    _, burst, _ = world
+    rng = np.random.default_rng(11)
+    # the burst's own pieces (those with reflectors), and random ones with 1 to 4 rays of any size
+    random = [dataclasses.replace(burst.pieces[0], reflections=tuple(
+        (float(rng.uniform(0.0, 0.9)), rng.standard_normal(ifgen.POLY_DEGREE + 1) * 10.0 ** rng.uniform(-3, 1))
+        for _ in range(rng.integers(1, 5)))) for _ in range(200)]
+    for pieces in ([p for p in burst.pieces if p.reflections], random, []):
+        g_abs, g_rad = ifgen.reflection_grids(pieces)
+        assert g_abs.shape == g_rad.shape == (len(pieces), ifgen.REFLECTION_GRID)
+        for p, a, r in zip(pieces, g_abs, g_rad, strict=True):
+            want_abs, want_rad = old.reflection_grid(p)
+            np.testing.assert_array_equal(a, want_abs)
+            np.testing.assert_array_equal(r, want_rad)
+    x = rng.standard_normal((2, 5001)) * 3.0
+    x[0, :4] = [0.0, -0.0, np.nan, -np.inf]
+    for bits in (1, 2):
+        for rail in (x[0], x[1], (x[0] + 1j * x[1]).imag):  # a strided rail too
+            np.testing.assert_array_equal(ifgen.quantize(rail, bits, 1.3), old.quantize(rail, bits, 1.3))
+
+
 def test_samples_do_not_depend_on_the_number_of_threads(world: tuple[Scenario, BurstSignals, ifgen.NavBits],
                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     sc, burst, nav = world
@@ -128,6 +150,10 @@ def test_bag_is_byte_identical_to_the_old_path(tmp_path: Path, monkeypatch: pyte
     simulate.simulate(sc, tmp_path / "fast")
     monkeypatch.setattr(simulate, "synthesize", old.synthesize)
     monkeypatch.setattr(simulate, "band_limit", old.band_limit)
+    monkeypatch.setattr(ifgen, "quantize", old.quantize)
+    monkeypatch.setattr(ifgen, "reflection_grids", lambda pieces: (
+        np.array([old.reflection_grid(p)[0] for p in pieces]).reshape(-1, ifgen.REFLECTION_GRID),
+        np.array([old.reflection_grid(p)[1] for p in pieces]).reshape(-1, ifgen.REFLECTION_GRID)))
     monkeypatch.setattr(SignalGeometry, "burst", old.geometry_burst)
     monkeypatch.setattr(truth, "_piece_values", old.piece_values)
     simulate.simulate(sc, tmp_path / "old")

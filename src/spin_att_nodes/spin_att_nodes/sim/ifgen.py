@@ -114,16 +114,6 @@ class SignalPiece:
     reflections: tuple[tuple[float, Array], ...] = ()
     """Reflected rays: (relative amplitude, carrier offset polynomial in x, cycles)."""
 
-    def reflection_grid(self) -> tuple[Array, Array]:
-        """The rays' complex gain on the direct signal, ``g = 1 + sum_k a_k exp(j 2 pi c_k(x))``,
-        as ``(|g|, unwrapped arg g in rad)`` on :data:`REFLECTION_GRID` points of the piece
-        (``x`` = :func:`reflection_grid_x`): their excess paths (< 1 m, under 0.004 chip) leave
-        the code as it is, so the reflections are a slowly varying amplitude and carrier-phase
-        modulation, interpolated linearly between these points (the offsets change by hundredths
-        of a cycle per piece)."""
-        g_c = 1.0 + sum(a * np.exp(2j * np.pi * np.polyval(c, reflection_grid_x())) for a, c in self.reflections)
-        return np.abs(g_c), np.unwrap(np.angle(g_c))
-
     def x(self, t_rel_s: Array) -> Array:
         return (np.asarray(t_rel_s, dtype=float) - self.t_mid_s) / self.half_s
 
@@ -247,18 +237,51 @@ def bit_index(stamp_ms: int, chips: Array) -> NDArray[np.int64]:
 
 
 def reflection_grid_x() -> Array:
-    """The normalised piece times of :meth:`SignalPiece.reflection_grid`: ``REFLECTION_GRID``
+    """The normalised piece times of :func:`reflection_grids`: ``REFLECTION_GRID``
     points evenly over [-1, 1]."""
     return np.linspace(-1.0, 1.0, REFLECTION_GRID)
 
 
+def reflection_grids(pieces: list[SignalPiece]) -> tuple[Array, Array]:
+    """Each piece's rays' complex gain on the direct signal, ``g = 1 + sum_k a_k exp(j 2 pi c_k(x))``,
+    as ``(|g|, unwrapped arg g in rad)``, shape ``(len(pieces), REFLECTION_GRID)``, on the points
+    ``x`` = :func:`reflection_grid_x` of the piece: their excess paths (< 1 m, under 0.004 chip)
+    leave the code as it is, so the reflections are a slowly varying amplitude and carrier-phase
+    modulation, interpolated linearly between these points (the offsets change by hundredths of
+    a cycle per piece).
+
+    All pieces at once, ray ``k`` of every piece in step ``k`` of the sum (a piece with fewer rays
+    adds zeros): the same operations, in the same order, as summing one piece's rays after the
+    other (``numpy.polyval``'s Horner steps), so the same gains bit for bit.
+    """
+    x = reflection_grid_x()
+    g_c = np.zeros((len(pieces), REFLECTION_GRID), dtype=np.complex128)
+    for k in range(max((len(p.reflections) for p in pieces), default=0)):
+        rays = [p.reflections[k] if k < len(p.reflections) else (0.0, np.zeros(POLY_DEGREE + 1)) for p in pieces]
+        coef = np.array([c for _, c in rays])
+        cycles = np.zeros_like(g_c, dtype=np.float64)
+        for j in range(coef.shape[1]):
+            cycles = cycles * x + coef[:, j, None]
+        g_c = g_c + np.array([a for a, _ in rays])[:, None] * np.exp(2j * np.pi * cycles)
+    g_c = 1.0 + g_c
+    return np.abs(g_c), np.unwrap(np.angle(g_c), axis=-1)
+
+
 def quantize(x: Array, bits_per_sample: int, threshold_sigma: float) -> NDArray[np.int8]:
-    """AGC + quantiser: 2-bit sign/magnitude {-3,-1,1,3} at ``threshold_sigma * std(x)``, or sign."""
-    sign = np.where(x < 0.0, np.int8(-1), np.int8(1)).astype(np.int8)
-    if bits_per_sample == 1:
-        return sign
-    threshold = threshold_sigma * float(np.std(x))
-    return (sign * np.where(np.abs(x) > threshold, np.int8(3), np.int8(1))).astype(np.int8)
+    """AGC + quantiser: 2-bit sign/magnitude {-3,-1,1,3} at ``threshold_sigma * std(x)``, or sign
+    (-1 where ``x < 0``, else 1; magnitude 3 where ``|x|`` exceeds the threshold)."""
+    threshold = threshold_sigma * float(np.std(x)) if bits_per_sample != 1 else np.inf
+    out = np.empty(np.shape(x), dtype=np.int8)
+    _kernels()[2](np.asarray(x, dtype=np.float64).reshape(-1), threshold, out.reshape(-1))
+    return out
+
+
+def _quantize(x: Array, threshold: float, out: NDArray[np.int8]) -> None:
+    """``out = sign(x) (3 if |x| > threshold else 1)``, ``sign(x) = -1 if x < 0 else 1`` (compiled
+    by numba, :func:`_kernels`)."""
+    for i in range(x.size):
+        sign = np.int8(-1) if x[i] < 0.0 else np.int8(1)
+        out[i] = sign * np.int8(3) if abs(x[i]) > threshold else sign
 
 
 @dataclass(frozen=True)
@@ -296,7 +319,7 @@ def ray_table(pieces: list[SignalPiece], if_frequency_hz: float, multipath: tupl
               mp_phase: Array) -> RayTable:
     """The :class:`RayTable` of ``pieces`` (those with zero amplitude carry no signal: left out)."""
     rows: list[tuple[int, int, int, float, float, Array, Array, float, float, float, int, int]] = []
-    grids: list[tuple[Array, Array]] = []
+    reflecting: list[SignalPiece] = []
     for p in pieces:
         if p.amplitude <= 0.0:
             continue
@@ -307,16 +330,16 @@ def ray_table(pieces: list[SignalPiece], if_frequency_hz: float, multipath: tupl
         coef[-1] -= np.floor(coef[-1])
         gain_row = -1
         if p.reflections:
-            gain_row = len(grids)
-            grids.append(p.reflection_grid())
+            gain_row = len(reflecting)
+            reflecting.append(p)
         rays = [(p.amplitude, 0.0, 0.0)]
         if multipath is not None and multipath[0] > 0.0:
             rays.append((p.amplitude * multipath[0], multipath[1], float(mp_phase[p.antenna, p.prn])))
         rows += [(p.antenna, p.n0, p.n1, p.t_mid_s, p.half_s, p.chip_coef, coef, amp, delay, phase0, p.prn, gain_row)
                  for amp, delay, phase0 in rays]
     x_c = reflection_grid_x()
-    g_abs = np.array([g[0] for g in grids]).reshape(-1, REFLECTION_GRID)
-    g_cyc = np.array([g[1] / (2.0 * np.pi) for g in grids]).reshape(-1, REFLECTION_GRID)
+    g_abs, g_rad = reflection_grids(reflecting)
+    g_cyc = g_rad / (2.0 * np.pi)
     col = list(zip(*rows, strict=True)) if rows else [()] * 12
 
     def ints(i: int) -> NDArray[np.int64]:
@@ -451,12 +474,15 @@ def _accumulate(active: NDArray[np.int64], lo: int, hi: int, antenna: NDArray[np
 
 
 @lru_cache(maxsize=1)
-def _kernels() -> tuple[Callable[..., None], Callable[..., None]]:
-    """:func:`_ray_terms` and :func:`_accumulate` compiled by numba on first use (without the
-    GIL, so that blocks run on every core; cached on disk: later processes load them)."""
+def _kernels() -> tuple[Callable[..., None], Callable[..., None], Callable[..., None]]:
+    """:func:`_ray_terms`, :func:`_accumulate` and :func:`_quantize` compiled by numba on first use
+    (without the GIL, so that blocks run on every core; cached on disk: later processes load them)."""
     import numba  # here: only a process that synthesises samples pays for the import
 
-    return numba.njit(cache=True, nogil=True)(_ray_terms), numba.njit(cache=True, nogil=True)(_accumulate)
+    def jit(f: Callable[..., None]) -> Callable[..., None]:
+        return cast(Callable[..., None], numba.njit(cache=True, nogil=True)(f))
+
+    return jit(_ray_terms), jit(_accumulate), jit(_quantize)
 
 
 def threads() -> int:
@@ -491,7 +517,7 @@ def synthesize(
 
     ``multipath`` = (relative amplitude, excess delay in chips) adds one delayed ray per
     satellite with a random carrier phase (not part of the truth); the pieces' own reflected
-    rays (vehicle multipath, :meth:`SignalPiece.reflection_grid`) are added too.
+    rays (vehicle multipath, :func:`reflection_grids`) are added too.
 
     Blocks of :data:`BLOCK_SAMPLES` samples are computed in parallel (one thread per core): per
     block, the compiled :func:`_ray_terms` gives every ray's float32 carrier argument and weight,
@@ -503,7 +529,7 @@ def synthesize(
     mp_phase = rng.uniform(0.0, 1.0, size=(n_antennas, 33))
     rays = ray_table(pieces, if_frequency_hz, multipath, mp_phase)
     if rays.n0.size:
-        terms, accumulate = _kernels()
+        terms, accumulate, _ = _kernels()
         code, bits = ca_code_table(), nav_bits.table()
         grid_x = reflection_grid_x()
         rails = (out.real, out.imag) if complex_samples else (out,)
