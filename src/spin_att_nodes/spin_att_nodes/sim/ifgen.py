@@ -51,8 +51,10 @@ NODES_PER_PIECE = POLY_DEGREE + 1
 MAX_PIECE_S = 0.025
 MS_PER_BIT = round(NAV_BIT_PERIOD_S * 1000)
 REFLECTION_GRID = 65
-BLOCK_SAMPLES = 16384
-"""Samples per block of :func:`synthesize` (the rays' scratch of a block stays in cache)."""
+BLOCK_SAMPLES = 4096
+"""Samples per block of :func:`synthesize`: a block's carrier arguments and weights (about 1 MB for
+the default flight's 22 rays) stay in a core's cache between the kernels (measured: 4096 ~10 %
+faster than 16384 and than 2048; the samples do not depend on it)."""
 
 
 def lobatto_nodes(n: int = NODES_PER_PIECE) -> Array:

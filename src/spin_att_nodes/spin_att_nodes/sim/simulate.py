@@ -80,9 +80,11 @@ T = TypeVar("T")
 Progress = Callable[[Iterable[Any], int, str], Iterable[Any]]
 DEFAULT_BAG = Path("bags/cache/mica_realistic_60s")
 MARGIN_S = 1.0
+"""The attitude, clock and orbit models extend this far beyond the window (clock bias, light time)."""
 LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES = 256, 64 * 2**20
 """At most this many bursts (and this many bytes of their samples) are made ahead of the writer."""
-"""The attitude, clock and orbit models extend this far beyond the window (clock bias, light time)."""
+AHEAD_THREADS = 2
+"""Bursts whose samples are made at once (each burst's samples do not depend on it)."""
 
 
 def rng_for(seed: int, tag: str, *extra: int) -> np.random.Generator:
@@ -251,13 +253,14 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
                              chain_delays_s)
         return quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
 
-    # The bursts' samples are made in a thread, up to `lookahead` bursts ahead of the writer: meanwhile
-    # this thread makes the sensor messages and then writes burst after burst.
+    # The bursts' samples are made in AHEAD_THREADS threads, up to `lookahead` bursts ahead of the
+    # writer (a burst's serial steps, noise and quantiser, overlap the next burst's parallel ones):
+    # meanwhile this thread makes the sensor messages and then writes burst after burst.
     lookahead = max(1, min(LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES // (len(sc.antennas.ids) * sc.samples_per_burst
                                                                   * (2 if complex_samples else 1))))
     queue: deque[tuple[BurstSignals, Future[NDArray[np.int8]]]] = deque()
     to_start = iter(range(len(offsets)))
-    with BagWriter(out_path) as bag, ThreadPoolExecutor(max_workers=1) as ahead:
+    with BagWriter(out_path) as bag, ThreadPoolExecutor(max_workers=AHEAD_THREADS) as ahead:
 
         def fill() -> None:
             for k in itertools.islice(to_start, lookahead - len(queue)):
