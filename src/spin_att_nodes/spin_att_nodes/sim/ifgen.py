@@ -604,10 +604,14 @@ def band_limit(samples: Samples, sample_rate_hz: float, if_frequency_hz: float, 
     workers = threads()
     linear: Samples
     if complex_samples:
-        linear = sp_fft.ifft(sp_fft.fft(x, m, axis=-1, workers=workers) * spectra, axis=-1, workers=workers)
+        spectrum = sp_fft.fft(x, m, axis=-1, workers=workers)
+        spectrum *= spectra
+        linear = sp_fft.ifft(spectrum, axis=-1, workers=workers, overwrite_x=True)
     else:
-        linear = sp_fft.irfft(sp_fft.rfft(x.real, m, axis=-1, workers=workers) * spectra, m, axis=-1, workers=workers)
-    out = linear[..., :n].copy()
+        spectrum = sp_fft.rfft(x.real, m, axis=-1, workers=workers)
+        spectrum *= spectra
+        linear = sp_fft.irfft(spectrum, m, axis=-1, workers=workers, overwrite_x=True)
+    out = linear[..., :n]  # (a view: the fold below adds the disjoint tail in place)
     out[..., : n - 1] += linear[..., n : 2 * n - 1]
     return out
 
