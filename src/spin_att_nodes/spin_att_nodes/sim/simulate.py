@@ -67,7 +67,7 @@ from spin_att_nodes.io.typestore import header, header_float64_cdr, msg_type
 from spin_att_nodes.pipeline.frames import FramesStage
 from spin_att_nodes.sim.clock import ClockModel
 from spin_att_nodes.sim.geometry import BurstSignals, Flight, SignalGeometry
-from spin_att_nodes.sim.ifgen import NavBits, band_limit, quantize_burst, synthesize
+from spin_att_nodes.sim.ifgen import NavBits, band_limit, quantize_burst, synthesize, threads
 from spin_att_nodes.sim.pattern import PatchPattern
 from spin_att_nodes.sim.rigid_body import MisalignedBody, RigidBodyTruth, initial_state
 from spin_att_nodes.sim.scenario import Scenario, ScenarioError, load_scenario
@@ -84,7 +84,8 @@ MARGIN_S = 1.0
 LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES = 256, 64 * 2**20
 """At most this many bursts (and this many bytes of their samples) are made ahead of the writer."""
 AHEAD_THREADS = 2
-"""Bursts whose samples are made at once (each burst's samples do not depend on it)."""
+"""Bursts whose samples are made at once, at most one per core (:func:`.ifgen.threads`; each
+burst's samples do not depend on it)."""
 
 
 def rng_for(seed: int, tag: str, *extra: int) -> np.random.Generator:
@@ -253,14 +254,15 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
                              chain_delays_s)
         return quantize_burst(raw, fe.bits_per_sample, fe.agc_threshold_sigma)
 
-    # The bursts' samples are made in AHEAD_THREADS threads, up to `lookahead` bursts ahead of the
-    # writer (a burst's serial steps, noise and quantiser, overlap the next burst's parallel ones):
-    # meanwhile this thread makes the sensor messages and then writes burst after burst.
+    # The bursts' samples are made in AHEAD_THREADS threads (one per core at most), up to `lookahead`
+    # bursts ahead of the writer (a burst's serial steps, noise and quantiser, overlap the next
+    # burst's parallel ones): meanwhile this thread makes the sensor messages and then writes burst
+    # after burst.
     lookahead = max(1, min(LOOKAHEAD_BURSTS, LOOKAHEAD_BYTES // (len(sc.antennas.ids) * sc.samples_per_burst
                                                                   * (2 if complex_samples else 1))))
     queue: deque[tuple[BurstSignals, Future[NDArray[np.int8]]]] = deque()
     to_start = iter(range(len(offsets)))
-    with BagWriter(out_path) as bag, ThreadPoolExecutor(max_workers=AHEAD_THREADS) as ahead:
+    with BagWriter(out_path) as bag, ThreadPoolExecutor(max_workers=min(AHEAD_THREADS, threads())) as ahead:
 
         def fill() -> None:
             for k in itertools.islice(to_start, lookahead - len(queue)):
