@@ -14,10 +14,17 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
   the intervals, every track's step one stacked LAPACK QR (:func:`srif_step_lapack`), and the RTS
   smoother the same (:func:`rts_smooth_lapack`), before the numba kernels of ``gnss/kernels.py``;
 * :func:`code_replica_repeat`: the code replica by ``np.repeat`` over the chip runs (before the
-  kernel that writes it chip by chip).
+  kernel that writes it chip by chip);
+* :func:`correlator_bank_per_offset`: the correlator bank with one strided replica view and one
+  complex assembly per code offset (before the slices of one view into one float32 array);
+* :func:`shifted_products_sliced`: the acquisition's Doppler-shifted spectrum products as two
+  numpy multiplies per bin (before the compiled kernel);
+* :func:`field_ecef_t_ppigrf`: the IGRF field from ppigrf's geodetic components (before the own
+  synthesis of ``earth/igrf.py``).
 """
 from __future__ import annotations
 
+import datetime as dt
 import math
 from typing import Any
 
@@ -31,6 +38,7 @@ from spin_att_nodes.constants import CA_CODE_LENGTH, F_REL_S_SQRT_M, MU_EARTH_M3
 from spin_att_nodes.gnss import acquisition
 from spin_att_nodes.gnss.discriminator import LmaResult
 from spin_att_nodes.gnss.ephemeris import KEPLER_MAX_ITER, KEPLER_TOL_RAD, Ephemeris, _wrap_half_week
+from spin_att_nodes.gnss.frames import ecef_to_geodetic, enu_rotation
 from spin_att_nodes.gnss.smoother import Smoothed
 from spin_att_nodes.gnss.srif import SrifStep
 
@@ -362,3 +370,62 @@ def filter_smooth_loop(lma: LmaResult, valid: NDArray[np.bool_], edges: NDArray[
             later = np.arange(k + 1, k_max)
             edges[np.ix_(flip, later)] = ((later - k) % period == 0)[None, :]
     return rts_smooth_lapack(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits
+
+
+def correlator_bank_per_offset(
+    z: NDArray[np.complex64], noise_var: float, code: NDArray[np.int8], sample_rate_hz: float, doppler_hz: float,
+    code_phase0_chips: float, first_sample: int, n_intervals: int, samples_per_interval: int, subblocks: int,
+    offset_samples: Array,
+) -> NDArray[np.complex128]:
+    """``correlators.correlator_bank``'s sums as they were (main a520820), without the geometry."""
+    from spin_att_nodes.gnss import correlators
+
+    lp = samples_per_interval // subblocks
+    used = lp * subblocks
+    k_n = int(n_intervals)
+    offs_f = np.asarray(offset_samples, dtype=float)
+    frac = float(offs_f.min() - np.floor(offs_f.min()))
+    offs = np.round(offs_f - frac).astype(np.int64)
+    o_lo, o_hi = int(offs.min()), int(offs.max())
+    last = first_sample + samples_per_interval * (k_n - 1) + used
+    starts = first_sample + samples_per_interval * np.arange(k_n)
+    block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
+    in_rot = correlators._ramp(doppler_hz / sample_rate_hz, used)
+    z_iv = correlators._strided_view(np.ascontiguousarray(z), first_sample, (k_n, used), (samples_per_interval, 1))
+    x = z_iv * in_rot[None, :]
+    x *= block_rot[:, None]
+    rate = correlators.code_rate_chips_s(doppler_hz)
+    rep = correlators.code_replica(code, code_phase0_chips + frac * rate / sample_rate_hz, rate, sample_rate_hz,
+                                   first_sample + o_lo, last + o_hi)
+    xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
+    out = np.empty((k_n, subblocks, offs.size), dtype=np.complex128)
+    for m, o in enumerate(offs):
+        sl = correlators._strided_view(rep, int(o - o_lo), (k_n, subblocks, 1, lp), (samples_per_interval, lp, 0, 1))
+        acc = np.matmul(sl, xr)[..., 0, :]
+        out[..., m] = acc[..., 0] + 1j * acc[..., 1]
+    out /= np.sqrt(noise_var * used)
+    return out
+
+
+def shifted_products_sliced(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
+                            code_conj: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """``acquisition._shifted_products`` as it was: two slices per bin, numpy's complex multiply."""
+    n = acquisition.GRID_PER_MS
+    out = np.empty((bins.size, *spectra.shape[1:]), dtype=np.complex128)
+    for b, f in enumerate(bins):
+        sub = int(f) % n_sub
+        k = ((int(f) - sub) // n_sub) % n
+        np.multiply(spectra[sub, :, k:], code_conj[: n - k], out=out[b, :, : n - k])
+        np.multiply(spectra[sub, :, :k], code_conj[n - k :], out=out[b, :, n - k :])
+    return out
+
+
+def field_ecef_t_ppigrf(r_ecef_m: ArrayLike, t_gps_s: float) -> Array:
+    """``earth.magfield.field_ecef_t`` until a520820: ppigrf's geodetic east/north/up components
+    (nT) at the geodetic position, rotated to ECEF, tesla."""
+    import ppigrf
+
+    lat, lon, h = ecef_to_geodetic(np.atleast_2d(np.asarray(r_ecef_m, dtype=float)))
+    date = dt.datetime(1980, 1, 6) + dt.timedelta(seconds=float(t_gps_s))
+    b_e, b_n, b_u = ppigrf.igrf(np.degrees(lon), np.degrees(lat), h / 1000.0, date)
+    return np.einsum("nji,nj->ni", enu_rotation(lat, lon), np.stack([b_e[0], b_n[0], b_u[0]], axis=-1) * 1e-9)
