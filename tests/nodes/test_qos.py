@@ -19,3 +19,28 @@ def test_durability(topic: str, durability: DurabilityPolicy) -> None:
     qos = qos_for(topic)
     assert qos.durability == durability
     assert (qos.reliability, qos.history) == (ReliabilityPolicy.RELIABLE, HistoryPolicy.KEEP_ALL)
+
+
+def test_graph_dds_profile_sets_only_the_writer_heartbeat() -> None:
+    """The shipped profile is Fast DDS XML whose one default writer profile sets a 50 ms heartbeat."""
+    import xml.etree.ElementTree as ET
+
+    from spin_att_nodes.nodes.qos import GRAPH_DDS_PROFILES
+
+    ns = {"f": "http://www.eprosima.com"}
+    root = ET.parse(GRAPH_DDS_PROFILES).getroot()
+    writers = root.findall("f:profiles/f:data_writer", ns)
+    assert [w.get("is_default_profile") for w in writers] == ["true"]
+    assert len(root.findall("f:profiles/*", ns)) == 1  # nothing else (QoS comes from the nodes)
+    period = writers[0].find("f:times/f:heartbeat_period", ns)
+    assert period is not None
+    assert int(period.findtext("f:sec", namespaces=ns) or "") == 0
+    assert int(period.findtext("f:nanosec", namespaces=ns) or "") == 50_000_000
+
+
+def test_graph_dds_env_keeps_a_users_profile() -> None:
+    from spin_att_nodes.nodes.qos import DDS_PROFILES_ENV, GRAPH_DDS_PROFILES, graph_dds_env
+
+    assert graph_dds_env({"A": "1"}) == {"A": "1", DDS_PROFILES_ENV: str(GRAPH_DDS_PROFILES)}
+    assert graph_dds_env({DDS_PROFILES_ENV: ""})[DDS_PROFILES_ENV] == str(GRAPH_DDS_PROFILES)
+    assert graph_dds_env({DDS_PROFILES_ENV: "/mine.xml"})[DDS_PROFILES_ENV] == "/mine.xml"

@@ -12,11 +12,18 @@ shuts down when record exits.
 """
 from __future__ import annotations
 
+import os
 import tempfile
 from pathlib import Path
 
 import yaml
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    OpaqueFunction,
+    RegisterEventHandler,
+    SetEnvironmentVariable,
+)
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
@@ -24,10 +31,11 @@ from launch_ros.actions import Node
 
 from launch import LaunchContext, LaunchDescription
 from spin_att_nodes.nodes.graph import GraphPlan
+from spin_att_nodes.nodes.qos import DDS_PROFILES_ENV, graph_dds_env
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, default_params_file, graph_specs, stages_from_file
 
 
-def _nodes(context: LaunchContext) -> list[Node]:
+def _nodes(context: LaunchContext) -> list[Node | SetEnvironmentVariable]:
     bag = LaunchConfiguration("bag").perform(context)
     output = LaunchConfiguration("output").perform(context)
     params = LaunchConfiguration("params_file").perform(context) or str(default_params_file() or "")
@@ -42,7 +50,8 @@ def _nodes(context: LaunchContext) -> list[Node]:
               for n in plan.node_names]
     replay = Node(package="spin_att_nodes", executable=SOURCE, name=SOURCE, parameters=files, output="screen")
     done = RegisterEventHandler(OnProcessExit(target_action=record, on_exit=[EmitEvent(event=Shutdown())]))
-    return [record, *stages, replay, done]
+    dds = graph_dds_env(os.environ)  # 50 ms heartbeats unless the user names a profile file
+    return [SetEnvironmentVariable(DDS_PROFILES_ENV, dds[DDS_PROFILES_ENV]), record, *stages, replay, done]
 
 
 def generate_launch_description() -> LaunchDescription:

@@ -52,6 +52,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 import rclpy
@@ -65,6 +66,7 @@ from spin_att_nodes.nodes.end_of_stream import EndWatch, publish_end
 from spin_att_nodes.nodes.log_time_matching import LogTimeSource, OrderedLogTimeMatcher, Ready, raw_callback
 from spin_att_nodes.nodes.orphan import die_with_parent
 from spin_att_nodes.nodes.params import NodeConfigError, coerce_parameter, declare_config, reject_parameter_changes
+from spin_att_nodes.nodes.profiling import profiled
 from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
 from spin_att_nodes.nodes.topics import END_TYPE, PRODUCERS, end_topic, ros_type, stamp_or
 from spin_att_nodes.pipeline.causes import CAUSE_PREFIX, CauseLog
@@ -220,6 +222,17 @@ def run_node(make_node: Callable[[], GraphNode], args: list[str] | None = None) 
     process, those of its start-up (imports, rclpy, construction) apart (where a graph's time goes).
     """
     die_with_parent()
+    with profiled(_node_name(args)):
+        return _run_node(make_node, args)
+
+
+def _node_name(args: list[str] | None) -> str:
+    """The executable's name (the node's default name): what a profile file is called."""
+    argv = sys.argv if args is None else args
+    return Path(argv[0]).name if argv else "node"
+
+
+def _run_node(make_node: Callable[[], GraphNode], args: list[str] | None) -> int:
     rclpy.init(args=sys.argv if args is None else args)
     node = None
     status = 0

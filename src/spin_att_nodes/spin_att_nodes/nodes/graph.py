@@ -20,7 +20,8 @@ The run ends by itself when record has finalized the bag; every node exits. The 
 follows the stages' outputs and end markers for the progress bar.
 
 Each process run gets a private ``ROS_DOMAIN_ID`` and ``ROS_AUTOMATIC_DISCOVERY_RANGE``
-(``LOCALHOST`` unless set) from :func:`spin_att_nodes.rosenv.ros_env`.
+(``LOCALHOST`` unless set) from :func:`spin_att_nodes.rosenv.ros_env`, and the graph's Fast DDS
+profile (50 ms heartbeats, :func:`spin_att_nodes.nodes.qos.graph_dds_env`) unless the user names one.
 """
 from __future__ import annotations
 
@@ -44,7 +45,7 @@ from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.typestore import cdr_stamp_ns
 from spin_att_nodes.nodes.base import StageNode, new_executor
 from spin_att_nodes.nodes.orphan import PARENT_ENV
-from spin_att_nodes.nodes.qos import qos_for
+from spin_att_nodes.nodes.qos import graph_dds_env, qos_for
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
@@ -262,6 +263,7 @@ def run_in_process(
     Raises:
         GraphError: a node failed to start or the subscribers did not show up in time.
     """
+    os.environ.update(graph_dds_env(os.environ))  # read when the first participant is created
     with tempfile.TemporaryDirectory(prefix="spin_att_graph_") as tmp:
         generated = _write_generated(plan, Path(tmp))
         with InProcessGraph(domain_id=domain_id, args=plan.ros_args(generated)) as graph:
@@ -344,7 +346,7 @@ def run_processes(
         GraphError: a node exited with an error (its log tail is in the message) or the
             subscribers did not show up in time.
     """
-    env = ros_env()
+    env = graph_dds_env(ros_env())
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env[PARENT_ENV] = str(os.getpid())  # the nodes die with this process (nodes/orphan.py)
     env.setdefault("CI", "true")  # the nodes' own output stays plain lines in the logs

@@ -5,7 +5,8 @@ the graph-control topics but ``/<node>/log_times`` are transient-local (:func:`i
 """
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import Any
 
 from rclpy.duration import Duration
@@ -18,6 +19,22 @@ LATCHED_TOPICS = frozenset({"/gps/ephemeris", "/tf_static"})
 """Topics published transient-local (besides the end markers)."""
 ACK_TIMEOUT_S = 30.0
 """How long a node leaving the graph waits for its reliable messages to be acknowledged."""
+DDS_PROFILES_ENV = "FASTDDS_DEFAULT_PROFILES_FILE"
+"""Fast DDS reads its default XML profiles from the file this variable names."""
+GRAPH_DDS_PROFILES = Path(__file__).resolve().parent.parent / "data" / "dds" / "fastdds_graph.xml"
+"""The graph's Fast DDS profile: writers' heartbeat every 50 ms (the file says why)."""
+
+
+def graph_dds_env(env: Mapping[str, str]) -> dict[str, str]:
+    """``env`` with ``FASTDDS_DEFAULT_PROFILES_FILE`` = :data:`GRAPH_DDS_PROFILES`, unless ``env`` names one.
+
+    A user's own profile file wins (it is theirs to tune); without one, a node's exit (it waits
+    until its messages are acknowledged) takes a heartbeat period, 3 s by Fast DDS's default.
+    """
+    out = dict(env)
+    if not out.get(DDS_PROFILES_ENV):
+        out[DDS_PROFILES_ENV] = str(GRAPH_DDS_PROFILES)
+    return out
 
 
 def is_latched(topic: str) -> bool:

@@ -44,6 +44,7 @@ from spin_att_nodes.io.typestore import HEADER_TYPE, header_cdr, msg_type, ros_t
 from spin_att_nodes.nodes.base import GraphNode, run_node
 from spin_att_nodes.nodes.end_of_stream import publish_end
 from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes
+from spin_att_nodes.nodes.profiling import profiled
 from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
 from spin_att_nodes.nodes.topics import END_TYPE, end_topic, log_times_topic, ros_type, topics_topic
 
@@ -155,6 +156,10 @@ class ReplayNode(GraphNode):
         return False
 
     def _run(self) -> None:
+        with profiled(threading.current_thread().name):
+            self._run_replay()
+
+    def _run_replay(self) -> None:
         try:
             if self._wait_for_subscribers():
                 self._replay()
