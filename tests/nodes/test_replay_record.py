@@ -267,3 +267,35 @@ def test_killed_record_is_recoverable_and_sigint_finalizes(tmp_path: Path, domai
     assert 0 < len(recovered) < len(original)
     assert recovered == original[: len(recovered)]
     assert f"{len(recovered)} messages recovered" in result.stdout
+
+
+def test_record_copies_topics_from_a_bag_byte_for_byte(ros_graph: Any, sample_bag: Path, tmp_path: Path) -> None:
+    """copy_topics come from copy_from (same bytes, log times, per-topic order), the rest through DDS."""
+    out = tmp_path / "out"
+    original = _read(sample_bag)
+    topics = sorted({t for t, _, _, _ in original})
+    copied, replayed = topics[:1], topics[1:]
+    record = ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), expect_end_from=["replay"], topics=replayed, copy_from=str(sample_bag),
+        copy_topics=copied)))
+    ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(sample_bag), topics=replayed, wait_for_subscribers=["*"])))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    recorded = _read(out)
+    assert sorted(recorded) == sorted(original)  # every message once, same bytes and log times
+    for topic in topics:  # each topic in its own order
+        assert [m for m in recorded if m[0] == topic] == [m for m in original if m[0] == topic]
+    assert record.counts == {t: sum(m[0] == t for m in original) for t in topics}
+
+
+@pytest.mark.parametrize("copy_from, topic, expected", [
+    ("missing_bag", None, "parameter 'copy_from'"),
+    (None, "/not/there", "parameter 'copy_topics': not in"),
+])
+def test_record_refuses_a_copy_it_cannot_make(ros_graph: Any, sample_bag: Path, tmp_path: Path,
+                                              copy_from: str | None, topic: str | None, expected: str) -> None:
+    source = str(tmp_path / copy_from) if copy_from else str(sample_bag)
+    with pytest.raises(NodeConfigError, match=expected):
+        RecordNode(context=ros_graph.context, parameter_overrides=_params(
+            output=str(tmp_path / "out"), copy_from=source, copy_topics=[topic or "/gps/ephemeris"]))
+    assert not (tmp_path / "out").exists()  # refused before any output was created

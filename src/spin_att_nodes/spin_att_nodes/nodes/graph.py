@@ -4,15 +4,16 @@ over one bag, as separate OS processes or in one process (behind ``spin-att grap
 The graph (which stages, in which order) comes from ``pipeline/registry.py``. Every node reads
 the user's parameter file (``--params-file``) plus a generated one that sets what a run needs:
 
-* ``replay``: ``bag``, the ``topics`` record or a stage takes, and ``wait_for_subscribers`` with
+* ``replay``: ``bag``, the ``topics`` a stage takes, and ``wait_for_subscribers`` with
   every topic's number of subscribers (``topic=N``: the stages taking it, plus record), so no
   node misses the first messages; ``publish_clock`` false: every log time a node needs comes on
   ``/replay/log_times`` and every stage output has a header stamp, so ``/clock`` (one message per
   log time, to record) would be 17 000 publications and callbacks for nothing on the 60 s flight;
-* ``record``: ``output``, the ``topics`` to record (input topics, less ``/rf/bursts`` with
-  ``drop_raw`` and less what the stages produce, plus every stage output) and
-  ``expect_end_from`` (replay and every stage): the bag is finalized once every
-  ``/<node>/end`` marker arrived with all the messages it announced.
+* ``record``: ``output``, the ``topics`` to record from DDS (the replayed input topics, less
+  ``/rf/bursts`` with ``drop_raw``, plus every stage output), ``copy_topics`` (the input topics
+  no stage takes: copied from ``copy_from``, the input bag, as ``spin-att process`` copies them;
+  :meth:`GraphPlan.copied_topics`) and ``expect_end_from`` (replay and every stage): the bag is
+  finalized once every ``/<node>/end`` marker arrived with all the messages it announced.
 
 Start-up order: record and the stage nodes first; a monitor node waits until the ROS graph
 shows every topic's subscribers (the stages consuming it, plus record); then replay starts.
@@ -114,10 +115,22 @@ class GraphPlan:
         return sorted(set(inputs) | produced)
 
     def replayed_topics(self) -> list[str]:
-        """What replay publishes: the input topics that record or a stage takes (not old estimates)."""
+        """What replay publishes: the input topics that a stage takes (not old estimates)."""
         produced = {t for s in self.stages for t in s.output_topics}
-        wanted = set(self.recorded_topics()) | {t for s in self.stages for t in s.input_topics}
-        return sorted(t for t in self.bag_topics if t in wanted and t not in produced)
+        taken = {t for s in self.stages for t in s.input_topics}
+        return sorted(t for t in self.bag_topics if t in taken and t not in produced)
+
+    def copied_topics(self) -> list[str]:
+        """What record copies from the input bag itself: the recorded input topics no stage takes.
+
+        ``spin-att process`` copies them bag to bag; through DDS they would be published,
+        announced, taken and matched for nobody (on the 60 s flight /truth/tracks,
+        /truth/diff_phase, /truth/angular_velocity and /truth/line_bias: 8158 of the 17406
+        replayed messages). Every topic a node takes still goes through DDS.
+        """
+        replayed = set(self.replayed_topics())
+        return sorted(t for t in self.recorded_topics() if t in self.bag_topics and t not in replayed
+                      and t not in {o for s in self.stages for o in s.output_topics})
 
     def expected_subscribers(self) -> dict[str, int]:
         """topic -> subscriptions the graph must show before replay starts (stages + record).
@@ -126,7 +139,8 @@ class GraphPlan:
         other input topic by discovery once replay offers it (replay waits for that itself).
         """
         produced = {t for s in self.stages for t in s.output_topics}
-        recorded = {t for t in self.recorded_topics() if t in TOPIC_TYPES or t in produced}
+        copied = set(self.copied_topics())
+        recorded = {t for t in self.recorded_topics() if (t in TOPIC_TYPES or t in produced) and t not in copied}
         topics = recorded | {t for s in self.stages for t in s.input_topics}
         return {t: sum(t in s.input_topics for s in self.stages) + (t in recorded) for t in sorted(topics)}
 
@@ -150,8 +164,10 @@ class GraphPlan:
                 "publish_clock": False,
             }},
             SINK: {"ros__parameters": {
-                "output": str(self.out_bag), "topics": self.recorded_topics(),
+                "output": str(self.out_bag),
+                "topics": [t for t in self.recorded_topics() if t not in set(self.copied_topics())],
                 "expect_end_from": [SOURCE, *self.node_names],
+                "copy_from": str(self.in_bag), "copy_topics": self.copied_topics(),
             }},
             **{s.name: {"ros__parameters": {"upstream": self.upstream(s)}} for s in self.stages},
         }

@@ -19,7 +19,10 @@ Parameters (:class:`RecordConfig`): ``output`` (bag directory to create, require
 ``expect_end_from`` (node names; when every marker arrived and the announced counts were received
 the bag is finalized and the node exits; empty = record until Ctrl-C), ``log_times_from``
 (``auto`` = ``replay`` when ``expect_end_from`` lists it, else none; ``""`` = header stamps only),
-``end_timeout_s``, ``compress``.
+``end_timeout_s``, ``compress``, ``copy_from`` / ``copy_topics`` (topics written straight from
+that bag, same bytes and log times, on a worker thread from the start; ``spin-att graph`` copies
+the input topics no node takes this way, as ``spin-att process`` does, instead of sending them
+through DDS for nobody).
 
 The bag is finalized on normal end, on SIGINT and on exceptions. A record killed with SIGKILL
 leaves an MCAP without summary and no metadata.yaml: ``spin-att recover BAG`` rewrites its complete
@@ -33,7 +36,7 @@ from typing import Any
 
 from rclpy.qos import DurabilityPolicy
 
-from spin_att_nodes.io.bag import BagError, BagWriter
+from spin_att_nodes.io.bag import BagError, BagReader, BagWriter
 from spin_att_nodes.io.typestore import cdr_stamp_ns, msg_type
 from spin_att_nodes.nodes.base import GraphNode, run_node
 from spin_att_nodes.nodes.end_of_stream import EndWatch
@@ -64,10 +67,16 @@ class RecordConfig:
     )
     compress: bool = field(default=True, metadata={"description": "zstd chunk compression"})
     discovery_period_s: float = field(default=0.2, metadata={"description": "topic discovery period, s"})
+    copy_from: str = field(default="", metadata={"description": "bag to copy copy_topics from, unchanged"})
+    copy_topics: tuple[str, ...] = field(
+        default=(), metadata={"description": "topics copied from copy_from (bytes, log times), not subscribed"}
+    )
 
     def __post_init__(self) -> None:
         if not self.output:
             raise ValueError("parameter 'output' is required (bag directory to create)")
+        if self.copy_topics and not self.copy_from:
+            raise ValueError("parameter 'copy_topics' needs 'copy_from' (the bag to copy them from)")
         if not self.end_timeout_s > 0:
             raise ValueError(f"parameter 'end_timeout_s' must be > 0, got {self.end_timeout_s}")
         if not self.discovery_period_s > 0:
@@ -85,11 +94,14 @@ class RecordNode(GraphNode):
         self.done = threading.Event()
         """Set once the bag is finalized."""
         self._lock = threading.Lock()
+        if self.config.copy_topics:
+            self._check_copy()
         try:
             self._writer: BagWriter | None = BagWriter(self.config.output, compress=self.config.compress)
             self._writer.__enter__()
         except (BagError, OSError) as exc:
             raise NodeConfigError(f"node {self.get_name()!r}: parameter 'output': {exc}") from None
+        self._copy_thread = self._start_copy()
         self._subs: dict[str, Any] = {}
         self._clock_ns: int | None = None
         self._clock_sub = self.create_subscription(ros_type(CLOCK_TYPE), "/clock", self._on_clock, 10)
@@ -120,8 +132,50 @@ class RecordNode(GraphNode):
         """record publishes nothing."""
         return []
 
+    def _check_copy(self) -> None:
+        """``copy_from`` must open and hold every ``copy_topics`` topic (NodeConfigError naming them)."""
+        cfg = self.config
+        try:
+            with BagReader(cfg.copy_from) as reader:
+                missing = sorted(set(cfg.copy_topics) - set(reader.topics))
+        except BagError as exc:
+            raise NodeConfigError(f"node {self.get_name()!r}: parameter 'copy_from': {exc}") from None
+        if missing:
+            raise NodeConfigError(f"node {self.get_name()!r}: parameter 'copy_topics': not in {cfg.copy_from}: {missing}")
+
+    def _start_copy(self) -> threading.Thread | None:
+        """Copy ``copy_topics`` on a worker thread (None when there are none)."""
+        if not self.config.copy_topics:
+            return None
+        thread = threading.Thread(target=self._copy, name=f"{self.get_name()}-copy", daemon=True)
+        thread.start()
+        return thread
+
+    def _copy(self) -> None:
+        """Write ``copy_topics`` from ``copy_from``: the same bytes at the same log times.
+
+        A message that cannot be read ends the copy with one error line; the output's counts then
+        fall short of the input's, which ``spin-att graph`` reports by topic.
+        """
+        cfg = self.config
+        try:
+            with BagReader(cfg.copy_from, allow_partial=True) as reader:
+                for topic, typename, t_ns, data in reader.raw_messages(list(cfg.copy_topics)):
+                    with self._lock:
+                        if self._writer is None:
+                            return
+                        self._writer.write_raw(topic, typename, data, t_ns)
+        except Exception as exc:  # reported; the counts say what is missing
+            self.get_logger().error(f"copying {list(cfg.copy_topics)} from {cfg.copy_from} stopped: "
+                                    f"{type(exc).__name__}: {exc}")
+
     def close(self) -> None:
-        """Finalize the bag (idempotent); called on end of stream, SIGINT and exceptions."""
+        """Finalize the bag (idempotent); called on end of stream, SIGINT and exceptions.
+
+        The copy of ``copy_topics`` is finished first (it only reads a local file).
+        """
+        if self._copy_thread is not None and self._copy_thread is not threading.current_thread():
+            self._copy_thread.join()
         if self._log_times is not None and self._writer is not None:
             left = self._log_times.drain()
             if left:
