@@ -21,18 +21,24 @@ def test_durability(topic: str, durability: DurabilityPolicy) -> None:
     assert (qos.reliability, qos.history) == (ReliabilityPolicy.RELIABLE, HistoryPolicy.KEEP_ALL)
 
 
-def test_graph_dds_profile_sets_only_the_writer_heartbeat() -> None:
-    """The shipped profile is Fast DDS XML whose one default writer profile sets a 50 ms heartbeat."""
+def test_graph_dds_profile_sets_heartbeat_and_history_limits_only() -> None:
+    """The shipped profile is Fast DDS XML with one default writer (50 ms heartbeat, 100000
+    samples) and one default reader (100000 samples) profile, nothing else."""
     import xml.etree.ElementTree as ET
 
     from spin_att_nodes.nodes.qos import GRAPH_DDS_PROFILES
 
     ns = {"f": "http://www.eprosima.com"}
     root = ET.parse(GRAPH_DDS_PROFILES).getroot()
-    writers = root.findall("f:profiles/f:data_writer", ns)
-    assert [w.get("is_default_profile") for w in writers] == ["true"]
-    assert len(root.findall("f:profiles/*", ns)) == 1  # nothing else (QoS comes from the nodes)
-    period = writers[0].find("f:times/f:heartbeat_period", ns)
+    profiles = root.findall("f:profiles/*", ns)
+    assert [(p.tag.split("}")[1], p.get("is_default_profile")) for p in profiles] == [
+        ("data_writer", "true"), ("data_reader", "true")]
+    for profile in profiles:
+        (limits,) = profile.findall("f:topic/f:resourceLimitsQos", ns)
+        assert {c.tag.split("}")[1]: int(c.text or "") for c in limits} == {
+            "max_samples": 100000, "max_instances": 1, "max_samples_per_instance": 100000, "allocated_samples": 100}
+        assert [c.tag.split("}")[1] for c in profile] == (["topic", "times"] if profile is profiles[0] else ["topic"])
+    period = profiles[0].find("f:times/f:heartbeat_period", ns)
     assert period is not None
     assert int(period.findtext("f:sec", namespaces=ns) or "") == 0
     assert int(period.findtext("f:nanosec", namespaces=ns) or "") == 50_000_000

@@ -219,7 +219,8 @@ def run_node(make_node: Callable[[], GraphNode], args: list[str] | None = None) 
     The node may expose ``close()`` (always called, also on Ctrl-C and exceptions). Exit status: 0 done
     or interrupted, 1 when the node reports ``failed`` (a non-empty reason), 2 bad parameters (one
     log line); other exceptions propagate. At the end the node logs the CPU seconds of its
-    process, those of its start-up (imports, rclpy, construction) apart (where a graph's time goes).
+    process, those of its start-up (imports, rclpy, construction) and those of threads other than
+    the spinning one (the middleware's, replay's and record's workers) apart (where a graph's time goes).
     """
     die_with_parent()
     with profiled(_node_name(args)):
@@ -243,7 +244,8 @@ def _run_node(make_node: Callable[[], GraphNode], args: list[str] | None) -> int
         spin_until_done(node, node.done if node.exit_on_end else forever)
         if node.context.ok():
             wait_all_acked(node, node.all_publishers())
-        node.get_logger().info(f"cpu: {time.process_time():.2f} s, of which start-up {startup_cpu_s:.2f} s")
+        node.get_logger().info(f"cpu: {time.process_time():.2f} s, of which start-up {startup_cpu_s:.2f} s, "
+                               f"other threads (DDS, workers) {time.process_time() - time.thread_time():.2f} s")
         status = 1 if getattr(node, "failed", "") else 0
     except NodeConfigError as exc:
         print(f"[ERROR] {exc}", file=sys.stderr)

@@ -1,20 +1,34 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS profile of the spin_att graph (spin-att graph, the launch file): every data writer
-  sends its reliability heartbeat every 50 ms instead of Fast DDS's default 3 s.
+  Fast DDS profile of the spin_att graph (spin-att graph, the launch file). Only two things are
+  set; every QoS policy still comes from the nodes (rmw_fastrtps applies the ROS QoS on top of
+  these default profiles).
 
-  Why: a reliable reader acknowledges only when a heartbeat asks. Fast DDS piggybacks heartbeats
-  on the data only once per socket buffer of bytes sent, so a writer of small messages
-  (end markers, /tf, quaternions) waits for the periodic one: wait_for_all_acked, which every
-  node calls before it exits and replay calls for back-pressure, then takes up to 3 s.
-  Measured (pub/sub of 20000 x 101 B, wait_for_all_acked every 1000): 50.6 s of waits with the
-  default, 0.76 s with 50 ms. The cost is one small packet per writer and reader every 50 ms.
-  Only the heartbeat period is set; every QoS policy still comes from the nodes (rmw_fastrtps
-  applies the ROS QoS on top of this default profile).
+  1. Writers send their reliability heartbeat every 50 ms instead of Fast DDS's default 3 s.
+     A reliable reader acknowledges only when a heartbeat asks, and Fast DDS piggybacks
+     heartbeats on the data only once per socket buffer of bytes sent, so a writer of small
+     messages (end markers, /tf, quaternions) waits for the periodic one: wait_for_all_acked,
+     which every node calls before it exits and replay calls for back-pressure, took up to 3 s.
+     Measured (pub/sub of 20000 x 101 B, wait_for_all_acked every 1000): 50.6 s of waits with
+     the default, 0.76 s with 50 ms.
+  2. Readers and writers keep up to 100000 samples (Fast DDS's default: 5000). The topics are
+     reliable keep-all: a node busy in a long computation (a mag/HCI batch solve) leaves its
+     input in the reader's history, and past 5000 samples the reader rejected what arrived and
+     the writer had to send it again and again (60 s flight, replay -> mag_hci -> record: the
+     middleware threads of mag_hci 1.86 CPU s -> 0.45, replay 3.0 -> 1.7 CPU s, all 16.3 ->
+     12.0 CPU s, loaded machine). Memory stays bounded by replay's ack_every_mb.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
     <data_writer profile_name="spin_att_graph_writer" is_default_profile="true">
+      <topic>
+        <resourceLimitsQos>
+          <max_samples>100000</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>100000</max_samples_per_instance>
+          <allocated_samples>100</allocated_samples>
+        </resourceLimitsQos>
+      </topic>
       <times>
         <heartbeat_period>
           <sec>0</sec>
@@ -22,5 +36,15 @@
         </heartbeat_period>
       </times>
     </data_writer>
+    <data_reader profile_name="spin_att_graph_reader" is_default_profile="true">
+      <topic>
+        <resourceLimitsQos>
+          <max_samples>100000</max_samples>
+          <max_instances>1</max_instances>
+          <max_samples_per_instance>100000</max_samples_per_instance>
+          <allocated_samples>100</allocated_samples>
+        </resourceLimitsQos>
+      </topic>
+    </data_reader>
   </profiles>
 </dds>
