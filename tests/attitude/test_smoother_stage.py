@@ -6,6 +6,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -166,3 +168,15 @@ def test_undetermined_state_is_a_solution_saying_why(inputs: tuple[list[Any], li
     msg = deserialize(serialize(outs[0].msg, outs[0].typename), outs[0].typename)
     assert not msg.converged and msg.status_reason.startswith("smoother: the normal equations are not positive definite at ")
     assert "\n" not in msg.status_reason
+
+
+def test_the_attitude_stages_import_without_scipy_or_numba() -> None:
+    """Start-up (issue 14): importing the GPS attitude, mag/HCI and smoother stages (what
+    ``spin-att process`` and their graph nodes load before the first message) pulls in neither
+    scipy nor numba; scipy.sparse (attitude/solver.py, smoother.py), scipy.special and the compiled
+    kernels load on first use. A fresh interpreter, so that no other test's imports count."""
+    script = ("import sys\n"
+              "import spin_att_nodes.pipeline.attitude, spin_att_nodes.pipeline.mag_hci, spin_att_nodes.pipeline.smoother\n"
+              "print(' '.join(sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'numba'))))")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split() == []
