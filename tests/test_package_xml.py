@@ -23,6 +23,7 @@ KEYS = {
     "rosbags": ("python3-rosbags-pip", "rosbags"),
     "mcap": ("python3-mcap-pip", "mcap"),
     "zstandard": ("python3-zstandard", "zstandard"),
+    "backports": ("python3-backports-zstd-pip", "backports.zstd"),  # the only backports module used
     "ppigrf": ("python3-ppigrf-pip", "ppigrf"),
     "numba": ("python3-numba", "numba"),
     "dask": ("python3-dask-pip", "dask"),

@@ -9,7 +9,7 @@
 
   <!-- Every runtime dependency (tests/test_package_xml.py checks each import against this list).
        ROS packages and rosdep keys of rosdistro's rosdep/{base,python}.yaml; a "-pip" key where
-       no system package exists. python3-mcap-pip and python3-ppigrf-pip are not in rosdistro
+       no system package exists. python3-mcap-pip, python3-ppigrf-pip and python3-backports-zstd-pip are not in rosdistro
        (no key for them exists yet): rosdep.yaml next to this file defines them. -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
@@ -30,6 +30,7 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-backports-zstd-pip</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-dask-pip</exec_depend>
   <exec_depend>python3-distributed-pip</exec_depend>

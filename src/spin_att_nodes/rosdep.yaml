@@ -16,6 +16,13 @@ python3-ppigrf-pip:
   ubuntu:
     pip:
       packages: [ppigrf]
+python3-backports-zstd-pip:
+  debian:
+    pip:
+      packages: [backports.zstd]
+  ubuntu:
+    pip:
+      packages: [backports.zstd]
 # dask, distributed, pyarrow (the campaign package): pip keys, not checked against rosdistro.
 python3-dask-pip:
   debian:
