@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeAlias, TypeVar
@@ -38,10 +37,8 @@ from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeAlias, Ty
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:  # scipy.sparse on first use (:func:`_issparse`): ~0.2 s of start-up a process that never goes sparse need not pay
+if TYPE_CHECKING:  # scipy.sparse on first use, in the functions that test for it: ~0.2 s less start-up
     import scipy.sparse as sp
-    from scipy._lib._sparse import SparseABC
-    from typing_extensions import TypeIs
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -91,13 +88,6 @@ class ArrowheadMatrix:
 
 NormalMatrix: TypeAlias = "Array | sp.csc_matrix | ArrowheadMatrix"
 """``N = J^T J`` as the LM core takes it: dense, sparse, or by its arrowhead structure."""
-
-
-def _issparse(a: object) -> TypeIs[SparseABC]:
-    """``scipy.sparse.issparse(a)`` without importing scipy.sparse: nothing is a sparse matrix
-    before that module has been imported."""
-    sparse = sys.modules.get("scipy.sparse")
-    return sparse is not None and bool(sparse.issparse(a))
 
 
 @dataclass(frozen=True)
@@ -189,9 +179,9 @@ class Marquardt:
         scale = _marquardt_diagonal(np.asarray(n_mat.diagonal()), np.array(max(mu, self.minimum)), self.floor_rel)
         if isinstance(n_mat, ArrowheadMatrix):
             return n_mat.plus_diagonal(scale)
-        if _issparse(n_mat):
-            import scipy.sparse as sp
+        import scipy.sparse as sp
 
+        if sp.issparse(n_mat):
             return (n_mat + sp.diags(scale)).tocsc()
         return np.asarray(n_mat) + np.diag(scale)
 
@@ -388,7 +378,9 @@ def normal_equations(lin: Linearization) -> tuple[NormalMatrix, Array]:
     j = lin.jacobian
     if j is None:
         raise ValueError("normal_equations: a linearisation without a Jacobian must carry its normal equations")
-    if _issparse(j):
+    import scipy.sparse as sp
+
+    if sp.issparse(j):
         jt = j.T.tocsr()
         return (jt @ j).tocsc(), np.asarray(jt @ lin.residual, dtype=float)
     ja = np.asarray(j)
@@ -400,8 +392,9 @@ def solve_normal(n_mat: NormalMatrix, rhs: Array) -> Array:
     (a problem with that structure passes :meth:`Arrowhead.factor` as its ``linear_solve``)."""
     if isinstance(n_mat, ArrowheadMatrix):
         n_mat = n_mat.toarray()
-    if _issparse(n_mat):
-        import scipy.sparse as sp
+    import scipy.sparse as sp
+
+    if sp.issparse(n_mat):
         import scipy.sparse.linalg as spla
 
         return np.asarray(spla.splu(sp.csc_matrix(n_mat)).solve(np.asarray(rhs, dtype=float)), dtype=float)
