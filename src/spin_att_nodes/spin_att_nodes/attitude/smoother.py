@@ -99,7 +99,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from spin_att_nodes.attitude import dynamics, models, pattern, solver
@@ -730,12 +729,9 @@ class _Problem:
         h = h + x.bias[k]
         y_lm = np.zeros((u.shape[0], 0))
         if self.n_pattern:
-            y_lm = pattern.real_harmonics(u, self.settings.pattern_degree)
-            p0 = y_lm @ x.pattern
+            y_lm, p0, dp_dtheta = pattern.pattern_rotation_gradient(x.pattern, u, self.settings.pattern_degree)
             h = h + p0
-            for i in range(3):  # d pattern / d dtheta_i: u -> u + u x e_i dtheta_i
-                u_i = u + FD_STEP * np.cross(u, np.eye(3)[i])
-                grad[:, i] += (pattern.real_harmonics(u_i, self.settings.pattern_degree) @ x.pattern - p0) / FD_STEP
+            grad[:, :3] += dp_dtheta  # d pattern / d dtheta(t): u -> u + u x dtheta
         r_fix = d.z_m - h
         integers = np.rint(r_fix / d.wavelength_m).astype(np.int64)
         res_m = r_fix - d.wavelength_m * integers
@@ -757,14 +753,22 @@ class _Problem:
             np.ones((use.size, 1)), np.einsum("mi,mic->mc", grad[use], dth_meas[use]), u[use, : self.n_baseline], y_lm[use],
         ], axis=1) / s_u[:, None]
         kc = N_KNOT * k[use]
-        col_m = np.concatenate([kc[:, None] + np.arange(N_KNOT)[None, :],
-                                np.broadcast_to(self.col_globals + np.arange(n_d + self.n_linear), (use.size, n_d + self.n_linear))],
-                               axis=1)
-        rows.append(np.repeat(np.arange(use.size), col_m.shape[1]))
-        cols.append(col_m.ravel())
-        vals.append(jac_m.ravel())
-        resid.append(res_m[use] / s_u)
+        col_k = kc[:, None] + np.arange(N_KNOT)[None, :]
+        r_m = res_m[use] / s_u
+        # J^T r of the measurement rows by blocks (the knots' 7 columns, the dense globals): their
+        # sparse triplets (the bulk of J) are built only when J itself is wanted.
+        grad_n: Array = np.bincount(col_k.ravel(), weights=(jac_m[:, :N_KNOT] * r_m[:, None]).ravel(),
+                                    minlength=self.n_unknowns).astype(float)
+        grad_n[self.col_globals:] += jac_m[:, N_KNOT:].T @ r_m
+        if jacobian:
+            col_m = np.concatenate([col_k, np.broadcast_to(self.col_globals + np.arange(n_d + self.n_linear),
+                                                           (use.size, n_d + self.n_linear))], axis=1)
+            rows.append(np.repeat(np.arange(use.size), col_m.shape[1]))
+            cols.append(col_m.ravel())
+            vals.append(jac_m.ravel())
+        resid.append(r_m)
         n_row += use.size
+        n_sparse = len(rows)  # the triplets from here on (defects, bias walk, priors) enter J^T r below
         # Continuity defects (knots k -> k + 1).
         if self.n_knots > 1:
             n_l = self.n_knots - 1
@@ -810,10 +814,15 @@ class _Problem:
             resid.append(-np.concatenate([x.baseline[: self.n_baseline], x.pattern]) / self.linear_prior_sigma)
             n_row += self.n_linear
         r_all = np.concatenate(resid)
-        r_c, c_c, v_c = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
-        grad_n = np.asarray(np.bincount(c_c, weights=v_c * r_all[r_c], minlength=self.n_unknowns), dtype=float)  # J^T r
+        if len(rows) > n_sparse:
+            r_c, c_c = np.concatenate(rows[n_sparse:]), np.concatenate(cols[n_sparse:])
+            grad_n += np.bincount(c_c, weights=np.concatenate(vals[n_sparse:]) * r_all[r_c], minlength=self.n_unknowns)
         n_mat = self._normal_matrix(k[use], jac_m, wde if self.n_knots > 1 else np.zeros((0, 6, 12 + n_d)))
-        jac = sp.csr_matrix((v_c, (r_c, c_c)), shape=(n_row, self.n_unknowns)) if jacobian else None
+        jac = None
+        if jacobian:
+            import scipy.sparse as sp  # on first use, as in :mod:`.solver`: importing the module stays light
+
+            jac = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_row, self.n_unknowns))
         lin = solver.Linearization(r_all, jac, (n_mat, grad_n))
         return lin, _Evaluation(integers, res_m, prop, u)
 
@@ -826,6 +835,8 @@ class _Problem:
         n_k, n_d = self.n_knots, self.dyn_est.size
         n_g = self.n_unknowns - self.col_globals
         j7, jg = jac_m[:, :N_KNOT], jac_m[:, N_KNOT:]
+        import scipy.sparse as sp
+
         # S (7N, M): row 7k + i holds column i of the knot-block rows of knot k, so S @ [j7, jg] sums them per knot
         s_k = sp.csr_matrix((j7.ravel(), ((N_KNOT * k_m)[:, None] + np.arange(N_KNOT)[None, :]).ravel(),
                              np.arange(k_m.size + 1) * N_KNOT), shape=(k_m.size, N_KNOT * n_k)).T.tocsr()
@@ -963,6 +974,8 @@ def _consider_shifts(prob: _Problem, lin: solver.Linearization, lu: solver.Arrow
     sig = pattern.coefficient_sigmas_m(s_c, st.pattern_consider_degree, st.pattern_consider_degree, min_degree=low)
     dr = y * sig[None, :] / prob.sigma[use][:, None]
     assert lin.jacobian is not None  # _solution's linearisation has it
+    import scipy.sparse as sp
+
     j_m = sp.csr_matrix(lin.jacobian)[: use.size]
     return np.asarray(lu.solve(np.asarray(j_m.T @ dr, dtype=float)), dtype=float).T
 

@@ -32,12 +32,13 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Generic, Literal, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeAlias, TypeVar
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:  # scipy.sparse on first use, in the functions that test for it: ~0.2 s less start-up
+    import scipy.sparse as sp
 
 Array = NDArray[np.float64]
 Mask = NDArray[np.bool_]
@@ -85,7 +86,7 @@ class ArrowheadMatrix:
         return full
 
 
-NormalMatrix = Array | sp.csc_matrix | ArrowheadMatrix
+NormalMatrix: TypeAlias = "Array | sp.csc_matrix | ArrowheadMatrix"
 """``N = J^T J`` as the LM core takes it: dense, sparse, or by its arrowhead structure."""
 
 
@@ -178,6 +179,8 @@ class Marquardt:
         scale = _marquardt_diagonal(np.asarray(n_mat.diagonal()), np.array(max(mu, self.minimum)), self.floor_rel)
         if isinstance(n_mat, ArrowheadMatrix):
             return n_mat.plus_diagonal(scale)
+        import scipy.sparse as sp
+
         if sp.issparse(n_mat):
             return (n_mat + sp.diags(scale)).tocsc()
         return np.asarray(n_mat) + np.diag(scale)
@@ -375,6 +378,8 @@ def normal_equations(lin: Linearization) -> tuple[NormalMatrix, Array]:
     j = lin.jacobian
     if j is None:
         raise ValueError("normal_equations: a linearisation without a Jacobian must carry its normal equations")
+    import scipy.sparse as sp
+
     if sp.issparse(j):
         jt = j.T.tocsr()
         return (jt @ j).tocsc(), np.asarray(jt @ lin.residual, dtype=float)
@@ -387,7 +392,11 @@ def solve_normal(n_mat: NormalMatrix, rhs: Array) -> Array:
     (a problem with that structure passes :meth:`Arrowhead.factor` as its ``linear_solve``)."""
     if isinstance(n_mat, ArrowheadMatrix):
         n_mat = n_mat.toarray()
+    import scipy.sparse as sp
+
     if sp.issparse(n_mat):
+        import scipy.sparse.linalg as spla
+
         return np.asarray(spla.splu(sp.csc_matrix(n_mat)).solve(np.asarray(rhs, dtype=float)), dtype=float)
     return np.asarray(np.linalg.solve(n_mat, rhs), dtype=float)
 
@@ -495,6 +504,8 @@ class Arrowhead:
     @staticmethod
     def _blocks(n_mat: sp.spmatrix | Array, n_band: int, bandwidth: int) -> tuple[Array, Array, Array]:
         """(band of ``A``, ``B``, ``C``) of a sparse or dense ``N``."""
+        import scipy.sparse as sp
+
         coo = sp.coo_matrix(n_mat)  # type: ignore[arg-type]
         coo.sum_duplicates()  # unique (row, column) pairs: the blocks fill by assignment
         r, c, v = coo.row, coo.col, coo.data
