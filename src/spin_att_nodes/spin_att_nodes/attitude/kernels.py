@@ -211,20 +211,37 @@ def fix_rows(r: Array, w: Array, arc: NDArray[np.int64], n_arcs: int, ref: int, 
 
 
 @jit
-def _screen_draw(q: Array, los: Array, b_t0: Array, z: Array, w: Array, arc: NDArray[np.int64], w_arc: Array,
-                 w_tot: float, w_sum: float, ref: int, lam: float, scratch: tuple[Array, Array, Array, Array, Array],
-                 order: NDArray[np.int64], ints: NDArray[np.int64], res: Array, jac: Array, want_jac: bool) -> tuple[float, float]:
-    """One draw ``q`` (4,) of :func:`screen_rows`: ``A(q)`` as :func:`.quaternion.dcm_body_eci`,
-    ``e = A(q) los``, ``r = z - e . b_t0`` into ``scratch[4]``, its integer fix into ``ints``,
-    ``res``; with ``want_jac`` the Jacobian ``b_t0 x e`` into ``jac`` (M, 3). Returns
-    ``(delta_rho0, cost)``."""
-    u, y, t1, t2, r = scratch
+def dcm_body_eci_into(q: Array, a: Array) -> None:
+    """:func:`.quaternion.dcm_body_eci` of one quaternion into ``a`` (3, 3), the same arithmetic
+    in the same order: ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]``. Used by :func:`_screen_draw` and
+    :mod:`.mag_hci_kernels` (numba's disk cache does not see edits of a callee in another file:
+    after changing this function, clear ``__pycache__`` of ``attitude/``)."""
     vx, vy, vz, qw = q[0], q[1], q[2], q[3]
     d = qw * qw - ((vx * vx + vy * vy) + vz * vz)
-    a00, a11, a22 = 2.0 * vx * vx + d, 2.0 * vy * vy + d, 2.0 * vz * vz + d
-    a01, a02 = 2.0 * vx * vy - 2.0 * qw * -vz, 2.0 * vx * vz - 2.0 * qw * vy
-    a10, a12 = 2.0 * vy * vx - 2.0 * qw * vz, 2.0 * vy * vz - 2.0 * qw * -vx
-    a20, a21 = 2.0 * vz * vx - 2.0 * qw * -vy, 2.0 * vz * vy - 2.0 * qw * vx
+    a[0, 0] = 2.0 * vx * vx + d
+    a[1, 1] = 2.0 * vy * vy + d
+    a[2, 2] = 2.0 * vz * vz + d
+    a[0, 1] = 2.0 * vx * vy - 2.0 * qw * -vz
+    a[0, 2] = 2.0 * vx * vz - 2.0 * qw * vy
+    a[1, 0] = 2.0 * vy * vx - 2.0 * qw * vz
+    a[1, 2] = 2.0 * vy * vz - 2.0 * qw * -vx
+    a[2, 0] = 2.0 * vz * vx - 2.0 * qw * -vy
+    a[2, 1] = 2.0 * vz * vy - 2.0 * qw * vx
+
+
+@jit
+def _screen_draw(q: Array, los: Array, b_t0: Array, z: Array, w: Array, arc: NDArray[np.int64], w_arc: Array,
+                 w_tot: float, w_sum: float, ref: int, lam: float, scratch: tuple[Array, Array, Array, Array, Array, Array],
+                 order: NDArray[np.int64], ints: NDArray[np.int64], res: Array, jac: Array, want_jac: bool) -> tuple[float, float]:
+    """One draw ``q`` (4,) of :func:`screen_rows`: ``A(q)`` as :func:`.quaternion.dcm_body_eci`,
+    ``A(q)`` into ``scratch[5]``, ``e = A(q) los``, ``r = z - e . b_t0`` into ``scratch[4]``, its integer fix into ``ints``,
+    ``res``; with ``want_jac`` the Jacobian ``b_t0 x e`` into ``jac`` (M, 3). Returns
+    ``(delta_rho0, cost)``."""
+    u, y, t1, t2, r, a = scratch
+    dcm_body_eci_into(q, a)
+    a00, a01, a02 = a[0, 0], a[0, 1], a[0, 2]
+    a10, a11, a12 = a[1, 0], a[1, 1], a[1, 2]
+    a20, a21, a22 = a[2, 0], a[2, 1], a[2, 2]
     for i in range(z.size):
         ex = los[i, 0] * a00 + los[i, 1] * a01 + los[i, 2] * a02
         ey = los[i, 0] * a10 + los[i, 1] * a11 + los[i, 2] * a12
@@ -239,10 +256,10 @@ def _screen_draw(q: Array, los: Array, b_t0: Array, z: Array, w: Array, arc: NDA
 
 @jit
 def _screen_setup(w: Array, arc: NDArray[np.int64], n_arcs: int, m: int) -> tuple[
-        Array, float, float, tuple[Array, Array, Array, Array, Array], NDArray[np.int64]]:
+        Array, float, float, tuple[Array, Array, Array, Array, Array, Array], NDArray[np.int64]]:
     """The arcs' weights, their sum, the weights' sum and the scratch of :func:`_screen_draw`."""
     w_arc = _arc_weights(w, arc, n_arcs)
-    scratch = (np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs), np.empty(m))
+    scratch = (np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs), np.empty(n_arcs), np.empty(m), np.empty((3, 3)))
     return (w_arc, pairwise_sum(w_arc, 0, n_arcs), pairwise_sum(w, 0, w.size), scratch,
             np.empty(2 * n_arcs + 1, dtype=np.int64))
 

@@ -20,25 +20,10 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes.attitude.kernels import dcm_body_eci_into
+
 Array = NDArray[np.float64]
 jit = numba.njit(cache=True, nogil=True)
-
-
-@jit
-def dcm_body_eci_into(q: Array, a: Array) -> None:
-    """:func:`.quaternion.dcm_body_eci` of one quaternion into ``a`` (3, 3), the same arithmetic
-    in the same order: ``(w^2 - |v|^2) I + 2 v v^T - 2 w [v x]``."""
-    vx, vy, vz, qw = q[0], q[1], q[2], q[3]
-    d = qw * qw - ((vx * vx + vy * vy) + vz * vz)
-    a[0, 0] = 2.0 * vx * vx + d
-    a[1, 1] = 2.0 * vy * vy + d
-    a[2, 2] = 2.0 * vz * vz + d
-    a[0, 1] = 2.0 * vx * vy - 2.0 * qw * -vz
-    a[0, 2] = 2.0 * vx * vz - 2.0 * qw * vy
-    a[1, 0] = 2.0 * vy * vx - 2.0 * qw * vz
-    a[1, 2] = 2.0 * vy * vz - 2.0 * qw * -vx
-    a[2, 0] = 2.0 * vz * vx - 2.0 * qw * -vy
-    a[2, 1] = 2.0 * vz * vy - 2.0 * qw * vx
 
 
 @jit
