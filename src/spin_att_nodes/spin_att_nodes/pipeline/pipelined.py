@@ -56,8 +56,8 @@ Event = tuple[Any, ...]
 """``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", j, k)``: feed
 stage j here with the k-th output of this reply (k None: the input message); ``("finish", j)``:
 finish stage j here; ``("warn", line)``: a warning line; ``("drop",)``: an input message a
-stage dropped; ``("times", wall_s, cpu_s, process_cpu_s)``: the worker's stage times and
-its own CPU time (end of stream); ``("error",
+stage dropped; ``("times", wall_s, cpu_s, process_cpu_s, idle_s)``: the worker's stage times,
+its own CPU time and the wall time it waited for requests (end of stream); ``("error",
 exc)``: the input message did not deserialize (the only event of its reply); ``("more",)``: the
 last event of a part of the end-of-stream reply (:data:`MORE`)."""
 
@@ -183,13 +183,17 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
     chain = _Chain([_Proxy(i, s, log) if isinstance(s, Remote) else s for i, s in enumerate(stages)],
                    log.sink, log, times=times)
     own = {s.name for s in stages if not isinstance(s, Remote)}
+    idle_s = 0.0
     while True:
+        t0 = time.perf_counter()
         try:
             request = requests.get(timeout=POLL_S)
         except queue.Empty:
             if os.getppid() != parent_pid:  # the parent was killed: nobody is waiting
                 return
             continue
+        finally:
+            idle_s += time.perf_counter() - t0
         if request is None:
             return
         if request[0] == "msgs":
@@ -200,7 +204,7 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
                     replies.put([[*log.take(), MORE]])
                 chain.finish(i)
             log.events.append(("times", {k: v for k, v in times.wall_s.items() if k in own},
-                               {k: v for k, v in times.cpu_s.items() if k in own}, time.process_time()))
+                               {k: v for k, v in times.cpu_s.items() if k in own}, time.process_time(), idle_s))
             replies.put([log.take()])
 
 
@@ -257,6 +261,9 @@ class Pipelined:
         self._proc.start()
         self._outbox: list[tuple[str, str, bytes, int]] = []
         self._inbox: deque[list[Event]] = deque()
+        self._finish_sent = False
+        self.wait_s = 0.0
+        """Wall seconds this process waited for the worker's replies."""
 
     def __enter__(self) -> Pipelined:
         return self
@@ -289,8 +296,11 @@ class Pipelined:
             self._outbox = []
 
     def send_finish(self) -> None:
-        self.flush()
-        self._requests.put(("finish",))
+        """Ask for the end-of-stream reply (once; it comes after the replies to every message sent)."""
+        if not self._finish_sent:
+            self.flush()
+            self._requests.put(("finish",))
+            self._finish_sent = True
 
     def finish_replies(self) -> Iterator[list[Event]]:
         """The parts of the end-of-stream reply (after :meth:`send_finish`), each as it arrives."""
@@ -306,13 +316,17 @@ class Pipelined:
         what is queued; :class:`WorkerDied` if the worker died)."""
         if not self._inbox:
             self.flush()
-        while not self._inbox:
+            t0 = time.perf_counter()
             try:
-                self._inbox.extend(self._replies.get(timeout=POLL_S))
-            except queue.Empty:
-                if not self._proc.is_alive():
-                    raise WorkerDied(f"the worker process of stage(s) {', '.join(s.name for s in self.lead)} "
-                                     f"died (exit status {self._proc.exitcode})") from None
+                while not self._inbox:
+                    try:
+                        self._inbox.extend(self._replies.get(timeout=POLL_S))
+                    except queue.Empty:
+                        if not self._proc.is_alive():
+                            raise WorkerDied(f"the worker process of stage(s) {', '.join(s.name for s in self.lead)} "
+                                             f"died (exit status {self._proc.exitcode})") from None
+            finally:
+                self.wait_s += time.perf_counter() - t0
         return self._inbox.popleft()
 
 
@@ -322,7 +336,10 @@ def pipelined_messages(
     """Yield each input message (``wanted`` topics) with the worker's events for it, in bag order.
 
     The worker gets a message's bytes as soon as it is read, up to :data:`WINDOW` messages and
-    :data:`WINDOW_BYTES` ahead; a message the worker does not take comes with no events. A
+    :data:`WINDOW_BYTES` ahead; a message the worker does not take comes with no events. Once
+    the input is read whole, the end-of-stream request goes out at once (:meth:`Pipelined.send_finish`),
+    so that the worker finishes its stages while this process handles the messages still pending
+    (their replies come first; a read error sends none). A
     message that cannot be deserialized (in the worker) is yielded with its ``error`` (raised by
     the caller at that point, after everything before it, as the sequential run would).
     """
@@ -358,5 +375,6 @@ def pipelined_messages(
         while pending:  # what was read before a read error is handled first
             yield ready()
         raise
+    pipe.send_finish()
     while pending:
         yield ready()

@@ -91,6 +91,10 @@ class ProcessResult:
     worker_cpu_s: float = 0.0
     """CPU seconds of the worker process (0 without one): with :attr:`cpu_s` and the stage
     times, how the work falls on the two processes."""
+    main_wait_s: float = 0.0
+    """Wall seconds this process waited for the worker's replies (0 without a worker)."""
+    worker_wait_s: float = 0.0
+    """Wall seconds the worker waited for this process's requests before its last reply (0 without one)."""
     startup_s: float = 0.0
     """Wall seconds from this process's start (interpreter launch, imports, stage construction,
     bag opening, the worker's start) to the first input message read: the start-up of
@@ -303,7 +307,7 @@ def run_process(
                 causes.warn(f"{in_bag}: messages missing, going on without them (--allow-partial): "
                             f"{describe_missing(reader.missing)}")
             if pipe is not None:  # the worker finishes its stages and says when to finish each one here
-                pipe.send_finish()
+                pipe.send_finish()  # sent already when the input was read whole (pipelined_messages)
                 for events in pipe.finish_replies():
                     replay(events, None)
             else:
@@ -326,6 +330,7 @@ def run_process(
                               for s in stages}
         result.wall_s = time.perf_counter() - wall0
         result.cpu_s = time.process_time()
+        result.main_wait_s = pipe.wait_s if pipe is not None else 0.0
         writer.set_custom_data(RUN_INFO_KEY, json.dumps(result.run_info(), sort_keys=True))
     if failure is not None:
         raise ProcessAborted(out_bag, result, failure) from failure
@@ -365,4 +370,4 @@ class _Replay:
             elif kind == "times":
                 self.times.wall_s.update(event[1])
                 self.times.cpu_s.update(event[2])
-                self.result.worker_cpu_s = event[3]
+                self.result.worker_cpu_s, self.result.worker_wait_s = event[3], event[4]
