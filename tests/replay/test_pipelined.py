@@ -1,9 +1,11 @@
-"""Issue 14: ``run_process(..., worker=...)`` (stages in a worker process, ``pipeline/pipelined.py``)
+"""Issue 14: ``run_process(..., worker=...)`` (stages in worker processes, ``pipeline/pipelined.py``)
 writes the bag the sequential run writes, message for message in the same order, and its
 failures end as the sequential run's do (a dropped message is one cause; a dead worker is a
-clear error with the output finalized; a worker stage that needs a main-process stage is refused)."""
+clear error with the output finalized; a worker stage that needs a stage outside its process is
+refused)."""
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -23,24 +25,28 @@ def _raw(bag: Path) -> list[tuple[str, int, bytes]]:
         return [(topic, t_ns, bytes(raw)) for topic, _, t_ns, raw in reader.raw_messages()]
 
 
-@pytest.mark.parametrize("worker", [("tracker",), ("tracker", "mag_hci")])
-def test_stages_in_a_worker_process_write_the_sequential_bag(processed_small: Path, ideal_params: Path,
+@pytest.mark.parametrize("worker", [("tracker",), ("tracker+mag_hci",), ("tracker", "mag_hci")])
+def test_stages_in_worker_processes_write_the_sequential_bag(processed_small: Path, ideal_params: Path,
                                                              tmp_path: Path, worker: tuple[str, ...]) -> None:
     result = run_process(SMALL_BAG, tmp_path / "pipelined", stages_from_file(ideal_params), worker=worker)
-    assert result.worker == list(worker) and result.complete and result.dropped == 0
+    names = [name for group in worker for name in group.split("+")]
+    assert result.worker == names and result.complete and result.dropped == 0
     assert result.stage_cpu_s["tracker"] > 0.0 and result.stage_cpu_s["attitude"] > 0.0
     assert result.stage_cpu_s["mag_hci"] > 0.0
-    assert result.worker_cpu_s >= sum(t for name, t in result.stage_cpu_s.items() if name in worker)
-    assert result.cpu_s >= sum(t for name, t in result.stage_cpu_s.items() if name not in worker)
+    assert result.worker_cpu_s >= sum(t for name, t in result.stage_cpu_s.items() if name in names)
+    assert result.cpu_s >= sum(t for name, t in result.stage_cpu_s.items() if name not in names)
+    assert 0.0 < result.main_wait_s < result.wall_s and 0.0 < result.worker_wait_s < len(worker) * result.wall_s
     fast, sequential = _raw(tmp_path / "pipelined"), _raw(processed_small)
     assert len(fast) == len(sequential) > 5000
     assert fast == sequential
 
 
-def test_a_worker_stage_fed_by_a_main_process_stage_is_refused(ideal_params: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("worker", [("diff_phase",), ("tracker", "diff_phase")])
+def test_a_worker_stage_fed_by_a_stage_outside_its_process_is_refused(ideal_params: Path, tmp_path: Path,
+                                                                      worker: tuple[str, ...]) -> None:
     with pytest.raises(PipelineError, match="stage diff_phase cannot run in the worker process: it takes the "
                                             "output of tracker, which runs outside it"):
-        run_process(SMALL_BAG, tmp_path / "out", stages_from_file(ideal_params), worker=("diff_phase",))
+        run_process(SMALL_BAG, tmp_path / "out", stages_from_file(ideal_params), worker=worker)
     assert not (tmp_path / "out").exists()
 
 
@@ -104,3 +110,43 @@ def test_the_worker_numbers_outputs_right_when_earlier_ones_are_gone() -> None:
         assert log.ref(msg) == k
         del msg  # the cascade is done with it
     assert len(log.take()) == 50
+
+
+class _FakePipe:
+    """A :class:`Pipelined` stand-in recording the calls ``pipelined_messages`` makes."""
+
+    lead_topics = {"/a"}
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def send(self, topic: str, typename: str, raw: bytes, t_ns: int) -> None:
+        self.calls.append(f"send {t_ns}")
+
+    def send_finish(self) -> None:
+        self.calls.append("finish")
+
+    def reply(self) -> dict[int, list[tuple[object, ...]]]:
+        self.calls.append("reply")
+        return {0: []}
+
+
+def test_the_end_of_stream_request_goes_out_as_soon_as_the_input_is_read_and_not_after_a_read_error() -> None:
+    """The worker finishes its stages while this process handles the replies still pending."""
+    from spin_att_nodes.pipeline.pipelined import pipelined_messages
+
+    pipe = _FakePipe()
+    read = [(item.t_ns, len(replies)) for item, replies in
+            pipelined_messages(iter([("/a", "t", k, b"x") for k in range(3)]), [pipe], lambda topic: True)]
+    assert read == [(0, 1), (1, 1), (2, 1)]
+    assert pipe.calls == ["send 0", "send 1", "send 2", "finish", "reply", "reply", "reply"]
+
+    def broken() -> Iterator[tuple[str, str, int, bytes]]:
+        yield "/a", "t", 0, b"x"
+        raise OSError("disk gone")
+
+    pipe = _FakePipe()
+    with pytest.raises(OSError, match="disk gone"):
+        for _ in pipelined_messages(broken(), [pipe], lambda topic: True):
+            pass
+    assert pipe.calls == ["send 0", "reply"]

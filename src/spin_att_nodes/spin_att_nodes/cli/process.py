@@ -21,11 +21,16 @@ HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci),
 EXIT_NO_ATTITUDE = 3
 """Exit status of a run that went through but produced no attitude at all (no converged batch)."""
 ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch", "/attitude/smoothed/solution")
-WORKER_STAGES = ("tracker", "mag_hci")
-"""Stages run in a worker process by default (``pipeline/pipelined.py``), the rest here: the
-tracker and the mag/HCI batch (which takes only sensor topics) against diff_phase, the GPS
-attitude, the smoother, frames and the bag's reading and writing, which all stay here: on the
-default flight the two processes then take about the same CPU time."""
+WORKER_STAGES = ("tracker+mag_hci",)
+"""Stages run in worker processes by default (``pipeline/pipelined.py``; ``+`` joins stages in one
+process), the rest here: the tracker and the mag/HCI batch (which takes only sensor topics) in
+one worker against diff_phase, the GPS attitude, the smoother, frames and the bag's reading and
+writing, which all stay here: on the default flight the two processes then take about the same
+CPU time. Each in its own process (``tracker,mag_hci``) lets the operating system balance the
+two cores, but every process pays numba's own start (its import is shared,
+:data:`~spin_att_nodes.pipeline.pipelined.SHARED_IMPORTS`; the first load of compiled kernels
+is not): on the default flight the mag/HCI stage took 1.7-2.0 CPU s alone against 0.95 with
+the tracker (loaded machine, 2 cores), more than the balance gains on two cores."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,8 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated subset of the graph to run, e.g. 'tracker' (default: all)")
     parser.add_argument("--drop-raw", action="store_true", help="leave /rf/bursts out of the output bag")
     parser.add_argument("--worker-stages", metavar="NAMES", default=",".join(WORKER_STAGES),
-                        help="comma-separated stages to run in a second process, so that the stages use two "
-                             "cores (the output is the same); they must take nothing from the others "
+                        help="comma-separated stages to run in worker processes, one process each (stages joined "
+                             "by '+' share one: tracker+mag_hci), so that the stages use several cores (the "
+                             "output is the same); a process's stages must take nothing from the others "
                              "(default: %(default)s)")
     parser.add_argument("--one-process", action="store_true", help="run every stage in this process")
     parser.add_argument("--allow-partial", action="store_true",

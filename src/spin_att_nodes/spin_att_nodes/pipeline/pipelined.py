@@ -1,30 +1,39 @@
-"""Pipeline parallelism for ``spin-att process``: the first stages in a second OS process.
+"""Pipeline parallelism for ``spin-att process``: groups of stages in worker OS processes.
 
 The graph runs each node in its own process; ``process`` runs the same stages in one, which on
-2 cores leaves one idle. Here the leading stages (``split`` of them: the tracker, by default)
-run in a worker process and the rest in this one, connected by queues of serialized CDR
-messages, as the graph's nodes are by DDS: the worker gets the bag bytes of its inputs and
-sends back the bytes of its outputs, which this process writes as they are and deserializes for
-its own stages. The stages see the same bytes as in the graph. An input message only the worker
-takes is deserialized there only; one that does not decode comes back as an ``("error", exc)``
-event, raised here when the run reaches it, as the sequential run would.
+2 cores leaves one idle. Here some stages (by default the tracker in one worker and the mag/HCI
+batch in another) run in worker processes and the rest in this one, connected by queues of
+serialized CDR messages, as the graph's nodes are by DDS: a worker gets the bag bytes of its
+inputs and sends back the bytes of its outputs, which this process writes as they are and
+deserializes for its own stages. The stages see the same bytes as in the graph. An input
+message only workers take is deserialized there only; one that does not decode comes back as an
+``("error", exc)`` event, raised here when the run reaches it, as the sequential run would.
+A worker group takes nothing from a stage outside it (:func:`worker_split`), so the workers
+never wait on each other, and the operating system spreads the processes over the cores as
+their work comes (the tracker's bursts, a batch to solve).
 
 The output is the sequential run's, message for message and in the same order (not only per
-topic): the worker runs the sequential cascade (:class:`spin_att_nodes.pipeline.process._Chain`)
-over the whole graph, with each stage of this process replaced by a proxy that records the call
-it gets; for every input message it sends back what happened, in order, as events (an output
-written, a message or output to feed to a stage here, a stage here to finish, a warning line),
-and this process replays them, so every call happens in the sequential run's order. The worker
-works ahead by up to :data:`WINDOW` input messages (and :data:`WINDOW_BYTES`: several seconds of
-flight, so that neither process waits on the other's slow messages, a burst to track or a batch
-to solve); this process waits for a message's events only when it reaches that message. Requests
-and replies travel in batches of up to :data:`BATCH` messages (a queue round trip costs more than
-most messages' work); a batch is sent whenever this process is about to wait, and at once for a
-large message (a burst), so the worker never idles on a batch being filled. Per-stage wall and
-CPU times are measured where each stage runs (the worker's come back with its end-of-stream events).
+topic): each worker runs the sequential cascade (:class:`spin_att_nodes.pipeline.process._Chain`)
+of the graph, with every stage it does not own replaced by a proxy that records the call it
+gets; for every input message it sends back, per own stage that takes the message, what
+happened in order, as events (an output written, a message or output to feed to a stage here, a
+warning line), and this process replays them stage by stage in the graph's order, feeding its
+own stages in between, so every call happens in the sequential run's order. The end of stream
+likewise: each worker finishes its own stages (in graph order, each one's events a reply of its
+own) while this process finishes the others in graph order, replaying a worker stage's finish
+when it gets there. The workers work ahead by up to :data:`WINDOW` input messages (and
+:data:`WINDOW_BYTES`: several seconds of flight, so that no process waits on another's slow
+messages, a burst to track or a batch to solve); this process waits for a message's events only
+when it reaches that message. Requests and replies travel in batches of up to :data:`BATCH`
+messages (a queue round trip costs more than most messages' work); a batch is sent whenever this
+process is about to wait, and at once for a large message (a burst), so a worker never idles on
+a batch being filled. Per-stage wall and CPU times are measured where each stage runs (the
+workers' come back with their end-of-stream replies), and so are the wall seconds each process
+waited for the other.
 """
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 import os
 import queue
@@ -51,24 +60,31 @@ SEND_AT_ONCE_BYTES = 64 << 10
 """A message at least this large (a burst) is sent with its batch at once."""
 POLL_S = 1.0
 """How often a wait for the worker checks that it is still alive, s."""
+SHARED_IMPORTS = ("numba",)
+"""Imported here before a worker is forked, so that the processes share them instead of each
+importing them on first use: numba (0.4-0.5 CPU s per process; every stage with compiled kernels,
+the tracker's, the GPS attitude's and the mag/HCI batch's, imports it)."""
 
 Event = tuple[Any, ...]
 """``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", j, k)``: feed
-stage j here with the k-th output of this reply (k None: the input message); ``("finish", j)``:
-finish stage j here; ``("warn", line)``: a warning line; ``("drop",)``: an input message a
-stage dropped; ``("times", wall_s, cpu_s, process_cpu_s, idle_s)``: the worker's stage times,
-its own CPU time and the wall time it waited for requests (end of stream); ``("error",
-exc)``: the input message did not deserialize (the only event of its reply); ``("more",)``: the
-last event of a part of the end-of-stream reply (:data:`MORE`)."""
+stage j here with the k-th output of this reply (k None: the input message); ``("warn", line)``: a
+warning line; ``("drop",)``: an input message a stage dropped; ``("times", wall_s, cpu_s,
+process_cpu_s, idle_s)``: the worker's stage times, its own CPU time and the wall seconds it
+waited for requests (its last reply, under :data:`TIMES`); ``("error", exc)``: the input message
+did not deserialize (the only event of its reply, under :data:`ERROR`)."""
 
-MORE: Event = ("more",)
-"""Ends a part of the end-of-stream reply: the worker sends what precedes each of its own stages'
-``finish`` before running it, so this process finishes its stages upstream of that one (the GPS
-attitude's last batch) while the worker finishes its own (the mag/HCI's last batch)."""
+Reply = dict[int, list[Event]]
+"""A worker's reply to one input message (own stage index -> the events of feeding it the message,
+for each own stage that takes it) or to one own stage's finish (its index -> the events)."""
+
+ERROR = -1
+"""The key of a reply to an input message that did not deserialize."""
+TIMES = -2
+"""The key of a worker's last reply (its times)."""
 
 
 class PipelineError(ValueError):
-    """The stages asked for in the worker take input from a stage outside it."""
+    """The stages asked for in a worker take input from a stage outside it."""
 
 
 @dataclass
@@ -103,25 +119,29 @@ class _Proxy:
         self.log.events.append(("feed", self.index, self.log.ref(msg)))
         return []
 
-    def finish(self) -> list[Output]:
-        self.log.events.append(("finish", self.index))
+    def finish(self) -> list[Output]:  # a worker finishes its own stages only
         return []
 
 
-def worker_split(stages: Sequence[Stage], names: Collection[str]) -> set[int]:
-    """The indices of the stages named ``names`` (those present), checked to take nothing from the others.
+def worker_split(stages: Sequence[Stage], groups: Sequence[Collection[str]]) -> list[set[int]]:
+    """The indices of the stages of each group of names (those present; empty groups left out),
+    each group checked to take nothing from a stage outside it.
 
     Raises:
-        PipelineError: a named stage consumes the output of a stage outside the worker.
+        PipelineError: a named stage consumes the output of a stage outside its group.
     """
-    inside = {i for i, s in enumerate(stages) if s.name in names}
-    outside = {t: s.name for i, s in enumerate(stages) if i not in inside for t in s.output_topics}
-    for i in sorted(inside):
-        fed = sorted({outside[t] for t in stages[i].input_topics if t in outside})
-        if fed:
-            raise PipelineError(f"stage {stages[i].name} cannot run in the worker process: it takes the output of "
-                                f"{', '.join(fed)}, which runs outside it")
-    return inside
+    out = []
+    for names in groups:
+        inside = {i for i, s in enumerate(stages) if s.name in names}
+        outside = {t: s.name for i, s in enumerate(stages) if i not in inside for t in s.output_topics}
+        for i in sorted(inside):
+            fed = sorted({outside[t] for t in stages[i].input_topics if t in outside})
+            if fed:
+                raise PipelineError(f"stage {stages[i].name} cannot run in the worker process: it takes the output of "
+                                    f"{', '.join(fed)}, which runs outside it")
+        if inside:
+            out.append(inside)
+    return out
 
 
 class WorkerDied(RuntimeError):
@@ -173,8 +193,8 @@ class _EventLog(CauseLog):
 
 
 def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, parent_pid: int) -> None:
-    """The worker process: the graph's cascade with the main process's stages as proxies;
-    answers each request with its events."""
+    """A worker process: the graph's cascade with the other stages as proxies; answers each
+    request with its replies."""
     from spin_att_nodes.pipeline.process import _Chain  # the sequential cascade, reused as it is
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (Ctrl-C reaches both)
@@ -182,7 +202,7 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
     times = StageTimes()
     chain = _Chain([_Proxy(i, s, log) if isinstance(s, Remote) else s for i, s in enumerate(stages)],
                    log.sink, log, times=times)
-    own = {s.name for s in stages if not isinstance(s, Remote)}
+    own = [i for i, s in enumerate(stages) if not isinstance(s, Remote)]
     idle_s = 0.0
     while True:
         t0 = time.perf_counter()
@@ -197,29 +217,30 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
         if request is None:
             return
         if request[0] == "msgs":
-            replies.put([_worker_message(chain, log, *message) for message in request[1]])
-        else:  # end of stream: what comes before each own stage's finish goes out first (see MORE)
-            for i, stage in enumerate(chain.stages):
-                if stage.name in own and log.events:
-                    replies.put([[*log.take(), MORE]])
+            replies.put([_worker_message(chain, own, log, *message) for message in request[1]])
+        else:  # end of stream: each own stage's finish is a reply of its own, sent as it is done
+            for i in own:
                 chain.finish(i)
-            log.events.append(("times", {k: v for k, v in times.wall_s.items() if k in own},
-                               {k: v for k, v in times.cpu_s.items() if k in own}, time.process_time(), idle_s))
-            replies.put([log.take()])
+                replies.put([{i: log.take()}])
+            names = {stages[i].name for i in own}
+            replies.put([{TIMES: [("times", {k: v for k, v in times.wall_s.items() if k in names},
+                                   {k: v for k, v in times.cpu_s.items() if k in names}, time.process_time(), idle_s)]}])
 
 
-def _worker_message(chain: Any, log: _EventLog, topic: str, typename: str, raw: bytes, t_ns: int) -> list[Event]:
-    """The worker's events for one input message (``[("error", exc)]`` if it does not deserialize)."""
+def _worker_message(chain: Any, own: Sequence[int], log: _EventLog, topic: str, typename: str, raw: bytes,
+                    t_ns: int) -> Reply:
+    """A worker's reply to one input message (``{ERROR: [("error", exc)]}`` if it does not deserialize)."""
     try:
         msg = deserialize(raw, typename)
     except Exception as exc:  # raised by this process when it reaches the message
-        return [("error", exc)]
-    dropped = chain.dropped
-    for i, stage in enumerate(chain.stages):
-        if topic in stage.input_topics:
+        return {ERROR: [("error", exc)]}
+    reply: Reply = {}
+    for i in own:
+        if topic in chain.stages[i].input_topics:
+            dropped = chain.dropped
             chain.feed(i, topic, msg, t_ns)
-    log.events += [("drop",)] * (chain.dropped - dropped)
-    return log.take()
+            reply[i] = log.take() + [("drop",)] * (chain.dropped - dropped)
+    return reply
 
 
 @dataclass
@@ -231,7 +252,8 @@ class Read:
     typename: str
     t_ns: int
     raw: bytes
-    to_worker: bool
+    workers: tuple[int, ...] = ()
+    """The workers (their places in the list of :class:`Pipelined`) that take it."""
     msg: Any = None
     error: BaseException | None = None
 
@@ -243,24 +265,30 @@ class Read:
 
 
 class Pipelined:
-    """The worker process running the stages at ``inside`` (:func:`worker_split`) and the queues
-    to it (a context manager)."""
+    """A worker process running the stages at ``inside`` (a group of :func:`worker_split`) and
+    the queues to it (a context manager)."""
 
     def __init__(self, stages: Sequence[Stage], inside: Collection[int]) -> None:
+        self.inside = set(inside)
         self.lead = [s for i, s in enumerate(stages) if i in inside]
         self.lead_topics = {t for s in self.lead for t in s.input_topics}
+        # the cascade feeds the proxies of this process's stages; another worker's never (its
+        # group takes nothing from outside it), and the worker feeds an input message to its own only
         graph = [s if i in inside else remote(s) for i, s in enumerate(stages)]
         # fork when no other thread runs here (no re-import: starts at once), else spawn (fork is
         # unsafe with threads); the feeder threads of an earlier run's queues do not count
         others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
         ctx: Any = multiprocessing.get_context("spawn" if others else "fork")
+        if not others:
+            for name in SHARED_IMPORTS:
+                importlib.import_module(name)
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()
         self._proc = ctx.Process(target=_worker, args=(graph, self._requests, self._replies, os.getpid()),
                                  name="spin-att-process-worker", daemon=True)
         self._proc.start()
         self._outbox: list[tuple[str, str, bytes, int]] = []
-        self._inbox: deque[list[Event]] = deque()
+        self._inbox: deque[Reply] = deque()
         self._finish_sent = False
         self.wait_s = 0.0
         """Wall seconds this process waited for the worker's replies."""
@@ -302,18 +330,9 @@ class Pipelined:
             self._requests.put(("finish",))
             self._finish_sent = True
 
-    def finish_replies(self) -> Iterator[list[Event]]:
-        """The parts of the end-of-stream reply (after :meth:`send_finish`), each as it arrives."""
-        while True:
-            events = self.reply()
-            if not events or events[-1] != MORE:
-                yield events
-                return
-            yield events[:-1]
-
-    def reply(self) -> list[Event]:
-        """The events of the oldest unanswered message or end of stream (waits, after sending
-        what is queued; :class:`WorkerDied` if the worker died)."""
+    def reply(self) -> Reply:
+        """The oldest reply not taken (to a message, a stage's finish, or the last: :data:`TIMES`;
+        waits, after sending what is queued; :class:`WorkerDied` if the worker died)."""
         if not self._inbox:
             self.flush()
             t0 = time.perf_counter()
@@ -331,50 +350,54 @@ class Pipelined:
 
 
 def pipelined_messages(
-    messages: Iterator[tuple[str, str, int, bytes]], pipe: Pipelined, wanted: Callable[[str], bool],
-) -> Iterator[tuple[Read, list[Event]]]:
-    """Yield each input message (``wanted`` topics) with the worker's events for it, in bag order.
+    messages: Iterator[tuple[str, str, int, bytes]], pipes: Sequence[Pipelined], wanted: Callable[[str], bool],
+) -> Iterator[tuple[Read, list[Reply]]]:
+    """Yield each input message (``wanted`` topics) with the replies of the workers that take it
+    (in the order of :attr:`Read.workers`), in bag order.
 
-    The worker gets a message's bytes as soon as it is read, up to :data:`WINDOW` messages and
-    :data:`WINDOW_BYTES` ahead; a message the worker does not take comes with no events. Once
-    the input is read whole, the end-of-stream request goes out at once (:meth:`Pipelined.send_finish`),
-    so that the worker finishes its stages while this process handles the messages still pending
-    (their replies come first; a read error sends none). A
-    message that cannot be deserialized (in the worker) is yielded with its ``error`` (raised by
-    the caller at that point, after everything before it, as the sequential run would).
+    The workers get a message's bytes as soon as it is read, up to :data:`WINDOW` messages and
+    :data:`WINDOW_BYTES` ahead; a message no worker takes comes with no replies. Once the input
+    is read whole, the end-of-stream requests go out at once (:meth:`Pipelined.send_finish`), so
+    that the workers finish their stages while this process handles the messages still pending
+    (their replies come first; a read error sends none). A message that cannot be deserialized
+    (in a worker) is yielded with its ``error`` (raised by the caller at that point, after
+    everything before it, as the sequential run would).
     """
     pending: deque[Read] = deque()
     in_flight = in_flight_bytes = 0
 
-    def ready() -> tuple[Read, list[Event]]:
+    def ready() -> tuple[Read, list[Reply]]:
         nonlocal in_flight, in_flight_bytes
         item = pending.popleft()
-        if not item.to_worker:
+        if not item.workers:
             return item, []
         in_flight -= 1
         in_flight_bytes -= len(item.raw)
-        events = pipe.reply()
-        if events and events[0][0] == "error":
-            item.error = events[0][1]
-            return item, []
-        return item, events
+        replies = [pipes[w].reply() for w in item.workers]
+        for reply in replies:
+            if ERROR in reply:
+                item.error = reply[ERROR][0][1]
+                return item, []
+        return item, replies
 
     try:
         for topic, typename, t_ns, raw in messages:
             if not wanted(topic):
                 continue
-            item = Read(topic, typename, t_ns, raw, topic in pipe.lead_topics)
-            if item.to_worker:
-                pipe.send(topic, typename, raw, t_ns)
+            item = Read(topic, typename, t_ns, raw, tuple(w for w, pipe in enumerate(pipes) if topic in pipe.lead_topics))
+            for w in item.workers:
+                pipes[w].send(topic, typename, raw, t_ns)
+            if item.workers:
                 in_flight += 1
                 in_flight_bytes += len(raw)
             pending.append(item)
-            while pending and (in_flight >= WINDOW or in_flight_bytes >= WINDOW_BYTES or not pending[0].to_worker):
+            while pending and (in_flight >= WINDOW or in_flight_bytes >= WINDOW_BYTES or not pending[0].workers):
                 yield ready()
     except Exception:
         while pending:  # what was read before a read error is handled first
             yield ready()
         raise
-    pipe.send_finish()
+    for pipe in pipes:
+        pipe.send_finish()
     while pending:
         yield ready()

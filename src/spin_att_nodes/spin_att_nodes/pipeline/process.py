@@ -27,7 +27,7 @@ import json
 import multiprocessing
 import os
 import time
-from collections.abc import Callable, Collection, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -45,9 +45,11 @@ from spin_att_nodes.io.bag import (
 from spin_att_nodes.io.typestore import deserialize
 from spin_att_nodes.pipeline.causes import CauseLog
 from spin_att_nodes.pipeline.pipelined import (
+    TIMES,
     Event,
     Pipelined,
     Read,
+    Reply,
     StageTimes,
     pipelined_messages,
     remote,
@@ -85,16 +87,16 @@ class ProcessResult:
     stage_cpu_s: dict[str, float] = field(default_factory=dict)
     """Stage name -> CPU seconds of the same calls (its thread's)."""
     worker: list[str] = field(default_factory=list)
-    """Stages that ran in a worker process (:mod:`.pipelined`; empty: all in one process)."""
+    """Stages that ran in worker processes (:mod:`.pipelined`; empty: all in one process)."""
     cpu_s: float = 0.0
     """CPU seconds of this process (all its threads, start-up included) at the end of the run."""
     worker_cpu_s: float = 0.0
-    """CPU seconds of the worker process (0 without one): with :attr:`cpu_s` and the stage
-    times, how the work falls on the two processes."""
+    """CPU seconds of the worker processes together (0 without one): with :attr:`cpu_s` and the
+    stage times, how the work falls on the processes."""
     main_wait_s: float = 0.0
-    """Wall seconds this process waited for the worker's replies (0 without a worker)."""
+    """Wall seconds this process waited for the workers' replies (0 without a worker)."""
     worker_wait_s: float = 0.0
-    """Wall seconds the worker waited for this process's requests before its last reply (0 without one)."""
+    """Wall seconds the workers waited for this process's requests before their last replies, summed (0 without one)."""
     startup_s: float = 0.0
     """Wall seconds from this process's start (interpreter launch, imports, stage construction,
     bag opening, the worker's start) to the first input message read: the start-up of
@@ -219,7 +221,7 @@ def run_process(
     warn: Callable[[str], None] = _ignore,
     allow_partial: bool = False,
     stop_requested: Callable[[], bool] = lambda: False,
-    worker: Collection[str] = (),
+    worker: Sequence[str] = (),
 ) -> ProcessResult:
     """Run ``stages`` (in graph order) over ``in_bag`` and write everything to ``out_bag``.
 
@@ -235,12 +237,14 @@ def run_process(
         stop_requested: polled between messages; true stops the run as Ctrl-C does (the signal
             handlers of ``spin-att process`` only set a flag, so no signal can land inside a
             write and every output is finalized whole).
-        worker: names of stages to run in a worker process (:mod:`.pipelined`: the same
-            output, on two cores); they must take nothing from the others. Empty (or every
-            stage named, or a daemonic process, which may not start one) runs everything here.
+        worker: stages to run in worker processes (:mod:`.pipelined`: the same output, on
+            several cores), one process per item: a stage name, or several joined by ``+``
+            (``("tracker", "mag_hci")``: two workers; ``("tracker+mag_hci",)``: one). A group must
+            take nothing from the stages outside it. Empty (or every stage named, or a daemonic
+            process, which may not start one) runs everything here.
 
     Raises ``PipelineError`` (before anything runs) when a ``worker`` stage takes the output of
-    a stage outside it.
+    a stage outside its group.
 
     Input topics that a stage produces itself (old estimates in a reprocessed bag) are not
     copied, so the output holds one version of each.
@@ -251,18 +255,20 @@ def run_process(
             everything up to that point.
     """
     out_bag = Path(out_bag)
-    inside = worker_split(stages, worker) if not multiprocessing.current_process().daemon else set()
-    inside = inside if len(inside) < len(stages) else set()
+    groups = worker_split(stages, [g.split("+") for g in worker]) if not multiprocessing.current_process().daemon else []
+    groups = groups if sum(map(len, groups)) < len(stages) else []
+    owner = {i: w for w, group in enumerate(groups) for i in group}
     result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages],
-                           worker=[s.name for i, s in enumerate(stages) if i in inside])
+                           worker=[s.name for i, s in enumerate(stages) if i in owner])
     produced = {topic for stage in stages for topic in stage.output_topics}
+    consumers: dict[str, list[int]] = {}
     wall0 = time.perf_counter()
     failure: BaseException | None = None
     causes = CauseLog(warn)
     with contextlib.ExitStack() as stack:
         reader = stack.enter_context(BagReader(in_bag, allow_partial=allow_partial))
         writer = stack.enter_context(BagWriter(out_bag))
-        pipe = stack.enter_context(Pipelined(stages, inside)) if inside else None
+        pipes = [stack.enter_context(Pipelined(stages, group)) for group in groups]
         start_ns, end_ns = reader.start_ns, reader.end_ns
         writer.leap_seconds_source = reader.leap_seconds_source or writer.leap_seconds_source
         if reader.fallback:
@@ -272,32 +278,29 @@ def run_process(
             writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
             count_batch(out.topic, out.msg, result.converged, causes)
 
-        chain = _Chain([remote(s, inputs=False) if i in inside else s for i, s in enumerate(stages)], sink, causes)
+        chain = _Chain([remote(s, inputs=False) if i in owner else s for i, s in enumerate(stages)], sink, causes)
         replay = _Replay(writer, chain, causes, result)
         last_ns = start_ns
         try:
-            if pipe is None:
-                items: Iterator[tuple[Any, list[Event]]] = (
-                    (Read(topic, typename, t_ns, raw, to_worker=False), []) for topic, typename, t_ns, raw in reader.raw_messages()
-                    if topic not in produced)
-            else:
-                items = pipelined_messages(reader.raw_messages(), pipe, lambda topic: topic not in produced)
-            for item, events in items:
+            items: Iterator[tuple[Read, list[Reply]]] = (
+                pipelined_messages(reader.raw_messages(), pipes, lambda topic: topic not in produced) if pipes else
+                ((Read(topic, typename, t_ns, raw), []) for topic, typename, t_ns, raw in reader.raw_messages()
+                 if topic not in produced))
+            for item, replies in items:
                 if not result.startup_s:
                     result.startup_s = seconds_since_process_start()
                 if not (drop_raw and item.topic == RAW_TOPIC):
                     writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
                 if item.error is not None:  # copied, then the run stops, as where it is deserialized here
                     raise item.error
-                if item.to_worker:  # the worker says which stages here take it, and when
-                    replay(events, item)
-                    consumers = []
-                else:
-                    consumers = [i for i, s in enumerate(chain.stages) if item.topic in s.input_topics]
-                if consumers:
-                    msg = item.message()
-                    for i in consumers:
-                        chain.feed(i, item.topic, msg, item.t_ns)
+                segments = dict(zip(item.workers, replies, strict=True))
+                if item.topic not in consumers:
+                    consumers[item.topic] = [i for i, s in enumerate(stages) if item.topic in s.input_topics]
+                for i in consumers[item.topic]:  # in graph order, the worker stages' calls replayed
+                    if i in owner:
+                        replay(segments[owner[i]][i], item)
+                    else:
+                        chain.feed(i, item.topic, item.message(), item.t_ns)
                 last_ns = item.t_ns
                 if progress is not None:
                     progress(item.t_ns, start_ns, end_ns)
@@ -306,13 +309,15 @@ def run_process(
             if reader.missing:
                 causes.warn(f"{in_bag}: messages missing, going on without them (--allow-partial): "
                             f"{describe_missing(reader.missing)}")
-            if pipe is not None:  # the worker finishes its stages and says when to finish each one here
-                pipe.send_finish()  # sent already when the input was read whole (pipelined_messages)
-                for events in pipe.finish_replies():
-                    replay(events, None)
-            else:
-                for i in range(len(chain.stages)):
+            for pipe in pipes:  # sent already when the input was read whole (pipelined_messages)
+                pipe.send_finish()
+            for i in range(len(stages)):  # the workers finish their stages meanwhile
+                if i in owner:
+                    replay(pipes[owner[i]].reply()[i], None)
+                else:
                     chain.finish(i)
+            for pipe in pipes:
+                replay(pipe.reply()[TIMES], None)
             result.complete = not reader.missing
         except (KeyboardInterrupt, Exception) as exc:  # finalize, then report what the bag holds
             failure = exc
@@ -330,7 +335,7 @@ def run_process(
                               for s in stages}
         result.wall_s = time.perf_counter() - wall0
         result.cpu_s = time.process_time()
-        result.main_wait_s = pipe.wait_s if pipe is not None else 0.0
+        result.main_wait_s = sum(pipe.wait_s for pipe in pipes)
         writer.set_custom_data(RUN_INFO_KEY, json.dumps(result.run_info(), sort_keys=True))
     if failure is not None:
         raise ProcessAborted(out_bag, result, failure) from failure
@@ -346,6 +351,7 @@ class _Replay:
         self.times = StageTimes()
 
     def __call__(self, events: list[Event], item: Read | None) -> None:
+        """Replay one stage's events: of feeding it ``item`` (None: of its finish)."""
         outs: list[Output] = []
         for event in events:
             kind = event[0]
@@ -361,8 +367,6 @@ class _Replay:
                 _, j, k = event
                 fed = Output(item.topic, item.typename, item.message(), item.t_ns) if k is None and item else outs[k]
                 self.chain.feed(j, fed.topic, fed.msg, fed.log_time_ns)
-            elif kind == "finish":
-                self.chain.finish(event[1])
             elif kind == "warn":
                 self.causes.warn(event[1])
             elif kind == "drop":
@@ -370,4 +374,5 @@ class _Replay:
             elif kind == "times":
                 self.times.wall_s.update(event[1])
                 self.times.cpu_s.update(event[2])
-                self.result.worker_cpu_s, self.result.worker_wait_s = event[3], event[4]
+                self.result.worker_cpu_s += event[3]
+                self.result.worker_wait_s += event[4]
