@@ -289,7 +289,7 @@ class Pipelined:
         self._proc.start()
         self._outbox: list[tuple[str, str, bytes, int]] = []
         self._inbox: deque[Reply] = deque()
-        self._finish_sent = False
+        self._finish_sent = self._stopped = False
         self.wait_s = 0.0
         """Wall seconds this process waited for the worker's replies."""
 
@@ -299,10 +299,16 @@ class Pipelined:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
+    def stop(self) -> None:
+        """Tell the worker to exit once it has answered everything (once; :meth:`close` waits for it)."""
+        if not self._stopped:
+            self._requests.put(None)
+            self._stopped = True
+
     def close(self) -> None:
         """Stop the worker (at once if it is still busy)."""
         if self._proc.is_alive():
-            self._requests.put(None)
+            self.stop()
             self._proc.join(timeout=2.0)
         if self._proc.is_alive():
             self._proc.terminate()

@@ -311,13 +311,16 @@ def run_process(
                             f"{describe_missing(reader.missing)}")
             for pipe in pipes:  # sent already when the input was read whole (pipelined_messages)
                 pipe.send_finish()
+            last = {w: max(group) for w, group in enumerate(groups)}
             for i in range(len(stages)):  # the workers finish their stages meanwhile
-                if i in owner:
-                    replay(pipes[owner[i]].reply()[i], None)
-                else:
+                if i not in owner:
                     chain.finish(i)
-            for pipe in pipes:
-                replay(pipe.reply()[TIMES], None)
+                    continue
+                pipe = pipes[owner[i]]
+                replay(pipe.reply()[i], None)
+                if i == last[owner[i]]:  # its last reply: the worker can go while the stages here finish
+                    replay(pipe.reply()[TIMES], None)
+                    pipe.stop()
             result.complete = not reader.missing
         except (KeyboardInterrupt, Exception) as exc:  # finalize, then report what the bag holds
             failure = exc
