@@ -10,8 +10,9 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   ``pipeline/pipelined.py``); ``attitude_smoother_300s``: the flight-long smoother's on the 300 s flight;
 * ``process``: the whole ``spin-att process`` command (a child process: start-up, bag reading
   and writing included), with ``startup_s``, its start-up before the first message (interpreter,
-  imports, stage construction, bag opening, the worker's start; from the run information) and the CPU
-  time of its main and worker processes (how the work falls on the two cores);
+  imports, stage construction, bag opening, the worker's start; from the run information), the CPU
+  time of its main and worker processes (how the work falls on the two cores) and the wall time
+  each waited for the other (``main_wait_s``, ``worker_wait_s``: which one holds the other up);
 * ``cli_help``: ``spin-att --help``, the best of 3;
 * ``numba``: a 1 s ``simulate`` and ``process`` of the 10 s fixture bag in fresh processes with an
   empty numba cache (cold: every kernel compiles) and again with the cache it left (warm: load);
@@ -288,7 +289,8 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
                 results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, cpu_s=st.cpu_s, **extra)
             results["process"] = _entry(result.flight_s, result.wall_s, cpu_s=process_cpu_s, stages=result.stages,
                                         startup_s=result.startup_s, main_cpu_s=result.cpu_s,
-                                        worker_cpu_s=result.worker_cpu_s, worker=result.worker)
+                                        worker_cpu_s=result.worker_cpu_s, worker=result.worker,
+                                        main_wait_s=result.main_wait_s, worker_wait_s=result.worker_wait_s)
         if "graph" in steps:
             print("bench: graph (one process per node) ...", flush=True)
             results["graph"] = time_graph(bag, scratch / "graph", params, _flight_s(bag))
@@ -339,7 +341,8 @@ def format_results(results: dict[str, Any]) -> str:
             note = f"start-up {r['startup_s']:.2f} s before the first message"
             if r.get("worker"):
                 note += (f"; CPU s: main process {r['main_cpu_s']:.2f}, worker ({','.join(r['worker'])}) "
-                         f"{r['worker_cpu_s']:.2f}")
+                         f"{r['worker_cpu_s']:.2f}; waited s: main for the worker {r['main_wait_s']:.2f}, "
+                         f"worker for main {r['worker_wait_s']:.2f}")
         if "ratio_to_process" in r:
             note = f"{r['ratio_to_process']:.2f}x the realtime factor of process"
         if "ratio_to_60s" in r:
