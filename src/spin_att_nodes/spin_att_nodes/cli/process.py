@@ -27,10 +27,11 @@ process), the rest here: the tracker and the mag/HCI batch (which takes only sen
 one worker against diff_phase, the GPS attitude, the smoother, frames and the bag's reading and
 writing, which all stay here: on the default flight the two processes then take about the same
 CPU time. Each in its own process (``tracker,mag_hci``) lets the operating system balance the
-two cores, but every process pays numba's own start (its import is shared,
-:data:`~spin_att_nodes.pipeline.pipelined.SHARED_IMPORTS`; the first load of compiled kernels
-is not): on the default flight the mag/HCI stage took 1.7-2.0 CPU s alone against 0.95 with
-the tracker (loaded machine, 2 cores), more than the balance gains on two cores."""
+two cores, but every process pays numba's own start (its import, 0.4-0.5 CPU s, and the first
+load of compiled kernels): on the default flight the mag/HCI stage took 1.7-2.0 CPU s alone
+against 0.95 with the tracker (loaded machine, 2 cores), more than the balance gains on two
+cores. (Importing numba here before the fork would share the import, but adds it to the
+start-up before the first message, and this process has time to spare.)"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

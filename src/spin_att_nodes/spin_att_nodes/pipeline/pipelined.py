@@ -33,7 +33,6 @@ waited for the other.
 """
 from __future__ import annotations
 
-import importlib
 import multiprocessing
 import os
 import queue
@@ -60,10 +59,6 @@ SEND_AT_ONCE_BYTES = 64 << 10
 """A message at least this large (a burst) is sent with its batch at once."""
 POLL_S = 1.0
 """How often a wait for the worker checks that it is still alive, s."""
-SHARED_IMPORTS = ("numba",)
-"""Imported here before a worker is forked, so that the processes share them instead of each
-importing them on first use: numba (0.4-0.5 CPU s per process; every stage with compiled kernels,
-the tracker's, the GPS attitude's and the mag/HCI batch's, imports it)."""
 
 Event = tuple[Any, ...]
 """``("out", topic, typename, cdr, log_time_ns)``: an output to write; ``("feed", j, k)``: feed
@@ -279,9 +274,6 @@ class Pipelined:
         # unsafe with threads); the feeder threads of an earlier run's queues do not count
         others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
         ctx: Any = multiprocessing.get_context("spawn" if others else "fork")
-        if not others:
-            for name in SHARED_IMPORTS:
-                importlib.import_module(name)
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()
         self._proc = ctx.Process(target=_worker, args=(graph, self._requests, self._replies, os.getpid()),
