@@ -13,16 +13,23 @@ from spin_att_nodes.pipeline.stage import Output
 
 
 class BurstCounter:
-    """A first stage on the bursts: one output per burst, raising on burst ``bad`` (or, with
-    ``die``, killing its process there)."""
+    """A first stage on the bursts: one output per burst (its count, then ``started`` when
+    :meth:`start` ran before it), raising on burst ``bad`` (or, with ``die``, killing its process
+    there); its ``start`` raises with ``start_error``."""
 
     name = "burst_counter"
     input_topics = {"/rf/bursts": "spin_att_msgs/msg/RfBurst"}
     output_topics = {"/burst_counter/count": "std_msgs/msg/String"}
 
-    def __init__(self, bad: int, die: bool = False) -> None:
+    def __init__(self, bad: int, die: bool = False, start_error: bool = False) -> None:
         self.bad, self.die, self.seen = bad, die, 0
+        self.start_error, self.started = start_error, False
         self.causes: list[str] = []
+
+    def start(self) -> None:
+        if self.start_error:
+            raise RuntimeError("no warm-up")
+        self.started = True
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         from spin_att_nodes.io.typestore import msg_type
@@ -34,7 +41,8 @@ class BurstCounter:
             raise ValueError(f"burst {self.seen} is bad")
         self.causes.append(f"burst {self.seen} seen")
         return [Output("/burst_counter/count", "std_msgs/msg/String",
-                       msg_type("std_msgs/msg/String")(data=str(self.seen)), log_time_ns)]
+                       msg_type("std_msgs/msg/String")(data=f"{self.seen} {'started' if self.started else ''}"),
+                       log_time_ns)]
 
     def finish(self) -> list[Output]:
         return []

@@ -64,6 +64,24 @@ def test_a_stage_error_in_the_worker_costs_the_message_and_one_cause_as_in_one_p
     assert any(c.startswith(f"{counts['/rf/bursts'] - 1} x burst 1 seen") for c in causes)
 
 
+@pytest.mark.parametrize("start_error", [False, True])
+def test_each_stage_starts_before_its_first_message_and_a_failing_start_is_one_cause(tmp_path: Path,
+                                                                                     start_error: bool) -> None:
+    from spin_att_nodes.io.typestore import deserialize
+
+    runs = {}
+    for name, worker in (("one", ()), ("two", ("burst_counter",))):
+        result = run_process(SMALL_BAG, tmp_path / name, [BurstCounter(bad=0, start_error=start_error), FramesStage()],
+                             worker=worker)
+        runs[name] = (result.causes, result.counts, _raw(tmp_path / name))
+    assert runs["two"] == runs["one"]
+    causes, counts, written = runs["one"]
+    counted = [deserialize(raw, "std_msgs/msg/String").data for topic, _, raw in written if topic == "/burst_counter/count"]
+    assert len(counted) == counts["/rf/bursts"] > 0
+    assert all(c.split(" ")[1] == ("" if start_error else "started") for c in counted)
+    assert ("1 x burst_counter: start failed: RuntimeError: no warm-up" in causes) is start_error
+
+
 def test_an_input_message_that_does_not_decode_stops_the_run_where_the_sequential_run_stops(tmp_path: Path) -> None:
     """The worker alone deserializes the messages only it takes; one that does not decode there
     ends the run at that message, with the sequential run's error, output and counts."""

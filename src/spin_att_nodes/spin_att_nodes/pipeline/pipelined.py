@@ -145,19 +145,38 @@ class WorkerDied(RuntimeError):
 
 @dataclass
 class StageTimes:
-    """Wall and CPU seconds spent in each stage's ``on_message`` and ``finish`` calls."""
+    """Wall and CPU seconds spent in each stage's ``on_message`` and ``finish`` calls.
+
+    CPU seconds are the process's (all its threads) during the call: a stage's own helper threads
+    count (the tracker tracks on threads); so does whatever else runs in that process meanwhile
+    (a queue's feeder thread, another stage's warm-up thread: little)."""
 
     wall_s: dict[str, float] = field(default_factory=dict)
     cpu_s: dict[str, float] = field(default_factory=dict)
 
     def timed(self, name: str, call: Callable[..., Any], *args: Any) -> Any:
         """``call(*args)``, its time added to stage ``name``."""
-        t0, c0 = time.perf_counter(), time.thread_time()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             return call(*args)
         finally:
             self.wall_s[name] = self.wall_s.get(name, 0.0) + time.perf_counter() - t0
-            self.cpu_s[name] = self.cpu_s.get(name, 0.0) + time.thread_time() - c0
+            self.cpu_s[name] = self.cpu_s.get(name, 0.0) + time.process_time() - c0
+
+
+def start_stages(stages: Sequence[Any], causes: CauseLog) -> None:
+    """Call each stage's optional ``start()`` (a warm-up before its first message, e.g. loading its
+    compiled kernels on a thread of its own), once, as early as the run allows: in the main
+    process after the workers are forked (a thread running there would make the fork unsafe), in
+    a worker before it waits for its first request. One that raises is a warning cause; the run
+    goes on (the stage works without its warm-up)."""
+    for stage in stages:
+        start = getattr(stage, "start", None)
+        if callable(start):
+            try:
+                start()
+            except Exception as exc:
+                causes.warn(f"{stage.name}: start failed: {type(exc).__name__}: {exc}")
 
 
 class _EventLog(CauseLog):
@@ -198,6 +217,7 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
     chain = _Chain([_Proxy(i, s, log) if isinstance(s, Remote) else s for i, s in enumerate(stages)],
                    log.sink, log, times=times)
     own = [i for i, s in enumerate(stages) if not isinstance(s, Remote)]
+    start_stages([stages[i] for i in own], log)  # a warning here goes out with the first reply
     idle_s = 0.0
     while True:
         t0 = time.perf_counter()

@@ -53,6 +53,7 @@ from spin_att_nodes.pipeline.pipelined import (
     StageTimes,
     pipelined_messages,
     remote,
+    start_stages,
     worker_split,
 )
 from spin_att_nodes.pipeline.stage import Output, Stage
@@ -85,7 +86,7 @@ class ProcessResult:
     stage_wall_s: dict[str, float] = field(default_factory=dict)
     """Stage name -> wall seconds in its ``on_message`` and ``finish`` calls (where it ran)."""
     stage_cpu_s: dict[str, float] = field(default_factory=dict)
-    """Stage name -> CPU seconds of the same calls (its thread's)."""
+    """Stage name -> CPU seconds of the same calls (its process's: :class:`.pipelined.StageTimes`)."""
     worker: list[str] = field(default_factory=list)
     """Stages that ran in worker processes (:mod:`.pipelined`; empty: all in one process)."""
     cpu_s: float = 0.0
@@ -282,6 +283,7 @@ def run_process(
         replay = _Replay(writer, chain, causes, result)
         last_ns = start_ns
         try:
+            start_stages([s for i, s in enumerate(stages) if i not in owner], causes)
             items: Iterator[tuple[Read, list[Reply]]] = (
                 pipelined_messages(reader.raw_messages(), pipes, lambda topic: topic not in produced) if pipes else
                 ((Read(topic, typename, t_ns, raw), []) for topic, typename, t_ns, raw in reader.raw_messages()
