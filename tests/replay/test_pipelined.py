@@ -168,3 +168,17 @@ def test_the_end_of_stream_request_goes_out_as_soon_as_the_input_is_read_and_not
         for _ in pipelined_messages(broken(), [pipe], lambda topic: True):
             pass
     assert pipe.calls == ["send 0", "reply"]
+
+
+def test_an_input_bag_that_does_not_open_stops_the_worker_at_once(tmp_path: Path) -> None:
+    """The worker is forked before the bags open (its stages warm up meanwhile); a bag that does
+    not open is the one-line error and leaves no worker behind."""
+    import multiprocessing
+
+    from spin_att_nodes.io.bag import BagError
+
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match=r"not a finalized bag: metadata\.yaml is missing"):
+        run_process(tmp_path / "empty", tmp_path / "out", [BurstCounter(bad=0), FramesStage()], worker=("burst_counter",))
+    assert not multiprocessing.active_children()
+    assert not (tmp_path / "out").exists()

@@ -308,8 +308,8 @@ class Pipelined:
     def __enter__(self) -> Pipelined:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        self.close(at_once=exc_type is not None)
 
     def stop(self) -> None:
         """Tell the worker to exit once it has answered everything (once; :meth:`close` waits for it)."""
@@ -317,9 +317,9 @@ class Pipelined:
             self._requests.put(None)
             self._stopped = True
 
-    def close(self) -> None:
-        """Stop the worker (at once if it is still busy)."""
-        if self._proc.is_alive():
+    def close(self, at_once: bool = False) -> None:
+        """Stop the worker (at once if it is still busy, or with ``at_once``: an error stops the run)."""
+        if self._proc.is_alive() and not at_once:
             self.stop()
             self._proc.join(timeout=2.0)
         if self._proc.is_alive():

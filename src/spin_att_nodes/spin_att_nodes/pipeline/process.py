@@ -267,13 +267,15 @@ def run_process(
     failure: BaseException | None = None
     causes = CauseLog(warn)
     with contextlib.ExitStack() as stack:
+        # the workers first: their stages' warm-ups (start_stages) overlap the opening of the bags
+        pipes = [stack.enter_context(Pipelined(stages, group)) for group in groups]
         reader = stack.enter_context(BagReader(in_bag, allow_partial=allow_partial))
         writer = stack.enter_context(BagWriter(out_bag))
-        pipes = [stack.enter_context(Pipelined(stages, group)) for group in groups]
         start_ns, end_ns = reader.start_ns, reader.end_ns
         writer.leap_seconds_source = reader.leap_seconds_source or writer.leap_seconds_source
         if reader.fallback:
             causes.warn(f"{in_bag}: {reader.fallback}")
+        start_stages([s for i, s in enumerate(stages) if i not in owner], causes)  # the workers' did at their start
 
         def sink(out: Output) -> None:
             writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
@@ -283,7 +285,6 @@ def run_process(
         replay = _Replay(writer, chain, causes, result)
         last_ns = start_ns
         try:
-            start_stages([s for i, s in enumerate(stages) if i not in owner], causes)
             items: Iterator[tuple[Read, list[Reply]]] = (
                 pipelined_messages(reader.raw_messages(), pipes, lambda topic: topic not in produced) if pipes else
                 ((Read(topic, typename, t_ns, raw), []) for topic, typename, t_ns, raw in reader.raw_messages()
