@@ -25,7 +25,7 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
-            "spin-att = spin_att_nodes.cli:main",
+            "spin-att = spin_att_nodes.cli:console_main",
             "replay = spin_att_nodes.nodes.replay:main",
             "record = spin_att_nodes.nodes.record:main",
             "tracker = spin_att_nodes.nodes.tracker:main",

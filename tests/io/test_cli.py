@@ -62,3 +62,25 @@ def test_format_time_week_rollover() -> None:
     assert format_time(gps_to_ros_ns(2048 * 604_800 * 1_000_000_000 + 5)) == (
         "2019-04-06 23:59:42.000000005 UTC = GPS week 2048, 0.000000005 s"
     )
+
+
+@pytest.mark.parametrize("script", ["installed", "module"])
+def test_process_exits_at_once_with_its_output_whole_and_its_lines_flushed(tmp_path: Path, script: str) -> None:
+    """``process`` skips the interpreter's teardown (``cli.console_main``): the status, the summary
+    on stdout, the warnings on stderr and a finalized, complete bag are all still there."""
+    from spin_att_nodes.io.bag import check_bag
+
+    bag = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
+    out = tmp_path / "out"
+    args = ("process", str(bag), str(out), "--stages", "tracker,diff_phase")
+    if script == "installed":
+        result = _run(*args)
+    else:
+        result = subprocess.run([sys.executable, "-m", "spin_att_nodes.cli", *args], capture_output=True, text=True,
+                                timeout=120, env={**os.environ, "CI": "true"})
+    assert result.returncode == 0, result.stderr
+    assert f"{out}: " in result.stdout and "  /gnss/diff_phase: " in result.stdout
+    assert result.stdout.splitlines()[-1].startswith("  /truth/tracks: ")  # the last topic: all flushed
+    assert "process: " in result.stderr  # the progress lines (CI=true)
+    problems, _ = check_bag(out)
+    assert problems == []

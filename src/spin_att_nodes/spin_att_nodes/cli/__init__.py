@@ -86,5 +86,23 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
+EXIT_AT_ONCE = ("process",)
+"""Commands after which :func:`console_main` skips the interpreter's teardown: a finished
+``process`` has closed and flushed every file it wrote and joined its workers; freeing the modules
+it loaded (numpy, scipy, numba) took 0.4-0.75 s of wall on the loaded machine (2 cores, load 3-5;
+0.03-0.04 s with ``os._exit``), time that ``make bench`` counts in the command's wall time."""
+
+
+def console_main() -> None:
+    """The ``spin-att`` console script and ``python -m spin_att_nodes.cli``: :func:`main`, then exit
+    with its status (at once, standard streams flushed, after the commands of :data:`EXIT_AT_ONCE`)."""
+    status = main()
+    if next((a for a in sys.argv[1:] if not a.startswith("-")), None) in EXIT_AT_ONCE:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

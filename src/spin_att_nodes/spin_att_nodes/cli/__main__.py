@@ -1,6 +1,4 @@
 """``python -m spin_att_nodes.cli``."""
-import sys
+from spin_att_nodes.cli import console_main
 
-from spin_att_nodes.cli import main
-
-sys.exit(main())
+console_main()
