@@ -44,7 +44,7 @@ from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from spin_att_nodes.io.typestore import deserialize, serialize
+from spin_att_nodes.io.typestore import deserialize, serialize, typestore
 from spin_att_nodes.pipeline.causes import CauseLog
 from spin_att_nodes.pipeline.stage import Output, Stage
 
@@ -294,6 +294,7 @@ class Pipelined:
         # unsafe with threads); the feeder threads of an earlier run's queues do not count
         others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
         ctx: Any = multiprocessing.get_context("spawn" if others else "fork")
+        typestore()  # built before the fork, so that the workers share it (0.2 CPU s each otherwise)
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()
         self._proc = ctx.Process(target=_worker, args=(graph, self._requests, self._replies, os.getpid()),
