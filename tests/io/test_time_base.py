@@ -110,3 +110,49 @@ def test_custom_data_rewrite_keeps_every_message(tmp_path: Path) -> None:
     with pytest.raises(BagError, match="GPS-time stamps is not rewritten"):
         rewrite_with_custom_data(LEGACY, {"k": "v"})
     assert sorted(p.name for p in BAGS.iterdir() if p.name.startswith(".")) == []
+
+
+def test_a_custom_data_rewrite_keeps_the_file_up_to_its_metadata_and_stays_readable_by_every_reader(
+        tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    from spin_att_nodes.io.bag import check_bag
+
+    bag = write_sample_bag(tmp_path / "bag", n_messages=300)
+    mcap = bag / "bag.mcap"
+    before, size_before = mcap.read_bytes(), mcap.stat().st_size
+    rewrite_with_custom_data(bag, {"k": "v" * 5000}, leap_seconds_source="a source")  # a longer record
+    rewrite_with_custom_data(bag, {"k": "w", "k2": "x"})  # and a shorter one, on the rewritten file
+    after = mcap.read_bytes()
+    with mcap.open("rb") as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        records = [dict(m.metadata) for m in reader.iter_metadata() if m.name == "rosbag2"]
+        messages = list(reader.iter_messages())
+    # every chunk and message index kept its bytes and offsets: the summary's chunk indexes hold
+    first_chunk = min(c.chunk_start_offset for c in summary.chunk_indexes)
+    last_index = max(c.message_index_offsets[k] + 1 for c in summary.chunk_indexes for k in c.message_index_offsets)
+    assert after[:last_index] == before[:last_index] and first_chunk > 0 and len(after) < size_before + 200
+    assert len(messages) == summary.statistics.message_count == 300 and len(records) == 1
+    yaml_meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert yaml.safe_load(records[0]["serialized_metadata"]) == yaml_meta
+    custom = read_custom_data(bag)
+    assert custom["k"] == "w" and custom["k2"] == "x"
+    assert json.loads(custom[TIME_BASE_KEY])["leap_seconds_source"] == "a source"  # kept by the second rewrite
+    assert check_bag(bag) == ([], [])
+    assert len(_raw(bag)["/mag/field"]) > 0
+
+
+def test_a_custom_data_rewrite_refuses_a_bag_it_cannot_keep_byte_for_byte(tmp_path: Path) -> None:
+    from spin_att_nodes.io.mcap_scan import McapFormatError, copy_with_metadata
+
+    bag = write_sample_bag(tmp_path / "bag", n_messages=20)
+    with pytest.raises(McapFormatError, match="'other' is not the last record of the data section"):
+        copy_with_metadata(bag / "bag.mcap", tmp_path / "copy.mcap", "other", {})
+    (bag / "bag_1.mcap").write_bytes((bag / "bag.mcap").read_bytes())
+    files = {p.name: p.read_bytes() for p in bag.iterdir()}
+    with pytest.raises(BagError, match=r"not a finalized bag of one \.mcap file"):
+        rewrite_with_custom_data(bag, {"k": "v"})
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == files
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())

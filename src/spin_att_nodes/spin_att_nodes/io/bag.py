@@ -161,6 +161,21 @@ class _Writer(Writer):
             self.max_timestamp = timestamp
 
 
+def _time_base_record(start_ns: int | None, leap_seconds_source: str) -> str:
+    """The time base record (:data:`TIME_BASE_KEY`) of a bag whose first log time is ``start_ns`` (None: no message)."""
+    start_gps_ns = ros_to_gps_ns(start_ns) if start_ns is not None else None
+    return json.dumps({
+        "stamps": ROS_TIME_BASE,
+        "gps_minus_utc_s": gps_minus_utc_s(start_gps_ns) if start_gps_ns is not None else None,
+        "leap_seconds_source": leap_seconds_source,
+    }, sort_keys=True)
+
+
+def _legacy_gps_stamps(custom_data: dict[str, str], written_by: str) -> bool:
+    """See :attr:`BagReader.legacy_gps_stamps`."""
+    return TIME_BASE_KEY not in custom_data and written_by == "rosbags"
+
+
 class BagWriter:
     """Write a rosbag2 MCAP bag. Use as a context manager so it is always finalized.
 
@@ -204,12 +219,8 @@ class BagWriter:
         self._writer = None  # type: ignore[assignment]
         if writer is None:
             return
-        start_gps_ns = ros_to_gps_ns(writer.min_timestamp) if any(self.counts.values()) else None
-        writer.set_custom_data(TIME_BASE_KEY, json.dumps({
-            "stamps": ROS_TIME_BASE,
-            "gps_minus_utc_s": gps_minus_utc_s(start_gps_ns) if start_gps_ns is not None else None,
-            "leap_seconds_source": self.leap_seconds_source,
-        }, sort_keys=True))
+        start_ns = writer.min_timestamp if any(self.counts.values()) else None
+        writer.set_custom_data(TIME_BASE_KEY, _time_base_record(start_ns, self.leap_seconds_source))
         try:
             writer.close()
         except OSError as exc:
@@ -348,7 +359,7 @@ class BagReader:
         time base record: its stamps and log times are GPS time (the 1980 epoch), as spin_att wrote
         them before; they are converted to ROS time on reading. A bag another recorder wrote
         (``ros2 bag record``: its distribution) is ROS time already."""
-        return TIME_BASE_KEY not in self.custom_data and self._written_by == "rosbags"
+        return _legacy_gps_stamps(self.custom_data, self._written_by)
 
     @property
     def leap_seconds_source(self) -> str | None:
@@ -489,34 +500,51 @@ def _metadata(bag: str | Path) -> dict[str, Any]:
 
 def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_seconds_source: str | None = None) -> None:
     """Set ``items`` in a finalized bag's ``custom_data``, in metadata.yaml and in the MCAP ``rosbag2``
-    record alike: the bag is copied (same topics, types, bytes and log times) and replaced.
+    record alike; every message, chunk and index stays as it was, byte for byte.
 
     For data known only after the writer closed (``spin-att graph``'s run information, written
     once ``record`` exited); a writer that knows it before closing uses :meth:`BagWriter.set_custom_data`.
-    ``leap_seconds_source`` replaces that of the time base record (default: kept).
+    ``leap_seconds_source`` replaces that of the time base record (default: kept). The .mcap
+    file is copied with its ``rosbag2`` record replaced (:func:`mcap_scan.copy_with_metadata`:
+    on the 60 s flight's graph output 0.10 CPU s, where decoding and re-encoding every message
+    took 0.8-1.0 s), metadata.yaml written beside it, and the new bag replaces the old one.
+
+    Raises:
+        BagError: a legacy bag (GPS-time stamps), or a bag not laid out as :class:`BagWriter`
+            writes it (one .mcap file ending in the ``rosbag2`` record); the bag is then unchanged.
     """
     bag = Path(bag)
     work = bag.with_name(f".{bag.name}.rewrite")
-    tmp = work / bag.name  # the .mcap file keeps the bag's name
+    tmp = work / bag.name
     if work.exists():
         raise BagError(f"{work}: exists (a previous rewrite was interrupted); remove it")
-    with BagReader(bag) as reader:  # opened once (a bag's metadata costs 0.1-0.3 s to parse)
-        if reader.legacy_gps_stamps:
-            raise BagError(f"{bag}: a bag with GPS-time stamps is not rewritten; reprocess it instead")
-        work.mkdir()
-        try:
-            with BagWriter(tmp) as writer:
-                for key, value in {**reader.custom_data, **items}.items():
-                    writer.set_custom_data(key, value)
-                writer.leap_seconds_source = (leap_seconds_source or reader.leap_seconds_source
-                                              or writer.leap_seconds_source)
-                for topic, typename, t_ns, data in reader.raw_messages():
-                    writer.write_raw(topic, typename, data, t_ns)
-        except BaseException as exc:  # a full disk, Ctrl-C: the bag stays as it was
-            shutil.rmtree(work, ignore_errors=True)
-            if isinstance(exc, BagError):
-                raise BagError(f"{bag}: custom data not stored ({exc}); the bag itself is unchanged") from None
-            raise
+    files = mcap_files(bag)
+    meta_path = bag / "metadata.yaml"
+    if len(files) != 1 or not meta_path.is_file():
+        raise BagError(f"{bag}: custom data not stored: not a finalized bag of one .mcap file")
+    meta = yaml.safe_load(meta_path.read_text())
+    info = meta["rosbag2_bagfile_information"]
+    custom = dict(info.get("custom_data") or {})
+    if _legacy_gps_stamps(custom, str(info.get("ros_distro", ""))):
+        raise BagError(f"{bag}: a bag with GPS-time stamps is not rewritten; reprocess it instead")
+    if not leap_seconds_source and TIME_BASE_KEY in custom:
+        leap_seconds_source = json.loads(custom[TIME_BASE_KEY]).get("leap_seconds_source")
+    start_ns = int(info["starting_time"]["nanoseconds_since_epoch"]) if info.get("message_count") else None
+    custom.update(items)
+    custom[TIME_BASE_KEY] = _time_base_record(start_ns, leap_seconds_source or leap_second_table().source)
+    info["custom_data"] = custom
+    work.mkdir()
+    try:
+        tmp.mkdir()
+        # the rosbag2 record holds the metadata without its top-level key, as rosbags writes it
+        mcap_scan.copy_with_metadata(files[0], tmp / files[0].name, "rosbag2",
+                                     {"serialized_metadata": _yaml_text(info).strip()})
+        (tmp / "metadata.yaml").write_text(_yaml_text(meta))
+    except BaseException as exc:  # a full disk, another layout, Ctrl-C: the bag stays as it was
+        shutil.rmtree(work, ignore_errors=True)
+        if isinstance(exc, (OSError, mcap_scan.McapFormatError)):
+            raise BagError(f"{bag}: custom data not stored ({_one_line(exc)}); the bag itself is unchanged") from None
+        raise
     old = bag.with_name(f".{bag.name}.old")
     bag.rename(old)
     tmp.rename(bag)
@@ -524,6 +552,10 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_second
     for file in old.iterdir():
         file.unlink()
     old.rmdir()
+
+
+def _yaml_text(data: dict[str, Any]) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False)
 
 
 def _summary_counts(path: Path) -> dict[str, int]:

@@ -388,3 +388,77 @@ def seal_crcs(path: str | Path) -> None:
         summary_crc = _crc_of(stream, summary_start, footer_start + 1 + 8 + 16)
         stream.seek(footer_start + 1 + 8 + 16)
         stream.write(struct.pack("<I", summary_crc))
+
+
+OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET = 0x0C, 0x0D, 0x0E
+
+
+def _mcap_string(text: str) -> bytes:
+    raw = text.encode("utf-8")
+    return struct.pack("<I", len(raw)) + raw
+
+
+def _record(op: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", op, len(body)) + body
+
+
+def copy_with_metadata(src: str | Path, dst: str | Path, name: str, entries: dict[str, str]) -> None:
+    """Copy the MCAP file ``src`` to ``dst`` with its last data record, the Metadata record
+    ``name``, replaced by one holding ``entries``; the data and summary CRCs are sealed.
+
+    Everything before that record (header, chunks, message indexes) is copied byte for byte and
+    stays where it was, so the summary's chunk indexes still hold; the summary's MetadataIndex
+    entry gets the new record's length, its SummaryOffset records and the footer the summary's
+    new position. This is the layout :class:`spin_att_nodes.io.bag.BagWriter` (rosbags' MCAP
+    storage) writes: ``... chunks, Metadata "rosbag2", DataEnd, summary, footer``. Storing data
+    known only after the writer closed then costs a copy of the file, not a decode and
+    re-encode of every message.
+
+    Raises:
+        McapFormatError: ``src`` does not have that layout (the message says what differs).
+    """
+    src, dst = Path(src), Path(dst)
+    size = src.stat().st_size
+    with src.open("rb") as stream:
+        summary_start, _ = _footer(stream, size)
+        footer_start = size - len(MAGIC) - FOOTER_SIZE
+        stream.seek(footer_start)
+        footer = stream.read(FOOTER_SIZE)
+        (summary_offset_start,) = struct.unpack_from("<Q", footer, 1 + 8 + 8)
+        stream.seek(summary_start)
+        summary = memoryview(stream.read(footer_start - summary_start))
+        data_end = summary_start - DATA_END_SIZE
+        indexed = []
+        for op, body in _records(summary):
+            if op == OP_METADATA_INDEX:
+                offset, length = struct.unpack_from("<QQ", body)
+                indexed.append((offset, length, _string(body, 16)[0]))
+        last = [(offset, length) for offset, length, n in indexed if n == name and offset + length == data_end]
+        if len(last) != 1:
+            raise McapFormatError(f"{src}: the Metadata record {name!r} is not the last record of the data section")
+        metadata_start = last[0][0]
+        pairs = b"".join(_mcap_string(k) + _mcap_string(v) for k, v in entries.items())
+        record = _record(OP_METADATA, _mcap_string(name) + struct.pack("<I", len(pairs)) + pairs)
+        shift = len(record) - last[0][1]
+        tail = [record, _record(OP_DATA_END, struct.pack("<I", 0))]
+        for op, body in _records(summary):
+            kept = bytes(body)
+            if op == OP_METADATA_INDEX and struct.unpack_from("<Q", body)[0] == metadata_start:
+                kept = struct.pack("<QQ", metadata_start, len(record)) + kept[16:]
+            elif op == OP_SUMMARY_OFFSET:
+                group, start, length = struct.unpack_from("<BQQ", body)
+                kept = struct.pack("<BQQ", group, start + shift, length)
+            tail.append(_record(op, kept))
+        moved_offsets = summary_offset_start + shift if summary_offset_start else 0
+        tail.append(_record(OP_FOOTER, struct.pack("<QQI", summary_start + shift, moved_offsets, 0)) + MAGIC)
+        with dst.open("wb") as out:
+            stream.seek(0)
+            left = metadata_start
+            while left > 0:
+                block = stream.read(min(left, 1 << 22))
+                if not block:
+                    raise McapFormatError(f"{src}: ends before its Metadata record")
+                out.write(block)
+                left -= len(block)
+            out.write(b"".join(tail))
+    seal_crcs(dst)
