@@ -87,15 +87,14 @@ def test_signals_at_random_times_leave_a_finalized_output(
 
 
 def _children_of(parent: int) -> list[int]:
-    """Processes started by ``spin-att graph`` ``parent`` (they carry its pid in SPIN_ATT_GRAPH_PARENT)."""
-    marker = f"SPIN_ATT_GRAPH_PARENT={parent}".encode()
+    """The node processes of ``spin-att graph`` ``parent``: its children (it forks every node)."""
     found = []
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                if marker in (entry / "environ").read_bytes().split(b"\0"):
+                if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) == parent:
                     found.append(int(entry.name))
-            except OSError:
+            except (OSError, IndexError, ValueError):
                 continue
     return found
 

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
             if args.in_process:
                 run_in_process(plan, domain_id, bar.update, interrupt.__bool__)
             else:
-                run_processes(plan, domain_id, log_dir, bar.update)
+                result.stage_cpu_s = run_processes(plan, domain_id, log_dir, bar.update)
         result.complete = True
     except KeyboardInterrupt:
         result.aborted = "interrupted"
@@ -109,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         if domain_lock is not None:
             domain_lock.close()
     result.wall_s = time.perf_counter() - wall0
+    result.cpu_s = time.process_time()  # this process (with --in-process: every node)
     try:
         return _report(args, plan, result, log_dir, mode)
     finally:

@@ -15,8 +15,13 @@ the user's parameter file (``--params-file``) plus a generated one that sets wha
   :meth:`GraphPlan.copied_topics`) and ``expect_end_from`` (replay and every stage): the bag is
   finalized once every ``/<node>/end`` marker arrived with all the messages it announced.
 
-Start-up order: record and the stage nodes first; a monitor node waits until the ROS graph
-shows every topic's subscribers (the stages consuming it, plus record); then replay starts.
+One process per node: every node process is forked from the ``spin-att graph`` process, which
+has imported rclpy, numpy and the stage modules once (0.45-0.53 CPU s that each node's own
+interpreter paid again), before any rclpy context or DDS participant exists; each child then
+runs its node's ``main`` as the executable does (:func:`_fork_node`). Start-up order: record
+and the stage nodes first, then replay, which waits at a pipe until a monitor node (in the
+parent, created after the forks) sees every topic's subscribers in the ROS graph (the stages
+consuming it, plus record).
 The run ends by itself when record has finalized the bag; every node exits. The monitor also
 follows the stages' outputs and end markers for the progress bar.
 
@@ -27,11 +32,13 @@ profile (50 ms heartbeats, :func:`spin_att_nodes.nodes.qos.graph_dds_env`) unles
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import signal
-import subprocess
+import sys
 import tempfile
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -54,7 +61,7 @@ from spin_att_nodes.nodes.topics import END_TYPE, TOPIC_TYPES, end_topic, log_ti
 from spin_att_nodes.pipeline.process import RAW_TOPIC
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
 from spin_att_nodes.pipeline.stage import Stage
-from spin_att_nodes.rosenv import reserve_domain_id, ros_env, workspace_install
+from spin_att_nodes.rosenv import reserve_domain_id, ros_env
 
 STARTUP_TIMEOUT_S = 60.0
 """How long the nodes may take to start and subscribe before the run is abandoned."""
@@ -305,12 +312,97 @@ def run_in_process(
 # one OS process per node
 
 
-def executable(name: str) -> Path:
-    """The installed executable of node ``name`` (``ros2_ws/install/spin_att_nodes/lib/spin_att_nodes``)."""
-    path = workspace_install() / "spin_att_nodes" / "lib" / "spin_att_nodes" / name
-    if not path.is_file():
-        raise GraphError(f"{path}: node executable not installed; run `make setup`")
-    return path
+def node_main(name: str) -> Callable[[], int]:
+    """The ``main`` of node ``name``: ``spin_att_nodes.nodes.<name>:main``, what its executable
+    (``ros2 run spin_att_nodes <name>``, setup.py's console script) runs."""
+    main: Callable[[], int] = importlib.import_module(f"spin_att_nodes.nodes.{name}").main
+    return main
+
+
+class _NodeProcess:
+    """One node's OS process, forked from ``spin-att graph`` (:func:`_fork_node`): a child of
+    this process, so its exit status and CPU time come from ``wait4``."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+        """Exit status once it exited (negative: killed by that signal), as ``subprocess`` gives it."""
+        self.cpu_s: float | None = None
+        """User + system CPU seconds of the whole process, once it exited."""
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            pid, status, usage = os.wait4(self.pid, os.WNOHANG)
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+                self.cpu_s = usage.ru_utime + usage.ru_stime
+        return self.returncode
+
+    def wait(self, timeout_s: float) -> int | None:
+        deadline = time.monotonic() + timeout_s
+        while self.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.pid, sig)
+
+
+def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path,
+               gate: tuple[int, int] | None = None) -> _NodeProcess:
+    """Start node ``name`` as its own OS process: a fork of this one, which has imported rclpy,
+    numpy and the stage modules already, running the node's ``main`` as its executable would.
+
+    The child is what ``subprocess.Popen([executable, *args], env=env, stdout=log,
+    stderr=STDOUT, start_new_session=True)`` would start, without the interpreter start and the
+    imports: its own session, ``env`` as its environment, stdin from /dev/null, stdout and stderr
+    into ``log``, Python's default signal handlers, ``sys.argv`` = ``[name, *args]``; its exit
+    status is ``main``'s (1 and the traceback in the log for an exception). It leaves with
+    ``os._exit`` once ``main`` has shut rclpy down and its output is flushed: the interpreter's
+    own teardown (every module, in every node) is skipped. No rclpy context or DDS participant
+    may exist in this process yet: each child creates its own.
+
+    ``gate``: a pipe's (read, write) ends; the child first waits for one byte on it; end of file
+    (the run stopped, or this process died before starting it) ends it with status 0.
+    """
+    main = node_main(name)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    log_fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    pid = os.fork()
+    if pid:
+        os.close(log_fd)
+        return _NodeProcess(pid)
+    status = 1
+    try:
+        os.setsid()
+        null_fd = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(null_fd, 0)
+        os.dup2(log_fd, 1)
+        os.dup2(log_fd, 2)
+        os.close(null_fd)
+        os.close(log_fd)
+        sys.stdout = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115 (fresh objects: no lock of the parent's)
+        sys.stderr = open(2, "w", buffering=1, closefd=False)  # noqa: SIM115
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.environ.clear()
+        os.environ.update(env)
+        sys.argv = [name, *args]
+        if gate is not None:
+            os.close(gate[1])  # else this child would hold its own gate open
+        status = main() if gate is None or os.read(gate[0], 1) else 0
+    except KeyboardInterrupt:  # Ctrl-C before rclpy took over SIGINT (as run_node: an interrupt is status 0)
+        status = 0
+    except BaseException:  # the traceback goes to the node's log, as from a process that died of it
+        traceback.print_exc()
+    finally:
+        with contextlib.suppress(BaseException):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(status)
 
 
 class _Processes:
@@ -319,20 +411,21 @@ class _Processes:
     def __init__(self, log_dir: Path, env: dict[str, str]) -> None:
         self.log_dir = log_dir
         self.env = env
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.procs: dict[str, _NodeProcess] = {}
 
-    def start(self, name: str, args: list[str]) -> None:
-        log = (self.log_dir / f"{name}.log").open("wb")
-        self.procs[name] = subprocess.Popen([str(executable(name)), *args], env=self.env, stdout=log,
-                                            stderr=subprocess.STDOUT, start_new_session=True)
-        log.close()
+    def start(self, name: str, args: list[str], gate: tuple[int, int] | None = None) -> None:
+        self.procs[name] = _fork_node(name, args, self.env, self.log_dir / f"{name}.log", gate)
 
     def failed(self) -> dict[str, int]:
         """Nodes that exited with a non-zero status."""
-        return {n: p.returncode for n, p in self.procs.items() if p.poll() not in (None, 0)}
+        return {n: p.returncode for n, p in self.procs.items() if p.poll() not in (None, 0) and p.returncode is not None}
 
     def running(self) -> list[str]:
         return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def cpu_s(self) -> dict[str, float]:
+        """CPU seconds of each node process that exited."""
+        return {n: p.cpu_s for n, p in self.procs.items() if p.cpu_s is not None}
 
     def log_tail(self, name: str, lines: int = 8) -> str:
         text = (self.log_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
@@ -346,17 +439,19 @@ class _Processes:
                 proc.send_signal(sig)
             deadline = time.monotonic() + grace_s
             for proc in running:
-                with contextlib.suppress(subprocess.TimeoutExpired):
-                    proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+                proc.wait(max(deadline - time.monotonic(), 0.1))
 
 
 def run_processes(
     plan: GraphPlan, domain_id: int, log_dir: Path, progress: Callable[[int, int, int], Any] | None = None
-) -> None:
-    """Run every node as its own OS process (the installed executables) until record exits.
+) -> dict[str, float]:
+    """Run every node as its own OS process until record exits; returns each node's CPU seconds.
 
-    Node logs go to ``log_dir/<node>.log``. On Ctrl-C or a failing node the others get SIGINT
-    (record finalizes the bag) and the exception propagates.
+    Every node process is forked from this one (:func:`_fork_node`) before this process creates
+    its own rclpy context: record and the stages first, then replay, which waits until the
+    monitor (this process's node) sees every subscriber in the graph. Node logs go to
+    ``log_dir/<node>.log``. On Ctrl-C or a failing node the others get SIGINT (record finalizes
+    the bag) and the exception propagates.
 
     Raises:
         GraphError: a node exited with an error (its log tail is in the message) or the
@@ -370,6 +465,21 @@ def run_processes(
     generated = _write_generated(plan, log_dir)
     args = plan.ros_args(generated)
     procs = _Processes(log_dir, env)
+    try:
+        procs.start(SINK, args)
+        for name in plan.node_names:
+            procs.start(name, args)
+        gate_read, gate_write = os.pipe()  # replay starts once a byte comes (ends at EOF); no other child holds it
+        try:
+            procs.start(SOURCE, args, gate=(gate_read, gate_write))
+        except BaseException:
+            os.close(gate_write)
+            raise
+        finally:
+            os.close(gate_read)
+    except BaseException:
+        procs.stop()
+        raise
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain_id)
     node = rclpy.create_node("graph_monitor", context=ctx)
@@ -394,12 +504,12 @@ def run_processes(
         return True
 
     try:
-        procs.start(SINK, args)
-        for name in plan.node_names:
-            procs.start(name, args)
-        if not spin_until(lambda: not monitor.short(), STARTUP_TIMEOUT_S):
-            raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
-        procs.start(SOURCE, args)
+        try:
+            if not spin_until(lambda: not monitor.short(), STARTUP_TIMEOUT_S):
+                raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
+            os.write(gate_write, b"1")
+        finally:
+            os.close(gate_write)
         spin_until(lambda: procs.procs[SINK].poll() is not None, float("inf"))
         if procs.procs[SINK].returncode != 0:
             raise GraphError(f"record exited with status {procs.procs[SINK].returncode}:\n{procs.log_tail(SINK)}")
@@ -410,4 +520,4 @@ def run_processes(
         node.destroy_node()
         executor.shutdown()
         rclpy.shutdown(context=ctx)
-
+    return procs.cpu_s()

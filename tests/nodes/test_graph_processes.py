@@ -1,0 +1,114 @@
+"""``spin-att graph`` one OS process per node: each node is forked from the graph's process
+(nodes/graph.py ``_fork_node``) as its executable would run it, and the run over a bag gives
+what the executables gave: exit statuses, logs, a failing node named with its log tail."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.nodes import graph
+from spin_att_nodes.pipeline.process import read_run_info
+
+SMALL_BAG_PATH = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
+
+
+def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object,
+          gate: tuple[int, int] | None = None) -> tuple[graph._NodeProcess, Path]:
+    monkeypatch.setattr(graph, "node_main", lambda name: main)
+    log = tmp_path / "node.log"
+    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log, gate), log
+
+
+def _report() -> int:
+    print(f"argv={sys.argv} env={sorted(os.environ)} session={os.getsid(0) == os.getpid()}")
+    print("to stderr", file=sys.stderr)
+    return 3
+
+
+def test_a_forked_node_runs_its_main_as_its_executable_would(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    proc, log = _fork(monkeypatch, tmp_path, _report)
+    assert proc.wait(30.0) == 3  # main's status is the process's
+    assert proc.cpu_s is not None and proc.cpu_s >= 0.0
+    text = log.read_text()
+    assert "argv=['some_node', '--ros-args', '-p', 'x:=1'] env=['ONLY_THIS'] session=True" in text
+    assert "to stderr" in text
+
+
+def _raise() -> int:
+    raise ValueError("broken node")
+
+
+def test_a_forked_node_that_raises_exits_1_with_the_traceback_in_its_log(monkeypatch: pytest.MonkeyPatch,
+                                                                        tmp_path: Path) -> None:
+    proc, log = _fork(monkeypatch, tmp_path, _raise)
+    assert proc.wait(30.0) == 1
+    assert "Traceback" in log.read_text() and "ValueError: broken node" in log.read_text()
+
+
+def _sleep() -> int:
+    time.sleep(60)
+    return 0
+
+
+def test_a_gated_node_starts_on_the_byte_and_ends_quietly_when_the_gate_closes(monkeypatch: pytest.MonkeyPatch,
+                                                                              tmp_path: Path) -> None:
+    read, write = os.pipe()
+    proc, log = _fork(monkeypatch, tmp_path, _report, (read, write))
+    os.close(read)
+    time.sleep(0.3)
+    assert proc.poll() is None and "argv=" not in log.read_text()  # waits at the gate
+    os.write(write, b"1")
+    os.close(write)
+    assert proc.wait(30.0) == 3 and "argv=" in log.read_text()
+    read, write = os.pipe()
+    proc, log = _fork(monkeypatch, tmp_path, _report, (read, write))
+    os.close(read)
+    os.close(write)  # the run stopped (or its process died) before replay was due
+    assert proc.wait(30.0) == 0 and "argv=" not in log.read_text()
+    proc, _ = _fork(monkeypatch, tmp_path, _sleep)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)  # Ctrl-C as the graph sends it: Python's default handler
+    assert proc.wait(30.0) == 0
+
+
+def _graph(out: Path, domain_id: int, *extra: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "CI": "true", "SPIN_ATT_DOMAIN_ID": str(domain_id)}
+    return subprocess.run([sys.executable, "-m", "spin_att_nodes.cli", "graph", str(SMALL_BAG_PATH), str(out),
+                           "--stages", "tracker", "--drop-raw", *extra], env=env, capture_output=True, text=True,
+                          timeout=280)
+
+
+def test_the_graph_in_processes_records_everything_and_reports_each_nodes_cpu(tmp_path: Path, domain_id: int) -> None:
+    out, logs = tmp_path / "out", tmp_path / "logs"
+    run = _graph(out, domain_id, "--log-dir", str(logs))
+    assert run.returncode == 0, run.stderr[-3000:]
+    with BagReader(out) as reader, BagReader(SMALL_BAG_PATH) as bag:
+        counts, inputs = {t: n for t, (_, n) in reader.topics.items()}, bag.expected_counts
+    assert counts["/gnss/tracks"] > 0
+    assert {t: n for t, n in counts.items() if t != "/gnss/tracks"} == {
+        t: n for t, n in inputs.items() if t not in ("/rf/bursts", "/gnss/tracks")}
+    info = read_run_info(out)
+    assert info is not None and info["command"] == "graph (processes)" and info["complete"]
+    assert set(info["stage_cpu_s"]) == {"record", "tracker", "replay"} and min(info["stage_cpu_s"].values()) > 0
+    for name in ("record", "tracker", "replay"):
+        assert f"[{name}]: cpu: " in (logs / f"{name}.log").read_text()
+
+
+def test_a_node_that_fails_in_its_process_is_named_with_its_log(tmp_path: Path, domain_id: int) -> None:
+    params = tmp_path / "params.yaml"
+    params.write_text(yaml.safe_dump({"record": {"ros__parameters": {"end_timeout_s": -1.0}}}))
+    out = tmp_path / "out"
+    run = _graph(out, domain_id, "--params", str(params))
+    assert run.returncode == 2
+    assert "node record exited with status 2" in run.stderr and "end_timeout_s" in run.stderr
+    assert not out.exists()
