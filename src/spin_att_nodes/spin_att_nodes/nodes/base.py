@@ -60,6 +60,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from spin_att_nodes.io.typestore import deserialize, serialize
 from spin_att_nodes.nodes.end_of_stream import EndWatch, publish_end
@@ -202,13 +203,27 @@ def new_executor(context: Any) -> Executor:
     return EventsExecutor(context=context)
 
 
+SPIN_SLICE_S = 0.02
+"""How long :func:`spin_for` lets the executor run before the caller checks its condition again."""
+
+
+def spin_for(executor: Executor, timeout_s: float) -> None:
+    """Handle every event that comes within ``timeout_s`` (less once rclpy shuts down).
+
+    The EventsExecutor's own loop (in C++, until a future that nobody completes times out)
+    calls the callbacks; ``spin_once`` returns to Python after each one, and its round trip
+    (two ``Context.ok`` checks and the loop's own) cost about as much as a raw-CDR take.
+    """
+    executor.spin_until_future_complete(Future(), timeout_sec=timeout_s)
+
+
 def spin_until_done(node: Node, done: threading.Event) -> None:
     """Spin ``node`` on its own executor until ``done`` is set or rclpy shuts down."""
     executor = new_executor(node.context)
     executor.add_node(node)
     try:
         while node.context.ok() and not done.is_set():
-            executor.spin_once(timeout_sec=0.1)
+            spin_for(executor, SPIN_SLICE_S)
     finally:
         executor.remove_node(node)
 

@@ -51,7 +51,7 @@ from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.typestore import cdr_stamp_ns
-from spin_att_nodes.nodes.base import StageNode, new_executor
+from spin_att_nodes.nodes.base import SPIN_SLICE_S, StageNode, new_executor, spin_for
 from spin_att_nodes.nodes.orphan import PARENT_ENV
 from spin_att_nodes.nodes.qos import graph_dds_env, qos_for
 from spin_att_nodes.nodes.record import RecordNode
@@ -500,7 +500,7 @@ def run_processes(
                     raise GraphError(f"node {name} exited with status {bad[name]}:\n{procs.log_tail(name)}")
             if now > deadline:
                 return False
-            executor.spin_once(timeout_sec=0.05)
+            spin_for(executor, SPIN_SLICE_S)
         return True
 
     try:

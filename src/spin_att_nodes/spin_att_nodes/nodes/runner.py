@@ -21,7 +21,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.node import Node
 
-from spin_att_nodes.nodes.base import new_executor
+from spin_att_nodes.nodes.base import SPIN_SLICE_S, new_executor, spin_for
 
 N = TypeVar("N", bound=Node)
 
@@ -60,7 +60,7 @@ class InProcessGraph:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not self.context.ok():
                 return bool(predicate())
-            self.executor.spin_once(timeout_sec=min(remaining, 0.05))
+            spin_for(self.executor, min(remaining, SPIN_SLICE_S))
         return True
 
     def spin_until_done(self, timeout_s: float) -> bool:
