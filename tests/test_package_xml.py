@@ -8,8 +8,8 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from spin_att_nodes.nodes.replay import CLOCK_TYPE, HEADER_TYPE, STRING_TYPE
-from spin_att_nodes.nodes.topics import END_TYPE, TOPIC_TYPES
+from spin_att_nodes.nodes.replay import CLOCK_TYPE, STRING_TYPE
+from spin_att_nodes.nodes.topics import END_TYPE, LOG_TIMES_TYPE, TOPIC_TYPES
 
 PKG = Path(__file__).resolve().parents[1] / "src" / "spin_att_nodes"
 REQUIREMENTS = Path(__file__).resolve().parents[1] / "requirements.txt"
@@ -57,7 +57,7 @@ def test_every_import_is_declared() -> None:
 
 
 def test_every_message_package_used_is_declared() -> None:
-    typenames = set(TOPIC_TYPES.values()) | {END_TYPE, CLOCK_TYPE, HEADER_TYPE, STRING_TYPE, "builtin_interfaces/msg/Time"}
+    typenames = set(TOPIC_TYPES.values()) | {END_TYPE, CLOCK_TYPE, LOG_TIMES_TYPE, STRING_TYPE, "builtin_interfaces/msg/Time"}
     packages = {t.split("/")[0] for t in typenames}
     assert {"tf2_msgs", "rosgraph_msgs", "spin_att_msgs"} <= packages
     assert packages - _declared() == set()

@@ -36,6 +36,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/AttitudeBatch.msg"
   "msg/SmoothedSolution.msg"
   "msg/EndOfStream.msg"
+  "msg/LogTimes.msg"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )
 

@@ -78,26 +78,10 @@ def test_serialized_length_is_padded_like_dds(typename: str) -> None:
 @pytest.mark.parametrize("frame_id", ["", "/rf/bursts", "/gps/ephemeris", "/attitude/mag_hci/quaternion", "é"])
 @pytest.mark.parametrize("t_ros_ns", [0, 1_700_000_000_123_456_789, -1_500_000_001])
 def test_packed_header_is_the_serialized_one_and_reads_back(frame_id: str, t_ros_ns: int) -> None:
-    """replay's hand-packed log-time Header (header_cdr) is byte for byte the typestore's, rclpy
-    decodes it, and header_from_cdr reads it (and rclpy's own big- or little-endian bytes) back."""
-    from spin_att_nodes.io.typestore import HEADER_TYPE, header_cdr, header_from_cdr, ros_header
+    """The hand-packed Header (header_cdr) is byte for byte the typestore's and rclpy decodes it."""
+    from spin_att_nodes.io.typestore import HEADER_TYPE, header_cdr, ros_header
 
     packed = header_cdr(t_ros_ns, frame_id)
     assert packed == serialize(ros_header(t_ros_ns, frame_id), HEADER_TYPE)
     theirs = deserialize_message(packed, ros_type(HEADER_TYPE))
     assert (theirs.frame_id, theirs.stamp.sec * 1_000_000_000 + theirs.stamp.nanosec) == (frame_id, t_ros_ns)
-    assert header_from_cdr(packed) == (frame_id, t_ros_ns)
-    assert header_from_cdr(serialize_message(theirs)) == (frame_id, t_ros_ns)
-    big = typestore().serialize_cdr(ros_header(t_ros_ns, frame_id), HEADER_TYPE, little_endian=False)
-    assert header_from_cdr(bytes(big)) == (frame_id, t_ros_ns)
-
-
-def test_truncated_header_is_a_serde_error() -> None:
-    from rosbags.serde import SerdeError
-
-    from spin_att_nodes.io.typestore import header_cdr, header_from_cdr
-
-    data = header_cdr(5, "/mag/field")
-    for cut in (data[:12], data[:20]):
-        with pytest.raises(SerdeError, match="std_msgs/msg/Header"):
-            header_from_cdr(cut)

@@ -90,27 +90,11 @@ HEADER_TYPE = "std_msgs/msg/Header"
 def header_cdr(t_ros_ns: int, frame_id: str) -> bytes:
     """``serialize(ros_header(t_ros_ns, frame_id), HEADER_TYPE)``, packed directly: int32 sec,
     uint32 nanosec, then the string (uint32 length with its NUL, the bytes), little endian,
-    zero-padded to 4 bytes (``replay`` announces every message's log time so; 20x cheaper)."""
+    zero-padded to 4 bytes (20x cheaper; the head of :func:`header_float64_cdr`'s messages)."""
     sec, nanosec = divmod(int(t_ros_ns), 1_000_000_000)
     text = frame_id.encode() + b"\x00"
     data = b"\x00\x01\x00\x00" + struct.pack("<iII", sec, nanosec, len(text)) + text
     return data + b"\x00" * (-len(data) % 4)
-
-
-def header_from_cdr(data: bytes | memoryview) -> tuple[str, int]:
-    """``(frame_id, stamp)`` (ROS time, int ns) of a ``std_msgs/Header``'s CDR bytes, read without
-    deserializing (the inverse of :func:`header_cdr`, either byte order).
-
-    Raises:
-        SerdeError: too short, or a string that runs past the end.
-    """
-    view = memoryview(data)
-    if len(view) < 16:
-        raise SerdeError(f"{HEADER_TYPE}: {len(view)} bytes is too short")
-    sec, nanosec, size = struct.unpack_from("<iII" if view[1] & 1 else ">iII", view, 4)
-    if size < 1 or 16 + size - 1 > len(view):
-        raise SerdeError(f"{HEADER_TYPE}: frame_id of {size} bytes runs past the end")
-    return bytes(view[16:16 + size - 1]).decode(), sec * 1_000_000_000 + nanosec
 
 
 def header(t_gps_ns: int, frame_id: str) -> Any:

@@ -126,8 +126,7 @@ class StageNode(GraphNode):
         self._last_stamp_ns = 0
         self._end = EndWatch(self, upstream, self.stage.input_topics, end_timeout_s, self._finish)
         self._log_times = (
-            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics),
-                          only=self.stage.input_topics)
+            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics))
             if "replay" in upstream
             else None
         )

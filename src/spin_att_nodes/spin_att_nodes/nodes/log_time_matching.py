@@ -10,19 +10,18 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from rclpy.node import Node
-from rclpy.subscription_content_filter_options import ContentFilterOptions
 
-from spin_att_nodes.io.typestore import HEADER_TYPE, header_from_cdr
+from spin_att_nodes.io.typestore import deserialize
 from spin_att_nodes.nodes.qos import qos_for
-from spin_att_nodes.nodes.topics import log_times_topic, ros_type, topics_topic
+from spin_att_nodes.nodes.topics import LOG_TIMES_TYPE, log_times_topic, ros_type, topics_topic
 
 
 class LogTimeMatcher:
     """Pairs messages from a source node with the bag log times it announces (ROS-free logic).
 
     DDS keeps the order within one topic, not across topics. replay therefore announces, before
-    any data, the topics it publishes (``/<node>/topics``) and, before each message, the message's
-    log time on ``/<node>/log_times`` (``std_msgs/Header``: frame_id = topic, stamp = log time).
+    any data, the topics it publishes (``/<node>/topics``) and, before each batch of messages,
+    their topics and log times in order on ``/<node>/log_times`` (``spin_att_msgs/LogTimes``).
     The k-th message on a topic gets that topic's k-th announced log time. Messages on other
     topics get ``None`` (the caller uses the header stamp). Until the topic list arrived every
     message is held, since it cannot be told yet which kind it is.
@@ -123,10 +122,10 @@ class LogTimeSource:
     """Subscribes ``node`` to a source's ``/<source>/topics`` and ``/<source>/log_times`` and feeds
     a :class:`LogTimeMatcher`; ``deliver(ready)`` gets every batch of paired messages.
 
-    With ``only``, the log-time subscription is content-filtered to those topics (a DDS filter on
-    ``frame_id``, order kept): replay announces every message it sends, and a stage that takes a
-    few of its topics would otherwise handle all of them (17 000 callbacks per node on the 60 s
-    flight, issue 14). The log times come raw and are read straight from their CDR bytes.
+    One ``spin_att_msgs/LogTimes`` announces a batch of messages (replay's ``LOG_TIMES_BATCH``):
+    on the 60 s flight ~150 takes per node where one ``std_msgs/Header`` per message cost each
+    node taking them a callback per replayed message (record 9248, mag_hci 6000, frames 3001) and
+    replay a publish per message plus a content filter per stage's reader (issue 14).
     """
 
     def __init__(
@@ -135,20 +134,13 @@ class LogTimeSource:
         source: str,
         deliver: Callable[[list[tuple[str, Any, int | None]]], None],
         matcher: LogTimeMatcher | None = None,
-        only: Iterable[str] | None = None,
     ):
         self.matcher = matcher if matcher is not None else LogTimeMatcher()
         self._deliver = deliver
         names = (topics_topic(source), log_times_topic(source))
-        wanted = sorted(only) if only is not None else None
-        filtered = (
-            ContentFilterOptions(" OR ".join(f"frame_id = %{i}" for i in range(len(wanted))), [f"'{t}'" for t in wanted])
-            if wanted else None
-        )
         self._subs = [
             node.create_subscription(ros_type("std_msgs/msg/String"), names[0], self._on_topics, qos_for(names[0])),
-            node.create_subscription(ros_type(HEADER_TYPE), names[1], self._on_time, qos_for(names[1]),
-                                     content_filter_options=filtered, raw=True),
+            node.create_subscription(ros_type(LOG_TIMES_TYPE), names[1], self._on_times, qos_for(names[1]), raw=True),
         ]
 
     def data(self, topic: str, item: Any) -> None:
@@ -162,9 +154,12 @@ class LogTimeSource:
     def _on_topics(self, msg: Any) -> None:
         self._deliver(self.matcher.topics(t for t in str(msg.data).split("\n") if t))
 
-    def _on_time(self, data: bytes) -> None:
-        topic, t_ns = header_from_cdr(data)  # raw: no message object per announced log time
-        self._deliver(self.matcher.log_time(topic, t_ns))
+    def _on_times(self, data: bytes) -> None:
+        batch = deserialize(data, LOG_TIMES_TYPE)
+        ready = []
+        for topic, t_ns in zip(batch.topics, batch.log_time_ns.tolist(), strict=True):
+            ready += self.matcher.log_time(topic, t_ns)
+        self._deliver(ready)
 
 
 Ready = list[tuple[str, tuple[str, bytes], int | None]]

@@ -5,7 +5,7 @@
 | every bag topic (or ``topics``) | as in the bag | the recorded bytes, unchanged; reliable, keep-all; ``/gps/ephemeris`` transient-local |
 | ``/clock`` | rosgraph_msgs/Clock | the log time of the message about to be published (ROS time: UTC, Unix epoch) |
 | ``/replay/topics`` | std_msgs/String | transient-local; once, before any data: the replayed topics, one per line |
-| ``/replay/log_times`` | std_msgs/Header | transient-local, keep-all; before each message: frame_id = its topic, stamp = its bag log time |
+| ``/replay/log_times`` | spin_att_msgs/LogTimes | volatile, keep-all; before each batch of messages: their topics and bag log times, in order |
 | ``/replay/end`` | spin_att_msgs/EndOfStream | transient-local; messages published per topic, after the last one |
 
 ``/replay/topics`` and ``/replay/log_times`` let ``record`` write every message at its original log
@@ -36,20 +36,25 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from rclpy.duration import Duration
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from spin_att_nodes.io.bag import BagError, BagReader
-from spin_att_nodes.io.typestore import HEADER_TYPE, header_cdr, msg_type, ros_time, serialize
+from spin_att_nodes.io.typestore import msg_type, ros_time, serialize
 from spin_att_nodes.nodes.base import GraphNode, run_node
 from spin_att_nodes.nodes.end_of_stream import publish_end
 from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes
 from spin_att_nodes.nodes.profiling import profiled
 from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
-from spin_att_nodes.nodes.topics import END_TYPE, end_topic, log_times_topic, ros_type, topics_topic
+from spin_att_nodes.nodes.topics import END_TYPE, LOG_TIMES_TYPE, end_topic, log_times_topic, ros_type, topics_topic
 
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 STRING_TYPE = "std_msgs/msg/String"
+LOG_TIMES_BATCH = 64
+"""Messages announced by one ``/replay/log_times`` message (read ahead from the bag, then published)."""
+LOG_TIMES_BATCH_BYTES = 4_000_000
+"""... or fewer, once their bytes reach this (bounds what is read ahead: 15 bursts of raw RF)."""
 
 
 @dataclass(frozen=True)
@@ -114,7 +119,7 @@ class ReplayNode(GraphNode):
         self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
         names = (topics_topic(node_name), log_times_topic(node_name))
         self._topics_pub = self.create_publisher(ros_type(STRING_TYPE), names[0], qos_for(names[0]))
-        self._times_pub = self.create_publisher(ros_type(HEADER_TYPE), names[1], qos_for(names[1]))
+        self._times_pub = self.create_publisher(ros_type(LOG_TIMES_TYPE), names[1], qos_for(names[1]))
         waited = self.config.wait_for_subscribers
         self._waitable = {**self._pubs, "/clock": self._clock_pub, names[1]: self._times_pub}
         # an entry "topic=N" asks N subscriptions for that topic (else min_subscribers)
@@ -189,38 +194,55 @@ class ReplayNode(GraphNode):
         cfg = self.config
         start_ns = self._start_ns + round(cfg.start_offset_s * 1e9)
         stop_ns = start_ns + round(cfg.duration_s * 1e9) if cfg.duration_s > 0 else None
-        clock_cls = msg_type(CLOCK_TYPE)
         topic_list = msg_type(STRING_TYPE)(data="\n".join(self._pubs))
         self._topics_pub.publish(serialize(topic_list, STRING_TYPE))
         self.counts = dict.fromkeys(self._pubs, 0)
         self._last_ns = start_ns
-        wall0 = time.monotonic()
-        last_clock = None
-        unacked_bytes = 0
-        ack_bytes = cfg.ack_every_mb * 1e6
+        self._wall0 = time.monotonic()
+        self._last_clock: int | None = None
+        self._unacked_bytes = 0
+        batch: list[tuple[str, int, bytes]] = []
+        size = 0
         with BagReader(cfg.bag, allow_partial=cfg.allow_partial) as reader:
             for topic, _typename, t_ns, data in reader.raw_messages(list(self._pubs), start_ns, stop_ns):
-                if self._stop.is_set():
-                    return
-                if cfg.rate > 0:
-                    delay = (t_ns - start_ns) * 1e-9 / cfg.rate - (time.monotonic() - wall0)
-                    if delay > 0 and self._stop.wait(delay):
+                batch.append((topic, t_ns, data))
+                size += len(data)
+                if len(batch) >= LOG_TIMES_BATCH or size >= LOG_TIMES_BATCH_BYTES:
+                    if not self._publish_batch(batch, start_ns):
                         return
-                if cfg.publish_clock and t_ns != last_clock:
-                    clock = clock_cls(clock=ros_time(t_ns))
-                    if not self._publish(self._clock_pub, serialize(clock, CLOCK_TYPE)):
-                        return
-                    last_clock = t_ns
-                if not self._publish(self._times_pub, header_cdr(t_ns, topic)):
-                    return
-                if not self._publish(self._pubs[topic], data):
-                    return
-                self.counts[topic] += 1
-                self._last_ns = t_ns
-                unacked_bytes += len(data)
-                if cfg.rate == 0 and unacked_bytes >= ack_bytes:
-                    wait_all_acked(self, [*self._pubs.values(), self._times_pub])
-                    unacked_bytes = 0
+                    batch, size = [], 0
+            self._publish_batch(batch, start_ns)
+
+    def _publish_batch(self, batch: list[tuple[str, int, bytes]], start_ns: int) -> bool:
+        """Announce the batch's topics and log times, then publish its messages; False once stopped."""
+        cfg = self.config
+        if not batch or self._stop.is_set():
+            return not self._stop.is_set()
+        times = msg_type(LOG_TIMES_TYPE)(topics=[t for t, _, _ in batch],
+                                         log_time_ns=np.array([t_ns for _, t_ns, _ in batch], dtype=np.int64))
+        if not self._publish(self._times_pub, serialize(times, LOG_TIMES_TYPE)):
+            return False
+        for topic, t_ns, data in batch:
+            if self._stop.is_set():
+                return False
+            if cfg.rate > 0:
+                delay = (t_ns - start_ns) * 1e-9 / cfg.rate - (time.monotonic() - self._wall0)
+                if delay > 0 and self._stop.wait(delay):
+                    return False
+            if cfg.publish_clock and t_ns != self._last_clock:
+                clock = msg_type(CLOCK_TYPE)(clock=ros_time(t_ns))
+                if not self._publish(self._clock_pub, serialize(clock, CLOCK_TYPE)):
+                    return False
+                self._last_clock = t_ns
+            if not self._publish(self._pubs[topic], data):
+                return False
+            self.counts[topic] += 1
+            self._last_ns = t_ns
+            self._unacked_bytes += len(data)
+            if cfg.rate == 0 and self._unacked_bytes >= cfg.ack_every_mb * 1e6:
+                wait_all_acked(self, [*self._pubs.values(), self._times_pub])
+                self._unacked_bytes = 0
+        return True
 
 
 def main(args: list[str] | None = None) -> int:

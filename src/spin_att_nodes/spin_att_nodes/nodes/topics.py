@@ -7,6 +7,8 @@ import importlib
 from typing import Any
 
 END_TYPE = "spin_att_msgs/msg/EndOfStream"
+LOG_TIMES_TYPE = "spin_att_msgs/msg/LogTimes"
+"""The type of ``/<source>/log_times``: the topics and bag log times of the next messages, in order."""
 """Type of the ``/<node>/end`` markers."""
 
 PRODUCERS: dict[str, str] = {
@@ -70,7 +72,8 @@ def end_topic(node_name: str) -> str:
 
 
 def log_times_topic(node_name: str) -> str:
-    """Where a source node (replay) announces the bag log time of every message it publishes."""
+    """Where a source node (replay) announces the bag log time of every message it publishes
+    (:data:`LOG_TIMES_TYPE`, one per batch of messages, before them)."""
     return f"/{node_name}/log_times"
 
 
