@@ -102,6 +102,9 @@ class StageNode(GraphNode):
         """Set once the own end marker is published."""
         self.config = declare_config(self, config_cls)
         self.stage: Stage = stage_cls(self.config)
+        start = getattr(self.stage, "start", None)
+        if start is not None:  # a stage's optional warm-up (e.g. its compiled kernels, on a thread): now,
+            start()  # while DDS discovery and the wait for replay go on, not with the first message
         self.causes = CauseLog(self.get_logger().warning)
         default_upstream = sorted({PRODUCERS[t] for t in self.stage.input_topics if t in PRODUCERS})
         upstream = self._string_list("upstream", default_upstream, "nodes whose /<node>/end ends the input")

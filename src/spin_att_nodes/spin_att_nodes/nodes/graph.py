@@ -57,7 +57,7 @@ from spin_att_nodes.nodes.qos import graph_dds_env, qos_for
 from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
-from spin_att_nodes.nodes.topics import END_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
+from spin_att_nodes.nodes.topics import END_TYPE, LOG_TIMES_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
 from spin_att_nodes.pipeline.process import RAW_TOPIC
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
 from spin_att_nodes.pipeline.stage import Stage
@@ -312,6 +312,26 @@ def run_in_process(
 # one OS process per node
 
 
+SHARED_IMPORTS = ("numba",)
+"""Modules imported before the node processes are forked, besides the node and stage modules:
+several stages import them on first use (numba: tracker, attitude, mag_hci, the smoother; 0.25
+CPU s each), which the forked nodes then share."""
+
+
+def _preload(plan: GraphPlan) -> None:
+    """Import once, before forking, what the node processes would each import again: every node's
+    module, :data:`SHARED_IMPORTS` and the message classes of the graph's topics."""
+    for name in (SOURCE, SINK, *plan.node_names):
+        node_main(name)
+    for module in SHARED_IMPORTS:
+        with contextlib.suppress(ImportError):
+            importlib.import_module(module)
+    control = {END_TYPE, LOG_TIMES_TYPE, "std_msgs/msg/String", "rosgraph_msgs/msg/Clock"}
+    for typename in sorted({*plan.bag_topics.values(), *TOPIC_TYPES.values(), *control}):
+        with contextlib.suppress(KeyError, ValueError, ImportError):  # a bag type no node handles
+            ros_type(typename)
+
+
 def node_main(name: str) -> Callable[[], int]:
     """The ``main`` of node ``name``: ``spin_att_nodes.nodes.<name>:main``, what its executable
     (``ros2 run spin_att_nodes <name>``, setup.py's console script) runs."""
@@ -465,6 +485,7 @@ def run_processes(
     generated = _write_generated(plan, log_dir)
     args = plan.ros_args(generated)
     procs = _Processes(log_dir, env)
+    _preload(plan)
     try:
         procs.start(SINK, args)
         for name in plan.node_names:
