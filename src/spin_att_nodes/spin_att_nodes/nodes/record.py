@@ -94,12 +94,13 @@ class RecordNode(GraphNode):
         self.done = threading.Event()
         """Set once the bag is finalized."""
         self._lock = threading.Lock()
-        if self.config.copy_topics:
-            self._check_copy()
+        self._copy_reader = self._open_copy() if self.config.copy_topics else None
         try:
             self._writer: BagWriter | None = BagWriter(self.config.output, compress=self.config.compress)
             self._writer.__enter__()
         except (BagError, OSError) as exc:
+            if self._copy_reader is not None:
+                self._copy_reader.__exit__()
             raise NodeConfigError(f"node {self.get_name()!r}: parameter 'output': {exc}") from None
         self._copy_thread = self._start_copy()
         self._subs: dict[str, Any] = {}
@@ -132,26 +133,31 @@ class RecordNode(GraphNode):
         """record publishes nothing."""
         return []
 
-    def _check_copy(self) -> None:
-        """``copy_from`` must open and hold every ``copy_topics`` topic (NodeConfigError naming them)."""
+    def _open_copy(self) -> BagReader:
+        """``copy_from``, open (the copy reads it): it must open and hold every ``copy_topics``
+        topic (NodeConfigError naming them)."""
         cfg = self.config
+        reader = BagReader(cfg.copy_from, allow_partial=True)
         try:
-            with BagReader(cfg.copy_from) as reader:
-                missing = sorted(set(cfg.copy_topics) - set(reader.topics))
+            reader.__enter__()
         except BagError as exc:
             raise NodeConfigError(f"node {self.get_name()!r}: parameter 'copy_from': {exc}") from None
+        missing = sorted(set(cfg.copy_topics) - set(reader.topics))
         if missing:
+            reader.__exit__()
             raise NodeConfigError(f"node {self.get_name()!r}: parameter 'copy_topics': not in {cfg.copy_from}: {missing}")
+        return reader
 
     def _start_copy(self) -> threading.Thread | None:
         """Copy ``copy_topics`` on a worker thread (None when there are none)."""
-        if not self.config.copy_topics:
+        if self._copy_reader is None:
             return None
-        thread = threading.Thread(target=self._copy, name=f"{self.get_name()}-copy", daemon=True)
+        thread = threading.Thread(target=self._copy, args=(self._copy_reader,), name=f"{self.get_name()}-copy",
+                                  daemon=True)
         thread.start()
         return thread
 
-    def _copy(self) -> None:
+    def _copy(self, source: BagReader) -> None:
         """Write ``copy_topics`` from ``copy_from``: the same bytes at the same log times.
 
         A message that cannot be read ends the copy with one error line; the output's counts then
@@ -159,15 +165,16 @@ class RecordNode(GraphNode):
         """
         cfg = self.config
         try:
-            with BagReader(cfg.copy_from, allow_partial=True) as reader:
-                for topic, typename, t_ns, data in reader.raw_messages(list(cfg.copy_topics)):
-                    with self._lock:
-                        if self._writer is None:
-                            return
-                        self._writer.write_raw(topic, typename, data, t_ns)
+            for topic, typename, t_ns, data in source.raw_messages(list(cfg.copy_topics)):
+                with self._lock:
+                    if self._writer is None:
+                        return
+                    self._writer.write_raw(topic, typename, data, t_ns)
         except Exception as exc:  # reported; the counts say what is missing
             self.get_logger().error(f"copying {list(cfg.copy_topics)} from {cfg.copy_from} stopped: "
                                     f"{type(exc).__name__}: {exc}")
+        finally:
+            source.__exit__()
 
     def close(self) -> None:
         """Finalize the bag (idempotent); called on end of stream, SIGINT and exceptions.

@@ -104,34 +104,39 @@ class ReplayNode(GraphNode):
         """Set when the replay ended (successfully or not, see ``failed``)."""
         self.failed = ""
         self.counts: dict[str, int] = {}
-        try:
-            with BagReader(self.config.bag) as reader:
-                bag_topics = reader.topics
-                self._start_ns = reader.start_ns
+        self._reader = BagReader(self.config.bag, allow_partial=self.config.allow_partial)
+        try:  # opened once (a bag's metadata costs 0.1-0.3 s to parse): the worker reads it
+            self._reader.__enter__()
         except BagError as exc:
             raise NodeConfigError(f"node {self.get_name()!r}: parameter 'bag': {exc}") from None
-        wanted = self.config.topics or tuple(bag_topics)
-        unknown = sorted(set(wanted) - set(bag_topics))
-        if unknown:
-            raise NodeConfigError(f"node {self.get_name()!r}: parameter 'topics': not in the bag: {unknown}")
-        self._pubs = {t: self.create_publisher(ros_type(bag_topics[t][0]), t, qos_for(t)) for t in wanted}
-        self._clock_pub = self.create_publisher(ros_type(CLOCK_TYPE), "/clock", 10)
-        self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
-        names = (topics_topic(node_name), log_times_topic(node_name))
-        self._topics_pub = self.create_publisher(ros_type(STRING_TYPE), names[0], qos_for(names[0]))
-        self._times_pub = self.create_publisher(ros_type(LOG_TIMES_TYPE), names[1], qos_for(names[1]))
-        waited = self.config.wait_for_subscribers
-        self._waitable = {**self._pubs, "/clock": self._clock_pub, names[1]: self._times_pub}
-        # an entry "topic=N" asks N subscriptions for that topic (else min_subscribers)
-        self._need = {t: int(n) for t, _, n in (w.partition("=") for w in waited) if n}
-        plain = [w.partition("=")[0] for w in waited]
-        self._waited = list(dict.fromkeys([*self._pubs, *plain] if "*" in plain else plain))
-        self._waited = [t for t in self._waited if t != "*"]
-        missing = sorted(set(self._waited) - set(self._waitable))
-        if missing:
-            raise NodeConfigError(
-                f"node {self.get_name()!r}: parameter 'wait_for_subscribers': not replayed: {missing}"
-            )
+        try:
+            bag_topics = self._reader.topics
+            self._start_ns = self._reader.start_ns
+            wanted = self.config.topics or tuple(bag_topics)
+            unknown = sorted(set(wanted) - set(bag_topics))
+            if unknown:
+                raise NodeConfigError(f"node {self.get_name()!r}: parameter 'topics': not in the bag: {unknown}")
+            self._pubs = {t: self.create_publisher(ros_type(bag_topics[t][0]), t, qos_for(t)) for t in wanted}
+            self._clock_pub = self.create_publisher(ros_type(CLOCK_TYPE), "/clock", 10)
+            self._end_pub = self.create_publisher(ros_type(END_TYPE), end_topic(node_name), qos_for(end_topic(node_name)))
+            names = (topics_topic(node_name), log_times_topic(node_name))
+            self._topics_pub = self.create_publisher(ros_type(STRING_TYPE), names[0], qos_for(names[0]))
+            self._times_pub = self.create_publisher(ros_type(LOG_TIMES_TYPE), names[1], qos_for(names[1]))
+            waited = self.config.wait_for_subscribers
+            self._waitable = {**self._pubs, "/clock": self._clock_pub, names[1]: self._times_pub}
+            # an entry "topic=N" asks N subscriptions for that topic (else min_subscribers)
+            self._need = {t: int(n) for t, _, n in (w.partition("=") for w in waited) if n}
+            plain = [w.partition("=")[0] for w in waited]
+            self._waited = list(dict.fromkeys([*self._pubs, *plain] if "*" in plain else plain))
+            self._waited = [t for t in self._waited if t != "*"]
+            missing = sorted(set(self._waited) - set(self._waitable))
+            if missing:
+                raise NodeConfigError(
+                    f"node {self.get_name()!r}: parameter 'wait_for_subscribers': not replayed: {missing}"
+                )
+        except NodeConfigError:
+            self._reader.__exit__()
+            raise
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"{node_name}-worker", daemon=True)
         self._thread.start()
@@ -174,6 +179,7 @@ class ReplayNode(GraphNode):
             self.failed = f"{type(exc).__name__}: {exc}"
             self.get_logger().error(f"replay failed: {self.failed}")
         finally:
+            self._reader.__exit__()  # also when the subscribers never came
             self.done.set()
 
     def _publish(self, pub: Any, data: bytes) -> bool:
@@ -203,15 +209,14 @@ class ReplayNode(GraphNode):
         self._unacked_bytes = 0
         batch: list[tuple[str, int, bytes]] = []
         size = 0
-        with BagReader(cfg.bag, allow_partial=cfg.allow_partial) as reader:
-            for topic, _typename, t_ns, data in reader.raw_messages(list(self._pubs), start_ns, stop_ns):
-                batch.append((topic, t_ns, data))
-                size += len(data)
-                if len(batch) >= LOG_TIMES_BATCH or size >= LOG_TIMES_BATCH_BYTES:
-                    if not self._publish_batch(batch, start_ns):
-                        return
-                    batch, size = [], 0
-            self._publish_batch(batch, start_ns)
+        for topic, _typename, t_ns, data in self._reader.raw_messages(list(self._pubs), start_ns, stop_ns):
+            batch.append((topic, t_ns, data))
+            size += len(data)
+            if len(batch) >= LOG_TIMES_BATCH or size >= LOG_TIMES_BATCH_BYTES:
+                if not self._publish_batch(batch, start_ns):
+                    return
+                batch, size = [], 0
+        self._publish_batch(batch, start_ns)
 
     def _publish_batch(self, batch: list[tuple[str, int, bytes]], start_ns: int) -> bool:
         """Announce the batch's topics and log times, then publish its messages; False once stopped."""
