@@ -1,6 +1,7 @@
 """The graph's progress monitor (nodes/graph.py ``_Monitor``): the least flight time reached by the
-stages under way, from the raw stamps of their main outputs and their end markers; a stage that
-publishes only at the end does not hold the bar at the start, and the bar never goes back."""
+stages under way, from the raw stamps of the first stage's main output and the later stages' batch
+topics, and from their end markers; a stage that publishes only at the end does not hold the bar
+at the start, the bar never goes back, and a later stage's streams are not followed."""
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -29,8 +30,8 @@ class _Node:
         self.raw[topic] = raw
 
 
-def _stage(name: str, topic: str) -> SimpleNamespace:
-    return SimpleNamespace(name=name, output_topics={topic: QUAT})
+def _stage(name: str, *topics: str) -> SimpleNamespace:
+    return SimpleNamespace(name=name, output_topics=dict.fromkeys(topics, QUAT))
 
 
 def _stamped(t_ns: int) -> bytes:
@@ -48,25 +49,38 @@ def _monitor(stages: list[SimpleNamespace]) -> tuple[_Node, list[int]]:
 
 
 def test_progress_is_the_least_stamp_of_the_stages_under_way() -> None:
-    stages = [_stage("attitude", "/attitude/quaternion"), _stage("attitude_smoother", "/attitude/smoothed/quaternion")]
+    stages = [_stage("attitude", "/attitude/quaternion"), _stage("attitude_smoother", "/attitude/smoothed/batch")]
     node, seen = _monitor(stages)
-    assert node.raw["/attitude/quaternion"] and node.raw["/attitude/smoothed/quaternion"]
+    assert node.raw["/attitude/quaternion"] and node.raw["/attitude/smoothed/batch"]
     node.callbacks["/attitude/quaternion"](_stamped(START_NS + 20 * 10**9))
     node.callbacks["/attitude/quaternion"](_stamped(START_NS + 10 * 10**9))  # late: never backwards
     assert seen == [START_NS + 20 * 10**9] * 2  # the smoother, silent so far, does not hold it at 0
     node.callbacks["/attitude/end"](SimpleNamespace(node="attitude"))
     assert seen[-1] == END_NS
-    node.callbacks["/attitude/smoothed/quaternion"](_stamped(START_NS + 5 * 10**9))  # the smoother's stream
+    node.callbacks["/attitude/smoothed/batch"](_stamped(START_NS + 5 * 10**9))  # the smoother's batches
     assert seen[-1] == END_NS  # behind what was shown: the bar stays
 
 
 def test_a_later_stage_holds_the_bar_once_it_publishes() -> None:
-    stages = [_stage("tracker", "/gnss/tracks"), _stage("attitude", "/attitude/quaternion")]
+    stages = [_stage("tracker", "/gnss/tracks"), _stage("attitude", "/attitude/quaternion", "/attitude/batch")]
     node, seen = _monitor(stages)
-    node.callbacks["/attitude/quaternion"](_stamped(START_NS + 3 * 10**9))
+    node.callbacks["/attitude/batch"](_stamped(START_NS + 3 * 10**9))
     node.callbacks["/gnss/tracks"](_stamped(START_NS + 9 * 10**9))
     assert seen == [START_NS + 3 * 10**9] * 2  # the least of the two
     node.callbacks["/replay/end"](SimpleNamespace(node="replay"))  # replay's marker moves no stage
     assert seen[-1] == START_NS + 3 * 10**9
     node.callbacks["/attitude/end"](SimpleNamespace(node="attitude"))
     assert seen[-1] == START_NS + 9 * 10**9
+
+
+def test_the_first_stage_and_the_batch_topics_are_followed_not_the_later_streams() -> None:
+    stages = [_stage("tracker", "/gnss/tracks"), _stage("frames", "/tf", "/tf_static"),
+              _stage("attitude", "/attitude/quaternion", "/attitude/batch")]
+    node, seen = _monitor(stages)
+    assert set(node.raw) - {"/replay/end", "/tracker/end", "/frames/end", "/attitude/end"} == {
+        "/gnss/tracks", "/attitude/batch"}
+    node.callbacks["/gnss/tracks"](_stamped(START_NS + 4 * 10**9))
+    assert seen == [START_NS + 4 * 10**9]  # frames, followed by its end marker only, holds nothing
+    node.callbacks["/tracker/end"](SimpleNamespace(node="tracker"))
+    node.callbacks["/attitude/end"](SimpleNamespace(node="attitude"))
+    assert seen[-1] == END_NS

@@ -207,10 +207,14 @@ def private_domain_id() -> tuple[int, IO[bytes] | None]:
 class _Monitor:
     """A node that counts subscriptions in the graph and follows the run for the progress bar.
 
-    Progress = the least flight time reached by the stages under way: the latest stamp on each
-    stage's main output (its ``*/batch`` topic if it has one), the bag end once its end marker is
-    out. A stage counts from its first output on, so one that publishes only at the end (the
-    flight-long smoother with ``lag_s`` 0) does not hold the bar at the start for the whole run;
+    Progress = the least flight time reached by the stages under way: the latest stamp on the
+    first stage's main output and on each later stage's ``*/batch`` topic, the bag end once a
+    stage's end marker is out. A later stage without a batch topic counts by its end marker
+    only: following every stream (``/tf``, ``/gnss/diff_phase``, the smoothed attitude: 9000 of
+    the 12 900 messages on the 60 s flight) cost this process their takes and each of those
+    stages a second reader, for a bar that the first stage and the batches already hold back.
+    A stage counts from its first output on, so one that publishes only at the end does not
+    hold the bar at the start for the whole run;
     the bar never goes back (a batch stage's first output, stamped at its window middle, comes
     after the tracker is well past it).
     The outputs come raw, their stamps read from the CDR bytes (no message object per message).
@@ -225,10 +229,10 @@ class _Monitor:
         self._shown_ns = plan.start_ns
         for name in [SOURCE, *plan.node_names]:
             node.create_subscription(ros_type(END_TYPE), end_topic(name), self._on_end, qos_for(end_topic(name)))
-        for name, stage in zip(plan.node_names, plan.stages, strict=True):
-            outputs = sorted(stage.output_topics, key=lambda t: (not t.endswith("/batch"), t))
-            if outputs:
-                topic = outputs[0]
+        for index, (name, stage) in enumerate(zip(plan.node_names, plan.stages, strict=True)):
+            batches = sorted(t for t in stage.output_topics if t.endswith("/batch"))
+            followed = batches[:1] or (sorted(stage.output_topics)[:1] if index == 0 else [])
+            for topic in followed:
                 typename = stage.output_topics[topic]
                 node.create_subscription(ros_type(typename), topic, self._on_output(name, typename),
                                          qos_for(topic), raw=True)
