@@ -32,6 +32,7 @@ profile (50 ms heartbeats, :func:`spin_att_nodes.nodes.qos.graph_dds_env`) unles
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import os
 import signal
@@ -490,6 +491,7 @@ def run_processes(
     args = plan.ros_args(generated)
     procs = _Processes(log_dir, env)
     _preload(plan)
+    gc.freeze()  # what is loaded now stays shared: no collection in a node touches (and copies) it
     try:
         procs.start(SINK, args)
         for name in plan.node_names:
