@@ -414,6 +414,34 @@ def solve_batch(
     return _finish(prob, minima, restarts, threshold, dof, stop_reason)
 
 
+WARM_UP_ARCS = 12
+"""Arcs of :func:`warm_up`'s synthetic batch (the default ``min_arcs``)."""
+
+
+def warm_up(settings: EstimatorSettings) -> None:
+    """Load what :func:`solve_batch` compiles or imports on first use, without solving anything
+    that matters: numba, the compiled kernels it runs (loaded from numba's disk cache, compiled
+    there on a first run), scipy.special (:func:`chi2_quantile`).
+
+    It solves a small synthetic batch (:data:`WARM_UP_ARCS` arcs of noise, a fixed seed, a few
+    starts and iterations) with ``settings``' models, and a two-ambiguity LAMBDA problem, and
+    discards both: the kernels see the argument types of a real batch, so a real batch after it
+    finds them loaded (``tests/attitude/test_warm_up.py``). A caller that waits for its data
+    anyway runs it ahead of the first batch (:class:`spin_att_nodes.pipeline.attitude.AttitudeStage`,
+    in a thread); the results of later batches do not depend on whether it ran.
+    """
+    rng = np.random.default_rng(0)
+    n = WARM_UP_ARCS
+    los = rng.normal(size=(n, 3))
+    data = BatchData(
+        t_rel_s=np.linspace(-2.5, 2.5, n), z_m=rng.normal(0.0, 0.05, n), sigma_m=np.full(n, 0.003),
+        los_eci=los / np.linalg.norm(los, axis=1, keepdims=True), baseline_body_m=np.tile([0.5, 0.0, 0.0], (n, 1)),
+        arc_index=np.arange(n, dtype=np.int64), wavelength_m=0.19, prn=np.arange(n, dtype=np.int64) % 4 + 1,
+    )
+    solve_batch(data, replace(settings, screen_starts=16, chunk=2, max_restarts=2, max_iterations=3), rng)
+    lambda_.solve(np.array([0.3, -1.2]), np.array([[0.5, 0.1], [0.1, 0.2]]))
+
+
 def _consider_shifts(prob: _Problem, prop: dynamics.Propagation, q0: Array, w0: Array, fix: models.ArcIntegerFix,
                      h_jac: Array, n_mat: Array) -> list[Array]:
     """Estimate shifts ``dx_p`` of the consider terms (:mod:`.consider`): the inertia tensor's

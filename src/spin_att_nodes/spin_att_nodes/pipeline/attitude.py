@@ -45,6 +45,7 @@ the reason, and the stage goes on. Only converged batches produce the 20 Hz hist
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,7 +53,7 @@ import numpy as np
 
 from spin_att_nodes.attitude import dynamics, models
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch
+from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch, warm_up
 from spin_att_nodes.gnss.antex import AntexError, SingleDiffPhaseCentre, read_entry
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
@@ -253,6 +254,33 @@ def _usable(msg: Any) -> bool:
     )
 
 
+class _WarmUp:
+    """:func:`.batch.warm_up` in a thread, started with the stream's first arc: it loads the
+    batch's compiled kernels and libraries (numba, scipy.special) while the first window
+    fills, and :meth:`wait`, before the first batch, joins it. Started on the first message,
+    not at construction: ``spin-att process`` forks its worker process after the stages are
+    built, and a fork must not meet a thread in the middle of an import. The batches' results
+    do not depend on it; a warm-up that failed raises at :meth:`wait` (the first batch would
+    meet the same fault)."""
+
+    def __init__(self, settings: EstimatorSettings) -> None:
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(settings,), name="attitude-warm-up", daemon=True)
+        self._thread.start()
+
+    def _run(self, settings: EstimatorSettings) -> None:
+        try:
+            warm_up(settings)
+        except BaseException as exc:  # handed to the first batch, which raises it
+            self.error = exc
+
+    def wait(self) -> None:
+        """Join the thread; raise what the warm-up raised."""
+        self._thread.join()
+        if self.error is not None:
+            raise RuntimeError(f"attitude: loading the batch's compiled kernels failed: {self.error}") from self.error
+
+
 class AttitudeStage:
     """Stage ``attitude`` (see the module docstring)."""
 
@@ -273,12 +301,14 @@ class AttitudeStage:
         self._next_batch = 0
         self._previous: tuple[float, BatchSolution] | None = None
         self._stream = BatchStream(self.config.batch_period_s)
+        self._warm_up: _WarmUp | None = None
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer one arc; solve every batch whose window has closed."""
         t_stamp = ns_to_gps_s(stamp_ns(msg))
         if self._t_first is None:
             self._t_first = t_stamp
+            self._warm_up = _WarmUp(self._settings)
         if _usable(msg):
             t_rel = np.asarray(msg.t_rel_s, dtype=float)
             t_w, z_w, sigma_w = ARC_REDUCTIONS[self.config.arc_reduction](
@@ -319,6 +349,9 @@ class AttitudeStage:
 
     def _solve(self, k: int) -> list[Output]:
         cfg = self.config
+        if self._warm_up is not None:
+            self._warm_up.wait()
+            self._warm_up = None
         start = self._window_start(k)
         end = start + cfg.batch_length_s
         t0 = start + cfg.epoch_offset
