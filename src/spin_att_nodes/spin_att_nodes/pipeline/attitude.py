@@ -249,8 +249,8 @@ def _usable(msg: Any) -> bool:
         not msg.status_reason
         and z.size > 0
         and z.size == s.size == len(msg.t_rel_s)
-        and bool(np.all(np.isfinite(z)) and np.all(s > 0.0) and np.all(np.isfinite(s)))
-        and bool(np.all(np.isfinite(msg.los_eci)))
+        and bool(np.isfinite(z).all() and (s > 0.0).all() and np.isfinite(s).all())
+        and bool(np.isfinite(np.asarray(msg.los_eci, dtype=float)).all())
     )
 
 
@@ -373,15 +373,16 @@ class AttitudeStage:
         window_ns = (gps_s_to_ns(start), gps_s_to_ns(end))
         if reason:
             return [self._batch_msg(t0, epoch, None, arcs, len(prns), reason), *self._stream.batch(*window_ns, None)]
+        sizes = [a.z_m.size for a in arcs]  # each arc's rows: its samples share its line of sight and baseline
         data = BatchData(
-            t_rel_s=np.concatenate([a.t_gps_s - t0 for a in arcs]),
+            t_rel_s=np.concatenate([a.t_gps_s for a in arcs]) - t0,
             z_m=np.concatenate([a.z_m for a in arcs]),
             sigma_m=np.hypot(np.concatenate([a.sigma_m for a in arcs]), cfg.phase_model_sigma_m),
-            los_eci=np.concatenate([np.tile(a.los_eci, (a.z_m.size, 1)) for a in arcs]),
-            baseline_body_m=np.concatenate([np.tile(a.baseline_body_m, (a.z_m.size, 1)) for a in arcs]),
-            arc_index=np.concatenate([np.full(a.z_m.size, i, dtype=np.int64) for i, a in enumerate(arcs)]),
+            los_eci=np.repeat(np.array([a.los_eci for a in arcs], dtype=np.float64), sizes, axis=0),
+            baseline_body_m=np.repeat(np.array([a.baseline_body_m for a in arcs], dtype=np.float64), sizes, axis=0),
+            arc_index=np.repeat(np.arange(len(arcs), dtype=np.int64), sizes),
             wavelength_m=arcs[0].wavelength_m,
-            prn=np.concatenate([np.full(a.z_m.size, a.prn, dtype=np.int64) for a in arcs]),
+            prn=np.repeat(np.array([a.prn for a in arcs], dtype=np.int64), sizes),
         )
         extra: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
         if cfg.seed_from_previous and self._previous is not None:
