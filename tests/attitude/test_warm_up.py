@@ -4,6 +4,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -93,3 +94,13 @@ def test_a_failed_warm_up_raises_at_the_first_batch(diff_phase: list[Any], monke
     monkeypatch.setattr(stage_module, "warm_up", fails)
     with pytest.raises(RuntimeError, match="attitude: loading the batch's compiled kernels failed: numba cache unreadable"):
         _feed(AttitudeStage(), diff_phase)
+
+
+def test_a_stream_without_a_batch_joins_the_warm_up_at_finish(diff_phase: list[Any], monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(stage_module, "warm_up", lambda settings: time.sleep(1.0))
+    stage = AttitudeStage()
+    assert stage.on_message("/gnss/diff_phase", diff_phase[0], 0) == []
+    threads = [t for t in threading.enumerate() if t.name == "attitude-warm-up"]
+    assert len(threads) == 1 and threads[0].is_alive()
+    stage.finish()  # the stream ended inside its first window: no batch, and the thread is joined
+    assert not threads[0].is_alive()

@@ -261,7 +261,7 @@ class _WarmUp:
     not at construction: ``spin-att process`` forks its worker process after the stages are
     built, and a fork must not meet a thread in the middle of an import. The batches' results
     do not depend on it; a warm-up that failed raises at :meth:`wait` (the first batch would
-    meet the same fault)."""
+    meet the same fault). A stream that ends before its first batch joins it at ``finish()``."""
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.error: BaseException | None = None
@@ -274,9 +274,14 @@ class _WarmUp:
         except BaseException as exc:  # handed to the first batch, which raises it
             self.error = exc
 
+    def join(self) -> None:
+        """Join the thread (at the end of a stream, whether or not a batch needed it: the thread
+        does not outlive the stream)."""
+        self._thread.join()
+
     def wait(self) -> None:
         """Join the thread; raise what the warm-up raised."""
-        self._thread.join()
+        self.join()
         if self.error is not None:
             raise RuntimeError(f"attitude: loading the batch's compiled kernels failed: {self.error}") from self.error
 
@@ -342,6 +347,9 @@ class AttitudeStage:
         last = max([a.t_span_gps_s[1] for a in self._arcs] + self._dropped, default=-math.inf)
         while self._window_start(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
             out.extend(self._solve(self._next_batch))
+        if self._warm_up is not None:  # no batch was solved
+            self._warm_up.join()
+            self._warm_up = None
         return out + self._stream.finish()
 
     def _window_start(self, k: int) -> float:
