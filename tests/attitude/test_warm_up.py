@@ -104,3 +104,19 @@ def test_a_stream_without_a_batch_joins_the_warm_up_at_finish(diff_phase: list[A
     assert len(threads) == 1 and threads[0].is_alive()
     stage.finish()  # the stream ended inside its first window: no batch, and the thread is joined
     assert not threads[0].is_alive()
+
+
+def test_start_begins_the_warm_up_ahead_of_the_stream_once(diff_phase: list[Any], monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[str] = []
+    monkeypatch.setattr(stage_module, "warm_up", lambda settings: calls.append(threading.current_thread().name))
+    stage = AttitudeStage()
+    stage.start()
+    stage.start()
+    outs = _feed(stage, diff_phase)  # the first arc does not start a second one
+    assert calls == ["attitude-warm-up"]
+    assert sum(o.topic == "/attitude/batch" for o in outs) == 2
+    idle = AttitudeStage()
+    monkeypatch.setattr(stage_module, "warm_up", lambda settings: time.sleep(1.0))
+    idle.start()
+    thread = next(t for t in threading.enumerate() if t.name == "attitude-warm-up")
+    assert idle.finish() == [] and not thread.is_alive()  # no message at all: joined at finish

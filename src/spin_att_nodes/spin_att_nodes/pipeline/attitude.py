@@ -255,13 +255,14 @@ def _usable(msg: Any) -> bool:
 
 
 class _WarmUp:
-    """:func:`.batch.warm_up` in a thread, started with the stream's first arc: it loads the
-    batch's compiled kernels and libraries (numba, scipy.special) while the first window
-    fills, and :meth:`wait`, before the first batch, joins it. Started on the first message,
-    not at construction: ``spin-att process`` forks its worker process after the stages are
-    built, and a fork must not meet a thread in the middle of an import. The batches' results
-    do not depend on it; a warm-up that failed raises at :meth:`wait` (the first batch would
-    meet the same fault). A stream that ends before its first batch joins it at ``finish()``."""
+    """:func:`.batch.warm_up` in a thread: it loads the batch's compiled kernels and libraries
+    (numba, scipy.special) while the stage waits for its first window to fill, and
+    :meth:`wait`, before the first batch, joins it. :meth:`AttitudeStage.start` starts it
+    (``spin-att process`` calls that once its worker processes are forked: a fork must not meet
+    a thread in the middle of an import), or else the stream's first arc does. The batches'
+    results do not depend on it; a warm-up that failed raises at :meth:`wait` (the first batch
+    would meet the same fault). A stream that ends before its first batch joins it at
+    ``finish()``."""
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.error: BaseException | None = None
@@ -307,13 +308,21 @@ class AttitudeStage:
         self._previous: tuple[float, BatchSolution] | None = None
         self._stream = BatchStream(self.config.batch_period_s)
         self._warm_up: _WarmUp | None = None
+        self._warm_up_started = False
+
+    def start(self) -> None:
+        """Start loading the batch's compiled kernels in a thread (:class:`_WarmUp`), ahead of
+        the stream; once only (the stream's first arc starts it where nobody called this)."""
+        if not self._warm_up_started:
+            self._warm_up_started = True
+            self._warm_up = _WarmUp(self._settings)
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer one arc; solve every batch whose window has closed."""
         t_stamp = ns_to_gps_s(stamp_ns(msg))
         if self._t_first is None:
             self._t_first = t_stamp
-            self._warm_up = _WarmUp(self._settings)
+            self.start()
         if _usable(msg):
             t_rel = np.asarray(msg.t_rel_s, dtype=float)
             t_w, z_w, sigma_w = ARC_REDUCTIONS[self.config.arc_reduction](
@@ -347,7 +356,7 @@ class AttitudeStage:
         last = max([a.t_span_gps_s[1] for a in self._arcs] + self._dropped, default=-math.inf)
         while self._window_start(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
             out.extend(self._solve(self._next_batch))
-        if self._warm_up is not None:  # no batch was solved
+        if self._warm_up is not None:  # started, and no batch waited for it
             self._warm_up.join()
             self._warm_up = None
         return out + self._stream.finish()
