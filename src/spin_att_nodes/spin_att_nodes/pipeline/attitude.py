@@ -41,6 +41,11 @@ is part of ``phase_model_sigma_m``.
 Arcs with a ``status_reason``, a non-finite value or a non-positive sigma are dropped. A batch
 with fewer than ``min_satellites`` PRNs or ``min_arcs`` arcs is published not converged with
 the reason, and the stage goes on. Only converged batches produce the 20 Hz histories.
+
+Start-up: the batch's compiled kernels (numba's import and disk cache, ~0.7 CPU s once per
+process) load in a thread (:func:`.batch.warm_up`) started by :meth:`AttitudeStage.start` or
+else by the first arc, while the first window fills; the first batch waits for what is left
+of it. The outputs do not depend on it.
 """
 from __future__ import annotations
 
