@@ -92,8 +92,15 @@ def test_a_failed_warm_up_raises_at_the_first_batch(diff_phase: list[Any], monke
         raise OSError("numba cache unreadable")
 
     monkeypatch.setattr(stage_module, "warm_up", fails)
-    with pytest.raises(RuntimeError, match="attitude: loading the batch's compiled kernels failed: numba cache unreadable"):
-        _feed(AttitudeStage(), diff_phase)
+    stage, outs, raised = AttitudeStage(), [], []
+    for m in diff_phase:  # as a node does: it logs the error and takes the next message
+        try:
+            outs += stage.on_message("/gnss/diff_phase", m, m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+        except RuntimeError as exc:
+            raised.append(str(exc))
+    outs += stage.finish()
+    assert raised == ["attitude: loading the batch's compiled kernels failed: numba cache unreadable"]
+    assert sum(o.topic == "/attitude/batch" for o in outs) == 2  # raised once; both batches solved after it
 
 
 def test_a_stream_without_a_batch_joins_the_warm_up_at_finish(diff_phase: list[Any], monkeypatch: pytest.MonkeyPatch) -> None:

@@ -265,8 +265,8 @@ class _WarmUp:
     :meth:`wait`, before the first batch, joins it. :meth:`AttitudeStage.start` starts it
     (``spin-att process`` calls that once its worker processes are forked: a fork must not meet
     a thread in the middle of an import), or else the stream's first arc does. The batches'
-    results do not depend on it; a warm-up that failed raises at :meth:`wait` (the first batch
-    would meet the same fault). A stream that ends before its first batch joins it at
+    results do not depend on it; a warm-up that failed raises at :meth:`wait`, once (the first
+    batch would meet the same fault; the stage goes on with the next). A stream that ends before its first batch joins it at
     ``finish()``."""
 
     def __init__(self, settings: EstimatorSettings) -> None:
@@ -371,9 +371,9 @@ class AttitudeStage:
 
     def _solve(self, k: int) -> list[Output]:
         cfg = self.config
-        if self._warm_up is not None:
-            self._warm_up.wait()
-            self._warm_up = None
+        if self._warm_up is not None:  # once: after a failed warm-up the next batch loads the kernels itself
+            warm, self._warm_up = self._warm_up, None
+            warm.wait()
         start = self._window_start(k)
         end = start + cfg.batch_length_s
         t0 = start + cfg.epoch_offset
