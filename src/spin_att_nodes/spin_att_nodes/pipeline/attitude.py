@@ -266,8 +266,8 @@ class _WarmUp:
     (``spin-att process`` calls that once its worker processes are forked: a fork must not meet
     a thread in the middle of an import), or else the stream's first arc does. The batches'
     results do not depend on it; a warm-up that failed raises at :meth:`wait`, once (the first
-    batch would meet the same fault; the stage goes on with the next). A stream that ends before its first batch joins it at
-    ``finish()``."""
+    batch would meet the same fault; the stage goes on with the next). A stream that ends
+    before its first batch joins it at ``finish()``."""
 
     def __init__(self, settings: EstimatorSettings) -> None:
         self.error: BaseException | None = None
