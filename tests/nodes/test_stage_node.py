@@ -166,3 +166,21 @@ def test_bad_config_refuses_to_start(ros_graph: Any, overrides: dict[str, Any], 
     with pytest.raises(NodeConfigError, match=pattern):
         StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context, parameter_overrides=_params(**overrides))
 
+
+
+class WarmStage(ScaleStage):
+    """A ScaleStage with the optional ``start()`` warm-up hook."""
+
+    def __init__(self, config: ScaleConfig) -> None:
+        super().__init__(config)
+        self.started = 0
+
+    def start(self) -> None:
+        self.started += 1
+
+
+def test_a_stage_s_optional_start_is_called_once_at_construction(ros_graph: Any) -> None:
+    node = ros_graph.add(StageNode(WarmStage, ScaleConfig, "warm", context=ros_graph.context))
+    assert isinstance(node.stage, WarmStage) and node.stage.started == 1 and node.stage.seen == 0
+    plain = ros_graph.add(StageNode(ScaleStage, ScaleConfig, "plain", context=ros_graph.context))
+    assert not hasattr(plain.stage, "start")  # a stage without the hook is built as before

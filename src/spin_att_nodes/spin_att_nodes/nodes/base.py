@@ -14,7 +14,9 @@ A node module written on top of it is a few lines::
 ``run_stage_node(stage_cls, config_cls, node_name, args=None) -> int`` initialises rclpy with
 ``args`` (default ``sys.argv``, so ``--ros-args -p name:=value`` and ``--params-file`` work),
 builds a :class:`StageNode`, spins it until its end of stream (or Ctrl-C) and returns the exit
-status (0 done, 2 bad parameters). ``stage_cls(config)`` must build the stage.
+status (0 done, 2 bad parameters). ``stage_cls(config)`` must build the stage; a stage's optional
+``start()`` (its warm-up, e.g. loading compiled kernels on a thread) is called right after, so
+that it overlaps the node's DDS discovery and the wait for its first input.
 
 Parameters of a StageNode:
 
