@@ -28,6 +28,7 @@ class EndTracker:
         self.topics = None if topics is None else set(topics)
         self.received: dict[str, int] = {}
         self.announced: dict[str, dict[str, int]] = {}
+        self._markers_in = False
 
     def count(self, topic: str) -> None:
         """One message arrived on ``topic``."""
@@ -36,6 +37,7 @@ class EndTracker:
     def marker(self, msg: Any) -> None:
         """An EndOfStream marker (typestore or rclpy message) arrived."""
         self.announced[str(msg.node)] = {str(t): int(c) for t, c in zip(msg.topics, msg.counts, strict=False)}
+        self._markers_in = bool(self.upstream) and all(name in self.announced for name in self.upstream)
 
     def expected(self) -> dict[str, int]:
         """topic -> messages announced by the markers so far (summed over producers)."""
@@ -51,8 +53,9 @@ class EndTracker:
         return {t: n - self.received.get(t, 0) for t, n in self.expected().items() if self.received.get(t, 0) < n}
 
     def markers_in(self) -> bool:
-        """Every upstream marker arrived (never true when there is no upstream)."""
-        return bool(self.upstream) and all(name in self.announced for name in self.upstream)
+        """Every upstream marker arrived (never true when there is no upstream); kept by :meth:`marker`,
+        since :meth:`complete` asks it for every message."""
+        return self._markers_in
 
     def complete(self) -> bool:
         """Every marker arrived and every announced message was received."""
