@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.constants import CA_CODE_LENGTH, CA_CODE_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code
+from spin_att_nodes.gnss.workers import thread_map
 
 GRID_PER_MS = 2048
 """Acquisition grid: samples per millisecond (2 per chip)."""
@@ -115,11 +116,14 @@ def acquire(
     doppler_halfwidth_hz: NDArray[np.float64],
     n_ms: int,
     doppler_step_hz: float = 250.0,
+    threads: int = 1,
 ) -> list[AcquisitionResult]:
     """FFT acquisition of each PRN over ``center +- halfwidth`` (rounded out to the bin grid).
 
     ``doppler_step_hz`` must divide 1000. The Doppler bins are the multiples of the step; every
-    PRN shares the wiped spectra. Returns one result per PRN, in order.
+    PRN shares the wiped spectra. The PRNs are searched on ``threads`` threads
+    (:func:`workers.thread_map`: each search is the one-thread one, bit for bit). Returns one
+    result per PRN, in order.
 
     Raises:
         ValueError: the step does not divide 1 kHz, or the burst is shorter than ``n_ms``.
@@ -133,8 +137,9 @@ def acquire(
 
     grid = grid_samples(z, sample_rate_hz, n_ms)
     spectra = _wiped_spectra(grid, float(doppler_step_hz), n_sub)
-    results = []
-    for prn, fc, hw in zip(prns, np.asarray(doppler_center_hz, float), np.asarray(doppler_halfwidth_hz, float), strict=True):
+
+    def search(item: tuple[int, float, float]) -> AcquisitionResult:
+        prn, fc, hw = item
         lo = int(np.floor((fc - hw) / doppler_step_hz))
         hi = int(np.ceil((fc + hw) / doppler_step_hz))
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
@@ -153,17 +158,18 @@ def acquire(
         lag_chips = (c + d_c) * (CA_CODE_LENGTH / GRID_PER_MS)
         # correlation peak at lag l: the received code at t = 0 is at chip -l (mod 1023)
         code_phase = float((-lag_chips) % CA_CODE_LENGTH)
-        results.append(
-            AcquisitionResult(
-                prn=int(prn),
-                doppler_hz=float((bins[b] + d_f) * doppler_step_hz),
-                code_phase_chips=code_phase,
-                metric=float(peak / np.mean(inner)),
-                n_blocks=n_ms,
-                n_cells=int(inner.size),
-            )
+        return AcquisitionResult(
+            prn=int(prn),
+            doppler_hz=float((bins[b] + d_f) * doppler_step_hz),
+            code_phase_chips=code_phase,
+            metric=float(peak / np.mean(inner)),
+            n_blocks=n_ms,
+            n_cells=int(inner.size),
         )
-    return results
+
+    items = list(zip(prns, np.asarray(doppler_center_hz, float).tolist(), np.asarray(doppler_halfwidth_hz, float).tolist(),
+                     strict=True))
+    return thread_map(search, items, threads)
 
 
 def detection_threshold(false_alarm_probability: float, n_blocks: int, n_cells: int) -> float:

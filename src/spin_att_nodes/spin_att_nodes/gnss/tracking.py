@@ -34,6 +34,7 @@ flip is found, after which the edges follow every 20 ms.
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import NamedTuple, cast
@@ -44,6 +45,8 @@ from numpy.typing import NDArray
 from spin_att_nodes.constants import CA_CODE_LENGTH, CODE_CARRIER_RATIO, NAV_BIT_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code_table
 from spin_att_nodes.gnss.correlators import (
+    BankGeometry,
+    bank_geometry,
     code_autocorrelation,
     code_rate_chips_s,
     correlator_bank,
@@ -52,6 +55,7 @@ from spin_att_nodes.gnss.correlators import (
 from spin_att_nodes.gnss.discriminator import LmaResult, lma_fit
 from spin_att_nodes.gnss.smoother import Smoothed, rts_smooth
 from spin_att_nodes.gnss.srif import process_noise_information
+from spin_att_nodes.gnss.workers import thread_map
 
 FloatArray = NDArray[np.float64]
 N_STATE = 5
@@ -239,6 +243,17 @@ def _filter_smooth(
     return rts_smooth(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits
 
 
+class _BurstSetup(NamedTuple):
+    """What every track of one burst shares: the bank layout and the lockstep filter's grid."""
+
+    offsets_samples: FloatArray
+    samples_per_interval: int
+    k_max: int
+    """Intervals of the longest track: every part of the burst's tracks is filtered over as many."""
+    geometry0: BankGeometry
+    """The first request's bank geometry, whose sub-block times and replica offsets every track uses."""
+
+
 def track_burst(
     basebands: list[NDArray[np.complex64]],
     noise_vars: list[float],
@@ -246,8 +261,14 @@ def track_burst(
     f_carrier_hz: float,
     requests: list[TrackRequest],
     params: TrackingParams,
+    threads: int = 1,
 ) -> list[TrackResult]:
     """Track every request over one burst (Section II, steps 2-5). ``basebands[a]`` is antenna a's.
+
+    The requests are independent signals: on ``threads`` threads they are tracked in as many
+    contiguous parts (:func:`workers.thread_map`), each part's filters in lockstep over the
+    burst's longest track (``k_max`` intervals, as when all are filtered together) with the first
+    request's bank geometry, so every result is the one-thread one, bit for bit.
 
     Raises:
         ValueError: the burst is shorter than two accumulation intervals.
@@ -261,8 +282,7 @@ def track_burst(
     # the autocorrelation peak (a one-step discriminator linearised across a kink is biased)
     offs = spacing * (np.arange(params.code_offsets, dtype=np.float64) - 0.5 * (params.code_offsets - 1))
     margin = int(np.ceil(offs.max()))
-    codes = ca_code_table()
-    banks, geoms, n_ivs = [], [], []
+    starts = []
     for rq in requests:
         n0 = first_code_epoch_sample(rq.code_phase_chips, rq.doppler_hz, sample_rate_hz)
         if n0 < -offs.min():
@@ -270,15 +290,44 @@ def track_burst(
         k_n = (n_samp - margin - n0) // spi
         if k_n < 2:
             raise ValueError(f"samples: burst of {n_samp} samples is shorter than two accumulation intervals")
+        starts.append((n0, k_n))
+    rq0, (n0_0, k_0) = requests[0], starts[0]
+    setup = _BurstSetup(offs, spi, max(k for _, k in starts), bank_geometry(
+        n0_0, k_0, spi, params.subblocks, offs, sample_rate_hz, rq0.doppler_hz))
+    n_parts = max(1, min(int(threads), len(requests)))
+    bounds = [len(requests) * j // n_parts for j in range(n_parts + 1)]
+    parts = [(requests[a:b], starts[a:b]) for a, b in itertools.pairwise(bounds)]
+
+    def track_part(part: tuple[list[TrackRequest], list[tuple[int, int]]]) -> list[TrackResult]:
+        return _track_lockstep(basebands, noise_vars, sample_rate_hz, f_carrier_hz, part[0], part[1], params, setup)
+
+    return [r for results in thread_map(track_part, parts, n_parts) for r in results]
+
+
+def _track_lockstep(
+    basebands: list[NDArray[np.complex64]],
+    noise_vars: list[float],
+    sample_rate_hz: float,
+    f_carrier_hz: float,
+    requests: list[TrackRequest],
+    starts: list[tuple[int, int]],
+    params: TrackingParams,
+    setup: _BurstSetup,
+) -> list[TrackResult]:
+    """Banks, then discriminator, filter and smoother of ``requests`` in lockstep (:func:`track_burst`);
+    ``starts`` holds each request's first bank sample and interval count."""
+    codes = ca_code_table()
+    spi, k_max, g0 = setup.samples_per_interval, setup.k_max, setup.geometry0
+    banks, geoms, n_ivs = [], [], []
+    for rq, (n0, k_n) in zip(requests, starts, strict=True):
         bank, geom = correlator_bank(
             basebands[rq.antenna], noise_vars[rq.antenna], codes[rq.prn], sample_rate_hz, rq.doppler_hz,
-            rq.code_phase_chips, n0, k_n, spi, params.subblocks, offs,
+            rq.code_phase_chips, n0, k_n, spi, params.subblocks, setup.offsets_samples,
         )
         banks.append(bank)
         geoms.append(geom)
         n_ivs.append(k_n)
-    n_tr, k_max = len(requests), max(n_ivs)
-    g0 = geoms[0]
+    n_tr = len(requests)
     s_all = np.zeros((n_tr, k_max, *banks[0].shape[1:]), dtype=np.complex128)
     present = np.zeros((n_tr, k_max), dtype=bool)
     for i, b in enumerate(banks):

@@ -61,6 +61,7 @@ from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTim
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, eci_to_ecef, enu_rotation
 from spin_att_nodes.gnss.receiver_path import ReceiverPath
 from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, TrackResult, track_burst
+from spin_att_nodes.gnss.workers import resolve_threads, thread_map
 from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
@@ -159,6 +160,15 @@ class TrackerConfig:
     acquisition_doppler_sigma_hz: float = field(default=60.0, metadata={"description": "Doppler prior 1-sigma after FFT acquisition, Hz"})
     acquisition_code_sigma_chips: float = field(default=0.25, metadata={"description": "code-phase prior 1-sigma after FFT acquisition, chips"})
     saturation_fraction: float = field(default=0.9, metadata={"description": "an antenna with more samples than this at full scale is BAD_INPUT"})
+    worker_threads: int = field(
+        default=0,
+        metadata={
+            "description": (
+                "threads for the independent per-signal work (correlator banks, acquisition searches, noise "
+                "estimates); 0 = min(2, CPU count); any count gives the same output bit for bit"
+            )
+        },
+    )
     receiver_state_max_gap_s: float = field(
         default=10.0,
         metadata={
@@ -188,6 +198,7 @@ class TrackerConfig:
             ("reacquisition_interval_s", 0.0 <= self.reacquisition_interval_s <= 3600.0, "in [0, 3600]"),
             ("min_valid_fraction", 0.0 <= self.min_valid_fraction <= 1.0, "in [0, 1]"),
             ("saturation_fraction", 0.0 < self.saturation_fraction <= 1.0, "in (0, 1]"),
+            ("worker_threads", 0 <= self.worker_threads <= 64, "in 0..64 (0 = min(2, CPU count))"),
         ]
         for name in ("clock_phase_psd_cycles2_s", "clock_freq_psd_hz2_s", "jerk_psd_hz2_s3", "code_psd_chips2_s",
                      "amplitude_psd_1_s", "clock_drift_sigma_s_s", "aided_doppler_sigma_hz", "doppler_rate_sigma_hz_s",
@@ -291,6 +302,7 @@ class TrackerStage:
         self.config = config or TrackerConfig()
         self._params = self.config.tracking_params()
         self._predicted_params = dataclasses.replace(self._params, passes=self.config.predicted_tracking_passes)
+        self._threads = resolve_threads(self.config.worker_threads)
         self._eph = EphemerisSet()
         self._states: list[ReceiverState] = []
         self._path: ReceiverPath | None = None  # through self._states, made when first needed after a change
@@ -422,12 +434,15 @@ class TrackerStage:
         """Track every considered PRN on the usable antennas: predicted ones first, then acquisition."""
         fs = float(msg.sample_rate_hz)
         names = list(good)
-        zs = [baseband(samples[good[a]], fs, float(msg.if_frequency_hz)) for a in names]
-        nvar = [code_noise_variance(z, fs) for z in zs]
+        def antenna_input(a: str) -> tuple[NDArray[np.complex64], float]:
+            z = baseband(samples[good[a]], fs, float(msg.if_frequency_hz))
+            return z, code_noise_variance(z, fs)
+
+        zs, nvar = (list(v) for v in zip(*thread_map(antenna_input, names, self._threads), strict=True))
         predicted, to_acquire, reasons = self._plan(msg, t0, names, prns, aid)
         results: dict[tuple[int, int], TrackResult] = {}
         now_ns = stamp_ns(msg)
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params):
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params, self._threads):
             key = (r.request.antenna, r.request.prn)
             searched = self._searched_ns.get((names[key[0]], key[1]))
             if self._classify(r)[0] == STATUS_TRACKED:
@@ -443,7 +458,7 @@ class TrackerStage:
             reasons.update(dict.fromkeys(to_acquire, (STATUS_BAD_INPUT, "burst shorter than 2 ms")))
             to_acquire = []
         requests = self._acquisition_requests(zs, fs, n_ms, t0, to_acquire, aid, reasons)
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params):
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params, self._threads):
             results[(r.request.antenna, r.request.prn)] = r
         out = []
         for ai, a in enumerate(names):
@@ -504,7 +519,7 @@ class TrackerStage:
             else:
                 centers = np.zeros(len(want))
                 half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
-            for acq in acquire(z, fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz):
+            for acq in acquire(z, fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz, self._threads):
                 threshold = detection_threshold(cfg.acquisition_false_alarm_probability, acq.n_blocks, acq.n_cells)
                 if acq.metric < threshold:
                     reasons[(ai, acq.prn)] = (
@@ -718,7 +733,7 @@ class TrackerStage:
         found = [
             r.doppler_hz - aid[r.prn].geometric_doppler_hz
             for r in acquire(z, fs, top, np.array([aid[p].doppler_hz for p in top]), np.full(len(top), half), n_ms,
-                             cfg.acquisition_doppler_step_hz)
+                             cfg.acquisition_doppler_step_hz, self._threads)
             if r.metric >= detection_threshold(cfg.acquisition_false_alarm_probability, r.n_blocks, r.n_cells)
         ]
         if len(found) < 2:
