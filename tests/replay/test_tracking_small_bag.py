@@ -164,3 +164,35 @@ def test_a_lost_signal_coasts_for_five_seconds(inputs: list, gap_s: float, predi
     assert [r.prn for r in plan] == ([7] if predicted else [])
     assert to_acquire == ([] if predicted else [(0, 7)])
     assert (("A", 7) in stage._last) == predicted
+
+
+def _field_bytes(msg: Any) -> list[tuple[str, bytes]]:
+    """Every field of a SatTrack as bytes (arrays with dtype and shape; floats by their bits)."""
+    out = []
+    for name in msg.__dataclass_fields__:
+        v = getattr(msg, name)
+        if isinstance(v, np.ndarray):
+            out.append((name, f"{v.dtype}{v.shape}".encode() + v.tobytes()))
+        elif isinstance(v, float):
+            out.append((name, np.float64(v).tobytes()))
+        else:
+            out.append((name, repr(v).encode()))
+    return out
+
+
+def test_worker_threads_do_not_change_the_output(inputs: list) -> None:
+    # the first 8 bursts: the first burst's cold acquisition of every PRN with the coarse clock
+    # search, predicted tracks, re-searches; 3 threads split 2-track and 20-track bursts unevenly
+    first = [m for m in inputs if m[0] != "/rf/bursts" or m[1].burst_index < 8]
+    one = _run(TrackerStage(TrackerConfig(worker_threads=1)), first)
+    three = _run(TrackerStage(TrackerConfig(worker_threads=3)), first)
+    assert sum(m.status == STATUS_TRACKED for m in one) > 100
+    assert len(one) == len(three)
+    for a, b in zip(one, three, strict=True):
+        assert _field_bytes(a) == _field_bytes(b)
+
+
+@pytest.mark.parametrize("threads", [-1, 65])
+def test_worker_threads_out_of_range(threads: int) -> None:
+    with pytest.raises(ValueError, match=r"worker_threads: must be in 0\.\.64"):
+        TrackerConfig(worker_threads=threads)

@@ -1,0 +1,69 @@
+"""gnss/workers.py: the receiver's worker threads (issue 14)."""
+from __future__ import annotations
+
+import os
+import threading
+
+import pytest
+
+from spin_att_nodes.gnss import workers
+from spin_att_nodes.gnss.workers import default_threads, resolve_threads, thread_map
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3, 7, 20])
+@pytest.mark.parametrize("n_items", [0, 1, 2, 5, 11])
+def test_results_in_item_order(threads: int, n_items: int) -> None:
+    items = list(range(n_items))
+    assert thread_map(lambda x: (x, x * x), items, threads) == [(x, x * x) for x in items]
+
+
+def test_the_work_runs_on_several_threads_at_once() -> None:
+    # both items wait for each other: with one thread the barrier would time out
+    barrier = threading.Barrier(2, timeout=10.0)
+
+    def meet(_: int) -> int:
+        barrier.wait()
+        return threading.get_ident()
+
+    idents = thread_map(meet, [0, 1], 2)
+    assert len(set(idents)) == 2
+    assert threading.get_ident() in idents  # the caller computes a share itself
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_the_first_failing_item_is_raised(threads: int) -> None:
+    done: list[int] = []
+
+    def work(x: int) -> int:
+        if x in (4, 5, 7):
+            raise ValueError(f"item {x}")
+        done.append(x)
+        return x
+
+    with pytest.raises(ValueError, match="^item 4$"):
+        thread_map(work, list(range(10)), threads)
+    assert set(range(4)) <= set(done)  # everything before it was computed
+
+
+def test_thread_counts() -> None:
+    assert 1 <= default_threads() == min(workers.MAX_DEFAULT_THREADS, os.cpu_count() or 1)
+    assert resolve_threads(0) == default_threads()
+    assert resolve_threads(3) == 3
+    with pytest.raises(ValueError, match="threads: must be >= 0"):
+        resolve_threads(-1)
+
+
+def test_a_forked_child_gets_its_own_pool() -> None:
+    assert thread_map(lambda x: x + 1, [1, 2], 2) == [2, 3]  # the parent's pool exists now
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child reports through the pipe
+        try:
+            ok = thread_map(lambda x: x + 1, [1, 2, 3], 2) == [2, 3, 4]
+            os.write(write, b"ok" if ok else b"bad")
+        finally:
+            os._exit(0)
+    os.close(write)
+    os.waitpid(pid, 0)
+    assert os.read(read, 8) == b"ok"
+    os.close(read)
