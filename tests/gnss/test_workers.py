@@ -40,7 +40,7 @@ def test_the_first_failing_item_is_raised(threads: int) -> None:
         done.append(x)
         return x
 
-    with pytest.raises(ValueError, match="^item 4$"):
+    with pytest.raises(ValueError, match=r"^item 4$"):
         thread_map(work, list(range(10)), threads)
     assert set(range(4)) <= set(done)  # everything before it was computed
 
