@@ -176,8 +176,10 @@ def acquire_gathered(
     doppler_halfwidth_hz: NDArray[np.float64],
     n_ms: int,
     doppler_step_hz: float = 250.0,
+    threads: int = 1,
 ) -> list[acquisition.AcquisitionResult]:
-    """``acquisition.acquire`` as it was: each PRN's shifted spectra gathered by fancy indexing."""
+    """``acquisition.acquire`` as it was: each PRN's shifted spectra gathered by fancy indexing
+    (on one thread: ``threads`` is taken and not used)."""
     n_sub = round(1000.0 / doppler_step_hz)
     if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")

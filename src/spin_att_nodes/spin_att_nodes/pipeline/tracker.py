@@ -442,7 +442,7 @@ class TrackerStage:
         predicted, to_acquire, reasons = self._plan(msg, t0, names, prns, aid)
         results: dict[tuple[int, int], TrackResult] = {}
         now_ns = stamp_ns(msg)
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params, self._threads):
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params, threads=self._threads):
             key = (r.request.antenna, r.request.prn)
             searched = self._searched_ns.get((names[key[0]], key[1]))
             if self._classify(r)[0] == STATUS_TRACKED:
@@ -458,7 +458,7 @@ class TrackerStage:
             reasons.update(dict.fromkeys(to_acquire, (STATUS_BAD_INPUT, "burst shorter than 2 ms")))
             to_acquire = []
         requests = self._acquisition_requests(zs, fs, n_ms, t0, to_acquire, aid, reasons)
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params, self._threads):
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params, threads=self._threads):
             results[(r.request.antenna, r.request.prn)] = r
         out = []
         for ai, a in enumerate(names):
@@ -519,7 +519,7 @@ class TrackerStage:
             else:
                 centers = np.zeros(len(want))
                 half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
-            for acq in acquire(z, fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz, self._threads):
+            for acq in acquire(z, fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz, threads=self._threads):
                 threshold = detection_threshold(cfg.acquisition_false_alarm_probability, acq.n_blocks, acq.n_cells)
                 if acq.metric < threshold:
                     reasons[(ai, acq.prn)] = (
@@ -733,7 +733,7 @@ class TrackerStage:
         found = [
             r.doppler_hz - aid[r.prn].geometric_doppler_hz
             for r in acquire(z, fs, top, np.array([aid[p].doppler_hz for p in top]), np.full(len(top), half), n_ms,
-                             cfg.acquisition_doppler_step_hz, self._threads)
+                             cfg.acquisition_doppler_step_hz, threads=self._threads)
             if r.metric >= detection_threshold(cfg.acquisition_false_alarm_probability, r.n_blocks, r.n_cells)
         ]
         if len(found) < 2:
