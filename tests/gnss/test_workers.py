@@ -53,17 +53,14 @@ def test_thread_counts() -> None:
         resolve_threads(-1)
 
 
-def test_a_forked_child_gets_its_own_pool() -> None:
-    assert thread_map(lambda x: x + 1, [1, 2], 2) == [2, 3]  # the parent's pool exists now
-    read, write = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # pragma: no cover - the child reports through the pipe
-        try:
-            ok = thread_map(lambda x: x + 1, [1, 2, 3], 2) == [2, 3, 4]
-            os.write(write, b"ok" if ok else b"bad")
-        finally:
-            os._exit(0)
-    os.close(write)
-    os.waitpid(pid, 0)
-    assert os.read(read, 8) == b"ok"
-    os.close(read)
+def test_no_thread_outlives_the_call() -> None:
+    # pipeline.pipelined forks its worker only when no other thread runs
+    before = set(threading.enumerate())
+    assert thread_map(lambda x: x + 1, list(range(6)), 3) == [1, 2, 3, 4, 5, 6]
+
+    def fail(x: int) -> int:
+        raise ValueError(f"boom {x}")
+
+    with pytest.raises(ValueError, match="boom 1"):
+        thread_map(fail, [1, 2], 2)
+    assert set(threading.enumerate()) == before

@@ -11,8 +11,8 @@ single-threaded (``OPENBLAS_NUM_THREADS=1``, :mod:`spin_att_nodes`), the threads
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
 from typing import TypeVar
 
 T = TypeVar("T")
@@ -20,8 +20,6 @@ R = TypeVar("R")
 
 MAX_DEFAULT_THREADS = 2
 """Default thread count: this many, or fewer on a machine with fewer CPUs."""
-
-_pools: dict[tuple[int, int], ThreadPoolExecutor] = {}
 
 
 def default_threads() -> int:
@@ -36,38 +34,39 @@ def resolve_threads(threads: int) -> int:
     return threads or default_threads()
 
 
-def _pool(helpers: int) -> ThreadPoolExecutor:
-    """A pool of ``helpers`` threads of this process (per pid: a forked child makes its own)."""
-    key = (os.getpid(), helpers)
-    pool = _pools.get(key)
-    if pool is None:
-        pool = _pools[key] = ThreadPoolExecutor(max_workers=helpers, thread_name_prefix="spin_att_worker")
-    return pool
-
-
 def thread_map(fn: Callable[[T], R], items: Sequence[T], threads: int) -> list[R]:
     """``[fn(x) for x in items]`` on up to ``threads`` threads (the caller's included).
 
     Item ``i`` goes to share ``i mod n`` (neighbouring items cost alike); the caller computes
-    share 0 while the helpers compute the others, then the results are put back in item order.
-    As in the loop, the exception of the first failing item (in item order) is raised, once
-    every share has stopped.
+    share 0 while helper threads compute the others, then the results are put back in item
+    order. As in the loop, the exception of the first failing item (in item order) is raised.
+    The helpers are started for the call and joined before it returns (~0.1 ms each, against
+    the milliseconds of a share): no thread outlives it, so a process that forks later (the
+    ``process`` worker, :mod:`pipeline.pipelined`) is not left with threads.
     """
     n = min(int(threads), len(items))
     if n <= 1:
         return [fn(x) for x in items]
+    shares: list[tuple[list[R], Exception | None]] = [([], None)] * n
 
-    def share(j: int) -> tuple[list[R], Exception | None]:
+    def share(j: int) -> None:
         done: list[R] = []
         for x in items[j::n]:
             try:
                 done.append(fn(x))
             except Exception as exc:  # re-raised by the caller, in item order
-                return done, exc
-        return done, None
+                shares[j] = done, exc
+                return
+        shares[j] = done, None
 
-    futures: list[Future[tuple[list[R], Exception | None]]] = [_pool(n - 1).submit(share, j) for j in range(1, n)]
-    shares = [share(0)] + [fut.result() for fut in futures]
+    helpers = [threading.Thread(target=share, args=(j,), name=f"spin_att_worker_{j}", daemon=True) for j in range(1, n)]
+    for t in helpers:
+        t.start()
+    try:
+        share(0)
+    finally:
+        for t in helpers:
+            t.join()
     failed = [(j + n * len(done), exc) for j, (done, exc) in enumerate(shares) if exc is not None]
     if failed:
         raise min(failed, key=lambda f: f[0])[1]  # the first failing item, as the loop would stop at
