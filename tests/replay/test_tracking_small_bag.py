@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import copy
+import pickle
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -196,3 +199,45 @@ def test_worker_threads_do_not_change_the_output(inputs: list) -> None:
 def test_worker_threads_out_of_range(threads: int) -> None:
     with pytest.raises(ValueError, match=r"worker_threads: must be in 0\.\.64"):
         TrackerConfig(worker_threads=threads)
+
+
+WARM_UP_CHECK = """
+import sys
+from spin_att_nodes.gnss import kernels
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.tracker import TrackerStage, warm_up
+
+used = ("code_replica", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
+assert all(not getattr(kernels, k).signatures for k in used)
+warm_up()
+loaded = {k: list(getattr(kernels, k).signatures) for k in used}
+stage = TrackerStage()
+out = []
+with BagReader(sys.argv[1]) as reader:
+    for topic, _, t_ns, msg in reader.messages(["/rf/bursts", "/gps/ephemeris", "/nav/receiver_state"]):
+        if topic != "/rf/bursts" or msg.burst_index < 3:
+            out += stage.on_message(topic, msg, t_ns)
+assert len(out + stage.finish()) > 0
+after = {k: list(getattr(kernels, k).signatures) for k in used}
+print(all(len(v) == 1 for v in loaded.values()), after == loaded)
+"""
+
+
+def test_warm_up_loads_every_kernel_the_bursts_use() -> None:
+    # a fresh interpreter: each kernel loaded once by the warm-up, and the bursts add no signature
+    run = subprocess.run([sys.executable, "-c", WARM_UP_CHECK, str(SMALL_BAG)], capture_output=True, text=True,
+                         timeout=300, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split() == ["True", "True"]
+
+
+def test_start_is_idempotent_and_the_first_burst_joins_it(inputs: list) -> None:
+    stage = TrackerStage()
+    stage.start()
+    thread = stage._warm_up
+    stage.start()
+    assert stage._warm_up is thread is not None
+    first = [m for m in inputs if m[0] != "/rf/bursts" or m[1].burst_index < 1]
+    assert _run(stage, first)
+    assert not thread.is_alive()
+    assert pickle.loads(pickle.dumps(stage))._warm_up is None  # a spawned worker starts its own

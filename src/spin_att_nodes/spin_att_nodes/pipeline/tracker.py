@@ -47,6 +47,7 @@ per-topic order, not on interleaving.
 from __future__ import annotations
 
 import dataclasses
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -291,6 +292,24 @@ def _check_antenna(samples: NDArray[Any], bits: int, saturation_fraction: float)
         raise BadBurst("no signal: all samples equal")
 
 
+def warm_up() -> None:
+    """Load what tracking the first burst needs, by tracking a synthetic 4 ms burst of noise
+    (the output is discarded): the compiled kernels from numba's cache (numba's import and
+    first dispatch, ~0.5 CPU s, more than a whole burst's tracking), scipy.fft, scipy.linalg
+    and scipy.special. The real functions on real-typed arrays: the same kernel signatures as
+    the bursts' (none is compiled anew). Only caches of pure functions are filled.
+    """
+    fs = 4.092e6
+    samples = np.random.default_rng(0).integers(-3, 4, size=round(4e-3 * fs)).astype(np.float32)
+    z = baseband(samples, fs, 1.0e6)
+    noise_var = code_noise_variance(z, fs)
+    acquire(z, fs, [1], np.zeros(1), np.full(1, 500.0), 2)
+    detection_threshold(1e-3, 2, 100)
+    request = TrackRequest(antenna=0, prn=1, doppler_hz=0.0, code_phase_chips=0.0, doppler_sigma_hz=10.0,
+                           code_sigma_chips=0.1, doppler_rate_hz_s=0.0, doppler_rate_sigma_hz_s=5.0, sv_time_s=np.nan)
+    track_burst([z], [noise_var], fs, F_L1_HZ, [request], TrackingParams())
+
+
 class TrackerStage:
     """Stage ``tracker``: see the module docstring."""
 
@@ -320,11 +339,27 @@ class TrackerStage:
         """Stamp of the latest burst handed to tracking (int ns)."""
         self.causes: list[str] = []
         """Warning lines for the runner (``pipeline/causes.py``): duplicates, unusable bursts."""
+        self._warm_up: threading.Thread | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_warm_up"] = None  # a thread does not travel (a spawned worker starts its own)
+        return state
+
+    def start(self) -> None:
+        """Start :func:`warm_up` on a thread (once; also done by the first message): a runner that
+        calls this ahead of the stream overlaps the one-off loading with its own start-up. The
+        first burst waits for it. Not at construction: ``pipeline.pipelined`` forks its worker
+        only when no other thread runs."""
+        if self._warm_up is None:
+            self._warm_up = threading.Thread(target=warm_up, name="tracker-warm-up", daemon=True)
+            self._warm_up.start()
 
     # -- stream handling ------------------------------------------------------------------------
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer the input; process every burst whose receiver state has arrived."""
+        self.start()
         if topic == "/gps/ephemeris":
             try:
                 self._eph.add(ephemeris_from_msg(msg))
@@ -373,6 +408,8 @@ class TrackerStage:
                 break
             self._pending.pop(0)
             self._tracked_ns = stamp_ns(msg)
+            if self._warm_up is not None:
+                self._warm_up.join()  # at once after the first burst
             out.extend(Output("/gnss/tracks", SAT_TRACK, m, t_ns) for m in self.process_burst(msg))
         return out
 
