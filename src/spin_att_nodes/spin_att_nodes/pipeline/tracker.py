@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
 from spin_att_nodes.earth.horizon import geocentric_radius_m
-from spin_att_nodes.gnss.acquisition import acquire, detection_threshold
+from spin_att_nodes.gnss.acquisition import AcquisitionResult, acquire, detection_threshold
 from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
 from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTime, light_time_solution, satellite_state
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, eci_to_ecef, enu_rotation
@@ -545,8 +545,8 @@ class TrackerStage:
         if aid is not None and np.sqrt(self._clock_var_at(t0)) > cfg.acquisition_doppler_sigma_hz:
             self._coarse_clock(zs[0], fs, n_ms, t0, aid, [p for (aj, p) in to_acquire if aj == 0])
         half_aided = 3.0 * np.hypot(np.sqrt(self._clock_var_at(t0)), cfg.aided_doppler_sigma_hz)
-        requests = []
-        for ai, z in enumerate(zs):
+        searches = []
+        for ai in range(len(zs)):
             want = [p for (aj, p) in to_acquire if aj == ai]
             if not want:
                 continue
@@ -556,7 +556,17 @@ class TrackerStage:
             else:
                 centers = np.zeros(len(want))
                 half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
-            for acq in acquire(z, fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz, threads=self._threads):
+            searches.append((ai, want, centers, half))
+        # antennas searched on threads of their own when several are (alike: the same PRNs lost),
+        # else the one antenna's PRNs on the threads
+        per_search = 1 if len(searches) > 1 else self._threads
+
+        def search(s: tuple[int, list[int], NDArray[np.float64], NDArray[np.float64]]) -> list[AcquisitionResult]:
+            return acquire(zs[s[0]], fs, s[1], s[2], s[3], n_ms, cfg.acquisition_doppler_step_hz, threads=per_search)
+
+        requests = []
+        for (ai, *_), found in zip(searches, thread_map(search, searches, self._threads), strict=True):
+            for acq in found:
                 threshold = detection_threshold(cfg.acquisition_false_alarm_probability, acq.n_blocks, acq.n_cells)
                 if acq.metric < threshold:
                     reasons[(ai, acq.prn)] = (
