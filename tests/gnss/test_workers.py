@@ -45,12 +45,21 @@ def test_the_first_failing_item_is_raised(threads: int) -> None:
     assert set(range(4)) <= set(done)  # everything before it was computed
 
 
-def test_thread_counts() -> None:
-    assert 1 <= default_threads() == min(workers.MAX_DEFAULT_THREADS, os.cpu_count() or 1)
+def test_thread_counts(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(workers.THREADS_ENV, raising=False)
+    assert 1 <= default_threads() == min(workers.MAX_DEFAULT_THREADS, workers.available_cpus())
+    assert workers.available_cpus() <= (os.cpu_count() or 1)
     assert resolve_threads(0) == default_threads()
     assert resolve_threads(3) == 3
     with pytest.raises(ValueError, match="threads: must be >= 0"):
         resolve_threads(-1)
+    monkeypatch.setenv(workers.THREADS_ENV, "1")
+    assert resolve_threads(0) == 1
+    assert resolve_threads(4) == 4  # an explicit setting wins
+    for bad in ("0", "two", "-1", "1.5"):
+        monkeypatch.setenv(workers.THREADS_ENV, bad)
+        with pytest.raises(ValueError, match=f"{workers.THREADS_ENV}: must be a whole number >= 1"):
+            default_threads()
 
 
 def test_no_thread_outlives_the_call() -> None:

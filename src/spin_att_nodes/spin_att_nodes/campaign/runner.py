@@ -37,9 +37,11 @@ TABLE = "runs.parquet"
 RUNS_DIR = "runs"
 LOG = "campaign.json"
 WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "SPIN_ATT_WORKER_THREADS": "1",
               "MALLOC_TRIM_THRESHOLD_": "134217728", "MALLOC_MMAP_THRESHOLD_": "33554432"}
-"""The environment of every LocalCluster worker, set before numpy loads: one BLAS thread, and
-glibc's malloc thresholds. Dask's default ``MALLOC_TRIM_THRESHOLD_=65536`` pins the mmap threshold
+"""The environment of every LocalCluster worker, set before numpy loads: one BLAS thread, one
+tracker thread (``gnss.workers``: a worker per core is already all cores), and glibc's malloc
+thresholds. Dask's default ``MALLOC_TRIM_THRESHOLD_=65536`` pins the mmap threshold
 at 128 KiB: every large numpy temporary is then a fresh mmap, and one 6 s flight costs 732722 page
 faults and 6.6 s user + 2.8 s sys, against 23119 and 6.2 + 0.2 s with glibc's defaults, and 655 and
 5.3 + 0.0 s with these values (measured, one run each)."""

@@ -20,17 +20,37 @@ R = TypeVar("R")
 
 MAX_DEFAULT_THREADS = 2
 """Default thread count: this many, or fewer on a machine with fewer CPUs."""
+THREADS_ENV = "SPIN_ATT_WORKER_THREADS"
+"""Environment variable that sets the default thread count (a campaign's Dask workers, one per
+core already, set it to 1)."""
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask where the OS has one, else the CPU count)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
 
 
 def default_threads() -> int:
-    """``min(MAX_DEFAULT_THREADS, os.cpu_count())``: the tracker's ``worker_threads: 0``."""
-    return max(1, min(MAX_DEFAULT_THREADS, os.cpu_count() or 1))
+    """``$SPIN_ATT_WORKER_THREADS`` if set, else ``min(MAX_DEFAULT_THREADS, available CPUs)``:
+    what a ``worker_threads: 0`` setting means.
+
+    Raises:
+        ValueError: the variable is not a whole number >= 1.
+    """
+    env = os.environ.get(THREADS_ENV, "").strip()
+    if env:
+        if not env.isdigit() or int(env) < 1:
+            raise ValueError(f"{THREADS_ENV}: must be a whole number >= 1, got {env!r}")
+        return int(env)
+    return min(MAX_DEFAULT_THREADS, available_cpus())
 
 
 def resolve_threads(threads: int) -> int:
     """The thread count to use for a ``threads`` setting (0 = :func:`default_threads`)."""
     if threads < 0:
-        raise ValueError(f"threads: must be >= 0 (0 = {default_threads()} on this machine), got {threads}")
+        raise ValueError(f"threads: must be >= 0 (0 = {default_threads()} here), got {threads}")
     return threads or default_threads()
 
 

@@ -165,8 +165,9 @@ class TrackerConfig:
         default=0,
         metadata={
             "description": (
-                "threads for the independent per-signal work (correlator banks, acquisition searches, noise "
-                "estimates); 0 = min(2, CPU count); any count gives the same output bit for bit"
+                "threads for the independent per-signal work (correlator banks and filters, acquisition searches, "
+                "noise estimates); 0 = $SPIN_ATT_WORKER_THREADS if set, else min(2, CPUs); any count gives the same "
+                "output bit for bit"
             )
         },
     )
@@ -199,7 +200,7 @@ class TrackerConfig:
             ("reacquisition_interval_s", 0.0 <= self.reacquisition_interval_s <= 3600.0, "in [0, 3600]"),
             ("min_valid_fraction", 0.0 <= self.min_valid_fraction <= 1.0, "in [0, 1]"),
             ("saturation_fraction", 0.0 < self.saturation_fraction <= 1.0, "in (0, 1]"),
-            ("worker_threads", 0 <= self.worker_threads <= 64, "in 0..64 (0 = min(2, CPU count))"),
+            ("worker_threads", 0 <= self.worker_threads <= 64, "in 0..64 (0 = the default, gnss.workers)"),
         ]
         for name in ("clock_phase_psd_cycles2_s", "clock_freq_psd_hz2_s", "jerk_psd_hz2_s3", "code_psd_chips2_s",
                      "amplitude_psd_1_s", "clock_drift_sigma_s_s", "aided_doppler_sigma_hz", "doppler_rate_sigma_hz_s",
