@@ -42,7 +42,10 @@ the tracked signals (both antennas share the clock) and carried across bursts as
 
 Determinism: a burst is processed once a receiver state at or after its end has arrived (or at
 ``finish()``), in burst order, with the ephemerides received so far; so the output depends only on
-per-topic order, not on interleaving.
+per-topic order, not on interleaving. The independent per-signal work of a burst (each antenna's
+noise estimate, each antenna's or PRN's acquisition search, the banks and lockstep filters of
+contiguous parts of the tracks) runs on ``worker_threads`` threads (:mod:`gnss.workers`), its
+results put back in order: the output is the one-thread output bit for bit, for any count.
 """
 from __future__ import annotations
 
