@@ -41,10 +41,16 @@ is part of ``phase_model_sigma_m``.
 Arcs with a ``status_reason``, a non-finite value or a non-positive sigma are dropped. A batch
 with fewer than ``min_satellites`` PRNs or ``min_arcs`` arcs is published not converged with
 the reason, and the stage goes on. Only converged batches produce the 20 Hz histories.
+
+Start-up: the batch's compiled kernels (numba's import and disk cache, ~0.7 CPU s once per
+process) load in a thread (:func:`.batch.warm_up`) started by :meth:`AttitudeStage.start` or
+else by the first arc, while the first window fills; the first batch waits for what is left
+of it. The outputs do not depend on it.
 """
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,7 +58,7 @@ import numpy as np
 
 from spin_att_nodes.attitude import dynamics, models
 from spin_att_nodes.attitude import quaternion as quat
-from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch
+from spin_att_nodes.attitude.batch import BatchData, BatchSolution, EstimatorSettings, solve_batch, warm_up
 from spin_att_nodes.gnss.antex import AntexError, SingleDiffPhaseCentre, read_entry
 from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
@@ -248,9 +254,42 @@ def _usable(msg: Any) -> bool:
         not msg.status_reason
         and z.size > 0
         and z.size == s.size == len(msg.t_rel_s)
-        and bool(np.all(np.isfinite(z)) and np.all(s > 0.0) and np.all(np.isfinite(s)))
-        and bool(np.all(np.isfinite(msg.los_eci)))
+        and bool(np.isfinite(z).all() and (s > 0.0).all() and np.isfinite(s).all())
+        and bool(np.isfinite(np.asarray(msg.los_eci, dtype=float)).all())
     )
+
+
+class _WarmUp:
+    """:func:`.batch.warm_up` in a thread: it loads the batch's compiled kernels and libraries
+    (numba, scipy.special) while the stage waits for its first window to fill, and
+    :meth:`wait`, before the first batch, joins it. :meth:`AttitudeStage.start` starts it
+    (``spin-att process`` calls that once its worker processes are forked: a fork must not meet
+    a thread in the middle of an import), or else the stream's first arc does. The batches'
+    results do not depend on it; a warm-up that failed raises at :meth:`wait`, once (the first
+    batch would meet the same fault; the stage goes on with the next). A stream that ends
+    before its first batch joins it at ``finish()``."""
+
+    def __init__(self, settings: EstimatorSettings) -> None:
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, args=(settings,), name="attitude-warm-up", daemon=True)
+        self._thread.start()
+
+    def _run(self, settings: EstimatorSettings) -> None:
+        try:
+            warm_up(settings)
+        except BaseException as exc:  # handed to the first batch, which raises it
+            self.error = exc
+
+    def join(self) -> None:
+        """Join the thread (at the end of a stream, whether or not a batch needed it: the thread
+        does not outlive the stream)."""
+        self._thread.join()
+
+    def wait(self) -> None:
+        """Join the thread; raise what the warm-up raised."""
+        self.join()
+        if self.error is not None:
+            raise RuntimeError(f"attitude: loading the batch's compiled kernels failed: {self.error}") from self.error
 
 
 class AttitudeStage:
@@ -273,12 +312,22 @@ class AttitudeStage:
         self._next_batch = 0
         self._previous: tuple[float, BatchSolution] | None = None
         self._stream = BatchStream(self.config.batch_period_s)
+        self._warm_up: _WarmUp | None = None
+        self._warm_up_started = False
+
+    def start(self) -> None:
+        """Start loading the batch's compiled kernels in a thread (:class:`_WarmUp`), ahead of
+        the stream; once only (the stream's first arc starts it where nobody called this)."""
+        if not self._warm_up_started:
+            self._warm_up_started = True
+            self._warm_up = _WarmUp(self._settings)
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer one arc; solve every batch whose window has closed."""
         t_stamp = ns_to_gps_s(stamp_ns(msg))
         if self._t_first is None:
             self._t_first = t_stamp
+            self.start()
         if _usable(msg):
             t_rel = np.asarray(msg.t_rel_s, dtype=float)
             t_w, z_w, sigma_w = ARC_REDUCTIONS[self.config.arc_reduction](
@@ -312,6 +361,9 @@ class AttitudeStage:
         last = max([a.t_span_gps_s[1] for a in self._arcs] + self._dropped, default=-math.inf)
         while self._window_start(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
             out.extend(self._solve(self._next_batch))
+        if self._warm_up is not None:  # started, and no batch waited for it
+            self._warm_up.join()
+            self._warm_up = None
         return out + self._stream.finish()
 
     def _window_start(self, k: int) -> float:
@@ -319,6 +371,9 @@ class AttitudeStage:
 
     def _solve(self, k: int) -> list[Output]:
         cfg = self.config
+        if self._warm_up is not None:  # once: after a failed warm-up the next batch loads the kernels itself
+            warm, self._warm_up = self._warm_up, None
+            warm.wait()
         start = self._window_start(k)
         end = start + cfg.batch_length_s
         t0 = start + cfg.epoch_offset
@@ -340,15 +395,16 @@ class AttitudeStage:
         window_ns = (gps_s_to_ns(start), gps_s_to_ns(end))
         if reason:
             return [self._batch_msg(t0, epoch, None, arcs, len(prns), reason), *self._stream.batch(*window_ns, None)]
+        sizes = [a.z_m.size for a in arcs]  # each arc's rows: its samples share its line of sight and baseline
         data = BatchData(
-            t_rel_s=np.concatenate([a.t_gps_s - t0 for a in arcs]),
+            t_rel_s=np.concatenate([a.t_gps_s for a in arcs]) - t0,
             z_m=np.concatenate([a.z_m for a in arcs]),
             sigma_m=np.hypot(np.concatenate([a.sigma_m for a in arcs]), cfg.phase_model_sigma_m),
-            los_eci=np.concatenate([np.tile(a.los_eci, (a.z_m.size, 1)) for a in arcs]),
-            baseline_body_m=np.concatenate([np.tile(a.baseline_body_m, (a.z_m.size, 1)) for a in arcs]),
-            arc_index=np.concatenate([np.full(a.z_m.size, i, dtype=np.int64) for i, a in enumerate(arcs)]),
+            los_eci=np.repeat(np.array([a.los_eci for a in arcs], dtype=np.float64), sizes, axis=0),
+            baseline_body_m=np.repeat(np.array([a.baseline_body_m for a in arcs], dtype=np.float64), sizes, axis=0),
+            arc_index=np.repeat(np.arange(len(arcs), dtype=np.int64), sizes),
             wavelength_m=arcs[0].wavelength_m,
-            prn=np.concatenate([np.full(a.z_m.size, a.prn, dtype=np.int64) for a in arcs]),
+            prn=np.repeat(np.array([a.prn for a in arcs], dtype=np.int64), sizes),
         )
         extra: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
         if cfg.seed_from_previous and self._previous is not None:
