@@ -13,6 +13,7 @@ import pytest
 
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.typestore import stamp_ns
+from spin_att_nodes.pipeline import tracker as tracker_module
 from spin_att_nodes.pipeline.tracker import (
     STATUS_BAD_INPUT,
     STATUS_TRACKED,
@@ -241,3 +242,23 @@ def test_start_is_idempotent_and_the_first_burst_joins_it(inputs: list) -> None:
     assert _run(stage, first)
     assert not thread.is_alive()
     assert pickle.loads(pickle.dumps(stage))._warm_up is None  # a spawned worker starts its own
+
+
+def test_finish_joins_a_warm_up_no_burst_waited_for(inputs: list) -> None:
+    stage = TrackerStage()
+    ephemerides = [m for m in inputs if m[0] == "/gps/ephemeris"]
+    assert _run(stage, ephemerides) == []
+    assert stage._warm_up is not None and not stage._warm_up.is_alive()
+
+
+def test_a_failed_warm_up_is_one_cause_and_the_bursts_are_tracked(inputs: list, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken() -> None:
+        raise RuntimeError("no kernels today")
+
+    monkeypatch.setattr(tracker_module, "warm_up", broken)
+    stage = TrackerStage()
+    first = [m for m in inputs if m[0] != "/rf/bursts" or m[1].burst_index < 2]
+    out = _run(stage, first)
+    assert sum(m.status == STATUS_TRACKED for m in out) > 20
+    assert [c for c in stage.causes if "warm-up" in c] == [
+        "tracker: kernel warm-up failed (RuntimeError: no kernels today); the bursts load what they need"]

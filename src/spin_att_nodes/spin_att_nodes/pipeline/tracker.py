@@ -344,6 +344,7 @@ class TrackerStage:
         self.causes: list[str] = []
         """Warning lines for the runner (``pipeline/causes.py``): duplicates, unusable bursts."""
         self._warm_up: threading.Thread | None = None
+        self._warm_up_error = ""
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -353,11 +354,25 @@ class TrackerStage:
     def start(self) -> None:
         """Start :func:`warm_up` on a thread (once; also done by the first message): a runner that
         calls this ahead of the stream overlaps the one-off loading with its own start-up. The
-        first burst waits for it. Not at construction: ``pipeline.pipelined`` forks its worker
-        only when no other thread runs."""
+        first burst (or ``finish``) waits for it, so it never outlives the stream; a failure is one
+        line in :attr:`causes` (the bursts then load what they need themselves). Not at
+        construction: ``pipeline.pipelined`` forks its worker only when no other thread runs."""
         if self._warm_up is None:
-            self._warm_up = threading.Thread(target=warm_up, name="tracker-warm-up", daemon=True)
+            self._warm_up = threading.Thread(target=self._run_warm_up, name="tracker-warm-up", daemon=True)
             self._warm_up.start()
+
+    def _run_warm_up(self) -> None:
+        try:
+            warm_up()
+        except Exception as exc:  # reported by _join_warm_up, in the stage's thread
+            self._warm_up_error = f"{type(exc).__name__}: {exc}"
+
+    def _join_warm_up(self) -> None:
+        if self._warm_up is not None:
+            self._warm_up.join()  # at once after the first burst
+        if self._warm_up_error:
+            self.causes.append(f"tracker: kernel warm-up failed ({self._warm_up_error}); the bursts load what they need")
+            self._warm_up_error = ""
 
     # -- stream handling ------------------------------------------------------------------------
 
@@ -402,7 +417,9 @@ class TrackerStage:
 
     def finish(self) -> list[Output]:
         """Process the bursts still waiting for a receiver state."""
-        return self._drain(final=True)
+        out = self._drain(final=True)
+        self._join_warm_up()
+        return out
 
     def _drain(self, final: bool) -> list[Output]:
         out: list[Output] = []
@@ -410,10 +427,9 @@ class TrackerStage:
             msg, t_ns = self._pending[0]
             if not final and not self._ready(msg):
                 break
+            self._join_warm_up()
             self._pending.pop(0)
             self._tracked_ns = stamp_ns(msg)
-            if self._warm_up is not None:
-                self._warm_up.join()  # at once after the first burst
             out.extend(Output("/gnss/tracks", SAT_TRACK, m, t_ns) for m in self.process_burst(msg))
         return out
 
