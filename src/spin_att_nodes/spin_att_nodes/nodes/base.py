@@ -14,7 +14,9 @@ A node module written on top of it is a few lines::
 ``run_stage_node(stage_cls, config_cls, node_name, args=None) -> int`` initialises rclpy with
 ``args`` (default ``sys.argv``, so ``--ros-args -p name:=value`` and ``--params-file`` work),
 builds a :class:`StageNode`, spins it until its end of stream (or Ctrl-C) and returns the exit
-status (0 done, 2 bad parameters). ``stage_cls(config)`` must build the stage.
+status (0 done, 2 bad parameters). ``stage_cls(config)`` must build the stage; a stage's optional
+``start()`` (its warm-up, e.g. loading compiled kernels on a thread) is called right after, so
+that it overlaps the node's DDS discovery and the wait for its first input.
 
 Parameters of a StageNode:
 
@@ -60,6 +62,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 
 from spin_att_nodes.io.typestore import deserialize, serialize
 from spin_att_nodes.nodes.end_of_stream import EndWatch, publish_end
@@ -101,6 +104,9 @@ class StageNode(GraphNode):
         """Set once the own end marker is published."""
         self.config = declare_config(self, config_cls)
         self.stage: Stage = stage_cls(self.config)
+        start = getattr(self.stage, "start", None)
+        if start is not None:  # a stage's optional warm-up (e.g. its compiled kernels, on a thread): now,
+            start()  # while DDS discovery and the wait for replay go on, not with the first message
         self.causes = CauseLog(self.get_logger().warning)
         default_upstream = sorted({PRODUCERS[t] for t in self.stage.input_topics if t in PRODUCERS})
         upstream = self._string_list("upstream", default_upstream, "nodes whose /<node>/end ends the input")
@@ -125,8 +131,7 @@ class StageNode(GraphNode):
         self._last_stamp_ns = 0
         self._end = EndWatch(self, upstream, self.stage.input_topics, end_timeout_s, self._finish)
         self._log_times = (
-            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics),
-                          only=self.stage.input_topics)
+            LogTimeSource(self, "replay", self._handle, OrderedLogTimeMatcher(self.stage.input_topics))
             if "replay" in upstream
             else None
         )
@@ -202,13 +207,27 @@ def new_executor(context: Any) -> Executor:
     return EventsExecutor(context=context)
 
 
+SPIN_SLICE_S = 0.02
+"""How long :func:`spin_for` lets the executor run before the caller checks its condition again."""
+
+
+def spin_for(executor: Executor, timeout_s: float) -> None:
+    """Handle every event that comes within ``timeout_s`` (less once rclpy shuts down).
+
+    The EventsExecutor's own loop (in C++, until a future that nobody completes times out)
+    calls the callbacks; ``spin_once`` returns to Python after each one, and its round trip
+    (two ``Context.ok`` checks and the loop's own) cost about as much as a raw-CDR take.
+    """
+    executor.spin_until_future_complete(Future(), timeout_sec=timeout_s)
+
+
 def spin_until_done(node: Node, done: threading.Event) -> None:
     """Spin ``node`` on its own executor until ``done`` is set or rclpy shuts down."""
     executor = new_executor(node.context)
     executor.add_node(node)
     try:
         while node.context.ok() and not done.is_set():
-            executor.spin_once(timeout_sec=0.1)
+            spin_for(executor, SPIN_SLICE_S)
     finally:
         executor.remove_node(node)
 
