@@ -106,6 +106,33 @@ def test_deterministic() -> None:
     np.testing.assert_array_equal(a.sigma, b.sigma)
 
 
+@pytest.mark.parametrize("threads", [2, 3, 7])
+def test_any_thread_count_gives_the_one_thread_results_bit_for_bit(threads: int) -> None:
+    rng = np.random.default_rng(21)
+    specs = [(prn, 400.0 * prn - 2000.0, 97.3 * prn, 0.1 * prn, 38.0 + prn % 5, None) for prn in (2, 5, 11, 17, 23)]
+    za, _, _ = _burst(rng, specs)
+    zb, _, _ = _burst(rng, specs)
+    # both antennas; code phases near an epoch and far from it: tracks of 21 and 22 intervals
+    reqs = [TrackRequest(ai, prn, f + 7.0, (tau + 0.05) % 1023, 20.0, 0.2, 0.0, 10.0, np.nan if prn % 2 else 0.004)
+            for ai in (0, 1) for prn, f, tau, *_ in specs]
+    reqs.append(TrackRequest(1, 29, 300.0, 1022.9, 20.0, 0.2, 0.0, 10.0, np.nan))
+    zs, nv = [za, zb], [code_noise_variance(za, FS), code_noise_variance(zb, FS)]
+    one = track_burst(zs, nv, FS, F_L1_HZ, reqs, TrackingParams(), threads=1)
+    many = track_burst(zs, nv, FS, F_L1_HZ, reqs, TrackingParams(), threads=threads)
+    assert len({r.t_rel_s.size for r in one}) == 2
+    for a, b in zip(one, many, strict=True):
+        assert a.request == b.request
+        for x, y in zip(a[1:], b[1:], strict=True):
+            assert np.asarray(x).tobytes() == np.asarray(y).tobytes()
+
+
+def test_a_burst_too_short_is_refused_on_threads_too() -> None:
+    z = baseband(np.sign(np.random.default_rng(3).standard_normal(int(0.0025 * FS))), FS, F_IF)
+    reqs = [TrackRequest(0, prn, 0.0, 10.0, 20.0, 0.2, 0.0, 10.0, np.nan) for prn in (1, 2, 3)]
+    with pytest.raises(ValueError, match="shorter than two accumulation intervals"):
+        track_burst([z], [code_noise_variance(z, FS)], FS, F_L1_HZ, reqs, TrackingParams(), threads=2)
+
+
 def test_coherent_cn0_signal_and_noise() -> None:
     rng = np.random.default_rng(12)
     k = 22
