@@ -2,6 +2,9 @@
 from __future__ import annotations
 
 import copy
+import pickle
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -10,6 +13,7 @@ import pytest
 
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.typestore import stamp_ns
+from spin_att_nodes.pipeline import tracker as tracker_module
 from spin_att_nodes.pipeline.tracker import (
     STATUS_BAD_INPUT,
     STATUS_TRACKED,
@@ -164,3 +168,97 @@ def test_a_lost_signal_coasts_for_five_seconds(inputs: list, gap_s: float, predi
     assert [r.prn for r in plan] == ([7] if predicted else [])
     assert to_acquire == ([] if predicted else [(0, 7)])
     assert (("A", 7) in stage._last) == predicted
+
+
+def _field_bytes(msg: Any) -> list[tuple[str, bytes]]:
+    """Every field of a SatTrack as bytes (arrays with dtype and shape; floats by their bits)."""
+    out = []
+    for name in msg.__dataclass_fields__:
+        v = getattr(msg, name)
+        if isinstance(v, np.ndarray):
+            out.append((name, f"{v.dtype}{v.shape}".encode() + v.tobytes()))
+        elif isinstance(v, float):
+            out.append((name, np.float64(v).tobytes()))
+        else:
+            out.append((name, repr(v).encode()))
+    return out
+
+
+def test_worker_threads_do_not_change_the_output(inputs: list) -> None:
+    # the first 8 bursts: the first burst's cold acquisition of every PRN with the coarse clock
+    # search, predicted tracks, re-searches; 3 threads split 2-track and 20-track bursts unevenly
+    first = [m for m in inputs if m[0] != "/rf/bursts" or m[1].burst_index < 8]
+    one = _run(TrackerStage(TrackerConfig(worker_threads=1)), first)
+    three = _run(TrackerStage(TrackerConfig(worker_threads=3)), first)
+    assert sum(m.status == STATUS_TRACKED for m in one) > 100
+    assert len(one) == len(three)
+    for a, b in zip(one, three, strict=True):
+        assert _field_bytes(a) == _field_bytes(b)
+
+
+@pytest.mark.parametrize("threads", [-1, 65])
+def test_worker_threads_out_of_range(threads: int) -> None:
+    with pytest.raises(ValueError, match=r"worker_threads: must be in 0\.\.64"):
+        TrackerConfig(worker_threads=threads)
+
+
+WARM_UP_CHECK = """
+import sys
+from spin_att_nodes.gnss import kernels
+from spin_att_nodes.io.bag import BagReader
+from spin_att_nodes.pipeline.tracker import TrackerStage, warm_up
+
+used = ("code_replica", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
+assert all(not getattr(kernels, k).signatures for k in used)
+warm_up()
+loaded = {k: list(getattr(kernels, k).signatures) for k in used}
+stage = TrackerStage()
+out = []
+with BagReader(sys.argv[1]) as reader:
+    for topic, _, t_ns, msg in reader.messages(["/rf/bursts", "/gps/ephemeris", "/nav/receiver_state"]):
+        if topic != "/rf/bursts" or msg.burst_index < 3:
+            out += stage.on_message(topic, msg, t_ns)
+assert len(out + stage.finish()) > 0
+after = {k: list(getattr(kernels, k).signatures) for k in used}
+print(all(len(v) == 1 for v in loaded.values()), after == loaded)
+"""
+
+
+def test_warm_up_loads_every_kernel_the_bursts_use() -> None:
+    # a fresh interpreter: each kernel loaded once by the warm-up, and the bursts add no signature
+    run = subprocess.run([sys.executable, "-c", WARM_UP_CHECK, str(SMALL_BAG)], capture_output=True, text=True,
+                         timeout=300, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split() == ["True", "True"]
+
+
+def test_start_is_idempotent_and_the_first_burst_joins_it(inputs: list) -> None:
+    stage = TrackerStage()
+    stage.start()
+    thread = stage._warm_up
+    stage.start()
+    assert stage._warm_up is thread is not None
+    first = [m for m in inputs if m[0] != "/rf/bursts" or m[1].burst_index < 1]
+    assert _run(stage, first)
+    assert not thread.is_alive()
+    assert pickle.loads(pickle.dumps(stage))._warm_up is None  # a spawned worker starts its own
+
+
+def test_finish_joins_a_warm_up_no_burst_waited_for(inputs: list) -> None:
+    stage = TrackerStage()
+    ephemerides = [m for m in inputs if m[0] == "/gps/ephemeris"]
+    assert _run(stage, ephemerides) == []
+    assert stage._warm_up is not None and not stage._warm_up.is_alive()
+
+
+def test_a_failed_warm_up_is_one_cause_and_the_bursts_are_tracked(inputs: list, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken() -> None:
+        raise RuntimeError("no kernels today")
+
+    monkeypatch.setattr(tracker_module, "warm_up", broken)
+    stage = TrackerStage()
+    first = [m for m in inputs if m[0] != "/rf/bursts" or m[1].burst_index < 2]
+    out = _run(stage, first)
+    assert sum(m.status == STATUS_TRACKED for m in out) > 20
+    assert [c for c in stage.causes if "warm-up" in c] == [
+        "tracker: kernel warm-up failed (RuntimeError: no kernels today); the bursts load what they need"]

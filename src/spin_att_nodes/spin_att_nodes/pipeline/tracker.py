@@ -42,11 +42,15 @@ the tracked signals (both antennas share the clock) and carried across bursts as
 
 Determinism: a burst is processed once a receiver state at or after its end has arrived (or at
 ``finish()``), in burst order, with the ephemerides received so far; so the output depends only on
-per-topic order, not on interleaving.
+per-topic order, not on interleaving. The independent per-signal work of a burst (each antenna's
+noise estimate, each antenna's or PRN's acquisition search, the banks and lockstep filters of
+contiguous parts of the tracks) runs on ``worker_threads`` threads (:mod:`gnss.workers`), its
+results put back in order: the output is the one-thread output bit for bit, for any count.
 """
 from __future__ import annotations
 
 import dataclasses
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -55,12 +59,13 @@ from numpy.typing import NDArray
 
 from spin_att_nodes.constants import C_M_S, CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO, F_L1_HZ, LAMBDA_L1_M
 from spin_att_nodes.earth.horizon import geocentric_radius_m
-from spin_att_nodes.gnss.acquisition import acquire, detection_threshold
+from spin_att_nodes.gnss.acquisition import AcquisitionResult, acquire, detection_threshold
 from spin_att_nodes.gnss.correlators import baseband, code_noise_variance
 from spin_att_nodes.gnss.ephemeris import EphemerisError, EphemerisSet, LightTime, light_time_solution, satellite_state
 from spin_att_nodes.gnss.frames import ecef_to_geodetic, eci_to_ecef, enu_rotation
 from spin_att_nodes.gnss.receiver_path import ReceiverPath
 from spin_att_nodes.gnss.tracking import TrackingParams, TrackRequest, TrackResult, track_burst
+from spin_att_nodes.gnss.workers import resolve_threads, thread_map
 from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
@@ -159,6 +164,16 @@ class TrackerConfig:
     acquisition_doppler_sigma_hz: float = field(default=60.0, metadata={"description": "Doppler prior 1-sigma after FFT acquisition, Hz"})
     acquisition_code_sigma_chips: float = field(default=0.25, metadata={"description": "code-phase prior 1-sigma after FFT acquisition, chips"})
     saturation_fraction: float = field(default=0.9, metadata={"description": "an antenna with more samples than this at full scale is BAD_INPUT"})
+    worker_threads: int = field(
+        default=0,
+        metadata={
+            "description": (
+                "threads for the independent per-signal work (correlator banks and filters, acquisition searches, "
+                "noise estimates); 0 = $SPIN_ATT_WORKER_THREADS if set, else min(2, CPUs); any count gives the same "
+                "output bit for bit"
+            )
+        },
+    )
     receiver_state_max_gap_s: float = field(
         default=10.0,
         metadata={
@@ -188,6 +203,7 @@ class TrackerConfig:
             ("reacquisition_interval_s", 0.0 <= self.reacquisition_interval_s <= 3600.0, "in [0, 3600]"),
             ("min_valid_fraction", 0.0 <= self.min_valid_fraction <= 1.0, "in [0, 1]"),
             ("saturation_fraction", 0.0 < self.saturation_fraction <= 1.0, "in (0, 1]"),
+            ("worker_threads", 0 <= self.worker_threads <= 64, "in 0..64 (0 = the default, gnss.workers)"),
         ]
         for name in ("clock_phase_psd_cycles2_s", "clock_freq_psd_hz2_s", "jerk_psd_hz2_s3", "code_psd_chips2_s",
                      "amplitude_psd_1_s", "clock_drift_sigma_s_s", "aided_doppler_sigma_hz", "doppler_rate_sigma_hz_s",
@@ -280,6 +296,24 @@ def _check_antenna(samples: NDArray[Any], bits: int, saturation_fraction: float)
         raise BadBurst("no signal: all samples equal")
 
 
+def warm_up() -> None:
+    """Load what tracking the first burst needs, by tracking a synthetic 4 ms burst of noise
+    (the output is discarded): the compiled kernels from numba's cache (numba's import and
+    first dispatch, ~0.5 CPU s, more than a whole burst's tracking), scipy.fft, scipy.linalg
+    and scipy.special. The real functions on real-typed arrays: the same kernel signatures as
+    the bursts' (none is compiled anew). Only caches of pure functions are filled.
+    """
+    fs = 4.092e6
+    samples = np.random.default_rng(0).integers(-3, 4, size=round(4e-3 * fs)).astype(np.float32)
+    z = baseband(samples, fs, 1.0e6)
+    noise_var = code_noise_variance(z, fs)
+    acquire(z, fs, [1], np.zeros(1), np.full(1, 500.0), 2)
+    detection_threshold(1e-3, 2, 100)
+    request = TrackRequest(antenna=0, prn=1, doppler_hz=0.0, code_phase_chips=0.0, doppler_sigma_hz=10.0,
+                           code_sigma_chips=0.1, doppler_rate_hz_s=0.0, doppler_rate_sigma_hz_s=5.0, sv_time_s=np.nan)
+    track_burst([z], [noise_var], fs, F_L1_HZ, [request], TrackingParams())
+
+
 class TrackerStage:
     """Stage ``tracker``: see the module docstring."""
 
@@ -291,6 +325,7 @@ class TrackerStage:
         self.config = config or TrackerConfig()
         self._params = self.config.tracking_params()
         self._predicted_params = dataclasses.replace(self._params, passes=self.config.predicted_tracking_passes)
+        self._threads = resolve_threads(self.config.worker_threads)
         self._eph = EphemerisSet()
         self._states: list[ReceiverState] = []
         self._path: ReceiverPath | None = None  # through self._states, made when first needed after a change
@@ -308,11 +343,42 @@ class TrackerStage:
         """Stamp of the latest burst handed to tracking (int ns)."""
         self.causes: list[str] = []
         """Warning lines for the runner (``pipeline/causes.py``): duplicates, unusable bursts."""
+        self._warm_up: threading.Thread | None = None
+        self._warm_up_error = ""
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_warm_up"] = None  # a thread does not travel (a spawned worker starts its own)
+        return state
+
+    def start(self) -> None:
+        """Start :func:`warm_up` on a thread (once; also done by the first message): a runner that
+        calls this ahead of the stream overlaps the one-off loading with its own start-up. The
+        first burst (or ``finish``) waits for it, so it never outlives the stream; a failure is one
+        line in :attr:`causes` (the bursts then load what they need themselves). Not at
+        construction: ``pipeline.pipelined`` forks its worker only when no other thread runs."""
+        if self._warm_up is None:
+            self._warm_up = threading.Thread(target=self._run_warm_up, name="tracker-warm-up", daemon=True)
+            self._warm_up.start()
+
+    def _run_warm_up(self) -> None:
+        try:
+            warm_up()
+        except Exception as exc:  # reported by _join_warm_up, in the stage's thread
+            self._warm_up_error = f"{type(exc).__name__}: {exc}"
+
+    def _join_warm_up(self) -> None:
+        if self._warm_up is not None:
+            self._warm_up.join()  # at once after the first burst
+        if self._warm_up_error:
+            self.causes.append(f"tracker: kernel warm-up failed ({self._warm_up_error}); the bursts load what they need")
+            self._warm_up_error = ""
 
     # -- stream handling ------------------------------------------------------------------------
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer the input; process every burst whose receiver state has arrived."""
+        self.start()
         if topic == "/gps/ephemeris":
             try:
                 self._eph.add(ephemeris_from_msg(msg))
@@ -351,7 +417,9 @@ class TrackerStage:
 
     def finish(self) -> list[Output]:
         """Process the bursts still waiting for a receiver state."""
-        return self._drain(final=True)
+        out = self._drain(final=True)
+        self._join_warm_up()
+        return out
 
     def _drain(self, final: bool) -> list[Output]:
         out: list[Output] = []
@@ -359,6 +427,7 @@ class TrackerStage:
             msg, t_ns = self._pending[0]
             if not final and not self._ready(msg):
                 break
+            self._join_warm_up()
             self._pending.pop(0)
             self._tracked_ns = stamp_ns(msg)
             out.extend(Output("/gnss/tracks", SAT_TRACK, m, t_ns) for m in self.process_burst(msg))
@@ -422,12 +491,15 @@ class TrackerStage:
         """Track every considered PRN on the usable antennas: predicted ones first, then acquisition."""
         fs = float(msg.sample_rate_hz)
         names = list(good)
-        zs = [baseband(samples[good[a]], fs, float(msg.if_frequency_hz)) for a in names]
-        nvar = [code_noise_variance(z, fs) for z in zs]
+        def antenna_input(a: str) -> tuple[NDArray[np.complex64], float]:
+            z = baseband(samples[good[a]], fs, float(msg.if_frequency_hz))
+            return z, code_noise_variance(z, fs)
+
+        zs, nvar = (list(v) for v in zip(*thread_map(antenna_input, names, self._threads), strict=True))
         predicted, to_acquire, reasons = self._plan(msg, t0, names, prns, aid)
         results: dict[tuple[int, int], TrackResult] = {}
         now_ns = stamp_ns(msg)
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params):
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, predicted, self._predicted_params, threads=self._threads):
             key = (r.request.antenna, r.request.prn)
             searched = self._searched_ns.get((names[key[0]], key[1]))
             if self._classify(r)[0] == STATUS_TRACKED:
@@ -443,7 +515,7 @@ class TrackerStage:
             reasons.update(dict.fromkeys(to_acquire, (STATUS_BAD_INPUT, "burst shorter than 2 ms")))
             to_acquire = []
         requests = self._acquisition_requests(zs, fs, n_ms, t0, to_acquire, aid, reasons)
-        for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params):
+        for r in track_burst(zs, nvar, fs, F_L1_HZ, requests, self._params, threads=self._threads):
             results[(r.request.antenna, r.request.prn)] = r
         out = []
         for ai, a in enumerate(names):
@@ -493,8 +565,8 @@ class TrackerStage:
         if aid is not None and np.sqrt(self._clock_var_at(t0)) > cfg.acquisition_doppler_sigma_hz:
             self._coarse_clock(zs[0], fs, n_ms, t0, aid, [p for (aj, p) in to_acquire if aj == 0])
         half_aided = 3.0 * np.hypot(np.sqrt(self._clock_var_at(t0)), cfg.aided_doppler_sigma_hz)
-        requests = []
-        for ai, z in enumerate(zs):
+        searches = []
+        for ai in range(len(zs)):
             want = [p for (aj, p) in to_acquire if aj == ai]
             if not want:
                 continue
@@ -504,7 +576,17 @@ class TrackerStage:
             else:
                 centers = np.zeros(len(want))
                 half = np.full(len(want), cfg.unaided_doppler_halfwidth_hz)
-            for acq in acquire(z, fs, want, centers, half, n_ms, cfg.acquisition_doppler_step_hz):
+            searches.append((ai, want, centers, half))
+        # antennas searched on threads of their own when several are (alike: the same PRNs lost),
+        # else the one antenna's PRNs on the threads
+        per_search = 1 if len(searches) > 1 else self._threads
+
+        def search(s: tuple[int, list[int], NDArray[np.float64], NDArray[np.float64]]) -> list[AcquisitionResult]:
+            return acquire(zs[s[0]], fs, s[1], s[2], s[3], n_ms, cfg.acquisition_doppler_step_hz, threads=per_search)
+
+        requests = []
+        for (ai, *_), found in zip(searches, thread_map(search, searches, self._threads), strict=True):
+            for acq in found:
                 threshold = detection_threshold(cfg.acquisition_false_alarm_probability, acq.n_blocks, acq.n_cells)
                 if acq.metric < threshold:
                     reasons[(ai, acq.prn)] = (
@@ -718,7 +800,7 @@ class TrackerStage:
         found = [
             r.doppler_hz - aid[r.prn].geometric_doppler_hz
             for r in acquire(z, fs, top, np.array([aid[p].doppler_hz for p in top]), np.full(len(top), half), n_ms,
-                             cfg.acquisition_doppler_step_hz)
+                             cfg.acquisition_doppler_step_hz, threads=self._threads)
             if r.metric >= detection_threshold(cfg.acquisition_false_alarm_probability, r.n_blocks, r.n_cells)
         ]
         if len(found) < 2:
