@@ -33,7 +33,7 @@ tracker:
     acquisition_code_sigma_chips: 0.25          # code-phase prior 1-sigma after FFT acquisition, chips
     saturation_fraction: 0.9                    # an antenna with more samples than this at full scale is BAD_INPUT
     receiver_state_max_gap_s: 10.0              # aided: a burst farther than this outside two or more receiver states is BAD_INPUT, s
-    worker_threads: 0                           # threads for the independent per-signal work (banks and filters, acquisition, noise); 0 = $SPIN_ATT_WORKER_THREADS or min(2, CPUs); same output for any count
+    worker_threads: 0                           # threads for the independent per-signal work (banks and filters, acquisition, noise); 0 = $SPIN_ATT_WORKER_THREADS or 1 (2 threads were slower on 2 cores); same output for any count
 
 diff_phase:
   ros__parameters:

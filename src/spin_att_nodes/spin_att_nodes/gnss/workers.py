@@ -18,8 +18,14 @@ from typing import TypeVar
 T = TypeVar("T")
 R = TypeVar("R")
 
-MAX_DEFAULT_THREADS = 2
-"""Default thread count: this many, or fewer on a machine with fewer CPUs."""
+MAX_DEFAULT_THREADS = 1
+"""Default thread count: this many, or fewer on a machine with fewer CPUs. One, as measured by
+``make bench`` on the 2-core machine (main e4a7bb7, load 1.0-1.5, ``SPIN_ATT_WORKER_THREADS`` 1
+against 2, two runs each): the second thread added 1.4-1.8 CPU s to the tracker (its many small
+numpy calls hand the GIL back and forth) and the other core is busy with ``process``'s main
+process, so the tracker stage took 4.43-4.50 s with one thread against 5.03-5.36 s with two, and
+``process`` 7.04-7.16 s against 7.93-8.44 s. Two or more pay where cores sit idle: set
+``worker_threads`` or ``$SPIN_ATT_WORKER_THREADS``."""
 THREADS_ENV = "SPIN_ATT_WORKER_THREADS"
 """Environment variable that sets the default thread count (a campaign's Dask workers, one per
 core already, set it to 1)."""

@@ -169,7 +169,8 @@ class TrackerConfig:
         metadata={
             "description": (
                 "threads for the independent per-signal work (correlator banks and filters, acquisition searches, "
-                "noise estimates); 0 = $SPIN_ATT_WORKER_THREADS if set, else min(2, CPUs); any count gives the same "
+                "noise estimates); 0 = $SPIN_ATT_WORKER_THREADS if set, else 1 (gnss.workers.MAX_DEFAULT_THREADS, "
+                "measured); any count gives the same "
                 "output bit for bit"
             )
         },
