@@ -44,13 +44,12 @@ the reason, and the stage goes on. Only converged batches produce the 20 Hz hist
 
 Start-up: the batch's compiled kernels (numba's import and disk cache, ~0.7 CPU s once per
 process) load in a thread (:func:`.batch.warm_up`) started by :meth:`AttitudeStage.start` or
-else by the first arc, while the first window fills; the first batch waits for what is left
-of it. The outputs do not depend on it.
+else by the first arc, while the first window fills (:class:`.warm_up.WarmUp`); the first
+batch waits for what is left of it. The outputs do not depend on it.
 """
 from __future__ import annotations
 
 import math
-import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +63,7 @@ from spin_att_nodes.io.convert import gps_s_to_ns, ns_to_gps_s
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
 from spin_att_nodes.pipeline.stream import BatchStream, Sample
+from spin_att_nodes.pipeline.warm_up import WarmUp
 
 DIFF_PHASE = "spin_att_msgs/msg/DiffPhase"
 ATTITUDE_BATCH = "spin_att_msgs/msg/AttitudeBatch"
@@ -259,39 +259,6 @@ def _usable(msg: Any) -> bool:
     )
 
 
-class _WarmUp:
-    """:func:`.batch.warm_up` in a thread: it loads the batch's compiled kernels and libraries
-    (numba, scipy.special) while the stage waits for its first window to fill, and
-    :meth:`wait`, before the first batch, joins it. :meth:`AttitudeStage.start` starts it
-    (``spin-att process`` calls that once its worker processes are forked: a fork must not meet
-    a thread in the middle of an import), or else the stream's first arc does. The batches'
-    results do not depend on it; a warm-up that failed raises at :meth:`wait`, once (the first
-    batch would meet the same fault; the stage goes on with the next). A stream that ends
-    before its first batch joins it at ``finish()``."""
-
-    def __init__(self, settings: EstimatorSettings) -> None:
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, args=(settings,), name="attitude-warm-up", daemon=True)
-        self._thread.start()
-
-    def _run(self, settings: EstimatorSettings) -> None:
-        try:
-            warm_up(settings)
-        except BaseException as exc:  # handed to the first batch, which raises it
-            self.error = exc
-
-    def join(self) -> None:
-        """Join the thread (at the end of a stream, whether or not a batch needed it: the thread
-        does not outlive the stream)."""
-        self._thread.join()
-
-    def wait(self) -> None:
-        """Join the thread; raise what the warm-up raised."""
-        self.join()
-        if self.error is not None:
-            raise RuntimeError(f"attitude: loading the batch's compiled kernels failed: {self.error}") from self.error
-
-
 class AttitudeStage:
     """Stage ``attitude`` (see the module docstring)."""
 
@@ -312,15 +279,19 @@ class AttitudeStage:
         self._next_batch = 0
         self._previous: tuple[float, BatchSolution] | None = None
         self._stream = BatchStream(self.config.batch_period_s)
-        self._warm_up: _WarmUp | None = None
-        self._warm_up_started = False
+        self._warm_up: WarmUp | None = None
 
     def start(self) -> None:
-        """Start loading the batch's compiled kernels in a thread (:class:`_WarmUp`), ahead of
-        the stream; once only (the stream's first arc starts it where nobody called this)."""
-        if not self._warm_up_started:
-            self._warm_up_started = True
-            self._warm_up = _WarmUp(self._settings)
+        """Start loading the batch's compiled kernels (numba, scipy.special: :func:`.batch.warm_up`)
+        in a thread, ahead of the stream; once only (the stream's first arc starts it where nobody
+        called this). ``spin-att process`` calls this once its worker processes are forked (a fork
+        must not meet a thread in the middle of an import). The first batch joins it and raises,
+        once, what it raised (that batch would meet the same fault; the stage goes on with the
+        next); a stream that ends before its first batch joins it at ``finish()``, so the thread
+        does not outlive the stream."""
+        if self._warm_up is None:
+            settings = self._settings
+            self._warm_up = WarmUp(lambda: warm_up(settings), "attitude-warm-up")
 
     def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
         """Buffer one arc; solve every batch whose window has closed."""
@@ -361,9 +332,8 @@ class AttitudeStage:
         last = max([a.t_span_gps_s[1] for a in self._arcs] + self._dropped, default=-math.inf)
         while self._window_start(self._next_batch) + self.config.batch_length_s <= last + self.config.end_tolerance_s:
             out.extend(self._solve(self._next_batch))
-        if self._warm_up is not None:  # started, and no batch waited for it
+        if self._warm_up is not None:  # started; joined again where a batch waited for it already
             self._warm_up.join()
-            self._warm_up = None
         return out + self._stream.finish()
 
     def _window_start(self, k: int) -> float:
@@ -371,9 +341,9 @@ class AttitudeStage:
 
     def _solve(self, k: int) -> list[Output]:
         cfg = self.config
-        if self._warm_up is not None:  # once: after a failed warm-up the next batch loads the kernels itself
-            warm, self._warm_up = self._warm_up, None
-            warm.wait()
+        error = self._warm_up.join() if self._warm_up is not None else None  # a failure is raised once
+        if error is not None:
+            raise RuntimeError(f"attitude: loading the batch's compiled kernels failed: {error}") from error
         start = self._window_start(k)
         end = start + cfg.batch_length_s
         t0 = start + cfg.epoch_offset

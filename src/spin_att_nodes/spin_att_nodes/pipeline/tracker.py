@@ -50,7 +50,6 @@ results put back in order: the output is the one-thread output bit for bit, for 
 from __future__ import annotations
 
 import dataclasses
-import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -69,6 +68,7 @@ from spin_att_nodes.gnss.workers import resolve_threads, thread_map
 from spin_att_nodes.io.convert import ReceiverState, ephemeris_from_msg, ns_to_gps_s, receiver_state_from_msg
 from spin_att_nodes.io.typestore import header, msg_type, stamp_ns
 from spin_att_nodes.pipeline.stage import Output
+from spin_att_nodes.pipeline.warm_up import WarmUp
 
 RF_BURST = "spin_att_msgs/msg/RfBurst"
 GPS_EPHEMERIS = "spin_att_msgs/msg/GpsEphemeris"
@@ -344,8 +344,7 @@ class TrackerStage:
         """Stamp of the latest burst handed to tracking (int ns)."""
         self.causes: list[str] = []
         """Warning lines for the runner (``pipeline/causes.py``): duplicates, unusable bursts."""
-        self._warm_up: threading.Thread | None = None
-        self._warm_up_error = ""
+        self._warm_up: WarmUp | None = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
@@ -359,21 +358,13 @@ class TrackerStage:
         line in :attr:`causes` (the bursts then load what they need themselves). Not at
         construction: ``pipeline.pipelined`` forks its worker only when no other thread runs."""
         if self._warm_up is None:
-            self._warm_up = threading.Thread(target=self._run_warm_up, name="tracker-warm-up", daemon=True)
-            self._warm_up.start()
-
-    def _run_warm_up(self) -> None:
-        try:
-            warm_up()
-        except Exception as exc:  # reported by _join_warm_up, in the stage's thread
-            self._warm_up_error = f"{type(exc).__name__}: {exc}"
+            self._warm_up = WarmUp(warm_up, "tracker-warm-up")
 
     def _join_warm_up(self) -> None:
-        if self._warm_up is not None:
-            self._warm_up.join()  # at once after the first burst
-        if self._warm_up_error:
-            self.causes.append(f"tracker: kernel warm-up failed ({self._warm_up_error}); the bursts load what they need")
-            self._warm_up_error = ""
+        error = self._warm_up.join() if self._warm_up is not None else None  # at once after the first burst
+        if error is not None:
+            self.causes.append(f"tracker: kernel warm-up failed ({type(error).__name__}: {error}); "
+                               "the bursts load what they need")
 
     # -- stream handling ------------------------------------------------------------------------
 
