@@ -1,8 +1,8 @@
 """Pipeline parallelism for ``spin-att process``: groups of stages in worker OS processes.
 
 The graph runs each node in its own process; ``process`` runs the same stages in one, which on
-2 cores leaves one idle. Here some stages (by default the tracker in one worker and the mag/HCI
-batch in another) run in worker processes and the rest in this one, connected by queues of
+2 cores leaves one idle. Here groups of stages (by default one worker with the tracker and the
+mag/HCI batch, ``cli/process.WORKER_STAGES``) run in worker processes and the rest in this one, connected by queues of
 serialized CDR messages, as the graph's nodes are by DDS: a worker gets the bag bytes of its
 inputs and sends back the bytes of its outputs, which this process writes as they are and
 deserializes for its own stages. The stages see the same bytes as in the graph. An input
