@@ -1,4 +1,5 @@
-"""The batch's warm-up (attitude/batch.warm_up) and the stage's thread that runs it (pipeline/warm_up.WarmUp, started by pipeline/attitude.AttitudeStage)."""
+"""The batch's warm-up (attitude/batch.warm_up) and the stage's thread that runs it
+(pipeline/warm_up.WarmUp, started by pipeline/attitude.AttitudeStage)."""
 from __future__ import annotations
 
 import subprocess
