@@ -231,3 +231,18 @@ def test_continuous_signal_has_no_jumps_between_pieces_and_bursts() -> None:
             assert abs(a.chips(t_next - off_a) - (b.chips(t_next - off_b) + CA_CHIP_RATE_HZ * (off_b - off_a))) < 1e-6
             joins += 1
     assert joins >= 3 * len(pieces)  # 2 bursts x 2 pieces each
+
+
+def test_a_failure_before_the_first_burst_is_raised_as_itself_and_the_bag_finalized(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import spin_att_nodes.sim.simulate as simulate_module
+
+    def broken(*args: Any) -> list[Any]:
+        raise ValueError("sensor messages: no magnetometer model")
+
+    monkeypatch.setattr(simulate_module, "_sensor_messages", broken)
+    sc = load_scenario("mica_ideal").replace("window", duration_s=0.5)
+    with pytest.raises(ValueError, match="no magnetometer model"):  # not masked by the cleanup
+        simulate(sc, tmp_path / "bag")
+    with BagReader(tmp_path / "bag") as reader:  # finalized: it opens, with nothing written
+        assert sum(n for _, n in reader.topics.values()) == 0

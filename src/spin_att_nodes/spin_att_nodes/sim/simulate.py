@@ -233,6 +233,7 @@ def simulate(sc: Scenario, out_path: str | Path, progress: Progress = _identity)
     rf = sc.errors.rf_chains
     chain_delays_s = np.arange(len(sc.antennas.ids), dtype=float) * rf.differential_group_delay_s
     next_small = 0
+    small: list[SensorMessage] = []  # what the finally block writes out if making them fails
     frames = FramesStage()
 
     def write(topic: str, typename: str, msg: Any, log_time_ns: int, data: bytes | None = None) -> None:
