@@ -60,7 +60,7 @@ from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
 from spin_att_nodes.nodes.topics import END_TYPE, LOG_TIMES_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
 from spin_att_nodes.pipeline.process import RAW_TOPIC
-from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec
+from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec, preload_shared
 from spin_att_nodes.pipeline.stage import Stage
 from spin_att_nodes.rosenv import reserve_domain_id, ros_env
 
@@ -317,20 +317,13 @@ def run_in_process(
 # one OS process per node
 
 
-SHARED_IMPORTS = ("numba",)
-"""Modules imported before the node processes are forked, besides the node and stage modules:
-several stages import them on first use (numba: tracker, attitude, mag_hci, the smoother; 0.25
-CPU s each), which the forked nodes then share."""
-
-
 def _preload(plan: GraphPlan) -> None:
     """Import once, before forking, what the node processes would each import again: every node's
-    module, :data:`SHARED_IMPORTS` and the message classes of the graph's topics."""
+    module, the stages' shared imports (``registry.preload_shared``) and the message classes of
+    the graph's topics."""
     for name in (SOURCE, SINK, *plan.node_names):
         node_main(name)
-    for module in SHARED_IMPORTS:
-        with contextlib.suppress(ImportError):
-            importlib.import_module(module)
+    preload_shared()
     control = {END_TYPE, LOG_TIMES_TYPE, "std_msgs/msg/String", "rosgraph_msgs/msg/Clock"}
     for typename in sorted({*plan.bag_topics.values(), *TOPIC_TYPES.values(), *control}):
         with contextlib.suppress(KeyError, ValueError, ImportError):  # a bag type no node handles

@@ -46,6 +46,7 @@ from typing import Any
 
 from spin_att_nodes.io.typestore import deserialize, serialize, typestore
 from spin_att_nodes.pipeline.causes import CauseLog
+from spin_att_nodes.pipeline.registry import preload_shared
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 WINDOW = 1024
@@ -294,6 +295,8 @@ class Pipelined:
         # unsafe with threads); the feeder threads of an earlier run's queues do not count
         others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
         ctx: Any = multiprocessing.get_context("spawn" if others else "fork")
+        if not others:
+            preload_shared()  # what the workers' stages import on first use, once for all processes
         typestore()  # built before the fork, so that the workers share it (0.2 CPU s each otherwise)
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()

@@ -11,6 +11,7 @@ runs only when named (``--stages``).
 """
 from __future__ import annotations
 
+import contextlib
 import difflib
 import importlib
 import importlib.util
@@ -27,6 +28,19 @@ SOURCE = "replay"
 """The node that publishes the input bag (``nodes/replay.py``)."""
 SINK = "record"
 """The node that writes the output bag (``nodes/record.py``)."""
+SHARED_IMPORTS = ("numba", "scipy.fft", "scipy.linalg", "scipy.special")
+"""Modules that stages import on first use, several stages the same ones (numba: the tracker's,
+attitude's, mag/HCI's and the smoother's kernels; scipy.fft: acquisition; scipy.linalg and
+scipy.special: the tracker, the batches, the smoother). :func:`preload_shared` imports them
+before a runner forks its processes (``spin-att graph``'s nodes, ``spin-att process``'s
+workers), which then share them instead of each importing them again at its first message."""
+
+
+def preload_shared() -> None:
+    """Import :data:`SHARED_IMPORTS` now (one not installed is left out)."""
+    for module in SHARED_IMPORTS:
+        with contextlib.suppress(ImportError):
+            importlib.import_module(module)
 
 
 @dataclass(frozen=True)
