@@ -28,12 +28,13 @@ SOURCE = "replay"
 """The node that publishes the input bag (``nodes/replay.py``)."""
 SINK = "record"
 """The node that writes the output bag (``nodes/record.py``)."""
-SHARED_IMPORTS = ("numba", "scipy.fft", "scipy.linalg", "scipy.special")
-"""Modules that stages import on first use, several stages the same ones (numba: the tracker's,
-attitude's, mag/HCI's and the smoother's kernels; scipy.fft: acquisition; scipy.linalg and
-scipy.special: the tracker, the batches, the smoother). :func:`preload_shared` imports them
-before a runner forks its processes (``spin-att graph``'s nodes, ``spin-att process``'s
-workers), which then share them instead of each importing them again at its first message."""
+SHARED_IMPORTS = ("numba",)
+"""Modules that several stages import on first use (numba: the tracker's, attitude's, mag/HCI's
+and the smoother's kernels, 0.3-0.4 CPU s). :func:`preload_shared` imports them before a runner
+forks its processes (``spin-att graph``'s nodes, ``spin-att process``'s workers), which then
+share them instead of each importing them again before its first message. Only numba: scipy's
+modules (scipy.linalg, .special, .fft: another ~0.3 s) would lengthen ``process``'s start-up
+(the parent imports them before its first message) past what they save the worker."""
 
 
 def preload_shared() -> None:
