@@ -167,10 +167,11 @@ class StageTimes:
 
 def start_stages(stages: Sequence[Any], causes: CauseLog) -> None:
     """Call each stage's optional ``start()`` (a warm-up before its first message, e.g. loading its
-    compiled kernels on a thread of its own), once, as early as the run allows: in the main
-    process after the workers are forked (a thread running there would make the fork unsafe), in
-    a worker before it waits for its first request. One that raises is a warning cause; the run
-    goes on (the stage works without its warm-up)."""
+    compiled kernels on a thread of its own), once: in the main process when the first message has
+    been read, before any stage is fed (after the workers' forks, which a running thread would make
+    unsafe, and off the bag's opening, which the threads would slow), in a worker before it waits
+    for its first request. One that raises is a warning cause; the run goes on (the stage works
+    without its warm-up)."""
     for stage in stages:
         start = getattr(stage, "start", None)
         if callable(start):

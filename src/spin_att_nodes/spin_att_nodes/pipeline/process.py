@@ -275,7 +275,6 @@ def run_process(
         writer.leap_seconds_source = reader.leap_seconds_source or writer.leap_seconds_source
         if reader.fallback:
             causes.warn(f"{in_bag}: {reader.fallback}")
-        start_stages([s for i, s in enumerate(stages) if i not in owner], causes)  # the workers' did at their start
 
         def sink(out: Output) -> None:
             writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
@@ -292,6 +291,9 @@ def run_process(
             for item, replies in items:
                 if not result.startup_s:
                     result.startup_s = seconds_since_process_start()
+                    # this process's warm-ups (the workers' ran from their start) begin with the stream,
+                    # before any stage is fed: their threads would slow the bag opening and first read
+                    start_stages([s for i, s in enumerate(stages) if i not in owner], causes)
                 if not (drop_raw and item.topic == RAW_TOPIC):
                     writer.write_raw(item.topic, item.typename, item.raw, item.t_ns)
                 if item.error is not None:  # copied, then the run stops, as where it is deserialized here
