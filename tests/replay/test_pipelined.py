@@ -185,9 +185,9 @@ def test_an_input_bag_that_does_not_open_stops_the_worker_at_once(tmp_path: Path
 
 
 def test_a_forked_worker_starts_with_the_shared_imports_of_its_parent(tmp_path: Path) -> None:
-    """registry.SHARED_IMPORTS (numba, scipy.fft, ...) are imported once, before the worker is
-    forked: its stages find them at their start instead of importing them again (~0.5 CPU s).
-    In a fresh interpreter, where nothing has imported them yet."""
+    """registry.SHARED_IMPORTS (numba) are imported, and numba's compiler initialised, once before
+    the worker is forked: its stages find them ready at their start instead of paying ~0.7 CPU s
+    again. In a fresh interpreter, where nothing has imported them yet."""
     import subprocess
     import sys
 
@@ -203,5 +203,5 @@ def test_a_forked_worker_starts_with_the_shared_imports_of_its_parent(tmp_path: 
                    cwd=Path(__file__).parent, timeout=120)
     said = [deserialize(raw, "std_msgs/msg/String").data for topic, _, raw in _raw(tmp_path / "out")
             if topic == "/shared_imports/at_start"]
-    assert said == [" ".join(SHARED_IMPORTS)]
+    assert said == [" ".join([*SHARED_IMPORTS, "numba-initialised"])]
 

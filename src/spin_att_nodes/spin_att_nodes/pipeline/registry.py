@@ -38,10 +38,19 @@ modules (scipy.linalg, .special, .fft: another ~0.3 s) would lengthen ``process`
 
 
 def preload_shared() -> None:
-    """Import :data:`SHARED_IMPORTS` now (one not installed is left out)."""
+    """Import :data:`SHARED_IMPORTS` now (one not installed is left out), and initialise numba's
+    compiler: a process's first call of any compiled function builds numba's typing and target
+    contexts (~0.4 CPU s, whatever the function; each further kernel then loads from the cache in
+    ~15 ms), so one of the tracker's own kernels is called here on one-element arrays."""
     for module in SHARED_IMPORTS:
         with contextlib.suppress(ImportError):
             importlib.import_module(module)
+    if "numba" in sys.modules:
+        import numpy as np
+
+        from spin_att_nodes.gnss import kernels
+
+        kernels.copy_vector(np.zeros(1), np.zeros(1))
 
 
 @dataclass(frozen=True)
