@@ -59,10 +59,11 @@ def _sinc(x: FloatArray) -> tuple[FloatArray, FloatArray]:
     return s, ds
 
 
-def model(
+def _model_terms(
     theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray, rho: FloatArray
-) -> tuple[ComplexArray, ComplexArray]:
-    """Model ``S`` (..., P, M) and its Jacobian (..., P, M, 4) w.r.t. (Re a, Im a, df, dtau)."""
+) -> tuple[ComplexArray, ComplexArray, ComplexArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The factors of the model: ``a`` (..., 1, 1), ``g = S / a`` (..., P, M), the sub-block
+    ramp / P (..., P), sinc and its derivative (...), R and dR/dtau (..., M)."""
     a = theta[..., 0] + 1j * theta[..., 1]
     df, dtau = theta[..., 2], theta[..., 3]
     n_sub = sub_mid_rel_s.size
@@ -70,11 +71,26 @@ def model(
     s, ds = _sinc(df * sub_duration_s)
     r, dr = interp_autocorrelation(rho, dtau[..., None] - offsets_chips)  # (..., M)
     g = (ramp * s[..., None])[..., :, None] * r[..., None, :]  # (..., P, M)
+    return a[..., None, None], g, ramp, s, ds, r, dr
+
+
+def model_mean(
+    theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray, rho: FloatArray
+) -> ComplexArray:
+    """Model ``S`` (..., P, M) alone: :func:`model` without its Jacobian (the same values)."""
+    a_, g = _model_terms(theta, sub_mid_rel_s, sub_duration_s, offsets_chips, rho)[:2]
+    return a_ * g
+
+
+def model(
+    theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray, rho: FloatArray
+) -> tuple[ComplexArray, ComplexArray]:
+    """Model ``S`` (..., P, M) and its Jacobian (..., P, M, 4) w.r.t. (Re a, Im a, df, dtau)."""
+    a_, g, ramp, s, ds, r, dr = _model_terms(theta, sub_mid_rel_s, sub_duration_s, offsets_chips, rho)
     dg_df = (ramp * (2j * np.pi * sub_mid_rel_s * s[..., None] + sub_duration_s * ds[..., None]))[..., :, None] * r[
         ..., None, :
     ]
     dg_dtau = (ramp * s[..., None])[..., :, None] * dr[..., None, :]
-    a_ = a[..., None, None]
     jac = np.stack([g, 1j * g, a_ * dg_df, a_ * dg_dtau], axis=-1)
     return a_ * g, jac
 
@@ -128,7 +144,7 @@ def lma_fit(
     theta[..., 3] = code0_chips
     unit = theta.copy()
     unit[..., 0] = 1.0
-    gw = whiten_data(model(unit, sub_mid_rel_s, sub_duration_s, offs, rho)[0])
+    gw = whiten_data(model_mean(unit, sub_mid_rel_s, sub_duration_s, offs, rho))
     half = n_sub * n_off
     gw_c = gw[..., :half] + 1j * gw[..., half:]
     yc = y[..., :half] + 1j * y[..., half:]
@@ -136,14 +152,13 @@ def lma_fit(
     a0 = np.sum(np.conj(gw_c) * yc, -1) / g_norm
     theta[..., 0], theta[..., 1] = a0.real, a0.imag
 
-    def cost_of(th: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def residual_of(th: FloatArray) -> tuple[FloatArray, FloatArray]:
         m, jac = model(th, sub_mid_rel_s, sub_duration_s, offs, rho)
-        r = y - whiten_data(m)
-        return np.sum(r * r, -1), r, whiten_jac(jac)
+        return y - whiten_data(m), whiten_jac(jac)
 
-    cost, res, jw = cost_of(theta)
+    res, jw = residual_of(theta)
     eye = np.eye(4)
-    jw_start = jw
+    cost = np.zeros(lead)  # not compared: the first step is always taken
     mu = np.zeros(lead)
     for it in range(iterations):
         jwt = np.swapaxes(jw, -1, -2)
@@ -155,16 +170,18 @@ def lma_fit(
         if iterations == 1:  # the Gauss-Newton step is taken, and nothing uses its cost or Jacobian
             theta = trial
             break
-        c_new, r_new, j_new = cost_of(trial)
+        r_new, j_new = residual_of(trial)
+        c_new = np.sum(r_new * r_new, -1)
         good = np.ones(lead, dtype=bool) if it == 0 else c_new < cost
         theta = np.where(good[..., None], trial, theta)
         cost = np.where(good, c_new, cost)
         res = np.where(good[..., None], r_new, res)
         jw = np.where(good[..., None, None], j_new, jw)
         mu = np.where(good, np.maximum(mu * 0.1, 1e-4), np.maximum(mu * 10.0, 1e-3))
-    # covariance from the Jacobian at the start point for the single-step estimator, else at the end
-    jw = jw_start if iterations == 1 else jw
-    jtj = np.swapaxes(jw, -1, -2) @ jw
+    # covariance from the Jacobian at the start point for the single-step estimator (its J^T J
+    # is the step's), else at the end
+    if iterations != 1:
+        jtj = np.swapaxes(jw, -1, -2) @ jw
     cov_theta = np.linalg.inv(jtj + 1e-9 * eye)
     a = theta[..., 0] + 1j * theta[..., 1]
     amp = np.abs(a)
