@@ -156,20 +156,21 @@ def measurement_matrix(dt_s: float) -> FloatArray:
     return h
 
 
-def bit_edge_mask(sv_time_s: float, t_start_s: FloatArray, doppler_hz: float, f_carrier_hz: float) -> NDArray[np.bool_]:
+def bit_edge_mask(
+    sv_time_s: FloatArray | float, t_start_s: FloatArray, doppler_hz: FloatArray | float, f_carrier_hz: float
+) -> NDArray[np.bool_]:
     """Intervals whose start is a navigation-bit edge (SV time a multiple of 20 ms).
 
     Intervals start on code epochs, so the SV time there is a whole millisecond; the predicted
     SV time picks which one (needs < 0.5 ms error). NaN ``sv_time_s``: every interval but the
-    first is a candidate.
+    first is a candidate. Tracks broadcast: ``sv_time_s``, ``doppler_hz`` (...), ``t_start_s`` (..., K).
     """
-    if not np.isfinite(sv_time_s):
-        mask = np.ones(t_start_s.shape, dtype=bool)
-    else:
-        sv = sv_time_s + t_start_s * (1.0 + doppler_hz / f_carrier_hz)
-        ms = np.round(sv / 1e-3).astype(np.int64)
-        mask = ms % round(NAV_BIT_PERIOD_S / 1e-3) == 0
-    mask[0] = False
+    sv_time = np.asarray(sv_time_s, dtype=np.float64)[..., None]
+    known = np.isfinite(sv_time)
+    sv = np.where(known, sv_time, 0.0) + t_start_s * (1.0 + np.asarray(doppler_hz, dtype=np.float64)[..., None] / f_carrier_hz)
+    ms = np.round(sv / 1e-3).astype(np.int64)
+    mask = (ms % round(NAV_BIT_PERIOD_S / 1e-3) == 0) | ~known
+    mask[..., 0] = False
     return mask
 
 
@@ -343,12 +344,10 @@ def _track_lockstep(
         [np.full(n_tr, 0.5), rq_arr[:, 0], rq_arr[:, 3], rq_arr[:, 1], np.full(n_tr, params.amplitude_prior_sigma)],
         axis=-1,
     )
-    edges = np.stack(
-        [
-            bit_edge_mask(r.sv_time_s, g.t_start_s[0] + np.arange(k_max) * dt, r.doppler_hz, f_carrier_hz)
-            for r, g in zip(requests, geoms, strict=True)
-        ]
-    )
+    t0_s = np.array([g.t_start_s[0] for g in geoms])
+    rq_doppler_hz = np.array([r.doppler_hz for r in requests])
+    edges = bit_edge_mask(np.array([r.sv_time_s for r in requests]), t0_s[:, None] + np.arange(k_max) * dt,
+                          rq_doppler_hz, f_carrier_hz)
     rho = np.stack([code_autocorrelation(r.prn) for r in requests])
     # pass 1 linearises the discriminator at the bank centre, later passes at the smoothed states
     lin = np.zeros((n_tr, k_max, N_STATE))
@@ -370,27 +369,30 @@ def _track_lockstep(
         lin = sm.x[:, :k_max]
     sig = np.sqrt(np.maximum(np.diagonal(sm.covariance, axis1=-2, axis2=-1), 0.0))
     phase_avg = (sm.x[:, :k_max] @ model.h.T)[..., 2]
-    out = []
-    for i, rq in enumerate(requests):
-        k_n = n_ivs[i]
-        geom = geoms[i]
-        t = np.append(geom.t_start_s, geom.t_start_s[-1] + dt)
-        xs = sm.x[i, : k_n + 1].copy()
-        xs[:, PHI] += rq.doppler_hz * t
-        xs[:, FREQ] += rq.doppler_hz
-        xs[:, CODE] = np.mod(xs[:, CODE] + rq.code_phase_chips + code_rate_chips_s(rq.doppler_hz) * t, CA_CODE_LENGTH)
-        v = valid[i, :k_n]
-        cn0 = coherent_cn0_dbhz(lma.start_amplitude[i, :k_n], phase_avg[i, :k_n], bits[i, :k_n],
-                                lma.start_noise_var[i, :k_n], dt)
-        out.append(
-            TrackResult(
-                request=rq,
-                t_rel_s=t,
-                state=xs,
-                sigma=sig[i, : k_n + 1],
-                data_bits=np.append(bits[i, :k_n], bits[i, k_n - 1]).astype(np.int8),
-                cn0_dbhz=cn0,
-                valid_fraction=np.count_nonzero(v) / v.size,
-            )
+    # every track's times (its interval starts, then the end of its last one) and absolute states
+    ends = np.array(n_ivs)
+    rows = np.arange(n_tr)
+    t = np.empty((n_tr, k_max + 1))
+    t[:, :k_max] = np.stack([np.resize(g.t_start_s, k_max) for g in geoms])
+    t[rows, ends] = t[rows, ends - 1] + dt
+    xs = sm.x[:, : k_max + 1].copy()
+    xs[..., PHI] += rq_doppler_hz[:, None] * t
+    xs[..., FREQ] += rq_doppler_hz[:, None]
+    rq_code = np.array([[r.code_phase_chips, code_rate_chips_s(r.doppler_hz)] for r in requests])
+    xs[..., CODE] = np.mod(xs[..., CODE] + rq_code[:, :1] + rq_code[:, 1:] * t, CA_CODE_LENGTH)
+    data_bits = np.append(bits, bits[:, -1:], axis=1)
+    data_bits[rows, ends] = bits[rows, ends - 1]
+    n_valid = np.cumsum(valid, axis=1)[rows, ends - 1]
+    return [
+        TrackResult(
+            request=rq,
+            t_rel_s=t[i, : k + 1],
+            state=xs[i, : k + 1],
+            sigma=sig[i, : k + 1],
+            data_bits=data_bits[i, : k + 1],
+            cn0_dbhz=coherent_cn0_dbhz(lma.start_amplitude[i, :k], phase_avg[i, :k], bits[i, :k],
+                                       lma.start_noise_var[i, :k], dt),
+            valid_fraction=int(n_valid[i]) / k,
         )
-    return out
+        for i, (rq, k) in enumerate(zip(requests, n_ivs, strict=True))
+    ]
