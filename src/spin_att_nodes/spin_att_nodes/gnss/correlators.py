@@ -42,7 +42,7 @@ def baseband(samples: NDArray[np.generic], sample_rate_hz: float, if_frequency_h
     For real input the image at ``-2 f_IF`` remains; it averages out in every accumulation.
     """
     s = np.asarray(samples)
-    return (s.astype(np.complex64) if np.iscomplexobj(s) else s.astype(np.float32)) * _if_rotor(
+    return (s.astype(np.complex64, copy=False) if np.iscomplexobj(s) else s.astype(np.float32, copy=False)) * _if_rotor(
         s.shape[-1], float(sample_rate_hz), float(if_frequency_hz)
     )
 

@@ -289,11 +289,13 @@ def _check_antenna(samples: NDArray[Any], bits: int, saturation_fraction: float)
     comps = np.stack([samples.real, samples.imag]) if np.iscomplexobj(samples) else samples[None]
     full = float(2 ** max(int(bits), 1) - 1) if 1 <= int(bits) <= 7 else 127.0
     mag = np.abs(comps)
-    if np.any(mag > full):
-        raise BadBurst(f"samples exceed the {int(bits)}-bit range (|value| up to {int(mag.max())})")
-    if float(np.mean(mag >= full)) > saturation_fraction and full > 1:
-        raise BadBurst(f"saturated: {100 * float(np.mean(mag >= full)):.0f}% of samples at full scale")
-    if float(np.var(comps)) == 0.0:
+    peak = float(mag.max())
+    if peak > full:
+        raise BadBurst(f"samples exceed the {int(bits)}-bit range (|value| up to {int(peak)})")
+    saturated = np.count_nonzero(mag >= full) / mag.size
+    if saturated > saturation_fraction and full > 1:
+        raise BadBurst(f"saturated: {100 * saturated:.0f}% of samples at full scale")
+    if comps.min() == comps.max():
         raise BadBurst("no signal: all samples equal")
 
 
