@@ -227,8 +227,9 @@ def test_compiled_code_replica_equals_the_repeat_it_replaced_bit_for_bit() -> No
 
 
 def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit() -> None:
-    """The bank's replica slices into one float32 array give the old per-offset sums exactly
-    (the same np.matmul calls), for odd and even tap counts, half-sample offsets, one interval."""
+    """The bank's compiled tap sums (kernels.tap_sums, in OpenBLAS sgemv's order) give the old
+    per-offset np.matmul sums exactly, for odd and even tap counts (4, 3, 5: four at a time and
+    one at a time), half-sample offsets, one interval."""
     from spin_att_nodes.gnss.codes import ca_code_table
 
     codes = ca_code_table()

@@ -208,7 +208,7 @@ from spin_att_nodes.gnss import kernels
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.tracker import TrackerStage, warm_up
 
-used = ("code_replica", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
+used = ("code_replica", "tap_sums", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
 assert all(not getattr(kernels, k).signatures for k in used)
 warm_up()
 loaded = {k: list(getattr(kernels, k).signatures) for k in used}

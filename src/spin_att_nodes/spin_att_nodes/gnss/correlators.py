@@ -240,12 +240,12 @@ def correlator_bank(
     half a sample for an even number of taps); their differences must be whole samples, so one
     replica serves every tap. Returns ``S`` (K, P, M) and its geometry.
 
-    The float32 sums are ``np.matmul``'s, i.e. OpenBLAS ``sgemv`` per sub-block (four samples per
-    step, two pair sums added to the running sum). Any other order moves the tracks (a chip
-    boundary is sample-quantised, so rounding-level changes reach the next burst's bank centre):
-    float64 sums of the same products moved ``score-tracks``' NEES means by 1e-4 to 2e-4 and the
-    carrier phases by up to 7.5e-4 cycles on the 60 s flight. Compiled kernels in that exact order
-    (numba, scalar or vectorised over sub-blocks after a transpose) measured no faster than it.
+    The float32 sums are in the order of the ``np.matmul`` they replaced, i.e. OpenBLAS ``sgemv``
+    per sub-block and tap (four samples per step, two pair sums added to the running sum), now
+    compiled four taps at a time (:func:`kernels.tap_sums`, bit for bit). Any other order moves the
+    tracks (a chip boundary is sample-quantised, so rounding-level changes reach the next burst's
+    bank centre): float64 sums of the same products moved ``score-tracks``' NEES means by 1e-4 to
+    2e-4 and the carrier phases by up to 7.5e-4 cycles on the 60 s flight.
 
     Raises:
         ValueError: the intervals run past the samples.
@@ -275,12 +275,12 @@ def correlator_bank(
     rep = code_replica(code, code_phase0_chips + frac * rate / sample_rate_hz, rate, sample_rate_hz,
                        first_sample + o_lo, last + o_hi)
     xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
-    # replica m = samples o_m - o_lo.. of every sub-block: slices of one view (float32 sums by
-    # np.matmul, i.e. OpenBLAS sgemv: kernels and tests rely on that order)
-    reps = _strided_view(rep, 0, (k_n, subblocks, 1, lp + o_hi - o_lo), (samples_per_interval, lp, 0, 1))
+    # replica m = samples o_m - o_lo.. of every sub-block; float32 sums in np.matmul's (OpenBLAS
+    # sgemv's) order, compiled (kernels.tap_sums: the filter and the tests rely on that order)
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
     acc = np.empty((k_n, subblocks, len(offs), 2), dtype=np.float32)
-    for m, o in enumerate(offs):
-        np.matmul(reps[..., o - o_lo : o - o_lo + lp], xr, out=acc[:, :, m : m + 1, :])
+    kernels.tap_sums(xr, rep, np.array(offs, dtype=np.int64) - o_lo, samples_per_interval, acc)
     out = (acc[..., 0] + 1j * acc[..., 1]).astype(np.complex128)
     out /= np.sqrt(noise_var * used)
     geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs_f, sample_rate_hz, doppler_hz)

@@ -361,6 +361,72 @@ def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: f
 
 
 @jit
+def tap_sums(x: NDArray[np.float32], rep: NDArray[np.float32], tap_starts: NDArray[np.int64], samples_per_interval: int,
+             out: NDArray[np.float32]) -> None:
+    """The correlator bank's float32 sums (:func:`correlators.correlator_bank`) into ``out`` (K, P, M, 2):
+    ``out[k, p, m, c] = sum_l rep[k spi + p L + tap_starts[m] + l] x[k, p, l, c]`` with ``x`` (K, P, L, 2).
+
+    Each sum in the order of the ``np.matmul`` it replaced, i.e. OpenBLAS's ``sgemv_n`` for two rows
+    (``kernel/x86_64/sgemv_n_4.c``, its ``m3 == 2, lda == 2`` branch): per step of four samples two
+    pair sums ``x_l r_l + x_l+1 r_l+1`` added to the running sum, then one sample at a time, and
+    ``y = 0 + sum`` (beta = 0). The replica is +-1, so every product is exact and only those
+    additions round. Four taps are summed together (eight independent running sums instead of
+    OpenBLAS's two per call), the rest one at a time; bit for bit the np.matmul sums
+    (``test_fast_path_output``).
+    """
+    k_n, n_sub, lp = x.shape[0], x.shape[1], x.shape[2]
+    n_taps = tap_starts.size
+    n4 = lp - lp % 4
+    zero = np.float32(0.0)
+    for k in range(k_n):
+        for p in range(n_sub):
+            xs = x[k, p]
+            base = k * samples_per_interval + p * lp
+            o = out[k, p]
+            m = 0
+            while m + 4 <= n_taps:
+                r0 = rep[base + tap_starts[m]:]
+                r1 = rep[base + tap_starts[m + 1]:]
+                r2 = rep[base + tap_starts[m + 2]:]
+                r3 = rep[base + tap_starts[m + 3]:]
+                a0, b0, a1, b1, a2, b2, a3, b3 = zero, zero, zero, zero, zero, zero, zero, zero
+                for i in range(0, n4, 4):
+                    for j in range(i, i + 4, 2):
+                        xr0, xi0, xr1, xi1 = xs[j, 0], xs[j, 1], xs[j + 1, 0], xs[j + 1, 1]
+                        a0 += xr0 * r0[j] + xr1 * r0[j + 1]
+                        b0 += xi0 * r0[j] + xi1 * r0[j + 1]
+                        a1 += xr0 * r1[j] + xr1 * r1[j + 1]
+                        b1 += xi0 * r1[j] + xi1 * r1[j + 1]
+                        a2 += xr0 * r2[j] + xr1 * r2[j + 1]
+                        b2 += xi0 * r2[j] + xi1 * r2[j + 1]
+                        a3 += xr0 * r3[j] + xr1 * r3[j + 1]
+                        b3 += xi0 * r3[j] + xi1 * r3[j + 1]
+                for i in range(n4, lp):
+                    a0 += xs[i, 0] * r0[i]
+                    b0 += xs[i, 1] * r0[i]
+                    a1 += xs[i, 0] * r1[i]
+                    b1 += xs[i, 1] * r1[i]
+                    a2 += xs[i, 0] * r2[i]
+                    b2 += xs[i, 1] * r2[i]
+                    a3 += xs[i, 0] * r3[i]
+                    b3 += xs[i, 1] * r3[i]
+                o[m, 0], o[m, 1], o[m + 1, 0], o[m + 1, 1] = zero + a0, zero + b0, zero + a1, zero + b1
+                o[m + 2, 0], o[m + 2, 1], o[m + 3, 0], o[m + 3, 1] = zero + a2, zero + b2, zero + a3, zero + b3
+                m += 4
+            while m < n_taps:
+                r0 = rep[base + tap_starts[m]:]
+                a0, b0 = zero, zero
+                for i in range(0, n4, 2):
+                    a0 += xs[i, 0] * r0[i] + xs[i + 1, 0] * r0[i + 1]
+                    b0 += xs[i, 1] * r0[i] + xs[i + 1, 1] * r0[i + 1]
+                for i in range(n4, lp):
+                    a0 += xs[i, 0] * r0[i]
+                    b0 += xs[i, 1] * r0[i]
+                o[m, 0], o[m, 1] = zero + a0, zero + b0
+                m += 1
+
+
+@jit
 def block_power(corr: NDArray[np.complex128], out: FloatArray) -> None:
     """``out[f, c] = sum_b |corr[f, b, c]|^2`` (F, B, C) -> (F, C), the blocks added in order as
     ``np.sum(corr.real**2 + corr.imag**2, axis=1)`` adds them (the same float64 operations, bit for
