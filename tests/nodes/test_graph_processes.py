@@ -112,3 +112,14 @@ def test_a_node_that_fails_in_its_process_is_named_with_its_log(tmp_path: Path, 
     assert run.returncode == 2
     assert "node record exited with status 2" in run.stderr and "end_timeout_s" in run.stderr
     assert not out.exists()
+
+
+def test_the_graphs_preload_initialises_numba_for_the_nodes_it_forks() -> None:
+    """registry.preload_shared (nodes/graph.py calls it before forking the nodes) imports numba and
+    calls a compiled kernel, so that no forked node builds numba's contexts again (~0.4 CPU s
+    each). In a fresh interpreter, where nothing has imported numba yet."""
+    script = ("import sys; from spin_att_nodes.pipeline.registry import preload_shared; "
+              "assert 'numba' not in sys.modules; preload_shared(); "
+              "print(bool(sys.modules['spin_att_nodes.gnss.kernels'].copy_vector.signatures))")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120)
+    assert run.stdout.strip() == "True"

@@ -47,38 +47,3 @@ class BurstCounter:
     def finish(self) -> list[Output]:
         return []
 
-
-class SharedImportsAtStart:
-    """A first stage on the bursts whose one output says which of ``registry.SHARED_IMPORTS``
-    were already imported when its process started it, and whether numba's compiler had been
-    initialised there (a compiled kernel called; it imports and calls none itself)."""
-
-    name = "shared_imports"
-    input_topics = {"/rf/bursts": "spin_att_msgs/msg/RfBurst"}
-    output_topics = {"/shared_imports/at_start": "std_msgs/msg/String"}
-
-    def __init__(self) -> None:
-        self.at_start: list[str] | None = None
-        self.causes: list[str] = []
-
-    def start(self) -> None:
-        import sys
-
-        from spin_att_nodes.pipeline.registry import SHARED_IMPORTS
-
-        self.at_start = [m for m in SHARED_IMPORTS if m in sys.modules]
-        kernels = sys.modules.get("spin_att_nodes.gnss.kernels")  # not imported here
-        if kernels is not None and kernels.copy_vector.signatures:
-            self.at_start.append("numba-initialised")
-
-    def on_message(self, topic: str, msg: Any, log_time_ns: int) -> list[Output]:
-        from spin_att_nodes.io.typestore import msg_type
-
-        if self.at_start is None:
-            return []
-        text, self.at_start = " ".join(self.at_start), None
-        return [Output("/shared_imports/at_start", "std_msgs/msg/String", msg_type("std_msgs/msg/String")(data=text),
-                       log_time_ns)]
-
-    def finish(self) -> list[Output]:
-        return []

@@ -183,25 +183,3 @@ def test_an_input_bag_that_does_not_open_stops_the_worker_at_once(tmp_path: Path
     assert not multiprocessing.active_children()
     assert not (tmp_path / "out").exists()
 
-
-def test_a_forked_worker_starts_with_the_shared_imports_of_its_parent(tmp_path: Path) -> None:
-    """registry.SHARED_IMPORTS (numba) are imported, and numba's compiler initialised, once before
-    the worker is forked: its stages find them ready at their start instead of paying ~0.7 CPU s
-    again. In a fresh interpreter, where nothing has imported them yet."""
-    import subprocess
-    import sys
-
-    from spin_att_nodes.io.typestore import deserialize
-    from spin_att_nodes.pipeline.registry import SHARED_IMPORTS
-
-    script = ("import sys; from pipelined_stages import SharedImportsAtStart; "
-              "from spin_att_nodes.pipeline.frames import FramesStage; "
-              "from spin_att_nodes.pipeline.process import run_process; "
-              "assert 'numba' not in sys.modules; "
-              "run_process(sys.argv[1], sys.argv[2], [SharedImportsAtStart(), FramesStage()], worker=('shared_imports',))")
-    subprocess.run([sys.executable, "-c", script, str(SMALL_BAG), str(tmp_path / "out")], check=True,
-                   cwd=Path(__file__).parent, timeout=120)
-    said = [deserialize(raw, "std_msgs/msg/String").data for topic, _, raw in _raw(tmp_path / "out")
-            if topic == "/shared_imports/at_start"]
-    assert said == [" ".join([*SHARED_IMPORTS, "numba-initialised"])]
-

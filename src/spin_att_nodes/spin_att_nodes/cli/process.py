@@ -21,17 +21,16 @@ HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci),
 EXIT_NO_ATTITUDE = 3
 """Exit status of a run that went through but produced no attitude at all (no converged batch)."""
 ATTITUDE_TOPICS = ("/attitude/batch", "/attitude/mag_hci/batch", "/attitude/joint/batch", "/attitude/smoothed/solution")
-WORKER_STAGES = ("tracker+mag_hci",)
+WORKER_STAGES = ("tracker",)
 """Stages run in worker processes by default (``pipeline/pipelined.py``; ``+`` joins stages in one
-process), the rest here: the tracker and the mag/HCI batch (which takes only sensor topics) in
-one worker against diff_phase, the GPS attitude, the smoother, frames and the bag's reading and
-writing, which all stay here: on the default flight the two processes then take about the same
-CPU time. Each in its own process (``tracker,mag_hci``) lets the operating system balance the
-two cores, but every process pays numba's own start (its import, 0.4-0.5 CPU s, and the first
-load of compiled kernels): on the default flight the mag/HCI stage took 1.7-2.0 CPU s alone
-against 0.95 with the tracker (loaded machine, 2 cores), more than the balance gains on two
-cores. (Importing numba here before the fork would share the import, but adds it to the
-start-up before the first message, and this process has time to spare.)"""
+process), the rest here: the tracker in one worker against diff_phase, the GPS attitude, the
+mag/HCI batch (which takes only sensor topics), the smoother, frames and the bag's reading and
+writing, which all stay here. Measured on the default flight (quiet 2-core machine, 2026-12-17,
+3 interleaved rounds): ``tracker`` 5.61-5.87 s for the whole command, ``tracker+mag_hci`` (the
+default while the tracker took ~5 CPU s) 6.74-7.23 s: with the tracker at ~3.7 s the worker
+waited for this process, and the mag/HCI batch and its kernels' loading (~1.2 CPU s) now fill
+this process's waits instead. (Importing numba here before the fork would share the import, but
+adds it to the start-up before the first message; ``registry.preload_shared``.)"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -1,8 +1,8 @@
 """Pipeline parallelism for ``spin-att process``: groups of stages in worker OS processes.
 
 The graph runs each node in its own process; ``process`` runs the same stages in one, which on
-2 cores leaves one idle. Here groups of stages (by default one worker with the tracker and the
-mag/HCI batch, ``cli/process.WORKER_STAGES``) run in worker processes and the rest in this one, connected by queues of
+2 cores leaves one idle. Here groups of stages (by default one worker with the tracker,
+``cli/process.WORKER_STAGES``) run in worker processes and the rest in this one, connected by queues of
 serialized CDR messages, as the graph's nodes are by DDS: a worker gets the bag bytes of its
 inputs and sends back the bytes of its outputs, which this process writes as they are and
 deserializes for its own stages. The stages see the same bytes as in the graph. An input
@@ -46,7 +46,6 @@ from typing import Any
 
 from spin_att_nodes.io.typestore import deserialize, serialize, typestore
 from spin_att_nodes.pipeline.causes import CauseLog
-from spin_att_nodes.pipeline.registry import preload_shared
 from spin_att_nodes.pipeline.stage import Output, Stage
 
 WINDOW = 1024
@@ -296,8 +295,6 @@ class Pipelined:
         # unsafe with threads); the feeder threads of an earlier run's queues do not count
         others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
         ctx: Any = multiprocessing.get_context("spawn" if others else "fork")
-        if not others:
-            preload_shared()  # what the workers' stages import on first use, once for all processes
         typestore()  # built before the fork, so that the workers share it (0.2 CPU s each otherwise)
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()

@@ -30,18 +30,20 @@ SINK = "record"
 """The node that writes the output bag (``nodes/record.py``)."""
 SHARED_IMPORTS = ("numba",)
 """Modules that several stages import on first use (numba: the tracker's, attitude's, mag/HCI's
-and the smoother's kernels, 0.3-0.4 CPU s). :func:`preload_shared` imports them before a runner
-forks its processes (``spin-att graph``'s nodes, ``spin-att process``'s workers), which then
-share them instead of each importing them again before its first message. Only numba: scipy's
-modules (scipy.linalg, .special, .fft: another ~0.3 s) would lengthen ``process``'s start-up
-(the parent imports them before its first message) past what they save the worker."""
+and the smoother's kernels, 0.3-0.4 CPU s): :func:`preload_shared` imports them."""
 
 
 def preload_shared() -> None:
     """Import :data:`SHARED_IMPORTS` now (one not installed is left out), and initialise numba's
     compiler: a process's first call of any compiled function builds numba's typing and target
     contexts (~0.4 CPU s, whatever the function; each further kernel then loads from the cache in
-    ~15 ms), so one of the tracker's own kernels is called here on one-element arrays."""
+    ~15 ms), so one of the tracker's own kernels is called here on one-element arrays.
+
+    ``spin-att graph`` calls it before forking its nodes, which then share both (tracker,
+    attitude, mag_hci and the smoother: ~0.4 CPU s less each). ``spin-att process`` does not:
+    there it would come before the first message (start-up 1.46-1.63 s against 0.86-1.02 s
+    without, 2026-12-17, quiet machine), and its worker, the tracker alone, is not the one that
+    the run waits for (the main process is)."""
     for module in SHARED_IMPORTS:
         with contextlib.suppress(ImportError):
             importlib.import_module(module)
