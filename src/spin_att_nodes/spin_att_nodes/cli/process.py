@@ -27,10 +27,11 @@ process), the rest here: the tracker in one worker against diff_phase, the GPS a
 mag/HCI batch (which takes only sensor topics), the smoother, frames and the bag's reading and
 writing, which all stay here. Measured on the default flight (quiet 2-core machine, 2026-12-17,
 3 interleaved rounds): ``tracker`` 5.61-5.87 s for the whole command, ``tracker+mag_hci`` (the
-default while the tracker took ~5 CPU s) 6.74-7.23 s: with the tracker at ~3.7 s the worker
-waited for this process, and the mag/HCI batch and its kernels' loading (~1.2 CPU s) now fill
-this process's waits instead. (Importing numba here before the fork would share the import, but
-adds it to the start-up before the first message; ``registry.preload_shared``.)"""
+default while the tracker took ~5 CPU s) 6.74-7.23 s: that worker (~5.2 CPU s) was the longer
+side and this process waited 2.5 s for it; with the mag/HCI batch here (with its kernels'
+loading ~1.2 CPU s) the two are about even (~5.0 and ~4.2 CPU s). (Importing numba here before
+the fork would share the import, but adds it to the start-up before the first message;
+``registry.preload_shared``.)"""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

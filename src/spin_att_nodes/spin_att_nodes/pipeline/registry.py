@@ -42,8 +42,8 @@ def preload_shared() -> None:
     ``spin-att graph`` calls it before forking its nodes, which then share both (tracker,
     attitude, mag_hci and the smoother: ~0.4 CPU s less each). ``spin-att process`` does not:
     there it would come before the first message (start-up 1.46-1.63 s against 0.86-1.02 s
-    without, 2026-12-17, quiet machine), and its worker, the tracker alone, is not the one that
-    the run waits for (the main process is)."""
+    without, 2026-12-17, quiet machine) and the run took no less (5.64-6.34 s against
+    5.61-5.87 s): the worker's loading it saves is added to the parent's before the fork."""
     for module in SHARED_IMPORTS:
         with contextlib.suppress(ImportError):
             importlib.import_module(module)
