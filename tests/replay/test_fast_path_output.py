@@ -24,6 +24,7 @@ stopping tests the turn can move) by up to four.
 """
 from __future__ import annotations
 
+import platform
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -226,10 +227,43 @@ def test_compiled_code_replica_equals_the_repeat_it_replaced_bit_for_bit() -> No
                               old_paths.code_replica_repeat(codes[prn], phase, rate, fs, lo, hi))
 
 
+def _sgemv_order_sums(x: np.ndarray, rep: np.ndarray, tap_starts: np.ndarray, spi: int) -> np.ndarray:
+    """kernels.tap_sums' documented order in plain float32 numpy: per sum, the pair sums
+    ``x_l r_l + x_l+1 r_l+1`` over the samples up to a multiple of 4, then the rest one at a
+    time, added to the running sum in turn (``np.add.accumulate`` adds sequentially)."""
+    k_n, n_sub, lp = x.shape[:3]
+    n4 = lp - lp % 4
+    idx = (np.arange(k_n)[:, None, None, None] * spi + np.arange(n_sub)[None, :, None, None] * lp
+           + tap_starts[None, None, :, None] + np.arange(lp)[None, None, None, :])
+    r = rep[idx][..., None]  # (K, P, M, L, 1)
+    xs = x[:, :, None]  # (K, P, 1, L, 2)
+    pairs = xs[:, :, :, 0:n4:2] * r[:, :, :, 0:n4:2] + xs[:, :, :, 1:n4:2] * r[:, :, :, 1:n4:2]
+    terms = np.concatenate([pairs, xs[:, :, :, n4:] * r[:, :, :, n4:]], axis=3)
+    return np.float32(0.0) + np.add.accumulate(terms, axis=3, dtype=np.float32)[:, :, :, -1]
+
+
+def test_compiled_tap_sums_add_in_the_documented_order_bit_for_bit() -> None:
+    """kernels.tap_sums against a plain numpy float32 version of its order (on any CPU): four taps
+    at a time and the rest one at a time (5 and 3 taps), a sub-block length with and without a
+    remainder after the multiples of 4, +-1 replicas."""
+    rng = np.random.default_rng(14)
+    for n_taps, lp in ((5, 1430), (3, 1428), (4, 7)):
+        k_n, n_sub, spi = 3, 2, 2 * lp + 3
+        x = (rng.normal(size=(k_n, n_sub, lp, 2)) * 10.0 ** rng.uniform(-2, 3, size=(k_n, n_sub, lp, 2))).astype(np.float32)
+        starts = np.sort(rng.choice(6, size=n_taps, replace=False)).astype(np.int64)
+        rep = rng.choice(np.array([-1.0, 1.0], dtype=np.float32), size=k_n * spi + lp + 6)
+        out = np.empty((k_n, n_sub, n_taps, 2), dtype=np.float32)
+        kernels.tap_sums(x, rep, starts, spi, out)
+        assert np.array_equal(out, _sgemv_order_sums(x, rep, starts, spi))
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
+                    reason="kernels.tap_sums follows x86-64 OpenBLAS's sgemv order; elsewhere np.matmul may add in another")
 def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit() -> None:
     """The bank's compiled tap sums (kernels.tap_sums, in OpenBLAS sgemv's order) give the old
     per-offset np.matmul sums exactly, for odd and even tap counts (4, 3, 5: four at a time and
-    one at a time), half-sample offsets, one interval."""
+    one at a time), half-sample offsets, one interval. (On x86-64, whose OpenBLAS kernels sum a
+    two-column sgemv in that order: `kernel/x86_64/sgemv_n_4.c`.)"""
     from spin_att_nodes.gnss.codes import ca_code_table
 
     codes = ca_code_table()
