@@ -11,7 +11,6 @@ runs only when named (``--stages``).
 """
 from __future__ import annotations
 
-import contextlib
 import difflib
 import importlib
 import importlib.util
@@ -28,31 +27,23 @@ SOURCE = "replay"
 """The node that publishes the input bag (``nodes/replay.py``)."""
 SINK = "record"
 """The node that writes the output bag (``nodes/record.py``)."""
-SHARED_IMPORTS = ("numba",)
-"""Modules that several stages import on first use (numba: the tracker's, attitude's, mag/HCI's
-and the smoother's kernels, 0.3-0.4 CPU s): :func:`preload_shared` imports them."""
-
-
 def preload_shared() -> None:
-    """Import :data:`SHARED_IMPORTS` now (one not installed is left out), and initialise numba's
-    compiler: a process's first call of any compiled function builds numba's typing and target
-    contexts (~0.4 CPU s, whatever the function; each further kernel then loads from the cache in
-    ~15 ms), so one of the tracker's own kernels is called here on one-element arrays.
+    """Import numba and initialise its compiler, which several stages' kernels use (the tracker,
+    attitude, mag/HCI and the smoother): its import costs 0.2-0.4 CPU s, and a process's first call
+    of any compiled function builds numba's typing and target contexts (~0.4 CPU s, whatever the
+    function; each further kernel then loads from the cache in ~15 ms), so one of the tracker's
+    own kernels is called here on one-element arrays.
 
     ``spin-att graph`` calls it before forking its nodes, which then share both (tracker,
     attitude, mag_hci and the smoother: ~0.4 CPU s less each). ``spin-att process`` does not:
     there it would come before the first message (start-up 1.46-1.63 s against 0.86-1.02 s
     without, 2026-12-17, quiet machine) and the run took no less (5.64-6.34 s against
     5.61-5.87 s): the worker's loading it saves is added to the parent's before the fork."""
-    for module in SHARED_IMPORTS:
-        with contextlib.suppress(ImportError):
-            importlib.import_module(module)
-    if "numba" in sys.modules:
-        import numpy as np
+    import numpy as np
 
-        from spin_att_nodes.gnss import kernels
+    from spin_att_nodes.gnss import kernels  # imports numba
 
-        kernels.copy_vector(np.zeros(1), np.zeros(1))
+    kernels.copy_vector(np.zeros(1), np.zeros(1))
 
 
 @dataclass(frozen=True)

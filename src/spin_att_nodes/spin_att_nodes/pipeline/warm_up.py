@@ -1,8 +1,9 @@
 """A stage's one-off loading on a thread of its own (issue 14: start-up off the stream).
 
 A stage whose first message pays a one-off cost (numba's import and disk cache, scipy modules)
-starts :class:`WarmUp` ahead of its data (its ``start()``, called by ``spin-att process`` once the
-workers are forked, or by its first message) and joins it before the first piece of work that
+starts :class:`WarmUp` ahead of its data (its ``start()``, called by ``spin-att process`` when the
+first message has been read, by a worker at its start, by a graph node at its construction, or by
+its first message) and joins it before the first piece of work that
 needs it; the results never depend on it. Used by :class:`.tracker.TrackerStage` and
 :class:`.attitude.AttitudeStage`, which differ only in what they do with a failure.
 """
