@@ -183,3 +183,57 @@ def test_an_input_bag_that_does_not_open_stops_the_worker_at_once(tmp_path: Path
     assert not multiprocessing.active_children()
     assert not (tmp_path / "out").exists()
 
+
+
+def test_a_worker_started_ahead_of_its_stages_writes_the_sequential_bag(processed_small: Path, ideal_params: Path,
+                                                                       tmp_path: Path) -> None:
+    """``spin-att process`` starts its worker before it builds the stages (``Pipelined.ahead``:
+    the tracker's loading overlaps the start-up); handed the stages later, it writes the bag the
+    sequential run writes. A worker started for a group with no stage in the run is not used and
+    closes at once."""
+    import multiprocessing
+
+    from spin_att_nodes.pipeline.pipelined import Pipelined
+
+    with Pipelined.ahead("tracker") as tracker, Pipelined.ahead("mag_hci") as unused:
+        result = run_process(SMALL_BAG, tmp_path / "ahead", stages_from_file(ideal_params), worker=("tracker",),
+                             ahead={"tracker": tracker, "mag_hci": unused})
+        assert result.worker == ["tracker"] and result.complete and result.dropped == 0
+        assert result.stage_cpu_s["tracker"] > 0.0
+    assert not multiprocessing.active_children()
+    assert _raw(tmp_path / "ahead") == _raw(processed_small)
+
+
+def test_a_worker_started_ahead_takes_its_stages_once(tmp_path: Path) -> None:
+    from spin_att_nodes.pipeline.pipelined import Pipelined
+
+    stages = [BurstCounter(bad=0), FramesStage()]
+    with Pipelined.ahead("burst_counter") as pipe:
+        pipe.attach(stages, {0})
+        with pytest.raises(RuntimeError, match="the worker has its stages already"):
+            pipe.attach(stages, {0})
+
+
+def test_a_worker_started_ahead_that_dies_is_one_clear_error_and_the_output_is_finalized(tmp_path: Path) -> None:
+    from spin_att_nodes.pipeline.pipelined import Pipelined
+
+    with Pipelined.ahead("burst_counter") as pipe, pytest.raises(ProcessAborted) as info:
+        run_process(SMALL_BAG, tmp_path / "out", [BurstCounter(bad=2, die=True), FramesStage()],
+                    worker=("burst_counter",), ahead={"burst_counter": pipe})
+    assert "worker process of stage(s) burst_counter died (exit status 3)" in str(info.value)
+    assert "finalized and readable" in str(info.value)
+    assert sum(topic == "/rf/bursts" for topic, _, _ in _raw(tmp_path / "out")) <= 1
+
+
+def test_a_worker_that_is_never_given_stages_stops_when_closed() -> None:
+    """A run that fails before its stages exist (a bad parameter file) closes the workers it
+    started ahead: at once (terminated mid-loading) or after their loading."""
+    import multiprocessing
+
+    from spin_att_nodes.pipeline.pipelined import Pipelined
+
+    for at_once in (True, False):
+        pipe = Pipelined.ahead("tracker")
+        pipe.close(at_once=at_once)
+        assert not pipe._proc.is_alive()
+    assert not multiprocessing.active_children()

@@ -221,3 +221,29 @@ def test_the_shipped_parameters_build_every_stage_and_bad_ones_name_the_paramete
         stages_from_file(bad)
     with pytest.raises(ConfigError, match=r"unknown stage\(s\) trackr; the graph has tracker"):
         graph_specs(["trackr"])
+
+
+@pytest.mark.parametrize(("groups", "names", "started"), [
+    (["tracker"], None, ["tracker"]),
+    (["tracker+mag_hci", "frames"], None, ["tracker+mag_hci", "frames"]),
+    (["tracker", "mag_hci"], ["tracker", "diff_phase"], ["tracker"]),  # mag_hci not in this run
+    (["tracker"], ["tracker"], []),  # every stage in a worker: run_process runs them all here
+    (["tracker"], ["diff_phase", "attitude"], []),
+    ([], None, []),
+])
+def test_process_starts_ahead_only_the_workers_the_run_will_use(groups: list[str], names: list[str] | None,
+                                                                 started: list[str]) -> None:
+    from spin_att_nodes.cli.process import groups_to_start
+
+    assert groups_to_start(groups, names) == started
+
+
+def test_process_with_an_unknown_stage_is_one_line(tmp_path: Path) -> None:
+    """The check that decides which workers start ahead names the unknown stage as the stages' construction would."""
+    run = subprocess.run([sys.executable, "-m", "spin_att_nodes.cli", "process", str(SMALL_BAG), str(tmp_path / "out"),
+                          "--stages", "trackr"], capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "spin-att: error: unknown stage(s) trackr; the graph has tracker, diff_phase, attitude, mag_hci, "
+        "attitude_joint, attitude_smoother, frames"]
+    assert not (tmp_path / "out").exists()

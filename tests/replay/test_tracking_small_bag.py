@@ -262,3 +262,38 @@ def test_a_failed_warm_up_is_one_cause_and_the_bursts_are_tracked(inputs: list, 
     assert sum(m.status == STATUS_TRACKED for m in out) > 20
     assert [c for c in stage.causes if "warm-up" in c] == [
         "tracker: kernel warm-up failed (RuntimeError: no kernels today); the bursts load what they need"]
+
+
+PRELOAD_CHECK = """
+from spin_att_nodes.gnss import kernels
+from spin_att_nodes.pipeline import tracker
+from spin_att_nodes.pipeline.registry import preload_stages
+
+used = ("code_replica", "tap_sums", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
+preload_stages(["tracker", "frames", "no_such_stage"])
+print(all(getattr(kernels, k).signatures for k in used), tracker._load.cache_info().misses)
+tracker.warm_up()  # the stage's own start() after the preload: nothing loads again
+print(tracker._load.cache_info().misses, tracker._load.cache_info().hits)
+"""
+
+
+def test_the_preload_of_a_worker_started_ahead_loads_the_kernels_once() -> None:
+    # a fresh interpreter: registry.preload_stages runs TrackerStage.preload (a worker started
+    # before its stages, pipeline.pipelined.Pipelined.ahead); frames has none, the unknown name is passed over
+    run = subprocess.run([sys.executable, "-c", PRELOAD_CHECK], capture_output=True, text=True, timeout=300, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split() == ["True", "1", "1", "1"]
+
+
+def test_a_preload_that_fails_is_passed_over_for_the_stage_to_report(monkeypatch: pytest.MonkeyPatch) -> None:
+    from spin_att_nodes.pipeline.registry import preload_stages
+
+    calls: list[str] = []
+
+    def broken() -> None:
+        calls.append("preload")
+        raise RuntimeError("no kernels today")
+
+    monkeypatch.setattr(TrackerStage, "preload", staticmethod(broken))
+    preload_stages(["tracker"])  # no exception: the stage's start() reports it (test above)
+    assert calls == ["preload"]

@@ -7,14 +7,16 @@ why); 130 interrupted (Ctrl-C or SIGTERM, any number of times: the output is fin
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 from types import FrameType
 from typing import Any
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
+from spin_att_nodes.pipeline.pipelined import Pipelined
 from spin_att_nodes.pipeline.process import ProcessAborted, ProcessResult, run_process
-from spin_att_nodes.pipeline.registry import default_params_file, stages_from_file
+from spin_att_nodes.pipeline.registry import default_params_file, graph_specs, stages_from_file
 
 COMMAND = "process"
 HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci), no DDS"
@@ -31,7 +33,10 @@ default while the tracker took ~5 CPU s) 6.74-7.23 s: that worker (~5.2 CPU s) w
 side and this process waited 2.5 s for it; with the mag/HCI batch here (with its kernels'
 loading ~1.2 CPU s) the two are about even (~5.0 and ~4.2 CPU s). (Importing numba here before
 the fork would share the import, but adds it to the start-up before the first message;
-``registry.preload_shared``.)"""
+``registry.preload_shared``.) The workers are started before the stages are built
+(``Pipelined.ahead``): the tracker's one-off loading (numba, its kernels: ~0.6 s) then runs
+while this process builds its stages and opens the bags, ~0.3 s earlier than a fork after the
+construction (:func:`groups_to_start`: only workers the run will use)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -95,20 +100,36 @@ def print_causes(causes: list[str]) -> None:
             print(f"  {line}", file=sys.stderr)
 
 
+def groups_to_start(groups: list[str], names: list[str] | None) -> list[str]:
+    """The worker groups that will have stages of the graph ``names`` (None: the default graph)
+    while some stage stays here (else ``run_process`` runs everything in one process)."""
+    present = {spec.name for spec in graph_specs(names)}
+    in_workers = {name for group in groups for name in group.split("+")}
+    if present <= in_workers:
+        return []
+    return [group for group in groups if present & set(group.split("+"))]
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the stages over the bag; Ctrl-C or an error still leaves a finalized OUT_BAG."""
     stop = StopFlag()
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    groups = [] if args.one_process else [n for n in args.worker_stages.split(",") if n]
+    names = args.stages.split(",") if args.stages else None
     try:
-        params = args.params if args.params is not None else default_params_file()
-        stages = stages_from_file(params, args.stages.split(",") if args.stages else None)
-        if stop:
-            raise KeyboardInterrupt
-        with FlightProgress("process") as bar:
-            result = run_process(args.in_bag, args.out_bag, stages, drop_raw=args.drop_raw, progress=bar.update,
-                                 warn=lambda line: print(f"spin-att: warning: {line}", file=sys.stderr),
-                                 allow_partial=args.allow_partial, stop_requested=stop.__bool__,
-                                 worker=() if args.one_process else [n for n in args.worker_stages.split(",") if n])
+        with contextlib.ExitStack() as workers:
+            # the workers first, before the stages are built: their one-off loading (numba, the
+            # tracker's kernels) overlaps this process's start-up instead of delaying the first burst
+            ahead = {g: workers.enter_context(Pipelined.ahead(g)) for g in groups_to_start(groups, names)}
+            params = args.params if args.params is not None else default_params_file()
+            stages = stages_from_file(params, names)
+            if stop:
+                raise KeyboardInterrupt
+            with FlightProgress("process") as bar:
+                result = run_process(args.in_bag, args.out_bag, stages, drop_raw=args.drop_raw, progress=bar.update,
+                                     warn=lambda line: print(f"spin-att: warning: {line}", file=sys.stderr),
+                                     allow_partial=args.allow_partial, stop_requested=stop.__bool__,
+                                     worker=groups, ahead=ahead)
     except ProcessAborted as exc:
         print_causes(exc.result.causes)
         print(f"spin-att: {'' if isinstance(exc.cause, KeyboardInterrupt) else 'error: '}{exc}", file=sys.stderr)

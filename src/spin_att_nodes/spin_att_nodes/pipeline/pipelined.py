@@ -27,7 +27,9 @@ messages, a burst to track or a batch to solve); this process waits for a messag
 when it reaches that message. Requests and replies travel in batches of up to :data:`BATCH`
 messages (a queue round trip costs more than most messages' work); a batch is sent whenever this
 process is about to wait, and at once for a large message (a burst), so a worker never idles on
-a batch being filled. Per-stage wall and CPU times are measured where each stage runs (the
+a batch being filled. ``spin-att process`` starts its workers before it builds the stages
+(:meth:`Pipelined.ahead`, then :meth:`Pipelined.attach`), so that a worker's one-off loading
+(the tracker's compiled kernels) overlaps the start-up here. Per-stage wall and CPU times are measured where each stage runs (the
 workers' come back with their end-of-stream replies), and so are the wall seconds each process
 waited for the other.
 """
@@ -118,15 +120,16 @@ class _Proxy:
         return []
 
 
-def worker_split(stages: Sequence[Stage], groups: Sequence[Collection[str]]) -> list[set[int]]:
-    """The indices of the stages of each group of names (those present; empty groups left out),
-    each group checked to take nothing from a stage outside it.
+def worker_split(stages: Sequence[Stage], groups: Sequence[str]) -> dict[str, set[int]]:
+    """The indices of the stages of each group (stage names joined by ``+``; those present, empty
+    groups left out), each group checked to take nothing from a stage outside it.
 
     Raises:
         PipelineError: a named stage consumes the output of a stage outside its group.
     """
-    out = []
-    for names in groups:
+    out = {}
+    for group in groups:
+        names = group.split("+")
         inside = {i for i, s in enumerate(stages) if s.name in names}
         outside = {t: s.name for i, s in enumerate(stages) if i not in inside for t in s.output_topics}
         for i in sorted(inside):
@@ -135,7 +138,7 @@ def worker_split(stages: Sequence[Stage], groups: Sequence[Collection[str]]) -> 
                 raise PipelineError(f"stage {stages[i].name} cannot run in the worker process: it takes the output of "
                                     f"{', '.join(fed)}, which runs outside it")
         if inside:
-            out.append(inside)
+            out[group] = inside
     return out
 
 
@@ -207,12 +210,36 @@ class _EventLog(CauseLog):
         return events
 
 
-def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, parent_pid: int) -> None:
+def _next_request(requests: Any, parent_pid: int) -> Any:
+    """The next request (None: stop, also when the parent is gone), waiting for it."""
+    while True:
+        try:
+            return requests.get(timeout=POLL_S)
+        except queue.Empty:
+            if os.getppid() != parent_pid:  # the parent was killed: nobody is waiting
+                return None
+
+
+def _worker(stages: Sequence[Stage | Remote] | None, requests: Any, replies: Any, parent_pid: int,
+            preload: Collection[str] = ()) -> None:
     """A worker process: the graph's cascade with the other stages as proxies; answers each
-    request with its replies."""
+    request with its replies. Started ahead of its stages (``stages`` None), it starts the
+    one-off loading of the stages named in ``preload`` on a thread and waits for its stages (a
+    ``("stages", graph)`` request, :meth:`Pipelined.attach`); a stage's own warm-up waits for
+    that loading where it needs it (the tracker's first burst)."""
     from spin_att_nodes.pipeline.process import _Chain  # the sequential cascade, reused as it is
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (Ctrl-C reaches both)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: terminate() stops it
+    if stages is None:  # the loading on a thread: the first messages (ephemerides) need none of it
+        from spin_att_nodes.pipeline.registry import preload_stages
+        from spin_att_nodes.pipeline.warm_up import WarmUp
+
+        WarmUp(lambda: preload_stages(preload), "worker-preload")
+        request = _next_request(requests, parent_pid)
+        if request is None:
+            return
+        stages = request[1]
     log = _EventLog()
     times = StageTimes()
     chain = _Chain([_Proxy(i, s, log) if isinstance(s, Remote) else s for i, s in enumerate(stages)],
@@ -222,14 +249,8 @@ def _worker(stages: Sequence[Stage | Remote], requests: Any, replies: Any, paren
     idle_s = 0.0
     while True:
         t0 = time.perf_counter()
-        try:
-            request = requests.get(timeout=POLL_S)
-        except queue.Empty:
-            if os.getppid() != parent_pid:  # the parent was killed: nobody is waiting
-                return
-            continue
-        finally:
-            idle_s += time.perf_counter() - t0
+        request = _next_request(requests, parent_pid)
+        idle_s += time.perf_counter() - t0
         if request is None:
             return
         if request[0] == "msgs":
@@ -282,15 +303,21 @@ class Read:
 
 class Pipelined:
     """A worker process running the stages at ``inside`` (a group of :func:`worker_split`) and
-    the queues to it (a context manager)."""
+    the queues to it (a context manager).
 
-    def __init__(self, stages: Sequence[Stage], inside: Collection[int]) -> None:
-        self.inside = set(inside)
-        self.lead = [s for i, s in enumerate(stages) if i in inside]
-        self.lead_topics = {t for s in self.lead for t in s.input_topics}
-        # the cascade feeds the proxies of this process's stages; another worker's never (its
-        # group takes nothing from outside it), and the worker feeds an input message to its own only
-        graph = [s if i in inside else remote(s) for i, s in enumerate(stages)]
+    :meth:`ahead` starts the process before the stages exist (:meth:`attach` then hands them
+    over), so that its one-off loading (numba, the tracker's kernels: ~0.7 s) runs while this
+    process is still starting up (building its stages, opening the bags) instead of after the
+    fork, when the first burst would wait for it."""
+
+    def __init__(self, stages: Sequence[Stage] | None, inside: Collection[int] = (),
+                 preload: Collection[str] = ()) -> None:
+        """Start the worker of ``stages`` at ``inside``; ``stages`` None: a worker that loads
+        what the stages named in ``preload`` need and waits for :meth:`attach`."""
+        self.inside: set[int] = set()
+        self.lead: list[Stage] = []
+        self.lead_topics: set[str] = set()
+        graph = self._group(stages, inside) if stages is not None else None
         # fork when no other thread runs here (no re-import: starts at once), else spawn (fork is
         # unsafe with threads); the feeder threads of an earlier run's queues do not count
         others = [t for t in threading.enumerate() if t is not threading.current_thread() and t.name != "QueueFeederThread"]
@@ -298,14 +325,41 @@ class Pipelined:
         typestore()  # built before the fork, so that the workers share it (0.2 CPU s each otherwise)
         self._requests = ctx.Queue()
         self._replies = ctx.Queue()
-        self._proc = ctx.Process(target=_worker, args=(graph, self._requests, self._replies, os.getpid()),
-                                 name="spin-att-process-worker", daemon=True)
+        self._proc = ctx.Process(target=_worker, name="spin-att-process-worker", daemon=True,
+                                 args=(graph, self._requests, self._replies, os.getpid(), tuple(preload)))
         self._proc.start()
         self._outbox: list[tuple[str, str, bytes, int]] = []
         self._inbox: deque[Reply] = deque()
         self._finish_sent = self._stopped = False
         self.wait_s = 0.0
         """Wall seconds this process waited for the worker's replies."""
+
+    @classmethod
+    def ahead(cls, group: str) -> Pipelined:
+        """A worker for the stages of ``group`` (names joined by ``+``) started now, before they
+        are built: it runs their classes' ``preload()`` (``registry.preload_stages``) and waits
+        for :meth:`attach`. Call it where no other thread runs (it forks)."""
+        return cls(None, preload=group.split("+"))
+
+    def _group(self, stages: Sequence[Stage], inside: Collection[int]) -> list[Stage | Remote]:
+        self.inside = set(inside)
+        self.lead = [s for i, s in enumerate(stages) if i in self.inside]
+        self.lead_topics = {t for s in self.lead for t in s.input_topics}
+        # the cascade feeds the proxies of this process's stages; another worker's never (its
+        # group takes nothing from outside it), and the worker feeds an input message to its own only
+        return [s if i in self.inside else remote(s) for i, s in enumerate(stages)]
+
+    def attach(self, stages: Sequence[Stage], inside: Collection[int]) -> Pipelined:
+        """Hand a worker started :meth:`ahead` its stages (pickled: each stage as built, before
+        its first message); returns the worker.
+
+        Raises:
+            RuntimeError: the worker has its stages already.
+        """
+        if self.lead:
+            raise RuntimeError("pipelined: the worker has its stages already")
+        self._requests.put(("stages", self._group(stages, inside)))
+        return self
 
     def __enter__(self) -> Pipelined:
         return self

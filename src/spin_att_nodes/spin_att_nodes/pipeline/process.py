@@ -27,7 +27,7 @@ import json
 import multiprocessing
 import os
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -223,6 +223,7 @@ def run_process(
     allow_partial: bool = False,
     stop_requested: Callable[[], bool] = lambda: False,
     worker: Sequence[str] = (),
+    ahead: Mapping[str, Pipelined] | None = None,
 ) -> ProcessResult:
     """Run ``stages`` (in graph order) over ``in_bag`` and write everything to ``out_bag``.
 
@@ -243,6 +244,9 @@ def run_process(
             (``("tracker", "mag_hci")``: two workers; ``("tracker+mag_hci",)``: one). A group must
             take nothing from the stages outside it. Empty (or every stage named, or a daemonic
             process, which may not start one) runs everything here.
+        ahead: workers already started for some of these groups (``Pipelined.ahead``, keyed by
+            the group as in ``worker``), used instead of starting them here (and closed here
+            like those; the caller closes the ones not used).
 
     Raises ``PipelineError`` (before anything runs) when a ``worker`` stage takes the output of
     a stage outside its group.
@@ -256,8 +260,9 @@ def run_process(
             everything up to that point.
     """
     out_bag = Path(out_bag)
-    groups = worker_split(stages, [g.split("+") for g in worker]) if not multiprocessing.current_process().daemon else []
-    groups = groups if sum(map(len, groups)) < len(stages) else []
+    split = worker_split(stages, worker) if not multiprocessing.current_process().daemon else {}
+    split = split if sum(map(len, split.values())) < len(stages) else {}
+    groups = list(split.values())
     owner = {i: w for w, group in enumerate(groups) for i in group}
     result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages],
                            worker=[s.name for i, s in enumerate(stages) if i in owner])
@@ -268,7 +273,9 @@ def run_process(
     causes = CauseLog(warn)
     with contextlib.ExitStack() as stack:
         # the workers first: their stages' warm-ups (start_stages) overlap the opening of the bags
-        pipes = [stack.enter_context(Pipelined(stages, group)) for group in groups]
+        ahead = ahead or {}
+        pipes = [stack.enter_context(ahead[name].attach(stages, group) if name in ahead else Pipelined(stages, group))
+                 for name, group in split.items()]
         reader = stack.enter_context(BagReader(in_bag, allow_partial=allow_partial))
         writer = stack.enter_context(BagWriter(out_bag))
         start_ns, end_ns = reader.start_ns, reader.end_ns

@@ -15,7 +15,7 @@ import difflib
 import importlib
 import importlib.util
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,12 +38,30 @@ def preload_shared() -> None:
     attitude, mag_hci and the smoother: ~0.4 CPU s less each). ``spin-att process`` does not:
     there it would come before the first message (start-up 1.46-1.63 s against 0.86-1.02 s
     without, 2026-12-17, quiet machine) and the run took no less (5.64-6.34 s against
-    5.61-5.87 s): the worker's loading it saves is added to the parent's before the fork."""
+    5.61-5.87 s): the worker's loading it saves is added to the parent's before the fork.
+    ``process`` starts its worker first instead and the worker loads while the parent starts up
+    (:func:`preload_stages`)."""
     import numpy as np
 
     from spin_att_nodes.gnss import kernels  # imports numba
 
     kernels.copy_vector(np.zeros(1), np.zeros(1))
+
+
+def preload_stages(names: Collection[str]) -> None:
+    """Each named stage class's one-off loading that needs no configuration (its optional static
+    ``preload()``: the tracker's compiled kernels), for a worker process started before its
+    stages exist (``pipeline.pipelined.Pipelined.ahead``). A name that is not a stage of the
+    graph, a stage that is not installed and a preload that raises are passed over here: the
+    stages' construction in the parent and their own ``start()`` report them."""
+    for spec in GRAPH:
+        if spec.name in names and spec.installed():
+            try:
+                preload = getattr(spec.load()[0], "preload", None)
+                if callable(preload):
+                    preload()
+            except Exception:  # reported where the stage is built and started
+                continue
 
 
 @dataclass(frozen=True)

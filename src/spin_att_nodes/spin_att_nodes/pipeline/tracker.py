@@ -50,7 +50,9 @@ results put back in order: the output is the one-thread output bit for bit, for 
 from __future__ import annotations
 
 import dataclasses
+import threading
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Any
 
 import numpy as np
@@ -299,13 +301,24 @@ def _check_antenna(samples: NDArray[Any], bits: int, saturation_fraction: float)
         raise BadBurst("no signal: all samples equal")
 
 
+_LOADING = threading.Lock()
+
+
 def warm_up() -> None:
     """Load what tracking the first burst needs, by tracking a synthetic 4 ms burst of noise
     (the output is discarded): the compiled kernels from numba's cache (numba's import and
     first dispatch, ~0.5 CPU s, more than a whole burst's tracking), scipy.fft, scipy.linalg
     and scipy.special. The real functions on real-typed arrays: the same kernel signatures as
-    the bursts' (none is compiled anew). Only caches of pure functions are filled.
+    the bursts' (none is compiled anew). Only caches of pure functions are filled; once per
+    process: a call while another thread loads waits for it, a later one returns at once (one
+    after a failure tries again).
     """
+    with _LOADING:
+        _load()
+
+
+@cache
+def _load() -> None:
     fs = 4.092e6
     samples = np.random.default_rng(0).integers(-3, 4, size=round(4e-3 * fs)).astype(np.float32)
     z = baseband(samples, fs, 1.0e6)
@@ -352,6 +365,13 @@ class TrackerStage:
         state = dict(self.__dict__)
         state["_warm_up"] = None  # a thread does not travel (a spawned worker starts its own)
         return state
+
+    @staticmethod
+    def preload() -> None:
+        """The one-off loading (:func:`warm_up`) before any tracker exists: run by a worker process
+        started ahead of its stages (``pipeline.pipelined.Pipelined.ahead``) while its parent
+        starts up; :meth:`start` then finds it done."""
+        warm_up()
 
     def start(self) -> None:
         """Start :func:`warm_up` on a thread (once; also done by the first message): a runner that
