@@ -74,9 +74,8 @@ def _sub_khz_rotors(n_ms: int, doppler_step_hz: float, n_sub: int) -> NDArray[np
 
 def _wiped_spectra(grid: NDArray[np.complex64], doppler_step_hz: float, n_sub: int) -> NDArray[np.complex128]:
     """FFT of each 1 ms block after wiping ``exp(-j 2 pi f t)`` for each sub-kHz offset f: (F, B, 2048)."""
-    import scipy.fft  # on first use; pocketfft as numpy's (the same values), in place on the scratch product
-
-    return scipy.fft.fft(grid[None] * _sub_khz_rotors(grid.shape[0], doppler_step_hz, n_sub), axis=-1, overwrite_x=True)
+    product = grid[None] * _sub_khz_rotors(grid.shape[0], doppler_step_hz, n_sub)
+    return np.fft.fft(product, axis=-1, out=product)  # in place on the scratch product
 
 
 def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n_sub: int,
@@ -131,8 +130,6 @@ def acquire(
     n_sub = round(1000.0 / doppler_step_hz)
     if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
-    import scipy.fft
-
     from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     grid = grid_samples(z, sample_rate_hz, n_ms)
@@ -144,7 +141,8 @@ def acquire(
         hi = int(np.ceil((fc + hw) / doppler_step_hz))
         bins = np.arange(lo - 1, hi + 2)  # one guard bin each side for the interpolation
         code_conj = _code_spectrum_conj(prn)
-        corr = scipy.fft.ifft(_shifted_products(spectra, bins[1:-1], n_sub, code_conj), axis=-1, overwrite_x=True)
+        products = _shifted_products(spectra, bins[1:-1], n_sub, code_conj)
+        corr = np.fft.ifft(products, axis=-1, out=products)
         inner = np.empty((corr.shape[0], GRID_PER_MS))  # |corr|^2 summed over the blocks: (inner bins, 2048)
         kernels.block_power(corr, inner)
         b, c = np.unravel_index(int(np.argmax(inner)), inner.shape)

@@ -307,8 +307,8 @@ _LOADING = threading.Lock()
 def warm_up() -> None:
     """Load what tracking the first burst needs, by tracking a synthetic 4 ms burst of noise
     (the output is discarded): the compiled kernels from numba's cache (numba's import and
-    first dispatch, ~0.5 CPU s, more than a whole burst's tracking), scipy.fft, scipy.linalg
-    and scipy.special. The real functions on real-typed arrays: the same kernel signatures as
+    first dispatch, ~0.5 CPU s, more than a whole burst's tracking, with scipy.linalg),
+    numpy.fft and scipy.special. The real functions on real-typed arrays: the same kernel signatures as
     the bursts' (none is compiled anew). Only caches of pure functions are filled; once per
     process: a call while another thread loads waits for it, a later one returns at once (one
     after a failure tries again).
