@@ -123,3 +123,26 @@ def test_the_graphs_preload_initialises_numba_for_the_nodes_it_forks() -> None:
               "print(bool(sys.modules['spin_att_nodes.gnss.kernels'].copy_vector.signatures))")
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120)
     assert run.stdout.strip() == "True"
+
+
+PRELOAD_MAP = """
+import inspect, os, sys
+from spin_att_nodes.nodes import graph
+from spin_att_nodes.pipeline.registry import graph_specs, stages_from_file
+
+plan = graph.GraphPlan.make(sys.argv[1], sys.argv[2], None, graph_specs(None), stages_from_file(None))
+assert not inspect.modulesbyfile
+graph._preload(plan)
+files = [os.path.realpath(m.__file__) for m in list(sys.modules.values()) if getattr(m, "__file__", None)]
+print(len(files) > 500, all(f in inspect.modulesbyfile for f in files))
+"""
+
+
+def test_the_graphs_preload_maps_the_modules_that_rclpys_first_log_line_would_map_in_each_node(tmp_path: Path) -> None:
+    """rclpy's logger reads its caller's source (inspect.getframeinfo), and a process's first
+    lookup maps every loaded module to its file; _preload fills that map before the fork, so a
+    forked node's first log line does not walk the ~1000 modules again (56-64 CPU ms each)."""
+    run = subprocess.run([sys.executable, "-c", PRELOAD_MAP, str(SMALL_BAG_PATH), str(tmp_path / "out")],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.split() == ["True", "True"]
