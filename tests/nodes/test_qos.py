@@ -21,18 +21,24 @@ def test_durability(topic: str, durability: DurabilityPolicy) -> None:
     assert (qos.reliability, qos.history) == (ReliabilityPolicy.RELIABLE, HistoryPolicy.KEEP_ALL)
 
 
-def test_graph_dds_profile_sets_heartbeat_and_history_limits_only() -> None:
-    """The shipped profile is Fast DDS XML with one default writer (50 ms heartbeat, 100000
-    samples) and one default reader (100000 samples) profile, nothing else."""
+def test_graph_dds_profile_sets_announcements_heartbeat_and_history_limits_only() -> None:
+    """The shipped profile is Fast DDS XML with one default participant (announced every 250 ms),
+    one default writer (50 ms heartbeat, 100000 samples) and one default reader (100000 samples)
+    profile, nothing else."""
     import xml.etree.ElementTree as ET
 
     from spin_att_nodes.nodes.qos import GRAPH_DDS_PROFILES
 
     ns = {"f": "http://www.eprosima.com"}
     root = ET.parse(GRAPH_DDS_PROFILES).getroot()
-    profiles = root.findall("f:profiles/*", ns)
-    assert [(p.tag.split("}")[1], p.get("is_default_profile")) for p in profiles] == [
-        ("data_writer", "true"), ("data_reader", "true")]
+    participant, *profiles = root.findall("f:profiles/*", ns)
+    assert [(p.tag.split("}")[1], p.get("is_default_profile")) for p in (participant, *profiles)] == [
+        ("participant", "true"), ("data_writer", "true"), ("data_reader", "true")]
+    (discovery,) = participant.findall("f:rtps/f:builtin/f:discovery_config", ns)
+    assert [c.tag.split("}")[1] for c in participant.iter()][1:] == [
+        "rtps", "builtin", "discovery_config", "leaseAnnouncement", "sec", "nanosec"]
+    assert int(discovery.findtext("f:leaseAnnouncement/f:sec", namespaces=ns) or "") == 0
+    assert int(discovery.findtext("f:leaseAnnouncement/f:nanosec", namespaces=ns) or "") == 250_000_000
     for profile in profiles:
         (limits,) = profile.findall("f:topic/f:resourceLimitsQos", ns)
         assert {c.tag.split("}")[1]: int(c.text or "") for c in limits} == {

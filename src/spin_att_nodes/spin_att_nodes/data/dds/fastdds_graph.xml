@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS profile of the spin_att graph (spin-att graph, the launch file). Only two things are
+  Fast DDS profile of the spin_att graph (spin-att graph, the launch file). Only three things are
   set; every QoS policy still comes from the nodes (rmw_fastrtps applies the ROS QoS on top of
   these default profiles).
 
@@ -17,9 +17,28 @@
      the writer had to send it again and again (60 s flight, replay -> mag_hci -> record: the
      middleware threads of mag_hci 1.86 CPU s -> 0.45, replay 3.0 -> 1.7 CPU s, all 16.3 ->
      12.0 CPU s, loaded machine). Memory stays bounded by replay's ack_every_mb.
+  3. Participants announce themselves every 250 ms instead of Fast DDS's default 3 s. Replay
+     starts last (once every subscriber is in the graph) and its writers match the others'
+     readers only when each of them has announced itself again after replay's first
+     announcement: replay waited 2.6-2.8 s for its subscribers on the 60 s flight, 0.0-0.3 s
+     with 250 ms, and the whole `spin-att graph` took 10.4-11.9 s against 13.0-14.5 s
+     (interleaved, 2026-12-18). The lease duration stays 20 s; on loopback the announcements of
+     ten participants cost nothing measurable.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
+    <participant profile_name="spin_att_graph_participant" is_default_profile="true">
+      <rtps>
+        <builtin>
+          <discovery_config>
+            <leaseAnnouncement>
+              <sec>0</sec>
+              <nanosec>250000000</nanosec>
+            </leaseAnnouncement>
+          </discovery_config>
+        </builtin>
+      </rtps>
+    </participant>
     <data_writer profile_name="spin_att_graph_writer" is_default_profile="true">
       <topic>
         <resourceLimitsQos>
