@@ -22,11 +22,10 @@ from spin_att_nodes.pipeline.process import read_run_info
 SMALL_BAG_PATH = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 
 
-def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object,
-          gate: tuple[int, int] | None = None) -> tuple[graph._NodeProcess, Path]:
+def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object) -> tuple[graph._NodeProcess, Path]:
     monkeypatch.setattr(graph, "node_main", lambda name: main)
     log = tmp_path / "node.log"
-    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log, gate), log
+    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log), log
 
 
 def _report() -> int:
@@ -60,21 +59,7 @@ def _sleep() -> int:
     return 0
 
 
-def test_a_gated_node_starts_on_the_byte_and_ends_quietly_when_the_gate_closes(monkeypatch: pytest.MonkeyPatch,
-                                                                              tmp_path: Path) -> None:
-    read, write = os.pipe()
-    proc, log = _fork(monkeypatch, tmp_path, _report, (read, write))
-    os.close(read)
-    time.sleep(0.3)
-    assert proc.poll() is None and "argv=" not in log.read_text()  # waits at the gate
-    os.write(write, b"1")
-    os.close(write)
-    assert proc.wait(30.0) == 3 and "argv=" in log.read_text()
-    read, write = os.pipe()
-    proc, log = _fork(monkeypatch, tmp_path, _report, (read, write))
-    os.close(read)
-    os.close(write)  # the run stopped (or its process died) before replay was due
-    assert proc.wait(30.0) == 0 and "argv=" not in log.read_text()
+def test_a_forked_node_ends_on_the_graphs_ctrl_c_with_status_0(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     proc, _ = _fork(monkeypatch, tmp_path, _sleep)
     time.sleep(0.3)
     proc.send_signal(signal.SIGINT)  # Ctrl-C as the graph sends it: Python's default handler

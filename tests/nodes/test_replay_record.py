@@ -147,6 +147,24 @@ def test_replay_at_rate_keeps_message_spacing(ros_graph: Any, sample_bag: Path, 
     assert replay.failed == ""
 
 
+def test_replay_waits_for_the_graphs_subscribers_of_a_topic_it_does_not_publish(ros_graph: Any, sample_bag: Path,
+                                                                                 tmp_path: Path) -> None:
+    """``wait_for_graph``: replay starts only once a (stage's) output topic has its subscriber, so a
+    stage cannot publish before its consumer exists; here the consumer comes 0.5 s late."""
+    out = tmp_path / "out"
+    record = ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), expect_end_from=["replay"])))
+    replay = ros_graph.add(ReplayNode(context=ros_graph.context, parameter_overrides=_params(
+        bag=str(sample_bag), wait_for_subscribers=["*"], wait_for_graph=["/stage/output=1"])))
+    assert not ros_graph.spin_until(lambda: bool(record.counts), timeout_s=0.5)
+    assert not replay.counts and not replay.done.is_set()
+    consumer = ros_graph.add(__import__("rclpy").create_node("consumer", context=ros_graph.context))
+    consumer.create_subscription(ros_type("std_msgs/msg/String"), "/stage/output", lambda m: None,
+                                 qos_for("/stage/output"))
+    assert ros_graph.spin_until_done(timeout_s=60)
+    assert not replay.failed and _read(out) == _read(sample_bag)
+
+
 def test_bad_parameters_refuse_to_start(ros_graph: Any, tmp_path: Path, sample_bag: Path) -> None:
     with pytest.raises(NodeConfigError, match=r"'replay'.*parameter 'bag'.*nope"):
         ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(tmp_path / "nope")))
@@ -156,6 +174,9 @@ def test_bad_parameters_refuse_to_start(ros_graph: Any, tmp_path: Path, sample_b
         ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(sample_bag), rate="fast"))
     with pytest.raises(NodeConfigError, match=r"'topics': not in the bag: \['/nope'\]"):
         ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(sample_bag), topics=["/nope"]))
+    for entry in ("/stage/output", "stage/output=1", "/stage/output=0", "/stage/output=two"):
+        with pytest.raises(NodeConfigError, match=rf"parameter 'wait_for_graph': '{entry}' is not '/topic=N' with N >= 1"):
+            ReplayNode(context=ros_graph.context, parameter_overrides=_params(bag=str(sample_bag), wait_for_graph=[entry]))
     with pytest.raises(NodeConfigError, match=r"'record'.*parameter 'output': .*already exists"):
         RecordNode(context=ros_graph.context, parameter_overrides=_params(output=str(sample_bag)))
 

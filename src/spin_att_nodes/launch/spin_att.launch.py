@@ -6,8 +6,9 @@ Arguments: ``bag`` (input bag, required), ``output`` (bag to create, required), 
 (default: the installed ``config/params.yaml``), ``drop_raw`` (``true``: do not record
 ``/rf/bursts``). The stages and their order come from ``spin_att_nodes.pipeline.registry`` and
 the per-run replay/record parameters from ``spin_att_nodes.nodes.graph.GraphPlan``, exactly
-as ``spin-att graph`` uses them. Replay waits until every replayed topic has a subscriber; the
-run ends by itself once record has finalized the bag (``/<node>/end`` markers), and the launch
+as ``spin-att graph`` uses them. Replay waits until every topic of the run has its
+subscribers in the ROS graph (the stages' outputs too: ``wait_for_graph``), whatever order the
+nodes start in; the run ends by itself once record has finalized the bag (``/<node>/end`` markers), and the launch
 shuts down when record exits.
 """
 from __future__ import annotations

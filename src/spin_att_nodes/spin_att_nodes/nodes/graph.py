@@ -4,9 +4,10 @@ over one bag, as separate OS processes or in one process (behind ``spin-att grap
 The graph (which stages, in which order) comes from ``pipeline/registry.py``. Every node reads
 the user's parameter file (``--params-file``) plus a generated one that sets what a run needs:
 
-* ``replay``: ``bag``, the ``topics`` a stage takes, and ``wait_for_subscribers`` with
-  every topic's number of subscribers (``topic=N``: the stages taking it, plus record), so no
-  node misses the first messages; ``publish_clock`` false: every log time a node needs comes on
+* ``replay``: ``bag``, the ``topics`` a stage takes, ``wait_for_subscribers`` with every
+  replayed topic's number of subscribers (``topic=N``: the stages taking it, plus record), so no
+  node misses the first messages, and ``wait_for_graph`` with every topic of the run and its
+  subscribers (:meth:`GraphPlan.expected_subscribers`: the stages' outputs too); ``publish_clock`` false: every log time a node needs comes on
   ``/replay/log_times`` and every stage output has a header stamp, so ``/clock`` (one message per
   log time, to record) would be 17 000 publications and callbacks for nothing on the 60 s flight;
 * ``record``: ``output``, the ``topics`` to record from DDS (the replayed input topics, less
@@ -18,10 +19,10 @@ the user's parameter file (``--params-file``) plus a generated one that sets wha
 One process per node: every node process is forked from the ``spin-att graph`` process, which
 has imported rclpy, numpy and the stage modules once (0.45-0.53 CPU s that each node's own
 interpreter paid again), before any rclpy context or DDS participant exists; each child then
-runs its node's ``main`` as the executable does (:func:`_fork_node`). Start-up order: record
-and the stage nodes first, then replay, which waits at a pipe until a monitor node (in the
-parent, created after the forks) sees every topic's subscribers in the ROS graph (the stages
-consuming it, plus record).
+runs its node's ``main`` as the executable does (:func:`_fork_node`). All nodes start at once;
+replay waits until it sees every topic's subscribers in the ROS graph (the stages consuming it,
+plus record: its ``wait_for_graph``) and its own writers matched, so no node publishes before
+its consumers exist. A monitor node (in the parent, created after the forks) follows the run.
 The run ends by itself when record has finalized the bag; every node exits. The monitor also
 follows the stages' outputs and end markers for the progress bar.
 
@@ -169,7 +170,9 @@ class GraphPlan:
         return {
             SOURCE: {"ros__parameters": {
                 "bag": str(self.in_bag), "topics": self.replayed_topics(),
-                "wait_for_subscribers": self.replay_waits_for(), "allow_partial": self.allow_partial,
+                "wait_for_subscribers": self.replay_waits_for(),
+                "wait_for_graph": [f"{t}={n}" for t, n in self.expected_subscribers().items()],
+                "allow_partial": self.allow_partial,
                 "publish_clock": False,
             }},
             SINK: {"ros__parameters": {
@@ -374,8 +377,7 @@ class _NodeProcess:
                 os.kill(self.pid, sig)
 
 
-def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path,
-               gate: tuple[int, int] | None = None) -> _NodeProcess:
+def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path) -> _NodeProcess:
     """Start node ``name`` as its own OS process: a fork of this one, which has imported rclpy,
     numpy and the stage modules already, running the node's ``main`` as its executable would.
 
@@ -387,9 +389,6 @@ def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path,
     ``os._exit`` once ``main`` has shut rclpy down and its output is flushed: the interpreter's
     own teardown (every module, in every node) is skipped. No rclpy context or DDS participant
     may exist in this process yet: each child creates its own.
-
-    ``gate``: a pipe's (read, write) ends; the child first waits for one byte on it; end of file
-    (the run stopped, or this process died before starting it) ends it with status 0.
     """
     main = node_main(name)
     sys.stdout.flush()
@@ -415,9 +414,7 @@ def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path,
         os.environ.clear()
         os.environ.update(env)
         sys.argv = [name, *args]
-        if gate is not None:
-            os.close(gate[1])  # else this child would hold its own gate open
-        status = main() if gate is None or os.read(gate[0], 1) else 0
+        status = main()
     except KeyboardInterrupt:  # Ctrl-C before rclpy took over SIGINT (as run_node: an interrupt is status 0)
         status = 0
     except BaseException:  # the traceback goes to the node's log, as from a process that died of it
@@ -437,8 +434,8 @@ class _Processes:
         self.env = env
         self.procs: dict[str, _NodeProcess] = {}
 
-    def start(self, name: str, args: list[str], gate: tuple[int, int] | None = None) -> None:
-        self.procs[name] = _fork_node(name, args, self.env, self.log_dir / f"{name}.log", gate)
+    def start(self, name: str, args: list[str]) -> None:
+        self.procs[name] = _fork_node(name, args, self.env, self.log_dir / f"{name}.log")
 
     def failed(self) -> dict[str, int]:
         """Nodes that exited with a non-zero status."""
@@ -472,14 +469,15 @@ def run_processes(
     """Run every node as its own OS process until record exits; returns each node's CPU seconds.
 
     Every node process is forked from this one (:func:`_fork_node`) before this process creates
-    its own rclpy context: record and the stages first, then replay, which waits until the
-    monitor (this process's node) sees every subscriber in the graph. Node logs go to
-    ``log_dir/<node>.log``. On Ctrl-C or a failing node the others get SIGINT (record finalizes
-    the bag) and the exception propagates.
+    its own rclpy context, all at once: replay waits until it sees every subscriber in the graph
+    (its ``wait_for_graph``, :meth:`GraphPlan.generated_params`; it exits with an error when
+    they do not come within its ``wait_timeout_s``). Node logs go to ``log_dir/<node>.log``. On
+    Ctrl-C or a failing node the others get SIGINT (record finalizes the bag) and the exception
+    propagates.
 
     Raises:
-        GraphError: a node exited with an error (its log tail is in the message) or the
-            subscribers did not show up in time.
+        GraphError: a node exited with an error (its log tail is in the message; replay's when
+            the subscribers did not show up in time).
     """
     env = graph_dds_env(ros_env())
     env["ROS_DOMAIN_ID"] = str(domain_id)
@@ -492,17 +490,8 @@ def run_processes(
     _preload(plan)
     gc.freeze()  # what is loaded now stays shared: no collection in a node touches (and copies) it
     try:
-        procs.start(SINK, args)
-        for name in plan.node_names:
+        for name in (SINK, *plan.node_names, SOURCE):  # replay waits for the others itself (wait_for_graph)
             procs.start(name, args)
-        gate_read, gate_write = os.pipe()  # replay starts once a byte comes (ends at EOF); no other child holds it
-        try:
-            procs.start(SOURCE, args, gate=(gate_read, gate_write))
-        except BaseException:
-            os.close(gate_write)
-            raise
-        finally:
-            os.close(gate_read)
     except BaseException:
         procs.stop()
         raise
@@ -511,7 +500,7 @@ def run_processes(
     node = rclpy.create_node("graph_monitor", context=ctx)
     executor = new_executor(ctx)
     executor.add_node(node)
-    monitor = _Monitor(node, plan, progress)
+    _monitor = _Monitor(node, plan, progress)  # its subscriptions drive the progress bar
 
     def spin_until(predicate: Callable[[], bool], timeout_s: float) -> bool:
         now = time.monotonic()
@@ -530,15 +519,9 @@ def run_processes(
         return True
 
     try:
-        try:
-            if not spin_until(lambda: not monitor.short(), STARTUP_TIMEOUT_S):
-                raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
-            os.write(gate_write, b"1")
-        finally:
-            os.close(gate_write)
         spin_until(lambda: procs.procs[SINK].poll() is not None, float("inf"))
         if procs.procs[SINK].returncode != 0:
-            raise GraphError(f"record exited with status {procs.procs[SINK].returncode}:\n{procs.log_tail(SINK)}")
+            raise GraphError(f"node {SINK} exited with status {procs.procs[SINK].returncode}:\n{procs.log_tail(SINK)}")
         spin_until(lambda: not procs.running(), STOP_TIMEOUT_S)
     finally:
         procs.stop()

@@ -17,9 +17,13 @@ else real time x rate), ``start_offset_s`` / ``duration_s`` (window relative to 
 duration 0 = to the end), ``topics`` (empty = all), ``wait_for_subscribers`` (topics that need
 ``min_subscribers`` matched subscriptions each before the first message; ``["*"]`` = every
 replayed topic; an entry ``topic=N`` asks N for that topic, e.g. ``/rf/bursts=2``),
-``wait_timeout_s``, ``publish_clock``, ``ack_every_mb`` (as fast as possible:
-after this many MB wait until every subscriber acknowledged them, which bounds the memory that
-reliable keep-all queues hold; an acknowledgement round can take a DDS heartbeat period).
+``wait_for_graph`` (``topic=N`` entries: N subscriptions of that topic in the ROS graph, of any
+topic, e.g. the stages' outputs, which are volatile: a stage publishing before its consumer
+subscribed would lose the messages; ``spin-att graph`` and the launch file list every topic of
+the run with its consumers, so replay starts once the whole graph is up), ``wait_timeout_s``
+(for both waits), ``publish_clock``, ``ack_every_mb`` (as fast as possible: after this many MB
+wait until every subscriber acknowledged them, which bounds the memory that reliable keep-all
+queues hold; an acknowledgement round can take a DDS heartbeat period).
 
 Times are ROS time (UTC on the Unix epoch) as the bag holds them; a bag written before that
 (GPS-time stamps, no time base record) is converted as it is read (:class:`.io.bag.BagReader`),
@@ -70,6 +74,10 @@ class ReplayConfig:
         default=(), metadata={"description": "topics that need subscribers before starting ('*' = all)"}
     )
     min_subscribers: int = field(default=1, metadata={"description": "matched subscriptions per waited topic"})
+    wait_for_graph: tuple[str, ...] = field(
+        default=(), metadata={"description": "'topic=N': N subscriptions of each topic (any node's, e.g. a stage "
+                                             "output's) in the ROS graph before starting"}
+    )
     wait_timeout_s: float = field(default=30.0, metadata={"description": "give up waiting for subscribers, s"})
     publish_clock: bool = field(default=True, metadata={"description": "publish /clock from log times"})
     allow_partial: bool = field(
@@ -134,6 +142,7 @@ class ReplayNode(GraphNode):
                 raise NodeConfigError(
                     f"node {self.get_name()!r}: parameter 'wait_for_subscribers': not replayed: {missing}"
                 )
+            self._graph_need = self._graph_waits(self.config.wait_for_graph)
         except NodeConfigError:
             self._reader.__exit__()
             raise
@@ -151,11 +160,23 @@ class ReplayNode(GraphNode):
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=5.0)
 
+    def _graph_waits(self, entries: tuple[str, ...]) -> dict[str, int]:
+        """``wait_for_graph``'s ``topic=N`` entries as topic -> N."""
+        out = {}
+        for entry in entries:
+            topic, _, n = entry.partition("=")
+            if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
+                raise NodeConfigError(f"node {self.get_name()!r}: parameter 'wait_for_graph': {entry!r} is not "
+                                      "'/topic=N' with N >= 1")
+            out[topic] = int(n)
+        return out
+
     def _wait_for_subscribers(self) -> bool:
         deadline = time.monotonic() + self.config.wait_timeout_s
         while not self._stop.is_set():
             need = self.config.min_subscribers
             short = [t for t in self._waited if self._waitable[t].get_subscription_count() < self._need.get(t, need)]
+            short += [t for t, n in self._graph_need.items() if self.count_subscribers(t) < n]
             if not short:
                 return True
             if time.monotonic() >= deadline:
