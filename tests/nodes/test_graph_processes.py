@@ -117,17 +117,23 @@ from spin_att_nodes.pipeline.registry import graph_specs, stages_from_file
 
 plan = graph.GraphPlan.make(sys.argv[1], sys.argv[2], None, graph_specs(None), stages_from_file(None))
 assert not inspect.modulesbyfile
-graph._preload(plan)
+graph._preload(plan, ["record", "replay"])
 files = [os.path.realpath(m.__file__) for m in list(sys.modules.values()) if getattr(m, "__file__", None)]
-print(len(files) > 500, all(f in inspect.modulesbyfile for f in files))
+print(len(files) > 300, "numba" in sys.modules, all(f in inspect.modulesbyfile for f in files))
+graph._preload(plan, plan.node_names)
+nodes = [os.path.realpath(m.__file__) for n, m in list(sys.modules.items()) if n.startswith("spin_att_nodes.nodes.")]
+logging = [f for f in nodes if "get_logger()" in open(f).read()]  # the callers of rclpy's logger
+print(len(logging) >= 5, "numba" in sys.modules, all(f in inspect.modulesbyfile for f in logging))
 """
 
 
 def test_the_graphs_preload_maps_the_modules_that_rclpys_first_log_line_would_map_in_each_node(tmp_path: Path) -> None:
     """rclpy's logger reads its caller's source (inspect.getframeinfo), and a process's first
-    lookup maps every loaded module to its file; _preload fills that map before the fork, so a
-    forked node's first log line does not walk the ~1000 modules again (56-64 CPU ms each)."""
+    lookup of a file not yet mapped maps every loaded module to its file; _preload fills that map
+    before the first fork, with the files of the node modules that call rclpy's logger, so a
+    forked node's first log line does not walk the ~1000 modules again (56-64 CPU ms each).
+    Record and replay, forked first, get no numba (the stages' preload comes after their fork)."""
     run = subprocess.run([sys.executable, "-c", PRELOAD_MAP, str(SMALL_BAG_PATH), str(tmp_path / "out")],
                          capture_output=True, text=True, timeout=120, check=False)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert run.stdout.split() == ["True", "True"]
+    assert run.stdout.split() == ["True", "False", "True", "True", "True", "True"]

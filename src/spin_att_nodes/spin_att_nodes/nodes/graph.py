@@ -19,8 +19,9 @@ the user's parameter file (``--params-file``) plus a generated one that sets wha
 One process per node: every node process is forked from the ``spin-att graph`` process, which
 has imported rclpy, numpy and the stage modules once (0.45-0.53 CPU s that each node's own
 interpreter paid again), before any rclpy context or DDS participant exists; each child then
-runs its node's ``main`` as the executable does (:func:`_fork_node`). All nodes start at once;
-replay waits until it sees every topic's subscribers in the ROS graph (the stages consuming it,
+runs its node's ``main`` as the executable does (:func:`_fork_node`). Record and replay are
+forked first, before the stages' imports (numba's among them), which this process then loads
+for the stage nodes while those two start up; replay waits until it sees every topic's subscribers in the ROS graph (the stages consuming it,
 plus record: its ``wait_for_graph``) and its own writers matched, so no node publishes before
 its consumers exist. A monitor node (in the parent, created after the forks) follows the run.
 The run ends by itself when record has finalized the bag; every node exits. The monitor also
@@ -321,21 +322,23 @@ def run_in_process(
 # one OS process per node
 
 
-def _preload(plan: GraphPlan) -> None:
-    """Import once, before forking, what the node processes would each import again: every node's
-    module, the stages' shared imports (``registry.preload_shared``) and the message classes of
-    the graph's topics; and fill ``inspect``'s module-file map, which each node's first log line
-    would fill again."""
-    for name in (SOURCE, SINK, *plan.node_names):
+def _preload(plan: GraphPlan, names: Sequence[str]) -> None:
+    """Import once, before forking the nodes ``names``, what their processes would each import
+    again: each one's module, the stages' shared imports (``registry.preload_shared``, for stage
+    nodes) and the message classes of the graph's topics; and fill ``inspect``'s module-file map,
+    which each node's first log line would fill again."""
+    for name in names:
         node_main(name)
-    preload_shared()
+    if set(names) & set(plan.node_names):
+        preload_shared()
     control = {END_TYPE, LOG_TIMES_TYPE, "std_msgs/msg/String", "rosgraph_msgs/msg/Clock"}
     for typename in sorted({*plan.bag_topics.values(), *TOPIC_TYPES.values(), *control}):
         with contextlib.suppress(KeyError, ValueError, ImportError):  # a bag type no node handles
             ros_type(typename)
     # rclpy's logger reads its caller's source line (inspect.getframeinfo): a process's first log
-    # call maps every loaded module to its file (a realpath each), 56-64 CPU ms with what is
-    # loaded here; mapped once here (47 ms), a forked node's first call costs 1.4-1.6 ms
+    # call from a file not yet mapped maps every loaded module to its file (a realpath each),
+    # 56-64 CPU ms with what is loaded here; mapped here before the first fork (47 ms), with the
+    # node modules that log (imported with this module), a forked node's first call costs 1.4-1.6 ms
     inspect.getmodule(inspect.currentframe())
 
 
@@ -469,7 +472,8 @@ def run_processes(
     """Run every node as its own OS process until record exits; returns each node's CPU seconds.
 
     Every node process is forked from this one (:func:`_fork_node`) before this process creates
-    its own rclpy context, all at once: replay waits until it sees every subscriber in the graph
+    its own rclpy context (record and replay, then the stages, each group after its preload):
+    replay waits until it sees every subscriber in the graph
     (its ``wait_for_graph``, :meth:`GraphPlan.generated_params`; it exits with an error when
     they do not come within its ``wait_timeout_s``). Node logs go to ``log_dir/<node>.log``. On
     Ctrl-C or a failing node the others get SIGINT (record finalizes the bag) and the exception
@@ -487,11 +491,15 @@ def run_processes(
     generated = _write_generated(plan, log_dir)
     args = plan.ros_args(generated)
     procs = _Processes(log_dir, env)
-    _preload(plan)
-    gc.freeze()  # what is loaded now stays shared: no collection in a node touches (and copies) it
     try:
-        for name in (SINK, *plan.node_names, SOURCE):  # replay waits for the others itself (wait_for_graph)
-            procs.start(name, args)
+        # record and replay first (no stage module, no numba): their start-up and discovery run
+        # while this process loads the stages' imports for the others (replay started 0.7 s
+        # earlier, 2.0-2.2 s into the run against 2.8-3.0 s, 4 interleaved rounds)
+        for group in ((SINK, SOURCE), tuple(plan.node_names)):
+            _preload(plan, group)
+            gc.freeze()  # what is loaded now stays shared: no collection in a node touches (and copies) it
+            for name in group:  # replay waits for the others itself (wait_for_graph)
+                procs.start(name, args)
     except BaseException:
         procs.stop()
         raise
