@@ -4,7 +4,7 @@ topics, and from their end markers; a stage that publishes only at the end does 
 at the start, the bar never goes back, and a later stage's streams are not followed."""
 from __future__ import annotations
 
-from types import SimpleNamespace
+from types import MethodType, SimpleNamespace
 from typing import Any
 
 import pytest
@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("rclpy")
 
 from spin_att_nodes.io.typestore import msg_type, ros_header, serialize
-from spin_att_nodes.nodes.graph import _Monitor
+from spin_att_nodes.nodes.graph import GraphPlan, _Monitor
 
 QUAT = "geometry_msgs/msg/QuaternionStamped"  # every stage output here: a header-stamped type
 START_NS, END_NS = 1_000 * 10**9, 1_060 * 10**9
@@ -42,6 +42,7 @@ def _stamped(t_ns: int) -> bytes:
 def _monitor(stages: list[SimpleNamespace]) -> tuple[_Node, list[int]]:
     """A monitor over ``stages`` on a stand-in node; the progress values it reports go to the list."""
     plan = SimpleNamespace(node_names=[s.name for s in stages], stages=stages, start_ns=START_NS, end_ns=END_NS)
+    plan.followed_topics = MethodType(GraphPlan.followed_topics, plan)  # the plan's choice, on these stages
     seen: list[int] = []
     node = _Node()
     _Monitor(node, plan, lambda t, start, end: seen.append(t))  # type: ignore[arg-type]

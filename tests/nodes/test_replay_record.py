@@ -320,3 +320,29 @@ def test_record_refuses_a_copy_it_cannot_make(ros_graph: Any, sample_bag: Path, 
         RecordNode(context=ros_graph.context, parameter_overrides=_params(
             output=str(tmp_path / "out"), copy_from=source, copy_topics=[topic or "/gps/ephemeris"]))
     assert not (tmp_path / "out").exists()  # refused before any output was created
+
+
+def test_record_finalizes_a_bag_an_end_marker_says_is_short_and_fails(ros_graph: Any, tmp_path: Path) -> None:
+    """Messages an end marker announced that never came: record finalizes what it has after
+    end_timeout_s and fails (run_node: exit status 1; the graph reports it), never a silent success."""
+    import rclpy
+
+    from spin_att_nodes.io.samplebag import random_message
+    from spin_att_nodes.io.typestore import serialize
+    from spin_att_nodes.nodes.end_of_stream import publish_end
+    from spin_att_nodes.nodes.topics import END_TYPE, end_topic
+
+    out = tmp_path / "out"
+    record = ros_graph.add(RecordNode(context=ros_graph.context, parameter_overrides=_params(
+        output=str(out), topics=["/mag/field"], expect_end_from=["fake"], end_timeout_s=0.3)))
+    fake = ros_graph.add(rclpy.create_node("fake", context=ros_graph.context))
+    data = fake.create_publisher(ros_type("sensor_msgs/msg/MagneticField"), "/mag/field", qos_for("/mag/field"))
+    end = fake.create_publisher(ros_type(END_TYPE), end_topic("fake"), qos_for(end_topic("fake")))
+    assert ros_graph.spin_until(lambda: data.get_subscription_count() >= 1 and end.get_subscription_count() >= 1,
+                                timeout_s=30)
+    data.publish(serialize(random_message("sensor_msgs/msg/MagneticField", np.random.default_rng(4)),
+                           "sensor_msgs/msg/MagneticField"))
+    publish_end(fake, end, {"/mag/field": 2}, 0)
+    assert ros_graph.spin_until(record.done.is_set, timeout_s=30)
+    assert record.failed == "messages missing: {'/mag/field': 1}"
+    assert [t for t, _, _, _ in _read(out)] == ["/mag/field"]  # finalized, with what came

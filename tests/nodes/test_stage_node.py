@@ -184,3 +184,79 @@ def test_a_stage_s_optional_start_is_called_once_at_construction(ros_graph: Any)
     assert isinstance(node.stage, WarmStage) and node.stage.started == 1 and node.stage.seen == 0
     plain = ros_graph.add(StageNode(ScaleStage, ScaleConfig, "plain", context=ros_graph.context))
     assert not hasattr(plain.stage, "start")  # a stage without the hook is built as before
+
+
+def test_the_first_message_on_an_output_waits_until_its_subscribers_matched(ros_graph: Any) -> None:
+    """wait_for_subscribers: a volatile topic's message reaches only the readers matched when it is
+    sent, so the first one waits for them (here a subscriber that comes 0.3 s late) and is not lost."""
+    import threading
+
+    import rclpy
+
+    from spin_att_nodes.nodes.qos import qos_for
+    from spin_att_nodes.nodes.topics import ros_type
+
+    node = ros_graph.add(StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context,
+                                   parameter_overrides=_params(wait_for_subscribers=[f"{SCALED}=1"])))
+    v = msg_type("geometry_msgs/msg/Vector3")(x=1.0, y=2.0, z=3.0)
+    out = Output(SCALED, VEC, msg_type(VEC)(header=ros_header(5, "body"), vector=v), 5)
+    sender = threading.Thread(target=node.publish, args=([out],))
+    sender.start()
+    sender.join(timeout=0.3)
+    assert sender.is_alive() and node.published[SCALED] == 0  # nobody subscribed yet: it waits
+    got: list[Any] = []
+    listener = ros_graph.add(rclpy.create_node("listener", context=ros_graph.context))
+    listener.create_subscription(ros_type(VEC), SCALED, got.append, qos_for(SCALED))
+    assert ros_graph.spin_until(lambda: not sender.is_alive() and len(got) == 1, timeout_s=30)
+    assert node.published[SCALED] == 1 and got[0].vector.z == 3.0
+
+
+def test_an_output_whose_subscribers_never_match_is_one_error_line_and_goes_out(ros_graph: Any) -> None:
+    errors: list[str] = []
+    node = ros_graph.add(StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context,
+                                   parameter_overrides=_params(wait_for_subscribers=[f"{SCALED}=2"],
+                                                               wait_timeout_s=0.2)))
+    node.get_logger().error = errors.append  # type: ignore[method-assign]
+    v = msg_type("geometry_msgs/msg/Vector3")(x=1.0, y=2.0, z=3.0)
+    node.publish([Output(SCALED, VEC, msg_type(VEC)(header=ros_header(5, "body"), vector=v), 5)] * 2)
+    assert node.published[SCALED] == 2
+    assert errors == [f"{SCALED}: 0 of 2 subscribers matched after 0.2 s; publishing to those"]
+
+
+@pytest.mark.parametrize("entry", ["/test/scaled", "test/scaled=1", "/test/scaled=0"])
+def test_a_bad_subscriber_wait_refuses_to_start(ros_graph: Any, entry: str) -> None:
+    with pytest.raises(NodeConfigError, match=rf"'scale': parameter 'wait_for_subscribers': '{entry}' is not "
+                                              r"'/topic=N' with N >= 1"):
+        StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context,
+                  parameter_overrides=_params(wait_for_subscribers=[entry]))
+
+
+def _announce_more_than_sent(ros_graph: Any, sent: int, announced: int) -> None:
+    """A fake upstream node 'fake': ``sent`` /mag/field messages, then an end marker announcing ``announced``."""
+    import rclpy
+
+    from spin_att_nodes.io.samplebag import random_message
+    from spin_att_nodes.io.typestore import serialize
+    from spin_att_nodes.nodes.end_of_stream import publish_end
+    from spin_att_nodes.nodes.qos import qos_for
+    from spin_att_nodes.nodes.topics import END_TYPE, end_topic, ros_type
+
+    fake = ros_graph.add(rclpy.create_node("fake", context=ros_graph.context))
+    data = fake.create_publisher(ros_type("sensor_msgs/msg/MagneticField"), "/mag/field", qos_for("/mag/field"))
+    end = fake.create_publisher(ros_type(END_TYPE), end_topic("fake"), qos_for(end_topic("fake")))
+    assert ros_graph.spin_until(lambda: data.get_subscription_count() >= 1 and end.get_subscription_count() >= 1,
+                                timeout_s=30)
+    rng = np.random.default_rng(3)
+    for _ in range(sent):
+        data.publish(serialize(random_message("sensor_msgs/msg/MagneticField", rng), "sensor_msgs/msg/MagneticField"))
+    publish_end(fake, end, {"/mag/field": announced}, 0)
+
+
+def test_a_stage_node_whose_announced_input_never_comes_fails_the_run(ros_graph: Any) -> None:
+    """Announced by the upstream end marker and never arrived: after end_timeout_s the stage
+    finishes on what came, and the node fails (run_node: exit status 1), never a silent success."""
+    node = ros_graph.add(StageNode(ScaleStage, ScaleConfig, "scale", context=ros_graph.context,
+                                   parameter_overrides=_params(upstream=["fake"], end_timeout_s=0.3)))
+    _announce_more_than_sent(ros_graph, sent=2, announced=3)
+    assert ros_graph.spin_until(node.done.is_set, timeout_s=30)
+    assert node.stage.seen == 2 and node.failed == "input messages missing: {'/mag/field': 1}"

@@ -30,7 +30,12 @@ Parameters of a StageNode:
   default: the producers of its input topics (:data:`spin_att_nodes.nodes.topics.PRODUCERS`);
 * ``exit_on_end`` (bool, default true): stop spinning once the own end marker is out;
 * ``end_timeout_s`` (float, default 10): after every upstream marker arrived, give up waiting for
-  announced messages that do not arrive when nothing came in for this long (logged as an error).
+  announced messages that do not arrive when nothing came in for this long (logged as an error);
+* ``wait_for_subscribers`` (string array, ``'/topic=N'`` entries, default none): before its first
+  message on such an output topic, wait until N subscriptions matched (a volatile topic's
+  messages reach only the readers matched by then; ``spin-att graph`` and the launch file list
+  every output with its consumers), ``wait_timeout_s`` (float, default 30) at most, then one
+  error line.
 
 Topics of a StageNode: the stage's ``input_topics`` (raw CDR subscriptions, reliable, keep-all;
 ``/gps/ephemeris`` and end markers transient-local), the stage's outputs (raw CDR publishers,
@@ -68,7 +73,13 @@ from spin_att_nodes.io.typestore import deserialize, serialize
 from spin_att_nodes.nodes.end_of_stream import EndWatch, publish_end
 from spin_att_nodes.nodes.log_time_matching import LogTimeSource, OrderedLogTimeMatcher, Ready, raw_callback
 from spin_att_nodes.nodes.orphan import die_with_parent
-from spin_att_nodes.nodes.params import NodeConfigError, coerce_parameter, declare_config, reject_parameter_changes
+from spin_att_nodes.nodes.params import (
+    NodeConfigError,
+    coerce_parameter,
+    declare_config,
+    reject_parameter_changes,
+    topic_counts,
+)
 from spin_att_nodes.nodes.profiling import profiled
 from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
 from spin_att_nodes.nodes.topics import END_TYPE, PRODUCERS, end_topic, ros_type, stamp_or
@@ -102,6 +113,8 @@ class StageNode(GraphNode):
         super().__init__(node_name, **node_kwargs)
         self.done = threading.Event()
         """Set once the own end marker is published."""
+        self.failed = ""
+        """Why the run failed here (input messages announced and missing; :func:`run_node`: status 1)."""
         self.config = declare_config(self, config_cls)
         self.stage: Stage = stage_cls(self.config)
         start = getattr(self.stage, "start", None)
@@ -122,6 +135,11 @@ class StageNode(GraphNode):
                 ParameterDescriptor(description="after all end markers: wait this long (s) for missing messages"),
             ).value
         )
+        waits = self._string_list("wait_for_subscribers", [], "'/topic=N': before the first message on an output "
+                                  "topic, wait until N subscriptions matched")
+        self._unmatched = topic_counts(node_name, "wait_for_subscribers", waits)
+        self._wait_timeout_s = float(self.declare_parameter(
+            "wait_timeout_s", 30.0, ParameterDescriptor(description="give up waiting for subscribers, s")).value)
         reject_parameter_changes(self)
         self._stage_pubs: dict[str, Any] = {}
         self.published: dict[str, int] = {}
@@ -174,10 +192,28 @@ class StageNode(GraphNode):
             self._end.count(topic)
 
     def publish(self, outputs: Iterable[Output]) -> None:
-        """Serialize and publish stage outputs (raw CDR)."""
+        """Serialize and publish stage outputs (raw CDR); the first message on a topic of
+        ``wait_for_subscribers`` waits until its subscriptions matched (:meth:`_await_matched`)."""
         for out in outputs:
-            self._publisher(out.topic, out.typename).publish(serialize(out.msg, out.typename))
+            pub = self._publisher(out.topic, out.typename)
+            if out.topic in self._unmatched:
+                self._await_matched(out.topic, pub, self._unmatched.pop(out.topic))
+            pub.publish(serialize(out.msg, out.typename))
             self.published[out.topic] += 1
+
+    def _await_matched(self, topic: str, pub: Any, need: int) -> None:
+        """Wait until ``need`` subscriptions matched ``pub``: a volatile topic's message reaches only
+        the readers matched when it is sent. That a subscriber is in the ROS graph (what replay
+        waits for) does not mean this node's writer has matched it yet; on the 60 s flight a
+        ``/tf`` message from frames was lost that way in some runs. Past ``wait_timeout_s``: one
+        error line, and the message goes to the readers there are (record then reports it missing)."""
+        deadline = time.monotonic() + self._wait_timeout_s
+        while (have := pub.get_subscription_count()) < need:
+            if time.monotonic() >= deadline:
+                self.get_logger().error(f"{topic}: {have} of {need} subscribers matched after {self._wait_timeout_s} s; "
+                                        "publishing to those")
+                return
+            time.sleep(0.002)
 
     def _finish(self) -> None:
         if self._log_times is not None:
@@ -191,6 +227,8 @@ class StageNode(GraphNode):
         for line in self.causes.summary():
             self.get_logger().warning(f"{CAUSE_PREFIX}{line}")
         publish_end(self, self._end_pub, self.published, self._last_stamp_ns)
+        if self._end.missing:  # the stage finished on less than it was sent: never a silent success
+            self.failed = f"input messages missing: {self._end.missing}"
         self.done.set()
 
     def all_publishers(self) -> list[Any]:

@@ -66,7 +66,8 @@ class EndWatch:
     """Subscribes a node to its upstream end markers and fires ``on_complete`` exactly once.
 
     ``count(topic)`` must be called for every data message. After every marker arrived, a timer
-    gives up on missing messages when nothing arrived for ``timeout_s`` (logged as an error);
+    gives up on missing messages when nothing arrived for ``timeout_s`` (logged as an error, and
+    kept in :attr:`missing`: the node then exits with status 1, so the loss is never silent);
     arrivals are timed on the monotonic clock (a ROS clock read costs 40 us, per message).
     """
 
@@ -82,6 +83,8 @@ class EndWatch:
         self.tracker = EndTracker(upstream, topics)
         self.timeout_s = timeout_s
         self.fired = False
+        self.missing: dict[str, Any] = {}
+        """What the markers announced and did not arrive, when the wait gave up on it."""
         self._on_complete = on_complete
         self._last_arrival_ns = time.monotonic_ns()
         end_cls = ros_type(END_TYPE)
@@ -111,9 +114,8 @@ class EndWatch:
             return
         idle_s = (time.monotonic_ns() - self._last_arrival_ns) * 1e-9
         if idle_s >= self.timeout_s:
-            self.node.get_logger().error(
-                f"end of stream with messages missing after {self.timeout_s} s: {self.tracker.missing()}"
-            )
+            self.missing = self.tracker.missing()
+            self.node.get_logger().error(f"end of stream with messages missing after {self.timeout_s} s: {self.missing}")
             self._fire()
 
     def _fire(self) -> None:

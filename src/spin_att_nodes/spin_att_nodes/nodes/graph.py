@@ -166,13 +166,32 @@ class GraphPlan:
         fed = sum(any(t in s.input_topics for t in replayed) for s in self.stages)
         return [*waits, f"{log_times_topic(SOURCE)}={fed + 1}"]
 
-    def generated_params(self) -> dict[str, Any]:
-        """The per-run parameter file (replay and record), loaded after the user's file."""
+    def followed_topics(self) -> dict[str, list[str]]:
+        """Stage -> the outputs ``spin-att graph``'s monitor follows for the progress bar: its
+        first batch topic (the first stage: its first output)."""
+        out = {}
+        for index, stage in enumerate(self.stages):
+            batches = sorted(t for t in stage.output_topics if t.endswith("/batch"))
+            followed = batches[:1] or (sorted(stage.output_topics)[:1] if index == 0 else [])
+            if followed:
+                out[stage.name] = followed
+        return out
+
+    def generated_params(self, monitor: bool = False) -> dict[str, Any]:
+        """The per-run parameter file (replay, record and the stages' upstream and subscriber
+        waits), loaded after the user's file. ``monitor``: ``spin-att graph``'s monitor node
+        subscribes to :meth:`followed_topics` too, and a stage's first message on such a topic
+        waits for it as well (a count of matched subscriptions that the monitor's alone could
+        reach would let the first messages go out before record matched: seen on the 60 s flight)."""
+        expected = self.expected_subscribers()
+        for topics in self.followed_topics().values() if monitor else ():
+            for topic in topics:
+                expected[topic] = expected.get(topic, 0) + 1
         return {
             SOURCE: {"ros__parameters": {
                 "bag": str(self.in_bag), "topics": self.replayed_topics(),
                 "wait_for_subscribers": self.replay_waits_for(),
-                "wait_for_graph": [f"{t}={n}" for t, n in self.expected_subscribers().items()],
+                "wait_for_graph": [f"{t}={n}" for t, n in expected.items()],
                 "allow_partial": self.allow_partial,
                 "publish_clock": False,
             }},
@@ -182,7 +201,8 @@ class GraphPlan:
                 "expect_end_from": [SOURCE, *self.node_names],
                 "copy_from": str(self.in_bag), "copy_topics": self.copied_topics(),
             }},
-            **{s.name: {"ros__parameters": {"upstream": self.upstream(s)}} for s in self.stages},
+            **{s.name: {"ros__parameters": {"upstream": self.upstream(s), "wait_for_subscribers": [
+                f"{t}={expected[t]}" for t in sorted(s.output_topics) if t in expected]}} for s in self.stages},
         }
 
     def upstream(self, stage: Stage) -> list[str]:
@@ -235,10 +255,9 @@ class _Monitor:
         self._shown_ns = plan.start_ns
         for name in [SOURCE, *plan.node_names]:
             node.create_subscription(ros_type(END_TYPE), end_topic(name), self._on_end, qos_for(end_topic(name)))
-        for index, (name, stage) in enumerate(zip(plan.node_names, plan.stages, strict=True)):
-            batches = sorted(t for t in stage.output_topics if t.endswith("/batch"))
-            followed = batches[:1] or (sorted(stage.output_topics)[:1] if index == 0 else [])
-            for topic in followed:
+        for name, topics in plan.followed_topics().items():
+            stage = plan.stages[plan.node_names.index(name)]
+            for topic in topics:
                 typename = stage.output_topics[topic]
                 node.create_subscription(ros_type(typename), topic, self._on_output(name, typename),
                                          qos_for(topic), raw=True)
@@ -276,7 +295,7 @@ class _Monitor:
 
 def _write_generated(plan: GraphPlan, directory: Path) -> Path:
     path = directory / "graph_params.yaml"
-    path.write_text(yaml.safe_dump(plan.generated_params(), sort_keys=False))
+    path.write_text(yaml.safe_dump(plan.generated_params(monitor=True), sort_keys=False))
     return path
 
 
@@ -315,6 +334,9 @@ def run_in_process(
                 raise KeyboardInterrupt
             if replay is not None and replay.failed:
                 raise GraphError(f"replay: {replay.failed}")
+            failed = {n.get_name(): str(getattr(n, "failed", "")) for n in graph.nodes if getattr(n, "failed", "")}
+            if failed:  # announced messages that never came: the bag is finalized, and short
+                raise GraphError("; ".join(f"{name}: {why}" for name, why in failed.items()))
             return record.counts
 
 

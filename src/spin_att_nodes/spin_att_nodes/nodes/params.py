@@ -16,6 +16,22 @@ class NodeConfigError(ValueError):
     """A node parameter is invalid; the message names the node and the parameter."""
 
 
+def topic_counts(node: str, parameter: str, entries: Iterable[str]) -> dict[str, int]:
+    """``'/topic=N'`` entries (a subscriber wait: ``replay``'s ``wait_for_graph``, a stage node's
+    ``wait_for_subscribers``) as topic -> N.
+
+    Raises:
+        NodeConfigError: an entry that is not ``/topic=N`` with N >= 1 (one line naming it).
+    """
+    out = {}
+    for entry in entries:
+        topic, _, n = entry.partition("=")
+        if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
+            raise NodeConfigError(f"node {node!r}: parameter {parameter!r}: {entry!r} is not '/topic=N' with N >= 1")
+        out[topic] = int(n)
+    return out
+
+
 def _unwrap_optional(hint: Any) -> tuple[Any, bool]:
     args = typing.get_args(hint)
     if typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in args:

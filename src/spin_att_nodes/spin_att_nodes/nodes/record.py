@@ -93,6 +93,8 @@ class RecordNode(GraphNode):
         self.exit_on_end = bool(self.config.expect_end_from)
         self.done = threading.Event()
         """Set once the bag is finalized."""
+        self.failed = ""
+        """Why the bag is short (messages announced by an end marker that never came: status 1)."""
         self._lock = threading.Lock()
         self._copy_reader = self._open_copy() if self.config.copy_topics else None
         try:
@@ -195,6 +197,9 @@ class RecordNode(GraphNode):
             self._writer.close()
             self._writer = None
         self.get_logger().info(f"bag {self.config.output} finalized: {self._final_counts}")
+        end = getattr(self, "_end", None)  # None: closed while it was being built
+        if end is not None and end.missing:  # finalized with what came; the exit status says it is short
+            self.failed = f"messages missing: {end.missing}"
         self.done.set()
 
     def _wanted(self, topic: str) -> bool:

@@ -48,7 +48,7 @@ from spin_att_nodes.io.bag import BagError, BagReader
 from spin_att_nodes.io.typestore import msg_type, ros_time, serialize
 from spin_att_nodes.nodes.base import GraphNode, run_node
 from spin_att_nodes.nodes.end_of_stream import publish_end
-from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes
+from spin_att_nodes.nodes.params import NodeConfigError, declare_config, reject_parameter_changes, topic_counts
 from spin_att_nodes.nodes.profiling import profiled
 from spin_att_nodes.nodes.qos import qos_for, wait_all_acked
 from spin_att_nodes.nodes.topics import END_TYPE, LOG_TIMES_TYPE, end_topic, log_times_topic, ros_type, topics_topic
@@ -142,7 +142,7 @@ class ReplayNode(GraphNode):
                 raise NodeConfigError(
                     f"node {self.get_name()!r}: parameter 'wait_for_subscribers': not replayed: {missing}"
                 )
-            self._graph_need = self._graph_waits(self.config.wait_for_graph)
+            self._graph_need = topic_counts(self.get_name(), "wait_for_graph", self.config.wait_for_graph)
         except NodeConfigError:
             self._reader.__exit__()
             raise
@@ -159,17 +159,6 @@ class ReplayNode(GraphNode):
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=5.0)
-
-    def _graph_waits(self, entries: tuple[str, ...]) -> dict[str, int]:
-        """``wait_for_graph``'s ``topic=N`` entries as topic -> N."""
-        out = {}
-        for entry in entries:
-            topic, _, n = entry.partition("=")
-            if not topic.startswith("/") or not n.isdigit() or int(n) < 1:
-                raise NodeConfigError(f"node {self.get_name()!r}: parameter 'wait_for_graph': {entry!r} is not "
-                                      "'/topic=N' with N >= 1")
-            out[topic] = int(n)
-        return out
 
     def _wait_for_subscribers(self) -> bool:
         deadline = time.monotonic() + self.config.wait_timeout_s
