@@ -14,7 +14,7 @@ from types import FrameType
 from typing import Any
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
-from spin_att_nodes.pipeline.pipelined import Pipelined
+from spin_att_nodes.pipeline.pipelined import Pipelined, used_groups
 from spin_att_nodes.pipeline.process import ProcessAborted, ProcessResult, run_process
 from spin_att_nodes.pipeline.registry import default_params_file, graph_specs, stages_from_file
 
@@ -101,13 +101,9 @@ def print_causes(causes: list[str]) -> None:
 
 
 def groups_to_start(groups: list[str], names: list[str] | None) -> list[str]:
-    """The worker groups that will have stages of the graph ``names`` (None: the default graph)
-    while some stage stays here (else ``run_process`` runs everything in one process)."""
-    present = {spec.name for spec in graph_specs(names)}
-    in_workers = {name for group in groups for name in group.split("+")}
-    if present <= in_workers:
-        return []
-    return [group for group in groups if present & set(group.split("+"))]
+    """The worker groups that will have stages of the graph ``names`` (None: the default graph),
+    by ``run_process``'s rule (``pipelined.used_groups``), known before the stages are built."""
+    return used_groups([spec.name for spec in graph_specs(names)], groups)
 
 
 def run(args: argparse.Namespace) -> int:

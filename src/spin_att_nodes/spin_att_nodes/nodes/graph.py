@@ -67,8 +67,6 @@ from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec, preload_sh
 from spin_att_nodes.pipeline.stage import Stage
 from spin_att_nodes.rosenv import reserve_domain_id, ros_env
 
-STARTUP_TIMEOUT_S = 60.0
-"""How long the nodes may take to start and subscribe before the run is abandoned."""
 FAILURE_POLL_S = 0.1
 """How often the run checks for a node that exited with an error."""
 STOP_TIMEOUT_S = 15.0
@@ -231,7 +229,7 @@ def private_domain_id() -> tuple[int, IO[bytes] | None]:
 
 
 class _Monitor:
-    """A node that counts subscriptions in the graph and follows the run for the progress bar.
+    """A node that follows the run for the progress bar.
 
     Progress = the least flight time reached by the stages under way: the latest stamp on the
     first stage's main output and on each later stage's ``*/batch`` topic, the bag end once a
@@ -283,15 +281,6 @@ class _Monitor:
             self._shown_ns = max(self._shown_ns, min(self._reached.values(), default=self.plan.start_ns))
             self._progress(self._shown_ns, self.plan.start_ns, self.plan.end_ns)
 
-    def short(self) -> dict[str, str]:
-        """topic -> 'seen/expected' for topics whose subscribers are not all in the graph yet."""
-        out = {}
-        for topic, need in self.plan.expected_subscribers().items():
-            have = self.node.count_subscribers(topic)
-            if have < need:
-                out[topic] = f"{have}/{need}"
-        return out
-
 
 def _write_generated(plan: GraphPlan, directory: Path) -> Path:
     path = directory / "graph_params.yaml"
@@ -324,18 +313,14 @@ def run_in_process(
             for spec in plan.specs:
                 stage_cls, config_cls = spec.load()
                 graph.add(StageNode(stage_cls, config_cls, spec.name, context=ctx))
-            monitor = _Monitor(graph.add(rclpy.create_node("graph_monitor", context=ctx)), plan, progress)
-            if not graph.spin_until(lambda: stop_requested() or not monitor.short(), STARTUP_TIMEOUT_S):
-                raise GraphError(f"subscribers missing after {STARTUP_TIMEOUT_S:.0f} s: {monitor.short()}")
-            replay = graph.add(ReplayNode(context=ctx)) if not stop_requested() else None
-            graph.spin_until(lambda: stop_requested() or record.done.is_set() or bool(replay and replay.failed),
+            _Monitor(graph.add(rclpy.create_node("graph_monitor", context=ctx)), plan, progress)
+            replay = graph.add(ReplayNode(context=ctx))  # waits for the whole graph itself (wait_for_graph)
+            graph.spin_until(lambda: stop_requested() or record.done.is_set() or bool(replay.failed),
                              float("inf"))  # a failed replay sends no end marker: record would wait forever
             if stop_requested():
                 raise KeyboardInterrupt
-            if replay is not None and replay.failed:
-                raise GraphError(f"replay: {replay.failed}")
             failed = {n.get_name(): str(getattr(n, "failed", "")) for n in graph.nodes if getattr(n, "failed", "")}
-            if failed:  # announced messages that never came: the bag is finalized, and short
+            if failed:  # replay gave up on its subscribers, or announced messages never came (the bag is short)
                 raise GraphError("; ".join(f"{name}: {why}" for name, why in failed.items()))
             return record.counts
 

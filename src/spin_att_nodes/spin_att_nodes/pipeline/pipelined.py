@@ -120,6 +120,14 @@ class _Proxy:
         return []
 
 
+def used_groups(present: Collection[str], groups: Sequence[str]) -> list[str]:
+    """The groups (stage names joined by ``+``) that hold a stage of ``present``; none when they
+    hold every one (then everything runs in one process)."""
+    if set(present) <= {name for group in groups for name in group.split("+")}:
+        return []
+    return [group for group in groups if set(present) & set(group.split("+"))]
+
+
 def worker_split(stages: Sequence[Stage], groups: Sequence[str]) -> dict[str, set[int]]:
     """The indices of the stages of each group (stage names joined by ``+``; those present, empty
     groups left out), each group checked to take nothing from a stage outside it.
@@ -314,7 +322,6 @@ class Pipelined:
                  preload: Collection[str] = ()) -> None:
         """Start the worker of ``stages`` at ``inside``; ``stages`` None: a worker that loads
         what the stages named in ``preload`` need and waits for :meth:`attach`."""
-        self.inside: set[int] = set()
         self.lead: list[Stage] = []
         self.lead_topics: set[str] = set()
         graph = self._group(stages, inside) if stages is not None else None
@@ -342,12 +349,11 @@ class Pipelined:
         return cls(None, preload=group.split("+"))
 
     def _group(self, stages: Sequence[Stage], inside: Collection[int]) -> list[Stage | Remote]:
-        self.inside = set(inside)
-        self.lead = [s for i, s in enumerate(stages) if i in self.inside]
+        self.lead = [s for i, s in enumerate(stages) if i in inside]
         self.lead_topics = {t for s in self.lead for t in s.input_topics}
         # the cascade feeds the proxies of this process's stages; another worker's never (its
         # group takes nothing from outside it), and the worker feeds an input message to its own only
-        return [s if i in self.inside else remote(s) for i, s in enumerate(stages)]
+        return [s if i in inside else remote(s) for i, s in enumerate(stages)]
 
     def attach(self, stages: Sequence[Stage], inside: Collection[int]) -> Pipelined:
         """Hand a worker started :meth:`ahead` its stages (pickled: each stage as built, before

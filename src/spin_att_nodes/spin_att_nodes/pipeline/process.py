@@ -54,6 +54,7 @@ from spin_att_nodes.pipeline.pipelined import (
     pipelined_messages,
     remote,
     start_stages,
+    used_groups,
     worker_split,
 )
 from spin_att_nodes.pipeline.stage import Output, Stage
@@ -260,8 +261,8 @@ def run_process(
             everything up to that point.
     """
     out_bag = Path(out_bag)
-    split = worker_split(stages, worker) if not multiprocessing.current_process().daemon else {}
-    split = split if sum(map(len, split.values())) < len(stages) else {}
+    daemon = multiprocessing.current_process().daemon
+    split = worker_split(stages, used_groups([s.name for s in stages], worker)) if not daemon else {}
     groups = list(split.values())
     owner = {i: w for w, group in enumerate(groups) for i in group}
     result = ProcessResult(input_bag=str(in_bag), stages=[s.name for s in stages],
