@@ -244,14 +244,19 @@ def _sgemv_order_sums(x: np.ndarray, rep: np.ndarray, tap_starts: np.ndarray, sp
 
 def test_compiled_tap_sums_add_in_the_documented_order_bit_for_bit() -> None:
     """kernels.tap_sums against a plain numpy float32 version of its order (on any CPU): four taps
-    at a time and the rest one at a time (5 and 3 taps), a sub-block length with and without a
-    remainder after the multiples of 4, +-1 replicas."""
+    at a time, one sample apart (the vector lanes) or not (scalar sums), and the rest one at a
+    time (5 and 3 taps), sub-blocks with and without a remainder after the multiples of 4 and
+    shorter than 4 samples, +-1 replicas."""
     rng = np.random.default_rng(14)
-    for n_taps, lp in ((5, 1430), (3, 1428), (4, 7)):
+    cases = ((5, 1430, [0, 2, 3, 4, 5]), (5, 1430, [1, 2, 3, 4, 5]), (3, 1428, [0, 1, 2]), (4, 7, [0, 1, 2, 3]),
+             (4, 1428, [2, 3, 4, 5]), (4, 1428, [0, 2, 4, 6]), (5, 1431, [1, 3, 5, 7, 8]), (4, 1429, [0, 1, 3, 4]),
+             (4, 1430, [0, 3, 6, 9]), (8, 9, [0, 1, 2, 3, 4, 5, 6, 7]), (4, 3, [0, 1, 2, 3]))
+    for n_taps, lp, tap_starts in cases:
         k_n, n_sub, spi = 3, 2, 2 * lp + 3
         x = (rng.normal(size=(k_n, n_sub, lp, 2)) * 10.0 ** rng.uniform(-2, 3, size=(k_n, n_sub, lp, 2))).astype(np.float32)
-        starts = np.sort(rng.choice(6, size=n_taps, replace=False)).astype(np.int64)
-        rep = rng.choice(np.array([-1.0, 1.0], dtype=np.float32), size=k_n * spi + lp + 6)
+        starts = np.array(tap_starts, dtype=np.int64)
+        assert starts.size == n_taps
+        rep = rng.choice(np.array([-1.0, 1.0], dtype=np.float32), size=k_n * spi + lp + 8)
         out = np.empty((k_n, n_sub, n_taps, 2), dtype=np.float32)
         kernels.tap_sums(x, rep, starts, spi, out)
         assert np.array_equal(out, _sgemv_order_sums(x, rep, starts, spi))
@@ -259,21 +264,67 @@ def test_compiled_tap_sums_add_in_the_documented_order_bit_for_bit() -> None:
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
                     reason="kernels.tap_sums follows x86-64 OpenBLAS's sgemv order; elsewhere np.matmul may add in another")
-def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit() -> None:
-    """The bank's compiled tap sums (kernels.tap_sums, in OpenBLAS sgemv's order) give the old
-    per-offset np.matmul sums exactly, for odd and even tap counts (4, 3, 5: four at a time and
-    one at a time), half-sample offsets, one interval. (On x86-64, whose OpenBLAS kernels sum a
-    two-column sgemv in that order: `kernel/x86_64/sgemv_n_4.c`.)"""
+def _bank_cases() -> Iterator[tuple[Any, ...]]:
+    """correlator_bank arguments: four and eight taps one and two samples apart (the one-pass
+    wipe-off and vector sums), three and five (numpy's wipe-off, scalar sums), half-sample
+    offsets, sub-blocks of 1428 samples and of 1142 and 5714 (not multiples of 4), one interval."""
     from spin_att_nodes.gnss.codes import ca_code_table
 
     codes = ca_code_table()
     rng = np.random.default_rng(14)
     fs, spi = 5.714e6, 5714
-    z = (rng.normal(size=50000) + 1j * rng.normal(size=50000)).astype(np.complex64) * 3
-    for i, offs in enumerate(([-3.0, -1.0, 1.0, 3.0], [-1.5, -0.5, 0.5, 1.5], [-2.0, 0.0, 2.0], [-4.0, -2.0, 0.0, 2.0, 4.0])):
-        args = (z, 1.7, codes[1 + i], fs, float(rng.uniform(-5e3, 5e3)), float(rng.uniform(0, 1023)), 7 + i,
-                1 + 2 * i, spi, (4, 3, 1, 4)[i], np.array(offs))
+    z = (rng.normal(size=80000) + 1j * rng.normal(size=80000)).astype(np.complex64) * 3
+    cases = (([-3.0, -1.0, 1.0, 3.0], 4), ([-1.5, -0.5, 0.5, 1.5], 3), ([-2.0, 0.0, 2.0], 1),
+             ([-4.0, -2.0, 0.0, 2.0, 4.0], 4), ([-3.0, -1.0, 1.0, 3.0], 5), ([-1.5, -0.5, 0.5, 1.5], 1),
+             (list(np.arange(-7.0, 8.0, 2.0)), 4))
+    for i, (offs, n_sub) in enumerate(cases):
+        yield (z, 1.7, codes[1 + i], fs, float(rng.uniform(-5e3, 5e3)), float(rng.uniform(0, 1023)), 7 + i,
+               1 + 2 * i, spi, n_sub, np.array(offs))
+
+
+def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit() -> None:
+    """The bank (kernels.bank_sums or numpy's wipe-off and kernels.tap_sums, in OpenBLAS sgemv's
+    order) gives the old per-offset np.matmul sums exactly (:func:`_bank_cases`). (On x86-64,
+    whose OpenBLAS kernels sum a two-column sgemv in that order: `kernel/x86_64/sgemv_n_4.c`.)"""
+    for args in _bank_cases():
         assert np.array_equal(correlators.correlator_bank(*args)[0], old_paths.correlator_bank_per_offset(*args))
+
+
+def test_one_pass_bank_equals_numpys_wipe_off_then_the_tap_sums_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where numpy multiplies as the kernels do, the bank wipes and sums in one pass
+    (kernels.bank_sums); with that check false it takes numpy's wipe-off and kernels.tap_sums,
+    and every bank is the same, bit for bit."""
+    if not kernels.numpy_multiplies_like_kernels():
+        pytest.skip("numpy's complex64 multiply is not the fused multiply-add form here")
+    one_pass = [correlators.correlator_bank(*args)[0] for args in _bank_cases()]
+    calls: list[int] = []
+    real_bank_sums = kernels.bank_sums
+    monkeypatch.setattr(kernels, "bank_sums", lambda *a: calls.append(1) or real_bank_sums(*a))
+    [correlators.correlator_bank(*args) for args in _bank_cases()]
+    assert len(calls) == 5  # the cases with four or eight evenly spaced taps
+    monkeypatch.setattr(kernels, "numpy_multiplies_like_kernels", lambda: False)
+    for args, bank in zip(_bank_cases(), one_pass, strict=True):
+        assert np.array_equal(correlators.correlator_bank(*args)[0].view(np.uint64), bank.view(np.uint64))
+    assert len(calls) == 5
+
+
+def test_kernels_complex64_products_are_numpys_where_numpy_uses_fma() -> None:
+    """kernels._cmul32 (the bank's wipe-off products) is numpy's complex64 multiply bit for bit on
+    numpy's FMA loops (x86-64 AVX2 + FMA3, as its dispatch reports them), and the check that picks
+    the one-pass bank says so; elsewhere the check itself decides (the other test)."""
+    from numpy._core._multiarray_umath import __cpu_features__ as features
+
+    if platform.machine() not in ("x86_64", "AMD64") or not (features.get("AVX2") and features.get("FMA3")):
+        pytest.skip("numpy's complex64 multiply uses fused multiply-adds on x86-64 with AVX2 and FMA3")
+    rng = np.random.default_rng(5)
+    for n in (1, 7, 64, 100003):
+        a, b = ((rng.normal(size=n) + 1j * rng.normal(size=n)).astype(np.complex64) * 10.0 ** rng.uniform(-3, 3, n)
+                for _ in range(2))
+        a, b = a.astype(np.complex64), b.astype(np.complex64)
+        out = np.empty(2 * n, dtype=np.float32)
+        kernels.cmul32_pairs(a.view(np.float32), b.view(np.float32), out)
+        assert np.array_equal((a * b).view(np.uint32), out.view(np.uint32))
+    assert kernels.numpy_multiplies_like_kernels()
 
 
 def test_compiled_block_power_equals_the_numpy_sum_it_replaced_bit_for_bit() -> None:

@@ -242,7 +242,10 @@ def correlator_bank(
 
     The float32 sums are in the order of the ``np.matmul`` they replaced, i.e. OpenBLAS ``sgemv``
     per sub-block and tap (four samples per step, two pair sums added to the running sum), now
-    compiled four taps at a time (:func:`kernels.tap_sums`, bit for bit). Any other order moves the
+    compiled four taps at a time (:func:`kernels.tap_sums`, bit for bit). For the default bank (four
+    taps two samples apart) the wipe-off and the sums are one compiled pass with numpy's complex64
+    products (:func:`kernels.bank_sums`, where :func:`kernels.numpy_multiplies_like_kernels`), so
+    the wiped baseband is never written out and read back. Any other order moves the
     tracks (a chip boundary is sample-quantised, so rounding-level changes reach the next burst's
     bank centre): float64 sums of the same products moved ``score-tracks``' NEES means by 1e-4 to
     2e-4 and the carrier phases by up to 7.5e-4 cycles on the 60 s flight.
@@ -267,20 +270,25 @@ def correlator_bank(
     starts = first_sample + samples_per_interval * np.arange(k_n)
     block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
     in_rot = _ramp(doppler_hz / sample_rate_hz, used)
-    z_iv = _strided_view(np.ascontiguousarray(z), first_sample, (k_n, used), (samples_per_interval, 1))
-    x = z_iv * in_rot[None, :]
-    x *= block_rot[:, None]
+    z = np.ascontiguousarray(z, dtype=np.complex64)
     # one code replica over the extended span; each offset is a shifted view of it
     rate = code_rate_chips_s(doppler_hz)
     rep = code_replica(code, code_phase0_chips + frac * rate / sample_rate_hz, rate, sample_rate_hz,
                        first_sample + o_lo, last + o_hi)
-    xr = np.ascontiguousarray(x.view(np.float32).reshape(k_n, subblocks, lp, 2))
     # replica m = samples o_m - o_lo.. of every sub-block; float32 sums in np.matmul's (OpenBLAS
     # sgemv's) order, compiled (kernels.tap_sums: the filter and the tests rely on that order)
     from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     acc = np.empty((k_n, subblocks, len(offs), 2), dtype=np.float32)
-    kernels.tap_sums(xr, rep, np.array(offs, dtype=np.int64) - o_lo, samples_per_interval, acc)
+    tap_starts = np.array(offs, dtype=np.int64) - o_lo
+    if kernels.vector_taps([o - o_lo for o in offs]) and kernels.numpy_multiplies_like_kernels():
+        # wipe-off and vector sums in one pass, with numpy's products: the wiped baseband is never stored
+        kernels.bank_sums(z.view(np.float32), first_sample, samples_per_interval, in_rot.view(np.float32),
+                          block_rot.view(np.float32).reshape(k_n, 2), rep, tap_starts, acc)
+    else:
+        x = _strided_view(z, first_sample, (k_n, used), (samples_per_interval, 1)) * in_rot[None, :]
+        x *= block_rot[:, None]
+        kernels.tap_sums(x.view(np.float32).reshape(k_n, subblocks, lp, 2), rep, tap_starts, samples_per_interval, acc)
     out = (acc[..., 0] + 1j * acc[..., 1]).astype(np.complex128)
     out /= np.sqrt(noise_var * used)
     geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs_f, sample_rate_hz, doppler_hz)

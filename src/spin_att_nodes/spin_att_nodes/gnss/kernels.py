@@ -8,7 +8,10 @@ triangular solves are back-substitutions. Results agree with the numpy/LAPACK pa
 (1e-15 relative), not bit for bit (summation order).
 
 This module imports numba; :mod:`srif` and :mod:`smoother` import it on first use, so start-up
-does not pay for it. Scalar loops only: array expressions multiply numba's compile time.
+does not pay for it. Scalar loops only: array expressions multiply numba's compile time. The
+correlator bank's inner loops are the exception: their eight running sums (four taps, re and im)
+and their complex products are the lanes of LLVM vectors (:func:`_pair_sums4`, :func:`_wipe4`),
+each lane's operations the scalar ones, in the same order and without contraction.
 """
 from __future__ import annotations
 
@@ -17,6 +20,8 @@ from typing import Any
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
@@ -360,6 +365,135 @@ def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: f
             idx = 0
 
 
+def _pair_sums4(spacing: int) -> Any:
+    """``f(x, rep, start, n_pairs)``, in compiled code, ``x`` a C-contiguous (L, 2) float32
+    sub-block: the eight running sums of :func:`tap_sums` for four taps whose replicas start at
+    ``start + m spacing`` of ``rep`` (m = 0..3, spacing 1 or 2), over the first ``2 n_pairs`` samples:
+    ``s += x[j] r[j] + x[j + 1] r[j + 1]`` for j = 0, 2, ..., each sum's additions in
+    :func:`tap_sums`' order. The eight sums are the lanes (re0, im0, ..., re3, im3) of one
+    ``<8 x float>`` vector: a sample's (re, im) four times, and the four taps' replica values
+    (loaded four at a time) each twice; IEEE multiplies and adds without
+    contraction, so each lane is its scalar sum bit for bit."""
+
+    def typing(typingctx: Any, x: Any, rep: Any, start: Any, n_pairs: Any) -> Any:
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            x_arr = context.make_array(signature.args[0])(context, builder, args[0])
+            rep_arr = context.make_array(signature.args[1])(context, builder, args[1])
+            f32, i32, i64 = ir.FloatType(), ir.IntType(32), ir.IntType(64)
+            v8, span = ir.VectorType(f32, 8), 3 * spacing + 1
+            x_lanes = ir.Constant(ir.VectorType(i32, 8), [0, 1, 0, 1, 0, 1, 0, 1])
+            at = [m * spacing for m in range(4) for _ in range(2)]  # lanes' samples; past 4: the second load's
+            r_lanes = ir.Constant(ir.VectorType(i32, 8), [t if t < 4 or span <= 4 else t - span + 8 for t in at])
+            rep_ptr = builder.gep(rep_arr.data, [args[2]])
+
+            def sample(j: Any) -> Any:
+                ptr = builder.bitcast(builder.gep(x_arr.data, [builder.shl(j, ir.Constant(i64, 1))]),
+                                      ir.VectorType(f32, 2).as_pointer())
+                return builder.shuffle_vector(builder.load(ptr, align=4), ir.Constant(ir.VectorType(f32, 2), None),
+                                              x_lanes)
+
+            def quad(j: Any) -> Any:
+                return builder.load(builder.bitcast(builder.gep(rep_ptr, [j]), ir.VectorType(f32, 4).as_pointer()), align=4)
+
+            def replica(j: Any) -> Any:
+                # samples j .. j + 3 s: one load of four, or two (the first four and the last four)
+                first = quad(j)
+                last = quad(builder.add(j, ir.Constant(i64, span - 4))) if span > 4 else first
+                return builder.shuffle_vector(first, last, r_lanes)
+
+            entry = builder.block
+            head, body, done = (builder.append_basic_block(f"pair_sums.{n}") for n in ("head", "body", "done"))
+            builder.branch(head)
+            builder.position_at_end(head)
+            j, acc = builder.phi(i64), builder.phi(v8)
+            j.add_incoming(ir.Constant(i64, 0), entry)
+            acc.add_incoming(ir.Constant(v8, [0.0] * 8), entry)
+            builder.cbranch(builder.icmp_signed("<", j, builder.shl(args[3], ir.Constant(i64, 1))), body, done)
+            builder.position_at_end(body)
+            j1 = builder.add(j, ir.Constant(i64, 1))
+            pair = builder.fadd(builder.fmul(sample(j), replica(j)), builder.fmul(sample(j1), replica(j1)))
+            j.add_incoming(builder.add(j, ir.Constant(i64, 2)), body)
+            acc.add_incoming(builder.fadd(acc, pair), body)
+            builder.branch(head)
+            builder.position_at_end(done)
+            lanes = [builder.extract_element(acc, ir.Constant(i32, m)) for m in range(8)]
+            return context.make_tuple(builder, signature.return_type, lanes)
+
+        return types.UniTuple(types.float32, 8)(x, rep, start, n_pairs), codegen  # type: ignore[no-untyped-call]
+
+    return intrinsic(typing)
+
+
+_pair_sums4_1, _pair_sums4_2 = _pair_sums4(1), _pair_sums4(2)
+"""The vector sums of four taps one and two samples apart (``code_spacing_chips`` 0.5 at 2 and
+4 samples per chip)."""
+VECTOR_TAP_STEPS = (1, 2)
+"""Tap spacings, samples, that :func:`tap_sums` sums four at a time as vector lanes."""
+
+
+def vector_taps(tap_starts: list[int]) -> bool:
+    """Whether :func:`tap_sums` sums every one of these taps as a vector lane: groups of four,
+    each evenly spaced by one of :data:`VECTOR_TAP_STEPS` (the default bank's four taps are)."""
+    groups = [tap_starts[i:i + 4] for i in range(0, len(tap_starts), 4)]
+    return all(len(g) == 4 and g[1] - g[0] == g[2] - g[1] == g[3] - g[2] in VECTOR_TAP_STEPS for g in groups)
+
+
+@jit
+def _sub_block_sums(xs: NDArray[np.float32], rep: NDArray[np.float32], base: int, tap_starts: NDArray[np.int64],
+                    o: NDArray[np.float32]) -> None:
+    """One sub-block of :func:`tap_sums`: ``o[m, c] = sum_l rep[base + tap_starts[m] + l] xs[l, c]``."""
+    lp, n_taps = xs.shape[0], tap_starts.size
+    n4 = lp - lp % 4
+    zero = np.float32(0.0)
+    m = 0
+    while m + 4 <= n_taps:
+        r0 = rep[base + tap_starts[m]:]
+        r1 = rep[base + tap_starts[m + 1]:]
+        r2 = rep[base + tap_starts[m + 2]:]
+        r3 = rep[base + tap_starts[m + 3]:]
+        step = tap_starts[m + 1] - tap_starts[m]
+        even = tap_starts[m + 2] - tap_starts[m + 1] == step and tap_starts[m + 3] - tap_starts[m + 2] == step
+        if even and step == 1:
+            a0, b0, a1, b1, a2, b2, a3, b3 = _pair_sums4_1(xs, rep, base + tap_starts[m], n4 // 2)
+        elif even and step == 2:
+            a0, b0, a1, b1, a2, b2, a3, b3 = _pair_sums4_2(xs, rep, base + tap_starts[m], n4 // 2)
+        else:
+            a0, b0, a1, b1, a2, b2, a3, b3 = zero, zero, zero, zero, zero, zero, zero, zero
+            for j in range(0, n4, 2):
+                xr0, xi0, xr1, xi1 = xs[j, 0], xs[j, 1], xs[j + 1, 0], xs[j + 1, 1]
+                a0 += xr0 * r0[j] + xr1 * r0[j + 1]
+                b0 += xi0 * r0[j] + xi1 * r0[j + 1]
+                a1 += xr0 * r1[j] + xr1 * r1[j + 1]
+                b1 += xi0 * r1[j] + xi1 * r1[j + 1]
+                a2 += xr0 * r2[j] + xr1 * r2[j + 1]
+                b2 += xi0 * r2[j] + xi1 * r2[j + 1]
+                a3 += xr0 * r3[j] + xr1 * r3[j + 1]
+                b3 += xi0 * r3[j] + xi1 * r3[j + 1]
+        for i in range(n4, lp):
+            a0 += xs[i, 0] * r0[i]
+            b0 += xs[i, 1] * r0[i]
+            a1 += xs[i, 0] * r1[i]
+            b1 += xs[i, 1] * r1[i]
+            a2 += xs[i, 0] * r2[i]
+            b2 += xs[i, 1] * r2[i]
+            a3 += xs[i, 0] * r3[i]
+            b3 += xs[i, 1] * r3[i]
+        o[m, 0], o[m, 1], o[m + 1, 0], o[m + 1, 1] = zero + a0, zero + b0, zero + a1, zero + b1
+        o[m + 2, 0], o[m + 2, 1], o[m + 3, 0], o[m + 3, 1] = zero + a2, zero + b2, zero + a3, zero + b3
+        m += 4
+    while m < n_taps:
+        r0 = rep[base + tap_starts[m]:]
+        a0, b0 = zero, zero
+        for i in range(0, n4, 2):
+            a0 += xs[i, 0] * r0[i] + xs[i + 1, 0] * r0[i + 1]
+            b0 += xs[i, 1] * r0[i] + xs[i + 1, 1] * r0[i + 1]
+        for i in range(n4, lp):
+            a0 += xs[i, 0] * r0[i]
+            b0 += xs[i, 1] * r0[i]
+        o[m, 0], o[m, 1] = zero + a0, zero + b0
+        m += 1
+
+
 @jit
 def tap_sums(x: NDArray[np.float32], rep: NDArray[np.float32], tap_starts: NDArray[np.int64], samples_per_interval: int,
              out: NDArray[np.float32]) -> None:
@@ -370,60 +504,14 @@ def tap_sums(x: NDArray[np.float32], rep: NDArray[np.float32], tap_starts: NDArr
     (``kernel/x86_64/sgemv_n_4.c``, its ``m3 == 2, lda == 2`` branch): per step of four samples two
     pair sums ``x_l r_l + x_l+1 r_l+1`` added to the running sum, then one sample at a time, and
     ``y = 0 + sum`` (beta = 0). The replica is +-1, so every product is exact and only those
-    additions round. Four taps are summed together (eight independent running sums instead of
-    OpenBLAS's two per call), the rest one at a time; bit for bit the np.matmul sums
-    (``test_fast_path_output``).
+    additions round. Four taps are summed together: four evenly spaced one or two samples apart
+    (the default banks) as the lanes of one vector (:func:`_pair_sums4`), others as eight scalar
+    running sums; the rest one tap at a time; bit for bit the np.matmul sums (``test_fast_path_output``).
     """
-    k_n, n_sub, lp = x.shape[0], x.shape[1], x.shape[2]
-    n_taps = tap_starts.size
-    n4 = lp - lp % 4
-    zero = np.float32(0.0)
-    for k in range(k_n):
-        for p in range(n_sub):
-            xs = x[k, p]
-            base = k * samples_per_interval + p * lp
-            o = out[k, p]
-            m = 0
-            while m + 4 <= n_taps:
-                r0 = rep[base + tap_starts[m]:]
-                r1 = rep[base + tap_starts[m + 1]:]
-                r2 = rep[base + tap_starts[m + 2]:]
-                r3 = rep[base + tap_starts[m + 3]:]
-                a0, b0, a1, b1, a2, b2, a3, b3 = zero, zero, zero, zero, zero, zero, zero, zero
-                for i in range(0, n4, 4):
-                    for j in range(i, i + 4, 2):
-                        xr0, xi0, xr1, xi1 = xs[j, 0], xs[j, 1], xs[j + 1, 0], xs[j + 1, 1]
-                        a0 += xr0 * r0[j] + xr1 * r0[j + 1]
-                        b0 += xi0 * r0[j] + xi1 * r0[j + 1]
-                        a1 += xr0 * r1[j] + xr1 * r1[j + 1]
-                        b1 += xi0 * r1[j] + xi1 * r1[j + 1]
-                        a2 += xr0 * r2[j] + xr1 * r2[j + 1]
-                        b2 += xi0 * r2[j] + xi1 * r2[j + 1]
-                        a3 += xr0 * r3[j] + xr1 * r3[j + 1]
-                        b3 += xi0 * r3[j] + xi1 * r3[j + 1]
-                for i in range(n4, lp):
-                    a0 += xs[i, 0] * r0[i]
-                    b0 += xs[i, 1] * r0[i]
-                    a1 += xs[i, 0] * r1[i]
-                    b1 += xs[i, 1] * r1[i]
-                    a2 += xs[i, 0] * r2[i]
-                    b2 += xs[i, 1] * r2[i]
-                    a3 += xs[i, 0] * r3[i]
-                    b3 += xs[i, 1] * r3[i]
-                o[m, 0], o[m, 1], o[m + 1, 0], o[m + 1, 1] = zero + a0, zero + b0, zero + a1, zero + b1
-                o[m + 2, 0], o[m + 2, 1], o[m + 3, 0], o[m + 3, 1] = zero + a2, zero + b2, zero + a3, zero + b3
-                m += 4
-            while m < n_taps:
-                r0 = rep[base + tap_starts[m]:]
-                a0, b0 = zero, zero
-                for i in range(0, n4, 2):
-                    a0 += xs[i, 0] * r0[i] + xs[i + 1, 0] * r0[i + 1]
-                    b0 += xs[i, 1] * r0[i] + xs[i + 1, 1] * r0[i + 1]
-                for i in range(n4, lp):
-                    a0 += xs[i, 0] * r0[i]
-                    b0 += xs[i, 1] * r0[i]
-                o[m, 0], o[m, 1] = zero + a0, zero + b0
-                m += 1
+    lp = x.shape[2]
+    for k in range(x.shape[0]):
+        for p in range(x.shape[1]):
+            _sub_block_sums(x[k, p], rep, k * samples_per_interval + p * lp, tap_starts, out[k, p])
 
 
 @jit
@@ -484,3 +572,117 @@ def shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], n
             conj_tail = code_conj[n - k:]
             for i in range(k):
                 tail[i] = _cmul(src[i], conj_tail[i])
+
+
+@jit
+def _cmul32(ar: np.float32, ai: np.float32, br: np.float32, bi: np.float32) -> tuple[np.float32, np.float32]:
+    """:func:`_cmul` of two complex64 values given by their float32 parts (the products in float32)."""
+    return _fma(ar, br, -(ai * bi)), _fma(ar, bi, ai * br)
+
+
+@jit
+def cmul32_pairs(a: NDArray[np.float32], b: NDArray[np.float32], out: NDArray[np.float32]) -> None:
+    """``out = a b`` for complex64 values stored as (re, im) float32 pairs, by :func:`_cmul32`
+    (:func:`numpy_multiplies_like_kernels` compares it with numpy's multiply)."""
+    for i in range(0, a.size - 1, 2):
+        out[i], out[i + 1] = _cmul32(a[i], a[i + 1], b[i], b[i + 1])
+
+
+def _wipe4_typing(typingctx: Any, z: Any, z_start: Any, rot: Any, rot_start: Any, block: Any, n_quads: Any,
+                  buf: Any) -> Any:
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        z_arr, rot_arr, block_arr, buf_arr = (context.make_array(signature.args[i])(context, builder, args[i])
+                                              for i in (0, 2, 4, 6))
+        f32, i32, i64 = ir.FloatType(), ir.IntType(32), ir.IntType(64)
+        v8 = ir.VectorType(f32, 8)
+        v8p = v8.as_pointer()
+        fma = builder.module.globals.get("llvm.fma.v8f32") or ir.Function(
+            builder.module, ir.FunctionType(v8, [v8, v8, v8]), name="llvm.fma.v8f32")
+
+        def lanes(*idx: int) -> Any:
+            return ir.Constant(ir.VectorType(i32, 8), list(idx))
+
+        def cmul(a: Any, b: Any) -> Any:
+            # four complex products: re = fma(ar, br, -(ai bi)), im = fma(ar, bi, ai br)
+            a_re = builder.shuffle_vector(a, a, lanes(0, 0, 2, 2, 4, 4, 6, 6))
+            a_im = builder.shuffle_vector(a, a, lanes(1, 1, 3, 3, 5, 5, 7, 7))
+            b_swap = builder.shuffle_vector(b, b, lanes(1, 0, 3, 2, 5, 4, 7, 6))
+            cross = builder.fmul(builder.fmul(a_im, b_swap), ir.Constant(v8, [-1.0, 1.0] * 4))
+            return builder.call(fma, [a_re, b, cross])
+
+        block_pair = builder.load(builder.bitcast(block_arr.data, ir.VectorType(f32, 2).as_pointer()), align=4)
+        block_v = builder.shuffle_vector(block_pair, block_pair, lanes(0, 1, 0, 1, 0, 1, 0, 1))
+        z_ptr = builder.gep(z_arr.data, [args[1]])
+        rot_ptr = builder.gep(rot_arr.data, [args[3]])
+        entry = builder.block
+        head, body, done = (builder.append_basic_block(f"wipe.{n}") for n in ("head", "body", "done"))
+        builder.branch(head)
+        builder.position_at_end(head)
+        q = builder.phi(i64)
+        q.add_incoming(ir.Constant(i64, 0), entry)
+        builder.cbranch(builder.icmp_signed("<", q, args[5]), body, done)
+        builder.position_at_end(body)
+        at = builder.shl(q, ir.Constant(i64, 3))
+        zv = builder.load(builder.bitcast(builder.gep(z_ptr, [at]), v8p), align=4)
+        rv = builder.load(builder.bitcast(builder.gep(rot_ptr, [at]), v8p), align=4)
+        builder.store(cmul(cmul(zv, rv), block_v), builder.bitcast(builder.gep(buf_arr.data, [at]), v8p), align=4)
+        q.add_incoming(builder.add(q, ir.Constant(i64, 1)), body)
+        builder.branch(head)
+        builder.position_at_end(done)
+        return context.get_dummy_value()
+
+    return types.none(z, z_start, rot, rot_start, block, n_quads, buf), codegen
+
+
+_wipe4: Any = intrinsic(_wipe4_typing)
+"""``_wipe4(z, z_start, rot, rot_start, block, n_quads, buf)``, in compiled code, all float32 with
+complex values as (re, im) pairs: ``buf[:8 n_quads] = (z[z_start:] rot[rot_start:]) block`` for
+4 n_quads complex values and ``block`` one complex value (2,), each product as numpy's complex64
+multiply forms it (:func:`_cmul32`), four at a time in one ``<8 x float>`` vector."""
+
+
+@jit
+def bank_sums(z: NDArray[np.float32], first_sample: int, samples_per_interval: int, rot: NDArray[np.float32],
+              block_rot: NDArray[np.float32], rep: NDArray[np.float32], tap_starts: NDArray[np.int64],
+              out: NDArray[np.float32]) -> None:
+    """The correlator bank's wipe-off and sums in one pass (:func:`correlators.correlator_bank`):
+    ``out[k, p, m]`` = :func:`tap_sums` of ``x[k, p, l] = (z[n] rot[p L + l]) block_rot[k]``,
+    ``n = first_sample + k spi + p L + l``, complex values as (re, im) float32 pairs (``z`` (2 N,),
+    ``rot`` (2 P L,), ``block_rot`` (K, 2), ``out`` (K, P, M, 2)).
+
+    The products are numpy's (:func:`_cmul32`, :func:`_wipe4`), the sums :func:`tap_sums`' own
+    (:func:`_sub_block_sums`), so ``out`` is bit for bit numpy's wipe-off followed by
+    :func:`tap_sums`; each sub-block's ``x`` lives only in a small buffer, so the bank reads the
+    baseband once instead of writing and reading back a wiped copy of it.
+    """
+    k_n, n_sub = out.shape[0], out.shape[1]
+    lp = rot.size // (2 * n_sub)
+    n_quads = lp // 4
+    buf = np.empty((lp, 2), dtype=np.float32)
+    flat = buf.reshape(2 * lp)
+    for k in range(k_n):
+        block = block_rot[k]
+        for p in range(n_sub):
+            z0 = 2 * (first_sample + k * samples_per_interval + p * lp)
+            r0 = 2 * p * lp
+            _wipe4(z, z0, rot, r0, block, n_quads, flat)
+            for i in range(4 * n_quads, lp):
+                wr, wi = _cmul32(z[z0 + 2 * i], z[z0 + 2 * i + 1], rot[r0 + 2 * i], rot[r0 + 2 * i + 1])
+                buf[i, 0], buf[i, 1] = _cmul32(wr, wi, block[0], block[1])
+            _sub_block_sums(buf, rep, k * samples_per_interval + p * lp, tap_starts, out[k, p])
+
+
+_NUMPY_LIKE_KERNELS: list[bool] = []
+
+
+def numpy_multiplies_like_kernels() -> bool:
+    """Whether numpy's complex64 multiply gives :func:`_cmul32`'s bits here (it does where numpy's
+    SIMD loop uses fused multiply-adds: x86-64 with AVX2/FMA); checked once per process on 64
+    random products. Where it does not, the bank multiplies with numpy (the same bits as before)."""
+    if not _NUMPY_LIKE_KERNELS:
+        rng = np.random.default_rng(20121)
+        a, b = ((rng.normal(size=64) + 1j * rng.normal(size=64)).astype(np.complex64) for _ in range(2))
+        out = np.empty(128, dtype=np.float32)
+        cmul32_pairs(a.view(np.float32), b.view(np.float32), out)
+        _NUMPY_LIKE_KERNELS.append(bool(np.array_equal((a * b).view(np.float32), out)))
+    return _NUMPY_LIKE_KERNELS[0]
