@@ -318,6 +318,23 @@ def rts_backward(f: FloatArray, f_inv: FloatArray, rt_vv: FloatArray, rt_vx: Flo
 
 
 
+def _store8_typing(typingctx: Any, out: Any, i: Any, value: Any) -> Any:
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        arr = context.make_array(signature.args[0])(context, builder, args[0])
+        v8 = ir.VectorType(ir.FloatType(), 8)
+        one = builder.insert_element(ir.Constant(v8, None), args[2], ir.Constant(ir.IntType(32), 0))
+        splat = builder.shuffle_vector(one, ir.Constant(v8, None), ir.Constant(ir.VectorType(ir.IntType(32), 8), [0] * 8))
+        builder.store(splat, builder.bitcast(builder.gep(arr.data, [args[1]]), v8.as_pointer()), align=4)
+        return context.get_dummy_value()
+
+    return types.none(out, i, value), codegen
+
+
+_store8: Any = intrinsic(_store8_typing)
+"""``_store8(out, i, value)``, in compiled code: ``out[i:i + 8] = value`` for a C-contiguous float32
+``out`` (the caller keeps ``i + 8`` inside it), as one vector store."""
+
+
 @jit
 def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: float, n_lo: int, n_hi: int,
                  out: NDArray[np.float32]) -> None:
@@ -325,37 +342,30 @@ def code_replica(code: NDArray[np.int8], code_phase0_chips: float, step_chips: f
     ``c`` runs from the end of the one before to sample ``ceil((c + 1 - tau_0) / step - 1e-9)``
     (none if that is not later), the last one to ``n_hi``.
 
-    The chip ends are computed first (a loop without branches, vector divisions), then each chip
-    writes a fixed ``width`` samples (its own, then some of the next chips', which overwrite
-    them): the chip lengths alternate (5 or 6 samples at 5.714 MHz), and a loop of that length
-    mispredicted its exit once per chip.
+    The chip ends are computed first (a loop without branches, vector divisions; float64, as
+    AVX2 has no vector conversion to int64), then each chip writes a fixed ``width`` samples (its
+    own, then some of the next chips', which overwrite them; up to 8 as one vector store,
+    :func:`_store8`): the chip lengths alternate (5 or 6 samples at 5.714 MHz), and a loop of
+    that length mispredicted its exit once per chip.
     """
     c_lo = math.floor(code_phase0_chips + step_chips * n_lo)
     c_hi = math.floor(code_phase0_chips + step_chips * (n_hi - 1))
     n_chips = c_hi - c_lo + 1
-    ends = np.empty(n_chips, np.int64)
+    ends = np.empty(n_chips, np.float64)  # whole numbers
     for j in range(n_chips - 1):
-        ends[j] = math.ceil((float(c_lo + j + 1) - code_phase0_chips) / step_chips - 1e-9)
+        ends[j] = np.ceil((float(c_lo + j + 1) - code_phase0_chips) / step_chips - 1e-9)
     ends[n_chips - 1] = n_hi
     width = math.ceil(1.0 / step_chips) + 2
     idx = c_lo % code.size
     n = n_lo
     for j in range(n_chips):
         value = np.float32(code[idx])
-        end = ends[j]
+        end = int(ends[j])
         if end - n > width or n + max(width, 8) > n_hi:  # a chip cut by n_lo (the first), or the last ones
             for i in range(n, end):
                 out[i - n_lo] = value
         elif width <= 8:  # one vector store
-            seg = out[n - n_lo:]  # constant indices: no negative-index wrap per store
-            seg[0] = value
-            seg[1] = value
-            seg[2] = value
-            seg[3] = value
-            seg[4] = value
-            seg[5] = value
-            seg[6] = value
-            seg[7] = value
+            _store8(out, n - n_lo, value)
         else:
             for i in range(width):
                 out[n - n_lo + i] = value
