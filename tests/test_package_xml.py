@@ -26,6 +26,7 @@ KEYS = {
     "backports": ("python3-backports-zstd-pip", "backports.zstd"),  # the only backports module used
     "ppigrf": ("python3-ppigrf-pip", "ppigrf"),
     "numba": ("python3-numba", "numba"),
+    "llvmlite": ("python3-llvmlite-pip", "llvmlite"),  # numba's code generator: the bank's vector lanes
     "dask": ("python3-dask-pip", "dask"),
     "distributed": ("python3-distributed-pip", "distributed"),
     "pyarrow": ("python3-pyarrow-pip", "pyarrow"),

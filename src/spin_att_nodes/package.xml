@@ -32,6 +32,7 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-backports-zstd-pip</exec_depend>
   <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-llvmlite-pip</exec_depend>
   <exec_depend>python3-dask-pip</exec_depend>
   <exec_depend>python3-distributed-pip</exec_depend>
   <exec_depend>python3-pyarrow-pip</exec_depend>

@@ -23,6 +23,15 @@ python3-backports-zstd-pip:
   ubuntu:
     pip:
       packages: [backports.zstd]
+# llvmlite (numba's code generator, imported for the correlator bank's vector intrinsics): a pip
+# key, not checked against rosdistro; the version numba needs is pinned in requirements.txt.
+python3-llvmlite-pip:
+  debian:
+    pip:
+      packages: [llvmlite]
+  ubuntu:
+    pip:
+      packages: [llvmlite]
 # dask, distributed, pyarrow (the campaign package): pip keys, not checked against rosdistro.
 python3-dask-pip:
   debian:

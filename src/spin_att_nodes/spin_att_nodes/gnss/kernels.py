@@ -318,7 +318,16 @@ def rts_backward(f: FloatArray, f_inv: FloatArray, rt_vv: FloatArray, rt_vx: Flo
 
 
 
+def _float32_c(*arrays: Any) -> bool:
+    """Whether every argument is a C-contiguous float32 array type (what the vector intrinsics
+    address by raw pointer; anything else fails to compile instead of reading the wrong samples)."""
+    return all(isinstance(a, types.Array) and a.dtype == types.float32 and a.layout == "C" for a in arrays)
+
+
 def _store8_typing(typingctx: Any, out: Any, i: Any, value: Any) -> Any:
+    if not _float32_c(out):
+        return None
+
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         arr = context.make_array(signature.args[0])(context, builder, args[0])
         v8 = ir.VectorType(ir.FloatType(), 8)
@@ -386,6 +395,9 @@ def _pair_sums4(spacing: int) -> Any:
     contraction, so each lane is its scalar sum bit for bit."""
 
     def typing(typingctx: Any, x: Any, rep: Any, start: Any, n_pairs: Any) -> Any:
+        if not _float32_c(x, rep):
+            return None
+
         def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
             x_arr = context.make_array(signature.args[0])(context, builder, args[0])
             rep_arr = context.make_array(signature.args[1])(context, builder, args[1])
@@ -600,6 +612,9 @@ def cmul32_pairs(a: NDArray[np.float32], b: NDArray[np.float32], out: NDArray[np
 
 def _wipe4_typing(typingctx: Any, z: Any, z_start: Any, rot: Any, rot_start: Any, block: Any, n_quads: Any,
                   buf: Any) -> Any:
+    if not _float32_c(z, rot, block, buf):
+        return None
+
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         z_arr, rot_arr, block_arr, buf_arr = (context.make_array(signature.args[i])(context, builder, args[i])
                                               for i in (0, 2, 4, 6))
