@@ -244,6 +244,21 @@ def test_processes_round_trip_byte_for_byte(sample_bag: Path, tmp_path: Path, do
     assert "end of stream" in replay_out.text()
 
 
+def test_replay_without_its_subscribers_exits_1_naming_the_topics(sample_bag: Path, domain_id: int) -> None:
+    """Nobody subscribes: after wait_timeout_s replay logs one line naming the topics it waited
+    for and exits with status 1, having published nothing (the README's parameter table)."""
+    replay = _start("replay", {"bag": sample_bag, "wait_for_subscribers": "['*']", "wait_timeout_s": 0.5}, domain_id)
+    lines = _Lines(replay)
+    try:
+        assert replay.wait(timeout=60) == 1, lines.text()
+    finally:
+        if replay.poll() is None:
+            replay.kill()
+    text = lines.text()
+    assert "no subscribers after 0.5 s on [" in text and "/rf/bursts" in text, text
+    assert "end of stream" not in text
+
+
 def _burst_bag(path: Path, n: int) -> None:
     rng = np.random.default_rng(9)
     with BagWriter(path) as writer:

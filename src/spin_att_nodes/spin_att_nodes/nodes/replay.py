@@ -29,8 +29,8 @@ Times are ROS time (UTC on the Unix epoch) as the bag holds them; a bag written 
 (GPS-time stamps, no time base record) is converted as it is read (:class:`.io.bag.BagReader`),
 so its messages go out with ROS-time stamps too.
 
-The node exits when done (status 0), or with status 2 when the bag cannot be opened or the
-subscribers do not show up in time. Run it with
+The node exits when done (status 0), with status 2 when the bag cannot be opened, and with
+status 1 when the subscribers do not show up in time (``wait_timeout_s``). Run it with
 ``ros2 run spin_att_nodes replay --ros-args -p bag:=bags/mica_small -p rate:=0.0``.
 """
 from __future__ import annotations
