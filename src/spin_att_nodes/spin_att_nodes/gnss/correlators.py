@@ -280,8 +280,9 @@ def correlator_bank(
     from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     acc = np.empty((k_n, subblocks, len(offs), 2), dtype=np.float32)
-    tap_starts = np.array(offs, dtype=np.int64) - o_lo
-    if kernels.vector_taps([o - o_lo for o in offs]) and kernels.numpy_multiplies_like_kernels():
+    starts_list = [o - o_lo for o in offs]
+    tap_starts = np.array(starts_list, dtype=np.int64)
+    if kernels.vector_taps(starts_list) and kernels.numpy_multiplies_like_kernels():
         # wipe-off and vector sums in one pass, with numpy's products: the wiped baseband is never stored
         kernels.bank_sums(z.view(np.float32), first_sample, samples_per_interval, in_rot.view(np.float32),
                           block_rot.view(np.float32).reshape(k_n, 2), rep, tap_starts, acc)

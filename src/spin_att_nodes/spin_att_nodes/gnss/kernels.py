@@ -16,6 +16,7 @@ each lane's operations the scalar ones, in the same order and without contractio
 from __future__ import annotations
 
 import math
+from functools import cache
 from typing import Any
 
 import numba
@@ -453,11 +454,18 @@ VECTOR_TAP_STEPS = (1, 2)
 """Tap spacings, samples, that :func:`tap_sums` sums four at a time as vector lanes."""
 
 
+@jit
+def _even_step(t0: int, t1: int, t2: int, t3: int) -> int:
+    """The spacing of four tap starts if they are evenly spaced, else 0."""
+    step = t1 - t0
+    return step if t2 - t1 == step and t3 - t2 == step else 0
+
+
 def vector_taps(tap_starts: list[int]) -> bool:
     """Whether :func:`tap_sums` sums every one of these taps as a vector lane: groups of four,
     each evenly spaced by one of :data:`VECTOR_TAP_STEPS` (the default bank's four taps are)."""
     groups = [tap_starts[i:i + 4] for i in range(0, len(tap_starts), 4)]
-    return all(len(g) == 4 and g[1] - g[0] == g[2] - g[1] == g[3] - g[2] in VECTOR_TAP_STEPS for g in groups)
+    return all(len(g) == 4 and _even_step.py_func(*g) in VECTOR_TAP_STEPS for g in groups)
 
 
 @jit
@@ -473,11 +481,10 @@ def _sub_block_sums(xs: NDArray[np.float32], rep: NDArray[np.float32], base: int
         r1 = rep[base + tap_starts[m + 1]:]
         r2 = rep[base + tap_starts[m + 2]:]
         r3 = rep[base + tap_starts[m + 3]:]
-        step = tap_starts[m + 1] - tap_starts[m]
-        even = tap_starts[m + 2] - tap_starts[m + 1] == step and tap_starts[m + 3] - tap_starts[m + 2] == step
-        if even and step == 1:
+        step = _even_step(tap_starts[m], tap_starts[m + 1], tap_starts[m + 2], tap_starts[m + 3])
+        if step == 1:
             a0, b0, a1, b1, a2, b2, a3, b3 = _pair_sums4_1(xs, rep, base + tap_starts[m], n4 // 2)
-        elif even and step == 2:
+        elif step == 2:
             a0, b0, a1, b1, a2, b2, a3, b3 = _pair_sums4_2(xs, rep, base + tap_starts[m], n4 // 2)
         else:
             a0, b0, a1, b1, a2, b2, a3, b3 = zero, zero, zero, zero, zero, zero, zero, zero
@@ -697,17 +704,13 @@ def bank_sums(z: NDArray[np.float32], first_sample: int, samples_per_interval: i
             _sub_block_sums(buf, rep, k * samples_per_interval + p * lp, tap_starts, out[k, p])
 
 
-_NUMPY_LIKE_KERNELS: list[bool] = []
-
-
+@cache
 def numpy_multiplies_like_kernels() -> bool:
     """Whether numpy's complex64 multiply gives :func:`_cmul32`'s bits here (it does where numpy's
     SIMD loop uses fused multiply-adds: x86-64 with AVX2/FMA); checked once per process on 64
     random products. Where it does not, the bank multiplies with numpy (the same bits as before)."""
-    if not _NUMPY_LIKE_KERNELS:
-        rng = np.random.default_rng(20121)
-        a, b = ((rng.normal(size=64) + 1j * rng.normal(size=64)).astype(np.complex64) for _ in range(2))
-        out = np.empty(128, dtype=np.float32)
-        cmul32_pairs(a.view(np.float32), b.view(np.float32), out)
-        _NUMPY_LIKE_KERNELS.append(bool(np.array_equal((a * b).view(np.float32), out)))
-    return _NUMPY_LIKE_KERNELS[0]
+    rng = np.random.default_rng(20121)
+    a, b = ((rng.normal(size=64) + 1j * rng.normal(size=64)).astype(np.complex64) for _ in range(2))
+    out = np.empty(128, dtype=np.float32)
+    cmul32_pairs(a.view(np.float32), b.view(np.float32), out)
+    return bool(np.array_equal((a * b).view(np.float32), out))
