@@ -77,6 +77,8 @@ def test_the_graph_in_processes_records_everything_and_reports_each_nodes_cpu(tm
     out, logs = tmp_path / "out", tmp_path / "logs"
     run = _graph(out, domain_id, "--log-dir", str(logs))
     assert run.returncode == 0, run.stderr[-3000:]
+    # graph skips the interpreter's teardown (cli.EXIT_AT_ONCE): its summary is still whole on stdout
+    assert f"{out}: " in run.stdout and run.stdout.splitlines()[-1].startswith("  /truth/tracks: ")
     with BagReader(out) as reader, BagReader(SMALL_BAG_PATH) as bag:
         counts, inputs = {t: n for t, (_, n) in reader.topics.items()}, bag.expected_counts
     assert counts["/gnss/tracks"] > 0

@@ -86,11 +86,14 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-EXIT_AT_ONCE = ("process",)
+EXIT_AT_ONCE = ("process", "graph")
 """Commands after which :func:`console_main` skips the interpreter's teardown: a finished
 ``process`` has closed and flushed every file it wrote and joined its workers; freeing the modules
 it loaded (numpy, scipy, numba) took 0.4-0.75 s of wall on the loaded machine (2 cores, load 3-5;
-0.03-0.04 s with ``os._exit``), time that ``make bench`` counts in the command's wall time."""
+0.03-0.04 s with ``os._exit``), time that ``make bench`` counts in the command's wall time. A
+finished ``graph`` has waited for every node process (record finalized the bag), shut its own
+rclpy context down and written the run information: its teardown (rclpy, numba and the stages'
+modules, loaded for the nodes it forks) took 0.29-0.31 s of its 8.6-8.9 s on the quiet machine."""
 
 
 def console_main() -> None:
