@@ -93,7 +93,7 @@ it loaded (numpy, scipy, numba) took 0.4-0.75 s of wall on the loaded machine (2
 0.03-0.04 s with ``os._exit``), time that ``make bench`` counts in the command's wall time. A
 finished ``graph`` has waited for every node process (record finalized the bag), shut its own
 rclpy context down and written the run information: its teardown (rclpy, numba and the stages'
-modules, loaded for the nodes it forks) took 0.29-0.31 s of its 8.6-8.9 s on the quiet machine."""
+modules, loaded for the nodes it forks) took 0.29-0.32 s of its 8.6-8.9 s on the quiet machine."""
 
 
 def console_main() -> None:
