@@ -123,9 +123,10 @@ class _Proxy:
 def used_groups(present: Collection[str], groups: Sequence[str]) -> list[str]:
     """The groups (stage names joined by ``+``) that hold a stage of ``present``; none when they
     hold every one (then everything runs in one process)."""
-    if set(present) <= {name for group in groups for name in group.split("+")}:
+    names = set(present)
+    if names <= {name for group in groups for name in group.split("+")}:
         return []
-    return [group for group in groups if set(present) & set(group.split("+"))]
+    return [group for group in groups if names & set(group.split("+"))]
 
 
 def worker_split(stages: Sequence[Stage], groups: Sequence[str]) -> dict[str, set[int]]:
