@@ -22,14 +22,15 @@ from spin_att_nodes.pipeline.process import read_run_info
 SMALL_BAG_PATH = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 
 
-def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object) -> tuple[graph._NodeProcess, Path]:
+def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object, nice: int = 0) -> tuple[graph._NodeProcess, Path]:
     monkeypatch.setattr(graph, "node_main", lambda name: main)
     log = tmp_path / "node.log"
-    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log), log
+    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log, nice), log
 
 
 def _report() -> int:
-    print(f"argv={sys.argv} env={sorted(os.environ)} session={os.getsid(0) == os.getpid()}")
+    print(f"argv={sys.argv} env={sorted(os.environ)} group={os.getpgid(0) == os.getpid()} "
+          f"session={os.getsid(0) == os.getsid(os.getppid())} nice={os.nice(0)}")
     print("to stderr", file=sys.stderr)
     return 3
 
@@ -39,8 +40,16 @@ def test_a_forked_node_runs_its_main_as_its_executable_would(monkeypatch: pytest
     assert proc.wait(30.0) == 3  # main's status is the process's
     assert proc.cpu_s is not None and proc.cpu_s >= 0.0
     text = log.read_text()
-    assert "argv=['some_node', '--ros-args', '-p', 'x:=1'] env=['ONLY_THIS'] session=True" in text
+    # its own process group (a terminal's Ctrl-C reaches only the graph), in the graph's session
+    assert (f"argv=['some_node', '--ros-args', '-p', 'x:=1'] env=['ONLY_THIS'] group=True session=True "
+            f"nice={os.nice(0)}") in text
     assert "to stderr" in text
+
+
+def test_a_forked_node_runs_at_the_niceness_it_is_given(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    proc, log = _fork(monkeypatch, tmp_path, _report, nice=3)
+    assert proc.wait(30.0) == 3
+    assert f"nice={min(os.nice(0) + 3, 19)}" in log.read_text()
 
 
 def _raise() -> int:
@@ -89,6 +98,10 @@ def test_the_graph_in_processes_records_everything_and_reports_each_nodes_cpu(tm
     assert set(info["stage_cpu_s"]) == {"record", "tracker", "replay"} and min(info["stage_cpu_s"].values()) > 0
     for name in ("record", "tracker", "replay"):
         assert f"[{name}]: cpu: " in (logs / f"{name}.log").read_text()
+    # the tracker (the critical path) keeps the graph's priority, the others give way to it
+    nice = {name: int((logs / f"{name}.log").read_text().split("; nice ")[1].split()[0]) for name in info["stage_cpu_s"]}
+    assert nice == {"tracker": os.nice(0), "record": min(os.nice(0) + graph.BACKGROUND_NICE, 19),
+                    "replay": min(os.nice(0) + graph.BACKGROUND_NICE, 19)}
 
 
 def test_a_node_that_fails_in_its_process_is_named_with_its_log(tmp_path: Path, domain_id: int) -> None:

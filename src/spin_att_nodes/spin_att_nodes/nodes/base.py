@@ -55,6 +55,7 @@ otherwise the message's ``header.stamp`` (the latest one seen for header-less ty
 from __future__ import annotations
 
 import abc
+import os
 import sys
 import threading
 import time
@@ -302,7 +303,8 @@ def _run_node(make_node: Callable[[], GraphNode], args: list[str] | None) -> int
         if node.context.ok():
             wait_all_acked(node, node.all_publishers())
         node.get_logger().info(f"cpu: {time.process_time():.2f} s, of which start-up {startup_cpu_s:.2f} s, "
-                               f"other threads (DDS, workers) {time.process_time() - time.thread_time():.2f} s")
+                               f"other threads (DDS, workers) {time.process_time() - time.thread_time():.2f} s; "
+                               f"nice {os.nice(0)}")
         status = 1 if getattr(node, "failed", "") else 0
     except NodeConfigError as exc:
         print(f"[ERROR] {exc}", file=sys.stderr)

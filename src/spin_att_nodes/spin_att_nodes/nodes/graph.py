@@ -23,7 +23,9 @@ runs its node's ``main`` as the executable does (:func:`_fork_node`). Record and
 forked first, before the stages' imports (numba's among them), which this process then loads
 for the stage nodes while those two start up; replay waits until it sees every topic's subscribers in the ROS graph (the stages consuming it,
 plus record: its ``wait_for_graph``) and its own writers matched, so no node publishes before
-its consumers exist. A monitor node (in the parent, created after the forks) follows the run.
+its consumers exist. Every node but the tracker's runs at a lower priority
+(:data:`BACKGROUND_NICE`): the tracker's work sets the run's length, the others have time to spare.
+A monitor node (in the parent, created after the forks) follows the run.
 The run ends by itself when record has finalized the bag; every node exits. The monitor also
 follows the stages' outputs and end markers for the progress bar.
 
@@ -71,6 +73,19 @@ FAILURE_POLL_S = 0.1
 """How often the run checks for a node that exited with an error."""
 STOP_TIMEOUT_S = 15.0
 """After Ctrl-C or a failure: how long a node may take to exit on SIGINT (then SIGTERM, SIGKILL)."""
+BACKGROUND_NICE = 10
+"""The niceness of every node process but the critical-path stage's (``StageSpec.critical_path``,
+the tracker), which keeps this process's.
+
+Nine processes share two cores, and the scheduler shares a core fairly among those that are
+runnable: on the 60 s flight replay publishes the whole bag in ~0.7 s, and while record, frames,
+mag_hci and the GPS stages worked through it the tracker's thread waited in the run queue for
+1.1-1.8 s of its ~4.5 s of bursts (``/proc/<pid>/task/<tid>/schedstat``), with every later stage
+waiting for its output. At nice 10 (a weight of 110 against 1024) the others take what the tracker
+leaves: it waited 0.33-0.5 s, and its 120 bursts took 3.4-3.5 s instead of 4.4-5.1 s. The nodes
+stay in this process's session (their own process group, so a terminal's Ctrl-C still reaches
+only this process): with the kernel's autogroup scheduling each session is a group shared
+fairly with the others, and niceness counts only inside one."""
 
 
 class GraphError(RuntimeError):
@@ -387,13 +402,14 @@ class _NodeProcess:
                 os.kill(self.pid, sig)
 
 
-def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path) -> _NodeProcess:
+def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path, nice: int = 0) -> _NodeProcess:
     """Start node ``name`` as its own OS process: a fork of this one, which has imported rclpy,
     numpy and the stage modules already, running the node's ``main`` as its executable would.
 
     The child is what ``subprocess.Popen([executable, *args], env=env, stdout=log,
-    stderr=STDOUT, start_new_session=True)`` would start, without the interpreter start and the
-    imports: its own session, ``env`` as its environment, stdin from /dev/null, stdout and stderr
+    stderr=STDOUT, process_group=0)`` would start under ``nice -n <nice>``, without the interpreter
+    start and the imports: its own process group in this session (:data:`BACKGROUND_NICE`), ``nice``
+    added to its niceness, ``env`` as its environment, stdin from /dev/null, stdout and stderr
     into ``log``, Python's default signal handlers, ``sys.argv`` = ``[name, *args]``; its exit
     status is ``main``'s (1 and the traceback in the log for an exception). It leaves with
     ``os._exit`` once ``main`` has shut rclpy down and its output is flushed: the interpreter's
@@ -410,7 +426,9 @@ def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path) -> _N
         return _NodeProcess(pid)
     status = 1
     try:
-        os.setsid()
+        os.setpgid(0, 0)
+        if nice:
+            os.nice(nice)
         null_fd = os.open(os.devnull, os.O_RDONLY)
         os.dup2(null_fd, 0)
         os.dup2(log_fd, 1)
@@ -444,8 +462,8 @@ class _Processes:
         self.env = env
         self.procs: dict[str, _NodeProcess] = {}
 
-    def start(self, name: str, args: list[str]) -> None:
-        self.procs[name] = _fork_node(name, args, self.env, self.log_dir / f"{name}.log")
+    def start(self, name: str, args: list[str], nice: int = 0) -> None:
+        self.procs[name] = _fork_node(name, args, self.env, self.log_dir / f"{name}.log", nice)
 
     def failed(self) -> dict[str, int]:
         """Nodes that exited with a non-zero status."""
@@ -497,6 +515,7 @@ def run_processes(
     log_dir.mkdir(parents=True, exist_ok=True)
     generated = _write_generated(plan, log_dir)
     args = plan.ros_args(generated)
+    critical = {s.name for s in plan.specs if s.critical_path}
     procs = _Processes(log_dir, env)
     try:
         # record and replay first (no stage module, no numba): their start-up and discovery run
@@ -506,7 +525,7 @@ def run_processes(
             _preload(plan, group)
             gc.freeze()  # what is loaded now stays shared: no collection in a node touches (and copies) it
             for name in group:  # replay waits for the others itself (wait_for_graph)
-                procs.start(name, args)
+                procs.start(name, args, 0 if name in critical else BACKGROUND_NICE)
     except BaseException:
         procs.stop()
         raise

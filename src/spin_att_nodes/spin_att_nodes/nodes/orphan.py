@@ -1,6 +1,6 @@
 """Node processes die with the ``spin-att graph`` that started them.
 
-``spin-att graph`` starts every node in its own session (so a terminal's Ctrl-C reaches only the
+``spin-att graph`` starts every node in its own process group (so a terminal's Ctrl-C reaches only the
 parent, which then stops the nodes in order). If the parent itself is killed (SIGKILL, OOM), the
 nodes would run on until the bag ends. The parent puts its pid in ``$SPIN_ATT_GRAPH_PARENT``;
 a node that finds it asks the kernel for SIGINT when its parent dies (Linux ``PR_SET_PDEATHSIG``),

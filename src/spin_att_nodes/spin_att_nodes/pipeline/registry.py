@@ -74,6 +74,11 @@ class StageSpec:
     config_class: str
     optional: bool = False
     default: bool = True
+    critical_path: bool = False
+    """The stage whose own work sets the length of a run (the tracker: ~3.5 of the ~13 CPU s of a
+    ``spin-att graph`` run on the 60 s flight, on one thread, with every later stage waiting for
+    its output): ``spin-att graph`` leaves its node at the default priority and lowers the others'
+    (``nodes.graph.BACKGROUND_NICE``)."""
 
     def installed(self) -> bool:
         """True when the stage's module can be imported."""
@@ -86,7 +91,7 @@ class StageSpec:
 
 
 GRAPH: tuple[StageSpec, ...] = (
-    StageSpec("tracker", "spin_att_nodes.pipeline.tracker", "TrackerStage", "TrackerConfig"),
+    StageSpec("tracker", "spin_att_nodes.pipeline.tracker", "TrackerStage", "TrackerConfig", critical_path=True),
     StageSpec("diff_phase", "spin_att_nodes.pipeline.diff_phase", "DiffPhaseStage", "DiffPhaseConfig"),
     StageSpec("attitude", "spin_att_nodes.pipeline.attitude", "AttitudeStage", "AttitudeConfig"),
     StageSpec("mag_hci", "spin_att_nodes.pipeline.mag_hci", "MagHciStage", "MagHciConfig", optional=True),
