@@ -36,13 +36,12 @@ from typing import Any
 import yaml
 from backports import zstd
 from mcap.reader import make_reader
-from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader as Rosbag2Reader
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, PendingChunk, write_channel, write_string
 
-from spin_att_nodes.io import mcap_scan
+from spin_att_nodes.io import mcap_scan, yaml_safe
 from spin_att_nodes.io.gpstime import (
     ROS_TIME_BASE,
     TIME_BASE_KEY,
@@ -283,7 +282,11 @@ class BagReader:
         self.allow_partial = allow_partial
         self.missing: dict[str, tuple[int, int]] = {}
         self.fallback = ""
-        self._reader: AnyReader | None = None
+        self._reader: Rosbag2Reader | None = None
+        """rosbags' rosbag2 reader (not ``AnyReader``: the messages are deserialized with this
+        project's typestore, so the type definitions that ``AnyReader`` parses from the bag and
+        registers in one of its own on every open, 0.07-0.1 CPU s for the 60 s flight's 21 types,
+        would go unused; and it takes any path ending in ".bag" for a ROS 1 bag)."""
         self.custom_data: dict[str, str] = {}
         """The bag's metadata ``custom_data`` (string -> string)."""
         self._written_by = ""
@@ -302,10 +305,7 @@ class BagReader:
             if good is False:
                 raise BagError(f"{file}: damaged: the data section's CRC does not match{recover_hint(self.path)}")
         try:
-            self._reader = AnyReader([self.path], default_typestore=typestore())
-            if self.path.is_dir() and not self._reader.is2:
-                # AnyReader takes any path ending in ".bag" for a ROS 1 bag; a rosbag2 bag is a directory.
-                self._reader.is2, self._reader.readers = True, [Rosbag2Reader(self.path)]
+            self._reader = Rosbag2Reader(self.path)
             self._reader.open()
             meta = _metadata(self.path)
         except Exception as exc:  # rosbags raises several unrelated types
@@ -380,7 +380,7 @@ class BagReader:
             self._reader = None
         self._scanned = None
 
-    def _open(self) -> AnyReader | None:
+    def _open(self) -> Rosbag2Reader | None:
         if self._reader is None and self._scanned is None:
             raise BagError(f"{self.path}: bag is not open (use `with BagReader(path) as reader:`)")
         return self._reader
@@ -489,12 +489,12 @@ def _metadata(bag: str | Path) -> dict[str, Any]:
         with bag.open("rb") as stream:
             records = [dict(m.metadata) for m in make_reader(stream).iter_metadata() if m.name == "rosbag2"]
         text = records[-1].get("serialized_metadata", "") if records else ""
-        body = yaml.safe_load(text) if text else {}
+        body = yaml_safe.safe_load(text) if text else {}
     else:
         path = bag / "metadata.yaml"
         if not path.is_file():
             return {}
-        body = yaml.safe_load(path.read_text()).get("rosbag2_bagfile_information", {})
+        body = yaml_safe.safe_load(path.read_text()).get("rosbag2_bagfile_information", {})
     return dict(body or {})
 
 
@@ -522,7 +522,7 @@ def rewrite_with_custom_data(bag: str | Path, items: dict[str, str], leap_second
     meta_path = bag / "metadata.yaml"
     if len(files) != 1 or not meta_path.is_file():
         raise BagError(f"{bag}: custom data not stored: not a finalized bag of one .mcap file")
-    meta = yaml.safe_load(meta_path.read_text())
+    meta = yaml_safe.safe_load(meta_path.read_text())
     info = meta["rosbag2_bagfile_information"]
     custom = dict(info.get("custom_data") or {})
     if _legacy_gps_stamps(custom, str(info.get("ros_distro", ""))):
@@ -683,7 +683,7 @@ def check_bag(path: str | Path) -> tuple[list[str], list[str]]:
                      for t, n in sorted(summary.items()) if read.get(t, 0) != n]
     if path.is_dir():
         try:
-            meta = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+            meta = yaml_safe.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
             counted = {e["topic_metadata"]["name"]: int(e["message_count"]) for e in meta["topics_with_message_count"]}
         except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
             problems.append(f"{path}/metadata.yaml: unreadable: {_one_line(exc)}")

@@ -56,7 +56,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.io.typestore import cdr_stamp_ns
+from spin_att_nodes.io.typestore import cdr_stamp_ns, typestore
 from spin_att_nodes.nodes.base import SPIN_SLICE_S, StageNode, new_executor, spin_for
 from spin_att_nodes.nodes.orphan import PARENT_ENV
 from spin_att_nodes.nodes.qos import graph_dds_env, qos_for
@@ -347,8 +347,10 @@ def run_in_process(
 def _preload(plan: GraphPlan, names: Sequence[str]) -> None:
     """Import once, before forking the nodes ``names``, what their processes would each import
     again: each one's module, the stages' shared imports (``registry.preload_shared``, for stage
-    nodes) and the message classes of the graph's topics; and fill ``inspect``'s module-file map,
-    which each node's first log line would fill again."""
+    nodes), the typestore that every node deserializes with (0.1-0.2 CPU s each to build) and the
+    message classes of the graph's topics; and fill ``inspect``'s module-file map, which each
+    node's first log line would fill again."""
+    typestore()
     for name in names:
         node_main(name)
     if set(names) & set(plan.node_names):

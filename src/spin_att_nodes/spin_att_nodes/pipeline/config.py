@@ -12,6 +12,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from spin_att_nodes.io import yaml_safe
+
 C = TypeVar("C")
 
 
@@ -25,7 +27,7 @@ def load_params_file(path: str | Path | None) -> dict[str, dict[str, Any]]:
         return {}
     path = Path(path)
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        raw = yaml_safe.safe_load(path.read_text()) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ConfigError(f"{path}: cannot read parameter file: {' '.join(str(exc).split())}") from None
     if not isinstance(raw, dict):
