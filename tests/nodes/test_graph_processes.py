@@ -3,6 +3,7 @@
 what the executables gave: exit statuses, logs, a failing node named with its log tail."""
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -22,10 +23,12 @@ from spin_att_nodes.pipeline.process import read_run_info
 SMALL_BAG_PATH = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 
 
-def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object, nice: int = 0) -> tuple[graph._NodeProcess, Path]:
+def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object, nice: int = 0,
+          env: dict[str, str] | None = None) -> tuple[graph._NodeProcess, Path]:
     monkeypatch.setattr(graph, "node_main", lambda name: main)
     log = tmp_path / "node.log"
-    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log, nice), log
+    env = {"ONLY_THIS": "1"} if env is None else env
+    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], env, log, nice), log
 
 
 def _report() -> int:
@@ -61,6 +64,27 @@ def test_a_forked_node_that_raises_exits_1_with_the_traceback_in_its_log(monkeyp
     proc, log = _fork(monkeypatch, tmp_path, _raise)
     assert proc.wait(30.0) == 1
     assert "Traceback" in log.read_text() and "ValueError: broken node" in log.read_text()
+
+
+def _crashing_node() -> int:
+    from spin_att_nodes.nodes.base import run_node
+
+    return run_node(lambda: ctypes.string_at(0), ["some_node"])  # type: ignore[arg-type,return-value]
+
+
+def test_a_node_that_crashes_leaves_the_python_stack_in_its_log(monkeypatch: pytest.MonkeyPatch,
+                                                                 tmp_path: Path) -> None:
+    """A segmentation fault (here: reading address 0) kills the process; its log says where."""
+    proc, log = _fork(monkeypatch, tmp_path, _crashing_node, env=dict(os.environ))  # rclpy.init needs HOME
+    assert proc.wait(30.0) == -signal.SIGSEGV
+    text = log.read_text()
+    assert "Fatal Python error: Segmentation fault" in text and "string_at" in text and "_crashing_node" in text
+
+
+def test_a_node_killed_by_a_signal_is_reported_by_its_name() -> None:
+    assert graph.exit_reason(2) == "exited with status 2"
+    assert graph.exit_reason(-signal.SIGSEGV) == "was killed by SIGSEGV (Segmentation fault)"
+    assert graph.exit_reason(-200) == "was killed by signal 200"
 
 
 def _sleep() -> int:
@@ -132,9 +156,12 @@ from spin_att_nodes.pipeline.registry import graph_specs, stages_from_file
 
 plan = graph.GraphPlan.make(sys.argv[1], sys.argv[2], None, graph_specs(None), stages_from_file(None))
 assert not inspect.modulesbyfile
+from spin_att_nodes.io.typestore import typestore
+assert typestore.cache_info().currsize == 0  # opening a bag does not build it
 graph._preload(plan, ["record", "replay"])
 files = [os.path.realpath(m.__file__) for m in list(sys.modules.values()) if getattr(m, "__file__", None)]
-print(len(files) > 300, "numba" in sys.modules, all(f in inspect.modulesbyfile for f in files))
+print(len(files) > 300, "numba" in sys.modules, all(f in inspect.modulesbyfile for f in files),
+      typestore.cache_info().currsize == 1)
 graph._preload(plan, plan.node_names)
 nodes = [os.path.realpath(m.__file__) for n, m in list(sys.modules.items()) if n.startswith("spin_att_nodes.nodes.")]
 logging = [f for f in nodes if "get_logger()" in open(f).read()]  # the callers of rclpy's logger
@@ -147,8 +174,9 @@ def test_the_graphs_preload_maps_the_modules_that_rclpys_first_log_line_would_ma
     lookup of a file not yet mapped maps every loaded module to its file; _preload fills that map
     before the first fork, with the files of the node modules that call rclpy's logger, so a
     forked node's first log line does not walk the ~1000 modules again (56-64 CPU ms each).
-    Record and replay, forked first, get no numba (the stages' preload comes after their fork)."""
+    Record and replay, forked first, get no numba (the stages' preload comes after their fork);
+    every node gets the typestore it deserializes with."""
     run = subprocess.run([sys.executable, "-c", PRELOAD_MAP, str(SMALL_BAG_PATH), str(tmp_path / "out")],
                          capture_output=True, text=True, timeout=120, check=False)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert run.stdout.split() == ["True", "False", "True", "True", "True", "True"]
+    assert run.stdout.split() == ["True", "False", "True", "True", "True", "True", "True"]

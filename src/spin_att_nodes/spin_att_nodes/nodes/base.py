@@ -55,6 +55,7 @@ otherwise the message's ``header.stamp`` (the latest one seen for header-less ty
 from __future__ import annotations
 
 import abc
+import faulthandler
 import os
 import sys
 import threading
@@ -279,7 +280,10 @@ def run_node(make_node: Callable[[], GraphNode], args: list[str] | None = None) 
     log line); other exceptions propagate. At the end the node logs the CPU seconds of its
     process, those of its start-up (imports, rclpy, construction) and those of threads other than
     the spinning one (the middleware's, replay's and record's workers) apart (where a graph's time goes).
+    A crash of the process itself (a segmentation fault in an extension) writes the Python stack
+    of every thread to standard error, the node's log under ``spin-att graph`` (``faulthandler``).
     """
+    faulthandler.enable()
     die_with_parent()
     with profiled(_node_name(args)):
         return _run_node(make_node, args)

@@ -373,6 +373,18 @@ def node_main(name: str) -> Callable[[], int]:
     return main
 
 
+def exit_reason(returncode: int) -> str:
+    """``exited with status N``, or for a negative ``subprocess`` return code ``was killed by
+    SIGSEGV (Segmentation fault)``: what a user reads when a node process fails."""
+    if returncode >= 0:
+        return f"exited with status {returncode}"
+    try:
+        sig = signal.Signals(-returncode)
+    except ValueError:
+        return f"was killed by signal {-returncode}"
+    return f"was killed by {sig.name} ({signal.strsignal(sig) or sig.name})"
+
+
 class _NodeProcess:
     """One node's OS process, forked from ``spin-att graph`` (:func:`_fork_node`): a child of
     this process, so its exit status and CPU time come from ``wait4``."""
@@ -548,7 +560,7 @@ def run_processes(
                 bad = procs.failed()
                 if bad:
                     name = next(iter(bad))
-                    raise GraphError(f"node {name} exited with status {bad[name]}:\n{procs.log_tail(name)}")
+                    raise GraphError(f"node {name} {exit_reason(bad[name])}:\n{procs.log_tail(name)}")
             if now > deadline:
                 return False
             spin_for(executor, SPIN_SLICE_S)
@@ -556,8 +568,9 @@ def run_processes(
 
     try:
         spin_until(lambda: procs.procs[SINK].poll() is not None, float("inf"))
-        if procs.procs[SINK].returncode != 0:
-            raise GraphError(f"node {SINK} exited with status {procs.procs[SINK].returncode}:\n{procs.log_tail(SINK)}")
+        status = procs.procs[SINK].returncode
+        if status:  # ended (the wait above), with an error
+            raise GraphError(f"node {SINK} {exit_reason(status)}:\n{procs.log_tail(SINK)}")
         spin_until(lambda: not procs.running(), STOP_TIMEOUT_S)
     finally:
         procs.stop()
