@@ -238,6 +238,17 @@ def test_process_starts_ahead_only_the_workers_the_run_will_use(groups: list[str
     assert groups_to_start(groups, names) == started
 
 
+def test_process_forks_its_workers_before_the_bag_io_is_imported() -> None:
+    """``spin-att process`` starts its workers before it imports the bag reading and writing
+    (pipeline/process.py, io/bag.py, rosbags' rosbag2 package: 0.12-0.16 s), which the workers
+    never use: so much earlier their one-off loading begins. In a fresh interpreter."""
+    script = ("import sys; import spin_att_nodes.cli.process; "
+              "print(sorted(m for m in ('spin_att_nodes.pipeline.process', 'spin_att_nodes.io.bag', 'rosbags.rosbag2') "
+              "if m in sys.modules))")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert run.stdout.strip() == "[]"
+
+
 def test_process_with_an_unknown_stage_is_one_line(tmp_path: Path) -> None:
     """The check that decides which workers start ahead names the unknown stage as the stages' construction would."""
     run = subprocess.run([sys.executable, "-m", "spin_att_nodes.cli", "process", str(SMALL_BAG), str(tmp_path / "out"),

@@ -11,12 +11,14 @@ import contextlib
 import signal
 import sys
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
 from spin_att_nodes.pipeline.pipelined import Pipelined, used_groups
-from spin_att_nodes.pipeline.process import ProcessAborted, ProcessResult, run_process
 from spin_att_nodes.pipeline.registry import default_params_file, graph_specs, stages_from_file
+
+if TYPE_CHECKING:  # imported by run() once the workers are forked (they do not read or write bags)
+    from spin_att_nodes.pipeline.process import ProcessResult
 
 COMMAND = "process"
 HELP = "reprocess a bag offline: tracker -> diff_phase -> attitude (-> mag_hci), no DDS"
@@ -114,25 +116,34 @@ def run(args: argparse.Namespace) -> int:
     names = args.stages.split(",") if args.stages else None
     try:
         with contextlib.ExitStack() as workers:
-            # the workers first, before the stages are built: their one-off loading (numba, the
+            # the workers first, before the stages are built and before the bag I/O is imported
+            # (0.12-0.16 s, which the workers do not need): their one-off loading (numba, the
             # tracker's kernels) overlaps this process's start-up instead of delaying the first burst
             ahead = {g: workers.enter_context(Pipelined.ahead(g)) for g in groups_to_start(groups, names)}
-            params = args.params if args.params is not None else default_params_file()
-            stages = stages_from_file(params, names)
-            if stop:
-                raise KeyboardInterrupt
-            with FlightProgress("process") as bar:
-                result = run_process(args.in_bag, args.out_bag, stages, drop_raw=args.drop_raw, progress=bar.update,
-                                     warn=lambda line: print(f"spin-att: warning: {line}", file=sys.stderr),
-                                     allow_partial=args.allow_partial, stop_requested=stop.__bool__,
-                                     worker=groups, ahead=ahead)
+            return _run(args, groups, names, ahead, stop)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _run(args: argparse.Namespace, groups: list[str], names: list[str] | None, ahead: dict[str, Pipelined],
+         stop: StopFlag) -> int:
+    from spin_att_nodes.pipeline.process import ProcessAborted, run_process
+
+    try:
+        params = args.params if args.params is not None else default_params_file()
+        stages = stages_from_file(params, names)
+        if stop:
+            raise KeyboardInterrupt
+        with FlightProgress("process") as bar:
+            result = run_process(args.in_bag, args.out_bag, stages, drop_raw=args.drop_raw, progress=bar.update,
+                                 warn=lambda line: print(f"spin-att: warning: {line}", file=sys.stderr),
+                                 allow_partial=args.allow_partial, stop_requested=stop.__bool__,
+                                 worker=groups, ahead=ahead)
     except ProcessAborted as exc:
         print_causes(exc.result.causes)
         print(f"spin-att: {'' if isinstance(exc.cause, KeyboardInterrupt) else 'error: '}{exc}", file=sys.stderr)
         return 130 if isinstance(exc.cause, KeyboardInterrupt) else 2
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     n = sum(result.counts.values())
     print(f"{args.out_bag}: {n} messages, {result.flight_s:.1f} s of flight in {result.wall_s:.1f} s "
           f"({result.realtime_factor:.1f}x realtime), stages {' -> '.join(result.stages)}"

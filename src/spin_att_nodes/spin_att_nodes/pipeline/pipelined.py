@@ -13,7 +13,7 @@ never wait on each other, and the operating system spreads the processes over th
 their work comes (the tracker's bursts, a batch to solve).
 
 The output is the sequential run's, message for message and in the same order (not only per
-topic): each worker runs the sequential cascade (:class:`spin_att_nodes.pipeline.process._Chain`)
+topic): each worker runs the sequential cascade (:class:`Chain`)
 of the graph, with every stage it does not own replaced by a proxy that records the call it
 gets; for every input message it sends back, per own stage that takes the message, what
 happened in order, as events (an output written, a message or output to feed to a stage here, a
@@ -176,6 +176,55 @@ class StageTimes:
             self.cpu_s[name] = self.cpu_s.get(name, 0.0) + time.process_time() - c0
 
 
+class Chain:
+    """The stages in graph order; outputs cascade downstream and into ``sink``: the sequential
+    run of ``spin-att process``, and of each worker here (the stages it does not own as proxies).
+
+    ``times`` (optional) accumulates each stage's call times.
+    """
+
+    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], causes: Any,
+                 times: StageTimes | None = None):
+        self.stages = list(stages)
+        self.sink = sink
+        self.causes = causes
+        self.dropped = 0
+        self.times = times if times is not None else StageTimes()
+
+    def feed(self, index: int, topic: str, msg: Any, log_time_ns: int) -> None:
+        """Hand one message to stage ``index`` and cascade what it returns."""
+        stage = self.stages[index]
+        try:
+            outputs = self.times.timed(stage.name, stage.on_message, topic, msg, log_time_ns)
+        except Exception as exc:  # as StageNode: one cause, the message is dropped
+            self.dropped += 1
+            self.causes.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
+            return
+        finally:
+            self.causes.drain(stage)
+        self.cascade(index, outputs)
+
+    def finish(self, index: int) -> None:
+        """End of stream for stage ``index``."""
+        stage = self.stages[index]
+        try:
+            outputs = self.times.timed(stage.name, stage.finish)
+        except Exception as exc:
+            self.causes.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
+            return
+        finally:
+            self.causes.drain(stage)
+        self.cascade(index, outputs)
+
+    def cascade(self, start: int, outputs: list[Output]) -> None:
+        """Write ``outputs`` and feed them to the stages after ``start`` that consume them."""
+        for out in outputs:
+            self.sink(out)
+            for j in range(start + 1, len(self.stages)):
+                if out.topic in self.stages[j].input_topics:
+                    self.feed(j, out.topic, out.msg, out.log_time_ns)
+
+
 def start_stages(stages: Sequence[Any], causes: CauseLog) -> None:
     """Call each stage's optional ``start()`` (a warm-up before its first message, e.g. loading its
     compiled kernels on a thread of its own), once: in the main process when the first message has
@@ -236,8 +285,6 @@ def _worker(stages: Sequence[Stage | Remote] | None, requests: Any, replies: Any
     one-off loading of the stages named in ``preload`` on a thread and waits for its stages (a
     ``("stages", graph)`` request, :meth:`Pipelined.attach`); a stage's own warm-up waits for
     that loading where it needs it (the tracker's first burst)."""
-    from spin_att_nodes.pipeline.process import _Chain  # the sequential cascade, reused as it is
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (Ctrl-C reaches both)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler: terminate() stops it
     if stages is None:  # the loading on a thread: the first messages (ephemerides) need none of it
@@ -251,7 +298,7 @@ def _worker(stages: Sequence[Stage | Remote] | None, requests: Any, replies: Any
         stages = request[1]
     log = _EventLog()
     times = StageTimes()
-    chain = _Chain([_Proxy(i, s, log) if isinstance(s, Remote) else s for i, s in enumerate(stages)],
+    chain = Chain([_Proxy(i, s, log) if isinstance(s, Remote) else s for i, s in enumerate(stages)],
                    log.sink, log, times=times)
     own = [i for i, s in enumerate(stages) if not isinstance(s, Remote)]
     start_stages([stages[i] for i in own], log)  # a warning here goes out with the first reply

@@ -46,6 +46,7 @@ from spin_att_nodes.io.typestore import deserialize
 from spin_att_nodes.pipeline.causes import CauseLog
 from spin_att_nodes.pipeline.pipelined import (
     TIMES,
+    Chain,
     Event,
     Pipelined,
     Read,
@@ -153,54 +154,6 @@ def read_run_info(bag: str | Path) -> dict[str, Any] | None:
     return json.loads(raw) if raw else None
 
 
-class _Chain:
-    """The stages in graph order; outputs cascade downstream and into ``sink``.
-
-    ``times`` (optional) accumulates each stage's call times.
-    """
-
-    def __init__(self, stages: Sequence[Stage], sink: Callable[[Output], None], causes: Any,
-                 times: StageTimes | None = None):
-        self.stages = list(stages)
-        self.sink = sink
-        self.causes = causes
-        self.dropped = 0
-        self.times = times if times is not None else StageTimes()
-
-    def feed(self, index: int, topic: str, msg: Any, log_time_ns: int) -> None:
-        """Hand one message to stage ``index`` and cascade what it returns."""
-        stage = self.stages[index]
-        try:
-            outputs = self.times.timed(stage.name, stage.on_message, topic, msg, log_time_ns)
-        except Exception as exc:  # as StageNode: one cause, the message is dropped
-            self.dropped += 1
-            self.causes.warn(f"{stage.name}: {topic}: message dropped: {type(exc).__name__}: {exc}")
-            return
-        finally:
-            self.causes.drain(stage)
-        self.cascade(index, outputs)
-
-    def finish(self, index: int) -> None:
-        """End of stream for stage ``index``."""
-        stage = self.stages[index]
-        try:
-            outputs = self.times.timed(stage.name, stage.finish)
-        except Exception as exc:
-            self.causes.warn(f"{stage.name}: finish failed: {type(exc).__name__}: {exc}")
-            return
-        finally:
-            self.causes.drain(stage)
-        self.cascade(index, outputs)
-
-    def cascade(self, start: int, outputs: list[Output]) -> None:
-        """Write ``outputs`` and feed them to the stages after ``start`` that consume them."""
-        for out in outputs:
-            self.sink(out)
-            for j in range(start + 1, len(self.stages)):
-                if out.topic in self.stages[j].input_topics:
-                    self.feed(j, out.topic, out.msg, out.log_time_ns)
-
-
 def count_batch(topic: str, msg: Any, converged: dict[str, int], causes: CauseLog) -> None:
     """Count an attitude batch (a message with ``converged``) by topic; one that did not converge is a cause."""
     if not hasattr(msg, "converged"):
@@ -288,7 +241,7 @@ def run_process(
             writer.write(out.topic, out.typename, out.msg, out.log_time_ns)
             count_batch(out.topic, out.msg, result.converged, causes)
 
-        chain = _Chain([remote(s, inputs=False) if i in owner else s for i, s in enumerate(stages)], sink, causes)
+        chain = Chain([remote(s, inputs=False) if i in owner else s for i, s in enumerate(stages)], sink, causes)
         replay = _Replay(writer, chain, causes, result)
         last_ns = start_ns
         try:
@@ -361,7 +314,7 @@ def run_process(
 class _Replay:
     """Replays the worker's events (:mod:`.pipelined`) into the writer and the main chain."""
 
-    def __init__(self, writer: BagWriter, chain: _Chain, causes: CauseLog, result: ProcessResult) -> None:
+    def __init__(self, writer: BagWriter, chain: Chain, causes: CauseLog, result: ProcessResult) -> None:
         self.writer, self.chain, self.causes, self.result = writer, chain, causes, result
         self.dropped = 0
         self.times = StageTimes()
