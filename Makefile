@@ -1,6 +1,7 @@
 # spin_att: `make test` and `make demo` do all set-up on a fresh clone (idempotent).
 #
 #   make setup   venv + pinned requirements + editable spin_att_nodes + colcon build of src/ and vendor/ into ros2_ws/
+#                + the sources' bytecode
 #   make lint    setup, then ruff (lint) and mypy (types) with the settings in pyproject.toml
 #   make test    setup, lint, then the whole test suite (DDS on loopback, workspace environment set)
 #   make demo    setup, then the main job (see DEMO below)
@@ -63,7 +64,13 @@ $(BUILD_STAMP): $(MSG_FILES) src/spin_att_msgs/CMakeLists.txt src/spin_att_msgs/
 		|| { cat log/latest_build/*/stdout_stderr.log; exit 1; }
 	touch $@
 
+# The sources are byte-compiled (incrementally: only changed files) on every set-up: the package
+# runs from src/ (the editable install), where no installer writes bytecode, and a shell with
+# PYTHONDONTWRITEBYTECODE=1 (this project's CI machine has it) never writes it on import, so
+# every process compiled every module it imported: 0.13-0.15 CPU s of the imports of `process`
+# and `graph`, before their first message (2026-12-18).
 setup: $(REQ_STAMP) $(DEV_STAMP) $(CLI) $(BUILD_STAMP)
+	@$(VPY) -m compileall -q src/spin_att_nodes/spin_att_nodes
 
 # mypy runs with the venv's python, so rclpy, numpy and the stubs in requirements.txt resolve.
 lint: setup

@@ -16,7 +16,8 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
 * ``cli_help``: ``spin-att --help``, the best of 3;
 * ``numba``: a 1 s ``simulate`` and ``process`` of the 10 s fixture bag in fresh processes with an
   empty numba cache (cold: every kernel compiles) and again with the cache it left (warm: load);
-  every other step runs after a warm-up that fills numba's cache, so none of them pays a compile;
+  every other step runs after a warm-up that fills numba's cache, so none of them pays a compile
+  (nor Python's: ``make bench`` runs after ``make setup``, which byte-compiles the sources);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
   loopback), start-up included, as ``make demo`` runs it;
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
