@@ -3,7 +3,6 @@
 what the executables gave: exit statuses, logs, a failing node named with its log tail."""
 from __future__ import annotations
 
-import ctypes
 import os
 import signal
 import subprocess
@@ -23,12 +22,10 @@ from spin_att_nodes.pipeline.process import read_run_info
 SMALL_BAG_PATH = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 
 
-def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object, nice: int = 0,
-          env: dict[str, str] | None = None) -> tuple[graph._NodeProcess, Path]:
+def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object, nice: int = 0) -> tuple[graph._NodeProcess, Path]:
     monkeypatch.setattr(graph, "node_main", lambda name: main)
     log = tmp_path / "node.log"
-    env = {"ONLY_THIS": "1"} if env is None else env
-    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], env, log, nice), log
+    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log, nice), log
 
 
 def _report() -> int:
@@ -66,19 +63,16 @@ def test_a_forked_node_that_raises_exits_1_with_the_traceback_in_its_log(monkeyp
     assert "Traceback" in log.read_text() and "ValueError: broken node" in log.read_text()
 
 
-def _crashing_node() -> int:
-    from spin_att_nodes.nodes.base import run_node
-
-    return run_node(lambda: ctypes.string_at(0), ["some_node"])  # type: ignore[arg-type,return-value]
+CRASHING_NODE = "import ctypes; from spin_att_nodes.nodes.base import run_node; run_node(lambda: ctypes.string_at(0), ['some_node'])"
 
 
-def test_a_node_that_crashes_leaves_the_python_stack_in_its_log(monkeypatch: pytest.MonkeyPatch,
-                                                                 tmp_path: Path) -> None:
-    """A segmentation fault (here: reading address 0) kills the process; its log says where."""
-    proc, log = _fork(monkeypatch, tmp_path, _crashing_node, env=dict(os.environ))  # rclpy.init needs HOME
-    assert proc.wait(30.0) == -signal.SIGSEGV
-    text = log.read_text()
-    assert "Fatal Python error: Segmentation fault" in text and "string_at" in text and "_crashing_node" in text
+def test_a_node_that_crashes_leaves_the_python_stack_on_its_stderr() -> None:
+    """A segmentation fault (here: reading address 0 while the node is built) kills the process;
+    what it wrote to stderr (its log under spin-att graph) says where. In a fresh interpreter: a
+    fork of this test process, with the middleware's threads of earlier tests, could hang in rclpy.init."""
+    run = subprocess.run([sys.executable, "-c", CRASHING_NODE], capture_output=True, text=True, timeout=120, check=False)
+    assert run.returncode == -signal.SIGSEGV
+    assert "Fatal Python error: Segmentation fault" in run.stderr and "string_at" in run.stderr and "<lambda>" in run.stderr
 
 
 def test_a_node_killed_by_a_signal_is_reported_by_its_name() -> None:
