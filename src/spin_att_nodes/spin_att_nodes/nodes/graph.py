@@ -543,6 +543,7 @@ def run_processes(
     except BaseException:
         procs.stop()
         raise
+    os.environ.update(graph_dds_env(os.environ))  # the monitor's participant is the graph's too (its profile)
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain_id)
     node = rclpy.create_node("graph_monitor", context=ctx)

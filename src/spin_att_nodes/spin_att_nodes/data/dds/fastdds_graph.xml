@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!--
-  Fast DDS profile of the spin_att graph (spin-att graph, the launch file). Only three things are
+  Fast DDS profile of the spin_att graph (spin-att graph, the launch file). Only four things are
   set; every QoS policy still comes from the nodes (rmw_fastrtps applies the ROS QoS on top of
   these default profiles).
 
@@ -24,11 +24,25 @@
      with 250 ms, and the whole `spin-att graph` took 10.4-11.9 s against 13.0-14.5 s
      (interleaved, 2026-12-18). The lease duration stays 20 s; on loopback the announcements of
      ten participants cost nothing measurable.
+  4. Type propagation is off (fastdds.type_propagation = disabled): Fast DDS then creates no
+     TypeLookup service (two threads and four builtin endpoints per participant). Its reply
+     thread (dds.tls.replies) crashed a node at start-up with a general protection fault in
+     libfastdds 3.2.2 (kernel log; 2 of ~110 `spin-att graph` runs lost a node to SIGSEGV while
+     the participants discovered each other, 2026-12-18). The graph's types are ROS types, matched
+     by name; ROS's own type description service (what `ros2 topic echo` asks) is unchanged.
 -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
     <participant profile_name="spin_att_graph_participant" is_default_profile="true">
       <rtps>
+        <propertiesPolicy>
+          <properties>
+            <property>
+              <name>fastdds.type_propagation</name>
+              <value>disabled</value>
+            </property>
+          </properties>
+        </propertiesPolicy>
         <builtin>
           <discovery_config>
             <leaseAnnouncement>
