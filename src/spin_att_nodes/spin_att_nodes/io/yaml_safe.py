@@ -4,7 +4,8 @@
 constructor are the same; only the scanner and parser are libyaml's C) and raises the same
 ``yaml.YAMLError`` classes, with libyaml's wording. On this project's files it is ~10x faster:
 ``config/params.yaml`` 25 -> 2.6 ms, the 60 s flight's ``metadata.yaml`` 13 -> 1.8 ms, read on the
-start-up path of every ``spin-att process`` and ``graph`` and at each bag's opening.
+start-up path of every ``spin-att process`` and ``graph`` and at each bag's opening. The one
+YAML reader of the package (parameter files, bag metadata, scenarios).
 """
 from __future__ import annotations
 

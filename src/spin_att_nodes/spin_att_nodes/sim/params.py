@@ -23,6 +23,7 @@ import numpy as np
 import yaml
 
 from spin_att_nodes.constants import F_L1_HZ
+from spin_att_nodes.io import yaml_safe
 from spin_att_nodes.pipeline.registry import default_params_file
 from spin_att_nodes.sim.scenario import Scenario
 
@@ -93,7 +94,7 @@ def write_params_file(sc: Scenario, out: str | Path, base: str | Path | None = N
     """``base`` (ROS layout; default: the shipped file) with :func:`estimator_params` of ``sc`` in
     place, written to ``out``."""
     base = base if base is not None else default_params_file()
-    data = yaml.safe_load(Path(base).read_text()) if base is not None else {}
+    data = yaml_safe.safe_load(Path(base).read_text()) if base is not None else {}
     for node, values in estimator_params(sc).items():
         data.setdefault(node, {}).setdefault("ros__parameters", {}).update(values)
     out = Path(out)

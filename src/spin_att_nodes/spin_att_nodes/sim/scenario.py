@@ -25,6 +25,8 @@ from typing import Any
 
 import yaml
 
+from spin_att_nodes.io import yaml_safe
+
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 SCENARIO_DIR = DATA_DIR / "scenarios"
 DEFAULT_SCENARIO = SCENARIO_DIR / "mica_realistic.yaml"
@@ -592,7 +594,7 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
 def read_yaml(path: Path, what: str, error: type[ValueError] = ScenarioError) -> Any:
     """Parsed YAML of ``path``; an unreadable file or bad YAML is ``error`` in one line naming it."""
     try:
-        return yaml.safe_load(path.read_text())
+        return yaml_safe.safe_load(path.read_text())
     except OSError as exc:
         raise error(f"{path}: cannot read {what}: {exc.strerror}") from None
     except yaml.YAMLError as exc:
