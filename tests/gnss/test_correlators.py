@@ -12,6 +12,7 @@ from spin_att_nodes.gnss.correlators import (
     code_rate_chips_s,
     code_replica,
     correlator_bank,
+    correlator_banks,
     first_code_epoch_sample,
     interp_autocorrelation,
     replica_gram,
@@ -41,6 +42,34 @@ def test_bank_equals_direct_sum() -> None:
     np.testing.assert_allclose(geom.offsets_chips, offs * rate / FS)
     np.testing.assert_allclose(geom.t_start_s, (n0 + spi * np.arange(3)) / FS)
 
+
+
+def test_banks_of_one_call_are_each_signals_own_bank_bit_for_bit() -> None:
+    """Signals on two antennas (noise variances of their own), interleaved, with different interval
+    counts and first samples: each bank of the call is that signal's :func:`correlator_bank`, bit for
+    bit, and zero past its own intervals; with numpy's wipe-off (five taps) as with the one pass."""
+    rng = np.random.default_rng(7)
+    n = 60000
+    zs = [(rng.standard_normal(n) + 1j * rng.standard_normal(n)).astype(np.complex64) * 3 for _ in range(2)]
+    noise = [1.3, 2.9]
+    antennas = np.array([1, 0, 1, 1, 0])
+    prns = np.array([3, 7, 11, 19, 30])
+    dop = np.array([-3210.5, 812.25, 4020.0, -17.75, 2500.0])
+    tau = np.array([0.4, 511.7, 1022.9, 300.0, 77.3])
+    first = np.array([40, 1003, 7, 2500, 5713])
+    n_iv = np.array([9, 3, 10, 1, 8])
+    codes = np.stack([ca_code(int(p)) for p in prns])
+    for offs in (np.array([-3.0, -1.0, 1.0, 3.0]), np.array([-4.0, -2.0, 0.0, 2.0, 4.0])):
+        banks = correlator_banks(zs, noise, antennas, codes, FS, dop, tau, first, n_iv, 5714, 4, offs)
+        assert banks.shape == (5, 10, 4, offs.size)
+        for r in range(5):
+            own, _ = correlator_bank(zs[antennas[r]], noise[antennas[r]], codes[r], FS, float(dop[r]), float(tau[r]),
+                                     int(first[r]), int(n_iv[r]), 5714, 4, offs)
+            assert np.array_equal(banks[r, : n_iv[r]].view(np.uint64), own.view(np.uint64))
+            assert not banks[r, n_iv[r]:].any()
+    with pytest.raises(ValueError, match=r"bank needs samples \[2500, 59638\), burst has 50000"):
+        correlator_banks([zs[0], zs[1][:50000]], noise, antennas, codes, FS, dop, tau, first,
+                         np.array([8, 3, 8, 10, 8]), 5714, 4, np.array([-3.0, -1.0, 1.0, 3.0]))
 
 
 def test_bank_refuses_bad_offsets_and_intervals_past_the_samples() -> None:

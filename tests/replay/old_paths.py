@@ -16,7 +16,8 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
 * :func:`code_replica_repeat`: the code replica by ``np.repeat`` over the chip runs (before the
   kernel that writes it chip by chip);
 * :func:`correlator_bank_per_offset`: the correlator bank with one strided replica view and one
-  complex assembly per code offset (before the slices of one view into one float32 array);
+  complex assembly per code offset (before the slices of one view into one float32 array), one
+  signal per call (:func:`ramp_outer`: before the banks of a burst's signals in one call);
 * :func:`shifted_products_sliced`: the acquisition's Doppler-shifted spectrum products as two
   numpy multiplies per bin (before the compiled kernel);
 * :func:`lma_fit_evaluating_trial`: the discriminator evaluating the model, residual and
@@ -380,6 +381,15 @@ def filter_smooth_loop(lma: LmaResult, valid: NDArray[np.bool_], edges: NDArray[
     return rts_smooth_lapack(model.f, keep_vv, keep_vx, keep_zv, r_k, z_k, covariance), bits
 
 
+def ramp_outer(cycles_per_sample: float, n: int) -> NDArray[np.complex64]:
+    """``correlators``' in-interval carrier ramp as it was for one signal (before one per signal of a
+    call, ``correlators._ramps``): ``exp(-j 2 pi c l)`` as an outer product of two short ramps."""
+    n_hi = -(-n // 64)
+    hi = np.exp(-2j * np.pi * cycles_per_sample * 64 * np.arange(n_hi))
+    lo = np.exp(-2j * np.pi * cycles_per_sample * np.arange(64))
+    return (hi[:, None] * lo[None, :]).astype(np.complex64).reshape(-1)[:n]
+
+
 def correlator_bank_per_offset(
     z: NDArray[np.complex64], noise_var: float, code: NDArray[np.int8], sample_rate_hz: float, doppler_hz: float,
     code_phase0_chips: float, first_sample: int, n_intervals: int, samples_per_interval: int, subblocks: int,
@@ -398,7 +408,7 @@ def correlator_bank_per_offset(
     last = first_sample + samples_per_interval * (k_n - 1) + used
     starts = first_sample + samples_per_interval * np.arange(k_n)
     block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
-    in_rot = correlators._ramp(doppler_hz / sample_rate_hz, used)
+    in_rot = ramp_outer(doppler_hz / sample_rate_hz, used)
     z_iv = correlators._strided_view(np.ascontiguousarray(z), first_sample, (k_n, used), (samples_per_interval, 1))
     x = z_iv * in_rot[None, :]
     x *= block_rot[:, None]

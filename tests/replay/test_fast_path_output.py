@@ -292,14 +292,14 @@ def test_correlator_bank_equals_the_per_offset_version_it_replaced_bit_for_bit()
 
 def test_one_pass_bank_equals_numpys_wipe_off_then_the_tap_sums_bit_for_bit(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where numpy multiplies as the kernels do, the bank wipes and sums in one pass
-    (kernels.bank_sums); with that check false it takes numpy's wipe-off and kernels.tap_sums,
-    and every bank is the same, bit for bit."""
+    (kernels.bank_sums, called for a call's signals by kernels.banks_sums); with that check false it
+    takes numpy's wipe-off and kernels.tap_sums, and every bank is the same, bit for bit."""
     if not kernels.numpy_multiplies_like_kernels():
         pytest.skip("numpy's complex64 multiply is not the fused multiply-add form here")
     one_pass = [correlators.correlator_bank(*args)[0] for args in _bank_cases()]
     calls: list[int] = []
-    real_bank_sums = kernels.bank_sums
-    monkeypatch.setattr(kernels, "bank_sums", lambda *a: calls.append(1) or real_bank_sums(*a))
+    real_banks_sums = kernels.banks_sums
+    monkeypatch.setattr(kernels, "banks_sums", lambda *a: calls.append(1) or real_banks_sums(*a))
     [correlators.correlator_bank(*args) for args in _bank_cases()]
     assert len(calls) == 5  # the cases with four or eight evenly spaced taps
     monkeypatch.setattr(kernels, "numpy_multiplies_like_kernels", lambda: False)

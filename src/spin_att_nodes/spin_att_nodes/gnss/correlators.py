@@ -16,6 +16,7 @@ an interval accumulation is then ``sqrt(2 C/N0 T)``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any, NamedTuple
 
@@ -92,12 +93,14 @@ def first_code_epoch_sample(code_phase0_chips: float, doppler_hz: float, sample_
     return int(np.ceil(chips_to_epoch / code_rate_chips_s(doppler_hz) * sample_rate_hz - 1e-9))
 
 
-def _ramp(cycles_per_sample: float, n: int) -> NDArray[np.complex64]:
-    """``exp(-j 2 pi c l)`` for l = 0..n-1, as an outer product of two short ramps (l = 64 i + j)."""
+def _ramps(cycles_per_sample: FloatArray, n: int) -> NDArray[np.complex64]:
+    """``exp(-j 2 pi c_r l)`` for l = 0..n-1 and each rate ``c_r``: (R, n), each row an outer
+    product of two short ramps (l = 64 i + j), so no per-sample transcendental."""
     n_hi = -(-n // 64)
-    hi = np.exp(-2j * np.pi * cycles_per_sample * 64 * np.arange(n_hi))
-    lo = np.exp(-2j * np.pi * cycles_per_sample * np.arange(64))
-    return (hi[:, None] * lo[None, :]).astype(np.complex64).reshape(-1)[:n]
+    c = np.asarray(cycles_per_sample, dtype=np.float64)[:, None]
+    hi = np.exp(-2j * np.pi * c * 64 * np.arange(n_hi))
+    lo = np.exp(-2j * np.pi * c * np.arange(64))
+    return (hi[:, :, None] * lo[:, None, :]).astype(np.complex64).reshape(c.shape[0], -1)[:, :n]
 
 
 def _strided_view(a: NDArray[Any], start: int, shape: tuple[int, ...], strides_items: tuple[int, ...]) -> NDArray[Any]:
@@ -231,66 +234,113 @@ def correlator_bank(
     subblocks: int,
     offset_samples: FloatArray,
 ) -> tuple[ComplexArray, BankGeometry]:
-    """Normalised sub-block accumulations ``S[k, p, m]`` of one PRN (Section II, step 2).
+    """Normalised sub-block accumulations ``S[k, p, m]`` of one PRN (Section II, step 2): the
+    bank of :func:`correlator_banks` for one signal, ``S`` (K, P, M) and its geometry.
 
-    ``S[k, p, m] = sum_{n in (k, p)} z[n] exp(-j 2 pi f_c t_n) c(tau_c(t_n + o_m / fs)) / sqrt(var L)``
+    Raises:
+        ValueError: the intervals run past the samples.
+    """
+    banks = correlator_banks(
+        [z], [noise_var], np.zeros(1, dtype=np.int64), np.asarray(code, dtype=np.int8)[None], sample_rate_hz,
+        np.array([doppler_hz], dtype=np.float64), np.array([code_phase0_chips], dtype=np.float64),
+        np.array([first_sample], dtype=np.int64), np.array([n_intervals], dtype=np.int64), samples_per_interval,
+        subblocks, offset_samples,
+    )
+    geom = bank_geometry(first_sample, int(n_intervals), samples_per_interval, subblocks,
+                         np.asarray(offset_samples, dtype=float), sample_rate_hz, doppler_hz)
+    return banks[0], geom
+
+
+def correlator_banks(
+    basebands: Sequence[NDArray[np.complex64]],
+    noise_vars: Sequence[float],
+    antennas: NDArray[np.int64],
+    codes: NDArray[np.int8],
+    sample_rate_hz: float,
+    doppler_hz: FloatArray,
+    code_phase0_chips: FloatArray,
+    first_samples: NDArray[np.int64],
+    n_intervals: NDArray[np.int64],
+    samples_per_interval: int,
+    subblocks: int,
+    offset_samples: FloatArray,
+) -> ComplexArray:
+    """The banks of R signals: signal ``r`` on antenna ``antennas[r]`` (its baseband and noise
+    variance), code ``codes[r]`` (1023,), bank centre ``doppler_hz[r]`` and ``code_phase0_chips[r]``,
+    ``n_intervals[r]`` intervals from ``first_samples[r]``. Returns ``S`` (R, K, P, M) with K the
+    most intervals; a signal's intervals past its own count are zero.
+
+    ``S[r, k, p, m] = sum_{n in (k, p)} z[n] exp(-j 2 pi f_c t_n) c(tau_c(t_n + o_m / fs)) / sqrt(var L)``
     with ``L`` the accumulated samples per interval and ``o_m = offset_samples[m]``: replica ``m``
     is the centre replica advanced by ``o_m`` samples, i.e. a code offset of ``+o_m`` samples
     (positive = replica ahead of the centre). The offsets may share a fractional part (e.g.
     half a sample for an even number of taps); their differences must be whole samples, so one
-    replica serves every tap. Returns ``S`` (K, P, M) and its geometry.
+    replica serves every tap.
 
     The float32 sums are in the order of the ``np.matmul`` they replaced, i.e. OpenBLAS ``sgemv``
     per sub-block and tap (four samples per step, two pair sums added to the running sum), now
     compiled four taps at a time (:func:`kernels.tap_sums`, bit for bit). For the default bank (four
     taps two samples apart) the wipe-off and the sums are one compiled pass with numpy's complex64
     products (:func:`kernels.bank_sums`, where :func:`kernels.numpy_multiplies_like_kernels`), so
-    the wiped baseband is never written out and read back. Any other order moves the
+    the wiped baseband is never written out and read back, and one compiled call per antenna
+    does every signal's replica and sums (:func:`kernels.banks_sums`). Any other order moves the
     tracks (a chip boundary is sample-quantised, so rounding-level changes reach the next burst's
     bank centre): float64 sums of the same products moved ``score-tracks``' NEES means by 1e-4 to
     2e-4 and the carrier phases by up to 7.5e-4 cycles on the 60 s flight.
 
     Raises:
-        ValueError: the intervals run past the samples.
+        ValueError: the intervals of a signal run past its antenna's samples.
     """
     lp = samples_per_interval // subblocks
     used = lp * subblocks
-    k_n = int(n_intervals)
-    offs_f = np.asarray(offset_samples, dtype=float)
-    offs_list = offs_f.tolist()  # a few taps: Python floats, the same roundings as numpy's
+    offs_list = np.asarray(offset_samples, dtype=float).tolist()  # a few taps: Python floats, numpy's roundings
     frac = min(offs_list) - math.floor(min(offs_list))
     offs = [round(o - frac) for o in offs_list]
     if max(abs(o + frac - o_f) for o, o_f in zip(offs, offs_list, strict=True)) > 1e-9:
         raise ValueError("offset_samples: the offsets must differ by whole samples")
     o_lo, o_hi = min(offs), max(offs)
-    last = first_sample + samples_per_interval * (k_n - 1) + used
-    if first_sample < 0 or last > z.shape[-1]:
-        raise ValueError(f"intervals: bank needs samples [{first_sample}, {last}), burst has {z.shape[-1]}")
-    # carrier wipe-off at the bank centre, as an outer product (no per-sample transcendental)
-    starts = first_sample + samples_per_interval * np.arange(k_n)
-    block_rot = np.exp(-2j * np.pi * np.mod(doppler_hz * starts / sample_rate_hz, 1.0)).astype(np.complex64)
-    in_rot = _ramp(doppler_hz / sample_rate_hz, used)
-    z = np.ascontiguousarray(z, dtype=np.complex64)
-    # one code replica over the extended span; each offset is a shifted view of it
-    rate = code_rate_chips_s(doppler_hz)
-    rep = code_replica(code, code_phase0_chips + frac * rate / sample_rate_hz, rate, sample_rate_hz,
-                       first_sample + o_lo, last + o_hi)
-    # replica m = samples o_m - o_lo.. of every sub-block; float32 sums in np.matmul's (OpenBLAS
-    # sgemv's) order, compiled (kernels.tap_sums: the filter and the tests rely on that order)
+    ant = np.asarray(antennas, dtype=np.int64)
+    first = np.asarray(first_samples, dtype=np.int64)
+    k_ns = np.asarray(n_intervals, dtype=np.int64)
+    last = first + samples_per_interval * (k_ns - 1) + used
+    zs = [np.ascontiguousarray(z, dtype=np.complex64) for z in basebands]
+    for a, f0, f1 in zip(ant.tolist(), first.tolist(), last.tolist(), strict=True):
+        if f0 < 0 or f1 > zs[a].shape[-1]:
+            raise ValueError(f"intervals: bank needs samples [{f0}, {f1}), burst has {zs[a].shape[-1]}")
+    k_max = int(k_ns.max())
+    dop = np.asarray(doppler_hz, dtype=np.float64)
+    # carrier wipe-off at each bank centre, as outer products (no per-sample transcendental)
+    starts = first[:, None] + samples_per_interval * np.arange(k_max)
+    block_rot = np.exp(-2j * np.pi * np.mod(dop[:, None] * starts / sample_rate_hz, 1.0)).astype(np.complex64)
+    in_rot = _ramps(dop / sample_rate_hz, used)
+    # one code replica per signal over its extended span; each offset is a shifted view of it
+    rate = CA_CHIP_RATE_HZ + CODE_CARRIER_RATIO * dop  # code_rate_chips_s
+    phase = np.asarray(code_phase0_chips, dtype=np.float64) + frac * rate / sample_rate_hz
+    rep_lo, rep_hi = first + o_lo, last + o_hi
     from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
-    acc = np.empty((k_n, subblocks, len(offs), 2), dtype=np.float32)
+    acc = np.zeros((len(first), k_max, subblocks, len(offs), 2), dtype=np.float32)
     starts_list = [o - o_lo for o in offs]
     tap_starts = np.array(starts_list, dtype=np.int64)
     if kernels.vector_taps(starts_list) and kernels.numpy_multiplies_like_kernels():
         # wipe-off and vector sums in one pass, with numpy's products: the wiped baseband is never stored
-        kernels.bank_sums(z.view(np.float32), first_sample, samples_per_interval, in_rot.view(np.float32),
-                          block_rot.view(np.float32).reshape(k_n, 2), rep, tap_starts, acc)
+        codes_c = np.ascontiguousarray(codes, dtype=np.int8)
+        for a in np.unique(ant).tolist():
+            rows = np.flatnonzero(ant == a)
+            part = np.zeros((len(rows), *acc.shape[1:]), dtype=np.float32)
+            kernels.banks_sums(zs[a].view(np.float32), first[rows], k_ns[rows], samples_per_interval,
+                               in_rot[rows].view(np.float32), block_rot[rows].view(np.float32).reshape(len(rows), k_max, 2),
+                               codes_c[rows], phase[rows], rate[rows] / sample_rate_hz, rep_lo[rows], rep_hi[rows],
+                               tap_starts, part)
+            acc[rows] = part
     else:
-        x = _strided_view(z, first_sample, (k_n, used), (samples_per_interval, 1)) * in_rot[None, :]
-        x *= block_rot[:, None]
-        kernels.tap_sums(x.view(np.float32).reshape(k_n, subblocks, lp, 2), rep, tap_starts, samples_per_interval, acc)
+        for r in range(len(first)):
+            k_n, f0 = int(k_ns[r]), int(first[r])
+            x = _strided_view(zs[ant[r]], f0, (k_n, used), (samples_per_interval, 1)) * in_rot[r][None, :]
+            x *= block_rot[r, :k_n, None]
+            rep = code_replica(codes[r], float(phase[r]), float(rate[r]), sample_rate_hz, int(rep_lo[r]), int(rep_hi[r]))
+            kernels.tap_sums(x.view(np.float32).reshape(k_n, subblocks, lp, 2), rep, tap_starts, samples_per_interval,
+                             acc[r, :k_n])
     out = (acc[..., 0] + 1j * acc[..., 1]).astype(np.complex128)
-    out /= np.sqrt(noise_var * used)
-    geom = bank_geometry(first_sample, k_n, samples_per_interval, subblocks, offs_f, sample_rate_hz, doppler_hz)
-    return out, geom
+    out /= np.sqrt(np.asarray(noise_vars, dtype=np.float64)[ant] * used)[:, None, None, None]
+    return out

@@ -704,6 +704,29 @@ def bank_sums(z: NDArray[np.float32], first_sample: int, samples_per_interval: i
             _sub_block_sums(buf, rep, k * samples_per_interval + p * lp, tap_starts, out[k, p])
 
 
+@jit
+def banks_sums(z: NDArray[np.float32], first_samples: NDArray[np.int64], n_intervals: NDArray[np.int64],
+               samples_per_interval: int, rots: NDArray[np.float32], block_rots: NDArray[np.float32],
+               codes: NDArray[np.int8], code_phases_chips: NDArray[np.float64], steps_chips: NDArray[np.float64],
+               replica_lo: NDArray[np.int64], replica_hi: NDArray[np.int64], tap_starts: NDArray[np.int64],
+               out: NDArray[np.float32]) -> None:
+    """The banks of R signals of one antenna's baseband ``z`` (2 N,) in one call: for each signal
+    ``r`` its code replica (:func:`code_replica` of ``codes[r]`` from ``code_phases_chips[r]`` at
+    ``steps_chips[r]`` per sample, samples ``replica_lo[r]..replica_hi[r]``), then :func:`bank_sums`
+    from ``first_samples[r]`` over ``n_intervals[r]`` intervals with the rotors ``rots[r]`` (2 P L,)
+    and ``block_rots[r]`` (K, 2) into ``out[r]`` (K, P, M, 2); intervals past ``n_intervals[r]``
+    are left as they are. The same functions on the same values: bit for bit one call per signal,
+    without the per-call overhead of a Python loop (a tenth of a millisecond against the two of
+    the sums)."""
+    rep = np.empty(int(np.max(replica_hi - replica_lo)), dtype=np.float32)
+    for r in range(first_samples.size):
+        k_n = n_intervals[r]
+        n_rep = replica_hi[r] - replica_lo[r]
+        code_replica(codes[r], code_phases_chips[r], steps_chips[r], replica_lo[r], replica_hi[r], rep[:n_rep])
+        bank_sums(z, first_samples[r], samples_per_interval, rots[r], block_rots[r, :k_n], rep[:n_rep], tap_starts,
+                  out[r, :k_n])
+
+
 @cache
 def numpy_multiplies_like_kernels() -> bool:
     """Whether numpy's complex64 multiply gives :func:`_cmul32`'s bits here (it does where numpy's

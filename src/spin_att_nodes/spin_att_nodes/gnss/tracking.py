@@ -49,7 +49,7 @@ from spin_att_nodes.gnss.correlators import (
     bank_geometry,
     code_autocorrelation,
     code_rate_chips_s,
-    correlator_bank,
+    correlator_banks,
     first_code_epoch_sample,
 )
 from spin_att_nodes.gnss.discriminator import LmaResult, lma_fit
@@ -317,23 +317,21 @@ def _track_lockstep(
 ) -> list[TrackResult]:
     """Banks, then discriminator, filter and smoother of ``requests`` in lockstep (:func:`track_burst`);
     ``starts`` holds each request's first bank sample and interval count."""
-    codes = ca_code_table()
     spi, k_max, g0 = setup.samples_per_interval, setup.k_max, setup.geometry0
-    banks, geoms, n_ivs = [], [], []
-    for rq, (n0, k_n) in zip(requests, starts, strict=True):
-        bank, geom = correlator_bank(
-            basebands[rq.antenna], noise_vars[rq.antenna], codes[rq.prn], sample_rate_hz, rq.doppler_hz,
-            rq.code_phase_chips, n0, k_n, spi, params.subblocks, setup.offsets_samples,
-        )
-        banks.append(bank)
-        geoms.append(geom)
-        n_ivs.append(k_n)
+    first = np.array([n0 for n0, _ in starts], dtype=np.int64)
+    n_ivs = [k_n for _, k_n in starts]
+    banks = correlator_banks(
+        basebands, noise_vars, np.array([r.antenna for r in requests], dtype=np.int64),
+        ca_code_table()[[r.prn for r in requests]], sample_rate_hz, np.array([r.doppler_hz for r in requests]),
+        np.array([r.code_phase_chips for r in requests]), first, np.array(n_ivs, dtype=np.int64), spi,
+        params.subblocks, setup.offsets_samples,
+    )
     n_tr = len(requests)
-    s_all = np.zeros((n_tr, k_max, *banks[0].shape[1:]), dtype=np.complex128)
-    present = np.zeros((n_tr, k_max), dtype=bool)
-    for i, b in enumerate(banks):
-        s_all[i, : b.shape[0]] = b
-        present[i, : b.shape[0]] = True
+    s_all = np.zeros((n_tr, k_max, *banks.shape[2:]), dtype=np.complex128)
+    s_all[:, : banks.shape[1]] = banks
+    present = np.arange(k_max) < np.array(n_ivs)[:, None]
+    # each track's interval start times relative to the burst start (its bank geometry's), s
+    t_start_s = (first[:, None] + spi * np.arange(k_max)) / sample_rate_hz
     dt = spi / sample_rate_hz
     f, q = dynamics(dt, params)
     model = _Model(dt, f, cast(FloatArray, np.linalg.inv(f)), process_noise_information(q), measurement_matrix(g0.duration_s), params)
@@ -344,7 +342,7 @@ def _track_lockstep(
         [np.full(n_tr, 0.5), rq_arr[:, 0], rq_arr[:, 3], rq_arr[:, 1], np.full(n_tr, params.amplitude_prior_sigma)],
         axis=-1,
     )
-    t0_s = np.array([g.t_start_s[0] for g in geoms])
+    t0_s = t_start_s[:, 0]
     rq_doppler_hz = np.array([r.doppler_hz for r in requests])
     edges = bit_edge_mask(np.array([r.sv_time_s for r in requests]), t0_s[:, None] + np.arange(k_max) * dt,
                           rq_doppler_hz, f_carrier_hz)
@@ -373,7 +371,7 @@ def _track_lockstep(
     ends = np.array(n_ivs)
     rows = np.arange(n_tr)
     t = np.empty((n_tr, k_max + 1))
-    t[:, :k_max] = np.stack([np.resize(g.t_start_s, k_max) for g in geoms])
+    t[:, :k_max] = t_start_s  # past a track's own intervals: not returned
     t[rows, ends] = t[rows, ends - 1] + dt
     xs = sm.x[:, : k_max + 1].copy()
     xs[..., PHI] += rq_doppler_hz[:, None] * t
