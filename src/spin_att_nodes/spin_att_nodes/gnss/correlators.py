@@ -64,6 +64,48 @@ def _noise_replicas(n: int, sample_rate_hz: float) -> NDArray[np.float32]:
     return reps
 
 
+@lru_cache(maxsize=2)
+def _noise_replicas_by_sample(n: int, sample_rate_hz: float) -> NDArray[np.float32]:
+    """:func:`_noise_replicas` transposed, (n, codes) C-contiguous: what :func:`kernels.noise_code_sums` reads."""
+    reps = np.ascontiguousarray(_noise_replicas(n, sample_rate_hz).T)
+    reps.setflags(write=False)
+    return reps
+
+
+def _noise_sums_matmul(z: NDArray[np.complex64], sample_rate_hz: float, block: int) -> NDArray[np.float32]:
+    n = z.shape[-1]
+    n_blk = n // block
+    reps = _noise_replicas(n, float(sample_rate_hz))[:, : n_blk * block].reshape(NOISE_CODES, n_blk, block)
+    zr = np.ascontiguousarray(z[: n_blk * block]).astype(np.complex64, copy=False).view(np.float32).reshape(n_blk, block, 2)
+    return np.matmul(np.swapaxes(reps, 0, 1), zr)  # type: ignore[no-any-return]
+
+
+def _noise_sums_compiled(z: NDArray[np.complex64], sample_rate_hz: float, block: int) -> NDArray[np.float32]:
+    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
+
+    n = z.shape[-1]
+    n_blk = n // block
+    zr = np.ascontiguousarray(z[: n_blk * block]).astype(np.complex64, copy=False).view(np.float32)
+    out = np.empty((n_blk, NOISE_CODES, 2), dtype=np.float32)
+    kernels.noise_code_sums(_noise_replicas_by_sample(n, float(sample_rate_hz)), zr, n_blk, block, out)
+    return out
+
+
+@lru_cache(maxsize=8)
+def _compiled_noise_sums_are_matmuls(n: int, sample_rate_hz: float) -> bool:
+    """Whether :func:`kernels.noise_code_sums` gives np.matmul's bits for bursts of ``n`` samples
+    here (it does where OpenBLAS's sgemm splits and adds as that kernel assumes: x86-64 Haswell/Zen
+    kernels), checked once per burst length on random samples: the sum order depends on the
+    dimensions only, never on the values."""
+    block = max(1, round(NOISE_BLOCK_S * sample_rate_hz))
+    if NOISE_CODES != 16 or n < block:
+        return False
+    rng = np.random.default_rng(20121)
+    z = (rng.normal(size=n) + 1j * rng.normal(size=n)).astype(np.complex64)
+    a, b = _noise_sums_matmul(z, sample_rate_hz, block), _noise_sums_compiled(z, sample_rate_hz, block)
+    return bool(np.array_equal(a.view(np.uint32), b.view(np.uint32)))
+
+
 def code_noise_variance(z: NDArray[np.complex64], sample_rate_hz: float) -> float:
     """Per-component noise variance per sample as a C/A correlator sees it (for the normalisation).
 
@@ -71,14 +113,15 @@ def code_noise_variance(z: NDArray[np.complex64], sample_rate_hz: float) -> floa
     ``Var = mean |sum z c|^2 / (2 L)``. Unlike ``mean |z|^2 / 2`` this is right for coloured noise
     (a front-end filter narrower than the sample rate: the PocketSDR 4 MHz capture reads 1.5x
     higher) and leaves out the GPS signals' own power, which a correlator of another code does
-    not see. 16 codes of a 22.8 ms burst give it to about 2 %.
+    not see. 16 codes of a 22.8 ms burst give it to about 2 %. The block sums are np.matmul's,
+    computed by :func:`kernels.noise_code_sums` (4-5x faster) where that gives the same bits.
     """
     n = z.shape[-1]
     lp = max(1, round(NOISE_BLOCK_S * sample_rate_hz))
-    n_blk = n // lp
-    reps = _noise_replicas(n, float(sample_rate_hz))[:, : n_blk * lp].reshape(NOISE_CODES, n_blk, lp)
-    zr = np.ascontiguousarray(z[: n_blk * lp]).astype(np.complex64, copy=False).view(np.float32).reshape(n_blk, lp, 2)
-    acc = np.matmul(np.swapaxes(reps, 0, 1), zr)  # (blocks, codes, 2)
+    if _compiled_noise_sums_are_matmuls(n, float(sample_rate_hz)):
+        acc = _noise_sums_compiled(z, sample_rate_hz, lp)
+    else:
+        acc = _noise_sums_matmul(z, sample_rate_hz, lp)
     return float(np.mean(acc.astype(np.float64) ** 2) / lp)
 
 

@@ -727,6 +727,92 @@ def banks_sums(z: NDArray[np.float32], first_samples: NDArray[np.int64], n_inter
                   out[r, :k_n])
 
 
+def _code_sums16_typing(typingctx: Any, rt: Any, z: Any, start: Any, n: Any, out: Any) -> Any:
+    if not _float32_c(rt, z, out):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        rt_arr, z_arr, out_arr = (context.make_array(signature.args[i])(context, builder, args[i]) for i in (0, 1, 4))
+        f32, i32, i64 = ir.FloatType(), ir.IntType(32), ir.IntType(64)
+        v8 = ir.VectorType(f32, 8)
+        v8p = v8.as_pointer()
+        splat = ir.Constant(ir.VectorType(i32, 8), [0] * 8)
+        entry = builder.block
+        head, body, done = (builder.append_basic_block(f"code_sums.{n}") for n in ("head", "body", "done"))
+        builder.branch(head)
+        builder.position_at_end(head)
+        i = builder.phi(i64)
+        acc = [builder.phi(v8) for _ in range(4)]
+        i.add_incoming(args[2], entry)
+        for a in acc:
+            a.add_incoming(ir.Constant(v8, [0.0] * 8), entry)
+        builder.cbranch(builder.icmp_signed("<", i, builder.add(args[2], args[3])), body, done)
+        builder.position_at_end(body)
+        row = builder.gep(rt_arr.data, [builder.shl(i, ir.Constant(i64, 4))])
+        r_lo = builder.load(builder.bitcast(row, v8p), align=4)
+        r_hi = builder.load(builder.bitcast(builder.gep(row, [ir.Constant(i64, 8)]), v8p), align=4)
+        pair = builder.load(builder.bitcast(builder.gep(z_arr.data, [builder.shl(i, ir.Constant(i64, 1))]),
+                                            ir.VectorType(f32, 2).as_pointer()), align=4)
+        z_re = builder.shuffle_vector(pair, pair, splat)
+        z_im = builder.shuffle_vector(pair, pair, ir.Constant(ir.VectorType(i32, 8), [1] * 8))
+        new = [builder.fadd(a, builder.fmul(r, zc)) for a, r, zc in zip(acc, (r_lo, r_hi, r_lo, r_hi),
+                                                                         (z_re, z_re, z_im, z_im), strict=True)]
+        i.add_incoming(builder.add(i, ir.Constant(i64, 1)), body)
+        for a, v in zip(acc, new, strict=True):
+            a.add_incoming(v, body)
+        builder.branch(head)
+        builder.position_at_end(done)
+        for j, a in enumerate(acc):
+            builder.store(a, builder.bitcast(builder.gep(out_arr.data, [ir.Constant(i64, 8 * j)]), v8p), align=4)
+        return context.get_dummy_value()
+
+    return types.none(rt, z, start, n, out), codegen
+
+
+_code_sums16: Any = intrinsic(_code_sums16_typing)
+"""``_code_sums16(rt, z, start, n, out)``, in compiled code, all C-contiguous float32: the running
+sums ``out[c] = sum_l rt[16 l + c] z[2 l]`` and ``out[16 + c] = sum_l rt[16 l + c] z[2 l + 1]``
+over ``l = start .. start + n - 1`` for 16 codes ``c``, each lane's additions in ``l`` order from
+zero, as the lanes of four ``<8 x float>`` vectors (``out`` (32,))."""
+
+GEMM_Q = 320
+"""OpenBLAS's level-3 block of the inner dimension for sgemm on this kernel family (x86-64
+Haswell/Zen), ``SGEMM_DEFAULT_Q``: a longer sum is split into parts (``driver/level3/level3.c``)."""
+GEMM_UNROLL = 8
+"""The multiple that such a split rounds its halves up to (``SGEMM_DEFAULT_UNROLL_M``)."""
+
+
+@jit
+def noise_code_sums(rt: NDArray[np.float32], z: NDArray[np.float32], n_blocks: int, block: int,
+                    out: NDArray[np.float32]) -> None:
+    """The 16 noise codes' block sums of :func:`correlators.code_noise_variance` into ``out``
+    (n_blocks, 16, 2): ``out[b, c, :] = sum_l rt[b L + l, c] z[b L + l, :]`` (``L = block``,
+    ``rt`` (N, 16) the +-1 replicas by sample, ``z`` (2 N,) the (re, im) pairs), in the order of
+    the ``np.matmul`` it replaced, OpenBLAS ``sgemm`` (16 x L by L x 2) per block: the sum over
+    ``l`` in parts of :data:`GEMM_Q` (a remainder between one and two of them split into two halves
+    rounded up to :data:`GEMM_UNROLL`), each part a sequential sum from zero (the kernel's fused
+    multiply-adds: a +-1 replica makes every product exact, so ``fma(r, z, s) = s + r z``), the parts
+    added in order. :func:`correlators.code_noise_variance` checks that np.matmul gives these bits
+    here before it uses it."""
+    part = np.empty(32, dtype=np.float32)
+    for b in range(n_blocks):
+        done = 0
+        while done < block:
+            m = block - done
+            if m >= 2 * GEMM_Q:
+                m = GEMM_Q
+            elif m > GEMM_Q:
+                m = ((m // 2 + GEMM_UNROLL - 1) // GEMM_UNROLL) * GEMM_UNROLL
+            _code_sums16(rt, z, b * block + done, m, part)
+            for c in range(16):
+                if done == 0:
+                    out[b, c, 0], out[b, c, 1] = part[c], part[16 + c]
+                else:
+                    out[b, c, 0] += part[c]
+                    out[b, c, 1] += part[16 + c]
+            done += m
+
+
 @cache
 def numpy_multiplies_like_kernels() -> bool:
     """Whether numpy's complex64 multiply gives :func:`_cmul32`'s bits here (it does where numpy's
