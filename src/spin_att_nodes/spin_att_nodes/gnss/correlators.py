@@ -77,7 +77,7 @@ def _noise_sums_matmul(z: NDArray[np.complex64], sample_rate_hz: float, block: i
     n_blk = n // block
     reps = _noise_replicas(n, float(sample_rate_hz))[:, : n_blk * block].reshape(NOISE_CODES, n_blk, block)
     zr = np.ascontiguousarray(z[: n_blk * block]).astype(np.complex64, copy=False).view(np.float32).reshape(n_blk, block, 2)
-    return np.matmul(np.swapaxes(reps, 0, 1), zr)  # type: ignore[no-any-return]
+    return np.matmul(np.swapaxes(reps, 0, 1), zr)
 
 
 def _noise_sums_compiled(z: NDArray[np.complex64], sample_rate_hz: float, block: int) -> NDArray[np.float32]:
