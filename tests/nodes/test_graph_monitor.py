@@ -1,12 +1,14 @@
 """The graph's progress monitor (nodes/graph.py ``_Monitor``): the least flight time reached by the
 stages under way, from the raw stamps of the first stage's main output and the later stages' batch
 topics, and from their end markers; a stage that publishes only at the end does not hold the bar
-at the start, the bar never goes back, and a later stage's streams are not followed."""
+at the start, the bar never goes back, and a later stage's streams are not followed. It counts the
+converged attitude solutions on the plan's counted topics (what ``spin-att graph`` reports)."""
 from __future__ import annotations
 
 from types import MethodType, SimpleNamespace
 from typing import Any
 
+import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
@@ -39,19 +41,21 @@ def _stamped(t_ns: int) -> bytes:
         "geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0)), QUAT)
 
 
-def _monitor(stages: list[SimpleNamespace]) -> tuple[_Node, list[int]]:
+def _monitor(stages: list[SimpleNamespace], counted: tuple[str, ...] = ()) -> tuple[_Node, list[int], _Monitor]:
     """A monitor over ``stages`` on a stand-in node; the progress values it reports go to the list."""
-    plan = SimpleNamespace(node_names=[s.name for s in stages], stages=stages, start_ns=START_NS, end_ns=END_NS)
+    plan = SimpleNamespace(node_names=[s.name for s in stages], stages=stages, start_ns=START_NS, end_ns=END_NS,
+                           counted_topics=counted)
     plan.followed_topics = MethodType(GraphPlan.followed_topics, plan)  # the plan's choice, on these stages
+    plan.monitored_topics = MethodType(GraphPlan.monitored_topics, plan)
     seen: list[int] = []
     node = _Node()
-    _Monitor(node, plan, lambda t, start, end: seen.append(t))  # type: ignore[arg-type]
-    return node, seen
+    monitor = _Monitor(node, plan, lambda t, start, end: seen.append(t))  # type: ignore[arg-type]
+    return node, seen, monitor
 
 
 def test_progress_is_the_least_stamp_of_the_stages_under_way() -> None:
     stages = [_stage("attitude", "/attitude/quaternion"), _stage("attitude_smoother", "/attitude/smoothed/batch")]
-    node, seen = _monitor(stages)
+    node, seen, _ = _monitor(stages)
     assert node.raw["/attitude/quaternion"] and node.raw["/attitude/smoothed/batch"]
     node.callbacks["/attitude/quaternion"](_stamped(START_NS + 20 * 10**9))
     node.callbacks["/attitude/quaternion"](_stamped(START_NS + 10 * 10**9))  # late: never backwards
@@ -64,7 +68,7 @@ def test_progress_is_the_least_stamp_of_the_stages_under_way() -> None:
 
 def test_a_later_stage_holds_the_bar_once_it_publishes() -> None:
     stages = [_stage("tracker", "/gnss/tracks"), _stage("attitude", "/attitude/quaternion", "/attitude/batch")]
-    node, seen = _monitor(stages)
+    node, seen, _ = _monitor(stages)
     node.callbacks["/attitude/batch"](_stamped(START_NS + 3 * 10**9))
     node.callbacks["/gnss/tracks"](_stamped(START_NS + 9 * 10**9))
     assert seen == [START_NS + 3 * 10**9] * 2  # the least of the two
@@ -77,7 +81,7 @@ def test_a_later_stage_holds_the_bar_once_it_publishes() -> None:
 def test_the_first_stage_and_the_batch_topics_are_followed_not_the_later_streams() -> None:
     stages = [_stage("tracker", "/gnss/tracks"), _stage("frames", "/tf", "/tf_static"),
               _stage("attitude", "/attitude/quaternion", "/attitude/batch")]
-    node, seen = _monitor(stages)
+    node, seen, _ = _monitor(stages)
     assert set(node.raw) - {"/replay/end", "/tracker/end", "/frames/end", "/attitude/end"} == {
         "/gnss/tracks", "/attitude/batch"}
     node.callbacks["/gnss/tracks"](_stamped(START_NS + 4 * 10**9))
@@ -85,3 +89,37 @@ def test_the_first_stage_and_the_batch_topics_are_followed_not_the_later_streams
     node.callbacks["/tracker/end"](SimpleNamespace(node="tracker"))
     node.callbacks["/attitude/end"](SimpleNamespace(node="attitude"))
     assert seen[-1] == END_NS
+
+
+BATCH = "spin_att_msgs/msg/AttitudeBatch"
+
+
+def _batch(t_ns: int, converged: bool, reason: str = "") -> bytes:
+    quaternion = msg_type("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=0.0, w=1.0)
+    vector = msg_type("geometry_msgs/msg/Vector3")(x=0.0, y=0.0, z=2.0)
+    return serialize(msg_type(BATCH)(
+        header=ros_header(t_ns, "eci"), eci_epoch_gps_s=0.0, window_start_rel_s=0.0, window_end_rel_s=6.0,
+        q0=quaternion, omega0_body_rad_s=vector, covariance=np.zeros(36), delta_rho0_m=0.0,
+        arc_prns=np.zeros(0, np.uint8), arc_ids=np.zeros(0, np.uint32), integer_ambiguities=np.zeros(0, np.int32),
+        reference_prn=0, cost=1.0, iterations=3, restarts=8, ratio=1.0, success_rate=1.0, num_measurements=100,
+        num_satellites=8, converged=converged, status_reason=reason), BATCH)
+
+
+def test_the_counted_topics_converged_solutions_are_counted_with_their_causes() -> None:
+    """A counted topic that is also followed (the GPS batches) has one subscription doing both; a
+    counted one that is not followed (the smoother's solution) moves no bar."""
+    stages = [SimpleNamespace(name="attitude", output_topics={"/attitude/batch": BATCH, "/attitude/quaternion": QUAT}),
+              SimpleNamespace(name="attitude_smoother", output_topics={"/attitude/smoothed/quaternion": QUAT,
+                                                                       "/attitude/smoothed/solution": BATCH})]
+    node, seen, monitor = _monitor(stages, counted=("/attitude/batch", "/attitude/smoothed/solution"))
+    assert set(node.raw) - {"/replay/end", "/attitude/end", "/attitude_smoother/end"} == {
+        "/attitude/batch", "/attitude/smoothed/solution"}
+    node.callbacks["/attitude/batch"](_batch(START_NS + 3 * 10**9, True))
+    node.callbacks["/attitude/batch"](_batch(START_NS + 5 * 10**9, False, "no arcs"))
+    node.callbacks["/attitude/smoothed/solution"](_batch(START_NS + 4 * 10**9, False, "too few batches"))
+    node.callbacks["/attitude/smoothed/solution"](_batch(START_NS + 6 * 10**9, False, "too few batches"))
+    assert monitor.converged == {"/attitude/batch": 1, "/attitude/smoothed/solution": 0}
+    assert monitor.batch_causes.total == 3
+    assert any("/attitude/smoothed/solution: batch not converged: too few batches" in line
+               for line in monitor.batch_causes.summary())
+    assert seen == [START_NS + 3 * 10**9, START_NS + 5 * 10**9]  # the solutions held nothing

@@ -48,7 +48,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NamedTuple
 
 import rclpy
 import yaml
@@ -56,7 +56,7 @@ from rclpy.context import Context
 from rclpy.node import Node
 
 from spin_att_nodes.io.bag import BagReader
-from spin_att_nodes.io.typestore import cdr_stamp_ns, typestore
+from spin_att_nodes.io.typestore import cdr_stamp_ns, deserialize, typestore
 from spin_att_nodes.nodes.base import SPIN_SLICE_S, StageNode, new_executor, spin_for
 from spin_att_nodes.nodes.orphan import PARENT_ENV
 from spin_att_nodes.nodes.qos import graph_dds_env, qos_for
@@ -64,7 +64,8 @@ from spin_att_nodes.nodes.record import RecordNode
 from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
 from spin_att_nodes.nodes.topics import END_TYPE, LOG_TIMES_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
-from spin_att_nodes.pipeline.process import RAW_TOPIC
+from spin_att_nodes.pipeline.causes import CauseLog
+from spin_att_nodes.pipeline.process import RAW_TOPIC, count_batch
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec, preload_shared
 from spin_att_nodes.pipeline.stage import Stage
 from spin_att_nodes.rosenv import reserve_domain_id, ros_env
@@ -110,6 +111,9 @@ class GraphPlan:
     """The input bag's own message count per topic (what record must end up with)."""
     leap_seconds_source: str | None = None
     """The input bag's leap-second source (kept in the output's time base record)."""
+    counted_topics: tuple[str, ...] = ()
+    """Stage outputs whose converged solutions ``spin-att graph`` reports (its attitude batches and
+    solutions): its monitor counts them from its own copies of the messages (:class:`GraphOutcome`)."""
 
     @classmethod
     def make(
@@ -190,16 +194,22 @@ class GraphPlan:
                 out[stage.name] = followed
         return out
 
+    def monitored_topics(self) -> list[str]:
+        """The stage outputs ``spin-att graph``'s monitor subscribes to: :meth:`followed_topics`
+        and :attr:`counted_topics`."""
+        followed = [t for topics in self.followed_topics().values() for t in topics]
+        return sorted({*followed, *self.counted_topics})
+
     def generated_params(self, monitor: bool = False) -> dict[str, Any]:
         """The per-run parameter file (replay, record and the stages' upstream and subscriber
         waits), loaded after the user's file. ``monitor``: ``spin-att graph``'s monitor node
-        subscribes to :meth:`followed_topics` too, and a stage's first message on such a topic
+        subscribes to :meth:`monitored_topics` too, and a stage's first message on such a topic
         waits for it as well (a count of matched subscriptions that the monitor's alone could
-        reach would let the first messages go out before record matched: seen on the 60 s flight)."""
+        reach would let the first messages go out before record matched: seen on the 60 s flight;
+        and the monitor's counts of converged solutions miss none)."""
         expected = self.expected_subscribers()
-        for topics in self.followed_topics().values() if monitor else ():
-            for topic in topics:
-                expected[topic] = expected.get(topic, 0) + 1
+        for topic in self.monitored_topics() if monitor else ():
+            expected[topic] = expected.get(topic, 0) + 1
         return {
             SOURCE: {"ros__parameters": {
                 "bag": str(self.in_bag), "topics": self.replayed_topics(),
@@ -257,26 +267,38 @@ class _Monitor:
     the bar never goes back (a batch stage's first output, stamped at its window middle, comes
     after the tracker is well past it).
     The outputs come raw, their stamps read from the CDR bytes (no message object per message).
+
+    It also counts the converged solutions on the plan's :attr:`GraphPlan.counted_topics` (the
+    few attitude batches and solutions, deserialized): the same messages as record's, so the
+    report need not read the output bag back for them (0.19 s on the 60 s flight, spent after
+    the graph is over).
     """
 
     def __init__(self, node: Node, plan: GraphPlan, progress: Callable[[int, int, int], Any] | None) -> None:
         self.node = node
         self.plan = plan
         self.ended: set[str] = set()
+        self.converged: dict[str, int] = {}
+        self.batch_causes = CauseLog(lambda line: None)
         self._progress = progress
         self._reached: dict[str, int] = {}
         self._shown_ns = plan.start_ns
         for name in [SOURCE, *plan.node_names]:
             node.create_subscription(ros_type(END_TYPE), end_topic(name), self._on_end, qos_for(end_topic(name)))
-        for name, topics in plan.followed_topics().items():
-            stage = plan.stages[plan.node_names.index(name)]
-            for topic in topics:
-                typename = stage.output_topics[topic]
-                node.create_subscription(ros_type(typename), topic, self._on_output(name, typename),
-                                         qos_for(topic), raw=True)
+        follower = {t: name for name, topics in plan.followed_topics().items() for t in topics}
+        types = {t: typename for stage in plan.stages for t, typename in stage.output_topics.items()}
+        for topic in plan.monitored_topics():
+            node.create_subscription(ros_type(types[topic]), topic,
+                                     self._on_output(follower.get(topic), topic, types[topic]), qos_for(topic), raw=True)
 
-    def _on_output(self, name: str, typename: str) -> Callable[[bytes], None]:
+    def _on_output(self, name: str | None, topic: str, typename: str) -> Callable[[bytes], None]:
+        counted = topic in self.plan.counted_topics
+
         def on_raw(data: bytes) -> None:
+            if counted:
+                count_batch(topic, deserialize(data, typename), self.converged, self.batch_causes)
+            if name is None:
+                return
             stamp_ns = cdr_stamp_ns(data, typename)
             if stamp_ns is None:
                 return
@@ -505,10 +527,22 @@ class _Processes:
                 proc.wait(max(deadline - time.monotonic(), 0.1))
 
 
+class GraphOutcome(NamedTuple):
+    """What :func:`run_processes` found."""
+
+    stage_cpu_s: dict[str, float]
+    """Each node's CPU seconds."""
+    converged: dict[str, int]
+    """Converged solutions per :attr:`GraphPlan.counted_topics` topic (the monitor's count)."""
+    batch_causes: list[str]
+    """The solutions that did not converge, by cause (``CauseLog.summary``)."""
+
+
 def run_processes(
     plan: GraphPlan, domain_id: int, log_dir: Path, progress: Callable[[int, int, int], Any] | None = None
-) -> dict[str, float]:
-    """Run every node as its own OS process until record exits; returns each node's CPU seconds.
+) -> GraphOutcome:
+    """Run every node as its own OS process until record exits; returns each node's CPU seconds
+    and the monitor's counts of converged solutions.
 
     Every node process is forked from this one (:func:`_fork_node`) before this process creates
     its own rclpy context (record and replay, then the stages, each group after its preload):
@@ -579,4 +613,4 @@ def run_processes(
         node.destroy_node()
         executor.shutdown()
         rclpy.shutdown(context=ctx)
-    return procs.cpu_s()
+    return GraphOutcome(procs.cpu_s(), dict(_monitor.converged), _monitor.batch_causes.summary())
