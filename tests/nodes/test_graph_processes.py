@@ -17,7 +17,9 @@ pytest.importorskip("rclpy")
 
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.nodes import graph
-from spin_att_nodes.pipeline.process import read_run_info
+from spin_att_nodes.cli.process import ATTITUDE_TOPICS
+from spin_att_nodes.pipeline.causes import CauseLog
+from spin_att_nodes.pipeline.process import count_batch, read_run_info
 
 SMALL_BAG_PATH = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 
@@ -93,11 +95,11 @@ def test_a_forked_node_ends_on_the_graphs_ctrl_c_with_status_0(monkeypatch: pyte
     assert proc.wait(30.0) == 0
 
 
-def _graph(out: Path, domain_id: int, *extra: str) -> subprocess.CompletedProcess[str]:
+def _graph(out: Path, domain_id: int, *extra: str, stages: tuple[str, ...] = ("--stages", "tracker")
+           ) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "CI": "true", "SPIN_ATT_DOMAIN_ID": str(domain_id)}
     return subprocess.run([sys.executable, "-m", "spin_att_nodes.cli", "graph", str(SMALL_BAG_PATH), str(out),
-                           "--stages", "tracker", "--drop-raw", *extra], env=env, capture_output=True, text=True,
-                          timeout=280)
+                           *stages, "--drop-raw", *extra], env=env, capture_output=True, text=True, timeout=280)
 
 
 def test_the_graph_in_processes_records_everything_and_reports_each_nodes_cpu(tmp_path: Path, domain_id: int) -> None:
@@ -120,6 +122,24 @@ def test_the_graph_in_processes_records_everything_and_reports_each_nodes_cpu(tm
     nice = {name: int((logs / f"{name}.log").read_text().split("; nice ")[1].split()[0]) for name in info["stage_cpu_s"]}
     assert nice == {"tracker": os.nice(0), "record": min(os.nice(0) + graph.BACKGROUND_NICE, 19),
                     "replay": min(os.nice(0) + graph.BACKGROUND_NICE, 19)}
+
+
+def test_the_converged_solutions_reported_are_the_recorded_ones(tmp_path: Path, domain_id: int) -> None:
+    """The whole graph in processes: the run information's converged attitude solutions, which the
+    monitor counts from its own copies (nodes/graph.py ``_Monitor``), are those of the bag."""
+    out = tmp_path / "out"
+    run = _graph(out, domain_id, stages=())
+    assert run.returncode == 0, run.stderr[-3000:]
+    converged: dict[str, int] = {}
+    causes = CauseLog(lambda line: None)
+    with BagReader(out) as reader:
+        for topic, _, _, msg in reader.messages([t for t in reader.topics if t in ATTITUDE_TOPICS]):
+            count_batch(topic, msg, converged, causes)
+    info = read_run_info(out)
+    assert info is not None and info["command"] == "graph (processes)" and info["complete"]
+    assert converged["/attitude/batch"] > 0 and converged["/attitude/smoothed/solution"] == 1
+    assert info["converged"] == converged
+    assert all(line in info["causes"] for line in causes.summary())
 
 
 def test_a_node_that_fails_in_its_process_is_named_with_its_log(tmp_path: Path, domain_id: int) -> None:
