@@ -15,9 +15,9 @@ import yaml
 
 pytest.importorskip("rclpy")
 
+from spin_att_nodes.cli.process import ATTITUDE_TOPICS
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.nodes import graph
-from spin_att_nodes.cli.process import ATTITUDE_TOPICS
 from spin_att_nodes.pipeline.causes import CauseLog
 from spin_att_nodes.pipeline.process import count_batch, read_run_info
 
