@@ -330,8 +330,9 @@ def _track_lockstep(
     s_all = np.zeros((n_tr, k_max, *banks.shape[2:]), dtype=np.complex128)
     s_all[:, : banks.shape[1]] = banks
     present = np.arange(k_max) < np.array(n_ivs)[:, None]
-    # each track's interval start times relative to the burst start (its bank geometry's), s
-    t_start_s = (first[:, None] + spi * np.arange(k_max)) / sample_rate_hz
+    # each track's interval start times relative to the burst start (its bank geometry's), s, and
+    # one more (past a track's own intervals: finite, never returned)
+    t_start_s = (first[:, None] + spi * np.arange(k_max + 1)) / sample_rate_hz
     dt = spi / sample_rate_hz
     f, q = dynamics(dt, params)
     model = _Model(dt, f, cast(FloatArray, np.linalg.inv(f)), process_noise_information(q), measurement_matrix(g0.duration_s), params)
@@ -370,8 +371,7 @@ def _track_lockstep(
     # every track's times (its interval starts, then the end of its last one) and absolute states
     ends = np.array(n_ivs)
     rows = np.arange(n_tr)
-    t = np.empty((n_tr, k_max + 1))
-    t[:, :k_max] = t_start_s  # past a track's own intervals: not returned
+    t = t_start_s.copy()
     t[rows, ends] = t[rows, ends - 1] + dt
     xs = sm.x[:, : k_max + 1].copy()
     xs[..., PHI] += rq_doppler_hz[:, None] * t
