@@ -3,6 +3,7 @@
 what the executables gave: exit statuses, logs, a failing node named with its log tail."""
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -122,6 +123,24 @@ def test_the_graph_in_processes_records_everything_and_reports_each_nodes_cpu(tm
     nice = {name: int((logs / f"{name}.log").read_text().split("; nice ")[1].split()[0]) for name in info["stage_cpu_s"]}
     assert nice == {"tracker": os.nice(0), "record": min(os.nice(0) + graph.BACKGROUND_NICE, 19),
                     "replay": min(os.nice(0) + graph.BACKGROUND_NICE, 19)}
+
+
+def test_the_graphs_own_process_gives_way_to_the_tracker_once_the_nodes_are_forked(tmp_path: Path, domain_id: int) -> None:
+    """The monitoring process (the command's own) lowers its priority as the background nodes',
+    after forking them at its own (the tracker's): polled from here while it runs."""
+    env = {**os.environ, "CI": "true", "SPIN_ATT_DOMAIN_ID": str(domain_id)}
+    proc = subprocess.Popen([sys.executable, "-m", "spin_att_nodes.cli", "graph", str(SMALL_BAG_PATH),
+                             str(tmp_path / "out"), "--stages", "tracker", "--drop-raw"], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    seen = set()
+    with contextlib.suppress(ProcessLookupError):
+        while proc.poll() is None:
+            seen.add(os.getpriority(os.PRIO_PROCESS, proc.pid))
+            time.sleep(0.02)
+    _, err = proc.communicate(timeout=280)
+    assert proc.returncode == 0, err[-3000:]
+    assert seen <= {os.nice(0), min(os.nice(0) + graph.BACKGROUND_NICE, 19)}
+    assert min(os.nice(0) + graph.BACKGROUND_NICE, 19) in seen
 
 
 def test_the_converged_solutions_reported_are_the_recorded_ones(tmp_path: Path, domain_id: int) -> None:

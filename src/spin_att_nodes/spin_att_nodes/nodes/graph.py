@@ -25,7 +25,7 @@ for the stage nodes while those two start up; replay waits until it sees every t
 plus record: its ``wait_for_graph``) and its own writers matched, so no node publishes before
 its consumers exist. Every node but the tracker's runs at a lower priority
 (:data:`BACKGROUND_NICE`): the tracker's work sets the run's length, the others have time to spare.
-A monitor node (in the parent, created after the forks) follows the run.
+A monitor node (in the parent, created after the forks, which then gives way as well) follows the run.
 The run ends by itself when record has finalized the bag; every node exits. The monitor also
 follows the stages' outputs and end markers for the progress bar.
 
@@ -552,6 +552,11 @@ def run_processes(
     Ctrl-C or a failing node the others get SIGINT (record finalizes the bag) and the exception
     propagates.
 
+    Once the nodes are forked, this process lowers its own priority by :data:`BACKGROUND_NICE`
+    for good (its monitor takes every track message, and at the tracker's priority it took the
+    tracker's core from it: the tracker's thread waited 0.38-0.80 s in the run queue against
+    0.23-0.39 s, 4 interleaved runs on the 60 s flight).
+
     Raises:
         GraphError: a node exited with an error (its log tail is in the message; replay's when
             the subscribers did not show up in time).
@@ -577,6 +582,7 @@ def run_processes(
     except BaseException:
         procs.stop()
         raise
+    os.nice(BACKGROUND_NICE)  # the monitor gives way to the tracker too (the docstring)
     os.environ.update(graph_dds_env(os.environ))  # the monitor's participant is the graph's too (its profile)
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain_id)
