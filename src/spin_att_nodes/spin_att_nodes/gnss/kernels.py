@@ -7,6 +7,10 @@ LAPACK ``dgeqr2``'s (reflector ``beta = -sign(alpha) ||x||``, so R has LAPACK's 
 triangular solves are back-substitutions. Results agree with the numpy/LAPACK path to rounding
 (1e-15 relative), not bit for bit (summation order).
 
+The discriminator (:func:`lma_fit_batch`, ``discriminator.lma_fit``) is the same kind: per
+interval a 4-parameter Gauss-Newton step on 32 whitened values, its model, whitening and 4 x 4
+solves in scalar loops, to rounding the numpy version's.
+
 This module imports numba; :mod:`srif` and :mod:`smoother` import it on first use, so start-up
 does not pay for it. Scalar loops only: array expressions multiply numba's compile time. The
 correlator bank's inner loops are the exception: their eight running sums (four taps, re and im)
@@ -811,6 +815,222 @@ def noise_code_sums(rt: NDArray[np.float32], z: NDArray[np.float32], n_blocks: i
                     out[b, c, 0] += part[c]
                     out[b, c, 1] += part[16 + c]
             done += m
+
+
+@jit
+def _autocorr_at(rho: FloatArray, x: float) -> tuple[float, float]:
+    """:func:`correlators.interp_autocorrelation` at one offset: ``R(x)``, ``dR/dx``."""
+    n_lag = (rho.size - 1) // 2
+    if not math.isfinite(x):
+        return math.nan, math.nan
+    xc = min(max(x, -float(n_lag)), n_lag - 1e-12)
+    lo = math.floor(xc)
+    i = int(lo) + n_lag
+    r0, r1 = rho[i], rho[i + 1]
+    return r0 + (xc - lo) * (r1 - r0), (r1 - r0) if abs(x) < n_lag else 0.0
+
+
+@jit
+def _lma_model(df: float, dtau: float, sub_mid_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray,
+               rho: FloatArray, g: NDArray[np.complex128], dg_df: NDArray[np.complex128],
+               dg_dtau: NDArray[np.complex128]) -> None:
+    """:func:`discriminator.model`'s factors at one point: ``g = S / a`` (P, M) and its derivatives
+    by the Doppler and the code offset."""
+    n_sub, n_off = g.shape
+    x = df * sub_duration_s
+    y = math.pi * (x if x != 0.0 else 1.0e-20)  # np.sinc
+    s = math.sin(y) / y
+    ds = (math.cos(math.pi * x) - s) / x if abs(x) > 1e-8 else 0.0
+    for p in range(n_sub):
+        ramp = np.exp(2j * math.pi * df * sub_mid_s[p]) / n_sub
+        rs = ramp * s
+        rd = ramp * (2j * math.pi * sub_mid_s[p] * s + sub_duration_s * ds)
+        for m in range(n_off):
+            r, dr = _autocorr_at(rho, dtau - offsets_chips[m])
+            g[p, m] = rs * r
+            dg_df[p, m] = rd * r
+            dg_dtau[p, m] = rs * dr
+
+
+@jit
+def _whiten(w: FloatArray, c: NDArray[np.complex128], out: NDArray[np.complex128]) -> None:
+    """``W c`` per sub-block, ``out`` (P M,) in (p, m) order (``discriminator.lma_fit``'s whitening)."""
+    n_sub, n_off = c.shape
+    for p in range(n_sub):
+        for m in range(n_off):
+            acc = 0.0j
+            for j in range(n_off):
+                acc += w[m, j] * c[p, j]
+            out[p * n_off + m] = acc
+
+
+@jit
+def _lma_whitened(df: float, dtau: float, w: FloatArray, sub_mid_s: FloatArray, sub_duration_s: float,
+                  offsets_chips: FloatArray, rho: FloatArray, g: NDArray[np.complex128], dg_df: NDArray[np.complex128],
+                  dg_dtau: NDArray[np.complex128], gw: NDArray[np.complex128], dfw: NDArray[np.complex128],
+                  dtw: NDArray[np.complex128]) -> None:
+    """The whitened model factor ``W g`` and its derivatives at (df, dtau), (P M,) each: the model
+    is ``a W g`` and its Jacobian by (Re a, Im a, df, dtau) ``(W g, j W g, a W dg/df, a W dg/dtau)``."""
+    _lma_model(df, dtau, sub_mid_s, sub_duration_s, offsets_chips, rho, g, dg_df, dg_dtau)
+    _whiten(w, g, gw)
+    _whiten(w, dg_df, dfw)
+    _whiten(w, dg_dtau, dtw)
+
+
+@jit
+def _lma_residual(a: complex, yw: NDArray[np.complex128], gw: NDArray[np.complex128], dfw: NDArray[np.complex128],
+                  dtw: NDArray[np.complex128], res: FloatArray, jw: FloatArray) -> float:
+    """Whitened residual ``res`` (2 P M,: real parts, then imaginary) and Jacobian ``jw`` (2 P M, 4)
+    at amplitude ``a`` from :func:`_lma_whitened`'s factors; returns the cost ``res . res``."""
+    half = gw.size
+    cost = 0.0
+    for r in range(half):
+        e = yw[r] - a * gw[r]
+        res[r], res[half + r] = e.real, e.imag
+        cost += e.real * e.real + e.imag * e.imag
+        jw[r, 0], jw[half + r, 0] = gw[r].real, gw[r].imag
+        jw[r, 1], jw[half + r, 1] = -gw[r].imag, gw[r].real
+        d = a * dfw[r]
+        jw[r, 2], jw[half + r, 2] = d.real, d.imag
+        d = a * dtw[r]
+        jw[r, 3], jw[half + r, 3] = d.real, d.imag
+    return cost
+
+
+@jit
+def _solve4(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
+    """``out = a^-1 b`` for a 4 x 4 ``a`` and ``b`` (4, K): Gaussian elimination with partial
+    pivoting (LAPACK ``gesv``'s pivots; ``a`` and ``b`` are overwritten)."""
+    n, k_rhs = 4, b.shape[1]
+    for c in range(n):
+        piv = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[piv, c]):
+                piv = r
+        if piv != c:
+            for j in range(n):
+                a[c, j], a[piv, j] = a[piv, j], a[c, j]
+            for j in range(k_rhs):
+                b[c, j], b[piv, j] = b[piv, j], b[c, j]
+        for r in range(c + 1, n):
+            f = a[r, c] / a[c, c]
+            for j in range(c, n):
+                a[r, j] -= f * a[c, j]
+            for j in range(k_rhs):
+                b[r, j] -= f * b[c, j]
+    for j in range(k_rhs):
+        for r in range(n - 1, -1, -1):
+            acc = b[r, j]
+            for i in range(r + 1, n):
+                acc -= a[r, i] * out[i, j]
+            out[r, j] = acc / a[r, r]
+
+
+@jit
+def _normal(jw: FloatArray, res: FloatArray, jtj: FloatArray, jtr: FloatArray) -> None:
+    for i in range(4):
+        jtr[i, 0] = 0.0
+        for j in range(4):
+            jtj[i, j] = 0.0
+    for r in range(res.size):
+        for i in range(4):
+            jtr[i, 0] += jw[r, i] * res[r]
+            for j in range(4):
+                jtj[i, j] += jw[r, i] * jw[r, j]
+
+
+@jit
+def lma_fit_batch(bank: NDArray[np.complex128], sub_mid_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray,
+                  rho: FloatArray, whitener: FloatArray, doppler0_hz: FloatArray, code0_chips: FloatArray,
+                  iterations: int, theta: FloatArray, start_amplitude: NDArray[np.complex128], g_norm: FloatArray,
+                  covariance: FloatArray, valid: NDArray[np.bool_]) -> None:
+    """:func:`discriminator.lma_fit` (see there) for N intervals: ``bank`` (N, P, M), each interval's
+    autocorrelation ``rho`` (N, 2L+1) and whitener (N, M, M), start ``doppler0_hz``,
+    ``code0_chips`` (N,); into ``theta`` (N, 4) = (Re a, Im a, df, dtau), the start point's linear
+    amplitude and ``g_norm`` (N,), the covariance of (df, dtau, phase, |a|) (N, 4, 4) and the
+    validity (N,). One interval at a time in scalar loops (no batch of small numpy arrays); the
+    same equations, so the results agree with the numpy version to rounding (sums in another order)."""
+    n, n_sub, n_off = bank.shape
+    half = n_sub * n_off
+    rows = 2 * half
+    g = np.empty((n_sub, n_off), dtype=np.complex128)
+    dg_df = np.empty((n_sub, n_off), dtype=np.complex128)
+    dg_dtau = np.empty((n_sub, n_off), dtype=np.complex128)
+    yw, gw, dfw, dtw = (np.empty(half, dtype=np.complex128), np.empty(half, dtype=np.complex128),
+                        np.empty(half, dtype=np.complex128), np.empty(half, dtype=np.complex128))
+    jw, j_new = np.empty((rows, 4)), np.empty((rows, 4))
+    res, r_new = np.empty(rows), np.empty(rows)
+    jtj, damp, eye, cov = np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4))
+    jtr, step = np.empty((4, 1)), np.empty((4, 1))
+    th, trial = np.empty(4), np.empty(4)
+    jy = np.zeros((4, 4))
+    max_off = 0.0
+    for m in range(n_off):
+        max_off = max(max_off, abs(offsets_chips[m]))
+    for k in range(n):
+        w, rho_k = whitener[k], rho[k]
+        _whiten(w, bank[k], yw)
+        _lma_whitened(doppler0_hz[k], code0_chips[k], w, sub_mid_s, sub_duration_s, offsets_chips, rho_k, g, dg_df,
+                      dg_dtau, gw, dfw, dtw)
+        norm, dot = 0.0, 0.0j
+        for r in range(half):
+            dot += np.conj(gw[r]) * yw[r]
+            norm += gw[r].real * gw[r].real + gw[r].imag * gw[r].imag
+        norm = max(norm, 1e-300)
+        a0 = dot / norm
+        g_norm[k], start_amplitude[k] = norm, a0
+        th[0], th[1], th[2], th[3] = a0.real, a0.imag, doppler0_hz[k], code0_chips[k]
+        _lma_residual(a0, yw, gw, dfw, dtw, res, jw)
+        cost = 0.0  # not compared: the first step is always taken
+        mu = 0.0
+        for it in range(iterations):
+            _normal(jw, res, jtj, jtr)
+            for i in range(4):
+                for j in range(4):
+                    damp[i, j] = jtj[i, j]
+                damp[i, i] = (jtj[i, i] + mu * jtj[i, i]) + 1e-9
+            _solve4(damp, jtr, step)
+            for i in range(4):
+                trial[i] = th[i] + step[i, 0]
+            if iterations == 1:  # the Gauss-Newton step is taken, and nothing uses its cost or Jacobian
+                th[:] = trial
+                break
+            _lma_whitened(trial[2], trial[3], w, sub_mid_s, sub_duration_s, offsets_chips, rho_k, g, dg_df, dg_dtau,
+                          gw, dfw, dtw)
+            c_new = _lma_residual(trial[0] + 1j * trial[1], yw, gw, dfw, dtw, r_new, j_new)
+            if it == 0 or c_new < cost:
+                th[:] = trial
+                cost = c_new
+                res[:] = r_new
+                jw[:] = j_new
+                mu = max(mu * 0.1, 1e-4)
+            else:
+                mu = max(mu * 10.0, 1e-3)
+        if iterations != 1:
+            _normal(jw, res, jtj, jtr)
+        for i in range(4):
+            for j in range(4):
+                damp[i, j] = jtj[i, j]
+                eye[i, j] = 1.0 if i == j else 0.0
+            damp[i, i] += 1e-9
+        _solve4(damp, eye, cov)
+        amp = abs(th[0] + 1j * th[1])
+        amp2 = max(amp * amp, 1e-300)
+        jy[0, 2], jy[1, 3] = 1.0, 1.0
+        jy[2, 0], jy[2, 1] = -th[1] / (2.0 * math.pi * amp2), th[0] / (2.0 * math.pi * amp2)
+        jy[3, 0], jy[3, 1] = th[0] / math.sqrt(amp2), th[1] / math.sqrt(amp2)
+        finite = True
+        for i in range(4):
+            for j in range(4):
+                acc = 0.0
+                for u in range(4):
+                    for v in range(4):
+                        acc += jy[i, u] * cov[u, v] * jy[j, v]
+                covariance[k, i, j] = acc
+                finite &= math.isfinite(acc)
+        for i in range(4):
+            theta[k, i] = th[i]
+        valid[k] = finite and abs(th[3]) <= max_off and abs(th[2]) < 0.5 / sub_duration_s
 
 
 @cache
