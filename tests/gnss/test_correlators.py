@@ -72,6 +72,28 @@ def test_banks_of_one_call_are_each_signals_own_bank_bit_for_bit() -> None:
                          np.array([8, 3, 8, 10, 8]), 5714, 4, np.array([-3.0, -1.0, 1.0, 3.0]))
 
 
+@pytest.mark.parametrize("fs", [2.048e6, 4.092e6, 5.714e6, 8.184e6, 16.368e6])
+def test_compiled_noise_sums_are_np_matmuls_bit_for_bit_where_the_check_says_so(
+        fs: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The code-noise estimate's block sums: compiled (kernels.noise_code_sums) where the once-per-length
+    check finds them equal to np.matmul's, bit for bit on other samples too; np.matmul where it does not."""
+    from spin_att_nodes.gnss import correlators
+
+    n = round(0.0228 * fs)
+    block = round(correlators.NOISE_BLOCK_S * fs)
+    rng = np.random.default_rng(int(fs))
+    z = ((rng.standard_normal(n) + 1j * rng.standard_normal(n)) * 2.5).astype(np.complex64)
+    matmul = correlators._noise_sums_matmul(z, fs, block)
+    if correlators._compiled_noise_sums_are_matmuls(n, fs):
+        compiled = correlators._noise_sums_compiled(z, fs, block)
+        assert np.array_equal(compiled.view(np.uint32), matmul.view(np.uint32))
+    variance = code_noise_variance(z, fs)
+    monkeypatch.setattr(correlators, "_compiled_noise_sums_are_matmuls", lambda n, fs: False)
+    monkeypatch.setattr(correlators, "_noise_sums_compiled", lambda *a: pytest.fail("compiled sums used"))
+    assert code_noise_variance(z, fs) == variance
+    assert variance == float(np.mean(matmul.astype(np.float64) ** 2) / block)
+
+
 def test_bank_refuses_bad_offsets_and_intervals_past_the_samples() -> None:
     """Offsets must differ by whole samples (one replica serves every tap); the intervals must lie in the burst."""
     z = np.ones(20000, dtype=np.complex64)
