@@ -20,9 +20,8 @@ that :mod:`test_fast_path_output` runs ``spin-att process`` against (old code pa
   signal per call (:func:`ramp_outer`: before the banks of a burst's signals in one call);
 * :func:`shifted_products_sliced`: the acquisition's Doppler-shifted spectrum products as two
   numpy multiplies per bin (before the compiled kernel);
-* :func:`lma_fit_evaluating_trial`: the discriminator in numpy (batched over the intervals, before
-  the compiled one of ``kernels.lma_fit_batch``), evaluating the model, residual and Jacobian at
-  the Gauss-Newton step's point even with one iteration (nothing used them);
+* :func:`lma_fit_evaluating_trial`: the discriminator evaluating the model, residual and
+  Jacobian at the Gauss-Newton step's point even with one iteration (nothing used them);
 * :func:`coherent_cn0_dbhz_np_mean`: the C/N0 estimate with its means by ``np.mean``;
 * :func:`field_ecef_t_ppigrf`: the IGRF field from ppigrf's geodetic components (before the own
   synthesis of ``earth/igrf.py``);

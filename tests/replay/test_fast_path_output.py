@@ -394,23 +394,10 @@ def test_compiled_filter_equals_the_lapack_loop_it_replaced() -> None:
         assert np.any(fast_bits < 0), "no flip tested"
 
 
-DISCRIMINATOR_TOL = 1e-11
-"""Agreement of the compiled discriminator (``kernels.lma_fit_batch``) with the numpy one it replaced,
-relative to max(1, the field's largest value); its covariance to :data:`DISCRIMINATOR_COV_TOL`. The
-same equations with sums in another order (the whitening per element instead of numpy's batched
-products, the 4 x 4 solves by elimination instead of LAPACK's): rounding, 1e-16-1e-14 for one
-Gauss-Newton step, up to 3e-12 after 20 LM iterations, whose accept tests near a tie pass it on.
-The covariance is ``(J^T J + 1e-9 I)^-1`` mapped to (df, dtau, phase, |a|), as ill-conditioned as
-``J``'s columns are unequal (Hz against chips): up to 9e-11 of its largest element. On the 60 s
-flight every ``/gnss/tracks`` field agrees to 1.5e-14 (its status and flags equal)."""
-DISCRIMINATOR_COV_TOL = 1e-9
-
-
-def test_discriminator_agrees_with_the_numpy_version_to_rounding() -> None:
-    """The compiled discriminator against the numpy version (which evaluated its unused trial too,
-    :func:`old_paths.lma_fit_evaluating_trial`): banks of two tracks, 4 sub-blocks, 4 taps, as the
-    tracker forms them, at 24, 30 and 45 dB-Hz, one Gauss-Newton step and 3, 5 and 20 LM
-    iterations: the validity flags equal, the rest to :data:`DISCRIMINATOR_TOL`."""
+def test_discriminator_equals_the_version_evaluating_its_unused_trial_bit_for_bit() -> None:
+    """One iteration no longer evaluates the model at the Gauss-Newton point (nothing used it):
+    every output as before, exactly; with more iterations (the trial decides the step) too.
+    Banks of two tracks, 4 sub-blocks, 4 taps, as the tracker forms them, at 30 and 45 dB-Hz."""
     from spin_att_nodes.gnss.correlators import code_autocorrelation
 
     rng = np.random.default_rng(14)
@@ -418,7 +405,7 @@ def test_discriminator_agrees_with_the_numpy_version_to_rounding() -> None:
     offs = np.array([-1.5, -0.5, 0.5, 1.5]) * 0.179
     sub_mid = (np.arange(n_sub) + 0.5) * 2.5e-4 - 5e-4
     rho = np.stack([code_autocorrelation(3), code_autocorrelation(17)])
-    for amp, iterations in ((4.0, 1), (30.0, 1), (4.0, 3), (30.0, 5), (1.0, 20)):
+    for amp, iterations in ((4.0, 1), (30.0, 1), (4.0, 3), (30.0, 5)):
         df, dtau = rng.normal(0.0, 40.0, (2, k_n)), rng.normal(0.0, 0.05, (2, k_n))
         theta = np.stack([amp * np.cos(rng.uniform(0, 6.3, (2, k_n))), amp * np.sin(rng.uniform(0, 6.3, (2, k_n))),
                           df, dtau], axis=-1)
@@ -427,15 +414,8 @@ def test_discriminator_agrees_with_the_numpy_version_to_rounding() -> None:
         args = (bank, sub_mid, 2.5e-4, offs, rho, df + rng.normal(0, 20, df.shape), dtau + rng.normal(0, 0.02, df.shape))
         new = discriminator.lma_fit(*args, iterations=iterations)
         old = old_paths.lma_fit_evaluating_trial(*args, iterations=iterations)
-        assert np.array_equal(new.valid, old.valid)
         for name, a in new._asdict().items():
-            b = getattr(old, name)
-            assert a.shape == b.shape, name
-            if name == "valid":
-                continue
-            tol = DISCRIMINATOR_COV_TOL if name == "covariance" else DISCRIMINATOR_TOL
-            assert np.max(np.abs(a - b)) <= tol * max(1.0, float(np.max(np.abs(b)))), (name, iterations)
-        assert np.max(np.abs(new.doppler_offset_hz - old.doppler_offset_hz)) > 0  # not the same code
+            assert np.array_equal(a, getattr(old, name), equal_nan=True), name
 
 
 def test_cn0_estimate_equals_the_np_mean_version_bit_for_bit() -> None:

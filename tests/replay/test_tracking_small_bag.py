@@ -208,7 +208,7 @@ from spin_att_nodes.gnss import kernels
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.tracker import TrackerStage, warm_up
 
-used = ("banks_sums", "noise_code_sums", "lma_fit_batch", "cmul32_pairs", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
+used = ("banks_sums", "noise_code_sums", "cmul32_pairs", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
 assert all(not getattr(kernels, k).signatures for k in used)
 warm_up()
 loaded = {k: list(getattr(kernels, k).signatures) for k in used}
@@ -269,7 +269,7 @@ from spin_att_nodes.gnss import kernels
 from spin_att_nodes.pipeline import tracker
 from spin_att_nodes.pipeline.registry import preload_stages
 
-used = ("banks_sums", "noise_code_sums", "lma_fit_batch", "cmul32_pairs", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
+used = ("banks_sums", "noise_code_sums", "cmul32_pairs", "block_power", "shifted_products", "srif_bit_filter", "rts_backward")
 preload_stages(["tracker", "frames", "no_such_stage"])
 print(all(getattr(kernels, k).signatures for k in used), tracker._load.cache_info().misses)
 tracker.warm_up()  # the stage's own start() after the preload: nothing loads again

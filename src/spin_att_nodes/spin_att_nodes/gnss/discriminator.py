@@ -13,13 +13,9 @@ code's own lag-1 values, :func:`correlators.code_autocorrelation`). The noise of
 is independent between sub-blocks, so the fit is whitened by ``sqrt(P) chol(G)^-1``.
 
 The fit is batched: any number of intervals (of any number of tracks) are solved together with
-a fixed iteration budget, one interval at a time in compiled scalar loops
-(``kernels.lma_fit_batch``: the batch of ~60 small numpy operations it replaced cost 2.4 ms per
-burst part; its results agree with that version to rounding, ``tests/replay/test_fast_path_output.py``).
-Its outputs are the measurements ``y = (df, dtau, dphi, A)`` of Eq. (3) with their covariance
-from the whitened Jacobian, ``(J^T J)^-1``, mapped to ``y`` (unit noise variance: the
-normalisation of the bank has already used the measured noise). :func:`model` is the model in
-numpy (with its Jacobian), for synthesis and as the reference.
+a fixed iteration budget. Its outputs are the measurements ``y = (df, dtau, dphi, A)`` of Eq. (3)
+with their covariance from the whitened Jacobian, ``(J^T J)^-1``, mapped to ``y`` (unit noise
+variance: the normalisation of the bank has already used the measured noise).
 """
 from __future__ import annotations
 
@@ -78,6 +74,14 @@ def _model_terms(
     return a[..., None, None], g, ramp, s, ds, r, dr
 
 
+def model_mean(
+    theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray, rho: FloatArray
+) -> ComplexArray:
+    """Model ``S`` (..., P, M) alone: :func:`model` without its Jacobian (the same values)."""
+    a_, g = _model_terms(theta, sub_mid_rel_s, sub_duration_s, offsets_chips, rho)[:2]
+    return a_ * g
+
+
 def model(
     theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray, rho: FloatArray
 ) -> tuple[ComplexArray, ComplexArray]:
@@ -117,39 +121,90 @@ def lma_fit(
     failed step, /10 on a good one), which converge to the ML point but, at low C/N0, towards
     noise peaks.
     """
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
-
     bank = np.asarray(bank, dtype=np.complex128)
     lead = bank.shape[:-2]
     n_sub, n_off = bank.shape[-2:]
-    each = lead or (1,)  # one bank: a batch of one
-    n = int(np.prod(each, dtype=np.int64))
     offs = np.asarray(offsets_chips, dtype=float)
     rho = np.asarray(autocorrelation, dtype=float)[..., None, :]  # broadcast over the interval axis
-    wm = _whitener(offs, rho[..., None, :], n_sub)[..., 0, :, :]  # (..., 1, M, M): per track
-    theta = np.empty((n, 4))
-    start = np.empty(n, dtype=np.complex128)
-    g_norm = np.empty(n)
-    cov_y = np.empty((n, 4, 4))
-    valid = np.empty(n, dtype=bool)
-    kernels.lma_fit_batch(
-        np.ascontiguousarray(bank.reshape(n, n_sub, n_off)), np.ascontiguousarray(sub_mid_rel_s, dtype=float),
-        float(sub_duration_s), offs, np.ascontiguousarray(np.broadcast_to(rho, (*each, rho.shape[-1]))).reshape(n, -1),
-        np.ascontiguousarray(np.broadcast_to(wm, (*each, n_off, n_off))).reshape(n, n_off, n_off),
-        np.broadcast_to(np.asarray(doppler0_hz, dtype=float), each).reshape(n).copy(),
-        np.broadcast_to(np.asarray(code0_chips, dtype=float), each).reshape(n).copy(),
-        int(iterations), theta, start, g_norm, cov_y, valid,
-    )
-    theta = theta.reshape(*lead, 4)
+    wm = _whitener(offs, rho[..., None, :], n_sub)  # (..., 1, 1, M, M)
+    wm_t = np.swapaxes(wm, -1, -2)[..., 0, :, :].astype(np.complex128)  # (..., 1, M, M)
+    wm_c = wm.astype(np.complex128)
+
+    def whiten_data(c: ComplexArray) -> FloatArray:
+        w = c @ wm_t
+        return np.concatenate([w.real.reshape(*lead, -1), w.imag.reshape(*lead, -1)], axis=-1)
+
+    def whiten_jac(c: ComplexArray) -> FloatArray:
+        w = wm_c @ c
+        return np.concatenate([w.real.reshape(*lead, -1, 4), w.imag.reshape(*lead, -1, 4)], axis=-2)
+
+    y = whiten_data(bank)
+    theta = np.zeros((*lead, 4))
+    theta[..., 2] = doppler0_hz
+    theta[..., 3] = code0_chips
+    unit = theta.copy()
+    unit[..., 0] = 1.0
+    gw = whiten_data(model_mean(unit, sub_mid_rel_s, sub_duration_s, offs, rho))
+    half = n_sub * n_off
+    gw_c = gw[..., :half] + 1j * gw[..., half:]
+    yc = y[..., :half] + 1j * y[..., half:]
+    g_norm = np.maximum(np.sum(np.abs(gw_c) ** 2, -1), 1e-300)
+    a0 = np.sum(np.conj(gw_c) * yc, -1) / g_norm
+    theta[..., 0], theta[..., 1] = a0.real, a0.imag
+
+    def residual_of(th: FloatArray) -> tuple[FloatArray, FloatArray]:
+        m, jac = model(th, sub_mid_rel_s, sub_duration_s, offs, rho)
+        return y - whiten_data(m), whiten_jac(jac)
+
+    res, jw = residual_of(theta)
+    eye = np.eye(4)
+    cost = np.zeros(lead)  # not compared: the first step is always taken
+    mu = np.zeros(lead)
+    for it in range(iterations):
+        jwt = np.swapaxes(jw, -1, -2)
+        jtj = jwt @ jw
+        jtr = (jwt @ res[..., None])[..., 0]
+        damp = jtj + mu[..., None, None] * (np.diagonal(jtj, axis1=-2, axis2=-1)[..., None] * eye) + 1e-9 * eye
+        step = np.linalg.solve(damp, jtr[..., None])[..., 0]
+        trial = theta + step
+        if iterations == 1:  # the Gauss-Newton step is taken, and nothing uses its cost or Jacobian
+            theta = trial
+            break
+        r_new, j_new = residual_of(trial)
+        c_new = np.sum(r_new * r_new, -1)
+        good = np.ones(lead, dtype=bool) if it == 0 else c_new < cost
+        theta = np.where(good[..., None], trial, theta)
+        cost = np.where(good, c_new, cost)
+        res = np.where(good[..., None], r_new, res)
+        jw = np.where(good[..., None, None], j_new, jw)
+        mu = np.where(good, np.maximum(mu * 0.1, 1e-4), np.maximum(mu * 10.0, 1e-3))
+    # covariance from the Jacobian at the start point for the single-step estimator (its J^T J
+    # is the step's), else at the end
+    if iterations != 1:
+        jtj = np.swapaxes(jw, -1, -2) @ jw
+    cov_theta = np.linalg.inv(jtj + 1e-9 * eye)
     a = theta[..., 0] + 1j * theta[..., 1]
+    amp = np.abs(a)
+    amp2 = np.maximum(amp**2, 1e-300)
+    # y = (df, dtau, phase, |a|) as functions of theta = (Re a, Im a, df, dtau)
+    jy = np.zeros((*lead, 4, 4))
+    jy[..., 0, 2] = 1.0
+    jy[..., 1, 3] = 1.0
+    jy[..., 2, 0] = -theta[..., 1] / (2.0 * np.pi * amp2)
+    jy[..., 2, 1] = theta[..., 0] / (2.0 * np.pi * amp2)
+    jy[..., 3, 0] = theta[..., 0] / np.sqrt(amp2)
+    jy[..., 3, 1] = theta[..., 1] / np.sqrt(amp2)
+    cov_y = jy @ cov_theta @ np.swapaxes(jy, -1, -2)
+    valid = (np.abs(theta[..., 3]) <= np.max(np.abs(offs))) & (np.abs(theta[..., 2]) < 0.5 / sub_duration_s)
+    valid &= np.all(np.isfinite(cov_y), axis=(-1, -2))
     return LmaResult(
         doppler_offset_hz=theta[..., 2],
         code_offset_chips=theta[..., 3],
         phase_cycles=np.angle(a) / (2.0 * np.pi),
-        amplitude=np.abs(a),
+        amplitude=amp,
         amplitude_complex=a,
-        start_amplitude=start.reshape(lead),
-        start_noise_var=2.0 / g_norm.reshape(lead),
-        covariance=cov_y.reshape(*lead, 4, 4),
-        valid=valid.reshape(lead),
+        start_amplitude=a0,
+        start_noise_var=2.0 / g_norm,
+        covariance=cov_y,
+        valid=valid,
     )
