@@ -74,12 +74,17 @@ def _model_terms(
     return a[..., None, None], g, ramp, s, ds, r, dr
 
 
-def model_mean(
-    theta: FloatArray, sub_mid_rel_s: FloatArray, sub_duration_s: float, offsets_chips: FloatArray, rho: FloatArray
-) -> ComplexArray:
-    """Model ``S`` (..., P, M) alone: :func:`model` without its Jacobian (the same values)."""
-    a_, g = _model_terms(theta, sub_mid_rel_s, sub_duration_s, offsets_chips, rho)[:2]
-    return a_ * g
+def _with_jacobian(
+    a_: ComplexArray, g: ComplexArray, ramp: ComplexArray, s: FloatArray, ds: FloatArray, r: FloatArray, dr: FloatArray,
+    sub_mid_rel_s: FloatArray, sub_duration_s: float,
+) -> tuple[ComplexArray, ComplexArray]:
+    """The model ``a g`` and its Jacobian from :func:`_model_terms`' factors (``a_`` in place of theirs)."""
+    dg_df = (ramp * (2j * np.pi * sub_mid_rel_s * s[..., None] + sub_duration_s * ds[..., None]))[..., :, None] * r[
+        ..., None, :
+    ]
+    dg_dtau = (ramp * s[..., None])[..., :, None] * dr[..., None, :]
+    jac = np.stack([g, 1j * g, a_ * dg_df, a_ * dg_dtau], axis=-1)
+    return a_ * g, jac
 
 
 def model(
@@ -87,12 +92,7 @@ def model(
 ) -> tuple[ComplexArray, ComplexArray]:
     """Model ``S`` (..., P, M) and its Jacobian (..., P, M, 4) w.r.t. (Re a, Im a, df, dtau)."""
     a_, g, ramp, s, ds, r, dr = _model_terms(theta, sub_mid_rel_s, sub_duration_s, offsets_chips, rho)
-    dg_df = (ramp * (2j * np.pi * sub_mid_rel_s * s[..., None] + sub_duration_s * ds[..., None]))[..., :, None] * r[
-        ..., None, :
-    ]
-    dg_dtau = (ramp * s[..., None])[..., :, None] * dr[..., None, :]
-    jac = np.stack([g, 1j * g, a_ * dg_df, a_ * dg_dtau], axis=-1)
-    return a_ * g, jac
+    return _with_jacobian(a_, g, ramp, s, ds, r, dr, sub_mid_rel_s, sub_duration_s)
 
 
 def _whitener(offsets_chips: FloatArray, rho: FloatArray, n_sub: int) -> FloatArray:
@@ -144,7 +144,9 @@ def lma_fit(
     theta[..., 3] = code0_chips
     unit = theta.copy()
     unit[..., 0] = 1.0
-    gw = whiten_data(model_mean(unit, sub_mid_rel_s, sub_duration_s, offs, rho))
+    # the model's factors at the start (df, dtau), for the amplitude's least squares and the first step
+    a_unit, g, ramp, s, ds, r, dr = _model_terms(unit, sub_mid_rel_s, sub_duration_s, offs, rho)
+    gw = whiten_data(a_unit * g)
     half = n_sub * n_off
     gw_c = gw[..., :half] + 1j * gw[..., half:]
     yc = y[..., :half] + 1j * y[..., half:]
@@ -156,7 +158,9 @@ def lma_fit(
         m, jac = model(th, sub_mid_rel_s, sub_duration_s, offs, rho)
         return y - whiten_data(m), whiten_jac(jac)
 
-    res, jw = residual_of(theta)
+    a_start = (theta[..., 0] + 1j * theta[..., 1])[..., None, None]
+    m, jac = _with_jacobian(a_start, g, ramp, s, ds, r, dr, sub_mid_rel_s, sub_duration_s)
+    res, jw = y - whiten_data(m), whiten_jac(jac)  # residual_of(theta), its factors computed once
     eye = np.eye(4)
     cost = np.zeros(lead)  # not compared: the first step is always taken
     mu = np.zeros(lead)
