@@ -87,12 +87,13 @@ def run(args: argparse.Namespace) -> int:
     specs = graph_specs(names)
     plan = GraphPlan.make(args.in_bag, args.out_bag, params, specs, stages_from_file(params, names), args.drop_raw)
     plan.allow_partial = args.allow_partial
-    plan.counted_topics = tuple(t for s in plan.stages for t in s.output_topics if t in ATTITUDE_TOPICS)
+    if not args.in_process:  # its monitor counts the converged solutions (in one process: the bag is read)
+        plan.counted_topics = tuple(t for s in plan.stages for t in s.output_topics if t in ATTITUDE_TOPICS)
     domain_id, domain_lock = (args.domain_id, None) if args.domain_id is not None else private_domain_id()
     log_dir = Path(args.log_dir) if args.log_dir else Path(tempfile.mkdtemp(prefix="spin_att_graph_logs_"))
     mode = "in-process" if args.in_process else "processes"
     result = ProcessResult(command=f"graph ({mode})", input_bag=str(args.in_bag), stages=plan.node_names)
-    counted: list[str] | None = None  # the monitor's causes of unconverged solutions, once it counted them
+    monitor_causes: list[str] | None = None  # the unconverged solutions' causes, once the monitor counted them
     interrupt = _Interrupt(raise_first=not args.in_process)
     previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     wall0 = time.perf_counter()
@@ -102,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
                 run_in_process(plan, domain_id, bar.update, interrupt.__bool__)
             else:
                 outcome = run_processes(plan, domain_id, log_dir, bar.update)
-                result.stage_cpu_s, result.converged, counted = outcome.stage_cpu_s, outcome.converged, outcome.batch_causes
+                result.stage_cpu_s, result.converged = outcome.stage_cpu_s, outcome.converged
+                monitor_causes = outcome.batch_causes
         result.complete = True
     except KeyboardInterrupt:
         result.aborted = "interrupted"
@@ -114,25 +116,25 @@ def run(args: argparse.Namespace) -> int:
     result.wall_s = time.perf_counter() - wall0
     result.cpu_s = time.process_time()  # this process (with --in-process: every node)
     try:
-        return _report(args, plan, result, log_dir, mode, counted)
+        return _report(args, plan, result, log_dir, mode, monitor_causes)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
 
 def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir: Path, mode: str,
-            counted: list[str] | None = None) -> int:
+            monitor_causes: list[str] | None = None) -> int:
     """Compare the counts, store the run information, print the outcome; the exit status.
 
-    ``counted``: the monitor counted the converged solutions (``result.converged``) and these are
-    its causes; else (in one process, or a run that failed) they are counted from the output bag."""
+    ``monitor_causes``: the monitor counted the converged solutions (``result.converged``) and these
+    are its causes; else (in one process, or a run that failed) they are counted from the output bag."""
     finalized = (Path(args.out_bag) / "metadata.yaml").is_file()
     if finalized:
         batches = CauseLog(lambda line: None)
         with BagReader(args.out_bag) as reader:
             result.counts = {t: n for t, (_, n) in reader.topics.items()}
             result.flight_s = (reader.end_ns - reader.start_ns) * 1e-9 if result.counts else 0.0
-            if counted is None:
+            if monitor_causes is None:
                 for topic, _, _, msg in reader.messages([t for t in result.counts if t in ATTITUDE_TOPICS]):
                     count_batch(topic, msg, result.converged, batches)
         expected, source = plan.expected_counts, plan.leap_seconds_source
@@ -148,7 +150,7 @@ def _report(args: argparse.Namespace, plan: Any, result: ProcessResult, log_dir:
                 else:
                     print(f"spin-att: warning: {line} (--allow-partial)", file=sys.stderr)
         result.causes = ([] if args.in_process else _cause_lines(log_dir)) + (
-            batches.summary() if counted is None else counted)
+            batches.summary() if monitor_causes is None else monitor_causes)
         write_run_info(args.out_bag, result.run_info(), source)
     print_causes(result.causes)
     if result.aborted:

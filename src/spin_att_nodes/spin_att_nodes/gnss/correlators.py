@@ -357,7 +357,7 @@ def correlator_banks(
     block_rot = np.exp(-2j * np.pi * np.mod(dop[:, None] * starts / sample_rate_hz, 1.0)).astype(np.complex64)
     in_rot = _ramps(dop / sample_rate_hz, used)
     # one code replica per signal over its extended span; each offset is a shifted view of it
-    rate = CA_CHIP_RATE_HZ + CODE_CARRIER_RATIO * dop  # code_rate_chips_s
+    rate = np.array([code_rate_chips_s(d) for d in dop.tolist()])
     phase = np.asarray(code_phase0_chips, dtype=np.float64) + frac * rate / sample_rate_hz
     rep_lo, rep_hi = first + o_lo, last + o_hi
     from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba

@@ -320,16 +320,16 @@ def _track_lockstep(
     spi, k_max, g0 = setup.samples_per_interval, setup.k_max, setup.geometry0
     first = np.array([n0 for n0, _ in starts], dtype=np.int64)
     n_ivs = [k_n for _, k_n in starts]
+    ends = np.array(n_ivs, dtype=np.int64)  # each track's interval count
     banks = correlator_banks(
         basebands, noise_vars, np.array([r.antenna for r in requests], dtype=np.int64),
         ca_code_table()[[r.prn for r in requests]], sample_rate_hz, np.array([r.doppler_hz for r in requests]),
-        np.array([r.code_phase_chips for r in requests]), first, np.array(n_ivs, dtype=np.int64), spi,
-        params.subblocks, setup.offsets_samples,
+        np.array([r.code_phase_chips for r in requests]), first, ends, spi, params.subblocks, setup.offsets_samples,
     )
     n_tr = len(requests)
     s_all = np.zeros((n_tr, k_max, *banks.shape[2:]), dtype=np.complex128)
     s_all[:, : banks.shape[1]] = banks
-    present = np.arange(k_max) < np.array(n_ivs)[:, None]
+    present = np.arange(k_max) < ends[:, None]
     # each track's interval start times relative to the burst start (its bank geometry's), s, and
     # one more (past a track's own intervals: finite, never returned)
     t_start_s = (first[:, None] + spi * np.arange(k_max + 1)) / sample_rate_hz
@@ -369,7 +369,6 @@ def _track_lockstep(
     sig = np.sqrt(np.maximum(np.diagonal(sm.covariance, axis1=-2, axis2=-1), 0.0))
     phase_avg = (sm.x[:, :k_max] @ model.h.T)[..., 2]
     # every track's times (its interval starts, then the end of its last one) and absolute states
-    ends = np.array(n_ivs)
     rows = np.arange(n_tr)
     t = t_start_s.copy()
     t[rows, ends] = t[rows, ends - 1] + dt
