@@ -191,10 +191,13 @@ plan = graph.GraphPlan.make(sys.argv[1], sys.argv[2], None, graph_specs(None), s
 assert not inspect.modulesbyfile
 from spin_att_nodes.io.typestore import typestore
 assert typestore.cache_info().currsize == 0  # opening a bag does not build it
+from spin_att_nodes.nodes.topics import TOPIC_TYPES, ros_type
+classes = [ros_type(t) for t in sorted(set(TOPIC_TYPES.values()))] + list(graph.NODE_INTERFACES)
+assert not any(c._TYPE_SUPPORT for c in classes)  # the C type support: not loaded by an import
 graph._preload(plan, ["record", "replay"])
 files = [os.path.realpath(m.__file__) for m in list(sys.modules.values()) if getattr(m, "__file__", None)]
 print(len(files) > 300, "numba" in sys.modules, all(f in inspect.modulesbyfile for f in files),
-      typestore.cache_info().currsize == 1)
+      typestore.cache_info().currsize == 1, all(c._TYPE_SUPPORT for c in classes))
 graph._preload(plan, plan.node_names)
 nodes = [os.path.realpath(m.__file__) for n, m in list(sys.modules.items()) if n.startswith("spin_att_nodes.nodes.")]
 logging = [f for f in nodes if "get_logger()" in open(f).read()]  # the callers of rclpy's logger
@@ -208,8 +211,9 @@ def test_the_graphs_preload_maps_the_modules_that_rclpys_first_log_line_would_ma
     before the first fork, with the files of the node modules that call rclpy's logger, so a
     forked node's first log line does not walk the ~1000 modules again (56-64 CPU ms each).
     Record and replay, forked first, get no numba (the stages' preload comes after their fork);
-    every node gets the typestore it deserializes with."""
+    every node gets the typestore it deserializes with, and the C type support of every topic's
+    message and of every node's own parameter and type-description services (~0.1 CPU s a node)."""
     run = subprocess.run([sys.executable, "-c", PRELOAD_MAP, str(SMALL_BAG_PATH), str(tmp_path / "out")],
                          capture_output=True, text=True, timeout=120, check=False)
     assert run.returncode == 0, run.stderr[-2000:]
-    assert run.stdout.split() == ["True", "False", "True", "True", "True", "True", "True"]
+    assert run.stdout.split() == ["True", "False", "True", "True", "True", "True", "True", "True"]

@@ -52,8 +52,19 @@ from typing import IO, Any, NamedTuple
 
 import rclpy
 import yaml
+from rcl_interfaces.msg import ParameterEvent
+from rcl_interfaces.srv import (
+    DescribeParameters,
+    GetParameters,
+    GetParameterTypes,
+    ListParameters,
+    SetParameters,
+    SetParametersAtomically,
+)
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.type_support import check_for_type_support
+from type_description_interfaces.srv import GetTypeDescription
 
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.io.typestore import cdr_stamp_ns, deserialize, typestore
@@ -366,11 +377,21 @@ def run_in_process(
 # one OS process per node
 
 
+NODE_INTERFACES: tuple[type[Any], ...] = (
+    ParameterEvent, DescribeParameters, GetParameters, GetParameterTypes, ListParameters, SetParameters,
+    SetParametersAtomically, GetTypeDescription)
+"""The interfaces of every rclpy node's own topics and services (``/parameter_events``, the
+parameter services, ``~/get_type_description``), whose type support each node would load again."""
+
+
 def _preload(plan: GraphPlan, names: Sequence[str]) -> None:
     """Import once, before forking the nodes ``names``, what their processes would each import
     again: each one's module, the stages' shared imports (``registry.preload_shared``, for stage
-    nodes), the typestore that every node deserializes with (0.1-0.2 CPU s each to build) and the
-    message classes of the graph's topics; and fill ``inspect``'s module-file map, which each
+    nodes), the typestore that every node deserializes with (0.1-0.2 CPU s each to build), the
+    message classes of the graph's topics with their C type support, and that of every node's own
+    interfaces (:data:`NODE_INTERFACES`): a process's first publisher, subscription or service of a
+    package loads its type-support libraries (and rosidl's Python generator, with its parser),
+    10-35 ms per package, ~0.1 s per node; and fill ``inspect``'s module-file map, which each
     node's first log line would fill again."""
     typestore()
     for name in names:
@@ -380,7 +401,9 @@ def _preload(plan: GraphPlan, names: Sequence[str]) -> None:
     control = {END_TYPE, LOG_TIMES_TYPE, "std_msgs/msg/String", "rosgraph_msgs/msg/Clock"}
     for typename in sorted({*plan.bag_topics.values(), *TOPIC_TYPES.values(), *control}):
         with contextlib.suppress(KeyError, ValueError, ImportError):  # a bag type no node handles
-            ros_type(typename)
+            check_for_type_support(ros_type(typename))
+    for interface in NODE_INTERFACES:
+        check_for_type_support(interface)
     # rclpy's logger reads its caller's source line (inspect.getframeinfo): a process's first log
     # call from a file not yet mapped maps every loaded module to its file (a realpath each),
     # 56-64 CPU ms with what is loaded here; mapped here before the first fork (47 ms), with the
