@@ -171,6 +171,28 @@ def test_a_node_that_fails_in_its_process_is_named_with_its_log(tmp_path: Path, 
     assert not out.exists()
 
 
+@pytest.mark.parametrize("drop_raw", [True, False])
+def test_record_copies_every_input_topic_from_the_bag_and_takes_the_stage_outputs(tmp_path: Path, drop_raw: bool) -> None:
+    """The plan: record writes the input topics from the input bag (as ``spin-att process`` copies
+    them, the same bytes at the same log times), so it takes none of replay's topics from DDS:
+    replay waits for the stages alone, and record needs none of replay's log times."""
+    from spin_att_nodes.pipeline.registry import graph_specs, stages_from_file
+
+    plan = graph.GraphPlan.make(SMALL_BAG_PATH, tmp_path / "out", None, graph_specs(None), stages_from_file(None),
+                                drop_raw=drop_raw)
+    outputs = {t for s in plan.stages for t in s.output_topics}
+    inputs = set(plan.bag_topics) - outputs - ({"/rf/bursts"} if drop_raw else set())
+    assert set(plan.copied_topics()) == inputs and "/mag/field" in inputs and "/truth/attitude" in inputs
+    assert ("/rf/bursts" in inputs) is not drop_raw
+    assert set(plan.record_takes()) == outputs and not plan.record_takes_replayed()
+    takers = {t: sum(t in s.input_topics for s in plan.stages) for t in plan.replayed_topics()}
+    fed = sum(any(t in s.input_topics for t in takers) for s in plan.stages)
+    assert plan.replay_waits_for() == [*(f"{t}={n}" for t, n in takers.items()), f"/replay/log_times={fed}"]
+    record = plan.generated_params()["record"]["ros__parameters"]
+    assert record["log_times_from"] == "" and set(record["copy_topics"]) == inputs
+    assert set(record["topics"]) == outputs
+
+
 def test_the_graphs_preload_initialises_numba_for_the_nodes_it_forks() -> None:
     """registry.preload_shared (nodes/graph.py calls it before forking the nodes) imports numba and
     calls a compiled kernel, so that no forked node builds numba's contexts again (~0.4 CPU s

@@ -103,8 +103,8 @@ def test_in_process_graph_agrees_with_process(processed_small: Path, ideal_param
     assert [k for k, _ in tf_graph] == [k for k, _ in tf_offline] and len(tf_graph) > 900
     np.testing.assert_allclose(np.array([v for _, v in tf_graph]), np.array([v for _, v in tf_offline]), rtol=0, atol=1e-9)
     assert read_custom_data(out)[TIME_BASE_KEY] == read_custom_data(processed_small)[TIME_BASE_KEY]
-    # the input topics: /truth/attitude (frames takes it) through DDS, the other /truth/* copied by
-    # record from the input bag (GraphPlan.copied_topics): each the input's bytes at its log times
+    # the input topics, copied by record from the input bag (GraphPlan.copied_topics; /truth/attitude,
+    # which frames takes, too): each the input's bytes at its log times
     inputs, recorded = _raw_by_topic(SMALL_BAG), _raw_by_topic(out)
     truth = sorted(t for t in inputs if t.startswith("/truth/"))
     assert len(truth) >= 4 and all(recorded[t] == inputs[t] for t in truth)

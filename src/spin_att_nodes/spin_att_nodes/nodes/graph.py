@@ -5,16 +5,17 @@ The graph (which stages, in which order) comes from ``pipeline/registry.py``. Ev
 the user's parameter file (``--params-file``) plus a generated one that sets what a run needs:
 
 * ``replay``: ``bag``, the ``topics`` a stage takes, ``wait_for_subscribers`` with every
-  replayed topic's number of subscribers (``topic=N``: the stages taking it, plus record), so no
+  replayed topic's number of subscribers (``topic=N``: the stages taking it), so no
   node misses the first messages, and ``wait_for_graph`` with every topic of the run and its
   subscribers (:meth:`GraphPlan.expected_subscribers`: the stages' outputs too); ``publish_clock`` false: every log time a node needs comes on
   ``/replay/log_times`` and every stage output has a header stamp, so ``/clock`` (one message per
   log time, to record) would be 17 000 publications and callbacks for nothing on the 60 s flight;
-* ``record``: ``output``, the ``topics`` to record from DDS (the replayed input topics, less
-  ``/rf/bursts`` with ``drop_raw``, plus every stage output), ``copy_topics`` (the input topics
-  no stage takes: copied from ``copy_from``, the input bag, as ``spin-att process`` copies them;
-  :meth:`GraphPlan.copied_topics`) and ``expect_end_from`` (replay and every stage): the bag is
-  finalized once every ``/<node>/end`` marker arrived with all the messages it announced.
+* ``record``: ``output``, the ``topics`` to record from DDS (every stage output),
+  ``copy_topics`` (the input topics, less ``/rf/bursts`` with ``drop_raw``: copied from
+  ``copy_from``, the input bag, as ``spin-att process`` copies them, the same bytes at the same
+  log times; :meth:`GraphPlan.copied_topics`), ``log_times_from`` (none: it takes no replayed
+  topic) and ``expect_end_from`` (replay and every stage): the bag is finalized once every
+  ``/<node>/end`` marker arrived with all the messages it announced.
 
 One process per node: every node process is forked from the ``spin-att graph`` process, which
 has imported rclpy, numpy and the stage modules once (0.45-0.53 CPU s that each node's own
@@ -160,16 +161,25 @@ class GraphPlan:
         return sorted(t for t in self.bag_topics if t in taken and t not in produced)
 
     def copied_topics(self) -> list[str]:
-        """What record copies from the input bag itself: the recorded input topics no stage takes.
+        """What record copies from the input bag itself: every recorded input topic.
 
-        ``spin-att process`` copies them bag to bag; through DDS they would be published,
+        ``spin-att process`` copies them bag to bag, and the output holds the input's own bytes at
+        its own log times either way (replay publishes the recorded bytes unchanged, record writes
+        what it takes unchanged). Through DDS, the input topics no stage takes would be published,
         announced, taken and matched for nobody (on the 60 s flight /truth/tracks,
         /truth/diff_phase, /truth/angular_velocity and /truth/line_bias: 8158 of the 17406
-        replayed messages). Every topic a node takes still goes through DDS.
+        messages), and the ones a stage takes would cost record a take each and replay a reader
+        more (/mag/field, /truth/attitude, the ephemerides, receiver states and crossings: 9128
+        messages, and without ``drop_raw`` the 31 MB of bursts). Every topic a node takes still
+        goes through DDS; record takes the stage outputs.
         """
-        replayed = set(self.replayed_topics())
-        return sorted(t for t in self.recorded_topics() if t in self.bag_topics and t not in replayed
-                      and t not in {o for s in self.stages for o in s.output_topics})
+        produced = {o for s in self.stages for o in s.output_topics}
+        return sorted(t for t in self.recorded_topics() if t in self.bag_topics and t not in produced)
+
+    def record_takes(self) -> list[str]:
+        """What record takes from DDS: the recorded topics it does not copy (the stage outputs)."""
+        copied = set(self.copied_topics())
+        return [t for t in self.recorded_topics() if t not in copied]
 
     def expected_subscribers(self) -> dict[str, int]:
         """topic -> subscriptions the graph must show before replay starts (stages + record).
@@ -178,21 +188,26 @@ class GraphPlan:
         other input topic by discovery once replay offers it (replay waits for that itself).
         """
         produced = {t for s in self.stages for t in s.output_topics}
-        copied = set(self.copied_topics())
-        recorded = {t for t in self.recorded_topics() if (t in TOPIC_TYPES or t in produced) and t not in copied}
+        recorded = {t for t in self.record_takes() if t in TOPIC_TYPES or t in produced}
         topics = recorded | {t for s in self.stages for t in s.input_topics}
         return {t: sum(t in s.input_topics for s in self.stages) + (t in recorded) for t in sorted(topics)}
 
-    def replay_waits_for(self) -> list[str]:
-        """replay's ``wait_for_subscribers``: ``topic=N`` with N = the stages taking it (+ record).
+    def record_takes_replayed(self) -> bool:
+        """Whether record takes a replayed topic from DDS (then it needs replay's log times)."""
+        return bool(set(self.record_takes()) & set(self.replayed_topics()))
 
-        Also ``/replay/log_times``, which every stage fed by replay and record subscribe to.
+    def replay_waits_for(self) -> list[str]:
+        """replay's ``wait_for_subscribers``: ``topic=N`` with N = the stages taking it (+ record,
+        where it takes it: :meth:`record_takes`).
+
+        Also ``/replay/log_times``, which every stage fed by replay subscribes to (and record,
+        where it takes a replayed topic).
         """
-        recorded = set(self.recorded_topics())
+        taken = set(self.record_takes())
         replayed = self.replayed_topics()
-        waits = [f"{t}={sum(t in s.input_topics for s in self.stages) + (t in recorded)}" for t in replayed]
+        waits = [f"{t}={sum(t in s.input_topics for s in self.stages) + (t in taken)}" for t in replayed]
         fed = sum(any(t in s.input_topics for t in replayed) for s in self.stages)
-        return [*waits, f"{log_times_topic(SOURCE)}={fed + 1}"]
+        return [*waits, f"{log_times_topic(SOURCE)}={fed + self.record_takes_replayed()}"]
 
     def followed_topics(self) -> dict[str, list[str]]:
         """Stage -> the outputs ``spin-att graph``'s monitor follows for the progress bar: its
@@ -231,7 +246,8 @@ class GraphPlan:
             }},
             SINK: {"ros__parameters": {
                 "output": str(self.out_bag),
-                "topics": [t for t in self.recorded_topics() if t not in set(self.copied_topics())],
+                "topics": self.record_takes(),
+                "log_times_from": SOURCE if self.record_takes_replayed() else "",
                 "expect_end_from": [SOURCE, *self.node_names],
                 "copy_from": str(self.in_bag), "copy_topics": self.copied_topics(),
             }},
