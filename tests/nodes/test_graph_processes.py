@@ -171,6 +171,58 @@ def test_a_node_that_fails_in_its_process_is_named_with_its_log(tmp_path: Path, 
     assert not out.exists()
 
 
+STALL = """
+import sys, time
+from pathlib import Path
+from spin_att_nodes.nodes import graph
+from spin_att_nodes.pipeline.registry import graph_specs, stages_from_file
+
+bag, out, logs, domain = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4])
+busy_s, waiting = float(sys.argv[5]), sys.argv[6].split(",")
+graph.STALL_TIMEOUT_S = 1.0
+names = ["tracker", "diff_phase"]
+plan = graph.GraphPlan.make(bag, out, None, graph_specs(names), stages_from_file(None, names))
+
+def fake_main(name):
+    def main():  # replay and the tracker end at once; diff_phase works busy_s (CPU); the waiting ones wait
+        t0 = time.process_time()
+        while name == "diff_phase" and time.process_time() - t0 < busy_s:
+            pass
+        while name in waiting:
+            time.sleep(0.05)  # idle, waiting for input that never comes (SIGINT ends it)
+        return 0
+    return main
+
+graph.node_main = fake_main
+t0 = time.monotonic()
+try:
+    graph.run_processes(plan, domain, logs)
+except graph.GraphError as exc:
+    print(f"{time.monotonic() - t0:.1f}", str(exc).splitlines()[0])
+"""
+
+
+@pytest.mark.parametrize(("busy_s", "waiting", "stalled", "upstream"), [
+    (0.0, "diff_phase,record", "diff_phase", "replay, tracker"),
+    (2.5, "diff_phase,record", "diff_phase", "replay, tracker"),
+    (2.5, "record", "record", "replay, tracker, diff_phase")])
+def test_a_node_idle_after_its_upstream_ended_stops_the_run_with_its_name(
+        tmp_path: Path, domain_id: int, busy_s: float, waiting: str, stalled: str, upstream: str) -> None:
+    """A node still waiting, idle, STALL_TIMEOUT_S after every node upstream of it exited can no
+    longer get its input (lost in the middleware): the run stops with an error naming it instead
+    of waiting for ever (seen once: frames never got its upstream's end markers and the graph
+    waited 12 minutes). A node at work is left alone: diff_phase busy for 2.5 CPU s (the timeout
+    here: 1 s) is named only once it has been idle 1 s after that; record, idle once diff_phase
+    is gone, is named with its whole upstream."""
+    run = subprocess.run([sys.executable, "-c", STALL, str(SMALL_BAG_PATH), str(tmp_path / "out"), str(tmp_path / "logs"),
+                          str(domain_id), str(busy_s), waiting], capture_output=True, text=True, timeout=120,
+                         check=False, env={**os.environ, "CI": "true"})
+    assert run.returncode == 0, run.stderr[-2000:]
+    took_s, line = run.stdout.strip().split(" ", 1)
+    assert line.startswith(f"node {stalled} stalled: {upstream} ended ") and "idle since" in line, run.stdout
+    assert 1.0 + busy_s <= float(took_s) < 30.0
+
+
 @pytest.mark.parametrize("drop_raw", [True, False])
 def test_record_copies_every_input_topic_from_the_bag_and_takes_the_stage_outputs(tmp_path: Path, drop_raw: bool) -> None:
     """The plan: record writes the input topics from the input bag (as ``spin-att process`` copies

@@ -86,6 +86,14 @@ FAILURE_POLL_S = 0.1
 """How often the run checks for a node that exited with an error."""
 STOP_TIMEOUT_S = 15.0
 """After Ctrl-C or a failure: how long a node may take to exit on SIGINT (then SIGTERM, SIGKILL)."""
+STALL_TIMEOUT_S = 60.0
+"""A node still running this long after every node upstream of it exited, idle all that time
+(:data:`STALL_CPU_FRACTION`), waits for end markers or messages that can no longer come: the run
+stops with an error naming it (:meth:`_Processes.stalled`) instead of waiting for ever. A node's
+own wait for missing messages (``end_timeout_s``, 10 s) ends well before."""
+STALL_CPU_FRACTION = 0.05
+"""Below this share of one core over :data:`STALL_TIMEOUT_S` a node counts as idle (a node at
+work uses a whole core; one waiting on its executor, a few thousandths)."""
 BACKGROUND_NICE = 10
 """The niceness of every node process but the critical-path stage's (``StageSpec.critical_path``,
 the tracker), which keeps this process's.
@@ -456,6 +464,8 @@ class _NodeProcess:
         """Exit status once it exited (negative: killed by that signal), as ``subprocess`` gives it."""
         self.cpu_s: float | None = None
         """User + system CPU seconds of the whole process, once it exited."""
+        self.exited_at: float | None = None
+        """``time.monotonic()`` when :meth:`poll` first found it exited."""
 
     def poll(self) -> int | None:
         if self.returncode is None:
@@ -463,7 +473,16 @@ class _NodeProcess:
             if pid:
                 self.returncode = os.waitstatus_to_exitcode(status)
                 self.cpu_s = usage.ru_utime + usage.ru_stime
+                self.exited_at = time.monotonic()
         return self.returncode
+
+    def cpu_so_far_s(self) -> float | None:
+        """User + system CPU seconds while it runs (``/proc/<pid>/stat``; None where unreadable)."""
+        try:
+            fields = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            return None
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
     def wait(self, timeout_s: float) -> int | None:
         deadline = time.monotonic() + timeout_s
@@ -536,6 +555,7 @@ class _Processes:
         self.log_dir = log_dir
         self.env = env
         self.procs: dict[str, _NodeProcess] = {}
+        self._idle_since: dict[str, tuple[float, float]] = {}  # node -> (monotonic time, CPU s) of its watch's start
 
     def start(self, name: str, args: list[str], nice: int = 0) -> None:
         self.procs[name] = _fork_node(name, args, self.env, self.log_dir / f"{name}.log", nice)
@@ -546,6 +566,31 @@ class _Processes:
 
     def running(self) -> list[str]:
         return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def stalled(self, upstream: dict[str, list[str]], now: float) -> tuple[str, list[str], float] | None:
+        """A running node whose ``upstream`` nodes all exited with status 0 and which has been idle
+        (under :data:`STALL_CPU_FRACTION` of a core) for :data:`STALL_TIMEOUT_S` since the later of
+        their exit and the last time it worked: (node, its upstream, seconds since they ended), else None.
+
+        Its input can no longer come: every upstream node waits, before it exits, until its
+        messages were acknowledged, so a node still waiting then lost them (or their end markers)
+        in the middleware. Called every :data:`FAILURE_POLL_S`; each node's watch restarts when
+        it used more CPU than an idle node would.
+        """
+        for name, proc in self.procs.items():
+            ups = [self.procs[u] for u in upstream.get(name, ()) if u in self.procs]
+            if not ups or proc.poll() is not None or any(u.poll() != 0 for u in ups):
+                continue
+            ended = max(u.exited_at or now for u in ups)
+            cpu = proc.cpu_so_far_s()
+            if cpu is None:
+                continue
+            since, cpu0 = self._idle_since.setdefault(name, (ended, cpu))
+            if cpu - cpu0 > STALL_CPU_FRACTION * max(now - since, FAILURE_POLL_S):
+                self._idle_since[name] = (now, cpu)  # it works: watch from now
+            elif now - since >= STALL_TIMEOUT_S:
+                return name, upstream[name], now - ended
+        return None
 
     def cpu_s(self) -> dict[str, float]:
         """CPU seconds of each node process that exited."""
@@ -608,6 +653,7 @@ def run_processes(
     generated = _write_generated(plan, log_dir)
     args = plan.ros_args(generated)
     critical = {s.name for s in plan.specs if s.critical_path}
+    upstream = {**{s.name: plan.upstream(s) for s in plan.stages}, SINK: [SOURCE, *plan.node_names]}
     procs = _Processes(log_dir, env)
     try:
         # record and replay first (no stage module, no numba): their start-up and discovery run
@@ -641,6 +687,12 @@ def run_processes(
                 if bad:
                     name = next(iter(bad))
                     raise GraphError(f"node {name} {exit_reason(bad[name])}:\n{procs.log_tail(name)}")
+                stall = procs.stalled(upstream, now)
+                if stall is not None:
+                    name, ups, ago_s = stall
+                    raise GraphError(f"node {name} stalled: {', '.join(ups)} ended {ago_s:.0f} s ago and it has been "
+                                     f"idle since, waiting for input that can no longer come (lost in the middleware; "
+                                     f"what record received is kept):\n{procs.log_tail(name)}")
             if now > deadline:
                 return False
             spin_for(executor, SPIN_SLICE_S)
