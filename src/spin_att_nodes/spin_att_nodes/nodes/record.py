@@ -21,8 +21,8 @@ the bag is finalized and the node exits; empty = record until Ctrl-C), ``log_tim
 (``auto`` = ``replay`` when ``expect_end_from`` lists it, else none; ``""`` = header stamps only),
 ``end_timeout_s``, ``compress``, ``copy_from`` / ``copy_topics`` (topics written straight from
 that bag, same bytes and log times, on a worker thread from the start; ``spin-att graph`` copies
-the input topics no node takes this way, as ``spin-att process`` does, instead of sending them
-through DDS for nobody).
+every input topic this way, as ``spin-att process`` does, and records the stage outputs from DDS:
+``nodes.graph.GraphPlan.copied_topics``).
 
 The bag is finalized on normal end, on SIGINT and on exceptions. A record killed with SIGKILL
 leaves an MCAP without summary and no metadata.yaml: ``spin-att recover BAG`` rewrites its complete
