@@ -236,7 +236,7 @@ def test_record_copies_every_input_topic_from_the_bag_and_takes_the_stage_output
     inputs = set(plan.bag_topics) - outputs - ({"/rf/bursts"} if drop_raw else set())
     assert set(plan.copied_topics()) == inputs and "/mag/field" in inputs and "/truth/attitude" in inputs
     assert ("/rf/bursts" in inputs) is not drop_raw
-    assert set(plan.record_takes()) == outputs and not plan.record_takes_replayed()
+    assert set(plan.record_takes()) == outputs
     takers = {t: sum(t in s.input_topics for s in plan.stages) for t in plan.replayed_topics()}
     fed = sum(any(t in s.input_topics for t in takers) for s in plan.stages)
     assert plan.replay_waits_for() == [*(f"{t}={n}" for t, n in takers.items()), f"/replay/log_times={fed}"]

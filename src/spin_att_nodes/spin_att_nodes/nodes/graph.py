@@ -200,22 +200,16 @@ class GraphPlan:
         topics = recorded | {t for s in self.stages for t in s.input_topics}
         return {t: sum(t in s.input_topics for s in self.stages) + (t in recorded) for t in sorted(topics)}
 
-    def record_takes_replayed(self) -> bool:
-        """Whether record takes a replayed topic from DDS (then it needs replay's log times)."""
-        return bool(set(self.record_takes()) & set(self.replayed_topics()))
-
     def replay_waits_for(self) -> list[str]:
-        """replay's ``wait_for_subscribers``: ``topic=N`` with N = the stages taking it (+ record,
-        where it takes it: :meth:`record_takes`).
+        """replay's ``wait_for_subscribers``: ``topic=N`` with N = the stages taking it (record
+        copies the input topics: :meth:`copied_topics`).
 
-        Also ``/replay/log_times``, which every stage fed by replay subscribes to (and record,
-        where it takes a replayed topic).
+        Also ``/replay/log_times``, which every stage fed by replay subscribes to.
         """
-        taken = set(self.record_takes())
         replayed = self.replayed_topics()
-        waits = [f"{t}={sum(t in s.input_topics for s in self.stages) + (t in taken)}" for t in replayed]
+        waits = [f"{t}={sum(t in s.input_topics for s in self.stages)}" for t in replayed]
         fed = sum(any(t in s.input_topics for t in replayed) for s in self.stages)
-        return [*waits, f"{log_times_topic(SOURCE)}={fed + self.record_takes_replayed()}"]
+        return [*waits, f"{log_times_topic(SOURCE)}={fed}"]
 
     def followed_topics(self) -> dict[str, list[str]]:
         """Stage -> the outputs ``spin-att graph``'s monitor follows for the progress bar: its
@@ -255,7 +249,7 @@ class GraphPlan:
             SINK: {"ros__parameters": {
                 "output": str(self.out_bag),
                 "topics": self.record_takes(),
-                "log_times_from": SOURCE if self.record_takes_replayed() else "",
+                "log_times_from": "",  # it takes no replayed topic: the stage outputs are logged at their stamps
                 "expect_end_from": [SOURCE, *self.node_names],
                 "copy_from": str(self.in_bag), "copy_topics": self.copied_topics(),
             }},
