@@ -77,7 +77,7 @@ from spin_att_nodes.nodes.replay import ReplayNode
 from spin_att_nodes.nodes.runner import InProcessGraph
 from spin_att_nodes.nodes.topics import END_TYPE, LOG_TIMES_TYPE, TOPIC_TYPES, end_topic, log_times_topic, ros_type
 from spin_att_nodes.pipeline.causes import CauseLog
-from spin_att_nodes.pipeline.process import RAW_TOPIC, count_batch
+from spin_att_nodes.pipeline.process import RAW_TOPIC, count_batch, proc_stat
 from spin_att_nodes.pipeline.registry import SINK, SOURCE, StageSpec, preload_shared
 from spin_att_nodes.pipeline.stage import Stage
 from spin_att_nodes.rosenv import reserve_domain_id, ros_env
@@ -250,12 +250,17 @@ class GraphPlan:
                 "output": str(self.out_bag),
                 "topics": self.record_takes(),
                 "log_times_from": "",  # it takes no replayed topic: the stage outputs are logged at their stamps
-                "expect_end_from": [SOURCE, *self.node_names],
+                "expect_end_from": self.node_upstream()[SINK],
                 "copy_from": str(self.in_bag), "copy_topics": self.copied_topics(),
             }},
             **{s.name: {"ros__parameters": {"upstream": self.upstream(s), "wait_for_subscribers": [
                 f"{t}={expected[t]}" for t in sorted(s.output_topics) if t in expected]}} for s in self.stages},
         }
+
+    def node_upstream(self) -> dict[str, list[str]]:
+        """Node -> the nodes whose end markers end its input: each stage's :meth:`upstream`, and for
+        record replay and every stage."""
+        return {**{s.name: self.upstream(s) for s in self.stages}, SINK: [SOURCE, *self.node_names]}
 
     def upstream(self, stage: Stage) -> list[str]:
         """The nodes of this run that publish an input topic of ``stage`` (replay: the replayed ones)."""
@@ -472,9 +477,8 @@ class _NodeProcess:
 
     def cpu_so_far_s(self) -> float | None:
         """User + system CPU seconds while it runs (``/proc/<pid>/stat``; None where unreadable)."""
-        try:
-            fields = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
+        fields = proc_stat(self.pid)
+        if fields is None:
             return None
         return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
@@ -647,7 +651,7 @@ def run_processes(
     generated = _write_generated(plan, log_dir)
     args = plan.ros_args(generated)
     critical = {s.name for s in plan.specs if s.critical_path}
-    upstream = {**{s.name: plan.upstream(s) for s in plan.stages}, SINK: [SOURCE, *plan.node_names]}
+    upstream = plan.node_upstream()
     procs = _Processes(log_dir, env)
     try:
         # record and replay first (no stage module, no numba): their start-up and discovery run

@@ -128,12 +128,20 @@ class ProcessAborted(RuntimeError):
         )
 
 
+def proc_stat(pid: int | str = "self") -> list[str] | None:
+    """The fields of ``/proc/<pid>/stat`` after the command name (the process state first; times
+    in clock ticks), None where it cannot be read (no /proc, the process is gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+
+
 def seconds_since_process_start() -> float:
     """Wall seconds since this process started (its start time in ``/proc/self/stat``, in clock
     ticks since boot, against the boot clock: 10 ms resolution; 0 where there is no /proc)."""
-    try:
-        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
+    fields = proc_stat()
+    if fields is None:
         return 0.0
     return time.clock_gettime(time.CLOCK_BOOTTIME) - int(fields[19]) / os.sysconf("SC_CLK_TCK")
 
