@@ -27,6 +27,10 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   this process, then as ``spin-att campaign`` on a LocalCluster with one worker per core (cluster
   start-up included); its ratio to the first (``--campaign-only`` runs just this entry).
 
+Each timed entry also records ``host_gauge_s``, the host's speed just before it
+(:func:`host_gauge_s`: a fixed pure-Python loop), and ``machine`` the gauge at the start and the
+end: on a shared host the same code's figures move by up to 2x with it.
+
 ``--steps`` runs only the named entries (e.g. ``--steps process,graph``; the stage entries come
 with ``process``). Prints each one's realtime factor (flight time / wall time) and its CPU time (user + system, of
 the children too for the graph: on a loaded machine CPU time says more than wall time), and
@@ -66,6 +70,8 @@ LONG_START_S, LONG_DURATION_S = 180.0, 300.0
 """The long flight of ``make bench``: ``simulate --start 180 --duration 300``."""
 PROFILE_TOP = 40
 """Entries of each ``bench/profile.txt`` table."""
+GAUGE_ADDITIONS = 3_000_000
+"""Integer additions of :func:`host_gauge_s`'s loop (0.25-0.6 s on the 2-core machine)."""
 
 LABELS = {"tracker": "track"}
 BATCH_TOPICS = {"attitude": ("/attitude/batch",), "mag_hci": ("/attitude/mag_hci/batch",),
@@ -87,6 +93,21 @@ class StageTiming:
 def _entry(flight_s: float, wall_s: float, **extra: Any) -> dict[str, Any]:
     return {"flight_s": flight_s, "wall_s": wall_s, "realtime_factor": flight_s / wall_s if wall_s > 0 else None,
             **extra}
+
+
+def host_gauge_s(additions: int = GAUGE_ADDITIONS) -> float:
+    """Seconds this host takes now for a pure-Python loop of ``additions`` integer additions.
+
+    A shared host's speed changes from one minute to the next (up to 2x on the 2-core machine,
+    with no steal time reported inside the VM and a load average that does not see it), and
+    every realtime factor with it. The bench times this fixed loop at its start, before each
+    timed step and at its end, so that a figure can be read against the host's speed at that
+    moment and two benches against each other (lower = faster host)."""
+    t0 = time.perf_counter()
+    total = 0
+    for i in range(additions):
+        total += i
+    return time.perf_counter() - t0
 
 
 def _cpu_s(who: int = resource.RUSAGE_SELF) -> float:
@@ -272,14 +293,18 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
     profile step writes its table, bench/profile.txt)."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
                                "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                                           "platform": platform.platform(), "load_average": os.getloadavg()[0]}}
+                                           "platform": platform.platform(), "load_average": os.getloadavg()[0],
+                               "gauge_start_s": host_gauge_s()}}
     with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
         scratch = Path(tmp)
         if set(steps) - {"cli_help", "numba"}:
             warm_numba_cache(scratch / "warm")
         if ("simulate" in steps and not skip_simulate) or not (bag / "metadata.yaml").is_file():
+            gauge_s = host_gauge_s()
             bag, results["simulate"] = time_simulate(bag, scratch)
+            results["simulate"]["host_gauge_s"] = gauge_s
         if "process" in steps:
+            gauge_s = host_gauge_s()
             stages, result, process_cpu_s = time_process(bag, scratch / "processed", params, "bench: process")
             for st in stages:
                 extra: dict[str, Any] = {}
@@ -287,23 +312,29 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
                     extra = {"batches": len(st.batches), "mean_s_per_batch": st.wall_s / len(st.batches),
                              "mean_restarts": sum(int(b.restarts) for b in st.batches) / len(st.batches),
                              "converged": sum(bool(b.converged) for b in st.batches)}
-                results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, cpu_s=st.cpu_s, **extra)
+                results[LABELS.get(st.name, st.name)] = _entry(result.flight_s, st.wall_s, cpu_s=st.cpu_s,
+                                                               host_gauge_s=gauge_s, **extra)
             results["process"] = _entry(result.flight_s, result.wall_s, cpu_s=process_cpu_s, stages=result.stages,
+                                        host_gauge_s=gauge_s,
                                         startup_s=result.startup_s, main_cpu_s=result.cpu_s,
                                         worker_cpu_s=result.worker_cpu_s, worker=result.worker,
                                         main_wait_s=result.main_wait_s, worker_wait_s=result.worker_wait_s)
         if "graph" in steps:
             print("bench: graph (one process per node) ...", flush=True)
+            gauge_s = host_gauge_s()
             results["graph"] = time_graph(bag, scratch / "graph", params, _flight_s(bag))
+            results["graph"]["host_gauge_s"] = gauge_s
             if "process" in results:
                 results["graph"]["ratio_to_process"] = (results["graph"]["realtime_factor"]
                                                         / results["process"]["realtime_factor"])
         if "process_300s" in steps:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
+            gauge_s = host_gauge_s()
             long_stages, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
             results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
-            results["process_300s"] = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s)
+            results["process_300s"] = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s,
+                                             host_gauge_s=gauge_s)
             for st in long_stages:
                 if st.name == "attitude_smoother":
                     results["attitude_smoother_300s"] = _entry(long_result.flight_s, st.wall_s, cpu_s=st.cpu_s)
@@ -318,6 +349,7 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
             results["numba"] = time_numba(scratch / "numba")
         if "campaign" in steps:
             results["campaign"] = time_campaign(scratch, len(os.sched_getaffinity(0)))
+    results["machine"]["gauge_end_s"] = host_gauge_s()
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
     return results
@@ -348,6 +380,8 @@ def format_results(results: dict[str, Any]) -> str:
             note = f"{r['ratio_to_process']:.2f}x the realtime factor of process"
         if "ratio_to_60s" in r:
             note = f"{r['ratio_to_60s']:.2f}x the realtime factor of the 60 s process run"
+        if "host_gauge_s" in r:
+            note = f"{note}; host gauge {r['host_gauge_s']:.2f} s" if note else f"host gauge {r['host_gauge_s']:.2f} s"
         cpu = f"{r['cpu_s']:>8.2f}" if "cpu_s" in r else f"{'':>8}"
         lines.append(f"{name:<13} {r['flight_s']:>9.1f} {r['wall_s']:>9.2f} {r['realtime_factor']:>11.2f} {cpu}  {note}")
     if "cli_help" in results:
@@ -357,8 +391,13 @@ def format_results(results: dict[str, Any]) -> str:
         lines.append(f"numba: simulate 1 s + process {NUMBA_BAG} in fresh processes {nb['cold_s']:.2f} s "
                      f"({nb['cold_cpu_s']:.2f} CPU s) with an empty cache (every kernel compiles), {nb['warm_s']:.2f} s "
                      f"({nb['warm_cpu_s']:.2f} CPU s) with the cache it left (import + load)")
-    lines.append(f"load average at the start: {results.get('machine', {}).get('load_average', float('nan')):.1f} "
+    machine = results.get("machine", {})
+    lines.append(f"load average at the start: {machine.get('load_average', float('nan')):.1f} "
                  f"on {os.cpu_count()} CPUs (a loaded machine depresses every realtime factor)")
+    if "gauge_start_s" in machine:
+        lines.append(f"host gauge (a pure-Python loop of {GAUGE_ADDITIONS:.0e} additions, lower = faster host): "
+                     f"{machine['gauge_start_s']:.2f} s at the start, {machine.get('gauge_end_s', float('nan')):.2f} s "
+                     "at the end")
     return "\n".join(lines)
 
 

@@ -1,0 +1,34 @@
+"""make bench's bookkeeping (its figures are measured by ``make bench`` itself, never here)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from spin_att_nodes import bench
+
+
+def test_host_gauge_times_its_loop() -> None:
+    assert bench.host_gauge_s(1000) > 0.0
+
+
+def test_each_timed_entry_and_the_machine_line_report_the_host_gauge() -> None:
+    results = {
+        "machine": {"cpus": 2, "load_average": 1.5, "gauge_start_s": 0.31, "gauge_end_s": 0.47},
+        "process": bench._entry(60.0, 5.0, cpu_s=8.0, host_gauge_s=0.33, startup_s=0.7),
+        "graph": {**bench._entry(60.0, 6.0, cpu_s=11.0, host_gauge_s=0.36), "ratio_to_process": 0.83},
+    }
+    text = bench.format_results(results)
+    process_line = next(line for line in text.splitlines() if line.startswith("process"))
+    graph_line = next(line for line in text.splitlines() if line.startswith("graph"))
+    assert "start-up 0.70 s before the first message; host gauge 0.33 s" in process_line
+    assert "0.83x the realtime factor of process; host gauge 0.36 s" in graph_line
+    assert "0.31 s at the start, 0.47 s at the end" in text
+
+
+def test_run_bench_records_the_gauge_at_its_start_and_end(tmp_path: Path) -> None:
+    out = tmp_path / "results.json"
+    bag = Path(__file__).resolve().parents[1] / "bags" / "mica_small"  # exists: nothing is simulated
+    results = bench.run_bench(bag, out, None, steps=["cli_help"])
+    machine = json.loads(out.read_text())["machine"]
+    assert machine["gauge_start_s"] > 0.0 and machine["gauge_end_s"] > 0.0
+    assert results["cli_help"]["wall_s"] > 0.0
