@@ -27,9 +27,9 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   this process, then as ``spin-att campaign`` on a LocalCluster with one worker per core (cluster
   start-up included); its ratio to the first (``--campaign-only`` runs just this entry).
 
-Each timed entry also records ``host_gauge_s``, the host's speed just before it
-(:func:`host_gauge_s`: a fixed pure-Python loop), and ``machine`` the gauge at the start and the
-end: on a shared host the same code's figures move by up to 2x with it.
+Each timed entry also records ``host_gauge_s``, the host's speed just before and just after it
+(:func:`host_gauge_s`: a fixed pure-Python loop): on a shared host the same code's figures move
+by up to 2x with it.
 
 ``--steps`` runs only the named entries (e.g. ``--steps process,graph``; the stage entries come
 with ``process``). Prints each one's realtime factor (flight time / wall time) and its CPU time (user + system, of
@@ -53,10 +53,10 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from spin_att_nodes.cli._flight_progress import FlightProgress
 from spin_att_nodes.io.bag import BagReader
@@ -68,10 +68,12 @@ from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate_in_place
 LONG_BAG = Path("bags/cache/mica_300s")
 LONG_START_S, LONG_DURATION_S = 180.0, 300.0
 """The long flight of ``make bench``: ``simulate --start 180 --duration 300``."""
+R = TypeVar("R")
 PROFILE_TOP = 40
 """Entries of each ``bench/profile.txt`` table."""
-GAUGE_ADDITIONS = 3_000_000
-"""Integer additions of :func:`host_gauge_s`'s loop (0.25-0.6 s on the 2-core machine)."""
+GAUGE_ADDITIONS = 10_000_000
+"""Integer additions of :func:`host_gauge_s`'s loop: 0.36-0.7 s on the 2-core machine, long enough
+to average over the host's second-to-second changes of speed."""
 
 LABELS = {"tracker": "track"}
 BATCH_TOPICS = {"attitude": ("/attitude/batch",), "mag_hci": ("/attitude/mag_hci/batch",),
@@ -100,14 +102,22 @@ def host_gauge_s(additions: int = GAUGE_ADDITIONS) -> float:
 
     A shared host's speed changes from one minute to the next (up to 2x on the 2-core machine,
     with no steal time reported inside the VM and a load average that does not see it), and
-    every realtime factor with it. The bench times this fixed loop at its start, before each
-    timed step and at its end, so that a figure can be read against the host's speed at that
-    moment and two benches against each other (lower = faster host)."""
+    every realtime factor with it. The bench times this fixed loop before and after each timed
+    step (:func:`_gauged`), so that a figure can be read against the host's speed around it and
+    two benches against each other (lower = faster host). It is a bracket, not a reading during
+    the step: the speed can change within seconds."""
     t0 = time.perf_counter()
     total = 0
     for i in range(additions):
         total += i
     return time.perf_counter() - t0
+
+
+def _gauged(step: Callable[[], R]) -> tuple[R, list[float]]:
+    """``step()`` and the host gauge (:func:`host_gauge_s`) just before and just after it."""
+    before = host_gauge_s()
+    out = step()
+    return out, [before, host_gauge_s()]
 
 
 def _cpu_s(who: int = resource.RUSAGE_SELF) -> float:
@@ -293,19 +303,17 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
     profile step writes its table, bench/profile.txt)."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
                                "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                                           "platform": platform.platform(), "load_average": os.getloadavg()[0],
-                               "gauge_start_s": host_gauge_s()}}
+                                           "platform": platform.platform(), "load_average": os.getloadavg()[0]}}
     with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
         scratch = Path(tmp)
         if set(steps) - {"cli_help", "numba"}:
             warm_numba_cache(scratch / "warm")
         if ("simulate" in steps and not skip_simulate) or not (bag / "metadata.yaml").is_file():
-            gauge_s = host_gauge_s()
-            bag, results["simulate"] = time_simulate(bag, scratch)
+            (bag, results["simulate"]), gauge_s = _gauged(lambda: time_simulate(bag, scratch))
             results["simulate"]["host_gauge_s"] = gauge_s
         if "process" in steps:
-            gauge_s = host_gauge_s()
-            stages, result, process_cpu_s = time_process(bag, scratch / "processed", params, "bench: process")
+            (stages, result, process_cpu_s), gauge_s = _gauged(
+                lambda: time_process(bag, scratch / "processed", params, "bench: process"))
             for st in stages:
                 extra: dict[str, Any] = {}
                 if st.batches:
@@ -321,17 +329,16 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
                                         main_wait_s=result.main_wait_s, worker_wait_s=result.worker_wait_s)
         if "graph" in steps:
             print("bench: graph (one process per node) ...", flush=True)
-            gauge_s = host_gauge_s()
-            results["graph"] = time_graph(bag, scratch / "graph", params, _flight_s(bag))
-            results["graph"]["host_gauge_s"] = gauge_s
+            results["graph"], results["graph"]["host_gauge_s"] = _gauged(
+                lambda: time_graph(bag, scratch / "graph", params, _flight_s(bag)))
             if "process" in results:
                 results["graph"]["ratio_to_process"] = (results["graph"]["realtime_factor"]
                                                         / results["process"]["realtime_factor"])
         if "process_300s" in steps:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
-            gauge_s = host_gauge_s()
-            long_stages, long_result, long_cpu_s = time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s")
+            (long_stages, long_result, long_cpu_s), gauge_s = _gauged(
+                lambda: time_process(LONG_BAG, scratch / "long", params, "bench: process 300 s"))
             results["simulate_300s"] = results.pop("simulate_300s", None) or {"cached": str(LONG_BAG)}
             results["process_300s"] = _entry(long_result.flight_s, long_result.wall_s, cpu_s=long_cpu_s,
                                              host_gauge_s=gauge_s)
@@ -349,7 +356,6 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
             results["numba"] = time_numba(scratch / "numba")
         if "campaign" in steps:
             results["campaign"] = time_campaign(scratch, len(os.sched_getaffinity(0)))
-    results["machine"]["gauge_end_s"] = host_gauge_s()
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(results, indent=2) + "\n")
     return results
@@ -381,7 +387,8 @@ def format_results(results: dict[str, Any]) -> str:
         if "ratio_to_60s" in r:
             note = f"{r['ratio_to_60s']:.2f}x the realtime factor of the 60 s process run"
         if "host_gauge_s" in r:
-            note = f"{note}; host gauge {r['host_gauge_s']:.2f} s" if note else f"host gauge {r['host_gauge_s']:.2f} s"
+            gauge = "host gauge {:.2f} s before, {:.2f} s after".format(*r["host_gauge_s"])
+            note = f"{note}; {gauge}" if note else gauge
         cpu = f"{r['cpu_s']:>8.2f}" if "cpu_s" in r else f"{'':>8}"
         lines.append(f"{name:<13} {r['flight_s']:>9.1f} {r['wall_s']:>9.2f} {r['realtime_factor']:>11.2f} {cpu}  {note}")
     if "cli_help" in results:
@@ -394,10 +401,9 @@ def format_results(results: dict[str, Any]) -> str:
     machine = results.get("machine", {})
     lines.append(f"load average at the start: {machine.get('load_average', float('nan')):.1f} "
                  f"on {os.cpu_count()} CPUs (a loaded machine depresses every realtime factor)")
-    if "gauge_start_s" in machine:
-        lines.append(f"host gauge (a pure-Python loop of {GAUGE_ADDITIONS:.0e} additions, lower = faster host): "
-                     f"{machine['gauge_start_s']:.2f} s at the start, {machine.get('gauge_end_s', float('nan')):.2f} s "
-                     "at the end")
+    if any(isinstance(r, dict) and "host_gauge_s" in r for r in results.values()):
+        lines.append(f"host gauge: a pure-Python loop of {GAUGE_ADDITIONS:.0e} additions before and after each step "
+                     "(lower = faster host; a shared host's speed moves every figure)")
     return "\n".join(lines)
 
 
