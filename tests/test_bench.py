@@ -13,7 +13,7 @@ def test_host_gauge_times_its_loop() -> None:
     assert bench.host_gauge_s(1000) > 0.0
 
 
-def test_each_timed_entry_and_the_machine_line_report_the_host_gauge() -> None:
+def test_the_table_notes_each_timed_entry_s_host_gauge() -> None:
     results = {
         "machine": {"cpus": 2, "load_average": 1.5},
         "process": bench._entry(60.0, 5.0, cpu_s=8.0, host_gauge_s=[0.33, 0.41], startup_s=0.7),
