@@ -65,14 +65,15 @@ from spin_att_nodes.pipeline.registry import default_params_file, stages_from_fi
 from spin_att_nodes.sim.scenario import Scenario, load_scenario
 from spin_att_nodes.sim.simulate import DEFAULT_BAG, simulate_in_place
 
+R = TypeVar("R")
+
 LONG_BAG = Path("bags/cache/mica_300s")
 LONG_START_S, LONG_DURATION_S = 180.0, 300.0
 """The long flight of ``make bench``: ``simulate --start 180 --duration 300``."""
-R = TypeVar("R")
 PROFILE_TOP = 40
 """Entries of each ``bench/profile.txt`` table."""
 GAUGE_ADDITIONS = 10_000_000
-"""Integer additions of :func:`host_gauge_s`'s loop: 0.36-0.7 s on the 2-core machine, long enough
+"""Integer additions of :func:`host_gauge_s`'s loop: 0.36-0.78 s on the 2-core machine, long enough
 to average over the host's second-to-second changes of speed."""
 
 LABELS = {"tracker": "track"}
@@ -329,8 +330,8 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
                                         main_wait_s=result.main_wait_s, worker_wait_s=result.worker_wait_s)
         if "graph" in steps:
             print("bench: graph (one process per node) ...", flush=True)
-            results["graph"], results["graph"]["host_gauge_s"] = _gauged(
-                lambda: time_graph(bag, scratch / "graph", params, _flight_s(bag)))
+            results["graph"], gauge_s = _gauged(lambda: time_graph(bag, scratch / "graph", params, _flight_s(bag)))
+            results["graph"]["host_gauge_s"] = gauge_s
             if "process" in results:
                 results["graph"]["ratio_to_process"] = (results["graph"]["realtime_factor"]
                                                         / results["process"]["realtime_factor"])
