@@ -1,7 +1,7 @@
 # spin_att: `make test` and `make demo` do all set-up on a fresh clone (idempotent).
 #
 #   make setup   venv + pinned requirements + editable spin_att_nodes + colcon build of src/ and vendor/ into ros2_ws/
-#                + the sources' bytecode
+#                + the compiled kernels built ahead of time + the sources' bytecode
 #   make lint    setup, then ruff (lint) and mypy (types) with the settings in pyproject.toml
 #   make test    setup, lint, then the whole test suite (DDS on loopback, workspace environment set)
 #   make demo    setup, then the main job (see DEMO below)
@@ -69,7 +69,20 @@ $(BUILD_STAMP): $(MSG_FILES) src/spin_att_msgs/CMakeLists.txt src/spin_att_msgs/
 # PYTHONDONTWRITEBYTECODE=1 (this project's CI machine has it) never writes it on import, so
 # every process compiled every module it imported: 0.13-0.15 CPU s of the imports of `process`
 # and `graph`, before their first message (2026-12-18).
-setup: $(REQ_STAMP) $(DEV_STAMP) $(CLI) $(BUILD_STAMP)
+# The pipeline's compiled kernels, built ahead of time for this CPU (spin_att_nodes/aot.py, numba.pycc
+# and the C compiler): a process then loads them in ~1 ms instead of importing numba and loading its
+# cache (0.6-0.9 CPU s per process). Without a C compiler the build fails with one line and
+# everything runs on numba's JIT (the stamp is made either way: a failed build is not retried until
+# its sources change).
+AOT_STAMP := $(VENV)/.aot-built
+PKG := src/spin_att_nodes/spin_att_nodes
+AOT_SOURCES := $(PKG)/aot.py $(PKG)/gnss/bank_taps.py $(PKG)/gnss/kernels.py $(PKG)/attitude/kernels.py \
+	$(PKG)/attitude/mag_hci_kernels.py $(PKG)/attitude/dynamics.py $(PKG)/attitude/pattern.py
+$(AOT_STAMP): $(AOT_SOURCES) $(REQ_STAMP) $(DEV_STAMP)
+	$(VPY) -m spin_att_nodes.aot build || echo "make: the kernels run on numba's JIT (ahead-of-time build failed)"
+	touch $@
+
+setup: $(REQ_STAMP) $(DEV_STAMP) $(CLI) $(BUILD_STAMP) $(AOT_STAMP)
 	@$(VPY) -m compileall -q src/spin_att_nodes/spin_att_nodes
 
 # mypy runs with the venv's python, so rclpy, numpy and the stubs in requirements.txt resolve.
@@ -106,4 +119,4 @@ bench: setup
 # ---- end BENCH ----
 
 clean:
-	rm -rf $(VENV) $(WS)/build $(WS)/install $(WS)/log out
+	rm -rf $(VENV) $(WS)/build $(WS)/install $(WS)/log out $(PKG)/_aot

@@ -2,6 +2,7 @@
 (pipeline/warm_up.WarmUp, started by pipeline/attitude.AttitudeStage)."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import threading
@@ -49,8 +50,10 @@ print(sorted(k for k, v in after_warm_up.items() if v), loaded() == after_warm_u
 
 
 def test_warm_up_loads_every_kernel_a_real_batch_runs() -> None:
+    """On numba's JIT (``SPIN_ATT_AOT=0``): the warm-up compiles or loads every overload a real
+    batch calls (the ahead-of-time build: tests/test_aot.py)."""
     run = subprocess.run([sys.executable, "-c", FRESH_PROCESS, str(Path(__file__).parent)], capture_output=True, text=True,
-                         timeout=300)
+                         timeout=300, env={**os.environ, "SPIN_ATT_AOT": "0"})
     assert run.returncode == 0, run.stderr[-2000:]
     names, same = run.stdout.strip().rsplit(" ", 1)
     assert same == "True", f"a real batch after the warm-up loaded more kernels: {run.stdout}"

@@ -294,15 +294,15 @@ def test_one_pass_bank_equals_numpys_wipe_off_then_the_tap_sums_bit_for_bit(monk
     """Where numpy multiplies as the kernels do, the bank wipes and sums in one pass
     (kernels.bank_sums, called for a call's signals by kernels.banks_sums); with that check false it
     takes numpy's wipe-off and kernels.tap_sums, and every bank is the same, bit for bit."""
-    if not kernels.numpy_multiplies_like_kernels():
+    if not correlators.numpy_multiplies_like_kernels():
         pytest.skip("numpy's complex64 multiply is not the fused multiply-add form here")
     one_pass = [correlators.correlator_bank(*args)[0] for args in _bank_cases()]
     calls: list[int] = []
-    real_banks_sums = kernels.banks_sums
-    monkeypatch.setattr(kernels, "banks_sums", lambda *a: calls.append(1) or real_banks_sums(*a))
+    real_banks_sums = correlators.kernels.banks_sums  # what the bank calls (built ahead of time, or the JIT's)
+    monkeypatch.setattr(correlators.kernels, "banks_sums", lambda *a: calls.append(1) or real_banks_sums(*a))
     [correlators.correlator_bank(*args) for args in _bank_cases()]
     assert len(calls) == 5  # the cases with four or eight evenly spaced taps
-    monkeypatch.setattr(kernels, "numpy_multiplies_like_kernels", lambda: False)
+    monkeypatch.setattr(correlators, "numpy_multiplies_like_kernels", lambda: False)
     for args, bank in zip(_bank_cases(), one_pass, strict=True):
         assert np.array_equal(correlators.correlator_bank(*args)[0].view(np.uint64), bank.view(np.uint64))
     assert len(calls) == 5
@@ -324,7 +324,7 @@ def test_kernels_complex64_products_are_numpys_where_numpy_uses_fma() -> None:
         out = np.empty(2 * n, dtype=np.float32)
         kernels.cmul32_pairs(a.view(np.float32), b.view(np.float32), out)
         assert np.array_equal((a * b).view(np.uint32), out.view(np.uint32))
-    assert kernels.numpy_multiplies_like_kernels()
+    assert correlators.numpy_multiplies_like_kernels()
 
 
 def test_compiled_block_power_equals_the_numpy_sum_it_replaced_bit_for_bit() -> None:

@@ -14,10 +14,13 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   time of its main and worker processes (how the work falls on the two cores) and the wall time
   each waited for the other (``main_wait_s``, ``worker_wait_s``: which one holds the other up);
 * ``cli_help``: ``spin-att --help``, the best of 3;
-* ``numba``: a 1 s ``simulate`` and ``process`` of the 10 s fixture bag in fresh processes with an
-  empty numba cache (cold: every kernel compiles) and again with the cache it left (warm: load);
-  every other step runs after a warm-up that fills numba's cache, so none of them pays a compile
-  (nor Python's: ``make bench`` runs after ``make setup``, which byte-compiles the sources);
+* ``numba``: a 1 s ``simulate`` and ``process`` of the 10 s fixture bag in fresh processes on
+  numba's JIT with an empty numba cache (cold: every kernel compiles) and again with the cache it
+  left (warm: load); and, where ``make setup`` built the kernels ahead of time
+  (:mod:`spin_att_nodes.aot`; ``aot`` in the results says whether every step used them), that
+  ``process`` with the build against the JIT's with its cache; every other step runs after a
+  warm-up that fills numba's cache, so none of them pays a compile (nor Python's: ``make bench``
+  runs after ``make setup``, which byte-compiles the sources);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
   loopback), start-up included, as ``make demo`` runs it;
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
@@ -58,6 +61,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
 
+from spin_att_nodes import aot
 from spin_att_nodes.cli._flight_progress import FlightProgress
 from spin_att_nodes.io.bag import BagReader
 from spin_att_nodes.pipeline.process import ProcessResult, read_run_info, run_process
@@ -185,14 +189,16 @@ NUMBA_BAG = Path("bags/mica_small")
 """The 10 s fixture bag whose processing compiles (or loads) every compiled kernel of ``process``."""
 
 
-def _numba_runs(scratch: Path, env: dict[str, str]) -> tuple[float, float]:
-    """A 1 s ``simulate`` (the IF synthesis kernels) and ``process --one-process`` of
-    :data:`NUMBA_BAG` (the tracker's, LAMBDA's, the integer fixing's and the dynamics' kernels), as
-    child processes: (wall s, CPU s) of the two together."""
+def _numba_runs(scratch: Path, env: dict[str, str], simulate: bool = True) -> tuple[float, float]:
+    """A 1 s ``simulate`` (the IF synthesis kernels; unless ``simulate`` is false) and ``process
+    --one-process`` of :data:`NUMBA_BAG` (the tracker's, LAMBDA's, the integer fixing's and the
+    dynamics' kernels), as child processes: (wall s, CPU s) of the two together."""
     cli = [sys.executable, "-m", "spin_att_nodes.cli"]
+    commands = [["process", str(NUMBA_BAG), str(scratch / "proc"), "--one-process", "--drop-raw"]]
+    if simulate:
+        commands.insert(0, ["simulate", "--duration", "1", "--out", str(scratch / "sim")])
     t0, c0 = time.perf_counter(), _cpu_s(resource.RUSAGE_CHILDREN)
-    for cmd in (["simulate", "--duration", "1", "--out", str(scratch / "sim")],
-                ["process", str(NUMBA_BAG), str(scratch / "proc"), "--one-process", "--drop-raw"]):
+    for cmd in commands:
         scratch.mkdir(parents=True, exist_ok=True)
         run = subprocess.run(cli + cmd, capture_output=True, text=True, env={**env, "CI": "true"})
         if run.returncode != 0:
@@ -209,13 +215,24 @@ def warm_numba_cache(scratch: Path) -> None:
 
 
 def time_numba(scratch: Path) -> dict[str, Any]:
-    """The JIT's first-run cost: :func:`_numba_runs` with an empty numba cache (cold: every kernel
-    compiles) and again with the cache that left (warm: import + load); the difference is the
-    compile a fresh checkout pays once."""
+    """The JIT's first-run cost: :func:`_numba_runs` on the JIT (``SPIN_ATT_AOT=0``) with an empty
+    numba cache (cold: every kernel compiles) and again with the cache that left (warm: import +
+    load); the difference is the compile a fresh checkout without the ahead-of-time build pays
+    once. And ``process`` of the same bag with the build (:mod:`spin_att_nodes.aot`, when current)
+    and an empty numba cache: what a fresh checkout pays after ``make setup``."""
     with tempfile.TemporaryDirectory(prefix="spin_att_numba_") as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, aot.AOT_ENV: "0"}
         (cold, cold_cpu), (warm, warm_cpu) = (_numba_runs(scratch, env) for _ in range(2))
-    return {"cold_s": cold, "warm_s": warm, "cold_cpu_s": cold_cpu, "warm_cpu_s": warm_cpu}
+    out = {"cold_s": cold, "warm_s": warm, "cold_cpu_s": cold_cpu, "warm_cpu_s": warm_cpu, "aot": aot.build_status()}
+    if out["aot"] == "current":
+        with tempfile.TemporaryDirectory(prefix="spin_att_numba_") as cache:
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+            out["aot_process_s"], out["aot_process_cpu_s"] = _numba_runs(scratch, env, simulate=False)
+        with tempfile.TemporaryDirectory(prefix="spin_att_numba_") as cache:
+            env = {**os.environ, "NUMBA_CACHE_DIR": cache, aot.AOT_ENV: "0"}
+            _numba_runs(scratch, env, simulate=False)  # fills this cache: the next run loads (JIT, warm)
+            out["jit_process_warm_s"], out["jit_process_warm_cpu_s"] = _numba_runs(scratch, env, simulate=False)
+    return out
 
 
 def write_profile(bag: Path, out: Path, params: Path | None, path: Path) -> None:
@@ -304,7 +321,8 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
     profile step writes its table, bench/profile.txt)."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
                                "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                                           "platform": platform.platform(), "load_average": os.getloadavg()[0]}}
+                                           "platform": platform.platform(), "load_average": os.getloadavg()[0]},
+                               "aot": aot.build_status()}
     with tempfile.TemporaryDirectory(prefix="spin_att_bench_") as tmp:
         scratch = Path(tmp)
         if set(steps) - {"cli_help", "numba"}:
@@ -396,10 +414,19 @@ def format_results(results: dict[str, Any]) -> str:
         lines.append(f"spin-att --help: {results['cli_help']['wall_s']:.2f} s (best of 3)")
     if "numba" in results:
         nb = results["numba"]
-        lines.append(f"numba: simulate 1 s + process {NUMBA_BAG} in fresh processes {nb['cold_s']:.2f} s "
+        lines.append(f"numba JIT: simulate 1 s + process {NUMBA_BAG} in fresh processes {nb['cold_s']:.2f} s "
                      f"({nb['cold_cpu_s']:.2f} CPU s) with an empty cache (every kernel compiles), {nb['warm_s']:.2f} s "
                      f"({nb['warm_cpu_s']:.2f} CPU s) with the cache it left (import + load)")
+        if "aot_process_s" in nb:
+            lines.append(f"kernels built ahead of time ({nb['aot']}): process {NUMBA_BAG} in a fresh process "
+                         f"{nb['aot_process_s']:.2f} s ({nb['aot_process_cpu_s']:.2f} CPU s; no numba), against "
+                         f"{nb['jit_process_warm_s']:.2f} s ({nb['jit_process_warm_cpu_s']:.2f} CPU s) on the JIT "
+                         "with its cache")
+        else:
+            lines.append(f"kernels built ahead of time: {nb['aot']}")
     machine = results.get("machine", {})
+    lines.append(f"compiled kernels: built ahead of time ({results['aot']})" if results.get("aot") == "current"
+                 else f"compiled kernels: numba's JIT (ahead-of-time build {results.get('aot', '?')})")
     lines.append(f"load average at the start: {machine.get('load_average', float('nan')):.1f} "
                  f"on {os.cpu_count()} CPUs (a loaded machine depresses every realtime factor)")
     if any(isinstance(r, dict) and "host_gauge_s" in r for r in results.values()):

@@ -53,6 +53,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
 from spin_att_nodes.attitude import dynamics, lambda_, models, solver
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.consider import consider_covariance, inertia_perturbations
@@ -60,6 +61,9 @@ from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
 
 if TYPE_CHECKING:  # mag_hci imports this module
     from spin_att_nodes.attitude.mag_hci import ConsiderSigmas, MeasurementModel
+
+kernels = aot.kernels("spin_att_nodes.attitude.kernels")
+"""The compiled loops of :mod:`.attitude.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
 
 Array = NDArray[np.float64]
 
@@ -318,7 +322,6 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     Compiled, one draw at a time (:func:`.kernels.screen_costs`, :func:`.kernels.screen_refine`):
     the same steps as numpy's vectorised code of before, to rounding (sums in another order).
     """
-    from spin_att_nodes.attitude import kernels  # numba: on first use, not at start-up
 
     st = prob.settings
     q0 = quat.random_uniform(rng, st.screen_starts)

@@ -27,6 +27,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spin_att_nodes import aot
 from spin_att_nodes.attitude import quaternion as quat
 
 Array = NDArray[np.float64]
@@ -207,8 +208,10 @@ def _rk4(grid: Array, out: Array, rows: NDArray[np.int64], cols: NDArray[np.int6
 
 @lru_cache(maxsize=1)
 def _rk4_kernel() -> Callable[..., None]:
-    """:func:`_rk4` compiled by numba on first use (cached on disk: later processes load it)."""
-    import numba  # here: only a process that propagates pays for the import
+    """:func:`_rk4` compiled by numba's JIT on first use (cached on disk: later processes load it);
+    the propagation calls it through :func:`spin_att_nodes.aot.entry` (built ahead of time where
+    ``make setup`` built it)."""
+    import numba  # here: only a process that propagates on the JIT pays for the import
 
     return numba.njit(cache=True)(_rk4)
 
@@ -260,7 +263,7 @@ def _integrate(omega0_rad_s: ArrayLike, t: Array, inertia_kg_m2: ArrayLike, max_
     y0[:, 7:].reshape(-1, 6, 3)[:, 3:, :] = np.eye(3)
     out = np.empty((grid.size, k_cand, 25))
     out[0] = y0
-    _rk4_kernel()(grid, out, terms.rows, terms.cols, terms.vals, np.empty((4, 25)), np.empty(25), float(c_diss), terms.j,
+    aot.entry(__name__, "_rk4")(grid, out, terms.rows, terms.cols, terms.vals, np.empty((4, 25)), np.empty(25), float(c_diss), terms.j,
                   terms.j_inv, np.empty(3), np.empty(3), np.empty((3, 3)))
     return np.moveaxis(out[idx_of_t], 0, 1).reshape((*lead, t.size, 25))
 

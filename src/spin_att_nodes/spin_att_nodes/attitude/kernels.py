@@ -16,7 +16,9 @@ Sums follow numpy's order where numpy's is known (pairwise summation of a row, s
 cumulative sums), so the results differ from the numpy path only where numpy hands a product to
 BLAS (the weighted sums ``r @ w``: ~1e-16 relative, see :func:`.models.fix_arc_integers`).
 
-This module imports numba; its users import it on first use, so start-up does not pay for it.
+This module imports numba; its users reach it through :func:`spin_att_nodes.aot.kernels` (built
+ahead of time where ``make setup`` built them, else this module on first use), so start-up does
+not pay for it.
 Scalar loops only: array expressions multiply numba's compile time.
 """
 from __future__ import annotations

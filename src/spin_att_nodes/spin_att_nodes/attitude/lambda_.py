@@ -22,6 +22,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spin_att_nodes import aot
+
+kernels = aot.kernels("spin_att_nodes.attitude.kernels")
+"""The compiled loops of :mod:`.attitude.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
+
 Array = NDArray[np.float64]
 
 SEARCH_LOOP_MAX = 100_000
@@ -58,7 +63,6 @@ def ltdl(q: ArrayLike) -> tuple[Array, Array]:
     Raises:
         LambdaError: ``Q`` is not positive definite.
     """
-    from spin_att_nodes.attitude import kernels  # numba: on first use, not at start-up
 
     a = np.array(q, dtype=float)
     n = a.shape[0]
@@ -78,7 +82,6 @@ def reduce(low: Array, d: Array) -> Array:
     Sect. 3.4) when that lowers ``d_(j+1)``, then start again from the last pair
     (compiled, :func:`.kernels.lambda_reduce`).
     """
-    from spin_att_nodes.attitude import kernels
 
     z = np.eye(d.size)
     kernels.lambda_reduce(low, d, z)
@@ -97,7 +100,6 @@ def search(low: Array, d: Array, z_hat: Array, m: int = 2) -> tuple[Array, Array
     Raises:
         LambdaError: the search did not finish within :data:`SEARCH_LOOP_MAX` steps.
     """
-    from spin_att_nodes.attitude import kernels
 
     cand = np.zeros((d.size, m))
     sq = np.zeros(m)

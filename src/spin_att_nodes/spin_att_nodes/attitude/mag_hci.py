@@ -71,6 +71,7 @@ from typing import NamedTuple, Protocol, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from spin_att_nodes import aot
 from spin_att_nodes.attitude import dynamics, solver
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.attitude.batch import chi2_quantile, retract
@@ -80,6 +81,9 @@ from spin_att_nodes.earth.horizon import azimuth_rad, earth_angular_radius_rad
 from spin_att_nodes.earth.magfield import field_eci_t
 from spin_att_nodes.gnss.frames import ecef_to_eci
 from spin_att_nodes.gnss.receiver_path import ReceiverPath
+
+mag_hci_kernels = aot.kernels("spin_att_nodes.attitude.mag_hci_kernels")
+"""The compiled loops of :mod:`.attitude.mag_hci_kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
 
 Array = NDArray[np.float64]
 N_STATE = 6
@@ -210,8 +214,6 @@ class MagModel:
 
     def rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], jacobian: bool) -> MagRows:
         """Prediction, bias and whitened rows of candidates ``q0`` (:func:`.mag_hci_kernels.mag_rows`)."""
-        from spin_att_nodes.attitude import mag_hci_kernels  # numba: on first use, not at start-up
-
         k, m = q0.shape[0], self.t_rel_s.size
         out = MagRows(np.empty((k, self.n_rows)), np.empty((k, self.n_rows, N_STATE)) if jacobian else None,
                       np.empty((k, m, 3)), np.empty((k, 3)))
@@ -290,7 +292,6 @@ class HciModel:
     def rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], jacobian: bool) -> LimbRows:
         """Limb function, its rate and the whitened time rows of candidates ``q0``
         (:func:`.mag_hci_kernels.hci_rows`)."""
-        from spin_att_nodes.attitude import mag_hci_kernels  # numba: on first use, not at start-up
 
         k, h = q0.shape[0], self.t_rel_s.size
         out = LimbRows(np.empty((k, h)), np.empty((k, h, 3)), np.empty((k, h)), np.empty((k, h)),

@@ -10,7 +10,9 @@ propagation) and take the propagation's arrays whole with the model's ``time_ind
 with one leading candidate row (shared by all candidates) or K. numpy did the same in ~100 small
 array operations per call, whose overhead was the whole cost of the models in the batch's LM.
 
-This module imports numba; :mod:`.mag_hci` imports it on first use, so start-up does not pay for it.
+This module imports numba; :mod:`.mag_hci` reaches it through :func:`spin_att_nodes.aot.kernels`
+(built ahead of time where ``make setup`` built them, else this module on first use), so start-up
+does not pay for it.
 """
 from __future__ import annotations
 

@@ -30,9 +30,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
 from spin_att_nodes.attitude import dynamics
 from spin_att_nodes.attitude import quaternion as quat
 from spin_att_nodes.gnss.antex import SingleDiffPhaseCentre
+
+kernels = aot.kernels("spin_att_nodes.attitude.kernels")
+"""The compiled loops of :mod:`.attitude.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
 
 Array = NDArray[np.float64]
 
@@ -171,7 +175,6 @@ def fix_arc_integers(
     the weighted sums run in a loop where numpy handed them to BLAS, so the results differ from
     a numpy evaluation by rounding (~1e-16 relative), the integers not at all.
     """
-    from spin_att_nodes.attitude import kernels  # numba: on first use, not at start-up
 
     r = np.ascontiguousarray(np.atleast_2d(residual_m), dtype=np.float64)
     k_cand = r.shape[0]

@@ -28,6 +28,8 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
+
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
@@ -134,8 +136,10 @@ def _harmonics(u: Array, deg: IntArray, order: IntArray, cosine: NDArray[np.bool
 
 @functools.cache
 def _harmonics_kernel() -> Callable[..., None]:
-    """:func:`_harmonics` compiled by numba on first use (cached on disk: later processes load it)."""
-    import numba  # here: only a process that evaluates harmonics pays for the import
+    """:func:`_harmonics` compiled by numba's JIT on first use (cached on disk: later processes load
+    it); :func:`_evaluate` calls it through :func:`spin_att_nodes.aot.entry` (built ahead of time
+    where ``make setup`` built it)."""
+    import numba  # here: only a process that evaluates harmonics on the JIT pays for the import
 
     return numba.njit(cache=True)(_harmonics)
 
@@ -148,7 +152,7 @@ def _evaluate(u_body: Array, degree: int, min_degree: int, coefficients_m: Array
     y = np.empty((u.shape[0], deg.size))
     grad = np.zeros((u.shape[0], 3))
     n = max(degree + 1, 1)
-    _harmonics_kernel()(u, deg, order, cosine, norm, np.ascontiguousarray(coefficients_m, dtype=float), y, grad,
+    aot.entry(__name__, "_harmonics")(u, deg, order, cosine, norm, np.ascontiguousarray(coefficients_m, dtype=float), y, grad,
                         np.empty((n, n + 1)), np.empty(n), np.empty(n))
     return y, grad
 

@@ -21,9 +21,13 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
 from spin_att_nodes.constants import CA_CODE_LENGTH, CA_CODE_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code
 from spin_att_nodes.gnss.workers import thread_map
+
+kernels = aot.kernels("spin_att_nodes.gnss.kernels")
+"""The compiled loops of :mod:`.gnss.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
 
 GRID_PER_MS = 2048
 """Acquisition grid: samples per millisecond (2 per chip)."""
@@ -83,7 +87,6 @@ def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], 
     """``X_f[i] C*[i]`` (bins, B, 2048) for each Doppler bin ``f``: a Doppler of +khz kHz is a
     shift of its sub-kHz spectrum by +khz bins, ``X_f[i] = X_sub[i + khz]`` (compiled,
     :func:`kernels.shifted_products`: no gather of the whole grid, one pass)."""
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     out = np.empty((bins.size, *spectra.shape[1:]), dtype=np.complex128)
     kernels.shifted_products(spectra, np.ascontiguousarray(bins, dtype=np.int64), n_sub, code_conj, out)
@@ -130,7 +133,6 @@ def acquire(
     n_sub = round(1000.0 / doppler_step_hz)
     if n_sub < 1 or abs(n_sub * doppler_step_hz - 1000.0) > 1e-6:
         raise ValueError(f"doppler_step_hz: must divide 1000 Hz, got {doppler_step_hz}")
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     grid = grid_samples(z, sample_rate_hz, n_ms)
     spectra = _wiped_spectra(grid, float(doppler_step_hz), n_sub)

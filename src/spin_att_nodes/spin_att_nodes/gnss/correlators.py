@@ -17,16 +17,33 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from functools import lru_cache
+from functools import cache, lru_cache
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
 from spin_att_nodes.constants import CA_CHIP_RATE_HZ, CA_CODE_LENGTH, CODE_CARRIER_RATIO
+from spin_att_nodes.gnss.bank_taps import vector_taps
+
+kernels = aot.kernels("spin_att_nodes.gnss.kernels")
+"""The compiled loops of :mod:`.gnss.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
+
+
+@cache
+def numpy_multiplies_like_kernels() -> bool:
+    """Whether numpy's complex64 multiply gives :func:`.kernels._cmul32`'s bits here (it does where
+    numpy's SIMD loop uses fused multiply-adds: x86-64 with AVX2/FMA); checked once per process on
+    64 random products. Where it does not, the bank multiplies with numpy (the same bits as before)."""
+    rng = np.random.default_rng(20121)
+    a, b = ((rng.normal(size=64) + 1j * rng.normal(size=64)).astype(np.complex64) for _ in range(2))
+    out = np.empty(128, dtype=np.float32)
+    kernels.cmul32_pairs(a.view(np.float32), b.view(np.float32), out)
+    return bool(np.array_equal((a * b).view(np.float32), out))
 
 
 @lru_cache(maxsize=8)
@@ -81,8 +98,6 @@ def _noise_sums_matmul(z: NDArray[np.complex64], sample_rate_hz: float, block: i
 
 
 def _noise_sums_compiled(z: NDArray[np.complex64], sample_rate_hz: float, block: int) -> NDArray[np.float32]:
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
-
     n = z.shape[-1]
     n_blk = n // block
     zr = np.ascontiguousarray(z[: n_blk * block]).astype(np.complex64, copy=False).view(np.float32)
@@ -170,7 +185,6 @@ def code_replica(
     ``tau_0``, so the replica (and the bank, by up to 2 samples' worth) is not a continuous
     function of the code phase.
     """
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     out = np.empty(max(int(n_hi) - int(n_lo), 0), dtype=np.float32)
     kernels.code_replica(np.ascontiguousarray(code), float(code_phase0_chips), rate_chips_s / sample_rate_hz, int(n_lo),
@@ -324,7 +338,7 @@ def correlator_banks(
     per sub-block and tap (four samples per step, two pair sums added to the running sum), now
     compiled four taps at a time (:func:`kernels.tap_sums`, bit for bit). For the default bank (four
     taps two samples apart) the wipe-off and the sums are one compiled pass with numpy's complex64
-    products (:func:`kernels.bank_sums`, where :func:`kernels.numpy_multiplies_like_kernels`), so
+    products (:func:`kernels.bank_sums`, where :func:`numpy_multiplies_like_kernels`), so
     the wiped baseband is never written out and read back, and one compiled call per antenna
     does every signal's replica and sums (:func:`kernels.banks_sums`). Any other order moves the
     tracks (a chip boundary is sample-quantised, so rounding-level changes reach the next burst's
@@ -360,12 +374,11 @@ def correlator_banks(
     rate = np.array([code_rate_chips_s(d) for d in dop.tolist()])
     phase = np.asarray(code_phase0_chips, dtype=np.float64) + frac * rate / sample_rate_hz
     rep_lo, rep_hi = first + o_lo, last + o_hi
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     acc = np.zeros((len(first), k_max, subblocks, len(offs), 2), dtype=np.float32)
     starts_list = [o - o_lo for o in offs]
     tap_starts = np.array(starts_list, dtype=np.int64)
-    if kernels.vector_taps(starts_list) and kernels.numpy_multiplies_like_kernels():
+    if vector_taps(starts_list) and numpy_multiplies_like_kernels():
         # wipe-off and vector sums in one pass, with numpy's products: the wiped baseband is never stored
         codes_c = np.ascontiguousarray(codes, dtype=np.int8)
         for a in np.unique(ant).tolist():

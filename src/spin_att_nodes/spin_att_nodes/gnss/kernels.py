@@ -7,8 +7,9 @@ LAPACK ``dgeqr2``'s (reflector ``beta = -sign(alpha) ||x||``, so R has LAPACK's 
 triangular solves are back-substitutions. Results agree with the numpy/LAPACK path to rounding
 (1e-15 relative), not bit for bit (summation order).
 
-This module imports numba; :mod:`srif` and :mod:`smoother` import it on first use, so start-up
-does not pay for it. Scalar loops only: array expressions multiply numba's compile time. The
+This module imports numba; its users reach it through :func:`spin_att_nodes.aot.kernels` (the
+same functions built ahead of time where ``make setup`` built them, else this module on first
+use), so start-up does not pay for it. Scalar loops only: array expressions multiply numba's compile time. The
 correlator bank's inner loops are the exception: their eight running sums (four taps, re and im)
 and their complex products are the lanes of LLVM vectors (:func:`_pair_sums4`, :func:`_wipe4`),
 each lane's operations the scalar ones, in the same order and without contraction.
@@ -16,7 +17,6 @@ each lane's operations the scalar ones, in the same order and without contractio
 from __future__ import annotations
 
 import math
-from functools import cache
 from typing import Any
 
 import numba
@@ -26,13 +26,10 @@ from numba import types
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
+from spin_att_nodes.gnss.bank_taps import even_step
+
 FloatArray = NDArray[np.float64]
 jit = numba.njit(cache=True, nogil=True)
-
-
-def flat_batch(x: FloatArray, lead: tuple[int, ...], tail: tuple[int, ...]) -> FloatArray:
-    """``x`` broadcast to ``lead + tail`` as a contiguous float64 (prod(lead), *tail) array."""
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (*lead, *tail))).reshape(-1, *tail)
 
 
 @jit
@@ -450,22 +447,8 @@ def _pair_sums4(spacing: int) -> Any:
 _pair_sums4_1, _pair_sums4_2 = _pair_sums4(1), _pair_sums4(2)
 """The vector sums of four taps one and two samples apart (``code_spacing_chips`` 0.5 at 2 and
 4 samples per chip)."""
-VECTOR_TAP_STEPS = (1, 2)
-"""Tap spacings, samples, that :func:`tap_sums` sums four at a time as vector lanes."""
-
-
-@jit
-def _even_step(t0: int, t1: int, t2: int, t3: int) -> int:
-    """The spacing of four tap starts if they are evenly spaced, else 0."""
-    step = t1 - t0
-    return step if t2 - t1 == step and t3 - t2 == step else 0
-
-
-def vector_taps(tap_starts: list[int]) -> bool:
-    """Whether :func:`tap_sums` sums every one of these taps as a vector lane: groups of four,
-    each evenly spaced by one of :data:`VECTOR_TAP_STEPS` (the default bank's four taps are)."""
-    groups = [tap_starts[i:i + 4] for i in range(0, len(tap_starts), 4)]
-    return all(len(g) == 4 and _even_step.py_func(*g) in VECTOR_TAP_STEPS for g in groups)
+_even_step = jit(even_step)
+""":func:`.bank_taps.even_step` compiled (:func:`_sub_block_sums` picks its vector sums by it)."""
 
 
 @jit
@@ -811,15 +794,3 @@ def noise_code_sums(rt: NDArray[np.float32], z: NDArray[np.float32], n_blocks: i
                     out[b, c, 0] += part[c]
                     out[b, c, 1] += part[16 + c]
             done += m
-
-
-@cache
-def numpy_multiplies_like_kernels() -> bool:
-    """Whether numpy's complex64 multiply gives :func:`_cmul32`'s bits here (it does where numpy's
-    SIMD loop uses fused multiply-adds: x86-64 with AVX2/FMA); checked once per process on 64
-    random products. Where it does not, the bank multiplies with numpy (the same bits as before)."""
-    rng = np.random.default_rng(20121)
-    a, b = ((rng.normal(size=64) + 1j * rng.normal(size=64)).astype(np.complex64) for _ in range(2))
-    out = np.empty(128, dtype=np.float32)
-    cmul32_pairs(a.view(np.float32), b.view(np.float32), out)
-    return bool(np.array_equal((a * b).view(np.float32), out))

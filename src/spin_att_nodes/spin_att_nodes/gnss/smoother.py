@@ -18,6 +18,12 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
+from spin_att_nodes.gnss.srif import flat_batch
+
+kernels = aot.kernels("spin_att_nodes.gnss.kernels")
+"""The compiled loops of :mod:`.gnss.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
+
 FloatArray = NDArray[np.float64]
 
 
@@ -46,7 +52,6 @@ def rts_smooth(
     False only the means are computed (no QR) and the covariances are NaN. The pass runs
     compiled (:func:`kernels.rts_backward`).
     """
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     n_k = rt_vv.shape[-3]
     n = f.shape[-1]
@@ -54,7 +59,7 @@ def rts_smooth(
     f = np.ascontiguousarray(f, dtype=float)
     xs = np.empty((*lead, n_k + 1, n))
     covs = np.empty((*lead, n_k + 1, n, n))
-    flat = kernels.flat_batch
+    flat = flat_batch
     f_inv = np.ascontiguousarray(np.linalg.inv(f), dtype=np.float64)
     kernels.rts_backward(f, f_inv, flat(rt_vv, lead, (n_k, n, n)), flat(rt_vx, lead, (n_k, n, n)),
                          flat(zeta_v, lead, (n_k, n)), flat(r_last, lead, (n, n)), flat(z_last, lead, (n,)), covariance,

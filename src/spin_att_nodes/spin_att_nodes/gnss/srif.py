@@ -22,6 +22,11 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
+
+kernels = aot.kernels("spin_att_nodes.gnss.kernels")
+"""The compiled loops of :mod:`.gnss.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
+
 FloatArray = NDArray[np.float64]
 
 
@@ -40,6 +45,12 @@ class SrifStep(NamedTuple):
     """(..., n)."""
     residual_sq: FloatArray
     """(...,) ||zeta_r||^2."""
+
+
+def flat_batch(x: FloatArray, lead: tuple[int, ...], tail: tuple[int, ...]) -> FloatArray:
+    """``x`` broadcast to ``lead + tail`` as a contiguous float64 (prod(lead), *tail) array (what
+    the compiled filter and smoother steps take)."""
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), (*lead, *tail))).reshape(-1, *tail)
 
 
 def process_noise_information(q: FloatArray) -> FloatArray:
@@ -61,7 +72,6 @@ def srif_step(
     measurement). Returns the new information pair, the smoother rows and ``||zeta_r||^2``.
     The stacking and the Householder QR run compiled (:func:`kernels.srif_steps`).
     """
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     r_k = np.asarray(r_k, dtype=float)
     lead = np.broadcast_shapes(r_k.shape[:-2], np.shape(z_k)[:-1], wh.shape[:-2], np.shape(wy)[:-1])
@@ -71,7 +81,7 @@ def srif_step(
     b = int(np.prod(lead, dtype=np.int64))
     out = SrifStep(np.empty((b, n, n)), np.empty((b, n)), np.empty((b, n, n)), np.empty((b, n, n)), np.empty((b, n)),
                    np.empty(b))
-    flat = kernels.flat_batch
+    flat = flat_batch
     kernels.srif_steps(flat(r_k, lead, (n, n)), flat(z_k, lead, (n,)), flat(f_inv, (), (n, n))[0],
                        flat(r_vv, (), (n, n))[0], flat(wh, lead, (m, n)), flat(wy, lead, (m,)), *out)
     return SrifStep(*(x.reshape((*lead, *x.shape[1:])) for x in out))
@@ -79,20 +89,16 @@ def srif_step(
 
 def srif_estimate(r: FloatArray, z: FloatArray) -> FloatArray:
     """``x = R^-1 z`` (batched; ``R`` upper triangular, as every R of the filter and smoother)."""
-    from spin_att_nodes.gnss import kernels
-
     r = np.asarray(r, dtype=float)
     out = np.empty(np.broadcast_shapes(r.shape[:-1], np.shape(z)))
     n = r.shape[-1]
     lead = out.shape[:-1]
-    kernels.estimates(kernels.flat_batch(r, lead, (n, n)), kernels.flat_batch(z, lead, (n,)), out.reshape(-1, n))
+    kernels.estimates(flat_batch(r, lead, (n, n)), flat_batch(z, lead, (n,)), out.reshape(-1, n))
     return out
 
 
 def srif_covariance(r: FloatArray) -> FloatArray:
     """``P = R^-1 R^-T`` (batched; ``R`` upper triangular)."""
-    from spin_att_nodes.gnss import kernels
-
     r = np.ascontiguousarray(r, dtype=float)
     out = np.empty(r.shape)
     kernels.covariances(r.reshape(-1, *r.shape[-2:]), out.reshape(-1, *r.shape[-2:]))

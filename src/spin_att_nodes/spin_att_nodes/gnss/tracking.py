@@ -42,6 +42,7 @@ from typing import NamedTuple, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from spin_att_nodes import aot
 from spin_att_nodes.constants import CA_CODE_LENGTH, CODE_CARRIER_RATIO, NAV_BIT_PERIOD_S
 from spin_att_nodes.gnss.codes import ca_code_table
 from spin_att_nodes.gnss.correlators import (
@@ -56,6 +57,9 @@ from spin_att_nodes.gnss.discriminator import LmaResult, lma_fit
 from spin_att_nodes.gnss.smoother import Smoothed, rts_smooth
 from spin_att_nodes.gnss.srif import process_noise_information
 from spin_att_nodes.gnss.workers import thread_map
+
+kernels = aot.kernels("spin_att_nodes.gnss.kernels")
+"""The compiled loops of :mod:`.gnss.kernels`: built ahead of time, or numba's JIT (:mod:`spin_att_nodes.aot`)."""
 
 FloatArray = NDArray[np.float64]
 N_STATE = 5
@@ -223,7 +227,6 @@ def _filter_smooth(
     than ``bit_residual_threshold``; after a flip the bit edges are known (every 20 ms from it:
     bit synchronisation). Compiled, track by track (:func:`kernels.srif_bit_filter`).
     """
-    from spin_att_nodes.gnss import kernels  # on first use: start-up does not import numba
 
     n_tr, k_max = valid.shape
     y = np.stack([lma.doppler_offset_hz, lma.code_offset_chips, lma.phase_cycles, lma.amplitude], axis=-1)

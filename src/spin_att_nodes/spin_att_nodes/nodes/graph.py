@@ -21,7 +21,7 @@ One process per node: every node process is forked from the ``spin-att graph`` p
 has imported rclpy, numpy and the stage modules once (0.45-0.53 CPU s that each node's own
 interpreter paid again), before any rclpy context or DDS participant exists; each child then
 runs its node's ``main`` as the executable does (:func:`_fork_node`). Record and replay are
-forked first, before the stages' imports (numba's among them), which this process then loads
+forked first, before the stages' imports (scipy's, and numba's on the JIT), which this process then loads
 for the stage nodes while those two start up; replay waits until it sees every topic's subscribers in the ROS graph (the stages consuming it,
 plus record: its ``wait_for_graph``) and its own writers matched, so no node publishes before
 its consumers exist. Every node but the tracker's runs at a lower priority

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from spin_att_nodes import aot
 from spin_att_nodes.pipeline.config import ConfigError, config_from_mapping, load_params_file
 from spin_att_nodes.pipeline.stage import Stage
 
@@ -27,25 +28,28 @@ SOURCE = "replay"
 """The node that publishes the input bag (``nodes/replay.py``)."""
 SINK = "record"
 """The node that writes the output bag (``nodes/record.py``)."""
+
+
 def preload_shared() -> None:
-    """Import numba and initialise its compiler, which several stages' kernels use (the tracker,
-    attitude, mag/HCI and the smoother): its import costs 0.2-0.4 CPU s, and a process's first call
-    of any compiled function builds numba's typing and target contexts (~0.4 CPU s, whatever the
-    function; each further kernel then loads from the cache in ~15 ms), so one of the tracker's
-    own kernels is called here on one-element arrays.
+    """Load the compiled kernels that several stages use (the tracker, attitude, mag/HCI and the
+    smoother) by calling one of the tracker's on one-element arrays: the ahead-of-time build
+    (:mod:`spin_att_nodes.aot`: ~1 ms) where ``make setup`` made it, else numba's JIT, whose import
+    costs 0.2-0.4 CPU s and whose first call of any compiled function builds numba's typing and
+    target contexts (~0.4 CPU s, whatever the function; each further kernel then loads from the
+    cache in ~15 ms).
 
-    ``spin-att graph`` calls it before forking its nodes, which then share both (tracker,
-    attitude, mag_hci and the smoother: ~0.4 CPU s less each). ``spin-att process`` does not:
-    there it would come before the first message (start-up 1.46-1.63 s against 0.86-1.02 s
-    without, 2026-12-17, quiet machine) and the run took no less (5.64-6.34 s against
-    5.61-5.87 s): the worker's loading it saves is added to the parent's before the fork.
-    ``process`` starts its worker first instead and the worker loads while the parent starts up
-    (:func:`preload_stages`)."""
+    ``spin-att graph`` calls it before forking its nodes, which then share what it loaded.
+    ``spin-att process`` does not: on the JIT it would come before the first message (start-up
+    1.46-1.63 s against 0.86-1.02 s without, 2026-12-17, quiet machine) and the run took no less
+    (5.64-6.34 s against 5.61-5.87 s): the worker's loading it saves is added to the parent's
+    before the fork. ``process`` starts its worker first instead and the worker loads while the
+    parent starts up (:func:`preload_stages`)."""
     import numpy as np
+    import scipy.linalg
+    import scipy.sparse.linalg
+    import scipy.special  # noqa: F401 (with linalg and sparse: what the stages import on first use)
 
-    from spin_att_nodes.gnss import kernels  # imports numba
-
-    kernels.copy_vector(np.zeros(1), np.zeros(1))
+    aot.kernels("spin_att_nodes.gnss.kernels").copy_vector(np.zeros(1), np.zeros(1))
 
 
 def preload_stages(names: Collection[str]) -> None:

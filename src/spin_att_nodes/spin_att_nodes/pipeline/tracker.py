@@ -306,9 +306,9 @@ _LOADING = threading.Lock()
 
 def warm_up() -> None:
     """Load what tracking the first burst needs, by tracking a synthetic 4 ms burst of noise
-    (the output is discarded): the compiled kernels from numba's cache (numba's import and
-    first dispatch, ~0.5 CPU s, more than a whole burst's tracking, with scipy.linalg),
-    numpy.fft and scipy.special. The real functions on real-typed arrays: the same kernel signatures as
+    (the output is discarded): the compiled kernels (built ahead of time, :mod:`spin_att_nodes.aot`:
+    ~1 ms; else from numba's cache: numba's import and first dispatch, ~0.5 CPU s, more than a
+    whole burst's tracking), scipy.linalg, numpy.fft and scipy.special. The real functions on real-typed arrays: the same kernel signatures as
     the bursts' (none is compiled anew). Only caches of pure functions are filled; once per
     process: a call while another thread loads waits for it, a later one returns at once (one
     after a failure tries again).
