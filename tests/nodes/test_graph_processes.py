@@ -245,15 +245,25 @@ def test_record_copies_every_input_topic_from_the_bag_and_takes_the_stage_output
     assert set(record["topics"]) == outputs
 
 
-def test_the_graphs_preload_initialises_numba_for_the_nodes_it_forks() -> None:
-    """registry.preload_shared (nodes/graph.py calls it before forking the nodes) imports numba and
-    calls a compiled kernel, so that no forked node builds numba's contexts again (~0.4 CPU s
-    each). In a fresh interpreter, where nothing has imported numba yet."""
+@pytest.mark.parametrize("built", [False, True], ids=["jit", "built"])
+def test_the_graphs_preload_loads_the_kernels_for_the_nodes_it_forks(built: bool) -> None:
+    """registry.preload_shared (nodes/graph.py calls it before forking the nodes) calls a compiled
+    kernel and imports the scipy modules the stages use, so that no forked node loads them again:
+    on numba's JIT it imports numba and builds its contexts (~0.4 CPU s a node otherwise), with the
+    kernels built ahead of time (spin_att_nodes.aot) it loads the build and never imports numba.
+    In a fresh interpreter, where nothing has imported either yet."""
+    from spin_att_nodes import aot
+
+    if built and aot.build_status() != "current":
+        pytest.skip(f"the ahead-of-time build is {aot.build_status()}")
     script = ("import sys; from spin_att_nodes.pipeline.registry import preload_shared; "
-              "assert 'numba' not in sys.modules; preload_shared(); "
-              "print(bool(sys.modules['spin_att_nodes.gnss.kernels'].copy_vector.signatures))")
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120)
-    assert run.stdout.strip() == "True"
+              "assert 'numba' not in sys.modules and 'scipy.linalg' not in sys.modules; preload_shared(); "
+              "from spin_att_nodes import aot; "
+              "print('numba' in sys.modules, aot._loaded() is not None, "
+              "all(m in sys.modules for m in ('scipy.linalg', 'scipy.sparse.linalg', 'scipy.special')))")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120,
+                         env={**os.environ, aot.AOT_ENV: "1" if built else "0"})
+    assert run.stdout.split() == ([str(not built), str(built), "True"])
 
 
 PRELOAD_MAP = """
@@ -270,12 +280,12 @@ classes = [ros_type(t) for t in sorted(set(TOPIC_TYPES.values()))] + list(graph.
 assert not any(c._TYPE_SUPPORT for c in classes)  # the C type support: not loaded by an import
 graph._preload(plan, ["record", "replay"])
 files = [os.path.realpath(m.__file__) for m in list(sys.modules.values()) if getattr(m, "__file__", None)]
-print(len(files) > 300, "numba" in sys.modules, all(f in inspect.modulesbyfile for f in files),
+print(len(files) > 300, "scipy.linalg" in sys.modules, all(f in inspect.modulesbyfile for f in files),
       typestore.cache_info().currsize == 1, all(c._TYPE_SUPPORT for c in classes))
 graph._preload(plan, plan.node_names)
 nodes = [os.path.realpath(m.__file__) for n, m in list(sys.modules.items()) if n.startswith("spin_att_nodes.nodes.")]
 logging = [f for f in nodes if "get_logger()" in open(f).read()]  # the callers of rclpy's logger
-print(len(logging) >= 5, "numba" in sys.modules, all(f in inspect.modulesbyfile for f in logging))
+print(len(logging) >= 5, "scipy.linalg" in sys.modules, all(f in inspect.modulesbyfile for f in logging))
 """
 
 
@@ -284,7 +294,8 @@ def test_the_graphs_preload_maps_the_modules_that_rclpys_first_log_line_would_ma
     lookup of a file not yet mapped maps every loaded module to its file; _preload fills that map
     before the first fork, with the files of the node modules that call rclpy's logger, so a
     forked node's first log line does not walk the ~1000 modules again (56-64 CPU ms each).
-    Record and replay, forked first, get no numba (the stages' preload comes after their fork);
+    Record and replay, forked first, get none of the stages' shared imports (scipy.linalg: the
+    stages' preload comes after their fork);
     every node gets the typestore it deserializes with, and the C type support of every topic's
     message and of every node's own parameter and type-description services (~0.1 CPU s a node)."""
     run = subprocess.run([sys.executable, "-c", PRELOAD_MAP, str(SMALL_BAG_PATH), str(tmp_path / "out")],

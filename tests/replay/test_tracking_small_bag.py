@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+import os
 import pickle
 import subprocess
 import sys
@@ -226,8 +227,9 @@ print(all(len(v) == 1 for v in loaded.values()), after == loaded)
 
 def test_warm_up_loads_every_kernel_the_bursts_use() -> None:
     # a fresh interpreter: each kernel loaded once by the warm-up, and the bursts add no signature
+    # on numba's JIT (its dispatchers count the signatures); the build: tests/test_aot.py (no numba at all)
     run = subprocess.run([sys.executable, "-c", WARM_UP_CHECK, str(SMALL_BAG)], capture_output=True, text=True,
-                         timeout=300, check=False)
+                         timeout=300, check=False, env={**os.environ, "SPIN_ATT_AOT": "0"})
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.split() == ["True", "True"]
 
@@ -280,7 +282,9 @@ print(tracker._load.cache_info().misses, tracker._load.cache_info().hits)
 def test_the_preload_of_a_worker_started_ahead_loads_the_kernels_once() -> None:
     # a fresh interpreter: registry.preload_stages runs TrackerStage.preload (a worker started
     # before its stages, pipeline.pipelined.Pipelined.ahead); frames has none, the unknown name is passed over
-    run = subprocess.run([sys.executable, "-c", PRELOAD_CHECK], capture_output=True, text=True, timeout=300, check=False)
+    # on numba's JIT, whose dispatchers say what loaded (the build: tests/test_aot.py)
+    run = subprocess.run([sys.executable, "-c", PRELOAD_CHECK], capture_output=True, text=True, timeout=300, check=False,
+                         env={**os.environ, "SPIN_ATT_AOT": "0"})
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.split() == ["True", "1", "1", "1"]
 
