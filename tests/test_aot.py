@@ -166,3 +166,23 @@ def test_process_on_the_build_is_the_jits_bit_for_bit_and_never_imports_numba(tm
     assert sorted(built) == sorted(jit) and len(built) > 10
     for topic in jit:
         assert built[topic] == jit[topic], topic
+
+
+@pytest.mark.skipif(aot.build_status() != "current", reason=f"the ahead-of-time build is {aot.build_status()}")
+def test_threads_asking_for_the_build_at_once_get_one_module(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stage's warm-up thread and the stream's can ask for the first kernel together: the
+    extension is loaded once."""
+    import threading
+
+    aot._loaded.cache_clear()
+    aot._load_extension.cache_clear()
+    loads: list[int] = []
+    real = aot.importlib.util.module_from_spec
+    monkeypatch.setattr(aot.importlib.util, "module_from_spec", lambda spec: loads.append(1) or real(spec))
+    got: list[Any] = []
+    threads = [threading.Thread(target=lambda: got.append(aot._loaded())) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(loads) == 1 and len(got) == 8 and all(m is got[0] is not None for m in got)

@@ -32,6 +32,7 @@ import json
 import os
 import platform
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -220,9 +221,19 @@ def _extension(directory: Path) -> Path | None:
     return next((p for p in sorted(directory.glob(f"{MODULE_NAME}.*")) if p.suffix in (".so", ".pyd")), None)
 
 
+_LOAD_LOCK = threading.Lock()
+
+
 @cache
 def _loaded() -> Any:
-    """The extension module when :func:`build_status` is current, else None."""
+    """The extension module when :func:`build_status` is current, else None (loaded once: a
+    stage's warm-up thread and the stream's may ask at the same moment)."""
+    with _LOAD_LOCK:
+        return _load_extension()
+
+
+@cache
+def _load_extension() -> Any:
     path = _extension(AOT_DIR) if build_status() == "current" else None
     if path is None:
         return None
