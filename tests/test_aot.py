@@ -29,7 +29,7 @@ def _fresh_entries() -> Iterator[None]:
 
 def _checked(monkeypatch: pytest.MonkeyPatch) -> tuple[Any, list[str]]:
     calls: list[str] = []
-    monkeypatch.setattr(aot, "_jit", lambda export, module, name: lambda *a: calls.append("jit"))
+    monkeypatch.setattr(aot, "_jit", lambda module, name, factory=None: lambda *a: calls.append("jit"))
     return aot._Checked(lambda *a: calls.append("built"), aot._args(EXPORT), EXPORT), calls
 
 
@@ -186,3 +186,18 @@ def test_threads_asking_for_the_build_at_once_get_one_module(monkeypatch: pytest
     for t in threads:
         t.join()
     assert len(loads) == 1 and len(got) == 8 and all(m is got[0] is not None for m in got)
+
+
+def test_the_makefile_reruns_the_build_when_any_source_of_it_changes() -> None:
+    """The Makefile's AOT_SOURCES (what reruns `make setup`'s build) names every file of
+    aot.SOURCE_MODULES (what the build's digest covers): a source missing there would leave the
+    build stale, and every process on the JIT, after an edit."""
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "Makefile").read_text()
+    listed = re.search(r"^AOT_SOURCES := (.*?)(?<!\\)\n", text, re.S | re.M)
+    assert listed is not None
+    files = {w.replace("$(PKG)/", "") for w in listed.group(1).replace("\\\n", " ").split()}
+    package = Path(aot.__file__).resolve().parent
+    wanted = {str(Path(aot.importlib.util.find_spec(m).origin).relative_to(package)) for m in aot.SOURCE_MODULES}
+    assert files == wanted

@@ -103,7 +103,8 @@ EXPORTS: tuple[Export, ...] = (
 
 SOURCE_MODULES = ("spin_att_nodes.aot", "spin_att_nodes.gnss.bank_taps",
                   *sorted({e.module for e in EXPORTS}))
-"""The modules whose source a build is made from (the kernels and what they compile in)."""
+"""The modules whose source a build is made from (the kernels and what they compile in); the
+Makefile's ``AOT_SOURCES`` (what reruns the build) names the same files (``tests/test_aot.py``)."""
 
 _DTYPES = {"f4": np.dtype(np.float32), "f8": np.dtype(np.float64), "c16": np.dtype(np.complex128),
            "i1": np.dtype(np.int8), "i8": np.dtype(np.int64), "b1": np.dtype(np.bool_)}
@@ -136,13 +137,6 @@ class _Arg:
         if dtype not in _DTYPES or not set(flags) <= {"ro", "A"}:
             raise ValueError(f"aot: bad argument {word!r}")
         return cls(dtype, int(ndim), "A" if "A" in flags else "C", "ro" in flags)
-
-    def accepts(self, value: Any) -> bool:
-        """Whether ``value`` has this type as numba would type it (so the build's code is the JIT's)."""
-        if self.ndim == 0:
-            return type(value) in _SCALARS[self.dtype]
-        return (type(value) is np.ndarray and value.ndim == self.ndim and value.dtype == _DTYPES[self.dtype]
-                and value.flags.num & self.required_flags == self.required_flags)
 
     @property
     def required_flags(self) -> int:
@@ -245,14 +239,11 @@ def _load_extension() -> Any:
     return module
 
 
-def _jit(export: Export | None, module: str, name: str) -> Callable[..., Any]:
-    """numba's JIT function (imports numba)."""
+def _jit(module: str, name: str, factory: str | None = None) -> Callable[..., Any]:
+    """numba's JIT function ``name`` of ``module`` (``factory()`` of it when given; imports numba)."""
     mod = importlib.import_module(module)
-    if export is not None and export.factory is not None:
-        fn: Callable[..., Any] = getattr(mod, export.factory)()
-        return fn
-    jit_fn: Callable[..., Any] = getattr(mod, name)
-    return jit_fn
+    fn: Callable[..., Any] = getattr(mod, factory)() if factory is not None else getattr(mod, name)
+    return fn
 
 
 class _Checked:
@@ -267,7 +258,9 @@ class _Checked:
         self.__doc__ = f"{export.module}.{export.name}, built ahead of time ({export.args})"
 
     def accepts(self, values: tuple[Any, ...]) -> bool:
-        """:meth:`_Arg.accepts` for every argument (unrolled: this runs at every kernel call)."""
+        """Whether every value has its argument's type as numba would type it (so the build's code
+        is the JIT's): a scalar's Python or numpy type, an array's dimensions, dtype and
+        :attr:`_Arg.required_flags`."""
         if len(values) != self._n:
             return False
         for i, kinds in self._scalars:
@@ -283,7 +276,7 @@ class _Checked:
         if self.accepts(values):
             return self._built(*values)
         if self._jit is None:
-            self._jit = _jit(self._export, self._export.module, self._export.name)
+            self._jit = _jit(self._export.module, self._export.name, self._export.factory)
         return self._jit(*values)
 
 
@@ -294,7 +287,7 @@ def entry(module: str, name: str) -> Callable[..., Any]:
     export = next((e for e in EXPORTS if e.module == module and e.name == name), None)
     built = _loaded()
     if export is None or built is None:
-        return _jit(export, module, name)
+        return _jit(module, name, export.factory if export else None)
     return _Checked(getattr(built, export.symbol), _args(export), export)
 
 
@@ -349,7 +342,7 @@ def build(directory: Path = AOT_DIR) -> Path:
     cc.target_cpu = "host"
     cc.verbose = False
     for export in EXPORTS:
-        dispatcher: Any = _jit(export, export.module, export.name)
+        dispatcher: Any = _jit(export.module, export.name, export.factory)
         types = tuple(a.numba_type() for a in _args(export))
         try:
             dispatcher.compile(types)
