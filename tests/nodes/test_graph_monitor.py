@@ -1,7 +1,7 @@
 """The graph's progress monitor (nodes/graph.py ``_Monitor``): the least flight time reached by the
-stages under way, from the raw stamps of the first stage's main output and the later stages' batch
-topics, and from their end markers; a stage that publishes only at the end does not hold the bar
-at the start, the bar never goes back, and a later stage's streams are not followed. It counts the
+stages under way, from the raw stamps of the stages' batch topics (the first stage's main output
+in a run without any), and from their end markers; a stage that publishes only at the end does
+not hold the bar at the start, the bar never goes back, and a later stage's streams are not followed. It counts the
 converged attitude solutions on the plan's counted topics (what ``spin-att graph`` reports)."""
 from __future__ import annotations
 
@@ -54,11 +54,12 @@ def _monitor(stages: list[SimpleNamespace], counted: tuple[str, ...] = ()) -> tu
 
 
 def test_progress_is_the_least_stamp_of_the_stages_under_way() -> None:
-    stages = [_stage("attitude", "/attitude/quaternion"), _stage("attitude_smoother", "/attitude/smoothed/batch")]
+    stages = [_stage("attitude", "/attitude/quaternion", "/attitude/batch"),
+              _stage("attitude_smoother", "/attitude/smoothed/batch")]
     node, seen, _ = _monitor(stages)
-    assert node.raw["/attitude/quaternion"] and node.raw["/attitude/smoothed/batch"]
-    node.callbacks["/attitude/quaternion"](_stamped(START_NS + 20 * 10**9))
-    node.callbacks["/attitude/quaternion"](_stamped(START_NS + 10 * 10**9))  # late: never backwards
+    assert node.raw["/attitude/batch"] and node.raw["/attitude/smoothed/batch"]
+    node.callbacks["/attitude/batch"](_stamped(START_NS + 20 * 10**9))
+    node.callbacks["/attitude/batch"](_stamped(START_NS + 10 * 10**9))  # late: never backwards
     assert seen == [START_NS + 20 * 10**9] * 2  # the smoother, silent so far, does not hold it at 0
     node.callbacks["/attitude/end"](SimpleNamespace(node="attitude"))
     assert seen[-1] == END_NS
@@ -67,10 +68,11 @@ def test_progress_is_the_least_stamp_of_the_stages_under_way() -> None:
 
 
 def test_a_later_stage_holds_the_bar_once_it_publishes() -> None:
-    stages = [_stage("tracker", "/gnss/tracks"), _stage("attitude", "/attitude/quaternion", "/attitude/batch")]
+    stages = [_stage("attitude", "/attitude/quaternion", "/attitude/batch"),
+              _stage("mag_hci", "/attitude/mag_hci/quaternion", "/attitude/mag_hci/batch")]
     node, seen, _ = _monitor(stages)
     node.callbacks["/attitude/batch"](_stamped(START_NS + 3 * 10**9))
-    node.callbacks["/gnss/tracks"](_stamped(START_NS + 9 * 10**9))
+    node.callbacks["/attitude/mag_hci/batch"](_stamped(START_NS + 9 * 10**9))
     assert seen == [START_NS + 3 * 10**9] * 2  # the least of the two
     node.callbacks["/replay/end"](SimpleNamespace(node="replay"))  # replay's marker moves no stage
     assert seen[-1] == START_NS + 3 * 10**9
@@ -78,16 +80,27 @@ def test_a_later_stage_holds_the_bar_once_it_publishes() -> None:
     assert seen[-1] == START_NS + 9 * 10**9
 
 
-def test_the_first_stage_and_the_batch_topics_are_followed_not_the_later_streams() -> None:
+def test_the_batch_topics_are_followed_not_the_streams() -> None:
+    """With a batch stage in the run, neither the first stage's stream nor a later one's is taken."""
     stages = [_stage("tracker", "/gnss/tracks"), _stage("frames", "/tf", "/tf_static"),
               _stage("attitude", "/attitude/quaternion", "/attitude/batch")]
     node, seen, _ = _monitor(stages)
-    assert set(node.raw) - {"/replay/end", "/tracker/end", "/frames/end", "/attitude/end"} == {
-        "/gnss/tracks", "/attitude/batch"}
-    node.callbacks["/gnss/tracks"](_stamped(START_NS + 4 * 10**9))
-    assert seen == [START_NS + 4 * 10**9]  # frames, followed by its end marker only, holds nothing
+    assert set(node.raw) - {"/replay/end", "/tracker/end", "/frames/end", "/attitude/end"} == {"/attitude/batch"}
+    node.callbacks["/attitude/batch"](_stamped(START_NS + 4 * 10**9))
+    assert seen == [START_NS + 4 * 10**9]  # the tracker and frames, followed by their end markers only, hold nothing
     node.callbacks["/tracker/end"](SimpleNamespace(node="tracker"))
+    assert seen[-1] == START_NS + 4 * 10**9
     node.callbacks["/attitude/end"](SimpleNamespace(node="attitude"))
+    assert seen[-1] == END_NS
+
+
+def test_without_batch_topics_the_first_stage_is_followed() -> None:
+    stages = [_stage("tracker", "/gnss/tracks"), _stage("frames", "/tf", "/tf_static")]
+    node, seen, _ = _monitor(stages)
+    assert set(node.raw) - {"/replay/end", "/tracker/end", "/frames/end"} == {"/gnss/tracks"}
+    node.callbacks["/gnss/tracks"](_stamped(START_NS + 4 * 10**9))
+    assert seen == [START_NS + 4 * 10**9]
+    node.callbacks["/tracker/end"](SimpleNamespace(node="tracker"))
     assert seen[-1] == END_NS
 
 

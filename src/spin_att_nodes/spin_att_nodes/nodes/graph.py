@@ -213,14 +213,17 @@ class GraphPlan:
 
     def followed_topics(self) -> dict[str, list[str]]:
         """Stage -> the outputs ``spin-att graph``'s monitor follows for the progress bar: its
-        first batch topic (the first stage: its first output)."""
-        out = {}
-        for index, stage in enumerate(self.stages):
-            batches = sorted(t for t in stage.output_topics if t.endswith("/batch"))
-            followed = batches[:1] or (sorted(stage.output_topics)[:1] if index == 0 else [])
-            if followed:
-                out[stage.name] = followed
-        return out
+        first batch topic; in a run without batch topics, the first stage's first output.
+
+        The bar is the least flight time that the stages under way reached, so where a batch
+        stage runs, the first stage's stream (``/gnss/tracks``: 3840 messages on the 60 s flight,
+        every one a delivery to this process and a reader more for the tracker) would move it
+        only before the first batch, 6 s of flight.
+        """
+        batches = {s.name: sorted(t for t in s.output_topics if t.endswith("/batch"))[:1] for s in self.stages}
+        if not any(batches.values()) and self.stages:
+            return {self.stages[0].name: sorted(self.stages[0].output_topics)[:1]}
+        return {name: topics for name, topics in batches.items() if topics}
 
     def monitored_topics(self) -> list[str]:
         """The stage outputs ``spin-att graph``'s monitor subscribes to: :meth:`followed_topics`
@@ -290,12 +293,13 @@ def private_domain_id() -> tuple[int, IO[bytes] | None]:
 class _Monitor:
     """A node that follows the run for the progress bar.
 
-    Progress = the least flight time reached by the stages under way: the latest stamp on the
-    first stage's main output and on each later stage's ``*/batch`` topic, the bag end once a
-    stage's end marker is out. A later stage without a batch topic counts by its end marker
-    only: following every stream (``/tf``, ``/gnss/diff_phase``, the smoothed attitude: 9000 of
-    the 12 900 messages on the 60 s flight) cost this process their takes and each of those
-    stages a second reader, for a bar that the first stage and the batches already hold back.
+    Progress = the least flight time reached by the stages under way: the latest stamp on each
+    stage's ``*/batch`` topic (:meth:`GraphPlan.followed_topics`; in a run without one, on the
+    first stage's main output), the bag end once a stage's end marker is out. A stage without a
+    batch topic counts by its end marker only: following every stream (``/gnss/tracks``,
+    ``/tf``, ``/gnss/diff_phase``, the smoothed attitude: 12 900 of the 17 400 messages on the
+    60 s flight) cost this process their takes and each of those stages a reader more, for a bar
+    that the batches already hold back.
     A stage counts from its first output on, so one that publishes only at the end does not
     hold the bar at the start for the whole run;
     the bar never goes back (a batch stage's first output, stamped at its window middle, comes
@@ -635,9 +639,9 @@ def run_processes(
     propagates.
 
     Once the nodes are forked, this process lowers its own priority by :data:`BACKGROUND_NICE`
-    for good (its monitor takes every track message, and at the tracker's priority it took the
+    for good (when its monitor took every track message, at the tracker's priority it took the
     tracker's core from it: the tracker's thread waited 0.38-0.80 s in the run queue against
-    0.23-0.39 s, 4 interleaved runs on the 60 s flight).
+    0.23-0.39 s, 4 interleaved runs on the 60 s flight; it still takes the batches).
 
     Raises:
         GraphError: a node exited with an error (its log tail is in the message; replay's when
