@@ -174,7 +174,6 @@ def test_threads_asking_for_the_build_at_once_get_one_module(monkeypatch: pytest
     extension is loaded once."""
     import threading
 
-    aot._loaded.cache_clear()
     aot._load_extension.cache_clear()
     loads: list[int] = []
     real = aot.importlib.util.module_from_spec

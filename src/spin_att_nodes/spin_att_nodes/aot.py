@@ -218,10 +218,9 @@ def _extension(directory: Path) -> Path | None:
 _LOAD_LOCK = threading.Lock()
 
 
-@cache
 def _loaded() -> Any:
-    """The extension module when :func:`build_status` is current, else None (loaded once: a
-    stage's warm-up thread and the stream's may ask at the same moment)."""
+    """The extension module when :func:`build_status` is current, else None (loaded once, under
+    the lock: a stage's warm-up thread and the stream's may ask at the same moment)."""
     with _LOAD_LOCK:
         return _load_extension()
 

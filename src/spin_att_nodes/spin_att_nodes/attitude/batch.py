@@ -322,7 +322,6 @@ def _screen(prob: _Problem, rng: np.random.Generator) -> tuple[Array, Array]:
     Compiled, one draw at a time (:func:`.kernels.screen_costs`, :func:`.kernels.screen_refine`):
     the same steps as numpy's vectorised code of before, to rounding (sums in another order).
     """
-
     st = prob.settings
     q0 = quat.random_uniform(rng, st.screen_starts)
     w_nom = st.nominal_omega_rad_s

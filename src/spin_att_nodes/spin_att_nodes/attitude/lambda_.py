@@ -63,7 +63,6 @@ def ltdl(q: ArrayLike) -> tuple[Array, Array]:
     Raises:
         LambdaError: ``Q`` is not positive definite.
     """
-
     a = np.array(q, dtype=float)
     n = a.shape[0]
     low = np.zeros((n, n))
@@ -82,7 +81,6 @@ def reduce(low: Array, d: Array) -> Array:
     Sect. 3.4) when that lowers ``d_(j+1)``, then start again from the last pair
     (compiled, :func:`.kernels.lambda_reduce`).
     """
-
     z = np.eye(d.size)
     kernels.lambda_reduce(low, d, z)
     return z
@@ -100,7 +98,6 @@ def search(low: Array, d: Array, z_hat: Array, m: int = 2) -> tuple[Array, Array
     Raises:
         LambdaError: the search did not finish within :data:`SEARCH_LOOP_MAX` steps.
     """
-
     cand = np.zeros((d.size, m))
     sq = np.zeros(m)
     if not kernels.lambda_search(np.ascontiguousarray(low, dtype=float), np.ascontiguousarray(d, dtype=float),

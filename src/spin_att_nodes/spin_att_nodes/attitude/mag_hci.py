@@ -292,7 +292,6 @@ class HciModel:
     def rows(self, q0: Array, prop: dynamics.Propagation, time_index: NDArray[np.int64], jacobian: bool) -> LimbRows:
         """Limb function, its rate and the whitened time rows of candidates ``q0``
         (:func:`.mag_hci_kernels.hci_rows`)."""
-
         k, h = q0.shape[0], self.t_rel_s.size
         out = LimbRows(np.empty((k, h)), np.empty((k, h, 3)), np.empty((k, h)), np.empty((k, h)),
                        np.empty((k, h, N_STATE)) if jacobian else None)

@@ -175,7 +175,6 @@ def fix_arc_integers(
     the weighted sums run in a loop where numpy handed them to BLAS, so the results differ from
     a numpy evaluation by rounding (~1e-16 relative), the integers not at all.
     """
-
     r = np.ascontiguousarray(np.atleast_2d(residual_m), dtype=np.float64)
     k_cand = r.shape[0]
     drho0, cost = np.empty(k_cand), np.empty(k_cand)

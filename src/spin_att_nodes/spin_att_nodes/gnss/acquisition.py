@@ -87,7 +87,6 @@ def _shifted_products(spectra: NDArray[np.complex128], bins: NDArray[np.int64], 
     """``X_f[i] C*[i]`` (bins, B, 2048) for each Doppler bin ``f``: a Doppler of +khz kHz is a
     shift of its sub-kHz spectrum by +khz bins, ``X_f[i] = X_sub[i + khz]`` (compiled,
     :func:`kernels.shifted_products`: no gather of the whole grid, one pass)."""
-
     out = np.empty((bins.size, *spectra.shape[1:]), dtype=np.complex128)
     kernels.shifted_products(spectra, np.ascontiguousarray(bins, dtype=np.int64), n_sub, code_conj, out)
     return out

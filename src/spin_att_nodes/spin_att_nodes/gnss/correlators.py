@@ -185,7 +185,6 @@ def code_replica(
     ``tau_0``, so the replica (and the bank, by up to 2 samples' worth) is not a continuous
     function of the code phase.
     """
-
     out = np.empty(max(int(n_hi) - int(n_lo), 0), dtype=np.float32)
     kernels.code_replica(np.ascontiguousarray(code), float(code_phase0_chips), rate_chips_s / sample_rate_hz, int(n_lo),
                          int(n_hi), out)

@@ -52,7 +52,6 @@ def rts_smooth(
     False only the means are computed (no QR) and the covariances are NaN. The pass runs
     compiled (:func:`kernels.rts_backward`).
     """
-
     n_k = rt_vv.shape[-3]
     n = f.shape[-1]
     lead = rt_vv.shape[:-3]

@@ -72,7 +72,6 @@ def srif_step(
     measurement). Returns the new information pair, the smoother rows and ``||zeta_r||^2``.
     The stacking and the Householder QR run compiled (:func:`kernels.srif_steps`).
     """
-
     r_k = np.asarray(r_k, dtype=float)
     lead = np.broadcast_shapes(r_k.shape[:-2], np.shape(z_k)[:-1], wh.shape[:-2], np.shape(wy)[:-1])
     n = r_k.shape[-1]

@@ -227,7 +227,6 @@ def _filter_smooth(
     than ``bit_residual_threshold``; after a flip the bit edges are known (every 20 ms from it:
     bit synchronisation). Compiled, track by track (:func:`kernels.srif_bit_filter`).
     """
-
     n_tr, k_max = valid.shape
     y = np.stack([lma.doppler_offset_hz, lma.code_offset_chips, lma.phase_cycles, lma.amplitude], axis=-1)
     cov = np.where(valid[..., None, None], lma.covariance, np.eye(4))
