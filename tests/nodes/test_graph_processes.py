@@ -278,11 +278,11 @@ assert typestore.cache_info().currsize == 0  # opening a bag does not build it
 from spin_att_nodes.nodes.topics import TOPIC_TYPES, ros_type
 classes = [ros_type(t) for t in sorted(set(TOPIC_TYPES.values()))] + list(graph.NODE_INTERFACES)
 assert not any(c._TYPE_SUPPORT for c in classes)  # the C type support: not loaded by an import
-graph._preload(plan, ["record", "replay"])
+graph.preload_nodes(plan, ["record", "replay"])
 files = [os.path.realpath(m.__file__) for m in list(sys.modules.values()) if getattr(m, "__file__", None)]
 print(len(files) > 300, "scipy.linalg" in sys.modules, all(f in inspect.modulesbyfile for f in files),
       typestore.cache_info().currsize == 1, all(c._TYPE_SUPPORT for c in classes))
-graph._preload(plan, plan.node_names)
+graph.preload_nodes(plan, plan.node_names)
 nodes = [os.path.realpath(m.__file__) for n, m in list(sys.modules.items()) if n.startswith("spin_att_nodes.nodes.")]
 logging = [f for f in nodes if "get_logger()" in open(f).read()]  # the callers of rclpy's logger
 print(len(logging) >= 5, "scipy.linalg" in sys.modules, all(f in inspect.modulesbyfile for f in logging))
@@ -291,7 +291,7 @@ print(len(logging) >= 5, "scipy.linalg" in sys.modules, all(f in inspect.modules
 
 def test_the_graphs_preload_maps_the_modules_that_rclpys_first_log_line_would_map_in_each_node(tmp_path: Path) -> None:
     """rclpy's logger reads its caller's source (inspect.getframeinfo), and a process's first
-    lookup of a file not yet mapped maps every loaded module to its file; _preload fills that map
+    lookup of a file not yet mapped maps every loaded module to its file; preload_nodes fills that map
     before the first fork, with the files of the node modules that call rclpy's logger, so a
     forked node's first log line does not walk the ~1000 modules again (56-64 CPU ms each).
     Record and replay, forked first, get none of the stages' shared imports (scipy.linalg: the

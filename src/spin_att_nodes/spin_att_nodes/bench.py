@@ -23,6 +23,11 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   runs after ``make setup``, which byte-compiles the sources);
 * ``graph``: the whole ``spin-att graph --drop-raw`` run, every node its own OS process (DDS on
   loopback), start-up included, as ``make demo`` runs it;
+* ``graph_floor``: the floor of the graph's design on this machine
+  (:mod:`spin_att_nodes.nodes.graph_floor`): the graph's processes, topics, QoS and messages with
+  every stage node a stand-in that spends its stage's measured CPU per message and does nothing
+  else of ours; ``imports_s`` (the least serial start) plus its time after the forks, set against
+  ``process`` as the graph is: no implementation of the design does better here;
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
   300`` (``bags/cache/mica_300s``, simulated when missing), to show the cost growing linearly
   with flight length (skip with ``--no-long``).
@@ -262,6 +267,20 @@ def time_graph(bag: Path, out: Path, params: Path | None, flight_s: float) -> di
     return _entry(flight_s, wall_s, cpu_s=cpu_s)
 
 
+def time_graph_floor(bag: Path, params: Path | None, flight_s: float, scratch: Path) -> dict[str, Any]:
+    """Run the graph's floor (:mod:`spin_att_nodes.nodes.graph_floor`) over ``bag`` in a fresh process."""
+    out = scratch / "graph_floor.json"
+    cmd = [sys.executable, "-m", "spin_att_nodes.nodes.graph_floor", str(bag), "--json", str(out)]
+    cmd += ["--params", str(params)] if params else []
+    run = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "CI": "true"})
+    if run.returncode != 0:
+        raise RuntimeError(f"bench: graph_floor failed (status {run.returncode}): {run.stderr.strip()[-500:]}")
+    floor = json.loads(out.read_text())
+    return _entry(flight_s, floor["total_s"], cpu_s=floor["cpu_s"], imports_s=floor["imports_s"],
+                  after_fork_s=floor["after_fork_s"], deliveries=floor["deliveries"], node_cpu_s=floor["node_cpu_s"],
+                  stage_cpu_s=floor["stage_cpu_s"], done_s=floor["done_s"])
+
+
 BENCH_CAMPAIGN: dict[str, Any] = {
     "name": "bench", "seeds": 5,
     "set": {"window.duration_s": 6.0, "attitude.batch_length_s": 4.0, "attitude.batch_period_s": 2.0,
@@ -306,7 +325,7 @@ def time_campaign(scratch: Path, workers: int, flight_s: float = 6.0) -> dict[st
                   load_average=os.getloadavg()[0])
 
 
-STEPS = ("simulate", "process", "graph", "process_300s", "profile", "cli_help", "numba", "campaign")
+STEPS = ("simulate", "process", "graph", "graph_floor", "process_300s", "profile", "cli_help", "numba", "campaign")
 """The entries of a full ``make bench``, in the order they run (``--steps`` picks some)."""
 
 
@@ -353,6 +372,14 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
             if "process" in results:
                 results["graph"]["ratio_to_process"] = (results["graph"]["realtime_factor"]
                                                         / results["process"]["realtime_factor"])
+        if "graph_floor" in steps:
+            print("bench: graph_floor (the graph's design with stand-in stages) ...", flush=True)
+            results["graph_floor"], gauge_s = _gauged(
+                lambda: time_graph_floor(bag, params, _flight_s(bag), scratch))
+            results["graph_floor"]["host_gauge_s"] = gauge_s
+            if "process" in results:
+                results["graph_floor"]["ratio_to_process"] = (results["graph_floor"]["realtime_factor"]
+                                                              / results["process"]["realtime_factor"])
         if "process_300s" in steps:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
@@ -403,6 +430,9 @@ def format_results(results: dict[str, Any]) -> str:
                          f"worker for main {r['worker_wait_s']:.2f}")
         if "ratio_to_process" in r:
             note = f"{r['ratio_to_process']:.2f}x the realtime factor of process"
+        if "after_fork_s" in r:
+            note = (f"the graph's floor: imports {r['imports_s']:.2f} s + {r['after_fork_s']:.2f} s after the forks"
+                    + (f", {r['ratio_to_process']:.2f}x the realtime factor of process" if "ratio_to_process" in r else ""))
         if "ratio_to_60s" in r:
             note = f"{r['ratio_to_60s']:.2f}x the realtime factor of the 60 s process run"
         if "host_gauge_s" in r:

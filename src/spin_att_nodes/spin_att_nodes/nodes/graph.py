@@ -411,7 +411,7 @@ NODE_INTERFACES: tuple[type[Any], ...] = (
 parameter services, ``~/get_type_description``), whose type support each node would load again."""
 
 
-def _preload(plan: GraphPlan, names: Sequence[str]) -> None:
+def preload_nodes(plan: GraphPlan, names: Sequence[str]) -> None:
     """Import once, before forking the nodes ``names``, what their processes would each import
     again: each one's module, the stages' shared imports (``registry.preload_shared``, for stage
     nodes), the typestore that every node deserializes with (0.1-0.2 CPU s each to build), the
@@ -662,7 +662,7 @@ def run_processes(
         # while this process loads the stages' imports for the others (replay started 0.7 s
         # earlier, 2.0-2.2 s into the run against 2.8-3.0 s, 4 interleaved rounds)
         for group in ((SINK, SOURCE), tuple(plan.node_names)):
-            _preload(plan, group)
+            preload_nodes(plan, group)
             gc.freeze()  # what is loaded now stays shared: no collection in a node touches (and copies) it
             for name in group:  # replay waits for the others itself (wait_for_graph)
                 procs.start(name, args, 0 if name in critical else BACKGROUND_NICE)
