@@ -57,8 +57,9 @@ def test_the_recorded_calls_return_what_process_writes(processed: dict[str, int]
     assert sum(c.topic == "/rf/bursts" for c in calls["tracker"]) == bursts  # one call per message taken
 
 
-def test_every_floor_process_takes_every_message_it_is_owed(processed: dict[str, int], tmp_path: Path) -> None:
-    run = _floor("--stages", ",".join(STAGES), "--json", str(tmp_path / "floor.json"))
+@pytest.mark.parametrize("bare", [False, True])
+def test_every_floor_process_takes_every_message_it_is_owed(processed: dict[str, int], tmp_path: Path, bare: bool) -> None:
+    run = _floor("--stages", ",".join(STAGES), "--json", str(tmp_path / "floor.json"), *(["--bare"] if bare else []))
     assert run.returncode == 0, run.stderr
     result = json.loads((tmp_path / "floor.json").read_text())
     with BagReader(SMALL_BAG_PATH) as reader:
@@ -71,8 +72,9 @@ def test_every_floor_process_takes_every_message_it_is_owed(processed: dict[str,
     recorded = {t: n for t, n in processed.items() if t.startswith(("/gnss/", "/attitude/"))}
     assert taken["record"] == recorded  # the stage outputs; the input topics are copied from the bag
     assert result["deliveries"] == sum(sum(t.values()) for t in taken.values())
-    for name in STAGES:  # each stand-in spent at least its stage's CPU
-        assert result["node_cpu_s"][name] >= result["stage_cpu_s"][name] > 0.0
+    for name in STAGES:  # each stand-in spent at least its stage's CPU (none in a bare run)
+        assert result["node_cpu_s"][name] >= result["stage_cpu_s"][name]
+        assert (result["stage_cpu_s"][name] == 0.0) if bare else (result["stage_cpu_s"][name] > 0.0)
     assert 0.0 < result["imports_s"] < result["total_s"] == pytest.approx(result["imports_s"] + result["after_fork_s"])
     assert result["after_fork_s"] == max(result["done_s"].values())
     assert "graph floor: " in run.stdout

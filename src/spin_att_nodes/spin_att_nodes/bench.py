@@ -27,7 +27,8 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   (:mod:`spin_att_nodes.nodes.graph_floor`): the graph's processes, topics, QoS and messages with
   every stage node a stand-in that spends its stage's measured CPU per message and does nothing
   else of ours; ``imports_s`` (the least serial start) plus its time after the forks, set against
-  ``process`` as the graph is: no implementation of the design does better here;
+  ``process`` as the graph is: a floor for any implementation of the design with these stages and
+  codecs;
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
   300`` (``bags/cache/mica_300s``, simulated when missing), to show the cost growing linearly
   with flight length (skip with ``--no-long``).

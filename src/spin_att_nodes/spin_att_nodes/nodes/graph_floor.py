@@ -187,9 +187,9 @@ class _StandIn:
     """The body of one floor process (see the module docstring)."""
 
     def __init__(self, node: FloorNode, plan: GraphPlan, subscribers: dict[str, int], out_bag: Path,
-                 domain_id: int, wait_timeout_s: float) -> None:
+                 domain_id: int, wait_timeout_s: float, bare: bool) -> None:
         self.spec, self.plan, self.subscribers = node, plan, subscribers
-        self.out_bag, self.wait_timeout_s = out_bag, wait_timeout_s
+        self.out_bag, self.wait_timeout_s, self.bare = out_bag, wait_timeout_s, bare
         self.ctx = Context()
         rclpy.init(args=[], context=self.ctx, domain_id=domain_id)
         self.node = rclpy.create_node(node.name, context=self.ctx)
@@ -201,7 +201,7 @@ class _StandIn:
         self.taken = dict.fromkeys(node.takes, 0)
         self.matched = not self.pubs
         self.writer: BagWriter | None = None
-        if node.name == SINK:
+        if node.name == SINK and not bare:
             self.writer = BagWriter(out_bag).__enter__()
         for topic in node.takes:
             typename = {**plan.bag_topics, **{t: ty for s in plan.stages for t, ty in s.output_topics.items()}}[topic]
@@ -227,7 +227,7 @@ class _StandIn:
         _burn(call.cpu_s)
         for out in call.outputs:
             self._await_matched()
-            self.pubs[out.topic].publish(serialize(out.msg, out.typename))
+            self.pubs[out.topic].publish(out.msg if self.bare else serialize(out.msg, out.typename))
 
     def _on(self, topic: str, typename: str) -> Callable[[bytes], None]:
         queue = self.pending.get(topic, deque())
@@ -238,7 +238,8 @@ class _StandIn:
             if self.writer is not None:
                 self.writer.write_raw(topic, typename, data, cdr_stamp_ns(data, typename) or 0)
                 return
-            deserialize(data, typename)
+            if not self.bare:
+                deserialize(data, typename)
             if queue:
                 self._emit(queue.popleft())
 
@@ -303,7 +304,7 @@ class FloorResult:
 
 
 def _fork(node: FloorNode, plan: GraphPlan, subscribers: dict[str, int], out_bag: Path, domain_id: int,
-          wait_timeout_s: float, log: Path) -> int:
+          wait_timeout_s: float, bare: bool, log: Path) -> int:
     log_fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     sys.stdout.flush()
     sys.stderr.flush()
@@ -316,7 +317,7 @@ def _fork(node: FloorNode, plan: GraphPlan, subscribers: dict[str, int], out_bag
         os.dup2(log_fd, 1)
         os.dup2(log_fd, 2)
         os.nice(node.nice)
-        stand_in = _StandIn(node, plan, subscribers, out_bag, domain_id, wait_timeout_s)
+        stand_in = _StandIn(node, plan, subscribers, out_bag, domain_id, wait_timeout_s, bare)
         try:
             taken = stand_in.run()
         finally:
@@ -330,11 +331,13 @@ def _fork(node: FloorNode, plan: GraphPlan, subscribers: dict[str, int], out_bag
 
 
 def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequence[str] | None = None,
-              leave_out: Sequence[str] = (), wait_timeout_s: float = WAIT_TIMEOUT_S) -> FloorResult:
+              leave_out: Sequence[str] = (), wait_timeout_s: float = WAIT_TIMEOUT_S, bare: bool = False) -> FloorResult:
     """Record the stages' calls on ``in_bag``, then run the floor graph (see the module docstring).
 
     ``stages``: a subset of the graph, as ``spin-att graph --stages``; ``leave_out``: processes not
-    started (a failure path: their consumers' or producers' wait runs out).
+    started (a failure path: their consumers' or producers' wait runs out); ``bare``: the
+    middleware alone, no stage CPU and no codec (the stand-ins publish the outputs' bytes made
+    before the forks and decode nothing, record writes nothing).
 
     Call it in a process that has made no rclpy context (the module's command does): it forks.
 
@@ -348,6 +351,10 @@ def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequ
         work = Path(tmp)
         plan = GraphPlan.make(in_bag, work / "out", params, graph_specs(stages), stages_from_file(params, stages), True)
         calls = record_calls(plan.in_bag, plan.stages)
+        if bare:  # no stage CPU, the outputs' bytes made here (untimed)
+            calls = {name: [Call(c.topic, 0.0, tuple(Output(o.topic, o.typename, serialize(o.msg, o.typename), o.log_time_ns)
+                                                     for o in c.outputs)) for c in stage_calls]
+                     for name, stage_calls in calls.items()}
         subscribers = plan.expected_subscribers()
         for topic in plan.monitored_topics():
             subscribers[topic] = subscribers.get(topic, 0) + 1
@@ -361,8 +368,8 @@ def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequ
             gc.collect()
             gc.freeze()  # the recorded calls stay shared: no collection in a child touches (copies) them
             wall0, cpu0 = time.perf_counter(), time.process_time()
-            pids = {n.name: _fork(n, plan, subscribers, plan.out_bag, domain_id, wait_timeout_s, work / f"{n.name}.log")
-                    for n in nodes}
+            pids = {n.name: _fork(n, plan, subscribers, plan.out_bag, domain_id, wait_timeout_s, bare,
+                                  work / f"{n.name}.log") for n in nodes}
             cpu, statuses = _monitor(plan, pids, domain_id)
             cpu["monitor"] = time.process_time() - cpu0
         finally:
@@ -427,12 +434,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, default=None, help="write the result here")
     parser.add_argument("--stages", default=None, help="comma-separated subset of the graph (default: all)")
     parser.add_argument("--leave-out", default="", help="comma-separated processes not to start (a failure path)")
+    parser.add_argument("--bare", action="store_true",
+                        help="the deliveries and processes alone: no stage CPU, no codec, no bag written")
     parser.add_argument("--wait-timeout-s", type=float, default=WAIT_TIMEOUT_S,
                         help="how long a process waits for its subscribers or its next input (default: %(default)s)")
     args = parser.parse_args(argv)
     try:
         result = run_floor(args.in_bag, args.params, args.stages.split(",") if args.stages else None,
-                           [n for n in args.leave_out.split(",") if n], args.wait_timeout_s)
+                           [n for n in args.leave_out.split(",") if n], args.wait_timeout_s, args.bare)
     except (BagError, GraphError, FloorError) as exc:  # one line naming what was wrong
         print(f"graph_floor: {exc}" if not str(exc).startswith("graph_floor:") else exc, file=sys.stderr)
         return 1
