@@ -345,11 +345,11 @@ def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequ
         FloorError: a process failed or waited past ``wait_timeout_s`` (its log's first line), or
             this process runs more threads than after its imports.
     """
-    _check_threads()
     params = Path(params) if params is not None else default_params_file()
     with tempfile.TemporaryDirectory(prefix="spin_att_floor_") as tmp:
         work = Path(tmp)
         plan = GraphPlan.make(in_bag, work / "out", params, graph_specs(stages), stages_from_file(params, stages), True)
+        _check_threads()  # before the stages' run: it would be for nothing
         calls = record_calls(plan.in_bag, plan.stages)
         if bare:  # no stage CPU, the outputs' bytes made here (untimed)
             calls = {name: [Call(c.topic, 0.0, tuple(Output(o.topic, o.typename, serialize(o.msg, o.typename), o.log_time_ns)
