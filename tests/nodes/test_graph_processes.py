@@ -1,5 +1,5 @@
 """``spin-att graph`` one OS process per node: each node is forked from the graph's process
-(nodes/graph.py ``_fork_node``) as its executable would run it, and the run over a bag gives
+(nodes/graph.py ``fork_node``) as its executable would run it, and the run over a bag gives
 what the executables gave: exit statuses, logs, a failing node named with its log tail."""
 from __future__ import annotations
 
@@ -25,10 +25,10 @@ from spin_att_nodes.pipeline.process import count_batch, read_run_info
 SMALL_BAG_PATH = Path(__file__).resolve().parents[2] / "bags" / "mica_small"
 
 
-def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object, nice: int = 0) -> tuple[graph._NodeProcess, Path]:
+def _fork(monkeypatch: pytest.MonkeyPatch, tmp_path: Path, main: object, nice: int = 0) -> tuple[graph.NodeProcess, Path]:
     monkeypatch.setattr(graph, "node_main", lambda name: main)
     log = tmp_path / "node.log"
-    return graph._fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log, nice), log
+    return graph.fork_node("some_node", ["--ros-args", "-p", "x:=1"], {"ONLY_THIS": "1"}, log, nice), log
 
 
 def _report() -> int:

@@ -20,7 +20,7 @@ the user's parameter file (``--params-file``) plus a generated one that sets wha
 One process per node: every node process is forked from the ``spin-att graph`` process, which
 has imported rclpy, numpy and the stage modules once (0.45-0.53 CPU s that each node's own
 interpreter paid again), before any rclpy context or DDS participant exists; each child then
-runs its node's ``main`` as the executable does (:func:`_fork_node`). Record and replay are
+runs its node's ``main`` as the executable does (:func:`fork_node`). Record and replay are
 forked first, before the stages' imports (scipy's, and numba's on the JIT), which this process then loads
 for the stage nodes while those two start up; replay waits until it sees every topic's subscribers in the ROS graph (the stages consuming it,
 plus record: its ``wait_for_graph``) and its own writers matched, so no node publishes before
@@ -457,8 +457,8 @@ def exit_reason(returncode: int) -> str:
     return f"was killed by {sig.name} ({signal.strsignal(sig) or sig.name})"
 
 
-class _NodeProcess:
-    """One node's OS process, forked from ``spin-att graph`` (:func:`_fork_node`): a child of
+class NodeProcess:
+    """One node's OS process, forked from ``spin-att graph`` (:func:`fork_node`): a child of
     this process, so its exit status and CPU time come from ``wait4``."""
 
     def __init__(self, pid: int) -> None:
@@ -498,9 +498,11 @@ class _NodeProcess:
                 os.kill(self.pid, sig)
 
 
-def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path, nice: int = 0) -> _NodeProcess:
+def fork_node(name: str, args: list[str], env: dict[str, str], log: Path, nice: int = 0,
+              main: Callable[[], int] | None = None) -> NodeProcess:
     """Start node ``name`` as its own OS process: a fork of this one, which has imported rclpy,
-    numpy and the stage modules already, running the node's ``main`` as its executable would.
+    numpy and the stage modules already, running the node's ``main`` as its executable would
+    (``main``: another body for it, e.g. ``graph_floor``'s stand-ins).
 
     The child is what ``subprocess.Popen([executable, *args], env=env, stdout=log,
     stderr=STDOUT, process_group=0)`` would start under ``nice -n <nice>``, without the interpreter
@@ -512,14 +514,14 @@ def _fork_node(name: str, args: list[str], env: dict[str, str], log: Path, nice:
     own teardown (every module, in every node) is skipped. No rclpy context or DDS participant
     may exist in this process yet: each child creates its own.
     """
-    main = node_main(name)
+    main = main or node_main(name)
     sys.stdout.flush()
     sys.stderr.flush()
     log_fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
     pid = os.fork()
     if pid:
         os.close(log_fd)
-        return _NodeProcess(pid)
+        return NodeProcess(pid)
     status = 1
     try:
         os.setpgid(0, 0)
@@ -556,11 +558,11 @@ class _Processes:
     def __init__(self, log_dir: Path, env: dict[str, str]) -> None:
         self.log_dir = log_dir
         self.env = env
-        self.procs: dict[str, _NodeProcess] = {}
+        self.procs: dict[str, NodeProcess] = {}
         self._idle_since: dict[str, tuple[float, float]] = {}  # node -> (monotonic time, CPU s) of its watch's start
 
     def start(self, name: str, args: list[str], nice: int = 0) -> None:
-        self.procs[name] = _fork_node(name, args, self.env, self.log_dir / f"{name}.log", nice)
+        self.procs[name] = fork_node(name, args, self.env, self.log_dir / f"{name}.log", nice)
 
     def failed(self) -> dict[str, int]:
         """Nodes that exited with a non-zero status."""
@@ -630,7 +632,7 @@ def run_processes(
     """Run every node as its own OS process until record exits; returns each node's CPU seconds
     and the monitor's counts of converged solutions.
 
-    Every node process is forked from this one (:func:`_fork_node`) before this process creates
+    Every node process is forked from this one (:func:`fork_node`) before this process creates
     its own rclpy context (record and replay, then the stages, each group after its preload):
     replay waits until it sees every subscriber in the graph
     (its ``wait_for_graph``, :meth:`GraphPlan.generated_params`; it exits with an error when

@@ -29,10 +29,10 @@ Run it with ``python -m spin_att_nodes.nodes.graph_floor IN_BAG [--json FILE]``.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import gc
 import json
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -52,9 +52,12 @@ from spin_att_nodes.io.typestore import cdr_stamp_ns, deserialize, serialize
 from spin_att_nodes.nodes.base import new_executor, spin_for
 from spin_att_nodes.nodes.graph import (
     BACKGROUND_NICE,
+    STOP_TIMEOUT_S,
     GraphError,
     GraphPlan,
+    NodeProcess,
     exit_reason,
+    fork_node,
     preload_nodes,
     private_domain_id,
 )
@@ -203,8 +206,9 @@ class _StandIn:
         self.writer: BagWriter | None = None
         if node.name == SINK and not bare:
             self.writer = BagWriter(out_bag).__enter__()
+        types = {**plan.bag_topics, **{t: ty for s in plan.stages for t, ty in s.output_topics.items()}}
         for topic in node.takes:
-            typename = {**plan.bag_topics, **{t: ty for s in plan.stages for t, ty in s.output_topics.items()}}[topic]
+            typename = types[topic]
             self.node.create_subscription(ros_type(typename), topic, self._on(topic, typename), qos_for(topic), raw=True)
         self.executor = new_executor(self.ctx)
         self.executor.add_node(self.node)
@@ -303,31 +307,25 @@ class FloorResult:
         return self.imports_s + self.after_fork_s
 
 
-def _fork(node: FloorNode, plan: GraphPlan, subscribers: dict[str, int], out_bag: Path, domain_id: int,
-          wait_timeout_s: float, bare: bool, log: Path) -> int:
-    log_fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    pid = os.fork()
-    if pid:
-        os.close(log_fd)
-        return pid
-    status = 1
-    try:
-        os.dup2(log_fd, 1)
-        os.dup2(log_fd, 2)
-        os.nice(node.nice)
-        stand_in = _StandIn(node, plan, subscribers, out_bag, domain_id, wait_timeout_s, bare)
+def _stand_in_main(node: FloorNode, plan: GraphPlan, subscribers: dict[str, int], domain_id: int,
+                   wait_timeout_s: float, bare: bool) -> Callable[[], int]:
+    """The body of ``node``'s process (for :func:`graph.fork_node`): its part, then its result as
+    the log's last line; a failure's reason as its first line (the parent names it), status 1."""
+
+    def main() -> int:
         try:
-            taken = stand_in.run()
-        finally:
-            stand_in.close()
-        os.write(1, (json.dumps(taken) + "\n").encode())
-        status = 0
-    except BaseException as exc:  # the reason goes to its log: the parent names it
-        os.write(2, f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}".encode())
-    finally:
-        os._exit(status)
+            stand_in = _StandIn(node, plan, subscribers, plan.out_bag, domain_id, wait_timeout_s, bare)
+            try:
+                part = stand_in.run()
+            finally:
+                stand_in.close()
+        except Exception as exc:
+            print(f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}", file=sys.stderr, flush=True)
+            return 1
+        print(json.dumps(part), flush=True)
+        return 0
+
+    return main
 
 
 def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequence[str] | None = None,
@@ -368,9 +366,12 @@ def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequ
             gc.collect()
             gc.freeze()  # the recorded calls stay shared: no collection in a child touches (copies) them
             wall0, cpu0 = time.perf_counter(), time.process_time()
-            pids = {n.name: _fork(n, plan, subscribers, plan.out_bag, domain_id, wait_timeout_s, bare,
-                                  work / f"{n.name}.log") for n in nodes}
-            cpu, statuses = _monitor(plan, pids, domain_id)
+            env = dict(os.environ)
+            procs = {n.name: fork_node(n.name, [], env, work / f"{n.name}.log", n.nice,
+                                       _stand_in_main(n, plan, subscribers, domain_id, wait_timeout_s, bare))
+                     for n in nodes}
+            failed = _monitor(plan, procs, domain_id)
+            cpu = {name: proc.cpu_s or 0.0 for name, proc in procs.items()}
             cpu["monitor"] = time.process_time() - cpu0
         finally:
             gc.unfreeze()
@@ -378,11 +379,9 @@ def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequ
             os.environ.update(saved_env)
             if lock is not None:
                 lock.close()
-        failed = {name: status for name, status in statuses.items() if status}
         if failed:
-            name = next(iter(failed))
-            lines = (work / f"{name}.log").read_text(errors="replace").strip().splitlines() or ["(no output)"]
-            raise FloorError(f"graph_floor: {name} {exit_reason(failed[name])}: {lines[0]}")
+            lines = (work / f"{failed}.log").read_text(errors="replace").strip().splitlines() or ["(no output)"]
+            raise FloorError(f"graph_floor: {failed} {exit_reason(procs[failed].returncode or 0)}: {lines[0]}")
         parts = {n.name: json.loads((work / f"{n.name}.log").read_text().strip().splitlines()[-1]) for n in nodes}
     done_s = {name: part["done"] - wall0 for name, part in parts.items()}
     taken = {name: part["taken"] for name, part in parts.items()}
@@ -391,9 +390,9 @@ def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequ
                        sum(sum(t.values()) for t in taken.values()), done_s)
 
 
-def _monitor(plan: GraphPlan, pids: dict[str, int], domain_id: int) -> tuple[dict[str, float], dict[str, int]]:
+def _monitor(plan: GraphPlan, procs: dict[str, NodeProcess], domain_id: int) -> str | None:
     """The parent's participant (``spin-att graph``'s monitor takes the batch topics) until every
-    process exited; their CPU seconds and exit statuses."""
+    process exited, or one failed: its name (the others are killed then: nothing of theirs is kept)."""
     os.nice(BACKGROUND_NICE)  # as the graph's parent, once the nodes are forked
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain_id)
@@ -403,27 +402,20 @@ def _monitor(plan: GraphPlan, pids: dict[str, int], domain_id: int) -> tuple[dic
         node.create_subscription(ros_type(types[topic]), topic, lambda data: None, qos_for(topic), raw=True)
     executor = new_executor(ctx)
     executor.add_node(node)
-    cpu: dict[str, float] = {}
-    statuses: dict[str, int] = {}
     try:
-        while len(statuses) < len(pids) and not any(statuses.values()):  # a failure ends the run
+        while True:
+            codes = {name: proc.poll() for name, proc in procs.items()}
+            failed = next((name for name, code in codes.items() if code), None)
+            if failed is not None or None not in codes.values():
+                return failed
             spin_for(executor, 0.02)
-            for name, pid in pids.items():
-                if name not in statuses:
-                    done, status, usage = os.wait4(pid, os.WNOHANG)
-                    if done:
-                        statuses[name] = os.waitstatus_to_exitcode(status)
-                        cpu[name] = usage.ru_utime + usage.ru_stime
-    finally:  # the others of a failed (or interrupted) run go at once: nothing of theirs is kept
-        for name, pid in pids.items():
-            if name not in statuses:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, 9)
-                os.waitpid(pid, 0)
+    finally:
+        for proc in procs.values():
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(STOP_TIMEOUT_S)
         executor.remove_node(node)
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-    return cpu, statuses
 
 
 def main(argv: list[str] | None = None) -> int:
