@@ -77,6 +77,9 @@ def test_every_floor_process_takes_every_message_it_is_owed(processed: dict[str,
         assert (result["stage_cpu_s"][name] == 0.0) if bare else (result["stage_cpu_s"][name] > 0.0)
     assert 0.0 < result["imports_s"] < result["total_s"] == pytest.approx(result["imports_s"] + result["after_fork_s"])
     assert result["after_fork_s"] == max(result["done_s"].values())
+    # the codecs' share: none in a bare run; else some, and less than the stand-ins' CPU beyond their stages'
+    extra_s = sum(result["node_cpu_s"][n] - result["stage_cpu_s"][n] for n in STAGES)
+    assert (result["codec_cpu_s"] == 0.0) if bare else (0.0 < result["codec_cpu_s"] < extra_s)
     assert "graph floor: " in run.stdout
 
 

@@ -279,7 +279,7 @@ def time_graph_floor(bag: Path, params: Path | None, flight_s: float, scratch: P
     floor = json.loads(out.read_text())
     return _entry(flight_s, floor["total_s"], cpu_s=floor["cpu_s"], imports_s=floor["imports_s"],
                   after_fork_s=floor["after_fork_s"], deliveries=floor["deliveries"], node_cpu_s=floor["node_cpu_s"],
-                  stage_cpu_s=floor["stage_cpu_s"], done_s=floor["done_s"])
+                  stage_cpu_s=floor["stage_cpu_s"], done_s=floor["done_s"], codec_cpu_s=floor["codec_cpu_s"])
 
 
 BENCH_CAMPAIGN: dict[str, Any] = {
@@ -433,6 +433,7 @@ def format_results(results: dict[str, Any]) -> str:
             note = f"{r['ratio_to_process']:.2f}x the realtime factor of process"
         if "after_fork_s" in r:
             note = (f"the graph's floor: imports {r['imports_s']:.2f} s + {r['after_fork_s']:.2f} s after the forks"
+                    + (f" (codecs {r['codec_cpu_s']:.2f} of its CPU s)" if "codec_cpu_s" in r else "")
                     + (f", {r['ratio_to_process']:.2f}x the realtime factor of process" if "ratio_to_process" in r else ""))
         if "ratio_to_60s" in r:
             note = f"{r['ratio_to_60s']:.2f}x the realtime factor of the 60 s process run"

@@ -213,6 +213,8 @@ class _StandIn:
         self.executor = new_executor(self.ctx)
         self.executor.add_node(self.node)
         self.last_input = time.monotonic()
+        self.codec_cpu_s = 0.0
+        """Thread CPU seconds of this process's deserializations and serializations."""
 
     def _await_matched(self) -> None:
         deadline = time.monotonic() + self.wait_timeout_s
@@ -231,7 +233,13 @@ class _StandIn:
         _burn(call.cpu_s)
         for out in call.outputs:
             self._await_matched()
-            self.pubs[out.topic].publish(out.msg if self.bare else serialize(out.msg, out.typename))
+            if self.bare:
+                self.pubs[out.topic].publish(out.msg)
+                continue
+            c0 = time.thread_time()
+            data = serialize(out.msg, out.typename)
+            self.codec_cpu_s += time.thread_time() - c0
+            self.pubs[out.topic].publish(data)
 
     def _on(self, topic: str, typename: str) -> Callable[[bytes], None]:
         queue = self.pending.get(topic, deque())
@@ -243,7 +251,9 @@ class _StandIn:
                 self.writer.write_raw(topic, typename, data, cdr_stamp_ns(data, typename) or 0)
                 return
             if not self.bare:
+                c0 = time.thread_time()
                 deserialize(data, typename)
+                self.codec_cpu_s += time.thread_time() - c0
             if queue:
                 self._emit(queue.popleft())
 
@@ -251,7 +261,8 @@ class _StandIn:
 
     def run(self) -> dict[str, Any]:
         """Do this process's part; returns what it took per topic (``taken``) and the
-        ``perf_counter`` time its part was done (``done``: its last output sent, or the bag closed)."""
+        ``perf_counter`` time its part was done (``done``: its last output sent, or the bag closed)
+        and the thread CPU of its codec calls (``codec_cpu_s``)."""
         if self.spec.name == SOURCE:
             self._await_matched()
             with BagReader(self.plan.in_bag) as reader:
@@ -274,7 +285,7 @@ class _StandIn:
         for pub in self.pubs.values():
             pub.wait_for_all_acked(Duration(seconds=self.wait_timeout_s))
         spin_for(self.executor, LINGER_S)  # its readers acknowledge what they took
-        return {"taken": self.taken, "done": done}
+        return {"taken": self.taken, "done": done, "codec_cpu_s": self.codec_cpu_s}
 
     def close(self) -> None:
         self.executor.remove_node(self.node)
@@ -299,6 +310,9 @@ class FloorResult:
     """Messages taken by a process, counted over every process (a message taken twice counts twice)."""
     done_s: dict[str, float] = field(default_factory=dict)
     """Per process, when its part was done, in seconds after the first fork."""
+    codec_cpu_s: float = 0.0
+    """Of ``cpu_s``, the stand-ins' deserializations of what they took and serializations of what
+    they published (thread CPU, every process; 0 with ``bare``): what a free codec would save."""
     imports_s: float = IMPORTS_S
 
     @property
@@ -387,7 +401,8 @@ def run_floor(in_bag: str | Path, params: str | Path | None = None, stages: Sequ
     taken = {name: part["taken"] for name, part in parts.items()}
     return FloorResult(max(done_s.values()), sum(cpu.values()), cpu, taken,
                        {name: sum(c.cpu_s for c in stage_calls) for name, stage_calls in calls.items()},
-                       sum(sum(t.values()) for t in taken.values()), done_s)
+                       sum(sum(t.values()) for t in taken.values()), done_s,
+                       sum(part["codec_cpu_s"] for part in parts.values()))
 
 
 def _monitor(plan: GraphPlan, procs: dict[str, NodeProcess], domain_id: int) -> str | None:
@@ -441,7 +456,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(data, indent=2) + "\n")
     print(f"graph floor: {result.total_s:.2f} s ({result.imports_s:.2f} s imports + {result.after_fork_s:.2f} s after "
-          f"the forks), {result.cpu_s:.2f} CPU s after the forks, {result.deliveries} messages taken")
+          f"the forks), {result.cpu_s:.2f} CPU s after the forks (codecs {result.codec_cpu_s:.2f}), "
+          f"{result.deliveries} messages taken")
     for name, cpu_s in result.node_cpu_s.items():
         own = result.stage_cpu_s.get(name)
         ended = f"  done {result.done_s[name]:.2f} s after the forks" if name in result.done_s else ""
