@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -49,3 +50,40 @@ def test_run_bench_writes_its_results(tmp_path: Path) -> None:
     bag = Path(__file__).resolve().parents[1] / "bags" / "mica_small"  # exists: nothing is simulated
     results = bench.run_bench(bag, out, None, steps=["cli_help"])
     assert json.loads(out.read_text())["cli_help"]["wall_s"] == results["cli_help"]["wall_s"] > 0.0
+
+
+def test_ratios_interleave_the_runs_and_take_each_ratio_s_median(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    order: list[str] = []
+    walls = {"process": iter([4.0, 5.0, 6.0]), "graph": iter([5.0, 5.0, 8.0]), "graph_floor": iter([4.4, 5.0, 6.0])}
+
+    class Result:
+        def __init__(self, wall_s: float) -> None:
+            self.wall_s = wall_s
+
+    def fake_process(bag: Path, out: Path, params: Path | None, label: str) -> tuple[list[object], Result, float]:
+        order.append("process")
+        return [], Result(next(walls["process"])), 0.0
+
+    def fake(name: str) -> Callable[..., dict[str, float]]:
+        def run(*args: object) -> dict[str, float]:
+            order.append(name)
+            return {"wall_s": next(walls[name])}
+        return run
+
+    monkeypatch.setattr(bench, "time_process", fake_process)
+    monkeypatch.setattr(bench, "time_graph", fake("graph"))
+    monkeypatch.setattr(bench, "time_graph_floor", fake("graph_floor"))
+    rt = bench.time_ratios(tmp_path / "bag", None, 60.0, tmp_path, 3)
+    assert order == ["process", "graph", "graph_floor"] * 3
+    assert rt["ratio_to_process"]["graph"] == pytest.approx([0.8, 1.0, 0.75])
+    assert rt["median_ratio_to_process"] == pytest.approx({"graph": 0.8, "graph_floor": 1.0})
+    text = bench.format_results({"machine": {"cpus": 2, "load_average": 0.5}, "ratios": rt})
+    assert "graph / process, 3 interleaved rounds: 0.80, 1.00, 0.75 (median 0.80x)" in text
+    assert "walls s: process 4.00, 5.00, 6.00; graph 5.00, 5.00, 8.00; graph_floor 4.40, 5.00, 6.00" in text
+
+
+def test_ratio_rounds_below_one_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--ratio-rounds", "0", "--steps", "cli_help"])
+    assert exc.value.code == 2
+    assert "--ratio-rounds: 0; it takes 1 or more" in capsys.readouterr().err

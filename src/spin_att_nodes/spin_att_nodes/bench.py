@@ -29,6 +29,11 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   else of ours; ``imports_s`` (the least serial start) plus its time after the forks, set against
   ``process`` as the graph is: a floor for any implementation of the design with these stages and
   codecs;
+* ``ratios``: ``process``, ``graph`` and ``graph_floor`` again, interleaved, ``--ratio-rounds``
+  rounds (default 3): each round's graph / process and floor / process ratios of realtime factors,
+  and their medians. The ratio sets two runs taken a minute apart against each other, and on a
+  shared host one slow minute for one of them moves it by 0.2 (``process`` 4.3 s in one round,
+  6.0 s in the next, same code): the median of interleaved rounds is the figure to read;
 * ``process_300s``: ``spin-att process`` on the 300 s flight of ``simulate --start 180 --duration
   300`` (``bags/cache/mica_300s``, simulated when missing), to show the cost growing linearly
   with flight length (skip with ``--no-long``).
@@ -58,6 +63,7 @@ import platform
 import pstats
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -292,6 +298,21 @@ BENCH_CAMPAIGN: dict[str, Any] = {
 every stage, 4 s batches every 2 s (so that a run's steps weigh as in a long flight)."""
 
 
+def time_ratios(bag: Path, params: Path | None, flight_s: float, scratch: Path, rounds: int) -> dict[str, Any]:
+    """``rounds`` interleaved rounds of ``process``, ``graph`` and ``graph_floor`` over ``bag``: each
+    round's walls, its ratios to ``process`` (realtime factor over ``process``'s: ``process``'s wall
+    over the other's) and the median of each ratio."""
+    walls: dict[str, list[float]] = {"process": [], "graph": [], "graph_floor": []}
+    for k in range(rounds):
+        walls["process"].append(time_process(bag, scratch / f"ratio_process_{k}", params,
+                                             f"bench: ratios, round {k + 1} of {rounds}: process")[1].wall_s)
+        walls["graph"].append(time_graph(bag, scratch / f"ratio_graph_{k}", params, flight_s)["wall_s"])
+        walls["graph_floor"].append(time_graph_floor(bag, params, flight_s, scratch)["wall_s"])
+    ratios = {name: [p / w for p, w in zip(walls["process"], walls[name], strict=True)] for name in ("graph", "graph_floor")}
+    return {"rounds": rounds, "wall_s": walls, "ratio_to_process": ratios,
+            "median_ratio_to_process": {name: statistics.median(r) for name, r in ratios.items()}}
+
+
 def _all_cpu_s() -> float:
     """CPU seconds of this process and of its finished children (a LocalCluster's workers)."""
     return _cpu_s(resource.RUSAGE_SELF) + _cpu_s(resource.RUSAGE_CHILDREN)
@@ -326,7 +347,7 @@ def time_campaign(scratch: Path, workers: int, flight_s: float = 6.0) -> dict[st
                   load_average=os.getloadavg()[0])
 
 
-STEPS = ("simulate", "process", "graph", "graph_floor", "process_300s", "profile", "cli_help", "numba", "campaign")
+STEPS = ("simulate", "process", "graph", "graph_floor", "ratios", "process_300s", "profile", "cli_help", "numba", "campaign")
 """The entries of a full ``make bench``, in the order they run (``--steps`` picks some)."""
 
 
@@ -336,9 +357,9 @@ def _flight_s(bag: Path) -> float:
 
 
 def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[str] = STEPS,
-              profile: Path | None = None, skip_simulate: bool = False) -> dict[str, Any]:
+              profile: Path | None = None, skip_simulate: bool = False, ratio_rounds: int = 3) -> dict[str, Any]:
     """Run the benchmark's ``steps``; returns (and writes) the results (``profile``: where the
-    profile step writes its table, bench/profile.txt)."""
+    profile step writes its table, bench/profile.txt; ``ratio_rounds``: the ``ratios`` step's rounds)."""
     results: dict[str, Any] = {"bag": str(bag), "params": str(params) if params else None,
                                "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
                                            "platform": platform.platform(), "load_average": os.getloadavg()[0]},
@@ -381,6 +402,8 @@ def run_bench(bag: Path, out_json: Path, params: Path | None, steps: Sequence[st
             if "process" in results:
                 results["graph_floor"]["ratio_to_process"] = (results["graph_floor"]["realtime_factor"]
                                                               / results["process"]["realtime_factor"])
+        if "ratios" in steps:
+            results["ratios"] = time_ratios(bag, params, _flight_s(bag), scratch, ratio_rounds)
         if "process_300s" in steps:
             if not (LONG_BAG / "metadata.yaml").is_file():
                 _, results["simulate_300s"] = time_simulate(LONG_BAG, scratch, long_scenario())
@@ -442,6 +465,13 @@ def format_results(results: dict[str, Any]) -> str:
             note = f"{note}; {gauge}" if note else gauge
         cpu = f"{r['cpu_s']:>8.2f}" if "cpu_s" in r else f"{'':>8}"
         lines.append(f"{name:<13} {r['flight_s']:>9.1f} {r['wall_s']:>9.2f} {r['realtime_factor']:>11.2f} {cpu}  {note}")
+    if "ratios" in results:
+        rt = results["ratios"]
+        for name, ratios in rt["ratio_to_process"].items():
+            lines.append(f"{name} / process, {rt['rounds']} interleaved rounds: "
+                         f"{', '.join(f'{r:.2f}' for r in ratios)} (median {rt['median_ratio_to_process'][name]:.2f}x)")
+        lines.append("  walls s: " + "; ".join(f"{name} {', '.join(f'{w:.2f}' for w in walls)}"
+                                             for name, walls in rt["wall_s"].items()))
     if "cli_help" in results:
         lines.append(f"spin-att --help: {results['cli_help']['wall_s']:.2f} s (best of 3)")
     if "numba" in results:
@@ -479,6 +509,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile-out", type=Path, default=Path("bench/profile.txt"), help="profile file")
     parser.add_argument("--steps", default=",".join(STEPS),
                         help="comma-separated entries to run (default: all, %(default)s)")
+    parser.add_argument("--ratio-rounds", type=int, default=3,
+                        help="interleaved rounds of the ratios step (default: %(default)s)")
     parser.add_argument("--campaign-only", action="store_true", help="only the campaign entry (10 runs)")
     parser.add_argument("--campaign-workers", type=int, default=len(os.sched_getaffinity(0)),
                         help="LocalCluster workers of the campaign entry (default: one per core)")
@@ -490,13 +522,15 @@ def main(argv: list[str] | None = None) -> int:
             results = {"campaign": time_campaign(Path(tmp), args.campaign_workers, args.campaign_flight_s)}
         print(format_results(results))
         return 0
+    if args.ratio_rounds < 1:
+        parser.error(f"--ratio-rounds: {args.ratio_rounds}; it takes 1 or more")
     steps = [s for s in args.steps.split(",") if s]
     unknown = sorted(set(steps) - set(STEPS))
     if unknown:
         parser.error(f"--steps: unknown step(s) {', '.join(unknown)}; the steps are {', '.join(STEPS)}")
     steps = [s for s in steps if not (args.no_long and s == "process_300s") and not (args.no_profile and s == "profile")]
     results = run_bench(args.bag, args.out, args.params or default_params_file(), steps,
-                        profile=args.profile_out, skip_simulate=args.skip_simulate)
+                        profile=args.profile_out, skip_simulate=args.skip_simulate, ratio_rounds=args.ratio_rounds)
     print(format_results(results))
     print(f"machine: {results['machine']['cpus']} CPUs; results: {args.out}")
     return 0
