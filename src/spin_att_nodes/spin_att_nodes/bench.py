@@ -28,7 +28,7 @@ Times, on the default 60 s MICA-like bag (``bags/cache/mica_realistic_60s``, sim
   every stage node a stand-in that spends its stage's measured CPU per message and does nothing
   else of ours; ``imports_s`` (the least serial start) plus its time after the forks, set against
   ``process`` as the graph is: a floor for any implementation of the design with these stages and
-  codecs;
+  codecs, with the CPU its stand-ins' decoding and encoding took (``codec_cpu_s``);
 * ``ratios``: ``process``, ``graph`` and ``graph_floor`` again, interleaved, ``--ratio-rounds``
   rounds (default 3): each round's graph / process and floor / process ratios of realtime factors,
   and their medians. The ratio sets two runs taken a minute apart against each other, and on a
