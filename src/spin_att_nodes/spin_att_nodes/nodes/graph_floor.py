@@ -233,13 +233,14 @@ class _StandIn:
         _burn(call.cpu_s)
         for out in call.outputs:
             self._await_matched()
-            if self.bare:
-                self.pubs[out.topic].publish(out.msg)
-                continue
-            c0 = time.thread_time()
-            data = serialize(out.msg, out.typename)
-            self.codec_cpu_s += time.thread_time() - c0
-            self.pubs[out.topic].publish(data)
+            self.pubs[out.topic].publish(out.msg if self.bare else self._codec(serialize, out.msg, out.typename))
+
+    def _codec(self, call: Callable[[Any, str], Any], data: Any, typename: str) -> Any:
+        """``call(data, typename)`` (a serialization or deserialization), its thread CPU added to ``codec_cpu_s``."""
+        c0 = time.thread_time()
+        out = call(data, typename)
+        self.codec_cpu_s += time.thread_time() - c0
+        return out
 
     def _on(self, topic: str, typename: str) -> Callable[[bytes], None]:
         queue = self.pending.get(topic, deque())
@@ -251,9 +252,7 @@ class _StandIn:
                 self.writer.write_raw(topic, typename, data, cdr_stamp_ns(data, typename) or 0)
                 return
             if not self.bare:
-                c0 = time.thread_time()
-                deserialize(data, typename)
-                self.codec_cpu_s += time.thread_time() - c0
+                self._codec(deserialize, data, typename)
             if queue:
                 self._emit(queue.popleft())
 
